@@ -1,0 +1,161 @@
+"""PettingZoo parallel environment: a batch-of-one view of :class:`FormationSim`.
+
+Agents ``follower_0 .. follower_{N-1}``; each observes only what it senses (see
+:mod:`formation_env.observation`) and acts with two normalised wheel torques in [-1, 1]
+([right, left]). All agents of the environment end together.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from formation_env.adapters.info import agent_names, reset_infos, step_infos
+from formation_env.config import EnvConfig
+from formation_env.core import FormationSim
+from formation_env.observation import OBS_LIMIT
+from formation_env.presets import resolve
+
+
+def _seed_from(rng: np.random.Generator) -> int:
+    return int(rng.integers(0, 2**31 - 1))
+
+
+class FormationParallelEnv(ParallelEnv):
+    """Leader-follower formation tracking as a PettingZoo ParallelEnv.
+
+    Args:
+        scenario: preset name, config file, dict or :class:`EnvConfig`.
+        controller: inner-loop controller for ``residual`` mode (default ``"ppc"``).
+        render_mode: None, ``"rgb_array"`` or ``"human"``.
+        **overrides: dotted config overrides, e.g. ``**{"action.mode": "torque"}``.
+    """
+
+    metadata = {"name": "formation_v0", "render_modes": ["rgb_array", "human"],
+                "render_fps": 20, "is_parallelizable": True}
+
+    def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        cfg = resolve(scenario)
+        if overrides:
+            cfg = cfg.replace(**overrides)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                             f"None; got {render_mode!r}")
+        self.config = cfg
+        self.render_mode = render_mode
+        self.sim = FormationSim(cfg, batch_size=1, controller=controller)
+        self.possible_agents = agent_names(cfg.num_followers)
+        self.agents: list[str] = []
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt))}
+        obs_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self._seed_rng: np.random.Generator | None = None
+        self._renderer = None
+        self.episode_seed: int | None = None
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed`` fixes this episode and seeds the sequence of later
+        unseeded resets; ``options={"episode_seed": s}`` runs episode s exactly."""
+        if seed is not None:
+            if not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+            self._seed_rng = np.random.default_rng(int(seed))
+            episode_seed = int(seed)
+        else:
+            if self._seed_rng is None:
+                self._seed_rng = np.random.default_rng()
+            episode_seed = _seed_from(self._seed_rng)
+        if options and "episode_seed" in options:
+            episode_seed = int(options["episode_seed"])
+        self.episode_seed = episode_seed
+        obs = self.sim.reset(np.array([episode_seed]))
+        self.agents = list(self.possible_agents)
+        if self._renderer is not None:
+            self._renderer.reset()
+        if self.render_mode == "human":
+            self.render()
+        return ({a: obs[0, k] for k, a in enumerate(self.agents)}, reset_infos(self.sim))
+
+    def _action_array(self, actions: dict) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action; got {type(actions).__name__}")
+        unknown = set(actions) - set(self.agents)
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live "
+                             f"agents are {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agents {missing}")
+        arr = np.zeros((1, len(self.possible_agents), 2))
+        for k, a in enumerate(self.possible_agents):
+            val = np.asarray(actions[a], dtype=np.float64)
+            if val.shape != (2,):
+                raise ValueError(f"action of {a} must have shape (2,); got {val.shape}")
+            if not np.all(np.isfinite(val)):
+                raise ValueError(f"action of {a} must be finite (no NaN or inf); got {val}")
+            if np.any(np.abs(val) > 1.0 + 1e-6):
+                raise ValueError(f"action of {a} must be in [-1, 1]; got {val}")
+            arr[0, k] = val
+        return arr
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("call reset() before step(): no episode is running")
+        arr = self._action_array(actions)
+        out = self.sim.step(arr)
+        infos = step_infos(self.sim, out)
+        names = self.agents
+        obs = {a: out.observation[0, k] for k, a in enumerate(names)}
+        rewards = {a: float(out.reward[0, k]) for k, a in enumerate(names)}
+        term = bool(out.terminated[0])
+        trunc = bool(out.truncated[0])
+        terminations = {a: term for a in names}
+        truncations = {a: trunc for a in names}
+        if term or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state: all followers' observations concatenated."""
+        s = self.sim.last_sensing
+        if s is None:
+            raise RuntimeError("call reset() before state()")
+        from formation_env.observation import observe
+
+        return observe(self.config, s, self.sim._require_state().inner_torque)[0].reshape(-1)
+
+    @property
+    def state_space(self) -> spaces.Box:
+        n = self.sim.obs_size * len(self.possible_agents)
+        return spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n,), np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self.sim.state is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from formation_env.render import Renderer
+
+            self._renderer = Renderer(self.config, human=self.render_mode == "human")
+            self._renderer.reset()
+        return self._renderer.draw(self.sim)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,628 @@
+"""Frozen, validated configuration for a formation-tracking scenario.
+
+Every dataclass validates itself once at construction and raises ``ValueError`` naming
+the field and its allowed range. Units: metres, radians, seconds, kilograms, newton
+metres. ``EnvConfig.from_dict`` / ``to_dict`` round-trip through plain data (YAML/JSON).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+LEADER_KINDS = ("straight", "circle", "sinusoid", "figure_eight", "random", "straight_turn")
+FAULT_KINDS = ("none", "paper", "random", "dead_wheel", "custom")
+DISTURBANCE_KINDS = ("none", "sinusoid", "random")
+MODEL_KINDS = ("printed", "physical")
+ACTION_MODES = ("torque", "residual")
+TOPOLOGIES = ("custom", "chain", "star", "wedge")
+
+
+def _check(cond: bool, name: str, allowed: str, value: Any) -> None:
+    if not cond:
+        raise ValueError(f"{name} must be {allowed}; got {value!r}")
+
+
+def _finite(x: Any) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _positive(name: str, value: float) -> None:
+    _check(_finite(value) and value > 0, name, "a finite number > 0", value)
+
+
+def _nonneg(name: str, value: float) -> None:
+    _check(_finite(value) and value >= 0, name, "a finite number >= 0", value)
+
+
+def _in(name: str, value: Any, options: Sequence[Any]) -> None:
+    _check(value in options, name, f"one of {tuple(options)}", value)
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of one differential-drive robot (Fukao et al. 2000 set).
+
+    ``half_track`` is b (wheel to symmetry axis), ``axle_offset`` is a (rear axle to
+    centre of mass, must be > 0: the centre-of-mass output is singular at a = 0).
+    """
+
+    body_mass: float = 30.0  # m_c [kg]
+    wheel_mass: float = 1.0  # m_w [kg]
+    body_inertia: float = 15.625  # I_c [kg m^2]
+    wheel_inertia: float = 0.005  # I_w, about the wheel axis [kg m^2]
+    wheel_diameter_inertia: float = 0.0025  # I_m, about a wheel diameter [kg m^2]
+    wheel_radius: float = 0.15  # r [m]
+    half_track: float = 0.75  # b [m]
+    axle_offset: float = 0.3  # a [m]
+    damping_v: float = 5.0  # d_11
+    damping_w: float = 5.0  # d_22
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _positive(f"robot.{f.name}", getattr(self, f.name))
+
+    @property
+    def total_mass(self) -> float:
+        """m = m_c + 2 m_w [kg]."""
+        return self.body_mass + 2.0 * self.wheel_mass
+
+    @property
+    def total_inertia(self) -> float:
+        """I = m_c a^2 + 2 m_w b^2 + I_c + 2 I_m [kg m^2]."""
+        return (
+            self.body_mass * self.axle_offset**2
+            + 2.0 * self.wheel_mass * self.half_track**2
+            + self.body_inertia
+            + 2.0 * self.wheel_diameter_inertia
+        )
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Which reading of eq. (2) is the plant, and per-episode parameter uncertainty.
+
+    ``kind="printed"``: the matrices exactly as printed in the paper (default).
+    ``kind="physical"``: the physical (v, omega)-space model (literature.md 1.2).
+    ``uncertainty``: each follower's true mass, inertia and damping parameters are drawn
+    per episode uniformly within +-uncertainty of nominal (geometry r, b, a exact).
+    """
+
+    kind: str = "printed"
+    robot: RobotParams = field(default_factory=RobotParams)
+    uncertainty: float = 0.2
+
+    def __post_init__(self) -> None:
+        _in("model.kind", self.kind, MODEL_KINDS)
+        _check(_finite(self.uncertainty) and 0 <= self.uncertainty < 1,
+               "model.uncertainty", "in [0, 1)", self.uncertainty)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Unknown bounded disturbance tau_d(t) = B w(t); w in wheel-torque units [N m].
+
+    ``sinusoid``: w_k = amplitude_k sin(frequency_k t + phase), random phase per seed.
+    ``random``: a sum of ``components`` sinusoids with random frequencies in
+    (0, max_frequency] and phases, scaled so |w_k| <= amplitude_k.
+    """
+
+    kind: str = "sinusoid"
+    amplitude: tuple[float, float] = (0.5, 0.3)  # [N m] per wheel-equivalent channel
+    frequency: tuple[float, float] = (0.5, 0.3)  # [rad/s]
+    max_frequency: float = 2.0
+    components: int = 3
+
+    def __post_init__(self) -> None:
+        _in("disturbance.kind", self.kind, DISTURBANCE_KINDS)
+        _check(len(self.amplitude) == 2 and all(_finite(a) and a >= 0 for a in self.amplitude),
+               "disturbance.amplitude", "two finite numbers >= 0", self.amplitude)
+        _check(len(self.frequency) == 2 and all(_finite(a) and a >= 0 for a in self.frequency),
+               "disturbance.frequency", "two finite numbers >= 0", self.frequency)
+        _positive("disturbance.max_frequency", self.max_frequency)
+        _check(isinstance(self.components, int) and 1 <= self.components <= 16,
+               "disturbance.components", "an integer in [1, 16]", self.components)
+
+
+@dataclass(frozen=True)
+class FaultInterval:
+    """One intermittent actuator fault, eq. (3)-(4): tau_f = rho tau + zeta on [start, end).
+
+    ``follower`` index, ``wheel`` 0 = right, 1 = left. zeta(t) = bias + bias_amplitude
+    sin(bias_frequency t).
+    """
+
+    follower: int
+    wheel: int
+    start: float
+    end: float
+    effectiveness: float
+    bias: float = 0.0
+    bias_amplitude: float = 0.0
+    bias_frequency: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.follower, int) and self.follower >= 0,
+               "fault.follower", "an integer >= 0", self.follower)
+        _in("fault.wheel", self.wheel, (0, 1))
+        _nonneg("fault.start", self.start)
+        _check(_finite(self.end) and self.end > self.start, "fault.end", "> fault.start", self.end)
+        _check(_finite(self.effectiveness) and 0 <= self.effectiveness <= 1,
+               "fault.effectiveness", "in [0, 1]", self.effectiveness)
+        for name in ("bias", "bias_amplitude", "bias_frequency"):
+            _check(_finite(getattr(self, name)), f"fault.{name}", "finite", getattr(self, name))
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Fault schedule family.
+
+    ``none``; ``paper``: a fixed intermittent schedule (literature.md 5.7, rescaled to the
+    episode); ``random``: per seed, each follower wheel gets up to ``max_intervals``
+    faults with effectiveness in [effectiveness_floor, effectiveness_ceiling] and bias
+    in [-max_bias, max_bias]; ``dead_wheel``: one wheel at effectiveness 0 (a stress case
+    whose failure is expected); ``custom``: exactly ``intervals``.
+    """
+
+    kind: str = "paper"
+    intervals: tuple[FaultInterval, ...] = ()
+    max_intervals: int = 3
+    probability: float = 0.6  # chance that a wheel gets each potential interval
+    min_duration: float = 2.0
+    max_duration: float = 8.0
+    effectiveness_floor: float = 0.4
+    effectiveness_ceiling: float = 0.9
+    max_bias: float = 1.5
+
+    def __post_init__(self) -> None:
+        _in("faults.kind", self.kind, FAULT_KINDS)
+        _check(isinstance(self.max_intervals, int) and 0 <= self.max_intervals <= 16,
+               "faults.max_intervals", "an integer in [0, 16]", self.max_intervals)
+        _check(_finite(self.probability) and 0 <= self.probability <= 1,
+               "faults.probability", "in [0, 1]", self.probability)
+        _positive("faults.min_duration", self.min_duration)
+        _check(_finite(self.max_duration) and self.max_duration >= self.min_duration,
+               "faults.max_duration", ">= faults.min_duration", self.max_duration)
+        _check(_finite(self.effectiveness_floor) and 0 <= self.effectiveness_floor <= 1,
+               "faults.effectiveness_floor", "in [0, 1]", self.effectiveness_floor)
+        _check(_finite(self.effectiveness_ceiling)
+               and self.effectiveness_floor <= self.effectiveness_ceiling <= 1,
+               "faults.effectiveness_ceiling", "in [effectiveness_floor, 1]",
+               self.effectiveness_ceiling)
+        _nonneg("faults.max_bias", self.max_bias)
+        for iv in self.intervals:
+            _check(isinstance(iv, FaultInterval), "faults.intervals", "FaultInterval items", iv)
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """Kinematic trajectory of the root leader (Assumption 1: bounded v, omega).
+
+    v(t) = speed (1 - exp(-t / ramp_time)) (smooth start) times a kind-dependent
+    modulation; omega(t) by ``kind``:
+    straight: 0; circle: turn_rate; sinusoid: turn_rate sin(2 pi t / period + phase);
+    figure_eight: (2 pi^2 / period) sin(2 pi t / period) (a loop each way);
+    random: a sum of 3 sinusoids with random periods in [period/2, 2 period], |omega| <= turn_rate;
+    straight_turn: 0 before turn_time, then turn_rate (1 - exp(-(t - turn_time))).
+    ``randomize``: per-seed relative jitter of speed and turn rate, and random phase.
+    """
+
+    kind: str = "sinusoid"
+    speed: float = 0.5  # [m/s]
+    ramp_time: float = 2.0  # [s]
+    turn_rate: float = 0.05  # [rad/s]
+    period: float = 20.0  # [s]
+    turn_time: float = 15.0  # [s]
+    randomize: float = 0.2
+
+    def __post_init__(self) -> None:
+        _in("leader.kind", self.kind, LEADER_KINDS)
+        _nonneg("leader.speed", self.speed)
+        _positive("leader.ramp_time", self.ramp_time)
+        _check(_finite(self.turn_rate) and abs(self.turn_rate) <= 2.0,
+               "leader.turn_rate", "finite with |turn_rate| <= 2 rad/s", self.turn_rate)
+        _positive("leader.period", self.period)
+        _nonneg("leader.turn_time", self.turn_time)
+        _check(_finite(self.randomize) and 0 <= self.randomize < 1,
+               "leader.randomize", "in [0, 1)", self.randomize)
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """Directed spanning tree rooted at the leader, with desired distance and bearing.
+
+    ``parents[k]``: robot index of follower k's leader (0 = root leader, j + 1 =
+    follower j); must be < k + 1 (parents come first). ``distance``/``bearing``: per
+    follower desired d_ij,d [m] and psi_ij,d [rad] (0 = behind, +pi/2 = left). Optional
+    shape switch: from ``switch_time`` the desired values blend smoothly (cosine, over
+    ``switch_duration``) to ``switch_distance``/``switch_bearing``.
+    """
+
+    parents: tuple[int, ...] = (0, 0, 1)
+    distance: tuple[float, ...] = (3.0, 3.0, 3.0)
+    bearing: tuple[float, ...] = (math.pi / 4, -math.pi / 4, 0.0)
+    switch_time: float | None = None
+    switch_duration: float = 5.0
+    switch_distance: tuple[float, ...] | None = None
+    switch_bearing: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.parents)
+        _check(n >= 1, "formation.parents", "a non-empty tuple", self.parents)
+        for k, p in enumerate(self.parents):
+            _check(isinstance(p, int) and 0 <= p <= k, f"formation.parents[{k}]",
+                   f"an integer in [0, {k}] (a robot listed before follower {k})", p)
+        _check(len(self.distance) == n, "formation.distance", f"a tuple of {n} values",
+               self.distance)
+        _check(len(self.bearing) == n, "formation.bearing", f"a tuple of {n} values",
+               self.bearing)
+        for k in range(n):
+            _positive(f"formation.distance[{k}]", self.distance[k])
+            _check(_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
+                   f"formation.bearing[{k}]", "in [-pi/2, pi/2] (Assumption 2)",
+                   self.bearing[k])
+        if self.switch_time is not None:
+            _nonneg("formation.switch_time", self.switch_time)
+            _positive("formation.switch_duration", self.switch_duration)
+            for name in ("switch_distance", "switch_bearing"):
+                val = getattr(self, name)
+                _check(val is not None and len(val) == n, f"formation.{name}",
+                       f"a tuple of {n} values when switch_time is set", val)
+            for k in range(n):
+                _positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
+                b = self.switch_bearing[k]  # type: ignore[index]
+                _check(_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
+                       f"formation.switch_bearing[{k}]", "in [-pi/2, pi/2]", b)
+
+    @property
+    def num_followers(self) -> int:
+        return len(self.parents)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static circle [m]."""
+
+    x: float
+    y: float
+    radius: float
+
+    def __post_init__(self) -> None:
+        _check(_finite(self.x), "obstacle.x", "finite", self.x)
+        _check(_finite(self.y), "obstacle.y", "finite", self.y)
+        _positive("obstacle.radius", self.radius)
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """Static circular obstacles.
+
+    ``fixed``: obstacles at given positions (world frame). ``on_paths``: for each listed
+    follower, one obstacle centred on that follower's nominal track (where its slot is
+    when the noise-free leader trajectory reaches a time drawn per seed in
+    ``encounter_time`` [s]), shifted to the slot's left by ``lateral_offset`` [m].
+    """
+
+    fixed: tuple[Obstacle, ...] = ()
+    on_paths: tuple[int, ...] = ()
+    radius: float = 0.5
+    encounter_time: tuple[float, float] = (15.0, 22.0)
+    lateral_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        for o in self.fixed:
+            _check(isinstance(o, Obstacle), "obstacles.fixed", "Obstacle items", o)
+        for k in self.on_paths:
+            _check(isinstance(k, int) and k >= 0, "obstacles.on_paths", "follower indices >= 0", k)
+        _positive("obstacles.radius", self.radius)
+        _check(len(self.encounter_time) == 2 and all(_finite(v) for v in self.encounter_time)
+               and 0 <= self.encounter_time[0] <= self.encounter_time[1],
+               "obstacles.encounter_time", "(lo, hi) with 0 <= lo <= hi [s]", self.encounter_time)
+        _check(_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
+               self.lateral_offset)
+
+    @property
+    def count(self) -> int:
+        return len(self.fixed) + len(self.on_paths)
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Ranges and optional sensing imperfections.
+
+    ``comm_range`` D: communication and sensing range [m]; ``collision_radius`` R_m [m];
+    ``max_obstacles`` K: nearest obstacles reported per robot. Noise and message loss
+    are off by default.
+    """
+
+    comm_range: float = 5.0
+    collision_radius: float = 1.5
+    max_obstacles: int = 3
+    distance_noise: float = 0.0  # std [m]
+    bearing_noise: float = 0.0  # std [rad]
+    velocity_noise: float = 0.0  # std, relative [m/s and rad/s]
+    message_loss: float = 0.0  # probability a leader message is lost per controller tick
+
+    def __post_init__(self) -> None:
+        _positive("sensing.comm_range", self.comm_range)
+        _positive("sensing.collision_radius", self.collision_radius)
+        _check(self.collision_radius < self.comm_range, "sensing.collision_radius",
+               f"< sensing.comm_range ({self.comm_range})", self.collision_radius)
+        _check(isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
+               "sensing.max_obstacles", "an integer in [1, 16]", self.max_obstacles)
+        for name in ("distance_noise", "bearing_noise", "velocity_noise"):
+            _nonneg(f"sensing.{name}", getattr(self, name))
+        _check(_finite(self.message_loss) and 0 <= self.message_loss < 1,
+               "sensing.message_loss", "in [0, 1)", self.message_loss)
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial followers' perturbation from their nominal slots (drawn per seed)."""
+
+    distance_offset: float = 0.5  # |d(0) - d_des| <= this [m]
+    bearing_offset: float = 0.3  # [rad]
+    heading_offset: float = 0.3  # [rad]
+
+    def __post_init__(self) -> None:
+        _nonneg("initial.distance_offset", self.distance_offset)
+        _check(_finite(self.bearing_offset) and 0 <= self.bearing_offset < math.pi / 2,
+               "initial.bearing_offset", "in [0, pi/2)", self.bearing_offset)
+        _check(_finite(self.heading_offset) and 0 <= self.heading_offset < math.pi,
+               "initial.heading_offset", "in [0, pi)", self.heading_offset)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Shaped formation-tracking reward (costs are separate, Safety-Gymnasium style).
+
+    r = w_track [0.5 exp(-(e_d/distance_scale)^2) + 0.5 exp(-(e_psi/bearing_scale)^2)]
+        - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2)
+    per follower and env step; positive while tracking well, so ending an episode early
+    by crashing is never rewarding.
+    """
+
+    w_track: float = 1.0
+    distance_scale: float = 0.5
+    bearing_scale: float = 0.3
+    w_torque: float = 0.05
+    w_smooth: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _nonneg(f"reward.{f.name}", getattr(self, f.name))
+        _positive("reward.distance_scale", self.distance_scale)
+        _positive("reward.bearing_scale", self.bearing_scale)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Time stepping. The controller period and env step must be whole multiples of dt."""
+
+    physics_dt: float = 0.005  # RK4 sub-step [s]
+    controller_dt: float = 0.01  # inner-loop period [s]
+    env_dt: float = 0.05  # policy period [s]
+    duration: float = 30.0  # episode length [s] (truncation)
+
+    def __post_init__(self) -> None:
+        _check(_finite(self.physics_dt) and 0 < self.physics_dt <= 0.05, "sim.physics_dt",
+               "in (0, 0.05] s", self.physics_dt)
+        for name in ("controller_dt", "env_dt"):
+            val = getattr(self, name)
+            _positive(f"sim.{name}", val)
+            ratio = val / self.physics_dt
+            _check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, f"sim.{name}",
+                   f"a whole multiple (>= 1) of sim.physics_dt ({self.physics_dt})", val)
+        ratio = self.env_dt / self.controller_dt
+        _check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "sim.env_dt",
+               f"a whole multiple of sim.controller_dt ({self.controller_dt})", self.env_dt)
+        _check(_finite(self.duration) and self.duration >= self.env_dt, "sim.duration",
+               f">= sim.env_dt ({self.env_dt})", self.duration)
+
+    @property
+    def substeps(self) -> int:
+        """Physics sub-steps per env step."""
+        return int(round(self.env_dt / self.physics_dt))
+
+    @property
+    def controller_every(self) -> int:
+        """Physics sub-steps per controller tick."""
+        return int(round(self.controller_dt / self.physics_dt))
+
+    @property
+    def max_steps(self) -> int:
+        return int(math.ceil(self.duration / self.env_dt - 1e-9))
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """``torque``: tau = tau_max a. ``residual``: tau = tau_inner + residual_scale tau_max a.
+
+    ``saturate``: clip the commanded torque to [-tau_max, tau_max] (off by default, the
+    paper's theory assumes unlimited torque); tau_max always scales actions.
+    """
+
+    mode: str = "residual"
+    torque_limit: float = 30.0  # tau_max [N m]
+    residual_scale: float = 0.2
+    saturate: bool = False
+
+    def __post_init__(self) -> None:
+        _in("action.mode", self.mode, ACTION_MODES)
+        _positive("action.torque_limit", self.torque_limit)
+        _check(_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
+               "action.residual_scale", "in [0, 1]", self.residual_scale)
+        _check(isinstance(self.saturate, bool), "action.saturate", "a bool", self.saturate)
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """What ends an episode (all agents together). Default: any collision."""
+
+    on_collision: bool = True
+    on_disconnect: bool = False
+    on_funnel_violation: bool = False
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check(isinstance(getattr(self, f.name), bool), f"termination.{f.name}", "a bool",
+                   getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """A whole scenario: everything random is drawn from the episode seed at reset."""
+
+    name: str = "default"
+    description: str = ""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    leader: LeaderConfig = field(default_factory=LeaderConfig)
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    obstacles: ObstacleConfig = field(default_factory=ObstacleConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    random_per_seed: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        n = self.formation.num_followers
+        R, D = self.sensing.collision_radius, self.sensing.comm_range
+        for k in range(n):  # Assumption 2: R_m < d_des < D
+            for name, vals in (("distance", self.formation.distance),
+                               ("switch_distance", self.formation.switch_distance)):
+                if vals is None:
+                    continue
+                _check(R < vals[k] < D, f"formation.{name}[{k}]",
+                       f"in (collision_radius, comm_range) = ({R}, {D}) (Assumption 2)", vals[k])
+        for iv in self.faults.intervals:
+            _check(iv.follower < n, "fault.follower", f"an integer in [0, {n - 1}]", iv.follower)
+        for k in self.obstacles.on_paths:
+            _check(k < n, "obstacles.on_paths", f"follower indices in [0, {n - 1}]", k)
+        for k in range(n):
+            d0 = self.formation.distance[k]
+            _check(self.initial.distance_offset < min(d0 - R, D - d0), "initial.distance_offset",
+                   f"< min(d_des - R_m, D - d_des) = {min(d0 - R, D - d0):.3g} for follower {k}",
+                   self.initial.distance_offset)
+        from formation_env.formation import check_slot_spacing  # validation needs geometry
+
+        check_slot_spacing(self)
+
+    @property
+    def num_followers(self) -> int:
+        return self.formation.num_followers
+
+    def replace(self, **changes: Any) -> "EnvConfig":
+        """A copy with top-level sections or dotted fields changed, e.g.
+        ``cfg.replace(**{"sim.physics_dt": 0.001, "action.mode": "torque"})``."""
+        return from_dict(_merge(to_dict(self), _expand_dotted(changes)))
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "EnvConfig":
+        return from_dict(data)
+
+
+_SECTIONS: dict[str, type] = {
+    "model": ModelConfig,
+    "disturbance": DisturbanceConfig,
+    "faults": FaultConfig,
+    "leader": LeaderConfig,
+    "formation": FormationConfig,
+    "obstacles": ObstacleConfig,
+    "sensing": SensingConfig,
+    "initial": InitialConfig,
+    "reward": RewardConfig,
+    "sim": SimConfig,
+    "action": ActionConfig,
+    "termination": TerminationConfig,
+}
+
+
+def to_dict(obj: Any) -> Any:
+    """Plain, JSON-able data of a config (tuples become lists)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (tuple, list)):
+        return [to_dict(x) for x in obj]
+    return obj
+
+
+def _tuple(x: Any) -> Any:
+    if isinstance(x, list):
+        return tuple(_tuple(v) for v in x)
+    return x
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{prefix} must be a mapping; got {data!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{prefix}: unknown field(s) {sorted(unknown)}; allowed: {sorted(names)}")
+    kwargs: dict[str, Any] = {}
+    for key, val in data.items():
+        if cls is ModelConfig and key == "robot":
+            kwargs[key] = _build(RobotParams, val, f"{prefix}.robot")
+        elif cls is FaultConfig and key == "intervals":
+            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]") for v in val)
+        elif cls is ObstacleConfig and key == "fixed":
+            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]") for v in val)
+        else:
+            kwargs[key] = _tuple(val)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a wrongly typed value
+        raise ValueError(f"{prefix}: {exc}") from exc
+
+
+def from_dict(data: Mapping[str, Any]) -> EnvConfig:
+    """Build and validate an :class:`EnvConfig` from plain data."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"config must be a mapping; got {type(data).__name__}")
+    allowed = set(_SECTIONS) | {"name", "description", "random_per_seed"}
+    unknown = set(data) - allowed
+    if unknown:
+        raise ValueError(f"config: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    kwargs: dict[str, Any] = {}
+    for key, val in data.items():
+        if key in _SECTIONS:
+            kwargs[key] = _build(_SECTIONS[key], val, key)
+        else:
+            kwargs[key] = _tuple(val)
+    return EnvConfig(**kwargs)
+
+
+def _expand_dotted(changes: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, val in changes.items():
+        if dataclasses.is_dataclass(val) and not isinstance(val, type):
+            val = to_dict(val)
+        parts = key.split(".")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = val
+    return out
+
+
+def _merge(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, val in new.items():
+        if isinstance(val, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], val)
+        else:
+            out[key] = val
+    return out

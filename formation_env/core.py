@@ -1,0 +1,357 @@
+"""The batched simulator: state arrays over (batch, robot), one code path for 1 or 4096 envs.
+
+One :meth:`FormationSim.step` is one policy step (``sim.env_dt``): ``substeps`` RK4
+physics sub-steps; the inner-loop controller runs every ``controller_every`` sub-steps
+on a fresh :class:`Sensing` record; faults are evaluated at the start of each sub-step;
+collisions, obstacle clearance and connectivity are checked after every sub-step.
+
+Commanded torque: ``torque`` mode tau = tau_max * action; ``residual`` mode
+tau = tau_inner + residual_scale * tau_max * action (the residual held for the env step).
+Saturation (optional) clips the sum to [-tau_max, tau_max]. Applied torque (3)-(4):
+tau_f = rho * tau + zeta.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any
+
+import numpy as np
+
+from formation_env.config import EnvConfig
+from formation_env.controller import ControllerContext, InnerController, ZeroController
+from formation_env.dynamics import rk4_followers, rk4_leader
+from formation_env.events import algebraic_connectivity, compute_events
+from formation_env.formation import desired
+from formation_env.geometry import distance_bearing, wrap_angle
+from formation_env.leader import leader_velocity
+from formation_env.observation import observation_size, observe, reward
+from formation_env.perception import HeldMeasurement, sense
+from formation_env.scenario import EpisodeBatch, sample_batch
+from formation_env.sensing import Sensing
+
+
+@dataclass
+class EpisodeStats:
+    """Running per-episode accumulators (arrays over (B, F) unless noted), read by the
+    evaluation to build the metrics of contract.md."""
+
+    substeps: np.ndarray  # (B,) physics sub-steps so far
+    torque_sq_sum: np.ndarray  # (B, F, 2) sum of applied torque^2 [N^2 m^2]
+    torque_variation: np.ndarray  # (B, F, 2) sum |delta applied torque| [N m]
+    steady_substeps: np.ndarray  # (B,) sub-steps in the steady-state window
+    steady_distance_sq: np.ndarray  # (B, F) sum of distance error^2 in the window
+    steady_bearing_sq: np.ndarray  # (B, F) sum of bearing error^2 in the window
+    min_clearance: np.ndarray  # (B, F) min obstacle clearance [m]
+    ever_disconnected: np.ndarray  # (B, F) bool
+    ever_collided: np.ndarray  # (B, F) bool, robot-robot
+    ever_obstacle_hit: np.ndarray  # (B, F) bool
+    peak_torque: np.ndarray  # (B, F) max |applied torque| [N m]
+
+    @staticmethod
+    def zeros(b: int, f: int) -> "EpisodeStats":
+        return EpisodeStats(
+            substeps=np.zeros(b, dtype=np.int64), torque_sq_sum=np.zeros((b, f, 2)),
+            torque_variation=np.zeros((b, f, 2)), steady_substeps=np.zeros(b, dtype=np.int64),
+            steady_distance_sq=np.zeros((b, f)), steady_bearing_sq=np.zeros((b, f)),
+            min_clearance=np.full((b, f), np.inf), ever_disconnected=np.zeros((b, f), bool),
+            ever_collided=np.zeros((b, f), bool), ever_obstacle_hit=np.zeros((b, f), bool),
+            peak_torque=np.zeros((b, f)))
+
+
+@dataclass
+class SimState:
+    """Everything that evolves. Robot arrays: leader (B, 3) pose; followers (B, F, 5)."""
+
+    time: np.ndarray  # (B,) [s]
+    steps: np.ndarray  # (B,) env steps taken
+    ticks: np.ndarray  # (B,) physics sub-steps taken (noise counter)
+    leader_pose: np.ndarray  # (B, 3) x, y, theta (CoM)
+    followers: np.ndarray  # (B, F, 5) x, y, theta, v, omega
+    held: HeldMeasurement
+    inner_torque: np.ndarray  # (B, F, 2) last inner-loop output [N m]
+    commanded_torque: np.ndarray  # (B, F, 2) last commanded (after saturation) [N m]
+    applied_torque: np.ndarray  # (B, F, 2) last applied (after faults) [N m]
+    done: np.ndarray  # (B,) bool: terminated or truncated, needs reset
+    stats: EpisodeStats
+    episode: EpisodeBatch
+
+
+@dataclass
+class StepOutput:
+    """Result of one env step. (B, F) arrays unless noted."""
+
+    observation: np.ndarray  # (B, F, obs) float32
+    reward: np.ndarray
+    cost: np.ndarray  # number of constraints violated this step (0..3)
+    terminated: np.ndarray  # (B,)
+    truncated: np.ndarray  # (B,)
+    collision: np.ndarray  # any robot-robot collision this step
+    obstacle_collision: np.ndarray
+    connected: np.ndarray  # connected at every sub-step of this step
+    obstacle_clearance: np.ndarray  # min over this step [m]
+    distance: np.ndarray
+    bearing: np.ndarray
+    distance_error: np.ndarray
+    bearing_error: np.ndarray
+    algebraic_connectivity: np.ndarray  # (B,)
+    fault_effectiveness: np.ndarray  # (B, F, 2) at the end of the step
+    fault_bias: np.ndarray  # (B, F, 2)
+    funnel_violation: np.ndarray  # controller's sticky flag (False without funnels)
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def _assign(dst: Any, src: Any, mask: np.ndarray) -> None:
+    """Write batched arrays of ``src`` into ``dst`` where ``mask`` (B,) is True."""
+    if is_dataclass(dst):
+        for f in fields(dst):
+            _assign_field(dst, f.name, getattr(src, f.name), mask)
+    elif isinstance(dst, dict):
+        for key in dst:
+            dst[key][mask] = src[key]
+
+
+def _assign_field(obj: Any, name: str, src: Any, mask: np.ndarray) -> None:
+    cur = getattr(obj, name)
+    if isinstance(cur, np.ndarray):
+        cur[mask] = src
+    else:
+        _assign(cur, src, mask)
+
+
+def _resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
+    if controller is None:
+        return ZeroController(context)
+    if isinstance(controller, str):
+        from baselines import make_controller  # the reference controllers live there
+
+        return make_controller(controller, context)
+    if not isinstance(controller, InnerController):
+        raise ValueError("controller must be None, a baseline name, or an object with "
+                         f"reset(mask, sensing), step(sensing, dt) and funnel_violation; got {controller!r}")
+    return controller
+
+
+class FormationSim:
+    """Batched leader-follower formation simulator.
+
+    Args:
+        config: the scenario.
+        batch_size: B environments stepped together.
+        controller: inner loop for ``residual`` mode: None (zero torque), a name from
+            :func:`baselines.make_controller` (e.g. ``"ppc"``), or an
+            :class:`~formation_env.controller.InnerController`. Ignored in ``torque`` mode.
+    """
+
+    def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None) -> None:
+        if not isinstance(config, EnvConfig):
+            raise ValueError(f"config must be an EnvConfig; got {type(config).__name__}")
+        if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1; got {batch_size!r}")
+        self.config = config
+        self.batch_size = int(batch_size)
+        self.num_followers = config.num_followers
+        self.parents = np.asarray(config.formation.parents, dtype=np.int64)
+        robot = config.model.robot
+        self.axle_offset = robot.axle_offset
+        self.context = ControllerContext(
+            num_followers=self.num_followers, parents=tuple(config.formation.parents),
+            axle_offset=robot.axle_offset, wheel_radius=robot.wheel_radius,
+            half_track=robot.half_track, nominal_mass=robot.total_mass,
+            nominal_inertia=robot.total_inertia,
+            collision_radius=config.sensing.collision_radius,
+            comm_range=config.sensing.comm_range, torque_limit=config.action.torque_limit,
+            control_period=config.sim.controller_dt)
+        self.uses_controller = config.action.mode == "residual"
+        self.controller = _resolve_controller(controller if self.uses_controller else None,
+                                              self.context)
+        self.obs_size = observation_size(config)
+        self.state: SimState | None = None
+        self.last_sensing: Sensing | None = None
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seeds: np.ndarray | list[int] | int, mask: np.ndarray | None = None) -> np.ndarray:
+        """Start new episodes from ``seeds`` ((B,) or a scalar for B = 1) where ``mask``
+        (B,) is True (all when None). Returns observations (B, F, obs)."""
+        b, f = self.batch_size, self.num_followers
+        seeds_arr = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        if mask is None:
+            mask = np.ones(b, dtype=bool)
+        mask = np.asarray(mask, dtype=bool).reshape(-1)
+        if mask.shape != (b,):
+            raise ValueError(f"mask must have shape ({b},); got {mask.shape}")
+        if self.state is None and not mask.all():
+            raise RuntimeError("the first reset must reset every environment (mask all True)")
+        n_new = int(mask.sum())
+        if seeds_arr.shape not in ((n_new,), (b,)):
+            raise ValueError(f"seeds must have {n_new} entries (one per reset environment) "
+                             f"or {b}; got {seeds_arr.shape[0]}")
+        if seeds_arr.shape[0] == b and n_new != b:
+            seeds_arr = seeds_arr[mask]
+        if np.any(seeds_arr < 0):
+            raise ValueError("seeds must be integers >= 0")
+        episode = sample_batch(self.config, seeds_arr)
+        fresh = self._fresh_state(episode)
+        if self.state is None:
+            self.state = fresh
+        else:
+            _assign(self.state, fresh, mask)
+        st = self.state
+        sensing = self._sense()
+        if self.uses_controller:
+            self.controller.reset(mask, sensing)
+        return observe(self.config, sensing, st.inner_torque)
+
+    def _fresh_state(self, episode: EpisodeBatch) -> SimState:
+        n, f = episode.seeds.shape[0], self.num_followers
+        return SimState(
+            time=np.zeros(n), steps=np.zeros(n, dtype=np.int64), ticks=np.zeros(n, dtype=np.int64),
+            leader_pose=episode.leader_pose.copy(), followers=episode.followers.copy(),
+            held=HeldMeasurement(np.zeros((n, f)), np.zeros((n, f)), np.zeros((n, f))),
+            inner_torque=np.zeros((n, f, 2)), commanded_torque=np.zeros((n, f, 2)),
+            applied_torque=np.zeros((n, f, 2)), done=np.zeros(n, dtype=bool),
+            stats=EpisodeStats.zeros(n, f), episode=episode)
+
+    # ------------------------------------------------------------------ helpers
+    def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
+        st = self._require_state()
+        v, w = leader_velocity(st.episode.leader, st.time)
+        poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
+        vel = np.concatenate([np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1)
+        return poses, vel
+
+    def _sense(self) -> Sensing:
+        st = self._require_state()
+        poses, vel = self.robot_arrays()
+        s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
+                  st.episode.seeds, st.ticks)
+        self.last_sensing = s
+        return s
+
+    def _require_state(self) -> SimState:
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        return self.state
+
+    def validate_action(self, action: Any) -> np.ndarray:
+        """Check an action batch (B, F, 2) in [-1, 1]; raise ValueError otherwise."""
+        a = np.asarray(action, dtype=np.float64)
+        shape = (self.batch_size, self.num_followers, 2)
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}; got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("action must be finite (no NaN or inf)")
+        if np.any(np.abs(a) > 1.0 + 1e-6):
+            raise ValueError(f"action values must be in [-1, 1]; got max |a| = {np.abs(a).max():.4g}")
+        return np.clip(a, -1.0, 1.0)
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: Any) -> StepOutput:
+        """Advance every environment one env step. Environments already done must be
+        reset first (raises RuntimeError otherwise); the state is unchanged on error."""
+        st = self._require_state()
+        a = self.validate_action(action)
+        if st.done.any():
+            raise RuntimeError(f"environments {np.flatnonzero(st.done).tolist()} are done; "
+                               "reset them before stepping")
+        cfg = self.config
+        sim, act = cfg.sim, cfg.action
+        h, tau_max = sim.physics_dt, act.torque_limit
+        b, f = self.batch_size, self.num_followers
+        if self.uses_controller:
+            residual = act.residual_scale * tau_max * a
+        else:
+            command_fixed = tau_max * a
+        ep = st.episode
+        stats = st.stats
+        steady_start = 0.5 * sim.duration
+        collided = np.zeros((b, f), bool)
+        obstacle_hit = np.zeros((b, f), bool)
+        connected_all = np.ones((b, f), bool)
+        min_clear = np.full((b, f), np.inf)
+        cmd_sq = np.zeros((b, f))
+        cmd_var = np.zeros((b, f))
+        prev_cmd = st.commanded_torque
+        lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
+        for sub in range(sim.substeps):
+            if self.uses_controller and sub % sim.controller_every == 0:
+                sensing = self._sense()
+                st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
+                                             dtype=np.float64)
+                command = st.inner_torque + residual
+            elif not self.uses_controller:
+                command = command_fixed
+            if act.saturate:
+                command = np.clip(command, -tau_max, tau_max)
+            effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
+            applied = effectiveness * command + bias
+            st.followers = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
+                                         ep.plant, self.axle_offset)
+            st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, self.axle_offset)
+            st.time = st.time + h
+            st.ticks += 1
+            # --- events after the sub-step
+            poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
+            ev = compute_events(poses, ep.obstacles, self.parents, self.axle_offset,
+                                cfg.sensing.collision_radius, cfg.sensing.comm_range)
+            collided |= ev.robot_collision[:, 1:] | ev.robot_collision[:, self.parents]
+            obstacle_hit |= ev.clearance[:, 1:] < 0.0
+            connected_all &= ev.connected
+            min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
+            # --- torque statistics at the physics rate
+            stats.torque_sq_sum += applied * applied
+            stats.torque_variation += np.abs(applied - st.applied_torque)
+            stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
+            cmd_sq += np.mean((command / tau_max) ** 2, axis=-1)
+            cmd_var += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
+            prev_cmd = command
+            st.applied_torque = applied
+            st.commanded_torque = command
+            stats.substeps += 1
+            in_window = st.time > steady_start - 1e-9
+            if in_window.any():
+                d_des, p_des, _, _ = desired(cfg.formation, st.time)
+                e_d = ev.edge_distance - d_des
+                _, psi = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
+                e_p = wrap_angle(psi - p_des)
+                w = in_window[:, None]
+                stats.steady_distance_sq += np.where(w, e_d * e_d, 0.0)
+                stats.steady_bearing_sq += np.where(w, e_p * e_p, 0.0)
+                stats.steady_substeps += in_window
+        # ---- end of env step
+        st.steps += 1
+        stats.ever_collided |= collided
+        stats.ever_obstacle_hit |= obstacle_hit
+        stats.ever_disconnected |= ~connected_all
+        stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
+        sensing = self._sense()
+        obs = observe(cfg, sensing, st.inner_torque)
+        poses, _ = self.robot_arrays()
+        distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
+        e_d = distance - sensing.desired_distance
+        e_p = wrap_angle(bearing - sensing.desired_bearing)
+        n_sub = sim.substeps
+        rew = reward(cfg, e_d, e_p, cmd_sq / n_sub, cmd_var)
+        cost = collided.astype(np.int64) + obstacle_hit + (~connected_all)
+        violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
+        if violation.shape != (b, f):
+            violation = np.zeros((b, f), bool)
+        term = np.zeros(b, bool)
+        tc = cfg.termination
+        if tc.on_collision:
+            term |= (collided | obstacle_hit).any(axis=1)
+        if tc.on_disconnect:
+            term |= (~connected_all).any(axis=1)
+        if tc.on_funnel_violation and self.uses_controller:
+            term |= violation.any(axis=1)
+        trunc = (st.steps >= sim.max_steps) & ~term
+        st.done = term | trunc
+        eff, bias = ep.faults.evaluate(st.time)
+        lam2 = algebraic_connectivity(poses[..., :2], cfg.sensing.comm_range)
+        return StepOutput(
+            observation=obs, reward=rew, cost=cost, terminated=term, truncated=trunc,
+            collision=collided, obstacle_collision=obstacle_hit, connected=connected_all,
+            obstacle_clearance=min_clear, distance=distance, bearing=bearing,
+            distance_error=e_d, bearing_error=e_p, algebraic_connectivity=lam2,
+            fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy())

@@ -1,0 +1,1 @@
+"""Evaluation, comparison and stable-baselines3 training for formation_env."""
