@@ -276,7 +276,10 @@ class FormationSim:
         lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
         for sub in range(sim.substeps):
             if self.uses_controller and sub % sim.controller_every == 0:
-                sensing = self._sense()
+                # at sub == 0 the record made at the end of the last step (or at reset)
+                # describes exactly this state
+                sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
+                    else self._sense()
                 st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
                                              dtype=np.float64)
                 command = st.inner_torque + residual
@@ -301,7 +304,8 @@ class FormationSim:
             min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
             # --- torque statistics at the physics rate
             stats.torque_sq_sum += applied * applied
-            stats.torque_variation += np.abs(applied - st.applied_torque)
+            started = (stats.substeps > 0)[:, None, None]  # no jump from the rest state
+            stats.torque_variation += np.where(started, np.abs(applied - st.applied_torque), 0.0)
             stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
             cmd_sq += np.mean((command / tau_max) ** 2, axis=-1)
             cmd_var += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
