@@ -26,6 +26,8 @@ def _check(cond: bool, name: str, allowed: str, value: Any) -> None:
 
 
 def _finite(x: Any) -> bool:
+    if isinstance(x, (str, bytes, bool)):
+        return False
     try:
         return math.isfinite(float(x))
     except (TypeError, ValueError):
@@ -197,6 +199,13 @@ class FaultConfig:
         _nonneg("faults.max_bias", self.max_bias)
         for iv in self.intervals:
             _check(isinstance(iv, FaultInterval), "faults.intervals", "FaultInterval items", iv)
+        by_wheel = sorted(self.intervals, key=lambda i: (i.follower, i.wheel, i.start))
+        for prev, cur in zip(by_wheel, by_wheel[1:]):
+            if (prev.follower, prev.wheel) == (cur.follower, cur.wheel):
+                _check(cur.start >= prev.end, "faults.intervals",
+                       f"disjoint per follower and wheel (follower {cur.follower} wheel "
+                       f"{cur.wheel}: [{prev.start}, {prev.end}) overlaps [{cur.start}, {cur.end}))",
+                       cur.start)
 
 
 @dataclass(frozen=True)
@@ -305,7 +314,10 @@ class ObstacleConfig:
     ``fixed``: obstacles at given positions (world frame). ``on_paths``: for each listed
     follower, one obstacle centred on that follower's nominal track (where its slot is
     when the noise-free leader trajectory reaches a time drawn per seed in
-    ``encounter_time`` [s]), shifted to the slot's left by ``lateral_offset`` [m].
+    ``encounter_time`` [s], plus ``stagger`` [s] times its position in ``on_paths``), shifted
+    outboard by ``lateral_offset`` [m] (away from the leader's centre line, to the left for
+    a slot straight behind; negative = inboard). Staggering keeps two followers from
+    avoiding at the same time (the method protects leader-follower pairs only).
     """
 
     fixed: tuple[Obstacle, ...] = ()
@@ -313,6 +325,7 @@ class ObstacleConfig:
     radius: float = 0.5
     encounter_time: tuple[float, float] = (15.0, 22.0)
     lateral_offset: float = 0.0
+    stagger: float = 0.0
 
     def __post_init__(self) -> None:
         for o in self.fixed:
@@ -325,6 +338,7 @@ class ObstacleConfig:
                "obstacles.encounter_time", "(lo, hi) with 0 <= lo <= hi [s]", self.encounter_time)
         _check(_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
                self.lateral_offset)
+        _nonneg("obstacles.stagger", self.stagger)
 
     @property
     def count(self) -> int:
@@ -608,8 +622,7 @@ def from_dict(data: Mapping[str, Any]) -> EnvConfig:
 def _expand_dotted(changes: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, val in changes.items():
-        if dataclasses.is_dataclass(val) and not isinstance(val, type):
-            val = to_dict(val)
+        val = to_dict(val)
         parts = key.split(".")
         node = out
         for p in parts[:-1]:

@@ -30,6 +30,9 @@ from formation_env.perception import HeldMeasurement, sense
 from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
 
+DIVERGENCE_LIMIT = 1e6
+"""|state| above this (m, rad, m/s, rad/s) counts as a numerical blow-up."""
+
 
 @dataclass
 class EpisodeStats:
@@ -47,6 +50,7 @@ class EpisodeStats:
     ever_collided: np.ndarray  # (B, F) bool, robot-robot
     ever_obstacle_hit: np.ndarray  # (B, F) bool
     peak_torque: np.ndarray  # (B, F) max |applied torque| [N m]
+    diverged: np.ndarray  # (B,) bool: the closed loop blew up numerically (see core.step)
 
     @staticmethod
     def zeros(b: int, f: int) -> "EpisodeStats":
@@ -56,7 +60,7 @@ class EpisodeStats:
             steady_distance_sq=np.zeros((b, f)), steady_bearing_sq=np.zeros((b, f)),
             min_clearance=np.full((b, f), np.inf), ever_disconnected=np.zeros((b, f), bool),
             ever_collided=np.zeros((b, f), bool), ever_obstacle_hit=np.zeros((b, f), bool),
-            peak_torque=np.zeros((b, f)))
+            peak_torque=np.zeros((b, f)), diverged=np.zeros(b, bool))
 
 
 @dataclass
@@ -98,6 +102,7 @@ class StepOutput:
     fault_effectiveness: np.ndarray  # (B, F, 2) at the end of the step
     fault_bias: np.ndarray  # (B, F, 2)
     funnel_violation: np.ndarray  # controller's sticky flag (False without funnels)
+    diverged: np.ndarray  # (B,) numerical blow-up this step: state frozen, env terminated
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -173,8 +178,11 @@ class FormationSim:
     def reset(self, seeds: np.ndarray | list[int] | int, mask: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes from ``seeds`` ((B,) or a scalar for B = 1) where ``mask``
         (B,) is True (all when None). Returns observations (B, F, obs)."""
-        b, f = self.batch_size, self.num_followers
-        seeds_arr = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        b = self.batch_size
+        raw = np.asarray(seeds)
+        if raw.dtype.kind not in "iu":
+            raise ValueError(f"seeds must be integers >= 0; got dtype {raw.dtype} ({seeds!r})")
+        seeds_arr = raw.astype(np.int64).reshape(-1)
         if mask is None:
             mask = np.ones(b, dtype=bool)
         mask = np.asarray(mask, dtype=bool).reshape(-1)
@@ -272,6 +280,7 @@ class FormationSim:
         min_clear = np.full((b, f), np.inf)
         cmd_sq = np.zeros((b, f))
         cmd_var = np.zeros((b, f))
+        diverged = np.zeros(b, bool)
         prev_cmd = st.commanded_torque
         lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
         for sub in range(sim.substeps):
@@ -289,8 +298,17 @@ class FormationSim:
                 command = np.clip(command, -tau_max, tau_max)
             effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
             applied = effectiveness * command + bias
-            st.followers = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
-                                         ep.plant, self.axle_offset)
+            new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
+                                ep.plant, self.axle_offset)
+            # A controller that outputs absurd torques (e.g. the printed PPC law) drives the
+            # plant to inf/NaN; such an environment keeps its last finite state and ends.
+            blown = ~np.all(np.isfinite(new) & (np.abs(new) < DIVERGENCE_LIMIT), axis=(1, 2))
+            if blown.any():
+                diverged |= blown
+                new = np.where(blown[:, None, None], st.followers, new)
+                applied = np.where(blown[:, None, None], 0.0, applied)
+                command = np.where(blown[:, None, None], 0.0, command)
+            st.followers = new
             st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, self.axle_offset)
             st.time = st.time + h
             st.ticks += 1
@@ -298,7 +316,7 @@ class FormationSim:
             poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
             ev = compute_events(poses, ep.obstacles, self.parents, self.axle_offset,
                                 cfg.sensing.collision_radius, cfg.sensing.comm_range)
-            collided |= ev.robot_collision[:, 1:] | ev.robot_collision[:, self.parents]
+            collided |= ev.robot_collision[:, 1:]
             obstacle_hit |= ev.clearance[:, 1:] < 0.0
             connected_all &= ev.connected
             min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
@@ -329,6 +347,7 @@ class FormationSim:
         stats.ever_obstacle_hit |= obstacle_hit
         stats.ever_disconnected |= ~connected_all
         stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
+        stats.diverged |= diverged
         sensing = self._sense()
         obs = observe(cfg, sensing, st.inner_torque)
         poses, _ = self.robot_arrays()
@@ -341,7 +360,7 @@ class FormationSim:
         violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
         if violation.shape != (b, f):
             violation = np.zeros((b, f), bool)
-        term = np.zeros(b, bool)
+        term = diverged.copy()
         tc = cfg.termination
         if tc.on_collision:
             term |= (collided | obstacle_hit).any(axis=1)
@@ -358,4 +377,5 @@ class FormationSim:
             collision=collided, obstacle_collision=obstacle_hit, connected=connected_all,
             obstacle_clearance=min_clear, distance=distance, bearing=bearing,
             distance_error=e_d, bearing_error=e_p, algebraic_connectivity=lam2,
-            fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy())
+            fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
+            diverged=diverged)

@@ -70,5 +70,9 @@ def algebraic_connectivity(pos: np.ndarray, comm_range: float) -> np.ndarray:
     Positive iff the graph of all robots is connected."""
     adjacency = (pair_distances(pos) < comm_range).astype(float)
     laplacian = np.eye(pos.shape[1])[None] * adjacency.sum(axis=-1)[:, :, None] - adjacency
-    eig = np.linalg.eigvalsh(laplacian)
-    return np.maximum(eig[:, 1], 0.0) if pos.shape[1] > 1 else np.zeros(pos.shape[0])
+    if pos.shape[1] < 2:
+        return np.zeros(pos.shape[0])
+    lam2 = np.linalg.eigvalsh(laplacian)[:, 1]
+    # round-off leaves ~1e-16 on disconnected graphs; the smallest nonzero lambda_2 of a
+    # connected graph on N nodes is far above N * 1e-9
+    return np.where(lam2 > 1e-9 * pos.shape[1], lam2, 0.0)

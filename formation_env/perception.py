@@ -13,9 +13,9 @@ import numpy as np
 
 from formation_env import noise
 from formation_env.config import EnvConfig
-from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.events import obstacle_geometry
 from formation_env.formation import desired
+from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.sensing import Sensing
 
 

@@ -16,8 +16,18 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-from formation_env.config import (EnvConfig, FaultConfig, FormationConfig, LeaderConfig,
-                                  Obstacle, ObstacleConfig, _merge, from_dict, to_dict)
+from formation_env.config import (
+    EnvConfig,
+    FaultConfig,
+    FormationConfig,
+    LeaderConfig,
+    Obstacle,
+    ObstacleConfig,
+    SimConfig,
+    _merge,
+    from_dict,
+    to_dict,
+)
 
 _COMMON_RANDOM = ("initial follower offsets (distance, bearing, heading)",
                   "true mass/inertia/damping of each follower (+-20 %)",
@@ -52,9 +62,12 @@ def _default() -> EnvConfig:
 def _obstacles() -> EnvConfig:
     base = _default()
     return EnvConfig(**{**_fields(base), "name": "obstacles",
-                        "description": "default plus one obstacle (r = 0.5 m) on the nominal "
-                                       "paths of followers 0 and 1",
-                        "obstacles": ObstacleConfig(on_paths=(0, 1), encounter_time=(15.0, 22.0)),
+                        "description": "default, 40 s, plus one obstacle (r = 0.5 m) on the "
+                                       "path of follower 0 (slot there at 12-14 s) and one on "
+                                       "follower 1's (24-26 s), 1 m outboard of the slot centre",
+                        "obstacles": ObstacleConfig(on_paths=(0, 1), encounter_time=(12.0, 14.0),
+                                                    stagger=12.0, lateral_offset=1.0),
+                        "sim": SimConfig(duration=40.0),
                         "random_per_seed": _COMMON_RANDOM + ("obstacle position along each path",)})
 
 
@@ -91,6 +104,16 @@ def _dead_wheel() -> EnvConfig:
                         "faults": FaultConfig(kind="dead_wheel")})
 
 
+def _obstacles_simultaneous() -> EnvConfig:
+    base = _default()
+    return EnvConfig(**{**_fields(base), "name": "obstacles-simultaneous",
+                        "description": "STRESS: obstacles on the paths of followers 0 and 1 met "
+                                       "at about the same time; both swing inboard (eq. (6)) "
+                                       "and only tree edges are protected",
+                        "obstacles": ObstacleConfig(on_paths=(0, 1), encounter_time=(15.0, 18.0)),
+                        "random_per_seed": _COMMON_RANDOM + ("obstacle position along each path",)})
+
+
 def _obstacle_behind() -> EnvConfig:
     base = _default()
     return EnvConfig(**{**_fields(base), "name": "obstacle-behind",
@@ -100,12 +123,12 @@ def _obstacle_behind() -> EnvConfig:
                         "random_per_seed": _COMMON_RANDOM + ("obstacle position along the path",)})
 
 
-def _obstacle_outboard() -> EnvConfig:
+def _obstacle_inboard() -> EnvConfig:
     base = _default()
-    return EnvConfig(**{**_fields(base), "name": "obstacle-outboard",
-                        "description": "an obstacle just inboard of follower 0's slot, so the "
-                                       "paper's side rule (sign of varpi) sends it through the "
-                                       "obstacle's far side",
+    return EnvConfig(**{**_fields(base), "name": "obstacle-inboard",
+                        "description": "STRESS: an obstacle 0.6 m inboard of follower 0's slot "
+                                       "(the slot lies outboard of it); the paper's side rule "
+                                       "(sign of varpi) turns the follower inboard, through it",
                         "obstacles": ObstacleConfig(on_paths=(0,), lateral_offset=-0.6,
                                                     encounter_time=(15.0, 22.0)),
                         "random_per_seed": _COMMON_RANDOM + ("obstacle position along the path",)})
@@ -136,8 +159,9 @@ _PRESETS: dict[str, Callable[[], EnvConfig]] = {
     "large": _large,
     "no-faults": _no_faults,
     "dead-wheel": _dead_wheel,
+    "obstacles-simultaneous": _obstacles_simultaneous,
     "obstacle-behind": _obstacle_behind,
-    "obstacle-outboard": _obstacle_outboard,
+    "obstacle-inboard": _obstacle_inboard,
     "formation-switch": _formation_switch,
 }
 

@@ -14,8 +14,13 @@ import numpy as np
 
 from formation_env.config import EnvConfig, RobotParams
 from formation_env.dynamics import PlantCoefficients, plant_coefficients, rk4_leader
-from formation_env.faults import (Disturbance, FaultSchedule, sample_disturbance,
-                                  sample_faults, stack_fields)
+from formation_env.faults import (
+    Disturbance,
+    FaultSchedule,
+    sample_disturbance,
+    sample_faults,
+    stack_fields,
+)
 from formation_env.geometry import slot_position
 from formation_env.leader import LeaderParams, leader_velocity, sample_leader
 
@@ -80,13 +85,15 @@ def _obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
     """(K, 3) obstacles: fixed ones, then one on each listed follower's nominal path.
 
     The path is where the follower's slot is when the (noise-free) leader trajectory is
-    at a time drawn in ``encounter_time``; ``lateral_offset`` shifts it to the slot's left.
+    at a time drawn in ``encounter_time``; ``lateral_offset`` shifts it outboard (away
+    from the leader's centre line, to the left for a slot straight behind).
     """
     oc = config.obstacles
     out = [(o.x, o.y, o.radius) for o in oc.fixed]
     if oc.on_paths:
         a = config.model.robot.axle_offset
-        times = rng.uniform(oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths))
+        times = rng.uniform(oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths)) \
+            + oc.stagger * np.arange(len(oc.on_paths))
         horizon = float(times.max())
         h = 0.05
         steps = int(np.ceil(horizon / h))
@@ -110,8 +117,9 @@ def _obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
                                      np.float64(fm.bearing[j]), a)
                 poses[j + 1] = np.array([x, y, lpose[2]])
             x, y, th = poses[k + 1]
-            out.append((x - oc.lateral_offset * np.sin(th), y + oc.lateral_offset * np.cos(th),
-                        oc.radius))
+            side = -1.0 if fm.bearing[k] < 0 else 1.0  # outboard: the slot's side of the leader
+            off = side * oc.lateral_offset
+            out.append((x - off * np.sin(th), y + off * np.cos(th), oc.radius))
     return np.array(out, dtype=float).reshape(-1, 3)
 
 

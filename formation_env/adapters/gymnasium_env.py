@@ -126,12 +126,16 @@ class FormationVectorEnv(VectorEnv):
             self._seed_rng = np.random.default_rng(int(seed))
             seeds = int(seed) + np.arange(self.num_envs)
         else:
-            seeds = np.asarray(seed, dtype=np.int64)
+            seeds = np.asarray(seed, dtype=np.int64).reshape(-1)
+            self._seed_rng = np.random.default_rng(seeds.tolist())
         obs = self.sim.reset(seeds)
         return obs.reshape(self.num_envs, -1), {"episode_seed": np.asarray(seeds)}
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1, 2)
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape}; got {a.shape}")
+        a = a.reshape(self.num_envs, -1, 2)
         out = self.sim.step(a)
         obs = out.observation.reshape(self.num_envs, -1)
         done = out.terminated | out.truncated

@@ -7,7 +7,9 @@ from typing import Any
 import numpy as np
 
 from formation_env.core import FormationSim, StepOutput
-from formation_env.geometry import wrap_angle
+from formation_env.events import algebraic_connectivity, compute_events
+from formation_env.formation import desired
+from formation_env.geometry import distance_bearing, wrap_angle
 
 
 def agent_names(num_followers: int) -> list[str]:
@@ -24,20 +26,26 @@ def reset_infos(sim: FormationSim, b: int = 0) -> dict[str, dict[str, Any]]:
     st = sim._require_state()
     poses, vel = sim.robot_arrays()
     eff, bias = st.episode.faults.evaluate(st.time)
-    s = sim.last_sensing
-    assert s is not None
+    d, psi = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
+    d_des, p_des, _, _ = desired(sim.config.formation, st.time)
+    ev = compute_events(poses, st.episode.obstacles, sim.parents, sim.axle_offset,
+                        sim.config.sensing.collision_radius, sim.config.sensing.comm_range)
+    lam2 = float(algebraic_connectivity(poses[..., :2], sim.config.sensing.comm_range)[b])
     out = {}
     for k, name in enumerate(agent_names(sim.num_followers)):
         p = int(sim.parents[k])
         out[name] = {
             "pose": _pose(poses[b, k + 1]), "velocity": vel[b, k + 1].copy(),
             "leader": robot_name(p), "leader_pose": _pose(poses[b, p]),
-            "distance": float(s.distance[b, k]), "bearing": float(s.bearing[b, k]),
-            "distance_error": float(s.distance[b, k] - s.desired_distance[b, k]),
-            "bearing_error": float(wrap_angle(s.bearing[b, k] - s.desired_bearing[b, k])),
-            "connected": bool(s.connected[b, k]),
+            "distance": float(d[b, k]), "bearing": float(psi[b, k]),
+            "distance_error": float(d[b, k] - d_des[b, k]),
+            "bearing_error": float(wrap_angle(psi[b, k] - p_des[b, k])),
+            "connected": bool(ev.connected[b, k]),
+            "collision": bool(ev.robot_collision[b, k + 1]),
+            "obstacle_clearance": float(ev.clearance[b, k + 1]),
             "fault_active": bool(np.any(eff[b, k] < 1.0) or np.any(bias[b, k] != 0.0)),
             "fault_effectiveness": eff[b, k].copy(), "fault_bias": bias[b, k].copy(),
+            "cost": 0.0, "algebraic_connectivity": lam2,
         }
     return out
 

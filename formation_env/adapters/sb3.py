@@ -39,6 +39,7 @@ class FormationSB3VecEnv(VecEnv):
         self.num_followers = cfg.num_followers
         obs_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.render_mode = None
         super().__init__(self.num_batch * self.num_followers, obs_space, act_space)
         self._base_seed = int(seed)
         self._next_seed = self._base_seed
@@ -65,7 +66,10 @@ class FormationSB3VecEnv(VecEnv):
         return obs.reshape(self.num_envs, -1)
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_batch, self.num_followers, 2)
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2); got {a.shape}")
+        a = a.reshape(self.num_batch, self.num_followers, 2)
         self._actions = np.clip(a, -1.0, 1.0)
 
     def step_wait(self):

@@ -1,0 +1,395 @@
+"""The paper's adaptive prescribed-performance formation tracker, eqs. (8)-(23).
+
+:class:`PPCController` implements the :class:`~formation_env.controller.InnerController`
+protocol, batched over ``(B, F)`` (environments, followers) with no Python loop over
+either. Per follower it keeps as state: the filtered bearing psi_f (after (8)), the
+heading error e3 = theta_a - theta of (14), the fault estimates rho_hat and zeta_hat of
+(17)-(20) (``[right, left]``), the funnel start widths of e3..e5 and a clock.
+
+Two variants (``PPCConfig.variant``):
+
+- ``"printed"``: (15)-(22) as printed, with the exact 1/eps terms (|eps| floored at
+  ``printed_eps_floor`` only so that the arithmetic stays finite), (16) with rho_hat_nu in
+  its 4th term, (20) with the Xi_+ bracket, and (19)-(20) dividing by rho_hat (the true
+  rho is unknown). rho_hat is still projected into [rho_min, 1] (g_hat = 1/rho_hat is
+  otherwise undefined); zeta_hat is not bounded.
+- ``"regularised"`` (default): 1/eps -> eps / (eps^2 + delta) in (15)-(16), rho_hat_omega in
+  (16), the Xi_- bracket in (20), projection of rho_hat into [rho_min, 1] and of zeta_hat
+  into [-zeta_max, zeta_max]. Measurements behind the choice: docs/paper_mapping.md.
+
+e3 and the virtual heading (14) do not enter the torques (21)-(22) (paper-notes point 11):
+they are integrated and reported, and count in the funnel-violation flag.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from baselines.funnel import (
+    exp_funnel,
+    normalize_asymmetric,
+    transform,
+    transform_gain,
+    violated,
+    wrap_angle,
+)
+from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
+from formation_env.controller import ControllerContext
+from formation_env.sensing import Sensing
+
+Array = npt.NDArray[np.float64]
+
+VARIANTS = ("printed", "regularised")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value}")
+
+
+def _nonnegative(name: str, value: float) -> None:
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+
+
+@dataclass(frozen=True)
+class PPCConfig:
+    """Gains, funnels and options of the PPC law. Units in brackets.
+
+    Gains (12)-(22): ``k_distance`` k1 [m/s], ``k_bearing`` k2 [m/s], ``k_heading`` k3
+    [rad/s], ``k_linear`` k4 and ``k_angular`` k5 [N m], ``sigma_linear`` sigma1 and
+    ``sigma_angular`` sigma2 (smoothing widths of (21)-(22), weights of (15)-(16), (19)-(20)),
+    ``bias_leak_right``/``bias_leak_left`` lambda1, lambda2 [1/s] of (17)-(18),
+    ``regularisation`` delta of 1/x -> x/(x^2+delta) (regularised variant only).
+
+    Funnels (10), (11): distance ``distance_start_lower``/``_upper`` (None: d_des - R_m and
+    D - d_des at reset, so z1 in (-1,1) iff R_m < d < D), ``distance_end`` [m],
+    ``distance_rate`` [1/s]; bearing ``bearing_start`` [rad] (paper: pi), ``bearing_end``,
+    ``bearing_rate``; e3, e4, e5 ``*_end`` and ``*_rate``, with start widths set at reset
+    to ``max(start_margin |e(0)| + *_floor, *_end)``.
+
+    Filter and adaptation: ``bearing_filter_time`` gamma1 [s]; ``adaptive`` False freezes
+    zeta_hat = 0 and rho_hat = 1 (the ``ppc-nonadaptive`` baseline);
+    ``effectiveness_min`` rho_min of the projection; ``bias_max`` [N m] bound of zeta_hat
+    (regularised variant only).
+    """
+
+    variant: str = "regularised"
+    adaptive: bool = True
+    k_distance: float = 1.0
+    k_bearing: float = 1.0
+    k_heading: float = 2.0
+    k_linear: float = 20.0
+    k_angular: float = 20.0
+    sigma_linear: float = 5.0
+    sigma_angular: float = 5.0
+    bias_leak_right: float = 0.05
+    bias_leak_left: float = 0.05
+    regularisation: float = 0.05
+    printed_eps_floor: float = 1e-6
+    effectiveness_min: float = 0.2
+    bias_max: float = 60.0
+    bearing_filter_time: float = 1.0
+    distance_start_lower: float | None = None
+    distance_start_upper: float | None = None
+    distance_end: float = 0.1
+    distance_rate: float = 0.5
+    bearing_start: float = float(np.pi)
+    bearing_end: float = 0.1
+    bearing_rate: float = 0.3
+    heading_end: float = 0.5
+    heading_floor: float = 1.0
+    heading_rate: float = 0.5
+    linear_end: float = 1.0
+    linear_floor: float = 0.5
+    linear_rate: float = 0.25
+    angular_end: float = 1.0
+    angular_floor: float = 0.5
+    angular_rate: float = 0.25
+    start_margin: float = 4.0
+    obstacle: ObstacleStrategyConfig = field(default_factory=ObstacleStrategyConfig)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        for name in (
+            "k_distance", "k_bearing", "k_heading", "k_linear", "k_angular",
+            "sigma_linear", "sigma_angular", "regularisation", "printed_eps_floor",
+            "bias_max", "bearing_filter_time", "distance_end", "bearing_start", "bearing_end",
+            "heading_end", "heading_floor", "linear_end", "linear_floor", "angular_end",
+            "angular_floor", "start_margin",
+        ):  # fmt: skip
+            _positive(name, getattr(self, name))
+        for name in ("bias_leak_right", "bias_leak_left", "distance_rate", "bearing_rate",
+                     "heading_rate", "linear_rate", "angular_rate"):  # fmt: skip
+            _nonnegative(name, getattr(self, name))
+        if not 0 < self.effectiveness_min <= 1:
+            raise ValueError(f"effectiveness_min must be in (0, 1], got {self.effectiveness_min}")
+        if self.bearing_start > np.pi:
+            raise ValueError(f"bearing_start must be in (0, pi], got {self.bearing_start}")
+        for name in ("distance_start_lower", "distance_start_upper"):
+            value = getattr(self, name)
+            if value is not None:
+                _positive(name, value)
+        if not isinstance(self.obstacle, ObstacleStrategyConfig):
+            raise ValueError("obstacle must be an ObstacleStrategyConfig")
+
+
+class PPCController:
+    """Batched adaptive PPC follower controller (12)-(22) with the obstacle strategy (6).
+
+    Args:
+        context: nominal design-time knowledge (uses ``axle_offset``, ``collision_radius``,
+            ``comm_range``).
+        config: :class:`PPCConfig`; default the regularised adaptive law.
+
+    After :meth:`reset`, ``funnel_violation`` (B, F) is True where any |z_n| >= 1 has
+    occurred since the reset. :meth:`step` returns wheel torques (B, F, 2) [N m],
+    ``[right, left]``, always finite.
+    """
+
+    def __init__(self, context: ControllerContext, config: PPCConfig | None = None) -> None:
+        self.context = context
+        self.config = PPCConfig() if config is None else config
+        if not context.axle_offset > 0:
+            raise ValueError(
+                f"context.axle_offset must be > 0 (the CoM output needs a != 0), got {context.axle_offset}"
+            )
+        self.funnel_violation = np.zeros((0, context.num_followers), dtype=bool)
+        self._allocate(0, context.num_followers)
+        self._last: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ state
+    def _allocate(self, batch: int, followers: int) -> None:
+        shape = (batch, followers)
+        self.elapsed = np.zeros(shape)  # time since reset [s]
+        self.bearing_filtered = np.zeros(shape)  # psi_f [rad]
+        self.heading_error = np.zeros(shape)  # e3 = theta_a - theta [rad]
+        self.effectiveness_estimate = np.ones(shape + (2,))  # rho_hat [right, left]
+        self.bias_estimate = np.zeros(shape + (2,))  # zeta_hat [N m]
+        self.start_width = np.ones(shape + (5,))  # rho_n(0), n = 1..5 (index 0: unused)
+        self.distance_start = np.ones(shape + (2,))  # [rho^L(0), rho^U(0)]
+        self.avoid_range = np.zeros(shape)  # R_a [m]
+        self.max_abs_z = np.zeros(shape + (5,))
+        self.funnel_violation = np.zeros(shape, dtype=bool)
+
+    def _ends(self) -> np.ndarray:
+        c = self.config
+        return np.array([c.distance_end, c.bearing_end, c.heading_end, c.linear_end, c.angular_end])
+
+    def _rates(self) -> np.ndarray:
+        c = self.config
+        return np.array(
+            [c.distance_rate, c.bearing_rate, c.heading_rate, c.linear_rate, c.angular_rate]
+        )
+
+    def reset(self, mask: np.ndarray, sensing: Sensing) -> None:
+        """Initialise the state of the environments where ``mask`` (B,) is True.
+
+        theta_a(0) = theta(0) (e3 = 0), psi_f(0) = psi(0), rho_hat = 1, zeta_hat = 0;
+        distance funnel from d_des - R_m and D - d_des (or the configured values); e4, e5
+        start widths from the virtual controls at t = 0.
+        """
+        mask = np.asarray(mask, dtype=bool)
+        shape = sensing.distance.shape
+        if self.elapsed.shape != shape:
+            if not mask.all():
+                raise ValueError(f"batch shape changed to {shape} on a partial reset")
+            self._allocate(*shape)
+        c, ctx = self.config, self.context
+        dd = np.asarray(sensing.desired_distance, dtype=float)
+        lower = (
+            dd - ctx.collision_radius
+            if c.distance_start_lower is None
+            else np.full(shape, c.distance_start_lower)
+        )
+        upper = (
+            ctx.comm_range - dd
+            if c.distance_start_upper is None
+            else np.full(shape, c.distance_start_upper)
+        )
+        lower = np.maximum(lower, c.distance_end * 1.0000001)
+        upper = np.maximum(upper, c.distance_end * 1.0000001)
+        ends = self._ends()
+        m = mask
+        self.elapsed[m] = 0.0
+        self.bearing_filtered[m] = np.asarray(sensing.bearing, dtype=float)[m]
+        self.heading_error[m] = 0.0
+        self.effectiveness_estimate[m] = 1.0
+        self.bias_estimate[m] = 0.0
+        self.distance_start[m] = np.stack([lower, upper], axis=-1)[m]
+        self.max_abs_z[m] = 0.0
+        self.funnel_violation[m] = False
+        # Start widths of e2..e5 (index 1..4); e1 uses distance_start.
+        sw = self.start_width
+        sw[m, :, 1] = c.bearing_start
+        sw[m, :, 2] = max(c.heading_floor, c.heading_end)  # e3(0) = 0
+        errors = self._errors(sensing)
+        e4_0, e5_0 = errors["e"][..., 3], errors["e"][..., 4]
+        sw[m, :, 3] = np.maximum(c.start_margin * np.abs(e4_0) + c.linear_floor, ends[3])[m]
+        sw[m, :, 4] = np.maximum(c.start_margin * np.abs(e5_0) + c.angular_floor, ends[4])[m]
+        ra = c.obstacle.avoid_range
+        if ra is None:
+            ra_all = avoidance_range(
+                dd,
+                c.distance_end,
+                c.distance_end,
+                c.bearing_end,
+                ctx.collision_radius,
+                c.obstacle.avoid_margin,
+            )
+        else:
+            ra_all = np.full(shape, ra)
+        self.avoid_range[m] = np.broadcast_to(ra_all, shape)[m]
+
+    # --------------------------------------------------------------- the law
+    def _widths(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(rho^L, rho^U, widths (B,F,5), derivatives (B,F,5)) at the current clock, (10)."""
+        c = self.config
+        t = self.elapsed
+        lo, dlo = exp_funnel(self.distance_start[..., 0], c.distance_end, c.distance_rate, t)
+        up, dup = exp_funnel(self.distance_start[..., 1], c.distance_end, c.distance_rate, t)
+        w, dw = exp_funnel(self.start_width, self._ends(), self._rates(), t[..., None])
+        w = w.copy()
+        dw = dw.copy()
+        w[..., 0] = 0.5 * (lo + up)
+        dw[..., 0] = 0.5 * (dlo + dup)
+        return lo, up, w, dw
+
+    def _errors(
+        self, sensing: Sensing, bearing_filtered: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """Errors (8), normalisations (9), transforms and virtual controls (12)-(13)."""
+        c, a = self.config, self.context.axle_offset
+        lo, up, w, _ = self._widths()
+        psi_f = self.bearing_filtered if bearing_filtered is None else bearing_filtered
+        d = np.asarray(sensing.distance, dtype=float)
+        psi = np.asarray(sensing.bearing, dtype=float)
+        phi = wrap_angle(
+            psi - np.asarray(sensing.heading_diff, dtype=float)
+        )  # phi_ij = psi_ij - theta_ij
+        e1 = d - np.asarray(sensing.desired_distance, dtype=float)  # (8)
+        e2 = wrap_angle(psi - psi_f)
+        z1 = normalize_asymmetric(e1, lo, up)  # (9)
+        z2 = e2 / w[..., 1]
+        eps1, eps2 = transform(z1), transform(z2)
+        cphi, sphi = np.cos(phi), np.sin(phi)
+        v_virtual = c.k_distance * eps1 * cphi - c.k_bearing * eps2 * sphi  # (12)
+        omega_virtual = -(c.k_distance * eps1 * sphi + c.k_bearing * eps2 * cphi) / a  # (13)
+        e3 = self.heading_error
+        e4 = np.asarray(sensing.v, dtype=float) - v_virtual
+        e5 = np.asarray(sensing.omega, dtype=float) - omega_virtual
+        e = np.stack([e1, e2, e3, e4, e5], axis=-1)
+        z = e / w
+        z[..., 0] = z1
+        return {"e": e, "z": z, "w": w, "lo": lo, "up": up, "phi": phi,
+                "v_virtual": v_virtual, "omega_virtual": omega_virtual}  # fmt: skip
+
+    def _inverse(self, x: np.ndarray) -> np.ndarray:
+        """1/x as printed (|x| floored) or regularised x / (x^2 + delta)."""
+        c = self.config
+        if c.variant == "printed":
+            sign = np.where(x >= 0, 1.0, -1.0)
+            return sign / np.maximum(np.abs(x), c.printed_eps_floor)
+        return x / (x * x + c.regularisation)
+
+    def step(self, sensing: Sensing, dt: float) -> np.ndarray:
+        """Advance the controller by ``dt`` [s]; return torques (B, F, 2) [N m], [right, left]."""
+        c = self.config
+        if self.elapsed.shape != sensing.distance.shape:
+            raise ValueError("step() before reset() for this batch shape")
+        geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset)
+        psi_bar = geo.bearing_ref
+        err = self._errors(sensing)
+        z, w = err["z"], err["w"]
+        eps = transform(z)
+        gain = transform_gain(z)  # 2 / (1 - z^2)
+        bad = violated(z)
+        self.funnel_violation |= bad.any(axis=-1)
+        self.max_abs_z = np.maximum(self.max_abs_z, np.where(np.isfinite(z), np.abs(z), np.inf))
+
+        eps3, eps4, eps5 = eps[..., 2], eps[..., 3], eps[..., 4]
+        xi4 = gain[..., 3] * eps4 / w[..., 3]  # 2 eps4 / ((1 - z4^2) rho4)
+        xi5 = gain[..., 4] * eps5 / w[..., 4]
+        xi_plus, xi_minus = xi4 + xi5, xi4 - xi5
+        rho_hat = self.effectiveness_estimate
+        zeta_hat = self.bias_estimate
+        # sigma (1 - z^2) rho / (4 eps) terms of (15)-(16); (1 - z^2) = 2 / gain.
+        t4 = c.sigma_linear * (2.0 / gain[..., 3]) * w[..., 3] / 4.0 * self._inverse(eps4)
+        t5 = c.sigma_angular * (2.0 / gain[..., 4]) * w[..., 4] / 4.0 * self._inverse(eps5)
+        half4, half5 = 0.5 * c.k_linear * eps4, 0.5 * c.k_angular * eps5
+        alpha_r = half4 + half5 + zeta_hat[..., 0] + (t4 + t5) * rho_hat[..., 0]  # (15)
+        rho_l_in_16 = rho_hat[..., 0] if c.variant == "printed" else rho_hat[..., 1]
+        alpha_l = half4 - half5 + zeta_hat[..., 1] + t4 * rho_l_in_16 - t5 * rho_hat[..., 1]  # (16)
+        g_r, g_l = 1.0 / rho_hat[..., 0], 1.0 / rho_hat[..., 1]
+        x_r = xi_plus * g_r * alpha_r
+        x_l = xi_minus * g_l * alpha_l
+        tau_r = -x_r * g_r * alpha_r / np.hypot(x_r, c.sigma_linear)  # (21)
+        tau_l = -x_l * g_l * alpha_l / np.hypot(x_l, c.sigma_angular)  # (22)
+        torque = np.stack([tau_r, tau_l], axis=-1)
+        torque = np.nan_to_num(torque, nan=0.0, posinf=1e12, neginf=-1e12)
+
+        # ---- state updates (explicit Euler over dt, exact for the linear filter)
+        wrapped = wrap_angle(psi_bar - self.bearing_filtered)
+        self.bearing_filtered = wrap_angle(
+            self.bearing_filtered + (1.0 - np.exp(-dt / c.bearing_filter_time)) * wrapped
+        )  # gamma1 psi_f' + psi_f = psi_bar_d
+        omega = np.asarray(sensing.omega, dtype=float)
+        theta_a_dot_rel = -c.k_heading * eps3 + err["omega_virtual"]  # (14)
+        self.heading_error = wrap_angle(self.heading_error + dt * (theta_a_dot_rel - omega))
+        if c.adaptive:
+            xi_for_left_rho = xi_plus if c.variant == "printed" else xi_minus  # (20)
+            zeta_dot = np.stack([xi_plus - c.bias_leak_right * zeta_hat[..., 0],
+                                 xi_minus - c.bias_leak_left * zeta_hat[..., 1]], axis=-1)  # (17)-(18)  # fmt: skip
+            rho_dot = np.stack([
+                c.sigma_linear * (1.0 - rho_hat[..., 0]) - xi_plus * alpha_r / rho_hat[..., 0],
+                c.sigma_angular * (1.0 - rho_hat[..., 1]) - xi_for_left_rho * alpha_l / rho_hat[..., 1],
+            ], axis=-1)  # (19)-(20)  # fmt: skip
+            zeta_dot = np.nan_to_num(zeta_dot, nan=0.0)
+            rho_dot = np.nan_to_num(rho_dot, nan=0.0)
+            zeta_new = zeta_hat + dt * zeta_dot
+            if c.variant == "regularised":  # projection of zeta_hat (not in the printed law)
+                zeta_new = np.clip(zeta_new, -c.bias_max, c.bias_max)
+            self.bias_estimate = zeta_new
+            self.effectiveness_estimate = np.clip(rho_hat + dt * rho_dot, c.effectiveness_min, 1.0)
+        self.elapsed = self.elapsed + dt
+        self._last = {
+            "z": z,
+            "eps": eps,
+            "width": w,
+            "distance_lower": err["lo"],
+            "distance_upper": err["up"],
+            "bearing_ref": psi_bar,
+            "bearing_filtered": self.bearing_filtered.copy(),
+            "virtual_velocity": np.stack([err["v_virtual"], err["omega_virtual"]], axis=-1),
+            "avoid_active": geo.active,
+            "avoid_activation": geo.activation,
+            "torque": torque,
+        }
+        return torque
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """Arrays for figures, from the last :meth:`step` (copies).
+
+        Keys: ``z`` (B,F,5) normalised errors (9); ``eps`` (B,F,5); ``width`` (B,F,5) funnel
+        widths (index 0: (rho^L + rho^U)/2); ``distance_lower``, ``distance_upper`` (B,F)
+        [m]; ``bearing_ref`` psi_bar_d and ``bearing_filtered`` psi_f (B,F) [rad];
+        ``virtual_velocity`` (B,F,2) [v_nu m/s, omega_nu rad/s]; ``avoid_active``,
+        ``avoid_activation`` (B,F); ``torque`` (B,F,2) [N m]; ``effectiveness_estimate``
+        and ``bias_estimate`` (B,F,2) [right, left]; ``heading_error`` e3 (B,F) [rad];
+        ``avoid_range`` R_a (B,F) [m]; ``max_abs_z`` (B,F,5) running max since reset;
+        ``funnel_violation`` (B,F).
+        """
+        out = {k: np.array(v, copy=True) for k, v in self._last.items()}
+        out.update(
+            effectiveness_estimate=self.effectiveness_estimate.copy(),
+            bias_estimate=self.bias_estimate.copy(),
+            heading_error=self.heading_error.copy(),
+            avoid_range=self.avoid_range.copy(),
+            max_abs_z=self.max_abs_z.copy(),
+            funnel_violation=self.funnel_violation.copy(),
+        )
+        return out
