@@ -104,6 +104,12 @@ def sensing_from_world(
         leader_obstacle_bearing=np.where(m3, lb, 0.0),
         leader_obstacle_radius=np.where(m3, lrad, 0.0),
         leader_obstacle_mask=lm & m3,
+        # the only other robot in these hand-built scenes is the leader
+        neighbor_distance=np.hypot(lp[..., 0] - fp[..., 0], lp[..., 1] - fp[..., 1])[..., None],
+        neighbor_bearing=wrap_angle(np.arctan2(lp[..., 1] - fp[..., 1], lp[..., 0] - fp[..., 0])
+                                    - fp[..., 2])[..., None],
+        neighbor_mask=(np.hypot(lp[..., 0] - fp[..., 0], lp[..., 1] - fp[..., 1])
+                       < comm_range)[..., None],
         desired_distance=np.broadcast_to(np.asarray(desired_distance, dtype=float), shape).copy(),
         desired_bearing=np.broadcast_to(np.asarray(desired_bearing, dtype=float), shape).copy(),
         desired_distance_rate=np.zeros(shape),

@@ -350,13 +350,15 @@ class SensingConfig:
     """Ranges and optional sensing imperfections.
 
     ``comm_range`` D: communication and sensing range [m]; ``collision_radius`` R_m [m];
-    ``max_obstacles`` K: nearest obstacles reported per robot. Noise and message loss
+    ``max_obstacles`` K: nearest obstacles reported per robot; ``max_neighbors`` Kn:
+    nearest other robots reported per follower (for safety filters beyond the paper). Noise and message loss
     are off by default.
     """
 
     comm_range: float = 5.0
     collision_radius: float = 1.5
     max_obstacles: int = 3
+    max_neighbors: int = 3
     distance_noise: float = 0.0  # std [m]
     bearing_noise: float = 0.0  # std [rad]
     velocity_noise: float = 0.0  # std, relative [m/s and rad/s]
@@ -369,6 +371,8 @@ class SensingConfig:
                f"< sensing.comm_range ({self.comm_range})", self.collision_radius)
         _check(isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
                "sensing.max_obstacles", "an integer in [1, 16]", self.max_obstacles)
+        _check(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 16,
+               "sensing.max_neighbors", "an integer in [1, 16]", self.max_neighbors)
         for name in ("distance_noise", "bearing_noise", "velocity_noise"):
             _nonneg(f"sensing.{name}", getattr(self, name))
         _check(_finite(self.message_loss) and 0 <= self.message_loss < 1,

@@ -56,6 +56,29 @@ def _robot_obstacles(poses: np.ndarray, obstacles: np.ndarray, comm_range: float
     return dist, bear, rad, mask
 
 
+def _neighbors(poses: np.ndarray, comm_range: float, k: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Kn nearest other robots within range for every follower: (B, F, Kn) centre
+    distance, body-frame bearing, mask."""
+    b, n = poses.shape[:2]
+    delta = poses[:, None, :, :2] - poses[:, 1:, None, :2]  # (B, F, N, 2) follower -> robot
+    dist = np.sqrt(np.sum(delta * delta, axis=-1))
+    dist[:, np.arange(n - 1), np.arange(1, n)] = np.inf  # not itself
+    key = np.where(dist < comm_range, dist, np.inf)
+    order = np.argsort(key, axis=-1, kind="stable")[..., :k]
+    m = order.shape[-1]
+    sel = np.take_along_axis(key, order, axis=-1)
+    ok = np.isfinite(sel)
+    dx = np.take_along_axis(delta[..., 0], order, axis=-1)
+    dy = np.take_along_axis(delta[..., 1], order, axis=-1)
+    shape = (b, n - 1, k)
+    nd, nb, nm = np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool)
+    nd[..., :m] = np.where(ok, sel, 0.0)
+    nb[..., :m] = np.where(ok, wrap_angle(np.arctan2(dy, dx) - poses[:, 1:, 2:3]), 0.0)
+    nm[..., :m] = ok
+    return nd, nb, nm
+
+
 def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
           obstacles: np.ndarray, parents: np.ndarray, held: HeldMeasurement,
           seeds: np.ndarray, tick: np.ndarray) -> Sensing:
@@ -86,6 +109,7 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
         message &= noise.uniform(seeds, tick, 6, shape[1:]) >= sc.message_loss
     od, ob, orad, om = _robot_obstacles(poses, obstacles, sc.comm_range, sc.max_obstacles)
     msg3 = message[..., None]
+    nd, nb, nm = _neighbors(poses, sc.comm_range, sc.max_neighbors)
     d_des, p_des, d_rate, p_rate = desired(config.formation, time)
     return Sensing(
         time=time.copy(),
@@ -101,6 +125,7 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
         leader_obstacle_bearing=np.where(msg3, ob[:, parents], 0.0),
         leader_obstacle_radius=np.where(msg3, orad[:, parents], 0.0),
         leader_obstacle_mask=om[:, parents] & msg3,
+        neighbor_distance=nd, neighbor_bearing=nb, neighbor_mask=nm,
         desired_distance=d_des, desired_bearing=p_des,
         desired_distance_rate=d_rate, desired_bearing_rate=p_rate,
     )

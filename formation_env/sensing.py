@@ -61,6 +61,13 @@ class Sensing:
     """(B, F, K) [m]."""
     leader_obstacle_mask: np.ndarray
     """(B, F, K) bool; all False when no message."""
+    neighbor_distance: np.ndarray
+    """(B, F, Kn) centre distance to the nearest other robots within range D (any robot,
+    its own leader included), nearest first [m]."""
+    neighbor_bearing: np.ndarray
+    """(B, F, Kn) their direction in the follower's body frame [rad]."""
+    neighbor_mask: np.ndarray
+    """(B, F, Kn) bool: slot holds a robot within range."""
     desired_distance: np.ndarray
     """d_ij,d(t) [m] (nominal formation, before any obstacle modification)."""
     desired_bearing: np.ndarray
