@@ -87,7 +87,7 @@ class Renderer:
             self._plt.pause(0.001)
             return None
         self.fig.canvas.draw()
-        buf = np.asarray(self.fig.canvas.buffer_rgba())
+        buf = np.asarray(self.fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
         return buf[..., :3].copy()
 
     def close(self) -> None:

@@ -34,7 +34,8 @@ class FormationParallelEnv(ParallelEnv):
         **overrides: dotted config overrides, e.g. ``**{"action.mode": "torque"}``.
     """
 
-    metadata = {"name": "formation_v0", "render_modes": ["rgb_array", "human"],
+    RENDER_MODES = ("rgb_array", "human")
+    metadata = {"name": "formation_v0", "render_modes": list(RENDER_MODES),
                 "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
@@ -42,9 +43,9 @@ class FormationParallelEnv(ParallelEnv):
         cfg = resolve(scenario)
         if overrides:
             cfg = cfg.replace(**overrides)
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
-                             f"None; got {render_mode!r}")
+        if render_mode is not None and render_mode not in self.RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {self.RENDER_MODES} or None; "
+                             f"got {render_mode!r}")
         self.config = cfg
         self.render_mode = render_mode
         self.sim = FormationSim(cfg, batch_size=1, controller=controller)
