@@ -93,3 +93,22 @@ class Renderer:
     def close(self) -> None:
         if self.human:
             self._plt.close(self.fig)
+
+
+def render_single(env) -> np.ndarray | None:
+    """``render()`` of a single-environment adapter with attributes ``render_mode``,
+    ``sim``, ``config`` and ``_renderer`` (created lazily)."""
+    if env.render_mode is None:
+        return None
+    if env.sim.state is None:
+        raise RuntimeError("call reset() before render()")
+    if env._renderer is None:
+        env._renderer = Renderer(env.config, human=env.render_mode == "human")
+        env._renderer.reset()
+    return env._renderer.draw(env.sim)
+
+
+def close_renderer(env) -> None:
+    if env._renderer is not None:
+        env._renderer.close()
+        env._renderer = None

@@ -1,22 +1,283 @@
-"""The ``formation`` command line."""
+"""The ``formation`` command line.
+
+Subcommands::
+
+    formation demo [--scenario NAME] [--out DIR] [--episodes K] [--seed S]
+        The main job: the paper's PPC on the default scenario; prints the metrics table,
+        writes results.json, figures and an animated GIF into --out (default ./demo_out).
+    formation eval --policy NAME_OR_PATH [--policy ...] --scenario NAME_OR_FILE
+                   --episodes K --seed S [--json FILE] [--figures DIR]
+        Evaluate reference controllers (ppc, ppc-nonadaptive, ppc-printed, classical,
+        potential-field, zero) or saved models (.zip) on the same seeds S .. S+K-1.
+    formation scenarios
+        List the scenario presets.
+    formation train ...      (delegates to training.train)
+    formation bench ...      (delegates to training.bench)
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import math
+import re
+import shlex
 import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+DELEGATED = {
+    "train": ("training.train", "train PPO / residual PPO policies (see `formation train --help`)"),
+    "bench": ("training.bench", "throughput benchmarks (see `formation bench --help`)"),
+}
+
+
+# --------------------------------------------------------------------------- helpers
+def _parse_set(items: Sequence[str] | None) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> dotted overrides; VALUE is parsed as YAML (numbers, lists,
+    booleans, null)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items or ():
+        if "=" not in item:
+            raise SystemExit(f"--set expects KEY=VALUE (e.g. sim.duration=10); got {item!r}")
+        key, value = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "-"
+        if value != 0 and (abs(value) >= 1e4 or abs(value) < 10 ** -digits):
+            return f"{value:.{digits - 1}e}"
+        return f"{value:.{digits}f}" if abs(value) < 100 else f"{value:.1f}"
+    return str(value)
+
+
+def _fmt_ci(result: dict[str, Any], key: str) -> str:
+    ci = result.get(f"{key}_ci95")
+    base = _fmt(result.get(key))
+    if not ci or ci[0] is None:
+        return base
+    return f"{base} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+TABLE_COLUMNS = (
+    ("policy", "policy", lambda r: str(r["policy"])),
+    ("dist RMS [m]", "distance_error_rms", lambda r: _fmt_ci(r, "distance_error_rms")),
+    ("bear RMS [rad]", "bearing_error_rms", lambda r: _fmt_ci(r, "bearing_error_rms")),
+    ("connected", "connectivity_rate", lambda r: _fmt(r["connectivity_rate"], 2)),
+    ("collisions (robot/obst)", "collision_episodes",
+     lambda r: f"{r['collision_episodes']}/{r['episodes']} "
+               f"({r['robot_collision_episodes']}/{r['obstacle_collision_episodes']})"),
+    ("min clear [m]", "min_obstacle_clearance", lambda r: _fmt(r["min_obstacle_clearance"], 2)),
+    ("funnel viol", "funnel_violation_rate", lambda r: _fmt(r["funnel_violation_rate"], 2)),
+    ("max|z|", "max_abs_z",
+     lambda r: "-" if not r.get("max_abs_z") else _fmt(max(r["max_abs_z"].values()), 2)),
+    ("torque RMS [N m]", "torque_rms", lambda r: _fmt(r["torque_rms"], 2)),
+    ("torque TV [N m/s]", "torque_variation", lambda r: _fmt(r["torque_variation"], 1)),
+    ("peak [N m]", "peak_torque", lambda r: _fmt(r["peak_torque"], 1)),
+)
+
+
+def format_table(results: Sequence[dict[str, Any]]) -> str:
+    """A plain-text metrics table, one row per result (95 % intervals in brackets)."""
+    header = [c[0] for c in TABLE_COLUMNS]
+    rows = [[c[2](r) for c in TABLE_COLUMNS] for r in results]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
+    if results:
+        r0 = results[0]
+        out.append(f"scenario {r0['scenario']}, {r0['episodes']} episodes, seeds "
+                   f"{r0['seed']}..{r0['seed'] + r0['episodes'] - 1}; errors over the second "
+                   "half of each episode; [95 % CI]: "
+                   f"{r0['ci_method']['means']}; rates: {r0['ci_method']['rates']}")
+    return "\n".join(out)
+
+
+def _safe_name(label: str) -> str:
+    name = Path(label).stem if label.endswith(".zip") else label
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "policy"
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    ov = _parse_set(getattr(args, "set", None))
+    if getattr(args, "duration", None) is not None:
+        ov["sim.duration"] = float(args.duration)
+    return ov
+
+
+# --------------------------------------------------------------------------- commands
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from formation_env.presets import list_presets
+
+    for name, desc in list_presets().items():
+        print(f"{name:18s} {desc}")
+    return 0
+
+
+def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
+              command: str) -> tuple[dict[str, Any], list[dict[str, Any]], float]:
+    from training.evaluate import evaluate_many
+
+    t0 = time.perf_counter()
+    doc, raw = evaluate_many(policies, args.scenario, args.episodes, args.seed,
+                             batch_size=args.batch_size, record=record,
+                             overrides=_overrides(args) or None,
+                             progress=not args.no_progress, command=command)
+    return doc, raw, time.perf_counter() - t0
+
+
+def cmd_eval(args: argparse.Namespace, command: str) -> int:
+    from training.evaluate import save_record, write_json
+
+    doc, raw, seconds = _run_eval(args.policy, args, record=args.figures is not None,
+                                  command=command)
+    print(format_table(doc["results"]))
+    print(f"evaluated {len(args.policy)} polic{'y' if len(args.policy) == 1 else 'ies'} in "
+          f"{seconds:.1f} s")
+    if args.json:
+        print(f"results: {write_json(doc, args.json)}")
+    if args.figures is not None:
+        from training.figures import write_figures
+
+        t0 = time.perf_counter()
+        for r in raw:
+            folder = Path(args.figures) / _safe_name(str(r["policy"]))
+            write_figures(r["record"], folder, gif=not args.no_gif)
+            save_record(r["record"], folder / "episode0.npz")
+            print(f"figures ({r['policy']}, episode seed {r['seed']}): {folder}")
+        print(f"figures written in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace, command: str) -> int:
+    from training.evaluate import save_record, write_json
+    from training.figures import write_figures
+
+    out = Path(args.out)
+    args.batch_size = None
+    print(f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
+          f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
+          f"{args.seed + args.episodes - 1}), one batch", flush=True)
+    doc, raw, seconds = _run_eval([args.policy], args, record=True, command=command)
+    print(format_table(doc["results"]))
+    print(f"simulated in {seconds:.1f} s")
+    t0 = time.perf_counter()
+    written = write_figures(raw[0]["record"], out, gif=not args.no_gif)
+    save_record(raw[0]["record"], out / "episode0.npz")
+    path = write_json(doc, out / "results.json")
+    print(f"figures in {time.perf_counter() - t0:.1f} s:")
+    for name, files in written.items():
+        for f in files:
+            print(f"  {name:13s} {f}")
+    print(f"  {'record':13s} {out / 'episode0.npz'}")
+    print(f"  {'results':13s} {path}")
+    return 0
+
+
+def _delegate(name: str, argv: list[str]) -> int:
+    module, _ = DELEGATED[name]
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name == module:
+            print(f"formation {name}: {module} is not available in this installation "
+                  f"(module {module!r} not found)", file=sys.stderr)
+            return 2
+        if exc.name and exc.name.split(".")[0] in ("stable_baselines3", "torch", "tensorboard"):
+            print(f"formation {name}: needs the training extra ({exc.name} is missing): "
+                  "pip install 'formation-env[train]'", file=sys.stderr)
+            return 2
+        raise
+    return int(mod.main(argv) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from training.evaluate import POLICY_NAMES
+
+    parser = argparse.ArgumentParser(
+        prog="formation",
+        description="Leader-follower formations of uncertain nonholonomic robots with faults: "
+                    "demo, evaluation, training and benchmarks.",
+        epilog="Run `formation COMMAND --help` for the options of a command.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("scenarios", help="list the scenario presets")
+
+    def common(p: argparse.ArgumentParser, episodes: int) -> None:
+        p.add_argument("--episodes", type=int, default=episodes,
+                       help=f"number of episodes K (default {episodes})")
+        p.add_argument("--seed", type=int, default=0,
+                       help="episode k uses seed S + k (default 0)")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="dotted scenario override, e.g. --set sim.duration=10 "
+                            "(repeatable; VALUE parsed as YAML)")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        p.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+        p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
+
+    demo = sub.add_parser("demo", help="run the PPC on the default scenario: metrics, "
+                                       "figures, GIF, results JSON")
+    demo.add_argument("--scenario", default="default",
+                      help="preset name or scenario file (default: default)")
+    demo.add_argument("--out", default="demo_out", help="output folder (default ./demo_out)")
+    demo.add_argument("--policy", default="ppc", help=argparse.SUPPRESS)
+    common(demo, episodes=8)
+
+    ev = sub.add_parser("eval", help="evaluate policies on the same seeds; table + JSON")
+    ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
+                    help=f"one of {', '.join(POLICY_NAMES)} or a saved model .zip "
+                         "(repeatable)")
+    ev.add_argument("--scenario", required=True, help="preset name or scenario file "
+                    "(.yaml/.json); `formation scenarios` lists the presets")
+    ev.add_argument("--json", default=None, metavar="FILE", help="write the results JSON")
+    ev.add_argument("--figures", default=None, metavar="DIR",
+                    help="write figures of episode 0 of every policy into DIR/<policy>/")
+    ev.add_argument("--batch-size", type=int, default=None,
+                    help="environments stepped together (default: all episodes in one "
+                         "batch; results do not depend on it)")
+    common(ev, episodes=16)
+
+    for name, (_, help_text) in DELEGATED.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="formation", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("scenarios", help="list the scenario presets")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        return _delegate(argv[0], argv[1:])
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command == "scenarios":
-        from formation_env.presets import list_presets
-
-        for name, desc in list_presets().items():
-            print(f"{name:18s} {desc}")
-    return 0
+    command = shlex.join(["formation", *argv])
+    if getattr(args, "episodes", 1) < 1:
+        parser.error("--episodes must be >= 1")
+    if getattr(args, "seed", 0) < 0:
+        parser.error("--seed must be >= 0")
+    try:
+        if args.command == "scenarios":
+            return cmd_scenarios(args)
+        if args.command == "demo":
+            return cmd_demo(args, command)
+        if args.command == "eval":
+            return cmd_eval(args, command)
+    except ValueError as exc:  # configuration and policy errors: a message, not a traceback
+        print(f"formation {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command!r}")
+    return 2
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
 from formation_env.presets import resolve
+from formation_env.render import close_renderer, render_single
 
 
 def _config(scenario: Any, overrides: dict[str, Any]) -> EnvConfig:
@@ -78,21 +79,10 @@ class FormationTrackingEnv(gym.Env):
         return out.observation[0].reshape(-1), float(out.reward[0].mean()), term, trunc, info
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        if self.sim.state is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from formation_env.render import Renderer
-
-            self._renderer = Renderer(self.config, human=self.render_mode == "human")
-            self._renderer.reset()
-        return self._renderer.draw(self.sim)
+        return render_single(self)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        close_renderer(self)
 
 
 class FormationVectorEnv(VectorEnv):

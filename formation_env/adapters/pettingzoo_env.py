@@ -18,6 +18,7 @@ from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
 from formation_env.presets import resolve
+from formation_env.render import close_renderer, render_single
 
 
 def _seed_from(rng: np.random.Generator) -> int:
@@ -145,18 +146,7 @@ class FormationParallelEnv(ParallelEnv):
         return spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n,), np.float32)
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        if self.sim.state is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from formation_env.render import Renderer
-
-            self._renderer = Renderer(self.config, human=self.render_mode == "human")
-            self._renderer.reset()
-        return self._renderer.draw(self.sim)
+        return render_single(self)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        close_renderer(self)
