@@ -1,0 +1,443 @@
+"""Figures of one recorded episode (``evaluate(..., record=True)["record"]``), headless.
+
+Every function takes the record dict (numpy arrays at the env-step rate, see
+:func:`training.evaluate.evaluate`) and writes files; none touches pyplot's global state
+(figures are built on matplotlib's Agg canvas), so this runs on machines without a
+display and in parallel workers.
+
+- :func:`plot_trajectories`: paths of the leader and followers, obstacles (with the
+  R_m-inflated boundary the centre of mass must stay outside), snapshots of the robots,
+  tree edges (red dashed when the edge is out of range) and ranges D.
+- :func:`plot_errors`: distance and bearing errors per follower inside the controller's
+  prescribed-performance funnels (-rho^L, rho^U) and +-rho_2, when it reports them.
+- :func:`plot_torques`: commanded vs applied wheel torque per follower and wheel, fault
+  intervals shaded.
+- :func:`plot_estimates`: the PPC's fault estimates rho_hat, zeta_hat against the true
+  effectiveness and bias (truth shown for evaluation only; the controller never sees it).
+- :func:`animate`: an animated GIF (Pillow); skipped with a message if Pillow is missing.
+- :func:`write_figures`: all of the above into one folder.
+
+Colours: the root leader is black, follower k always has ``follower_color(k)``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
+            "tab:olive", "tab:cyan", "tab:gray", "tab:red")
+LEADER_COLOR = "black"
+MAX_ROWS = 6
+"""At most this many followers get their own row in the per-follower figures."""
+_RC: dict[str, Any] = {
+    "font.size": 9, "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 7.5,
+    "xtick.labelsize": 8, "ytick.labelsize": 8, "axes.grid": True, "grid.alpha": 0.3,
+    "lines.linewidth": 1.2, "savefig.bbox": "tight",
+}
+
+
+def _style():
+    """Context manager applying the figure style (rcParams) locally."""
+    import matplotlib
+
+    return matplotlib.rc_context(_RC)  # type: ignore[arg-type]
+
+
+def follower_color(k: int) -> str:
+    """Colour of follower k, the same in every figure."""
+    return _PALETTE[k % len(_PALETTE)]
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
+    out = []
+    for fmt in formats:
+        p = path.with_suffix("." + fmt)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(p, dpi=dpi)
+        out.append(p)
+    return out
+
+
+def _rows(rec: Mapping[str, Any]) -> tuple[list[int], str]:
+    f = int(np.asarray(rec["distance"]).shape[1])
+    shown = list(range(min(f, MAX_ROWS)))
+    note = "" if f <= MAX_ROWS else f" (followers 0-{MAX_ROWS - 1} of {f})"
+    return shown, note
+
+
+def _title(rec: Mapping[str, Any]) -> str:
+    return f"{rec.get('policy', '')} on {rec.get('scenario', '')}, seed {rec.get('seed', '')}"
+
+
+def _leader_name(parent: int) -> str:
+    return "leader" if parent == 0 else f"follower {parent - 1}"
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges [i, j) where mask (T,) is True."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    d = np.diff(m.astype(int))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def _fault_mask(rec: Mapping[str, Any]) -> np.ndarray:
+    """(T, F, 2) True where a wheel's actuator is faulty."""
+    eff = np.asarray(rec["fault_effectiveness"])
+    bias = np.asarray(rec["fault_bias"])
+    return (eff < 1.0) | (bias != 0.0)
+
+
+def _shade_faults(ax, t: np.ndarray, mask: np.ndarray, color: str, label: str | None) -> None:
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    for i, j in _runs(mask):
+        ax.axvspan(t[i] - dt, t[j - 1], color=color, alpha=0.18, lw=0, label=label)
+        label = None
+
+
+def _rear_axle(pose: np.ndarray, a: float) -> np.ndarray:
+    return np.stack([pose[..., 0] - a * np.cos(pose[..., 2]),
+                     pose[..., 1] - a * np.sin(pose[..., 2])], axis=-1)
+
+
+# --------------------------------------------------------------------------- figures
+def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int = 4,
+                      formats: Sequence[str] = ("png",), dpi: int = 150) -> list[Path]:
+    """Paths, obstacles, robot snapshots with tree edges, and ranges (see module doc)."""
+    from matplotlib.patches import Circle
+
+    poses = np.asarray(rec["poses"])  # (T, N, 3)
+    parents = np.asarray(rec["parents"], dtype=int)
+    t = np.asarray(rec["time"])
+    R, D, a = float(rec["collision_radius"]), float(rec["comm_range"]), float(rec["axle_offset"])
+    obstacles = np.asarray(rec["obstacles"]).reshape(-1, 3)
+    connected = np.asarray(rec["connected"], dtype=bool)
+    n_f = poses.shape[1] - 1
+    with _style():
+        span = np.ptp(poses[..., :2].reshape(-1, 2), axis=0) + 2 * D
+        width = 7.0
+        height = float(np.clip(width * span[1] / max(span[0], 1e-6), 3.0, 7.0)) + 0.6
+        fig = _figure(width, height)
+        ax = fig.add_subplot(1, 1, 1)
+        for ob in obstacles:
+            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35", zorder=2))
+            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]) + R, fill=False, ls=":", color="0.35", lw=1.0,
+                                zorder=2))
+        ax.plot(poses[:, 0, 0], poses[:, 0, 1], color=LEADER_COLOR, lw=1.4, label="leader")
+        for k in range(n_f):
+            ax.plot(poses[:, k + 1, 0], poses[:, k + 1, 1], color=follower_color(k),
+                    label=f"follower {k}")
+        idx = np.unique(np.linspace(0, len(t) - 1, max(snapshots, 2)).round().astype(int))
+        for s_i, i in enumerate(idx):
+            last = s_i == len(idx) - 1
+            p = poses[i]
+            for k, parent in enumerate(parents):
+                xb, yb = _rear_axle(p[parent], a)
+                ok = bool(connected[i, k])
+                ax.plot([xb, p[k + 1, 0]], [yb, p[k + 1, 1]], color="0.45" if ok else "red",
+                        ls="-" if ok else "--", lw=0.8, zorder=3)
+            for r in range(p.shape[0]):
+                c = LEADER_COLOR if r == 0 else follower_color(r - 1)
+                x, y, th = p[r]
+                ax.add_patch(Circle((x, y), R / 2, color=c, alpha=0.25 if not last else 0.45,
+                                    zorder=4))
+                ax.annotate("", xy=(x + 0.9 * math.cos(th), y + 0.9 * math.sin(th)), xytext=(x, y),
+                            arrowprops=dict(arrowstyle="-|>", color=c, lw=1.0), zorder=5)
+                if last:
+                    ax.add_patch(Circle((x, y), D, fill=False, color=c, lw=0.6, alpha=0.35,
+                                        ls="--", zorder=1))
+            ax.annotate(f"t = {t[i]:.1f} s", xy=(p[0, 0], p[0, 1]), xytext=(0, 10),
+                        textcoords="offset points", ha="center", fontsize=7, color="0.2")
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        handles, labels = ax.get_legend_handles_labels()
+        handles += [Line2D([], [], color="0.45", lw=0.8), Line2D([], [], color="red", ls="--", lw=0.8),
+                    Line2D([], [], color="0.5", ls="--", lw=0.6)]
+        handles += [Line2D([], [], marker="o", ls="", color="0.5", alpha=0.5, markersize=9)]
+        labels += ["tree edge (connected)", "tree edge (out of range)", f"range D = {D:g} m",
+                   f"robot (radius R_m/2 = {R / 2:g} m, arrow: heading)"]
+        if len(obstacles):
+            handles += [Patch(color="0.35"), Line2D([], [], color="0.35", ls=":")]
+            labels += ["obstacle", f"obstacle + R_m = {R:g} m"]
+        ax.legend(handles, labels, loc="best", ncol=2 if n_f > 4 else 1, framealpha=0.85)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"Trajectories: {_title(rec)}")
+        return _save(fig, Path(path), formats, dpi)
+
+
+def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
+                dpi: int = 150) -> list[Path]:
+    """Distance and bearing errors per follower, inside the funnels when available.
+
+    Distance error e1 = d - d_des against (-rho^L, rho^U). Bearing: the controller's e2 =
+    psi - psi_f (against its filtered, obstacle-modified reference) against +-rho_2, and
+    the error against the nominal psi_des (thin, grey) for comparison.
+    """
+
+    from formation_env.geometry import wrap_angle
+
+    t = np.asarray(rec["time"])
+    shown, note = _rows(rec)
+    funnels = bool(rec.get("has_funnels")) and "diag_width" in rec
+    e_d = np.asarray(rec["distance_error"])
+    e_p = np.asarray(rec["bearing_error"])
+    with _style():
+        fig = _figure(8.0, 1.9 * len(shown) + 0.8)
+        axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
+        for row, k in enumerate(shown):
+            c = follower_color(k)
+            ax_d, ax_p = axes[row]
+            if funnels:
+                lo = np.asarray(rec["diag_distance_lower"])[:, k]
+                up = np.asarray(rec["diag_distance_upper"])[:, k]
+                ax_d.fill_between(t, -lo, up, color=c, alpha=0.12, lw=0, label="funnel (-ρᴸ, ρᵁ)")
+                ax_d.plot(t, up, color=c, lw=0.7, ls="--")
+                ax_d.plot(t, -lo, color=c, lw=0.7, ls="--")
+                w2 = np.asarray(rec["diag_width"])[:, k, 1]
+                ax_p.fill_between(t, -w2, w2, color=c, alpha=0.12, lw=0, label="funnel ±ρ₂")
+                ax_p.plot(t, w2, color=c, lw=0.7, ls="--")
+                ax_p.plot(t, -w2, color=c, lw=0.7, ls="--")
+                e2 = wrap_angle(np.asarray(rec["bearing"])[:, k]
+                                - np.asarray(rec["diag_bearing_filtered"])[:, k])
+                ax_p.plot(t, e2, color=c, label="e₂ = ψ − ψ_f")
+                ax_p.plot(t, e_p[:, k], color="0.4", lw=0.7, label="ψ − ψ_d (nominal)")
+                # zoom to the error, keep the funnel visible where it matters
+                lim_d = max(1.3 * np.abs(e_d[:, k]).max(initial=0.0), 0.3)
+                ax_d.set_ylim(-min(lim_d, lo.max() * 1.05), min(lim_d, up.max() * 1.05))
+                lim_p = max(1.3 * np.abs(e2).max(initial=0.0), 0.3)
+                ax_p.set_ylim(-min(lim_p, w2.max() * 1.05), min(lim_p, w2.max() * 1.05))
+            else:
+                ax_p.plot(t, e_p[:, k], color=c, label="ψ − ψ_d")
+            ax_d.plot(t, e_d[:, k], color=c, label="e₁ = d − d_d")
+            ax_d.axhline(0.0, color="0.6", lw=0.5)
+            ax_p.axhline(0.0, color="0.6", lw=0.5)
+            leader = _leader_name(int(np.asarray(rec["parents"])[k]))
+            ax_d.set_ylabel(f"follower {k}\ndistance error [m]")
+            ax_p.set_ylabel("bearing error [rad]")
+            ax_d.set_title(f"follower {k} ← {leader}: distance", loc="left")
+            ax_p.set_title(f"follower {k} ← {leader}: bearing", loc="left")
+            if row == 0:
+                ax_d.legend(loc="upper right")
+                ax_p.legend(loc="upper right")
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel("time [s]")
+        fig.suptitle(f"Tracking errors{' in prescribed-performance funnels' if funnels else ''}: "
+                     f"{_title(rec)}{note}")
+        fig.tight_layout()
+        return _save(fig, Path(path), formats, dpi)
+
+
+def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
+                 dpi: int = 150) -> list[Path]:
+    """Commanded (before faults, dashed) vs applied (after faults, solid) wheel torques,
+    per follower (rows) and wheel (columns), fault intervals of that wheel shaded."""
+
+    t = np.asarray(rec["time"])
+    shown, note = _rows(rec)
+    cmd = np.asarray(rec["commanded_torque"])
+    app = np.asarray(rec["applied_torque"])
+    faults = _fault_mask(rec)
+    with _style():
+        fig = _figure(8.0, 1.8 * len(shown) + 0.8)
+        axes = fig.subplots(len(shown), 2, sharex=True, sharey="row", squeeze=False)
+        for row, k in enumerate(shown):
+            c = follower_color(k)
+            for w, wheel in enumerate(("right", "left")):
+                ax = axes[row, w]
+                _shade_faults(ax, t, faults[:, k, w], "tab:red", "fault active")
+                ax.plot(t, cmd[:, k, w], color=c, ls="--", lw=0.9, alpha=0.8,
+                        label="commanded τ")
+                ax.plot(t, app[:, k, w], color=c, lw=1.1, label="applied τᶠ = ρτ + ζ")
+                ax.set_title(f"follower {k}, {wheel} wheel", loc="left")
+                if w == 0:
+                    ax.set_ylabel("torque [N m]")
+                if row == 0:
+                    ax.legend(loc="upper right")
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel("time [s]")
+        fig.suptitle(f"Wheel torques (sampled at the env step): {_title(rec)}{note}")
+        fig.tight_layout()
+        return _save(fig, Path(path), formats, dpi)
+
+
+def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
+                   dpi: int = 150) -> list[Path]:
+    """rho_hat and zeta_hat of (17)-(20) against the true effectiveness and bias; returns
+    [] when the controller reports no estimates."""
+
+    if "diag_effectiveness_estimate" not in rec or "diag_bias_estimate" not in rec:
+        return []
+    t = np.asarray(rec["time"])
+    shown, note = _rows(rec)
+    rho_hat = np.asarray(rec["diag_effectiveness_estimate"])
+    zeta_hat = np.asarray(rec["diag_bias_estimate"])
+    eff = np.asarray(rec["fault_effectiveness"])
+    bias = np.asarray(rec["fault_bias"])
+    styles = {0: "-", 1: "-."}
+    with _style():
+        fig = _figure(8.0, 1.8 * len(shown) + 0.8)
+        axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
+        for row, k in enumerate(shown):
+            c = follower_color(k)
+            ax_r, ax_z = axes[row]
+            for w, wheel in enumerate(("right", "left")):
+                ls = styles[w]
+                ax_r.plot(t, rho_hat[:, k, w], color=c, ls=ls, label=f"ρ̂ {wheel}")
+                ax_r.plot(t, eff[:, k, w], color="0.3" if w == 0 else "0.6", ls=":", lw=1.0,
+                          label=f"true ρ {wheel}")
+                ax_z.plot(t, zeta_hat[:, k, w], color=c, ls=ls, label=f"ζ̂ {wheel}")
+                ax_z.plot(t, bias[:, k, w], color="0.3" if w == 0 else "0.6", ls=":", lw=1.0,
+                          label=f"true ζ {wheel}")
+            ax_r.set_ylabel(f"follower {k}\neffectiveness [-]")
+            ax_z.set_ylabel("bias [N m]")
+            ax_r.set_title(f"follower {k}: effectiveness", loc="left")
+            ax_z.set_title(f"follower {k}: bias", loc="left")
+            if row == 0:  # outside the axes: the estimates use the whole range
+                ax_r.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
+                ax_z.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel("time [s]")
+        fig.suptitle(f"Adaptive fault estimates vs truth: {_title(rec)}{note}")
+        fig.tight_layout()
+        return _save(fig, Path(path), formats, dpi)
+
+
+def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
+            frame_duration_ms: int = 100, size: tuple[int, int] = (640, 480)) -> Path | None:
+    """An animated GIF of the episode; returns None (and prints why) without Pillow.
+
+    At most ``max_frames`` frames (every s-th env step), each shown
+    ``frame_duration_ms``; robots as discs of radius R_m / 2 with heading ticks, trails,
+    tree edges (red dashed when out of range), obstacles, faulty followers ringed red.
+    """
+    try:
+        from PIL import Image
+    except ImportError:
+        print("animate: Pillow is not installed, skipping the GIF "
+              "(pip install 'formation-env[gif]')")
+        return None
+    from matplotlib.patches import Circle
+
+    poses = np.asarray(rec["poses"])
+    t = np.asarray(rec["time"])
+    parents = np.asarray(rec["parents"], dtype=int)
+    R, D, a = float(rec["collision_radius"]), float(rec["comm_range"]), float(rec["axle_offset"])
+    obstacles = np.asarray(rec["obstacles"]).reshape(-1, 3)
+    connected = np.asarray(rec["connected"], dtype=bool)
+    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
+    hit: np.ndarray | None = None
+    if "collision" in rec and "obstacle_collision" in rec:
+        hit = np.asarray(rec["collision"], dtype=bool) | np.asarray(rec["obstacle_collision"], dtype=bool)
+    n = poses.shape[1]
+    stride = max(1, int(math.ceil(len(t) / max_frames)))
+    frames_idx = list(range(0, len(t), stride))
+    if frames_idx[-1] != len(t) - 1:
+        frames_idx.append(len(t) - 1)
+    images = []
+    with _style():
+        fig = _figure(size[0] / 100, size[1] / 100)
+        ax = fig.add_subplot(1, 1, 1)
+        xy = poses[..., :2].reshape(-1, 2)
+        lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        for ob in obstacles:
+            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35"))
+            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]) + R, fill=False, ls=":",
+                                color="0.35"))
+        colors = [LEADER_COLOR] + [follower_color(k) for k in range(n - 1)]
+        trails = [ax.plot([], [], color=c, lw=0.9, alpha=0.7)[0] for c in colors]
+        edges = [ax.plot([], [], color="0.45", lw=0.9)[0] for _ in parents]
+        bodies = [ax.add_patch(Circle((0, 0), R / 2, color=c, alpha=0.5)) for c in colors]
+        ranges = [ax.add_patch(Circle((0, 0), D, fill=False, color=c, lw=0.4, alpha=0.25))
+                  for c in colors]
+        rings = [ax.add_patch(Circle((0, 0), R / 2 + 0.25, fill=False, color="red", lw=1.8))
+                 for _ in range(n - 1)]
+        heads = [ax.plot([], [], color="k", lw=1.3)[0] for _ in colors]
+        label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=8,
+                        bbox=dict(facecolor="white", alpha=0.8, lw=0))
+        ax.set_title(_title(rec))
+        animated = [*trails, *edges, *bodies, *ranges, *rings, *heads, label]
+        for art in animated:
+            art.set_animated(True)
+        canvas = fig.canvas
+        canvas.draw()  # the static background: axes, ticks, obstacles
+        background = canvas.copy_from_bbox(fig.bbox)
+        palette = None
+        for i in frames_idx:
+            p = poses[i]
+            for r in range(n):
+                trails[r].set_data(poses[: i + 1, r, 0], poses[: i + 1, r, 1])
+                bodies[r].set_center((p[r, 0], p[r, 1]))
+                ranges[r].set_center((p[r, 0], p[r, 1]))
+                heads[r].set_data([p[r, 0], p[r, 0] + 0.8 * math.cos(p[r, 2])],
+                                  [p[r, 1], p[r, 1] + 0.8 * math.sin(p[r, 2])])
+            for k, parent in enumerate(parents):
+                xb, yb = _rear_axle(p[parent], a)
+                edges[k].set_data([xb, p[k + 1, 0]], [yb, p[k + 1, 1]])
+                ok = bool(connected[i, k])
+                edges[k].set_color("0.45" if ok else "red")
+                edges[k].set_linestyle("-" if ok else "--")
+                rings[k].set_center((p[k + 1, 0], p[k + 1, 1]))
+                rings[k].set_visible(bool(faulty[i, k]))
+            n_fault = int(faulty[i].sum())
+            text = f"t = {t[i]:5.2f} s   faulty followers (red ring): {n_fault}"
+            if hit is not None and hit[i].any():
+                text += "   COLLISION"
+                label.set_color("red")
+            label.set_text(text)
+            canvas.restore_region(background)
+            for art in animated:
+                ax.draw_artist(art)
+            buf = np.asarray(canvas.buffer_rgba())[..., :3]
+            frame = Image.fromarray(buf.copy())
+            if palette is None:  # one palette for the whole GIF, from the first frame
+                palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+            images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
+    path = Path(path).with_suffix(".gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=frame_duration_ms,
+                   loop=0, optimize=False)
+    return path
+
+
+def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
+                  formats: Sequence[str] = ("png",)) -> dict[str, list[Path]]:
+    """Every figure of one recorded episode into ``out_dir``; name -> written files."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, list[Path]] = {
+        "trajectories": plot_trajectories(rec, out / "trajectories", formats=formats),
+        "errors": plot_errors(rec, out / "errors", formats=formats),
+        "torques": plot_torques(rec, out / "torques", formats=formats),
+    }
+    est = plot_estimates(rec, out / "estimates", formats=formats)
+    if est:
+        written["estimates"] = est
+    if gif:
+        g = animate(rec, out / "episode.gif")
+        if g is not None:
+            written["animation"] = [g]
+    return written
+
+
+__all__ = ["animate", "follower_color", "plot_errors", "plot_estimates", "plot_torques",
+           "plot_trajectories", "write_figures"]
