@@ -137,6 +137,19 @@ def _resolve_controller(controller: Any, context: ControllerContext) -> InnerCon
     return controller
 
 
+def controller_context(config: EnvConfig) -> ControllerContext:
+    """What an inner controller may know of a scenario by design: nominal values only."""
+    robot = config.model.robot
+    return ControllerContext(
+        num_followers=config.num_followers, parents=tuple(config.formation.parents),
+        axle_offset=robot.axle_offset, wheel_radius=robot.wheel_radius,
+        half_track=robot.half_track, nominal_mass=robot.total_mass,
+        nominal_inertia=robot.total_inertia,
+        collision_radius=config.sensing.collision_radius,
+        comm_range=config.sensing.comm_range, torque_limit=config.action.torque_limit,
+        control_period=config.sim.controller_dt)
+
+
 class FormationSim:
     """Batched leader-follower formation simulator.
 
@@ -157,16 +170,8 @@ class FormationSim:
         self.batch_size = int(batch_size)
         self.num_followers = config.num_followers
         self.parents = np.asarray(config.formation.parents, dtype=np.int64)
-        robot = config.model.robot
-        self.axle_offset = robot.axle_offset
-        self.context = ControllerContext(
-            num_followers=self.num_followers, parents=tuple(config.formation.parents),
-            axle_offset=robot.axle_offset, wheel_radius=robot.wheel_radius,
-            half_track=robot.half_track, nominal_mass=robot.total_mass,
-            nominal_inertia=robot.total_inertia,
-            collision_radius=config.sensing.collision_radius,
-            comm_range=config.sensing.comm_range, torque_limit=config.action.torque_limit,
-            control_period=config.sim.controller_dt)
+        self.axle_offset = config.model.robot.axle_offset
+        self.context = controller_context(config)
         self.uses_controller = config.action.mode == "residual"
         self.controller = _resolve_controller(controller if self.uses_controller else None,
                                               self.context)

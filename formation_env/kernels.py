@@ -231,17 +231,24 @@ def _advance(
     time: np.ndarray, ticks: np.ndarray, leader_pose: np.ndarray, followers: np.ndarray,
     command: np.ndarray, leader: tuple, faults: tuple, disturbance: tuple,
     plant: np.ndarray, obstacles: np.ndarray, formation: tuple, step_acc: tuple, stats: tuple,
-    applied_torque: np.ndarray, commanded_torque: np.ndarray,
+    applied_torque: np.ndarray, commanded_torque: np.ndarray, limit: float,
+    zero_persists: bool,
 ) -> None:
     """Advance environments b_lo .. b_hi - 1 by ``n_sub`` physics sub-steps under the held
     command; one iteration per sub-step mirrors the sub-step loop of FormationSim.step.
-    ``plant`` (B, F, 10) holds the coefficients of (2) in COEFFICIENT_NAMES order."""
+    ``plant`` (B, F, 10) holds the coefficients of (2) in COEFFICIENT_NAMES order.
+
+    Divergence (core.DIVERGENCE_LIMIT): when any follower state of an environment leaves
+    |x| < ``limit`` (or is NaN) after a sub-step, that environment keeps its previous
+    follower states, applies zero torque, its command counts as zero for that sub-step
+    (and, when ``zero_persists``, i.e. with an inner loop, until the block ends) and
+    ``diverged[b]`` is set."""
     l_kind, l_speed, l_ramp, l_turn, l_period, l_phase, l_turn_time, l_ramp_amp, l_rfreq, \
         l_rphase = leader
     f_start, f_end, f_eff, f_bias, f_bamp, f_bfreq = faults
     d_amp, d_freq, d_phase = disturbance
     dist0, bear0, dist1, bear1, has_switch, switch_time, switch_duration = formation
-    collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var = step_acc
+    collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var, diverged = step_acc
     torque_sq_sum, torque_variation, peak_torque, substeps, steady_substeps, \
         steady_distance_sq, steady_bearing_sq = stats
     nf = followers.shape[1]
@@ -250,9 +257,11 @@ def _advance(
     pos = np.empty((n, 3))  # all robots after the sub-step (0 = root leader)
     hit = np.zeros(n, dtype=np.bool_)
     applied = np.empty((nf, 2))
+    new = np.empty((nf, 5))
     dist = np.empty((3, 2))
     vw = np.empty((3, 2))
     for b in range(b_lo, b_hi):
+        cmd_zero = False  # command zeroed after a divergence (until the block ends)
         for _ in range(n_sub):
             t = time[b]
             t_mid = t + half_h
@@ -262,12 +271,30 @@ def _advance(
                 for wheel in range(2):
                     eff, zeta = _fault(b, f, wheel, t, f_start, f_end, f_eff, f_bias, f_bamp,
                                        f_bfreq)
-                    applied[f, wheel] = eff * command[b, f, wheel] + zeta
+                    applied[f, wheel] = eff * (0.0 if cmd_zero else command[b, f, wheel]) + zeta
                     dist[0, wheel] = _disturbance(b, f, wheel, t, d_amp, d_freq, d_phase)
                     dist[1, wheel] = _disturbance(b, f, wheel, t_mid, d_amp, d_freq, d_phase)
                     dist[2, wheel] = _disturbance(b, f, wheel, t_end, d_amp, d_freq, d_phase)
-                _rk4_follower(followers[b, f], plant[b, f], applied[f, 0], applied[f, 1], dist,
-                              h, a)
+                for j in range(5):
+                    new[f, j] = followers[b, f, j]
+                _rk4_follower(new[f], plant[b, f], applied[f, 0], applied[f, 1], dist, h, a)
+            blown = False
+            for f in range(nf):
+                for j in range(5):
+                    if not abs(new[f, j]) < limit:
+                        blown = True
+            if blown:  # keep the last finite state, zero torque
+                diverged[b] = True
+                for f in range(nf):
+                    applied[f, 0] = 0.0
+                    applied[f, 1] = 0.0
+            else:
+                for f in range(nf):
+                    for j in range(5):
+                        followers[b, f, j] = new[f, j]
+            zero_now = cmd_zero or blown
+            if blown and zero_persists:
+                cmd_zero = True
             # ---- RK4 of the kinematic leader
             for s in range(3):
                 ts = t if s == 0 else (t_mid if s == 1 else t_end)
@@ -297,7 +324,7 @@ def _advance(
                 ex = xb - pos[f + 1, 0]
                 ey = yb - pos[f + 1, 1]
                 edge = math.hypot(ex, ey)
-                if hit[f + 1] or hit[p]:
+                if hit[f + 1]:
                     collided[b, f] = True
                 cl = _clearance(pos[f + 1, 0], pos[f + 1, 1], obstacles, b, collision_radius)
                 if cl < 0.0:
@@ -309,6 +336,8 @@ def _advance(
                 # ---- torque statistics at the physics rate
                 ap0, ap1 = applied[f, 0], applied[f, 1]
                 c0, c1 = command[b, f, 0], command[b, f, 1]
+                if zero_now:
+                    c0, c1 = 0.0, 0.0
                 torque_sq_sum[b, f, 0] += ap0 * ap0
                 torque_sq_sum[b, f, 1] += ap1 * ap1
                 if started:
@@ -349,7 +378,8 @@ def _advance_parallel(
     time: np.ndarray, ticks: np.ndarray, leader_pose: np.ndarray, followers: np.ndarray,
     command: np.ndarray, leader: tuple, faults: tuple, disturbance: tuple,
     plant: np.ndarray, obstacles: np.ndarray, formation: tuple, step_acc: tuple, stats: tuple,
-    applied_torque: np.ndarray, commanded_torque: np.ndarray,
+    applied_torque: np.ndarray, commanded_torque: np.ndarray, limit: float,
+    zero_persists: bool,
 ) -> None:
     """:func:`_advance` over contiguous chunks of environments on numba's threads."""
     nb = time.shape[0]
@@ -357,7 +387,7 @@ def _advance_parallel(
         _advance(c * nb // n_chunks, (c + 1) * nb // n_chunks, n_sub, h, a, collision_radius,
                  comm_range, tau_max, steady_threshold, parents, time, ticks, leader_pose,
                  followers, command, leader, faults, disturbance, plant, obstacles, formation,
-                 step_acc, stats, applied_torque, commanded_torque)
+                 step_acc, stats, applied_torque, commanded_torque, limit, zero_persists)
 
 
 # --------------------------------------------------------------------------- Python side
@@ -381,6 +411,16 @@ def _c(x: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=dtype)
 
 
+def _own(obj: Any, name: str, dtype: Any = np.float64, copy: bool = False) -> np.ndarray:
+    """``obj.name`` as a C-contiguous array of ``dtype`` that the kernel may write in place
+    (a fresh copy when ``copy``, or when the array is not already of that kind)."""
+    arr = getattr(obj, name)
+    if copy or arr.dtype != dtype or not arr.flags.c_contiguous or not arr.flags.writeable:
+        arr = np.array(arr, dtype=dtype, order="C", copy=True)
+        setattr(obj, name, arr)
+    return arr
+
+
 class StepKernel:
     """The compiled physics of one env step of ``sim``: built once per env step, then
     called once per block of sub-steps with a held command.
@@ -390,7 +430,8 @@ class StepKernel:
     place) and binds the env step's accumulators (B, F): ``collided``, ``obstacle_hit``,
     ``connected_all`` (bool), ``min_clear`` [m], ``cmd_sq`` (sum over sub-steps of the
     wheel mean of (tau / tau_max)^2) and ``cmd_var`` (sum of the wheel mean of
-    |delta tau| / tau_max), all updated in place.
+    |delta tau| / tau_max), all updated in place, and ``diverged`` (B,) bool (see
+    :func:`_advance`; a private array when None).
 
     Args:
         parallel: use the multi-threaded kernel (None: when B * F >=
@@ -399,7 +440,8 @@ class StepKernel:
 
     def __init__(self, sim: "FormationSim", collided: np.ndarray, obstacle_hit: np.ndarray,
                  connected_all: np.ndarray, min_clear: np.ndarray, cmd_sq: np.ndarray,
-                 cmd_var: np.ndarray, parallel: bool | None = None) -> None:
+                 cmd_var: np.ndarray, diverged: np.ndarray | None = None,
+                 parallel: bool | None = None) -> None:
         if not AVAILABLE:
             raise RuntimeError("formation_env.kernels needs numba: pip install formation-env[fast]")
         st = sim.state
@@ -407,20 +449,28 @@ class StepKernel:
             raise RuntimeError("call reset() before step()")
         cfg = sim.config
         ep, stats = st.episode, st.stats
-        st.time = st.time.copy()
-        st.leader_pose = st.leader_pose.copy()
-        st.followers = st.followers.copy()
-        st.applied_torque = st.applied_torque.copy()
-        st.commanded_torque = st.commanded_torque.copy()
-        stats.peak_torque = stats.peak_torque.copy()
+        for name in ("time", "leader_pose", "followers", "applied_torque", "commanded_torque"):
+            _own(st, name, copy=True)  # the numpy path rebinds these every sub-step
+        _own(stats, "peak_torque", copy=True)
+        for name in ("torque_sq_sum", "torque_variation", "steady_distance_sq",
+                     "steady_bearing_sq"):
+            _own(stats, name)  # updated in place by the numpy path too
+        _own(st, "ticks", np.int64)
+        _own(stats, "substeps", np.int64)
+        _own(stats, "steady_substeps", np.int64)
         lead, flt, dist = ep.leader, ep.faults, ep.disturbance
         b, f = st.followers.shape[:2]
+        if diverged is None:
+            diverged = np.zeros(b, dtype=bool)
+        from formation_env import core  # the numpy path's divergence threshold
+
+        limit = float(getattr(core, "DIVERGENCE_LIMIT", np.inf))
         self.parallel = b * f >= PARALLEL_MIN_ROBOTS if parallel is None else bool(parallel)
         self.n_chunks = max(1, min(b, 4 * (_numba.get_num_threads() if _numba else 1)))
         self.head = (float(cfg.sim.physics_dt), float(cfg.model.robot.axle_offset),
                      float(cfg.sensing.collision_radius), float(cfg.sensing.comm_range),
                      float(cfg.action.torque_limit), 0.5 * cfg.sim.duration - 1e-9,
-                     _c(sim.parents, np.int64), st.time, _c(st.ticks, np.int64),
+                     _c(sim.parents, np.int64), st.time, st.ticks,
                      st.leader_pose, st.followers)
         self.tail = (
             (_c(lead.kind, np.int64), _c(lead.speed), _c(lead.ramp_time), _c(lead.turn_rate),
@@ -432,12 +482,10 @@ class StepKernel:
             np.stack([np.asarray(getattr(ep.plant, name), dtype=np.float64)
                       for name in _PLANT_FIELDS], axis=-1),
             _c(ep.obstacles), _formation_arrays(cfg.formation),
-            (collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var),
+            (collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var, diverged),
             (stats.torque_sq_sum, stats.torque_variation, stats.peak_torque, stats.substeps,
              stats.steady_substeps, stats.steady_distance_sq, stats.steady_bearing_sq),
-            st.applied_torque, st.commanded_torque)
-        if self.head[8] is not st.ticks:
-            raise TypeError("state.ticks must be a C-contiguous int64 array")
+            st.applied_torque, st.commanded_torque, limit, bool(sim.uses_controller))
 
     def __call__(self, command: np.ndarray, n_sub: int) -> None:
         """Run ``n_sub`` physics sub-steps of every environment under the commanded torque
