@@ -1,0 +1,241 @@
+"""Building the batched, parameter-shared vec env and the SB3 PPO model from a run config.
+
+A run config (``training/configs/*.yaml``) is a mapping with these sections; every key is
+checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
+
+``name``
+    Run name (used for the default output directory).
+``seed``
+    Seed of PPO itself: torch, numpy and Python RNGs (weights init, action sampling,
+    minibatch order).
+``env``
+    ``scenario`` (preset name or scenario file), ``scenario_overrides`` (dotted keys,
+    e.g. ``{"sim.duration": 2}``), ``action_mode`` (``residual`` | ``torque``),
+    ``controller`` (inner loop in residual mode, e.g. ``ppc``; ignored for ``torque``),
+    ``num_envs`` (B environments stepped by one batched core; SB3 sees B x F sub-envs,
+    one per follower, sharing one policy) and ``seed`` (episode seeds of training are
+    ``seed, seed + 1, ...`` in the order episodes start; keep them away from the
+    held-out evaluation seeds).
+``normalize``
+    ``reward``: VecNormalize return-based reward scaling (training only; observations
+    are never normalised, so a saved policy needs no extra statistics at evaluation).
+``ppo``
+    Keyword arguments of :class:`stable_baselines3.PPO` (``n_steps`` is per sub-env).
+``policy``
+    ``net_arch``, ``activation_fn`` (``tanh`` | ``relu``), ``log_std_init``,
+    ``ortho_init`` and ``zero_init_action_mean``: when true, the last layer of the
+    action mean (``action_net``) starts at exactly zero weight and bias, so the fresh
+    policy's deterministic action is exactly 0 and residual training starts *at* the
+    PPC. SB3's default (orthogonal init, gain 0.01) only makes it small, not zero.
+``train``
+    ``total_timesteps`` (SB3 timesteps = follower steps: one vec step of B envs x F
+    followers counts B x F), ``checkpoint_every`` (timesteps between checkpoints),
+    ``progress_bar``, ``device``, ``torch_threads``, ``log_interval``.
+
+Time units: a *timestep* is one follower's env step (SB3's ``num_timesteps``); an
+*env step* is one step of one formation (F followers), ``env_dt`` of simulated time.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from formation_env.adapters.sb3 import FormationSB3VecEnv
+
+DEFAULTS: dict[str, Any] = {
+    "name": "run",
+    "seed": 0,
+    "env": {
+        "scenario": "default",
+        "scenario_overrides": {},
+        "action_mode": "residual",
+        "controller": "ppc",
+        "num_envs": 64,
+        "seed": 1_000_000,
+    },
+    "normalize": {"reward": True},
+    "ppo": {
+        "n_steps": 256,
+        "batch_size": 4096,
+        "n_epochs": 5,
+        "learning_rate": 3.0e-4,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+        "target_kl": None,
+    },
+    "policy": {
+        "net_arch": {"pi": [64, 64], "vf": [64, 64]},
+        "activation_fn": "tanh",
+        "log_std_init": -1.0,
+        "ortho_init": True,
+        "zero_init_action_mean": True,
+    },
+    "train": {
+        "total_timesteps": 1_000_000,
+        "checkpoint_every": 100_000,
+        "progress_bar": True,
+        "device": "cpu",
+        "torch_threads": 1,
+        "log_interval": 1,
+    },
+}
+
+_FREE_MAPPINGS = {"env.scenario_overrides", "policy.net_arch"}  # copied as given
+
+
+def _merge_checked(base: Mapping[str, Any], new: Mapping[str, Any], path: str = "") -> dict[str, Any]:
+    out = copy.deepcopy(dict(base))
+    for key, val in new.items():
+        where = f"{path}.{key}" if path else key
+        if key not in base:
+            raise ValueError(f"run config: unknown key {where!r}; allowed: {sorted(base)}")
+        if isinstance(base[key], Mapping) and where not in _FREE_MAPPINGS:
+            if not isinstance(val, Mapping):
+                raise ValueError(f"run config: {where} must be a mapping; got {val!r}")
+            out[key] = _merge_checked(base[key], val, where)
+        else:
+            out[key] = copy.deepcopy(val)
+    return out
+
+
+def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Defaults + ``data`` with every key checked; returns a fresh plain dict."""
+    cfg = _merge_checked(DEFAULTS, data or {})
+    mode = cfg["env"]["action_mode"]
+    if mode not in ("residual", "torque"):
+        raise ValueError(f"env.action_mode must be 'residual' or 'torque'; got {mode!r}")
+    if cfg["policy"]["activation_fn"] not in ("tanh", "relu"):
+        raise ValueError("policy.activation_fn must be 'tanh' or 'relu'")
+    for key in ("total_timesteps", "checkpoint_every"):
+        if int(cfg["train"][key]) < 1:
+            raise ValueError(f"train.{key} must be >= 1")
+    if int(cfg["env"]["num_envs"]) < 1:
+        raise ValueError("env.num_envs must be >= 1")
+    return cfg
+
+
+def load_run_config(path: str | Path) -> dict[str, Any]:
+    """Read a YAML run config and resolve it against :data:`DEFAULTS`."""
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a run config must be a mapping")
+    return resolve_run_config(data)
+
+
+def controller_of(cfg: Mapping[str, Any]) -> str | None:
+    """The inner-loop controller name (None in torque mode)."""
+    env = cfg["env"]
+    return env["controller"] if env["action_mode"] == "residual" else None
+
+
+def scenario_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted scenario overrides including ``action.mode``."""
+    env = cfg["env"]
+    return {**dict(env["scenario_overrides"]), "action.mode": env["action_mode"]}
+
+
+def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The evaluation sidecar ``<model>.json`` (contract with training/evaluate.py)."""
+    env = cfg["env"]
+    overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
+    return {"action_mode": env["action_mode"], "controller": controller_of(cfg),
+            "scenario": env["scenario"], "scenario_overrides": overrides}
+
+
+def make_vec_env(cfg: Mapping[str, Any]):
+    """The SB3 vec env of a run: one batched :class:`FormationSB3VecEnv` of
+    ``num_envs`` formations x F followers (no Python loop over environments), wrapped in
+    ``VecNormalize(norm_obs=False)`` when ``normalize.reward``."""
+    env_cfg = cfg["env"]
+    venv = TrainingVecEnv(env_cfg["scenario"], num_envs=int(env_cfg["num_envs"]),
+                          controller=controller_of(cfg), seed=int(env_cfg["seed"]),
+                          **scenario_overrides(cfg))
+    if cfg["normalize"]["reward"]:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg["ppo"]["gamma"])
+    return venv
+
+
+def base_env(venv):
+    """The :class:`TrainingVecEnv` under any VecEnv wrappers."""
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    return venv
+
+
+class TrainingVecEnv(FormationSB3VecEnv):
+    """:class:`FormationSB3VecEnv` whose episode seeds come only from the run config.
+
+    SB3 calls ``env.seed(algorithm_seed)`` when it builds or loads a model; that would
+    tie the training episodes to the PPO seed and, on resume, rewind them. Here
+    ``seed()`` is a no-op; use :meth:`set_episode_seed` to change the base seed.
+
+    :meth:`get_state` / :meth:`set_state` save and restore everything that evolves (the
+    batched simulator with its inner controller, the seed counter, the running episode
+    returns), so a resumed run continues the very same episodes.
+    """
+
+    def seed(self, seed: int | None = None):
+        return [None] * self.num_envs
+
+    def set_episode_seed(self, seed: int) -> None:
+        FormationSB3VecEnv.seed(self, seed)
+
+    def get_state(self) -> dict[str, Any]:
+        return {"sim": self.sim, "base_seed": self._base_seed, "next_seed": self._next_seed,
+                "episode_returns": self.episode_returns.copy(),
+                "episode_lengths": self.episode_lengths.copy()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        if state["sim"].batch_size != self.num_batch:
+            raise ValueError("saved env state has a different num_envs")
+        self.sim = state["sim"]
+        self._base_seed = int(state["base_seed"])
+        self._next_seed = int(state["next_seed"])
+        self.episode_returns = np.array(state["episode_returns"], dtype=float)
+        self.episode_lengths = np.array(state["episode_lengths"], dtype=np.int64)
+
+
+def zero_action_mean(model) -> None:
+    """Set the action-mean layer of ``model``'s policy to exactly zero (weights and
+    bias): the deterministic action is 0 for every observation, i.e. the pure inner loop."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
+def make_model(cfg: Mapping[str, Any], env, tensorboard_log: str | None = None):
+    """A fresh SB3 PPO for ``env`` with every hyper-parameter from ``cfg``."""
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(int(cfg["train"]["torch_threads"]))
+    pol = cfg["policy"]
+    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pol["activation_fn"]]
+    policy_kwargs = {"net_arch": copy.deepcopy(pol["net_arch"]), "activation_fn": act,
+                     "log_std_init": float(pol["log_std_init"]),
+                     "ortho_init": bool(pol["ortho_init"])}
+    model = PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=int(cfg["seed"]),
+                device=cfg["train"]["device"], tensorboard_log=tensorboard_log, verbose=0,
+                **copy.deepcopy(dict(cfg["ppo"])))
+    if pol["zero_init_action_mean"]:
+        zero_action_mean(model)
+    return model
+
+
+__all__ = ["DEFAULTS", "TrainingVecEnv", "base_env", "controller_of", "load_run_config",
+           "make_model", "make_vec_env", "resolve_run_config", "scenario_overrides",
+           "sidecar", "zero_action_mean"]

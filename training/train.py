@@ -1,0 +1,413 @@
+"""``formation train --config FILE [--timesteps N] [--out DIR] [--resume]``: PPO / residual
+PPO with parameter sharing over followers on the batched vec env.
+
+Output directory (default ``runs/<config name>``)::
+
+    config.yaml          the resolved run config (every hyper-parameter and seed)
+    config_source.yaml   the file given with --config, verbatim
+    run_info.json        versions, git commit (+ dirty flag), command, machine
+    segments.jsonl       one line per finished training session (first run and each
+                         --resume): wall-clock, timesteps, follower-steps/s, env-steps/s
+    summary.json         totals over all segments, updated at the end of each session
+    tb/                  TensorBoard logs (one run continued across resumes)
+    checkpoints/rl_model_<T>_steps.{zip,json}     model + optimiser + counters, sidecar
+    checkpoints/rl_model_envstate_<T>_steps.pkl   simulator + controller state, seed
+                         counter, RNG states, VecNormalize running returns
+    checkpoints/rl_model_vecnormalize_<T>_steps.pkl  reward-normalisation statistics
+    final_model.{zip,json}
+
+Checkpoints are written at rollout boundaries (right after a PPO update, before the
+next rollout starts), so a checkpoint holds no half-collected rollout: ``--resume``
+loads the newest one and continues exactly where it was; a run resumed from a
+checkpoint takes the same trajectory as one never interrupted (tested bit for bit).
+``--timesteps N`` is the *total* target (SB3 timesteps, one per follower step); with
+``--resume`` it may extend the run (e.g. train N, then ``--resume --timesteps 2N``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import platform
+import random
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHECKPOINT_PREFIX = "rl_model"
+_CKPT_RE = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
+
+
+# ---------------------------------------------------------------------- run records
+def _git_commit() -> dict[str, Any]:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True,
+                               text=True, timeout=10).stdout.strip() != ""
+        return {"commit": commit or None, "dirty": dirty}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def source_hashes() -> dict[str, str]:
+    """sha256 (first 16 hex digits) of every source file of the simulator, the inner-loop
+    controllers and training: pins the exact code a run used even when it is uncommitted."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent.parent
+    out = {}
+    for pkg in ("formation_env", "baselines", "training"):
+        for p in sorted((root / pkg).rglob("*.py")):
+            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    return out
+
+
+def run_info(argv: list[str]) -> dict[str, Any]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    import formation_env
+
+    return {"formation_env": formation_env.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+            "numpy": np.__version__, "gymnasium": gymnasium.__version__,
+            "python": platform.python_version(), "platform": platform.platform(),
+            "cpu_count": os.cpu_count(), "git": _git_commit(), "source_sha256": source_hashes(),
+            "command": ["formation", "train", *argv],
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def write_sidecar(model_zip: str | Path, cfg: dict[str, Any]) -> Path:
+    """Write ``<model>.json`` next to ``<model>.zip`` (read by ``formation eval``)."""
+    from training.ppo import sidecar
+
+    path = Path(model_zip).with_suffix(".json")
+    path.write_text(json.dumps(sidecar(cfg), indent=2) + "\n")
+    return path
+
+
+def _dump_yaml(data: Any, path: Path) -> None:
+    import yaml
+
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def export_model(src: str | Path, dst: str | Path) -> Path:
+    """Copy a saved model without its training-only state (optimiser moments, last
+    observations, episode buffers): a small zip that predicts exactly like ``src``, plus
+    the sidecar copied from ``src``'s. For shipping under ``training/models/``."""
+    from stable_baselines3 import PPO
+
+    model = PPO.load(src, device="cpu")
+    opt = model.policy.optimizer
+    model.policy.optimizer = type(opt)(model.policy.parameters(), **opt.defaults)
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    model.save(dst, exclude=["_last_obs", "_last_episode_starts", "_last_original_obs",
+                             "ep_info_buffer", "ep_success_buffer"])
+    side = Path(src).with_suffix(".json")
+    if side.exists():
+        shutil.copyfile(side, dst.with_suffix(".json"))
+    return dst
+
+
+# ---------------------------------------------------------------------- checkpoints
+def list_checkpoints(out: str | Path) -> list[tuple[int, Path]]:
+    """(timesteps, zip path) of every checkpoint in ``out/checkpoints``, oldest first."""
+    d = Path(out) / "checkpoints"
+    found = []
+    if d.is_dir():
+        for p in d.iterdir():
+            m = _CKPT_RE.match(p.name)
+            if m:
+                found.append((int(m.group(1)), p))
+    return sorted(found)
+
+
+def _ckpt_file(out: Path, kind: str, steps: int, ext: str) -> Path:
+    return out / "checkpoints" / f"{CHECKPOINT_PREFIX}_{kind}{steps}_steps.{ext}"
+
+
+def save_checkpoint(model, out: Path, cfg: dict[str, Any], wall_clock_before: float,
+                    segment_start: float) -> Path:
+    """Save model (+ optimiser, counters, last obs), sidecar, VecNormalize statistics and
+    the env/RNG state at the current (rollout-boundary) point."""
+    import torch
+
+    from training.ppo import base_env
+
+    steps = int(model.num_timesteps)
+    zip_path = _ckpt_file(out, "", steps, "zip")
+    zip_path.parent.mkdir(parents=True, exist_ok=True)
+    model.save(zip_path)
+    write_sidecar(zip_path, cfg)
+    vec_norm = model.get_vec_normalize_env()
+    if vec_norm is not None:
+        vec_norm.save(str(_ckpt_file(out, "vecnormalize_", steps, "pkl")))
+    state = {"env": base_env(model.get_env()).get_state(),
+             "vecnormalize_returns": None if vec_norm is None else vec_norm.returns.copy(),
+             "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
+             "python_rng": random.getstate(), "num_timesteps": steps,
+             "wall_clock_s": wall_clock_before + (time.time() - segment_start)}
+    tmp = _ckpt_file(out, "envstate_", steps, "pkl.tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(state, fh)
+    os.replace(tmp, _ckpt_file(out, "envstate_", steps, "pkl"))  # written last: marks complete
+    return zip_path
+
+
+def load_checkpoint(out: Path, cfg: dict[str, Any]):
+    """The model of the newest complete checkpoint in ``out``, with its env, VecNormalize
+    statistics, RNG states and counters restored. Returns (model, wall_clock_s)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.ppo import base_env, make_vec_env
+
+    complete = [(s, p) for s, p in list_checkpoints(out)
+                if _ckpt_file(out, "envstate_", s, "pkl").exists()]
+    if not complete:
+        raise FileNotFoundError(f"--resume: no complete checkpoint in {out / 'checkpoints'}")
+    steps, zip_path = complete[-1]
+    with open(_ckpt_file(out, "envstate_", steps, "pkl"), "rb") as fh:
+        state = pickle.load(fh)
+    env = make_vec_env(cfg)
+    if isinstance(env, VecNormalize):
+        env = VecNormalize.load(str(_ckpt_file(out, "vecnormalize_", steps, "pkl")), env.venv)
+        env.returns = np.array(state["vecnormalize_returns"])
+        env.training = True
+    base_env(env).set_state(state["env"])
+    torch.set_num_threads(int(cfg["train"]["torch_threads"]))
+    model = PPO.load(zip_path, env=env, device=cfg["train"]["device"], force_reset=False,
+                     tensorboard_log=str(out / "tb"))
+    if model.num_timesteps != steps:
+        raise RuntimeError(f"checkpoint {zip_path} holds num_timesteps={model.num_timesteps}")
+    torch.set_rng_state(state["torch_rng"])
+    np.random.set_state(state["numpy_rng"])
+    random.setstate(state["python_rng"])
+    return model, float(state["wall_clock_s"])
+
+
+# ---------------------------------------------------------------------- callbacks
+def _callbacks(out: Path, cfg: dict[str, Any], start_steps: int, wall_clock_before: float,
+               segment_start: float):
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    class RolloutBoundaryCheckpoint(CheckpointCallback):
+        """SB3's CheckpointCallback, but saving when a rollout *starts* (after the previous
+        PPO update) once ``save_freq`` timesteps have passed since the last save, and at
+        the end of training; see the module docstring."""
+
+        def __init__(self, save_freq: int) -> None:
+            super().__init__(save_freq=save_freq, save_path=str(out / "checkpoints"),
+                             name_prefix=CHECKPOINT_PREFIX, save_vecnormalize=True)
+            self.last_saved = start_steps
+
+        def _save(self) -> None:
+            save_checkpoint(self.model, out, cfg, wall_clock_before, segment_start)
+            self.last_saved = self.model.num_timesteps
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            if self.model.num_timesteps - self.last_saved >= self.save_freq:
+                self._save()
+
+        def _on_training_end(self) -> None:
+            if self.model.num_timesteps != self.last_saved:
+                self._save()
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RolloutMetrics(BaseCallback):
+        """Per-rollout formation metrics and throughput for TensorBoard: mean cost per
+        follower step (constraint violations), mean |distance error| [m], mean
+        |bearing error| [rad], formation-episodes ended, follower-steps/s, env-steps/s."""
+
+        def _on_rollout_start(self) -> None:
+            self.t0 = time.time()
+            self.n0 = self.model.num_timesteps
+            self.cost = 0.0
+            self.abs_ed = 0.0
+            self.abs_ep = 0.0
+            self.count = 0
+            self.ends = 0
+
+        def _on_step(self) -> bool:
+            obs = self.locals["new_obs"]
+            obs = obs if self.model.get_vec_normalize_env() is None else \
+                self.model.get_vec_normalize_env().get_original_obs()
+            self.abs_ed += float(np.abs(obs[:, 0]).sum())
+            self.abs_ep += float(np.abs(np.arctan2(obs[:, 1], obs[:, 2])).sum())
+            self.cost += sum(i["cost"] for i in self.locals["infos"])
+            self.count += obs.shape[0]
+            self.ends += int(self.locals["dones"].sum())
+            return True
+
+        def _on_rollout_end(self) -> None:
+            f = self.model.get_env().num_envs // int(cfg["env"]["num_envs"])
+            dt = max(time.time() - self.t0, 1e-9)
+            n = self.model.num_timesteps - self.n0
+            rec = self.logger.record
+            rec("formation/cost_per_step", self.cost / max(self.count, 1))
+            rec("formation/abs_distance_error", self.abs_ed / max(self.count, 1))
+            rec("formation/abs_bearing_error", self.abs_ep / max(self.count, 1))
+            rec("formation/episodes_ended", self.ends // max(f, 1))
+            rec("time/rollout_follower_steps_per_s", n / dt)
+            rec("time/rollout_env_steps_per_s", n / f / dt)
+            rec("time/wall_clock_s", wall_clock_before + time.time() - segment_start)
+
+    class TqdmProgress(BaseCallback):
+        """A tqdm progress bar over timesteps (SB3's own needs ``rich`` as well)."""
+
+        def _on_training_start(self) -> None:
+            from tqdm.auto import tqdm
+
+            total = self.locals["total_timesteps"]
+            self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
+                            dynamic_ncols=True, mininterval=5.0, desc=cfg["name"])
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.model.num_timesteps - self.bar.n)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.update(self.model.num_timesteps - self.bar.n)
+            self.bar.close()
+
+    every = int(cfg["train"]["checkpoint_every"])
+    cbs = [RolloutBoundaryCheckpoint(every), RolloutMetrics()]
+    if cfg["train"]["progress_bar"]:
+        cbs.append(TqdmProgress())
+    return cbs
+
+
+# ---------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formation train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", help="run config YAML (training/configs/*.yaml); with --resume "
+                   "optional (the recorded copy in --out is used)")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="total SB3 timesteps (follower steps) to reach; default: the config's "
+                        "train.total_timesteps")
+    p.add_argument("--out", default=None, help="output directory (default runs/<config name>)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its newest checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _non_train(cfg: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in cfg.items() if k != "train"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    from training.ppo import load_run_config, make_model, make_vec_env
+
+    if args.config is None and not args.resume:
+        raise SystemExit("formation train: --config is required (unless --resume)")
+    given = load_run_config(args.config) if args.config else None
+    out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
+    import yaml
+
+    if args.resume:
+        recorded = out / "config.yaml"
+        if not recorded.exists():
+            raise SystemExit(f"formation train --resume: {recorded} not found")
+        from training.ppo import resolve_run_config
+
+        cfg = resolve_run_config(yaml.safe_load(recorded.read_text()))
+        if given is not None and _non_train(given) != _non_train(cfg):
+            raise SystemExit("formation train --resume: --config differs from the recorded "
+                             f"{recorded} outside the 'train' section; resuming with changed "
+                             "hyper-parameters would not continue the same run")
+        if given is not None:
+            cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
+    else:
+        cfg = given
+        if list_checkpoints(out):
+            raise SystemExit(f"formation train: {out} already holds checkpoints; use --resume "
+                             "or another --out")
+    if args.timesteps is not None:
+        cfg["train"]["total_timesteps"] = int(args.timesteps)
+    if args.no_progress:
+        cfg["train"]["progress_bar"] = False
+    target = int(cfg["train"]["total_timesteps"])
+    out.mkdir(parents=True, exist_ok=True)
+    _dump_yaml(cfg, out / "config.yaml")
+    if not args.resume:
+        shutil.copyfile(args.config, out / "config_source.yaml")
+    info = run_info(argv)
+    (out / ("run_info.json" if not args.resume else f"run_info_resume_{int(time.time())}.json")
+     ).write_text(json.dumps(info, indent=2) + "\n")
+
+    segment_start = time.time()
+    if args.resume:
+        model, wall_before = load_checkpoint(out, cfg)
+    else:
+        model = make_model(cfg, make_vec_env(cfg), tensorboard_log=str(out / "tb"))
+        wall_before = 0.0
+    start_steps = int(model.num_timesteps)
+    remaining = target - start_steps
+    print(f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"
+          f"{' (resumed)' if args.resume else ''}", flush=True)
+    if remaining > 0:
+        callbacks = _callbacks(out, cfg, start_steps, wall_before, segment_start)
+        model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callbacks,
+                    tb_log_name="PPO", progress_bar=False,
+                    log_interval=int(cfg["train"]["log_interval"]))
+    seconds = time.time() - segment_start
+    end_steps = int(model.num_timesteps)
+    final = out / "final_model.zip"
+    model.save(final)
+    write_sidecar(final, cfg)
+    vec_norm = model.get_vec_normalize_env()
+    if vec_norm is not None:
+        vec_norm.save(str(out / "final_vecnormalize.pkl"))
+    f = cfg["env"]  # followers per formation, from the env itself
+    followers = model.get_env().num_envs // int(f["num_envs"])
+    steps = end_steps - start_steps
+    seg = {"start": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(segment_start)),
+           "resumed": bool(args.resume), "timesteps_start": start_steps,
+           "timesteps_end": end_steps, "wall_clock_s": round(seconds, 2),
+           "wall_clock_chain_s": round(wall_before + seconds, 2),
+           "follower_steps_per_s": round(steps / max(seconds, 1e-9), 1),
+           "env_steps_per_s": round(steps / followers / max(seconds, 1e-9), 1),
+           "num_envs": int(f["num_envs"]), "followers": followers,
+           "torch_threads": int(cfg["train"]["torch_threads"])}
+    with open(out / "segments.jsonl", "a") as fh:
+        fh.write(json.dumps(seg) + "\n")
+    segs = [json.loads(line) for line in (out / "segments.jsonl").read_text().splitlines() if line]
+    total_wall = sum(s["wall_clock_s"] for s in segs)
+    summary = {"name": cfg["name"], "timesteps": end_steps, "env_steps": end_steps // followers,
+               "wall_clock_s": round(total_wall, 2),
+               # training time along the checkpoint chain that produced this model (a
+               # crashed session counts up to its last checkpoint)
+               "wall_clock_chain_s": seg["wall_clock_chain_s"], "segments": len(segs),
+               "follower_steps_per_s": round(end_steps / max(total_wall, 1e-9), 1),
+               "env_steps_per_s": round(end_steps / followers / max(total_wall, 1e-9), 1),
+               "final_model": str(final)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"formation train: done, {end_steps} timesteps; this session {seconds:.1f} s, "
+          f"{seg['follower_steps_per_s']} follower-steps/s ({seg['env_steps_per_s']} "
+          f"env-steps/s); model {final}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
