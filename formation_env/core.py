@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from formation_env import kernels
 from formation_env.config import EnvConfig
 from formation_env.controller import ControllerContext, InnerController, ZeroController
 from formation_env.dynamics import rk4_followers, rk4_leader
@@ -159,13 +160,22 @@ class FormationSim:
         controller: inner loop for ``residual`` mode: None (zero torque), a name from
             :func:`baselines.make_controller` (e.g. ``"ppc"``), or an
             :class:`~formation_env.controller.InnerController`. Ignored in ``torque`` mode.
+        fast: run the physics sub-steps between controller ticks in the compiled kernel
+            of :mod:`formation_env.kernels` (same results to rounding): ``"auto"`` when
+            numba is installed, True (requires numba), or False (the numpy path below).
     """
 
-    def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None) -> None:
+    def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None,
+                 fast: bool | str = "auto") -> None:
         if not isinstance(config, EnvConfig):
             raise ValueError(f"config must be an EnvConfig; got {type(config).__name__}")
         if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1; got {batch_size!r}")
+        if fast not in (True, False, "auto"):
+            raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
+        if fast is True and not kernels.AVAILABLE:
+            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+        self.fast = kernels.AVAILABLE if fast == "auto" else bool(fast)
         self.config = config
         self.batch_size = int(batch_size)
         self.num_followers = config.num_followers
@@ -190,7 +200,7 @@ class FormationSim:
         seeds_arr = raw.astype(np.int64).reshape(-1)
         if mask is None:
             mask = np.ones(b, dtype=bool)
-        mask = np.asarray(mask, dtype=bool).reshape(-1)
+        mask = np.array(mask, dtype=bool).reshape(-1)  # a copy: callers pass state.done
         if mask.shape != (b,):
             raise ValueError(f"mask must have shape ({b},); got {mask.shape}")
         if self.state is None and not mask.all():
@@ -288,7 +298,13 @@ class FormationSim:
         diverged = np.zeros(b, bool)
         prev_cmd = st.commanded_torque
         lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
-        for sub in range(sim.substeps):
+        # fast path: one compiled call per block of sub-steps under a held command
+        fast = self.fast and kernels.AVAILABLE
+        block = (sim.controller_every if self.uses_controller else sim.substeps) if fast else 1
+        if fast:
+            physics = kernels.StepKernel(self, collided, obstacle_hit, connected_all, min_clear,
+                                         cmd_sq, cmd_var, diverged)
+        for sub in range(0, sim.substeps, block):
             if self.uses_controller and sub % sim.controller_every == 0:
                 # at sub == 0 the record made at the end of the last step (or at reset)
                 # describes exactly this state
@@ -301,6 +317,9 @@ class FormationSim:
                 command = command_fixed
             if act.saturate:
                 command = np.clip(command, -tau_max, tau_max)
+            if fast:
+                physics(command, block)
+                continue
             effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
             applied = effectiveness * command + bias
             new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,

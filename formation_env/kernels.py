@@ -1,34 +1,41 @@
 """Optional compiled fast path for the physics sub-steps of :class:`~formation_env.core.FormationSim`.
 
 Between two inner-loop controller ticks the commanded torque is held, so the physics of
-those sub-steps depends on nothing that Python has to compute: fault evaluation (3)-(4)
-at each sub-step start, RK4 of every follower (1)-(2) and of the kinematic leader, the
-events after each sub-step (robot-robot collisions, obstacle clearance, connectivity)
-and the per-step and per-episode accumulators. :func:`physics_substeps` runs that whole
-block in one numba-compiled call per controller tick (one call per env step in
-``torque`` mode), looping over (environment, robot) in compiled code instead of
+those sub-steps needs nothing from Python: fault evaluation (3)-(4) at each sub-step
+start, RK4 of every follower (1)-(2) and of the kinematic leader, the divergence guard,
+the events after each sub-step (robot-robot collisions, obstacle clearance,
+connectivity) and the per-step and per-episode accumulators. :class:`StepKernel` runs
+that whole block in one numba-compiled call per controller tick (one call per env step
+in ``torque`` mode), looping over (environment, robot) in compiled code instead of
 issuing ~150 small numpy operations per sub-step.
 
-Semantics are those of the numpy path in :meth:`FormationSim.step` (same formulas in
-the same order of operations). The two agree to floating-point rounding: numpy's SIMD
-``sin``/``cos``/``exp`` and libm differ in the last bit, so trajectories match to about
-1e-12 relative, not bit for bit (``tests/test_kernels.py`` states the tolerance).
-Each environment is computed independently, so results never depend on the batch
-size or on the number of threads.
+Semantics are those of the numpy sub-step loop of :meth:`FormationSim.step`: the same
+formulas in the same order of operations, so the two paths usually agree bit for bit;
+where numpy's SIMD ``exp``/``sin`` and libm differ in the last bit, trajectories differ
+by rounding (``tests/test_kernels.py`` holds them to 1e-9 and checks every flag). A
+change to that loop in core.py must be mirrored in :func:`_advance`; the end-to-end test
+(``fast=True`` vs ``fast=False``) fails otherwise.
 
-numba is an optional extra (``pip install formation-env[fast]``); without it
-:data:`AVAILABLE` is False and the simulator keeps its numpy path. Compiled code is
-cached on disk (``cache=True``, next to this file or in numba's user cache), so only
-the first use on a machine pays the compile time (see docs/performance.md).
+Each environment is computed independently by the same code, so results never depend on
+the batch size or on the number of threads. Large batches are split over
+:data:`THREADS` Python threads (the compiled code releases the GIL), so there is only
+one compiled function and no parallel-backend compile.
+
+numba is an optional extra (``pip install formation-env[fast]``); without it (or with
+``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE` is False and the simulator keeps its
+numpy path. Compiled code is cached on disk (``cache=True``: in ``__pycache__`` next to
+this file, or numba's user cache when that is read-only, or ``NUMBA_CACHE_DIR``), so only
+the first use after an install pays the compile time (docs/performance.md).
 
 Pairwise robot-robot checks are a compiled loop over the N(N-1)/2 pairs of each
 environment (no (B, N, N) temporaries); a pair's square root is taken only when its
-squared distance is within rounding of R_m^2, so the comparison ``distance < R_m`` is
-exactly the numpy one.
+squared distance is within rounding of R_m^2, so ``distance < R_m`` is decided exactly
+as in numpy.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
 import os
@@ -40,6 +47,7 @@ if TYPE_CHECKING:
     from formation_env.config import FormationConfig
     from formation_env.core import FormationSim
 
+_numba: Any
 try:  # optional extra
     import numba as _numba
 except ImportError:  # pragma: no cover - exercised on machines without numba
@@ -49,8 +57,12 @@ AVAILABLE: bool = _numba is not None and os.environ.get("FORMATION_ENV_DISABLE_N
 """True when numba is importable (and ``FORMATION_ENV_DISABLE_NUMBA`` is not set)."""
 
 PARALLEL_MIN_ROBOTS = 2048
-"""Batches with at least this many followers (B * F) use the multi-threaded kernel;
-smaller ones the single-threaded one (thread start-up costs more than it saves)."""
+"""Batches with at least this many followers (B * F) are split over :data:`THREADS`
+threads (the kernel releases the GIL); smaller ones run on the calling thread."""
+
+THREADS = max(1, int(os.environ.get("FORMATION_ENV_THREADS", "0")) or (os.cpu_count() or 1))
+"""Threads for large batches (environment variable ``FORMATION_ENV_THREADS``, default:
+the number of CPUs)."""
 
 TWO_PI = 2.0 * np.pi
 _PI = float(np.pi)
@@ -64,26 +76,24 @@ def _identity_jit(*args: Any, **kwargs: Any) -> Any:
     return lambda fn: fn
 
 
-if _numba is not None:
-    _njit = _numba.njit
-    _prange = _numba.prange
-else:  # pragma: no cover
-    _njit = _identity_jit
-    _prange = range
+_njit: Any = _numba.njit if _numba is not None else _identity_jit
 
 
 # --------------------------------------------------------------------------- pieces
 # error_model="numpy": a division by zero gives inf/nan as in the numpy path (no exception).
+# The small helpers are inlined at numba level: called per robot and stage, an out-of-line
+# call passing array structs cost as much as the arithmetic (measured: inlining them and
+# the fault and disturbance loops halves the kernel's time for ~1 s more compile).
 _KW = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _wrap(x: float) -> float:
     """geometry.wrap_angle: pi - mod(pi - x, 2 pi), numpy's floor-modulo semantics."""
     return _PI - (_PI - x) % TWO_PI  # numba's float % is Python's (and numpy's) floor modulo
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _leader_vw(b: int, t: float, kind: np.ndarray, speed: np.ndarray, ramp: np.ndarray,
                turn: np.ndarray, period: np.ndarray, phase: np.ndarray, turn_time: np.ndarray,
                r_amp: np.ndarray, r_freq: np.ndarray, r_phase: np.ndarray) -> tuple[float, float]:
@@ -107,17 +117,7 @@ def _leader_vw(b: int, t: float, kind: np.ndarray, speed: np.ndarray, ramp: np.n
     return v, w
 
 
-@_njit(**_KW)
-def _disturbance(b: int, f: int, wheel: int, t: float, amp: np.ndarray, freq: np.ndarray,
-                 phase: np.ndarray) -> float:
-    """faults.Disturbance of one wheel channel at time t [N m]."""
-    s = 0.0
-    for c in range(amp.shape[3]):
-        s += amp[b, f, wheel, c] * math.sin(freq[b, f, wheel, c] * t + phase[b, f, wheel, c])
-    return s
-
-
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _follower_rhs(th: float, v: float, w: float, u_sum: float, u_diff: float, a: float,
                   k: np.ndarray) -> tuple[float, float, float, float, float]:
     """dynamics.follower_derivative of one follower; ``k`` = the 10 coefficients of (2)
@@ -128,7 +128,7 @@ def _follower_rhs(th: float, v: float, w: float, u_sum: float, u_diff: float, a:
             (-k[3] * w * v - k[6] * v - k[7] * w + k[9] * u_diff) / k[1])
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _rk4_follower(x: np.ndarray, k: np.ndarray, tq0: float, tq1: float, d: np.ndarray,
                   h: float, a: float) -> None:
     """dynamics.rk4_followers of one follower state ``x`` (5,) in place; ``d`` (3, 2) is the
@@ -153,13 +153,13 @@ def _rk4_follower(x: np.ndarray, k: np.ndarray, tq0: float, tq1: float, d: np.nd
     x[4] = w0 + sixth_h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _leader_rhs(th: float, v: float, w: float, a: float) -> tuple[float, float, float]:
     cs, sn = math.cos(th), math.sin(th)
     return v * cs - a * w * sn, v * sn + a * w * cs, w
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _rk4_leader(p: np.ndarray, vw: np.ndarray, h: float, a: float) -> None:
     """dynamics.rk4_leader of one pose ``p`` (3,) in place; ``vw`` (3, 2) = (v, omega)
     at t, t + h/2 and t + h."""
@@ -173,20 +173,6 @@ def _rk4_leader(p: np.ndarray, vw: np.ndarray, h: float, a: float) -> None:
     p[0] = x0 + sixth_h * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
     p[1] = y0 + sixth_h * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
     p[2] = th0 + sixth_h * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-
-
-@_njit(**_KW)
-def _fault(b: int, f: int, wheel: int, t: float, start: np.ndarray, end: np.ndarray,
-           eff: np.ndarray, bias: np.ndarray, bamp: np.ndarray, bfreq: np.ndarray
-           ) -> tuple[float, float]:
-    """faults.FaultSchedule.evaluate of one wheel: (effectiveness, bias) at time t."""
-    loss = 0.0
-    zeta = 0.0
-    for m in range(start.shape[3]):
-        if t >= start[b, f, wheel, m] and t < end[b, f, wheel, m]:
-            loss += 1.0 - eff[b, f, wheel, m]
-            zeta += bias[b, f, wheel, m] + bamp[b, f, wheel, m] * math.sin(bfreq[b, f, wheel, m] * t)
-    return 1.0 - loss, zeta
 
 
 @_njit(**_KW)
@@ -208,7 +194,7 @@ def _collisions(pos: np.ndarray, collision_radius: float, hit: np.ndarray) -> No
                 hit[j] = True
 
 
-@_njit(**_KW)
+@_njit(inline="always", **_KW)
 def _clearance(x: float, y: float, obstacles: np.ndarray, b: int, collision_radius: float) -> float:
     """events.compute_events clearance of one robot (+inf without obstacles)."""
     if obstacles.shape[1] == 0:
@@ -252,6 +238,8 @@ def _advance(
     torque_sq_sum, torque_variation, peak_torque, substeps, steady_substeps, \
         steady_distance_sq, steady_bearing_sq = stats
     nf = followers.shape[1]
+    n_comp = d_amp.shape[3]
+    n_int = f_start.shape[3]
     n = nf + 1
     half_h = 0.5 * h
     pos = np.empty((n, 3))  # all robots after the sub-step (0 = root leader)
@@ -266,15 +254,32 @@ def _advance(
             t = time[b]
             t_mid = t + half_h
             t_end = t + h
-            # ---- faults (3)-(4) at the sub-step start; RK4 of every follower (1)-(2)
+            # ---- faults (3)-(4) at the sub-step start, the disturbance at the RK4 stage
+            # times (faults.Disturbance), RK4 of every follower (1)-(2)
             for f in range(nf):
                 for wheel in range(2):
-                    eff, zeta = _fault(b, f, wheel, t, f_start, f_end, f_eff, f_bias, f_bamp,
-                                       f_bfreq)
+                    loss = 0.0
+                    zeta = 0.0
+                    for m in range(n_int):  # faults.FaultSchedule.evaluate
+                        if t >= f_start[b, f, wheel, m] and t < f_end[b, f, wheel, m]:
+                            loss += 1.0 - f_eff[b, f, wheel, m]
+                            zeta += f_bias[b, f, wheel, m] + f_bamp[b, f, wheel, m] * math.sin(
+                                f_bfreq[b, f, wheel, m] * t)
+                    eff = 1.0 - loss
                     applied[f, wheel] = eff * (0.0 if cmd_zero else command[b, f, wheel]) + zeta
-                    dist[0, wheel] = _disturbance(b, f, wheel, t, d_amp, d_freq, d_phase)
-                    dist[1, wheel] = _disturbance(b, f, wheel, t_mid, d_amp, d_freq, d_phase)
-                    dist[2, wheel] = _disturbance(b, f, wheel, t_end, d_amp, d_freq, d_phase)
+                    s0 = 0.0
+                    s1 = 0.0
+                    s2 = 0.0
+                    for c in range(n_comp):  # faults.Disturbance
+                        amp_c = d_amp[b, f, wheel, c]
+                        frq_c = d_freq[b, f, wheel, c]
+                        phs_c = d_phase[b, f, wheel, c]
+                        s0 += amp_c * math.sin(frq_c * t + phs_c)
+                        s1 += amp_c * math.sin(frq_c * t_mid + phs_c)
+                        s2 += amp_c * math.sin(frq_c * t_end + phs_c)
+                    dist[0, wheel] = s0
+                    dist[1, wheel] = s1
+                    dist[2, wheel] = s2
                 for j in range(5):
                     new[f, j] = followers[b, f, j]
                 _rk4_follower(new[f], plant[b, f], applied[f, 0], applied[f, 1], dist, h, a)
@@ -371,25 +376,6 @@ def _advance(
                 steady_substeps[b] += 1
 
 
-@_njit(parallel=True, **_KW)
-def _advance_parallel(
-    n_chunks: int, n_sub: int, h: float, a: float, collision_radius: float,
-    comm_range: float, tau_max: float, steady_threshold: float, parents: np.ndarray,
-    time: np.ndarray, ticks: np.ndarray, leader_pose: np.ndarray, followers: np.ndarray,
-    command: np.ndarray, leader: tuple, faults: tuple, disturbance: tuple,
-    plant: np.ndarray, obstacles: np.ndarray, formation: tuple, step_acc: tuple, stats: tuple,
-    applied_torque: np.ndarray, commanded_torque: np.ndarray, limit: float,
-    zero_persists: bool,
-) -> None:
-    """:func:`_advance` over contiguous chunks of environments on numba's threads."""
-    nb = time.shape[0]
-    for c in _prange(n_chunks):
-        _advance(c * nb // n_chunks, (c + 1) * nb // n_chunks, n_sub, h, a, collision_radius,
-                 comm_range, tau_max, steady_threshold, parents, time, ticks, leader_pose,
-                 followers, command, leader, faults, disturbance, plant, obstacles, formation,
-                 step_acc, stats, applied_torque, commanded_torque, limit, zero_persists)
-
-
 # --------------------------------------------------------------------------- Python side
 _PLANT_FIELDS = ("h_v", "h_w", "c_v", "c_w", "d_vv", "d_vw", "d_wv", "d_ww", "b_v", "b_w")
 
@@ -434,8 +420,9 @@ class StepKernel:
     :func:`_advance`; a private array when None).
 
     Args:
-        parallel: use the multi-threaded kernel (None: when B * F >=
-            :data:`PARALLEL_MIN_ROBOTS`); results are identical either way.
+        parallel: split the environments over :data:`THREADS` threads (None: when
+            B * F >= :data:`PARALLEL_MIN_ROBOTS`); results are identical either way (each
+            environment is computed by the same code, independently).
     """
 
     def __init__(self, sim: "FormationSim", collided: np.ndarray, obstacle_hit: np.ndarray,
@@ -466,7 +453,8 @@ class StepKernel:
 
         limit = float(getattr(core, "DIVERGENCE_LIMIT", np.inf))
         self.parallel = b * f >= PARALLEL_MIN_ROBOTS if parallel is None else bool(parallel)
-        self.n_chunks = max(1, min(b, 4 * (_numba.get_num_threads() if _numba else 1)))
+        n = max(1, min(b, THREADS))
+        self.chunks = [(k * b // n, (k + 1) * b // n) for k in range(n)]
         self.head = (float(cfg.sim.physics_dt), float(cfg.model.robot.axle_offset),
                      float(cfg.sensing.collision_radius), float(cfg.sensing.comm_range),
                      float(cfg.action.torque_limit), 0.5 * cfg.sim.duration - 1e-9,
@@ -493,17 +481,34 @@ class StepKernel:
         h, a, r_m, d_range, tau_max, steady, parents, time, ticks, leader_pose, followers = \
             self.head
         cmd = _c(command)
-        if self.parallel:
-            _advance_parallel(self.n_chunks, int(n_sub), h, a, r_m, d_range, tau_max, steady,
-                              parents, time, ticks, leader_pose, followers, cmd, *self.tail)
+        args: tuple[Any, ...] = (int(n_sub), h, a, r_m, d_range, tau_max, steady, parents,
+                                 time, ticks, leader_pose, followers, cmd, *self.tail)
+        if self.parallel and len(self.chunks) > 1 and _advance.overloads:  # compiled already
+            pool = _pool()
+            kernel: Any = _advance
+            done = [pool.submit(kernel, lo, hi, *args) for lo, hi in self.chunks[1:]]
+            _advance(*self.chunks[0], *args)  # the calling thread takes the first chunk
+            for fut in done:
+                fut.result()
         else:
-            _advance(0, time.shape[0], int(n_sub), h, a, r_m, d_range, tau_max, steady,
-                     parents, time, ticks, leader_pose, followers, cmd, *self.tail)
+            _advance(0, time.shape[0], *args)
 
 
-def warm_up(parallel: bool = False) -> float:
-    """Compile (or load from the on-disk cache) the kernel, and the multi-threaded one
-    when ``parallel``, on a tiny batch; returns the wall time [s] (0.0 without numba)."""
+_POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The worker threads of this process (a forked child makes its own)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(
+            max_workers=max(1, THREADS - 1), thread_name_prefix="formation_env"))
+    return _POOL[1]
+
+
+def warm_up() -> float:
+    """Compile (or load from the on-disk cache) the kernel on a tiny batch; returns the
+    wall time [s] (0.0 without numba)."""
     if not AVAILABLE:
         return 0.0
     import time as _time
@@ -515,9 +520,7 @@ def warm_up(parallel: bool = False) -> float:
     sim = FormationSim(get_preset("obstacles"), batch_size=1)
     sim.reset(0)
     shape = (1, sim.num_followers)
-    for par in (False, True) if parallel else (False,):
-        kernel = StepKernel(sim, np.zeros(shape, bool), np.zeros(shape, bool),
-                            np.ones(shape, bool), np.full(shape, np.inf), np.zeros(shape),
-                            np.zeros(shape), parallel=par)
-        kernel(np.zeros(shape + (2,)), 1)
+    kernel = StepKernel(sim, np.zeros(shape, bool), np.zeros(shape, bool), np.ones(shape, bool),
+                        np.full(shape, np.inf), np.zeros(shape), np.zeros(shape))
+    kernel(np.zeros(shape + (2,)), 1)
     return _time.perf_counter() - t0

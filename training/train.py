@@ -247,9 +247,9 @@ def _callbacks(out: Path, cfg: dict[str, Any], start_steps: int, wall_clock_befo
             self.ends = 0
 
         def _on_step(self) -> bool:
-            obs = self.locals["new_obs"]
-            obs = obs if self.model.get_vec_normalize_env() is None else \
-                self.model.get_vec_normalize_env().get_original_obs()
+            vec_norm = self.model.get_vec_normalize_env()
+            obs = np.asarray(self.locals["new_obs"] if vec_norm is None
+                             else vec_norm.get_original_obs())
             self.abs_ed += float(np.abs(obs[:, 0]).sum())
             self.abs_ep += float(np.abs(np.arctan2(obs[:, 1], obs[:, 2])).sum())
             self.cost += sum(i["cost"] for i in self.locals["infos"])
@@ -258,7 +258,9 @@ def _callbacks(out: Path, cfg: dict[str, Any], start_steps: int, wall_clock_befo
             return True
 
         def _on_rollout_end(self) -> None:
-            f = self.model.get_env().num_envs // int(cfg["env"]["num_envs"])
+            env = self.model.get_env()
+            assert env is not None
+            f = env.num_envs // int(cfg["env"]["num_envs"])
             dt = max(time.time() - self.t0, 1e-9)
             n = self.model.num_timesteps - self.n0
             rec = self.logger.record
@@ -339,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         if given is not None:
             cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
     else:
+        assert given is not None  # --config is required without --resume (checked above)
         cfg = given
         if list_checkpoints(out):
             raise SystemExit(f"formation train: {out} already holds checkpoints; use --resume "

@@ -1,0 +1,61 @@
+"""The physics block alone: compiled kernel vs the numpy sub-step loop, same state.
+
+    python benchmarks/kernel_vs_numpy.py [--preset large] [--batch 256] [--substeps 2]
+
+Times ``kernels.StepKernel`` (one call = one controller tick of physics) against the numpy
+reference loop of tests/test_kernels.py on identical copies, and reports the largest
+difference of the follower states after the run (the fast path's accuracy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+
+import numpy as np  # noqa: E402
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="large")
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--substeps", type=int, default=2)
+    p.add_argument("--calls", type=int, default=50)
+    args = p.parse_args()
+    from test_kernels import _accumulators, kernel_block, reference_block
+
+    from formation_env import kernels
+    from formation_env.core import FormationSim
+    from formation_env.presets import get_preset
+
+    print(f"compile/load: {kernels.warm_up():.2f} s")
+    cfg = get_preset(args.preset)
+    b, f = args.batch, cfg.num_followers
+    rng = np.random.default_rng(0)
+    commands = rng.uniform(-10, 10, (args.calls, b, f, 2))
+    results = {}
+    for label, block in (("numpy", reference_block), ("kernel", kernel_block),
+                         ("kernel, threads", lambda *a: kernel_block(*a, parallel=True))):
+        sim = FormationSim(cfg, batch_size=b)
+        sim.reset(np.arange(b))
+        acc = _accumulators(b, f)
+        t0 = time.perf_counter()
+        for command in commands:
+            block(sim, command, args.substeps, acc)
+        wall = time.perf_counter() - t0
+        results[label] = sim.state.followers.copy()
+        rate = b * f * args.substeps * args.calls / wall
+        print(f"{label:16s} {rate:10.3g} robot-sub-steps/s")
+    diff = np.abs(results["numpy"] - results["kernel"]).max()
+    print(f"max |follower state difference| numpy vs kernel: {diff:.3g}; kernel vs threads: "
+          f"{np.abs(results['kernel'] - results['kernel, threads']).max():.3g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
