@@ -9,6 +9,17 @@ ValueError):
 - ``ppc-printed``: the PPC law as printed (exact 1/eps terms), documented to fail.
 - ``classical``: l-psi tracker + PI velocity loop (:mod:`baselines.classical`).
 - ``potential-field``: classical + potential-field obstacle repulsion.
+
+Beyond the paper (options measured against it, docs/results.md):
+
+- ``ppc-own``: ``ppc`` with the obstacle strategy's side chosen from the follower's own
+  side of the obstacle (``obstacle={"avoid_side": "own"}``).
+- ``ppc-safe``, ``ppc-own-safe``, ``classical-safe``: that controller wrapped in the
+  collision-avoidance safety filter of :mod:`baselines.safety_filter` (PPC: a clamp of
+  the desired bearing so that no follower aims through a sensed neighbour; classical:
+  that clamp plus a CBF on the wheel torques bounding the approach speed to every sensed
+  robot). Overrides: the inner controller's fields, plus ``safety`` = a dict of
+  :class:`SafetyFilterConfig` fields.
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ from baselines.classical import ClassicalConfig, ClassicalController
 from baselines.obstacle_strategy import ObstacleStrategyConfig
 from baselines.potential_field import PotentialFieldConfig, PotentialFieldController
 from baselines.ppc import PPCConfig, PPCController
+from baselines.safety_filter import SafetyFilterConfig, SafetyFilteredController
 from formation_env.controller import ControllerContext, InnerController
 
 __all__ = [
@@ -31,16 +43,25 @@ __all__ = [
     "PPCController",
     "PotentialFieldConfig",
     "PotentialFieldController",
+    "SafetyFilterConfig",
+    "SafetyFilteredController",
     "make_controller",
 ]
 
-CONTROLLERS = ("ppc", "ppc-nonadaptive", "ppc-printed", "classical", "potential-field")
+CONTROLLERS = ("ppc", "ppc-nonadaptive", "ppc-printed", "classical", "potential-field",
+               "ppc-own", "ppc-safe", "ppc-own-safe", "classical-safe")
 
 _PPC_PRESETS: dict[str, dict[str, Any]] = {
     "ppc": {},
     "ppc-nonadaptive": {"adaptive": False},
     "ppc-printed": {"variant": "printed"},
 }
+
+_SAFE_INNER = {"ppc-safe": "ppc", "ppc-own-safe": "ppc-own", "classical-safe": "classical"}
+_SAFE_MODE = {"ppc-safe": "bearing", "ppc-own-safe": "bearing", "classical-safe": "both"}
+"""Default filter mode per name (measured, docs/results.md): the torque-level CBF pushes the
+PPC's velocity errors out of their funnels, the bearing clamp does not; the classical
+tracker has no funnels and takes both (bearing clamp, torque CBF as the last resort)."""
 
 
 def _build(cls: type, base: dict[str, Any], overrides: dict[str, Any]) -> Any:
@@ -59,6 +80,23 @@ def make_controller(name: str, context: ControllerContext, **overrides: Any) -> 
     :class:`ObstacleStrategyConfig` fields, the potential field's ``tracker`` as a dict of
     :class:`ClassicalConfig` fields.
     """
+    if name in _SAFE_INNER:
+        overrides = dict(overrides)
+        safety = overrides.pop("safety", None) or {}
+        if isinstance(safety, SafetyFilterConfig):
+            safety_cfg = safety
+        else:
+            safety_cfg = _build(SafetyFilterConfig, {"mode": _SAFE_MODE[name]}, dict(safety))
+        inner = make_controller(_SAFE_INNER[name], context, **overrides)
+        return SafetyFilteredController(inner, context, safety_cfg)
+    if name == "ppc-own":
+        overrides = dict(overrides)
+        obstacle = overrides.get("obstacle", {})
+        if isinstance(obstacle, ObstacleStrategyConfig):
+            overrides["obstacle"] = dataclasses.replace(obstacle, avoid_side="own")
+        else:
+            overrides["obstacle"] = {**dict(obstacle), "avoid_side": "own"}
+        return make_controller("ppc", context, **overrides)
     if name in _PPC_PRESETS:
         overrides = dict(overrides)
         if isinstance(overrides.get("obstacle"), dict):
