@@ -189,6 +189,12 @@ class FormationSim:
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle (checkpoints hold the simulator); attributes added since a checkpoint
+        was written take their defaults."""
+        state.setdefault("fast", kernels.AVAILABLE)
+        self.__dict__.update(state)
+
     # ------------------------------------------------------------------ reset
     def reset(self, seeds: np.ndarray | list[int] | int, mask: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes from ``seeds`` ((B,) or a scalar for B = 1) where ``mask``

@@ -1,0 +1,97 @@
+"""Markdown tables of ``formation eval`` JSON files, and paired per-seed differences.
+
+Usage: ``python -m training.tables FILE.json [FILE.json ...]`` (results of one preset,
+concatenated). Prints one table row per policy with the 95 % intervals of the JSON, then
+the paired per-episode difference of every policy against ``ppc`` on the same seeds
+(mean, percentile bootstrap over episodes: 2000 resamples, generator seed 0, and the
+difference relative to the PPC's mean). This is what docs/results.md quotes.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+
+def _fmt(x: Any, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "-"
+    return f"{x:.{digits}f}"
+
+
+def _with_ci(r: dict[str, Any], key: str, digits: int = 3) -> str:
+    lo, hi = r.get(key + "_ci95") or [None, None]
+    return f"{_fmt(r[key], digits)} [{_fmt(lo, digits)}, {_fmt(hi, digits)}]" if r[key] is not None else "-"
+
+
+def _name(r: dict[str, Any]) -> str:
+    return str(r["policy"]).split("/")[-1]
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    first = results[0]
+    lines = [f"preset `{first['scenario']}`, {first['episodes']} episodes, seeds "
+             f"{first['seed']}..{first['seed'] + first['episodes'] - 1}", "",
+             "| policy | distance err RMS [m] | bearing err RMS [rad] | connectivity rate | "
+             "collision episodes (robot/obstacle) | min obstacle clearance [m] | "
+             "torque RMS [N m] | torque variation [N m/s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        lo, hi = r["connectivity_rate_ci95"]
+        n = r["episodes"]
+        win = "" if r["window_episodes"] == n else f" (window reached in {r['window_episodes']}/{n})"
+        lines.append(
+            f"| {_name(r)} | {_with_ci(r, 'distance_error_rms', 4)}{win} | "
+            f"{_with_ci(r, 'bearing_error_rms', 4)} | {_fmt(r['connectivity_rate'], 2)} "
+            f"[{lo:.2f}, {hi:.2f}] | {r['collision_episodes']}/{n} "
+            f"({r['robot_collision_episodes']}/{r['obstacle_collision_episodes']}) | "
+            f"{_fmt(r['min_obstacle_clearance'])} | {_with_ci(r, 'torque_rms', 2)} | "
+            f"{_with_ci(r, 'torque_variation', 2)} |")
+    return "\n".join(lines)
+
+
+def paired_differences(results: list[dict[str, Any]], reference: str = "ppc",
+                       keys: tuple[str, ...] = ("distance_error_rms", "torque_variation")) -> str:
+    ref = next(r for r in results if r["policy"] == reference)
+    rng = np.random.default_rng(0)
+    lines = [f"paired per-episode difference vs {reference} (same seeds), mean [95 % bootstrap, "
+             f"2000 resamples, seed 0], relative to {reference}'s mean:", ""]
+    for r in results:
+        if r is ref:
+            continue
+        out = []
+        for k in keys:
+            a = np.array([e[k] if e[k] is not None else np.nan for e in r["per_episode"]], float)
+            b = np.array([e[k] for e in ref["per_episode"]], float)
+            d = a - b
+            if not np.all(np.isfinite(d)):
+                out.append(f"{k}: n/a (non-finite episodes)")
+                continue
+            boot = [d[rng.integers(0, len(d), len(d))].mean() for _ in range(2000)]
+            lo, hi = np.percentile(boot, [2.5, 97.5])
+            out.append(f"{k}: {d.mean():+.5f} [{lo:+.5f}, {hi:+.5f}] "
+                       f"({100 * d.mean() / b.mean():+.2f} %)")
+        lines.append(f"- {_name(r)}: " + "; ".join(out))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    paths = list(sys.argv[1:] if argv is None else argv)
+    if not paths:
+        print(__doc__)
+        return 2
+    results: list[dict[str, Any]] = []
+    for p in paths:
+        with open(p) as fh:
+            results += json.load(fh)["results"]
+    print(table(results))
+    print()
+    print(paired_differences(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
