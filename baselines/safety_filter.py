@@ -195,7 +195,7 @@ def solve_halfplane_qp(
     pick_least_bad = np.argmin(worst, axis=-1)
     pick = np.where(any_feasible, pick_feasible, pick_least_bad)
     tau = np.take_along_axis(cand, pick[..., None, None], axis=-2)[..., 0, :]
-    return tau, any_feasible
+    return tau, np.asarray(any_feasible)
 
 
 def _wrap(x: Array) -> Array:

@@ -58,7 +58,8 @@ class InnerController(Protocol):
     False). It must never produce NaN: transforms saturate numerically.
     """
 
-    funnel_violation: np.ndarray
+    @property
+    def funnel_violation(self) -> np.ndarray: ...
 
     def reset(self, mask: np.ndarray, sensing: Sensing) -> None:
         """Initialise internal state for environments where ``mask`` (B,) is True."""

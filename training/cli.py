@@ -13,6 +13,7 @@ Subcommands::
         List the scenario presets.
     formation train ...      (delegates to training.train)
     formation bench ...      (delegates to training.bench)
+    formation study ...      (delegates to training.study)
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from typing import Any, Sequence
 DELEGATED = {
     "train": ("training.train", "train PPO / residual PPO policies (see `formation train --help`)"),
     "bench": ("training.bench", "throughput benchmarks (see `formation bench --help`)"),
+    "study": ("training.study", "the 100-episode evidence study of docs/results.md "
+                                "(see `formation study --help`)"),
 }
 
 

@@ -80,13 +80,15 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from baselines import CONTROLLERS
 from formation_env.config import EnvConfig, to_dict
 from formation_env.core import FormationSim
 from formation_env.formation import desired
 from formation_env.presets import resolve
 
-REFERENCE_POLICIES = ("ppc", "ppc-nonadaptive", "ppc-printed", "classical", "potential-field")
-"""Policy names that mean: residual mode, that inner controller, zero action."""
+REFERENCE_POLICIES: tuple[str, ...] = tuple(CONTROLLERS)
+"""Policy names that mean: residual mode, that inner controller, zero action (every
+controller of :func:`baselines.make_controller`)."""
 POLICY_NAMES = (*REFERENCE_POLICIES, "zero")
 Z_CHANNELS = ("distance", "bearing", "heading", "linear_velocity", "angular_velocity")
 """Names of the PPC's five normalised errors z1..z5 (eq. (9))."""
