@@ -13,12 +13,14 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 
+import training  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
 from formation_env.presets import get_preset  # noqa: E402
 from training import train as train_mod  # noqa: E402
 from training.ppo import load_run_config, make_model, make_vec_env, resolve_run_config  # noqa: E402
 
-TINY = Path(__file__).resolve().parent.parent / "training" / "configs" / "tiny.yaml"
+PACKAGE = Path(training.__file__).resolve().parent  # the installed package (CI: the wheel)
+TINY = PACKAGE / "configs" / "tiny.yaml"
 ROLLOUT = 4 * 3 * 32  # tiny.yaml: num_envs x followers x n_steps
 
 
@@ -212,7 +214,7 @@ def test_export_is_small_and_predicts_the_same(reference_run: Path, tmp_path: Pa
 
 
 def test_shipped_model_loads_with_its_sidecar() -> None:
-    models = Path(__file__).resolve().parent.parent / "training" / "models"
+    models = PACKAGE / "models"
     zips = sorted(models.glob("*.zip"))
     if not zips:
         pytest.skip("no shipped model")
