@@ -29,6 +29,7 @@ import numpy.typing as npt
 from baselines.funnel import wrap_angle
 from formation_env.controller import ControllerContext
 from formation_env.sensing import Sensing
+from formation_env.validation import require_nonnegative, require_positive
 
 Array = npt.NDArray[np.float64]
 
@@ -63,13 +64,9 @@ class ClassicalConfig:
     def __post_init__(self) -> None:
         for name in ("k_distance", "k_bearing", "max_speed", "max_turn_rate", "kp_linear",
                      "kp_angular", "integral_limit"):  # fmt: skip
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+            require_positive(name, getattr(self, name))
         for name in ("ki_linear", "ki_angular"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+            require_nonnegative(name, getattr(self, name))
 
 
 def invert_relative_kinematics(

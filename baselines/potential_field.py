@@ -23,6 +23,7 @@ import numpy.typing as npt
 from baselines.classical import ClassicalConfig, ClassicalController
 from formation_env.controller import ControllerContext
 from formation_env.sensing import Sensing
+from formation_env.validation import require_positive
 
 Array = npt.NDArray[np.float64]
 
@@ -45,9 +46,7 @@ class PotentialFieldConfig:
 
     def __post_init__(self) -> None:
         for name in ("repulsion_gain", "influence_clearance", "min_clearance", "max_repulsion"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+            require_positive(name, getattr(self, name))
         if not isinstance(self.tracker, ClassicalConfig):
             raise ValueError("tracker must be a ClassicalConfig")
 

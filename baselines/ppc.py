@@ -39,20 +39,11 @@ from baselines.funnel import (
 from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
 from formation_env.controller import ControllerContext
 from formation_env.sensing import Sensing
+from formation_env.validation import require_nonnegative, require_positive
 
 Array = npt.NDArray[np.float64]
 
 VARIANTS = ("printed", "regularised")
-
-
-def _positive(name: str, value: float) -> None:
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value}")
-
-
-def _nonnegative(name: str, value: float) -> None:
-    if not (np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -122,10 +113,10 @@ class PPCConfig:
             "heading_end", "heading_floor", "linear_end", "linear_floor", "angular_end",
             "angular_floor", "start_margin",
         ):  # fmt: skip
-            _positive(name, getattr(self, name))
+            require_positive(name, getattr(self, name))
         for name in ("bias_leak_right", "bias_leak_left", "distance_rate", "bearing_rate",
                      "heading_rate", "linear_rate", "angular_rate"):  # fmt: skip
-            _nonnegative(name, getattr(self, name))
+            require_nonnegative(name, getattr(self, name))
         if not 0 < self.effectiveness_min <= 1:
             raise ValueError(f"effectiveness_min must be in (0, 1], got {self.effectiveness_min}")
         if self.bearing_start > np.pi:
@@ -133,7 +124,7 @@ class PPCConfig:
         for name in ("distance_start_lower", "distance_start_upper"):
             value = getattr(self, name)
             if value is not None:
-                _positive(name, value)
+                require_positive(name, value)
         if not isinstance(self.obstacle, ObstacleStrategyConfig):
             raise ValueError("obstacle must be an ObstacleStrategyConfig")
 

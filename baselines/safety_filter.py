@@ -68,6 +68,7 @@ import numpy.typing as npt
 from baselines.obstacle_strategy import modified_bearing
 from formation_env.controller import ControllerContext, InnerController
 from formation_env.sensing import Sensing
+from formation_env.validation import require_nonnegative, require_positive
 
 Array = npt.NDArray[np.float64]
 
@@ -128,11 +129,8 @@ class SafetyFilterConfig:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         for name in ("decay", "horizon", "observer_time", "feasibility_tol", "bearing_buffer",
                      "bearing_fade"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
-        if not (np.isfinite(self.margin) and self.margin >= 0):
-            raise ValueError(f"margin must be a finite number >= 0, got {self.margin}")
+            require_positive(name, getattr(self, name))
+        require_nonnegative("margin", self.margin)
 
 
 def input_matrix(context: ControllerContext) -> Array:

@@ -10,7 +10,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
+
+from formation_env.validation import (
+    check,
+    is_finite,
+    require_nonnegative,
+    require_one_of,
+    require_positive,
+)
 
 LEADER_KINDS = ("straight", "circle", "sinusoid", "figure_eight", "random", "straight_turn")
 FAULT_KINDS = ("none", "paper", "random", "dead_wheel", "custom")
@@ -18,32 +26,6 @@ DISTURBANCE_KINDS = ("none", "sinusoid", "random")
 MODEL_KINDS = ("printed", "physical")
 ACTION_MODES = ("torque", "residual")
 TOPOLOGIES = ("custom", "chain", "star", "wedge")
-
-
-def _check(cond: bool, name: str, allowed: str, value: Any) -> None:
-    if not cond:
-        raise ValueError(f"{name} must be {allowed}; got {value!r}")
-
-
-def _finite(x: Any) -> bool:
-    if isinstance(x, (str, bytes, bool)):
-        return False
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
-
-
-def _positive(name: str, value: float) -> None:
-    _check(_finite(value) and value > 0, name, "a finite number > 0", value)
-
-
-def _nonneg(name: str, value: float) -> None:
-    _check(_finite(value) and value >= 0, name, "a finite number >= 0", value)
-
-
-def _in(name: str, value: Any, options: Sequence[Any]) -> None:
-    _check(value in options, name, f"one of {tuple(options)}", value)
 
 
 @dataclass(frozen=True)
@@ -67,7 +49,7 @@ class RobotParams:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _positive(f"robot.{f.name}", getattr(self, f.name))
+            require_positive(f"robot.{f.name}", getattr(self, f.name))
 
     @property
     def total_mass(self) -> float:
@@ -100,8 +82,8 @@ class ModelConfig:
     uncertainty: float = 0.2
 
     def __post_init__(self) -> None:
-        _in("model.kind", self.kind, MODEL_KINDS)
-        _check(_finite(self.uncertainty) and 0 <= self.uncertainty < 1,
+        require_one_of("model.kind", self.kind, MODEL_KINDS)
+        check(is_finite(self.uncertainty) and 0 <= self.uncertainty < 1,
                "model.uncertainty", "in [0, 1)", self.uncertainty)
 
 
@@ -121,13 +103,13 @@ class DisturbanceConfig:
     components: int = 3
 
     def __post_init__(self) -> None:
-        _in("disturbance.kind", self.kind, DISTURBANCE_KINDS)
-        _check(len(self.amplitude) == 2 and all(_finite(a) and a >= 0 for a in self.amplitude),
+        require_one_of("disturbance.kind", self.kind, DISTURBANCE_KINDS)
+        check(len(self.amplitude) == 2 and all(is_finite(a) and a >= 0 for a in self.amplitude),
                "disturbance.amplitude", "two finite numbers >= 0", self.amplitude)
-        _check(len(self.frequency) == 2 and all(_finite(a) and a >= 0 for a in self.frequency),
+        check(len(self.frequency) == 2 and all(is_finite(a) and a >= 0 for a in self.frequency),
                "disturbance.frequency", "two finite numbers >= 0", self.frequency)
-        _positive("disturbance.max_frequency", self.max_frequency)
-        _check(isinstance(self.components, int) and 1 <= self.components <= 16,
+        require_positive("disturbance.max_frequency", self.max_frequency)
+        check(isinstance(self.components, int) and 1 <= self.components <= 16,
                "disturbance.components", "an integer in [1, 16]", self.components)
 
 
@@ -149,15 +131,15 @@ class FaultInterval:
     bias_frequency: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.follower, int) and self.follower >= 0,
+        check(isinstance(self.follower, int) and self.follower >= 0,
                "fault.follower", "an integer >= 0", self.follower)
-        _in("fault.wheel", self.wheel, (0, 1))
-        _nonneg("fault.start", self.start)
-        _check(_finite(self.end) and self.end > self.start, "fault.end", "> fault.start", self.end)
-        _check(_finite(self.effectiveness) and 0 <= self.effectiveness <= 1,
+        require_one_of("fault.wheel", self.wheel, (0, 1))
+        require_nonnegative("fault.start", self.start)
+        check(is_finite(self.end) and self.end > self.start, "fault.end", "> fault.start", self.end)
+        check(is_finite(self.effectiveness) and 0 <= self.effectiveness <= 1,
                "fault.effectiveness", "in [0, 1]", self.effectiveness)
         for name in ("bias", "bias_amplitude", "bias_frequency"):
-            _check(_finite(getattr(self, name)), f"fault.{name}", "finite", getattr(self, name))
+            check(is_finite(getattr(self, name)), f"fault.{name}", "finite", getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -182,27 +164,27 @@ class FaultConfig:
     max_bias: float = 1.5
 
     def __post_init__(self) -> None:
-        _in("faults.kind", self.kind, FAULT_KINDS)
-        _check(isinstance(self.max_intervals, int) and 0 <= self.max_intervals <= 16,
+        require_one_of("faults.kind", self.kind, FAULT_KINDS)
+        check(isinstance(self.max_intervals, int) and 0 <= self.max_intervals <= 16,
                "faults.max_intervals", "an integer in [0, 16]", self.max_intervals)
-        _check(_finite(self.probability) and 0 <= self.probability <= 1,
+        check(is_finite(self.probability) and 0 <= self.probability <= 1,
                "faults.probability", "in [0, 1]", self.probability)
-        _positive("faults.min_duration", self.min_duration)
-        _check(_finite(self.max_duration) and self.max_duration >= self.min_duration,
+        require_positive("faults.min_duration", self.min_duration)
+        check(is_finite(self.max_duration) and self.max_duration >= self.min_duration,
                "faults.max_duration", ">= faults.min_duration", self.max_duration)
-        _check(_finite(self.effectiveness_floor) and 0 <= self.effectiveness_floor <= 1,
+        check(is_finite(self.effectiveness_floor) and 0 <= self.effectiveness_floor <= 1,
                "faults.effectiveness_floor", "in [0, 1]", self.effectiveness_floor)
-        _check(_finite(self.effectiveness_ceiling)
+        check(is_finite(self.effectiveness_ceiling)
                and self.effectiveness_floor <= self.effectiveness_ceiling <= 1,
                "faults.effectiveness_ceiling", "in [effectiveness_floor, 1]",
                self.effectiveness_ceiling)
-        _nonneg("faults.max_bias", self.max_bias)
+        require_nonnegative("faults.max_bias", self.max_bias)
         for iv in self.intervals:
-            _check(isinstance(iv, FaultInterval), "faults.intervals", "FaultInterval items", iv)
+            check(isinstance(iv, FaultInterval), "faults.intervals", "FaultInterval items", iv)
         by_wheel = sorted(self.intervals, key=lambda i: (i.follower, i.wheel, i.start))
         for prev, cur in zip(by_wheel, by_wheel[1:]):
             if (prev.follower, prev.wheel) == (cur.follower, cur.wheel):
-                _check(cur.start >= prev.end, "faults.intervals",
+                check(cur.start >= prev.end, "faults.intervals",
                        f"disjoint per follower and wheel (follower {cur.follower} wheel "
                        f"{cur.wheel}: [{prev.start}, {prev.end}) overlaps [{cur.start}, {cur.end}))",
                        cur.start)
@@ -230,14 +212,14 @@ class LeaderConfig:
     randomize: float = 0.2
 
     def __post_init__(self) -> None:
-        _in("leader.kind", self.kind, LEADER_KINDS)
-        _nonneg("leader.speed", self.speed)
-        _positive("leader.ramp_time", self.ramp_time)
-        _check(_finite(self.turn_rate) and abs(self.turn_rate) <= 2.0,
+        require_one_of("leader.kind", self.kind, LEADER_KINDS)
+        require_nonnegative("leader.speed", self.speed)
+        require_positive("leader.ramp_time", self.ramp_time)
+        check(is_finite(self.turn_rate) and abs(self.turn_rate) <= 2.0,
                "leader.turn_rate", "finite with |turn_rate| <= 2 rad/s", self.turn_rate)
-        _positive("leader.period", self.period)
-        _nonneg("leader.turn_time", self.turn_time)
-        _check(_finite(self.randomize) and 0 <= self.randomize < 1,
+        require_positive("leader.period", self.period)
+        require_nonnegative("leader.turn_time", self.turn_time)
+        check(is_finite(self.randomize) and 0 <= self.randomize < 1,
                "leader.randomize", "in [0, 1)", self.randomize)
 
 
@@ -262,30 +244,30 @@ class FormationConfig:
 
     def __post_init__(self) -> None:
         n = len(self.parents)
-        _check(n >= 1, "formation.parents", "a non-empty tuple", self.parents)
+        check(n >= 1, "formation.parents", "a non-empty tuple", self.parents)
         for k, p in enumerate(self.parents):
-            _check(isinstance(p, int) and 0 <= p <= k, f"formation.parents[{k}]",
+            check(isinstance(p, int) and 0 <= p <= k, f"formation.parents[{k}]",
                    f"an integer in [0, {k}] (a robot listed before follower {k})", p)
-        _check(len(self.distance) == n, "formation.distance", f"a tuple of {n} values",
+        check(len(self.distance) == n, "formation.distance", f"a tuple of {n} values",
                self.distance)
-        _check(len(self.bearing) == n, "formation.bearing", f"a tuple of {n} values",
+        check(len(self.bearing) == n, "formation.bearing", f"a tuple of {n} values",
                self.bearing)
         for k in range(n):
-            _positive(f"formation.distance[{k}]", self.distance[k])
-            _check(_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
+            require_positive(f"formation.distance[{k}]", self.distance[k])
+            check(is_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
                    f"formation.bearing[{k}]", "in [-pi/2, pi/2] (Assumption 2)",
                    self.bearing[k])
         if self.switch_time is not None:
-            _nonneg("formation.switch_time", self.switch_time)
-            _positive("formation.switch_duration", self.switch_duration)
+            require_nonnegative("formation.switch_time", self.switch_time)
+            require_positive("formation.switch_duration", self.switch_duration)
             for name in ("switch_distance", "switch_bearing"):
                 val = getattr(self, name)
-                _check(val is not None and len(val) == n, f"formation.{name}",
+                check(val is not None and len(val) == n, f"formation.{name}",
                        f"a tuple of {n} values when switch_time is set", val)
             for k in range(n):
-                _positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
+                require_positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
                 b = self.switch_bearing[k]  # type: ignore[index]
-                _check(_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
+                check(is_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
                        f"formation.switch_bearing[{k}]", "in [-pi/2, pi/2]", b)
 
     @property
@@ -302,9 +284,9 @@ class Obstacle:
     radius: float
 
     def __post_init__(self) -> None:
-        _check(_finite(self.x), "obstacle.x", "finite", self.x)
-        _check(_finite(self.y), "obstacle.y", "finite", self.y)
-        _positive("obstacle.radius", self.radius)
+        check(is_finite(self.x), "obstacle.x", "finite", self.x)
+        check(is_finite(self.y), "obstacle.y", "finite", self.y)
+        require_positive("obstacle.radius", self.radius)
 
 
 @dataclass(frozen=True)
@@ -329,16 +311,16 @@ class ObstacleConfig:
 
     def __post_init__(self) -> None:
         for o in self.fixed:
-            _check(isinstance(o, Obstacle), "obstacles.fixed", "Obstacle items", o)
+            check(isinstance(o, Obstacle), "obstacles.fixed", "Obstacle items", o)
         for k in self.on_paths:
-            _check(isinstance(k, int) and k >= 0, "obstacles.on_paths", "follower indices >= 0", k)
-        _positive("obstacles.radius", self.radius)
-        _check(len(self.encounter_time) == 2 and all(_finite(v) for v in self.encounter_time)
+            check(isinstance(k, int) and k >= 0, "obstacles.on_paths", "follower indices >= 0", k)
+        require_positive("obstacles.radius", self.radius)
+        check(len(self.encounter_time) == 2 and all(is_finite(v) for v in self.encounter_time)
                and 0 <= self.encounter_time[0] <= self.encounter_time[1],
                "obstacles.encounter_time", "(lo, hi) with 0 <= lo <= hi [s]", self.encounter_time)
-        _check(_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
+        check(is_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
                self.lateral_offset)
-        _nonneg("obstacles.stagger", self.stagger)
+        require_nonnegative("obstacles.stagger", self.stagger)
 
     @property
     def count(self) -> int:
@@ -365,17 +347,17 @@ class SensingConfig:
     message_loss: float = 0.0  # probability a leader message is lost per controller tick
 
     def __post_init__(self) -> None:
-        _positive("sensing.comm_range", self.comm_range)
-        _positive("sensing.collision_radius", self.collision_radius)
-        _check(self.collision_radius < self.comm_range, "sensing.collision_radius",
+        require_positive("sensing.comm_range", self.comm_range)
+        require_positive("sensing.collision_radius", self.collision_radius)
+        check(self.collision_radius < self.comm_range, "sensing.collision_radius",
                f"< sensing.comm_range ({self.comm_range})", self.collision_radius)
-        _check(isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
+        check(isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
                "sensing.max_obstacles", "an integer in [1, 16]", self.max_obstacles)
-        _check(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 16,
+        check(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 16,
                "sensing.max_neighbors", "an integer in [1, 16]", self.max_neighbors)
         for name in ("distance_noise", "bearing_noise", "velocity_noise"):
-            _nonneg(f"sensing.{name}", getattr(self, name))
-        _check(_finite(self.message_loss) and 0 <= self.message_loss < 1,
+            require_nonnegative(f"sensing.{name}", getattr(self, name))
+        check(is_finite(self.message_loss) and 0 <= self.message_loss < 1,
                "sensing.message_loss", "in [0, 1)", self.message_loss)
 
 
@@ -388,10 +370,10 @@ class InitialConfig:
     heading_offset: float = 0.3  # [rad]
 
     def __post_init__(self) -> None:
-        _nonneg("initial.distance_offset", self.distance_offset)
-        _check(_finite(self.bearing_offset) and 0 <= self.bearing_offset < math.pi / 2,
+        require_nonnegative("initial.distance_offset", self.distance_offset)
+        check(is_finite(self.bearing_offset) and 0 <= self.bearing_offset < math.pi / 2,
                "initial.bearing_offset", "in [0, pi/2)", self.bearing_offset)
-        _check(_finite(self.heading_offset) and 0 <= self.heading_offset < math.pi,
+        check(is_finite(self.heading_offset) and 0 <= self.heading_offset < math.pi,
                "initial.heading_offset", "in [0, pi)", self.heading_offset)
 
 
@@ -413,9 +395,9 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _nonneg(f"reward.{f.name}", getattr(self, f.name))
-        _positive("reward.distance_scale", self.distance_scale)
-        _positive("reward.bearing_scale", self.bearing_scale)
+            require_nonnegative(f"reward.{f.name}", getattr(self, f.name))
+        require_positive("reward.distance_scale", self.distance_scale)
+        require_positive("reward.bearing_scale", self.bearing_scale)
 
 
 @dataclass(frozen=True)
@@ -428,18 +410,18 @@ class SimConfig:
     duration: float = 30.0  # episode length [s] (truncation)
 
     def __post_init__(self) -> None:
-        _check(_finite(self.physics_dt) and 0 < self.physics_dt <= 0.05, "sim.physics_dt",
+        check(is_finite(self.physics_dt) and 0 < self.physics_dt <= 0.05, "sim.physics_dt",
                "in (0, 0.05] s", self.physics_dt)
         for name in ("controller_dt", "env_dt"):
             val = getattr(self, name)
-            _positive(f"sim.{name}", val)
+            require_positive(f"sim.{name}", val)
             ratio = val / self.physics_dt
-            _check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, f"sim.{name}",
+            check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, f"sim.{name}",
                    f"a whole multiple (>= 1) of sim.physics_dt ({self.physics_dt})", val)
         ratio = self.env_dt / self.controller_dt
-        _check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "sim.env_dt",
+        check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "sim.env_dt",
                f"a whole multiple of sim.controller_dt ({self.controller_dt})", self.env_dt)
-        _check(_finite(self.duration) and self.duration >= self.env_dt, "sim.duration",
+        check(is_finite(self.duration) and self.duration >= self.env_dt, "sim.duration",
                f">= sim.env_dt ({self.env_dt})", self.duration)
 
     @property
@@ -471,11 +453,11 @@ class ActionConfig:
     saturate: bool = False
 
     def __post_init__(self) -> None:
-        _in("action.mode", self.mode, ACTION_MODES)
-        _positive("action.torque_limit", self.torque_limit)
-        _check(_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
+        require_one_of("action.mode", self.mode, ACTION_MODES)
+        require_positive("action.torque_limit", self.torque_limit)
+        check(is_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
                "action.residual_scale", "in [0, 1]", self.residual_scale)
-        _check(isinstance(self.saturate, bool), "action.saturate", "a bool", self.saturate)
+        check(isinstance(self.saturate, bool), "action.saturate", "a bool", self.saturate)
 
 
 @dataclass(frozen=True)
@@ -488,7 +470,7 @@ class TerminationConfig:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _check(isinstance(getattr(self, f.name), bool), f"termination.{f.name}", "a bool",
+            check(isinstance(getattr(self, f.name), bool), f"termination.{f.name}", "a bool",
                    getattr(self, f.name))
 
 
@@ -520,15 +502,15 @@ class EnvConfig:
                                ("switch_distance", self.formation.switch_distance)):
                 if vals is None:
                     continue
-                _check(R < vals[k] < D, f"formation.{name}[{k}]",
+                check(R < vals[k] < D, f"formation.{name}[{k}]",
                        f"in (collision_radius, comm_range) = ({R}, {D}) (Assumption 2)", vals[k])
         for iv in self.faults.intervals:
-            _check(iv.follower < n, "fault.follower", f"an integer in [0, {n - 1}]", iv.follower)
+            check(iv.follower < n, "fault.follower", f"an integer in [0, {n - 1}]", iv.follower)
         for k in self.obstacles.on_paths:
-            _check(k < n, "obstacles.on_paths", f"follower indices in [0, {n - 1}]", k)
+            check(k < n, "obstacles.on_paths", f"follower indices in [0, {n - 1}]", k)
         for k in range(n):
             d0 = self.formation.distance[k]
-            _check(self.initial.distance_offset < min(d0 - R, D - d0), "initial.distance_offset",
+            check(self.initial.distance_offset < min(d0 - R, D - d0), "initial.distance_offset",
                    f"< min(d_des - R_m, D - d_des) = {min(d0 - R, D - d0):.3g} for follower {k}",
                    self.initial.distance_offset)
         from formation_env.formation import check_slot_spacing  # validation needs geometry
