@@ -12,38 +12,11 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from formation_env.geometry import distance_bearing, wrap_angle
+from formation_env.geometry import distance_bearing, slot_position, wrap_angle
+from formation_env.perception import sense_obstacles
 from formation_env.sensing import Sensing
 
 Array = npt.NDArray[np.float64]
-
-
-def _obstacle_view(
-    pose: Array, obstacles: Array, comm_range: float
-) -> tuple[Array, Array, Array, npt.NDArray[np.bool_]]:
-    """(B, F, K) surface distance, body bearing, radius, mask seen from poses (B, F, 3)."""
-    b, f = pose.shape[:2]
-    if obstacles.shape[1] == 0:
-        z = np.zeros((b, f, 0))
-        return z, z, z, z.astype(bool)
-    dx = obstacles[:, None, :, 0] - pose[..., 0:1]
-    dy = obstacles[:, None, :, 1] - pose[..., 1:2]
-    radius = np.broadcast_to(obstacles[:, None, :, 2], dx.shape)
-    surface = np.hypot(dx, dy) - radius
-    bearing = wrap_angle(np.arctan2(dy, dx) - pose[..., 2:3])
-    mask = surface < comm_range
-    order = np.argsort(np.where(mask, surface, np.inf), axis=-1, kind="stable")
-
-    def take(a: np.ndarray) -> np.ndarray:
-        return np.take_along_axis(a, order, axis=-1)
-
-    mask = take(mask)
-    return (
-        np.where(mask, take(surface), 0.0),
-        np.where(mask, take(bearing), 0.0),
-        np.where(mask, take(radius), 0.0),
-        mask,
-    )
 
 
 def sensing_from_world(
@@ -81,8 +54,9 @@ def sensing_from_world(
     d, psi = distance_bearing(lp, fp, axle_offset)
     connected = d < comm_range
     message = connected & relay
-    od, ob, orad, om = _obstacle_view(fp, obs, comm_range)
-    ld, lb, lrad, lm = _obstacle_view(lp, obs, comm_range)
+    k = obs.shape[1]  # every obstacle in range, nearest first (the simulator's view)
+    od, ob, orad, om = sense_obstacles(fp, obs, comm_range, k)
+    ld, lb, lrad, lm = sense_obstacles(lp, obs, comm_range, k)
     m3 = message[..., None]
     shape = (b, f)
     return Sensing(
@@ -126,9 +100,6 @@ def follower_at(
 ) -> Array:
     """Follower CoM pose (..., 3) at (distance, bearing) from the leader's rear-axle point."""
     lp = np.asarray(leader_pose, dtype=float)
-    xb = lp[..., 0] - axle_offset * np.cos(lp[..., 2])
-    yb = lp[..., 1] - axle_offset * np.sin(lp[..., 2])
-    direction = lp[..., 2] - np.asarray(bearing, dtype=float)
-    x = xb - np.asarray(distance, dtype=float) * np.cos(direction)
-    y = yb - np.asarray(distance, dtype=float) * np.sin(direction)
+    x, y = slot_position(lp, np.asarray(distance, dtype=float), np.asarray(bearing, dtype=float),
+                         axle_offset)
     return np.stack(np.broadcast_arrays(x, y, np.asarray(heading, dtype=float)), axis=-1)

@@ -40,15 +40,6 @@ class PlantCoefficients:
     b_v: np.ndarray
     b_w: np.ndarray
 
-    @staticmethod
-    def stack(items: list["PlantCoefficients"]) -> "PlantCoefficients":
-        return PlantCoefficients(**{f.name: np.stack([getattr(c, f.name) for c in items])
-                                    for f in fields(PlantCoefficients)})
-
-    def select(self, index: np.ndarray) -> "PlantCoefficients":
-        return PlantCoefficients(**{f.name: getattr(self, f.name)[index]
-                                    for f in fields(PlantCoefficients)})
-
 
 def plant_coefficients(kind: str, p: dict[str, np.ndarray] | RobotParams) -> PlantCoefficients:
     """Coefficients of (2) from physical parameters (scalars or arrays).

@@ -17,12 +17,6 @@ if TYPE_CHECKING:
     from formation_env.config import EnvConfig, FormationConfig
 
 
-def tree_depth_order(parents: tuple[int, ...]) -> np.ndarray:
-    """Follower indices in an order where every parent precedes its children (parents
-    are validated to precede, so this is simply 0..F-1)."""
-    return np.arange(len(parents))
-
-
 def desired(formation: "FormationConfig", t: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(d_des, psi_des, d_des_rate, psi_des_rate), each (B, F), at times ``t`` (B,)."""

@@ -35,10 +35,6 @@ class LeaderParams:
         return LeaderParams(**{f.name: np.stack([getattr(p, f.name) for p in items])
                                for f in fields(LeaderParams)})
 
-    def assign(self, index: np.ndarray, other: "LeaderParams") -> None:
-        for f in fields(LeaderParams):
-            getattr(self, f.name)[index] = getattr(other, f.name)
-
 
 def sample_leader(config: LeaderConfig, rng: np.random.Generator) -> LeaderParams:
     """Draw one episode's leader parameters (0-d arrays; stack to batch)."""

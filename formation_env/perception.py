@@ -29,7 +29,7 @@ class HeldMeasurement:
     heading_diff: np.ndarray
 
 
-def _robot_obstacles(poses: np.ndarray, obstacles: np.ndarray, comm_range: float, k: int
+def sense_obstacles(poses: np.ndarray, obstacles: np.ndarray, comm_range: float, k: int
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """K nearest obstacles within range for every robot: (B, N, K) surface distance,
     body-frame bearing of the centre, radius, mask."""
@@ -107,7 +107,7 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     message = connected.copy()
     if sc.message_loss > 0:
         message &= noise.uniform(seeds, tick, 6, shape[1:]) >= sc.message_loss
-    od, ob, orad, om = _robot_obstacles(poses, obstacles, sc.comm_range, sc.max_obstacles)
+    od, ob, orad, om = sense_obstacles(poses, obstacles, sc.comm_range, sc.max_obstacles)
     msg3 = message[..., None]
     nd, nb, nm = _neighbors(poses, sc.comm_range, sc.max_neighbors)
     d_des, p_des, d_rate, p_rate = desired(config.formation, time)
