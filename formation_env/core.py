@@ -250,9 +250,11 @@ class FormationSim:
         vel = np.concatenate([np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1)
         return poses, vel
 
-    def _sense(self) -> Sensing:
+    def _sense(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
+        """The Sensing record of the current state (pass the robot arrays if already built)."""
         st = self._require_state()
-        poses, vel = self.robot_arrays()
+        if poses is None or vel is None:
+            poses, vel = self.robot_arrays()
         s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
                   st.episode.seeds, st.ticks)
         self.last_sensing = s
@@ -292,6 +294,8 @@ class FormationSim:
             residual = act.residual_scale * tau_max * a
         else:
             command_fixed = tau_max * a
+            if act.saturate:
+                command_fixed = np.clip(command_fixed, -tau_max, tau_max)
         ep = st.episode
         stats = st.stats
         steady_start = 0.5 * sim.duration
@@ -319,10 +323,10 @@ class FormationSim:
                 st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
                                              dtype=np.float64)
                 command = st.inner_torque + residual
+                if act.saturate:
+                    command = np.clip(command, -tau_max, tau_max)
             elif not self.uses_controller:
                 command = command_fixed
-            if act.saturate:
-                command = np.clip(command, -tau_max, tau_max)
             if fast:
                 physics(command, block)
                 continue
@@ -378,9 +382,9 @@ class FormationSim:
         stats.ever_disconnected |= ~connected_all
         stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
         stats.diverged |= diverged
-        sensing = self._sense()
+        poses, vel = self.robot_arrays()
+        sensing = self._sense(poses, vel)
         obs = observe(cfg, sensing, st.inner_torque)
-        poses, _ = self.robot_arrays()
         distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)
