@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from baselines import ppc_kernel
 from baselines.funnel import (
     exp_funnel,
     normalize_asymmetric,
@@ -37,6 +38,7 @@ from baselines.funnel import (
     wrap_angle,
 )
 from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
+from formation_env import kernels
 from formation_env.controller import ControllerContext
 from formation_env.sensing import Sensing
 from formation_env.validation import require_nonnegative, require_positive
@@ -137,14 +139,27 @@ class PPCController:
             ``comm_range``).
         config: :class:`PPCConfig`; default the regularised adaptive law.
 
+        fast: run :meth:`step` in the compiled kernel of :mod:`baselines.ppc_kernel` (same
+            results to rounding): ``"auto"`` when numba is installed, True, or False (the
+            numpy law below). :class:`~formation_env.core.FormationSim` sets it to its own
+            ``fast`` choice.
+
     After :meth:`reset`, ``funnel_violation`` (B, F) is True where any |z_n| >= 1 has
     occurred since the reset. :meth:`step` returns wheel torques (B, F, 2) [N m],
     ``[right, left]``, always finite.
     """
 
-    def __init__(self, context: ControllerContext, config: PPCConfig | None = None) -> None:
+    def __init__(self, context: ControllerContext, config: PPCConfig | None = None,
+                 fast: bool | str = "auto") -> None:
         self.context = context
         self.config = PPCConfig() if config is None else config
+        if fast not in (True, False, "auto"):
+            raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
+        if fast is True and not kernels.AVAILABLE:
+            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+        self.fast = kernels.AVAILABLE if fast == "auto" else bool(fast)
+        self._params = ppc_kernel.parameters(self.config, context.axle_offset)
+        self._diag: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if not context.axle_offset > 0:
             raise ValueError(
                 f"context.axle_offset must be > 0 (the CoM output needs a != 0), got {context.axle_offset}"
@@ -292,6 +307,9 @@ class PPCController:
         c = self.config
         if self.elapsed.shape != sensing.distance.shape:
             raise ValueError("step() before reset() for this batch shape")
+        if self.fast and kernels.AVAILABLE:
+            return self._step_compiled(sensing, dt)
+        self._diag = None
         geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset)
         psi_bar = geo.bearing_ref
         err = self._errors(sensing)
@@ -362,6 +380,55 @@ class PPCController:
         }
         return torque
 
+    def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:
+        """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step`)."""
+        f64 = np.float64
+
+        def arr(x: np.ndarray, dtype: type = f64) -> np.ndarray:
+            return np.ascontiguousarray(x, dtype=dtype)
+
+        # the numpy step rebinds its state arrays; so does this one (callers may hold them)
+        state = [np.array(x, dtype=f64, order="C") for x in (
+            self.elapsed, self.bearing_filtered, self.heading_error,
+            self.effectiveness_estimate, self.bias_estimate)]
+        max_abs_z = np.array(self.max_abs_z, dtype=f64, order="C")
+        violation = np.array(self.funnel_violation, dtype=bool, order="C")
+        b, f = self.elapsed.shape
+        torque = np.empty((b, f, 2))
+        diag = np.empty((b, f, ppc_kernel.N_DIAG))
+        s = sensing
+        args = (float(dt), self._params[0], self._params[1],
+                arr(s.distance), arr(s.bearing), arr(s.heading_diff), arr(s.v), arr(s.omega),
+                arr(s.desired_distance), arr(s.desired_bearing),
+                arr(s.obstacle_distance), arr(s.obstacle_bearing), arr(s.obstacle_radius),
+                arr(s.obstacle_mask, np.bool_), arr(s.leader_obstacle_distance),
+                arr(s.leader_obstacle_bearing), arr(s.leader_obstacle_radius),
+                arr(s.leader_obstacle_mask, np.bool_), *state,
+                arr(self.start_width), arr(self.distance_start), arr(self.avoid_range),
+                max_abs_z, violation, torque, diag)
+        ppc_kernel.run(args, b, f)
+        (self.elapsed, self.bearing_filtered, self.heading_error, self.effectiveness_estimate,
+         self.bias_estimate) = state
+        self.max_abs_z, self.funnel_violation = max_abs_z, violation
+        self._diag = (diag, torque, self.bearing_filtered.copy())
+        return torque
+
+    def _diagnostics_compiled(self, diag: np.ndarray, torque: np.ndarray,
+                              bearing_filtered: np.ndarray) -> dict[str, np.ndarray]:
+        """The ``_last`` dictionary of the numpy step, from the compiled step's buffer."""
+        k = ppc_kernel
+        return {
+            "z": diag[..., k.D_Z:k.D_Z + 5], "eps": diag[..., k.D_EPS:k.D_EPS + 5],
+            "width": diag[..., k.D_WIDTH:k.D_WIDTH + 5],
+            "distance_lower": diag[..., k.D_LOWER], "distance_upper": diag[..., k.D_UPPER],
+            "bearing_ref": diag[..., k.D_BEARING_REF],
+            "bearing_filtered": bearing_filtered,
+            "virtual_velocity": diag[..., k.D_V_VIRTUAL:k.D_W_VIRTUAL + 1],
+            "avoid_active": diag[..., k.D_ACTIVE] > 0.5,
+            "avoid_activation": diag[..., k.D_ACTIVATION],
+            "torque": torque,
+        }
+
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Arrays for figures, from the last :meth:`step` (copies).
 
@@ -374,7 +441,8 @@ class PPCController:
         ``avoid_range`` R_a (B,F) [m]; ``max_abs_z`` (B,F,5) running max since reset;
         ``funnel_violation`` (B,F).
         """
-        out = {k: np.array(v, copy=True) for k, v in self._last.items()}
+        last = self._last if self._diag is None else self._diagnostics_compiled(*self._diag)
+        out = {k: np.array(v, copy=True) for k, v in last.items()}
         out.update(
             effectiveness_estimate=self.effectiveness_estimate.copy(),
             bias_estimate=self.bias_estimate.copy(),

@@ -138,6 +138,16 @@ def _resolve_controller(controller: Any, context: ControllerContext) -> InnerCon
     return controller
 
 
+def _set_fast(controller: Any, fast: bool) -> None:
+    """Switch a controller (and the controller it wraps, ``.inner``) with a compiled step
+    (attribute ``fast``) to the simulator's choice of path."""
+    if hasattr(controller, "fast"):
+        controller.fast = fast
+    inner = getattr(controller, "inner", None)
+    if inner is not None:
+        _set_fast(inner, fast)
+
+
 def controller_context(config: EnvConfig) -> ControllerContext:
     """What an inner controller may know of a scenario by design: nominal values only."""
     robot = config.model.robot
@@ -161,8 +171,9 @@ class FormationSim:
             :func:`baselines.make_controller` (e.g. ``"ppc"``), or an
             :class:`~formation_env.controller.InnerController`. Ignored in ``torque`` mode.
         fast: run the physics sub-steps between controller ticks in the compiled kernel
-            of :mod:`formation_env.kernels` (same results to rounding): ``"auto"`` when
-            numba is installed, True (requires numba), or False (the numpy path below).
+            of :mod:`formation_env.kernels`, and a reference controller given by name in
+            its compiled step (same results to rounding): ``"auto"`` when numba is
+            installed, True (requires numba), or False (the numpy paths).
     """
 
     def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None,
@@ -185,6 +196,8 @@ class FormationSim:
         self.uses_controller = config.action.mode == "residual"
         self.controller = _resolve_controller(controller if self.uses_controller else None,
                                               self.context)
+        if isinstance(controller, str):  # a reference controller built here follows `fast`
+            _set_fast(self.controller, self.fast)
         self.obs_size = observation_size(config)
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None

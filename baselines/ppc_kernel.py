@@ -1,0 +1,322 @@
+"""Optional compiled step of the PPC law: :meth:`PPCController.step` in one numba call.
+
+The numpy step of :mod:`baselines.ppc` issues ~100 small array operations per tick (plus
+~60 in the obstacle strategy), which at batch 1 is all interpreter overhead: ~0.2 ms per
+tick, 5 ticks per env step. :func:`ppc_step` computes the same law per (environment,
+follower) in compiled loops: the obstacle strategy (6)-(7), errors and funnels (8)-(11),
+virtual controls (12)-(14), torques (15)-(22) and the adaptive laws (17)-(20), with the
+same formulas in the same order of operations as the numpy code (the two agree to
+rounding; ``tests/test_ppc_kernel.py`` holds them to 1e-9 and checks the flags). A change
+to the numpy law in ``ppc.py`` or ``obstacle_strategy.py`` must be mirrored here; that
+test fails otherwise.
+
+It reads only the controller's inputs (the :class:`~formation_env.sensing.Sensing`
+arrays) and its own state, like the numpy step. numba is the optional ``fast`` extra; the
+kernel is compiled on first use and cached on disk (see :mod:`formation_env.kernels`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from formation_env import kernels
+from formation_env.kernels import _KW, _njit, _wrap
+
+if TYPE_CHECKING:
+    from baselines.ppc import PPCConfig
+
+# ---------------------------------------------------------------- parameter layout
+(P_K1, P_K2, P_K3, P_K4, P_K5, P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA,
+ P_EPS_FLOOR, P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE,
+ P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, N_PARAMS) = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29)
+"""Indices into the float parameter vector; ``P_END`` and ``P_RATE`` start the five
+funnel end widths and rates (e1..e5; index 0 unused: the distance funnel has its own)."""
+
+F_PRINTED, F_ADAPTIVE, F_AVOID, F_OWN_SIDE, F_RELAY, N_FLAGS = 0, 1, 2, 3, 4, 5
+"""Indices into the integer flag vector."""
+
+# diagnostics buffer (B, F, N_DIAG): what PPCController.diagnostics() reports of a step
+D_Z, D_EPS, D_WIDTH, D_LOWER, D_UPPER, D_BEARING_REF, D_V_VIRTUAL, D_W_VIRTUAL, \
+    D_ACTIVATION, D_ACTIVE, N_DIAG = 0, 5, 10, 15, 16, 17, 18, 19, 20, 21, 22
+
+Z_LIMIT = 1.0 - 1e-9  # baselines.funnel.Z_LIMIT
+_DBL_MAX = float(np.finfo(np.float64).max)
+
+
+def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """The float parameter vector (N_PARAMS,) and flag vector (N_FLAGS,) of ``config``."""
+    c, o = config, config.obstacle
+    p = np.zeros(N_PARAMS)
+    p[[P_K1, P_K2, P_K3, P_K4, P_K5]] = c.k_distance, c.k_bearing, c.k_heading, c.k_linear, \
+        c.k_angular
+    p[[P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA, P_EPS_FLOOR]] = (
+        c.sigma_linear, c.sigma_angular, c.bias_leak_right, c.bias_leak_left, c.regularisation,
+        c.printed_eps_floor)
+    p[[P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE]] = (
+        c.effectiveness_min, c.bias_max, c.bearing_filter_time, c.distance_end, c.distance_rate)
+    p[P_END:P_END + 5] = c.distance_end, c.bearing_end, c.heading_end, c.linear_end, c.angular_end
+    p[P_RATE:P_RATE + 5] = (c.distance_rate, c.bearing_rate, c.heading_rate, c.linear_rate,
+                            c.angular_rate)
+    p[[P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL]] = axle_offset, o.side_smoothing, o.match_tolerance
+    flags = np.zeros(N_FLAGS, dtype=np.int64)
+    flags[:] = (c.variant == "printed", c.adaptive, o.enabled, o.avoid_side == "own",
+                o.use_leader_relay)
+    return p, flags
+
+
+@_njit(inline="always", **_KW)
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of a scalar (NaN stays NaN)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@_njit(inline="always", **_KW)
+def _transform(z: float) -> tuple[float, float]:
+    """(eps, d eps / dz) of funnel.transform / transform_gain at the saturated z."""
+    zs = _clip(z, -Z_LIMIT, Z_LIMIT)
+    return math.log1p(zs) - math.log1p(-zs), 2.0 / ((1.0 - zs) * (1.0 + zs))
+
+
+@_njit(inline="always", **_KW)
+def _inverse(x: float, printed: bool, floor: float, delta: float) -> float:
+    """PPCController._inverse: 1/x as printed (|x| floored) or x / (x^2 + delta)."""
+    if printed:
+        sign = 1.0 if x >= 0 else -1.0
+        ax = abs(x)
+        return sign / (ax if ax > floor or ax != ax else floor)
+    return x / (x * x + delta)
+
+
+@_njit(inline="always", **_KW)
+def _nan_to_num(x: float, nan: float, big: float) -> float:
+    """np.nan_to_num(x, nan=nan, posinf=big, neginf=-big)."""
+    if x != x:
+        return nan
+    if x == math.inf:
+        return big
+    if x == -math.inf:
+        return -big
+    return x
+
+
+@_njit(inline="always", **_KW)
+def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.ndarray,
+                 bearing: np.ndarray, heading_diff: np.ndarray, desired_distance: np.ndarray,
+                 desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
+                 o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
+                 l_rad: np.ndarray, l_mask: np.ndarray, avoid_range: np.ndarray
+                 ) -> tuple[float, float, bool]:
+    """obstacle_strategy.modified_bearing of one follower: (psi_bar_d, activation, active).
+    ``o_*`` / ``l_*`` (B, F, K): the own / relayed obstacle slots (surface distance, bearing,
+    radius, mask)."""
+    psi_d = desired_bearing[b, f]
+    n_k = o_mask.shape[2]
+    if flags[F_AVOID] == 0 or n_k == 0:
+        return psi_d, 0.0, False
+    k = 0  # nearest obstacle (np.argmin over the masked distances: first minimum)
+    best = math.inf
+    for j in range(n_k):
+        dj = o_dist[b, f, j] if o_mask[b, f, j] else math.inf
+        if dj < best:
+            best, k = dj, j
+    has = o_mask[b, f, k]
+    if not has:
+        return psi_d, 0.0, False
+    d_jb = o_dist[b, f, k]
+    ra = avoid_range[b, f]
+    if not d_jb <= ra:  # outside the initiation range: psi_bar_d = psi_d
+        return psi_d, 0.0, False
+    bear = o_bear[b, f, k]
+    r_o = o_rad[b, f, k]
+    d_jb_c = d_jb + r_o
+    cx, cy = d_jb_c * math.cos(bear), d_jb_c * math.sin(bear)
+    d, psi, th = distance[b, f], bearing[b, f], heading_diff[b, f]
+    phi = _wrap(psi - th)
+    px, py = d * math.cos(phi), -d * math.sin(phi)
+    gx, gy = px - cx, py - cy
+    lc = math.hypot(gx, gy)  # (7)
+    varpi = _wrap(th - math.atan2(gy, gx))
+    n_l = l_mask.shape[2]
+    if flags[F_RELAY] != 0 and n_l > 0:
+        a = p[P_AXLE]
+        c, s = math.cos(th), math.sin(th)
+        gap_m = math.inf
+        qx_m = qy_m = 0.0
+        for j in range(n_l):
+            ldc = l_dist[b, f, j] + l_rad[b, f, j]
+            qx = ldc * math.cos(l_bear[b, f, j]) + a
+            qy = ldc * math.sin(l_bear[b, f, j])
+            if j == 0:
+                qx_m, qy_m = qx, qy
+            if l_mask[b, f, j]:
+                fx = px + c * qx - s * qy
+                fy = py + s * qx + c * qy
+                gap = math.hypot(fx - cx, fy - cy)
+                if gap < gap_m:
+                    gap_m, qx_m, qy_m = gap, qx, qy
+        if gap_m <= p[P_MATCH_TOL]:
+            lc = math.hypot(qx_m, qy_m)
+            varpi = _wrap(-math.atan2(-qy_m, -qx_m))
+    dd = desired_distance[b, f]
+    rc = ra + r_o
+    lc_safe = lc if lc > 1e-9 or lc != lc else 1e-9
+    cos1 = (dd * dd + rc * rc - lc_safe * lc_safe) / (2.0 * dd * rc)
+    cos2 = (lc_safe * lc_safe + rc * rc - dd * dd) / (2.0 * lc_safe * rc)
+    beta = math.acos(_clip(cos1, -1.0, 1.0)) + math.acos(_clip(cos2, -1.0, 1.0)) - math.pi
+    if flags[F_OWN_SIDE] == 0:
+        full = varpi + beta * math.tanh(varpi / p[P_SIDE_SMOOTH])  # (6) as printed
+    else:
+        full = varpi - beta * math.tanh(_wrap(psi - varpi) / p[P_SIDE_SMOOTH])
+    vartheta = _wrap(full - psi_d)
+    activation = math.tanh(ra - d_jb)
+    return _wrap(psi_d + vartheta * activation), activation, True
+
+
+@_njit(**_KW)
+def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
+             distance: np.ndarray, bearing: np.ndarray, heading_diff: np.ndarray,
+             v: np.ndarray, omega: np.ndarray, desired_distance: np.ndarray,
+             desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
+             o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
+             l_rad: np.ndarray, l_mask: np.ndarray, elapsed: np.ndarray, bearing_filtered: np.ndarray, heading_error: np.ndarray,
+             rho_hat: np.ndarray, zeta_hat: np.ndarray, start_width: np.ndarray,
+             distance_start: np.ndarray, avoid_range: np.ndarray, max_abs_z: np.ndarray,
+             violation: np.ndarray, torque: np.ndarray, diag: np.ndarray) -> None:
+    """One tick of PPCController.step for environments lo..hi, state updated in place.
+
+    Sensing inputs (B, F) [m, rad, m/s, rad/s]; ``o_*``/``l_*`` (B, F, K) surface
+    distance [m], bearing [rad], radius [m] and mask of the own and relayed obstacle
+    slots. State as the PPCController attributes of the same names. Outputs:
+    ``torque`` (B, F, 2) [N m], ``diag`` (B, F, N_DIAG) (layout: the D_* constants).
+    """
+    printed = flags[F_PRINTED] != 0
+    k1, k2, k3, k4, k5 = p[P_K1], p[P_K2], p[P_K3], p[P_K4], p[P_K5]
+    sig_l, sig_w = p[P_SIG_LIN], p[P_SIG_ANG]
+    floor, delta = p[P_EPS_FLOOR], p[P_DELTA]
+    a = p[P_AXLE]
+    gain_filter = 1.0 - math.exp(-dt / p[P_FILTER_TIME])
+    w = np.empty(5)
+    e = np.empty(5)
+    for b in range(lo, hi):
+        for f in range(distance.shape[1]):
+            psi_bar, activation, active = _bearing_ref(
+                b, f, p, flags, distance, bearing, heading_diff, desired_distance,
+                desired_bearing, o_dist, o_bear, o_rad, o_mask, l_dist, l_bear, l_rad, l_mask,
+                avoid_range)
+            # funnels (10) at the controller clock
+            t = elapsed[b, f]
+            decay = math.exp(-p[P_D_RATE] * t)
+            lower = (distance_start[b, f, 0] - p[P_D_END]) * decay + p[P_D_END]
+            upper = (distance_start[b, f, 1] - p[P_D_END]) * decay + p[P_D_END]
+            for n in range(1, 5):
+                end = p[P_END + n]
+                w[n] = (start_width[b, f, n] - end) * math.exp(-p[P_RATE + n] * t) + end
+            w[0] = 0.5 * (lower + upper)
+            # errors (8), normalisation (9), virtual controls (12)-(13)
+            psi = bearing[b, f]
+            phi = _wrap(psi - heading_diff[b, f])
+            e[0] = distance[b, f] - desired_distance[b, f]
+            e[1] = _wrap(psi - bearing_filtered[b, f])
+            z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
+            eps1 = _transform(z1)[0]
+            eps2 = _transform(e[1] / w[1])[0]
+            cphi, sphi = math.cos(phi), math.sin(phi)
+            v_virtual = k1 * eps1 * cphi - k2 * eps2 * sphi  # (12)
+            w_virtual = -(k1 * eps1 * sphi + k2 * eps2 * cphi) / a  # (13)
+            e[2] = heading_error[b, f]
+            e[3] = v[b, f] - v_virtual
+            e[4] = omega[b, f] - w_virtual
+            bad = False
+            eps3 = eps4 = eps5 = gain4 = gain5 = 0.0
+            for n in range(5):
+                z = z1 if n == 0 else e[n] / w[n]
+                eps_n, gain_n = _transform(z)
+                bad |= not abs(z) < 1.0
+                az = abs(z) if math.isfinite(z) else math.inf
+                if az > max_abs_z[b, f, n]:
+                    max_abs_z[b, f, n] = az
+                diag[b, f, D_Z + n] = z
+                diag[b, f, D_EPS + n] = eps_n
+                diag[b, f, D_WIDTH + n] = w[n]
+                if n == 2:
+                    eps3 = eps_n
+                elif n == 3:
+                    eps4, gain4 = eps_n, gain_n
+                elif n == 4:
+                    eps5, gain5 = eps_n, gain_n
+            if bad:
+                violation[b, f] = True
+            # torques (15)-(22)
+            xi4 = gain4 * eps4 / w[3]
+            xi5 = gain5 * eps5 / w[4]
+            xi_plus, xi_minus = xi4 + xi5, xi4 - xi5
+            rho_r, rho_l = rho_hat[b, f, 0], rho_hat[b, f, 1]
+            zeta_r, zeta_l = zeta_hat[b, f, 0], zeta_hat[b, f, 1]
+            t4 = sig_l * (2.0 / gain4) * w[3] / 4.0 * _inverse(eps4, printed, floor, delta)
+            t5 = sig_w * (2.0 / gain5) * w[4] / 4.0 * _inverse(eps5, printed, floor, delta)
+            half4, half5 = 0.5 * k4 * eps4, 0.5 * k5 * eps5
+            alpha_r = half4 + half5 + zeta_r + (t4 + t5) * rho_r  # (15)
+            rho_l_16 = rho_r if printed else rho_l
+            alpha_l = half4 - half5 + zeta_l + t4 * rho_l_16 - t5 * rho_l  # (16)
+            g_r, g_l = 1.0 / rho_r, 1.0 / rho_l
+            x_r = xi_plus * g_r * alpha_r
+            x_l = xi_minus * g_l * alpha_l
+            torque[b, f, 0] = _nan_to_num(-x_r * g_r * alpha_r / math.hypot(x_r, sig_l),
+                                          0.0, 1e12)  # (21)
+            torque[b, f, 1] = _nan_to_num(-x_l * g_l * alpha_l / math.hypot(x_l, sig_w),
+                                          0.0, 1e12)  # (22)
+            # state updates (explicit Euler over dt, exact for the linear filter)
+            psi_f = bearing_filtered[b, f]
+            bearing_filtered[b, f] = _wrap(psi_f + gain_filter * _wrap(psi_bar - psi_f))
+            theta_a_dot_rel = -k3 * eps3 + w_virtual  # (14)
+            heading_error[b, f] = _wrap(heading_error[b, f]
+                                        + dt * (theta_a_dot_rel - omega[b, f]))
+            if flags[F_ADAPTIVE] != 0:
+                xi_left = xi_plus if printed else xi_minus  # (20)
+                zd_r = _nan_to_num(xi_plus - p[P_LEAK_R] * zeta_r, 0.0, _DBL_MAX)  # (17)
+                zd_l = _nan_to_num(xi_minus - p[P_LEAK_L] * zeta_l, 0.0, _DBL_MAX)  # (18)
+                rd_r = _nan_to_num(sig_l * (1.0 - rho_r) - xi_plus * alpha_r / rho_r,
+                                   0.0, _DBL_MAX)  # (19)
+                rd_l = _nan_to_num(sig_w * (1.0 - rho_l) - xi_left * alpha_l / rho_l,
+                                   0.0, _DBL_MAX)  # (20)
+                zn_r, zn_l = zeta_r + dt * zd_r, zeta_l + dt * zd_l
+                if not printed:  # projection of zeta_hat (not in the printed law)
+                    zn_r = _clip(zn_r, -p[P_BIAS_MAX], p[P_BIAS_MAX])
+                    zn_l = _clip(zn_l, -p[P_BIAS_MAX], p[P_BIAS_MAX])
+                zeta_hat[b, f, 0], zeta_hat[b, f, 1] = zn_r, zn_l
+                rho_hat[b, f, 0] = _clip(rho_r + dt * rd_r, p[P_RHO_MIN], 1.0)
+                rho_hat[b, f, 1] = _clip(rho_l + dt * rd_l, p[P_RHO_MIN], 1.0)
+            elapsed[b, f] = t + dt
+            diag[b, f, D_LOWER] = lower
+            diag[b, f, D_UPPER] = upper
+            diag[b, f, D_BEARING_REF] = psi_bar
+            diag[b, f, D_V_VIRTUAL] = v_virtual
+            diag[b, f, D_W_VIRTUAL] = w_virtual
+            diag[b, f, D_ACTIVATION] = activation
+            diag[b, f, D_ACTIVE] = 1.0 if active else 0.0
+
+
+def run(args: tuple[Any, ...], batch: int, followers: int) -> None:
+    """:func:`ppc_step` over the whole batch (``args`` from ``dt`` on); large batches are
+    split over the simulator's worker threads (each environment is computed alone, so
+    the result is the same)."""
+    if batch * followers >= kernels.PARALLEL_MIN_ROBOTS and kernels.THREADS > 1 \
+            and ppc_step.overloads:  # compiled already
+        n = min(batch, kernels.THREADS)
+        chunks = [(k * batch // n, (k + 1) * batch // n) for k in range(n)]
+        pool = kernels._pool()
+        kernel: Any = ppc_step
+        done = [pool.submit(kernel, lo, hi, *args) for lo, hi in chunks[1:]]
+        ppc_step(*chunks[0], *args)
+        for fut in done:
+            fut.result()
+    else:
+        ppc_step(0, batch, *args)
