@@ -13,6 +13,7 @@ tau_f = rho * tau + zeta.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -99,12 +100,22 @@ class StepOutput:
     bearing: np.ndarray
     distance_error: np.ndarray
     bearing_error: np.ndarray
-    algebraic_connectivity: np.ndarray  # (B,)
     fault_effectiveness: np.ndarray  # (B, F, 2) at the end of the step
     fault_bias: np.ndarray  # (B, F, 2)
     funnel_violation: np.ndarray  # controller's sticky flag (False without funnels)
     diverged: np.ndarray  # (B,) numerical blow-up this step: state frozen, env terminated
     extras: dict[str, Any] = field(default_factory=dict)
+    positions: np.ndarray | None = None  # (B, N, 2) robot centres at the end of the step [m]
+    comm_range: float = float("inf")  # D [m]
+
+    @functools.cached_property
+    def algebraic_connectivity(self) -> np.ndarray:
+        """(B,) lambda_2 of the range graph at the end of the step (events.py), computed
+        on first access: an eigenvalue problem per environment that training loops never
+        read."""
+        if self.positions is None:
+            return np.zeros(self.reward.shape[0])
+        return algebraic_connectivity(self.positions, self.comm_range)
 
 
 def _assign(dst: Any, src: Any, mask: np.ndarray) -> None:
@@ -258,6 +269,8 @@ class FormationSim:
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
         st = self._require_state()
+        if self.fast and kernels.AVAILABLE:
+            return kernels.robot_arrays(self)
         v, w = leader_velocity(st.episode.leader, st.time)
         poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
         vel = np.concatenate([np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1)
@@ -418,11 +431,10 @@ class FormationSim:
         trunc = (st.steps >= sim.max_steps) & ~term
         st.done = term | trunc
         eff, bias = ep.faults.evaluate(st.time)
-        lam2 = algebraic_connectivity(poses[..., :2], cfg.sensing.comm_range)
         return StepOutput(
             observation=obs, reward=rew, cost=cost, terminated=term, truncated=trunc,
             collision=collided, obstacle_collision=obstacle_hit, connected=connected_all,
             obstacle_clearance=min_clear, distance=distance, bearing=bearing,
-            distance_error=e_d, bearing_error=e_p, algebraic_connectivity=lam2,
+            distance_error=e_d, bearing_error=e_p,
             fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=diverged)
+            diverged=diverged, positions=poses[..., :2], comm_range=cfg.sensing.comm_range)

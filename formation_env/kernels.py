@@ -377,6 +377,43 @@ def _advance(
 
 
 # --------------------------------------------------------------------------- Python side
+@_njit(**_KW)
+def _robot_arrays(time: np.ndarray, leader_pose: np.ndarray, followers: np.ndarray,
+                  kind: np.ndarray, speed: np.ndarray, ramp: np.ndarray, turn: np.ndarray,
+                  period: np.ndarray, phase: np.ndarray, turn_time: np.ndarray,
+                  r_amp: np.ndarray, r_freq: np.ndarray, r_phase: np.ndarray,
+                  poses: np.ndarray, vel: np.ndarray) -> None:
+    """FormationSim.robot_arrays into ``poses`` (B, N, 3) and ``vel`` (B, N, 2)."""
+    for b in range(followers.shape[0]):
+        v, w = _leader_vw(b, time[b], kind, speed, ramp, turn, period, phase, turn_time,
+                          r_amp, r_freq, r_phase)
+        for c in range(3):
+            poses[b, 0, c] = leader_pose[b, c]
+        vel[b, 0, 0], vel[b, 0, 1] = v, w
+        for f in range(followers.shape[1]):
+            for c in range(3):
+                poses[b, f + 1, c] = followers[b, f, c]
+            vel[b, f + 1, 0], vel[b, f + 1, 1] = followers[b, f, 3], followers[b, f, 4]
+
+
+def _leader_arrays(lead: Any) -> tuple[np.ndarray, ...]:
+    """The leader trajectory parameters (leader.LeaderParams) as the kernels take them."""
+    return (_c(lead.kind, np.int64), _c(lead.speed), _c(lead.ramp_time), _c(lead.turn_rate),
+            _c(lead.period), _c(lead.phase), _c(lead.turn_time), _c(lead.random_amplitude),
+            _c(lead.random_frequency), _c(lead.random_phase))
+
+
+def robot_arrays(sim: "FormationSim") -> tuple[np.ndarray, np.ndarray]:
+    """Compiled :meth:`FormationSim.robot_arrays`: poses (B, N, 3), velocities (B, N, 2)."""
+    st = sim.state
+    assert st is not None
+    b, f = st.followers.shape[:2]
+    poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
+    _robot_arrays(_c(st.time), _c(st.leader_pose), _c(st.followers),
+                  *_leader_arrays(st.episode.leader), poses, vel)
+    return poses, vel
+
+
 _PLANT_FIELDS = ("h_v", "h_w", "c_v", "c_w", "d_vv", "d_vw", "d_wv", "d_ww", "b_v", "b_w")
 
 
@@ -461,9 +498,7 @@ class StepKernel:
                      _c(sim.parents, np.int64), st.time, st.ticks,
                      st.leader_pose, st.followers)
         self.tail = (
-            (_c(lead.kind, np.int64), _c(lead.speed), _c(lead.ramp_time), _c(lead.turn_rate),
-             _c(lead.period), _c(lead.phase), _c(lead.turn_time), _c(lead.random_amplitude),
-             _c(lead.random_frequency), _c(lead.random_phase)),
+            _leader_arrays(lead),
             (_c(flt.start), _c(flt.end), _c(flt.effectiveness), _c(flt.bias),
              _c(flt.bias_amplitude), _c(flt.bias_frequency)),
             (_c(dist.amplitude), _c(dist.frequency), _c(dist.phase)),
