@@ -207,11 +207,23 @@ class FormationSim:
         self.uses_controller = config.action.mode == "residual"
         self.controller = _resolve_controller(controller if self.uses_controller else None,
                                               self.context)
-        if isinstance(controller, str):  # a reference controller built here follows `fast`
+        self._named_controller = isinstance(controller, str)
+        if self._named_controller:  # a reference controller built here follows `fast`
             _set_fast(self.controller, self.fast)
         self.obs_size = observation_size(config)
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
+
+    def set_fast(self, fast: bool) -> None:
+        """Switch between the compiled paths and the numpy reference paths (physics, and a
+        reference controller this simulator built by name); results agree to rounding."""
+        if fast not in (True, False):
+            raise ValueError(f"fast must be True or False; got {fast!r}")
+        if fast and not kernels.AVAILABLE:
+            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+        self.fast = bool(fast)
+        if getattr(self, "_named_controller", False):
+            _set_fast(self.controller, self.fast)
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickle (checkpoints hold the simulator); attributes added since a checkpoint

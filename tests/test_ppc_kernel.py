@@ -150,8 +150,16 @@ def test_simulator_fast_switch_reaches_the_named_controller() -> None:
     cfg = get_preset("default")
     assert FormationSim(cfg, 1, "ppc", fast=True).controller.fast is True  # type: ignore[attr-defined]
     assert FormationSim(cfg, 1, "ppc", fast=False).controller.fast is False  # type: ignore[attr-defined]
-    safe = FormationSim(cfg, 1, "ppc-safe", fast=False).controller
-    assert safe.inner.fast is False  # type: ignore[attr-defined]
+    safe_sim = FormationSim(cfg, 1, "ppc-safe", fast=False)
+    assert safe_sim.controller.inner.fast is False  # type: ignore[attr-defined]
+    safe_sim.set_fast(True)
+    assert safe_sim.fast and safe_sim.controller.inner.fast is True  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="fast"):
+        safe_sim.set_fast("auto")  # type: ignore[arg-type]
+    own = PPCController(FormationSim(cfg, 1).context, fast=True)
+    user_sim = FormationSim(cfg, 1, own, fast=False)
+    user_sim.set_fast(False)
+    assert own.fast is True  # a controller instance passed in keeps its own choice
 
 
 def test_compiled_step_independent_of_batch_and_threads(monkeypatch: pytest.MonkeyPatch) -> None:

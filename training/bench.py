@@ -126,25 +126,16 @@ def _ppc_available() -> bool:
 def _has_fast() -> bool:
     from formation_env import kernels
 
-    return kernels.AVAILABLE and _fast_switch_supported()
-
-
-def _fast_switch_supported() -> bool:
-    import inspect
-
-    from formation_env.core import FormationSim
-
-    return "fast" in inspect.signature(FormationSim.__init__).parameters
+    return kernels.AVAILABLE
 
 
 def _make_sim(cfg: Any, batch: int, controller: Any, fast: bool | None) -> Any:
     """FormationSim on the compiled (fast=True) or numpy (False) path; None = default."""
     from formation_env.core import FormationSim
 
-    if fast is None or not _fast_switch_supported():
+    if fast is None:
         return FormationSim(cfg, batch_size=batch, controller=controller)
-    make: Any = FormationSim  # the ``fast`` switch comes with the kernels patch of core.py
-    return make(cfg, batch_size=batch, controller=controller, fast=fast)
+    return FormationSim(cfg, batch_size=batch, controller=controller, fast=fast)
 
 
 def _paths() -> list[tuple[str, bool | None]]:
@@ -234,7 +225,7 @@ def bench_single(quick: bool) -> dict[str, Any]:
     rows = []
     for label, fast in _paths():
         if fast is not None:
-            setattr(env.sim, "fast", fast)
+            env.sim.set_fast(fast)
         env.reset(seed=0)
         for _ in range(5):  # warm-up (first controller and kernel calls)
             env.step(zero)
@@ -553,7 +544,7 @@ def bench_sb3(quick: bool) -> dict[str, Any]:
                                   seed=int(env_cfg["seed"]),
                                   **{"action.mode": env_cfg["action_mode"]})
         if fast is not None:
-            setattr(venv.sim, "fast", fast)
+            venv.sim.set_fast(fast)
         venv.reset()
         zeros = np.zeros((venv.num_envs, 2), np.float32)
         steps = 30 if quick else 120
