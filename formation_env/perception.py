@@ -11,11 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env import noise
+from formation_env import kernels, noise
 from formation_env.config import EnvConfig
 from formation_env.events import obstacle_geometry
 from formation_env.formation import desired
 from formation_env.geometry import distance_bearing, wrap_angle
+from formation_env.perception_kernel import sense_compiled
 from formation_env.sensing import Sensing
 
 
@@ -81,9 +82,16 @@ def _neighbors(poses: np.ndarray, comm_range: float, k: int
 
 def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
           obstacles: np.ndarray, parents: np.ndarray, held: HeldMeasurement,
-          seeds: np.ndarray, tick: np.ndarray) -> Sensing:
+          seeds: np.ndarray, tick: np.ndarray, fast: bool = False) -> Sensing:
     """Measurements of every follower. ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with
-    robot 0 the root leader; updates ``held`` in place where connected."""
+    robot 0 the root leader; updates ``held`` in place where connected.
+
+    ``fast``: compute the record in the compiled loop of
+    :mod:`formation_env.perception_kernel` (same values to rounding, same masks and
+    selections) when numba is available; the numpy code below otherwise."""
+    if fast and kernels.AVAILABLE:
+        return sense_compiled(config, time, poses, velocities, obstacles, parents, held,
+                              seeds, tick)
     sc = config.sensing
     a = config.model.robot.axle_offset
     leader_pose = poses[:, parents]
