@@ -11,7 +11,8 @@ Subcommands::
         potential-field, zero) or saved models (.zip) on the same seeds S .. S+K-1.
     formation scenarios
         List the scenario presets.
-    formation train ...      (delegates to training.train)
+    formation train ...      (delegates to training.train; --backend rllib: training.rllib_backend)
+    formation sweep ...      (delegates to training.sweep; needs the ray extra)
     formation bench ...      (delegates to training.bench)
     formation study ...      (delegates to training.study)
 """
@@ -33,6 +34,8 @@ DELEGATED = {
     "bench": ("training.bench", "throughput benchmarks (see `formation bench --help`)"),
     "study": ("training.study", "the 100-episode evidence study of docs/results.md "
                                 "(see `formation study --help`)"),
+    "sweep": ("training.sweep", "evaluation sweeps as Ray tasks, local or on a cluster "
+                                "(needs the ray extra; see `formation sweep --help`)"),
 }
 
 
@@ -203,6 +206,10 @@ def _delegate(name: str, argv: list[str]) -> int:
         if exc.name and exc.name.split(".")[0] in ("stable_baselines3", "torch", "tensorboard"):
             print(f"formation {name}: needs the training extra ({exc.name} is missing): "
                   "pip install 'formation-env[train]'", file=sys.stderr)
+            return 2
+        if exc.name and exc.name.split(".")[0] == "ray":
+            print(f"formation {name}: needs the ray extra ({exc.name} is missing): "
+                  "pip install 'formation-env[ray]'", file=sys.stderr)
             return 2
         raise
     return int(mod.main(argv) or 0)

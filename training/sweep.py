@@ -1,0 +1,711 @@
+"""``formation sweep --config FILE [--address ADDR]``: evaluation sweeps as Ray tasks.
+
+A sweep is a list of *cells*; a cell is ``(policy, scenario, seed range, overrides)`` and is
+evaluated by one Ray task that calls :func:`training.evaluate.evaluate` (the same code as
+``formation eval``; nothing here computes a metric). Because evaluation is a pure function
+of ``(policy, scenario, episodes, seed)`` and episode k uses seed ``seed + k`` whatever the
+batching, the per-episode rows of the cells of one *group* (same policy, scenario and
+overrides), put in seed order, are exactly the rows ``formation eval`` gives for the whole
+seed range, and :func:`training.evaluate.summarize` of them is its summary.
+
+Sweep file (YAML; every key checked, unknown keys are errors)::
+
+    name: faults                 # default output folder: sweeps/<name>
+    batch_size: null             # episodes stepped together inside a cell (no effect on results)
+    cpus_per_task: 1             # Ray CPUs reserved by each cell's task
+    grid:                        # optional: policies x scenarios x overrides x seed chunks
+      policies: [ppc, classical, training/models/residual_ppo_faults_heavy.zip]
+      scenarios: [default, faults-heavy]
+      overrides:                 # optional: named sets of dotted scenario overrides
+        nominal: {}
+        weak-wheels: {faults.kind: random, faults.effectiveness_floor: 0.2}
+      seed: 0                    # episodes use seeds seed .. seed + episodes - 1
+      episodes: 32
+      episodes_per_cell: 8       # -> 4 cells per (policy, scenario, overrides)
+    cells:                       # optional: explicit cells, evaluated as given
+      - {policy: ppc, scenario: obstacles, seed: 100, episodes: 4,
+         overrides: {sim.duration: 10.0}, label: short}
+
+``label`` names the override set (the grid's keys); cells with equal (policy, scenario,
+label, overrides) form a group whose seeds must be one contiguous range without overlaps.
+Paths (saved models, RLlib checkpoint folders, scenario files) are relative to the
+working directory, as for ``formation eval``; on a cluster every node needs them at the
+same absolute path (a shared file system) and the same installed ``formation-env``.
+
+Output folder::
+
+    results.jsonl   one line per finished cell: cell id, cell, the evaluate() result with
+                    its per-episode rows, host, seconds. The store of record: a re-run
+                    skips every cell already in it. Non-finite floats are written as
+                    NaN / Infinity (Python's json), so the rows round-trip exactly.
+    episodes.csv    every per-episode row with its cell's columns (one flat table)
+    summary.json    the ``formation eval`` results document of each group (strict JSON,
+                    non-finite -> null) plus the groups' cells and configs
+
+The cell id is a hash of the canonical cell spec: policy as written plus a hash of the
+model file(s), scenario, the resolved scenario config, seed, episodes, overrides, the
+package version and a hash of the code that produces the numbers (``formation_env``,
+``baselines``, ``training/evaluate.py``). Changing any of them gives new cells; the old
+lines stay in the file and are ignored. Each finished cell is appended as one line
+(one write, flushed and fsynced) as soon as its task returns (a ``ray.wait`` loop), so an
+interruption loses at most the cells still running; a torn last line (a crash inside
+the write) is dropped on the next run and that cell recomputed.
+
+Without ``--address`` a local Ray instance is started on this machine (``--num-cpus``
+limits it); with ``--address auto`` (a ``ray start --head`` on this machine) or
+``--address ray://HOST:10001`` the same code runs on that cluster. Ray is imported only
+when a sweep runs (``pip install 'formation-env[ray]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import os
+import shlex
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from formation_env.validation import check
+
+SCHEMA = 1
+"""Version of the results.jsonl line format (part of every cell id)."""
+RESULTS_FILE = "results.jsonl"
+EPISODES_FILE = "episodes.csv"
+SUMMARY_FILE = "summary.json"
+_TOP_KEYS = ("name", "batch_size", "cpus_per_task", "grid", "cells")
+_GRID_KEYS = ("policies", "scenarios", "overrides", "seed", "episodes", "episodes_per_cell")
+_CELL_KEYS = ("policy", "scenario", "seed", "episodes", "overrides", "label")
+
+
+# --------------------------------------------------------------------------- config
+@dataclasses.dataclass(frozen=True)
+class SweepCell:
+    """One Ray task: ``evaluate(policy, scenario, episodes, seed, overrides=overrides)``.
+
+    Attributes:
+        policy: a policy name of :data:`training.evaluate.POLICY_NAMES` or a model path
+            (SB3 ``.zip`` or an RLlib checkpoint folder), as written in the sweep file.
+        scenario: preset name or scenario file, as written.
+        seed: first episode seed S >= 0; the cell runs seeds S .. S + episodes - 1.
+        episodes: K >= 1.
+        overrides: dotted scenario overrides (e.g. ``{"sim.duration": 10.0}``).
+        label: name of the override set ("" for none); part of the group key.
+    """
+
+    policy: str
+    scenario: str
+    seed: int
+    episodes: int
+    overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    label: str = ""
+
+    @property
+    def group(self) -> tuple[str, str, str, str]:
+        """Cells with the same group key are summarised together."""
+        return (self.policy, self.scenario, self.label, _canonical(self.overrides))
+
+    @property
+    def seeds(self) -> range:
+        return range(self.seed, self.seed + self.episodes)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """A validated sweep (see the module docstring for the file format).
+
+    Attributes:
+        name: sweep name (default output folder ``sweeps/<name>``).
+        cells: every cell, grid cells first (policy, scenario, overrides, seed order),
+            then the explicit cells.
+        batch_size: episodes stepped together inside a cell (None: all of the cell).
+        cpus_per_task: Ray CPUs each cell's task reserves (> 0).
+    """
+
+    name: str
+    cells: tuple[SweepCell, ...]
+    batch_size: int | None = None
+    cpus_per_task: float = 1.0
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _check_keys(data: Any, allowed: Sequence[str], where: str) -> None:
+    check(isinstance(data, Mapping), where, "a mapping", data)
+    unknown = sorted(set(data) - set(allowed))
+    check(not unknown, where, f"a mapping with keys from {list(allowed)} (unknown: {unknown})",
+          dict(data))
+
+
+def _check_policy(policy: Any, where: str) -> None:
+    from training.evaluate import POLICY_NAMES
+
+    check(isinstance(policy, str) and (policy in POLICY_NAMES or Path(policy).exists()), where,
+          f"one of {POLICY_NAMES} or an existing model path (.zip or RLlib checkpoint folder)",
+          policy)
+
+
+def _check_overrides(scenario: str, overrides: Any, where: str) -> dict[str, Any]:
+    """Dotted overrides that apply to the scenario (so a misspelled key fails here, once)."""
+    from formation_env.presets import resolve
+
+    check(isinstance(overrides, Mapping) and all(isinstance(k, str) for k in overrides),
+          where, "a mapping of dotted config keys to values", overrides)
+    try:
+        cfg = resolve(scenario)
+    except (ValueError, OSError) as exc:
+        raise ValueError(f"{where.rsplit('.', 1)[0]}.scenario: {exc}") from exc
+    try:
+        if overrides:
+            cfg.replace(**dict(overrides))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where} (scenario {scenario!r}): {exc}") from exc
+    return dict(overrides)
+
+
+def _make_cell(policy: Any, scenario: Any, seed: Any, episodes: Any, overrides: Any,
+               label: Any, where: str) -> SweepCell:
+    _check_policy(policy, f"{where}.policy")
+    check(isinstance(scenario, str), f"{where}.scenario", "a preset name or scenario file",
+          scenario)
+    check(_is_int(seed) and seed >= 0, f"{where}.seed", "an integer >= 0", seed)
+    check(_is_int(episodes) and episodes >= 1, f"{where}.episodes", "an integer >= 1", episodes)
+    check(isinstance(label, str), f"{where}.label", "a string", label)
+    ov = _check_overrides(scenario, overrides, f"{where}.overrides")
+    return SweepCell(policy=policy, scenario=scenario, seed=seed, episodes=episodes,
+                     overrides=ov, label=label)
+
+
+def _grid_cells(grid: Any) -> list[SweepCell]:
+    _check_keys(grid, _GRID_KEYS, "sweep.grid")
+    for key in ("policies", "scenarios", "episodes"):
+        check(key in grid, f"sweep.grid.{key}", "given", None)
+    policies, scenarios = grid["policies"], grid["scenarios"]
+    for key, val in (("policies", policies), ("scenarios", scenarios)):
+        check(isinstance(val, list) and len(val) > 0, f"sweep.grid.{key}", "a non-empty list",
+              val)
+    sets = grid.get("overrides") or {"": {}}
+    check(isinstance(sets, Mapping) and all(isinstance(k, str) for k in sets),
+          "sweep.grid.overrides", "a mapping of set names to dotted overrides", sets)
+    seed, episodes = grid.get("seed", 0), grid["episodes"]
+    per_cell = grid.get("episodes_per_cell", episodes)
+    check(_is_int(per_cell) and per_cell >= 1, "sweep.grid.episodes_per_cell",
+          "an integer >= 1", per_cell)
+    check(_is_int(episodes) and episodes >= 1, "sweep.grid.episodes", "an integer >= 1",
+          episodes)
+    cells = []
+    for pi, policy in enumerate(policies):
+        for si, scenario in enumerate(scenarios):
+            for name, ov in sets.items():
+                for start in range(0, episodes, per_cell):
+                    cells.append(_make_cell(
+                        policy, scenario, seed + start if _is_int(seed) else seed,
+                        min(per_cell, episodes - start), ov, name,
+                        f"sweep.grid[policies[{pi}], scenarios[{si}], overrides[{name!r}]]"))
+    return cells
+
+
+def sweep_config_from_dict(data: Mapping[str, Any], default_name: str = "sweep") -> SweepConfig:
+    """Validate a sweep mapping (the YAML file's content) into a :class:`SweepConfig`.
+
+    Raises ``ValueError`` naming the field and its allowed values on any bad entry,
+    unknown key, policy, scenario or override, duplicate cell, or a group whose seeds
+    overlap or are not one contiguous range.
+    """
+    _check_keys(data, _TOP_KEYS, "sweep")
+    name = data.get("name", default_name)
+    check(isinstance(name, str) and name != "", "sweep.name", "a non-empty string", name)
+    batch = data.get("batch_size")
+    check(batch is None or (_is_int(batch) and batch >= 1), "sweep.batch_size",
+          "null or an integer >= 1", batch)
+    cpus = data.get("cpus_per_task", 1)
+    check(not isinstance(cpus, bool) and isinstance(cpus, (int, float)) and cpus > 0
+          and math.isfinite(cpus), "sweep.cpus_per_task", "a number > 0", cpus)
+    cells = _grid_cells(data["grid"]) if data.get("grid") is not None else []
+    explicit = data.get("cells") or []
+    check(isinstance(explicit, list), "sweep.cells", "a list of cells", explicit)
+    for i, c in enumerate(explicit):
+        where = f"sweep.cells[{i}]"
+        _check_keys(c, _CELL_KEYS, where)
+        for key in ("policy", "scenario", "episodes"):
+            check(key in c, f"{where}.{key}", "given", None)
+        cells.append(_make_cell(c["policy"], c["scenario"], c.get("seed", 0), c["episodes"],
+                                c.get("overrides") or {}, c.get("label", ""), where))
+    check(len(cells) > 0, "sweep", "a grid or a non-empty cells list", dict(data))
+    _check_groups(cells)
+    return SweepConfig(name=name, cells=tuple(cells), batch_size=batch, cpus_per_task=float(cpus))
+
+
+def _check_groups(cells: Sequence[SweepCell]) -> None:
+    for key, members in group_cells(cells).items():
+        seeds = sorted(s for c in members for s in c.seeds)
+        what = f"cells of policy {key[0]!r} on scenario {key[1]!r}" + \
+            (f" [{key[2]}]" if key[2] else "")
+        check(len(set(seeds)) == len(seeds), "sweep cells",
+              f"free of repeated episodes ({what} run some seeds twice)", seeds)
+        check(seeds == list(range(seeds[0], seeds[0] + len(seeds))), "sweep cells",
+              f"one contiguous seed range per group ({what}); give other ranges another label",
+              seeds)
+
+
+def load_sweep_config(path: str | Path) -> SweepConfig:
+    """Read and validate a sweep YAML file."""
+    import yaml
+
+    path = Path(path)
+    data = yaml.safe_load(path.read_text())
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a sweep file must hold a mapping")
+    return sweep_config_from_dict(data, default_name=path.stem)
+
+
+def group_cells(cells: Iterable[SweepCell]) -> dict[tuple[str, str, str, str], list[SweepCell]]:
+    """Cells by group key, groups in first-appearance order, cells in seed order."""
+    out: dict[tuple[str, str, str, str], list[SweepCell]] = {}
+    for c in cells:
+        out.setdefault(c.group, []).append(c)
+    return {k: sorted(v, key=lambda c: c.seed) for k, v in out.items()}
+
+
+# --------------------------------------------------------------------------- cell ids
+def _canonical(obj: Any) -> str:
+    from training.evaluate import jsonable
+
+    return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"))
+
+
+def _sha256_path(path: Path) -> str:
+    """Hash of a file, or of every file under a folder (relative names and contents)."""
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for p in files:
+        h.update(str(p.relative_to(path) if p != path else p.name).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def policy_fingerprint(policy: str) -> str | None:
+    """Hash of a saved policy (model file or checkpoint folder, plus its sidecar); None for
+    a named reference policy."""
+    from training.evaluate import POLICY_NAMES, sidecar_path
+
+    if policy in POLICY_NAMES:
+        return None
+    path = Path(policy)
+    side = sidecar_path(path)
+    return _sha256_path(path) + (_sha256_path(side) if side.is_file() else "")
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> dict[str, Any]:
+    """What makes the numbers: package version, sha256 over the simulator's, the
+    controllers' and the evaluation's source files, and whether the compiled (numba)
+    physics path is on (it agrees with numpy to 1e-9, not bit for bit)."""
+    import baselines
+    import formation_env
+    import training.evaluate as ev
+    from formation_env import kernels
+
+    h = hashlib.sha256()
+    roots = [Path(formation_env.__file__).parent, Path(baselines.__file__).parent]
+    files = [p for r in roots for p in sorted(r.rglob("*.py"))] + [Path(ev.__file__)]
+    for p in files:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return {"version": formation_env.__version__, "source_sha256": h.hexdigest()[:16],
+            "numba": bool(kernels.AVAILABLE)}
+
+
+@functools.lru_cache(maxsize=None)
+def _config_dict(scenario: str, overrides_json: str) -> dict[str, Any]:
+    from formation_env.config import to_dict
+    from formation_env.presets import resolve
+
+    cfg = resolve(scenario)
+    overrides = json.loads(overrides_json)
+    return to_dict(cfg.replace(**overrides) if overrides else cfg)
+
+
+def cell_spec(cell: SweepCell) -> dict[str, Any]:
+    """The canonical description a cell id hashes (the sweep's ``batch_size`` is not part
+    of it: the results do not depend on it)."""
+    return {"schema": SCHEMA, "policy": cell.policy, "policy_sha256": policy_fingerprint(cell.policy),
+            "scenario": cell.scenario,
+            "config": copy.deepcopy(_config_dict(cell.scenario, _canonical(cell.overrides))),
+            "seed": cell.seed, "episodes": cell.episodes, "overrides": dict(cell.overrides),
+            "label": cell.label, "code": code_fingerprint()}
+
+
+def cell_id(cell: SweepCell) -> str:
+    """Stable id of a cell: the first 20 hex digits of sha256(canonical cell spec)."""
+    return hashlib.sha256(_canonical(cell_spec(cell)).encode()).hexdigest()[:20]
+
+
+# --------------------------------------------------------------------------- the task
+def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Run one cell (in a Ray worker): ``evaluate`` on its seeds, labels as written.
+
+    ``task``: ``policy`` and ``scenario`` as they resolve on the worker (absolute paths),
+    ``policy_label`` / ``scenario_label`` as written in the sweep file, ``seed``,
+    ``episodes``, ``overrides``, ``batch_size``. Returns ``{"result": evaluate(...),
+    "code": code_fingerprint(), "host", "pid", "seconds"}``.
+    """
+    from training.evaluate import evaluate
+
+    t0 = time.perf_counter()
+    result = evaluate(task["policy"], task["scenario"], int(task["episodes"]), int(task["seed"]),
+                      batch_size=task.get("batch_size"), overrides=task.get("overrides") or None)
+    result["policy"] = task["policy_label"]
+    result["scenario"] = task["scenario_label"]
+    return {"result": result, "code": code_fingerprint(), "host": socket.gethostname(),
+            "pid": os.getpid(), "seconds": time.perf_counter() - t0}
+
+
+def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
+    from training.evaluate import POLICY_NAMES
+
+    def absolute(p: str) -> str:
+        return str(Path(p).resolve()) if Path(p).exists() else p
+
+    return {"policy": cell.policy if cell.policy in POLICY_NAMES else absolute(cell.policy),
+            "scenario": absolute(cell.scenario) if Path(cell.scenario).suffix else cell.scenario,
+            "policy_label": cell.policy, "scenario_label": cell.scenario, "seed": cell.seed,
+            "episodes": cell.episodes, "overrides": dict(cell.overrides),
+            "batch_size": batch_size}
+
+
+# --------------------------------------------------------------------------- the store
+def _plain(obj: Any) -> Any:
+    """json.dumps fallback: numpy scalars and arrays -> Python (non-finite floats kept)."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
+
+
+class ResultsStore:
+    """``results.jsonl``: one JSON line per finished cell, keyed by ``cell_id``.
+
+    :meth:`load` reads every complete line (a torn last line, from a crash inside a
+    write, is cut off so that the next append starts on a fresh line); :meth:`append`
+    writes one line with a single ``write`` on an ``O_APPEND`` descriptor, then fsyncs.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def load(self) -> dict[str, dict[str, Any]]:
+        """cell id -> record of every finished cell (the last line wins)."""
+        if not self.path.exists():
+            return {}
+        data = self.path.read_bytes()
+        keep = data if data.endswith(b"\n") or not data else data[:data.rfind(b"\n") + 1]
+        if len(keep) != len(data):
+            print(f"formation sweep: dropping a torn last line of {self.path} "
+                  f"({len(data) - len(keep)} bytes); that cell runs again", file=sys.stderr)
+            with open(self.path, "r+b") as fh:
+                fh.truncate(len(keep))
+        out: dict[str, dict[str, Any]] = {}
+        for n, line in enumerate(keep.decode().splitlines(), 1):
+            if line.strip():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError as exc:
+                    raise ValueError(f"{self.path}:{n}: not a JSON line ({exc})") from exc
+                out[rec["cell_id"]] = rec
+        return out
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        line = (json.dumps(record, sort_keys=True, default=_plain) + "\n").encode()
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            written = os.write(fd, line)
+            if written != len(line):  # pragma: no cover - a full disk
+                raise OSError(f"short write to {self.path}")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+# --------------------------------------------------------------------------- summaries
+def group_result(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The ``formation eval`` result of one group from its cells' records (seed order):
+    the first cell's policy fields, ``episodes``/``seed`` of the whole range,
+    :func:`~training.evaluate.summarize` of all rows, and the rows."""
+    from training.evaluate import summarize
+
+    recs = sorted(records, key=lambda r: r["cell"]["seed"])
+    rows = [row for r in recs for row in r["result"]["per_episode"]]
+    first = recs[0]["result"]
+    out = {k: first[k] for k in ("policy", "scenario")}
+    out["episodes"] = len(rows)
+    out["seed"] = int(recs[0]["cell"]["seed"])
+    for k in ("action_mode", "controller", "controller_overrides", "policy_scenario_overrides",
+              "ignored_model_overrides"):
+        out[k] = first[k]
+    out.update(summarize(rows))
+    out["per_episode"] = rows
+    return out
+
+
+def summary_document(config: SweepConfig, records: Mapping[str, Mapping[str, Any]],
+                     command: str | None = None) -> dict[str, Any]:
+    """``summary.json``: ``results`` (one ``formation eval`` result per group, in sweep
+    order), ``groups`` (aligned: policy, scenario, label, overrides, config, cell ids),
+    version, git commit, code fingerprint, command. Groups with unfinished cells are left
+    out and listed in ``incomplete``."""
+    from formation_env import __version__
+    from formation_env.config import to_dict
+    from formation_env.presets import resolve
+    from training.evaluate import git_commit, jsonable
+
+    results, groups, incomplete = [], [], []
+    for key, cells in group_cells(config.cells).items():
+        ids = [cell_id(c) for c in cells]
+        info = {"policy": key[0], "scenario": key[1], "label": key[2],
+                "overrides": dict(cells[0].overrides), "cells": ids}
+        if not all(i in records for i in ids):
+            incomplete.append({**info, "missing": [i for i in ids if i not in records]})
+            continue
+        cfg = resolve(key[1])
+        if cells[0].overrides:
+            cfg = cfg.replace(**dict(cells[0].overrides))
+        results.append(group_result([records[i] for i in ids]))
+        groups.append({**info, "config": to_dict(cfg)})
+    doc = {"sweep": config.name, "results": results, "groups": groups, "incomplete": incomplete,
+           "version": __version__, "git_commit": git_commit(), "code": code_fingerprint(),
+           "command": command}
+    return jsonable(doc)
+
+
+def write_episodes_csv(config: SweepConfig, records: Mapping[str, Mapping[str, Any]],
+                       path: str | Path) -> Path:
+    """Every per-episode row of the finished cells with policy, scenario, label and
+    cell id columns; ``max_abs_z`` as a JSON list; nan/inf written as such."""
+    from training.evaluate import _PER_EPISODE_KEYS
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["policy", "scenario", "label", "cell_id", *_PER_EPISODE_KEYS])
+        for c in config.cells:
+            rec = records.get(cell_id(c))
+            if rec is None:
+                continue
+            for row in rec["result"]["per_episode"]:
+                vals = [json.dumps(row[k]) if k == "max_abs_z" else row[k]
+                        for k in _PER_EPISODE_KEYS]
+                w.writerow([c.policy, c.scenario, c.label, rec["cell_id"], *vals])
+    os.replace(tmp, path)
+    return path
+
+
+def write_outputs(config: SweepConfig, out: str | Path, records: Mapping[str, Mapping[str, Any]],
+                  command: str | None = None) -> dict[str, Any]:
+    """Write ``episodes.csv`` and ``summary.json`` (atomically) and return the summary."""
+    out = Path(out)
+    doc = summary_document(config, records, command)
+    write_episodes_csv(config, records, out / EPISODES_FILE)
+    tmp = out / (SUMMARY_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, out / SUMMARY_FILE)
+    return doc
+
+
+# --------------------------------------------------------------------------- running
+@dataclasses.dataclass(frozen=True)
+class SweepOutcome:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        records: cell id -> record of every finished cell of this sweep.
+        ran: ids of the cells computed in this call (in completion order).
+        skipped: ids of the cells found finished in the results file.
+        seconds: wall time of the Ray part (task submission to last result) [s].
+        cluster_cpus: CPUs Ray reported for the cluster.
+    """
+
+    records: dict[str, dict[str, Any]]
+    ran: tuple[str, ...]
+    skipped: tuple[str, ...]
+    seconds: float
+    cluster_cpus: float
+
+
+def _connect(address: str | None, num_cpus: int | None) -> bool:
+    """Connect to Ray; True when this call started it (and so must shut it down)."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    if address is None:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
+                 log_to_driver=True)
+    else:
+        if num_cpus is not None:
+            raise ValueError("--num-cpus applies to a local Ray instance only; the cluster at "
+                             f"{address!r} has its own CPUs (ray start --num-cpus)")
+        ray.init(address=address)
+    return True
+
+
+def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
+              num_cpus: int | None = None, max_in_flight: int | None = None,
+              on_record: Callable[[dict[str, Any]], None] | None = None,
+              verbose: bool = True) -> SweepOutcome:
+    """Evaluate every unfinished cell of ``config`` as a Ray task; append each result to
+    ``out/results.jsonl`` as it completes.
+
+    Args:
+        config: the sweep.
+        out: output folder (created).
+        address: None: start a local Ray instance (or use the one this process already
+            runs); ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:10001"``: join that cluster.
+        num_cpus: CPUs of a started local instance (default: all of this machine).
+        max_in_flight: cells submitted at once (default: 2 x the cluster's CPUs).
+        on_record: called with each new record after it is written (progress, tests).
+        verbose: one line per finished cell on stdout.
+    """
+    import ray
+
+    store = ResultsStore(Path(out) / RESULTS_FILE)
+    done = store.load()
+    ids = [cell_id(c) for c in config.cells]
+    by_id = dict(zip(ids, config.cells))
+    if len(by_id) != len(ids):
+        raise ValueError("sweep cells must be distinct (two cells have the same id)")
+    skipped = tuple(i for i in ids if i in done)
+    todo = [i for i in ids if i not in done]
+    records = {i: done[i] for i in skipped}
+    if verbose:
+        print(f"formation sweep {config.name!r}: {len(ids)} cells, {len(skipped)} already in "
+              f"{store.path}, {len(todo)} to run", flush=True)
+    if not todo:
+        return SweepOutcome(records, (), skipped, 0.0, 0.0)
+    started = _connect(address, num_cpus)
+    ran: list[str] = []
+    pending: dict[Any, str] = {}
+    try:
+        cpus = float(ray.cluster_resources().get("CPU", 1.0))
+        window = max_in_flight or max(1, int(2 * cpus / config.cpus_per_task))
+        remote = ray.remote(num_cpus=config.cpus_per_task)(evaluate_cell)
+        mine = code_fingerprint()
+        queue = list(todo)
+        t0 = time.perf_counter()
+        while queue or pending:
+            while queue and len(pending) < window:
+                cid = queue.pop(0)
+                pending[remote.remote(_task_of(by_id[cid], config.batch_size))] = cid
+            finished, _ = ray.wait(list(pending), num_returns=1)
+            for ref in finished:
+                cid = pending.pop(ref)
+                got = ray.get(ref)
+                if got["code"] != mine:
+                    raise RuntimeError(f"worker on {got['host']} runs other code {got['code']} "
+                                       f"than this driver {mine}: install the same "
+                                       "formation-env on every node")
+                cell = by_id[cid]
+                rec = {"cell_id": cid, "cell": dataclasses.asdict(cell), "result": got["result"],
+                       "code": got["code"], "host": got["host"], "pid": got["pid"],
+                       "seconds": round(got["seconds"], 3),
+                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                store.append(rec)
+                records[cid] = rec
+                ran.append(cid)
+                if verbose:
+                    print(f"[{len(skipped) + len(ran)}/{len(ids)}] {cell.policy} on "
+                          f"{cell.scenario}{' [' + cell.label + ']' if cell.label else ''} "
+                          f"seeds {cell.seed}..{cell.seed + cell.episodes - 1}: "
+                          f"{got['seconds']:.1f} s ({got['host']}:{got['pid']})", flush=True)
+                if on_record is not None:
+                    on_record(rec)
+        seconds = time.perf_counter() - t0
+    finally:
+        for ref in pending:  # interrupted: the running cells are lost, nothing else
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+    return SweepOutcome(records, tuple(ran), skipped, seconds, cpus)
+
+
+# --------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formation sweep",
+                                description="Evaluation sweeps (policies x scenarios x seeds x "
+                                            "overrides) as Ray tasks; see docs/scaleout.md.")
+    p.add_argument("--config", required=True, help="sweep file (YAML, see training/sweep.py)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default sweeps/<sweep name>); re-running into it "
+                        "skips the finished cells")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join: auto (a `ray start --head` here), HOST:PORT or "
+                        "ray://HOST:10001; default: start a local Ray instance")
+    p.add_argument("--num-cpus", type=int, default=None,
+                   help="CPUs of the local Ray instance (default: all); not with --address")
+    p.add_argument("--max-in-flight", type=int, default=None,
+                   help="cells submitted at once (default 2 x cluster CPUs)")
+    p.add_argument("--quiet", action="store_true", help="no line per finished cell")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise SystemExit("formation sweep: --num-cpus must be >= 1")
+    from training.cli import format_table
+
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        print("formation sweep: needs Ray: pip install 'formation-env[ray]'", file=sys.stderr)
+        return 2
+    try:
+        config = load_sweep_config(args.config)
+    except (ValueError, OSError) as exc:
+        print(f"formation sweep: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("sweeps") / config.name
+    command = shlex.join(["formation", "sweep", *argv])
+    try:
+        outcome = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
+                            max_in_flight=args.max_in_flight, verbose=not args.quiet)
+    except KeyboardInterrupt:
+        records = ResultsStore(out / RESULTS_FILE).load()
+        doc = write_outputs(config, out, records, command)
+        print(f"\nformation sweep: interrupted; {len(records)} finished cells are in "
+              f"{out / RESULTS_FILE} ({len(doc['incomplete'])} groups incomplete). Run the "
+              "same command again to finish: finished cells are skipped.", file=sys.stderr)
+        return 130
+    doc = write_outputs(config, out, outcome.records, command)
+    by_scenario: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for res, grp in zip(doc["results"], doc["groups"]):
+        by_scenario.setdefault((grp["scenario"], grp["label"]), []).append(res)
+    for (scenario, label), results in by_scenario.items():
+        print(f"\n== scenario {scenario}" + (f" [{label}]" if label else ""))
+        print(format_table(results))
+    if outcome.ran:
+        print(f"\nran {len(outcome.ran)} cells in {outcome.seconds:.1f} s on "
+              f"{outcome.cluster_cpus:g} CPUs; skipped {len(outcome.skipped)} finished cells")
+    else:
+        print(f"\nall {len(outcome.skipped)} cells were already finished; nothing recomputed")
+    print(f"results: {out / RESULTS_FILE}, {out / EPISODES_FILE}, {out / SUMMARY_FILE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
