@@ -122,7 +122,13 @@ def _follower_rhs(th: float, v: float, w: float, u_sum: float, u_diff: float, a:
                   k: np.ndarray) -> tuple[float, float, float, float, float]:
     """dynamics.follower_derivative of one follower; ``k`` = the 10 coefficients of (2)
     in COEFFICIENT_NAMES order, ``u_sum``/``u_diff`` = u_r +/- u_l."""
-    cs, sn = math.cos(th), math.sin(th)
+    return _follower_rhs_trig(math.cos(th), math.sin(th), v, w, u_sum, u_diff, a, k)
+
+
+@_njit(inline="always", **_KW)
+def _follower_rhs_trig(cs: float, sn: float, v: float, w: float, u_sum: float, u_diff: float,
+                       a: float, k: np.ndarray) -> tuple[float, float, float, float, float]:
+    """:func:`_follower_rhs` with cos and sin of the heading already evaluated."""
     return (v * cs - a * w * sn, v * sn + a * w * cs, w,
             (k[2] * w * w - k[4] * v - k[5] * w + k[8] * u_sum) / k[0],
             (-k[3] * w * v - k[6] * v - k[7] * w + k[9] * u_diff) / k[1])
@@ -130,13 +136,13 @@ def _follower_rhs(th: float, v: float, w: float, u_sum: float, u_diff: float, a:
 
 @_njit(inline="always", **_KW)
 def _rk4_follower(x: np.ndarray, k: np.ndarray, tq0: float, tq1: float, d: np.ndarray,
-                  h: float, a: float) -> None:
+                  h: float, a: float, cs0: float, sn0: float) -> None:
     """dynamics.rk4_followers of one follower state ``x`` (5,) in place; ``d`` (3, 2) is the
-    disturbance at t, t + h/2 and t + h."""
+    disturbance at t, t + h/2 and t + h; ``cs0``, ``sn0`` = cos, sin of the heading x[2]."""
     half_h = 0.5 * h
     x0, y0, th0, v0, w0 = x[0], x[1], x[2], x[3], x[4]
     u0, u1 = tq0 + d[0, 0], tq1 + d[0, 1]
-    k1x, k1y, k1t, k1v, k1w = _follower_rhs(th0, v0, w0, u0 + u1, u0 - u1, a, k)
+    k1x, k1y, k1t, k1v, k1w = _follower_rhs_trig(cs0, sn0, v0, w0, u0 + u1, u0 - u1, a, k)
     u0, u1 = tq0 + d[1, 0], tq1 + d[1, 1]
     k2x, k2y, k2t, k2v, k2w = _follower_rhs(th0 + half_h * k1t, v0 + half_h * k1v,
                                             w0 + half_h * k1w, u0 + u1, u0 - u1, a, k)
@@ -248,9 +254,18 @@ def _advance(
     new = np.empty((nf, 5))
     dist = np.empty((3, 2))
     vw = np.empty((3, 2))
+    # Values a sub-step shares with the next one (the same floats, so bit-identical): the
+    # disturbance at t + h is the next sub-step's w(t); cos/sin of every robot's heading
+    # after the sub-step serve its events (rear-axle points) and the next RK4 first stage.
+    dist_next = np.empty((nf, 2))
+    cos_h = np.empty(n)
+    sin_h = np.empty(n)
     for b in range(b_lo, b_hi):
         cmd_zero = False  # command zeroed after a divergence (until the block ends)
-        for _ in range(n_sub):
+        for f in range(nf):
+            cos_h[f + 1] = math.cos(followers[b, f, 2])
+            sin_h[f + 1] = math.sin(followers[b, f, 2])
+        for sub in range(n_sub):
             t = time[b]
             t_mid = t + half_h
             t_end = t + h
@@ -274,15 +289,18 @@ def _advance(
                         amp_c = d_amp[b, f, wheel, c]
                         frq_c = d_freq[b, f, wheel, c]
                         phs_c = d_phase[b, f, wheel, c]
-                        s0 += amp_c * math.sin(frq_c * t + phs_c)
+                        if sub == 0:
+                            s0 += amp_c * math.sin(frq_c * t + phs_c)
                         s1 += amp_c * math.sin(frq_c * t_mid + phs_c)
                         s2 += amp_c * math.sin(frq_c * t_end + phs_c)
-                    dist[0, wheel] = s0
+                    dist[0, wheel] = s0 if sub == 0 else dist_next[f, wheel]
                     dist[1, wheel] = s1
                     dist[2, wheel] = s2
+                    dist_next[f, wheel] = s2
                 for j in range(5):
                     new[f, j] = followers[b, f, j]
-                _rk4_follower(new[f], plant[b, f], applied[f, 0], applied[f, 1], dist, h, a)
+                _rk4_follower(new[f], plant[b, f], applied[f, 0], applied[f, 1], dist, h, a,
+                              cos_h[f + 1], sin_h[f + 1])
             blown = False
             for f in range(nf):
                 for j in range(5):
@@ -315,6 +333,9 @@ def _advance(
                 pos[0, j] = leader_pose[b, j]
                 for f in range(nf):
                     pos[f + 1, j] = followers[b, f, j]
+            for r in range(n):
+                cos_h[r] = math.cos(pos[r, 2])
+                sin_h[r] = math.sin(pos[r, 2])
             _collisions(pos, collision_radius, hit)
             in_window = t > steady_threshold
             s_blend = 0.0
@@ -324,8 +345,8 @@ def _advance(
             started = substeps[b] > 0  # no torque-variation jump from the rest state
             for f in range(nf):
                 p = parents[f]
-                xb = pos[p, 0] - a * math.cos(pos[p, 2])
-                yb = pos[p, 1] - a * math.sin(pos[p, 2])
+                xb = pos[p, 0] - a * cos_h[p]
+                yb = pos[p, 1] - a * sin_h[p]
                 ex = xb - pos[f + 1, 0]
                 ey = yb - pos[f + 1, 1]
                 edge = math.hypot(ex, ey)
