@@ -343,7 +343,7 @@ class SensingConfig:
     max_neighbors: int = 3
     distance_noise: float = 0.0  # std [m]
     bearing_noise: float = 0.0  # std [rad]
-    velocity_noise: float = 0.0  # std, relative [m/s and rad/s]
+    velocity_noise: float = 0.0  # std [m/s on v, rad/s on omega]
     message_loss: float = 0.0  # probability a leader message is lost per controller tick
 
     def __post_init__(self) -> None:

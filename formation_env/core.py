@@ -182,8 +182,9 @@ class FormationSim:
             :func:`baselines.make_controller` (e.g. ``"ppc"``), or an
             :class:`~formation_env.controller.InnerController`. Ignored in ``torque`` mode.
         fast: run the physics sub-steps between controller ticks in the compiled kernel
-            of :mod:`formation_env.kernels`, and a reference controller given by name in
-            its compiled step (same results to rounding): ``"auto"`` when numba is
+            of :mod:`formation_env.kernels`, sensing in that of
+            :mod:`formation_env.perception_kernel`, and a reference controller given by
+            name in its compiled step (same results to rounding): ``"auto"`` when numba is
             installed, True (requires numba), or False (the numpy paths).
     """
 
@@ -294,7 +295,7 @@ class FormationSim:
         if poses is None or vel is None:
             poses, vel = self.robot_arrays()
         s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
-                  st.episode.seeds, st.ticks)
+                  st.episode.seeds, st.ticks, fast=self.fast)
         self.last_sensing = s
         return s
 

@@ -9,6 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
+# Streams of the sensing draws. A normal of stream s consumes the uniform streams 2 s and
+# 2 s + 1 (Box-Muller), so the normal streams 1..5 use uniform streams 2..11 and the
+# message-loss draw takes uniform stream 12 (it used to take 6, the heading noise's).
+NORMAL_STREAMS = {"distance": 1, "bearing": 2, "heading": 3, "speed": 4, "turn_rate": 5}
+MESSAGE_LOSS_STREAM = 12
+"""Uniform stream of the message-loss draw (see :data:`NORMAL_STREAMS`)."""
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)

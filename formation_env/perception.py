@@ -19,6 +19,8 @@ from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.perception_kernel import sense_compiled
 from formation_env.sensing import Sensing
 
+_STREAM = noise.NORMAL_STREAMS
+
 
 @dataclass
 class HeldMeasurement:
@@ -101,20 +103,20 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     v, w = velocities[:, 1:, 0].copy(), velocities[:, 1:, 1].copy()
     shape = distance.shape
     if sc.distance_noise > 0:
-        distance = np.maximum(distance + sc.distance_noise * noise.normal(seeds, tick, 1, shape[1:]),
+        distance = np.maximum(distance + sc.distance_noise * noise.normal(seeds, tick, _STREAM["distance"], shape[1:]),
                               1e-3)
     if sc.bearing_noise > 0:
-        bearing = wrap_angle(bearing + sc.bearing_noise * noise.normal(seeds, tick, 2, shape[1:]))
-        heading_diff = wrap_angle(heading_diff + sc.bearing_noise * noise.normal(seeds, tick, 3, shape[1:]))
+        bearing = wrap_angle(bearing + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["bearing"], shape[1:]))
+        heading_diff = wrap_angle(heading_diff + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["heading"], shape[1:]))
     if sc.velocity_noise > 0:
-        v = v + sc.velocity_noise * noise.normal(seeds, tick, 4, shape[1:])
-        w = w + sc.velocity_noise * noise.normal(seeds, tick, 5, shape[1:])
+        v = v + sc.velocity_noise * noise.normal(seeds, tick, _STREAM["speed"], shape[1:])
+        w = w + sc.velocity_noise * noise.normal(seeds, tick, _STREAM["turn_rate"], shape[1:])
     held.distance = np.where(connected, distance, held.distance)
     held.bearing = np.where(connected, bearing, held.bearing)
     held.heading_diff = np.where(connected, heading_diff, held.heading_diff)
     message = connected.copy()
     if sc.message_loss > 0:
-        message &= noise.uniform(seeds, tick, 6, shape[1:]) >= sc.message_loss
+        message &= noise.uniform(seeds, tick, noise.MESSAGE_LOSS_STREAM, shape[1:]) >= sc.message_loss
     od, ob, orad, om = sense_obstacles(poses, obstacles, sc.comm_range, sc.max_obstacles)
     msg3 = message[..., None]
     nd, nb, nm = _neighbors(poses, sc.comm_range, sc.max_neighbors)

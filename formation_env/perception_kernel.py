@@ -50,7 +50,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from formation_env import kernels
+from formation_env import kernels, noise
 from formation_env.kernels import _KW, _formation_arrays, _njit, _wrap
 from formation_env.sensing import Sensing
 
@@ -122,6 +122,7 @@ _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _SEED_MUL = np.uint64(0x100000001B3)
 _STREAM_MUL = np.uint64(0xD1B54A32D192ED03)
+_MESSAGE_LOSS_STREAM = noise.MESSAGE_LOSS_STREAM
 _S11 = np.uint64(11)
 _S27 = np.uint64(27)
 _S30 = np.uint64(30)
@@ -242,7 +243,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
             k_v1, k_v2 = _stream_key(seed, tick, 8), _stream_key(seed, tick, 9)
             k_w1, k_w2 = _stream_key(seed, tick, 10), _stream_key(seed, tick, 11)
         if message_loss > 0:
-            k_msg = _stream_key(seed, tick, 6)
+            k_msg = _stream_key(seed, tick, _MESSAGE_LOSS_STREAM)
         # ---- perception.sense_obstacles for every robot: selection by surface distance
         for r in range(n):
             x, y = poses[b, r, 0], poses[b, r, 1]

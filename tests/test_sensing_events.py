@@ -458,3 +458,13 @@ def test_all_agents_end_together_and_truncate_at_limit():
     _, _, term, trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert all(term.values()) and not any(trunc.values()) and env.agents == []
     assert infos["follower_2"]["collision"] and not infos["follower_0"]["collision"]
+
+
+def test_noise_streams_are_disjoint():
+    """Every sensing draw has uniform streams of its own (a normal of stream s uses 2 s and
+    2 s + 1): the message-loss draw once shared the heading noise's stream 6."""
+    from formation_env import noise
+
+    used = [u for s in noise.NORMAL_STREAMS.values() for u in (2 * s, 2 * s + 1)]
+    assert len(set(used)) == len(used)
+    assert noise.MESSAGE_LOSS_STREAM not in used
