@@ -248,8 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="evaluate policies on the same seeds; table + JSON")
     ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
-                    help=f"one of {', '.join(POLICY_NAMES)} or a saved model .zip "
-                         "(repeatable)")
+                    help=f"one of {', '.join(POLICY_NAMES)}, a saved model .zip or an "
+                         "RLlib checkpoint folder (repeatable)")
     ev.add_argument("--scenario", required=True, help="preset name or scenario file "
                     "(.yaml/.json); `formation scenarios` lists the presets")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results JSON")

@@ -15,7 +15,9 @@ Policies
   the same machinery.
 - ``"zero"``: ``torque`` mode with a zero action (the commanded torque is 0; the applied
   torque is then only the faults' bias).
-- a path to a saved stable-baselines3 PPO model (``.zip``), loaded lazily. Its sidecar
+- a path to a saved stable-baselines3 PPO model (``.zip``), loaded lazily, or to an RLlib
+  checkpoint folder written by ``formation train --backend rllib`` (its shared follower
+  RLModule, needs the ``ray`` extra; sidecar ``<folder>.json``). Its sidecar
   ``<model>.json`` (see :func:`read_model_metadata`) decides the action mode and the inner
   controller; without a sidecar, ``residual`` + ``ppc`` is assumed. The policy acts on
   per-follower observations with parameter sharing: observations (B * F, obs) -> actions
@@ -218,6 +220,14 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
     return act
 
 
+def _load_rllib(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+    """An RLlib checkpoint folder (``formation train --backend rllib``): its shared
+    follower RLModule, (B, F, obs) -> (B, F, 2) (see :mod:`training.rllib_backend`)."""
+    from training.rllib_backend import load_policy
+
+    return load_policy(path, deterministic=bool(meta.get("deterministic", True)))
+
+
 def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, val in data.items():
@@ -250,9 +260,10 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
         return PolicySpec(label="zero", action_mode="torque")
     if isinstance(policy, (str, Path)):
         path = Path(policy)
-        if path.suffix.lower() != ".zip" or not path.is_file():
-            raise ValueError(f"policy must be one of {POLICY_NAMES} or the path of a saved "
-                             f"model (.zip); got {str(policy)!r}"
+        rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
+        if not rllib and (path.suffix.lower() != ".zip" or not path.is_file()):
+            raise ValueError(f"policy must be one of {POLICY_NAMES}, the path of a saved "
+                             f"model (.zip) or an RLlib checkpoint folder; got {str(policy)!r}"
                              + ("" if path.suffix.lower() != ".zip" else " (file not found)"))
         meta = read_model_metadata(path)
         interface, ignored = split_model_overrides(meta["scenario_overrides"])
@@ -260,7 +271,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
                           controller=meta["controller"] if meta["action_mode"] == "residual" else None,
                           controller_overrides={**meta["controller_overrides"], **ov},
                           scenario_overrides=interface, ignored_overrides=ignored,
-                          act=_load_sb3(path, meta))
+                          act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta))
     if all(hasattr(policy, a) for a in ("reset", "step", "funnel_violation")):
         return PolicySpec(label=type(policy).__name__, action_mode="residual", controller=policy)
     raise ValueError(f"policy must be one of {POLICY_NAMES}, a saved model path (.zip) or an "
@@ -568,8 +579,8 @@ def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
     """Evaluate ``policy`` on ``scenario`` for ``episodes`` episodes (seeds seed .. seed+K-1).
 
     Args:
-        policy: a name of :data:`POLICY_NAMES`, a saved SB3 model path (.zip), an
-            InnerController, or a :class:`PolicySpec`.
+        policy: a name of :data:`POLICY_NAMES`, a saved SB3 model path (.zip), an RLlib
+            checkpoint folder, an InnerController, or a :class:`PolicySpec`.
         scenario: preset name, config file path, dict or EnvConfig.
         episodes: K >= 1.
         seed: S >= 0; episode k uses seed S + k.

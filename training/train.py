@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 CHECKPOINT_PREFIX = "rl_model"
+BACKENDS = ("sb3", "rllib")
 _CKPT_RE = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
 
 
@@ -309,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its newest checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="sb3 (default: stable-baselines3 PPO on this machine) or rllib "
+                        "(multi-agent PPO on Ray; `formation train --backend rllib --help`)")
     return p
 
 
@@ -318,6 +322,13 @@ def _non_train(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    backend = argparse.ArgumentParser(add_help=False)
+    backend.add_argument("--backend", choices=BACKENDS, default="sb3")
+    known, rest = backend.parse_known_args(argv)
+    if known.backend == "rllib":  # multi-agent PPO on Ray (training/rllib_backend.py)
+        from training.rllib_backend import main as rllib_main
+
+        return rllib_main(rest)
     args = build_parser().parse_args(argv)
     from training.ppo import load_run_config, make_model, make_vec_env
 

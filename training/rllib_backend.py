@@ -1,0 +1,418 @@
+"""``formation train --backend rllib --config FILE``: multi-agent PPO on RLlib.
+
+One policy is shared by every follower: RLlib's own PettingZoo wrapper
+(:class:`ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv`) over our
+:class:`~formation_env.adapters.pettingzoo_env.FormationParallelEnv`, a multi-agent config
+whose ``policy_mapping_fn`` maps every ``follower_k`` to the module :data:`POLICY_ID`, RLlib's
+new API stack (RLModule, Learner, EnvRunner). Rollout workers (``num_env_runners``) are
+Ray actors, so the same run scales from this machine to a cluster (``--address``). The SB3
+path (``formation train`` without ``--backend``) stays the default for one machine.
+
+Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are errors)::
+
+    name: rllib_tiny
+    seed: 1000000            # RLlib's seed: torch, and env k's first episode seed (seed + k);
+                             # later episodes draw their seeds from that env's generator
+    env:      {scenario, scenario_overrides, action_mode (residual | torque), controller}
+    resources:
+      num_cpus: 2            # CPUs of a started local Ray instance (ignored with --address)
+      num_env_runners: 0     # rollout actors; 0 samples in the driver process
+      num_envs_per_env_runner: 1
+      num_cpus_per_env_runner: 1
+      torch_threads: 1
+    ppo:      keyword arguments of ``PPOConfig.training`` (train_batch_size_per_learner
+              [env steps], minibatch_size, num_epochs, lr, gamma, lambda_, clip_param, ...)
+    model:    RLModule ``model_config`` (fcnet_hiddens, fcnet_activation, vf_share_layers, ...)
+    train:    {iterations, checkpoint_every (iterations), rollout_fragment_length}
+
+Output folder (default ``runs/<name>``)::
+
+    config.yaml        the resolved run config
+    run_info.json      versions (ray, torch, gymnasium, formation_env), command
+    progress.jsonl     one line per training iteration: env and agent (follower) steps,
+                       mean episode return (summed over the followers), seconds
+    checkpoint/        the RLlib algorithm checkpoint (``Algorithm.save_to_path``), replaced
+                       atomically every ``checkpoint_every`` iterations and at the end
+    checkpoint.json    the evaluation sidecar (as SB3's ``<model>.json``): action mode,
+                       inner controller, scenario and its overrides
+
+``formation eval --policy runs/<name>/checkpoint`` loads the shared RLModule from the
+checkpoint (no Ray cluster is started) and runs it deterministically (the mean of its
+Gaussian, clipped to [-1, 1], as RLlib does for a [-1, 1] box) on the batched
+(B * F, obs) observations: the same machinery as every other policy. ``--resume``
+restores the checkpoint and trains on to ``--iterations``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+POLICY_ID = "shared_follower"
+"""The one RLModule every follower agent maps to."""
+ENV_NAME = "formation_parallel_v0"
+CHECKPOINT_DIR = "checkpoint"
+MODULE_SUBPATH = ("learner_group", "learner", "rl_module")
+"""Where an algorithm checkpoint keeps its RLModules (``<checkpoint>/<...>/<module id>``)."""
+
+DEFAULTS: dict[str, Any] = {
+    "name": "rllib",
+    "seed": 1_000_000,
+    "env": {"scenario": "default", "scenario_overrides": {}, "action_mode": "residual",
+            "controller": "ppc"},
+    "resources": {"num_cpus": 2, "num_env_runners": 0, "num_envs_per_env_runner": 1,
+                  "num_cpus_per_env_runner": 1, "torch_threads": 1},
+    "ppo": {"train_batch_size_per_learner": 4000, "minibatch_size": 500, "num_epochs": 5,
+            "lr": 3.0e-4, "gamma": 0.99, "lambda_": 0.95, "clip_param": 0.2,
+            "entropy_coeff": 0.0, "vf_loss_coeff": 0.5, "grad_clip": 0.5},
+    "model": {"fcnet_hiddens": [64, 64], "fcnet_activation": "tanh", "vf_share_layers": False},
+    "train": {"iterations": 10, "checkpoint_every": 1, "rollout_fragment_length": "auto"},
+}
+_FREE = {"env.scenario_overrides", "ppo", "model"}  # keys checked by RLlib itself
+
+
+# --------------------------------------------------------------------------- config
+def _merge(base: Mapping[str, Any], new: Mapping[str, Any], path: str = "") -> dict[str, Any]:
+    out = copy.deepcopy(dict(base))
+    for key, val in new.items():
+        where = f"{path}.{key}" if path else key
+        if key not in base and path not in _FREE:
+            raise ValueError(f"rllib run config: unknown key {where!r}; allowed: {sorted(base)}")
+        if isinstance(base.get(key), Mapping) and where not in _FREE:
+            if not isinstance(val, Mapping):
+                raise ValueError(f"rllib run config: {where} must be a mapping; got {val!r}")
+            out[key] = _merge(base[key], val, where)
+        elif where in _FREE:
+            if not isinstance(val, Mapping):
+                raise ValueError(f"rllib run config: {where} must be a mapping; got {val!r}")
+            out[key] = {**copy.deepcopy(dict(base.get(key) or {})), **copy.deepcopy(dict(val))}
+        else:
+            out[key] = copy.deepcopy(val)
+    return out
+
+
+def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Defaults + ``data``, every key checked, values validated; a fresh plain dict."""
+    from formation_env.presets import resolve
+    from formation_env.validation import check
+
+    cfg = _merge(DEFAULTS, data or {})
+    env = cfg["env"]
+    check(env["action_mode"] in ("residual", "torque"), "env.action_mode",
+          "'residual' or 'torque'", env["action_mode"])
+    resolve(env["scenario"]).replace(**_env_overrides(cfg))  # a bad override fails here
+    res, train = cfg["resources"], cfg["train"]
+    for key, low in (("num_cpus", 1), ("num_env_runners", 0), ("num_envs_per_env_runner", 1),
+                     ("torch_threads", 1)):
+        check(isinstance(res[key], int) and res[key] >= low, f"resources.{key}",
+              f"an integer >= {low}", res[key])
+    for key in ("iterations", "checkpoint_every"):
+        check(isinstance(train[key], int) and train[key] >= 1, f"train.{key}",
+              "an integer >= 1", train[key])
+    check(isinstance(cfg["seed"], int) and cfg["seed"] >= 0, "seed", "an integer >= 0",
+          cfg["seed"])
+    _check_rllib_keys(cfg)
+    return cfg
+
+
+def _check_rllib_keys(cfg: Mapping[str, Any]) -> None:
+    """``ppo`` keys must be arguments of ``PPOConfig.training`` and ``model`` keys fields of
+    RLlib's ``DefaultModelConfig`` (RLlib would ignore a misspelled model key)."""
+    import dataclasses
+    import inspect
+
+    from ray.rllib.algorithms.algorithm_config import AlgorithmConfig
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    allowed = {n for f in (PPOConfig.training, AlgorithmConfig.training)
+               for n in inspect.signature(f).parameters} - {"self", "kwargs"}
+    fields = {f.name for f in dataclasses.fields(DefaultModelConfig)}
+    for section, names in (("ppo", allowed), ("model", fields)):
+        unknown = sorted(set(cfg[section]) - names)
+        if unknown:
+            raise ValueError(f"rllib run config: unknown key(s) {unknown} in {section}; "
+                             f"allowed: {sorted(names)}")
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read a YAML run config and resolve it against :data:`DEFAULTS`."""
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a run config must be a mapping")
+    return resolve_config(data)
+
+
+def _env_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    env = cfg["env"]
+    return {**dict(env["scenario_overrides"]), "action.mode": env["action_mode"]}
+
+
+def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The evaluation sidecar ``checkpoint.json`` (keys of
+    :func:`training.evaluate.read_model_metadata`)."""
+    env = cfg["env"]
+    residual = env["action_mode"] == "residual"
+    overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
+    return {"action_mode": env["action_mode"], "controller": env["controller"] if residual else None,
+            "scenario": env["scenario"], "scenario_overrides": overrides, "deterministic": True}
+
+
+# --------------------------------------------------------------------------- RLlib
+def make_env(cfg: Mapping[str, Any]):
+    """RLlib's ParallelPettingZooEnv over a FormationParallelEnv of the run's scenario."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    from formation_env.adapters.pettingzoo_env import FormationParallelEnv
+
+    env = cfg["env"]
+    controller = env["controller"] if env["action_mode"] == "residual" else None
+    return ParallelPettingZooEnv(FormationParallelEnv(env["scenario"], controller=controller,
+                                                      **_env_overrides(cfg)))
+
+
+def _map_to_shared(agent_id: Any, *args: Any, **kwargs: Any) -> str:
+    return POLICY_ID
+
+
+def algorithm_config(cfg: Mapping[str, Any]):
+    """The ``PPOConfig``: multi-agent, one shared module, workers sized by ``resources``."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.tune.registry import register_env
+
+    run = copy.deepcopy(dict(cfg))
+    register_env(ENV_NAME, lambda _ctx: make_env(run))
+    res, train = cfg["resources"], cfg["train"]
+    return (
+        PPOConfig()
+        .environment(ENV_NAME)
+        .framework("torch")
+        .env_runners(num_env_runners=res["num_env_runners"],
+                     num_envs_per_env_runner=res["num_envs_per_env_runner"],
+                     num_cpus_per_env_runner=res["num_cpus_per_env_runner"],
+                     rollout_fragment_length=train["rollout_fragment_length"])
+        .learners(num_learners=0)
+        .multi_agent(policies={POLICY_ID}, policy_mapping_fn=_map_to_shared)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
+            POLICY_ID: RLModuleSpec(model_config=copy.deepcopy(dict(cfg["model"])))}))
+        .training(**copy.deepcopy(dict(cfg["ppo"])))
+        .debugging(seed=int(cfg["seed"]))
+    )
+
+
+def _connect(address: str | None, num_cpus: int) -> bool:
+    import ray
+
+    if ray.is_initialized():
+        return False
+    if address is None:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False)
+    else:
+        ray.init(address=address)
+    return True
+
+
+def save_checkpoint(algo: Any, out: Path, cfg: Mapping[str, Any]) -> Path:
+    """Write ``out/checkpoint`` (replacing the previous one only once the new one is
+    complete) and its sidecar ``out/checkpoint.json``."""
+    final = out / CHECKPOINT_DIR
+    tmp, old = out / (CHECKPOINT_DIR + ".tmp"), out / (CHECKPOINT_DIR + ".old")
+    for p in (tmp, old):
+        shutil.rmtree(p, ignore_errors=True)
+    algo.save_to_path(str(tmp.resolve()))
+    if final.exists():
+        os.replace(final, old)
+    os.replace(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+    side = out / (CHECKPOINT_DIR + ".json")
+    side.write_text(json.dumps(sidecar(cfg), indent=2) + "\n")
+    return final
+
+
+def _iteration_record(result: Mapping[str, Any], seconds: float) -> dict[str, Any]:
+    runners = result.get("env_runners", {}) or {}
+
+    def num(x: Any) -> float | None:
+        try:
+            f = float(x)
+        except (TypeError, ValueError):
+            return None
+        return f if np.isfinite(f) else None
+
+    return {"iteration": int(result.get("training_iteration", 0)),
+            "env_steps": num(result.get("num_env_steps_sampled_lifetime",
+                                        runners.get("num_env_steps_sampled_lifetime"))),
+            "agent_steps": num(sum((runners.get("num_agent_steps_sampled_lifetime")
+                                    or {}).values())),
+            # summed over the followers, as RLlib reports a multi-agent episode's return
+            "episode_return_mean": num(runners.get("episode_return_mean")),
+            "episode_len_mean": num(runners.get("episode_len_mean")),
+            "seconds": round(seconds, 3)}
+
+
+def train(cfg: Mapping[str, Any], out: str | Path, iterations: int | None = None,
+          resume: bool = False, address: str | None = None) -> Path:
+    """Train to ``iterations`` (default the config's) and return the checkpoint folder."""
+    import ray
+    import torch
+
+    out = Path(out)
+    target = int(iterations or cfg["train"]["iterations"])
+    torch.set_num_threads(int(cfg["resources"]["torch_threads"]))
+    started = _connect(address, int(cfg["resources"]["num_cpus"]))
+    algo = None
+    try:
+        algo = algorithm_config(cfg).build_algo()
+        if resume:
+            algo.restore_from_path(str((out / CHECKPOINT_DIR).resolve()))
+        every = int(cfg["train"]["checkpoint_every"])
+        saved = algo.iteration
+        while algo.iteration < target:
+            t0 = time.perf_counter()
+            result = algo.train()
+            rec = _iteration_record(result, time.perf_counter() - t0)
+            with open(out / "progress.jsonl", "a") as fh:
+                fh.write(json.dumps(rec) + "\n")
+            print(f"formation train (rllib): iteration {rec['iteration']}/{target}, "
+                  f"{rec['env_steps']} env steps, mean return {rec['episode_return_mean']}, "
+                  f"{rec['seconds']:.1f} s", flush=True)
+            if algo.iteration - saved >= every:
+                save_checkpoint(algo, out, cfg)
+                saved = algo.iteration
+        if saved != algo.iteration or not (out / CHECKPOINT_DIR).exists():
+            save_checkpoint(algo, out, cfg)
+    finally:
+        if algo is not None:
+            algo.stop()
+        if started:
+            ray.shutdown()
+    return out / CHECKPOINT_DIR
+
+
+def _run_info(argv: list[str]) -> dict[str, Any]:
+    import gymnasium
+    import ray
+    import torch
+
+    import formation_env
+    from training.evaluate import git_commit
+
+    return {"backend": "rllib", "formation_env": formation_env.__version__,
+            "ray": ray.__version__, "torch": torch.__version__,
+            "gymnasium": gymnasium.__version__, "numpy": np.__version__,
+            "python": platform.python_version(), "cpu_count": os.cpu_count(),
+            "git_commit": git_commit(), "command": ["formation", "train", "--backend", "rllib",
+                                                    *argv],
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+# --------------------------------------------------------------------------- evaluation
+def is_checkpoint(path: str | Path) -> bool:
+    """An RLlib algorithm checkpoint folder?"""
+    return (Path(path) / "rllib_checkpoint.json").is_file()
+
+
+def load_policy(path: str | Path, deterministic: bool = True
+                ) -> Callable[[np.ndarray], np.ndarray]:
+    """The shared follower policy of a checkpoint: observations (B, F, obs) float32 ->
+    actions (B, F, 2) in [-1, 1]. Deterministic: the action distribution's mode (the
+    Gaussian mean); otherwise a sample (from torch's global generator)."""
+    import torch
+    from ray.rllib.core import Columns
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    folder = Path(path).joinpath(*MODULE_SUBPATH, POLICY_ID)
+    if not folder.is_dir():
+        raise ValueError(f"{path}: no RLModule {POLICY_ID!r} under {'/'.join(MODULE_SUBPATH)} "
+                         "(not a checkpoint of `formation train --backend rllib`?)")
+    module = RLModule.from_checkpoint(str(folder.resolve()))
+    dist_cls = module.get_inference_action_dist_cls()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        b, f, n = obs.shape
+        flat = torch.from_numpy(np.ascontiguousarray(obs.reshape(b * f, n), dtype=np.float32))
+        with torch.no_grad():
+            out = module.forward_inference({Columns.OBS: flat})
+            dist = dist_cls.from_logits(out[Columns.ACTION_DIST_INPUTS])
+            action: Any = (dist.to_deterministic() if deterministic else dist).sample()
+        return np.clip(np.asarray(action, dtype=np.float64).reshape(b, f, 2), -1.0, 1.0)
+
+    return act
+
+
+# --------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formation train --backend rllib",
+                                description="Multi-agent PPO (one policy shared by the "
+                                            "followers) on RLlib; see docs/scaleout.md.")
+    p.add_argument("--config", help="run config YAML (training/configs/rllib_*.yaml); with "
+                   "--resume optional (the recorded copy in --out is used)")
+    p.add_argument("--out", default=None, help="output folder (default runs/<name>)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="total training iterations to reach (default: train.iterations)")
+    p.add_argument("--resume", action="store_true",
+                   help="restore --out/checkpoint and train on to --iterations")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join (auto, HOST:PORT, ray://HOST:10001); default: a "
+                        "local instance with resources.num_cpus")
+    p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        print("formation train --backend rllib: needs Ray: pip install 'formation-env[ray]'",
+              file=sys.stderr)
+        return 2
+    import yaml
+
+    if args.config is None and not args.resume:
+        raise SystemExit("formation train --backend rllib: --config is required (unless --resume)")
+    given = load_config(args.config) if args.config else None
+    out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "rllib")
+    if args.resume:
+        recorded = out / "config.yaml"
+        if not (out / CHECKPOINT_DIR).exists() or not recorded.exists():
+            raise SystemExit(f"formation train --resume: no checkpoint in {out}")
+        cfg = resolve_config(yaml.safe_load(recorded.read_text()))
+        if given is not None and {k: v for k, v in given.items() if k != "train"} != \
+                {k: v for k, v in cfg.items() if k != "train"}:
+            raise SystemExit("formation train --resume: --config differs from the recorded "
+                             f"{recorded} (other than train.*)")
+    else:
+        assert given is not None
+        cfg = given
+        if (out / CHECKPOINT_DIR).exists():
+            raise SystemExit(f"formation train: {out} already holds a run; use --resume or "
+                             "another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        (out / "run_info.json").write_text(json.dumps(_run_info(argv), indent=2) + "\n")
+    t0 = time.perf_counter()
+    ckpt = train(cfg, out, iterations=args.iterations, resume=args.resume,
+                 address=args.address)
+    print(f"formation train (rllib): done in {time.perf_counter() - t0:.1f} s; checkpoint "
+          f"{ckpt} (evaluate: formation eval --policy {ckpt} --scenario ...)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
