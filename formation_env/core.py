@@ -214,6 +214,8 @@ class FormationSim:
         self.obs_size = observation_size(config)
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
+        self.resets = 0  # reset() calls so far
+        self._kernel_episode: Any = None  # kernels._episode_arrays cache
 
     def set_fast(self, fast: bool) -> None:
         """Switch between the compiled paths and the numpy reference paths (physics, and a
@@ -226,10 +228,17 @@ class FormationSim:
         if getattr(self, "_named_controller", False):
             _set_fast(self.controller, self.fast)
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_kernel_episode"] = None  # a cache (copies of episode arrays)
+        return state
+
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickle (checkpoints hold the simulator); attributes added since a checkpoint
         was written take their defaults."""
         state.setdefault("fast", kernels.AVAILABLE)
+        state.setdefault("resets", 0)
+        state["_kernel_episode"] = None
         self.__dict__.update(state)
 
     # ------------------------------------------------------------------ reset
@@ -257,6 +266,7 @@ class FormationSim:
         if np.any(seeds_arr < 0):
             raise ValueError("seeds must be integers >= 0")
         episode = sample_batch(self.config, seeds_arr)
+        self.resets += 1  # cached per-episode kernel data is rebuilt
         fresh = self._fresh_state(episode)
         if self.state is None:
             self.state = fresh
@@ -443,7 +453,7 @@ class FormationSim:
             term |= violation.any(axis=1)
         trunc = (st.steps >= sim.max_steps) & ~term
         st.done = term | trunc
-        eff, bias = ep.faults.evaluate(st.time)
+        eff, bias = kernels.fault_state(self) if fast else ep.faults.evaluate(st.time)
         return StepOutput(
             observation=obs, reward=rew, cost=cost, terminated=term, truncated=trunc,
             collision=collided, obstacle_collision=obstacle_hit, connected=connected_all,

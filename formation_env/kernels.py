@@ -417,6 +417,39 @@ def _robot_arrays(time: np.ndarray, leader_pose: np.ndarray, followers: np.ndarr
             vel[b, f + 1, 0], vel[b, f + 1, 1] = followers[b, f, 3], followers[b, f, 4]
 
 
+@_njit(**_KW)
+def _fault_state(time: np.ndarray, start: np.ndarray, end: np.ndarray, eff: np.ndarray,
+                 bias: np.ndarray, amp: np.ndarray, freq: np.ndarray, out_eff: np.ndarray,
+                 out_bias: np.ndarray) -> None:
+    """faults.FaultSchedule.evaluate into ``out_eff``, ``out_bias`` (B, F, 2), as the
+    sub-step loop of :func:`_advance` evaluates it."""
+    for b in range(start.shape[0]):
+        t = time[b]
+        for f in range(start.shape[1]):
+            for wheel in range(2):
+                loss = 0.0
+                zeta = 0.0
+                for m in range(start.shape[3]):
+                    if t >= start[b, f, wheel, m] and t < end[b, f, wheel, m]:
+                        loss += 1.0 - eff[b, f, wheel, m]
+                        zeta += bias[b, f, wheel, m] + amp[b, f, wheel, m] * math.sin(
+                            freq[b, f, wheel, m] * t)
+                out_eff[b, f, wheel] = 1.0 - loss
+                out_bias[b, f, wheel] = zeta
+
+
+def fault_state(sim: "FormationSim") -> tuple[np.ndarray, np.ndarray]:
+    """Compiled ``sim.state.episode.faults.evaluate(sim.state.time)``: (effectiveness,
+    bias), each (B, F, 2)."""
+    st = sim.state
+    assert st is not None
+    faults = _episode_arrays(sim)[1]
+    shape = st.followers.shape[:2] + (2,)
+    eff, bias = np.empty(shape), np.empty(shape)
+    _fault_state(_c(st.time), *faults, eff, bias)
+    return eff, bias
+
+
 def _leader_arrays(lead: Any) -> tuple[np.ndarray, ...]:
     """The leader trajectory parameters (leader.LeaderParams) as the kernels take them."""
     return (_c(lead.kind, np.int64), _c(lead.speed), _c(lead.ramp_time), _c(lead.turn_rate),
@@ -465,6 +498,32 @@ def _own(obj: Any, name: str, dtype: Any = np.float64, copy: bool = False) -> np
     return arr
 
 
+def _episode_arrays(sim: "FormationSim") -> tuple[Any, ...]:
+    """The episode data the kernel reads (leader, faults, disturbance, plant (B, F, 10),
+    obstacles), built once per reset: a partial reset writes new episodes into the same
+    arrays, but the stacked plant coefficients are a copy, so the cache is keyed on the
+    simulator's reset count and the identity of every source array."""
+    st = sim.state
+    assert st is not None
+    ep = st.episode
+    key = (getattr(sim, "resets", 0), id(ep), id(ep.leader), id(ep.faults), id(ep.disturbance),
+           id(ep.plant), id(ep.obstacles))
+    cached = getattr(sim, "_kernel_episode", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    lead, flt, dist = ep.leader, ep.faults, ep.disturbance
+    arrays = (
+        _leader_arrays(lead),
+        (_c(flt.start), _c(flt.end), _c(flt.effectiveness), _c(flt.bias),
+         _c(flt.bias_amplitude), _c(flt.bias_frequency)),
+        (_c(dist.amplitude), _c(dist.frequency), _c(dist.phase)),
+        np.stack([np.asarray(getattr(ep.plant, name), dtype=np.float64)
+                  for name in _PLANT_FIELDS], axis=-1),
+        _c(ep.obstacles))
+    sim._kernel_episode = (key, arrays)
+    return arrays
+
+
 class StepKernel:
     """The compiled physics of one env step of ``sim``: built once per env step, then
     called once per block of sub-steps with a held command.
@@ -493,7 +552,7 @@ class StepKernel:
         if st is None:
             raise RuntimeError("call reset() before step()")
         cfg = sim.config
-        ep, stats = st.episode, st.stats
+        stats = st.stats
         for name in ("time", "leader_pose", "followers", "applied_torque", "commanded_torque"):
             _own(st, name, copy=True)  # the numpy path rebinds these every sub-step
         _own(stats, "peak_torque", copy=True)
@@ -503,7 +562,6 @@ class StepKernel:
         _own(st, "ticks", np.int64)
         _own(stats, "substeps", np.int64)
         _own(stats, "steady_substeps", np.int64)
-        lead, flt, dist = ep.leader, ep.faults, ep.disturbance
         b, f = st.followers.shape[:2]
         if diverged is None:
             diverged = np.zeros(b, dtype=bool)
@@ -519,13 +577,7 @@ class StepKernel:
                      _c(sim.parents, np.int64), st.time, st.ticks,
                      st.leader_pose, st.followers)
         self.tail = (
-            _leader_arrays(lead),
-            (_c(flt.start), _c(flt.end), _c(flt.effectiveness), _c(flt.bias),
-             _c(flt.bias_amplitude), _c(flt.bias_frequency)),
-            (_c(dist.amplitude), _c(dist.frequency), _c(dist.phase)),
-            np.stack([np.asarray(getattr(ep.plant, name), dtype=np.float64)
-                      for name in _PLANT_FIELDS], axis=-1),
-            _c(ep.obstacles), _formation_arrays(cfg.formation),
+            *_episode_arrays(sim), _formation_arrays(cfg.formation),
             (collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var, diverged),
             (stats.torque_sq_sum, stats.torque_variation, stats.peak_torque, stats.substeps,
              stats.steady_substeps, stats.steady_distance_sq, stats.steady_bearing_sq),

@@ -261,7 +261,7 @@ def test_kernel_leaves_earlier_arrays_alone() -> None:
 
 @pytest.mark.skipif(not SUPPORTS_FAST, reason="FormationSim has no fast switch (patch not applied)")
 @pytest.mark.parametrize("preset,mode", [("default", "residual"), ("obstacles", "torque"),
-                                         ("large", "residual")])
+                                         ("large", "residual"), ("faults-heavy", "torque")])
 def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
     """Whole env steps through FormationSim (inner loop, sensing, observations, resets):
     fast=True and fast=False agree to the stated tolerance."""
@@ -284,7 +284,8 @@ def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
             outs.append(sim.step(action))
         _assert_close(state_arrays(sims[0]), state_arrays(sims[1]), f"step {k}")
         for name in ("observation", "reward", "cost", "terminated", "truncated", "collision",
-                     "connected", "obstacle_clearance", "distance_error", "bearing_error"):
+                     "connected", "obstacle_clearance", "distance_error", "bearing_error",
+                     "fault_effectiveness", "fault_bias", "algebraic_connectivity"):
             a, b = np.asarray(getattr(outs[0], name)), np.asarray(getattr(outs[1], name))
             if a.dtype.kind == "f":
                 assert np.allclose(a, b, rtol=TOL, atol=TOL, equal_nan=True), f"step {k}: {name}"
