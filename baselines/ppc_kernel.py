@@ -226,8 +226,9 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             e[0] = distance[b, f] - desired_distance[b, f]
             e[1] = _wrap(psi - bearing_filtered[b, f])
             z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
-            eps1 = _transform(z1)[0]
-            eps2 = _transform(e[1] / w[1])[0]
+            z2 = e[1] / w[1]
+            eps1, gain1 = _transform(z1)
+            eps2, gain2 = _transform(z2)
             cphi, sphi = math.cos(phi), math.sin(phi)
             v_virtual = k1 * eps1 * cphi - k2 * eps2 * sphi  # (12)
             w_virtual = -(k1 * eps1 * sphi + k2 * eps2 * cphi) / a  # (13)
@@ -237,8 +238,13 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             bad = False
             eps3 = eps4 = eps5 = gain4 = gain5 = 0.0
             for n in range(5):
-                z = z1 if n == 0 else e[n] / w[n]
-                eps_n, gain_n = _transform(z)
+                if n == 0:
+                    z, eps_n, gain_n = z1, eps1, gain1
+                elif n == 1:
+                    z, eps_n, gain_n = z2, eps2, gain2
+                else:
+                    z = e[n] / w[n]
+                    eps_n, gain_n = _transform(z)
                 bad |= not abs(z) < 1.0
                 az = abs(z) if math.isfinite(z) else math.inf
                 if az > max_abs_z[b, f, n]:

@@ -276,7 +276,7 @@ class FormationSim:
         sensing = self._sense()
         if self.uses_controller:
             self.controller.reset(mask, sensing)
-        return observe(self.config, sensing, st.inner_torque)
+        return observe(self.config, sensing, st.inner_torque, fast=self.fast)
 
     def _fresh_state(self, episode: EpisodeBatch) -> SimState:
         n, f = episode.seeds.shape[0], self.num_followers
@@ -433,7 +433,7 @@ class FormationSim:
         stats.diverged |= diverged
         poses, vel = self.robot_arrays()
         sensing = self._sense(poses, vel)
-        obs = observe(cfg, sensing, st.inner_torque)
+        obs = observe(cfg, sensing, st.inner_torque, fast=fast)
         distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)

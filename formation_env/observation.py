@@ -18,8 +18,11 @@ loop's own output; no fault truth and no true parameters.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from formation_env import kernels
 from formation_env.config import EnvConfig
 from formation_env.geometry import wrap_angle
 from formation_env.sensing import Sensing
@@ -33,8 +36,19 @@ def observation_size(config: EnvConfig) -> int:
     return BASE_FEATURES + OBSTACLE_FEATURES * config.sensing.max_obstacles
 
 
-def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray) -> np.ndarray:
-    """(B, F, observation_size) float32."""
+def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool = False
+            ) -> np.ndarray:
+    """(B, F, observation_size) float32. ``fast``: the compiled mirror :func:`_observe`
+    (same features; numba installed)."""
+    if fast and kernels.AVAILABLE:
+        c = kernels._c
+        out = np.empty(s.distance.shape + (observation_size(config),), dtype=np.float32)
+        _observe(float(config.sensing.comm_range), float(config.action.torque_limit),
+                 c(s.distance), c(s.desired_distance), c(s.bearing), c(s.desired_bearing),
+                 c(s.heading_diff), c(s.v), c(s.omega), c(s.leader_v), c(s.leader_omega),
+                 c(s.connected, np.bool_), c(s.obstacle_distance), c(s.obstacle_bearing),
+                 c(s.obstacle_radius), c(s.obstacle_mask, np.bool_), c(inner_torque), out)
+        return out
     D = config.sensing.comm_range
     tau = config.action.torque_limit
     e_d = s.distance - s.desired_distance
@@ -52,6 +66,46 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray) -> np.ndarr
     ], axis=-1).reshape(s.distance.shape + (-1,))
     out = np.concatenate([base, obst], axis=-1)
     return np.clip(out, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
+
+
+@kernels._njit(inline="always", **kernels._KW)
+def _clip(x: float, lim: float) -> float:
+    """np.clip(x, -lim, lim) (NaN stays NaN)."""
+    if x < -lim:
+        return -lim
+    if x > lim:
+        return lim
+    return x
+
+
+@kernels._njit(**kernels._KW)
+def _observe(D: float, tau: float, distance: np.ndarray, desired_distance: np.ndarray,
+             bearing: np.ndarray, desired_bearing: np.ndarray, heading_diff: np.ndarray,
+             v: np.ndarray, omega: np.ndarray, leader_v: np.ndarray, leader_omega: np.ndarray,
+             connected: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray, o_rad: np.ndarray,
+             o_mask: np.ndarray, inner_torque: np.ndarray, out: np.ndarray) -> None:
+    """:func:`observe` per (env, follower) into ``out`` (B, F, obs) float32."""
+    lim = OBS_LIMIT
+    for b in range(distance.shape[0]):
+        for f in range(distance.shape[1]):
+            e_psi = kernels._wrap(bearing[b, f] - desired_bearing[b, f])
+            th = heading_diff[b, f]
+            feats = (distance[b, f] - desired_distance[b, f], math.sin(e_psi), math.cos(e_psi),
+                     math.sin(th), math.cos(th), v[b, f], omega[b, f], leader_v[b, f],
+                     leader_omega[b, f], 1.0 if connected[b, f] else 0.0, distance[b, f] / D,
+                     desired_distance[b, f] / D, desired_bearing[b, f] / (math.pi / 2),
+                     inner_torque[b, f, 0] / tau, inner_torque[b, f, 1] / tau)
+            i = 0
+            for x in feats:
+                out[b, f, i] = _clip(x, lim)
+                i += 1
+            for k in range(o_dist.shape[2]):
+                m = 1.0 if o_mask[b, f, k] else 0.0
+                slot = (m, o_dist[b, f, k] / D, math.sin(o_bear[b, f, k]) * m,
+                        math.cos(o_bear[b, f, k]) * m, o_rad[b, f, k] / D)
+                for x in slot:
+                    out[b, f, i] = _clip(x, lim)
+                    i += 1
 
 
 def reward(config: EnvConfig, distance_error: np.ndarray, bearing_error: np.ndarray,

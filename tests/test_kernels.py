@@ -31,6 +31,7 @@ from formation_env.events import compute_events, pair_distances  # noqa: E402
 from formation_env.formation import desired  # noqa: E402
 from formation_env.geometry import distance_bearing, wrap_angle  # noqa: E402
 from formation_env.leader import leader_velocity  # noqa: E402
+from formation_env.presets import get_preset  # noqa: E402
 
 if not kernels.AVAILABLE:  # pragma: no cover
     pytest.skip("formation_env.kernels disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
@@ -297,3 +298,30 @@ def test_step_kernel_needs_a_reset_state() -> None:
     sim = FormationSim(short("default"), batch_size=1)
     with pytest.raises(RuntimeError, match="reset"):
         kernels.StepKernel(sim, **_accumulators(1, 3))
+
+
+@pytest.mark.parametrize("preset", ["default", "obstacles", "large", "obstacle-inboard"])
+def test_observe_fast_matches_numpy(preset: str) -> None:
+    """observation.observe(fast=True) gives the numpy features (float32) on states with
+    obstacles in range and lost leader messages."""
+    from formation_env.observation import observe
+
+    cfg = get_preset(preset, **{"sensing.message_loss": 0.3})
+    sim = FormationSim(cfg, batch_size=4, controller="ppc")
+    sim.reset([0, 1, 2, 3])
+    assert sim.state is not None
+    zero = np.zeros((4, cfg.num_followers, 2))
+    seen_obstacle = False
+    for k in range(120):
+        if sim.state.done.any():
+            break
+        sim.step(zero)
+        s = sim.last_sensing
+        assert s is not None
+        ref = observe(cfg, s, sim.state.inner_torque)
+        fast = observe(cfg, s, sim.state.inner_torque, fast=True)
+        assert fast.dtype == ref.dtype == np.float32 and fast.shape == ref.shape
+        np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-6, err_msg=f"step {k}")
+        seen_obstacle |= bool(s.obstacle_mask.any())
+    if preset.startswith("obstacle"):
+        assert seen_obstacle
