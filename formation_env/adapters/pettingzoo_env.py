@@ -13,12 +13,15 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from formation_env.adapters.info import agent_names, reset_infos, step_infos
+from formation_env.adapters.info import agent_names, float_list, reset_infos, step_infos
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
 from formation_env.presets import resolve
 from formation_env.render import close_renderer, render_single
+
+# |a| above this is out of [-1, 1] (a tolerance for float32 rounding); actions are clipped
+_ACTION_BOUND = 1.0 + 1e-6
 
 
 def _seed_from(rng: np.random.Generator) -> int:
@@ -91,15 +94,31 @@ class FormationParallelEnv(ParallelEnv):
         return ({a: obs[0, k] for k, a in enumerate(self.agents)}, reset_infos(self.sim))
 
     def _action_array(self, actions: dict) -> np.ndarray:
+        """(1, F, 2) float64 array of a dict of actions; ValueError naming the first bad agent.
+
+        One stacked conversion and one range check (which also rejects NaN and inf); only
+        bad input goes through the per-agent checks, which find the error to report.
+        """
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action; got {type(actions).__name__}")
-        unknown = set(actions) - set(self.agents)
+        unknown = actions.keys() - set(self.agents)
         if unknown:
             raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live "
                              f"agents are {self.agents}")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agents {missing}")
+        names = self.possible_agents
+        try:
+            arr = np.array([actions[a] for a in names], dtype=np.float64)
+        except (TypeError, ValueError):  # ragged or not numeric: reported per agent below
+            return self._checked_action_array(actions)
+        if arr.shape != (len(names), 2) or not (np.abs(arr) <= _ACTION_BOUND).all():
+            return self._checked_action_array(actions)
+        return arr.reshape(1, len(names), 2)
+
+    def _checked_action_array(self, actions: dict) -> np.ndarray:
+        """Agent by agent: shape, then finiteness, then range; raises on the first bad one."""
         arr = np.zeros((1, len(self.possible_agents), 2))
         for k, a in enumerate(self.possible_agents):
             val = np.asarray(actions[a], dtype=np.float64)
@@ -107,7 +126,7 @@ class FormationParallelEnv(ParallelEnv):
                 raise ValueError(f"action of {a} must have shape (2,); got {val.shape}")
             if not np.all(np.isfinite(val)):
                 raise ValueError(f"action of {a} must be finite (no NaN or inf); got {val}")
-            if np.any(np.abs(val) > 1.0 + 1e-6):
+            if np.any(np.abs(val) > _ACTION_BOUND):
                 raise ValueError(f"action of {a} must be in [-1, 1]; got {val}")
             arr[0, k] = val
         return arr
@@ -119,12 +138,12 @@ class FormationParallelEnv(ParallelEnv):
         out = self.sim.step(arr)
         infos = step_infos(self.sim, out)
         names = self.agents
-        obs = {a: out.observation[0, k] for k, a in enumerate(names)}
-        rewards = {a: float(out.reward[0, k]) for k, a in enumerate(names)}
+        obs = dict(zip(names, out.observation[0]))
+        rewards = dict(zip(names, float_list(out.reward[0])))
         term = bool(out.terminated[0])
         trunc = bool(out.truncated[0])
-        terminations = {a: term for a in names}
-        truncations = {a: trunc for a in names}
+        terminations = dict.fromkeys(names, term)
+        truncations = dict.fromkeys(names, trunc)
         if term or trunc:
             self.agents = []
         if self.render_mode == "human":
