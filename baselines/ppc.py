@@ -24,6 +24,7 @@ they are integrated and reported, and count in the funnel-violation flag.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -412,6 +413,35 @@ class PPCController:
         self.max_abs_z, self.funnel_violation = max_abs_z, violation
         self._diag = (diag, torque, self.bearing_filtered.copy())
         return torque
+
+    def compiled_env_step(self) -> tuple[Any, tuple[np.ndarray, ...]] | None:
+        """``(env_step, state)`` for a fused env step (:mod:`formation_env.fused`): the
+        compiled :func:`baselines.ppc_kernel.ppc_env_step` and copies of this controller's
+        state, which it updates in place; hand them back to :meth:`compiled_done`. None
+        when the compiled path is off."""
+        if not (self.fast and kernels.AVAILABLE):
+            return None
+        f64 = np.float64
+        b, f = self.elapsed.shape
+        state = (self._params[0], self._params[1],
+                 *(np.array(x, dtype=f64, order="C") for x in (
+                     self.elapsed, self.bearing_filtered, self.heading_error,
+                     self.effectiveness_estimate, self.bias_estimate)),
+                 np.ascontiguousarray(self.start_width, dtype=f64),
+                 np.ascontiguousarray(self.distance_start, dtype=f64),
+                 np.ascontiguousarray(self.avoid_range, dtype=f64),
+                 np.array(self.max_abs_z, dtype=f64, order="C"),
+                 np.array(self.funnel_violation, dtype=bool, order="C"),
+                 np.empty((b, f, ppc_kernel.N_DIAG)))
+        return ppc_kernel.ppc_env_step, state
+
+    def compiled_done(self, state: tuple[np.ndarray, ...], torque: np.ndarray) -> None:
+        """Take back the state of :meth:`compiled_env_step` after the fused step; ``torque``
+        (B, F, 2) [N m] is the last tick's output (for :meth:`diagnostics`)."""
+        (_, _, self.elapsed, self.bearing_filtered, self.heading_error,
+         self.effectiveness_estimate, self.bias_estimate, _, _, _, self.max_abs_z,
+         self.funnel_violation, diag) = state
+        self._diag = (diag, torque.copy(), self.bearing_filtered.copy())
 
     def _diagnostics_compiled(self, diag: np.ndarray, torque: np.ndarray,
                               bearing_filtered: np.ndarray) -> dict[str, np.ndarray]:

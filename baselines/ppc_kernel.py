@@ -23,7 +23,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env import kernels
-from formation_env.kernels import _KW, _njit, _wrap
+from formation_env import perception_kernel as pk
+from formation_env.fused import _command, _sense_into
+from formation_env.kernels import _KW, _advance, _njit, _wrap
 
 if TYPE_CHECKING:
     from baselines.ppc import PPCConfig
@@ -308,6 +310,46 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             diag[b, f, D_W_VIRTUAL] = w_virtual
             diag[b, f, D_ACTIVATION] = activation
             diag[b, f, D_ACTIVE] = 1.0 if active else 0.0
+
+
+@_njit(**_KW)
+def ppc_tick(lo: int, hi: int, dt: float, out_float: np.ndarray, out_flag: np.ndarray,
+             out_obstacle: np.ndarray, out_obstacle_mask: np.ndarray, out_neighbor: np.ndarray,
+             out_neighbor_mask: np.ndarray, state: tuple, torque: np.ndarray) -> None:
+    """:func:`ppc_step` on the sensing buffers of :mod:`formation_env.perception_kernel`:
+    the controller tick of :mod:`formation_env.fused`. ``state`` = (params, flags,
+    elapsed, bearing_filtered, heading_error, rho_hat, zeta_hat, start_width,
+    distance_start, avoid_range, max_abs_z, violation, diag)."""
+    (p, flags, elapsed, bearing_filtered, heading_error, rho_hat, zeta_hat, start_width,
+     distance_start, avoid_range, max_abs_z, violation, diag) = state
+    ppc_step(lo, hi, dt, p, flags, out_float[pk.FLOAT_DISTANCE], out_float[pk.FLOAT_BEARING],
+             out_float[pk.FLOAT_HEADING_DIFF], out_float[pk.FLOAT_V],
+             out_float[pk.FLOAT_OMEGA], out_float[pk.FLOAT_DESIRED_DISTANCE],
+             out_float[pk.FLOAT_DESIRED_BEARING], out_obstacle[pk.OBSTACLE_DISTANCE],
+             out_obstacle[pk.OBSTACLE_BEARING], out_obstacle[pk.OBSTACLE_RADIUS],
+             out_obstacle_mask[pk.OBSTACLE_MASK], out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
+             out_obstacle[pk.OBSTACLE_LEADER_BEARING], out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
+             out_obstacle_mask[pk.OBSTACLE_MASK_LEADER], elapsed, bearing_filtered,
+             heading_error, rho_hat, zeta_hat, start_width, distance_start, avoid_range,
+             max_abs_z, violation, torque, diag)
+
+
+@_njit(**_KW)
+def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate: bool,
+                 tau_max: float, residual: np.ndarray, inner: np.ndarray, command: np.ndarray,
+                 robot: tuple, sense: tuple, held: tuple, prev: tuple, cur: tuple,
+                 ctrl: tuple, adv_head: tuple, adv_tail: tuple) -> None:
+    """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
+    :mod:`formation_env.fused` with :func:`ppc_tick`."""
+    for k in range(n_ticks):
+        if k == 0:
+            ppc_tick(lo, hi, dt, *prev, ctrl, inner)
+        else:
+            _sense_into(lo, hi, robot, sense, held, cur)
+            ppc_tick(lo, hi, dt, *cur, ctrl, inner)
+        _command(lo, hi, inner, residual, saturate, tau_max, command)
+        _advance(lo, hi, block, *adv_head, command, *adv_tail)
+    _sense_into(lo, hi, robot, sense, held, cur)
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

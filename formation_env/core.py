@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from formation_env import kernels
+from formation_env import fused as fused_module
+from formation_env import kernels, perception_kernel
 from formation_env.config import EnvConfig
 from formation_env.controller import ControllerContext, InnerController, ZeroController
 from formation_env.dynamics import rk4_followers, rk4_leader
@@ -215,6 +216,7 @@ class FormationSim:
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
         self.resets = 0  # reset() calls so far
+        self._sense_buffers: tuple[Sensing, tuple[np.ndarray, ...]] | None = None
         self._kernel_episode: Any = None  # kernels._episode_arrays cache
 
     def set_fast(self, fast: bool) -> None:
@@ -231,6 +233,7 @@ class FormationSim:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_kernel_episode"] = None  # a cache (copies of episode arrays)
+        state["_sense_buffers"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -238,6 +241,7 @@ class FormationSim:
         was written take their defaults."""
         state.setdefault("fast", kernels.AVAILABLE)
         state.setdefault("resets", 0)
+        state.setdefault("_sense_buffers", None)
         state["_kernel_episode"] = None
         self.__dict__.update(state)
 
@@ -304,10 +308,58 @@ class FormationSim:
         st = self._require_state()
         if poses is None or vel is None:
             poses, vel = self.robot_arrays()
-        s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
-                  st.episode.seeds, st.ticks, fast=self.fast)
+        if self.fast and kernels.AVAILABLE:
+            buffers = perception_kernel.sense_buffers(
+                self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
+                st.episode.seeds, st.ticks)
+            s = perception_kernel.record(st.time, buffers)
+            self._sense_buffers = (s, buffers)  # the fused step starts from these
+        else:
+            s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents,
+                      st.held, st.episode.seeds, st.ticks)
         self.last_sensing = s
         return s
+
+    def _fused_step(self, fused: tuple[Any, tuple[Any, ...]], physics: Any,
+                    residual: np.ndarray) -> tuple[np.ndarray, np.ndarray, Sensing]:
+        """The sub-step loop of :meth:`step` in one compiled call (formation_env.fused) for
+        a controller that offers one (``compiled_env_step()``); returns the end-of-step
+        robot arrays and record."""
+        st = self._require_state()
+        cfg, sim = self.config, self.config.sim
+        env_step, state = fused
+        b, f = self.batch_size, self.num_followers
+        params, formation, k_obs, k_nb = perception_kernel.config_arrays(cfg)
+        cached = self._sense_buffers
+        if cached is not None and cached[0] is self.last_sensing:
+            prev = cached[1]
+        else:  # the last record came from the numpy path: the same record, as buffers
+            poses, vel = self.robot_arrays()
+            prev = perception_kernel.sense_buffers(cfg, st.time, poses, vel, st.episode.obstacles,
+                                                   self.parents, st.held, st.episode.seeds,
+                                                   st.ticks)
+        cur = perception_kernel.new_buffers(b, f, k_obs, k_nb)
+        held = tuple(np.array(x, dtype=np.float64, order="C")
+                     for x in (st.held.distance, st.held.bearing, st.held.heading_diff))
+        poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
+        time, ticks, leader_pose, followers = physics.head[7:11]  # the kernel's own arrays
+        ep = st.episode
+        robot = (time, leader_pose, followers, kernels._episode_arrays(self)[0], poses, vel)
+        sense_args = (params, formation, kernels._c(self.parents, np.int64),
+                      kernels._c(ep.obstacles), kernels._c(ep.seeds, np.int64), ticks)
+        inner, command = np.empty((b, f, 2)), np.empty((b, f, 2))
+        fused_module.run(env_step, b, f, (
+            sim.substeps // sim.controller_every, sim.controller_every, sim.controller_dt,
+            bool(cfg.action.saturate), float(cfg.action.torque_limit),
+            kernels._c(residual), inner, command, robot, sense_args, held, prev, cur, state,
+            physics.head, physics.tail), min_robots=kernels.FUSED_PARALLEL_MIN_ROBOTS)
+        self.controller.compiled_done(state, inner)  # type: ignore[attr-defined]
+        st.inner_torque = inner
+        st.held.distance, st.held.bearing, st.held.heading_diff = held
+        sensing = perception_kernel.record(time, cur)
+        self.last_sensing = sensing
+        self._sense_buffers = (sensing, cur)
+        return poses, vel, sensing
 
     def _require_state(self) -> SimState:
         if self.state is None:
@@ -363,67 +415,74 @@ class FormationSim:
         if fast:
             physics = kernels.StepKernel(self, collided, obstacle_hit, connected_all, min_clear,
                                          cmd_sq, cmd_var, diverged)
-        for sub in range(0, sim.substeps, block):
-            if self.uses_controller and sub % sim.controller_every == 0:
-                # at sub == 0 the record made at the end of the last step (or at reset)
-                # describes exactly this state
-                sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
-                    else self._sense()
-                st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
-                                             dtype=np.float64)
-                command = st.inner_torque + residual
-                if act.saturate:
-                    command = np.clip(command, -tau_max, tau_max)
-            elif not self.uses_controller:
-                command = command_fixed
-            if fast:
-                physics(command, block)
-                continue
-            effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
-            applied = effectiveness * command + bias
-            new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
-                                ep.plant, self.axle_offset)
-            # A controller that outputs absurd torques (e.g. the printed PPC law) drives the
-            # plant to inf/NaN; such an environment keeps its last finite state and ends.
-            blown = ~np.all(np.isfinite(new) & (np.abs(new) < DIVERGENCE_LIMIT), axis=(1, 2))
-            if blown.any():
-                diverged |= blown
-                new = np.where(blown[:, None, None], st.followers, new)
-                applied = np.where(blown[:, None, None], 0.0, applied)
-                command = np.where(blown[:, None, None], 0.0, command)
-            st.followers = new
-            st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, self.axle_offset)
-            st.time = st.time + h
-            st.ticks += 1
-            # --- events after the sub-step
-            poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-            ev = compute_events(poses, ep.obstacles, self.parents, self.axle_offset,
-                                cfg.sensing.collision_radius, cfg.sensing.comm_range)
-            collided |= ev.robot_collision[:, 1:]
-            obstacle_hit |= ev.clearance[:, 1:] < 0.0
-            connected_all &= ev.connected
-            min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
-            # --- torque statistics at the physics rate
-            stats.torque_sq_sum += applied * applied
-            started = (stats.substeps > 0)[:, None, None]  # no jump from the rest state
-            stats.torque_variation += np.where(started, np.abs(applied - st.applied_torque), 0.0)
-            stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
-            cmd_sq += np.mean((command / tau_max) ** 2, axis=-1)
-            cmd_var += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
-            prev_cmd = command
-            st.applied_torque = applied
-            st.commanded_torque = command
-            stats.substeps += 1
-            in_window = st.time > steady_start - 1e-9
-            if in_window.any():
-                d_des, p_des, _, _ = desired(cfg.formation, st.time)
-                e_d = ev.edge_distance - d_des
-                _, psi = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
-                e_p = wrap_angle(psi - p_des)
-                w = in_window[:, None]
-                stats.steady_distance_sq += np.where(w, e_d * e_d, 0.0)
-                stats.steady_bearing_sq += np.where(w, e_p * e_p, 0.0)
-                stats.steady_substeps += in_window
+        fused = None  # a controller with a compiled tick: the whole loop in one call
+        if fast and self.uses_controller and sim.substeps % sim.controller_every == 0:
+            hook = getattr(self.controller, "compiled_env_step", None)
+            fused = hook() if hook is not None else None
+        if fused is not None:
+            poses, vel, sensing = self._fused_step(fused, physics, residual)
+        else:
+            for sub in range(0, sim.substeps, block):
+                if self.uses_controller and sub % sim.controller_every == 0:
+                    # at sub == 0 the record made at the end of the last step (or at reset)
+                    # describes exactly this state
+                    sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
+                        else self._sense()
+                    st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
+                                                 dtype=np.float64)
+                    command = st.inner_torque + residual
+                    if act.saturate:
+                        command = np.clip(command, -tau_max, tau_max)
+                elif not self.uses_controller:
+                    command = command_fixed
+                if fast:
+                    physics(command, block)
+                    continue
+                effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
+                applied = effectiveness * command + bias
+                new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
+                                    ep.plant, self.axle_offset)
+                # A controller that outputs absurd torques (e.g. the printed PPC law) drives the
+                # plant to inf/NaN; such an environment keeps its last finite state and ends.
+                blown = ~np.all(np.isfinite(new) & (np.abs(new) < DIVERGENCE_LIMIT), axis=(1, 2))
+                if blown.any():
+                    diverged |= blown
+                    new = np.where(blown[:, None, None], st.followers, new)
+                    applied = np.where(blown[:, None, None], 0.0, applied)
+                    command = np.where(blown[:, None, None], 0.0, command)
+                st.followers = new
+                st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, self.axle_offset)
+                st.time = st.time + h
+                st.ticks += 1
+                # --- events after the sub-step
+                poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
+                ev = compute_events(poses, ep.obstacles, self.parents, self.axle_offset,
+                                    cfg.sensing.collision_radius, cfg.sensing.comm_range)
+                collided |= ev.robot_collision[:, 1:]
+                obstacle_hit |= ev.clearance[:, 1:] < 0.0
+                connected_all &= ev.connected
+                min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
+                # --- torque statistics at the physics rate
+                stats.torque_sq_sum += applied * applied
+                started = (stats.substeps > 0)[:, None, None]  # no jump from the rest state
+                stats.torque_variation += np.where(started, np.abs(applied - st.applied_torque), 0.0)
+                stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
+                cmd_sq += np.mean((command / tau_max) ** 2, axis=-1)
+                cmd_var += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
+                prev_cmd = command
+                st.applied_torque = applied
+                st.commanded_torque = command
+                stats.substeps += 1
+                in_window = st.time > steady_start - 1e-9
+                if in_window.any():
+                    d_des, p_des, _, _ = desired(cfg.formation, st.time)
+                    e_d = ev.edge_distance - d_des
+                    _, psi = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
+                    e_p = wrap_angle(psi - p_des)
+                    w = in_window[:, None]
+                    stats.steady_distance_sq += np.where(w, e_d * e_d, 0.0)
+                    stats.steady_bearing_sq += np.where(w, e_p * e_p, 0.0)
+                    stats.steady_substeps += in_window
         # ---- end of env step
         st.steps += 1
         stats.ever_collided |= collided
@@ -431,8 +490,9 @@ class FormationSim:
         stats.ever_disconnected |= ~connected_all
         stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
         stats.diverged |= diverged
-        poses, vel = self.robot_arrays()
-        sensing = self._sense(poses, vel)
+        if fused is None:
+            poses, vel = self.robot_arrays()
+            sensing = self._sense(poses, vel)
         obs = observe(cfg, sensing, st.inner_torque, fast=fast)
         distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
         e_d = distance - sensing.desired_distance

@@ -60,6 +60,10 @@ PARALLEL_MIN_ROBOTS = 2048
 """Batches with at least this many followers (B * F) are split over :data:`THREADS`
 threads (the kernel releases the GIL); smaller ones run on the calling thread."""
 
+FUSED_PARALLEL_MIN_ROBOTS = 2048
+"""The fused env step (formation_env.fused: one dispatch per env step, not per tick) is
+split over threads from this many followers (B * F) on."""
+
 THREADS = max(1, int(os.environ.get("FORMATION_ENV_THREADS", "0")) or (os.cpu_count() or 1))
 """Threads for large batches (environment variable ``FORMATION_ENV_THREADS``, default:
 the number of CPUs)."""
@@ -399,13 +403,15 @@ def _advance(
 
 # --------------------------------------------------------------------------- Python side
 @_njit(**_KW)
-def _robot_arrays(time: np.ndarray, leader_pose: np.ndarray, followers: np.ndarray,
+def _robot_arrays(lo: int, hi: int, time: np.ndarray, leader_pose: np.ndarray,
+                  followers: np.ndarray,
                   kind: np.ndarray, speed: np.ndarray, ramp: np.ndarray, turn: np.ndarray,
                   period: np.ndarray, phase: np.ndarray, turn_time: np.ndarray,
                   r_amp: np.ndarray, r_freq: np.ndarray, r_phase: np.ndarray,
                   poses: np.ndarray, vel: np.ndarray) -> None:
-    """FormationSim.robot_arrays into ``poses`` (B, N, 3) and ``vel`` (B, N, 2)."""
-    for b in range(followers.shape[0]):
+    """FormationSim.robot_arrays of environments lo .. hi - 1 into ``poses`` (B, N, 3) and
+    ``vel`` (B, N, 2)."""
+    for b in range(lo, hi):
         v, w = _leader_vw(b, time[b], kind, speed, ramp, turn, period, phase, turn_time,
                           r_amp, r_freq, r_phase)
         for c in range(3):
@@ -463,7 +469,7 @@ def robot_arrays(sim: "FormationSim") -> tuple[np.ndarray, np.ndarray]:
     assert st is not None
     b, f = st.followers.shape[:2]
     poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-    _robot_arrays(_c(st.time), _c(st.leader_pose), _c(st.followers),
+    _robot_arrays(0, b, _c(st.time), _c(st.leader_pose), _c(st.followers),
                   *_leader_arrays(st.episode.leader), poses, vel)
     return poses, vel
 

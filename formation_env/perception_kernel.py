@@ -393,40 +393,60 @@ def _c(x: Any, dtype: Any = np.float64) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=dtype)
 
 
-def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
-                   velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
-                   held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
-                   parallel: bool | None = None) -> Sensing:
-    """perception.sense on the compiled path: same arguments, same record (to rounding),
-    same update of ``held`` (its arrays are rebound to new ones, never written in place).
+def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> tuple[np.ndarray, ...]:
+    """Fresh output buffers of :func:`sense_block`: (out_float, out_flag, out_obstacle,
+    out_obstacle_mask, out_neighbor, out_neighbor_mask), layouts in the module docstring."""
+    b, nf = batch, followers
+    return (np.empty((NUM_FLOAT, b, nf)), np.empty((NUM_FLAG, b, nf), dtype=np.bool_),
+            np.empty((NUM_OBSTACLE, b, nf, k_obs)),
+            np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_),
+            np.empty((NUM_NEIGHBOR, b, nf, k_nb)), np.empty((b, nf, k_nb), dtype=np.bool_))
 
-    Every call returns fresh arrays (views into a few new buffers), so a record kept from
-    an earlier call is never overwritten. ``parallel``: split the environments over
-    :data:`kernels.THREADS` threads (None: when B * F >= :data:`kernels.PARALLEL_MIN_ROBOTS`);
-    results are identical either way."""
+
+def record(time: np.ndarray, buffers: tuple[np.ndarray, ...]) -> Sensing:
+    """The :class:`Sensing` record whose fields are views into ``buffers``."""
+    out_float, out_flag, out_obstacle, out_obstacle_mask, out_neighbor, out_neighbor_mask = \
+        buffers
+    (distance, bearing, heading_diff, v, omega, leader_v, leader_omega, desired_distance,
+     desired_bearing, desired_distance_rate, desired_bearing_rate, _, _, _) = out_float
+    connected, message = out_flag
+    o_dist, o_bear, o_rad, lo_dist, lo_bear, lo_rad = out_obstacle
+    o_mask, lo_mask = out_obstacle_mask
+    nb_dist, nb_bear = out_neighbor
+    return Sensing(
+        time=np.array(time, dtype=np.float64), distance=distance, bearing=bearing,
+        heading_diff=heading_diff, v=v, omega=omega, leader_v=leader_v,
+        leader_omega=leader_omega, connected=connected, leader_message=message,
+        obstacle_distance=o_dist, obstacle_bearing=o_bear, obstacle_radius=o_rad,
+        obstacle_mask=o_mask, leader_obstacle_distance=lo_dist,
+        leader_obstacle_bearing=lo_bear, leader_obstacle_radius=lo_rad,
+        leader_obstacle_mask=lo_mask, neighbor_distance=nb_dist, neighbor_bearing=nb_bear,
+        neighbor_mask=out_neighbor_mask, desired_distance=desired_distance,
+        desired_bearing=desired_bearing, desired_distance_rate=desired_distance_rate,
+        desired_bearing_rate=desired_bearing_rate)
+
+
+def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
+                  velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
+                  held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
+                  parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+    """:func:`sense_compiled` up to the output buffers (fresh ones, see
+    :func:`new_buffers`); rebinds ``held`` to the updated held measurement."""
     if not kernels.AVAILABLE:
         raise RuntimeError("formation_env.perception_kernel needs numba: "
                            "pip install formation-env[fast]")
     params, formation, k_obs, k_nb = config_arrays(config)
     poses = _c(poses)
     b, n = poses.shape[0], poses.shape[1]
-    nf = n - 1
     ticks = np.asarray(tick)
     if ticks.ndim == 0:
         ticks = np.full(b, ticks, dtype=np.int64)
-    out_float = np.empty((NUM_FLOAT, b, nf))
-    out_flag = np.empty((NUM_FLAG, b, nf), dtype=np.bool_)
-    out_obstacle = np.empty((NUM_OBSTACLE, b, nf, k_obs))
-    out_obstacle_mask = np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_)
-    out_neighbor = np.empty((NUM_NEIGHBOR, b, nf, k_nb))
-    out_neighbor_mask = np.empty((b, nf, k_nb), dtype=np.bool_)
-    time = _c(time)
-    args = (params, formation, _c(parents, np.int64), time, poses, _c(velocities),
+    buffers = new_buffers(b, n - 1, k_obs, k_nb)
+    args = (params, formation, _c(parents, np.int64), _c(time), poses, _c(velocities),
             _c(obstacles), _c(seeds, np.int64), _c(ticks, np.int64), _c(held.distance),
-            _c(held.bearing), _c(held.heading_diff), out_float, out_flag, out_obstacle,
-            out_obstacle_mask, out_neighbor, out_neighbor_mask)
+            _c(held.bearing), _c(held.heading_diff), *buffers)
     if parallel is None:
-        parallel = b * nf >= kernels.PARALLEL_MIN_ROBOTS
+        parallel = b * (n - 1) >= kernels.PARALLEL_MIN_ROBOTS
     threads = min(b, kernels.THREADS)
     if parallel and threads > 1 and sense_block.overloads:  # compiled already
         chunks = [(i * b // threads, (i + 1) * b // threads) for i in range(threads)]
@@ -438,25 +458,26 @@ def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
             fut.result()
     else:
         sense_block(0, b, *args)
-    (distance, bearing, heading_diff, v, omega, leader_v, leader_omega, desired_distance,
-     desired_bearing, desired_distance_rate, desired_bearing_rate, held_distance,
-     held_bearing, held_heading_diff) = out_float
-    held.distance, held.bearing, held.heading_diff = held_distance, held_bearing, held_heading_diff
-    connected, message = out_flag
-    o_dist, o_bear, o_rad, lo_dist, lo_bear, lo_rad = out_obstacle
-    o_mask, lo_mask = out_obstacle_mask
-    nb_dist, nb_bear = out_neighbor
-    return Sensing(
-        time=time.copy(), distance=distance, bearing=bearing, heading_diff=heading_diff,
-        v=v, omega=omega, leader_v=leader_v, leader_omega=leader_omega,
-        connected=connected, leader_message=message,
-        obstacle_distance=o_dist, obstacle_bearing=o_bear, obstacle_radius=o_rad,
-        obstacle_mask=o_mask, leader_obstacle_distance=lo_dist,
-        leader_obstacle_bearing=lo_bear, leader_obstacle_radius=lo_rad,
-        leader_obstacle_mask=lo_mask, neighbor_distance=nb_dist, neighbor_bearing=nb_bear,
-        neighbor_mask=out_neighbor_mask, desired_distance=desired_distance,
-        desired_bearing=desired_bearing, desired_distance_rate=desired_distance_rate,
-        desired_bearing_rate=desired_bearing_rate)
+    out_float = buffers[0]
+    held.distance = out_float[FLOAT_HELD_DISTANCE]
+    held.bearing = out_float[FLOAT_HELD_BEARING]
+    held.heading_diff = out_float[FLOAT_HELD_HEADING_DIFF]
+    return buffers
+
+
+def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
+                   velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
+                   held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
+                   parallel: bool | None = None) -> Sensing:
+    """perception.sense on the compiled path: same arguments, same record (to rounding),
+    same update of ``held`` (its arrays are rebound to new ones, never written in place).
+
+    Every call returns fresh arrays (views into a few new buffers), so a record kept from
+    an earlier call is never overwritten. ``parallel``: split the environments over
+    :data:`kernels.THREADS` threads (None: when B * F >= :data:`kernels.PARALLEL_MIN_ROBOTS`);
+    results are identical either way."""
+    return record(time, sense_buffers(config, time, poses, velocities, obstacles, parents,
+                                      held, seeds, tick, parallel))
 
 
 def warm_up() -> float:

@@ -185,3 +185,48 @@ def sensing_slice(s: Any, index: slice) -> Any:
 def test_fast_argument_is_checked() -> None:
     with pytest.raises(ValueError, match="fast"):
         PPCController(_context(), fast="yes")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("preset, overrides", [
+    ("obstacles", {}),
+    ("faults-heavy", {"action.saturate": True}),
+    ("formation-switch", {"sensing.distance_noise": 0.01, "sensing.message_loss": 0.2}),
+])
+def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> None:
+    """FormationSim's fused env step (formation_env.fused, one compiled call per env step)
+    against the same compiled pieces called tick by tick from Python: identical episodes,
+    partial resets included."""
+    cfg = get_preset(preset, **overrides)
+    sims = [FormationSim(cfg, batch_size=3, controller="ppc") for _ in range(2)]
+    sims[1].controller.compiled_env_step = lambda: None  # type: ignore[attr-defined]
+    rng = np.random.default_rng(5)
+    for sim in sims:
+        sim.reset([0, 1, 2])
+    for k in range(240):
+        action = rng.uniform(-1.0, 1.0, (3, cfg.num_followers, 2))
+        outs = []
+        for sim in sims:
+            assert sim.state is not None
+            if k == 120 or sim.state.done.any():
+                mask = sim.state.done.copy() if k != 120 else np.array([True, False, True])
+                sim.reset(np.flatnonzero(mask) + 50, mask=mask)
+            outs.append(sim.step(action))
+        a, b = sims[0].state, sims[1].state
+        assert a is not None and b is not None
+        for name in ("followers", "leader_pose", "inner_torque", "commanded_torque",
+                     "applied_torque", "time"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), f"step {k}: {name}"
+        for name in ("observation", "reward", "cost", "connected", "funnel_violation",
+                     "distance_error", "terminated", "truncated"):
+            assert np.array_equal(getattr(outs[0], name), getattr(outs[1], name)), name
+        for name in ("distance", "bearing", "heading_diff"):
+            assert np.array_equal(getattr(a.held, name), getattr(b.held, name)), name
+        ca, cb = sims[0].controller, sims[1].controller
+        for name in STATE:
+            assert np.array_equal(getattr(ca, name), getattr(cb, name)), f"step {k}: {name}"
+        da, db = ca.diagnostics(), cb.diagnostics()  # type: ignore[attr-defined]
+        for key in da:
+            assert np.array_equal(da[key], db[key]), f"step {k}: diagnostics {key}"
+    sa, sb = sims[0].last_sensing, sims[1].last_sensing
+    assert sa is not None and sb is not None
+    assert np.array_equal(sa.obstacle_distance, sb.obstacle_distance)
