@@ -684,6 +684,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         outcome = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
                             max_in_flight=args.max_in_flight, verbose=not args.quiet)
+    except ValueError as exc:  # e.g. --num-cpus with --address, a broken results file
+        print(f"formation sweep: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         records = ResultsStore(out / RESULTS_FILE).load()
         doc = write_outputs(config, out, records, command)
