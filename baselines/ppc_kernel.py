@@ -24,7 +24,7 @@ import numpy as np
 
 from formation_env import kernels
 from formation_env import perception_kernel as pk
-from formation_env.fused import _command, _sense_into
+from formation_env.fused import _command, _sense_into, fused_group
 from formation_env.kernels import _KW, _advance, _njit, _wrap
 
 if TYPE_CHECKING:
@@ -340,16 +340,20 @@ def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate
                  robot: tuple, sense: tuple, held: tuple, prev: tuple, cur: tuple,
                  ctrl: tuple, adv_head: tuple, adv_tail: tuple) -> None:
     """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
-    :mod:`formation_env.fused` with :func:`ppc_tick`."""
-    for k in range(n_ticks):
-        if k == 0:
-            ppc_tick(lo, hi, dt, *prev, ctrl, inner)
-        else:
-            _sense_into(lo, hi, robot, sense, held, cur)
-            ppc_tick(lo, hi, dt, *cur, ctrl, inner)
-        _command(lo, hi, inner, residual, saturate, tau_max, command)
-        _advance(lo, hi, block, *adv_head, command, *adv_tail)
-    _sense_into(lo, hi, robot, sense, held, cur)
+    :mod:`formation_env.fused` with :func:`ppc_tick`, over groups of environments small
+    enough to stay in cache across the ticks (environments are independent)."""
+    group = max(1, fused_group(inner.shape[1]))
+    for g_lo in range(lo, hi, group):
+        g_hi = min(hi, g_lo + group)
+        for k in range(n_ticks):
+            if k == 0:
+                ppc_tick(g_lo, g_hi, dt, *prev, ctrl, inner)
+            else:
+                _sense_into(g_lo, g_hi, robot, sense, held, cur)
+                ppc_tick(g_lo, g_hi, dt, *cur, ctrl, inner)
+            _command(g_lo, g_hi, inner, residual, saturate, tau_max, command)
+            _advance(g_lo, g_hi, block, *adv_head, command, *adv_tail)
+        _sense_into(g_lo, g_hi, robot, sense, held, cur)
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

@@ -76,6 +76,17 @@ def _sense_into(lo: int, hi: int, robot: tuple, sense: tuple, held: tuple,
             held_h[b, f] = out_float[FLOAT_HELD_HEADING_DIFF, b, f]
 
 
+GROUP_ROBOTS = 64
+"""A fused step runs all ticks of this many followers' environments before moving on
+(the working set of a group stays in cache; the result does not depend on it)."""
+
+
+@_njit(inline="always", **_KW)
+def fused_group(followers: int) -> int:
+    """Environments per group of :data:`GROUP_ROBOTS` followers."""
+    return max(1, GROUP_ROBOTS // max(1, followers))
+
+
 @_njit(**_KW)
 def _command(lo: int, hi: int, inner: np.ndarray, residual: np.ndarray, saturate: bool,
              tau_max: float, command: np.ndarray) -> None:

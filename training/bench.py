@@ -11,8 +11,9 @@ Sections (``--only`` picks some):
 ``batched``   the batched core: robot-sub-steps/s (physics + controller) against batch size
               and followers (3, 16), the compiled and the numpy path, the physics alone,
               beside a bare numpy RK4 kernel of the same 5-state model.
-``profile``   where the time of FormationSim.step goes (cProfile, grouped by component):
-              batch 1, the PPO default (64 x 3) and a large batch, default path.
+``profile``   where the time of FormationSim.step goes: each compiled piece (sensing,
+              PPC, physics, observation) timed alone per env step, beside the whole step
+              tick by tick and fused; batch 1, the PPO default (64 x 3) and a large batch.
 ``scaling``   cost per robot-sub-step against followers (3 .. 64) and obstacles (0 .. 64).
 ``float32``   the bare kernel in float32 against float64: speed and trajectory error.
 ``sb3``       the SB3 vec env (steps/s) and the share of PPO training wall time in the env.
@@ -311,82 +312,80 @@ def bench_batched(quick: bool) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- profile
-COMPONENTS = (  # (label, predicate on (file name, function name)), first match wins
-    ("physics kernel (kernels.py)", lambda f, n: f.endswith("kernels.py")),
-    ("physics numpy (dynamics, faults, leader)",
-     lambda f, n: f.endswith(("dynamics.py", "faults.py", "leader.py"))),
-    ("inner controller (baselines)", lambda f, n: "baselines" in f),
-    ("sensing (perception.py)", lambda f, n: f.endswith(("perception.py", "noise.py"))),
-    ("events + lambda_2 (events.py)", lambda f, n: f.endswith("events.py")),
-    ("observation + reward", lambda f, n: f.endswith("observation.py")),
-    ("geometry, formation", lambda f, n: f.endswith(("geometry.py", "formation.py"))),
-    ("core step loop (core.py)", lambda f, n: f.endswith("core.py")),
-)
+def _best_wall(fn: Callable[[], Any], min_time: float, repeats: int = 5) -> float:
+    """Smallest mean wall time per call of ``fn`` over ``repeats`` rounds of >= min_time/5."""
+    best = math.inf
+    for _ in range(repeats):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            wall = time.perf_counter() - t0
+            if wall >= min_time / repeats:
+                break
+        best = min(best, wall / n)
+    return best
 
 
-def profile_breakdown(preset: str, batch: int, steps: int, controller: Any) -> dict[str, Any]:
-    """cProfile of ``steps`` env steps; own time grouped by component. numpy calls are
-    charged to the project function that made them (the caller's file)."""
-    import cProfile
-    import pstats
-
+def component_times(preset: str, batch: int, min_time: float) -> dict[str, Any]:
+    """Wall time per env step [us] of each compiled piece of FormationSim.step (fast path,
+    PPC inner loop), measured alone on the same state, beside the whole step run tick by
+    tick from Python and fused (one compiled call per env step). cProfile cannot see inside
+    compiled code, so the pieces are timed directly; "rest" is the tick-by-tick step minus
+    the pieces (Python glue, statistics, reward, robot arrays)."""
+    from formation_env import kernels
+    from formation_env.observation import observe
     from formation_env.presets import get_preset
 
-    sim = _make_sim(get_preset(preset), batch, controller, None)
-    sim.reset(np.arange(batch))
-    _run_steps(sim, 2)
-    gc.collect()
-    prof = cProfile.Profile()
-    prof.enable()
-    wall = _run_steps(sim, steps, collect=False)
-    prof.disable()
-    stats = pstats.Stats(prof)
-    raw: Any = stats.stats  # type: ignore[attr-defined]
-    groups: dict[str, float] = {label: 0.0 for label, _ in COMPONENTS}
-    groups["other (numpy glue, adapters)"] = 0.0
-    project = str(Path(__file__).resolve().parent.parent)
-    owners: dict[Any, dict[str, float]] = {}
+    cfg = get_preset(preset)
+    sim_cfg = cfg.sim
+    ticks = sim_cfg.substeps // sim_cfg.controller_every
 
-    def owner(key: Any, stack: frozenset = frozenset()) -> dict[str, float]:
-        """Which project files a function's own time belongs to: its own file, or (numpy,
-        builtins) its callers' owners, split by the time spent through each call edge."""
-        if key in owners:
-            return owners[key]
-        file = key[0]
-        callers = raw.get(key, (0, 0, 0, 0, {}))[4]
-        edges = {c: v[3] for c, v in callers.items() if c not in stack and c != key}
-        total_edges = sum(edges.values())
-        if file.startswith(project) or not edges or total_edges <= 0 or len(stack) > 40:
-            result = {file: 1.0}
-        else:
-            result = {}
-            for caller, ct in edges.items():
-                for f, w in owner(caller, stack | {key}).items():
-                    result[f] = result.get(f, 0.0) + w * ct / total_edges
-        if not stack:
-            owners[key] = result
-        return result
+    def fresh(fused: bool) -> Any:
+        sim = _make_sim(cfg, batch, "ppc", True)
+        if not fused:
+            sim.controller.compiled_env_step = lambda: None  # tick by tick from Python
+        sim.reset(np.arange(batch))
+        _run_steps(sim, 2)
+        return sim
 
-    for key, (_cc, _nc, tottime, _ct, _callers) in raw.items():
-        for file, weight in owner(key).items():
-            for label, pred in COMPONENTS:
-                if pred(file, key[2]):
-                    groups[label] += tottime * weight
-                    break
-            else:
-                groups["other (numpy glue, adapters)"] += tottime * weight
-    total = sum(groups.values()) or 1.0
-    return {"preset": preset, "batch": batch, "steps": steps, "fast": bool(getattr(sim, "fast", False)),
-            "wall_s_profiled": wall,
-            "share": {k: v / total for k, v in groups.items() if v > 0}}
+    out: dict[str, Any] = {"preset": preset, "batch": batch, "followers": cfg.num_followers,
+                           "ticks_per_step": ticks}
+    with _gc_off():
+        fused = fresh(True)
+        out["fused_step_us"] = 1e6 * _best_wall(lambda: _run_steps(fused, 1, collect=False),
+                                                min_time)
+        sim = fresh(False)
+        out["tick_by_tick_step_us"] = 1e6 * _best_wall(
+            lambda: _run_steps(sim, 1, collect=False), min_time)
+        sensing = sim.last_sensing
+        out["sensing_us"] = 1e6 * (ticks + 1) * _best_wall(sim._sense, min_time)
+        ctrl = fresh(False).controller
+        out["controller_us"] = 1e6 * ticks * _best_wall(
+            lambda: ctrl.step(sensing, sim_cfg.controller_dt), min_time)
+        shape = (batch, cfg.num_followers)
+        phys_sim = fresh(False)
+        kernel = kernels.StepKernel(phys_sim, np.zeros(shape, bool), np.zeros(shape, bool),
+                                    np.ones(shape, bool), np.full(shape, np.inf),
+                                    np.zeros(shape), np.zeros(shape))
+        command = np.zeros(shape + (2,))
+        out["physics_us"] = 1e6 * ticks * _best_wall(
+            lambda: kernel(command, sim_cfg.controller_every), min_time)
+        inner = np.zeros(shape + (2,))
+        out["observation_us"] = 1e6 * _best_wall(
+            lambda: observe(cfg, sensing, inner, fast=True), min_time)
+    pieces = ("sensing_us", "controller_us", "physics_us", "observation_us")
+    out["rest_us"] = out["tick_by_tick_step_us"] - sum(out[k] for k in pieces)
+    return out
 
 
 def bench_profile(quick: bool) -> dict[str, Any]:
-    controller = "ppc" if _ppc_available() else None
-    runs = [profile_breakdown("default", 1, 100 if quick else 400, controller),  # single env
-            profile_breakdown("default", 64, 20 if quick else 80, controller),  # PPO default
-            profile_breakdown("large", 256 if quick else 1024, 3 if quick else 6, controller)]
-    return {"controller": controller, "runs": runs}
+    if not (_ppc_available() and _has_fast()):
+        return {"note": "needs baselines and numba"}
+    t = 0.3 if quick else 1.0
+    runs = [component_times("default", 1, t), component_times("default", 64, t),
+            component_times("large", 256 if quick else 1024, 2 * t)]
+    return {"controller": "ppc", "runs": runs}
 
 
 # --------------------------------------------------------------------------- scaling
@@ -787,16 +786,20 @@ def render_markdown(results: dict[str, Any]) -> str:
                          [[r["followers"], r["batch"], *[r.get(c) for c in cols]]
                           for r in batched["rows"]]), ""]
     prof = results.get("profile")
-    if prof:
-        labels: list[str] = []
-        for run in prof["runs"]:
-            labels += [k for k in run["share"] if k not in labels]
-        parts += ["### Where the time of an env step goes (cProfile own time, library calls "
-                  "charged to their caller; default path, controller "
-                  f"{prof['controller']})", "",
-                  _table(["component", *[f"{r['preset']} B = {r['batch']}" for r in prof["runs"]]],
-                         [[label, *[f"{100 * r['share'].get(label, 0.0):.0f} %"
-                                    for r in prof["runs"]]] for label in labels]), ""]
+    if prof and prof.get("runs"):
+        runs = prof["runs"]
+        rows = [[label, *[_fmt(r[key]) for r in runs]] for label, key in (
+            ("sensing (perception_kernel), all ticks + end of step", "sensing_us"),
+            ("inner controller (ppc_kernel), all ticks", "controller_us"),
+            ("physics blocks (kernels)", "physics_us"),
+            ("observation", "observation_us"),
+            ("rest: Python between them, statistics, reward", "rest_us"),
+            ("whole step, tick by tick from Python", "tick_by_tick_step_us"),
+            ("whole step, fused (formation_env.fused)", "fused_step_us"))]
+        parts += ["### Where the time of an env step goes (us per env step, compiled path, "
+                  "controller ppc; each piece timed alone on the same state)", "",
+                  _table(["piece", *[f"{r['preset']} B = {r['batch']}" for r in runs]], rows),
+                  ""]
     scaling = results.get("scaling")
     if scaling:
         cols = [c for c in ("fast_physics_ns", "numpy_physics_ns", "fast_ppc_ns", "numpy_ppc_ns")
