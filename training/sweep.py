@@ -369,8 +369,11 @@ def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
                       batch_size=task.get("batch_size"), overrides=task.get("overrides") or None)
     result["policy"] = task["policy_label"]
     result["scenario"] = task["scenario_label"]
+    import formation_env
+
     return {"result": result, "code": code_fingerprint(), "host": socket.gethostname(),
-            "pid": os.getpid(), "seconds": time.perf_counter() - t0}
+            "pid": os.getpid(), "seconds": time.perf_counter() - t0,
+            "package": str(Path(formation_env.__file__).resolve().parent)}
 
 
 def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
@@ -615,9 +618,15 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
                 cid = pending.pop(ref)
                 got = ray.get(ref)
                 if got["code"] != mine:
-                    raise RuntimeError(f"worker on {got['host']} runs other code {got['code']} "
-                                       f"than this driver {mine}: install the same "
-                                       "formation-env on every node")
+                    import formation_env
+
+                    here = Path(formation_env.__file__).resolve().parent
+                    raise RuntimeError(
+                        f"a worker on {got['host']} runs other code ({got['code']}, imported "
+                        f"from {got['package']}) than this driver ({mine}, from {here}): "
+                        "install the same formation-env on every node; Ray also puts the "
+                        "driver's working directory first on the workers' path, so run the "
+                        "sweep outside a source tree that differs from the installed package")
                 cell = by_id[cid]
                 rec = {"cell_id": cid, "cell": dataclasses.asdict(cell), "result": got["result"],
                        "code": got["code"], "host": got["host"], "pid": got["pid"],
