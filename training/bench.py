@@ -4,7 +4,8 @@ Every number is measured in the same run on the same machine, so compare ratios 
 one run (the absolute rates move with machine load; the load average is recorded).
 Sections (``--only`` picks some):
 
-``compile``   cold start of the numba kernels (empty cache, in a subprocess) and warm load.
+``compile``   cold start of the numba kernels up to a first PPC env step (empty cache, in a
+              subprocess) and warm load.
 ``single``    one PettingZoo env, default scenario, PPC inner loop (controller=None when
               ``baselines`` is not importable, and the report says so): simulated seconds
               per wall second and env steps/s.
@@ -186,14 +187,30 @@ def _measure(sim: Any, min_time: float, min_steps: int = 2) -> tuple[int, float]
 
 
 # --------------------------------------------------------------------------- compile
-_COMPILE_CHILD = ("import time, json; t0 = time.perf_counter(); from formation_env import kernels; "
-                  "t1 = time.perf_counter(); w = kernels.warm_up(); "
-                  "print(json.dumps({'import_s': t1 - t0, 'warm_up_s': w, 'available': kernels.AVAILABLE}))")
+_COMPILE_CHILD = """
+import json, time
+import numpy as np
+t0 = time.perf_counter()
+from formation_env import kernels
+from formation_env.core import FormationSim
+from formation_env.presets import get_preset
+t1 = time.perf_counter()
+w = kernels.warm_up()  # the physics kernel alone
+t2 = time.perf_counter()
+sim = FormationSim(get_preset("obstacles"), batch_size=1, controller="ppc")
+sim.reset(0)  # compiled sensing and observation
+sim.step(np.zeros((1, sim.num_followers, 2)))  # compiled PPC and the fused env step
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "warm_up_s": w, "first_step_s": t3 - t2,
+                  "available": kernels.AVAILABLE}))
+"""
 
 
 def bench_compile() -> dict[str, Any]:
-    """Cold start (empty numba cache) and warm start (cache filled), each in a fresh
-    interpreter with ``NUMBA_CACHE_DIR`` pointing to a temporary directory."""
+    """Cold start (empty numba cache) and warm start (cache filled) up to the first env
+    step with the PPC (every compiled piece: physics, sensing, observation, PPC, fused
+    step), each in a fresh interpreter with ``NUMBA_CACHE_DIR`` pointing to a temporary
+    directory; ``*_physics_s`` is the physics kernel alone."""
     from formation_env import kernels
 
     if not kernels.AVAILABLE:
@@ -207,7 +224,8 @@ def bench_compile() -> dict[str, Any]:
             if res.returncode != 0:
                 return {"available": True, "error": res.stderr[-2000:]}
             data = json.loads(res.stdout.strip().splitlines()[-1])
-            out[f"{label}_s"] = data["warm_up_s"]
+            out[f"{label}_physics_s"] = data["warm_up_s"]
+            out[f"{label}_s"] = data["warm_up_s"] + data["first_step_s"]  # to a first PPC step
             out[f"{label}_import_s"] = data["import_s"]
     return out
 
@@ -761,8 +779,10 @@ def render_markdown(results: dict[str, Any]) -> str:
     comp = results.get("compile")
     if comp:
         if "cold_s" in comp:
-            parts += [f"Compile: cold start (empty cache) {comp['cold_s']:.1f} s, warm start "
-                      f"(cache filled) {comp['warm_s']:.2f} s.", ""]
+            parts += [f"Compile, up to the first PPC env step: cold start (empty cache) "
+                      f"{comp['cold_s']:.1f} s (the physics kernel alone "
+                      f"{comp.get('cold_physics_s', float('nan')):.1f} s), warm start (cache "
+                      f"filled) {comp['warm_s']:.2f} s.", ""]
         else:
             parts += [f"Compile: {comp.get('note') or comp.get('error')}", ""]
     single = results.get("single")
