@@ -230,3 +230,30 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
     sa, sb = sims[0].last_sensing, sims[1].last_sensing
     assert sa is not None and sb is not None
     assert np.array_equal(sa.obstacle_distance, sb.obstacle_distance)
+
+
+def test_fused_step_independent_of_batch_size_and_grouping() -> None:
+    """Environments in a fused step are grouped (formation_env.fused.GROUP_ROBOTS): an
+    episode is bit-identical alone and at any position of a larger batch."""
+    import pickle
+
+    cfg = get_preset("obstacles")
+    seeds = np.arange(30, 53)  # 23 environments: groups of 21 followers' environments
+    batch = FormationSim(cfg, batch_size=len(seeds), controller="ppc")
+    batch.reset(seeds)
+    zero = np.zeros((len(seeds), cfg.num_followers, 2))
+    for _ in range(30):
+        batch.step(zero)
+    copy = pickle.loads(pickle.dumps(batch))  # continues identically after a pickle
+    for _ in range(10):
+        out = batch.step(zero)
+        out_copy = copy.step(zero)
+        assert np.array_equal(out.observation, out_copy.observation)
+    for k in (0, 20, 21, 22):
+        alone = FormationSim(cfg, batch_size=1, controller="ppc")
+        alone.reset([int(seeds[k])])
+        for _ in range(40):
+            last = alone.step(zero[:1])
+        assert alone.state is not None and batch.state is not None
+        assert np.array_equal(alone.state.followers[0], batch.state.followers[k])
+        assert np.array_equal(last.observation[0], out.observation[k])
