@@ -108,6 +108,7 @@ class StepOutput:
     extras: dict[str, Any] = field(default_factory=dict)
     positions: np.ndarray | None = None  # (B, N, 2) robot centres at the end of the step [m]
     comm_range: float = float("inf")  # D [m]
+    fast: bool = False  # lambda_2 by the compiled solver (events.algebraic_connectivity)
 
     @functools.cached_property
     def algebraic_connectivity(self) -> np.ndarray:
@@ -116,7 +117,7 @@ class StepOutput:
         read."""
         if self.positions is None:
             return np.zeros(self.reward.shape[0])
-        return algebraic_connectivity(self.positions, self.comm_range)
+        return algebraic_connectivity(self.positions, self.comm_range, fast=self.fast)
 
 
 def _assign(dst: Any, src: Any, mask: np.ndarray) -> None:
@@ -520,4 +521,5 @@ class FormationSim:
             obstacle_clearance=min_clear, distance=distance, bearing=bearing,
             distance_error=e_d, bearing_error=e_p,
             fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=diverged, positions=poses[..., :2], comm_range=cfg.sensing.comm_range)
+            diverged=diverged, positions=poses[..., :2], comm_range=cfg.sensing.comm_range,
+            fast=fast)

@@ -325,3 +325,22 @@ def test_observe_fast_matches_numpy(preset: str) -> None:
         seen_obstacle |= bool(s.obstacle_mask.any())
     if preset.startswith("obstacle"):
         assert seen_obstacle
+
+
+def test_compiled_lambda2_matches_lapack() -> None:
+    """events.algebraic_connectivity(fast=True) (cyclic Jacobi, N <= JACOBI_MAX_ROBOTS)
+    against numpy's LAPACK eigvalsh on random graphs, connected and not."""
+    from formation_env.events import JACOBI_MAX_ROBOTS, algebraic_connectivity
+
+    rng = np.random.default_rng(11)
+    disconnected = connected = 0
+    for n in (2, 3, 4, 7, 17, JACOBI_MAX_ROBOTS, JACOBI_MAX_ROBOTS + 1):
+        for spread in (2.0, 6.0, 12.0):
+            pos = rng.uniform(-spread, spread, (20, n, 2))
+            ref = algebraic_connectivity(pos, 5.0)
+            fast = algebraic_connectivity(pos, 5.0, fast=True)
+            np.testing.assert_allclose(fast, ref, rtol=1e-9, atol=1e-9)
+            assert np.array_equal(fast > 0, ref > 0)
+            disconnected += int((ref == 0).sum())
+            connected += int((ref > 0).sum())
+    assert disconnected > 20 and connected > 20  # both kinds of graph were drawn
