@@ -1,12 +1,12 @@
-"""cProfile of FormationSim.step: the top functions by own time, and the grouped breakdown.
+"""cProfile of FormationSim.step (top functions by own time), then the per-piece timing
+that ``formation bench --only profile`` reports (compiled path, PPC).
 
     python benchmarks/profile_step.py [--preset default] [--batch 1] [--steps 300]
         [--controller ppc|none] [--path auto|fast|numpy] [--top 25]
 
-The grouped table is the one ``formation bench --only profile`` reports (library time is
-charged to the project functions that called it, in proportion to the time spent through
-each call edge). cProfile slows Python-heavy code more than compiled code: use it to see
-where the time goes, and the benchmarks for rates.
+cProfile sees each compiled call (and the fused env step) as one function and slows
+Python-heavy code more than compiled code: use it for the Python around the kernels, the
+per-piece table for the kernels, and the benchmarks for rates.
 """
 
 from __future__ import annotations
@@ -49,9 +49,11 @@ def main() -> int:
     print(f"{args.preset}, B = {args.batch}, {args.steps} env steps, fast = "
           f"{getattr(sim, 'fast', False)}: {wall:.2f} s under the profiler")
     pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
-    res = bench.profile_breakdown(args.preset, args.batch, args.steps, controller)
-    for label, share in sorted(res["share"].items(), key=lambda kv: -kv[1]):
-        print(f"{100 * share:5.1f} %  {label}")
+    if controller == "ppc" and kernels.AVAILABLE:
+        res = bench.component_times(args.preset, args.batch, min_time=1.0)
+        for key, value in res.items():
+            if key.endswith("_us"):
+                print(f"{value:10.1f} us per env step  {key[:-3]}")
     return 0
 
 
