@@ -198,3 +198,23 @@ def test_formation_sweep_command(ray_local, tmp_path: Path, capsys) -> None:
     assert "nothing recomputed" in capsys.readouterr().out
     doc = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert _dumps(doc["results"][0]) == _dumps(evaluate("ppc", "default", 2, 0, overrides=SHORT))
+
+
+@pytest.mark.ray
+def test_a_failing_cell_is_a_message_and_keeps_the_finished_cells(ray_local, tmp_path: Path,
+                                                                  capsys) -> None:
+    import yaml
+
+    from training.cli import main
+
+    not_a_model = tmp_path / "empty_folder"
+    not_a_model.mkdir()
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"name": "bad", "cells": [
+        {"policy": "zero", "scenario": "default", "episodes": 1, "overrides": SHORT},
+        {"policy": str(not_a_model), "scenario": "default", "episodes": 1, "overrides": SHORT}]}))
+    assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"),
+                 "--max-in-flight", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "failed" in err and "RLlib checkpoint folder" in err and "run the same command" in err
+    assert len(ResultsStore(tmp_path / "o" / RESULTS_FILE).load()) == 1  # the zero cell
