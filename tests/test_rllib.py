@@ -121,3 +121,30 @@ def test_unknown_rllib_keys_are_errors(ray_local) -> None:
         resolve_config({"resources": {"bogus": 1}})
     with pytest.raises(ValueError, match="env.action_mode"):
         resolve_config({"env": {"action_mode": "teleport"}})
+
+
+def test_zero_initialised_residual_policy_is_exactly_the_ppc(ray_local, tmp_path: Path) -> None:
+    import torch
+    from ray.rllib.core import Columns
+
+    from training.rllib_backend import (
+        POLICY_ID,
+        algorithm_config,
+        load_config,
+        save_checkpoint,
+        zero_action_mean,
+    )
+
+    cfg = load_config(TINY)
+    algo = algorithm_config(cfg).build_algo()
+    try:
+        zero_action_mean(algo)
+        save_checkpoint(algo, tmp_path, cfg)
+        sampler = algo.env_runner.module[POLICY_ID]  # the env runner got the same weights
+        out = sampler.forward_inference({Columns.OBS: torch.rand(4, 30)})
+        assert torch.all(out[Columns.ACTION_DIST_INPUTS][:, :2] == 0)
+    finally:
+        algo.stop()
+    ckpt = evaluate(str(tmp_path / "checkpoint"), "default", 2, 0, overrides=SHORT)
+    ppc = evaluate("ppc", "default", 2, 0, overrides=SHORT)
+    assert json.dumps(jsonable(ckpt["per_episode"])) == json.dumps(jsonable(ppc["per_episode"]))

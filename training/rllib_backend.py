@@ -11,7 +11,7 @@ path (``formation train`` without ``--backend``) stays the default for one machi
 Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are errors)::
 
     name: rllib_tiny
-    seed: 1000000            # RLlib's seed: torch, and env k's first episode seed (seed + k);
+    seed: 1000000            # RLlib's seed: torch, numpy, and env runner k's first episode (seed + k);
                              # later episodes draw their seeds from that env's generator
     env:      {scenario, scenario_overrides, action_mode (residual | torque), controller}
     resources:
@@ -24,6 +24,10 @@ Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are e
               [env steps], minibatch_size, num_epochs, lr, gamma, lambda_, clip_param, ...)
     model:    RLModule ``model_config`` (fcnet_hiddens, fcnet_activation, vf_share_layers, ...)
     train:    {iterations, checkpoint_every (iterations), rollout_fragment_length}
+    init:     zero_action_mean: true sets the action-mean rows of the policy head's last
+              layer to exactly zero before training (its log-std rows keep RLlib's init),
+              so the fresh deterministic policy outputs 0: in residual mode it IS the inner
+              controller and training starts there, as in the SB3 path
 
 Output folder (default ``runs/<name>``)::
 
@@ -77,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
             "entropy_coeff": 0.0, "vf_loss_coeff": 0.5, "grad_clip": 0.5},
     "model": {"fcnet_hiddens": [64, 64], "fcnet_activation": "tanh", "vf_share_layers": False},
     "train": {"iterations": 10, "checkpoint_every": 1, "rollout_fragment_length": "auto"},
+    "init": {"zero_action_mean": True},
 }
 _FREE = {"env.scenario_overrides", "ppo", "model"}  # keys checked by RLlib itself
 
@@ -116,6 +121,8 @@ def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
                      ("torch_threads", 1)):
         check(isinstance(res[key], int) and res[key] >= low, f"resources.{key}",
               f"an integer >= {low}", res[key])
+    check(isinstance(cfg["init"]["zero_action_mean"], bool), "init.zero_action_mean",
+          "true or false", cfg["init"]["zero_action_mean"])
     for key in ("iterations", "checkpoint_every"):
         check(isinstance(train[key], int) and train[key] >= 1, f"train.{key}",
               "an integer >= 1", train[key])
@@ -214,6 +221,25 @@ def algorithm_config(cfg: Mapping[str, Any]):
     )
 
 
+def zero_action_mean(algo: Any) -> None:
+    """Zero the action-mean part (the first half of the outputs: RLlib's diagonal Gaussian
+    inputs are [mean, log_std]) of the shared module's policy head, in the learner, then
+    copy the weights to every env runner (local and remote)."""
+    import torch
+
+    def zero(learner: Any) -> None:
+        head = learner.module[POLICY_ID].pi
+        last = [m for m in head.modules() if isinstance(m, torch.nn.Linear)][-1]
+        n = last.out_features // 2
+        with torch.no_grad():
+            last.weight[:n].zero_()
+            last.bias[:n].zero_()
+
+    algo.learner_group.foreach_learner(zero)
+    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
+                                       inference_only=True)
+
+
 def _connect(address: str | None, num_cpus: int) -> bool:
     import ray
 
@@ -279,6 +305,8 @@ def train(cfg: Mapping[str, Any], out: str | Path, iterations: int | None = None
         algo = algorithm_config(cfg).build_algo()
         if resume:
             algo.restore_from_path(str((out / CHECKPOINT_DIR).resolve()))
+        elif cfg["init"]["zero_action_mean"]:
+            zero_action_mean(algo)
         every = int(cfg["train"]["checkpoint_every"])
         saved = algo.iteration
         while algo.iteration < target:

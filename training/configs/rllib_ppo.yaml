@@ -5,7 +5,7 @@
 # and pass --address.
 #   formation train --backend rllib --config training/configs/rllib_ppo.yaml --out runs/rllib_ppo
 name: rllib_ppo
-seed: 1000000                 # env k's first episode uses seed 1000000 + k, away from eval seeds
+seed: 1000000                 # env runner k's first episode: seed 1000000 + k, away from eval seeds
 env:
   scenario: faults-heavy
   scenario_overrides: {reward.distance_scale: 0.1, reward.bearing_scale: 0.15, reward.w_smooth: 0.2}
@@ -36,3 +36,5 @@ train:
   iterations: 100
   checkpoint_every: 5
   rollout_fragment_length: auto
+init:
+  zero_action_mean: true      # the fresh policy's action is exactly 0: training starts at the PPC

@@ -35,3 +35,5 @@ train:
   iterations: 2
   checkpoint_every: 1
   rollout_fragment_length: auto
+init:
+  zero_action_mean: true      # the fresh policy's action is exactly 0: training starts at the PPC
