@@ -60,9 +60,11 @@ PARALLEL_MIN_ROBOTS = 2048
 """Batches with at least this many followers (B * F) are split over :data:`THREADS`
 threads (the kernel releases the GIL); smaller ones run on the calling thread."""
 
-FUSED_PARALLEL_MIN_ROBOTS = 2048
-"""The fused env step (formation_env.fused: one dispatch per env step, not per tick) is
-split over threads from this many followers (B * F) on."""
+FUSED_PARALLEL_MIN_ROBOTS = 64
+"""The fused env step (formation_env.fused: one thread dispatch per env step, not per
+tick) is split over threads from this many followers (B * F) on. Measured on 2 free cores
+(default scenario, wall per env step, 1 vs 2 threads): B = 8: 280 vs 328 us, 16: 380 vs
+380, 32: 644 vs 508, 64: 1180 vs 790."""
 
 THREADS = max(1, int(os.environ.get("FORMATION_ENV_THREADS", "0")) or (os.cpu_count() or 1))
 """Threads for large batches (environment variable ``FORMATION_ENV_THREADS``, default:
