@@ -349,11 +349,12 @@ def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate
             if k == 0:
                 ppc_tick(g_lo, g_hi, dt, *prev, ctrl, inner)
             else:
-                _sense_into(g_lo, g_hi, robot, sense, held, cur)
+                # the PPC reads no neighbour fields: they are sensed for the final record
+                _sense_into(g_lo, g_hi, robot, sense, held, cur, False)
                 ppc_tick(g_lo, g_hi, dt, *cur, ctrl, inner)
             _command(g_lo, g_hi, inner, residual, saturate, tau_max, command)
             _advance(g_lo, g_hi, block, *adv_head, command, *adv_tail)
-        _sense_into(g_lo, g_hi, robot, sense, held, cur)
+        _sense_into(g_lo, g_hi, robot, sense, held, cur, True)
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

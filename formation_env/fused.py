@@ -25,13 +25,15 @@ called by name::
         if k == 0:
             tick(lo, hi, dt, *prev, ctrl, inner)
         else:
-            _sense_into(lo, hi, robot, sense, held, cur)
+            _sense_into(lo, hi, robot, sense, held, cur, needs_neighbors)
             tick(lo, hi, dt, *cur, ctrl, inner)
         _command(lo, hi, inner, residual, saturate, tau_max, command)
         _advance(lo, hi, block, *adv_head, command, *adv_tail)
-    _sense_into(lo, hi, robot, sense, held, cur)
+    _sense_into(lo, hi, robot, sense, held, cur, True)  # the step's record: every field
 
-(``baselines/ppc_kernel.py: ppc_env_step``). Written out rather than generic: numba
+(``baselines/ppc_kernel.py: ppc_env_step``; ``needs_neighbors`` False when the tick never
+reads the neighbour fields, which then are only computed for the record that ends the
+step, the one the caller sees). Written out rather than generic: numba
 cannot cache a function that receives another compiled function as a value, and the
 uncached compile costs ~3 s per process; so every piece is called by name and cached.
 ``ENV_STEP_ARGS`` names the arguments after ``lo, hi``.
@@ -59,15 +61,16 @@ ENV_STEP_ARGS = ("n_ticks", "block", "dt", "saturate", "tau_max", "residual", "i
 
 @_njit(**_KW)
 def _sense_into(lo: int, hi: int, robot: tuple, sense: tuple, held: tuple,
-                buffers: tuple) -> None:
+                buffers: tuple, neighbors: bool) -> None:
     """Robot arrays, then :func:`sense_block` into ``buffers``, then the held measurement
-    (B, F) updated in place (environments lo .. hi - 1)."""
+    (B, F) updated in place (environments lo .. hi - 1); ``neighbors`` False skips the
+    neighbour fields (for the records of intermediate ticks, when the tick ignores them)."""
     time, leader_pose, followers, lead, poses, vel = robot
     params, formation, parents, obstacles, seeds, ticks = sense
     held_d, held_b, held_h = held
     _robot_arrays(lo, hi, time, leader_pose, followers, *lead, poses, vel)
     sense_block(lo, hi, params, formation, parents, time, poses, vel, obstacles, seeds, ticks,
-                held_d, held_b, held_h, *buffers)
+                held_d, held_b, held_h, *buffers, neighbors)
     out_float = buffers[0]
     for b in range(lo, hi):
         for f in range(held_d.shape[1]):

@@ -172,12 +172,14 @@ def _leader_rhs(th: float, v: float, w: float, a: float) -> tuple[float, float, 
 
 
 @_njit(inline="always", **_KW)
-def _rk4_leader(p: np.ndarray, vw: np.ndarray, h: float, a: float) -> None:
+def _rk4_leader(p: np.ndarray, vw: np.ndarray, h: float, a: float, cs0: float,
+                sn0: float) -> None:
     """dynamics.rk4_leader of one pose ``p`` (3,) in place; ``vw`` (3, 2) = (v, omega)
-    at t, t + h/2 and t + h."""
+    at t, t + h/2 and t + h; ``cs0``, ``sn0`` = cos, sin of the heading p[2]."""
     half_h = 0.5 * h
     x0, y0, th0 = p[0], p[1], p[2]
-    k1x, k1y, k1t = _leader_rhs(th0, vw[0, 0], vw[0, 1], a)
+    v0, w0 = vw[0, 0], vw[0, 1]
+    k1x, k1y, k1t = v0 * cs0 - a * w0 * sn0, v0 * sn0 + a * w0 * cs0, w0
     k2x, k2y, k2t = _leader_rhs(th0 + half_h * k1t, vw[1, 0], vw[1, 1], a)
     k3x, k3y, k3t = _leader_rhs(th0 + half_h * k2t, vw[1, 0], vw[1, 1], a)
     k4x, k4y, k4t = _leader_rhs(th0 + h * k3t, vw[2, 0], vw[2, 1], a)
@@ -268,6 +270,8 @@ def _advance(
     sin_h = np.empty(n)
     for b in range(b_lo, b_hi):
         cmd_zero = False  # command zeroed after a divergence (until the block ends)
+        cos_h[0] = math.cos(leader_pose[b, 2])
+        sin_h[0] = math.sin(leader_pose[b, 2])
         for f in range(nf):
             cos_h[f + 1] = math.cos(followers[b, f, 2])
             sin_h[f + 1] = math.sin(followers[b, f, 2])
@@ -325,12 +329,15 @@ def _advance(
             if blown and zero_persists:
                 cmd_zero = True
             # ---- RK4 of the kinematic leader
-            for s in range(3):
+            for s in range(3):  # (v, omega) at t is the last sub-step's at t + h
+                if s == 0 and sub > 0:
+                    vw[0, 0], vw[0, 1] = vw[2, 0], vw[2, 1]
+                    continue
                 ts = t if s == 0 else (t_mid if s == 1 else t_end)
                 vw[s, 0], vw[s, 1] = _leader_vw(b, ts, l_kind, l_speed, l_ramp, l_turn,
                                                 l_period, l_phase, l_turn_time, l_ramp_amp,
                                                 l_rfreq, l_rphase)
-            _rk4_leader(leader_pose[b], vw, h, a)
+            _rk4_leader(leader_pose[b], vw, h, a, cos_h[0], sin_h[0])
             t = t_end
             time[b] = t
             ticks[b] += 1

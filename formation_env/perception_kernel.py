@@ -191,12 +191,15 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                 ticks: np.ndarray, held_distance: np.ndarray, held_bearing: np.ndarray,
                 held_heading_diff: np.ndarray, out_float: np.ndarray, out_flag: np.ndarray,
                 out_obstacle: np.ndarray, out_obstacle_mask: np.ndarray,
-                out_neighbor: np.ndarray, out_neighbor_mask: np.ndarray) -> None:
+                out_neighbor: np.ndarray, out_neighbor_mask: np.ndarray,
+                neighbors: bool = True) -> None:
     """perception.sense for environments ``lo .. hi - 1`` into the output buffers (module
     docstring). ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with robot 0 the root
     leader, ``obstacles`` (B, M, 3), ``parents`` (F,) int64 robot indices, ``seeds`` and
     ``ticks`` (B,) int64, ``held_*`` (B, F) the held measurement before the update (read
-    only; the updated one goes to ``out_float[FLOAT_HELD_*]``)."""
+    only; the updated one goes to ``out_float[FLOAT_HELD_*]``). ``neighbors`` False skips
+    the neighbour fields (their buffers are left as they are): for a fused step whose
+    controller tick never reads them (formation_env.fused)."""
     a = params[PARAM_AXLE_OFFSET]
     comm_range = params[PARAM_COMM_RANGE]
     distance_noise = params[PARAM_DISTANCE_NOISE]
@@ -334,6 +337,8 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                         out_obstacle[3 * side + OBSTACLE_RADIUS, b, f, j] = 0.0
                         out_obstacle_mask[side, b, f, j] = False
             # ---- perception._neighbors: the Kn nearest other robots by centre distance
+            if not neighbors:
+                continue
             count = 0
             for q in range(n):
                 if q == r:

@@ -229,7 +229,9 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
             assert np.array_equal(da[key], db[key]), f"step {k}: diagnostics {key}"
     sa, sb = sims[0].last_sensing, sims[1].last_sensing
     assert sa is not None and sb is not None
-    assert np.array_equal(sa.obstacle_distance, sb.obstacle_distance)
+    for field in ("obstacle_distance", "neighbor_distance", "neighbor_bearing", "neighbor_mask",
+                  "leader_message", "distance"):  # the fused step's record is complete
+        assert np.array_equal(getattr(sa, field), getattr(sb, field)), field
 
 
 def test_fused_step_independent_of_batch_size_and_grouping() -> None:
