@@ -334,7 +334,7 @@ class FormationSim:
         cached = self._sense_buffers
         if cached is not None and cached[0] is self.last_sensing:
             prev = cached[1]
-        else:  # the last record came from the numpy path: the same record, as buffers
+        else:  # the last record came from the numpy path: sense it again, into buffers
             poses, vel = self.robot_arrays()
             prev = perception_kernel.sense_buffers(cfg, st.time, poses, vel, st.episode.obstacles,
                                                    self.parents, st.held, st.episode.seeds,
