@@ -358,18 +358,6 @@ def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:
-    """:func:`ppc_step` over the whole batch (``args`` from ``dt`` on); large batches are
-    split over the simulator's worker threads (each environment is computed alone, so
-    the result is the same)."""
-    if batch * followers >= kernels.PARALLEL_MIN_ROBOTS and kernels.THREADS > 1 \
-            and ppc_step.overloads:  # compiled already
-        n = min(batch, kernels.THREADS)
-        chunks = [(k * batch // n, (k + 1) * batch // n) for k in range(n)]
-        pool = kernels._pool()
-        kernel: Any = ppc_step
-        done = [pool.submit(kernel, lo, hi, *args) for lo, hi in chunks[1:]]
-        ppc_step(*chunks[0], *args)
-        for fut in done:
-            fut.result()
-    else:
-        ppc_step(0, batch, *args)
+    """:func:`ppc_step` over the whole batch (``args`` from ``dt`` on), split over the
+    simulator's worker threads from B * F >= kernels.PARALLEL_MIN_ROBOTS."""
+    kernels.run_split(ppc_step, batch, args, batch * followers >= kernels.PARALLEL_MIN_ROBOTS)

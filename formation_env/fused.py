@@ -108,18 +108,7 @@ def _command(lo: int, hi: int, inner: np.ndarray, residual: np.ndarray, saturate
 
 def run(fn: Callable[..., None], batch: int, followers: int, args: tuple[Any, ...],
         min_robots: int | None = None) -> None:
-    """``fn(lo, hi, *args)`` over the batch, split over :data:`kernels.THREADS` threads
-    when B * F >= ``min_robots`` (default :data:`kernels.PARALLEL_MIN_ROBOTS`); each
-    environment is computed alone, so the split never changes a result."""
+    """``fn(lo, hi, *args)`` over the batch, split over threads when B * F >= ``min_robots``
+    (default :data:`kernels.PARALLEL_MIN_ROBOTS`); see :func:`kernels.run_split`."""
     limit = kernels.PARALLEL_MIN_ROBOTS if min_robots is None else min_robots
-    threads = min(batch, kernels.THREADS)
-    overloads = getattr(fn, "overloads", None)
-    if batch * followers >= limit and threads > 1 and overloads:  # compiled already
-        chunks = [(i * batch // threads, (i + 1) * batch // threads) for i in range(threads)]
-        pool = kernels._pool()
-        done = [pool.submit(fn, lo, hi, *args) for lo, hi in chunks[1:]]
-        fn(*chunks[0], *args)
-        for fut in done:
-            fut.result()
-    else:
-        fn(0, batch, *args)
+    kernels.run_split(fn, batch, args, batch * followers >= limit)

@@ -584,8 +584,6 @@ class StepKernel:
 
         limit = float(getattr(core, "DIVERGENCE_LIMIT", np.inf))
         self.parallel = b * f >= PARALLEL_MIN_ROBOTS if parallel is None else bool(parallel)
-        n = max(1, min(b, THREADS))
-        self.chunks = [(k * b // n, (k + 1) * b // n) for k in range(n)]
         self.head = (float(cfg.sim.physics_dt), float(cfg.model.robot.axle_offset),
                      float(cfg.sensing.collision_radius), float(cfg.sensing.comm_range),
                      float(cfg.action.torque_limit), 0.5 * cfg.sim.duration - 1e-9,
@@ -606,15 +604,7 @@ class StepKernel:
         cmd = _c(command)
         args: tuple[Any, ...] = (int(n_sub), h, a, r_m, d_range, tau_max, steady, parents,
                                  time, ticks, leader_pose, followers, cmd, *self.tail)
-        if self.parallel and len(self.chunks) > 1 and _advance.overloads:  # compiled already
-            pool = _pool()
-            kernel: Any = _advance
-            done = [pool.submit(kernel, lo, hi, *args) for lo, hi in self.chunks[1:]]
-            _advance(*self.chunks[0], *args)  # the calling thread takes the first chunk
-            for fut in done:
-                fut.result()
-        else:
-            _advance(0, time.shape[0], *args)
+        run_split(_advance, time.shape[0], args, self.parallel)
 
 
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
@@ -627,6 +617,23 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
         _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(
             max_workers=max(1, THREADS - 1), thread_name_prefix="formation_env"))
     return _POOL[1]
+
+
+def run_split(fn: Any, batch: int, args: tuple[Any, ...], parallel: bool) -> None:
+    """``fn(lo, hi, *args)`` over environments 0 .. batch - 1; when ``parallel``, split in
+    :data:`THREADS` chunks, the calling thread taking the first (the compiled functions
+    release the GIL). Each environment is computed alone, so the split never changes a
+    result. Only compiled functions are split (a first call compiles, serially)."""
+    threads = min(batch, THREADS)
+    if parallel and threads > 1 and getattr(fn, "overloads", None):
+        chunks = [(k * batch // threads, (k + 1) * batch // threads) for k in range(threads)]
+        pool = _pool()
+        done = [pool.submit(fn, lo, hi, *args) for lo, hi in chunks[1:]]
+        fn(*chunks[0], *args)
+        for fut in done:
+            fut.result()
+    else:
+        fn(0, batch, *args)
 
 
 def warm_up() -> float:

@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env import kernels, noise
-from formation_env.kernels import _KW, _formation_arrays, _njit, _wrap
+from formation_env.kernels import _KW, _c, _formation_arrays, _njit, _wrap
 from formation_env.sensing import Sensing
 
 if TYPE_CHECKING:
@@ -394,10 +394,6 @@ def config_arrays(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray, int, int
     return value
 
 
-def _c(x: Any, dtype: Any = np.float64) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=dtype)
-
-
 def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> tuple[np.ndarray, ...]:
     """Fresh output buffers of :func:`sense_block`: (out_float, out_flag, out_obstacle,
     out_obstacle_mask, out_neighbor, out_neighbor_mask), layouts in the module docstring."""
@@ -452,17 +448,7 @@ def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
             _c(held.bearing), _c(held.heading_diff), *buffers)
     if parallel is None:
         parallel = b * (n - 1) >= kernels.PARALLEL_MIN_ROBOTS
-    threads = min(b, kernels.THREADS)
-    if parallel and threads > 1 and sense_block.overloads:  # compiled already
-        chunks = [(i * b // threads, (i + 1) * b // threads) for i in range(threads)]
-        pool = kernels._pool()
-        block: Any = sense_block
-        done = [pool.submit(block, lo, hi, *args) for lo, hi in chunks[1:]]
-        sense_block(*chunks[0], *args)  # the calling thread takes the first chunk
-        for fut in done:
-            fut.result()
-    else:
-        sense_block(0, b, *args)
+    kernels.run_split(sense_block, b, args, parallel)
     out_float = buffers[0]
     held.distance = out_float[FLOAT_HELD_DISTANCE]
     held.bearing = out_float[FLOAT_HELD_BEARING]
