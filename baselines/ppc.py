@@ -381,63 +381,58 @@ class PPCController:
         }
         return torque
 
+    def _kernel_state(self) -> tuple[np.ndarray, ...]:
+        """This controller's state as the compiled kernels take it, in the order of
+        :func:`baselines.ppc_kernel.ppc_tick`: (params, flags, elapsed, bearing_filtered,
+        heading_error, rho_hat, zeta_hat, start_width, distance_start, avoid_range,
+        max_abs_z, violation, diag). The arrays a step updates are fresh copies: the numpy
+        step rebinds its state arrays, and so do the compiled ones (callers may hold them)."""
+        f64 = np.float64
+        b, f = self.elapsed.shape
+        return (self._params[0], self._params[1],
+                *(np.array(x, dtype=f64, order="C") for x in (
+                    self.elapsed, self.bearing_filtered, self.heading_error,
+                    self.effectiveness_estimate, self.bias_estimate)),
+                np.ascontiguousarray(self.start_width, dtype=f64),
+                np.ascontiguousarray(self.distance_start, dtype=f64),
+                np.ascontiguousarray(self.avoid_range, dtype=f64),
+                np.array(self.max_abs_z, dtype=f64, order="C"),
+                np.array(self.funnel_violation, dtype=bool, order="C"),
+                np.empty((b, f, ppc_kernel.N_DIAG)))
+
     def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:
         """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step`)."""
-        f64 = np.float64
 
-        def arr(x: np.ndarray, dtype: type = f64) -> np.ndarray:
+        def arr(x: np.ndarray, dtype: type = np.float64) -> np.ndarray:
             return np.ascontiguousarray(x, dtype=dtype)
 
-        # the numpy step rebinds its state arrays; so does this one (callers may hold them)
-        state = [np.array(x, dtype=f64, order="C") for x in (
-            self.elapsed, self.bearing_filtered, self.heading_error,
-            self.effectiveness_estimate, self.bias_estimate)]
-        max_abs_z = np.array(self.max_abs_z, dtype=f64, order="C")
-        violation = np.array(self.funnel_violation, dtype=bool, order="C")
+        state = self._kernel_state()
         b, f = self.elapsed.shape
         torque = np.empty((b, f, 2))
-        diag = np.empty((b, f, ppc_kernel.N_DIAG))
         s = sensing
-        args = (float(dt), self._params[0], self._params[1],
+        args = (float(dt), state[0], state[1],
                 arr(s.distance), arr(s.bearing), arr(s.heading_diff), arr(s.v), arr(s.omega),
                 arr(s.desired_distance), arr(s.desired_bearing),
                 arr(s.obstacle_distance), arr(s.obstacle_bearing), arr(s.obstacle_radius),
                 arr(s.obstacle_mask, np.bool_), arr(s.leader_obstacle_distance),
                 arr(s.leader_obstacle_bearing), arr(s.leader_obstacle_radius),
-                arr(s.leader_obstacle_mask, np.bool_), *state,
-                arr(self.start_width), arr(self.distance_start), arr(self.avoid_range),
-                max_abs_z, violation, torque, diag)
+                arr(s.leader_obstacle_mask, np.bool_), *state[2:12], torque, state[12])
         ppc_kernel.run(args, b, f)
-        (self.elapsed, self.bearing_filtered, self.heading_error, self.effectiveness_estimate,
-         self.bias_estimate) = state
-        self.max_abs_z, self.funnel_violation = max_abs_z, violation
-        self._diag = (diag, torque, self.bearing_filtered.copy())
+        self.compiled_done(state, torque)
         return torque
 
     def compiled_env_step(self) -> tuple[Any, tuple[np.ndarray, ...]] | None:
         """``(env_step, state)`` for a fused env step (:mod:`formation_env.fused`): the
-        compiled :func:`baselines.ppc_kernel.ppc_env_step` and copies of this controller's
-        state, which it updates in place; hand them back to :meth:`compiled_done`. None
-        when the compiled path is off."""
+        compiled :func:`baselines.ppc_kernel.ppc_env_step` and :meth:`_kernel_state`, which
+        it updates in place; hand the state back to :meth:`compiled_done`. None when the
+        compiled path is off."""
         if not (self.fast and kernels.AVAILABLE):
             return None
-        f64 = np.float64
-        b, f = self.elapsed.shape
-        state = (self._params[0], self._params[1],
-                 *(np.array(x, dtype=f64, order="C") for x in (
-                     self.elapsed, self.bearing_filtered, self.heading_error,
-                     self.effectiveness_estimate, self.bias_estimate)),
-                 np.ascontiguousarray(self.start_width, dtype=f64),
-                 np.ascontiguousarray(self.distance_start, dtype=f64),
-                 np.ascontiguousarray(self.avoid_range, dtype=f64),
-                 np.array(self.max_abs_z, dtype=f64, order="C"),
-                 np.array(self.funnel_violation, dtype=bool, order="C"),
-                 np.empty((b, f, ppc_kernel.N_DIAG)))
-        return ppc_kernel.ppc_env_step, state
+        return ppc_kernel.ppc_env_step, self._kernel_state()
 
     def compiled_done(self, state: tuple[np.ndarray, ...], torque: np.ndarray) -> None:
-        """Take back the state of :meth:`compiled_env_step` after the fused step; ``torque``
-        (B, F, 2) [N m] is the last tick's output (for :meth:`diagnostics`)."""
+        """Take back a :meth:`_kernel_state` after a compiled step; ``torque`` (B, F, 2)
+        [N m] is the last tick's output (for :meth:`diagnostics`)."""
         (_, _, self.elapsed, self.bearing_filtered, self.heading_error,
          self.effectiveness_estimate, self.bias_estimate, _, _, _, self.max_abs_z,
          self.funnel_violation, diag) = state
