@@ -56,6 +56,10 @@ class InnerController(Protocol):
     ``funnel_violation`` is a (B, F) bool array, True where the controller's normalised
     errors reached |z| >= 1 since the last reset (controllers without funnels keep it
     False). It must never produce NaN: transforms saturate numerically.
+
+    Optional, for speed: ``compiled_env_step()`` returning ``(env_step, state)`` (or None)
+    and ``compiled_done(state, torque)`` let :class:`~formation_env.core.FormationSim` run a
+    whole env step in one compiled call (:mod:`formation_env.fused`).
     """
 
     @property

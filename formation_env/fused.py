@@ -4,39 +4,23 @@ With an inner loop, :meth:`FormationSim.step` alternates, every controller tick,
 (:mod:`formation_env.perception_kernel`), the controller, and a block of physics
 sub-steps (:mod:`formation_env.kernels`). Each is one compiled call, but at small and
 medium batch the Python between them (wrappers, records, ~15 calls per env step) costs
-as much as the arithmetic. A controller that offers a compiled tick (the optional
-method ``compiled_tick()`` of :class:`~formation_env.controller.InnerController`, e.g.
-the PPC) lets the whole env step run here in one call, per chunk of environments, so
-large batches can also be split over threads with one dispatch per env step.
+as much as the arithmetic. A controller may offer ``compiled_env_step()`` (optional; the
+PPC's is :func:`baselines.ppc_kernel.ppc_env_step`, with :meth:`compiled_done` to take its
+state back): one compiled call per env step, which :meth:`FormationSim.step` then makes
+instead of its tick loop, splitting large batches over threads with one dispatch per step.
 
-The sequence is exactly the Python loop's: tick 0 acts on the record made at the end of
-the previous step (or at reset), later ticks on a fresh one; the command is the inner
-torque plus the held residual, saturated when configured; the physics block is
-:func:`kernels._advance`; the step ends with a fresh record. The controller tick only
-receives the sensing buffers (what the robots measure) and its own state.
+That function is the tick loop itself, built from the pieces here: per group of
+environments (:func:`fused_group`), tick 0 acts on the record made at the end of the
+previous step (or at reset), later ticks on a fresh one (:func:`_sense_into`); the
+command is the inner torque plus the held residual, saturated when configured
+(:func:`_command`); the physics block is :func:`kernels._advance`; the step ends with a
+fresh, complete record. The controller's tick receives only the sensing buffers (layouts
+in :mod:`formation_env.perception_kernel`) and its own state; records of intermediate
+ticks may skip the neighbour fields when the tick never reads them.
 
-A controller with a compiled tick ``tick(lo, hi, dt, out_float, out_flag, out_obstacle,
-out_obstacle_mask, out_neighbor, out_neighbor_mask, state, torque)`` (buffer layouts in
-:mod:`formation_env.perception_kernel`; ``state`` a tuple of the controller's arrays;
-``torque`` (B, F, 2) output) provides its env step as this loop, compiled with the tick
-called by name::
-
-    for k in range(n_ticks):
-        if k == 0:
-            tick(lo, hi, dt, *prev, ctrl, inner)
-        else:
-            _sense_into(lo, hi, robot, sense, held, cur, needs_neighbors)
-            tick(lo, hi, dt, *cur, ctrl, inner)
-        _command(lo, hi, inner, residual, saturate, tau_max, command)
-        _advance(lo, hi, block, *adv_head, command, *adv_tail)
-    _sense_into(lo, hi, robot, sense, held, cur, True)  # the step's record: every field
-
-(``baselines/ppc_kernel.py: ppc_env_step``; ``needs_neighbors`` False when the tick never
-reads the neighbour fields, which then are only computed for the record that ends the
-step, the one the caller sees). Written out rather than generic: numba
-cannot cache a function that receives another compiled function as a value, and the
-uncached compile costs ~3 s per process; so every piece is called by name and cached.
-``ENV_STEP_ARGS`` names the arguments after ``lo, hi``.
+The loop is written out in the controller's kernel module rather than made generic:
+numba cannot cache a function that receives another compiled function as a value, and
+the uncached compile costs ~3 s per process; so every piece is called by name and cached.
 """
 
 from __future__ import annotations
@@ -53,10 +37,6 @@ from formation_env.perception_kernel import (
     FLOAT_HELD_HEADING_DIFF,
     sense_block,
 )
-
-ENV_STEP_ARGS = ("n_ticks", "block", "dt", "saturate", "tau_max", "residual", "inner",
-                 "command", "robot", "sense", "held", "prev", "cur", "ctrl", "adv_head",
-                 "adv_tail")
 
 
 @_njit(**_KW)
