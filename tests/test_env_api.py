@@ -305,8 +305,9 @@ def test_sb3_vec_env_constructs_without_warnings():
     from formation_env.adapters.sb3 import FormationSB3VecEnv
 
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        FormationSB3VecEnv(short(), num_envs=2, controller=None)
+        warnings.simplefilter("error")  # any warning fails the test
+        env = FormationSB3VecEnv(short(), num_envs=2, controller=None)
+    assert env.num_envs == 2 * F
 
 
 def test_sb3_ppo_learns_a_few_steps_on_the_vec_env():

@@ -167,7 +167,8 @@ def _compare_blocks(cfg: Any, seeds: np.ndarray, blocks: int, n_sub: int, scale:
 def test_kernel_matches_numpy_reference(preset: str, overrides: dict[str, Any]) -> None:
     """Random held torques over 2 s of sub-steps (the steady-state window included)."""
     cfg = short(preset, **overrides)
-    _compare_blocks(cfg, np.arange(3), blocks=100, n_sub=4, scale=20.0)
+    acc = _compare_blocks(cfg, np.arange(3), blocks=100, n_sub=4, scale=20.0)
+    assert np.all(acc["cmd_sq"] > 0.0)  # the blocks ran under nonzero random torques
 
 
 def test_kernel_events_match_reference() -> None:

@@ -156,7 +156,8 @@ def test_every_preset_agrees_with_numpy(preset: str, noisy: bool) -> None:
             inputs = sim_inputs(sim)
             check(inputs, f"{preset} step {step}")
             moved = inputs[:4] + (near_obstacles(inputs[2], 5, rng),) + inputs[5:]
-            check(moved, f"{preset} step {step}, near obstacles")
+            ref, _ = check(moved, f"{preset} step {step}, near obstacles")
+            assert ref.obstacle_mask.any()  # the moved obstacles are in sensing range
 
 
 def test_simulator_record_reproduced() -> None:
@@ -249,7 +250,9 @@ def test_scalar_tick_and_non_contiguous_inputs() -> None:
     rng = np.random.default_rng(9)
     config_, time, poses, vel, obstacles, parents, held, seeds, _ = grid_scene(config, 6, 4, rng)
     wide = np.concatenate([poses, poses], axis=-1)[..., :3]  # not C-contiguous
-    check((config_, time, wide, vel, obstacles, parents.astype(np.int32), held, seeds, 12345))
+    _, got = check((config_, time, wide, vel, obstacles, parents.astype(np.int32), held, seeds,
+                    12345))
+    assert got.distance.shape == (6, config.num_followers)
 
 
 # --------------------------------------------------------------------------- record semantics
