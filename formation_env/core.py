@@ -343,11 +343,11 @@ class FormationSim:
         held = tuple(np.array(x, dtype=np.float64, order="C")
                      for x in (st.held.distance, st.held.bearing, st.held.heading_diff))
         poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-        time, ticks, leader_pose, followers = physics.head[7:11]  # the kernel's own arrays
-        ep = st.episode
-        robot = (time, leader_pose, followers, kernels._episode_arrays(self)[0], poses, vel)
-        sense_args = (params, formation, kernels._c(self.parents, np.int64),
-                      kernels._c(ep.obstacles), kernels._c(ep.seeds, np.int64), ticks)
+        parents, time, ticks, leader_pose, followers = physics.head[6:11]  # the kernel's own
+        leader, obstacles = physics.tail[0], physics.tail[4]  # kernels._episode_arrays
+        robot = (time, leader_pose, followers, leader, poses, vel)
+        sense_args = (params, formation, parents, obstacles,
+                      kernels._c(st.episode.seeds, np.int64), ticks)
         inner, command = np.empty((b, f, 2)), np.empty((b, f, 2))
         fused_module.run(env_step, b, f, (
             sim.substeps // sim.controller_every, sim.controller_every, sim.controller_dt,
