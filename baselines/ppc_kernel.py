@@ -25,7 +25,7 @@ import numpy as np
 from formation_env import kernels
 from formation_env import perception_kernel as pk
 from formation_env.fused import _command, _sense_into, fused_group
-from formation_env.kernels import _KW, _advance, _njit, _wrap
+from formation_env.kernels import _KW, _advance, _clip, _njit, _wrap
 
 if TYPE_CHECKING:
     from baselines.ppc import PPCConfig
@@ -68,16 +68,6 @@ def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.
     flags[:] = (c.variant == "printed", c.adaptive, o.enabled, o.avoid_side == "own",
                 o.use_leader_relay)
     return p, flags
-
-
-@_njit(inline="always", **_KW)
-def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip of a scalar (NaN stays NaN)."""
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
 
 
 @_njit(inline="always", **_KW)

@@ -30,7 +30,7 @@ from typing import Any, Callable
 import numpy as np
 
 from formation_env import kernels
-from formation_env.kernels import _KW, _njit, _robot_arrays
+from formation_env.kernels import _KW, _clip, _njit, _robot_arrays
 from formation_env.perception_kernel import (
     FLOAT_HELD_BEARING,
     FLOAT_HELD_DISTANCE,
@@ -78,12 +78,7 @@ def _command(lo: int, hi: int, inner: np.ndarray, residual: np.ndarray, saturate
         for f in range(inner.shape[1]):
             for w in range(2):
                 c = inner[b, f, w] + residual[b, f, w]
-                if saturate:
-                    if c < -tau_max:
-                        c = -tau_max
-                    elif c > tau_max:
-                        c = tau_max
-                command[b, f, w] = c
+                command[b, f, w] = _clip(c, -tau_max, tau_max) if saturate else c
 
 
 def run(fn: Callable[..., None], batch: int, followers: int, args: tuple[Any, ...],

@@ -100,6 +100,16 @@ def _wrap(x: float) -> float:
 
 
 @_njit(inline="always", **_KW)
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of a scalar (NaN stays NaN)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@_njit(inline="always", **_KW)
 def _leader_vw(b: int, t: float, kind: np.ndarray, speed: np.ndarray, ramp: np.ndarray,
                turn: np.ndarray, period: np.ndarray, phase: np.ndarray, turn_time: np.ndarray,
                r_amp: np.ndarray, r_freq: np.ndarray, r_phase: np.ndarray) -> tuple[float, float]:

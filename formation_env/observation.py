@@ -68,16 +68,6 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
     return np.clip(out, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
 
-@kernels._njit(inline="always", **kernels._KW)
-def _clip(x: float, lim: float) -> float:
-    """np.clip(x, -lim, lim) (NaN stays NaN)."""
-    if x < -lim:
-        return -lim
-    if x > lim:
-        return lim
-    return x
-
-
 @kernels._njit(**kernels._KW)
 def _observe(D: float, tau: float, distance: np.ndarray, desired_distance: np.ndarray,
              bearing: np.ndarray, desired_bearing: np.ndarray, heading_diff: np.ndarray,
@@ -97,14 +87,14 @@ def _observe(D: float, tau: float, distance: np.ndarray, desired_distance: np.nd
                      inner_torque[b, f, 0] / tau, inner_torque[b, f, 1] / tau)
             i = 0
             for x in feats:
-                out[b, f, i] = _clip(x, lim)
+                out[b, f, i] = kernels._clip(x, -lim, lim)
                 i += 1
             for k in range(o_dist.shape[2]):
                 m = 1.0 if o_mask[b, f, k] else 0.0
                 slot = (m, o_dist[b, f, k] / D, math.sin(o_bear[b, f, k]) * m,
                         math.cos(o_bear[b, f, k]) * m, o_rad[b, f, k] / D)
                 for x in slot:
-                    out[b, f, i] = _clip(x, lim)
+                    out[b, f, i] = kernels._clip(x, -lim, lim)
                     i += 1
 
 
