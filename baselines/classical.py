@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from baselines.funnel import wrap_angle
 from formation_env.controller import ControllerContext
+from formation_env.reference import shaped_bearing, shaped_distance
 from formation_env.sensing import Sensing
 from formation_env.validation import require_nonnegative, require_positive
 
@@ -142,10 +143,12 @@ class ClassicalController:
         d = np.maximum(np.asarray(sensing.distance, dtype=float), 1e-6)
         psi = np.asarray(sensing.bearing, dtype=float)
         phi = wrap_angle(psi - np.asarray(sensing.heading_diff, dtype=float))
-        e_d = d - sensing.desired_distance
-        e_psi = wrap_angle(psi - sensing.desired_bearing)
-        u1 = -c.k_distance * e_d + sensing.desired_distance_rate
-        u2 = -c.k_bearing * e_psi + sensing.desired_bearing_rate
+        # the (possibly shaped) reference and its rate as feed-forward (reference mode)
+        e_d = d - shaped_distance(sensing)
+        e_psi = wrap_angle(psi - shaped_bearing(np.asarray(sensing.desired_bearing, float),
+                                                sensing))
+        u1 = -c.k_distance * e_d + (sensing.desired_distance_rate + sensing.distance_offset_rate)
+        u2 = -c.k_bearing * e_psi + (sensing.desired_bearing_rate + sensing.bearing_offset_rate)
         if c.leader_feedforward:
             u1 = u1 - sensing.leader_v * np.cos(psi)
             u2 = u2 - sensing.leader_omega + sensing.leader_v * np.sin(psi) / d

@@ -41,6 +41,7 @@ from baselines.funnel import (
 from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
 from formation_env import kernels
 from formation_env.controller import ControllerContext
+from formation_env.reference import shaped_bearing, shaped_distance
 from formation_env.sensing import Sensing
 from formation_env.validation import require_nonnegative, require_positive
 
@@ -207,7 +208,7 @@ class PPCController:
                 raise ValueError(f"batch shape changed to {shape} on a partial reset")
             self._allocate(*shape)
         c, ctx = self.config, self.context
-        dd = np.asarray(sensing.desired_distance, dtype=float)
+        dd = shaped_distance(sensing)
         lower = (
             dd - ctx.collision_radius
             if c.distance_start_lower is None
@@ -278,7 +279,7 @@ class PPCController:
         phi = wrap_angle(
             psi - np.asarray(sensing.heading_diff, dtype=float)
         )  # phi_ij = psi_ij - theta_ij
-        e1 = d - np.asarray(sensing.desired_distance, dtype=float)  # (8)
+        e1 = d - shaped_distance(sensing)  # (8), the (possibly shaped) reference
         e2 = wrap_angle(psi - psi_f)
         z1 = normalize_asymmetric(e1, lo, up)  # (9)
         z2 = e2 / w[..., 1]
@@ -311,8 +312,9 @@ class PPCController:
         if self.fast and kernels.AVAILABLE:
             return self._step_compiled(sensing, dt)
         self._diag = None
-        geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset)
-        psi_bar = geo.bearing_ref
+        geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset,
+                               desired_distance=shaped_distance(sensing))
+        psi_bar = shaped_bearing(geo.bearing_ref, sensing)  # (6), then the policy's offset
         err = self._errors(sensing)
         z, w = err["z"], err["w"]
         eps = transform(z)
@@ -412,8 +414,8 @@ class PPCController:
         s = sensing
         args = (float(dt), state[0], state[1],
                 arr(s.distance), arr(s.bearing), arr(s.heading_diff), arr(s.v), arr(s.omega),
-                arr(s.desired_distance), arr(s.desired_bearing),
-                arr(s.obstacle_distance), arr(s.obstacle_bearing), arr(s.obstacle_radius),
+                arr(s.desired_distance), arr(s.desired_bearing), arr(s.distance_offset),
+                arr(s.bearing_offset), arr(s.obstacle_distance), arr(s.obstacle_bearing), arr(s.obstacle_radius),
                 arr(s.obstacle_mask, np.bool_), arr(s.leader_obstacle_distance),
                 arr(s.leader_obstacle_bearing), arr(s.leader_obstacle_radius),
                 arr(s.leader_obstacle_mask, np.bool_), *state[2:12], torque, state[12])
@@ -453,6 +455,24 @@ class PPCController:
             "avoid_activation": diag[..., k.D_ACTIVATION],
             "torque": torque,
         }
+
+    feature_size = 14
+    """Length of :meth:`features`."""
+
+    def features(self) -> np.ndarray:
+        """The controller's own state for a policy's observation (B, F, 14): z1..z5 and the
+        funnel widths rho_1..rho_5 of the last tick (zero before an episode's first
+        tick), rho_hat [right, left] and zeta_hat / tau_max [right, left]. Estimates only,
+        never fault truth."""
+        shape = self.elapsed.shape
+        last = self._last if self._diag is None else self._diagnostics_compiled(*self._diag)
+        fresh = self.elapsed <= 0.0  # reset since the last tick
+        z = np.zeros(shape + (5,)) if "z" not in last else np.where(fresh[..., None], 0.0,
+                                                                    last["z"])
+        w = np.zeros(shape + (5,)) if "width" not in last else np.where(fresh[..., None], 0.0,
+                                                                        last["width"])
+        return np.concatenate([z, w, self.effectiveness_estimate,
+                               self.bias_estimate / self.context.torque_limit], axis=-1)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Arrays for figures, from the last :meth:`step` (copies).

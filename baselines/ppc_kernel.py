@@ -24,7 +24,7 @@ import numpy as np
 
 from formation_env import kernels
 from formation_env import perception_kernel as pk
-from formation_env.fused import _command, _sense_into, fused_group
+from formation_env.fused import _command, _sense_into, fused_group, reference_into
 from formation_env.kernels import _KW, _advance, _clip, _njit, _wrap
 
 if TYPE_CHECKING:
@@ -101,14 +101,14 @@ def _nan_to_num(x: float, nan: float, big: float) -> float:
 
 @_njit(inline="always", **_KW)
 def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.ndarray,
-                 bearing: np.ndarray, heading_diff: np.ndarray, desired_distance: np.ndarray,
+                 bearing: np.ndarray, heading_diff: np.ndarray, dd: float,
                  desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
                  o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
                  l_rad: np.ndarray, l_mask: np.ndarray, avoid_range: np.ndarray
                  ) -> tuple[float, float, bool]:
     """obstacle_strategy.modified_bearing of one follower: (psi_bar_d, activation, active).
-    ``o_*`` / ``l_*`` (B, F, K): the own / relayed obstacle slots (surface distance, bearing,
-    radius, mask)."""
+    ``dd``: the distance reference [m]; ``o_*`` / ``l_*`` (B, F, K): the own / relayed
+    obstacle slots (surface distance, bearing, radius, mask)."""
     psi_d = desired_bearing[b, f]
     n_k = o_mask.shape[2]
     if flags[F_AVOID] == 0 or n_k == 0:
@@ -157,7 +157,6 @@ def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.
         if gap_m <= p[P_MATCH_TOL]:
             lc = math.hypot(qx_m, qy_m)
             varpi = _wrap(-math.atan2(-qy_m, -qx_m))
-    dd = desired_distance[b, f]
     rc = ra + r_o
     lc_safe = lc if lc > 1e-9 or lc != lc else 1e-9
     cos1 = (dd * dd + rc * rc - lc_safe * lc_safe) / (2.0 * dd * rc)
@@ -176,7 +175,8 @@ def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.
 def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
              distance: np.ndarray, bearing: np.ndarray, heading_diff: np.ndarray,
              v: np.ndarray, omega: np.ndarray, desired_distance: np.ndarray,
-             desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
+             desired_bearing: np.ndarray, distance_offset: np.ndarray,
+             bearing_offset: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
              o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
              l_rad: np.ndarray, l_mask: np.ndarray, elapsed: np.ndarray, bearing_filtered: np.ndarray, heading_error: np.ndarray,
              rho_hat: np.ndarray, zeta_hat: np.ndarray, start_width: np.ndarray,
@@ -184,7 +184,8 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
              violation: np.ndarray, torque: np.ndarray, diag: np.ndarray) -> None:
     """One tick of PPCController.step for environments lo..hi, state updated in place.
 
-    Sensing inputs (B, F) [m, rad, m/s, rad/s]; ``o_*``/``l_*`` (B, F, K) surface
+    Sensing inputs (B, F) [m, rad, m/s, rad/s], the reference offsets of reference mode
+    among them (zero otherwise); ``o_*``/``l_*`` (B, F, K) surface
     distance [m], bearing [rad], radius [m] and mask of the own and relayed obstacle
     slots. State as the PPCController attributes of the same names. Outputs:
     ``torque`` (B, F, 2) [N m], ``diag`` (B, F, N_DIAG) (layout: the D_* constants).
@@ -199,10 +200,14 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
     e = np.empty(5)
     for b in range(lo, hi):
         for f in range(distance.shape[1]):
+            dd_ref = desired_distance[b, f] + distance_offset[b, f]  # reference.shaped_distance
             psi_bar, activation, active = _bearing_ref(
-                b, f, p, flags, distance, bearing, heading_diff, desired_distance,
+                b, f, p, flags, distance, bearing, heading_diff, dd_ref,
                 desired_bearing, o_dist, o_bear, o_rad, o_mask, l_dist, l_bear, l_rad, l_mask,
                 avoid_range)
+            off = bearing_offset[b, f]  # reference.shaped_bearing: after (6)
+            if off != 0.0:
+                psi_bar = _wrap(psi_bar + off)
             # funnels (10) at the controller clock
             t = elapsed[b, f]
             decay = math.exp(-p[P_D_RATE] * t)
@@ -215,7 +220,7 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             # errors (8), normalisation (9), virtual controls (12)-(13)
             psi = bearing[b, f]
             phi = _wrap(psi - heading_diff[b, f])
-            e[0] = distance[b, f] - desired_distance[b, f]
+            e[0] = distance[b, f] - dd_ref
             e[1] = _wrap(psi - bearing_filtered[b, f])
             z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
             z2 = e[1] / w[1]
@@ -315,7 +320,8 @@ def ppc_tick(lo: int, hi: int, dt: float, out_float: np.ndarray, out_flag: np.nd
     ppc_step(lo, hi, dt, p, flags, out_float[pk.FLOAT_DISTANCE], out_float[pk.FLOAT_BEARING],
              out_float[pk.FLOAT_HEADING_DIFF], out_float[pk.FLOAT_V],
              out_float[pk.FLOAT_OMEGA], out_float[pk.FLOAT_DESIRED_DISTANCE],
-             out_float[pk.FLOAT_DESIRED_BEARING], out_obstacle[pk.OBSTACLE_DISTANCE],
+             out_float[pk.FLOAT_DESIRED_BEARING], out_float[pk.FLOAT_DISTANCE_OFFSET],
+             out_float[pk.FLOAT_BEARING_OFFSET], out_obstacle[pk.OBSTACLE_DISTANCE],
              out_obstacle[pk.OBSTACLE_BEARING], out_obstacle[pk.OBSTACLE_RADIUS],
              out_obstacle_mask[pk.OBSTACLE_MASK], out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
              out_obstacle[pk.OBSTACLE_LEADER_BEARING], out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
@@ -326,25 +332,32 @@ def ppc_tick(lo: int, hi: int, dt: float, out_float: np.ndarray, out_flag: np.nd
 
 @_njit(**_KW)
 def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate: bool,
-                 tau_max: float, residual: np.ndarray, inner: np.ndarray, command: np.ndarray,
-                 robot: tuple, sense: tuple, held: tuple, prev: tuple, cur: tuple,
-                 ctrl: tuple, adv_head: tuple, adv_tail: tuple) -> None:
+                 tau_max: float, residual: tuple, reference: tuple, inner: np.ndarray,
+                 command: np.ndarray, robot: tuple, sense: tuple, held: tuple, prev: tuple,
+                 cur: tuple, ctrl: tuple, adv_head: tuple, adv_tail: tuple) -> None:
     """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
     :mod:`formation_env.fused` with :func:`ppc_tick`, over groups of environments small
-    enough to stay in cache across the ticks (environments are independent)."""
+    enough to stay in cache across the ticks (environments are independent).
+    ``residual`` = (start, end, linear) of :func:`formation_env.fused._command`;
+    ``reference`` = (enabled, start, target, rates) of
+    :func:`formation_env.fused.reference_into` (reference action mode)."""
     group = max(1, fused_group(inner.shape[1]))
     for g_lo in range(lo, hi, group):
         g_hi = min(hi, g_lo + group)
         for k in range(n_ticks):
             if k == 0:
+                reference_into(g_lo, g_hi, 0, dt, reference, prev[0])
                 ppc_tick(g_lo, g_hi, dt, *prev, ctrl, inner)
             else:
                 # the PPC reads no neighbour fields: they are sensed for the final record
                 _sense_into(g_lo, g_hi, robot, sense, held, cur, False)
+                reference_into(g_lo, g_hi, k, dt, reference, cur[0])
                 ppc_tick(g_lo, g_hi, dt, *cur, ctrl, inner)
-            _command(g_lo, g_hi, inner, residual, saturate, tau_max, command)
+            _command(g_lo, g_hi, inner, residual, (k + 1) / n_ticks, saturate, tau_max,
+                     command)
             _advance(g_lo, g_hi, block, *adv_head, command, *adv_tail)
         _sense_into(g_lo, g_hi, robot, sense, held, cur, True)
+        reference_into(g_lo, g_hi, n_ticks, dt, reference, cur[0])  # the offsets now
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

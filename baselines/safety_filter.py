@@ -67,6 +67,7 @@ import numpy.typing as npt
 
 from baselines.obstacle_strategy import modified_bearing
 from formation_env.controller import ControllerContext, InnerController
+from formation_env.reference import shaped_bearing, shaped_distance
 from formation_env.sensing import Sensing
 from formation_env.validation import require_nonnegative, require_positive
 
@@ -324,11 +325,14 @@ class SafetyFilteredController:
         return self.inner.funnel_violation
 
     def __getattr__(self, name: str) -> Any:
-        # Only ``diagnostics`` is forwarded, and only when the inner controller has it
-        # (evaluation reads funnel statistics when ``diagnostics`` exists).
-        if name == "diagnostics" and "inner" in self.__dict__ and \
-                callable(getattr(self.__dict__["inner"], "diagnostics", None)):
+        # Only ``diagnostics``, ``features`` and ``feature_size`` are forwarded, and only
+        # when the inner controller has them (evaluation reads funnel statistics when
+        # ``diagnostics`` exists; observation.controller_state reads ``features``).
+        inner = self.__dict__.get("inner")
+        if name == "diagnostics" and callable(getattr(inner, "diagnostics", None)):
             return self._diagnostics
+        if name in ("features", "feature_size") and hasattr(inner, "features"):
+            return getattr(inner, name)
         raise AttributeError(name)
 
     def reset(self, mask: np.ndarray, sensing: Sensing) -> None:
@@ -391,21 +395,31 @@ class SafetyFilteredController:
         weight = np.zeros(sensing.distance.shape)
         inner_sensing = sensing
         if cfg.mode in ("bearing", "both"):
-            base = sensing
-            hide = {}
+            # The clamp acts on the reference as the policy shaped it (reference mode: the
+            # offsets are folded in here, and the inner controller gets no bearing offset
+            # of its own, so the clamp keeps the last word); the distance offset stays.
+            distance_ref = shaped_distance(sensing)
+            bearing_ref = np.asarray(sensing.desired_bearing, float)
+            hide: dict[str, np.ndarray] = {}
             strategy = self._obstacle_strategy() if cfg.obstacle_first else None
             if strategy is not None:
                 # the paper's (6) first, with the inner PPC's own settings and R_a; the
                 # clamp then acts on its output, and the inner sees no obstacle (its (6)
                 # would otherwise blend the clamp away near an obstacle)
                 avoid_range, ocfg = strategy
-                geo = modified_bearing(sensing, avoid_range, ocfg, self.context.axle_offset)
-                base = dataclasses.replace(sensing, desired_bearing=geo.bearing_ref)
+                geo = modified_bearing(sensing, avoid_range, ocfg, self.context.axle_offset,
+                                       desired_distance=distance_ref)
+                bearing_ref = geo.bearing_ref
                 hide = {"obstacle_mask": np.zeros_like(sensing.obstacle_mask),
                         "leader_obstacle_mask": np.zeros_like(sensing.leader_obstacle_mask)}
+            base = dataclasses.replace(sensing, desired_distance=distance_ref,
+                                       desired_bearing=shaped_bearing(bearing_ref, sensing))
             shifted, weight = bearing_clamp(base, self.context.collision_radius, cfg)
             offset = _wrap(shifted - np.asarray(base.desired_bearing, float))
-            inner_sensing = dataclasses.replace(sensing, desired_bearing=shifted, **hide)
+            zero = np.zeros(sensing.distance.shape)
+            inner_sensing = dataclasses.replace(sensing, desired_bearing=shifted,
+                                                bearing_offset=zero, bearing_offset_rate=zero,
+                                                **hide)
             self.bearing_active_time += np.where(weight > 0, dt, 0.0)
             self.max_bearing_offset = np.maximum(self.max_bearing_offset, np.abs(offset))
         tau0 = np.asarray(self.inner.step(inner_sensing, dt), dtype=float)

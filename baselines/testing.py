@@ -88,6 +88,10 @@ def sensing_from_world(
         desired_bearing=np.broadcast_to(np.asarray(desired_bearing, dtype=float), shape).copy(),
         desired_distance_rate=np.zeros(shape),
         desired_bearing_rate=np.zeros(shape),
+        distance_offset=np.zeros(shape),
+        bearing_offset=np.zeros(shape),
+        distance_offset_rate=np.zeros(shape),
+        bearing_offset_rate=np.zeros(shape),
     )
 
 

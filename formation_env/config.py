@@ -24,7 +24,8 @@ LEADER_KINDS = ("straight", "circle", "sinusoid", "figure_eight", "random", "str
 FAULT_KINDS = ("none", "paper", "random", "dead_wheel", "custom")
 DISTURBANCE_KINDS = ("none", "sinusoid", "random")
 MODEL_KINDS = ("printed", "physical")
-ACTION_MODES = ("torque", "residual")
+ACTION_MODES = ("torque", "residual", "reference")
+RESIDUAL_HOLDS = ("hold", "linear")
 TOPOLOGIES = ("custom", "chain", "star", "wedge")
 
 
@@ -382,9 +383,15 @@ class RewardConfig:
     """Shaped formation-tracking reward (costs are separate, Safety-Gymnasium style).
 
     r = w_track [0.5 exp(-(e_d/distance_scale)^2) + 0.5 exp(-(e_psi/bearing_scale)^2)]
-        - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2)
+        - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2) - w_cost cost
     per follower and env step; positive while tracking well, so ending an episode early
-    by crashing is never rewarding.
+    by crashing is never rewarding. ``cost`` is the step's constraint count (the info's
+    ``cost``); ``w_cost`` = 0 keeps costs out of the reward (Safety-Gymnasium style).
+
+    ``relative``: the reward is r minus the r that the inner controller alone (zero
+    action) earns on the same seed, in a twin episode run beside it (residual and
+    reference modes): the advantage no longer carries the seed's luck (faults,
+    disturbance), only what the policy adds. Costs and infos are the policy's own.
     """
 
     w_track: float = 1.0
@@ -392,12 +399,16 @@ class RewardConfig:
     bearing_scale: float = 0.3
     w_torque: float = 0.05
     w_smooth: float = 0.05
+    w_cost: float = 0.0
+    relative: bool = False
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            require_nonnegative(f"reward.{f.name}", getattr(self, f.name))
+            if f.name != "relative":
+                require_nonnegative(f"reward.{f.name}", getattr(self, f.name))
         require_positive("reward.distance_scale", self.distance_scale)
         require_positive("reward.bearing_scale", self.bearing_scale)
+        check(isinstance(self.relative, bool), "reward.relative", "a bool", self.relative)
 
 
 @dataclass(frozen=True)
@@ -441,7 +452,22 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class ActionConfig:
-    """``torque``: tau = tau_max a. ``residual``: tau = tau_inner + residual_scale tau_max a.
+    """What a policy action (two numbers in [-1, 1] per follower) does.
+
+    ``torque``: tau = tau_max a (no inner loop). ``residual``: tau = tau_inner +
+    residual_scale tau_max a; ``residual_hold`` ``"hold"`` keeps the residual constant over
+    the env step, ``"linear"`` ramps it from the previous step's residual to the new one
+    over the step's controller ticks (first-order hold: no jump in the torque).
+    ``reference``: the action shapes the reference the inner controller tracks
+    (:mod:`formation_env.reference`): a[0] offsets the desired distance, a[1] the desired
+    bearing (added after the controller's own obstacle strategy). a = +-1 reaches the edge
+    of the offset band, at most ``reference_distance`` [m] / ``reference_bearing`` [rad]
+    and always keeping d_des + offset inside (R_m + reference_margin, D -
+    reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets move
+    toward the commanded ones at most at ``reference_distance_rate`` [m/s] and
+    ``reference_bearing_rate`` [rad/s] (a rate limiter evaluated at every controller
+    tick), so the reference stays continuous with a bounded derivative. A zero action
+    with zero offsets is the inner controller exactly.
 
     ``saturate``: clip the commanded torque to [-tau_max, tau_max] (off by default, the
     paper's theory assumes unlimited torque); tau_max always scales actions.
@@ -451,6 +477,12 @@ class ActionConfig:
     torque_limit: float = 30.0  # tau_max [N m]
     residual_scale: float = 0.2
     saturate: bool = False
+    residual_hold: str = "hold"
+    reference_distance: float = 1.0  # max |distance offset| [m]
+    reference_bearing: float = 1.0  # max |bearing offset| [rad]
+    reference_distance_rate: float = 0.05  # [m/s] (faster breaks the PPC's funnels, measured)
+    reference_bearing_rate: float = 0.1  # [rad/s]
+    reference_margin: float = 0.3  # [m] kept from R_m and D
 
     def __post_init__(self) -> None:
         require_one_of("action.mode", self.mode, ACTION_MODES)
@@ -458,6 +490,39 @@ class ActionConfig:
         check(is_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
                "action.residual_scale", "in [0, 1]", self.residual_scale)
         check(isinstance(self.saturate, bool), "action.saturate", "a bool", self.saturate)
+        require_one_of("action.residual_hold", self.residual_hold, RESIDUAL_HOLDS)
+        require_nonnegative("action.reference_distance", self.reference_distance)
+        check(is_finite(self.reference_bearing) and 0 <= self.reference_bearing <= math.pi,
+               "action.reference_bearing", "in [0, pi]", self.reference_bearing)
+        for name in ("reference_distance_rate", "reference_bearing_rate"):
+            require_positive(f"action.{name}", getattr(self, name))
+        require_nonnegative("action.reference_margin", self.reference_margin)
+
+    @property
+    def uses_controller(self) -> bool:
+        """An inner-loop controller runs (``residual`` and ``reference`` modes)."""
+        return self.mode != "torque"
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Optional observation features beyond the base layout (:mod:`formation_env.observation`).
+
+    ``neighbors``: the Kn nearest other robots in range (mask, centre distance / D, sin and
+    cos of the body-frame bearing), for policies that must keep clear of robots that are
+    not their leader. ``controller_state``: the inner controller's own state (the PPC:
+    normalised errors z1..z5, funnel widths, rho_hat, zeta_hat; never fault truth); needs
+    a controller that offers ``features()``. In ``reference`` mode the current offsets
+    are always observed (they are the policy's own state).
+    """
+
+    neighbors: bool = False
+    controller_state: bool = False
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check(isinstance(getattr(self, f.name), bool), f"observation.{f.name}", "a bool",
+                   getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -492,6 +557,7 @@ class EnvConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     action: ActionConfig = field(default_factory=ActionConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     random_per_seed: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -516,6 +582,13 @@ class EnvConfig:
         from formation_env.formation import check_slot_spacing  # validation needs geometry
 
         check_slot_spacing(self)
+        if self.reward.relative:
+            check(self.action.uses_controller, "reward.relative",
+                   "False in torque mode (there is no inner controller to compare with)", True)
+        if self.action.mode == "reference":
+            from formation_env.reference import offset_bounds  # validates the offset band
+
+            offset_bounds(self)
 
     @property
     def num_followers(self) -> int:
@@ -547,6 +620,7 @@ _SECTIONS: dict[str, type] = {
     "sim": SimConfig,
     "action": ActionConfig,
     "termination": TerminationConfig,
+    "observation": ObservationConfig,
 }
 
 

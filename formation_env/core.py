@@ -6,13 +6,19 @@ on a fresh :class:`Sensing` record; faults are evaluated at the start of each su
 collisions, obstacle clearance and connectivity are checked after every sub-step.
 
 Commanded torque: ``torque`` mode tau = tau_max * action; ``residual`` mode
-tau = tau_inner + residual_scale * tau_max * action (the residual held for the env step).
-Saturation (optional) clips the sum to [-tau_max, tau_max]. Applied torque (3)-(4):
-tau_f = rho * tau + zeta.
+tau = tau_inner + residual_scale * tau_max * action (the residual held for the env step,
+or ramped from the last one with ``action.residual_hold = "linear"``); ``reference`` mode
+tau = tau_inner, the action shaping the reference the inner controller tracks
+(:mod:`formation_env.reference`). Saturation (optional) clips the command to
+[-tau_max, tau_max]. Applied torque (3)-(4): tau_f = rho * tau + zeta.
+
+With ``reward.relative`` a twin simulator runs the same seeds with the zero action (the
+inner controller alone) and its reward is subtracted from the policy's.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
@@ -28,8 +34,9 @@ from formation_env.events import algebraic_connectivity, compute_events
 from formation_env.formation import desired
 from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
-from formation_env.observation import observation_size, observe, reward
+from formation_env.observation import extra_features, observation_size, observe, reward
 from formation_env.perception import HeldMeasurement, sense
+from formation_env.reference import offset_at, offset_bounds, rates_of, target_offsets
 from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
 
@@ -79,6 +86,8 @@ class SimState:
     inner_torque: np.ndarray  # (B, F, 2) last inner-loop output [N m]
     commanded_torque: np.ndarray  # (B, F, 2) last commanded (after saturation) [N m]
     applied_torque: np.ndarray  # (B, F, 2) last applied (after faults) [N m]
+    residual: np.ndarray  # (B, F, 2) the residual of the last env step [N m] (residual mode)
+    reference_offset: np.ndarray  # (B, F, 2) [distance m, bearing rad] (reference mode)
     done: np.ndarray  # (B,) bool: terminated or truncated, needs reset
     stats: EpisodeStats
     episode: EpisodeBatch
@@ -136,6 +145,34 @@ def _assign_field(obj: Any, name: str, src: Any, mask: np.ndarray) -> None:
         cur[mask] = src
     else:
         _assign(cur, src, mask)
+
+
+Residual = tuple[np.ndarray, np.ndarray, bool]
+"""(start, end, linear) of one env step's residual torque (B, F, 2) [N m]: the command is
+the inner torque plus ``end`` (held), or with ``linear`` ``start + (end - start) * (k + 1) / n``
+at controller tick k of n (a ramp from the last step's residual)."""
+Reference = tuple[bool, np.ndarray, np.ndarray, np.ndarray]
+"""(enabled, start, target, rates) of one env step's reference shaping: offsets (B, F, 2)
+at the step's start, commanded offsets (B, F, 2), rate limits (2,) (reference.offset_at)."""
+
+
+def _residual_at(residual: Residual, fraction: float) -> np.ndarray:
+    """The residual torque (B, F, 2) [N m] of a tick (fused._command computes the same)."""
+    start, end, linear = residual
+    return start + (end - start) * fraction if linear else end
+
+
+def _write_offsets(sensing: Sensing, reference: Reference, k: int, dt: float) -> None:
+    """Write the reference offsets of tick ``k`` into the record's offset fields, in place
+    (fused.reference_into on the compiled path); nothing outside reference mode."""
+    enabled, start, target, rates = reference
+    if not enabled:
+        return
+    offset, rate = offset_at(start, target, rates, k, dt)
+    sensing.distance_offset[...] = offset[..., 0]
+    sensing.bearing_offset[...] = offset[..., 1]
+    sensing.distance_offset_rate[...] = rate[..., 0]
+    sensing.bearing_offset_rate[...] = rate[..., 1]
 
 
 def _resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
@@ -207,13 +244,34 @@ class FormationSim:
         self.parents = np.asarray(config.formation.parents, dtype=np.int64)
         self.axle_offset = config.model.robot.axle_offset
         self.context = controller_context(config)
-        self.uses_controller = config.action.mode == "residual"
+        self.uses_controller = config.action.uses_controller
+        # the twin of a relative reward gets its own copy of a controller object
+        twin_controller = copy.deepcopy(controller) if config.reward.relative and not \
+            isinstance(controller, str) else controller
         self.controller = _resolve_controller(controller if self.uses_controller else None,
                                               self.context)
         self._named_controller = isinstance(controller, str)
         if self._named_controller:  # a reference controller built here follows `fast`
             _set_fast(self.controller, self.fast)
-        self.obs_size = observation_size(config)
+        self.controller_features = 0  # observation.controller_state: the controller's own
+        if config.observation.controller_state:
+            if not callable(getattr(self.controller, "features", None)):
+                raise ValueError("observation.controller_state needs an inner controller with "
+                                 "features() and feature_size (e.g. 'ppc'); got "
+                                 f"{type(self.controller).__name__}")
+            self.controller_features = int(self.controller.feature_size)  # type: ignore[attr-defined]
+        self.obs_size = observation_size(config, self.controller_features)
+        if config.action.mode == "reference":
+            lower, upper = offset_bounds(config)
+            self._offset_band = (lower[None], upper[None])  # (1, F, 2) each
+        self.twin: FormationSim | None = None  # reward.relative: the inner loop alone
+        self._twin_valid = np.ones(batch_size, dtype=bool)  # twin not restarted mid-episode
+        if config.reward.relative:
+            twin_cfg = config.replace(**{"reward.relative": False,
+                                         "termination.on_collision": False,
+                                         "termination.on_disconnect": False,
+                                         "termination.on_funnel_violation": False})
+            self.twin = FormationSim(twin_cfg, batch_size, twin_controller, fast=self.fast)
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
         self.resets = 0  # reset() calls so far
@@ -230,6 +288,8 @@ class FormationSim:
         self.fast = bool(fast)
         if getattr(self, "_named_controller", False):
             _set_fast(self.controller, self.fast)
+        if getattr(self, "twin", None) is not None:
+            self.twin.set_fast(fast)  # type: ignore[union-attr]
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -243,6 +303,9 @@ class FormationSim:
         state.setdefault("fast", kernels.AVAILABLE)
         state.setdefault("resets", 0)
         state.setdefault("_sense_buffers", None)
+        state.setdefault("twin", None)
+        state.setdefault("_twin_valid", np.ones(state["batch_size"], dtype=bool))
+        state.setdefault("controller_features", 0)
         state["_kernel_episode"] = None
         self.__dict__.update(state)
 
@@ -271,17 +334,36 @@ class FormationSim:
         if np.any(seeds_arr < 0):
             raise ValueError("seeds must be integers >= 0")
         episode = sample_batch(self.config, seeds_arr)
+        self._start(episode, mask)
+        if self.twin is not None:  # the same episodes (sampling ignores reward, termination)
+            self.twin._start(copy.deepcopy(episode), mask)
+            self._twin_valid = np.ones(b, dtype=bool) if mask.all() else \
+                np.where(mask, True, self._twin_valid)
+        return self.observation()
+
+    def _start(self, episode: EpisodeBatch, mask: np.ndarray) -> None:
+        """Begin the sampled ``episode`` in the environments where ``mask`` is True."""
         self.resets += 1  # cached per-episode kernel data is rebuilt
         fresh = self._fresh_state(episode)
         if self.state is None:
             self.state = fresh
         else:
             _assign(self.state, fresh, mask)
-        st = self.state
         sensing = self._sense()
         if self.uses_controller:
             self.controller.reset(mask, sensing)
-        return observe(self.config, sensing, st.inner_torque, fast=self.fast)
+
+    def observation(self) -> np.ndarray:
+        """The observations (B, F, obs) float32 of the current state
+        (:mod:`formation_env.observation`)."""
+        st = self._require_state()
+        if self.last_sensing is None:
+            raise RuntimeError("call reset() before observation()")
+        obs = observe(self.config, self.last_sensing, st.inner_torque, fast=self.fast,
+                      size=self.obs_size)
+        extra_features(self.config, self.last_sensing, st.reference_offset,
+                       self.controller if self.controller_features else None, obs)
+        return obs
 
     def _fresh_state(self, episode: EpisodeBatch) -> SimState:
         n, f = episode.seeds.shape[0], self.num_followers
@@ -290,7 +372,8 @@ class FormationSim:
             leader_pose=episode.leader_pose.copy(), followers=episode.followers.copy(),
             held=HeldMeasurement(np.zeros((n, f)), np.zeros((n, f)), np.zeros((n, f))),
             inner_torque=np.zeros((n, f, 2)), commanded_torque=np.zeros((n, f, 2)),
-            applied_torque=np.zeros((n, f, 2)), done=np.zeros(n, dtype=bool),
+            applied_torque=np.zeros((n, f, 2)), residual=np.zeros((n, f, 2)),
+            reference_offset=np.zeros((n, f, 2)), done=np.zeros(n, dtype=bool),
             stats=EpisodeStats.zeros(n, f), episode=episode)
 
     # ------------------------------------------------------------------ helpers
@@ -321,8 +404,36 @@ class FormationSim:
         self.last_sensing = s
         return s
 
+    def _plan(self, a: np.ndarray) -> tuple[Residual, Reference]:
+        """What an action (B, F, 2) in [-1, 1] applies during one env step with an inner
+        loop: the residual torque and the reference shaping."""
+        st = self._require_state()
+        act = self.config.action
+        zero = np.zeros_like(a)
+        if act.mode == "reference":
+            lower, upper = self._offset_band
+            target = target_offsets(a, lower, upper)
+            return (zero, zero, False), (True, st.reference_offset, target, rates_of(self.config))
+        end = act.residual_scale * act.torque_limit * a
+        residual = (st.residual, end, act.residual_hold == "linear")
+        return residual, (False, zero, zero, rates_of(self.config))
+
+    def _twin_step(self) -> np.ndarray:
+        """Step the twin (zero action) and return its reward (B, F); environments whose twin
+        ended early (it can only diverge) are restarted and count a twin reward of 0 until
+        the policy's environment is reset."""
+        twin = self.twin
+        assert twin is not None and twin.state is not None
+        if twin.state.done.any():
+            ended = twin.state.done.copy()
+            twin.reset(twin.state.episode.seeds[ended], mask=ended)
+            self._twin_valid &= ~ended
+        out = twin.step(np.zeros((self.batch_size, self.num_followers, 2)))
+        return np.where(self._twin_valid[:, None], out.reward, 0.0)
+
     def _fused_step(self, fused: tuple[Any, tuple[Any, ...]], physics: Any,
-                    residual: np.ndarray) -> tuple[np.ndarray, np.ndarray, Sensing]:
+                    residual: Residual, reference: Reference
+                    ) -> tuple[np.ndarray, np.ndarray, Sensing]:
         """The sub-step loop of :meth:`step` in one compiled call (formation_env.fused) for
         a controller that offers one (``compiled_env_step()``); returns the end-of-step
         robot arrays and record."""
@@ -352,7 +463,10 @@ class FormationSim:
         fused_module.run(env_step, b, f, (
             sim.substeps // sim.controller_every, sim.controller_every, sim.controller_dt,
             bool(cfg.action.saturate), float(cfg.action.torque_limit),
-            kernels._c(residual), inner, command, robot, sense_args, held, prev, cur, state,
+            (kernels._c(residual[0]), kernels._c(residual[1]), bool(residual[2])),
+            (bool(reference[0]), kernels._c(reference[1]), kernels._c(reference[2]),
+             kernels._c(reference[3])),
+            inner, command, robot, sense_args, held, prev, cur, state,
             physics.head, physics.tail), min_robots=kernels.FUSED_PARALLEL_MIN_ROBOTS)
         self.controller.compiled_done(state, inner)  # type: ignore[attr-defined]
         st.inner_torque = inner
@@ -392,8 +506,10 @@ class FormationSim:
         sim, act = cfg.sim, cfg.action
         h, tau_max = sim.physics_dt, act.torque_limit
         b, f = self.batch_size, self.num_followers
+        twin_reward = self._twin_step() if self.twin is not None else None
+        n_ticks = sim.substeps // sim.controller_every
         if self.uses_controller:
-            residual = act.residual_scale * tau_max * a
+            residual, reference = self._plan(a)
         else:
             command_fixed = tau_max * a
             if act.saturate:
@@ -421,7 +537,7 @@ class FormationSim:
             hook = getattr(self.controller, "compiled_env_step", None)
             fused = hook() if hook is not None else None
         if fused is not None:
-            poses, vel, sensing = self._fused_step(fused, physics, residual)
+            poses, vel, sensing = self._fused_step(fused, physics, residual, reference)
         else:
             for sub in range(0, sim.substeps, block):
                 if self.uses_controller and sub % sim.controller_every == 0:
@@ -429,9 +545,11 @@ class FormationSim:
                     # describes exactly this state
                     sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
                         else self._sense()
+                    k = sub // sim.controller_every
+                    _write_offsets(sensing, reference, k, sim.controller_dt)
                     st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
                                                  dtype=np.float64)
-                    command = st.inner_torque + residual
+                    command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
                     if act.saturate:
                         command = np.clip(command, -tau_max, tau_max)
                 elif not self.uses_controller:
@@ -491,16 +609,27 @@ class FormationSim:
         stats.ever_disconnected |= ~connected_all
         stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
         stats.diverged |= diverged
+        if self.uses_controller:
+            st.residual = residual[1]
+            if reference[0]:  # the offsets reached at the end of the step
+                st.reference_offset = offset_at(reference[1], reference[2], reference[3],
+                                                n_ticks, sim.controller_dt)[0]
         if fused is None:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)
-        obs = observe(cfg, sensing, st.inner_torque, fast=fast)
+            if self.uses_controller:
+                _write_offsets(sensing, reference, n_ticks, sim.controller_dt)
+        obs = self.observation()
         distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)
         n_sub = sim.substeps
         rew = reward(cfg, e_d, e_p, cmd_sq / n_sub, cmd_var)
         cost = collided.astype(np.int64) + obstacle_hit + (~connected_all)
+        if cfg.reward.w_cost > 0.0:
+            rew = rew - cfg.reward.w_cost * cost
+        if twin_reward is not None:
+            rew = rew - twin_reward
         violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
         if violation.shape != (b, f):
             violation = np.zeros((b, f), bool)

@@ -32,6 +32,8 @@ import numpy as np
 from formation_env import kernels
 from formation_env.kernels import _KW, _clip, _njit, _robot_arrays
 from formation_env.perception_kernel import (
+    FLOAT_DISTANCE_OFFSET,
+    FLOAT_DISTANCE_OFFSET_RATE,
     FLOAT_HELD_BEARING,
     FLOAT_HELD_DISTANCE,
     FLOAT_HELD_HEADING_DIFF,
@@ -71,14 +73,43 @@ def fused_group(followers: int) -> int:
 
 
 @_njit(**_KW)
-def _command(lo: int, hi: int, inner: np.ndarray, residual: np.ndarray, saturate: bool,
-             tau_max: float, command: np.ndarray) -> None:
-    """command = inner + residual, clipped to [-tau_max, tau_max] when ``saturate``."""
+def _command(lo: int, hi: int, inner: np.ndarray, residual: tuple, fraction: float,
+             saturate: bool, tau_max: float, command: np.ndarray) -> None:
+    """command = inner + residual, clipped to [-tau_max, tau_max] when ``saturate``.
+    ``residual`` = (start, end, linear): the held ``end`` (B, F, 2) [N m], or with
+    ``linear`` ``start + (end - start) * fraction`` (core.residual_at)."""
+    start, end, linear = residual
     for b in range(lo, hi):
         for f in range(inner.shape[1]):
             for w in range(2):
-                c = inner[b, f, w] + residual[b, f, w]
+                r = end[b, f, w]
+                if linear:
+                    r = start[b, f, w] + (end[b, f, w] - start[b, f, w]) * fraction
+                c = inner[b, f, w] + r
                 command[b, f, w] = _clip(c, -tau_max, tau_max) if saturate else c
+
+
+@_njit(**_KW)
+def reference_into(lo: int, hi: int, k: int, dt: float, reference: tuple,
+                   out_float: np.ndarray) -> None:
+    """The offsets of reference shaping at tick ``k`` (time ``k * dt``) of the env step,
+    written into a sensing buffer's ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1);
+    ``reference`` = (enabled, start, target, rates) as in
+    :func:`formation_env.reference.offset_at`, whose arithmetic this repeats."""
+    enabled, start, target, rates = reference
+    if not enabled:
+        return
+    for b in range(lo, hi):
+        for f in range(start.shape[1]):
+            for c in range(2):
+                delta = target[b, f, c] - start[b, f, c]
+                reach = rates[c] * (k * dt)
+                offset = start[b, f, c] + _clip(delta, -reach, reach)
+                rate = 0.0
+                if abs(delta) > reach:
+                    rate = rates[c] if delta > 0.0 else -rates[c]
+                out_float[FLOAT_DISTANCE_OFFSET + c, b, f] = offset
+                out_float[FLOAT_DISTANCE_OFFSET_RATE + c, b, f] = rate
 
 
 def run(fn: Callable[..., None], batch: int, followers: int, args: tuple[Any, ...],

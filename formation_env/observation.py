@@ -12,13 +12,24 @@ Observation (float32, clipped to [-OBS_LIMIT, OBS_LIMIT]); index: meaning (scale
     15 + 5k .. 19 + 5k, per obstacle slot k < K (nearest first):
        mask, surface distance / D, sin(bearing), cos(bearing), radius / D
 
+Optional features follow, in this order (:func:`extra_features`):
+
+- ``observation.neighbors``: per neighbour slot j < Kn (nearest other robot first): mask,
+  centre distance / D, sin(bearing), cos(bearing) (body frame; zeros in empty slots);
+- ``reference`` action mode: the current offsets, distance / reference_distance and
+  bearing / reference_bearing (0 when that maximum is 0);
+- ``observation.controller_state``: the inner controller's ``features()`` (the PPC:
+  z1..z5, funnel widths rho_1..rho_5, rho_hat right/left, zeta_hat right/left / tau_max).
+
 Everything is what the follower senses (the :class:`Sensing` record) plus the inner
-loop's own output; no fault truth and no true parameters.
+loop's own output and state and the policy's own offsets; no fault truth and no true
+parameters.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -30,19 +41,73 @@ from formation_env.sensing import Sensing
 OBS_LIMIT = 10.0
 BASE_FEATURES = 15
 OBSTACLE_FEATURES = 5
+DISTANCE_ERROR_FEATURE = 0
+"""Index of d - d_des [m] in the observation vector."""
+BEARING_ERROR_FEATURES = slice(1, 3)
+"""sin and cos of the bearing error."""
+DESIRED_BEARING_FEATURE = 12
+"""Index of psi_des / (pi / 2) (its sign is the side of the follower's slot)."""
 
 
-def observation_size(config: EnvConfig) -> int:
+NEIGHBOR_FEATURES = 4
+REFERENCE_FEATURES = 2
+
+
+def base_size(config: EnvConfig) -> int:
+    """Length of the base layout (the sensed features and the K obstacle slots)."""
     return BASE_FEATURES + OBSTACLE_FEATURES * config.sensing.max_obstacles
 
 
-def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool = False
-            ) -> np.ndarray:
-    """(B, F, observation_size) float32. ``fast``: the compiled mirror :func:`_observe`
-    (same features; numba installed)."""
+def observation_size(config: EnvConfig, controller_features: int = 0) -> int:
+    """Length of a follower's observation vector; ``controller_features``: the inner
+    controller's ``feature_size`` when ``observation.controller_state`` is on."""
+    n = base_size(config)
+    if config.observation.neighbors:
+        n += NEIGHBOR_FEATURES * config.sensing.max_neighbors
+    if config.action.mode == "reference":
+        n += REFERENCE_FEATURES
+    if config.observation.controller_state:
+        n += controller_features
+    return n
+
+
+def extra_features(config: EnvConfig, s: Sensing, reference_offset: np.ndarray,
+                   controller: Any, out: np.ndarray) -> None:
+    """Write the optional features (module docstring) into ``out[..., base_size:]``
+    (B, F, obs) float32, in place; ``reference_offset`` (B, F, 2) [m, rad]; ``controller``
+    offers ``features()`` (B, F, n) when ``observation.controller_state`` is on."""
+    i = base_size(config)
+    parts: list[np.ndarray] = []
+    if config.observation.neighbors:
+        mask = s.neighbor_mask.astype(float)
+        parts.append(np.stack([mask, s.neighbor_distance / config.sensing.comm_range,
+                               np.sin(s.neighbor_bearing) * mask,
+                               np.cos(s.neighbor_bearing) * mask], axis=-1
+                              ).reshape(s.distance.shape + (-1,)))
+    if config.action.mode == "reference":
+        act = config.action
+        scale = np.array([act.reference_distance, act.reference_bearing])
+        parts.append(np.divide(reference_offset, scale, out=np.zeros_like(reference_offset),
+                               where=scale > 0))
+    if config.observation.controller_state and controller is not None:
+        parts.append(np.asarray(controller.features(), dtype=float))
+    for part in parts:
+        n = int(part.shape[-1])
+        out[..., i:i + n] = np.clip(part, -OBS_LIMIT, OBS_LIMIT)
+        i += n
+
+
+def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool = False,
+            size: int | None = None) -> np.ndarray:
+    """(B, F, ``size``) float32 with the base layout filled (``size`` default: the base
+    layout's length; :func:`extra_features` fills the rest). ``fast``: the compiled mirror
+    :func:`_observe` (same features; numba installed)."""
+    n_base = base_size(config)
+    size = n_base if size is None else size
     if fast and kernels.AVAILABLE:
         c = kernels._c
-        out = np.empty(s.distance.shape + (observation_size(config),), dtype=np.float32)
+        out = (np.empty if size == n_base else np.zeros)(s.distance.shape + (size,),
+                                                         dtype=np.float32)
         _observe(float(config.sensing.comm_range), float(config.action.torque_limit),
                  c(s.distance), c(s.desired_distance), c(s.bearing), c(s.desired_bearing),
                  c(s.heading_diff), c(s.v), c(s.omega), c(s.leader_v), c(s.leader_omega),
@@ -65,7 +130,12 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
         np.cos(s.obstacle_bearing) * mask, s.obstacle_radius / D,
     ], axis=-1).reshape(s.distance.shape + (-1,))
     out = np.concatenate([base, obst], axis=-1)
-    return np.clip(out, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
+    out = np.clip(out, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
+    if size == n_base:
+        return out
+    full = np.zeros(s.distance.shape + (size,), dtype=np.float32)
+    full[..., :n_base] = out
+    return full
 
 
 @kernels._njit(**kernels._KW)

@@ -138,4 +138,6 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
         neighbor_distance=nd, neighbor_bearing=nb, neighbor_mask=nm,
         desired_distance=d_des, desired_bearing=p_des,
         desired_distance_rate=d_rate, desired_bearing_rate=p_rate,
+        distance_offset=np.zeros(shape), bearing_offset=np.zeros(shape),
+        distance_offset_rate=np.zeros(shape), bearing_offset_rate=np.zeros(shape),
     )

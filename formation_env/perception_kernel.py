@@ -74,7 +74,11 @@ FLOAT_DESIRED_BEARING_RATE = 10
 FLOAT_HELD_DISTANCE = 11
 FLOAT_HELD_BEARING = 12
 FLOAT_HELD_HEADING_DIFF = 13
-NUM_FLOAT = 14
+FLOAT_DISTANCE_OFFSET = 14  # reference shaping (reference action mode): zero when sensed,
+FLOAT_BEARING_OFFSET = 15  # written by the simulator before a controller tick
+FLOAT_DISTANCE_OFFSET_RATE = 16
+FLOAT_BEARING_OFFSET_RATE = 17
+NUM_FLOAT = 18
 
 # (B, F) bool fields of out_flag
 FLAG_CONNECTED = 0
@@ -297,6 +301,8 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
             out_float[FLOAT_HELD_HEADING_DIFF, b, f] = heading_diff
             out_float[FLOAT_V, b, f] = v
             out_float[FLOAT_OMEGA, b, f] = w
+            for row in range(FLOAT_DISTANCE_OFFSET, FLOAT_BEARING_OFFSET_RATE + 1):
+                out_float[row, b, f] = 0.0
             out_float[FLOAT_LEADER_V, b, f] = velocities[b, p, 0] if message else 0.0
             out_float[FLOAT_LEADER_OMEGA, b, f] = velocities[b, p, 1] if message else 0.0
             out_flag[FLAG_CONNECTED, b, f] = connected
@@ -409,7 +415,8 @@ def record(time: np.ndarray, buffers: tuple[np.ndarray, ...]) -> Sensing:
     out_float, out_flag, out_obstacle, out_obstacle_mask, out_neighbor, out_neighbor_mask = \
         buffers
     (distance, bearing, heading_diff, v, omega, leader_v, leader_omega, desired_distance,
-     desired_bearing, desired_distance_rate, desired_bearing_rate, _, _, _) = out_float
+     desired_bearing, desired_distance_rate, desired_bearing_rate, _, _, _, distance_offset,
+     bearing_offset, distance_offset_rate, bearing_offset_rate) = out_float
     connected, message = out_flag
     o_dist, o_bear, o_rad, lo_dist, lo_bear, lo_rad = out_obstacle
     o_mask, lo_mask = out_obstacle_mask
@@ -424,7 +431,9 @@ def record(time: np.ndarray, buffers: tuple[np.ndarray, ...]) -> Sensing:
         leader_obstacle_mask=lo_mask, neighbor_distance=nb_dist, neighbor_bearing=nb_bear,
         neighbor_mask=out_neighbor_mask, desired_distance=desired_distance,
         desired_bearing=desired_bearing, desired_distance_rate=desired_distance_rate,
-        desired_bearing_rate=desired_bearing_rate)
+        desired_bearing_rate=desired_bearing_rate, distance_offset=distance_offset,
+        bearing_offset=bearing_offset, distance_offset_rate=distance_offset_rate,
+        bearing_offset_rate=bearing_offset_rate)
 
 
 def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,

@@ -148,6 +148,15 @@ def _formation_switch() -> EnvConfig:
                         "leader": LeaderConfig(kind="straight")})
 
 
+def _chain_4() -> EnvConfig:
+    base = _default()
+    return EnvConfig(**{**_fields(base), "name": "chain-4",
+                        "description": "a chain of 4 followers, each 3 m directly behind the "
+                                       "one before (tree depth 4), paper-like faults cycled "
+                                       "over the followers",
+                        "formation": chain(4)})
+
+
 def _fields(cfg: EnvConfig) -> dict[str, Any]:
     return {name: getattr(cfg, name) for name in cfg.__dataclass_fields__}
 
@@ -163,6 +172,7 @@ _PRESETS: dict[str, Callable[[], EnvConfig]] = {
     "obstacle-behind": _obstacle_behind,
     "obstacle-inboard": _obstacle_inboard,
     "formation-switch": _formation_switch,
+    "chain-4": _chain_4,
 }
 
 

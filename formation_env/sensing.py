@@ -8,7 +8,8 @@ Nothing here is hidden truth: no fault state and no true dynamic parameters. Lea
 fields (``leader_v``, ``leader_omega``, ``leader_obstacle_*``) are zero when the leader's
 message was not received (``leader_message`` False); the relative pose to the leader
 (``distance``, ``bearing``, ``heading_diff``) is the last value measured in range when
-``connected`` is False (a sensor cannot see beyond range D).
+``connected`` is False (a sensor cannot see beyond range D). The ``*_offset`` fields
+carry the outer policy's reference shaping (``reference`` action mode; zero otherwise).
 """
 
 from __future__ import annotations
@@ -76,6 +77,17 @@ class Sensing:
     """d/dt d_ij,d [m/s]."""
     desired_bearing_rate: np.ndarray
     """d/dt psi_ij,d [rad/s]."""
+    distance_offset: np.ndarray
+    """Offset of the desired distance commanded by the policy in ``reference`` action mode
+    [m] (zero otherwise): a controller that tracks a reference tracks
+    ``desired_distance + distance_offset`` (:mod:`formation_env.reference`)."""
+    bearing_offset: np.ndarray
+    """Offset of the desired bearing [rad] (zero outside ``reference`` mode), added after
+    any modification of the bearing the controller makes itself (e.g. obstacle avoidance)."""
+    distance_offset_rate: np.ndarray
+    """d/dt distance_offset [m/s]."""
+    bearing_offset_rate: np.ndarray
+    """d/dt bearing_offset [rad/s]."""
 
     @property
     def batch_size(self) -> int:

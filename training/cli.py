@@ -11,8 +11,12 @@ Subcommands::
         potential-field, zero) or saved models (.zip) on the same seeds S .. S+K-1.
     formation scenarios
         List the scenario presets.
+    formation tasks
+        List the benchmark tasks (a preset, the settings it is judged with, headline metrics);
+        `formation eval --task NAME` evaluates on one.
     formation train ...      (delegates to training.train; --backend rllib: training.rllib_backend)
     formation sweep ...      (delegates to training.sweep; needs the ray extra)
+    formation calibrate ...  (delegates to training.offset_policy)
     formation bench ...      (delegates to training.bench)
     formation study ...      (delegates to training.study)
 """
@@ -36,6 +40,8 @@ DELEGATED = {
                                 "(see `formation study --help`)"),
     "sweep": ("training.sweep", "evaluation sweeps as Ray tasks, local or on a cluster "
                                 "(needs the ray extra; see `formation sweep --help`)"),
+    "calibrate": ("training.offset_policy", "the constant reference offset that serves a "
+                                            "task best, on training seeds (a policy file)"),
 }
 
 
@@ -134,6 +140,48 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from formation_env.tasks import TASKS
+
+    for task in TASKS.values():
+        settings = ", ".join(f"{k}={v}" for k, v in task.settings().items())
+        print(f"{task.name:24s} {task.description}\n{'':24s} preset {task.preset}; {settings}; "
+              f"seeds {task.seed}..{task.seed + task.episodes - 1}\n{'':24s} headline: "
+              f"{', '.join(task.headline)}")
+    return 0
+
+
+def _resolve_task(args: argparse.Namespace, default_episodes: int) -> None:
+    """``--task NAME``: the task's scenario, episodes and seeds unless given (eval)."""
+    task_name = getattr(args, "task", None)
+    if task_name is None:
+        if getattr(args, "scenario", None) is None:
+            raise ValueError("give --scenario NAME_OR_FILE or --task NAME "
+                             "(`formation tasks` lists the tasks)")
+        args.episodes = default_episodes if args.episodes is None else args.episodes
+        args.seed = 0 if args.seed is None else args.seed
+        return
+    from formation_env.tasks import get_task
+
+    if getattr(args, "scenario", None) is not None:
+        raise ValueError("--task and --scenario exclude each other (a task names its scenario)")
+    task = get_task(task_name)
+    args.scenario = task.config()
+    args.episodes = task.episodes if args.episodes is None else args.episodes
+    args.seed = task.seed if args.seed is None else args.seed
+    args.task_headline = task.headline
+
+
+def format_headline(task: str, headline: Sequence[str], results: Sequence[dict[str, Any]]
+                    ) -> str:
+    """One line per result with the task's headline metrics."""
+    lines = [f"task {task}, headline metrics:"]
+    for r in results:
+        vals = ", ".join(f"{m} {_fmt(r.get(m))}" for m in headline)
+        lines.append(f"  {r['policy']}: {vals}")
+    return "\n".join(lines)
+
+
 def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
               command: str) -> tuple[dict[str, Any], list[dict[str, Any]], float]:
     from training.evaluate import evaluate_many
@@ -149,9 +197,16 @@ def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
 def cmd_eval(args: argparse.Namespace, command: str) -> int:
     from training.evaluate import save_record, write_json
 
+    _resolve_task(args, default_episodes=16)
     doc, raw, seconds = _run_eval(args.policy, args, record=args.figures is not None,
                                   command=command)
+    if args.task is not None:
+        doc["task"] = args.task
+        for r in doc["results"]:
+            r["scenario"] = r["task"] = args.task
     print(format_table(doc["results"]))
+    if args.task is not None:
+        print(format_headline(args.task, args.task_headline, doc["results"]))
     print(f"evaluated {len(args.policy)} polic{'y' if len(args.policy) == 1 else 'ies'} in "
           f"{seconds:.1f} s")
     if args.json:
@@ -225,12 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run `formation COMMAND --help` for the options of a command.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("scenarios", help="list the scenario presets")
+    sub.add_parser("tasks", help="list the benchmark tasks (`formation eval --task NAME`)")
 
-    def common(p: argparse.ArgumentParser, episodes: int) -> None:
+    def common(p: argparse.ArgumentParser, episodes: int | None, what: str = "") -> None:
         p.add_argument("--episodes", type=int, default=episodes,
-                       help=f"number of episodes K (default {episodes})")
-        p.add_argument("--seed", type=int, default=0,
-                       help="episode k uses seed S + k (default 0)")
+                       help=f"number of episodes K (default {episodes or what})")
+        p.add_argument("--seed", type=int, default=None if episodes is None else 0,
+                       help=f"episode k uses seed S + k (default {what or 0})")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="dotted scenario override, e.g. --set sim.duration=10 "
                             "(repeatable; VALUE parsed as YAML)")
@@ -250,15 +306,18 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
                     help=f"one of {', '.join(POLICY_NAMES)}, a saved model .zip or an "
                          "RLlib checkpoint folder (repeatable)")
-    ev.add_argument("--scenario", required=True, help="preset name or scenario file "
+    ev.add_argument("--scenario", default=None, help="preset name or scenario file "
                     "(.yaml/.json); `formation scenarios` lists the presets")
+    ev.add_argument("--task", default=None, help="a benchmark task instead of --scenario: its "
+                    "scenario, judging settings, held-out seeds and headline metrics "
+                    "(`formation tasks` lists them)")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results JSON")
     ev.add_argument("--figures", default=None, metavar="DIR",
                     help="write figures of episode 0 of every policy into DIR/<policy>/")
     ev.add_argument("--batch-size", type=int, default=None,
                     help="environments stepped together (default: all episodes in one "
                          "batch; results do not depend on it)")
-    common(ev, episodes=16)
+    common(ev, episodes=None, what="the task's, else 16 episodes from seed 0")
 
     for name, (_, help_text) in DELEGATED.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -272,13 +331,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     command = shlex.join(["formation", *argv])
-    if getattr(args, "episodes", 1) < 1:
+    if (getattr(args, "episodes", 1) or 1) < 1:
         parser.error("--episodes must be >= 1")
-    if getattr(args, "seed", 0) < 0:
+    if (getattr(args, "seed", 0) or 0) < 0:
         parser.error("--seed must be >= 0")
     try:
         if args.command == "scenarios":
             return cmd_scenarios(args)
+        if args.command == "tasks":
+            return cmd_tasks(args)
         if args.command == "demo":
             return cmd_demo(args, command)
         if args.command == "eval":

@@ -83,7 +83,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from baselines import CONTROLLERS
-from formation_env.config import EnvConfig, to_dict
+from formation_env.config import ACTION_MODES, EnvConfig, to_dict
 from formation_env.core import FormationSim
 from formation_env.formation import desired
 from formation_env.presets import resolve
@@ -105,7 +105,8 @@ MEAN_METRICS = ("distance_error_rms", "bearing_error_rms", "torque_rms", "torque
 RATE_METRICS = ("connectivity_rate", "collision_rate", "funnel_violation_rate")
 SIDECAR_KEYS = ("action_mode", "controller", "controller_overrides", "scenario",
                 "scenario_overrides", "vecnormalize", "deterministic")
-INTERFACE_PREFIXES = ("action.", "sensing.max_obstacles", "sim.env_dt")
+INTERFACE_PREFIXES = ("action.", "observation.", "sensing.max_obstacles",
+                      "sensing.max_neighbors", "sim.env_dt")
 """Sidecar scenario overrides that define a learned policy's interface (action scaling
 and saturation, observation layout, policy period) and are therefore imposed on the
 evaluated scenario; all other training overrides (episode length, faults, ...) describe
@@ -119,7 +120,7 @@ class PolicySpec:
 
     Attributes:
         label: name in the results (the policy name or the model path as given).
-        action_mode: ``"torque"`` or ``"residual"``.
+        action_mode: ``"torque"``, ``"residual"`` or ``"reference"``.
         controller: inner loop for residual mode: None (zero), a baseline name, or an
             InnerController instance.
         controller_overrides: fields of the controller's config (``make_controller``).
@@ -139,7 +140,7 @@ class PolicySpec:
 
     @property
     def controller_name(self) -> str | None:
-        if self.action_mode != "residual" or self.controller is None:
+        if self.action_mode == "torque" or self.controller is None:
             return None
         if isinstance(self.controller, str):
             return self.controller
@@ -158,7 +159,7 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
     The sidecar ``<model>.json`` (``model.zip`` -> ``model.json``; ``model.zip.json`` is
     accepted too) is a mapping::
 
-        {"action_mode": "residual" | "torque",        # default "residual"
+        {"action_mode": "residual" | "reference" | "torque",  # default "residual"
          "controller": "ppc" | ... | null,            # inner loop, default "ppc"
          "controller_overrides": {...},               # optional make_controller fields
          "scenario": "default",                       # optional, the training scenario (informational)
@@ -186,8 +187,8 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
             break
     out = {"action_mode": "residual", "controller": "ppc", "controller_overrides": {},
            "scenario_overrides": {}, "vecnormalize": None, "deterministic": True, **meta}
-    if out["action_mode"] not in ("residual", "torque"):
-        raise ValueError(f"model metadata action_mode must be 'residual' or 'torque'; "
+    if out["action_mode"] not in ACTION_MODES:
+        raise ValueError(f"model metadata action_mode must be one of {ACTION_MODES}; "
                          f"got {out['action_mode']!r}")
     return out
 
@@ -258,6 +259,16 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
                           controller_overrides=ov)
     if isinstance(policy, str) and policy == "zero":
         return PolicySpec(label="zero", action_mode="torque")
+    if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
+        from training.offset_policy import is_policy_file, offset_actions, read_policy_file
+
+        if not is_policy_file(policy):
+            raise ValueError(f"policy file {str(policy)!r} not found or not a constant-offset "
+                             "policy (formation calibrate writes them)")
+        data = read_policy_file(policy)
+        return PolicySpec(label=str(policy), action_mode="reference",
+                          controller=data["controller"], controller_overrides=ov,
+                          act=offset_actions(float(data["distance"]), float(data["outward"])))
     if isinstance(policy, (str, Path)):
         path = Path(policy)
         rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
@@ -268,7 +279,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
         meta = read_model_metadata(path)
         interface, ignored = split_model_overrides(meta["scenario_overrides"])
         return PolicySpec(label=str(policy), action_mode=meta["action_mode"],
-                          controller=meta["controller"] if meta["action_mode"] == "residual" else None,
+                          controller=meta["controller"] if meta["action_mode"] != "torque" else None,
                           controller_overrides={**meta["controller_overrides"], **ov},
                           scenario_overrides=interface, ignored_overrides=ignored,
                           act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta))
@@ -296,14 +307,15 @@ def policy_config(spec: PolicySpec, config: EnvConfig,
 
 
 def _make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
-    if spec.action_mode != "residual" or spec.controller is None:
+    if spec.action_mode == "torque" or spec.controller is None:
         return FormationSim(cfg, batch_size=batch, controller=None)
     if isinstance(spec.controller, str) and spec.controller_overrides:
         from baselines import make_controller
+        from formation_env.core import controller_context
 
-        sim = FormationSim(cfg, batch_size=batch, controller=None)
-        sim.controller = make_controller(spec.controller, sim.context, **spec.controller_overrides)
-        return sim
+        built = make_controller(spec.controller, controller_context(cfg),
+                                **spec.controller_overrides)
+        return FormationSim(cfg, batch_size=batch, controller=built)
     return FormationSim(cfg, batch_size=batch, controller=spec.controller)
 
 

@@ -10,7 +10,7 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
     minibatch order).
 ``env``
     ``scenario`` (preset name or scenario file), ``scenario_overrides`` (dotted keys,
-    e.g. ``{"sim.duration": 2}``), ``action_mode`` (``residual`` | ``torque``),
+    e.g. ``{"sim.duration": 2}``), ``action_mode`` (``residual`` | ``reference`` | ``torque``),
     ``controller`` (inner loop in residual mode, e.g. ``ppc``; ignored for ``torque``),
     ``num_envs`` (B environments stepped by one batched core; SB3 sees B x F sub-envs,
     one per follower, sharing one policy) and ``seed`` (episode seeds of training are
@@ -45,6 +45,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from formation_env.adapters.sb3 import FormationSB3VecEnv
+from formation_env.config import ACTION_MODES
 
 DEFAULTS: dict[str, Any] = {
     "name": "run",
@@ -110,8 +111,8 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
     """Defaults + ``data`` with every key checked; returns a fresh plain dict."""
     cfg = _merge_checked(DEFAULTS, data or {})
     mode = cfg["env"]["action_mode"]
-    if mode not in ("residual", "torque"):
-        raise ValueError(f"env.action_mode must be 'residual' or 'torque'; got {mode!r}")
+    if mode not in ACTION_MODES:
+        raise ValueError(f"env.action_mode must be one of {ACTION_MODES}; got {mode!r}")
     if cfg["policy"]["activation_fn"] not in ("tanh", "relu"):
         raise ValueError("policy.activation_fn must be 'tanh' or 'relu'")
     for key in ("total_timesteps", "checkpoint_every"):
@@ -135,7 +136,7 @@ def load_run_config(path: str | Path) -> dict[str, Any]:
 def controller_of(cfg: Mapping[str, Any]) -> str | None:
     """The inner-loop controller name (None in torque mode)."""
     env = cfg["env"]
-    return env["controller"] if env["action_mode"] == "residual" else None
+    return env["controller"] if env["action_mode"] != "torque" else None
 
 
 def scenario_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:

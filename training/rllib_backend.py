@@ -13,7 +13,7 @@ Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are e
     name: rllib_tiny
     seed: 1000000            # RLlib's seed: torch, numpy, and env runner k's first episode (seed + k);
                              # later episodes draw their seeds from that env's generator
-    env:      {scenario, scenario_overrides, action_mode (residual | torque), controller}
+    env:      {scenario, scenario_overrides, action_mode (residual | reference | torque), controller}
     resources:
       num_cpus: 2            # CPUs of a started local Ray instance (ignored with --address)
       num_env_runners: 0     # rollout actors; 0 samples in the driver process
@@ -61,6 +61,8 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
+
+from formation_env.config import ACTION_MODES
 
 POLICY_ID = "shared_follower"
 """The one RLModule every follower agent maps to."""
@@ -113,8 +115,8 @@ def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
 
     cfg = _merge(DEFAULTS, data or {})
     env = cfg["env"]
-    check(env["action_mode"] in ("residual", "torque"), "env.action_mode",
-          "'residual' or 'torque'", env["action_mode"])
+    check(env["action_mode"] in ACTION_MODES, "env.action_mode",
+          f"one of {ACTION_MODES}", env["action_mode"])
     resolve(env["scenario"]).replace(**_env_overrides(cfg))  # a bad override fails here
     res, train = cfg["resources"], cfg["train"]
     for key, low in (("num_cpus", 1), ("num_env_runners", 0), ("num_envs_per_env_runner", 1),
@@ -171,7 +173,7 @@ def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """The evaluation sidecar ``checkpoint.json`` (keys of
     :func:`training.evaluate.read_model_metadata`)."""
     env = cfg["env"]
-    residual = env["action_mode"] == "residual"
+    residual = env["action_mode"] != "torque"  # an inner loop runs
     overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
     return {"action_mode": env["action_mode"], "controller": env["controller"] if residual else None,
             "scenario": env["scenario"], "scenario_overrides": overrides, "deterministic": True}
@@ -185,7 +187,7 @@ def make_env(cfg: Mapping[str, Any]):
     from formation_env.adapters.pettingzoo_env import FormationParallelEnv
 
     env = cfg["env"]
-    controller = env["controller"] if env["action_mode"] == "residual" else None
+    controller = env["controller"] if env["action_mode"] != "torque" else None
     return ParallelPettingZooEnv(FormationParallelEnv(env["scenario"], controller=controller,
                                                       **_env_overrides(cfg)))
 

@@ -1,0 +1,161 @@
+"""The trivial baseline of reference shaping: a constant offset, calibrated on training seeds.
+
+A learned reference-shaping policy has to beat the paper's controller, and also the same
+controller with the best *constant* reference offset: a distance offset for every follower
+and a bearing offset that widens (or narrows) every follower's slot, i.e. it points away
+from (toward) the leader's centre line (``sign(psi_des)``; zero for a slot straight
+behind). In action units ([-1, 1], the reference mode's band, see
+:mod:`formation_env.reference`)::
+
+    a = [distance, outward * sign(psi_des)]
+
+``formation calibrate --task NAME`` picks the two numbers on training seeds (never the
+task's held-out seeds) by a coordinate search: first ``outward`` on a grid with
+``distance = 0``, then ``distance`` on a grid given that ``outward`` and on a grid four
+times finer around the best of it, each point scored by
+the task's objective (:func:`score`: fewer collision episodes, then more connected
+episodes, then fewer funnel violations, then the smaller distance-error RMS). It writes a
+policy file (JSON) that ``formation eval --policy FILE`` runs::
+
+    {"kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
+     "distance": -0.02, "outward": 0.0, "task": "faults-heavy", "calibration": {...}}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from formation_env.observation import DESIRED_BEARING_FEATURE
+from formation_env.tasks import TRAIN_SEED, get_task
+
+KIND = "constant-offset"
+DISTANCE_GRID = tuple(np.round(np.arange(-0.08, 0.0401, 0.01), 4))
+OUTWARD_GRID = (-0.4, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.6)
+
+
+def offset_actions(distance: float, outward: float) -> Callable[[np.ndarray], np.ndarray]:
+    """obs (B, F, n) -> actions (B, F, 2): the constant offset of the module docstring."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        side = np.sign(obs[..., DESIRED_BEARING_FEATURE]).astype(np.float64)
+        out = np.empty(obs.shape[:-1] + (2,))
+        out[..., 0] = distance
+        out[..., 1] = outward * side
+        return out
+
+    return act
+
+
+def is_policy_file(path: str | Path) -> bool:
+    """True for a JSON policy file of this module (``kind`` = constant-offset)."""
+    p = Path(path)
+    if p.suffix.lower() != ".json" or not p.is_file():
+        return False
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("kind") == KIND
+
+
+def read_policy_file(path: str | Path) -> dict[str, Any]:
+    """A policy file's contents, checked (ValueError naming the file and field)."""
+    data = json.loads(Path(path).read_text())
+    for key in ("distance", "outward"):
+        val = data.get(key)
+        if not isinstance(val, (int, float)) or not -1.0 <= float(val) <= 1.0:
+            raise ValueError(f"{path}: {key} must be a number in [-1, 1]; got {val!r}")
+    if data.get("action_mode") != "reference":
+        raise ValueError(f"{path}: action_mode must be 'reference'; got {data.get('action_mode')!r}")
+    if not isinstance(data.get("controller"), str):
+        raise ValueError(f"{path}: controller must be a controller name")
+    return data
+
+
+def score(result: Mapping[str, Any]) -> tuple[float, ...]:
+    """Lexicographic objective of a calibration point (smaller is better)."""
+    err = result.get("distance_error_rms")
+    viol = result.get("funnel_violation_rate")
+    return (float(result["collision_episodes"]), -float(result["connectivity_rate"]),
+            0.0 if viol is None else float(viol),
+            float("inf") if err is None or not np.isfinite(err) else float(err))
+
+
+def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
+              seed: int = TRAIN_SEED, distance_grid: Sequence[float] = DISTANCE_GRID,
+              outward_grid: Sequence[float] = OUTWARD_GRID,
+              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The calibrated policy file contents (module docstring) for ``task_name``."""
+    from training.evaluate import PolicySpec, evaluate
+
+    task = get_task(task_name)
+    cfg = task.config(**{"action.mode": "reference", **dict(overrides or {})})
+    points: list[dict[str, Any]] = []
+
+    def run(distance: float, outward: float) -> tuple[float, ...]:
+        spec = PolicySpec(label=f"offset({distance:+.3f}, {outward:+.3f})",
+                          action_mode="reference", controller=controller,
+                          act=offset_actions(distance, outward))
+        r = evaluate(spec, cfg, episodes, seed)
+        s = score(r)
+        points.append({"distance": float(distance), "outward": float(outward),
+                       "score": list(s), **{k: r[k] for k in (
+                           "distance_error_rms", "bearing_error_rms", "torque_variation",
+                           "connectivity_rate", "collision_episodes",
+                           "robot_collision_episodes", "obstacle_collision_episodes",
+                           "funnel_violation_rate")}})
+        return s
+
+    t0 = time.perf_counter()
+    best_out = min(outward_grid, key=lambda o: (run(0.0, o), abs(o)))
+    scored = {float(d): run(float(d), best_out) for d in distance_grid}
+    best_dist = min(scored, key=lambda d: (scored[d], abs(d)))
+    if len(distance_grid) > 1:  # a grid four times finer around the best distance
+        quarter = float(min(np.diff(sorted(distance_grid)))) / 4
+        for k in (-3, -2, -1, 1, 2, 3):
+            d = round(best_dist + k * quarter, 6)
+            if -1.0 <= d <= 1.0 and d not in scored:
+                scored[d] = run(d, best_out)
+        best_dist = min(scored, key=lambda d: (scored[d], abs(d)))
+    return {"kind": KIND, "action_mode": "reference", "controller": controller,
+            "distance": float(best_dist), "outward": float(best_out), "task": task_name,
+            "calibration": {"episodes": episodes, "seeds": [seed, seed + episodes - 1],
+                            "overrides": dict(overrides or {}),
+                            "wall_time_s": round(time.perf_counter() - t0, 1),
+                            "points": points}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="formation calibrate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--task", required=True, help="a task of `formation tasks`")
+    p.add_argument("--controller", default="ppc", help="inner controller (default ppc)")
+    p.add_argument("--episodes", type=int, default=16,
+                   help=f"training episodes per grid point (seeds {TRAIN_SEED}..; default 16)")
+    p.add_argument("--out", required=True, help="the policy file to write (.json)")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    if not args.out.endswith(".json"):
+        p.error(f"--out must end in .json; got {args.out!r}")
+    try:
+        doc = calibrate(args.task, args.controller, args.episodes)
+    except ValueError as exc:
+        print(f"formation calibrate: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"formation calibrate: {args.task} -> distance {doc['distance']:+.3f}, outward "
+          f"{doc['outward']:+.3f} ({len(doc['calibration']['points'])} points, "
+          f"{doc['calibration']['wall_time_s']} s); {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
