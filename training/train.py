@@ -309,11 +309,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output directory (default runs/<config name>)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its newest checkpoint")
+    p.add_argument("--seed", type=int, default=None,
+                   help="training seed N: PPO's seed N and training episode seeds from the "
+                        "config's env.seed + 100000 N (default: the config's seed, N = 0 "
+                        "offset); recorded in config.yaml")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--backend", choices=BACKENDS, default="sb3",
                    help="sb3 (default: stable-baselines3 PPO on this machine) or rllib "
                         "(multi-agent PPO on Ray; `formation train --backend rllib --help`)")
     return p
+
+
+SEED_STRIDE = 100_000
+"""Training seed N starts its episodes at env.seed + N * SEED_STRIDE (disjoint ranges)."""
+
+
+def with_training_seed(cfg: dict[str, Any], seed: int) -> dict[str, Any]:
+    """``cfg`` for training seed ``seed``: PPO's seed, and episode seeds shifted by
+    ``seed * SEED_STRIDE`` (every training seed >= TRAIN_SEED, away from evaluation seeds)."""
+    out = {**cfg, "seed": int(seed), "env": dict(cfg["env"])}
+    out["env"]["seed"] = int(cfg["env"]["seed"]) + SEED_STRIDE * int(seed)
+    return out
 
 
 def _non_train(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -335,6 +351,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.config is None and not args.resume:
         raise SystemExit("formation train: --config is required (unless --resume)")
     given = load_run_config(args.config) if args.config else None
+    if args.seed is not None:
+        if args.seed < 0:
+            raise SystemExit(f"formation train: --seed must be >= 0; got {args.seed}")
+        if given is not None:
+            given = with_training_seed(given, args.seed)
     out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
     import yaml
 

@@ -1,0 +1,50 @@
+# Reference-shaping PPO on the task obstacle-behind (no robot-robot collision): the policy offsets the
+# desired distance and bearing that the paper's PPC tracks (rate-limited, bounded).
+#   formation train --config training/configs/suite/ref_obstacle_behind.yaml --out runs/suite/ref_obstacle_behind-s0 --seed 0
+name: ref_obstacle_behind
+seed: 0
+env:
+  scenario: obstacle-behind
+  scenario_overrides:
+    observation.neighbors: true      # the nearest other robots (only tree edges are
+    observation.controller_state: true #   protected by the funnels)
+    # the training task: the reward relative to the PPC alone on the same seed (faults
+    # and disturbance cancel out of the advantage), a distance scale at the PPC's error
+    # level, a nearly flat bearing term (its error includes the obstacle detour), costs
+    # (collisions, disconnection) penalised, every event counted
+    reward.relative: true
+    reward.distance_scale: 0.03
+    reward.bearing_scale: 1.0
+    reward.w_smooth: 0.2
+    reward.w_cost: 2.0
+    termination.on_collision: false
+  action_mode: reference
+  controller: ppc
+  num_envs: 64
+  seed: 1000000
+normalize: {reward: true}
+ppo:
+  n_steps: 128                # rollout = 64 x F x 128 follower-steps
+  batch_size: 4096
+  n_epochs: 5
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  target_kl: 0.03
+policy:
+  net_arch: {pi: [64, 64], vf: [64, 64]}
+  activation_fn: tanh
+  log_std_init: -1.5          # exploration std 0.22 of the action range
+  ortho_init: true
+  zero_init_action_mean: true # the fresh policy is the inner controller exactly
+train:
+  total_timesteps: 4915200    # ~10-15 min on the 2 cores (docs/results.md has each run's wall time)
+  checkpoint_every: 983040
+  progress_bar: false
+  device: cpu
+  torch_threads: 1
+  log_interval: 1
