@@ -1,8 +1,11 @@
 """Reference inner-loop controllers for formation_env.
 
-``make_controller(name, context, **overrides)`` builds one by name; ``CONTROLLERS`` lists
-the names. Overrides are fields of the controller's config dataclass (unknown names raise
-ValueError):
+Each has a factory in :mod:`baselines.factories`, registered with the simulator through
+the entry-point group ``formation_env.controllers`` (``pyproject.toml``), so
+``FormationSim(config, controller="ppc")`` finds it by name without the simulator importing
+this package. ``make_controller(name, context, **overrides)`` builds one by name;
+``CONTROLLERS`` lists the names. Overrides are fields of the controller's config dataclass
+(unknown names raise ValueError):
 
 - ``ppc``: the paper's adaptive PPC, regularised variant (:mod:`baselines.ppc`).
 - ``ppc-nonadaptive``: the same with zeta_hat = 0, rho_hat = 1 frozen.
@@ -24,10 +27,10 @@ Beyond the paper (options measured against it, docs/results.md):
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from baselines.classical import ClassicalConfig, ClassicalController
+from baselines.factories import FACTORIES
 from baselines.obstacle_strategy import ObstacleStrategyConfig
 from baselines.potential_field import PotentialFieldConfig, PotentialFieldController
 from baselines.ppc import PPCConfig, PPCController
@@ -48,28 +51,7 @@ __all__ = [
     "make_controller",
 ]
 
-CONTROLLERS = ("ppc", "ppc-nonadaptive", "ppc-printed", "classical", "potential-field",
-               "ppc-own", "ppc-safe", "ppc-own-safe", "classical-safe")
-
-_PPC_PRESETS: dict[str, dict[str, Any]] = {
-    "ppc": {},
-    "ppc-nonadaptive": {"adaptive": False},
-    "ppc-printed": {"variant": "printed"},
-}
-
-_SAFE_INNER = {"ppc-safe": "ppc", "ppc-own-safe": "ppc-own", "classical-safe": "classical"}
-_SAFE_MODE = {"ppc-safe": "bearing", "ppc-own-safe": "bearing", "classical-safe": "both"}
-"""Default filter mode per name (measured, docs/results.md): the torque-level CBF pushes the
-PPC's velocity errors out of their funnels, the bearing clamp does not; the classical
-tracker has no funnels and takes both (bearing clamp, torque CBF as the last resort)."""
-
-
-def _build(cls: type, base: dict[str, Any], overrides: dict[str, Any]) -> Any:
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; allowed: {sorted(names)}")
-    return cls(**{**base, **overrides})
+CONTROLLERS = tuple(FACTORIES)
 
 
 def make_controller(name: str, context: ControllerContext, **overrides: Any) -> InnerController:
@@ -78,35 +60,9 @@ def make_controller(name: str, context: ControllerContext, **overrides: Any) -> 
     ``overrides`` replace fields of its config (``PPCConfig``, ``ClassicalConfig`` or
     ``PotentialFieldConfig``); the PPC's ``obstacle`` may be given as a dict of
     :class:`ObstacleStrategyConfig` fields, the potential field's ``tracker`` as a dict of
-    :class:`ClassicalConfig` fields.
+    :class:`ClassicalConfig` fields, the ``-safe`` variants' ``safety`` as a dict of
+    :class:`SafetyFilterConfig` fields.
     """
-    if name in _SAFE_INNER:
-        overrides = dict(overrides)
-        safety = overrides.pop("safety", None) or {}
-        if isinstance(safety, SafetyFilterConfig):
-            safety_cfg = safety
-        else:
-            safety_cfg = _build(SafetyFilterConfig, {"mode": _SAFE_MODE[name]}, dict(safety))
-        inner = make_controller(_SAFE_INNER[name], context, **overrides)
-        return SafetyFilteredController(inner, context, safety_cfg)
-    if name == "ppc-own":
-        overrides = dict(overrides)
-        obstacle = overrides.get("obstacle", {})
-        if isinstance(obstacle, ObstacleStrategyConfig):
-            overrides["obstacle"] = dataclasses.replace(obstacle, avoid_side="own")
-        else:
-            overrides["obstacle"] = {**dict(obstacle), "avoid_side": "own"}
-        return make_controller("ppc", context, **overrides)
-    if name in _PPC_PRESETS:
-        overrides = dict(overrides)
-        if isinstance(overrides.get("obstacle"), dict):
-            overrides["obstacle"] = _build(ObstacleStrategyConfig, {}, overrides["obstacle"])
-        return PPCController(context, _build(PPCConfig, _PPC_PRESETS[name], overrides))
-    if name == "classical":
-        return ClassicalController(context, _build(ClassicalConfig, {}, overrides))
-    if name == "potential-field":
-        overrides = dict(overrides)
-        if isinstance(overrides.get("tracker"), dict):
-            overrides["tracker"] = _build(ClassicalConfig, {}, overrides["tracker"])
-        return PotentialFieldController(context, _build(PotentialFieldConfig, {}, overrides))
-    raise ValueError(f"unknown controller {name!r}; choose one of {CONTROLLERS}")
+    if name not in FACTORIES:
+        raise ValueError(f"unknown controller {name!r}; choose one of {CONTROLLERS}")
+    return FACTORIES[name](context, **overrides)

@@ -39,7 +39,7 @@ from baselines.funnel import (
     wrap_angle,
 )
 from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
-from formation_env import kernels
+from formation_env.compiled.jit import AVAILABLE, contiguous
 from formation_env.controller import ControllerContext
 from formation_env.reference import shaped_bearing, shaped_distance
 from formation_env.sensing import Sensing
@@ -157,9 +157,9 @@ class PPCController:
         self.config = PPCConfig() if config is None else config
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
-        if fast is True and not kernels.AVAILABLE:
+        if fast is True and not AVAILABLE:
             raise ValueError("fast=True needs numba: pip install formation-env[fast]")
-        self.fast = kernels.AVAILABLE if fast == "auto" else bool(fast)
+        self.fast = AVAILABLE if fast == "auto" else bool(fast)
         self._params = ppc_kernel.parameters(self.config, context.axle_offset)
         self._diag: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if not context.axle_offset > 0:
@@ -309,7 +309,7 @@ class PPCController:
         c = self.config
         if self.elapsed.shape != sensing.distance.shape:
             raise ValueError("step() before reset() for this batch shape")
-        if self.fast and kernels.AVAILABLE:
+        if self.fast and AVAILABLE:
             return self._step_compiled(sensing, dt)
         self._diag = None
         geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset,
@@ -383,62 +383,64 @@ class PPCController:
         }
         return torque
 
-    def _kernel_state(self) -> tuple[np.ndarray, ...]:
-        """This controller's state as the compiled kernels take it, in the order of
-        :func:`baselines.ppc_kernel.ppc_tick`: (params, flags, elapsed, bearing_filtered,
-        heading_error, rho_hat, zeta_hat, start_width, distance_start, avoid_range,
-        max_abs_z, violation, diag). The arrays a step updates are fresh copies: the numpy
-        step rebinds its state arrays, and so do the compiled ones (callers may hold them)."""
+    def _kernel_state(self) -> ppc_kernel.PPCState:
+        """This controller's state as the compiled kernels take it
+        (:class:`baselines.ppc_kernel.PPCState`). The arrays a step updates are fresh
+        copies: the numpy step rebinds its state arrays, and so do the compiled ones
+        (callers may hold them)."""
         f64 = np.float64
         b, f = self.elapsed.shape
-        return (self._params[0], self._params[1],
-                *(np.array(x, dtype=f64, order="C") for x in (
-                    self.elapsed, self.bearing_filtered, self.heading_error,
-                    self.effectiveness_estimate, self.bias_estimate)),
-                np.ascontiguousarray(self.start_width, dtype=f64),
-                np.ascontiguousarray(self.distance_start, dtype=f64),
-                np.ascontiguousarray(self.avoid_range, dtype=f64),
-                np.array(self.max_abs_z, dtype=f64, order="C"),
-                np.array(self.funnel_violation, dtype=bool, order="C"),
-                np.empty((b, f, ppc_kernel.N_DIAG)))
+        return ppc_kernel.PPCState(
+            params=self._params[0], flags=self._params[1],
+            elapsed=np.array(self.elapsed, dtype=f64, order="C"),
+            bearing_filtered=np.array(self.bearing_filtered, dtype=f64, order="C"),
+            heading_error=np.array(self.heading_error, dtype=f64, order="C"),
+            rho_hat=np.array(self.effectiveness_estimate, dtype=f64, order="C"),
+            zeta_hat=np.array(self.bias_estimate, dtype=f64, order="C"),
+            start_width=np.ascontiguousarray(self.start_width, dtype=f64),
+            distance_start=np.ascontiguousarray(self.distance_start, dtype=f64),
+            avoid_range=np.ascontiguousarray(self.avoid_range, dtype=f64),
+            max_abs_z=np.array(self.max_abs_z, dtype=f64, order="C"),
+            violation=np.array(self.funnel_violation, dtype=bool, order="C"),
+            diag=np.empty((b, f, ppc_kernel.N_DIAG)))
 
     def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:
         """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step`)."""
-
-        def arr(x: np.ndarray, dtype: type = np.float64) -> np.ndarray:
-            return np.ascontiguousarray(x, dtype=dtype)
-
-        state = self._kernel_state()
+        c = contiguous
+        st = self._kernel_state()
         b, f = self.elapsed.shape
         torque = np.empty((b, f, 2))
         s = sensing
-        args = (float(dt), state[0], state[1],
-                arr(s.distance), arr(s.bearing), arr(s.heading_diff), arr(s.v), arr(s.omega),
-                arr(s.desired_distance), arr(s.desired_bearing), arr(s.distance_offset),
-                arr(s.bearing_offset), arr(s.obstacle_distance), arr(s.obstacle_bearing), arr(s.obstacle_radius),
-                arr(s.obstacle_mask, np.bool_), arr(s.leader_obstacle_distance),
-                arr(s.leader_obstacle_bearing), arr(s.leader_obstacle_radius),
-                arr(s.leader_obstacle_mask, np.bool_), *state[2:12], torque, state[12])
+        args = (float(dt), st.params, st.flags, c(s.distance), c(s.bearing),
+                c(s.heading_diff), c(s.v), c(s.omega), c(s.desired_distance),
+                c(s.desired_bearing), c(s.distance_offset), c(s.bearing_offset),
+                c(s.obstacle_distance), c(s.obstacle_bearing), c(s.obstacle_radius),
+                c(s.obstacle_mask, np.bool_), c(s.leader_obstacle_distance),
+                c(s.leader_obstacle_bearing), c(s.leader_obstacle_radius),
+                c(s.leader_obstacle_mask, np.bool_), st.elapsed, st.bearing_filtered,
+                st.heading_error, st.rho_hat, st.zeta_hat, st.start_width, st.distance_start,
+                st.avoid_range, st.max_abs_z, st.violation, torque, st.diag)
         ppc_kernel.run(args, b, f)
-        self.compiled_done(state, torque)
+        self.compiled_done(st, torque)
         return torque
 
-    def compiled_env_step(self) -> tuple[Any, tuple[np.ndarray, ...]] | None:
-        """``(env_step, state)`` for a fused env step (:mod:`formation_env.fused`): the
-        compiled :func:`baselines.ppc_kernel.ppc_env_step` and :meth:`_kernel_state`, which
-        it updates in place; hand the state back to :meth:`compiled_done`. None when the
-        compiled path is off."""
-        if not (self.fast and kernels.AVAILABLE):
+    def compiled_env_step(self) -> tuple[Any, ppc_kernel.PPCState] | None:
+        """``(env_step, state)`` for a fused env step (:mod:`formation_env.compiled.env_step`):
+        the compiled :func:`baselines.ppc_kernel.ppc_env_step` and :meth:`_kernel_state`,
+        which it updates in place; hand the state back to :meth:`compiled_done`. None when
+        the compiled path is off."""
+        if not (self.fast and AVAILABLE):
             return None
         return ppc_kernel.ppc_env_step, self._kernel_state()
 
-    def compiled_done(self, state: tuple[np.ndarray, ...], torque: np.ndarray) -> None:
+    def compiled_done(self, state: ppc_kernel.PPCState, torque: np.ndarray) -> None:
         """Take back a :meth:`_kernel_state` after a compiled step; ``torque`` (B, F, 2)
         [N m] is the last tick's output (for :meth:`diagnostics`)."""
-        (_, _, self.elapsed, self.bearing_filtered, self.heading_error,
-         self.effectiveness_estimate, self.bias_estimate, _, _, _, self.max_abs_z,
-         self.funnel_violation, diag) = state
-        self._diag = (diag, torque.copy(), self.bearing_filtered.copy())
+        self.elapsed, self.bearing_filtered = state.elapsed, state.bearing_filtered
+        self.heading_error = state.heading_error
+        self.effectiveness_estimate, self.bias_estimate = state.rho_hat, state.zeta_hat
+        self.max_abs_z, self.funnel_violation = state.max_abs_z, state.violation
+        self._diag = (state.diag, torque.copy(), self.bearing_filtered.copy())
 
     def _diagnostics_compiled(self, diag: np.ndarray, torque: np.ndarray,
                               bearing_filtered: np.ndarray) -> dict[str, np.ndarray]:

@@ -12,20 +12,27 @@ test fails otherwise.
 
 It reads only the controller's inputs (the :class:`~formation_env.sensing.Sensing`
 arrays) and its own state, like the numpy step. numba is the optional ``fast`` extra; the
-kernel is compiled on first use and cached on disk (see :mod:`formation_env.kernels`).
+kernel is compiled on first use and cached on disk (see :mod:`formation_env.compiled`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from formation_env import kernels
-from formation_env import perception_kernel as pk
-from formation_env.fused import _command, _sense_into, fused_group, reference_into
-from formation_env.kernels import _KW, _advance, _clip, _njit, _wrap
+from formation_env.compiled import sensing as pk
+from formation_env.compiled.env_step import (
+    EnvStepArgs,
+    command_into,
+    group_size,
+    reference_into,
+    sense_into,
+)
+from formation_env.compiled.jit import JIT_OPTIONS, PARALLEL_MIN_ROBOTS, clip, njit, run_split, wrap
+from formation_env.compiled.physics import advance
+from formation_env.compiled.sensing import SensingBuffers
 
 if TYPE_CHECKING:
     from baselines.ppc import PPCConfig
@@ -46,6 +53,25 @@ D_Z, D_EPS, D_WIDTH, D_LOWER, D_UPPER, D_BEARING_REF, D_V_VIRTUAL, D_W_VIRTUAL, 
     D_ACTIVATION, D_ACTIVE, N_DIAG = 0, 5, 10, 15, 16, 17, 18, 19, 20, 21, 22
 
 Z_LIMIT = 1.0 - 1e-9  # baselines.funnel.Z_LIMIT
+
+
+class PPCState(NamedTuple):
+    """A PPCController's state as the kernels take it (the controller's attributes of the
+    same names; arrays (B, F, ...)), updated in place by a compiled step."""
+
+    params: np.ndarray  # (N_PARAMS,) float, indexed by P_*
+    flags: np.ndarray  # (N_FLAGS,) int64, indexed by F_*
+    elapsed: np.ndarray  # (B, F) [s]
+    bearing_filtered: np.ndarray  # (B, F) psi_f [rad]
+    heading_error: np.ndarray  # (B, F) e3 [rad]
+    rho_hat: np.ndarray  # (B, F, 2)
+    zeta_hat: np.ndarray  # (B, F, 2) [N m]
+    start_width: np.ndarray  # (B, F, 5)
+    distance_start: np.ndarray  # (B, F, 2)
+    avoid_range: np.ndarray  # (B, F) [m]
+    max_abs_z: np.ndarray  # (B, F, 5)
+    violation: np.ndarray  # (B, F) bool
+    diag: np.ndarray  # (B, F, N_DIAG), layout D_*
 _DBL_MAX = float(np.finfo(np.float64).max)
 
 
@@ -70,14 +96,14 @@ def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.
     return p, flags
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _transform(z: float) -> tuple[float, float]:
     """(eps, d eps / dz) of funnel.transform / transform_gain at the saturated z."""
-    zs = _clip(z, -Z_LIMIT, Z_LIMIT)
+    zs = clip(z, -Z_LIMIT, Z_LIMIT)
     return math.log1p(zs) - math.log1p(-zs), 2.0 / ((1.0 - zs) * (1.0 + zs))
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _inverse(x: float, printed: bool, floor: float, delta: float) -> float:
     """PPCController._inverse: 1/x as printed (|x| floored) or x / (x^2 + delta)."""
     if printed:
@@ -87,7 +113,7 @@ def _inverse(x: float, printed: bool, floor: float, delta: float) -> float:
     return x / (x * x + delta)
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _nan_to_num(x: float, nan: float, big: float) -> float:
     """np.nan_to_num(x, nan=nan, posinf=big, neginf=-big)."""
     if x != x:
@@ -99,7 +125,7 @@ def _nan_to_num(x: float, nan: float, big: float) -> float:
     return x
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.ndarray,
                  bearing: np.ndarray, heading_diff: np.ndarray, dd: float,
                  desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
@@ -131,11 +157,11 @@ def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.
     d_jb_c = d_jb + r_o
     cx, cy = d_jb_c * math.cos(bear), d_jb_c * math.sin(bear)
     d, psi, th = distance[b, f], bearing[b, f], heading_diff[b, f]
-    phi = _wrap(psi - th)
+    phi = wrap(psi - th)
     px, py = d * math.cos(phi), -d * math.sin(phi)
     gx, gy = px - cx, py - cy
     lc = math.hypot(gx, gy)  # (7)
-    varpi = _wrap(th - math.atan2(gy, gx))
+    varpi = wrap(th - math.atan2(gy, gx))
     n_l = l_mask.shape[2]
     if flags[F_RELAY] != 0 and n_l > 0:
         a = p[P_AXLE]
@@ -156,22 +182,22 @@ def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.
                     gap_m, qx_m, qy_m = gap, qx, qy
         if gap_m <= p[P_MATCH_TOL]:
             lc = math.hypot(qx_m, qy_m)
-            varpi = _wrap(-math.atan2(-qy_m, -qx_m))
+            varpi = wrap(-math.atan2(-qy_m, -qx_m))
     rc = ra + r_o
     lc_safe = lc if lc > 1e-9 or lc != lc else 1e-9
     cos1 = (dd * dd + rc * rc - lc_safe * lc_safe) / (2.0 * dd * rc)
     cos2 = (lc_safe * lc_safe + rc * rc - dd * dd) / (2.0 * lc_safe * rc)
-    beta = math.acos(_clip(cos1, -1.0, 1.0)) + math.acos(_clip(cos2, -1.0, 1.0)) - math.pi
+    beta = math.acos(clip(cos1, -1.0, 1.0)) + math.acos(clip(cos2, -1.0, 1.0)) - math.pi
     if flags[F_OWN_SIDE] == 0:
         full = varpi + beta * math.tanh(varpi / p[P_SIDE_SMOOTH])  # (6) as printed
     else:
-        full = varpi - beta * math.tanh(_wrap(psi - varpi) / p[P_SIDE_SMOOTH])
-    vartheta = _wrap(full - psi_d)
+        full = varpi - beta * math.tanh(wrap(psi - varpi) / p[P_SIDE_SMOOTH])
+    vartheta = wrap(full - psi_d)
     activation = math.tanh(ra - d_jb)
-    return _wrap(psi_d + vartheta * activation), activation, True
+    return wrap(psi_d + vartheta * activation), activation, True
 
 
-@_njit(**_KW)
+@njit(**JIT_OPTIONS)
 def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
              distance: np.ndarray, bearing: np.ndarray, heading_diff: np.ndarray,
              v: np.ndarray, omega: np.ndarray, desired_distance: np.ndarray,
@@ -207,7 +233,7 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
                 avoid_range)
             off = bearing_offset[b, f]  # reference.shaped_bearing: after (6)
             if off != 0.0:
-                psi_bar = _wrap(psi_bar + off)
+                psi_bar = wrap(psi_bar + off)
             # funnels (10) at the controller clock
             t = elapsed[b, f]
             decay = math.exp(-p[P_D_RATE] * t)
@@ -219,9 +245,9 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             w[0] = 0.5 * (lower + upper)
             # errors (8), normalisation (9), virtual controls (12)-(13)
             psi = bearing[b, f]
-            phi = _wrap(psi - heading_diff[b, f])
+            phi = wrap(psi - heading_diff[b, f])
             e[0] = distance[b, f] - dd_ref
-            e[1] = _wrap(psi - bearing_filtered[b, f])
+            e[1] = wrap(psi - bearing_filtered[b, f])
             z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
             z2 = e[1] / w[1]
             eps1, gain1 = _transform(z1)
@@ -278,9 +304,9 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
                                           0.0, 1e12)  # (22)
             # state updates (explicit Euler over dt, exact for the linear filter)
             psi_f = bearing_filtered[b, f]
-            bearing_filtered[b, f] = _wrap(psi_f + gain_filter * _wrap(psi_bar - psi_f))
+            bearing_filtered[b, f] = wrap(psi_f + gain_filter * wrap(psi_bar - psi_f))
             theta_a_dot_rel = -k3 * eps3 + w_virtual  # (14)
-            heading_error[b, f] = _wrap(heading_error[b, f]
+            heading_error[b, f] = wrap(heading_error[b, f]
                                         + dt * (theta_a_dot_rel - omega[b, f]))
             if flags[F_ADAPTIVE] != 0:
                 xi_left = xi_plus if printed else xi_minus  # (20)
@@ -292,11 +318,11 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
                                    0.0, _DBL_MAX)  # (20)
                 zn_r, zn_l = zeta_r + dt * zd_r, zeta_l + dt * zd_l
                 if not printed:  # projection of zeta_hat (not in the printed law)
-                    zn_r = _clip(zn_r, -p[P_BIAS_MAX], p[P_BIAS_MAX])
-                    zn_l = _clip(zn_l, -p[P_BIAS_MAX], p[P_BIAS_MAX])
+                    zn_r = clip(zn_r, -p[P_BIAS_MAX], p[P_BIAS_MAX])
+                    zn_l = clip(zn_l, -p[P_BIAS_MAX], p[P_BIAS_MAX])
                 zeta_hat[b, f, 0], zeta_hat[b, f, 1] = zn_r, zn_l
-                rho_hat[b, f, 0] = _clip(rho_r + dt * rd_r, p[P_RHO_MIN], 1.0)
-                rho_hat[b, f, 1] = _clip(rho_l + dt * rd_l, p[P_RHO_MIN], 1.0)
+                rho_hat[b, f, 0] = clip(rho_r + dt * rd_r, p[P_RHO_MIN], 1.0)
+                rho_hat[b, f, 1] = clip(rho_l + dt * rd_l, p[P_RHO_MIN], 1.0)
             elapsed[b, f] = t + dt
             diag[b, f, D_LOWER] = lower
             diag[b, f, D_UPPER] = upper
@@ -307,60 +333,52 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             diag[b, f, D_ACTIVE] = 1.0 if active else 0.0
 
 
-@_njit(**_KW)
-def ppc_tick(lo: int, hi: int, dt: float, out_float: np.ndarray, out_flag: np.ndarray,
-             out_obstacle: np.ndarray, out_obstacle_mask: np.ndarray, out_neighbor: np.ndarray,
-             out_neighbor_mask: np.ndarray, state: tuple, torque: np.ndarray) -> None:
-    """:func:`ppc_step` on the sensing buffers of :mod:`formation_env.perception_kernel`:
-    the controller tick of :mod:`formation_env.fused`. ``state`` = (params, flags,
-    elapsed, bearing_filtered, heading_error, rho_hat, zeta_hat, start_width,
-    distance_start, avoid_range, max_abs_z, violation, diag)."""
-    (p, flags, elapsed, bearing_filtered, heading_error, rho_hat, zeta_hat, start_width,
-     distance_start, avoid_range, max_abs_z, violation, diag) = state
-    ppc_step(lo, hi, dt, p, flags, out_float[pk.FLOAT_DISTANCE], out_float[pk.FLOAT_BEARING],
-             out_float[pk.FLOAT_HEADING_DIFF], out_float[pk.FLOAT_V],
-             out_float[pk.FLOAT_OMEGA], out_float[pk.FLOAT_DESIRED_DISTANCE],
-             out_float[pk.FLOAT_DESIRED_BEARING], out_float[pk.FLOAT_DISTANCE_OFFSET],
-             out_float[pk.FLOAT_BEARING_OFFSET], out_obstacle[pk.OBSTACLE_DISTANCE],
-             out_obstacle[pk.OBSTACLE_BEARING], out_obstacle[pk.OBSTACLE_RADIUS],
-             out_obstacle_mask[pk.OBSTACLE_MASK], out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
+@njit(**JIT_OPTIONS)
+def ppc_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCState,
+             torque: np.ndarray) -> None:
+    """:func:`ppc_step` on the sensing buffers of :mod:`formation_env.compiled.sensing`:
+    the controller tick of a fused env step."""
+    out_float, out_obstacle, out_mask = buffers.floats, buffers.obstacles, \
+        buffers.obstacle_masks
+    ppc_step(lo, hi, dt, state.params, state.flags, out_float[pk.FLOAT_DISTANCE],
+             out_float[pk.FLOAT_BEARING], out_float[pk.FLOAT_HEADING_DIFF],
+             out_float[pk.FLOAT_V], out_float[pk.FLOAT_OMEGA],
+             out_float[pk.FLOAT_DESIRED_DISTANCE], out_float[pk.FLOAT_DESIRED_BEARING],
+             out_float[pk.FLOAT_DISTANCE_OFFSET], out_float[pk.FLOAT_BEARING_OFFSET],
+             out_obstacle[pk.OBSTACLE_DISTANCE], out_obstacle[pk.OBSTACLE_BEARING],
+             out_obstacle[pk.OBSTACLE_RADIUS], out_mask[pk.OBSTACLE_MASK],
+             out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
              out_obstacle[pk.OBSTACLE_LEADER_BEARING], out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
-             out_obstacle_mask[pk.OBSTACLE_MASK_LEADER], elapsed, bearing_filtered,
-             heading_error, rho_hat, zeta_hat, start_width, distance_start, avoid_range,
-             max_abs_z, violation, torque, diag)
+             out_mask[pk.OBSTACLE_MASK_LEADER],
+             state.elapsed, state.bearing_filtered, state.heading_error, state.rho_hat,
+             state.zeta_hat, state.start_width, state.distance_start, state.avoid_range,
+             state.max_abs_z, state.violation, torque, state.diag)
 
 
-@_njit(**_KW)
-def ppc_env_step(lo: int, hi: int, n_ticks: int, block: int, dt: float, saturate: bool,
-                 tau_max: float, residual: tuple, reference: tuple, inner: np.ndarray,
-                 command: np.ndarray, robot: tuple, sense: tuple, held: tuple, prev: tuple,
-                 cur: tuple, ctrl: tuple, adv_head: tuple, adv_tail: tuple) -> None:
+@njit(**JIT_OPTIONS)
+def ppc_env_step(lo: int, hi: int, args: EnvStepArgs, state: PPCState) -> None:
     """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
-    :mod:`formation_env.fused` with :func:`ppc_tick`, over groups of environments small
-    enough to stay in cache across the ticks (environments are independent).
-    ``residual`` = (start, end, linear) of :func:`formation_env.fused._command`;
-    ``reference`` = (enabled, start, target, rates) of
-    :func:`formation_env.fused.reference_into` (reference action mode)."""
-    group = max(1, fused_group(inner.shape[1]))
+    :mod:`formation_env.compiled.env_step` with :func:`ppc_tick`, over groups of
+    environments small enough to stay in cache across the ticks."""
+    group = group_size(args.inner.shape[1])
     for g_lo in range(lo, hi, group):
         g_hi = min(hi, g_lo + group)
-        for k in range(n_ticks):
+        for k in range(args.n_ticks):
             if k == 0:
-                reference_into(g_lo, g_hi, 0, dt, reference, prev[0])
-                ppc_tick(g_lo, g_hi, dt, *prev, ctrl, inner)
+                reference_into(g_lo, g_hi, 0, args, args.prev)
+                ppc_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
             else:
                 # the PPC reads no neighbour fields: they are sensed for the final record
-                _sense_into(g_lo, g_hi, robot, sense, held, cur, False)
-                reference_into(g_lo, g_hi, k, dt, reference, cur[0])
-                ppc_tick(g_lo, g_hi, dt, *cur, ctrl, inner)
-            _command(g_lo, g_hi, inner, residual, (k + 1) / n_ticks, saturate, tau_max,
-                     command)
-            _advance(g_lo, g_hi, block, *adv_head, command, *adv_tail)
-        _sense_into(g_lo, g_hi, robot, sense, held, cur, True)
-        reference_into(g_lo, g_hi, n_ticks, dt, reference, cur[0])  # the offsets now
+                sense_into(g_lo, g_hi, args, args.cur, False)
+                reference_into(g_lo, g_hi, k, args, args.cur)
+                ppc_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
+            command_into(g_lo, g_hi, args, (k + 1) / args.n_ticks)
+            advance(g_lo, g_hi, args.block, args.physics, args.command)
+        sense_into(g_lo, g_hi, args, args.cur, True)
+        reference_into(g_lo, g_hi, args.n_ticks, args, args.cur)  # the offsets now
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:
     """:func:`ppc_step` over the whole batch (``args`` from ``dt`` on), split over the
-    simulator's worker threads from B * F >= kernels.PARALLEL_MIN_ROBOTS."""
-    kernels.run_split(ppc_step, batch, args, batch * followers >= kernels.PARALLEL_MIN_ROBOTS)
+    simulator's worker threads from B * F >= PARALLEL_MIN_ROBOTS."""
+    run_split(ppc_step, batch, args, batch * followers >= PARALLEL_MIN_ROBOTS)

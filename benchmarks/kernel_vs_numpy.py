@@ -2,8 +2,9 @@
 
     python benchmarks/kernel_vs_numpy.py [--preset large] [--batch 256] [--substeps 2]
 
-Times ``kernels.StepKernel`` (one call = one controller tick of physics) against the numpy
-reference loop of tests/test_kernels.py on identical copies, and reports the largest
+Times the compiled physics (``formation_env.compiled.physics``; one call = one controller
+tick of physics) against the numpy sub-steps (``formation_env.substeps``) on identical
+copies, through the helpers of tests/test_kernels.py, and reports the largest
 difference of the follower states after the run (the fast path's accuracy).
 """
 
@@ -29,11 +30,11 @@ def main() -> int:
     args = p.parse_args()
     from test_kernels import _accumulators, kernel_block, reference_block
 
-    from formation_env import kernels
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset
+    from formation_env.warmup import warm_up
 
-    print(f"compile/load: {kernels.warm_up():.2f} s")
+    print(f"compile/load: {warm_up(None):.2f} s")
     cfg = get_preset(args.preset)
     b, f = args.batch, cfg.num_followers
     rng = np.random.default_rng(0)

@@ -33,10 +33,11 @@ def main() -> int:
     p.add_argument("--path", choices=("auto", "fast", "numpy"), default="auto")
     p.add_argument("--top", type=int, default=25)
     args = p.parse_args()
-    from formation_env import kernels
+    from formation_env.compiled import jit
     from formation_env.presets import get_preset
+    from formation_env.warmup import warm_up
 
-    kernels.warm_up()
+    warm_up()
     controller = None if args.controller == "none" else args.controller
     fast = {"auto": None, "fast": True, "numpy": False}[args.path]
     sim = bench._make_sim(get_preset(args.preset), args.batch, controller, fast)
@@ -49,7 +50,7 @@ def main() -> int:
     print(f"{args.preset}, B = {args.batch}, {args.steps} env steps, fast = "
           f"{getattr(sim, 'fast', False)}: {wall:.2f} s under the profiler")
     pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
-    if controller == "ppc" and kernels.AVAILABLE:
+    if controller == "ppc" and jit.AVAILABLE:
         res = bench.component_times(args.preset, args.batch, min_time=1.0)
         for key, value in res.items():
             if key.endswith("_us"):

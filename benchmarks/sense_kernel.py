@@ -6,7 +6,7 @@ Per-call wall time of ``perception.sense`` on both paths at (B, F) = (1, 3), (64
 (1024, 16), (64, 64), on a state reached by a few env steps of the PPC (calls
 interleaved path by path, best of several repeats), the speed-up, and the largest
 difference of the two records on that state. The compiled path at large batch splits the
-environments over threads (B * F >= kernels.PARALLEL_MIN_ROBOTS); its serial time is
+environments over threads (B * F >= jit.PARALLEL_MIN_ROBOTS); its serial time is
 printed beside. Not part of the test run; prints machine, package versions and the load
 average, since the machine is shared (compare ratios within one run).
 """
@@ -75,18 +75,21 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=3, help="env steps before measuring")
     args = p.parse_args()
 
-    from formation_env import kernels, perception, perception_kernel
+    from formation_env import perception
+    from formation_env.compiled import jit
+    from formation_env.compiled import sensing as perception_kernel
     from formation_env.core import FormationSim
+    from formation_env.warmup import warm_up
 
     load0 = os.getloadavg()[0]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"{platform.platform()}; Python {platform.python_version()}, numpy "
-          f"{_version('numpy')}, numba {_version('numba')}; kernel threads {kernels.THREADS}")
+          f"{_version('numpy')}, numba {_version('numba')}; kernel threads {jit.THREADS}")
     print(f"load average at start: {load0:.2f}")
-    if not kernels.AVAILABLE:
+    if not jit.AVAILABLE:
         print("numba unavailable (or FORMATION_ENV_DISABLE_NUMBA set): nothing to compare")
         return 1
-    print(f"compile/load of the sensing kernel: {perception_kernel.warm_up():.2f} s")
+    print(f"compile/load of the compiled paths: {warm_up():.2f} s")
     print()
     print(f"{'scenario':22s} {'B':>5s} {'F':>3s} {'numpy [us]':>11s} {'fast [us]':>10s} "
           f"{'serial [us]':>12s} {'speed-up':>9s} {'max diff':>9s}")

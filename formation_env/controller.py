@@ -59,7 +59,7 @@ class InnerController(Protocol):
 
     Optional, for speed: ``compiled_env_step()`` returning ``(env_step, state)`` (or None)
     and ``compiled_done(state, torque)`` let :class:`~formation_env.core.FormationSim` run a
-    whole env step in one compiled call (:mod:`formation_env.fused`).
+    whole env step in one compiled call (:mod:`formation_env.compiled.env_step`).
     """
 
     @property

@@ -1,170 +1,74 @@
-"""The batched simulator: state arrays over (batch, robot), one code path for 1 or 4096 envs.
+"""The batched simulator: one code path for 1 or 4096 environments.
 
-One :meth:`FormationSim.step` is one policy step (``sim.env_dt``): ``substeps`` RK4
-physics sub-steps; the inner-loop controller runs every ``controller_every`` sub-steps
-on a fresh :class:`Sensing` record; faults are evaluated at the start of each sub-step;
-collisions, obstacle clearance and connectivity are checked after every sub-step.
-
-Commanded torque: ``torque`` mode tau = tau_max * action; ``residual`` mode
-tau = tau_inner + residual_scale * tau_max * action (the residual held for the env step,
-or ramped from the last one with ``action.residual_hold = "linear"``); ``reference`` mode
-tau = tau_inner, the action shaping the reference the inner controller tracks
-(:mod:`formation_env.reference`). Saturation (optional) clips the command to
-[-tau_max, tau_max]. Applied torque (3)-(4): tau_f = rho * tau + zeta.
+:class:`FormationSim` orchestrates one policy step (``sim.env_dt``): the policy's action
+sets what the inner loop adds (``torque`` mode tau = tau_max a; ``residual`` mode tau =
+tau_inner + residual_scale tau_max a, held over the env step or ramped from the last one
+with ``action.residual_hold = "linear"``; ``reference`` mode tau = tau_inner, the action
+shaping the reference the inner controller tracks, :mod:`formation_env.reference`); then
+``substeps`` RK4 physics sub-steps (:mod:`formation_env.substeps`, or its compiled mirror)
+with the inner-loop controller every ``controller_every`` sub-steps on a fresh
+:class:`~formation_env.sensing.Sensing` record; faults switch at the start of each
+sub-step; collisions, clearance and connectivity are checked after every sub-step
+(:mod:`formation_env.metrics`); the step ends with the observations, rewards and costs
+(:mod:`formation_env.observation`). Saturation (optional) clips the command to
+[-tau_max, tau_max]; the applied torque (3)-(4) is tau_f = rho tau + zeta.
 
 With ``reward.relative`` a twin simulator runs the same seeds with the zero action (the
 inner controller alone) and its reward is subtracted from the policy's.
+
+With numba (``fast``), a controller offering ``compiled_env_step()`` runs the whole env
+step in one compiled call (:mod:`formation_env.fast_step`); otherwise the physics between
+controller ticks is one compiled call per tick. Results agree with the numpy path to
+rounding.
 """
 
 from __future__ import annotations
 
 import copy
-import functools
-from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
 import numpy as np
 
-from formation_env import fused as fused_module
-from formation_env import kernels, perception_kernel
+from formation_env import registry
+from formation_env.compiled import jit
+from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
+from formation_env.compiled.faults import fault_state
+from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays, run_physics
+from formation_env.compiled.sensing import SensingBuffers, record
 from formation_env.config import EnvConfig
 from formation_env.controller import ControllerContext, InnerController, ZeroController
-from formation_env.dynamics import rk4_followers, rk4_leader
-from formation_env.events import algebraic_connectivity, compute_events
-from formation_env.formation import desired
+from formation_env.fast_step import (
+    fused_step,
+    physics_args,
+    reference_args,
+    residual_args,
+    sense_buffers,
+)
 from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
+from formation_env.metrics import EpisodeStats, StepEvents
 from formation_env.observation import extra_features, observation_size, observe, reward
 from formation_env.perception import HeldMeasurement, sense
 from formation_env.reference import offset_at, offset_bounds, rates_of, target_offsets
 from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
+from formation_env.state import SimState, StepOutput, assign
+from formation_env.substeps import substep
 
-DIVERGENCE_LIMIT = 1e6
-"""|state| above this (m, rad, m/s, rad/s) counts as a numerical blow-up."""
-
-
-@dataclass
-class EpisodeStats:
-    """Running per-episode accumulators (arrays over (B, F) unless noted), read by the
-    evaluation to build the metrics of contract.md."""
-
-    substeps: np.ndarray  # (B,) physics sub-steps so far
-    torque_sq_sum: np.ndarray  # (B, F, 2) sum of applied torque^2 [N^2 m^2]
-    torque_variation: np.ndarray  # (B, F, 2) sum |delta applied torque| [N m]
-    steady_substeps: np.ndarray  # (B,) sub-steps in the steady-state window
-    steady_distance_sq: np.ndarray  # (B, F) sum of distance error^2 in the window
-    steady_bearing_sq: np.ndarray  # (B, F) sum of bearing error^2 in the window
-    min_clearance: np.ndarray  # (B, F) min obstacle clearance [m]
-    ever_disconnected: np.ndarray  # (B, F) bool
-    ever_collided: np.ndarray  # (B, F) bool, robot-robot
-    ever_obstacle_hit: np.ndarray  # (B, F) bool
-    peak_torque: np.ndarray  # (B, F) max |applied torque| [N m]
-    diverged: np.ndarray  # (B,) bool: the closed loop blew up numerically (see core.step)
-
-    @staticmethod
-    def zeros(b: int, f: int) -> "EpisodeStats":
-        return EpisodeStats(
-            substeps=np.zeros(b, dtype=np.int64), torque_sq_sum=np.zeros((b, f, 2)),
-            torque_variation=np.zeros((b, f, 2)), steady_substeps=np.zeros(b, dtype=np.int64),
-            steady_distance_sq=np.zeros((b, f)), steady_bearing_sq=np.zeros((b, f)),
-            min_clearance=np.full((b, f), np.inf), ever_disconnected=np.zeros((b, f), bool),
-            ever_collided=np.zeros((b, f), bool), ever_obstacle_hit=np.zeros((b, f), bool),
-            peak_torque=np.zeros((b, f)), diverged=np.zeros(b, bool))
+__all__ = ["FormationSim", "SimState", "StepOutput", "controller_context"]
 
 
-@dataclass
-class SimState:
-    """Everything that evolves. Robot arrays: leader (B, 3) pose; followers (B, F, 5)."""
-
-    time: np.ndarray  # (B,) [s]
-    steps: np.ndarray  # (B,) env steps taken
-    ticks: np.ndarray  # (B,) physics sub-steps taken (noise counter)
-    leader_pose: np.ndarray  # (B, 3) x, y, theta (CoM)
-    followers: np.ndarray  # (B, F, 5) x, y, theta, v, omega
-    held: HeldMeasurement
-    inner_torque: np.ndarray  # (B, F, 2) last inner-loop output [N m]
-    commanded_torque: np.ndarray  # (B, F, 2) last commanded (after saturation) [N m]
-    applied_torque: np.ndarray  # (B, F, 2) last applied (after faults) [N m]
-    residual: np.ndarray  # (B, F, 2) the residual of the last env step [N m] (residual mode)
-    reference_offset: np.ndarray  # (B, F, 2) [distance m, bearing rad] (reference mode)
-    done: np.ndarray  # (B,) bool: terminated or truncated, needs reset
-    stats: EpisodeStats
-    episode: EpisodeBatch
-
-
-@dataclass
-class StepOutput:
-    """Result of one env step. (B, F) arrays unless noted."""
-
-    observation: np.ndarray  # (B, F, obs) float32
-    reward: np.ndarray
-    cost: np.ndarray  # number of constraints violated this step (0..3)
-    terminated: np.ndarray  # (B,)
-    truncated: np.ndarray  # (B,)
-    collision: np.ndarray  # any robot-robot collision this step
-    obstacle_collision: np.ndarray
-    connected: np.ndarray  # connected at every sub-step of this step
-    obstacle_clearance: np.ndarray  # min over this step [m]
-    distance: np.ndarray
-    bearing: np.ndarray
-    distance_error: np.ndarray
-    bearing_error: np.ndarray
-    fault_effectiveness: np.ndarray  # (B, F, 2) at the end of the step
-    fault_bias: np.ndarray  # (B, F, 2)
-    funnel_violation: np.ndarray  # controller's sticky flag (False without funnels)
-    diverged: np.ndarray  # (B,) numerical blow-up this step: state frozen, env terminated
-    extras: dict[str, Any] = field(default_factory=dict)
-    positions: np.ndarray | None = None  # (B, N, 2) robot centres at the end of the step [m]
-    comm_range: float = float("inf")  # D [m]
-    fast: bool = False  # lambda_2 by the compiled solver (events.algebraic_connectivity)
-
-    @functools.cached_property
-    def algebraic_connectivity(self) -> np.ndarray:
-        """(B,) lambda_2 of the range graph at the end of the step (events.py), computed
-        on first access: an eigenvalue problem per environment that training loops never
-        read."""
-        if self.positions is None:
-            return np.zeros(self.reward.shape[0])
-        return algebraic_connectivity(self.positions, self.comm_range, fast=self.fast)
-
-
-def _assign(dst: Any, src: Any, mask: np.ndarray) -> None:
-    """Write batched arrays of ``src`` into ``dst`` where ``mask`` (B,) is True."""
-    if is_dataclass(dst):
-        for f in fields(dst):
-            _assign_field(dst, f.name, getattr(src, f.name), mask)
-    elif isinstance(dst, dict):
-        for key in dst:
-            dst[key][mask] = src[key]
-
-
-def _assign_field(obj: Any, name: str, src: Any, mask: np.ndarray) -> None:
-    cur = getattr(obj, name)
-    if isinstance(cur, np.ndarray):
-        cur[mask] = src
-    else:
-        _assign(cur, src, mask)
-
-
-Residual = tuple[np.ndarray, np.ndarray, bool]
-"""(start, end, linear) of one env step's residual torque (B, F, 2) [N m]: the command is
-the inner torque plus ``end`` (held), or with ``linear`` ``start + (end - start) * (k + 1) / n``
-at controller tick k of n (a ramp from the last step's residual)."""
-Reference = tuple[bool, np.ndarray, np.ndarray, np.ndarray]
-"""(enabled, start, target, rates) of one env step's reference shaping: offsets (B, F, 2)
-at the step's start, commanded offsets (B, F, 2), rate limits (2,) (reference.offset_at)."""
-
-
-def _residual_at(residual: Residual, fraction: float) -> np.ndarray:
-    """The residual torque (B, F, 2) [N m] of a tick (fused._command computes the same)."""
+def _residual_at(residual: ResidualArgs, fraction: float) -> np.ndarray:
+    """The residual torque (B, F, 2) [N m] of a tick (compiled.env_step.command_into
+    computes the same)."""
     start, end, linear = residual
     return start + (end - start) * fraction if linear else end
 
 
-def _write_offsets(sensing: Sensing, reference: Reference, k: int, dt: float) -> None:
+def _write_offsets(sensing: Sensing, reference: ReferenceArgs, k: int, dt: float) -> None:
     """Write the reference offsets of tick ``k`` into the record's offset fields, in place
-    (fused.reference_into on the compiled path); nothing outside reference mode."""
+    (compiled.env_step.reference_into on the compiled path); nothing outside reference
+    mode."""
     enabled, start, target, rates = reference
     if not enabled:
         return
@@ -175,27 +79,28 @@ def _write_offsets(sensing: Sensing, reference: Reference, k: int, dt: float) ->
     sensing.bearing_offset_rate[...] = rate[..., 1]
 
 
-def _resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
+def resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
+    """None (zero torque), a registered name (:mod:`formation_env.registry`) or an
+    InnerController object -> the controller."""
     if controller is None:
         return ZeroController(context)
     if isinstance(controller, str):
-        from baselines import make_controller  # the reference controllers live there
-
-        return make_controller(controller, context)
+        return registry.make(controller, context)
     if not isinstance(controller, InnerController):
-        raise ValueError("controller must be None, a baseline name, or an object with "
-                         f"reset(mask, sensing), step(sensing, dt) and funnel_violation; got {controller!r}")
+        raise ValueError("controller must be None, a registered controller name "
+                         f"{registry.names()}, or an object with reset(mask, sensing), "
+                         f"step(sensing, dt) and funnel_violation; got {controller!r}")
     return controller
 
 
-def _set_fast(controller: Any, fast: bool) -> None:
-    """Switch a controller (and the controller it wraps, ``.inner``) with a compiled step
-    (attribute ``fast``) to the simulator's choice of path."""
+def set_fast(controller: Any, fast: bool) -> None:
+    """Switch a controller with a ``fast`` attribute (its compiled step), and the controller
+    it wraps (``.inner``), to the simulator's choice of path."""
     if hasattr(controller, "fast"):
         controller.fast = fast
     inner = getattr(controller, "inner", None)
     if inner is not None:
-        _set_fast(inner, fast)
+        set_fast(inner, fast)
 
 
 def controller_context(config: EnvConfig) -> ControllerContext:
@@ -217,14 +122,14 @@ class FormationSim:
     Args:
         config: the scenario.
         batch_size: B environments stepped together.
-        controller: inner loop for ``residual`` mode: None (zero torque), a name from
-            :func:`baselines.make_controller` (e.g. ``"ppc"``), or an
+        controller: the inner loop of the ``residual`` and ``reference`` modes: None (zero
+            torque), a registered controller name (e.g. ``"ppc"``; see
+            :mod:`formation_env.registry`), or an
             :class:`~formation_env.controller.InnerController`. Ignored in ``torque`` mode.
-        fast: run the physics sub-steps between controller ticks in the compiled kernel
-            of :mod:`formation_env.kernels`, sensing in that of
-            :mod:`formation_env.perception_kernel`, and a reference controller given by
-            name in its compiled step (same results to rounding): ``"auto"`` when numba is
-            installed, True (requires numba), or False (the numpy paths).
+        fast: run physics, sensing and observations in compiled code
+            (:mod:`formation_env.compiled`), and a controller built here by name in its
+            compiled step (same results to rounding): ``"auto"`` when numba is installed,
+            True (requires numba), or False (the numpy reference paths).
     """
 
     def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None,
@@ -235,9 +140,9 @@ class FormationSim:
             raise ValueError(f"batch_size must be an integer >= 1; got {batch_size!r}")
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
-        if fast is True and not kernels.AVAILABLE:
+        if fast is True and not jit.AVAILABLE:
             raise ValueError("fast=True needs numba: pip install formation-env[fast]")
-        self.fast = kernels.AVAILABLE if fast == "auto" else bool(fast)
+        self.fast = jit.AVAILABLE if fast == "auto" else bool(fast)
         self.config = config
         self.batch_size = int(batch_size)
         self.num_followers = config.num_followers
@@ -248,11 +153,11 @@ class FormationSim:
         # the twin of a relative reward gets its own copy of a controller object
         twin_controller = copy.deepcopy(controller) if config.reward.relative and not \
             isinstance(controller, str) else controller
-        self.controller = _resolve_controller(controller if self.uses_controller else None,
-                                              self.context)
+        self.controller = resolve_controller(controller if self.uses_controller else None,
+                                             self.context)
         self._named_controller = isinstance(controller, str)
-        if self._named_controller:  # a reference controller built here follows `fast`
-            _set_fast(self.controller, self.fast)
+        if self._named_controller:  # a controller built here follows `fast`
+            set_fast(self.controller, self.fast)
         self.controller_features = 0  # observation.controller_state: the controller's own
         if config.observation.controller_state:
             if not callable(getattr(self.controller, "features", None)):
@@ -275,38 +180,29 @@ class FormationSim:
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
         self.resets = 0  # reset() calls so far
-        self._sense_buffers: tuple[Sensing, tuple[np.ndarray, ...]] | None = None
-        self._kernel_episode: Any = None  # kernels._episode_arrays cache
+        self._sense_buffers: tuple[Sensing, SensingBuffers] | None = None
+        self._compiled_episode: tuple[tuple[int, ...], EpisodeArrays] | None = None
 
     def set_fast(self, fast: bool) -> None:
         """Switch between the compiled paths and the numpy reference paths (physics, and a
-        reference controller this simulator built by name); results agree to rounding."""
+        controller this simulator built by name); results agree to rounding."""
         if fast not in (True, False):
             raise ValueError(f"fast must be True or False; got {fast!r}")
-        if fast and not kernels.AVAILABLE:
+        if fast and not jit.AVAILABLE:
             raise ValueError("fast=True needs numba: pip install formation-env[fast]")
         self.fast = bool(fast)
-        if getattr(self, "_named_controller", False):
-            _set_fast(self.controller, self.fast)
-        if getattr(self, "twin", None) is not None:
-            self.twin.set_fast(fast)  # type: ignore[union-attr]
+        if self._named_controller:
+            set_fast(self.controller, self.fast)
+        if self.twin is not None:
+            self.twin.set_fast(fast)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_kernel_episode"] = None  # a cache (copies of episode arrays)
+        state["_compiled_episode"] = None  # caches
         state["_sense_buffers"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle (checkpoints hold the simulator); attributes added since a checkpoint
-        was written take their defaults."""
-        state.setdefault("fast", kernels.AVAILABLE)
-        state.setdefault("resets", 0)
-        state.setdefault("_sense_buffers", None)
-        state.setdefault("twin", None)
-        state.setdefault("_twin_valid", np.ones(state["batch_size"], dtype=bool))
-        state.setdefault("controller_features", 0)
-        state["_kernel_episode"] = None
         self.__dict__.update(state)
 
     # ------------------------------------------------------------------ reset
@@ -348,7 +244,7 @@ class FormationSim:
         if self.state is None:
             self.state = fresh
         else:
-            _assign(self.state, fresh, mask)
+            assign(self.state, fresh, mask)
         sensing = self._sense()
         if self.uses_controller:
             self.controller.reset(mask, sensing)
@@ -376,27 +272,41 @@ class FormationSim:
             reference_offset=np.zeros((n, f, 2)), done=np.zeros(n, dtype=bool),
             stats=EpisodeStats.zeros(n, f), episode=episode)
 
+
     # ------------------------------------------------------------------ helpers
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
         st = self._require_state()
-        if self.fast and kernels.AVAILABLE:
-            return kernels.robot_arrays(self)
+        if self.fast and jit.AVAILABLE:
+            b, f = st.followers.shape[:2]
+            poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
+            robot_arrays(0, b, jit.contiguous(st.time), jit.contiguous(st.leader_pose),
+                         jit.contiguous(st.followers), self._episode_arrays().leader, poses, vel)
+            return poses, vel
         v, w = leader_velocity(st.episode.leader, st.time)
         poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
         vel = np.concatenate([np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1)
         return poses, vel
+
+    def _episode_arrays(self) -> EpisodeArrays:
+        """The episode data of the compiled path, built once per reset (keyed on the reset
+        count and the identity of every source array: a partial reset writes new episodes
+        into the same arrays, but the stacked plant coefficients are a copy)."""
+        ep = self._require_state().episode
+        key = (self.resets, id(ep), id(ep.leader), id(ep.faults), id(ep.disturbance),
+               id(ep.plant), id(ep.obstacles))
+        if self._compiled_episode is None or self._compiled_episode[0] != key:
+            self._compiled_episode = (key, episode_arrays(ep))
+        return self._compiled_episode[1]
 
     def _sense(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
         """The Sensing record of the current state (pass the robot arrays if already built)."""
         st = self._require_state()
         if poses is None or vel is None:
             poses, vel = self.robot_arrays()
-        if self.fast and kernels.AVAILABLE:
-            buffers = perception_kernel.sense_buffers(
-                self.config, st.time, poses, vel, st.episode.obstacles, self.parents, st.held,
-                st.episode.seeds, st.ticks)
-            s = perception_kernel.record(st.time, buffers)
+        if self.fast and jit.AVAILABLE:
+            buffers = sense_buffers(self.config, self.parents, st, poses, vel)
+            s = record(st.time, buffers)
             self._sense_buffers = (s, buffers)  # the fused step starts from these
         else:
             s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents,
@@ -404,7 +314,7 @@ class FormationSim:
         self.last_sensing = s
         return s
 
-    def _plan(self, a: np.ndarray) -> tuple[Residual, Reference]:
+    def _plan(self, a: np.ndarray) -> tuple[ResidualArgs, ReferenceArgs]:
         """What an action (B, F, 2) in [-1, 1] applies during one env step with an inner
         loop: the residual torque and the reference shaping."""
         st = self._require_state()
@@ -413,10 +323,11 @@ class FormationSim:
         if act.mode == "reference":
             lower, upper = self._offset_band
             target = target_offsets(a, lower, upper)
-            return (zero, zero, False), (True, st.reference_offset, target, rates_of(self.config))
+            return (residual_args(zero, zero, False),
+                    reference_args(True, st.reference_offset, target, rates_of(self.config)))
         end = act.residual_scale * act.torque_limit * a
-        residual = (st.residual, end, act.residual_hold == "linear")
-        return residual, (False, zero, zero, rates_of(self.config))
+        residual = residual_args(st.residual, end, act.residual_hold == "linear")
+        return residual, reference_args(False, zero, zero, rates_of(self.config))
 
     def _twin_step(self) -> np.ndarray:
         """Step the twin (zero action) and return its reward (B, F); environments whose twin
@@ -430,51 +341,6 @@ class FormationSim:
             self._twin_valid &= ~ended
         out = twin.step(np.zeros((self.batch_size, self.num_followers, 2)))
         return np.where(self._twin_valid[:, None], out.reward, 0.0)
-
-    def _fused_step(self, fused: tuple[Any, tuple[Any, ...]], physics: Any,
-                    residual: Residual, reference: Reference
-                    ) -> tuple[np.ndarray, np.ndarray, Sensing]:
-        """The sub-step loop of :meth:`step` in one compiled call (formation_env.fused) for
-        a controller that offers one (``compiled_env_step()``); returns the end-of-step
-        robot arrays and record."""
-        st = self._require_state()
-        cfg, sim = self.config, self.config.sim
-        env_step, state = fused
-        b, f = self.batch_size, self.num_followers
-        params, formation, k_obs, k_nb = perception_kernel.config_arrays(cfg)
-        cached = self._sense_buffers
-        if cached is not None and cached[0] is self.last_sensing:
-            prev = cached[1]
-        else:  # the last record came from the numpy path: sense it again, into buffers
-            poses, vel = self.robot_arrays()
-            prev = perception_kernel.sense_buffers(cfg, st.time, poses, vel, st.episode.obstacles,
-                                                   self.parents, st.held, st.episode.seeds,
-                                                   st.ticks)
-        cur = perception_kernel.new_buffers(b, f, k_obs, k_nb)
-        held = tuple(np.array(x, dtype=np.float64, order="C")
-                     for x in (st.held.distance, st.held.bearing, st.held.heading_diff))
-        poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-        parents, time, ticks, leader_pose, followers = physics.head[6:11]  # the kernel's own
-        leader, obstacles = physics.tail[0], physics.tail[4]  # kernels._episode_arrays
-        robot = (time, leader_pose, followers, leader, poses, vel)
-        sense_args = (params, formation, parents, obstacles,
-                      kernels._c(st.episode.seeds, np.int64), ticks)
-        inner, command = np.empty((b, f, 2)), np.empty((b, f, 2))
-        fused_module.run(env_step, b, f, (
-            sim.substeps // sim.controller_every, sim.controller_every, sim.controller_dt,
-            bool(cfg.action.saturate), float(cfg.action.torque_limit),
-            (kernels._c(residual[0]), kernels._c(residual[1]), bool(residual[2])),
-            (bool(reference[0]), kernels._c(reference[1]), kernels._c(reference[2]),
-             kernels._c(reference[3])),
-            inner, command, robot, sense_args, held, prev, cur, state,
-            physics.head, physics.tail), min_robots=kernels.FUSED_PARALLEL_MIN_ROBOTS)
-        self.controller.compiled_done(state, inner)  # type: ignore[attr-defined]
-        st.inner_torque = inner
-        st.held.distance, st.held.bearing, st.held.heading_diff = held
-        sensing = perception_kernel.record(time, cur)
-        self.last_sensing = sensing
-        self._sense_buffers = (sensing, cur)
-        return poses, vel, sensing
 
     def _require_state(self) -> SimState:
         if self.state is None:
@@ -503,129 +369,113 @@ class FormationSim:
             raise RuntimeError(f"environments {np.flatnonzero(st.done).tolist()} are done; "
                                "reset them before stepping")
         cfg = self.config
-        sim, act = cfg.sim, cfg.action
-        h, tau_max = sim.physics_dt, act.torque_limit
-        b, f = self.batch_size, self.num_followers
         twin_reward = self._twin_step() if self.twin is not None else None
-        n_ticks = sim.substeps // sim.controller_every
+        residual = reference = None
         if self.uses_controller:
             residual, reference = self._plan(a)
+        events = StepEvents.zeros(self.batch_size, self.num_followers)
+        fast = self.fast and jit.AVAILABLE
+        physics = None
+        if fast:
+            physics = physics_args(cfg, self.parents, st, self._episode_arrays(), events,
+                                   zero_persists=self.uses_controller)
+        compiled = None  # a controller with a compiled env step: the whole loop in one call
+        if fast and self.uses_controller and cfg.sim.substeps % cfg.sim.controller_every == 0:
+            hook = getattr(self.controller, "compiled_env_step", None)
+            compiled = hook() if hook is not None else None
+        if compiled is not None:
+            assert physics is not None and residual is not None and reference is not None
+            poses, _, sensing = self._step_fused(compiled, physics, residual, reference)
         else:
+            self._step_ticks(a, events, residual, reference, physics)
+        st.steps += 1
+        st.stats.fold(events)
+        if residual is not None and reference is not None:
+            self._advance_plan(residual, reference)
+        if compiled is None:
+            poses, vel = self.robot_arrays()
+            sensing = self._sense(poses, vel)
+            if reference is not None:
+                _write_offsets(sensing, reference, cfg.sim.substeps // cfg.sim.controller_every,
+                               cfg.sim.controller_dt)
+        return self._output(events, poses, sensing, twin_reward, fast)
+
+    def _step_ticks(self, a: np.ndarray, events: StepEvents, residual: ResidualArgs | None,
+                    reference: ReferenceArgs | None, physics: Any) -> None:
+        """The env step's controller ticks and physics sub-steps: numpy sub-steps, or one
+        compiled physics call per tick (per env step without an inner loop)."""
+        st = self._require_state()
+        cfg = self.config
+        sim, act = cfg.sim, cfg.action
+        tau_max = act.torque_limit
+        n_ticks = sim.substeps // sim.controller_every
+        if not self.uses_controller:
             command_fixed = tau_max * a
             if act.saturate:
                 command_fixed = np.clip(command_fixed, -tau_max, tau_max)
-        ep = st.episode
-        stats = st.stats
-        steady_start = 0.5 * sim.duration
-        collided = np.zeros((b, f), bool)
-        obstacle_hit = np.zeros((b, f), bool)
-        connected_all = np.ones((b, f), bool)
-        min_clear = np.full((b, f), np.inf)
-        cmd_sq = np.zeros((b, f))
-        cmd_var = np.zeros((b, f))
-        diverged = np.zeros(b, bool)
-        prev_cmd = st.commanded_torque
-        lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
-        # fast path: one compiled call per block of sub-steps under a held command
-        fast = self.fast and kernels.AVAILABLE
-        block = (sim.controller_every if self.uses_controller else sim.substeps) if fast else 1
-        if fast:
-            physics = kernels.StepKernel(self, collided, obstacle_hit, connected_all, min_clear,
-                                         cmd_sq, cmd_var, diverged)
-        fused = None  # a controller with a compiled tick: the whole loop in one call
-        if fast and self.uses_controller and sim.substeps % sim.controller_every == 0:
-            hook = getattr(self.controller, "compiled_env_step", None)
-            fused = hook() if hook is not None else None
-        if fused is not None:
-            poses, vel, sensing = self._fused_step(fused, physics, residual, reference)
-        else:
-            for sub in range(0, sim.substeps, block):
-                if self.uses_controller and sub % sim.controller_every == 0:
-                    # at sub == 0 the record made at the end of the last step (or at reset)
-                    # describes exactly this state
-                    sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
-                        else self._sense()
-                    k = sub // sim.controller_every
-                    _write_offsets(sensing, reference, k, sim.controller_dt)
-                    st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
-                                                 dtype=np.float64)
-                    command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
-                    if act.saturate:
-                        command = np.clip(command, -tau_max, tau_max)
-                elif not self.uses_controller:
-                    command = command_fixed
-                if fast:
-                    physics(command, block)
-                    continue
-                effectiveness, bias = ep.faults.evaluate(st.time)  # (3)-(4) at sub-step start
-                applied = effectiveness * command + bias
-                new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h,
-                                    ep.plant, self.axle_offset)
-                # A controller that outputs absurd torques (e.g. the printed PPC law) drives the
-                # plant to inf/NaN; such an environment keeps its last finite state and ends.
-                blown = ~np.all(np.isfinite(new) & (np.abs(new) < DIVERGENCE_LIMIT), axis=(1, 2))
-                if blown.any():
-                    diverged |= blown
-                    new = np.where(blown[:, None, None], st.followers, new)
-                    applied = np.where(blown[:, None, None], 0.0, applied)
-                    command = np.where(blown[:, None, None], 0.0, command)
-                st.followers = new
-                st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, self.axle_offset)
-                st.time = st.time + h
-                st.ticks += 1
-                # --- events after the sub-step
-                poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-                ev = compute_events(poses, ep.obstacles, self.parents, self.axle_offset,
-                                    cfg.sensing.collision_radius, cfg.sensing.comm_range)
-                collided |= ev.robot_collision[:, 1:]
-                obstacle_hit |= ev.clearance[:, 1:] < 0.0
-                connected_all &= ev.connected
-                min_clear = np.minimum(min_clear, ev.clearance[:, 1:])
-                # --- torque statistics at the physics rate
-                stats.torque_sq_sum += applied * applied
-                started = (stats.substeps > 0)[:, None, None]  # no jump from the rest state
-                stats.torque_variation += np.where(started, np.abs(applied - st.applied_torque), 0.0)
-                stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
-                cmd_sq += np.mean((command / tau_max) ** 2, axis=-1)
-                cmd_var += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
-                prev_cmd = command
-                st.applied_torque = applied
-                st.commanded_torque = command
-                stats.substeps += 1
-                in_window = st.time > steady_start - 1e-9
-                if in_window.any():
-                    d_des, p_des, _, _ = desired(cfg.formation, st.time)
-                    e_d = ev.edge_distance - d_des
-                    _, psi = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
-                    e_p = wrap_angle(psi - p_des)
-                    w = in_window[:, None]
-                    stats.steady_distance_sq += np.where(w, e_d * e_d, 0.0)
-                    stats.steady_bearing_sq += np.where(w, e_p * e_p, 0.0)
-                    stats.steady_substeps += in_window
-        # ---- end of env step
-        st.steps += 1
-        stats.ever_collided |= collided
-        stats.ever_obstacle_hit |= obstacle_hit
-        stats.ever_disconnected |= ~connected_all
-        stats.min_clearance = np.minimum(stats.min_clearance, min_clear)
-        stats.diverged |= diverged
-        if self.uses_controller:
-            st.residual = residual[1]
-            if reference[0]:  # the offsets reached at the end of the step
-                st.reference_offset = offset_at(reference[1], reference[2], reference[3],
-                                                n_ticks, sim.controller_dt)[0]
-        if fused is None:
+        block = (sim.controller_every if self.uses_controller else sim.substeps) \
+            if physics is not None else 1
+        for sub in range(0, sim.substeps, block):
+            if residual is not None and reference is not None and \
+                    sub % sim.controller_every == 0:
+                # at sub == 0 the record made at the end of the last step (or at reset)
+                # describes exactly this state
+                sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
+                    else self._sense()
+                k = sub // sim.controller_every
+                _write_offsets(sensing, reference, k, sim.controller_dt)
+                st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
+                                             dtype=np.float64)
+                command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
+                if act.saturate:
+                    command = np.clip(command, -tau_max, tau_max)
+            elif not self.uses_controller:
+                command = command_fixed
+            if physics is not None:
+                run_physics(physics, command, block)
+                continue
+            command = substep(cfg, self.parents, st, command, events)
+
+    def _step_fused(self, compiled: Any, physics: Any, residual: ResidualArgs,
+                    reference: ReferenceArgs) -> tuple[np.ndarray, np.ndarray, Sensing]:
+        """The env step in one compiled call (fast_step.fused_step); returns the end-of-step
+        robot arrays and record."""
+        st = self._require_state()
+        cached = self._sense_buffers
+        if cached is not None and cached[0] is self.last_sensing:
+            prev = cached[1]
+        else:  # the last record came from the numpy path: sense it again, into buffers
             poses, vel = self.robot_arrays()
-            sensing = self._sense(poses, vel)
-            if self.uses_controller:
-                _write_offsets(sensing, reference, n_ticks, sim.controller_dt)
+            prev = sense_buffers(self.config, self.parents, st, poses, vel)
+        poses, vel, cur = fused_step(self.config, st, physics, compiled, self.controller,
+                                     residual, reference, prev)
+        sensing = record(st.time, cur)
+        self.last_sensing = sensing
+        self._sense_buffers = (sensing, cur)
+        return poses, vel, sensing
+
+    def _advance_plan(self, residual: ResidualArgs, reference: ReferenceArgs) -> None:
+        """Carry the residual and the reached reference offsets over to the next step."""
+        st = self._require_state()
+        sim = self.config.sim
+        st.residual = residual[1]
+        if reference[0]:  # the offsets reached at the end of the step
+            st.reference_offset = offset_at(reference[1], reference[2], reference[3],
+                                            sim.substeps // sim.controller_every,
+                                            sim.controller_dt)[0]
+
+    def _output(self, events: StepEvents, poses: np.ndarray, sensing: Sensing,
+                twin_reward: np.ndarray | None, fast: bool) -> StepOutput:
+        """Observations, rewards, costs, termination and infos at the end of an env step."""
+        st = self._require_state()
+        cfg = self.config
+        b, f = self.batch_size, self.num_followers
         obs = self.observation()
         distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)
-        n_sub = sim.substeps
-        rew = reward(cfg, e_d, e_p, cmd_sq / n_sub, cmd_var)
-        cost = collided.astype(np.int64) + obstacle_hit + (~connected_all)
+        rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var)
+        cost = events.cost
         if cfg.reward.w_cost > 0.0:
             rew = rew - cfg.reward.w_cost * cost
         if twin_reward is not None:
@@ -633,22 +483,26 @@ class FormationSim:
         violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
         if violation.shape != (b, f):
             violation = np.zeros((b, f), bool)
-        term = diverged.copy()
+        term = events.diverged.copy()
         tc = cfg.termination
         if tc.on_collision:
-            term |= (collided | obstacle_hit).any(axis=1)
+            term |= (events.collided | events.obstacle_hit).any(axis=1)
         if tc.on_disconnect:
-            term |= (~connected_all).any(axis=1)
+            term |= (~events.connected_all).any(axis=1)
         if tc.on_funnel_violation and self.uses_controller:
             term |= violation.any(axis=1)
-        trunc = (st.steps >= sim.max_steps) & ~term
+        trunc = (st.steps >= cfg.sim.max_steps) & ~term
         st.done = term | trunc
-        eff, bias = kernels.fault_state(self) if fast else ep.faults.evaluate(st.time)
+        if fast:
+            eff, bias = np.empty((b, f, 2)), np.empty((b, f, 2))
+            fault_state(jit.contiguous(st.time), self._episode_arrays().faults, eff, bias)
+        else:
+            eff, bias = st.episode.faults.evaluate(st.time)
         return StepOutput(
             observation=obs, reward=rew, cost=cost, terminated=term, truncated=trunc,
-            collision=collided, obstacle_collision=obstacle_hit, connected=connected_all,
-            obstacle_clearance=min_clear, distance=distance, bearing=bearing,
-            distance_error=e_d, bearing_error=e_p,
+            collision=events.collided, obstacle_collision=events.obstacle_hit,
+            connected=events.connected_all, obstacle_clearance=events.min_clear,
+            distance=distance, bearing=bearing, distance_error=e_d, bearing_error=e_p,
             fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=diverged, positions=poses[..., :2], comm_range=cfg.sensing.comm_range,
-            fast=fast)
+            diverged=events.diverged, positions=poses[..., :2],
+            comm_range=cfg.sensing.comm_range, fast=fast)

@@ -22,6 +22,10 @@ import numpy as np
 
 from formation_env.config import RobotParams
 
+DIVERGENCE_LIMIT = 1e6
+"""|state| above this (m, rad, m/s, rad/s) counts as a numerical blow-up: the simulator
+keeps that environment's last finite state and ends its episode."""
+
 COEFFICIENT_NAMES = ("h_v", "h_w", "c_v", "c_w", "d_vv", "d_vw", "d_wv", "d_ww", "b_v", "b_w")
 
 

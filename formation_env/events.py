@@ -7,12 +7,12 @@ pairs, so large formations stay cheap.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env import kernels
+from formation_env.compiled import jit
+from formation_env.compiled.events import lambda2_jacobi
 from formation_env.geometry import rear_axle_point
 
 JACOBI_MAX_ROBOTS = 24
@@ -75,12 +75,12 @@ def algebraic_connectivity(pos: np.ndarray, comm_range: float, fast: bool = Fals
     """lambda_2 of the Laplacian of the range graph (edge where centre distance < D), (B,).
 
     Positive iff the graph of all robots is connected. ``fast``: the compiled cyclic
-    Jacobi eigenvalue solver :func:`_lambda2_jacobi` for up to :data:`JACOBI_MAX_ROBOTS`
+    Jacobi eigenvalue solver :func:`formation_env.compiled.events.lambda2_jacobi` for up to :data:`JACOBI_MAX_ROBOTS`
     robots (numba installed; eigenvalues to ~1e-14 of LAPACK's)."""
     n = pos.shape[1]
-    if fast and kernels.AVAILABLE and 2 <= n <= JACOBI_MAX_ROBOTS:
+    if fast and jit.AVAILABLE and 2 <= n <= JACOBI_MAX_ROBOTS:
         out = np.empty(pos.shape[0])
-        _lambda2_jacobi(kernels._c(pos), float(comm_range), out)
+        lambda2_jacobi(jit.contiguous(pos), float(comm_range), out)
         return out
     adjacency = (pair_distances(pos) < comm_range).astype(float)
     laplacian = np.eye(pos.shape[1])[None] * adjacency.sum(axis=-1)[:, :, None] - adjacency
@@ -90,58 +90,3 @@ def algebraic_connectivity(pos: np.ndarray, comm_range: float, fast: bool = Fals
     # round-off leaves ~1e-16 on disconnected graphs; the smallest nonzero lambda_2 of a
     # connected graph on N nodes is far above N * 1e-9
     return np.where(lam2 > 1e-9 * pos.shape[1], lam2, 0.0)
-
-
-@kernels._njit(**kernels._KW)
-def _lambda2_jacobi(pos: np.ndarray, comm_range: float, out: np.ndarray) -> None:
-    """algebraic_connectivity per environment: the range-graph Laplacian's eigenvalues by
-    cyclic Jacobi rotations (until the off-diagonal mass is below 1e-30 of the total),
-    the second smallest, zeroed below 1e-9 N as in the LAPACK path."""
-    n = pos.shape[1]
-    lap = np.empty((n, n))
-    eig = np.empty(n)
-    for b in range(pos.shape[0]):
-        for i in range(n):
-            lap[i, i] = 0.0
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx = pos[b, i, 0] - pos[b, j, 0]
-                dy = pos[b, i, 1] - pos[b, j, 1]
-                w = 1.0 if math.sqrt(dx * dx + dy * dy) < comm_range else 0.0
-                lap[i, j] = -w
-                lap[j, i] = -w
-                lap[i, i] += w
-                lap[j, j] += w
-        total = 0.0
-        for i in range(n):
-            for j in range(n):
-                total += lap[i, j] * lap[i, j]
-        for _sweep in range(100):
-            off = 0.0
-            for i in range(n):
-                for j in range(i + 1, n):
-                    off += lap[i, j] * lap[i, j]
-            if off <= 1e-30 * total:
-                break
-            for p in range(n):
-                for q in range(p + 1, n):
-                    apq = lap[p, q]
-                    if apq == 0.0:
-                        continue
-                    theta = (lap[q, q] - lap[p, p]) / (2.0 * apq)
-                    t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
-                    c = 1.0 / math.sqrt(t * t + 1.0)
-                    s = t * c
-                    for k in range(n):  # columns p, q
-                        akp, akq = lap[k, p], lap[k, q]
-                        lap[k, p] = c * akp - s * akq
-                        lap[k, q] = s * akp + c * akq
-                    for k in range(n):  # rows p, q
-                        apk, aqk = lap[p, k], lap[q, k]
-                        lap[p, k] = c * apk - s * aqk
-                        lap[q, k] = s * apk + c * aqk
-        for i in range(n):
-            eig[i] = lap[i, i]
-        eig.sort()
-        lam2 = eig[1]
-        out[b] = lam2 if lam2 > 1e-9 * n else 0.0

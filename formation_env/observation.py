@@ -28,12 +28,12 @@ parameters.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from formation_env import kernels
+from formation_env.compiled import jit
+from formation_env.compiled.observation import observe_block
 from formation_env.config import EnvConfig
 from formation_env.geometry import wrap_angle
 from formation_env.sensing import Sensing
@@ -101,18 +101,20 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
             size: int | None = None) -> np.ndarray:
     """(B, F, ``size``) float32 with the base layout filled (``size`` default: the base
     layout's length; :func:`extra_features` fills the rest). ``fast``: the compiled mirror
-    :func:`_observe` (same features; numba installed)."""
+    :func:`formation_env.compiled.observation.observe_block` (same features; numba
+    installed)."""
     n_base = base_size(config)
     size = n_base if size is None else size
-    if fast and kernels.AVAILABLE:
-        c = kernels._c
+    if fast and jit.AVAILABLE:
+        c = jit.contiguous
         out = (np.empty if size == n_base else np.zeros)(s.distance.shape + (size,),
                                                          dtype=np.float32)
-        _observe(float(config.sensing.comm_range), float(config.action.torque_limit),
-                 c(s.distance), c(s.desired_distance), c(s.bearing), c(s.desired_bearing),
-                 c(s.heading_diff), c(s.v), c(s.omega), c(s.leader_v), c(s.leader_omega),
-                 c(s.connected, np.bool_), c(s.obstacle_distance), c(s.obstacle_bearing),
-                 c(s.obstacle_radius), c(s.obstacle_mask, np.bool_), c(inner_torque), out)
+        observe_block(OBS_LIMIT, float(config.sensing.comm_range),
+                      float(config.action.torque_limit), c(s.distance), c(s.desired_distance),
+                      c(s.bearing), c(s.desired_bearing), c(s.heading_diff), c(s.v),
+                      c(s.omega), c(s.leader_v), c(s.leader_omega), c(s.connected, np.bool_),
+                      c(s.obstacle_distance), c(s.obstacle_bearing), c(s.obstacle_radius),
+                      c(s.obstacle_mask, np.bool_), c(inner_torque), out)
         return out
     D = config.sensing.comm_range
     tau = config.action.torque_limit
@@ -136,36 +138,6 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
     full = np.zeros(s.distance.shape + (size,), dtype=np.float32)
     full[..., :n_base] = out
     return full
-
-
-@kernels._njit(**kernels._KW)
-def _observe(D: float, tau: float, distance: np.ndarray, desired_distance: np.ndarray,
-             bearing: np.ndarray, desired_bearing: np.ndarray, heading_diff: np.ndarray,
-             v: np.ndarray, omega: np.ndarray, leader_v: np.ndarray, leader_omega: np.ndarray,
-             connected: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray, o_rad: np.ndarray,
-             o_mask: np.ndarray, inner_torque: np.ndarray, out: np.ndarray) -> None:
-    """:func:`observe` per (env, follower) into ``out`` (B, F, obs) float32."""
-    lim = OBS_LIMIT
-    for b in range(distance.shape[0]):
-        for f in range(distance.shape[1]):
-            e_psi = kernels._wrap(bearing[b, f] - desired_bearing[b, f])
-            th = heading_diff[b, f]
-            feats = (distance[b, f] - desired_distance[b, f], math.sin(e_psi), math.cos(e_psi),
-                     math.sin(th), math.cos(th), v[b, f], omega[b, f], leader_v[b, f],
-                     leader_omega[b, f], 1.0 if connected[b, f] else 0.0, distance[b, f] / D,
-                     desired_distance[b, f] / D, desired_bearing[b, f] / (math.pi / 2),
-                     inner_torque[b, f, 0] / tau, inner_torque[b, f, 1] / tau)
-            i = 0
-            for x in feats:
-                out[b, f, i] = kernels._clip(x, -lim, lim)
-                i += 1
-            for k in range(o_dist.shape[2]):
-                m = 1.0 if o_mask[b, f, k] else 0.0
-                slot = (m, o_dist[b, f, k] / D, math.sin(o_bear[b, f, k]) * m,
-                        math.cos(o_bear[b, f, k]) * m, o_rad[b, f, k] / D)
-                for x in slot:
-                    out[b, f, i] = kernels._clip(x, -lim, lim)
-                    i += 1
 
 
 def reward(config: EnvConfig, distance_error: np.ndarray, bearing_error: np.ndarray,

@@ -11,12 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env import kernels, noise
+from formation_env import noise
+from formation_env.compiled import jit
+from formation_env.compiled.sensing import sense_compiled
 from formation_env.config import EnvConfig
 from formation_env.events import obstacle_geometry
 from formation_env.formation import desired
 from formation_env.geometry import distance_bearing, wrap_angle
-from formation_env.perception_kernel import sense_compiled
 from formation_env.sensing import Sensing
 
 _STREAM = noise.NORMAL_STREAMS
@@ -89,9 +90,9 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     robot 0 the root leader; updates ``held`` in place where connected.
 
     ``fast``: compute the record in the compiled loop of
-    :mod:`formation_env.perception_kernel` (same values to rounding, same masks and
+    :mod:`formation_env.compiled.sensing` (same values to rounding, same masks and
     selections) when numba is available; the numpy code below otherwise."""
-    if fast and kernels.AVAILABLE:
+    if fast and jit.AVAILABLE:
         return sense_compiled(config, time, poses, velocities, obstacles, parents, held,
                               seeds, tick)
     sc = config.sensing

@@ -79,7 +79,7 @@ def offset_at(start: np.ndarray, target: np.ndarray, rates: np.ndarray, k: int, 
     """(offset, offset rate), each (B, F, 2), at tick ``k`` (time ``k * dt`` [s]) of an env
     step that starts at offsets ``start`` with command ``target``; ``rates`` (2,) [m/s,
     rad/s]. The compiled fused step computes the same numbers
-    (:func:`formation_env.kernels.reference_into`)."""
+    (:func:`formation_env.compiled.env_step.reference_into`)."""
     delta = target - start
     reach = rates * (k * dt)
     offset = start + np.clip(delta, -reach, reach)

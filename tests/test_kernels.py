@@ -1,4 +1,5 @@
-"""The compiled fast path (formation_env.kernels) against the plain numpy reference.
+"""The compiled physics (formation_env.compiled.physics) against the numpy reference
+(formation_env.substeps), and whole env steps on both paths.
 
 Stated tolerance: after hundreds of sub-steps the two paths agree to 1e-9 absolute (m,
 rad, m/s, rad/s, N m, and the accumulated statistics, relative to 1 + |value|), and every
@@ -7,15 +8,13 @@ last bit of ``exp``/``sin`` may differ (numpy's SIMD loops vs libm), so most run
 bit for bit. The kernel's results are bit-identical across batch sizes and between its
 single- and multi-threaded versions.
 
-The reference below is the numpy sub-step loop of ``FormationSim.step`` (faults, RK4 of
-followers and leader, events, accumulators) written out on the same building blocks.
 Needs numba (the ``fast`` extra); skipped without it. Compiled code is cached on disk,
 so only the first run on a machine pays the compile time (docs/performance.md).
 """
 
 from __future__ import annotations
 
-import inspect
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -24,94 +23,50 @@ from conftest import assert_same_state, short, state_arrays
 
 pytest.importorskip("numba")
 
-from formation_env import core, kernels  # noqa: E402
+from formation_env.compiled import jit  # noqa: E402
+from formation_env.compiled.events import collisions  # noqa: E402
+from formation_env.compiled.physics import episode_arrays, run_physics  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
-from formation_env.dynamics import rk4_followers, rk4_leader  # noqa: E402
-from formation_env.events import compute_events, pair_distances  # noqa: E402
-from formation_env.formation import desired  # noqa: E402
-from formation_env.geometry import distance_bearing, wrap_angle  # noqa: E402
-from formation_env.leader import leader_velocity  # noqa: E402
+from formation_env.events import pair_distances  # noqa: E402
+from formation_env.fast_step import physics_args  # noqa: E402
+from formation_env.metrics import StepEvents  # noqa: E402
 from formation_env.presets import get_preset  # noqa: E402
+from formation_env.substeps import substep  # noqa: E402
 
-if not kernels.AVAILABLE:  # pragma: no cover
-    pytest.skip("formation_env.kernels disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
+if not jit.AVAILABLE:  # pragma: no cover
+    pytest.skip("numba disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
 
 TOL = 1e-9
-SUPPORTS_FAST = "fast" in inspect.signature(FormationSim.__init__).parameters
 
 
-@pytest.fixture(scope="module", autouse=True)
-def compiled() -> float:
-    """Compile (first run on a machine) or load (cached) the kernels once per module."""
-    return kernels.warm_up()
+def _accumulators(b: int, f: int) -> StepEvents:
+    return StepEvents.zeros(b, f)
 
 
-def _accumulators(b: int, f: int) -> dict[str, Any]:
-    return {"collided": np.zeros((b, f), bool), "obstacle_hit": np.zeros((b, f), bool),
-            "connected_all": np.ones((b, f), bool), "min_clear": np.full((b, f), np.inf),
-            "cmd_sq": np.zeros((b, f)), "cmd_var": np.zeros((b, f)),
-            "diverged": np.zeros(b, bool)}
+def _as_dict(events: StepEvents) -> dict[str, np.ndarray]:
+    return {f.name: np.array(getattr(events, f.name), copy=True)
+            for f in dataclasses.fields(events)}
 
 
 def reference_block(sim: FormationSim, command: np.ndarray, n_sub: int,
-                    acc: dict[str, np.ndarray]) -> None:
-    """``n_sub`` sub-steps of FormationSim.step's numpy loop under a held command (with an
-    inner loop: a command zeroed by a divergence stays zero until the block ends)."""
-    limit = getattr(core, "DIVERGENCE_LIMIT", np.inf)
-    st, cfg = sim.state, sim.config
-    assert st is not None
-    ep, stats = st.episode, st.stats
-    h, tau_max = cfg.sim.physics_dt, cfg.action.torque_limit
-    steady_start = 0.5 * cfg.sim.duration
-    lead_vel = lambda t: leader_velocity(ep.leader, t)  # noqa: E731
-    prev_cmd = st.commanded_torque
+                    acc: StepEvents) -> None:
+    """``n_sub`` numpy sub-steps (formation_env.substeps, the reference) under a held
+    command (with an inner loop: a command zeroed by a divergence stays zero until the
+    block ends, as in the simulator's loop)."""
+    assert sim.state is not None
     for _ in range(n_sub):
-        effectiveness, bias = ep.faults.evaluate(st.time)
-        applied = effectiveness * command + bias
-        new = rk4_followers(st.followers, applied, ep.disturbance, st.time, h, ep.plant,
-                            sim.axle_offset)
-        blown = ~np.all(np.isfinite(new) & (np.abs(new) < limit), axis=(1, 2))
-        if blown.any():
-            acc["diverged"] |= blown
-            new = np.where(blown[:, None, None], st.followers, new)
-            applied = np.where(blown[:, None, None], 0.0, applied)
-            command = np.where(blown[:, None, None], 0.0, command)
-        st.followers = new
-        st.leader_pose = rk4_leader(st.leader_pose, lead_vel, st.time, h, sim.axle_offset)
-        st.time = st.time + h
-        st.ticks += 1
-        poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-        ev = compute_events(poses, ep.obstacles, sim.parents, sim.axle_offset,
-                            cfg.sensing.collision_radius, cfg.sensing.comm_range)
-        acc["collided"] |= ev.robot_collision[:, 1:]
-        acc["obstacle_hit"] |= ev.clearance[:, 1:] < 0.0
-        acc["connected_all"] &= ev.connected
-        acc["min_clear"] = np.minimum(acc["min_clear"], ev.clearance[:, 1:])
-        stats.torque_sq_sum += applied * applied
-        started = (stats.substeps > 0)[:, None, None]
-        stats.torque_variation += np.where(started, np.abs(applied - st.applied_torque), 0.0)
-        stats.peak_torque = np.maximum(stats.peak_torque, np.abs(applied).max(axis=-1))
-        acc["cmd_sq"] += np.mean((command / tau_max) ** 2, axis=-1)
-        acc["cmd_var"] += np.mean(np.abs(command - prev_cmd), axis=-1) / tau_max
-        prev_cmd = command
-        st.applied_torque = applied
-        st.commanded_torque = command
-        stats.substeps += 1
-        in_window = st.time > steady_start - 1e-9
-        if in_window.any():
-            d_des, p_des, _, _ = desired(cfg.formation, st.time)
-            e_d = ev.edge_distance - d_des
-            _, psi = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
-            e_p = wrap_angle(psi - p_des)
-            w = in_window[:, None]
-            stats.steady_distance_sq += np.where(w, e_d * e_d, 0.0)
-            stats.steady_bearing_sq += np.where(w, e_p * e_p, 0.0)
-            stats.steady_substeps += in_window
+        used = substep(sim.config, sim.parents, sim.state, command, acc)
+        if sim.uses_controller:
+            command = used
 
 
 def kernel_block(sim: FormationSim, command: np.ndarray, n_sub: int,
-                 acc: dict[str, np.ndarray], parallel: bool | None = None) -> None:
-    kernels.StepKernel(sim, **acc, parallel=parallel)(command, n_sub)
+                 acc: StepEvents, parallel: bool | None = None) -> None:
+    """The same sub-steps by the compiled physics (formation_env.compiled.physics)."""
+    assert sim.state is not None
+    args = physics_args(sim.config, sim.parents, sim.state, episode_arrays(sim.state.episode),
+                        acc, zero_persists=sim.uses_controller)
+    run_physics(args, command, n_sub, parallel=parallel)
 
 
 def _sims(cfg: Any, seeds: np.ndarray) -> tuple[FormationSim, FormationSim]:
@@ -152,8 +107,8 @@ def _compare_blocks(cfg: Any, seeds: np.ndarray, blocks: int, n_sub: int, scale:
         reference_block(ref, command, n_sub, acc_ref)
         kernel_block(fast, command, n_sub, acc_fast)
         _assert_close(state_arrays(ref), state_arrays(fast), f"block {k}")
-        _assert_close(acc_ref, acc_fast, f"block {k} accumulators")
-    return acc_ref
+        _assert_close(_as_dict(acc_ref), _as_dict(acc_fast), f"block {k} accumulators")
+    return _as_dict(acc_ref)
 
 
 @pytest.mark.parametrize("preset,overrides", [
@@ -200,8 +155,8 @@ def test_divergence_freezes_like_numpy() -> None:
         reference_block(ref, command, 2, acc_ref)
         kernel_block(fast, command, 2, acc_fast)
         _assert_close(state_arrays(ref), state_arrays(fast), "after divergence")
-        _assert_close(acc_ref, acc_fast, "accumulators after divergence")
-    assert acc_fast["diverged"].tolist() == [False, True, False]
+        _assert_close(_as_dict(acc_ref), _as_dict(acc_fast), "accumulators after divergence")
+    assert acc_fast.diverged.tolist() == [False, True, False]
 
 
 def test_collision_threshold_is_exact() -> None:
@@ -219,7 +174,7 @@ def test_collision_threshold_is_exact() -> None:
         pos[2, :2] = base + 10.0
         expected = np.any(pair_distances(pos[None, :, :2]) < r_m, axis=-1)[0]
         hit = np.zeros(3, dtype=bool)
-        kernels._collisions(pos, r_m, hit)
+        collisions(pos, r_m, hit)
         assert np.array_equal(hit, expected)
 
 
@@ -236,7 +191,7 @@ def test_kernel_independent_of_batch_size_and_threads() -> None:
         acc = _accumulators(len(seeds), cfg.num_followers)
         for command in commands:
             kernel_block(sim, command, 2, acc, parallel=parallel)
-        results.append((state_arrays(sim), {k: v.copy() for k, v in acc.items()}))
+        results.append((state_arrays(sim), _as_dict(acc)))
     assert_same_state(results[0][0], results[1][0], "serial vs parallel")
     assert_same_state(results[0][1], results[1][1], "serial vs parallel accumulators")
     for i, seed in enumerate(seeds):
@@ -247,7 +202,8 @@ def test_kernel_independent_of_batch_size_and_threads() -> None:
             kernel_block(one, command[i:i + 1], 2, acc)
         whole = {k: v[i:i + 1] for k, v in results[0][0].items()}
         assert_same_state(whole, state_arrays(one), f"seed {seed} alone vs in a batch")
-        assert_same_state({k: v[i:i + 1] for k, v in results[0][1].items()}, acc, f"seed {seed}")
+        assert_same_state({k: v[i:i + 1] for k, v in results[0][1].items()}, _as_dict(acc),
+                          f"seed {seed}")
 
 
 def test_kernel_leaves_earlier_arrays_alone() -> None:
@@ -261,7 +217,6 @@ def test_kernel_leaves_earlier_arrays_alone() -> None:
     assert np.array_equal(kept, before) and not np.array_equal(sim.state.followers, before)
 
 
-@pytest.mark.skipif(not SUPPORTS_FAST, reason="FormationSim has no fast switch (patch not applied)")
 @pytest.mark.parametrize("preset,mode", [("default", "residual"), ("obstacles", "torque"),
                                          ("large", "residual"), ("faults-heavy", "torque")])
 def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
@@ -270,7 +225,7 @@ def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
     from conftest import TestController
 
     cfg = short(preset, **{"action.mode": mode})
-    sims = [FormationSim(cfg, batch_size=3, controller=TestController(), fast=fast)  # type: ignore[call-arg]
+    sims = [FormationSim(cfg, batch_size=3, controller=TestController(), fast=fast)
             for fast in (False, True)]
     for sim in sims:
         sim.reset([0, 1, 2])
@@ -293,12 +248,6 @@ def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
                 assert np.allclose(a, b, rtol=TOL, atol=TOL, equal_nan=True), f"step {k}: {name}"
             else:
                 assert np.array_equal(a, b), f"step {k}: {name}"
-
-
-def test_step_kernel_needs_a_reset_state() -> None:
-    sim = FormationSim(short("default"), batch_size=1)
-    with pytest.raises(RuntimeError, match="reset"):
-        kernels.StepKernel(sim, **_accumulators(1, 3))
 
 
 @pytest.mark.parametrize("preset", ["default", "obstacles", "large", "obstacle-inboard"])

@@ -1,4 +1,4 @@
-"""The compiled sensing (formation_env.perception_kernel) against perception.sense's numpy path.
+"""The compiled sensing (formation_env.compiled.sensing) against perception.sense's numpy path.
 
 Stated tolerance: every float field agrees to 1e-12 relative to 1 + |value| (angles
 compared on the circle, so a value at -pi on one path and pi on the other counts as
@@ -24,7 +24,9 @@ import pytest
 
 pytest.importorskip("numba")
 
-from formation_env import kernels, perception, perception_kernel  # noqa: E402
+from formation_env import perception  # noqa: E402
+from formation_env.compiled import jit  # noqa: E402
+from formation_env.compiled import sensing as perception_kernel  # noqa: E402
 from formation_env.config import EnvConfig  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
 from formation_env.geometry import wrap_angle  # noqa: E402
@@ -32,9 +34,8 @@ from formation_env.perception import HeldMeasurement  # noqa: E402
 from formation_env.presets import get_preset, list_presets  # noqa: E402
 from formation_env.sensing import Sensing  # noqa: E402
 
-if not kernels.AVAILABLE:  # pragma: no cover
-    pytest.skip("formation_env kernels disabled (FORMATION_ENV_DISABLE_NUMBA)",
-                allow_module_level=True)
+if not jit.AVAILABLE:  # pragma: no cover
+    pytest.skip("numba disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
 
 TOL = 1e-12
 ANGLES = {"bearing", "heading_diff", "obstacle_bearing", "leader_obstacle_bearing",
@@ -42,12 +43,6 @@ ANGLES = {"bearing", "heading_diff", "obstacle_bearing", "leader_obstacle_bearin
 NOISE = {"sensing.distance_noise": 0.05, "sensing.bearing_noise": 0.05,
          "sensing.velocity_noise": 0.1, "sensing.message_loss": 0.3}
 WORST: dict[str, float] = {"difference": 0.0}  # largest difference seen in this module
-
-
-@pytest.fixture(scope="module", autouse=True)
-def compiled() -> float:
-    """Compile (first run on a machine) or load (cached) the sensing kernel once."""
-    return perception_kernel.warm_up()
 
 
 # --------------------------------------------------------------------------- helpers
@@ -295,7 +290,7 @@ def test_held_rebound_and_records_never_overwritten() -> None:
         np.testing.assert_array_equal(arr, val)
     np.testing.assert_array_equal(held.distance, first.distance)
     assert not np.shares_memory(held.distance, first.distance)
-    held.distance[:] = -1.0  # as core.reset does through _assign
+    held.distance[:] = -1.0  # as a partial reset does (state.assign)
     poses2 = poses + 0.25
     perception.sense(config_, time + 1, poses2, vel, obstacles, parents, held, seeds, ticks + 1,
                      fast=True)
@@ -308,7 +303,7 @@ def test_fast_flag_falls_back_without_numba(monkeypatch: pytest.MonkeyPatch) -> 
     inputs = grid_scene(config, 2, 2, rng)
     called: list[bool] = []
     monkeypatch.setattr(perception, "sense_compiled", lambda *a, **k: called.append(True))
-    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    monkeypatch.setattr(jit, "AVAILABLE", False)
     assert isinstance(perception.sense(*inputs, fast=True), Sensing) and not called
 
 

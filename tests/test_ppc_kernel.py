@@ -16,12 +16,12 @@ import pytest
 from baselines import make_controller
 from baselines.ppc import PPCController
 from baselines.testing import follower_at, sensing_from_world
-from formation_env import kernels
+from formation_env.compiled import jit
 from formation_env.controller import ControllerContext
 from formation_env.core import FormationSim
 from formation_env.presets import get_preset
 
-pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba (the fast extra) missing")
+pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba (the fast extra) missing")
 
 TOL = 1e-9
 STATE = ("elapsed", "bearing_filtered", "heading_error", "effectiveness_estimate",
@@ -168,7 +168,7 @@ def test_compiled_step_independent_of_batch_and_threads(monkeypatch: pytest.Monk
     s = _random_scene(rng, b, f, 2)
     ctrl = PPCController(_context(f), fast=True)
     ctrl.reset(np.ones(b, bool), s)
-    monkeypatch.setattr(kernels, "THREADS", 2)
+    monkeypatch.setattr(jit, "THREADS", 2)
     whole = ctrl.step(s, 0.01)
     one = PPCController(_context(f), fast=True)
     sub = sensing_slice(s, slice(5, 6))
@@ -193,7 +193,7 @@ def test_fast_argument_is_checked() -> None:
     ("formation-switch", {"sensing.distance_noise": 0.01, "sensing.message_loss": 0.2}),
 ])
 def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> None:
-    """FormationSim's fused env step (formation_env.fused, one compiled call per env step)
+    """FormationSim's fused env step (formation_env.compiled.env_step, one compiled call per env step)
     against the same compiled pieces called tick by tick from Python: identical episodes,
     partial resets included."""
     cfg = get_preset(preset, **overrides)
@@ -235,7 +235,7 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
 
 
 def test_fused_step_independent_of_batch_size_and_grouping() -> None:
-    """Environments in a fused step are grouped (formation_env.fused.GROUP_ROBOTS): an
+    """Environments in a fused step are grouped (formation_env.compiled.env_step.GROUP_ROBOTS): an
     episode is bit-identical alone and at any position of a larger batch."""
     import pickle
 

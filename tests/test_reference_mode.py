@@ -13,14 +13,15 @@ from conftest import assert_same_state, quiet, short, state_arrays
 from baselines import make_controller
 from baselines.obstacle_strategy import modified_bearing
 from baselines.testing import sensing_from_world
-from formation_env import get_preset, kernels
+from formation_env import get_preset
+from formation_env.compiled import jit
 from formation_env.core import FormationSim, controller_context
 from formation_env.observation import base_size, observation_size
 from formation_env.reference import offset_at, offset_bounds, target_offsets
 
 INNER = ("ppc", "ppc-nonadaptive", "ppc-own", "classical", "potential-field", "ppc-safe",
          "ppc-own-safe", "classical-safe")
-PATHS = [False] + ([True] if kernels.AVAILABLE else [])
+PATHS = [False] + ([True] if jit.AVAILABLE else [])
 
 
 def _run(cfg, controller, actions, seeds=(3, 4), fast=True):
@@ -158,7 +159,7 @@ def test_controller_sees_the_rate_limited_offsets_at_every_tick():
     assert np.all(sim.state.reference_offset == 0.0)
 
 
-@pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba (the fast extra)")
+@pytest.mark.skipif(not jit.AVAILABLE, reason="needs numba (the fast extra)")
 def test_fused_and_tick_by_tick_paths_agree_with_random_offsets():
     cfg = short("faults-heavy", **{"action.mode": "reference", "sim.duration": 2.0})
     rng = np.random.default_rng(7)

@@ -112,9 +112,9 @@ def machine_info() -> dict[str, Any]:
 
 
 def _kernel_threads() -> int | None:
-    from formation_env import kernels
+    from formation_env.compiled import jit
 
-    return kernels.THREADS if kernels.AVAILABLE else None
+    return jit.THREADS if jit.AVAILABLE else None
 
 
 def _ppc_available() -> bool:
@@ -126,9 +126,9 @@ def _ppc_available() -> bool:
 
 
 def _has_fast() -> bool:
-    from formation_env import kernels
+    from formation_env.compiled import jit
 
-    return kernels.AVAILABLE
+    return jit.AVAILABLE
 
 
 def _make_sim(cfg: Any, batch: int, controller: Any, fast: bool | None) -> Any:
@@ -191,18 +191,19 @@ _COMPILE_CHILD = """
 import json, time
 import numpy as np
 t0 = time.perf_counter()
-from formation_env import kernels
+from formation_env.compiled import jit
 from formation_env.core import FormationSim
 from formation_env.presets import get_preset
+from formation_env.warmup import warm_up
 t1 = time.perf_counter()
-w = kernels.warm_up()  # the physics kernel alone
+w = warm_up(None)  # the physics alone
 t2 = time.perf_counter()
 sim = FormationSim(get_preset("obstacles"), batch_size=1, controller="ppc")
 sim.reset(0)  # compiled sensing and observation
 sim.step(np.zeros((1, sim.num_followers, 2)))  # compiled PPC and the fused env step
 t3 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "warm_up_s": w, "first_step_s": t3 - t2,
-                  "available": kernels.AVAILABLE}))
+                  "available": jit.AVAILABLE}))
 """
 
 
@@ -211,9 +212,9 @@ def bench_compile() -> dict[str, Any]:
     step with the PPC (every compiled piece: physics, sensing, observation, PPC, fused
     step), each in a fresh interpreter with ``NUMBA_CACHE_DIR`` pointing to a temporary
     directory; ``*_physics_s`` is the physics kernel alone."""
-    from formation_env import kernels
+    from formation_env.compiled import jit
 
-    if not kernels.AVAILABLE:
+    if not jit.AVAILABLE:
         return {"available": False, "note": "numba not installed: numpy path only"}
     out: dict[str, Any] = {"available": True}
     with tempfile.TemporaryDirectory() as cache:
@@ -351,7 +352,9 @@ def component_times(preset: str, batch: int, min_time: float) -> dict[str, Any]:
     tick from Python and fused (one compiled call per env step). cProfile cannot see inside
     compiled code, so the pieces are timed directly; "rest" is the tick-by-tick step minus
     the pieces (Python glue, statistics, reward, robot arrays)."""
-    from formation_env import kernels
+    from formation_env.compiled.physics import episode_arrays, run_physics
+    from formation_env.fast_step import physics_args
+    from formation_env.metrics import StepEvents
     from formation_env.observation import observe
     from formation_env.presets import get_preset
 
@@ -383,12 +386,12 @@ def component_times(preset: str, batch: int, min_time: float) -> dict[str, Any]:
             lambda: ctrl.step(sensing, sim_cfg.controller_dt), min_time)
         shape = (batch, cfg.num_followers)
         phys_sim = fresh(False)
-        kernel = kernels.StepKernel(phys_sim, np.zeros(shape, bool), np.zeros(shape, bool),
-                                    np.ones(shape, bool), np.full(shape, np.inf),
-                                    np.zeros(shape), np.zeros(shape))
+        st = phys_sim.state
+        args = physics_args(cfg, phys_sim.parents, st, episode_arrays(st.episode),
+                            StepEvents.zeros(*shape), zero_persists=True)
         command = np.zeros(shape + (2,))
         out["physics_us"] = 1e6 * ticks * _best_wall(
-            lambda: kernel(command, sim_cfg.controller_every), min_time)
+            lambda: run_physics(args, command, sim_cfg.controller_every), min_time)
         inner = np.zeros(shape + (2,))
         out["observation_us"] = 1e6 * _best_wall(
             lambda: observe(cfg, sensing, inner, fast=True), min_time)
@@ -809,13 +812,13 @@ def render_markdown(results: dict[str, Any]) -> str:
     if prof and prof.get("runs"):
         runs = prof["runs"]
         rows = [[label, *[_fmt(r[key]) for r in runs]] for label, key in (
-            ("sensing (perception_kernel), all ticks + end of step", "sensing_us"),
+            ("sensing (compiled.sensing), all ticks + end of step", "sensing_us"),
             ("inner controller (ppc_kernel), all ticks", "controller_us"),
-            ("physics blocks (kernels)", "physics_us"),
+            ("physics blocks (compiled.physics)", "physics_us"),
             ("observation", "observation_us"),
             ("rest: Python between them, statistics, reward", "rest_us"),
             ("whole step, tick by tick from Python", "tick_by_tick_step_us"),
-            ("whole step, fused (formation_env.fused)", "fused_step_us"))]
+            ("whole step, fused (compiled.env_step)", "fused_step_us"))]
         parts += ["### Where the time of an env step goes (us per env step, compiled path, "
                   "controller ppc; each piece timed alone on the same state)", "",
                   _table(["piece", *[f"{r['preset']} B = {r['batch']}" for r in runs]], rows),
@@ -922,10 +925,9 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine_info(),
     }
     _log(f"machine: {json.dumps(results['machine'])}")
-    from formation_env import kernels
+    from formation_env.warmup import warm_up
 
-    if kernels.AVAILABLE:
-        kernels.warm_up()
+    warm_up()
     for name in sections:
         _log(f"== {name}")
         t0 = time.perf_counter()

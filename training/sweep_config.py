@@ -256,7 +256,7 @@ def code_fingerprint() -> dict[str, Any]:
     import baselines
     import formation_env
     import training.evaluate as ev
-    from formation_env import kernels
+    from formation_env.compiled import jit
 
     h = hashlib.sha256()
     roots = [Path(formation_env.__file__).parent, Path(baselines.__file__).parent]
@@ -265,7 +265,7 @@ def code_fingerprint() -> dict[str, Any]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return {"version": formation_env.__version__, "source_sha256": h.hexdigest()[:16],
-            "numba": bool(kernels.AVAILABLE)}
+            "numba": bool(jit.AVAILABLE)}
 
 
 @functools.lru_cache(maxsize=None)

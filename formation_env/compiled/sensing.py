@@ -1,4 +1,4 @@
-"""Optional compiled fast path for :func:`formation_env.perception.sense`.
+"""Sensing in compiled code: :func:`formation_env.perception.sense` per environment.
 
 :func:`sense_block` computes every field of the :class:`~formation_env.sensing.Sensing`
 record of environments ``lo .. hi - 1`` in one numba-compiled loop: the relative pose to
@@ -21,10 +21,9 @@ decided identically (``tests/test_perception_kernel.py``). A change to perceptio
 must be mirrored here; that test fails otherwise.
 
 :func:`sense_block` writes into preallocated buffers (layout below) so other compiled
-code (a fused step kernel) can call it; :func:`sense_compiled` is the Python entry point
-with the signature and return value of perception.sense. numba is optional: without it
-(or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`formation_env.kernels.AVAILABLE` is
-False and perception.sense keeps its numpy path.
+code (a fused env step) can call it; :func:`sense_compiled` is the Python entry point
+with the signature and return value of perception.sense. Without numba perception.sense
+keeps its numpy path.
 
 Buffer layout (all C-contiguous; B environments, F followers, K obstacle slots, Kn
 neighbour slots):
@@ -46,12 +45,21 @@ before and after an optional switch).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from formation_env import kernels, noise
-from formation_env.kernels import _KW, _c, _formation_arrays, _njit, _wrap
+from formation_env import noise
+from formation_env.compiled.formation import formation_arrays
+from formation_env.compiled.jit import (
+    AVAILABLE,
+    JIT_OPTIONS,
+    PARALLEL_MIN_ROBOTS,
+    contiguous,
+    njit,
+    run_split,
+    wrap,
+)
 from formation_env.sensing import Sensing
 
 if TYPE_CHECKING:
@@ -135,7 +143,7 @@ _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
 # --------------------------------------------------------------------------- pieces
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _splitmix64(x: Any) -> Any:
     """noise._splitmix64 of one uint64 (wrap-around arithmetic)."""
     z = x + _GOLDEN
@@ -144,21 +152,21 @@ def _splitmix64(x: Any) -> Any:
     return z ^ (z >> _S31)
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _stream_key(seed: int, tick: int, stream: int) -> Any:
     """The per-(episode, tick, stream) key of noise.uniform (before the element index)."""
     base = _splitmix64(np.uint64(seed) * _SEED_MUL + np.uint64(stream) * _STREAM_MUL)
     return _splitmix64(base + np.uint64(tick))
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _uniform(key: Any, index: int) -> float:
     """noise.uniform's element ``index`` for a :func:`_stream_key`: [0, 1)."""
     bits = _splitmix64(key + np.uint64(index))
     return np.float64(bits >> _S11) * _TO_UNIT
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _normal(key1: Any, key2: Any, index: int) -> float:
     """noise.normal (Box-Muller) from the keys of streams 2 s and 2 s + 1."""
     u1 = _uniform(key1, index)
@@ -166,7 +174,7 @@ def _normal(key1: Any, key2: Any, index: int) -> float:
     return math.sqrt(-2.0 * math.log1p(-u1)) * math.cos(_TWO_PI * u2)
 
 
-@_njit(inline="always", **_KW)
+@njit(inline="always", **JIT_OPTIONS)
 def _insert(keys: np.ndarray, index: np.ndarray, count: int, key: float, item: int) -> int:
     """Insert ``(key, item)`` into the ascending buffer ``keys[:count]`` / ``index[:count]``
     of capacity ``len(keys)`` after every entry with a key <= ``key`` (stable: equal keys
@@ -188,7 +196,7 @@ def _insert(keys: np.ndarray, index: np.ndarray, count: int, key: float, item: i
 
 
 # --------------------------------------------------------------------------- the block
-@_njit(**_KW)
+@njit(**JIT_OPTIONS)
 def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                 parents: np.ndarray, time: np.ndarray, poses: np.ndarray,
                 velocities: np.ndarray, obstacles: np.ndarray, seeds: np.ndarray,
@@ -203,7 +211,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
     ``ticks`` (B,) int64, ``held_*`` (B, F) the held measurement before the update (read
     only; the updated one goes to ``out_float[FLOAT_HELD_*]``). ``neighbors`` False skips
     the neighbour fields (their buffers are left as they are): for a fused step whose
-    controller tick never reads them (formation_env.fused)."""
+    controller tick never reads them (formation_env.compiled.env_step)."""
     a = params[PARAM_AXLE_OFFSET]
     comm_range = params[PARAM_COMM_RANGE]
     distance_noise = params[PARAM_DISTANCE_NOISE]
@@ -271,8 +279,8 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
             dx = (xl - a * math.cos(thl)) - xf
             dy = (yl - a * math.sin(thl)) - yf
             distance = math.hypot(dx, dy)
-            bearing = _wrap(thl - math.atan2(dy, dx))
-            heading_diff = _wrap(thl - thf)
+            bearing = wrap(thl - math.atan2(dy, dx))
+            heading_diff = wrap(thl - thf)
             connected = distance < comm_range
             v = velocities[b, r, 0]
             w = velocities[b, r, 1]
@@ -281,8 +289,8 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                 if distance < 1e-3:  # np.maximum(distance, 1e-3), NaN stays NaN
                     distance = 1e-3
             if bearing_noise > 0:
-                bearing = _wrap(bearing + bearing_noise * _normal(k_b1, k_b2, f))
-                heading_diff = _wrap(heading_diff + bearing_noise * _normal(k_h1, k_h2, f))
+                bearing = wrap(bearing + bearing_noise * _normal(k_b1, k_b2, f))
+                heading_diff = wrap(heading_diff + bearing_noise * _normal(k_h1, k_h2, f))
             if velocity_noise > 0:
                 v = v + velocity_noise * _normal(k_v1, k_v2, f)
                 w = w + velocity_noise * _normal(k_w1, k_w2, f)
@@ -333,7 +341,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                         ox = obstacles[b, m, 0] - poses[b, src, 0]
                         oy = obstacles[b, m, 1] - poses[b, src, 1]
                         out_obstacle[3 * side + OBSTACLE_DISTANCE, b, f, j] = key
-                        out_obstacle[3 * side + OBSTACLE_BEARING, b, f, j] = _wrap(
+                        out_obstacle[3 * side + OBSTACLE_BEARING, b, f, j] = wrap(
                             math.atan2(oy, ox) - poses[b, src, 2])
                         out_obstacle[3 * side + OBSTACLE_RADIUS, b, f, j] = obstacles[b, m, 2]
                         out_obstacle_mask[side, b, f, j] = True
@@ -362,7 +370,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                     ex = poses[b, q, 0] - xf
                     ey = poses[b, q, 1] - yf
                     out_neighbor[NEIGHBOR_DISTANCE, b, f, j] = nb_key[j]
-                    out_neighbor[NEIGHBOR_BEARING, b, f, j] = _wrap(math.atan2(ey, ex) - thf)
+                    out_neighbor[NEIGHBOR_BEARING, b, f, j] = wrap(math.atan2(ey, ex) - thf)
                     out_neighbor_mask[b, f, j] = True
                 else:
                     out_neighbor[NEIGHBOR_DISTANCE, b, f, j] = 0.0
@@ -381,7 +389,7 @@ def config_arrays(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray, int, int
     if hit is not None and hit[0] is config:
         return hit[1]
     sc = config.sensing
-    d0, p0, d1, p1, has_switch, switch_time, switch_duration = _formation_arrays(config.formation)
+    d0, p0, d1, p1, has_switch, switch_time, switch_duration = formation_arrays(config.formation)
     params = np.zeros(NUM_PARAMS)
     params[PARAM_AXLE_OFFSET] = config.model.robot.axle_offset
     params[PARAM_COMM_RANGE] = sc.comm_range
@@ -400,17 +408,29 @@ def config_arrays(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray, int, int
     return value
 
 
-def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> tuple[np.ndarray, ...]:
-    """Fresh output buffers of :func:`sense_block`: (out_float, out_flag, out_obstacle,
-    out_obstacle_mask, out_neighbor, out_neighbor_mask), layouts in the module docstring."""
+class SensingBuffers(NamedTuple):
+    """The output buffers of :func:`sense_block` (layouts in the module docstring)."""
+
+    floats: np.ndarray  # (NUM_FLOAT, B, F) float64, FLOAT_*
+    flags: np.ndarray  # (NUM_FLAG, B, F) bool, FLAG_*
+    obstacles: np.ndarray  # (NUM_OBSTACLE, B, F, K) float64, OBSTACLE_*
+    obstacle_masks: np.ndarray  # (NUM_OBSTACLE_MASK, B, F, K) bool, OBSTACLE_MASK*
+    neighbors: np.ndarray  # (NUM_NEIGHBOR, B, F, Kn) float64, NEIGHBOR_*
+    neighbor_mask: np.ndarray  # (B, F, Kn) bool
+
+
+def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> SensingBuffers:
+    """Fresh :class:`SensingBuffers` for B environments, F followers, K obstacle and Kn
+    neighbour slots."""
     b, nf = batch, followers
-    return (np.empty((NUM_FLOAT, b, nf)), np.empty((NUM_FLAG, b, nf), dtype=np.bool_),
-            np.empty((NUM_OBSTACLE, b, nf, k_obs)),
-            np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_),
-            np.empty((NUM_NEIGHBOR, b, nf, k_nb)), np.empty((b, nf, k_nb), dtype=np.bool_))
+    return SensingBuffers(np.empty((NUM_FLOAT, b, nf)), np.empty((NUM_FLAG, b, nf), dtype=np.bool_),
+                          np.empty((NUM_OBSTACLE, b, nf, k_obs)),
+                          np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_),
+                          np.empty((NUM_NEIGHBOR, b, nf, k_nb)),
+                          np.empty((b, nf, k_nb), dtype=np.bool_))
 
 
-def record(time: np.ndarray, buffers: tuple[np.ndarray, ...]) -> Sensing:
+def record(time: np.ndarray, buffers: SensingBuffers) -> Sensing:
     """The :class:`Sensing` record whose fields are views into ``buffers``."""
     out_float, out_flag, out_obstacle, out_obstacle_mask, out_neighbor, out_neighbor_mask = \
         buffers
@@ -439,25 +459,26 @@ def record(time: np.ndarray, buffers: tuple[np.ndarray, ...]) -> Sensing:
 def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
                   velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
                   held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
-                  parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+                  parallel: bool | None = None) -> SensingBuffers:
     """:func:`sense_compiled` up to the output buffers (fresh ones, see
     :func:`new_buffers`); rebinds ``held`` to the updated held measurement."""
-    if not kernels.AVAILABLE:
-        raise RuntimeError("formation_env.perception_kernel needs numba: "
+    if not AVAILABLE:
+        raise RuntimeError("formation_env.compiled.sensing needs numba: "
                            "pip install formation-env[fast]")
     params, formation, k_obs, k_nb = config_arrays(config)
-    poses = _c(poses)
+    poses = contiguous(poses)
     b, n = poses.shape[0], poses.shape[1]
     ticks = np.asarray(tick)
     if ticks.ndim == 0:
         ticks = np.full(b, ticks, dtype=np.int64)
     buffers = new_buffers(b, n - 1, k_obs, k_nb)
-    args = (params, formation, _c(parents, np.int64), _c(time), poses, _c(velocities),
-            _c(obstacles), _c(seeds, np.int64), _c(ticks, np.int64), _c(held.distance),
-            _c(held.bearing), _c(held.heading_diff), *buffers)
+    c = contiguous
+    args = (params, formation, c(parents, np.int64), c(time), poses, c(velocities),
+            c(obstacles), c(seeds, np.int64), c(ticks, np.int64), c(held.distance),
+            c(held.bearing), c(held.heading_diff), *buffers)
     if parallel is None:
-        parallel = b * (n - 1) >= kernels.PARALLEL_MIN_ROBOTS
-    kernels.run_split(sense_block, b, args, parallel)
+        parallel = b * (n - 1) >= PARALLEL_MIN_ROBOTS
+    run_split(sense_block, b, args, parallel)
     out_float = buffers[0]
     held.distance = out_float[FLOAT_HELD_DISTANCE]
     held.bearing = out_float[FLOAT_HELD_BEARING]
@@ -474,29 +495,7 @@ def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
 
     Every call returns fresh arrays (views into a few new buffers), so a record kept from
     an earlier call is never overwritten. ``parallel``: split the environments over
-    :data:`kernels.THREADS` threads (None: when B * F >= :data:`kernels.PARALLEL_MIN_ROBOTS`);
-    results are identical either way."""
+    :data:`formation_env.compiled.jit.THREADS` threads (None: when B * F >=
+    :data:`PARALLEL_MIN_ROBOTS`); results are identical either way."""
     return record(time, sense_buffers(config, time, poses, velocities, obstacles, parents,
                                       held, seeds, tick, parallel))
-
-
-def warm_up() -> float:
-    """Compile (or load from the on-disk cache) :func:`sense_block` on a tiny input;
-    returns the wall time [s] (0.0 without numba)."""
-    if not kernels.AVAILABLE:
-        return 0.0
-    import time as _time
-
-    from formation_env.perception import HeldMeasurement
-    from formation_env.presets import get_preset
-
-    t0 = _time.perf_counter()
-    config = get_preset("default")
-    f = config.num_followers
-    poses = np.zeros((1, f + 1, 3))
-    poses[0, :, 0] = -np.arange(f + 1.0)
-    held = HeldMeasurement(np.zeros((1, f)), np.zeros((1, f)), np.zeros((1, f)))
-    sense_compiled(config, np.zeros(1), poses, np.zeros((1, f + 1, 2)), np.zeros((1, 1, 3)),
-                   np.asarray(config.formation.parents, dtype=np.int64), held,
-                   np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
-    return _time.perf_counter() - t0

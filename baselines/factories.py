@@ -1,0 +1,114 @@
+"""One factory per reference controller, registered with the simulator by name.
+
+Each is ``factory(context, **overrides) -> InnerController``; ``overrides`` are fields of the
+controller's config dataclass (unknown names raise ValueError naming the allowed ones).
+``pyproject.toml`` lists them in the entry-point group ``formation_env.controllers``, so
+``FormationSim(config, controller="ppc")`` finds them without the simulator importing this
+package (:mod:`formation_env.registry`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from baselines.classical import ClassicalConfig, ClassicalController
+from baselines.obstacle_strategy import ObstacleStrategyConfig
+from baselines.potential_field import PotentialFieldConfig, PotentialFieldController
+from baselines.ppc import PPCConfig, PPCController
+from baselines.safety_filter import SafetyFilterConfig, SafetyFilteredController
+from formation_env.controller import ControllerContext, InnerController
+
+
+def build_config(cls: type, base: dict[str, Any], overrides: dict[str, Any]) -> Any:
+    """``cls(**base, **overrides)``; unknown field names raise ValueError."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; allowed: {sorted(names)}")
+    return cls(**{**base, **overrides})
+
+
+def _ppc(context: ControllerContext, base: dict[str, Any], overrides: dict[str, Any]
+         ) -> PPCController:
+    overrides = dict(overrides)
+    if isinstance(overrides.get("obstacle"), dict):
+        overrides["obstacle"] = build_config(ObstacleStrategyConfig, {}, overrides["obstacle"])
+    return PPCController(context, build_config(PPCConfig, base, overrides))
+
+
+def ppc(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The paper's adaptive PPC, regularised variant."""
+    return _ppc(context, {}, overrides)
+
+
+def ppc_nonadaptive(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC with zeta_hat = 0, rho_hat = 1 frozen."""
+    return _ppc(context, {"adaptive": False}, overrides)
+
+
+def ppc_printed(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC law as printed (exact 1/eps terms); documented to fail."""
+    return _ppc(context, {"variant": "printed"}, overrides)
+
+
+def ppc_own(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC with the obstacle strategy's side from the follower's own side."""
+    overrides = dict(overrides)
+    obstacle = overrides.get("obstacle", {})
+    if isinstance(obstacle, ObstacleStrategyConfig):
+        overrides["obstacle"] = dataclasses.replace(obstacle, avoid_side="own")
+    else:
+        overrides["obstacle"] = {**dict(obstacle), "avoid_side": "own"}
+    return _ppc(context, {}, overrides)
+
+
+def classical(context: ControllerContext, **overrides: Any) -> InnerController:
+    """l-psi tracker + PI velocity loop."""
+    return ClassicalController(context, build_config(ClassicalConfig, {}, overrides))
+
+
+def potential_field(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The classical tracker plus potential-field obstacle repulsion."""
+    overrides = dict(overrides)
+    if isinstance(overrides.get("tracker"), dict):
+        overrides["tracker"] = build_config(ClassicalConfig, {}, overrides["tracker"])
+    return PotentialFieldController(context, build_config(PotentialFieldConfig, {}, overrides))
+
+
+def _safe(inner: Any, mode: str, context: ControllerContext, overrides: dict[str, Any]
+          ) -> InnerController:
+    """``inner`` (a factory) wrapped in the safety filter; ``overrides["safety"]`` = a dict
+    of SafetyFilterConfig fields (or one), the rest go to the inner controller."""
+    overrides = dict(overrides)
+    safety = overrides.pop("safety", None) or {}
+    if isinstance(safety, SafetyFilterConfig):
+        safety_cfg = safety
+    else:
+        safety_cfg = build_config(SafetyFilterConfig, {"mode": mode}, dict(safety))
+    return SafetyFilteredController(inner(context, **overrides), context, safety_cfg)
+
+
+# Default filter mode per name (measured, docs/results.md): the torque-level CBF pushes the
+# PPC's velocity errors out of their funnels, the bearing clamp does not; the classical
+# tracker has no funnels and takes both (bearing clamp, torque CBF as the last resort).
+def ppc_safe(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC behind the bearing-clamp safety filter."""
+    return _safe(ppc, "bearing", context, overrides)
+
+
+def ppc_own_safe(context: ControllerContext, **overrides: Any) -> InnerController:
+    """``ppc-own`` behind the bearing-clamp safety filter."""
+    return _safe(ppc_own, "bearing", context, overrides)
+
+
+def classical_safe(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The classical tracker behind the bearing clamp and the torque CBF."""
+    return _safe(classical, "both", context, overrides)
+
+
+FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_printed,
+             "classical": classical, "potential-field": potential_field, "ppc-own": ppc_own,
+             "ppc-safe": ppc_safe, "ppc-own-safe": ppc_own_safe,
+             "classical-safe": classical_safe}
+"""Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""

@@ -1,0 +1,215 @@
+"""One compiled call per env step: sensing, a compiled inner controller and the physics.
+
+With an inner loop the simulator alternates, every controller tick, sensing, the
+controller and a block of physics sub-steps. Each is one compiled call, but at small and
+medium batch the Python between them (wrappers, records, ~15 calls per env step) costs as
+much as the arithmetic. A controller may offer ``compiled_env_step()`` (see
+:class:`formation_env.controller.InnerController`): a compiled function
+``env_step(lo, hi, args, state)`` that runs the whole env step of environments lo .. hi - 1
+from the pieces here, given one named record :class:`EnvStepArgs` and its own state. The
+simulator then makes that one call per env step instead of its tick loop, splitting large
+batches over threads with one dispatch per step (:func:`run`).
+
+The loop such a function writes, per group of :func:`group_size` environments (all ticks
+of a group before the next, so its working set stays in cache)::
+
+    for k in range(args.n_ticks):
+        buffers = args.prev if k == 0 else args.cur   # tick 0: the record of the last step
+        if k > 0:
+            sense_into(lo, hi, args, args.cur, neighbors)   # neighbors: the tick reads them
+        reference_into(lo, hi, k, args)                     # reference-mode offsets
+        <the controller's tick on buffers and its state, into args.inner>
+        command_into(lo, hi, args, (k + 1) / args.n_ticks)  # inner torque + residual
+        advance(lo, hi, args.block, args.physics, args.command)
+    sense_into(lo, hi, args, args.cur, True)                # the complete final record
+    reference_into(lo, hi, args.n_ticks, args)
+
+Records of intermediate ticks may skip the neighbour fields when the tick never reads
+them. The loop is written in the controller's own module, naming its tick directly: numba
+caches a function on disk only when it calls other compiled functions by name (one that
+receives a compiled function as a value recompiles in every process, ~3 s).
+``baselines/ppc_kernel.py: ppc_env_step`` is one; ``tests/test_compiled_controller.py``
+builds another from these pieces alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from formation_env.compiled.jit import FUSED_PARALLEL_MIN_ROBOTS, JIT_OPTIONS, clip, njit
+from formation_env.compiled.jit import run_split as _run_split
+from formation_env.compiled.leader import LeaderArrays
+from formation_env.compiled.physics import PhysicsArgs, robot_arrays
+from formation_env.compiled.sensing import (
+    FLOAT_DISTANCE_OFFSET,
+    FLOAT_DISTANCE_OFFSET_RATE,
+    FLOAT_HELD_BEARING,
+    FLOAT_HELD_DISTANCE,
+    FLOAT_HELD_HEADING_DIFF,
+    SensingBuffers,
+    sense_block,
+)
+
+
+class RobotBuffers(NamedTuple):
+    """The robots' state the sensing reads (time (B,), leader pose (B, 3), followers
+    (B, F, 5), the leader's trajectory) and scratch poses (B, N, 3), velocities (B, N, 2)."""
+
+    time: np.ndarray
+    leader_pose: np.ndarray
+    followers: np.ndarray
+    leader: LeaderArrays
+    poses: np.ndarray
+    velocities: np.ndarray
+
+
+class SenseArgs(NamedTuple):
+    """The sensing's inputs (compiled.sensing.sense_block): params, formation, parents
+    (F,) int64, obstacles (B, K, 3), episode seeds and physics ticks (B,) int64."""
+
+    params: np.ndarray
+    formation: np.ndarray
+    parents: np.ndarray
+    obstacles: np.ndarray
+    seeds: np.ndarray
+    ticks: np.ndarray
+
+
+class HeldArrays(NamedTuple):
+    """The held measurement (B, F), updated in place: the last in-range relative pose."""
+
+    distance: np.ndarray
+    bearing: np.ndarray
+    heading_diff: np.ndarray
+
+
+class ResidualArgs(NamedTuple):
+    """The residual torque of the env step (B, F, 2) [N m]: ``end`` held, or with
+    ``linear`` ramped from ``start`` (the last step's) over the ticks."""
+
+    start: np.ndarray
+    end: np.ndarray
+    linear: bool
+
+
+class ReferenceArgs(NamedTuple):
+    """Reference shaping (reference action mode): offsets (B, F, 2) at the step's start,
+    commanded offsets (B, F, 2) and rate limits (2,) [m/s, rad/s]
+    (formation_env.reference.offset_at); nothing is written when not ``enabled``."""
+
+    enabled: bool
+    start: np.ndarray
+    target: np.ndarray
+    rates: np.ndarray
+
+
+class EnvStepArgs(NamedTuple):
+    """Everything a compiled env step reads and writes, besides the controller's state.
+
+    ``n_ticks`` controller ticks of ``block`` physics sub-steps each, controller period
+    ``dt`` [s]; ``saturate`` and ``tau_max`` [N m] of the command; ``inner`` (B, F, 2) the
+    controller's torque (output, the last tick's at the end), ``command`` (B, F, 2)
+    scratch; ``prev`` the sensing buffers of the last record (tick 0 acts on it), ``cur``
+    those of every later tick and of the final record."""
+
+    n_ticks: int
+    block: int
+    dt: float
+    saturate: bool
+    tau_max: float
+    residual: ResidualArgs
+    reference: ReferenceArgs
+    inner: np.ndarray
+    command: np.ndarray
+    robot: RobotBuffers
+    sense: SenseArgs
+    held: HeldArrays
+    prev: SensingBuffers
+    cur: SensingBuffers
+    physics: PhysicsArgs
+
+
+@njit(**JIT_OPTIONS)
+def sense_into(lo: int, hi: int, args: EnvStepArgs, buffers: SensingBuffers,
+               neighbors: bool) -> None:
+    """Robot arrays, then the sensing into ``buffers``, then the held measurement updated
+    in place (environments lo .. hi - 1); ``neighbors`` False skips the neighbour fields."""
+    rb, s, held = args.robot, args.sense, args.held
+    robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses,
+                 rb.velocities)
+    sense_block(lo, hi, s.params, s.formation, s.parents, rb.time, rb.poses, rb.velocities,
+                s.obstacles, s.seeds, s.ticks, held.distance, held.bearing, held.heading_diff,
+                buffers.floats, buffers.flags, buffers.obstacles, buffers.obstacle_masks,
+                buffers.neighbors, buffers.neighbor_mask, neighbors)
+    out_float = buffers.floats
+    for b in range(lo, hi):
+        for f in range(held.distance.shape[1]):
+            held.distance[b, f] = out_float[FLOAT_HELD_DISTANCE, b, f]
+            held.bearing[b, f] = out_float[FLOAT_HELD_BEARING, b, f]
+            held.heading_diff[b, f] = out_float[FLOAT_HELD_HEADING_DIFF, b, f]
+
+
+GROUP_ROBOTS = 64
+"""A fused step runs all ticks of this many followers' environments before moving on
+(the working set of a group stays in cache; the result does not depend on it)."""
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def group_size(followers: int) -> int:
+    """Environments per group of :data:`GROUP_ROBOTS` followers."""
+    return max(1, GROUP_ROBOTS // max(1, followers))
+
+
+@njit(**JIT_OPTIONS)
+def command_into(lo: int, hi: int, args: EnvStepArgs, fraction: float) -> None:
+    """``args.command`` = inner torque + residual (the ``end`` residual, or with ``linear``
+    ``start + (end - start) * fraction``), clipped to [-tau_max, tau_max] when
+    ``saturate`` (the simulator's numpy path computes the same)."""
+    start, end, linear = args.residual
+    inner, command, tau_max = args.inner, args.command, args.tau_max
+    for b in range(lo, hi):
+        for f in range(inner.shape[1]):
+            for w in range(2):
+                r = end[b, f, w]
+                if linear:
+                    r = start[b, f, w] + (end[b, f, w] - start[b, f, w]) * fraction
+                c = inner[b, f, w] + r
+                command[b, f, w] = clip(c, -tau_max, tau_max) if args.saturate else c
+
+
+@njit(**JIT_OPTIONS)
+def reference_into(lo: int, hi: int, k: int, args: EnvStepArgs, buffers: SensingBuffers
+                   ) -> None:
+    """The reference-shaping offsets at tick ``k`` (time ``k * dt``) of the env step into
+    ``buffers``' ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1), with the arithmetic
+    of :func:`formation_env.reference.offset_at`; nothing outside reference mode."""
+    enabled, start, target, rates = args.reference
+    if not enabled:
+        return
+    out_float = buffers.floats
+    for b in range(lo, hi):
+        for f in range(start.shape[1]):
+            for c in range(2):
+                delta = target[b, f, c] - start[b, f, c]
+                reach = rates[c] * (k * args.dt)
+                offset = start[b, f, c] + clip(delta, -reach, reach)
+                rate = 0.0
+                if abs(delta) > reach:
+                    rate = rates[c] if delta > 0.0 else -rates[c]
+                out_float[FLOAT_DISTANCE_OFFSET + c, b, f] = offset
+                out_float[FLOAT_DISTANCE_OFFSET_RATE + c, b, f] = rate
+
+
+def run(env_step: Callable[..., None], args: EnvStepArgs, state: Any) -> None:
+    """``env_step(lo, hi, args, state)`` over the batch, split over threads from
+    B * F >= :data:`formation_env.compiled.jit.FUSED_PARALLEL_MIN_ROBOTS` (results never
+    depend on the split)."""
+    b, f = args.inner.shape[:2]
+    _run_split(env_step, b, (args, state), b * f >= FUSED_PARALLEL_MIN_ROBOTS)
+
+
+__all__ = ["EnvStepArgs", "GROUP_ROBOTS", "HeldArrays", "ReferenceArgs", "ResidualArgs",
+           "RobotBuffers", "SenseArgs", "command_into", "group_size", "reference_into", "run",
+           "sense_into"]

@@ -1,0 +1,120 @@
+"""numba options, scalar helpers and thread splitting shared by every compiled kernel.
+
+numba is optional: without it (or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE`
+is False, :func:`njit` returns the plain Python function (never called on the hot path)
+and the simulator keeps its numpy reference paths. Compiled code is cached on disk
+(``cache=True``: in ``__pycache__`` next to the source file, or numba's user cache when
+that is read-only, or ``NUMBA_CACHE_DIR``), so only the first use after an install pays
+the compile time.
+
+Every kernel computes each environment alone with the same code, so results never depend
+on the batch size or the number of threads; large batches are split over :data:`THREADS`
+Python threads (the compiled code releases the GIL), one compiled function, no
+parallel-backend compile.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import os
+from typing import Any
+
+import numpy as np
+
+_numba: Any
+try:  # optional extra
+    import numba as _numba
+except ImportError:  # pragma: no cover - exercised on machines without numba
+    _numba = None
+
+AVAILABLE: bool = _numba is not None and os.environ.get("FORMATION_ENV_DISABLE_NUMBA", "") == ""
+"""True when numba is importable (and ``FORMATION_ENV_DISABLE_NUMBA`` is not set)."""
+
+JIT_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+"""Options of every kernel: cached on disk, GIL released (thread splitting), and
+``error_model="numpy"`` so a division by zero gives inf/nan as in the numpy path."""
+
+PARALLEL_MIN_ROBOTS = 2048
+"""Batches with at least this many followers (B * F) are split over :data:`THREADS`
+threads; smaller ones run on the calling thread."""
+
+FUSED_PARALLEL_MIN_ROBOTS = 64
+"""The fused env step (one thread dispatch per env step, not per tick) is split over
+threads from this many followers (B * F) on. Measured on 2 free cores (default scenario,
+wall per env step, 1 vs 2 threads): B = 8: 280 vs 328 us, 16: 380 vs 380, 32: 644 vs
+508, 64: 1180 vs 790."""
+
+THREADS = max(1, int(os.environ.get("FORMATION_ENV_THREADS", "0")) or (os.cpu_count() or 1))
+"""Threads for large batches (environment variable ``FORMATION_ENV_THREADS``, default:
+the number of CPUs)."""
+
+PI = float(np.pi)
+TWO_PI = 2.0 * np.pi
+
+
+def _identity_jit(*args: Any, **kwargs: Any) -> Any:
+    """Stand-in decorator when numba is missing (the kernels are then never called)."""
+    if args and callable(args[0]):
+        return args[0]
+    return lambda fn: fn
+
+
+njit: Any = _numba.njit if _numba is not None else _identity_jit
+"""``numba.njit`` (a no-op decorator without numba). Use with ``**JIT_OPTIONS``; small
+helpers called per robot take ``inline="always"`` (an out-of-line call passing array
+structs costs as much as their arithmetic)."""
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def wrap(x: float) -> float:
+    """geometry.wrap_angle of a scalar: pi - mod(pi - x, 2 pi) with numpy's floor modulo
+    (numba's float ``%`` is Python's), so both give the same bits."""
+    return PI - (PI - x) % TWO_PI
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of a scalar (NaN stays NaN)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+def contiguous(x: Any, dtype: Any = np.float64) -> np.ndarray:
+    """``x`` as a C-contiguous array of ``dtype`` (the layout the kernels take)."""
+    return np.ascontiguousarray(x, dtype=dtype)
+
+
+_POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The worker threads of this process (a forked child makes its own)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(
+            max_workers=max(1, THREADS - 1), thread_name_prefix="formation_env"))
+    return _POOL[1]
+
+
+def run_split(fn: Any, batch: int, args: tuple[Any, ...], parallel: bool) -> None:
+    """``fn(lo, hi, *args)`` over environments 0 .. batch - 1; when ``parallel``, split in
+    :data:`THREADS` chunks, the calling thread taking the first. Each environment is
+    computed alone, so the split never changes a result. Only compiled functions are split
+    (a first call compiles, serially)."""
+    threads = min(batch, THREADS)
+    if parallel and threads > 1 and getattr(fn, "overloads", None):
+        chunks = [(k * batch // threads, (k + 1) * batch // threads) for k in range(threads)]
+        pool = _pool()
+        done = [pool.submit(fn, lo, hi, *args) for lo, hi in chunks[1:]]
+        fn(*chunks[0], *args)
+        for fut in done:
+            fut.result()
+    else:
+        fn(0, batch, *args)
+
+
+__all__ = ["AVAILABLE", "FUSED_PARALLEL_MIN_ROBOTS", "JIT_OPTIONS", "PARALLEL_MIN_ROBOTS",
+           "PI", "THREADS", "TWO_PI", "clip", "contiguous", "njit", "run_split", "wrap"]
