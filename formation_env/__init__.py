@@ -12,7 +12,7 @@ adapters): ``config`` (frozen, validated dataclasses), ``presets`` (named scenar
 Quick start::
 
     import formation_env
-    env = formation_env.parallel_env("default")          # PettingZoo, PPC inner loop
+    env = formation_env.make("default", api="parallel")  # PettingZoo, PPC inner loop
     obs, infos = env.reset(seed=0)
 """
 
@@ -23,6 +23,7 @@ from typing import Any
 import gymnasium
 
 from formation_env.config import EnvConfig
+from formation_env.entry import make
 from formation_env.presets import get_preset, list_presets, load_config
 
 __version__ = "0.1.0"
@@ -42,9 +43,12 @@ def parallel_env(scenario: Any = "default", controller: Any = "ppc",
 def env(scenario: Any = "default", controller: Any = "ppc", render_mode: str | None = None,
         **overrides: Any):
     """PettingZoo AEC env, through PettingZoo's parallel-to-AEC converter."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-    return parallel_to_aec(parallel_env(scenario, controller, render_mode, **overrides))
+    from formation_env.adapters.pettingzoo_env import FormationAECEnv
+
+    return OrderEnforcingWrapper(FormationAECEnv(parallel_env(scenario, controller, render_mode,
+                                                              **overrides)))
 
 
 def _register() -> None:
@@ -59,5 +63,5 @@ def _register() -> None:
 
 _register()
 
-__all__ = ["EnvConfig", "ENV_ID", "env", "get_preset", "list_presets", "load_config",
+__all__ = ["EnvConfig", "ENV_ID", "env", "get_preset", "list_presets", "load_config", "make",
            "parallel_env", "__version__"]

@@ -90,7 +90,7 @@ class StepOutput:
 
     observation: np.ndarray  # (B, F, obs) float32
     reward: np.ndarray
-    cost: np.ndarray  # number of constraints violated this step (0..3)
+    cost: np.ndarray  # constraints violated this step (0..3), + 1 if the loop diverged
     terminated: np.ndarray  # (B,)
     truncated: np.ndarray  # (B,)
     collision: np.ndarray  # any robot-robot collision this step
@@ -500,7 +500,7 @@ class FormationSim:
         e_p = wrap_angle(bearing - sensing.desired_bearing)
         n_sub = sim.substeps
         rew = reward(cfg, e_d, e_p, cmd_sq / n_sub, cmd_var)
-        cost = collided.astype(np.int64) + obstacle_hit + (~connected_all)
+        cost = collided.astype(np.int64) + obstacle_hit + (~connected_all) + diverged[:, None]
         violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
         if violation.shape != (b, f):
             violation = np.zeros((b, f), bool)

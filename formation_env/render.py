@@ -7,6 +7,10 @@ a follower whose actuator is faulty). ``rgb_array`` returns (H, W, 3) uint8.
 
 from __future__ import annotations
 
+import os
+import sys
+from typing import Sequence
+
 import numpy as np
 
 from formation_env.config import EnvConfig
@@ -43,13 +47,15 @@ class Renderer:
     def reset(self) -> None:
         self.trail = []
 
-    def draw(self, sim) -> np.ndarray | None:
+    def draw(self, sim, index: int = 0) -> np.ndarray | None:
+        """Draw environment ``index`` of the batch."""
         from matplotlib.patches import Circle
 
         cfg = self.config
         st = sim._require_state()
         poses, _ = sim.robot_arrays()
-        p = poses[0]
+        i0 = index
+        p = poses[i0]
         self.trail.append(p[0, :2].copy())
         ax = self.ax
         ax.clear()
@@ -57,11 +63,11 @@ class Renderer:
         R, D = cfg.sensing.collision_radius, cfg.sensing.comm_range
         trail = np.array(self.trail)
         ax.plot(trail[:, 0], trail[:, 1], color="k", lw=0.8, alpha=0.5)
-        for ob in st.episode.obstacles[0]:
+        for ob in st.episode.obstacles[i0]:
             ax.add_patch(Circle(ob[:2], ob[2], color="0.3"))
             ax.add_patch(Circle(ob[:2], ob[2] + R, fill=False, ls=":", color="0.3"))
         eff, bias = st.episode.faults.evaluate(st.time)
-        connected = sim.last_sensing.connected[0] if sim.last_sensing is not None else None
+        connected = sim.last_sensing.connected[i0] if sim.last_sensing is not None else None
         for k, parent in enumerate(sim.parents):
             xb, yb = rear_axle_point(p[parent, 0], p[parent, 1], p[parent, 2], a)
             ok = True if connected is None else bool(connected[k])
@@ -73,14 +79,14 @@ class Renderer:
             ax.add_patch(Circle((x, y), R / 2, color=color, alpha=0.5))
             ax.add_patch(Circle((x, y), D, fill=False, color=color, lw=0.4, alpha=0.3))
             ax.plot([x, x + 0.8 * np.cos(th)], [y, y + 0.8 * np.sin(th)], color="k", lw=1.2)
-            if i > 0 and (np.any(eff[0, i - 1] < 1.0) or np.any(bias[0, i - 1] != 0.0)):
+            if i > 0 and (np.any(eff[i0, i - 1] < 1.0) or np.any(bias[i0, i - 1] != 0.0)):
                 ax.add_patch(Circle((x, y), R / 2 + 0.2, fill=False, color="orange", lw=2.0))
         centre = p[:, :2].mean(axis=0)
         span = max(8.0, float(np.ptp(p[:, :2], axis=0).max()) * 0.75 + 4.0)
         ax.set_xlim(centre[0] - span, centre[0] + span)
         ax.set_ylim(centre[1] - span * 0.75, centre[1] + span * 0.75)
         ax.set_aspect("equal")
-        ax.set_title(f"{cfg.name}  t = {st.time[0]:.2f} s", fontsize=9)
+        ax.set_title(f"{cfg.name}  t = {st.time[i0]:.2f} s", fontsize=9)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         if self.human:
@@ -93,6 +99,30 @@ class Renderer:
     def close(self) -> None:
         if self.human:
             self._plt.close(self.fig)
+
+
+def display_available() -> bool:
+    """Whether a window can be opened: always on macOS and Windows, elsewhere only with an
+    X11 or Wayland display."""
+    if sys.platform == "darwin" or os.name == "nt":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def usable_render_modes(modes: Sequence[str]) -> list[str]:
+    """``modes`` without ``"human"`` when there is no display (an env's
+    ``metadata["render_modes"]`` lists what works on this machine)."""
+    return [m for m in modes if m != "human" or display_available()]
+
+
+def check_render_mode(mode: str | None, allowed: Sequence[str]) -> None:
+    """ValueError unless ``mode`` is None or one of ``allowed``; ``"human"`` also needs a
+    display (without one matplotlib would draw into nothing, silently)."""
+    if mode is not None and mode not in allowed:
+        raise ValueError(f"render_mode must be one of {tuple(allowed)} or None; got {mode!r}")
+    if mode == "human" and not display_available():
+        raise ValueError("render_mode='human' needs a display, and neither DISPLAY nor "
+                         "WAYLAND_DISPLAY is set; use render_mode='rgb_array' to get frames")
 
 
 def render_single(env) -> np.ndarray | None:

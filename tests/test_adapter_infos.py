@@ -1,6 +1,7 @@
 """The adapters' fast step path returns exactly what the straightforward construction
 returns: every info key, its Python type, dtype, shape and bits (PettingZoo and
-Gymnasium), and the PettingZoo action checks accept and reject exactly as a per-agent
+Gymnasium), and the PettingZoo action rule (clip finite values, reject NaN, inf and
+non-numeric values naming the agent) accepts, clips and rejects exactly as a per-agent
 loop does, with the same message.
 
 The reference below is written out element by element from the StepOutput and the
@@ -43,7 +44,7 @@ def reference_step_infos(sim: FormationSim, out: StepOutput, b: int = 0) -> dict
         infos[f"follower_{k}"] = {
             "pose": _ref_pose(poses[b, k + 1]),
             "velocity": vel[b, k + 1].copy(),
-            "leader": "leader" if p == 0 else f"follower_{p - 1}",
+            "leader": p,
             "leader_pose": _ref_pose(poses[b, p]),
             "distance": float(out.distance[b, k]),
             "bearing": float(out.bearing[b, k]),
@@ -59,6 +60,7 @@ def reference_step_infos(sim: FormationSim, out: StepOutput, b: int = 0) -> dict
             "cost": float(out.cost[b, k]),
             "algebraic_connectivity": float(out.algebraic_connectivity[b]),
             "funnel_violation": bool(out.funnel_violation[b, k]),
+            "diverged": bool(out.diverged[b]),
             "inner_torque": st.inner_torque[b, k].copy(),
             "commanded_torque": st.commanded_torque[b, k].copy(),
             "applied_torque": st.applied_torque[b, k].copy(),
@@ -79,14 +81,19 @@ def reference_action_array(agents: list[str], actions: dict) -> np.ndarray:
         raise ValueError(f"actions missing for agents {missing}")
     arr = np.zeros((1, len(agents), 2))
     for k, a in enumerate(agents):
-        val = np.asarray(actions[a], dtype=np.float64)
+        try:
+            raw = np.asarray(actions[a])
+        except ValueError:
+            raw = np.asarray(None)
+        if raw.dtype.kind not in "biuf":
+            raise ValueError(f"action of {a} must be numeric (two wheel torques in [-1, 1]); "
+                             f"got {actions[a]!r}")
+        val = raw.astype(np.float64)
         if val.shape != (2,):
             raise ValueError(f"action of {a} must have shape (2,); got {val.shape}")
         if not np.all(np.isfinite(val)):
             raise ValueError(f"action of {a} must be finite (no NaN or inf); got {val}")
-        if np.any(np.abs(val) > 1.0 + 1e-6):
-            raise ValueError(f"action of {a} must be in [-1, 1]; got {val}")
-        arr[0, k] = val
+        arr[0, k] = np.clip(val, -1.0, 1.0)
     return arr
 
 
@@ -221,7 +228,8 @@ def test_step_infos_of_arbitrary_step_outputs():
                          "obstacle_clearance")}
         fields.update({name: rng.random((1, F)) < 0.5 for name in (
             "connected", "collision", "obstacle_collision", "funnel_violation")})
-        fields["cost"] = rng.integers(0, 4, (1, F))
+        fields["cost"] = rng.integers(0, 5, (1, F))
+        fields["diverged"] = rng.random(1) < 0.3
         fields["fault_effectiveness"] = wheel[rng.integers(0, len(wheel), (1, F))]
         fields["fault_bias"] = bias[rng.integers(0, len(bias), (1, F))]
         out = dataclasses.replace(rec.last, **fields)
@@ -235,18 +243,21 @@ def test_step_infos_of_arbitrary_step_outputs():
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64, "list", "tuple"])
-def test_pettingzoo_valid_actions_as_per_agent_loop(dtype):
+def test_pettingzoo_valid_actions_as_per_agent_loop(dtype, monkeypatch):
+    from formation_env.adapters import actions as actions_module
+
     env = formation_env.parallel_env("default", controller=None, **SHORT)
     env.reset(seed=0)
 
-    def per_agent(actions):
+    def per_agent(*args):
         raise AssertionError("valid actions must not need the per-agent checks")
 
-    env._checked_action_array = per_agent  # the vectorised check alone accepts them
+    # the vectorised check alone accepts (and clips) them
+    monkeypatch.setattr(actions_module, "check_agent_action", per_agent)
     rng = np.random.default_rng(1)
     for _ in range(20):
-        raw = rng.uniform(-1.0, 1.0, (F, 2))
-        raw[0, 0] = rng.choice([1.0, -1.0, 1.0 + 1e-6, 1.0 + 5e-7, 0.0, -0.0])
+        raw = rng.uniform(-1.5, 1.5, (F, 2))
+        raw[0, 0] = rng.choice([1.0, -1.0, 1.0 + 1e-6, 1.0 + 5e-7, 0.0, -0.0, 7.0, -1e6])
         if dtype == np.int64:
             raw = np.round(raw)
         if dtype in ("list", "tuple"):
@@ -267,7 +278,8 @@ def _bad_action_sets() -> dict[str, Any]:
         "nan": [np.nan, 0.0], "inf": [0.0, np.inf], "-inf": [-np.inf, 0.0],
         "range": [1.5, 0.0], "range-small": [0.0, -1.0 - 2e-6], "shape3": [0.0, 0.0, 0.0],
         "scalar": 0.5, "shape12": [[0.0, 0.0]], "string": ["a", "b"], "none": None,
-        "numeric-strings": ["0.5", "2"], "object": {"x": 1},
+        "numeric-strings": ["0.5", "2"], "object": {"x": 1}, "bool": [True, False],
+        "complex": [1j, 0.0], "ragged": [[0.0], 0.0], "object-array": np.array([0.1, 0.2], object),
     }
     for (na, va), k in itertools.product(bad_values.items(), range(F)):
         acts = {n: list(ok) for n in names}
@@ -297,7 +309,7 @@ def test_pettingzoo_bad_actions_raise_as_per_agent_loop(name):
         expected: Any = reference_action_array(env.agents, actions)
     except Exception as exc:  # noqa: BLE001 - whatever the reference raises, so must we
         expected = exc
-    if isinstance(expected, np.ndarray):  # e.g. numeric strings convert in both
+    if isinstance(expected, np.ndarray):  # e.g. out-of-range values are clipped in both
         assert_identical(env._action_array(actions), expected)
         return
     with pytest.raises(type(expected)) as got:
@@ -322,7 +334,9 @@ def test_gymnasium_step_matches_reference(case):
         running = not (term or trunc)
         out = rec.last
         ref = {"agents": reference_step_infos(env.sim, out), "cost": float(out.cost[0].sum()),
-               "algebraic_connectivity": float(out.algebraic_connectivity[0])}
+               "algebraic_connectivity": float(out.algebraic_connectivity[0]),
+               "diverged": bool(out.diverged[0]),
+               "episode_seed": int(env.sim.state.episode.seeds[0])}
         assert_identical(info, ref, "info")
         assert_arrays_own_their_memory(info["agents"], env.sim, out)
         assert_identical(rew, float(out.reward[0].mean()), "reward")

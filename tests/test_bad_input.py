@@ -138,7 +138,10 @@ PZ_BAD = {
     "missing-agent": ({"follower_0": [0, 0], "follower_1": [0, 0]}, "missing"),
     "nan": ({"follower_0": [np.nan, 0], "follower_1": [0, 0], "follower_2": [0, 0]}, "finite"),
     "inf": ({"follower_0": [0, 0], "follower_1": [0, np.inf], "follower_2": [0, 0]}, "finite"),
-    "range": ({"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": [2.0, 0]}, r"\[-1, 1\]"),
+    "string": ({"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": ["a", 0]},
+               "follower_2 must be numeric"),
+    "none": ({"follower_0": None, "follower_1": [0, 0], "follower_2": [0, 0]},
+             "follower_0 must be numeric"),
     "shape": ({"follower_0": [0, 0, 0], "follower_1": [0, 0], "follower_2": [0, 0]}, "shape"),
     "scalar": ({"follower_0": 0.5, "follower_1": [0, 0], "follower_2": [0, 0]}, "shape"),
     "not-a-dict": (np.zeros((3, 2)), "dict"),
@@ -193,7 +196,8 @@ def gym_env():
 
 
 @pytest.mark.parametrize("action,match", [
-    (np.full(F * 2, np.nan), "finite"), (np.full(F * 2, 3.0), "action"),
+    (np.full(F * 2, np.nan), "follower_0 must be finite"),
+    (np.array(["1"] * (F * 2)), "numeric"), (np.array([0.1] * (F * 2), object), "numeric"),
     (np.zeros((F, 2)), "shape"), (np.zeros(F * 2 + 1), "shape")])
 def test_gym_env_rejects_bad_actions(action, match):
     env = gym_env()

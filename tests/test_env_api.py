@@ -14,7 +14,7 @@ import pytest
 from conftest import SHORT, quiet, short, state_arrays
 
 import formation_env
-from formation_env.adapters.gymnasium_env import FormationTrackingEnv, FormationVectorEnv
+from formation_env.adapters.gymnasium_env import FormationTrackingEnv
 from formation_env.core import FormationSim
 from formation_env.geometry import distance_bearing, wrap_angle
 
@@ -69,8 +69,9 @@ def test_pettingzoo_spaces_and_state():
     assert env.state().shape == env.state_space.shape
     assert env.state_space.contains(env.state())
     np.testing.assert_array_equal(env.state(), np.concatenate([obs[a] for a in env.agents]))
-    assert infos["follower_2"]["leader"] == "follower_0"
-    assert infos["follower_0"]["leader"] == "leader"
+    assert infos["follower_2"]["leader"] == 1  # robot index: follower_0
+    assert infos["follower_0"]["leader"] == 0  # the root leader
+    assert env.metadata["robot_names"] == ["leader", "follower_0", "follower_1", "follower_2"]
 
 
 def test_step_info_keys_and_values():
@@ -182,50 +183,6 @@ def test_sb3_check_env_warnings_are_errors():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env, warn=True)
-
-
-def test_make_vec_steps_and_same_step_autoreset():
-    cfg = quiet(**{"sim.duration": 0.5})  # 10 steps
-    vec = gymnasium.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point",
-                             scenario=cfg, controller=None)
-    assert isinstance(vec, FormationVectorEnv)
-    assert vec.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
-    assert vec.observation_space.shape == (4, vec.single_observation_space.shape[0])
-    obs, info = vec.reset(seed=10)
-    twin = FormationSim(cfg, batch_size=4, controller=None)
-    np.testing.assert_array_equal(obs, twin.reset([10, 11, 12, 13]).reshape(4, -1))
-    assert vec.observation_space.contains(obs)
-    act = np.full((4, 6), 0.1, np.float32)
-    for step in range(1, 4):
-        obs, rew, term, trunc, info = vec.step(act)
-        out = twin.step(act.reshape(4, F, 2))
-        np.testing.assert_array_equal(obs, out.observation.reshape(4, -1))
-        np.testing.assert_array_equal(rew, out.reward.mean(axis=1))
-        assert "final_obs" not in info and rew.shape == term.shape == (4,)
-    # env 1 crashes on the next step (followers 1 and 2 put on top of each other)
-    for sim in (vec.sim, twin):
-        sim.state.followers[1, 2, :2] = sim.state.followers[1, 1, :2] + [0.5, 0.0]
-    obs, rew, term, trunc, info = vec.step(act)
-    out = twin.step(act.reshape(4, F, 2))
-    assert term.tolist() == [False, True, False, False] and not trunc.any()
-    assert info["_final_obs"].tolist() == [False, True, False, False]
-    np.testing.assert_array_equal(info["final_obs"][1], out.observation[1].reshape(-1))
-    np.testing.assert_array_equal(rew, out.reward.mean(axis=1))
-    # same-step autoreset: env 1 already shows its next episode's first observation
-    new_seed = int(vec.sim.state.episode.seeds[1])
-    assert new_seed not in (10, 11, 12, 13)
-    fresh = FormationSim(cfg, controller=None).reset([new_seed])
-    np.testing.assert_array_equal(obs[1], fresh.reshape(-1))
-    for b in (0, 2, 3):
-        np.testing.assert_array_equal(obs[b], out.observation[b].reshape(-1))
-    assert vec.sim.state.steps.tolist() == [4, 0, 4, 4]
-    # truncation of the others at the limit, env 1 continues its new episode
-    for _ in range(6):
-        obs, rew, term, trunc, info = vec.step(act)
-    assert trunc.tolist() == [True, False, True, True]
-    assert info["_final_obs"].tolist() == [True, False, True, True]
-    assert vec.sim.state.steps.tolist() == [0, 6, 0, 0]
-    vec.close()
 
 
 def test_make_vec_reset_seeds():

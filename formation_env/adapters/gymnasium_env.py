@@ -2,11 +2,20 @@
 
 ``FormationTrackingEnv``: one environment, all followers at once: observation (F * obs,),
 action (F * 2,) in [-1, 1], reward = mean follower reward, ``info["cost"]`` = total cost
-(Safety-Gymnasium style), per-agent infos in ``info["agents"]``.
+(Safety-Gymnasium style), per-agent infos in ``info["agents"]`` (docs/infos.md).
 
-``FormationVectorEnv``: ``gymnasium.make_vec(..., num_envs=B)`` backed by the batched core
-(no Python loop over environments in the step); same-step autoreset, the last
-observation of a finished episode in ``info["final_obs"]`` with mask ``info["_final_obs"]``.
+``FormationVectorEnv``: ``gymnasium.make_vec(..., num_envs=B,
+vectorization_mode="vector_entry_point")`` backed by the batched core (no Python loop
+over environments in the step). It autoresets like Gymnasium's sync and async vector
+envs (``AutoresetMode.NEXT_STEP``): the step that ends an episode returns its last
+observation; the next step ignores that environment's action and returns the first
+observation of a new episode, reward 0, ``terminated`` and ``truncated`` False, and the
+reset's info. Step by step it gives what ``SyncVectorEnv`` over ``FormationTrackingEnv``
+gives for the same id, seeds and actions (observations, rewards, flags, infos and the
+episode seeds of later episodes).
+
+Both follow the action rule of :mod:`formation_env.adapters.actions` and take the episode
+length in steps as ``max_episode_steps`` (:mod:`formation_env.adapters.common`).
 """
 
 from __future__ import annotations
@@ -18,62 +27,108 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from formation_env.adapters.info import reset_infos, step_infos
-from formation_env.config import EnvConfig
+from formation_env.adapters.actions import check_action_array
+from formation_env.adapters.common import (
+    check_options,
+    check_seed,
+    check_step_limit,
+    scenario_config,
+    truncate_at,
+)
+from formation_env.adapters.info import (
+    agent_infos,
+    info_keys,
+    reset_arrays,
+    robot_names,
+    select,
+    step_arrays,
+    vector_infos,
+)
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
-from formation_env.presets import resolve
-from formation_env.render import close_renderer, render_single
+from formation_env.render import (
+    Renderer,
+    check_render_mode,
+    close_renderer,
+    render_single,
+    usable_render_modes,
+)
+
+_SEED_HIGH = 2**31 - 1  # episode seeds drawn for unseeded resets lie in [0, 2**31 - 1)
 
 
-def _config(scenario: Any, overrides: dict[str, Any]) -> EnvConfig:
-    cfg = resolve(scenario)
-    return cfg.replace(**overrides) if overrides else cfg
+def _env_level(arrays: dict[str, np.ndarray], seeds: np.ndarray) -> dict[str, np.ndarray]:
+    """Environment-level info values (B,): total cost, lambda_2 (full level), diverged and
+    the episode seed."""
+    top = {"cost": arrays["cost"].sum(axis=1).astype(np.float64)}
+    if "algebraic_connectivity" in arrays:
+        top["algebraic_connectivity"] = np.asarray(arrays["algebraic_connectivity"][:, 0],
+                                                   dtype=np.float64)
+    top["diverged"] = np.asarray(arrays["diverged"][:, 0], dtype=np.bool_)
+    top["episode_seed"] = np.asarray(seeds, dtype=np.int64)
+    return top
 
 
 class FormationTrackingEnv(gym.Env):
-    """Centralised view of all followers of one environment (see module docstring)."""
+    """Centralised view of all followers of one environment (see module docstring).
+
+    ``info_level``: ``"full"`` or ``"minimal"`` per-agent infos; ``max_episode_steps``: an
+    episode length in env steps besides ``sim.duration`` (``gymnasium.make(...,
+    max_episode_steps=N)`` applies Gymnasium's own ``TimeLimit`` instead, to the same
+    effect).
+    """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
     def __init__(self, scenario: Any = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, **overrides: Any) -> None:
-        self.config = _config(scenario, overrides)
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
-                             f"None; got {render_mode!r}")
+                 render_mode: str | None = None, info_level: str = "full",
+                 max_episode_steps: int | None = None, **overrides: Any) -> None:
+        self.config = scenario_config(scenario, overrides)
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        self.info_keys = info_keys(info_level)
+        self.max_steps = check_step_limit("max_episode_steps", max_episode_steps)
         self.render_mode = render_mode
         self.sim = FormationSim(self.config, batch_size=1, controller=controller)
         f = self.config.num_followers
         self.observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (f * self.sim.obs_size,),
                                             np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (f * 2,), np.float32)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt))}
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt)),
+                         "render_modes": usable_render_modes(self.metadata["render_modes"]),
+                         "robot_names": robot_names(f)}
         self._renderer = None
         self._running = False
 
+    def _info(self, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+        top = _env_level(arrays, self.sim._require_state().episode.seeds)
+        return {"agents": agent_infos(arrays), **{k: v[0].item() for k, v in top.items()}}
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        opts = check_options(options)
+        if seed is not None:
+            seed = check_seed("seed", seed)
         super().reset(seed=seed)
-        episode_seed = int(self.np_random.integers(0, 2**31 - 1)) if seed is None else int(seed)
-        if options and "episode_seed" in options:
-            episode_seed = int(options["episode_seed"])
+        episode_seed = int(self.np_random.integers(0, _SEED_HIGH)) if seed is None else seed
+        episode_seed = opts.get("episode_seed", episode_seed)
         obs = self.sim.reset(np.array([episode_seed]))
         self._running = True
         if self._renderer is not None:
             self._renderer.reset()
-        return obs[0].reshape(-1), {"agents": reset_infos(self.sim), "episode_seed": episode_seed}
+        if self.render_mode == "human":
+            self.render()
+        return obs[0].reshape(-1), self._info(reset_arrays(self.sim, self.info_keys))
 
     def step(self, action):
         if not self._running:
             raise RuntimeError("call reset() before step(): no episode is running")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}; got {a.shape}")
-        out = self.sim.step(a.reshape(1, -1, 2))
-        term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
+        f = self.config.num_followers
+        a = check_action_array(action, self.action_space.shape, lambda i: f"follower_{i}")
+        out = self.sim.step(a.reshape(1, f, 2))
+        term = bool(out.terminated[0])
+        trunc = bool(truncate_at(self.max_steps, self.sim._require_state().steps,
+                                 out.truncated)[0])
         self._running = not (term or trunc)
-        info = {"agents": step_infos(self.sim, out), "cost": float(out.cost[0].sum()),
-                "algebraic_connectivity": float(out.algebraic_connectivity[0])}
+        info = self._info(step_arrays(self.sim, out, self.info_keys))
         if self.render_mode == "human":
             self.render()
         return out.observation[0].reshape(-1), float(out.reward[0].mean()), term, trunc, info
@@ -88,12 +143,19 @@ class FormationTrackingEnv(gym.Env):
 class FormationVectorEnv(VectorEnv):
     """B centralised environments stepped by one batched core (see module docstring)."""
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, scenario: Any = "default", controller: Any = "ppc",
-                 **overrides: Any) -> None:
-        overrides.pop("render_mode", None)
-        self.config = _config(scenario, overrides)
+                 render_mode: str | None = None, info_level: str = "full",
+                 max_episode_steps: int | None = None, **overrides: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
+        self.config = scenario_config(scenario, overrides)
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        self.info_keys = info_keys(info_level)
+        self.max_steps = check_step_limit("max_episode_steps", max_episode_steps)
         self.num_envs = int(num_envs)
         self.sim = FormationSim(self.config, batch_size=self.num_envs, controller=controller)
         f = self.config.num_followers
@@ -103,37 +165,105 @@ class FormationVectorEnv(VectorEnv):
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
                                                               self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
-        self._seed_rng = np.random.default_rng()
-        self.render_mode = None
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt)),
+                         "robot_names": robot_names(f)}
+        self.render_mode = render_mode
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._running = False
+        self._renderers: list[Renderer] | None = None
 
-    def _next_seeds(self, n: int) -> np.ndarray:
-        return self._seed_rng.integers(0, 2**31 - 1, size=n)
+    def _draw_seeds(self, mask: np.ndarray) -> np.ndarray:
+        """Episode seeds of the environments in ``mask``, each from its own generator (as
+        each sub-environment of a sync vector env draws from its own ``np_random``)."""
+        seeds = []
+        for i in map(int, np.flatnonzero(mask)):
+            rng = self._rngs[i]
+            if rng is None:
+                rng = self._rngs[i] = np.random.default_rng()
+            seeds.append(int(rng.integers(0, _SEED_HIGH)))
+        return np.asarray(seeds, dtype=np.int64)
+
+    def _reset_seeds(self, seed: Any) -> np.ndarray:
+        b = self.num_envs
+        if seed is None:
+            return self._draw_seeds(np.ones(b, dtype=bool))
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            given: list[Any] = [check_seed("seed", seed) + i for i in range(b)]
+        elif isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == b:
+            given = [None if s is None else check_seed(f"seed[{i}]", s)
+                     for i, s in enumerate(seed)]
+        else:
+            raise ValueError(f"seed must be None, an integer >= 0 or a list of {b} of them; "
+                             f"got {seed!r}")
+        out = np.zeros(b, dtype=np.int64)
+        for i, s in enumerate(given):
+            if s is None:
+                out[i] = self._draw_seeds(np.arange(b) == i)[0]
+            else:
+                self._rngs[i] = np.random.default_rng(s)
+                out[i] = s
+        return out
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        if seed is None:
-            seeds = self._next_seeds(self.num_envs)
-        elif isinstance(seed, (int, np.integer)):
-            self._seed_rng = np.random.default_rng(int(seed))
-            seeds = int(seed) + np.arange(self.num_envs)
-        else:
-            seeds = np.asarray(seed, dtype=np.int64).reshape(-1)
-            self._seed_rng = np.random.default_rng(seeds.tolist())
+        opts = check_options(options)
+        rngs = list(self._rngs)
+        try:
+            seeds = self._reset_seeds(seed)
+        except ValueError:
+            self._rngs = rngs  # a rejected call changes nothing
+            raise
+        if "episode_seed" in opts:
+            seeds = np.full(self.num_envs, opts["episode_seed"], dtype=np.int64)
         obs = self.sim.reset(seeds)
-        return obs.reshape(self.num_envs, -1), {"episode_seed": np.asarray(seeds)}
+        self._autoreset[:] = False
+        self._running = True
+        if self._renderers is not None:
+            for r in self._renderers:
+                r.reset()
+        arrays = reset_arrays(self.sim, self.info_keys)
+        return obs.reshape(self.num_envs, -1), vector_infos(arrays, _env_level(arrays, seeds))
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"actions must have shape {self.action_space.shape}; got {a.shape}")
-        a = a.reshape(self.num_envs, -1, 2)
-        out = self.sim.step(a)
-        obs = out.observation.reshape(self.num_envs, -1)
-        done = out.terminated | out.truncated
-        info: dict[str, Any] = {"cost": out.cost.sum(axis=1).astype(float),
-                                "algebraic_connectivity": out.algebraic_connectivity}
-        if done.any():
-            info["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
-            info["_final_obs"] = done.copy()
-            new = self.sim.reset(self._next_seeds(int(done.sum())), mask=done)
-            obs = np.where(done[:, None], new.reshape(self.num_envs, -1), obs)
-        return (obs, out.reward.mean(axis=1), out.terminated.copy(), out.truncated.copy(), info)
+        if not self._running:
+            raise RuntimeError("call reset() before step(): no episode is running")
+        b, f = self.num_envs, self.config.num_followers
+        a = check_action_array(actions, self.action_space.shape,
+                               lambda i: f"follower_{i % f} of env {i // f}")
+        again = self._autoreset.copy()  # environments whose episode ended last step
+        if again.any():
+            seeds = self._draw_seeds(again)
+            self.sim.reset(seeds, mask=again)
+            a = np.where(again[:, None], 0.0, a)
+        out = self.sim.step(a.reshape(b, f, 2))
+        obs = out.observation.reshape(b, -1)
+        reward = out.reward.mean(axis=1)
+        term = out.terminated.copy()
+        trunc = truncate_at(self.max_steps, self.sim._require_state().steps, out.truncated)
+        arrays = step_arrays(self.sim, out, self.info_keys)
+        if again.any():  # they start their new episode now: undo the step taken with it
+            fresh = self.sim.reset(seeds, mask=again).reshape(b, -1)
+            obs = np.where(again[:, None], fresh, obs)
+            reward = np.where(again, 0.0, reward)
+            term &= ~again
+            trunc &= ~again
+            arrays = select(again, reset_arrays(self.sim, self.info_keys), arrays)
+        self._autoreset = term | trunc
+        info = vector_infos(arrays, _env_level(arrays, self.sim._require_state().episode.seeds))
+        return obs, reward, term, trunc, info
+
+    def render(self):
+        """``rgb_array``: one frame per environment (a tuple, as the sync vector env gives)."""
+        if self.render_mode is None:
+            return None
+        if self.sim.state is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderers is None:
+            self._renderers = [Renderer(self.config) for _ in range(self.num_envs)]
+        return tuple(r.draw(self.sim, index=i) for i, r in enumerate(self._renderers))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderers is not None:
+            for r in self._renderers:
+                r.close()
+            self._renderers = None

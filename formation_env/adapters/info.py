@@ -1,9 +1,24 @@
-"""Per-agent ``info`` dictionaries (the keys pinned in contract.md) from a StepOutput."""
+"""Per-agent ``info`` dictionaries: the same keys, types and shapes at reset and at every
+step (the table is in docs/infos.md).
+
+Every value is a number: a Python ``float``, ``bool`` or ``int``, or a float64 numpy
+array of a fixed shape. The leader of a follower is a robot index (0 = root leader,
+k + 1 = follower k); the names are in the adapters' ``metadata["robot_names"]``.
+
+The info level, chosen when an adapter is built, says which keys are filled: ``"full"``
+(every key of :data:`INFO_KEYS`) or ``"minimal"`` (:data:`MINIMAL_KEYS`, for tensor
+wrappers that copy every key of every agent at every step).
+
+Values are first built as arrays over (batch, follower) (:func:`step_arrays`,
+:func:`reset_arrays`), then cut into one dict per agent of one environment
+(:func:`agent_infos`) or, for the batched Gymnasium vector env, into the layout
+Gymnasium's vector envs give (:func:`vector_infos`).
+"""
 
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -12,103 +27,179 @@ from formation_env.events import algebraic_connectivity, compute_events
 from formation_env.formation import desired
 from formation_env.geometry import distance_bearing, wrap_angle
 
+INFO_LEVELS = ("full", "minimal")
+SCALAR_KEYS: dict[str, type] = {
+    "leader": int, "distance": float, "bearing": float, "distance_error": float,
+    "bearing_error": float, "connected": bool, "collision": bool, "obstacle_collision": bool,
+    "obstacle_clearance": float, "fault_active": bool, "cost": float,
+    "algebraic_connectivity": float, "funnel_violation": bool, "diverged": bool, "time": float,
+}
+"""Keys holding one number per agent, with its Python type."""
+VECTOR_KEYS: dict[str, int] = {
+    "pose": 3, "velocity": 2, "leader_pose": 3, "fault_effectiveness": 2, "fault_bias": 2,
+    "inner_torque": 2, "commanded_torque": 2, "applied_torque": 2,
+}
+"""Keys holding a float64 array per agent, with its length."""
+INFO_KEYS = (
+    "pose", "velocity", "leader", "leader_pose", "distance", "bearing", "distance_error",
+    "bearing_error", "connected", "collision", "obstacle_collision", "obstacle_clearance",
+    "fault_active", "fault_effectiveness", "fault_bias", "cost", "algebraic_connectivity",
+    "funnel_violation", "diverged", "inner_torque", "commanded_torque", "applied_torque", "time",
+)
+"""Every key of the ``"full"`` level, in the order of the dicts."""
+MINIMAL_KEYS = ("distance_error", "bearing_error", "connected", "collision", "cost", "diverged")
+"""The keys of the ``"minimal"`` level."""
+_DTYPES = {float: np.float64, bool: np.bool_, int: np.int64}
+
 
 def agent_names(num_followers: int) -> list[str]:
     return [f"follower_{k}" for k in range(num_followers)]
 
 
 def robot_name(index: int) -> str:
-    """Robot index (0 = root leader, k + 1 = follower k) -> agent name."""
+    """Robot index (0 = root leader, k + 1 = follower k) -> name."""
     return "leader" if index == 0 else f"follower_{index - 1}"
 
 
-def reset_infos(sim: FormationSim, b: int = 0) -> dict[str, dict[str, Any]]:
-    """Infos right after reset: geometry and fault truth, no events yet."""
-    st = sim._require_state()
+def robot_names(num_followers: int) -> list[str]:
+    """Names of all robots by index: ``["leader", "follower_0", ...]``."""
+    return [robot_name(i) for i in range(num_followers + 1)]
+
+
+def info_keys(level: str) -> tuple[str, ...]:
+    """The keys of an info level; ValueError naming the allowed levels otherwise."""
+    if level == "full":
+        return INFO_KEYS
+    if level == "minimal":
+        return MINIMAL_KEYS
+    raise ValueError(f"info_level must be one of {INFO_LEVELS}; got {level!r}")
+
+
+def _per_env(values: np.ndarray, f: int) -> np.ndarray:
+    """(B,) -> (B, F): one value per environment repeated for its followers."""
+    return np.repeat(np.asarray(values)[:, None], f, axis=1)
+
+
+def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray]) -> None:
+    """pose, velocity, leader_pose and leader of every follower, if asked for."""
+    if not {"pose", "velocity", "leader_pose"} & set(keys):
+        if "leader" in keys:
+            out["leader"] = np.broadcast_to(sim.parents, (sim.batch_size, sim.num_followers))
+        return
     poses, vel = sim.robot_arrays()
+    pose = poses.copy()  # (B, N, 3), robot 0 = root leader
+    pose[..., 2] = wrap_angle(pose[..., 2])
+    out["pose"] = pose[:, 1:]
+    out["velocity"] = vel[:, 1:]
+    out["leader_pose"] = pose[:, sim.parents]
+    out["leader"] = np.broadcast_to(sim.parents, (sim.batch_size, sim.num_followers))
+
+
+def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_KEYS
+                ) -> dict[str, np.ndarray]:
+    """The info values of ``keys`` after a step, as arrays (B, F) or (B, F, n)."""
+    st = sim._require_state()
+    f = sim.num_followers
+    res: dict[str, np.ndarray] = {}
+    _geometry(sim, keys, res)
+    for key in ("distance", "bearing", "distance_error", "bearing_error", "obstacle_clearance",
+                "connected", "collision", "obstacle_collision", "fault_effectiveness",
+                "fault_bias", "funnel_violation"):
+        res[key] = getattr(out, key)
+    eff, bias = out.fault_effectiveness, out.fault_bias
+    res["fault_active"] = np.any((eff < 1.0) | (bias != 0.0), axis=-1)  # any wheel
+    res["cost"] = out.cost
+    res["diverged"] = _per_env(out.diverged, f)
+    res["inner_torque"] = st.inner_torque
+    res["commanded_torque"] = st.commanded_torque
+    res["applied_torque"] = st.applied_torque
+    res["time"] = _per_env(st.time, f)
+    if "algebraic_connectivity" in keys:  # an eigenvalue problem per environment
+        res["algebraic_connectivity"] = _per_env(out.algebraic_connectivity, f)
+    return {key: res[key] for key in keys}
+
+
+def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str, np.ndarray]:
+    """The info values of ``keys`` right after a reset (true geometry and fault truth; no
+    events, cost or flags yet), as arrays (B, F) or (B, F, n)."""
+    st = sim._require_state()
+    cfg = sim.config
+    b, f = sim.batch_size, sim.num_followers
+    res: dict[str, np.ndarray] = {}
+    _geometry(sim, keys, res)
+    poses, _ = sim.robot_arrays()
     eff, bias = st.episode.faults.evaluate(st.time)
     d, psi = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
-    d_des, p_des, _, _ = desired(sim.config.formation, st.time)
+    d_des, p_des, _, _ = desired(cfg.formation, st.time)
     ev = compute_events(poses, st.episode.obstacles, sim.parents, sim.axle_offset,
-                        sim.config.sensing.collision_radius, sim.config.sensing.comm_range)
-    lam2 = float(algebraic_connectivity(poses[..., :2], sim.config.sensing.comm_range)[b])
-    out = {}
-    for k, name in enumerate(agent_names(sim.num_followers)):
-        p = int(sim.parents[k])
-        out[name] = {
-            "pose": _pose(poses[b, k + 1]), "velocity": vel[b, k + 1].copy(),
-            "leader": robot_name(p), "leader_pose": _pose(poses[b, p]),
-            "distance": float(d[b, k]), "bearing": float(psi[b, k]),
-            "distance_error": float(d[b, k] - d_des[b, k]),
-            "bearing_error": float(wrap_angle(psi[b, k] - p_des[b, k])),
-            "connected": bool(ev.connected[b, k]),
-            "collision": bool(ev.robot_collision[b, k + 1]),
-            "obstacle_clearance": float(ev.clearance[b, k + 1]),
-            "fault_active": bool(np.any(eff[b, k] < 1.0) or np.any(bias[b, k] != 0.0)),
-            "fault_effectiveness": eff[b, k].copy(), "fault_bias": bias[b, k].copy(),
-            "cost": 0.0, "algebraic_connectivity": lam2,
-        }
+                        cfg.sensing.collision_radius, cfg.sensing.comm_range)
+    res.update(distance=d, bearing=psi, distance_error=d - d_des,
+               bearing_error=wrap_angle(psi - p_des), connected=ev.connected,
+               collision=ev.robot_collision[:, 1:], obstacle_clearance=ev.clearance[:, 1:],
+               obstacle_collision=ev.clearance[:, 1:] < 0.0,
+               fault_active=np.any((eff < 1.0) | (bias != 0.0), axis=-1),
+               fault_effectiveness=eff, fault_bias=bias, cost=np.zeros((b, f)),
+               funnel_violation=np.zeros((b, f), bool), diverged=np.zeros((b, f), bool),
+               inner_torque=st.inner_torque, commanded_torque=st.commanded_torque,
+               applied_torque=st.applied_torque, time=_per_env(st.time, f))
+    if "algebraic_connectivity" in keys:
+        lam2 = algebraic_connectivity(poses[..., :2], cfg.sensing.comm_range)
+        res["algebraic_connectivity"] = _per_env(lam2, f)
+    return {key: res[key] for key in keys}
+
+
+def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str, Any]]:
+    """One dict per agent of environment ``b``: Python numbers for the scalar keys (one
+    ``tolist()`` per key), a fresh float64 copy for the array keys (shared with nothing)."""
+    keys = list(arrays)
+    cols: dict[str, Any] = {}
+    for key in keys:
+        row = arrays[key][b]
+        if key in SCALAR_KEYS:
+            cols[key] = np.asarray(row, dtype=_DTYPES[SCALAR_KEYS[key]]).tolist()
+        else:
+            cols[key] = np.array(row, dtype=np.float64)  # (F, n), a copy
+    f = len(next(iter(cols.values()))) if cols else 0
+    names = _agent_names(f)
+    infos: dict[str, dict[str, Any]] = {}
+    for k, name in enumerate(names):
+        infos[name] = {key: cols[key][k] if key in SCALAR_KEYS else cols[key][k].copy()
+                       for key in keys}
+    return infos
+
+
+def _masked(values: dict[str, Any], n: int) -> dict[str, Any]:
+    """Gymnasium's vector layout: each key beside a ``_key`` mask (every env has it)."""
+    out: dict[str, Any] = {}
+    for key, val in values.items():
+        out[key] = val
+        out[f"_{key}"] = np.ones(n, dtype=np.bool_)
     return out
 
 
-def _pose(p: np.ndarray) -> np.ndarray:
-    return np.array([p[0], p[1], wrap_angle(p[2])])
+def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The info of the batched vector env, laid out as Gymnasium's sync and async vector
+    envs lay out the infos of their sub-environments (``{key: (B, ...), "_key": mask}``,
+    nested for the per-agent dicts): ``top`` holds the environment-level keys."""
+    n = next(iter(top.values())).shape[0]
+    agents: dict[str, Any] = {}
+    for k, name in enumerate(_agent_names(next(iter(arrays.values())).shape[1] if arrays else 0)):
+        per = {}
+        for key, val in arrays.items():
+            dtype = _DTYPES[SCALAR_KEYS[key]] if key in SCALAR_KEYS else np.float64
+            per[key] = np.array(val[:, k], dtype=dtype)
+        agents[name] = _masked(per, n)
+    return _masked({"agents": agents, **top}, n)
 
 
-def step_infos(sim: FormationSim, out: StepOutput, b: int = 0) -> dict[str, dict[str, Any]]:
-    """Infos of environment ``b`` after a step, keyed by agent name.
-
-    Every (F,) field is converted once with ``tolist()`` (Python floats and bools, as
-    ``float``/``bool`` of each element would give); every array entry is a fresh copy of
-    its own, shared with no other entry and with no array of the simulator.
-    """
-    st = sim._require_state()
-    poses, vel = sim.robot_arrays()
-    pose = poses[b].copy()  # (N, 3), robot 0 = root leader
-    pose[:, 2] = wrap_angle(pose[:, 2])
-    leader_pose = pose[sim.parents]  # (F, 3), a copy (fancy indexing)
-    velocity = vel[b]
-    eff, bias = out.fault_effectiveness[b], out.fault_bias[b]  # (F, 2)
-    inner, commanded, applied = st.inner_torque[b], st.commanded_torque[b], st.applied_torque[b]
-    distance, bearing = float_list(out.distance[b]), float_list(out.bearing[b])
-    distance_error = float_list(out.distance_error[b])
-    bearing_error = float_list(out.bearing_error[b])
-    clearance, cost = float_list(out.obstacle_clearance[b]), float_list(out.cost[b])
-    connected, collision = bool_list(out.connected[b]), bool_list(out.collision[b])
-    obstacle_collision = bool_list(out.obstacle_collision[b])
-    funnel = bool_list(out.funnel_violation[b])
-    fault_active = [e0 < 1.0 or e1 < 1.0 or z0 != 0.0 or z1 != 0.0  # any wheel, [right, left]
-                    for (e0, e1), (z0, z1) in zip(eff.tolist(), bias.tolist())]
-    lam2 = float(out.algebraic_connectivity[b])
-    time = float(st.time[b])
-    leaders = _leader_names(tuple(sim.parents.tolist()))
-    infos = {}
-    for k, name in enumerate(_agent_names(sim.num_followers)):
-        infos[name] = {
-            "pose": pose[k + 1].copy(),
-            "velocity": velocity[k + 1].copy(),
-            "leader": leaders[k],
-            "leader_pose": leader_pose[k].copy(),
-            "distance": distance[k],
-            "bearing": bearing[k],
-            "distance_error": distance_error[k],
-            "bearing_error": bearing_error[k],
-            "connected": connected[k],
-            "collision": collision[k],
-            "obstacle_collision": obstacle_collision[k],
-            "obstacle_clearance": clearance[k],
-            "fault_active": fault_active[k],
-            "fault_effectiveness": eff[k].copy(),
-            "fault_bias": bias[k].copy(),
-            "cost": cost[k],
-            "algebraic_connectivity": lam2,
-            "funnel_violation": funnel[k],
-            "inner_torque": inner[k].copy(),
-            "commanded_torque": commanded[k].copy(),
-            "applied_torque": applied[k].copy(),
-            "time": time,
-        }
-    return infos
+def select(mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]
+           ) -> dict[str, np.ndarray]:
+    """Per key, ``a`` where ``mask`` (B,) is True, else ``b``."""
+    out = {}
+    for key, va in a.items():
+        m = mask.reshape((-1,) + (1,) * (np.ndim(va) - 1))
+        out[key] = np.where(m, va, b[key])
+    return out
 
 
 def float_list(a: np.ndarray) -> list[float]:
@@ -126,6 +217,12 @@ def _agent_names(num_followers: int) -> tuple[str, ...]:
     return tuple(agent_names(num_followers))
 
 
-@functools.lru_cache(maxsize=32)
-def _leader_names(parents: tuple[int, ...]) -> tuple[str, ...]:
-    return tuple(robot_name(p) for p in parents)
+def reset_infos(sim: FormationSim, b: int = 0, level: str = "full") -> dict[str, dict[str, Any]]:
+    """Per-agent infos of environment ``b`` right after a reset."""
+    return agent_infos(reset_arrays(sim, info_keys(level)), b)
+
+
+def step_infos(sim: FormationSim, out: StepOutput, b: int = 0,
+               level: str = "full") -> dict[str, dict[str, Any]]:
+    """Per-agent infos of environment ``b`` after a step, keyed by agent name."""
+    return agent_infos(step_arrays(sim, out, info_keys(level)), b)

@@ -12,16 +12,34 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from formation_env.adapters.info import agent_names, float_list, reset_infos, step_infos
+from formation_env.adapters.actions import check_action_dict, check_agent_action
+from formation_env.adapters.common import (
+    check_options,
+    check_seed,
+    check_step_limit,
+    scenario_config,
+    truncate_at,
+)
+from formation_env.adapters.info import (
+    agent_infos,
+    agent_names,
+    float_list,
+    info_keys,
+    reset_arrays,
+    robot_names,
+    step_arrays,
+)
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
-from formation_env.presets import resolve
-from formation_env.render import close_renderer, render_single
-
-# |a| above this is out of [-1, 1] (a tolerance for float32 rounding); actions are clipped
-_ACTION_BOUND = 1.0 + 1e-6
+from formation_env.render import (
+    check_render_mode,
+    close_renderer,
+    render_single,
+    usable_render_modes,
+)
 
 
 def _seed_from(rng: np.random.Generator) -> int:
@@ -34,8 +52,15 @@ class FormationParallelEnv(ParallelEnv):
     Args:
         scenario: preset name, config file, dict or :class:`EnvConfig`.
         controller: inner-loop controller for ``residual`` mode (default ``"ppc"``).
-        render_mode: None, ``"rgb_array"`` or ``"human"``.
+        render_mode: None, ``"rgb_array"`` or ``"human"`` (needs a display).
+        info_level: ``"full"`` (every info key) or ``"minimal"`` (see
+            :mod:`formation_env.adapters.info`).
+        max_cycles: episode length in env steps (None: ``sim.duration`` alone decides;
+            otherwise whichever comes first, see :mod:`formation_env.adapters.common`).
         **overrides: dotted config overrides, e.g. ``**{"action.mode": "torque"}``.
+
+    Actions follow :mod:`formation_env.adapters.actions`: finite values are clipped to
+    [-1, 1]; NaN, inf and non-numeric values raise ``ValueError`` naming the agent.
     """
 
     RENDER_MODES = ("rgb_array", "human")
@@ -43,19 +68,21 @@ class FormationParallelEnv(ParallelEnv):
                 "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, **overrides: Any) -> None:
-        cfg = resolve(scenario)
-        if overrides:
-            cfg = cfg.replace(**overrides)
-        if render_mode is not None and render_mode not in self.RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {self.RENDER_MODES} or None; "
-                             f"got {render_mode!r}")
+                 render_mode: str | None = None, info_level: str = "full",
+                 max_cycles: int | None = None, **overrides: Any) -> None:
+        cfg = scenario_config(scenario, overrides)
+        check_render_mode(render_mode, self.RENDER_MODES)
+        self.info_keys = info_keys(info_level)
+        self.info_level = info_level
+        self.max_cycles = check_step_limit("max_cycles", max_cycles)
         self.config = cfg
         self.render_mode = render_mode
         self.sim = FormationSim(cfg, batch_size=1, controller=controller)
         self.possible_agents = agent_names(cfg.num_followers)
         self.agents: list[str] = []
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt))}
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt)),
+                         "render_modes": usable_render_modes(self.RENDER_MODES),
+                         "robot_names": robot_names(cfg.num_followers)}
         obs_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
@@ -73,17 +100,15 @@ class FormationParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``seed`` fixes this episode and seeds the sequence of later
         unseeded resets; ``options={"episode_seed": s}`` runs episode s exactly."""
+        opts = check_options(options)
         if seed is not None:
-            if not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
-            self._seed_rng = np.random.default_rng(int(seed))
-            episode_seed = int(seed)
+            episode_seed = check_seed("seed", seed)
+            self._seed_rng = np.random.default_rng(episode_seed)
         else:
             if self._seed_rng is None:
                 self._seed_rng = np.random.default_rng()
             episode_seed = _seed_from(self._seed_rng)
-        if options and "episode_seed" in options:
-            episode_seed = int(options["episode_seed"])
+        episode_seed = opts.get("episode_seed", episode_seed)
         self.episode_seed = episode_seed
         obs = self.sim.reset(np.array([episode_seed]))
         self.agents = list(self.possible_agents)
@@ -91,57 +116,26 @@ class FormationParallelEnv(ParallelEnv):
             self._renderer.reset()
         if self.render_mode == "human":
             self.render()
-        return ({a: obs[0, k] for k, a in enumerate(self.agents)}, reset_infos(self.sim))
+        infos = agent_infos(reset_arrays(self.sim, self.info_keys))
+        return ({a: obs[0, k] for k, a in enumerate(self.agents)}, infos)
 
     def _action_array(self, actions: dict) -> np.ndarray:
-        """(1, F, 2) float64 array of a dict of actions; ValueError naming the first bad agent.
-
-        One stacked conversion and one range check (which also rejects NaN and inf); only
-        bad input goes through the per-agent checks, which find the error to report.
-        """
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict agent -> action; got {type(actions).__name__}")
-        unknown = actions.keys() - set(self.agents)
-        if unknown:
-            raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live "
-                             f"agents are {self.agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agents {missing}")
-        names = self.possible_agents
-        try:
-            arr = np.array([actions[a] for a in names], dtype=np.float64)
-        except (TypeError, ValueError):  # ragged or not numeric: reported per agent below
-            return self._checked_action_array(actions)
-        if arr.shape != (len(names), 2) or not (np.abs(arr) <= _ACTION_BOUND).all():
-            return self._checked_action_array(actions)
-        return arr.reshape(1, len(names), 2)
-
-    def _checked_action_array(self, actions: dict) -> np.ndarray:
-        """Agent by agent: shape, then finiteness, then range; raises on the first bad one."""
-        arr = np.zeros((1, len(self.possible_agents), 2))
-        for k, a in enumerate(self.possible_agents):
-            val = np.asarray(actions[a], dtype=np.float64)
-            if val.shape != (2,):
-                raise ValueError(f"action of {a} must have shape (2,); got {val.shape}")
-            if not np.all(np.isfinite(val)):
-                raise ValueError(f"action of {a} must be finite (no NaN or inf); got {val}")
-            if np.any(np.abs(val) > _ACTION_BOUND):
-                raise ValueError(f"action of {a} must be in [-1, 1]; got {val}")
-            arr[0, k] = val
-        return arr
+        """(1, F, 2) float64 array of a dict of actions (the rule of
+        :mod:`formation_env.adapters.actions`); ValueError naming the first bad agent."""
+        return check_action_dict(actions, self.agents, self.possible_agents)
 
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("call reset() before step(): no episode is running")
         arr = self._action_array(actions)
         out = self.sim.step(arr)
-        infos = step_infos(self.sim, out)
+        infos = agent_infos(step_arrays(self.sim, out, self.info_keys))
         names = self.agents
         obs = dict(zip(names, out.observation[0]))
         rewards = dict(zip(names, float_list(out.reward[0])))
         term = bool(out.terminated[0])
-        trunc = bool(out.truncated[0])
+        trunc = bool(truncate_at(self.max_cycles, self.sim._require_state().steps,
+                                 out.truncated)[0])
         terminations = dict.fromkeys(names, term)
         truncations = dict.fromkeys(names, trunc)
         if term or trunc:
@@ -169,3 +163,16 @@ class FormationParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         close_renderer(self)
+
+
+class FormationAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`FormationParallelEnv` (PettingZoo's parallel-to-AEC
+    conversion) that checks each agent's action when that agent acts: a bad action raises
+    ``ValueError`` naming the agent right away and nothing is stored; a finite one is
+    clipped to [-1, 1] (the rule of :mod:`formation_env.adapters.actions`)."""
+
+    def step(self, action: Any):
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            action = check_agent_action(agent, action)
+        return super().step(action)

@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from formation_env.adapters.actions import check_action_array
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
@@ -66,11 +67,12 @@ class FormationSB3VecEnv(VecEnv):
         return obs.reshape(self.num_envs, -1)
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2); got {a.shape}")
-        a = a.reshape(self.num_batch, self.num_followers, 2)
-        self._actions = np.clip(a, -1.0, 1.0)
+        """Actions (B * F, 2): finite values clipped to [-1, 1], NaN/inf and non-numeric
+        values rejected naming the sub-env (:mod:`formation_env.adapters.actions`)."""
+        f = self.num_followers
+        a = check_action_array(actions, (self.num_envs, 2),
+                               lambda i: f"sub-env {i} (follower_{i % f} of env {i // f})")
+        self._actions = a.reshape(self.num_batch, f, 2)
 
     def step_wait(self):
         if self._actions is None:

@@ -1,0 +1,72 @@
+"""Checks and rules shared by the adapters: reset seeds and options, the episode length in
+steps, the scenario with overrides.
+
+Episode length: ``sim.duration`` truncates an episode after ``sim.max_steps`` env steps
+(``truncated`` only when it did not terminate on that step). A step limit given to an
+adapter (PettingZoo's ``max_cycles``, Gymnasium's ``max_episode_steps``) truncates as well,
+whichever limit comes first; at that limit ``truncated`` is True even when the episode
+also terminates on the same step, as Gymnasium's ``TimeLimit`` wrapper does.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from formation_env.config import EnvConfig
+from formation_env.presets import resolve
+
+RESET_OPTIONS = ("episode_seed",)
+"""Keys ``reset(options=...)`` understands."""
+MAX_SEED = 2**63 - 1
+
+
+def scenario_config(scenario: Any, overrides: Mapping[str, Any]) -> EnvConfig:
+    """A preset name, config file, dict or EnvConfig, with dotted overrides applied."""
+    cfg = resolve(scenario)
+    return cfg.replace(**dict(overrides)) if overrides else cfg
+
+
+def check_seed(name: str, value: Any) -> int:
+    """An integer >= 0 (not a bool, not a float): ValueError naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or not 0 <= int(value) <= MAX_SEED:
+        raise ValueError(f"{name} must be an integer in [0, 2**63 - 1]; got {value!r}")
+    return int(value)
+
+
+def check_options(options: Any) -> dict[str, Any]:
+    """``reset(options=...)``: None or a dict. Of its keys only :data:`RESET_OPTIONS` mean
+    something here; others are ignored (wrappers and PettingZoo's own API test pass keys
+    of their own)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options must be a dict (keys {RESET_OPTIONS}) or None; got "
+                         f"{type(options).__name__}")
+    out = {k: v for k, v in options.items() if k in RESET_OPTIONS}
+    if "episode_seed" in out:
+        out["episode_seed"] = check_seed("options['episode_seed']", out["episode_seed"])
+    return out
+
+
+def check_step_limit(name: str, value: Any) -> int | None:
+    """None, or an integer >= 1: the episode length in env steps."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1 (env steps) or None; got {value!r}")
+    return int(value)
+
+
+def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> np.ndarray:
+    """``truncated`` (B,) or'ed with "the step limit is reached" (see the module docstring)."""
+    if limit is None:
+        return truncated.copy()
+    return truncated | (steps >= limit)
+
+
+__all__ = ["RESET_OPTIONS", "check_options", "check_seed", "check_step_limit",
+           "scenario_config", "truncate_at"]
