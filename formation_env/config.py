@@ -565,6 +565,12 @@ def _tuple(x: Any) -> Any:
     return x
 
 
+def _items(val: Any, name: str) -> list[Any]:
+    if not isinstance(val, (list, tuple)):
+        raise ValueError(f"{name} must be a list of mappings; got {val!r}")
+    return list(val)
+
+
 def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
     if not isinstance(data, Mapping):
         raise ValueError(f"{prefix} must be a mapping; got {data!r}")
@@ -577,9 +583,11 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
         if cls is ModelConfig and key == "robot":
             kwargs[key] = _build(RobotParams, val, f"{prefix}.robot")
         elif cls is FaultConfig and key == "intervals":
-            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]") for v in val)
+            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]")
+                                for v in _items(val, f"{prefix}.intervals"))
         elif cls is ObstacleConfig and key == "fixed":
-            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]") for v in val)
+            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]")
+                                for v in _items(val, f"{prefix}.fixed"))
         else:
             kwargs[key] = _tuple(val)
     try:

@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
+from formation_env import yamlio
 from formation_env.config import (
     EnvConfig,
     FaultConfig,
@@ -182,20 +183,27 @@ def get_preset(name: str, **overrides: Any) -> EnvConfig:
 def load_config(path: str | Path) -> EnvConfig:
     """Load a scenario from a ``.yaml``/``.yml``/``.json`` file (see module docstring)."""
     path = Path(path)
-    text = path.read_text()
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        data = yaml.safe_load(text)
-    elif path.suffix.lower() == ".json":
-        data = json.loads(text)
-    else:
+    if path.suffix.lower() not in (".yaml", ".yml", ".json"):
         raise ValueError(f"config file must end in .yaml, .yml or .json; got {path.name!r}")
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{path}: file not found") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column "
+                             f"{exc.colno}): {exc.msg}") from None
+    else:
+        data = yamlio.load_file(path)  # names the file; 1e-3 is a float
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: a config file must hold a mapping")
-    base_name = data.pop("preset", None)
-    base = to_dict(get_preset(base_name)) if base_name else {}
-    return from_dict(_merge(base, data))
+        raise ValueError(f"{path}: a config file must hold a mapping (sections such as "
+                         f"'sim:' or 'preset:'); got {type(data).__name__}")
+    try:
+        base_name = data.pop("preset", None)
+        base = to_dict(get_preset(base_name)) if base_name else {}
+        return from_dict(_merge(base, data))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def resolve(scenario: str | EnvConfig | dict | Path) -> EnvConfig:

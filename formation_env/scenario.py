@@ -159,3 +159,28 @@ def sample_batch(config: EnvConfig, seeds: np.ndarray) -> EpisodeBatch:
         leader_pose=np.stack([e["leader_pose"] for e in eps]),
         followers=np.stack([e["followers"] for e in eps]),
     )
+
+
+def check_start_clear(config: EnvConfig, seeds: np.ndarray, obstacles: np.ndarray,
+                      followers: np.ndarray) -> None:
+    """ValueError if a follower starts in collision with an obstacle (clearance < 0, the
+    obstacle-collision event), which ends that episode at its first step. ``obstacles``
+    (B, K, 3) and ``followers`` (B, F, >= 2) of episodes ``seeds`` (B,).
+
+    The simulator itself runs such an episode (and counts the collision); the adapters and
+    the command line call this check so that a misplaced obstacle is an error, not a
+    silent one-step episode."""
+    if obstacles.shape[1] == 0:
+        return
+    delta = obstacles[:, None, :, :2] - followers[:, :, None, :2]  # (B, F, K, 2)
+    clearance = np.hypot(delta[..., 0], delta[..., 1]) - obstacles[:, None, :, 2] \
+        - config.sensing.collision_radius
+    if np.all(clearance >= 0.0):
+        return
+    b, k, j = (int(i) for i in np.argwhere(clearance < 0.0)[0])
+    x, y, r = obstacles[b, j]
+    raise ValueError(
+        f"obstacles: obstacle {j} (x={x:.3g}, y={y:.3g}, radius={r:.3g}) overlaps follower {k} "
+        f"at the start of episode seed {int(seeds[b])} (clearance {clearance[b, k, j]:.3g} m "
+        f"< 0 with collision_radius {config.sensing.collision_radius}), so the episode would "
+        "end at its first step: move the obstacle or change the formation or initial offsets")

@@ -15,7 +15,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from formation_env.config import EnvConfig
+from formation_env.core import FormationSim
 from formation_env.presets import resolve
+from formation_env.scenario import check_start_clear
 
 RESET_OPTIONS = ("episode_seed",)
 """Keys ``reset(options=...)`` understands."""
@@ -26,6 +28,18 @@ def scenario_config(scenario: Any, overrides: Mapping[str, Any]) -> EnvConfig:
     """A preset name, config file, dict or EnvConfig, with dotted overrides applied."""
     cfg = resolve(scenario)
     return cfg.replace(**dict(overrides)) if overrides else cfg
+
+
+def start_episodes(sim: FormationSim, seeds: Any, mask: np.ndarray | None = None) -> np.ndarray:
+    """``sim.reset(seeds, mask)``, then ValueError if an obstacle overlaps a follower at the
+    start of one of the new episodes (it would end at its first step)."""
+    obs = sim.reset(seeds, mask=mask)
+    st = sim._require_state()
+    if st.episode.obstacles.shape[1]:
+        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        check_start_clear(sim.config, st.episode.seeds[m], st.episode.obstacles[m],
+                          st.followers[m])
+    return obs
 
 
 def check_seed(name: str, value: Any) -> int:
@@ -69,4 +83,4 @@ def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> 
 
 
 __all__ = ["RESET_OPTIONS", "check_options", "check_seed", "check_step_limit",
-           "scenario_config", "truncate_at"]
+           "scenario_config", "start_episodes", "truncate_at"]

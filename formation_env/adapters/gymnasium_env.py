@@ -33,6 +33,7 @@ from formation_env.adapters.common import (
     check_seed,
     check_step_limit,
     scenario_config,
+    start_episodes,
     truncate_at,
 )
 from formation_env.adapters.info import (
@@ -110,7 +111,7 @@ class FormationTrackingEnv(gym.Env):
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, _SEED_HIGH)) if seed is None else seed
         episode_seed = opts.get("episode_seed", episode_seed)
-        obs = self.sim.reset(np.array([episode_seed]))
+        obs = start_episodes(self.sim, np.array([episode_seed]))
         self._running = True
         if self._renderer is not None:
             self._renderer.reset()
@@ -215,7 +216,7 @@ class FormationVectorEnv(VectorEnv):
             raise
         if "episode_seed" in opts:
             seeds = np.full(self.num_envs, opts["episode_seed"], dtype=np.int64)
-        obs = self.sim.reset(seeds)
+        obs = start_episodes(self.sim, seeds)
         self._autoreset[:] = False
         self._running = True
         if self._renderers is not None:
@@ -233,7 +234,7 @@ class FormationVectorEnv(VectorEnv):
         again = self._autoreset.copy()  # environments whose episode ended last step
         if again.any():
             seeds = self._draw_seeds(again)
-            self.sim.reset(seeds, mask=again)
+            start_episodes(self.sim, seeds, mask=again)
             a = np.where(again[:, None], 0.0, a)
         out = self.sim.step(a.reshape(b, f, 2))
         obs = out.observation.reshape(b, -1)

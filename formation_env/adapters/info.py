@@ -189,7 +189,7 @@ def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> d
             dtype = _DTYPES[SCALAR_KEYS[key]] if key in SCALAR_KEYS else np.float64
             per[key] = np.array(val[:, k], dtype=dtype)
         agents[name] = _masked(per, n)
-    return _masked({"agents": agents, **top}, n)
+    return _masked({"agents": _masked(agents, n), **top}, n)
 
 
 def select(mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]

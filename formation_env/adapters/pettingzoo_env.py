@@ -20,6 +20,7 @@ from formation_env.adapters.common import (
     check_seed,
     check_step_limit,
     scenario_config,
+    start_episodes,
     truncate_at,
 )
 from formation_env.adapters.info import (
@@ -110,7 +111,7 @@ class FormationParallelEnv(ParallelEnv):
             episode_seed = _seed_from(self._seed_rng)
         episode_seed = opts.get("episode_seed", episode_seed)
         self.episode_seed = episode_seed
-        obs = self.sim.reset(np.array([episode_seed]))
+        obs = start_episodes(self.sim, np.array([episode_seed]))
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
             self._renderer.reset()

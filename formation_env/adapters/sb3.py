@@ -16,6 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from formation_env.adapters.actions import check_action_array
+from formation_env.adapters.common import start_episodes
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
@@ -61,7 +62,7 @@ class FormationSB3VecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         self._next_seed = self._base_seed
-        obs = self.sim.reset(self._take_seeds(self.num_batch))
+        obs = start_episodes(self.sim, self._take_seeds(self.num_batch))
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
         return obs.reshape(self.num_envs, -1)
@@ -96,7 +97,7 @@ class FormationSB3VecEnv(VecEnv):
                                            "l": int(self.episode_lengths[b])}
             self.episode_returns[done_env] = 0.0
             self.episode_lengths[done_env] = 0
-            new = self.sim.reset(self._take_seeds(int(done_env.sum())), mask=done_env)
+            new = start_episodes(self.sim, self._take_seeds(int(done_env.sum())), mask=done_env)
             obs = obs.reshape(self.num_batch, f, -1)
             obs[done_env] = new[done_env]
             obs = obs.reshape(self.num_envs, -1)
