@@ -137,5 +137,5 @@ def test_set_values_are_parsed_as_yaml():
                            "formation.bearing=[0.5, -0.5, 0]"]) == {
         "sim.duration": 2.5, "faults.kind": "none", "action.saturate": True,
         "formation.bearing": [0.5, -0.5, 0]}
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="KEY=VALUE"):
         cli._parse_set(["no-equals-sign"])

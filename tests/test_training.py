@@ -112,10 +112,10 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
 def test_resume_refuses_changed_hyper_parameters(reference_run: Path, tmp_path: Path) -> None:
     changed = tmp_path / "changed.yaml"
     changed.write_text(TINY.read_text().replace("learning_rate: 3.0e-4", "learning_rate: 1.0e-3"))
-    with pytest.raises(SystemExit):
-        train_mod.main(["--resume", "--config", str(changed), "--out", str(reference_run)])
-    with pytest.raises(SystemExit):  # a fresh run must not overwrite an existing one
-        _train(reference_run)
+    assert train_mod.main(["--resume", "--config", str(changed), "--out",
+                           str(reference_run)]) == 2
+    # a fresh run must not overwrite an existing one
+    assert train_mod.main(["--config", str(TINY), "--out", str(reference_run)]) == 2
 
 
 def test_unknown_config_key_raises() -> None:

@@ -41,17 +41,34 @@ DELEGATED = {
 
 # --------------------------------------------------------------------------- helpers
 def _parse_set(items: Sequence[str] | None) -> dict[str, Any]:
-    """``KEY=VALUE`` strings -> dotted overrides; VALUE is parsed as YAML (numbers, lists,
-    booleans, null)."""
-    import yaml
+    """``KEY=VALUE`` strings -> dotted overrides; VALUE is parsed as YAML (numbers including
+    ``1e-3``, lists, booleans, null); see :func:`training.errors.parse_set`."""
+    from training.errors import parse_set
 
-    out: dict[str, Any] = {}
-    for item in items or ():
-        if "=" not in item:
-            raise SystemExit(f"--set expects KEY=VALUE (e.g. sim.duration=10); got {item!r}")
-        key, value = item.split("=", 1)
-        out[key.strip()] = yaml.safe_load(value)
-    return out
+    return parse_set(items)
+
+
+def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
+    """Everything a run of ``eval``/``demo`` reads or writes, checked before it starts:
+    the scenario with its overrides, every policy, the output paths, and that no obstacle
+    overlaps a follower at the start of an episode (training.errors)."""
+    from formation_env.presets import resolve
+    from training import errors
+
+    cfg = resolve(args.scenario)
+    overrides = _overrides(args)
+    if overrides:
+        cfg = cfg.replace(**overrides)
+    if getattr(args, "batch_size", None) is not None and args.batch_size < 1:
+        raise errors.UserError(f"--batch-size must be >= 1; got {args.batch_size}")
+    errors.check_policies(policies, args.scenario, f"formation {args.command}")
+    if args.command == "eval":
+        errors.check_output_file(args.json, "--json")
+        if args.figures is not None:
+            errors.check_output_dir(args.figures, "--figures")
+    else:
+        errors.check_output_dir(args.out, "--out")
+    errors.check_episodes_start_clear(cfg, range(args.seed, args.seed + args.episodes))
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -149,6 +166,7 @@ def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
 def cmd_eval(args: argparse.Namespace, command: str) -> int:
     from training.evaluate import save_record, write_json
 
+    _check_inputs(args, args.policy)
     doc, raw, seconds = _run_eval(args.policy, args, record=args.figures is not None,
                                   command=command)
     print(format_table(doc["results"]))
@@ -175,6 +193,7 @@ def cmd_demo(args: argparse.Namespace, command: str) -> int:
 
     out = Path(args.out)
     args.batch_size = None
+    _check_inputs(args, [args.policy])
     print(f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
           f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}), one batch", flush=True)
@@ -283,9 +302,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_demo(args, command)
         if args.command == "eval":
             return cmd_eval(args, command)
-    except ValueError as exc:  # configuration and policy errors: a message, not a traceback
-        print(f"formation {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, OSError) as exc:  # user errors (training.errors): one line, exit 2
+        from training.errors import report
+
+        return report(f"formation {args.command}", exc)
     parser.error(f"unknown command {args.command!r}")
     return 2
 

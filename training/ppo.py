@@ -124,9 +124,9 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
 
 def load_run_config(path: str | Path) -> dict[str, Any]:
     """Read a YAML run config and resolve it against :data:`DEFAULTS`."""
-    import yaml
+    from formation_env import yamlio
 
-    data = yaml.safe_load(Path(path).read_text()) or {}
+    data = yamlio.load_file(path) or {}  # names the file; 1e-3 is a float
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a run config must be a mapping")
     return resolve_run_config(data)
@@ -192,19 +192,24 @@ class TrainingVecEnv(FormationSB3VecEnv):
     def set_episode_seed(self, seed: int) -> None:
         FormationSB3VecEnv.seed(self, seed)
 
-    def get_state(self) -> dict[str, Any]:
-        return {"sim": self.sim, "base_seed": self._base_seed, "next_seed": self._next_seed,
-                "episode_returns": self.episode_returns.copy(),
-                "episode_lengths": self.episode_lengths.copy()}
+    def get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """(JSON-able data, arrays): plain data, no pickled code
+        (:mod:`formation_env.state_io`)."""
+        from formation_env.state_io import sim_state
 
-    def set_state(self, state: Mapping[str, Any]) -> None:
-        if state["sim"].batch_size != self.num_batch:
-            raise ValueError("saved env state has a different num_envs")
-        self.sim = state["sim"]
-        self._base_seed = int(state["base_seed"])
-        self._next_seed = int(state["next_seed"])
-        self.episode_returns = np.array(state["episode_returns"], dtype=float)
-        self.episode_lengths = np.array(state["episode_lengths"], dtype=np.int64)
+        meta, arrays = sim_state(self.sim)
+        arrays = {**arrays, "episode_returns": self.episode_returns.copy(),
+                  "episode_lengths": self.episode_lengths.copy()}
+        return {"sim": meta, "base_seed": self._base_seed, "next_seed": self._next_seed}, arrays
+
+    def set_state(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
+        from formation_env.state_io import restore_sim_state
+
+        restore_sim_state(self.sim, meta["sim"], arrays)
+        self._base_seed = int(meta["base_seed"])
+        self._next_seed = int(meta["next_seed"])
+        self.episode_returns = np.array(arrays["episode_returns"], dtype=float)
+        self.episode_lengths = np.array(arrays["episode_lengths"], dtype=np.int64)
 
 
 def zero_action_mean(model) -> None:

@@ -11,15 +11,17 @@ Output directory (default ``runs/<config name>``)::
     summary.json         totals over all segments, updated at the end of each session
     tb/                  TensorBoard logs (one run continued across resumes)
     checkpoints/rl_model_<T>_steps.{zip,json}     model + optimiser + counters, sidecar
-    checkpoints/rl_model_envstate_<T>_steps.pkl   simulator + controller state, seed
-                         counter, RNG states, VecNormalize running returns
-    checkpoints/rl_model_vecnormalize_<T>_steps.pkl  reward-normalisation statistics
+    checkpoints/rl_model_envstate_<T>_steps.{npz,json}  simulator + controller state, seed
+                         counter, RNG states, VecNormalize statistics: plain arrays and
+                         JSON, no pickled code (training/checkpoints.py)
     final_model.{zip,json}
 
 Checkpoints are written at rollout boundaries (right after a PPO update, before the
 next rollout starts), so a checkpoint holds no half-collected rollout: ``--resume``
-loads the newest one and continues exactly where it was; a run resumed from a
-checkpoint takes the same trajectory as one never interrupted (tested bit for bit).
+loads the newest one that loads (a corrupt one is skipped with a warning naming it) and
+continues exactly where it was; a run resumed from a checkpoint takes the same trajectory
+as one never interrupted (tested bit for bit). Configuration and command-line errors are
+one line and exit code 2, found before any training starts (training/errors.py).
 ``--timesteps N`` is the *total* target (SB3 timesteps, one per follower step); with
 ``--resume`` it may extend the run (e.g. train N, then ``--resume --timesteps 2N``).
 """
@@ -29,10 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import pickle
 import platform
-import random
-import re
 import shutil
 import subprocess
 import sys
@@ -42,9 +41,11 @@ from typing import Any
 
 import numpy as np
 
-CHECKPOINT_PREFIX = "rl_model"
+from training import checkpoints
+from training.checkpoints import CHECKPOINT_PREFIX, list_checkpoints
+from training.errors import UserError, check_output_dir, report, warn
+
 BACKENDS = ("sb3", "rllib")
-_CKPT_RE = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
 
 
 # ---------------------------------------------------------------------- run records
@@ -124,81 +125,17 @@ def export_model(src: str | Path, dst: str | Path) -> Path:
 
 
 # ---------------------------------------------------------------------- checkpoints
-def list_checkpoints(out: str | Path) -> list[tuple[int, Path]]:
-    """(timesteps, zip path) of every checkpoint in ``out/checkpoints``, oldest first."""
-    d = Path(out) / "checkpoints"
-    found = []
-    if d.is_dir():
-        for p in d.iterdir():
-            m = _CKPT_RE.match(p.name)
-            if m:
-                found.append((int(m.group(1)), p))
-    return sorted(found)
-
-
-def _ckpt_file(out: Path, kind: str, steps: int, ext: str) -> Path:
-    return out / "checkpoints" / f"{CHECKPOINT_PREFIX}_{kind}{steps}_steps.{ext}"
-
-
 def save_checkpoint(model, out: Path, cfg: dict[str, Any], wall_clock_before: float,
                     segment_start: float) -> Path:
-    """Save model (+ optimiser, counters, last obs), sidecar, VecNormalize statistics and
-    the env/RNG state at the current (rollout-boundary) point."""
-    import torch
-
-    from training.ppo import base_env
-
-    steps = int(model.num_timesteps)
-    zip_path = _ckpt_file(out, "", steps, "zip")
-    zip_path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(zip_path)
-    write_sidecar(zip_path, cfg)
-    vec_norm = model.get_vec_normalize_env()
-    if vec_norm is not None:
-        vec_norm.save(str(_ckpt_file(out, "vecnormalize_", steps, "pkl")))
-    state = {"env": base_env(model.get_env()).get_state(),
-             "vecnormalize_returns": None if vec_norm is None else vec_norm.returns.copy(),
-             "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
-             "python_rng": random.getstate(), "num_timesteps": steps,
-             "wall_clock_s": wall_clock_before + (time.time() - segment_start)}
-    tmp = _ckpt_file(out, "envstate_", steps, "pkl.tmp")
-    with open(tmp, "wb") as fh:
-        pickle.dump(state, fh)
-    os.replace(tmp, _ckpt_file(out, "envstate_", steps, "pkl"))  # written last: marks complete
-    return zip_path
+    """Save model, sidecar and env/RNG state at a rollout boundary (training/checkpoints.py)."""
+    return checkpoints.save_checkpoint(model, out, cfg, wall_clock_before, segment_start,
+                                       write_sidecar)
 
 
 def load_checkpoint(out: Path, cfg: dict[str, Any]):
-    """The model of the newest complete checkpoint in ``out``, with its env, VecNormalize
-    statistics, RNG states and counters restored. Returns (model, wall_clock_s)."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from training.ppo import base_env, make_vec_env
-
-    complete = [(s, p) for s, p in list_checkpoints(out)
-                if _ckpt_file(out, "envstate_", s, "pkl").exists()]
-    if not complete:
-        raise FileNotFoundError(f"--resume: no complete checkpoint in {out / 'checkpoints'}")
-    steps, zip_path = complete[-1]
-    with open(_ckpt_file(out, "envstate_", steps, "pkl"), "rb") as fh:
-        state = pickle.load(fh)
-    env = make_vec_env(cfg)
-    if isinstance(env, VecNormalize):
-        env = VecNormalize.load(str(_ckpt_file(out, "vecnormalize_", steps, "pkl")), env.venv)
-        env.returns = np.array(state["vecnormalize_returns"])
-        env.training = True
-    base_env(env).set_state(state["env"])
-    torch.set_num_threads(int(cfg["train"]["torch_threads"]))
-    model = PPO.load(zip_path, env=env, device=cfg["train"]["device"], force_reset=False,
-                     tensorboard_log=str(out / "tb"))
-    if model.num_timesteps != steps:
-        raise RuntimeError(f"checkpoint {zip_path} holds num_timesteps={model.num_timesteps}")
-    torch.set_rng_state(state["torch_rng"])
-    np.random.set_state(state["numpy_rng"])
-    random.setstate(state["python_rng"])
-    return model, float(state["wall_clock_s"])
+    """(model, wall_clock_s) of the newest checkpoint that loads; skipped ones are warned
+    about on stderr (training/checkpoints.py)."""
+    return checkpoints.load_checkpoint(out, cfg, lambda m: warn("formation train --resume", m))
 
 
 # ---------------------------------------------------------------------- callbacks
@@ -320,6 +257,61 @@ def _non_train(cfg: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in cfg.items() if k != "train"}
 
 
+def _load_config(path: str) -> dict[str, Any]:
+    """A run config file, resolved against the defaults; UserError naming the file and the
+    field otherwise."""
+    from formation_env import yamlio
+    from training.errors import check_run_numbers
+    from training.ppo import resolve_run_config
+
+    data = yamlio.load_file(path) or {}
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: a run config must be a mapping; got {type(data).__name__}")
+    check_run_numbers(data, path)
+    try:
+        return resolve_run_config(data)
+    except ValueError as exc:
+        raise UserError(f"{path}: {exc}") from None
+
+
+def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
+    """The run config and output folder, every user error found before any work."""
+    from training.errors import check_run_numbers, check_run_scenario
+
+    if args.timesteps is not None and args.timesteps < 1:
+        raise UserError(f"--timesteps must be >= 1 (the total to reach); got {args.timesteps}")
+    if args.config is None and not args.resume:
+        raise UserError("--config is required (unless --resume)")
+    given = _load_config(args.config) if args.config else None
+    out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
+    if args.resume:
+        recorded = out / "config.yaml"
+        if not recorded.is_file():
+            raise UserError(f"--resume: {recorded} not found (is {out} a run folder?)")
+        cfg = _load_config(str(recorded))
+        if given is not None and _non_train(given) != _non_train(cfg):
+            raise UserError(f"--resume: --config differs from the recorded {recorded} outside "
+                            "the 'train' section; resuming with changed hyper-parameters "
+                            "would not continue the same run")
+        if given is not None:
+            cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
+        if not checkpoints.complete_checkpoints(out):
+            raise UserError(f"--resume: no complete checkpoint in {out / 'checkpoints'}")
+    else:
+        assert given is not None  # --config is required without --resume (checked above)
+        cfg = given
+        if list_checkpoints(out):
+            raise UserError(f"{out} already holds checkpoints; use --resume or another --out")
+    if args.timesteps is not None:
+        cfg["train"]["total_timesteps"] = int(args.timesteps)
+    if args.no_progress:
+        cfg["train"]["progress_bar"] = False
+    check_run_numbers(cfg, args.config or str(out / "config.yaml"))
+    check_run_scenario(cfg, args.config or str(out / "config.yaml"))
+    check_output_dir(str(out), "--out")
+    return cfg, out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     backend = argparse.ArgumentParser(add_help=False)
@@ -330,39 +322,22 @@ def main(argv: list[str] | None = None) -> int:
 
         return rllib_main(rest)
     args = build_parser().parse_args(argv)
-    from training.ppo import load_run_config, make_model, make_vec_env
+    try:
+        cfg, out = _prepare(args)
+        if args.resume:  # before anything is written: a run whose checkpoints all fail
+            model, wall_before = load_checkpoint(out, cfg)
+    except (ValueError, OSError) as exc:
+        return report("formation train", exc)
+    return _run(args, argv, cfg, out, model if args.resume else None,
+                wall_before if args.resume else 0.0)
 
-    if args.config is None and not args.resume:
-        raise SystemExit("formation train: --config is required (unless --resume)")
-    given = load_run_config(args.config) if args.config else None
-    out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
-    import yaml
 
-    if args.resume:
-        recorded = out / "config.yaml"
-        if not recorded.exists():
-            raise SystemExit(f"formation train --resume: {recorded} not found")
-        from training.ppo import resolve_run_config
+def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Path,
+         model: Any, wall_before: float) -> int:
+    """One training session (the model of a resumed run is given)."""
+    from training.ppo import make_model, make_vec_env
 
-        cfg = resolve_run_config(yaml.safe_load(recorded.read_text()))
-        if given is not None and _non_train(given) != _non_train(cfg):
-            raise SystemExit("formation train --resume: --config differs from the recorded "
-                             f"{recorded} outside the 'train' section; resuming with changed "
-                             "hyper-parameters would not continue the same run")
-        if given is not None:
-            cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
-    else:
-        assert given is not None  # --config is required without --resume (checked above)
-        cfg = given
-        if list_checkpoints(out):
-            raise SystemExit(f"formation train: {out} already holds checkpoints; use --resume "
-                             "or another --out")
-    if args.timesteps is not None:
-        cfg["train"]["total_timesteps"] = int(args.timesteps)
-    if args.no_progress:
-        cfg["train"]["progress_bar"] = False
     target = int(cfg["train"]["total_timesteps"])
-    out.mkdir(parents=True, exist_ok=True)
     _dump_yaml(cfg, out / "config.yaml")
     if not args.resume:
         shutil.copyfile(args.config, out / "config_source.yaml")
@@ -371,11 +346,8 @@ def main(argv: list[str] | None = None) -> int:
      ).write_text(json.dumps(info, indent=2) + "\n")
 
     segment_start = time.time()
-    if args.resume:
-        model, wall_before = load_checkpoint(out, cfg)
-    else:
+    if model is None:
         model = make_model(cfg, make_vec_env(cfg), tensorboard_log=str(out / "tb"))
-        wall_before = 0.0
     start_steps = int(model.num_timesteps)
     remaining = target - start_steps
     print(f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"

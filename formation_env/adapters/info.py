@@ -184,7 +184,7 @@ def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> d
     n = next(iter(top.values())).shape[0]
     agents: dict[str, Any] = {}
     for k, name in enumerate(_agent_names(next(iter(arrays.values())).shape[1] if arrays else 0)):
-        per = {}
+        per: dict[str, np.ndarray] = {}
         for key, val in arrays.items():
             dtype = _DTYPES[SCALAR_KEYS[key]] if key in SCALAR_KEYS else np.float64
             per[key] = np.array(val[:, k], dtype=dtype)

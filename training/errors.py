@@ -1,0 +1,218 @@
+"""User errors of the ``formation`` command line: one line naming the field or the file,
+exit code 2, found before any expensive work.
+
+- :class:`UserError`: a mistake in the command line or in a file it names.
+- :func:`report`: ``formation <cmd>: error: <message>`` on stderr, returns 2.
+- :func:`parse_set`: ``--set KEY=VALUE`` (VALUE is YAML; ``1e-3`` is a float).
+- :func:`check_output_file` / :func:`check_output_dir`: an output path that can be written,
+  checked before the work that produces it.
+- :func:`check_policies`: every ``--policy`` exists before the first one runs; and a
+  warning when a saved model was trained on another scenario.
+- :func:`check_episodes_start_clear`: no obstacle overlaps a follower at the start of an
+  episode that is about to be evaluated.
+- :func:`exit_on_sigterm`: SIGTERM raises SystemExit, so ``finally`` blocks (shutting a
+  local Ray instance down) run when a driver is terminated.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from formation_env import yamlio
+
+
+class UserError(ValueError):
+    """A mistake in the command line or in a file it names (reported in one line)."""
+
+
+def report(prog: str, exc: BaseException | str) -> int:
+    """Print ``<prog>: error: <one line>`` to stderr; return the exit code 2."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    return 2
+
+
+def warn(prog: str, message: str) -> None:
+    print(f"{prog}: warning: {message}", file=sys.stderr, flush=True)
+
+
+def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> dotted overrides; VALUE is YAML (numbers including
+    ``1e-3``, lists, booleans, null)."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--set expects KEY=VALUE (e.g. sim.duration=10); got {item!r}")
+        out[key.strip()] = yamlio.loads(value, f"--set {item}")
+    return out
+
+
+def check_output_file(path: str | None, option: str) -> Path | None:
+    """``path`` if a file can be written there (its folder is created); UserError naming
+    ``option`` otherwise. The check leaves no file behind."""
+    if path is None:
+        return None
+    if not str(path).strip():
+        raise UserError(f"{option} needs a file name; got an empty string")
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{option} {p}: is a folder, not a file")
+    check_output_dir(str(p.parent), f"{option} {p}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UserError(f"{option} {p}: the file is not writable")
+    return p
+
+
+def check_output_dir(path: str, option: str) -> Path:
+    """``path`` as a folder that exists (created) and is writable; UserError naming
+    ``option`` otherwise."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{option}: {p} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{option}: folder {p} cannot be created ({exc.strerror or exc})") \
+            from None
+    probe = p / f".formation-write-test-{os.getpid()}"
+    try:
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise UserError(f"{option}: folder {p} is not writable ({exc.strerror or exc})") \
+            from None
+    return p
+
+
+def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
+    """Every policy is a known name or an existing model, before any runs; a warning line
+    for each saved model whose sidecar names another training scenario."""
+    from training.evaluate import POLICY_NAMES, read_model_metadata
+
+    for policy in policies:
+        if policy in POLICY_NAMES:
+            continue
+        p = Path(policy)
+        rllib = p.is_dir() and (p / "rllib_checkpoint.json").is_file()
+        if not rllib and not (p.suffix.lower() == ".zip" and p.is_file()):
+            hint = " (file not found)" if p.suffix.lower() == ".zip" else ""
+            raise UserError(f"--policy: policy must be one of {', '.join(POLICY_NAMES)}, a "
+                            f"saved model (.zip) or an RLlib checkpoint folder; got "
+                            f"{policy!r}{hint}")
+        meta = read_model_metadata(p)
+        trained = meta.get("scenario")
+        if trained is not None and str(trained) != str(scenario):
+            warn(prog, f"model {policy} was trained on scenario {trained!r} (its sidecar "
+                       f"{meta.get('_path')}); it is evaluated on {scenario!r}")
+
+
+def check_episodes_start_clear(config: Any, seeds: Sequence[int]) -> None:
+    """UserError if an obstacle overlaps a follower at the start of one of the episodes
+    ``seeds`` of ``config`` (such an episode would end at its first step)."""
+    if config.obstacles.count == 0:
+        return
+    import numpy as np
+
+    from formation_env.scenario import check_start_clear, sample_batch
+
+    arr = np.asarray(list(seeds), dtype=np.int64)
+    episodes = sample_batch(config, arr)
+    try:
+        check_start_clear(config, arr, episodes.obstacles, episodes.followers)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+_RUN_INTS = {("seed",): 0, ("env", "num_envs"): 1, ("env", "seed"): 0,
+             ("train", "total_timesteps"): 1, ("train", "checkpoint_every"): 1,
+             ("train", "torch_threads"): 1, ("train", "log_interval"): 1,
+             ("ppo", "n_steps"): 1, ("ppo", "batch_size"): 1, ("ppo", "n_epochs"): 1}
+"""Integer fields of a run config and their minimum."""
+_RUN_FLOATS = {("ppo", "learning_rate"): (0.0, False), ("ppo", "gamma"): (0.0, False),
+               ("ppo", "gae_lambda"): (0.0, True), ("ppo", "clip_range"): (0.0, False),
+               ("ppo", "ent_coef"): (0.0, True), ("ppo", "vf_coef"): (0.0, True),
+               ("ppo", "max_grad_norm"): (0.0, False)}
+"""Float fields of a run config: (bound, bound allowed)."""
+_RUN_BOOLS = (("normalize", "reward"), ("train", "progress_bar"), ("policy", "ortho_init"),
+              ("policy", "zero_init_action_mean"))
+
+
+def _lookup(data: Any, path: tuple[str, ...]) -> tuple[bool, Any]:
+    for key in path:
+        if not isinstance(data, dict) or key not in data:
+            return False, None
+        data = data[key]
+    return True, data
+
+
+def _set(data: dict[str, Any], path: tuple[str, ...], value: Any) -> None:
+    for key in path[:-1]:
+        data = data[key]
+    data[path[-1]] = value
+
+
+def check_run_numbers(data: Any, source: str) -> None:
+    """The numeric and boolean fields present in a run config (raw or resolved): the right
+    type and range, UserError naming the field and ``source`` otherwise. Whole floats
+    (``1e6``) in integer fields become ints."""
+    import math
+
+    for path, low in _RUN_INTS.items():
+        found, val = _lookup(data, path)
+        if not found:
+            continue
+        if isinstance(val, float) and val.is_integer():
+            val = int(val)
+            _set(data, path, val)
+        if isinstance(val, bool) or not isinstance(val, int) or val < low:
+            raise UserError(f"{source}: {'.'.join(path)} must be an integer >= {low}; got {val!r}")
+    for path, (bound, inclusive) in _RUN_FLOATS.items():
+        found, val = _lookup(data, path)
+        ok = isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val) \
+            and (val >= bound if inclusive else val > bound)
+        if found and not ok:
+            raise UserError(f"{source}: {'.'.join(path)} must be a number "
+                            f"{'>=' if inclusive else '>'} {bound}; got {val!r}")
+    for path in _RUN_BOOLS:
+        found, val = _lookup(data, path)
+        if found and not isinstance(val, bool):
+            raise UserError(f"{source}: {'.'.join(path)} must be true or false; got {val!r}")
+
+
+def check_run_scenario(cfg: dict[str, Any], source: str) -> None:
+    """The run's scenario builds (preset or file, overrides, action mode) and its inner
+    controller exists: UserError naming the field otherwise."""
+    from baselines import CONTROLLERS
+    from formation_env.presets import resolve
+    from training.ppo import controller_of, scenario_overrides
+
+    env = cfg["env"]
+    try:
+        resolve(env["scenario"]).replace(**scenario_overrides(cfg))
+    except ValueError as exc:
+        raise UserError(f"{source}: env.scenario {env['scenario']!r} with "
+                        f"env.scenario_overrides: {exc}") from None
+    controller = controller_of(cfg)
+    if controller is not None and controller not in CONTROLLERS:
+        raise UserError(f"{source}: env.controller must be one of {CONTROLLERS}; got "
+                        f"{controller!r}")
+
+
+def exit_on_sigterm() -> None:
+    """Make SIGTERM raise ``SystemExit(143)`` in the main thread, so that ``finally``
+    blocks and ``atexit`` handlers (e.g. ``ray.shutdown()``) run when the process is
+    terminated. A SIGKILL cannot be caught: then ``ray stop`` ends what is left."""
+
+    def _handler(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _handler)
+
+
+__all__ = ["UserError", "check_episodes_start_clear", "check_run_numbers", "check_run_scenario", "check_output_dir", "check_output_file",
+           "check_policies", "exit_on_sigterm", "parse_set", "report", "warn"]
