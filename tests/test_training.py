@@ -225,3 +225,26 @@ def test_shipped_model_loads_with_its_sidecar() -> None:
         model = PPO.load(path, device="cpu")
         obs = np.zeros((3, model.observation_space.shape[0]), np.float32)
         assert model.predict(obs, deterministic=True)[0].shape == (3, 2)
+
+
+def test_resume_falls_back_to_the_newest_checkpoint_that_loads(reference_run: Path,
+                                                               tmp_path: Path, capsys) -> None:
+    """A truncated newest checkpoint is skipped with a warning naming it; the run continues
+    from the one before, and reaches the uninterrupted run's weights."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(reference_run, run)
+    steps = [s for s, _ in train_mod.list_checkpoints(run)]
+    assert steps == [ROLLOUT, 2 * ROLLOUT]
+    newest = run / "checkpoints" / f"rl_model_{2 * ROLLOUT}_steps.zip"
+    newest.write_bytes(newest.read_bytes()[:100])  # truncated
+    assert not list((run / "checkpoints").glob("*.pkl"))  # no pickled env state
+    capsys.readouterr()
+    assert train_mod.main(["--resume", "--out", str(run), "--no-progress",
+                           "--timesteps", str(2 * ROLLOUT)]) == 0
+    err = capsys.readouterr().err
+    assert f"skipping checkpoint rl_model_{2 * ROLLOUT}_steps.zip" in err
+    seg = [json.loads(x) for x in (run / "segments.jsonl").read_text().splitlines()]
+    assert seg[-1]["timesteps_start"] == ROLLOUT
+    assert _same_params(reference_run / "final_model.zip", run / "final_model.zip")
