@@ -430,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out) if args.out else Path("sweeps") / config.name
     command = shlex.join(["formation", "sweep", *argv])
+    from training.errors import exit_on_sigterm
+
+    exit_on_sigterm()  # a terminated driver still shuts its local Ray instance down
     try:
         outcome = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
                             max_in_flight=args.max_in_flight, verbose=not args.quiet)
