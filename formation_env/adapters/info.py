@@ -77,14 +77,14 @@ def info_keys(level: str) -> tuple[str, ...]:
 
 def _per_env(values: np.ndarray, f: int) -> np.ndarray:
     """(B,) -> (B, F): one value per environment repeated for its followers."""
-    return np.repeat(np.asarray(values)[:, None], f, axis=1)
+    return np.asarray(values)[:, None].repeat(f, axis=1)
 
 
 def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray]) -> None:
-    """pose, velocity, leader_pose and leader of every follower, if asked for."""
-    if not {"pose", "velocity", "leader_pose"} & set(keys):
-        if "leader" in keys:
-            out["leader"] = np.broadcast_to(sim.parents, (sim.batch_size, sim.num_followers))
+    """leader, pose, velocity and leader_pose of every follower, if asked for."""
+    if "leader" in keys:
+        out["leader"] = sim.parents[None, :].repeat(sim.batch_size, axis=0)
+    if "pose" not in keys and "velocity" not in keys and "leader_pose" not in keys:
         return
     poses, vel = sim.robot_arrays()
     pose = poses.copy()  # (B, N, 3), robot 0 = root leader
@@ -92,7 +92,6 @@ def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray]
     out["pose"] = pose[:, 1:]
     out["velocity"] = vel[:, 1:]
     out["leader_pose"] = pose[:, sim.parents]
-    out["leader"] = np.broadcast_to(sim.parents, (sim.batch_size, sim.num_followers))
 
 
 def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_KEYS
@@ -151,45 +150,45 @@ def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str
 def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str, Any]]:
     """One dict per agent of environment ``b``: Python numbers for the scalar keys (one
     ``tolist()`` per key), a fresh float64 copy for the array keys (shared with nothing)."""
-    keys = list(arrays)
-    cols: dict[str, Any] = {}
+    keys = tuple(arrays)
+    columns: list[Any] = []
     for key in keys:
         row = arrays[key][b]
         if key in SCALAR_KEYS:
-            cols[key] = np.asarray(row, dtype=_DTYPES[SCALAR_KEYS[key]]).tolist()
+            columns.append(np.asarray(row, dtype=_DTYPES[SCALAR_KEYS[key]]).tolist())
         else:
-            cols[key] = np.array(row, dtype=np.float64)  # (F, n), a copy
-    f = len(next(iter(cols.values()))) if cols else 0
-    names = _agent_names(f)
-    infos: dict[str, dict[str, Any]] = {}
-    for k, name in enumerate(names):
-        infos[name] = {key: cols[key][k] if key in SCALAR_KEYS else cols[key][k].copy()
-                       for key in keys}
-    return infos
+            row = np.asarray(row, dtype=np.float64)
+            columns.append([r.copy() for r in row])
+    names = _agent_names(len(columns[0]) if columns else 0)
+    return {name: dict(zip(keys, [col[k] for col in columns])) for k, name in enumerate(names)}
 
 
-def _masked(values: dict[str, Any], n: int) -> dict[str, Any]:
+def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     """Gymnasium's vector layout: each key beside a ``_key`` mask (every env has it)."""
     out: dict[str, Any] = {}
     for key, val in values.items():
         out[key] = val
-        out[f"_{key}"] = np.ones(n, dtype=np.bool_)
+        out[f"_{key}"] = mask
     return out
 
 
 def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> dict[str, Any]:
     """The info of the batched vector env, laid out as Gymnasium's sync and async vector
     envs lay out the infos of their sub-environments (``{key: (B, ...), "_key": mask}``,
-    nested for the per-agent dicts): ``top`` holds the environment-level keys."""
+    nested for the per-agent dicts): ``top`` holds the environment-level keys. Every mask
+    is all True (each environment reports every key), one read-only array shared by all."""
     n = next(iter(top.values())).shape[0]
+    mask = np.ones(n, dtype=np.bool_)
+    mask.flags.writeable = False
+    f = next(iter(arrays.values())).shape[1] if arrays else 0
     agents: dict[str, Any] = {}
-    for k, name in enumerate(_agent_names(next(iter(arrays.values())).shape[1] if arrays else 0)):
+    for k, name in enumerate(_agent_names(f)):
         per: dict[str, np.ndarray] = {}
         for key, val in arrays.items():
             dtype = _DTYPES[SCALAR_KEYS[key]] if key in SCALAR_KEYS else np.float64
             per[key] = np.array(val[:, k], dtype=dtype)
-        agents[name] = _masked(per, n)
-    return _masked({"agents": _masked(agents, n), **top}, n)
+        agents[name] = _masked(per, mask)
+    return _masked({"agents": _masked(agents, mask), **top}, mask)
 
 
 def select(mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]
