@@ -204,7 +204,7 @@ def autoreset_seeds(reset_seed) -> list[int]:
 
     vec = FormationVectorEnv(2, short(**{"sim.duration": 0.1}), controller=None)
     vec.reset(seed=reset_seed)
-    for _ in range(2):  # truncation at step 2, same-step autoreset
+    for _ in range(3):  # truncation at step 2, the next episodes start at step 3 (NEXT_STEP)
         vec.step(np.zeros((2, 6), np.float32))
     return vec.sim.state.episode.seeds.tolist()
 

@@ -111,6 +111,7 @@ class FormationTrackingEnv(gym.Env):
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, _SEED_HIGH)) if seed is None else seed
         episode_seed = opts.get("episode_seed", episode_seed)
+        self._running = False  # until the new episode has started
         obs = start_episodes(self.sim, np.array([episode_seed]))
         self._running = True
         if self._renderer is not None:
@@ -216,6 +217,7 @@ class FormationVectorEnv(VectorEnv):
             raise
         if "episode_seed" in opts:
             seeds = np.full(self.num_envs, opts["episode_seed"], dtype=np.int64)
+        self._running = False  # until the new episodes have started
         obs = start_episodes(self.sim, seeds)
         self._autoreset[:] = False
         self._running = True

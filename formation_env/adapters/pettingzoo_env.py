@@ -111,6 +111,7 @@ class FormationParallelEnv(ParallelEnv):
             episode_seed = _seed_from(self._seed_rng)
         episode_seed = opts.get("episode_seed", episode_seed)
         self.episode_seed = episode_seed
+        self.agents = []  # until the new episode has started
         obs = start_episodes(self.sim, np.array([episode_seed]))
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
