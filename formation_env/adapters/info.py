@@ -206,11 +206,6 @@ def float_list(a: np.ndarray) -> list[float]:
     return np.asarray(a, dtype=np.float64).tolist()
 
 
-def bool_list(a: np.ndarray) -> list[bool]:
-    """``[bool(x) for x in a]`` in one conversion."""
-    return np.asarray(a, dtype=bool).tolist()
-
-
 @functools.lru_cache(maxsize=32)
 def _agent_names(num_followers: int) -> tuple[str, ...]:
     return tuple(agent_names(num_followers))
