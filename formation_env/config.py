@@ -15,6 +15,7 @@ from typing import Any, Mapping
 from formation_env.validation import (
     check,
     is_finite,
+    require_list,
     require_nonnegative,
     require_one_of,
     require_positive,
@@ -565,12 +566,6 @@ def _tuple(x: Any) -> Any:
     return x
 
 
-def _items(val: Any, name: str) -> list[Any]:
-    if not isinstance(val, (list, tuple)):
-        raise ValueError(f"{name} must be a list of mappings; got {val!r}")
-    return list(val)
-
-
 def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
     if not isinstance(data, Mapping):
         raise ValueError(f"{prefix} must be a mapping; got {data!r}")
@@ -584,10 +579,10 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
             kwargs[key] = _build(RobotParams, val, f"{prefix}.robot")
         elif cls is FaultConfig and key == "intervals":
             kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]")
-                                for v in _items(val, f"{prefix}.intervals"))
+                                for v in require_list(f"{prefix}.intervals", val))
         elif cls is ObstacleConfig and key == "fixed":
             kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]")
-                                for v in _items(val, f"{prefix}.fixed"))
+                                for v in require_list(f"{prefix}.fixed", val))
         else:
             kwargs[key] = _tuple(val)
     try:

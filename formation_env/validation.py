@@ -35,3 +35,9 @@ def require_nonnegative(name: str, value: Any) -> None:
 
 def require_one_of(name: str, value: Any, options: Sequence[Any]) -> None:
     check(value in options, name, f"one of {tuple(options)}", value)
+
+
+def require_list(name: str, value: Any) -> list[Any]:
+    """A list (or tuple) of mappings, e.g. fault intervals or fixed obstacles."""
+    check(isinstance(value, (list, tuple)), name, "a list of mappings", value)
+    return list(value)

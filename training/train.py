@@ -296,7 +296,11 @@ def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
         if given is not None:
             cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
         if not checkpoints.complete_checkpoints(out):
-            raise UserError(f"--resume: no complete checkpoint in {out / 'checkpoints'}")
+            partial = [p.name for _, p in list_checkpoints(out)]
+            raise UserError(f"--resume: no complete checkpoint in {out / 'checkpoints'}"
+                            + (f" ({', '.join(partial)} lack an env state in this version's "
+                               "format: interrupted, or written by an older version as a "
+                               "pickle, which is not loaded)" if partial else ""))
     else:
         assert given is not None  # --config is required without --resume (checked above)
         cfg = given
