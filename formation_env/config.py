@@ -15,6 +15,7 @@ from typing import Any, Mapping
 from formation_env.validation import (
     check,
     is_finite,
+    require_list,
     require_nonnegative,
     require_one_of,
     require_positive,
@@ -651,9 +652,11 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
         if cls is ModelConfig and key == "robot":
             kwargs[key] = _build(RobotParams, val, f"{prefix}.robot")
         elif cls is FaultConfig and key == "intervals":
-            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]") for v in val)
+            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]")
+                                for v in require_list(f"{prefix}.intervals", val))
         elif cls is ObstacleConfig and key == "fixed":
-            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]") for v in val)
+            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]")
+                                for v in require_list(f"{prefix}.fixed", val))
         else:
             kwargs[key] = _tuple(val)
     try:

@@ -252,7 +252,7 @@ class FormationSim:
     def observation(self) -> np.ndarray:
         """The observations (B, F, obs) float32 of the current state
         (:mod:`formation_env.observation`)."""
-        st = self._require_state()
+        st = self.require_state()
         if self.last_sensing is None:
             raise RuntimeError("call reset() before observation()")
         obs = observe(self.config, self.last_sensing, st.inner_torque, fast=self.fast,
@@ -276,7 +276,7 @@ class FormationSim:
     # ------------------------------------------------------------------ helpers
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
-        st = self._require_state()
+        st = self.require_state()
         if self.fast and jit.AVAILABLE:
             b, f = st.followers.shape[:2]
             poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
@@ -292,7 +292,7 @@ class FormationSim:
         """The episode data of the compiled path, built once per reset (keyed on the reset
         count and the identity of every source array: a partial reset writes new episodes
         into the same arrays, but the stacked plant coefficients are a copy)."""
-        ep = self._require_state().episode
+        ep = self.require_state().episode
         key = (self.resets, id(ep), id(ep.leader), id(ep.faults), id(ep.disturbance),
                id(ep.plant), id(ep.obstacles))
         if self._compiled_episode is None or self._compiled_episode[0] != key:
@@ -301,7 +301,7 @@ class FormationSim:
 
     def _sense(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
         """The Sensing record of the current state (pass the robot arrays if already built)."""
-        st = self._require_state()
+        st = self.require_state()
         if poses is None or vel is None:
             poses, vel = self.robot_arrays()
         if self.fast and jit.AVAILABLE:
@@ -317,7 +317,7 @@ class FormationSim:
     def _plan(self, a: np.ndarray) -> tuple[ResidualArgs, ReferenceArgs]:
         """What an action (B, F, 2) in [-1, 1] applies during one env step with an inner
         loop: the residual torque and the reference shaping."""
-        st = self._require_state()
+        st = self.require_state()
         act = self.config.action
         zero = np.zeros_like(a)
         if act.mode == "reference":
@@ -342,7 +342,8 @@ class FormationSim:
         out = twin.step(np.zeros((self.batch_size, self.num_followers, 2)))
         return np.where(self._twin_valid[:, None], out.reward, 0.0)
 
-    def _require_state(self) -> SimState:
+    def require_state(self) -> SimState:
+        """The batched state; raises RuntimeError before the first reset."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         return self.state
@@ -363,7 +364,7 @@ class FormationSim:
     def step(self, action: Any) -> StepOutput:
         """Advance every environment one env step. Environments already done must be
         reset first (raises RuntimeError otherwise); the state is unchanged on error."""
-        st = self._require_state()
+        st = self.require_state()
         a = self.validate_action(action)
         if st.done.any():
             raise RuntimeError(f"environments {np.flatnonzero(st.done).tolist()} are done; "
@@ -404,7 +405,7 @@ class FormationSim:
                     reference: ReferenceArgs | None, physics: Any) -> None:
         """The env step's controller ticks and physics sub-steps: numpy sub-steps, or one
         compiled physics call per tick (per env step without an inner loop)."""
-        st = self._require_state()
+        st = self.require_state()
         cfg = self.config
         sim, act = cfg.sim, cfg.action
         tau_max = act.torque_limit
@@ -440,7 +441,7 @@ class FormationSim:
                     reference: ReferenceArgs) -> tuple[np.ndarray, np.ndarray, Sensing]:
         """The env step in one compiled call (fast_step.fused_step); returns the end-of-step
         robot arrays and record."""
-        st = self._require_state()
+        st = self.require_state()
         cached = self._sense_buffers
         if cached is not None and cached[0] is self.last_sensing:
             prev = cached[1]
@@ -456,7 +457,7 @@ class FormationSim:
 
     def _advance_plan(self, residual: ResidualArgs, reference: ReferenceArgs) -> None:
         """Carry the residual and the reached reference offsets over to the next step."""
-        st = self._require_state()
+        st = self.require_state()
         sim = self.config.sim
         st.residual = residual[1]
         if reference[0]:  # the offsets reached at the end of the step
@@ -467,7 +468,7 @@ class FormationSim:
     def _output(self, events: StepEvents, poses: np.ndarray, sensing: Sensing,
                 twin_reward: np.ndarray | None, fast: bool) -> StepOutput:
         """Observations, rewards, costs, termination and infos at the end of an env step."""
-        st = self._require_state()
+        st = self.require_state()
         cfg = self.config
         b, f = self.batch_size, self.num_followers
         obs = self.observation()

@@ -94,8 +94,10 @@ class StepEvents:
 
     @property
     def cost(self) -> np.ndarray:
-        """(B, F) constraints violated this step: robot collision, obstacle, connectivity."""
-        return self.collided.astype(np.int64) + self.obstacle_hit + (~self.connected_all)
+        """(B, F) constraints violated this step: robot collision, obstacle, connectivity,
+        plus 1 where the closed loop diverged."""
+        return self.collided.astype(np.int64) + self.obstacle_hit + (~self.connected_all) \
+            + self.diverged[:, None]
 
 
 def episode_metrics(stats: EpisodeStats, time: np.ndarray, followers: np.ndarray, b: int

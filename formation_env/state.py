@@ -44,7 +44,7 @@ class StepOutput:
 
     observation: np.ndarray  # (B, F, obs) float32
     reward: np.ndarray
-    cost: np.ndarray  # number of constraints violated this step (0..3)
+    cost: np.ndarray  # constraints violated this step (0..3), + 1 if the loop diverged
     terminated: np.ndarray  # (B,)
     truncated: np.ndarray  # (B,)
     collision: np.ndarray  # any robot-robot collision this step

@@ -330,7 +330,7 @@ _PER_EPISODE_KEYS = (
 
 def _episode_row(sim: FormationSim, b: int, seed: int, terminated: bool, violation: Any,
                  max_abs_z: Any) -> dict[str, Any]:
-    st = sim._require_state()
+    st = sim.require_state()
     s = st.stats
     f = sim.num_followers
     duration = float(st.time[b])
@@ -383,7 +383,7 @@ class _Recorder:
     def add(self, out: Any) -> None:
         if self.finished:
             return
-        sim, st = self.sim, self.sim._require_state()
+        sim, st = self.sim, self.sim.require_state()
         poses, vel = sim.robot_arrays()
         t = st.time[:1]
         d_des, p_des, _, _ = desired(sim.config.formation, t)
@@ -409,7 +409,7 @@ class _Recorder:
 
     def result(self) -> dict[str, Any]:
         sim = self.sim
-        st = sim._require_state()
+        st = sim.require_state()
         cfg = sim.config
         rec: dict[str, Any] = {k: np.stack(v) for k, v in self.rows.items()}
         rec.update(

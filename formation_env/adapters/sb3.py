@@ -15,6 +15,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from formation_env.adapters.actions import check_action_array
+from formation_env.adapters.common import start_episodes
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
@@ -60,17 +62,18 @@ class FormationSB3VecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         self._next_seed = self._base_seed
-        obs = self.sim.reset(self._take_seeds(self.num_batch))
+        obs = start_episodes(self.sim, self._take_seeds(self.num_batch))
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
         return obs.reshape(self.num_envs, -1)
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2); got {a.shape}")
-        a = a.reshape(self.num_batch, self.num_followers, 2)
-        self._actions = np.clip(a, -1.0, 1.0)
+        """Actions (B * F, 2): finite values clipped to [-1, 1], NaN/inf and non-numeric
+        values rejected naming the sub-env (:mod:`formation_env.adapters.actions`)."""
+        f = self.num_followers
+        a = check_action_array(actions, (self.num_envs, 2),
+                               lambda i: f"sub-env {i} (follower_{i % f} of env {i // f})")
+        self._actions = a.reshape(self.num_batch, f, 2)
 
     def step_wait(self):
         if self._actions is None:
@@ -94,7 +97,7 @@ class FormationSB3VecEnv(VecEnv):
                                            "l": int(self.episode_lengths[b])}
             self.episode_returns[done_env] = 0.0
             self.episode_lengths[done_env] = 0
-            new = self.sim.reset(self._take_seeds(int(done_env.sum())), mask=done_env)
+            new = start_episodes(self.sim, self._take_seeds(int(done_env.sum())), mask=done_env)
             obs = obs.reshape(self.num_batch, f, -1)
             obs[done_env] = new[done_env]
             obs = obs.reshape(self.num_envs, -1)
