@@ -464,11 +464,11 @@ class ActionConfig:
     bearing (added after the controller's own obstacle strategy). a = +-1 reaches the edge
     of the offset band, at most ``reference_distance`` [m] / ``reference_bearing`` [rad]
     and always keeping d_des + offset inside (R_m + reference_margin, D -
-    reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets move
-    toward the commanded ones at most at ``reference_distance_rate`` [m/s] and
-    ``reference_bearing_rate`` [rad/s] (a rate limiter evaluated at every controller
-    tick), so the reference stays continuous with a bounded derivative. A zero action
-    with zero offsets is the inner controller exactly.
+    reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets follow
+    the commanded ones through a first-order lag (``reference_time_constant`` [s]) whose
+    rate is capped at ``reference_distance_rate`` [m/s] and ``reference_bearing_rate``
+    [rad/s], evaluated at every controller tick, so the reference stays continuous with
+    a bounded derivative. A zero action with zero offsets is the inner controller exactly.
 
     ``saturate``: clip the commanded torque to [-tau_max, tau_max] (off by default, the
     paper's theory assumes unlimited torque); tau_max always scales actions.
@@ -484,6 +484,7 @@ class ActionConfig:
     reference_distance_rate: float = 0.05  # [m/s] (faster breaks the PPC's funnels, measured)
     reference_bearing_rate: float = 0.1  # [rad/s]
     reference_margin: float = 0.3  # [m] kept from R_m and D
+    reference_time_constant: float = 0.5  # [s] first-order lag of the offsets
 
     def __post_init__(self) -> None:
         require_one_of("action.mode", self.mode, ACTION_MODES)
@@ -498,6 +499,7 @@ class ActionConfig:
         for name in ("reference_distance_rate", "reference_bearing_rate"):
             require_positive(f"action.{name}", getattr(self, name))
         require_nonnegative("action.reference_margin", self.reference_margin)
+        require_positive("action.reference_time_constant", self.reference_time_constant)
 
     @property
     def uses_controller(self) -> bool:

@@ -49,7 +49,13 @@ from formation_env.leader import leader_velocity
 from formation_env.metrics import EpisodeStats, StepEvents
 from formation_env.observation import extra_features, observation_size, observe, reward
 from formation_env.perception import HeldMeasurement, sense
-from formation_env.reference import offset_at, offset_bounds, rates_of, target_offsets
+from formation_env.reference import (
+    lag_gain,
+    offset_bounds,
+    offset_path,
+    rates_of,
+    target_offsets,
+)
 from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
 from formation_env.state import SimState, StepOutput, assign
@@ -65,14 +71,14 @@ def _residual_at(residual: ResidualArgs, fraction: float) -> np.ndarray:
     return start + (end - start) * fraction if linear else end
 
 
-def _write_offsets(sensing: Sensing, reference: ReferenceArgs, k: int, dt: float) -> None:
-    """Write the reference offsets of tick ``k`` into the record's offset fields, in place
-    (compiled.env_step.reference_into on the compiled path); nothing outside reference
-    mode."""
-    enabled, start, target, rates = reference
-    if not enabled:
+def _write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None, k: int
+                   ) -> None:
+    """Write tick ``k`` of an offset path (reference.offset_path) into the record's offset
+    fields, in place (compiled.env_step.reference_into on the compiled path); nothing
+    outside reference mode (``path`` None)."""
+    if path is None:
         return
-    offset, rate = offset_at(start, target, rates, k, dt)
+    offset, rate = path[0][k], path[1][k]
     sensing.distance_offset[...] = offset[..., 0]
     sensing.bearing_offset[...] = offset[..., 1]
     sensing.distance_offset_rate[...] = rate[..., 0]
@@ -324,10 +330,11 @@ class FormationSim:
             lower, upper = self._offset_band
             target = target_offsets(a, lower, upper)
             return (residual_args(zero, zero, False),
-                    reference_args(True, st.reference_offset, target, rates_of(self.config)))
+                    reference_args(True, st.reference_offset, target, rates_of(self.config),
+                                   lag_gain(self.config)))
         end = act.residual_scale * act.torque_limit * a
         residual = residual_args(st.residual, end, act.residual_hold == "linear")
-        return residual, reference_args(False, zero, zero, rates_of(self.config))
+        return residual, reference_args(False, zero, zero, rates_of(self.config), 0.0)
 
     def _twin_step(self) -> np.ndarray:
         """Step the twin (zero action) and return its reward (B, F); environments whose twin
@@ -384,25 +391,30 @@ class FormationSim:
         if fast and self.uses_controller and cfg.sim.substeps % cfg.sim.controller_every == 0:
             hook = getattr(self.controller, "compiled_env_step", None)
             compiled = hook() if hook is not None else None
+        n_ticks = cfg.sim.substeps // cfg.sim.controller_every
+        path = None  # reference mode: the offsets at every tick (numpy and per-tick paths)
+        if reference is not None and reference.enabled and compiled is None:
+            path = offset_path(reference.start, reference.target, reference.rates,
+                               reference.gain, cfg.sim.controller_dt, n_ticks)
         if compiled is not None:
             assert physics is not None and residual is not None and reference is not None
             poses, _, sensing = self._step_fused(compiled, physics, residual, reference)
         else:
-            self._step_ticks(a, events, residual, reference, physics)
+            self._step_ticks(a, events, residual, path, physics)
         st.steps += 1
         st.stats.fold(events)
         if residual is not None and reference is not None:
-            self._advance_plan(residual, reference)
+            st.residual = residual.end
+            if reference.enabled:  # the offsets reached at the end of the step
+                st.reference_offset = reference.current if path is None else path[0][n_ticks]
         if compiled is None:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)
-            if reference is not None:
-                _write_offsets(sensing, reference, cfg.sim.substeps // cfg.sim.controller_every,
-                               cfg.sim.controller_dt)
+            _write_offsets(sensing, path, n_ticks)
         return self._output(events, poses, sensing, twin_reward, fast)
 
     def _step_ticks(self, a: np.ndarray, events: StepEvents, residual: ResidualArgs | None,
-                    reference: ReferenceArgs | None, physics: Any) -> None:
+                    path: tuple[np.ndarray, np.ndarray] | None, physics: Any) -> None:
         """The env step's controller ticks and physics sub-steps: numpy sub-steps, or one
         compiled physics call per tick (per env step without an inner loop)."""
         st = self.require_state()
@@ -417,14 +429,13 @@ class FormationSim:
         block = (sim.controller_every if self.uses_controller else sim.substeps) \
             if physics is not None else 1
         for sub in range(0, sim.substeps, block):
-            if residual is not None and reference is not None and \
-                    sub % sim.controller_every == 0:
+            if residual is not None and sub % sim.controller_every == 0:
                 # at sub == 0 the record made at the end of the last step (or at reset)
                 # describes exactly this state
                 sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
                     else self._sense()
                 k = sub // sim.controller_every
-                _write_offsets(sensing, reference, k, sim.controller_dt)
+                _write_offsets(sensing, path, k)
                 st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
                                              dtype=np.float64)
                 command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
@@ -454,16 +465,6 @@ class FormationSim:
         self.last_sensing = sensing
         self._sense_buffers = (sensing, cur)
         return poses, vel, sensing
-
-    def _advance_plan(self, residual: ResidualArgs, reference: ReferenceArgs) -> None:
-        """Carry the residual and the reached reference offsets over to the next step."""
-        st = self.require_state()
-        sim = self.config.sim
-        st.residual = residual[1]
-        if reference[0]:  # the offsets reached at the end of the step
-            st.reference_offset = offset_at(reference[1], reference[2], reference[3],
-                                            sim.substeps // sim.controller_every,
-                                            sim.controller_dt)[0]
 
     def _output(self, events: StepEvents, poses: np.ndarray, sensing: Sensing,
                 twin_reward: np.ndarray | None, fast: bool) -> StepOutput:

@@ -108,10 +108,11 @@ def residual_args(start: np.ndarray, end: np.ndarray, linear: bool) -> es.Residu
     return es.ResidualArgs(contiguous(start), contiguous(end), bool(linear))
 
 
-def reference_args(enabled: bool, start: np.ndarray, target: np.ndarray, rates: np.ndarray
-                   ) -> es.ReferenceArgs:
+def reference_args(enabled: bool, start: np.ndarray, target: np.ndarray, rates: np.ndarray,
+                   gain: float) -> es.ReferenceArgs:
     return es.ReferenceArgs(bool(enabled), contiguous(start), contiguous(target),
-                            contiguous(rates))
+                            contiguous(rates), float(gain), np.array(start, dtype=np.float64,
+                                                                     order="C", copy=True))
 
 
 __all__ = ["fused_step", "physics_args", "reference_args", "residual_args", "sense_buffers",

@@ -3,14 +3,15 @@ controller tracks (``action.mode = "reference"``).
 
 Per follower the state is the current offset ``o = [distance offset (m), bearing offset
 (rad)]``; a policy action ``a`` (B, F, 2) in [-1, 1] sets the commanded offset
-(:func:`target_offsets`), and the offset moves toward it at most at the configured rates
-(:func:`offset_at`): within an env step that starts at ``o0`` with command ``T``, the
-controller tick at ``s = k * controller_dt`` sees
+(:func:`target_offsets`), and the offset follows it through a first-order lag (time
+constant ``action.reference_time_constant``) whose rate is capped at the configured limits
+(:func:`offset_path`): per controller tick of ``dt``,
 
-    o(s) = o0 + clip(T - o0, -r s, r s),   o'(s) = r sign(T - o0) while |T - o0| > r s, else 0,
+    o <- o + clip((T - o) (1 - exp(-dt / tau)), -r dt, r dt)
 
-per channel with rate r. So the shaped reference d_des(t) + o_d(t), psi_des(t) + o_psi(t) is
-continuous with a bounded derivative whatever the policy does: to the inner controller
+per channel with rate limit r. So the shaped reference d_des(t) + o_d(t),
+psi_des(t) + o_psi(t) is continuous with a bounded derivative whatever the policy does (a
+jittering command is smoothed, not turned into full-rate bursts): to the inner controller
 it is one more time-varying formation (d_ij,d(t), psi_ij,d(t)), which the paper's
 controller is designed to track. The band of :func:`offset_bounds` keeps the shaped
 desired distance inside (R_m + margin, D - margin) and the shaped desired bearing within
@@ -74,17 +75,32 @@ def target_offsets(action: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> 
     return np.where(action >= 0.0, action * upper, -action * lower)
 
 
-def offset_at(start: np.ndarray, target: np.ndarray, rates: np.ndarray, k: int, dt: float
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """(offset, offset rate), each (B, F, 2), at tick ``k`` (time ``k * dt`` [s]) of an env
-    step that starts at offsets ``start`` with command ``target``; ``rates`` (2,) [m/s,
-    rad/s]. The compiled fused step computes the same numbers
+def offset_path(start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: float,
+                dt: float, n_ticks: int) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets, offset rates), each (n_ticks + 1, B, F, 2): what the controller sees at
+    the ticks k = 0 .. n_ticks - 1 of an env step that starts at ``start`` with command
+    ``target``, and (index n_ticks) the offsets at its end (rate 0 there: the next command
+    decides it). Per tick of ``dt`` [s] the offset moves by
+    ``clip((target - o) * gain, -rates * dt, rates * dt)`` (``rates`` (2,) [m/s, rad/s]):
+    a first-order lag toward the command (``gain`` = 1 - exp(-dt / tau)) whose rate is
+    capped. The compiled fused step computes the same numbers
     (:func:`formation_env.compiled.env_step.reference_into`)."""
-    delta = target - start
-    reach = rates * (k * dt)
-    offset = start + np.clip(delta, -reach, reach)
-    rate = np.where(np.abs(delta) > reach, np.where(delta > 0.0, rates, -rates), 0.0)
-    return offset, rate
+    offsets = np.empty((n_ticks + 1,) + start.shape)
+    out_rates = np.zeros((n_ticks + 1,) + start.shape)
+    reach = rates * dt
+    cur = start
+    for k in range(n_ticks):
+        step = np.clip((target - cur) * gain, -reach, reach)
+        offsets[k] = cur
+        out_rates[k] = step / dt
+        cur = cur + step
+    offsets[n_ticks] = cur
+    return offsets, out_rates
+
+
+def lag_gain(config: "EnvConfig") -> float:
+    """1 - exp(-controller_dt / tau): the per-tick gain of the offsets' first-order lag."""
+    return float(-np.expm1(-config.sim.controller_dt / config.action.reference_time_constant))
 
 
 def shaped_distance(sensing: "Sensing") -> np.ndarray:
@@ -107,5 +123,5 @@ def rates_of(config: "EnvConfig") -> np.ndarray:
     return np.array([config.action.reference_distance_rate, config.action.reference_bearing_rate])
 
 
-__all__ = ["offset_at", "offset_bounds", "rates_of", "shaped_bearing", "shaped_distance",
-           "target_offsets"]
+__all__ = ["lag_gain", "offset_bounds", "offset_path", "rates_of", "shaped_bearing",
+           "shaped_distance", "target_offsets"]

@@ -17,7 +17,7 @@ from formation_env import get_preset
 from formation_env.compiled import jit
 from formation_env.core import FormationSim, controller_context
 from formation_env.observation import base_size, observation_size
-from formation_env.reference import offset_at, offset_bounds, target_offsets
+from formation_env.reference import offset_bounds, offset_path, target_offsets
 
 INNER = ("ppc", "ppc-nonadaptive", "ppc-own", "classical", "potential-field", "ppc-safe",
          "ppc-own-safe", "classical-safe")
@@ -96,22 +96,25 @@ def test_a_margin_that_leaves_no_band_is_rejected_naming_the_field():
         get_preset("default", **{"action.reference_distance_rate": 0.0})
 
 
-def test_offsets_move_at_most_at_the_rate_limit_and_reach_the_target():
+def test_offsets_lag_the_command_at_most_at_the_rate_limit_and_reach_it():
     rng = np.random.default_rng(0)
     rates = np.array([0.05, 0.1])
     start = rng.uniform(-1, 1, (4, 3, 2))
     target = rng.uniform(-1, 1, (4, 3, 2))
-    dt = 0.01
-    prev, _ = offset_at(start, target, rates, 0, dt)
-    np.testing.assert_array_equal(prev, start)
-    for k in range(1, 4500):  # 45 s: every |delta| <= 2 at 0.05 m/s
-        cur, rate = offset_at(start, target, rates, k, dt)
-        assert np.all(np.abs(cur - prev) <= rates * dt + 1e-12)
-        # between ticks the offset moves exactly at its reported rate (or has arrived)
-        np.testing.assert_allclose(cur - prev, np.where(cur == target, cur - prev,
-                                                        rate * dt), atol=1e-12)
-        prev = cur
-    np.testing.assert_array_equal(prev, target)
+    dt, gain = 0.01, 1.0 - np.exp(-0.01 / 0.5)
+    offsets, speed = offset_path(start, target, rates, gain, dt, 6000)  # 60 s
+    np.testing.assert_array_equal(offsets[0], start)
+    steps = np.diff(offsets, axis=0)
+    assert np.all(np.abs(steps) <= rates * dt + 1e-15)  # the rate limit
+    np.testing.assert_allclose(steps, speed[:-1] * dt, atol=1e-15)  # the reported rate
+    assert np.all(speed[-1] == 0.0)
+    # the distance from the command never grows, and it is reached
+    gap = np.abs(target - offsets)
+    assert np.all(np.diff(gap, axis=0) <= 1e-15)
+    np.testing.assert_allclose(offsets[-1], target, atol=1e-9)
+    # near the command the lag, not the cap, sets the pace (a jittering command is smoothed)
+    near, _ = offset_path(target + 1e-3, target, rates, gain, dt, 1)
+    np.testing.assert_allclose(near[1] - near[0], -1e-3 * gain, rtol=1e-9)
 
 
 class OffsetRecorder:

@@ -49,7 +49,7 @@ def run_dir(out: Path, name: str, seed: int) -> Path:
 
 
 def _jobs(out: Path, only: str | None) -> list[tuple[str, int]]:
-    return [(name, s) for name, _ in PLAN for s in SEEDS
+    return [(name, s) for s in SEEDS for name, _ in PLAN  # every config's first seed first
             if (only is None or only in f"{name}-s{s}")
             and not (run_dir(out, name, s) / "summary.json").exists()]
 

@@ -96,13 +96,17 @@ class ResidualArgs(NamedTuple):
 
 class ReferenceArgs(NamedTuple):
     """Reference shaping (reference action mode): offsets (B, F, 2) at the step's start,
-    commanded offsets (B, F, 2) and rate limits (2,) [m/s, rad/s]
-    (formation_env.reference.offset_at); nothing is written when not ``enabled``."""
+    commanded offsets (B, F, 2), rate limits (2,) [m/s, rad/s], the lag's per-tick gain
+    and ``current`` (B, F, 2), the offsets as they move (formation_env.reference.offset_path;
+    at the end of the step they are the reached ones); nothing is done when not
+    ``enabled``."""
 
     enabled: bool
     start: np.ndarray
     target: np.ndarray
     rates: np.ndarray
+    gain: float
+    current: np.ndarray
 
 
 class EnvStepArgs(NamedTuple):
@@ -182,23 +186,28 @@ def command_into(lo: int, hi: int, args: EnvStepArgs, fraction: float) -> None:
 @njit(**JIT_OPTIONS)
 def reference_into(lo: int, hi: int, k: int, args: EnvStepArgs, buffers: SensingBuffers
                    ) -> None:
-    """The reference-shaping offsets at tick ``k`` (time ``k * dt``) of the env step into
-    ``buffers``' ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1), with the arithmetic
-    of :func:`formation_env.reference.offset_at`; nothing outside reference mode."""
-    enabled, start, target, rates = args.reference
+    """The reference-shaping offsets and rates of tick ``k`` of the env step into
+    ``buffers``' ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1), moving
+    ``reference.current`` on by one tick, with the arithmetic of
+    :func:`formation_env.reference.offset_path` (call it for k = 0 .. n_ticks in order;
+    k = n_ticks writes the reached offsets with rate 0); nothing outside reference mode."""
+    enabled, start, target, rates, gain, current = args.reference
     if not enabled:
         return
     out_float = buffers.floats
     for b in range(lo, hi):
         for f in range(start.shape[1]):
             for c in range(2):
-                delta = target[b, f, c] - start[b, f, c]
-                reach = rates[c] * (k * args.dt)
-                offset = start[b, f, c] + clip(delta, -reach, reach)
+                if k == 0:
+                    current[b, f, c] = start[b, f, c]
+                cur = current[b, f, c]
                 rate = 0.0
-                if abs(delta) > reach:
-                    rate = rates[c] if delta > 0.0 else -rates[c]
-                out_float[FLOAT_DISTANCE_OFFSET + c, b, f] = offset
+                if k < args.n_ticks:
+                    reach = rates[c] * args.dt
+                    step = clip((target[b, f, c] - cur) * gain, -reach, reach)
+                    rate = step / args.dt
+                    current[b, f, c] = cur + step
+                out_float[FLOAT_DISTANCE_OFFSET + c, b, f] = cur
                 out_float[FLOAT_DISTANCE_OFFSET_RATE + c, b, f] = rate
 
 

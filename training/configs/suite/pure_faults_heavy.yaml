@@ -10,8 +10,8 @@ env:
     observation.neighbors: true
     reward.distance_scale: 0.1
     reward.bearing_scale: 1.0
-    reward.w_smooth: 0.2
-    reward.w_cost: 2.0
+    reward.w_smooth: 10.0          # torque variation: the task allows at most 1.1x the PPC's
+    reward.w_cost: 10.0            # per violated constraint and follower step
   action_mode: torque
   controller: null
   num_envs: 64

@@ -6,8 +6,8 @@ seed: 0
 env:
   scenario: faults-heavy
   scenario_overrides:
-    action.reference_distance: 0.2   # a = +-1: +-0.2 m, +-0.3 rad (the policy interface,
-    action.reference_bearing: 0.3    #   imposed again at evaluation through the sidecar)
+    action.reference_distance: 0.2   # a = +-1: +-0.2 m, +-0.1 rad (the policy interface,
+    action.reference_bearing: 0.1    #   imposed again at evaluation through the sidecar)
     observation.controller_state: true
     # the training task: the reward relative to the PPC alone on the same seed (faults
     # and disturbance cancel out of the advantage), a distance scale at the PPC's error
@@ -16,8 +16,8 @@ env:
     reward.relative: true
     reward.distance_scale: 0.03
     reward.bearing_scale: 1.0
-    reward.w_smooth: 0.2
-    reward.w_cost: 2.0
+    reward.w_smooth: 10.0          # torque variation: the task allows at most 1.1x the PPC's
+    reward.w_cost: 10.0            # per violated constraint and follower step
     termination.on_collision: false
   action_mode: reference
   controller: ppc

@@ -13,8 +13,8 @@ env:
     reward.relative: true
     reward.distance_scale: 0.03
     reward.bearing_scale: 1.0
-    reward.w_smooth: 0.2
-    reward.w_cost: 2.0
+    reward.w_smooth: 2.0
+    reward.w_cost: 10.0            # per violated constraint and follower step
     termination.on_collision: false
   action_mode: residual
   controller: ppc
