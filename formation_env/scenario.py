@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from formation_env.config import EnvConfig, RobotParams
-from formation_env.dynamics import PlantCoefficients, plant_coefficients, rk4_leader
+from formation_env.dynamics import PlantCoefficients, plant_coefficients
 from formation_env.faults import (
     Disturbance,
     FaultSchedule,
@@ -81,6 +81,38 @@ def _initial_state(config: EnvConfig, rng: np.random.Generator) -> tuple[np.ndar
                      f"apart in {_MAX_TRIES} draws; reduce initial offsets or widen the formation")
 
 
+def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.ndarray:
+    """(steps + 1, 3) poses of ``steps`` RK4 steps of :func:`dynamics.rk4_leader` from the
+    origin, bit for bit, without a Python loop over the steps.
+
+    The leader's kinematics are translation invariant and its heading rate does not depend
+    on the pose, so every stage of every step follows from the velocities and the heading:
+    the heading is the running sum of its RK4 increments, then the x and y increments of
+    all steps are evaluated at once and summed. Each element goes through the same
+    floating-point operations, in the same order, as in ``rk4_leader``, and
+    ``np.cumsum`` adds sequentially as the step loop did (``tests/test_scenario.py``
+    compares both on many seeds and presets).
+    """
+    t = np.arange(steps) * h
+    v0, w0 = leader_velocity(leader, t)
+    vm, wm = leader_velocity(leader, t + 0.5 * h)
+    v1, w1 = leader_velocity(leader, t + h)
+    c = h / 6.0
+    theta = np.cumsum(np.concatenate([[0.0], c * (w0 + 2.0 * wm + 2.0 * wm + w1)]))
+    th = theta[:-1]
+    # headings of the four stages: pose, pose + h/2 k1, pose + h/2 k2, pose + h k3
+    stages = ((th, v0, w0), (th + 0.5 * h * w0, vm, wm), (th + 0.5 * h * wm, vm, wm),
+              (th + h * wm, v1, w1))
+    kx, ky = [], []
+    for heading, v, w in stages:
+        cos, sin = np.cos(heading), np.sin(heading)
+        kx.append(v * cos - a * w * sin)
+        ky.append(v * sin + a * w * cos)
+    x = np.cumsum(np.concatenate([[0.0], c * (kx[0] + 2.0 * kx[1] + 2.0 * kx[2] + kx[3])]))
+    y = np.cumsum(np.concatenate([[0.0], c * (ky[0] + 2.0 * ky[1] + 2.0 * ky[2] + ky[3])]))
+    return np.stack([x, y, theta], axis=-1)
+
+
 def _obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator) -> np.ndarray:
     """(K, 3) obstacles: fixed ones, then one on each listed follower's nominal path.
 
@@ -97,15 +129,9 @@ def _obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
         horizon = float(times.max())
         h = 0.05
         steps = int(np.ceil(horizon / h))
-        pose = np.zeros((1, 3))
-        track = [pose[0].copy()]
         lp = LeaderParams(**{fl.name: np.asarray(getattr(leader, fl.name))[None]
                              for fl in fields(LeaderParams)})
-        for s in range(steps):
-            t = np.array([s * h])
-            pose = rk4_leader(pose, lambda tt: leader_velocity(lp, tt), t, h, a)
-            track.append(pose[0].copy())
-        track_arr = np.array(track)
+        track_arr = _leader_track(lp, steps, h, a)
         fm = config.formation
         for k, t_enc in zip(oc.on_paths, times):
             lpose = track_arr[min(int(round(t_enc / h)), steps)]
