@@ -1,8 +1,12 @@
-"""Headless rendering of one environment (batch index 0) with matplotlib's Agg canvas.
+"""Rendering of one environment (batch index 0): ``rgb_array`` frames and ``human`` mode.
 
-Draws robots (footprint, heading), the leader's path, obstacles, communication ranges,
-tree edges (solid when connected, red dashed when not) and fault markers (orange ring on
-a follower whose actuator is faulty). ``rgb_array`` returns (H, W, 3) uint8.
+Draws robots (disc of radius R_m / 2 and heading), the leader's trail, obstacles (with
+the R_m-inflated boundary, dotted), communication ranges, tree edges (grey when
+connected, red dashed when not) and fault markers (orange ring on a follower whose
+actuator is faulty), in axes that follow the formation. Frames are drawn by the numpy
+rasteriser of :mod:`formation_env.raster` in matplotlib's style (~3-5 ms a frame at
+640 x 480 instead of ~150 ms through matplotlib's artists); ``rgb_array`` returns
+(H, W, 3) uint8, ``human`` shows the same frames in a matplotlib window.
 """
 
 from __future__ import annotations
@@ -11,84 +15,73 @@ import numpy as np
 
 from formation_env.config import EnvConfig
 from formation_env.geometry import rear_axle_point
+from formation_env.raster import Frame
 
 _COLORS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
            "tab:cyan", "tab:gray")
+_DPI = 80
 
 
 class Renderer:
     def __init__(self, config: EnvConfig, size: tuple[int, int] = (640, 480), human: bool = False):
-        import matplotlib
-
-        if not human:
-            matplotlib.use("Agg", force=False)
-        from matplotlib.figure import Figure
-
         self.config = config
         self.human = human
         self.size = size
+        self.frame = Frame(size, dpi=_DPI, aspect=0.75)
+        self.trail: list[np.ndarray] = []
         if human:
             import matplotlib.pyplot as plt
 
             self._plt = plt
-            self.fig = plt.figure(figsize=(size[0] / 80, size[1] / 80), dpi=80)
-        else:
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-            self.fig = Figure(figsize=(size[0] / 80, size[1] / 80), dpi=80)
-            FigureCanvasAgg(self.fig)
-        self.ax = self.fig.add_subplot(1, 1, 1)
-        self.trail: list[np.ndarray] = []
+            self.fig = plt.figure(figsize=(size[0] / _DPI, size[1] / _DPI), dpi=_DPI)
+            ax = self.fig.add_axes((0.0, 0.0, 1.0, 1.0))
+            ax.set_axis_off()
+            self._image = ax.imshow(np.ones((size[1], size[0], 3)), interpolation="nearest")
 
     def reset(self) -> None:
         self.trail = []
 
     def draw(self, sim) -> np.ndarray | None:
-        from matplotlib.patches import Circle
-
         cfg = self.config
         st = sim._require_state()
         poses, _ = sim.robot_arrays()
         p = poses[0]
         self.trail.append(p[0, :2].copy())
-        ax = self.ax
-        ax.clear()
         a = cfg.model.robot.axle_offset
         R, D = cfg.sensing.collision_radius, cfg.sensing.comm_range
-        trail = np.array(self.trail)
-        ax.plot(trail[:, 0], trail[:, 1], color="k", lw=0.8, alpha=0.5)
-        for ob in st.episode.obstacles[0]:
-            ax.add_patch(Circle(ob[:2], ob[2], color="0.3"))
-            ax.add_patch(Circle(ob[:2], ob[2] + R, fill=False, ls=":", color="0.3"))
+        centre = p[:, :2].mean(axis=0)
+        span = max(8.0, float(np.ptp(p[:, :2], axis=0).max()) * 0.75 + 4.0)
+        fr = self.frame
+        fr.set_view((centre[0] - span, centre[0] + span),
+                    (centre[1] - span * 0.75, centre[1] + span * 0.75))
         eff, bias = st.episode.faults.evaluate(st.time)
         connected = sim.last_sensing.connected[0] if sim.last_sensing is not None else None
+        # matplotlib's order: patches (in the order added), then lines
+        for ob in st.episode.obstacles[0]:
+            fr.disc(ob[:2], ob[2], "0.3")
+            fr.circle(ob[:2], ob[2], 1.0, "0.3")
+            fr.circle(ob[:2], ob[2] + R, 1.0, "0.3", ls=":")
+        for i in range(p.shape[0]):
+            color = "tab:red" if i == 0 else _COLORS[(i - 1) % len(_COLORS)]
+            fr.disc(p[i, :2], R / 2, color, alpha=0.5)
+            fr.circle(p[i, :2], R / 2, 1.0, color, alpha=0.5)
+            fr.circle(p[i, :2], D, 0.4, color, alpha=0.3)
+            if i > 0 and (np.any(eff[0, i - 1] < 1.0) or np.any(bias[0, i - 1] != 0.0)):
+                fr.circle(p[i, :2], R / 2 + 0.2, 2.0, "orange")
+        fr.polyline(np.array(self.trail), 0.8, "k", alpha=0.5)
         for k, parent in enumerate(sim.parents):
             xb, yb = rear_axle_point(p[parent, 0], p[parent, 1], p[parent, 2], a)
             ok = True if connected is None else bool(connected[k])
-            ax.plot([xb, p[k + 1, 0]], [yb, p[k + 1, 1]], color="0.5" if ok else "red",
-                    ls="-" if ok else "--", lw=1.0)
-        for i in range(p.shape[0]):
-            color = "tab:red" if i == 0 else _COLORS[(i - 1) % len(_COLORS)]
-            x, y, th = p[i]
-            ax.add_patch(Circle((x, y), R / 2, color=color, alpha=0.5))
-            ax.add_patch(Circle((x, y), D, fill=False, color=color, lw=0.4, alpha=0.3))
-            ax.plot([x, x + 0.8 * np.cos(th)], [y, y + 0.8 * np.sin(th)], color="k", lw=1.2)
-            if i > 0 and (np.any(eff[0, i - 1] < 1.0) or np.any(bias[0, i - 1] != 0.0)):
-                ax.add_patch(Circle((x, y), R / 2 + 0.2, fill=False, color="orange", lw=2.0))
-        centre = p[:, :2].mean(axis=0)
-        span = max(8.0, float(np.ptp(p[:, :2], axis=0).max()) * 0.75 + 4.0)
-        ax.set_xlim(centre[0] - span, centre[0] + span)
-        ax.set_ylim(centre[1] - span * 0.75, centre[1] + span * 0.75)
-        ax.set_aspect("equal")
-        ax.set_title(f"{cfg.name}  t = {st.time[0]:.2f} s", fontsize=9)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
+            fr.polyline(np.array([[xb, yb], p[k + 1, :2]]), 1.0, "0.5" if ok else "red",
+                        ls="-" if ok else "--")
+        heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
+        fr.segments(p[:, :2], heads, 1.2, "k")
+        img = fr.image(f"{cfg.name}  t = {st.time[0]:.2f} s", "x [m]", "y [m]", title_pt=9)
         if self.human:
+            self._image.set_data(img)
             self._plt.pause(0.001)
             return None
-        self.fig.canvas.draw()
-        buf = np.asarray(self.fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
-        return buf[..., :3].copy()
+        return img
 
     def close(self) -> None:
         if self.human:

@@ -1,0 +1,433 @@
+"""A small antialiased raster renderer in numpy, drawn in matplotlib's default style.
+
+The pictures of an environment (``render_mode="rgb_array"``) and of a recorded episode
+(the GIF of ``formation demo``) are a few discs, circles and polylines in one plot area
+with axes around it. Drawing them through matplotlib's artists costs 40-150 ms a frame
+on a small machine, most of it laying out the axes and tick labels again; this module
+draws the same picture directly into a pixel array in a few milliseconds:
+
+- :class:`Frame` is a figure of ``size`` pixels at ``dpi`` with one plot area: the
+  largest rectangle of height/width ``aspect`` centred in the subplot box of
+  matplotlib's defaults (figure fractions 0.125-0.9 by 0.11-0.88). ``set_view`` maps a
+  data window onto it.
+- Drawing into the plot area (clipped to it): filled discs (:meth:`Frame.disc`), circles
+  (:meth:`Frame.circle`), polylines and segments (:meth:`Frame.polyline`,
+  :meth:`Frame.segments`) and text, with line widths in points, matplotlib's dash
+  patterns (``"--"``, ``":"``, butt caps) and alpha. Discs and circles are covered by
+  their exact distance to each pixel, polylines through samples every half pixel along
+  them (each pixel takes the largest coverage, so a stroke never darkens where it
+  overlaps itself, as in matplotlib).
+- :meth:`Frame.image` returns the (H, W, 3) uint8 picture: the plot area inside a black
+  frame with outward ticks and labels where matplotlib's ``MaxNLocator`` and
+  ``ScalarFormatter`` put them, axis labels and a title. Text is rasterised by
+  matplotlib's FreeType font (DejaVu Sans by default) and cached per string.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+
+_DASHES = {"-": None, "--": (3.7, 1.6), ":": (1.0, 1.65)}  # matplotlib's, in units of lw
+_SAMPLE = 0.5  # px between samples along a stroke
+_TICK_PT, _PAD_PT, _LABEL_PAD_PT, _TITLE_PAD_PT = 3.5, 3.5, 4.0, 6.0
+
+
+@lru_cache(maxsize=256)
+def rgb(color) -> np.ndarray:
+    """A matplotlib colour spec (hashable) as float32 RGB in [0, 1]."""
+    from matplotlib.colors import to_rgb
+
+    out = np.asarray(to_rgb(color), dtype=np.float32)
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=1024)
+def text_bitmap(text: str, size_pt: float, dpi: float) -> tuple[np.ndarray, int]:
+    """(alpha (h, w) float32 in [0, 1], descent in px) of ``text`` in matplotlib's
+    default font, rendered by the FreeType rasteriser that matplotlib's Agg backend uses."""
+    from matplotlib import font_manager, rcParams
+    from matplotlib.backends.backend_agg import get_hinting_flag
+
+    font = font_manager.get_font(font_manager.findfont(
+        font_manager.FontProperties(family=rcParams["font.family"])))
+    font.clear()
+    font.set_size(size_pt, dpi)
+    font.set_text(text, 0.0, flags=get_hinting_flag())
+    font.draw_glyphs_to_bitmap(antialiased=True)
+    alpha = np.asarray(font.get_image(), dtype=np.float32) / 255.0
+    alpha.setflags(write=False)
+    return alpha, int(round(font.get_descent() / 64.0))
+
+
+def _strip_coverage(d: np.ndarray, half_width: float) -> np.ndarray:
+    """Share of a pixel covered by a strip of half-width w/2 whose centre line passes at
+    distance d from the pixel's centre (1-D box filter)."""
+    return np.clip(np.minimum(d + half_width, 0.5) - np.maximum(d - half_width, -0.5), 0.0, 1.0)
+
+
+def _arc_samples(length: float, w: float, dash: tuple[float, float] | None) -> np.ndarray:
+    """Arc-length positions [px] of the samples of a stroke of ``length`` and width w:
+    every half pixel, or, dashed (on, off in units of w, butt caps as in matplotlib), the
+    centre lines of the dashes shortened by w/2 at each end (a sample reaches w/2 around
+    itself), at least one sample per dash."""
+    if dash is None:
+        return np.linspace(0.0, length, max(int(math.ceil(length / _SAMPLE)), 0) + 1)
+    on, period = dash[0] * w, (dash[0] + dash[1]) * w
+    if on > w:
+        pattern = np.linspace(w / 2.0, on - w / 2.0, int(math.ceil((on - w) / _SAMPLE)) + 1)
+    else:
+        pattern = np.array([on / 2.0])
+    s = (np.arange(int(length // period) + 1)[:, None] * period + pattern[None, :]).ravel()
+    return s[s <= length]
+
+
+def _blend(pixels: np.ndarray, cover: np.ndarray, color, alpha: float) -> np.ndarray:
+    """uint8 pixels (..., 3) with ``color`` laid over them at opacity alpha * cover."""
+    a = (alpha * cover)[..., None]
+    return (pixels * (1.0 - a) + a * (255.0 * rgb(color)) + 0.5).astype(np.uint8)
+
+
+def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, coverage) of the pixels a stroke of width w [px] covers, each pixel
+    once: every sample (n, 2) (column, row in px; unit tangent (n, 2)) stands for the
+    piece of centre line within half a sample spacing of it, a pixel is covered by the
+    strip around the nearest piece (1-D box filter), and gets the largest coverage of any
+    sample (so a stroke never darkens twice where it overlaps itself)."""
+    reach = int(math.ceil(w / 2.0 + 0.5))
+    sx, sy = samples[:, 0], samples[:, 1]
+    ix, iy = np.floor(sx), np.floor(sy)
+    off = np.arange(-reach, reach + 1)
+    dx = ((off + 0.5)[None, :] - (sx - ix)[:, None]).astype(np.float32)[:, None, :]
+    dy = ((off + 0.5)[None, :] - (sy - iy)[:, None]).astype(np.float32)[:, :, None]
+    tx = tangent[:, 0, None, None].astype(np.float32)
+    ty = tangent[:, 1, None, None].astype(np.float32)
+    along = np.maximum(np.abs(dx * tx + dy * ty) - np.float32(_SAMPLE / 2.0), 0.0)
+    cover = _strip_coverage(np.sqrt((dy * tx - dx * ty) ** 2 + along ** 2), w / 2.0)
+    r0, c0 = int(iy.min()) - reach, int(ix.min()) - reach
+    bw = int(ix.max()) + reach + 1 - c0
+    bh = int(iy.max()) + reach + 1 - r0
+    local = ((iy.astype(np.int64) - r0) * bw + (ix.astype(np.int64) - c0))[:, None, None] \
+        + (off[:, None] * bw + off[None, :])[None]
+    hit = cover > 0.0
+    local, cover = local[hit], cover[hit].astype(np.float32)
+    best = np.zeros(bh * bw, np.float32)
+    np.maximum.at(best, local, cover)
+    order = np.arange(len(local))
+    owner = np.empty(bh * bw, np.int64)
+    owner[local] = order  # one entry per pixel keeps its own position, whichever
+    local = local[owner[local] == order]
+    return local // bw + r0, local % bw + c0, best[local]
+
+
+def _ring_pixels(cx: float, cy: float, r: float, w: float, dash: tuple[float, float] | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, coverage) of a circle of radius r and width w [px] centred at
+    (cx, cy) px: the pixels of the annulus around it, row by row, covered by their exact
+    distance to the circle; dashed along the arc (butt caps, 1-D box filter)."""
+    m = w / 2.0 + 1.0
+    r_out, r_in = r + m, max(r - m, 0.0)
+    row = np.arange(math.floor(cy - r_out), math.ceil(cy + r_out) + 1)
+    dy = row + 0.5 - cy
+    xo = np.sqrt(np.maximum(r_out * r_out - dy * dy, 0.0))
+    xi = np.sqrt(np.maximum(r_in * r_in - dy * dy, 0.0))
+    l0, l1 = np.floor(cx - xo), np.ceil(cx - xi)  # the left and right runs of each row
+    r1 = np.ceil(cx + xo)
+    r0 = np.maximum(np.floor(cx + xi), l1)
+    starts = np.concatenate([l0, r0]).astype(np.int64)
+    counts = np.maximum(np.concatenate([l1, r1]).astype(np.int64) - starts, 0)
+    rows = np.repeat(np.concatenate([row, row]), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    cols = np.repeat(starts, counts) + (np.arange(int(counts.sum())) - first)
+    ddx, ddy = cols + 0.5 - cx, rows + 0.5 - cy
+    cover = _strip_coverage(np.abs(np.hypot(ddx, ddy) - r), w / 2.0)
+    if dash is not None:
+        on, period = dash[0] * w, (dash[0] + dash[1]) * w
+        arc = np.mod(np.arctan2(-ddy, ddx), 2.0 * math.pi) * r
+        phase = np.mod(arc, period)
+        cover = cover * (np.clip(np.minimum(phase + 0.5, on) - np.maximum(phase - 0.5, 0.0), 0, 1)
+                         + np.clip(np.minimum(phase + 0.5, period + on)
+                                   - np.maximum(phase - 0.5, period), 0, 1))
+    hit = cover > 0.0
+    return rows[hit], cols[hit], cover[hit].astype(np.float32)
+
+
+class Frame:
+    """One figure with one plot area (see the module doc)."""
+
+    PAD = 8  # px of margin around the plot area that strokes may spill into
+
+    def __init__(self, size: tuple[int, int] = (640, 480), dpi: float = 80.0,
+                 aspect: float = 0.75, font_pt: float = 10.0) -> None:
+        w, h = int(size[0]), int(size[1])
+        if w < 64 or h < 48:
+            raise ValueError(f"size must be at least (64, 48) pixels; got {size!r}")
+        if not (math.isfinite(dpi) and dpi > 0 and math.isfinite(aspect) and aspect > 0):
+            raise ValueError(f"dpi and aspect must be finite and > 0; got {dpi!r}, {aspect!r}")
+        self.size, self.dpi, self.font_pt = (w, h), float(dpi), float(font_pt)
+        bw, bh = 0.775 * w, 0.77 * h  # matplotlib's default subplot box
+        if bh / bw > aspect:
+            bh = bw * aspect
+        else:
+            bw = bh / aspect
+        self.left = int(round(0.125 * w + (0.775 * w - bw) / 2))
+        self.top = int(round((1.0 - 0.88) * h + (0.77 * h - bh) / 2))
+        self.width, self.height = int(round(bw)), int(round(bh))
+        P = self.PAD
+        self._canvas = np.full((self.height + 2 * P, self.width + 2 * P, 3), 255, np.uint8)
+        self.view = (0.0, 1.0, 0.0, 1.0)
+        self._scale = (float(self.width), float(self.height))
+        self._chrome: tuple[tuple, np.ndarray] | None = None
+        self._ticks = _Ticks()
+
+    @property
+    def plot(self) -> np.ndarray:
+        """The plot area (height, width, 3) uint8 (a view)."""
+        P = self.PAD
+        return self._canvas[P:P + self.height, P:P + self.width]
+
+    # ----------------------------------------------------------------- plot area
+    def px(self, points_pt: float) -> float:
+        return points_pt * self.dpi / 72.0
+
+    def set_view(self, xlim: Sequence[float], ylim: Sequence[float]) -> None:
+        """Data window of the plot area; clears it to white."""
+        x0, x1, y0, y1 = float(xlim[0]), float(xlim[1]), float(ylim[0]), float(ylim[1])
+        if not (x1 > x0 and y1 > y0 and all(map(math.isfinite, (x0, x1, y0, y1)))):
+            raise ValueError(f"view must be finite with xlim[0] < xlim[1], ylim[0] < ylim[1]; "
+                             f"got {xlim!r}, {ylim!r}")
+        self.view = (x0, x1, y0, y1)
+        self._scale = (self.width / (x1 - x0), self.height / (y1 - y0))
+        self._canvas.fill(255)
+
+    def snapshot(self) -> np.ndarray:
+        """A copy of the plot area as drawn so far (see :meth:`restore`)."""
+        return self._canvas.copy()
+
+    def restore(self, snapshot: np.ndarray) -> None:
+        """Back to a :meth:`snapshot` of the same view (a static background)."""
+        self._canvas[...] = snapshot
+
+    def to_px(self, xy: np.ndarray) -> np.ndarray:
+        """Data (..., 2) -> plot-area pixel coordinates (..., 2): column, row (down)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        x0, _, _, y1 = self.view
+        return np.stack([(xy[..., 0] - x0) * self._scale[0], (y1 - xy[..., 1]) * self._scale[1]],
+                        axis=-1)
+
+    def disc(self, centre: Sequence[float], radius: float, color, alpha: float = 1.0) -> None:
+        """Filled disc of ``radius`` [data units] (the x scale) around ``centre``."""
+        cx, cy = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
+        r = radius * self._scale[0]
+        H, W = self._canvas.shape[:2]
+        c0, c1 = max(int(cx - r - 1), 0), min(int(cx + r + 2), W)
+        r0, r1 = max(int(cy - r - 1), 0), min(int(cy + r + 2), H)
+        if c0 >= c1 or r0 >= r1:
+            return
+        dx = (np.arange(c0, c1, dtype=np.float32) + np.float32(0.5 - cx))[None, :]
+        dy = (np.arange(r0, r1, dtype=np.float32) + np.float32(0.5 - cy))[:, None]
+        cover = np.clip(np.float32(r + 0.5) - np.sqrt(dx * dx + dy * dy), 0.0, 1.0)
+        region = self._canvas[r0:r1, c0:c1]
+        region[...] = _blend(region, cover, color, alpha)
+
+    def circle(self, centre: Sequence[float], radius: float, lw: float, color,
+               alpha: float = 1.0, ls: str = "-") -> None:
+        """Circle outline, line width ``lw`` [pt], line style ``ls`` ("-", "--", ":")."""
+        if ls not in _DASHES:
+            raise ValueError(f"ls must be one of {sorted(_DASHES)}; got {ls!r}")
+        cx, cy = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
+        r, w = radius * self._scale[0], self.px(lw)
+        H, W = self._canvas.shape[:2]
+        m = r + w / 2.0 + 2.0
+        if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(r)) \
+                or cx + m < 0 or cx - m > W or cy + m < 0 or cy - m > H:
+            return
+        rows, cols, cover = _ring_pixels(float(cx), float(cy), r, w, _DASHES[ls])
+        self._lay(rows, cols, cover, color, alpha)
+
+    def segments(self, starts: np.ndarray, ends: np.ndarray, lw: float, color,
+                 alpha: float = 1.0) -> None:
+        """Separate solid straight segments (n, 2) -> (n, 2) in one style, one stroke."""
+        a, b = self.to_px(np.asarray(starts, dtype=float)), self.to_px(np.asarray(ends, dtype=float))
+        ok = np.all(np.isfinite(a) & np.isfinite(b), axis=1)
+        a, b = a[ok], b[ok]
+        if len(a) == 0:
+            return
+        length = np.hypot(*(b - a).T)
+        n = int(np.ceil(length.max() / _SAMPLE)) + 1
+        u = np.linspace(0.0, 1.0, n)[None, :, None]
+        pts = (a[:, None, :] + u * (b - a)[:, None, :]).reshape(-1, 2)
+        tangent = np.repeat((b - a) / np.maximum(length, 1e-12)[:, None], n, axis=0)
+        self._stroke(pts, tangent, self.px(lw), color, alpha)
+
+    def polyline(self, xy: np.ndarray, lw: float, color, alpha: float = 1.0,
+                 ls: str = "-") -> None:
+        """Polyline through the data points ``xy`` (m, 2), ``lw`` [pt]."""
+        if ls not in _DASHES:
+            raise ValueError(f"ls must be one of {sorted(_DASHES)}; got {ls!r}")
+        pts = self.to_px(np.asarray(xy, dtype=float).reshape(-1, 2))
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) == 0:
+            return
+        step = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+        keep = np.concatenate([[True], step > 0.0])
+        pts, step = pts[keep], step[keep[1:]]
+        arc = np.concatenate([[0.0], np.cumsum(step)])
+        w = self.px(lw)
+        s = _arc_samples(float(arc[-1]), w, _DASHES[ls])
+        samples = np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], -1)
+        if len(step):  # the direction of the piece each sample lies on
+            piece = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(step) - 1)
+            tangent = (np.diff(pts, axis=0) / step[:, None])[piece]
+        else:
+            tangent = np.tile([1.0, 0.0], (len(s), 1))
+        self._stroke(samples, tangent, w, color, alpha)
+
+    def _stroke(self, samples: np.ndarray, tangent: np.ndarray, w: float, color,
+                alpha: float) -> None:
+        """Lay a stroke of width w [px] given by samples (n, 2) (plot-area px) and unit
+        tangents (n, 2) over the canvas (see :func:`_coverage`)."""
+        reach = min(int(math.ceil(w / 2.0 + 0.5)), self.PAD)
+        sx, sy = samples[:, 0], samples[:, 1]
+        inside = ((sx > -reach) & (sx < self.width + reach) & (sy > -reach)
+                  & (sy < self.height + reach))
+        if inside.any():
+            rows, cols, cover = _coverage(samples[inside] + self.PAD, tangent[inside], w)
+            self._lay(rows, cols, cover, color, alpha)
+
+    def _lay(self, rows: np.ndarray, cols: np.ndarray, cover: np.ndarray, color,
+             alpha: float) -> None:
+        """Blend ``color`` over canvas pixels (each at most once) with opacity alpha * cover."""
+        H, W = self._canvas.shape[:2]
+        ok = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+        flat = rows[ok] * W + cols[ok]
+        pix = self._canvas.reshape(-1, 3)
+        pix[flat] = _blend(pix[flat], cover[ok], color, alpha)
+
+    def text(self, text: str, x: float, y: float, size_pt: float | None = None, color="k",
+             ha: str = "left", va: str = "baseline", box=None) -> None:
+        """Text in the plot area at pixel (x, y) of the plot area; ``box``: (colour,
+        opacity) of a background behind it (2-3 pixels of margin)."""
+        alpha, descent = text_bitmap(text, size_pt or self.font_pt, self.dpi)
+        r0, c0 = _anchor(alpha.shape, descent, x + self.PAD, y + self.PAD, ha, va)
+        if box is not None:
+            self._paste(self._canvas, r0 - 2, c0 - 3,
+                        np.ones((alpha.shape[0] + 4, alpha.shape[1] + 6), np.float32),
+                        box[0], box[1])
+        self._paste(self._canvas, r0, c0, alpha, color, 1.0)
+
+    @staticmethod
+    def _paste(canvas: np.ndarray, r0: int, c0: int, alpha: np.ndarray, color,
+               opacity: float) -> None:
+        h, w = canvas.shape[:2]
+        rr0, cc0 = max(r0, 0), max(c0, 0)
+        rr1, cc1 = min(r0 + alpha.shape[0], h), min(c0 + alpha.shape[1], w)
+        if rr0 >= rr1 or cc0 >= cc1:
+            return
+        region = canvas[rr0:rr1, cc0:cc1]
+        region[...] = _blend(region, alpha[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0], color, opacity)
+
+    # ----------------------------------------------------------------- the frame
+    def image(self, title: str = "", xlabel: str = "", ylabel: str = "",
+              title_pt: float | None = None) -> np.ndarray:
+        """(H, W, 3) uint8: the plot area in its frame with ticks, labels and title."""
+        w, h = self.size
+        L, T, W, H = self.left, self.top, self.width, self.height
+        key = (self.view, title, xlabel, ylabel, title_pt)
+        if self._chrome is not None and self._chrome[0] == key:  # same axes: reuse them
+            fig = self._chrome[1].copy()
+            fig[T:T + H, L:L + W] = self.plot
+            return fig
+        fig = np.full((h, w, 3), 255, dtype=np.uint8)
+        spine = self.px(0.8)
+        for r0, c0, hh, ww in ((T - 1, L - 1, H + 2, 1), (T - 1, L + W, H + 2, 1),
+                               (T - 1, L - 1, 1, W + 2), (T + H, L - 1, 1, W + 2)):
+            self._paste(fig, r0, c0, np.ones((hh, ww), np.float32), "k", min(spine, 1.0))
+        tick, pad = int(round(self.px(_TICK_PT))), self.px(_PAD_PT)
+        x0, x1, y0, y1 = self.view
+        bottom = float(T + H + tick + pad)
+        left_edge = float(L - tick - pad)
+        ascent = _ascent(self.font_pt, self.dpi)
+        xt, xlab, xoff = self._ticks(x0, x1)
+        for v, s in zip(xt, xlab):
+            c = int(L + (v - x0) * self._scale[0])
+            self._paste(fig, T + H, c, np.ones((tick, 1), np.float32), "k", min(spine, 1.0))
+            self._text(fig, s, c + 0.5, bottom + ascent, "center")
+        yt, ylab, yoff = self._ticks(y0, y1)
+        widest = 0
+        for v, s in zip(yt, ylab):
+            r = int(T + (y1 - v) * self._scale[1])
+            self._paste(fig, r, L - tick, np.ones((1, tick), np.float32), "k", min(spine, 1.0))
+            widest = max(widest, self._text(fig, s, left_edge, r + 0.5 + ascent / 2.0, "right"))
+        line = ascent + _descent(self.font_pt, self.dpi)
+        if xoff:
+            self._text(fig, xoff, L + W, bottom + line + ascent, "right")
+        if yoff:
+            self._text(fig, yoff, L, T - self.px(_TITLE_PAD_PT) / 2.0, "left")
+        if xlabel:
+            self._text(fig, xlabel, L + W / 2.0, bottom + line + self.px(_LABEL_PAD_PT) + ascent,
+                       "center")
+        if ylabel:
+            alpha, _ = text_bitmap(ylabel, self.font_pt, self.dpi)
+            rot = np.rot90(alpha)
+            c0 = int(round(left_edge - widest - self.px(_LABEL_PAD_PT) - rot.shape[1]))
+            self._paste(fig, int(round(T + H / 2.0 - rot.shape[0] / 2.0)), c0, rot, "k", 1.0)
+        if title:
+            self._text(fig, title, L + W / 2.0, T - self.px(_TITLE_PAD_PT), "center",
+                       title_pt or self.font_pt)
+        self._chrome = (key, fig.copy())
+        fig[T:T + H, L:L + W] = self.plot
+        return fig
+
+    def _text(self, canvas: np.ndarray, text: str, x: float, baseline: float, ha: str,
+              size_pt: float | None = None) -> int:
+        alpha, descent = text_bitmap(text, size_pt or self.font_pt, self.dpi)
+        r0, c0 = _anchor(alpha.shape, descent, x, baseline, ha, "baseline")
+        self._paste(canvas, r0, c0, alpha, "k", 1.0)
+        return int(alpha.shape[1])
+
+
+def _anchor(shape: tuple[int, ...], descent: int, x: float, y: float, ha: str,
+            va: str) -> tuple[int, int]:
+    """Top-left pixel of a text bitmap anchored at (x, y)."""
+    h, w = shape[0], shape[1]
+    c0 = {"left": x, "center": x - w / 2.0, "right": x - w}[ha]
+    r0 = {"baseline": y - (h - descent), "top": y, "center": y - h / 2.0, "bottom": y - h}[va]
+    return int(round(r0)), int(round(c0))
+
+
+@lru_cache(maxsize=16)
+def _ascent(size_pt: float, dpi: float) -> float:
+    alpha, descent = text_bitmap("0", size_pt, dpi)
+    return float(alpha.shape[0] - descent)
+
+
+@lru_cache(maxsize=16)
+def _descent(size_pt: float, dpi: float) -> float:
+    return float(text_bitmap("[p", size_pt, dpi)[1])
+
+
+class _Ticks:
+    """Tick values inside [v0, v1], their labels and the offset text, as matplotlib's
+    default locator and formatter (``MaxNLocator`` with nbins 9, ``ScalarFormatter``)
+    give them for an axis of that view."""
+
+    def __init__(self) -> None:
+        from matplotlib.ticker import MaxNLocator, ScalarFormatter
+
+        self.locator = MaxNLocator(nbins=9, steps=[1, 2, 2.5, 5, 10])
+        self.formatter = ScalarFormatter()
+        self.formatter.create_dummy_axis()
+
+    def __call__(self, v0: float, v1: float) -> tuple[np.ndarray, list[str], str]:
+        ticks = np.asarray(self.locator.tick_values(v0, v1), dtype=float)
+        eps = 1e-10 * (v1 - v0)
+        ticks = ticks[(ticks >= v0 - eps) & (ticks <= v1 + eps)]
+        fmt = self.formatter
+        fmt.axis.set_view_interval(v0, v1)  # type: ignore[union-attr]
+        return ticks, list(fmt.format_ticks(list(ticks))), fmt.get_offset()
