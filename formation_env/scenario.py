@@ -94,9 +94,8 @@ def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.nd
     compares both on many seeds and presets).
     """
     t = np.arange(steps) * h
-    v0, w0 = leader_velocity(leader, t)
-    vm, wm = leader_velocity(leader, t + 0.5 * h)
-    v1, w1 = leader_velocity(leader, t + h)
+    v, w = leader_velocity(leader, np.concatenate([t, t + 0.5 * h, t + h]))  # one call
+    (v0, vm, v1), (w0, wm, w1) = np.split(v, 3), np.split(w, 3)
     c = h / 6.0
     theta = np.cumsum(np.concatenate([[0.0], c * (w0 + 2.0 * wm + 2.0 * wm + w1)]))
     th = theta[:-1]
