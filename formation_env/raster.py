@@ -92,13 +92,13 @@ def _blend(pixels: np.ndarray, cover: np.ndarray, color, alpha: float) -> np.nda
     return (pixels * (1.0 - a) + a * (255.0 * rgb(color)) + 0.5).astype(np.uint8)
 
 
-def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, cols, coverage) of the pixels a stroke of width w [px] covers, each pixel
-    once: every sample (n, 2) (column, row in px; unit tangent (n, 2)) stands for the
-    piece of centre line within half a sample spacing of it, a pixel is covered by the
-    strip around the nearest piece (1-D box filter), and gets the largest coverage of any
-    sample (so a stroke never darkens twice where it overlaps itself)."""
+def _entries(samples: np.ndarray, tangent: np.ndarray, w: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every (row, col, coverage > 0) that the samples (n, 2) (column, row in px; unit
+    tangents (n, 2)) of a stroke of width w [px] give, in sample order, and the number of
+    entries of each sample. A sample stands for the piece of centre line within half a
+    sample spacing of it; a pixel is covered by the strip around that piece (1-D box
+    filter)."""
     reach = int(math.ceil(w / 2.0 + 0.5))
     sx, sy = samples[:, 0], samples[:, 1]
     ix, iy = np.floor(sx), np.floor(sy)
@@ -109,17 +109,27 @@ def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
     ty = tangent[:, 1, None, None].astype(np.float32)
     along = np.maximum(np.abs(dx * tx + dy * ty) - np.float32(_SAMPLE / 2.0), 0.0)
     cover = _strip_coverage(np.sqrt((dy * tx - dx * ty) ** 2 + along ** 2), w / 2.0)
-    r0, c0 = int(iy.min()) - reach, int(ix.min()) - reach
-    bw = int(ix.max()) + reach + 1 - c0
-    bh = int(iy.max()) + reach + 1 - r0
-    local = ((iy.astype(np.int64) - r0) * bw + (ix.astype(np.int64) - c0))[:, None, None] \
-        + (off[:, None] * bw + off[None, :])[None]
     hit = cover > 0.0
-    local, cover = local[hit], cover[hit].astype(np.float32)
-    best = np.zeros(bh * bw, np.float32)
+    rows = (iy.astype(np.int64)[:, None, None] + off[None, :, None]).repeat(len(off), 2)[hit]
+    cols = (ix.astype(np.int64)[:, None, None] + off[None, None, :]).repeat(len(off), 1)[hit]
+    return rows, cols, cover[hit].astype(np.float32), hit.reshape(len(sx), -1).sum(axis=1)
+
+
+def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, coverage) of the pixels a stroke covers (see :func:`_entries`), each
+    pixel once with the largest coverage of any sample (so a stroke never darkens twice
+    where it overlaps itself)."""
+    rows, cols, cover, _ = _entries(samples, tangent, w)
+    if len(rows) == 0:
+        return rows, cols, cover
+    r0, c0 = int(rows.min()), int(cols.min())
+    bw = int(cols.max()) + 1 - c0
+    local = (rows - r0) * bw + (cols - c0)
+    best = np.zeros((int(rows.max()) + 1 - r0) * bw, np.float32)
     np.maximum.at(best, local, cover)
     order = np.arange(len(local))
-    owner = np.empty(bh * bw, np.int64)
+    owner = np.empty(best.shape, np.int64)
     owner[local] = order  # one entry per pixel keeps its own position, whichever
     local = local[owner[local] == order]
     return local // bw + r0, local % bw + c0, best[local]
@@ -163,13 +173,15 @@ class Frame:
     PAD = 8  # px of margin around the plot area that strokes may spill into
 
     def __init__(self, size: tuple[int, int] = (640, 480), dpi: float = 80.0,
-                 aspect: float = 0.75, font_pt: float = 10.0) -> None:
+                 aspect: float = 0.75, font_pt: float = 10.0,
+                 tick_pt: float | None = None) -> None:
         w, h = int(size[0]), int(size[1])
         if w < 64 or h < 48:
             raise ValueError(f"size must be at least (64, 48) pixels; got {size!r}")
         if not (math.isfinite(dpi) and dpi > 0 and math.isfinite(aspect) and aspect > 0):
             raise ValueError(f"dpi and aspect must be finite and > 0; got {dpi!r}, {aspect!r}")
         self.size, self.dpi, self.font_pt = (w, h), float(dpi), float(font_pt)
+        self.tick_pt = float(tick_pt) if tick_pt is not None else self.font_pt
         bw, bh = 0.775 * w, 0.77 * h  # matplotlib's default subplot box
         if bh / bw > aspect:
             bh = bw * aspect
@@ -183,6 +195,7 @@ class Frame:
         self.view = (0.0, 1.0, 0.0, 1.0)
         self._scale = (float(self.width), float(self.height))
         self._chrome: tuple[tuple, np.ndarray] | None = None
+        self._rings: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._ticks = _Ticks()
 
     @property
@@ -237,28 +250,41 @@ class Frame:
 
     def circle(self, centre: Sequence[float], radius: float, lw: float, color,
                alpha: float = 1.0, ls: str = "-") -> None:
-        """Circle outline, line width ``lw`` [pt], line style ``ls`` ("-", "--", ":")."""
+        """Circle outline, line width ``lw`` [pt], line style ``ls`` ("-", "--", ":").
+
+        A ring's pixels depend only on its radius, width, style and where its centre
+        falls inside a pixel; they are kept for centres on a quarter-pixel grid (moving a
+        ring by at most 1/8 px) and reused while the scale stays the same."""
         if ls not in _DASHES:
             raise ValueError(f"ls must be one of {sorted(_DASHES)}; got {ls!r}")
-        cx, cy = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
+        c = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
         r, w = radius * self._scale[0], self.px(lw)
         H, W = self._canvas.shape[:2]
         m = r + w / 2.0 + 2.0
-        if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(r)) \
-                or cx + m < 0 or cx - m > W or cy + m < 0 or cy - m > H:
+        if not (np.all(np.isfinite(c)) and math.isfinite(r)) \
+                or c[0] + m < 0 or c[0] - m > W or c[1] + m < 0 or c[1] - m > H:
             return
-        rows, cols, cover = _ring_pixels(float(cx), float(cy), r, w, _DASHES[ls])
-        self._lay(rows, cols, cover, color, alpha)
+        q = np.round(c * 4.0) / 4.0
+        whole = np.floor(q)
+        key = (r, w, ls, float(q[0] - whole[0]), float(q[1] - whole[1]))
+        ring = self._rings.get(key)
+        if ring is None:
+            ring = _ring_pixels(key[3], key[4], r, w, _DASHES[ls])
+            if len(self._rings) >= 256:
+                self._rings.clear()
+            self._rings[key] = ring
+        rows, cols, cover = ring
+        self._lay(rows + int(whole[1]), cols + int(whole[0]), cover, color, alpha)
 
     def segments(self, starts: np.ndarray, ends: np.ndarray, lw: float, color,
                  alpha: float = 1.0) -> None:
         """Separate solid straight segments (n, 2) -> (n, 2) in one style, one stroke."""
         a, b = self.to_px(np.asarray(starts, dtype=float)), self.to_px(np.asarray(ends, dtype=float))
-        ok = np.all(np.isfinite(a) & np.isfinite(b), axis=1)
-        a, b = a[ok], b[ok]
+        length = np.hypot(*(b - a).T)
+        ok = np.isfinite(length) & (length > 0.0)
+        a, b, length = a[ok], b[ok], length[ok]
         if len(a) == 0:
             return
-        length = np.hypot(*(b - a).T)
         n = int(np.ceil(length.max() / _SAMPLE)) + 1
         u = np.linspace(0.0, 1.0, n)[None, :, None]
         pts = (a[:, None, :] + u * (b - a)[:, None, :]).reshape(-1, 2)
@@ -310,10 +336,23 @@ class Frame:
         pix[flat] = _blend(pix[flat], cover[ok], color, alpha)
 
     def text(self, text: str, x: float, y: float, size_pt: float | None = None, color="k",
-             ha: str = "left", va: str = "baseline", box=None) -> None:
+             ha: str = "left", va: str = "baseline", box=None, tail: str = "") -> None:
         """Text in the plot area at pixel (x, y) of the plot area; ``box``: (colour,
-        opacity) of a background behind it (2-3 pixels of margin)."""
-        alpha, descent = text_bitmap(text, size_pt or self.font_pt, self.dpi)
+        opacity) of a background behind it (2-3 pixels of margin). ``tail`` follows
+        ``text`` after a space; pass the part that does not change from frame to frame
+        there (it is rasterised once)."""
+        size = size_pt or self.font_pt
+        alpha, descent = text_bitmap(text, size, self.dpi)
+        if tail:
+            rest, d_rest = text_bitmap(tail, size, self.dpi)
+            gap = _space(size, self.dpi)
+            up = max(alpha.shape[0] - descent, rest.shape[0] - d_rest)  # above the baseline
+            joined = np.zeros((up + max(descent, d_rest), alpha.shape[1] + gap + rest.shape[1]),
+                              np.float32)
+            for bmp, d, c0 in ((alpha, descent, 0), (rest, d_rest, alpha.shape[1] + gap)):
+                top = up - (bmp.shape[0] - d)
+                joined[top:top + bmp.shape[0], c0:c0 + bmp.shape[1]] = bmp
+            alpha, descent = joined, max(descent, d_rest)
         r0, c0 = _anchor(alpha.shape, descent, x + self.PAD, y + self.PAD, ha, va)
         if box is not None:
             self._paste(self._canvas, r0 - 2, c0 - 3,
@@ -331,6 +370,16 @@ class Frame:
             return
         region = canvas[rr0:rr1, cc0:cc1]
         region[...] = _blend(region, alpha[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0], color, opacity)
+
+    def grid(self, lw: float = 0.8, color="#b0b0b0", alpha: float = 1.0) -> None:
+        """Grid lines at the ticks of the current view (matplotlib's ``axes.grid``)."""
+        x0, x1, y0, y1 = self.view
+        xt, yt = self._ticks(x0, x1)[0], self._ticks(y0, y1)[0]
+        starts = np.concatenate([np.stack([xt, np.full_like(xt, y0)], -1),
+                                 np.stack([np.full_like(yt, x0), yt], -1)])
+        ends = np.concatenate([np.stack([xt, np.full_like(xt, y1)], -1),
+                               np.stack([np.full_like(yt, x1), yt], -1)])
+        self.segments(starts, ends, lw, color, alpha)
 
     # ----------------------------------------------------------------- the frame
     def image(self, title: str = "", xlabel: str = "", ylabel: str = "",
@@ -352,25 +401,28 @@ class Frame:
         x0, x1, y0, y1 = self.view
         bottom = float(T + H + tick + pad)
         left_edge = float(L - tick - pad)
-        ascent = _ascent(self.font_pt, self.dpi)
+        tp = self.tick_pt
+        ascent = _ascent(tp, self.dpi)
         xt, xlab, xoff = self._ticks(x0, x1)
         for v, s in zip(xt, xlab):
             c = int(L + (v - x0) * self._scale[0])
             self._paste(fig, T + H, c, np.ones((tick, 1), np.float32), "k", min(spine, 1.0))
-            self._text(fig, s, c + 0.5, bottom + ascent, "center")
+            self._text(fig, s, c + 0.5, bottom + ascent, "center", tp)
         yt, ylab, yoff = self._ticks(y0, y1)
         widest = 0
         for v, s in zip(yt, ylab):
             r = int(T + (y1 - v) * self._scale[1])
             self._paste(fig, r, L - tick, np.ones((1, tick), np.float32), "k", min(spine, 1.0))
-            widest = max(widest, self._text(fig, s, left_edge, r + 0.5 + ascent / 2.0, "right"))
-        line = ascent + _descent(self.font_pt, self.dpi)
+            widest = max(widest, self._text(fig, s, left_edge, r + 0.5 + ascent / 2.0, "right",
+                                            tp))
+        line = ascent + _descent(tp, self.dpi)
         if xoff:
-            self._text(fig, xoff, L + W, bottom + line + ascent, "right")
+            self._text(fig, xoff, L + W, bottom + line + ascent, "right", tp)
         if yoff:
-            self._text(fig, yoff, L, T - self.px(_TITLE_PAD_PT) / 2.0, "left")
+            self._text(fig, yoff, L, T - self.px(_TITLE_PAD_PT) / 2.0, "left", tp)
         if xlabel:
-            self._text(fig, xlabel, L + W / 2.0, bottom + line + self.px(_LABEL_PAD_PT) + ascent,
+            self._text(fig, xlabel, L + W / 2.0,
+                       bottom + line + self.px(_LABEL_PAD_PT) + _ascent(self.font_pt, self.dpi),
                        "center")
         if ylabel:
             alpha, _ = text_bitmap(ylabel, self.font_pt, self.dpi)
@@ -408,6 +460,12 @@ def _ascent(size_pt: float, dpi: float) -> float:
 
 
 @lru_cache(maxsize=16)
+def _space(size_pt: float, dpi: float) -> int:
+    """Advance of a space [px]: the gap it opens between two letters."""
+    return text_bitmap("x x", size_pt, dpi)[0].shape[1] - text_bitmap("xx", size_pt, dpi)[0].shape[1]
+
+
+@lru_cache(maxsize=16)
 def _descent(size_pt: float, dpi: float) -> float:
     return float(text_bitmap("[p", size_pt, dpi)[1])
 
@@ -431,3 +489,75 @@ class _Ticks:
         fmt = self.formatter
         fmt.axis.set_view_interval(v0, v1)  # type: ignore[union-attr]
         return ticks, list(fmt.format_ticks(list(ticks))), fmt.get_offset()
+
+
+class GrowingPaths:
+    """Polylines revealed vertex by vertex over a static background: the trails of an
+    animation. ``reveal(t)`` puts the frame's canvas back to the background with every
+    path drawn up to its vertex t, the same picture as drawing each path in full, in
+    order, over the background (the coverage of a path's pixels is the largest over its
+    samples so far); only the pixels whose coverage grew since the last call are
+    computed again.
+
+    Args:
+        frame: the frame, its view set and its static background drawn.
+        paths: (R, T, 2) data points of R paths (T vertices each).
+        lw: line width [pt]; colors: R colour specs; alpha: opacity.
+    """
+
+    def __init__(self, frame: Frame, paths: np.ndarray, lw: float, colors: Sequence,
+                 alpha: float = 1.0) -> None:
+        self.frame, self.colors, self.alpha = frame, list(colors), float(alpha)
+        self.background = frame.snapshot()
+        self.canvas = self.background.copy()
+        H, W = self.background.shape[:2]
+        w = frame.px(lw)
+        self._paths = []
+        for path in np.asarray(paths, dtype=float):
+            pts = frame.to_px(path) + frame.PAD
+            step = np.hypot(*np.diff(pts, axis=0).T)
+            arc = np.concatenate([[0.0], np.cumsum(step)])
+            s = _arc_samples(float(arc[-1]), w, None)
+            moving = np.flatnonzero(step > 0.0)
+            xy = np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], -1)
+            if len(moving):  # the direction of the piece each sample lies on
+                piece = moving[np.clip(np.searchsorted(arc[moving], s, side="right") - 1, 0,
+                                       len(moving) - 1)]
+                tangent = np.diff(pts, axis=0)[piece] / step[piece, None]
+            else:
+                tangent = np.tile([1.0, 0.0], (len(s), 1))
+            rows, cols, cover, counts = _entries(xy, tangent, w)
+            inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+            flat = np.where(inside, rows * W + cols, 0)
+            first = np.concatenate([[0], np.cumsum(counts)])  # entries of samples < k
+            upto = first[np.searchsorted(s, arc, side="right")]  # ... of vertices <= t
+            self._paths.append((flat, np.where(inside, cover, 0.0).astype(np.float32), upto))
+        self._best = np.zeros((len(self._paths), H * W), np.float32)
+        self._shown = [0] * len(self._paths)
+        self._t = -1
+
+    def reveal(self, t: int) -> None:
+        """Canvas of the frame := background + every path up to vertex t (t never
+        decreases)."""
+        if t < self._t:
+            raise ValueError(f"t must not decrease: got {t} after {self._t}")
+        self._t = t
+        grown = []
+        for r, (flat, cover, upto) in enumerate(self._paths):
+            a, b = self._shown[r], int(upto[min(t, len(upto) - 1)])
+            if b > a:
+                idx, cov = flat[a:b], cover[a:b]
+                before = self._best[r, idx]
+                np.maximum.at(self._best[r], idx, cov)
+                grown.append(idx[self._best[r, idx] > before])
+                self._shown[r] = b
+        if grown:
+            pix = np.unique(np.concatenate(grown))
+            if len(pix):
+                canvas = self.canvas.reshape(-1, 3)
+                value = self.background.reshape(-1, 3)[pix]
+                for r, color in enumerate(self.colors):
+                    value = _blend(value, self._best[r, pix], color, self.alpha)
+                canvas[pix] = value
+        self.frame.restore(self.canvas)
+

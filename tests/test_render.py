@@ -161,3 +161,37 @@ def test_human_mode_shows_the_rgb_frame():
     assert np.array_equal(shown, twin.render())
     env.close()
     twin.close()
+
+
+def test_growing_paths_reveal_incrementally_what_a_full_draw_shows():
+    from formation_env.raster import GrowingPaths
+
+    t = np.linspace(0.0, 2.0 * np.pi, 120)
+    paths = np.stack([np.stack([8 + 5 * np.cos(t), 6 + 4 * np.sin(2 * t)], -1),  # crosses itself
+                      np.stack([2 + 0.1 * np.arange(120), 6 + 0 * t], -1)])
+    paths[1, 40:60] = paths[1, 40]  # standing still for a while
+    colors = ("tab:blue", "tab:orange")
+
+    def grown(steps):
+        fr = fresh()
+        fr.disc((8.0, 6.0), 1.0, "0.35")  # a static background
+        g = GrowingPaths(fr, paths, 0.9, colors, alpha=0.7)
+        for k in steps:
+            g.reveal(k)
+        return fr, g
+
+    fr, g = grown(range(0, 120, 7))
+    direct, _ = grown([119])
+    assert np.array_equal(fr.snapshot(), direct.snapshot())  # incremental == at once
+    full = fresh()
+    full.disc((8.0, 6.0), 1.0, "0.35")
+    for path, c in zip(paths, colors):
+        full.polyline(path[:120], 0.9, c, alpha=0.7)
+    diff = np.abs(fr.snapshot().astype(int) - full.snapshot().astype(int))
+    assert diff.max() <= 40 and diff.mean() < 0.2  # the same strokes, sampled differently
+    half, _ = grown([59])
+    bg = fresh()
+    bg.disc((8.0, 6.0), 1.0, "0.35")
+    assert 0.3 < (ink(half) - ink(bg)) / (ink(fr) - ink(bg)) < 0.7
+    with pytest.raises(ValueError, match="t must not decrease"):
+        g.reveal(10)

@@ -33,10 +33,12 @@ _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "t
 LEADER_COLOR = "black"
 MAX_ROWS = 6
 """At most this many followers get their own row in the per-follower figures."""
+# Titles are placed at y = 1.0 explicitly: where matplotlib puts them anyway when no tick
+# labels are on top, without the pass that measures every axis's tick labels to decide.
 _RC: dict[str, Any] = {
     "font.size": 9, "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 7.5,
     "xtick.labelsize": 8, "ytick.labelsize": 8, "axes.grid": True, "grid.alpha": 0.3,
-    "lines.linewidth": 1.2, "savefig.bbox": "tight",
+    "lines.linewidth": 1.2,
 }
 
 
@@ -52,13 +54,21 @@ def follower_color(k: int) -> str:
     return _PALETTE[k % len(_PALETTE)]
 
 
-def _figure(width: float, height: float):
+def _figure(width: float, height: float, dpi: float = 100):
+    """A figure on an Agg canvas. Made at the dpi it is saved with, the text measured for
+    its layout is measured once (matplotlib caches text extents per dpi)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), dpi=100)
+    fig = Figure(figsize=(width, height), dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
+
+
+def _margins(fig, left: float, right: float, top: float, bottom: float) -> None:
+    """Fixed figure margins [in] (a single axes needs no layout pass)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1.0 - right / w, top=1.0 - top / h, bottom=bottom / h)
 
 
 def _save(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
@@ -129,7 +139,7 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         span = np.ptp(poses[..., :2].reshape(-1, 2), axis=0) + 2 * D
         width = 7.0
         height = float(np.clip(width * span[1] / max(span[0], 1e-6), 3.0, 7.0)) + 0.6
-        fig = _figure(width, height)
+        fig = _figure(width, height, dpi)
         ax = fig.add_subplot(1, 1, 1)
         for ob in obstacles:
             ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35", zorder=2))
@@ -176,7 +186,8 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.set_title(f"Trajectories: {_title(rec)}")
+        ax.set_title(f"Trajectories: {_title(rec)}", y=1.0)
+        _margins(fig, left=0.75, right=0.15, top=0.35, bottom=0.5)
         return _save(fig, Path(path), formats, dpi)
 
 
@@ -197,7 +208,7 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
     e_d = np.asarray(rec["distance_error"])
     e_p = np.asarray(rec["bearing_error"])
     with _style():
-        fig = _figure(8.0, 1.9 * len(shown) + 0.8)
+        fig = _figure(8.0, 1.9 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -229,8 +240,8 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
             leader = _leader_name(int(np.asarray(rec["parents"])[k]))
             ax_d.set_ylabel(f"follower {k}\ndistance error [m]")
             ax_p.set_ylabel("bearing error [rad]")
-            ax_d.set_title(f"follower {k} ← {leader}: distance", loc="left")
-            ax_p.set_title(f"follower {k} ← {leader}: bearing", loc="left")
+            ax_d.set_title(f"follower {k} ← {leader}: distance", loc="left", y=1.0)
+            ax_p.set_title(f"follower {k} ← {leader}: bearing", loc="left", y=1.0)
             if row == 0:
                 ax_d.legend(loc="upper right")
                 ax_p.legend(loc="upper right")
@@ -253,7 +264,7 @@ def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str
     app = np.asarray(rec["applied_torque"])
     faults = _fault_mask(rec)
     with _style():
-        fig = _figure(8.0, 1.8 * len(shown) + 0.8)
+        fig = _figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, sharey="row", squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -263,7 +274,7 @@ def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str
                 ax.plot(t, cmd[:, k, w], color=c, ls="--", lw=0.9, alpha=0.8,
                         label="commanded τ")
                 ax.plot(t, app[:, k, w], color=c, lw=1.1, label="applied τᶠ = ρτ + ζ")
-                ax.set_title(f"follower {k}, {wheel} wheel", loc="left")
+                ax.set_title(f"follower {k}, {wheel} wheel", loc="left", y=1.0)
                 if w == 0:
                     ax.set_ylabel("torque [N m]")
                 if row == 0:
@@ -290,7 +301,7 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
     bias = np.asarray(rec["fault_bias"])
     styles = {0: "-", 1: "-."}
     with _style():
-        fig = _figure(8.0, 1.8 * len(shown) + 0.8)
+        fig = _figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -305,8 +316,8 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
                           label=f"true ζ {wheel}")
             ax_r.set_ylabel(f"follower {k}\neffectiveness [-]")
             ax_z.set_ylabel("bias [N m]")
-            ax_r.set_title(f"follower {k}: effectiveness", loc="left")
-            ax_z.set_title(f"follower {k}: bias", loc="left")
+            ax_r.set_title(f"follower {k}: effectiveness", loc="left", y=1.0)
+            ax_z.set_title(f"follower {k}: bias", loc="left", y=1.0)
             if row == 0:  # outside the axes: the estimates use the whole range
                 ax_r.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
                 ax_z.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
@@ -324,6 +335,9 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     At most ``max_frames`` frames (every s-th env step), each shown
     ``frame_duration_ms``; robots as discs of radius R_m / 2 with heading ticks, trails,
     tree edges (red dashed when out of range), obstacles, faulty followers ringed red.
+    Frames are drawn by the numpy rasteriser of ``formation_env.raster`` (the axes and
+    obstacles once, the robots on a copy of them per frame) and share one 64-colour
+    palette.
     """
     try:
         from PIL import Image
@@ -331,7 +345,7 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
         print("animate: Pillow is not installed, skipping the GIF "
               "(pip install 'formation-env[gif]')")
         return None
-    from matplotlib.patches import Circle
+    from formation_env.raster import Frame, GrowingPaths
 
     poses = np.asarray(rec["poses"])
     t = np.asarray(rec["time"])
@@ -348,70 +362,48 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     frames_idx = list(range(0, len(t), stride))
     if frames_idx[-1] != len(t) - 1:
         frames_idx.append(len(t) - 1)
+    xy = poses[..., :2].reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
+    fr = Frame(size, dpi=100, aspect=float((hi[1] - lo[1]) / (hi[0] - lo[0])),
+               font_pt=_RC["axes.labelsize"], tick_pt=_RC["xtick.labelsize"])
+    fr.set_view((lo[0], hi[0]), (lo[1], hi[1]))
+    fr.grid(0.8, "#b0b0b0", _RC["grid.alpha"])
+    for ob in obstacles:
+        fr.disc(ob[:2], ob[2], "0.35")
+        fr.circle(ob[:2], ob[2], 1.0, "0.35")
+        fr.circle(ob[:2], ob[2] + R, 1.0, "0.35", ls=":")
+    colors = [LEADER_COLOR] + [follower_color(k) for k in range(n - 1)]
+    # the static part (grid, obstacles), then the trails growing over it
+    trails = GrowingPaths(fr, np.swapaxes(poses[..., :2], 0, 1), 0.9, colors, alpha=0.7)
+    title = _title(rec)
     images = []
-    with _style():
-        fig = _figure(size[0] / 100, size[1] / 100)
-        ax = fig.add_subplot(1, 1, 1)
-        xy = poses[..., :2].reshape(-1, 2)
-        lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        for ob in obstacles:
-            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35"))
-            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]) + R, fill=False, ls=":",
-                                color="0.35"))
-        colors = [LEADER_COLOR] + [follower_color(k) for k in range(n - 1)]
-        trails = [ax.plot([], [], color=c, lw=0.9, alpha=0.7)[0] for c in colors]
-        edges = [ax.plot([], [], color="0.45", lw=0.9)[0] for _ in parents]
-        bodies = [ax.add_patch(Circle((0, 0), R / 2, color=c, alpha=0.5)) for c in colors]
-        ranges = [ax.add_patch(Circle((0, 0), D, fill=False, color=c, lw=0.4, alpha=0.25))
-                  for c in colors]
-        rings = [ax.add_patch(Circle((0, 0), R / 2 + 0.25, fill=False, color="red", lw=1.8))
-                 for _ in range(n - 1)]
-        heads = [ax.plot([], [], color="k", lw=1.3)[0] for _ in colors]
-        label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=8,
-                        bbox=dict(facecolor="white", alpha=0.8, lw=0))
-        ax.set_title(_title(rec))
-        animated = [*trails, *edges, *bodies, *ranges, *rings, *heads, label]
-        for art in animated:
-            art.set_animated(True)
-        canvas = fig.canvas
-        canvas.draw()  # the static background: axes, ticks, obstacles
-        background = canvas.copy_from_bbox(fig.bbox)
-        palette = None
-        for i in frames_idx:
-            p = poses[i]
-            for r in range(n):
-                trails[r].set_data(poses[: i + 1, r, 0], poses[: i + 1, r, 1])
-                bodies[r].set_center((p[r, 0], p[r, 1]))
-                ranges[r].set_center((p[r, 0], p[r, 1]))
-                heads[r].set_data([p[r, 0], p[r, 0] + 0.8 * math.cos(p[r, 2])],
-                                  [p[r, 1], p[r, 1] + 0.8 * math.sin(p[r, 2])])
-            for k, parent in enumerate(parents):
-                xb, yb = _rear_axle(p[parent], a)
-                edges[k].set_data([xb, p[k + 1, 0]], [yb, p[k + 1, 1]])
-                ok = bool(connected[i, k])
-                edges[k].set_color("0.45" if ok else "red")
-                edges[k].set_linestyle("-" if ok else "--")
-                rings[k].set_center((p[k + 1, 0], p[k + 1, 1]))
-                rings[k].set_visible(bool(faulty[i, k]))
-            n_fault = int(faulty[i].sum())
-            text = f"t = {t[i]:5.2f} s   faulty followers (red ring): {n_fault}"
-            if hit is not None and hit[i].any():
-                text += "   COLLISION"
-                label.set_color("red")
-            label.set_text(text)
-            canvas.restore_region(background)
-            for art in animated:
-                ax.draw_artist(art)
-            buf = np.asarray(canvas.buffer_rgba())[..., :3]
-            frame = Image.fromarray(buf.copy())
-            if palette is None:  # one palette for the whole GIF, from the first frame
-                palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
-            images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
+    palette = None
+    for i in frames_idx:
+        trails.reveal(i)
+        p = poses[i]
+        ok = connected[i]
+        base = _rear_axle(p[parents], a)
+        fr.segments(base[ok], p[1:][ok, :2], 0.9, "0.45")
+        for k in np.flatnonzero(~ok):
+            fr.polyline(np.stack([base[k], p[k + 1, :2]]), 0.9, "red", ls="--")
+        for r in range(n):
+            fr.disc(p[r, :2], R / 2, colors[r], alpha=0.5)
+            fr.circle(p[r, :2], R / 2, 1.0, colors[r], alpha=0.5)
+        for r in range(n):
+            fr.circle(p[r, :2], D, 0.4, colors[r], alpha=0.25)
+        for k in np.flatnonzero(faulty[i]):
+            fr.circle(p[k + 1, :2], R / 2 + 0.25, 1.8, "red")
+        heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
+        fr.segments(p[:, :2], heads, 1.3, "k")
+        collided = hit is not None and bool(hit[i].any())
+        fr.text(f"t = {t[i]:5.2f} s", 0.02 * fr.width, 0.03 * fr.height, size_pt=8,
+                color="red" if collided else "k", va="top", box=("white", 0.8),
+                tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
+                     + ("   COLLISION" if collided else ""))
+        frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=_RC["axes.titlesize"]))
+        if palette is None:  # one palette for the whole GIF, from the first frame
+            palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+        images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
     path = Path(path).with_suffix(".gif")
     path.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(path, save_all=True, append_images=images[1:], duration=frame_duration_ms,
