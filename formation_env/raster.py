@@ -30,6 +30,7 @@ from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 _DASHES = {"-": None, "--": (3.7, 1.6), ":": (1.0, 1.65)}  # matplotlib's, in units of lw
 _SAMPLE = 0.5  # px between samples along a stroke
@@ -233,7 +234,7 @@ class Frame:
         return np.stack([(xy[..., 0] - x0) * self._scale[0], (y1 - xy[..., 1]) * self._scale[1]],
                         axis=-1)
 
-    def disc(self, centre: Sequence[float], radius: float, color, alpha: float = 1.0) -> None:
+    def disc(self, centre: ArrayLike, radius: float, color, alpha: float = 1.0) -> None:
         """Filled disc of ``radius`` [data units] (the x scale) around ``centre``."""
         cx, cy = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
         r = radius * self._scale[0]
@@ -248,7 +249,7 @@ class Frame:
         region = self._canvas[r0:r1, c0:c1]
         region[...] = _blend(region, cover, color, alpha)
 
-    def circle(self, centre: Sequence[float], radius: float, lw: float, color,
+    def circle(self, centre: ArrayLike, radius: float, lw: float, color,
                alpha: float = 1.0, ls: str = "-") -> None:
         """Circle outline, line width ``lw`` [pt], line style ``ls`` ("-", "--", ":").
 
