@@ -18,9 +18,12 @@ Sections (``--only`` picks some):
 ``scaling``   cost per robot-sub-step against followers (3 .. 64) and obstacles (0 .. 64).
 ``float32``   the bare kernel in float32 against float64: speed and trajectory error.
 ``sb3``       the SB3 vec env (steps/s) and the share of PPO training wall time in the env.
-``vmas``      VMAS ``simple_spread`` on the same machine, only when vmas is installed.
 ``memory``    peak RSS over a long batched run (10^6 env steps; 10^5 with --quick), in a
               subprocess so earlier sections do not count.
+``render``, ``figures``, ``reset``, ``vmas``: the scripts ``benchmarks/render_bench.py``
+              (rgb_array frames/s), ``figures_bench.py`` (the demo's figures and GIF),
+              ``reset_bench.py`` (resets per preset) and ``vmas_compare.py`` (beside VMAS,
+              only with the optional vmas extra), run from a source tree.
 
 ``--doc docs/performance.md`` rewrites the block between ``<!-- bench:begin -->`` and
 ``<!-- bench:end -->`` with the tables of this run.
@@ -30,7 +33,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import gc
+import importlib
 import json
 import math
 import os
@@ -46,7 +51,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 SECTIONS = ("compile", "single", "batched", "profile", "scaling", "float32", "sb3", "vmas",
-            "memory")
+            "memory", "render", "figures", "reset")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # Targets of the performance issue (2-core CPU machine).
@@ -605,28 +610,26 @@ def bench_sb3(quick: bool) -> dict[str, Any]:
             "torch_threads": int(cfg["train"]["torch_threads"]), "rows": rows}
 
 
-# --------------------------------------------------------------------------- VMAS
-def bench_vmas(quick: bool) -> dict[str, Any]:
-    """VMAS simple_spread (4 agents, CPU) agent-steps/s, only when vmas is importable."""
-    try:
-        import torch
-        import vmas
-    except ImportError:
-        return {"available": False, "note": "vmas not installed (optional; never required)"}
-    rows = []
-    for b in ((1, 1024) if quick else (1, 64, 1024, 4096)):
-        env = vmas.make_env("simple_spread", num_envs=b, device="cpu", continuous_actions=True,
-                            n_agents=4, seed=0)
-        env.reset()
-        actions = [torch.zeros((b, 2)) for _ in range(4)]
-        steps = max(5, int(2e5 / (b * 4)))
-        env.step(actions)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            env.step(actions)
-        wall = time.perf_counter() - t0
-        rows.append({"batch": b, "agent_steps_per_s": steps * b * 4 / wall})
-    return {"available": True, "scenario": "simple_spread", "agents": 4, "rows": rows}
+# --------------------------------------------------------------------------- benchmarks/
+_SCRIPTS = {"render": "render_bench", "figures": "figures_bench", "reset": "reset_bench",
+            "vmas": "vmas_compare"}
+
+
+def _script(section: str) -> Any:
+    """The module ``benchmarks/<script>.py`` of the source tree, or None (not installed)."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / "benchmarks" / f"{_SCRIPTS[section]}.py").is_file():
+        return None
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return importlib.import_module(f"benchmarks.{_SCRIPTS[section]}")
+
+
+def bench_script(section: str, quick: bool) -> dict[str, Any]:
+    mod = _script(section)
+    if mod is None:
+        return {"available": False, "note": "benchmarks/ not found (run from a source tree)"}
+    return {"available": True, **mod.run(quick)}
 
 
 # --------------------------------------------------------------------------- memory
@@ -770,6 +773,10 @@ def render_markdown(results: dict[str, Any]) -> str:
          t.get("env_le_20pct_of_training")],
         ["peak RSS over the long run [MB]", s.get("peak_rss_mb"), "flat", t.get("memory_flat")],
     ]
+    for section in _SCRIPTS:
+        res = results.get(section)
+        if res and res.get("available"):
+            head += _script(section).target_rows(res)
     parts += ["### Targets", "", _table(["quantity", "measured", "target", "met"], head), ""]
     if "batched_at" in s:
         parts += [f"Batched headline at B = {s['batched_at']['batch']}, F = "
@@ -851,14 +858,6 @@ def render_markdown(results: dict[str, Any]) -> str:
                               for r in sb3["rows"]]), ""]
         else:
             parts += [f"SB3: {sb3.get('note')}", ""]
-    vm = results.get("vmas")
-    if vm:
-        if vm.get("available"):
-            parts += ["### VMAS simple_spread (4 agents, CPU)", "",
-                      _table(["B", "agent-steps/s"], [[r["batch"], r["agent_steps_per_s"]]
-                                                      for r in vm["rows"]]), ""]
-        else:
-            parts += [f"VMAS: {vm.get('note')}", ""]
     mem = results.get("memory")
     if mem:
         if "peak_rss_mb" in mem:
@@ -868,6 +867,11 @@ def render_markdown(results: dict[str, Any]) -> str:
                       f"first 5 % and {mem['rss_last_mb']:.0f} MB at the end.", ""]
         else:
             parts += [f"Memory: error {mem.get('error')}", ""]
+    for section in _SCRIPTS:
+        res = results.get(section)
+        if res:
+            parts += [_script(section).markdown(res) if res.get("available")
+                      else f"{section}: {res.get('note')}", ""]
     return "\n".join(parts)
 
 
@@ -888,8 +892,8 @@ def write_doc(path: Path, block: str) -> None:
 _RUNNERS: dict[str, Callable[[bool], dict[str, Any]]] = {
     "compile": lambda quick: bench_compile(), "single": bench_single, "batched": bench_batched,
     "profile": bench_profile,
-    "scaling": bench_scaling, "float32": bench_float32, "sb3": bench_sb3, "vmas": bench_vmas,
-    "memory": bench_memory,
+    "scaling": bench_scaling, "float32": bench_float32, "sb3": bench_sb3, "memory": bench_memory,
+    **{section: functools.partial(bench_script, section) for section in _SCRIPTS},
 }
 
 
