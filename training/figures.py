@@ -65,6 +65,13 @@ def _figure(width: float, height: float, dpi: float = 100):
     return fig
 
 
+def _tight_layout(fig) -> None:
+    """``fig.tight_layout()``, keeping the positions it finds but not its layout engine:
+    with an engine set, ``savefig`` lays the figure out (a whole draw) once more."""
+    fig.tight_layout()
+    fig.set_layout_engine(None)
+
+
 def _margins(fig, left: float, right: float, top: float, bottom: float) -> None:
     """Fixed figure margins [in] (a single axes needs no layout pass)."""
     w, h = fig.get_size_inches()
@@ -249,7 +256,7 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
         axes[-1, 1].set_xlabel("time [s]")
         fig.suptitle(f"Tracking errors{' in prescribed-performance funnels' if funnels else ''}: "
                      f"{_title(rec)}{note}")
-        fig.tight_layout()
+        _tight_layout(fig)
         return _save(fig, Path(path), formats, dpi)
 
 
@@ -282,7 +289,7 @@ def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str
         axes[-1, 0].set_xlabel("time [s]")
         axes[-1, 1].set_xlabel("time [s]")
         fig.suptitle(f"Wheel torques (sampled at the env step): {_title(rec)}{note}")
-        fig.tight_layout()
+        _tight_layout(fig)
         return _save(fig, Path(path), formats, dpi)
 
 
@@ -324,7 +331,7 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
         axes[-1, 0].set_xlabel("time [s]")
         axes[-1, 1].set_xlabel("time [s]")
         fig.suptitle(f"Adaptive fault estimates vs truth: {_title(rec)}{note}")
-        fig.tight_layout()
+        _tight_layout(fig)
         return _save(fig, Path(path), formats, dpi)
 
 
