@@ -24,7 +24,8 @@ Both simulators step the same number of robots at the same physics step on the C
   with RK4.
 
 Robots: F followers + the leader for us (F + 1 robots, the leader kinematic), F + 1 VMAS
-agents. A rate counts every robot: robot-seconds = batch * (F + 1) * simulated seconds.
+agents. Episodes do not end on collisions (VMAS's do not either) and no episode ends
+inside a timed round. A rate counts every robot: robot-seconds = batch * (F + 1) * simulated seconds.
 Each configuration is measured in alternating rounds (ours, VMAS, ours, VMAS, ...) after
 a warm-up (compiled kernels loaded, first steps taken); the best round counts.
 
@@ -100,7 +101,9 @@ def _ours(preset: str, batch: int, ppc: bool) -> Any:
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset
 
-    cfg = get_preset(preset, **({} if ppc else {"action.mode": "torque"}))
+    # episodes run through collisions, as VMAS's do (the large preset's deep chains collide)
+    cfg = get_preset(preset, **{"termination.on_collision": False,
+                                **({} if ppc else {"action.mode": "torque"})})
     sim = FormationSim(cfg, batch_size=batch, controller="ppc" if ppc else None)
     sim.reset(np.arange(batch))
     return sim
