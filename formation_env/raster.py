@@ -271,7 +271,7 @@ class Frame:
         ring = self._rings.get(key)
         if ring is None:
             ring = _ring_pixels(key[3], key[4], r, w, _DASHES[ls])
-            if len(self._rings) >= 256:
+            if len(self._rings) >= 64:
                 self._rings.clear()
             self._rings[key] = ring
         rows, cols, cover = ring
