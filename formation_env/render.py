@@ -36,7 +36,8 @@ class Renderer:
             self.fig = plt.figure(figsize=(size[0] / _DPI, size[1] / _DPI), dpi=_DPI)
             ax = self.fig.add_axes((0.0, 0.0, 1.0, 1.0))
             ax.set_axis_off()
-            self._image = ax.imshow(np.ones((size[1], size[0], 3)), interpolation="nearest")
+            # the image that human mode shows: each draw puts the new frame into it
+            self.screen = ax.imshow(np.ones((size[1], size[0], 3)), interpolation="nearest")
 
     def reset(self) -> None:
         self.trail = []
@@ -78,7 +79,7 @@ class Renderer:
         fr.segments(p[:, :2], heads, 1.2, "k")
         img = fr.image(f"{cfg.name}  t = {st.time[0]:.2f} s", "x [m]", "y [m]", title_pt=9)
         if self.human:
-            self._image.set_data(img)
+            self.screen.set_data(img)
             self._plt.pause(0.001)
             return None
         return img

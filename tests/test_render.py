@@ -153,7 +153,7 @@ def test_human_mode_shows_the_rgb_frame():
     env = formation_env.parallel_env("default", controller=None, render_mode="human")
     env.reset(seed=0)  # human mode renders on reset and step
     env.step({a: np.zeros(2) for a in env.agents})
-    shown = np.asarray(env._renderer._image.get_array())
+    shown = np.asarray(env._renderer.screen.get_array())
     twin = formation_env.parallel_env("default", controller=None, render_mode="rgb_array")
     twin.reset(seed=0)
     twin.render()
