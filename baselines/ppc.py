@@ -17,7 +17,7 @@ Two variants (``PPCConfig.variant``):
   (16), the Xi_- bracket in (20), projection of rho_hat into [rho_min, 1] and of zeta_hat
   into [-zeta_max, zeta_max]. Measurements behind the choice: docs/paper_mapping.md.
 
-e3 and the virtual heading (14) do not enter the torques (21)-(22) (paper-notes point 11):
+e3 and the virtual heading (14) do not enter the torques (21)-(22) (docs/paper_mapping.md):
 they are integrated and reported, and count in the funnel-violation flag.
 """
 

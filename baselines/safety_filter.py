@@ -1,8 +1,8 @@
 """A batched collision-avoidance safety filter around any inner-loop controller.
 
-Beyond the paper (issue 4, item 8). The paper's funnels protect only the tree edges
+Beyond the paper. The paper's funnels protect only the tree edges
 (leader-follower pairs): two followers of the same leader, or a follower and a robot of
-another branch, are not kept apart (paper-notes point 12). :class:`SafetyFilteredController`
+another branch, are not kept apart (docs/paper_mapping.md). :class:`SafetyFilteredController`
 wraps any :class:`~formation_env.controller.InnerController` and uses only the follower's
 :class:`~formation_env.sensing.Sensing` record (``neighbor_*``: the nearest other robots
 within range D, own v and omega, the relative pose to its leader) and the nominal

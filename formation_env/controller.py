@@ -1,4 +1,4 @@
-"""The inner-loop controller interface (see docs/architecture.md and contract.md).
+"""The inner-loop controller interface (docs/architecture.md: how to add a controller).
 
 An inner-loop controller runs between policy actions at its own period (a multiple of
 the physics sub-step). It is batched over ``(batch, follower)`` and sees only a

@@ -10,8 +10,8 @@ scalar coefficients of its two rows (H diagonal in both readings):
     h_w w_dot = -c_w w v - D_wv v - D_ww w + B_w (tau_r - tau_l) + tau_dw
 
 with tau_d = B w_d (the disturbance in wheel-torque units, N m). ``printed`` is the
-paper's matrices as printed; ``physical`` is the (v, omega)-space model of
-literature.md 1.2 (see docs/paper_mapping.md for the derivation and the differences).
+paper's matrices as printed; ``physical`` is the (v, omega)-space model derived from
+the wheel-space model (see docs/paper_mapping.md for the derivation and the differences).
 """
 
 from __future__ import annotations

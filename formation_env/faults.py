@@ -2,7 +2,7 @@
 
 Fault schedules are arrays over (B, F, 2 wheels, M intervals); intervals of one wheel
 never overlap, so at most one is active. Faults are evaluated at the start of each
-physics sub-step (contract.md: edge error <= one sub-step). None of this is ever given
+physics sub-step (a switching edge is late by at most one sub-step). None of this is ever given
 to a controller or a policy: it is reported in ``info`` for evaluation only.
 """
 
@@ -46,8 +46,8 @@ def _empty(num_followers: int, m: int) -> dict[str, np.ndarray]:
 
 
 def paper_intervals(config: EnvConfig) -> tuple[FaultInterval, ...]:
-    """The fixed 'paper-like' schedule of literature.md 5.7, rescaled from its 80 s
-    scenario to the episode duration and mapped onto followers 0-2 (cycled for more)."""
+    """The fixed 'paper-like' schedule (docs/paper_mapping.md, (3)-(4)), rescaled from its
+    80 s scenario to the episode duration and mapped onto followers 0-2 (cycled for more)."""
     s = config.sim.duration / 80.0
     base = [
         (0, 0, 25, 35, 0.6, 1.0, 0.0, 0.0), (0, 0, 55, 65, 0.6, 1.0, 0.0, 0.0),

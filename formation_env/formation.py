@@ -55,7 +55,8 @@ def nominal_slots(formation: "FormationConfig", axle_offset: float,
 
 
 def check_slot_spacing(config: "EnvConfig") -> None:
-    """Raise ValueError if any two robots' nominal slots are within R_m (paper-notes 12):
+    """Raise ValueError if any two robots' nominal slots are within R_m (only leader-follower
+    pairs are protected by the funnels, docs/paper_mapping.md):
     only tree edges are protected by the funnels, so such a formation designs a
     collision in."""
     R = config.sensing.collision_radius

@@ -39,7 +39,11 @@ class ControllerSpec:
         if not module or not attr:
             raise ValueError(f"controller {self.name!r}: factory must be 'module:function'; "
                              f"got {self.factory!r}")
-        return getattr(importlib.import_module(module), attr)
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"controller {self.name!r}: its factory {self.factory!r} could "
+                             f"not be loaded ({exc})") from exc
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}

@@ -111,10 +111,8 @@ def test_reset_info_reports_true_geometry():
 
 
 def test_pettingzoo_runs_with_ppc_inner_loop():
-    try:
-        env = formation_env.parallel_env("default", controller="ppc", **SHORT)
-    except Exception as exc:  # baselines is being written concurrently
-        pytest.skip(f"PPC unavailable: {exc!r}")
+    pytest.importorskip("baselines")  # the reference controllers, registered by name
+    env = formation_env.parallel_env("default", controller="ppc", **SHORT)
     env.reset(seed=0)
     for _ in range(5):
         obs, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})

@@ -67,7 +67,8 @@ class ModelConfig:
     """Which reading of eq. (2) is the plant, and per-episode parameter uncertainty.
 
     ``kind="printed"``: the matrices exactly as printed in the paper (default).
-    ``kind="physical"``: the physical (v, omega)-space model (literature.md 1.2).
+    ``kind="physical"``: the physical (v, omega)-space model derived from the wheel-space
+    model (docs/paper_mapping.md, eq. (2)).
     ``uncertainty``: each follower's true mass, inertia and damping parameters are drawn
     per episode uniformly within +-uncertainty of nominal (geometry r, b, a exact).
     """
@@ -141,8 +142,8 @@ class FaultInterval:
 class FaultConfig:
     """Fault schedule family.
 
-    ``none``; ``paper``: a fixed intermittent schedule (literature.md 5.7, rescaled to the
-    episode); ``random``: per seed, each follower wheel gets up to ``max_intervals``
+    ``none``; ``paper``: a fixed intermittent schedule (docs/paper_mapping.md, (3)-(4);
+    rescaled to the episode); ``random``: per seed, each follower wheel gets up to ``max_intervals``
     faults with effectiveness in [effectiveness_floor, effectiveness_ceiling] and bias
     in [-max_bias, max_bias]; ``dead_wheel``: one wheel at effectiveness 0 (a stress case
     whose failure is expected); ``custom``: exactly ``intervals``.
