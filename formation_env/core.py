@@ -50,6 +50,7 @@ from formation_env.metrics import EpisodeStats, StepEvents
 from formation_env.observation import extra_features, observation_size, observe, reward
 from formation_env.perception import HeldMeasurement, sense
 from formation_env.reference import (
+    incremented_targets,
     lag_gain,
     offset_bounds,
     offset_path,
@@ -264,7 +265,8 @@ class FormationSim:
         obs = observe(self.config, self.last_sensing, st.inner_torque, fast=self.fast,
                       size=self.obs_size)
         extra_features(self.config, self.last_sensing, st.reference_offset,
-                       self.controller if self.controller_features else None, obs)
+                       st.reference_target, self.controller if self.controller_features
+                       else None, obs)
         return obs
 
     def _fresh_state(self, episode: EpisodeBatch) -> SimState:
@@ -275,7 +277,8 @@ class FormationSim:
             held=HeldMeasurement(np.zeros((n, f)), np.zeros((n, f)), np.zeros((n, f))),
             inner_torque=np.zeros((n, f, 2)), commanded_torque=np.zeros((n, f, 2)),
             applied_torque=np.zeros((n, f, 2)), residual=np.zeros((n, f, 2)),
-            reference_offset=np.zeros((n, f, 2)), done=np.zeros(n, dtype=bool),
+            reference_offset=np.zeros((n, f, 2)), reference_target=np.zeros((n, f, 2)),
+            done=np.zeros(n, dtype=bool),
             stats=EpisodeStats.zeros(n, f), episode=episode)
 
 
@@ -328,7 +331,12 @@ class FormationSim:
         zero = np.zeros_like(a)
         if act.mode == "reference":
             lower, upper = self._offset_band
-            target = target_offsets(a, lower, upper)
+            if act.reference_command == "increment":
+                steps = rates_of(self.config) * self.config.sim.env_dt
+                target = incremented_targets(st.reference_target, a, steps, lower, upper)
+            else:
+                target = target_offsets(a, lower, upper)
+            st.reference_target = target
             return (residual_args(zero, zero, False),
                     reference_args(True, st.reference_offset, target, rates_of(self.config),
                                    lag_gain(self.config)))

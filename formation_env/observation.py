@@ -17,7 +17,8 @@ Optional features follow, in this order (:func:`extra_features`):
 - ``observation.neighbors``: per neighbour slot j < Kn (nearest other robot first): mask,
   centre distance / D, sin(bearing), cos(bearing) (body frame; zeros in empty slots);
 - ``reference`` action mode: the current offsets, distance / reference_distance and
-  bearing / reference_bearing (0 when that maximum is 0);
+  bearing / reference_bearing (0 when that maximum is 0), and with
+  ``reference_command = "increment"`` the commanded offsets, scaled the same way;
 - ``observation.controller_state``: the inner controller's ``features()`` (the PPC:
   z1..z5, funnel widths rho_1..rho_5, rho_hat right/left, zeta_hat right/left / tau_max).
 
@@ -65,17 +66,18 @@ def observation_size(config: EnvConfig, controller_features: int = 0) -> int:
     if config.observation.neighbors:
         n += NEIGHBOR_FEATURES * config.sensing.max_neighbors
     if config.action.mode == "reference":
-        n += REFERENCE_FEATURES
+        n += REFERENCE_FEATURES * (2 if config.action.reference_command == "increment" else 1)
     if config.observation.controller_state:
         n += controller_features
     return n
 
 
 def extra_features(config: EnvConfig, s: Sensing, reference_offset: np.ndarray,
-                   controller: Any, out: np.ndarray) -> None:
+                   reference_target: np.ndarray, controller: Any, out: np.ndarray) -> None:
     """Write the optional features (module docstring) into ``out[..., base_size:]``
-    (B, F, obs) float32, in place; ``reference_offset`` (B, F, 2) [m, rad]; ``controller``
-    offers ``features()`` (B, F, n) when ``observation.controller_state`` is on."""
+    (B, F, obs) float32, in place; ``reference_offset`` and ``reference_target`` (B, F, 2)
+    [m, rad]; ``controller`` offers ``features()`` (B, F, n) when
+    ``observation.controller_state`` is on."""
     i = base_size(config)
     parts: list[np.ndarray] = []
     if config.observation.neighbors:
@@ -89,6 +91,9 @@ def extra_features(config: EnvConfig, s: Sensing, reference_offset: np.ndarray,
         scale = np.array([act.reference_distance, act.reference_bearing])
         parts.append(np.divide(reference_offset, scale, out=np.zeros_like(reference_offset),
                                where=scale > 0))
+        if act.reference_command == "increment":
+            parts.append(np.divide(reference_target, scale,
+                                   out=np.zeros_like(reference_target), where=scale > 0))
     if config.observation.controller_state and controller is not None:
         parts.append(np.asarray(controller.features(), dtype=float))
     for part in parts:

@@ -75,6 +75,14 @@ def target_offsets(action: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> 
     return np.where(action >= 0.0, action * upper, -action * lower)
 
 
+def incremented_targets(previous: np.ndarray, action: np.ndarray, steps: np.ndarray,
+                        lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """``reference_command = "increment"``: the commanded offsets (B, F, 2) moved by
+    ``action * steps`` (``steps`` (2,): the most one env step may move them [m, rad]) and
+    kept in the band."""
+    return np.clip(previous + action * steps, lower, upper)
+
+
 def offset_path(start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: float,
                 dt: float, n_ticks: int) -> tuple[np.ndarray, np.ndarray]:
     """(offsets, offset rates), each (n_ticks + 1, B, F, 2): what the controller sees at
@@ -123,5 +131,5 @@ def rates_of(config: "EnvConfig") -> np.ndarray:
     return np.array([config.action.reference_distance_rate, config.action.reference_bearing_rate])
 
 
-__all__ = ["lag_gain", "offset_bounds", "offset_path", "rates_of", "shaped_bearing",
+__all__ = ["incremented_targets", "lag_gain", "offset_bounds", "offset_path", "rates_of", "shaped_bearing",
            "shaped_distance", "target_offsets"]

@@ -33,6 +33,7 @@ class SimState:
     applied_torque: np.ndarray  # (B, F, 2) last applied (after faults) [N m]
     residual: np.ndarray  # (B, F, 2) the residual of the last env step [N m] (residual mode)
     reference_offset: np.ndarray  # (B, F, 2) [distance m, bearing rad] (reference mode)
+    reference_target: np.ndarray  # (B, F, 2) the commanded offsets (reference mode)
     done: np.ndarray  # (B,) bool: terminated or truncated, needs reset
     stats: EpisodeStats
     episode: EpisodeBatch

@@ -294,3 +294,39 @@ def test_controller_state_needs_a_controller_with_features():
     with pytest.raises(ValueError, match="observation.controller_state"):
         FormationSim(cfg, 1, "classical")
     FormationSim(cfg, 1, "ppc-safe")  # the safety filter forwards its PPC's features
+
+
+# ------------------------------------------------------------------ increment commands
+def test_increment_command_integrates_the_action_within_the_band():
+    cfg = quiet(**{"action.mode": "reference", "action.reference_command": "increment",
+                   "action.reference_distance": 0.02})
+    sim = FormationSim(cfg, controller=OffsetRecorder())
+    n = base_size(cfg)
+    assert sim.obs_size == n + 4  # offsets and commanded offsets
+    sim.reset([0])
+    steps = np.array([cfg.action.reference_distance_rate, cfg.action.reference_bearing_rate]) \
+        * cfg.sim.env_dt
+    a = np.zeros((1, 3, 2))
+    a[0, :, 0], a[0, :, 1] = 1.0, -0.5
+    for k in range(1, 11):  # the distance command reaches the band's edge at k = 8
+        out = sim.step(a)
+        target = sim.require_state().reference_target[0]
+        np.testing.assert_allclose(target[:, 0], min(k * steps[0], 0.02), atol=1e-15)
+        np.testing.assert_allclose(target[:, 1], -0.5 * k * steps[1], atol=1e-15)
+    np.testing.assert_allclose(out.observation[0, :, n + 2], 1.0, rtol=1e-6)  # at the edge
+    held = sim.require_state().reference_target.copy()
+    sim.step(np.zeros((1, 3, 2)))  # a zero action holds the command
+    np.testing.assert_array_equal(sim.require_state().reference_target, held)
+
+
+@pytest.mark.parametrize("fast", PATHS)
+def test_increment_command_zero_action_is_the_inner_controller(fast):
+    base = short("faults-heavy", **{"sim.duration": 1.0})
+    zeros = [np.zeros((2, 3, 2))] * base.sim.max_steps
+    ref_sim, _, ref_out = _run(base, "ppc", zeros, fast=fast)
+    cfg = base.replace(**{"action.mode": "reference", "action.reference_command": "increment"})
+    sim, _, out = _run(cfg, "ppc", zeros, fast=fast)
+    for a, b in zip(ref_out, out):
+        np.testing.assert_array_equal(a.reward, b.reward)
+    np.testing.assert_array_equal(ref_sim.require_state().followers,
+                                  sim.require_state().followers)

@@ -13,6 +13,7 @@ from typing import Any, Mapping
 
 from formation_env.config.task import (
     ACTION_MODES,
+    REFERENCE_COMMANDS,
     RESIDUAL_HOLDS,
     ActionConfig,
     ObservationConfig,
@@ -206,7 +207,7 @@ def _merge(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
 
 
 __all__ = ["ACTION_MODES", "DISTURBANCE_KINDS", "FAULT_KINDS", "LEADER_KINDS", "MODEL_KINDS",
-           "RESIDUAL_HOLDS", "TOPOLOGIES", "ActionConfig", "DisturbanceConfig", "EnvConfig",
+           "REFERENCE_COMMANDS", "RESIDUAL_HOLDS", "TOPOLOGIES", "ActionConfig", "DisturbanceConfig", "EnvConfig",
            "FaultConfig", "FaultInterval", "FormationConfig", "InitialConfig", "LeaderConfig",
            "ModelConfig", "Obstacle", "ObstacleConfig", "ObservationConfig", "RewardConfig",
            "RobotParams", "SensingConfig", "SimConfig", "TerminationConfig", "from_dict",

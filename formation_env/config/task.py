@@ -17,6 +17,7 @@ from formation_env.validation import (
 
 ACTION_MODES = ("torque", "residual", "reference")
 RESIDUAL_HOLDS = ("hold", "linear")
+REFERENCE_COMMANDS = ("offset", "increment")
 
 
 @dataclass(frozen=True)
@@ -101,9 +102,12 @@ class ActionConfig:
     over the step's controller ticks (first-order hold: no jump in the torque).
     ``reference``: the action shapes the reference the inner controller tracks
     (:mod:`formation_env.reference`): a[0] offsets the desired distance, a[1] the desired
-    bearing (added after the controller's own obstacle strategy). a = +-1 reaches the edge
-    of the offset band, at most ``reference_distance`` [m] / ``reference_bearing`` [rad]
-    and always keeping d_des + offset inside (R_m + reference_margin, D -
+    bearing (added after the controller's own obstacle strategy). With
+    ``reference_command = "offset"`` the action is the commanded offset: a = +-1 reaches the
+    edge of the offset band; with ``"increment"`` it moves the commanded offset: a = +-1
+    changes it by one rate limit's worth per env step (a zero action holds it), which keeps
+    a jittering policy from shaking the reference. The band is at most
+    ``reference_distance`` [m] / ``reference_bearing`` [rad], always keeping d_des + offset inside (R_m + reference_margin, D -
     reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets follow
     the commanded ones through a first-order lag (``reference_time_constant`` [s]) whose
     rate is capped at ``reference_distance_rate`` [m/s] and ``reference_bearing_rate``
@@ -125,6 +129,7 @@ class ActionConfig:
     reference_bearing_rate: float = 0.1  # [rad/s]
     reference_margin: float = 0.3  # [m] kept from R_m and D
     reference_time_constant: float = 0.5  # [s] first-order lag of the offsets
+    reference_command: str = "offset"  # the action is the offset, or its increment
 
     def __post_init__(self) -> None:
         require_one_of("action.mode", self.mode, ACTION_MODES)
@@ -140,6 +145,7 @@ class ActionConfig:
             require_positive(f"action.{name}", getattr(self, name))
         require_nonnegative("action.reference_margin", self.reference_margin)
         require_positive("action.reference_time_constant", self.reference_time_constant)
+        require_one_of("action.reference_command", self.reference_command, REFERENCE_COMMANDS)
 
     @property
     def uses_controller(self) -> bool:

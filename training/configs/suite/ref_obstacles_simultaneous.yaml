@@ -6,6 +6,7 @@ seed: 0
 env:
   scenario: obstacles-simultaneous
   scenario_overrides:
+    action.reference_command: increment  # a moves the commanded offsets (a = 0 holds them)
     observation.neighbors: true      # the nearest other robots (only tree edges are
     observation.controller_state: true #   protected by the funnels)
     # the training task: the reward relative to the PPC alone on the same seed (faults
