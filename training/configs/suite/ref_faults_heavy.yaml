@@ -7,7 +7,7 @@ env:
   scenario: faults-heavy
   scenario_overrides:
     action.reference_command: increment  # a moves the commanded offsets (a = 0 holds them)
-    action.reference_distance: 0.2   # a = +-1: +-0.2 m, +-0.1 rad (the policy interface,
+    action.reference_distance: 0.2   # the offset band: +-0.2 m, +-0.1 rad (the policy interface,
     action.reference_bearing: 0.1    #   imposed again at evaluation through the sidecar)
     observation.controller_state: true
     # the training task: the reward relative to the PPC alone on the same seed (faults
