@@ -365,17 +365,19 @@ def ppc_env_step(lo: int, hi: int, args: EnvStepArgs, state: PPCState) -> None:
         g_hi = min(hi, g_lo + group)
         for k in range(args.n_ticks):
             if k == 0:
-                reference_into(g_lo, g_hi, 0, args, args.prev)
+                reference_into(g_lo, g_hi, 0, args.n_ticks, args.dt, args.reference, args.prev)
                 ppc_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
             else:
                 # the PPC reads no neighbour fields: they are sensed for the final record
-                sense_into(g_lo, g_hi, args, args.cur, False)
-                reference_into(g_lo, g_hi, k, args, args.cur)
+                sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
+                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
                 ppc_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(g_lo, g_hi, args, (k + 1) / args.n_ticks)
+            command_into(g_lo, g_hi, args.residual, args.inner, args.command, args.saturate,
+                         args.tau_max, (k + 1) / args.n_ticks)
             advance(g_lo, g_hi, args.block, args.physics, args.command)
-        sense_into(g_lo, g_hi, args, args.cur, True)
-        reference_into(g_lo, g_hi, args.n_ticks, args, args.cur)  # the offsets now
+        sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
+        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference,
+                       args.cur)  # the offsets now
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

@@ -73,16 +73,19 @@ def example_env_step(lo: int, hi: int, args: EnvStepArgs, state: ExampleState) -
         g_hi = min(hi, g_lo + group)
         for k in range(args.n_ticks):
             if k == 0:
-                reference_into(g_lo, g_hi, 0, args, args.prev)
+                reference_into(g_lo, g_hi, 0, args.n_ticks, args.dt, args.reference, args.prev)
                 example_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
             else:
-                sense_into(g_lo, g_hi, args, args.cur, False)  # the tick reads no neighbours
-                reference_into(g_lo, g_hi, k, args, args.cur)
+                # the tick reads no neighbours: skip them (the final record has them)
+                sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
+                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
                 example_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(g_lo, g_hi, args, (k + 1) / args.n_ticks)
+            command_into(g_lo, g_hi, args.residual, args.inner, args.command, args.saturate,
+                         args.tau_max, (k + 1) / args.n_ticks)
             advance(g_lo, g_hi, args.block, args.physics, args.command)
-        sense_into(g_lo, g_hi, args, args.cur, True)
-        reference_into(g_lo, g_hi, args.n_ticks, args, args.cur)
+        sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
+        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference,
+                       args.cur)
 
 
 class ExampleController:

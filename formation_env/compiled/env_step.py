@@ -15,14 +15,15 @@ of a group before the next, so its working set stays in cache)::
 
     for k in range(args.n_ticks):
         buffers = args.prev if k == 0 else args.cur   # tick 0: the record of the last step
-        if k > 0:
-            sense_into(lo, hi, args, args.cur, neighbors)   # neighbors: the tick reads them
-        reference_into(lo, hi, k, args)                     # reference-mode offsets
+        if k > 0:                                     # neighbors: the tick reads them
+            sense_into(lo, hi, args.robot, args.sense, args.held, args.cur, neighbors)
+        reference_into(lo, hi, k, args.n_ticks, args.dt, args.reference, buffers)
         <the controller's tick on buffers and its state, into args.inner>
-        command_into(lo, hi, args, (k + 1) / args.n_ticks)  # inner torque + residual
+        command_into(lo, hi, args.residual, args.inner, args.command, args.saturate,
+                     args.tau_max, (k + 1) / args.n_ticks)  # inner torque + residual
         advance(lo, hi, args.block, args.physics, args.command)
-    sense_into(lo, hi, args, args.cur, True)                # the complete final record
-    reference_into(lo, hi, args.n_ticks, args)
+    sense_into(lo, hi, args.robot, args.sense, args.held, args.cur, True)  # final record
+    reference_into(lo, hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur)
 
 Records of intermediate ticks may skip the neighbour fields when the tick never reads
 them. The loop is written in the controller's own module, naming its tick directly: numba
@@ -136,11 +137,12 @@ class EnvStepArgs(NamedTuple):
 
 
 @njit(**JIT_OPTIONS)
-def sense_into(lo: int, hi: int, args: EnvStepArgs, buffers: SensingBuffers,
-               neighbors: bool) -> None:
+def sense_into(lo: int, hi: int, rb: RobotBuffers, s: SenseArgs, held: HeldArrays,
+               buffers: SensingBuffers, neighbors: bool) -> None:
     """Robot arrays, then the sensing into ``buffers``, then the held measurement updated
-    in place (environments lo .. hi - 1); ``neighbors`` False skips the neighbour fields."""
-    rb, s, held = args.robot, args.sense, args.held
+    in place (environments lo .. hi - 1); ``neighbors`` False skips the neighbour fields.
+    (Pieces take the sub-records they read, not the whole EnvStepArgs: numba compiles
+    each piece for its argument types, and small records compile several times faster.)"""
     robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses,
                  rb.velocities)
     sense_block(lo, hi, s.params, s.formation, s.parents, rb.time, rb.poses, rb.velocities,
@@ -167,12 +169,12 @@ def group_size(followers: int) -> int:
 
 
 @njit(**JIT_OPTIONS)
-def command_into(lo: int, hi: int, args: EnvStepArgs, fraction: float) -> None:
-    """``args.command`` = inner torque + residual (the ``end`` residual, or with ``linear``
+def command_into(lo: int, hi: int, residual: ResidualArgs, inner: np.ndarray,
+                 command: np.ndarray, saturate: bool, tau_max: float, fraction: float) -> None:
+    """``command`` = ``inner`` torque + residual (the ``end`` residual, or with ``linear``
     ``start + (end - start) * fraction``), clipped to [-tau_max, tau_max] when
     ``saturate`` (the simulator's numpy path computes the same)."""
-    start, end, linear = args.residual
-    inner, command, tau_max = args.inner, args.command, args.tau_max
+    start, end, linear = residual
     for b in range(lo, hi):
         for f in range(inner.shape[1]):
             for w in range(2):
@@ -180,18 +182,18 @@ def command_into(lo: int, hi: int, args: EnvStepArgs, fraction: float) -> None:
                 if linear:
                     r = start[b, f, w] + (end[b, f, w] - start[b, f, w]) * fraction
                 c = inner[b, f, w] + r
-                command[b, f, w] = clip(c, -tau_max, tau_max) if args.saturate else c
+                command[b, f, w] = clip(c, -tau_max, tau_max) if saturate else c
 
 
 @njit(**JIT_OPTIONS)
-def reference_into(lo: int, hi: int, k: int, args: EnvStepArgs, buffers: SensingBuffers
-                   ) -> None:
+def reference_into(lo: int, hi: int, k: int, n_ticks: int, dt: float, reference: ReferenceArgs,
+                   buffers: SensingBuffers) -> None:
     """The reference-shaping offsets and rates of tick ``k`` of the env step into
     ``buffers``' ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1), moving
     ``reference.current`` on by one tick, with the arithmetic of
     :func:`formation_env.reference.offset_path` (call it for k = 0 .. n_ticks in order;
     k = n_ticks writes the reached offsets with rate 0); nothing outside reference mode."""
-    enabled, start, target, rates, gain, current = args.reference
+    enabled, start, target, rates, gain, current = reference
     if not enabled:
         return
     out_float = buffers.floats
@@ -202,10 +204,10 @@ def reference_into(lo: int, hi: int, k: int, args: EnvStepArgs, buffers: Sensing
                     current[b, f, c] = start[b, f, c]
                 cur = current[b, f, c]
                 rate = 0.0
-                if k < args.n_ticks:
-                    reach = rates[c] * args.dt
+                if k < n_ticks:
+                    reach = rates[c] * dt
                     step = clip((target[b, f, c] - cur) * gain, -reach, reach)
-                    rate = step / args.dt
+                    rate = step / dt
                     current[b, f, c] = cur + step
                 out_float[FLOAT_DISTANCE_OFFSET + c, b, f] = cur
                 out_float[FLOAT_DISTANCE_OFFSET_RATE + c, b, f] = rate
