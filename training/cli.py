@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import re
 import shlex
 import sys
 import time
 from pathlib import Path
 from typing import Any, Sequence
+
+from training.formatting import fmt_metric
 
 DELEGATED = {
     "train": ("training.train", "train PPO / residual PPO policies (see `formation train --help`)"),
@@ -78,45 +79,29 @@ def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
     errors.check_episodes_start_clear(cfg, range(args.seed, args.seed + args.episodes))
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return str(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return "-"
-        if value != 0 and (abs(value) >= 1e4 or abs(value) < 10 ** -digits):
-            return f"{value:.{digits - 1}e}"
-        return f"{value:.{digits}f}" if abs(value) < 100 else f"{value:.1f}"
-    return str(value)
-
-
 def _fmt_ci(result: dict[str, Any], key: str) -> str:
     ci = result.get(f"{key}_ci95")
-    base = _fmt(result.get(key))
+    base = fmt_metric(result.get(key))
     if not ci or ci[0] is None:
         return base
-    return f"{base} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+    return f"{base} [{fmt_metric(ci[0])}, {fmt_metric(ci[1])}]"
 
 
 TABLE_COLUMNS = (
     ("policy", "policy", lambda r: str(r["policy"])),
     ("dist RMS [m]", "distance_error_rms", lambda r: _fmt_ci(r, "distance_error_rms")),
     ("bear RMS [rad]", "bearing_error_rms", lambda r: _fmt_ci(r, "bearing_error_rms")),
-    ("connected", "connectivity_rate", lambda r: _fmt(r["connectivity_rate"], 2)),
+    ("connected", "connectivity_rate", lambda r: fmt_metric(r["connectivity_rate"], 2)),
     ("collisions (robot/obst)", "collision_episodes",
      lambda r: f"{r['collision_episodes']}/{r['episodes']} "
                f"({r['robot_collision_episodes']}/{r['obstacle_collision_episodes']})"),
-    ("min clear [m]", "min_obstacle_clearance", lambda r: _fmt(r["min_obstacle_clearance"], 2)),
-    ("funnel viol", "funnel_violation_rate", lambda r: _fmt(r["funnel_violation_rate"], 2)),
+    ("min clear [m]", "min_obstacle_clearance", lambda r: fmt_metric(r["min_obstacle_clearance"], 2)),
+    ("funnel viol", "funnel_violation_rate", lambda r: fmt_metric(r["funnel_violation_rate"], 2)),
     ("max|z|", "max_abs_z",
-     lambda r: "-" if not r.get("max_abs_z") else _fmt(max(r["max_abs_z"].values()), 2)),
-    ("torque RMS [N m]", "torque_rms", lambda r: _fmt(r["torque_rms"], 2)),
-    ("torque TV [N m/s]", "torque_variation", lambda r: _fmt(r["torque_variation"], 1)),
-    ("peak [N m]", "peak_torque", lambda r: _fmt(r["peak_torque"], 1)),
+     lambda r: "-" if not r.get("max_abs_z") else fmt_metric(max(r["max_abs_z"].values()), 2)),
+    ("torque RMS [N m]", "torque_rms", lambda r: fmt_metric(r["torque_rms"], 2)),
+    ("torque TV [N m/s]", "torque_variation", lambda r: fmt_metric(r["torque_variation"], 1)),
+    ("peak [N m]", "peak_torque", lambda r: fmt_metric(r["peak_torque"], 1)),
 )
 
 
@@ -195,7 +180,7 @@ def format_headline(task: str, headline: Sequence[str], results: Sequence[dict[s
     """One line per result with the task's headline metrics."""
     lines = [f"task {task}, headline metrics:"]
     for r in results:
-        vals = ", ".join(f"{m} {_fmt(r.get(m))}" for m in headline)
+        vals = ", ".join(f"{m} {fmt_metric(r.get(m))}" for m in headline)
         lines.append(f"  {r['policy']}: {vals}")
     return "\n".join(lines)
 
@@ -213,7 +198,8 @@ def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
 
 
 def cmd_eval(args: argparse.Namespace, command: str) -> int:
-    from training.evaluate import save_record, write_json
+    from training.jsonio import write_json
+    from training.results import save_record
 
     _resolve_task(args, default_episodes=16)
     _check_inputs(args, args.policy)
@@ -244,8 +230,9 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
 
 
 def cmd_demo(args: argparse.Namespace, command: str) -> int:
-    from training.evaluate import save_record, write_json
     from training.figures import write_figures
+    from training.jsonio import write_json
+    from training.results import save_record
 
     out = Path(args.out)
     args.batch_size = None
@@ -291,7 +278,7 @@ def _delegate(name: str, argv: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from training.evaluate import POLICY_NAMES
+    from training.policies import POLICY_NAMES
 
     parser = argparse.ArgumentParser(
         prog="formation",

@@ -34,6 +34,7 @@ import numpy as np
 
 from formation_env.observation import DESIRED_BEARING_FEATURE
 from formation_env.tasks import TRAIN_SEED, get_task
+from training.jsonio import dump_json
 
 KIND = "constant-offset"
 DISTANCE_GRID = tuple(np.round(np.arange(-0.08, 0.0401, 0.01), 4))
@@ -92,7 +93,8 @@ def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
               outward_grid: Sequence[float] = OUTWARD_GRID,
               overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The calibrated policy file contents (module docstring) for ``task_name``."""
-    from training.evaluate import PolicySpec, evaluate
+    from training.evaluate import evaluate
+    from training.policies import PolicySpec
 
     task = get_task(task_name)
     cfg = task.config(**{"action.mode": "reference", **dict(overrides or {})})
@@ -150,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1) + "\n")
+    dump_json(doc, out, indent=1)
     print(f"formation calibrate: {args.task} -> distance {doc['distance']:+.3f}, outward "
           f"{doc['outward']:+.3f} ({len(doc['calibration']['points'])} points, "
           f"{doc['calibration']['wall_time_s']} s); {out}")

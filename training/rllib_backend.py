@@ -63,6 +63,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from formation_env.config import ACTION_MODES
+from training.jsonio import dump_json, finite_or_none
 
 POLICY_ID = "shared_follower"
 """The one RLModule every follower agent maps to."""
@@ -267,20 +268,13 @@ def save_checkpoint(algo: Any, out: Path, cfg: Mapping[str, Any]) -> Path:
     os.replace(tmp, final)
     shutil.rmtree(old, ignore_errors=True)
     side = out / (CHECKPOINT_DIR + ".json")
-    side.write_text(json.dumps(sidecar(cfg), indent=2) + "\n")
+    dump_json(sidecar(cfg), side)
     return final
 
 
 def _iteration_record(result: Mapping[str, Any], seconds: float) -> dict[str, Any]:
     runners = result.get("env_runners", {}) or {}
-
-    def num(x: Any) -> float | None:
-        try:
-            f = float(x)
-        except (TypeError, ValueError):
-            return None
-        return f if np.isfinite(f) else None
-
+    num = finite_or_none
     return {"iteration": int(result.get("training_iteration", 0)),
             "env_steps": num(result.get("num_env_steps_sampled_lifetime",
                                         runners.get("num_env_steps_sampled_lifetime"))),
@@ -339,7 +333,7 @@ def _run_info(argv: list[str]) -> dict[str, Any]:
     import torch
 
     import formation_env
-    from training.evaluate import git_commit
+    from training.provenance import git_commit
 
     return {"backend": "rllib", "formation_env": formation_env.__version__,
             "ray": ray.__version__, "torch": torch.__version__,
@@ -435,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
                              "another --out")
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-        (out / "run_info.json").write_text(json.dumps(_run_info(argv), indent=2) + "\n")
+        dump_json(_run_info(argv), out / "run_info.json")
     t0 = time.perf_counter()
     ckpt = train(cfg, out, iterations=args.iterations, resume=args.resume,
                  address=args.address)

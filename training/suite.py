@@ -90,12 +90,13 @@ def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
 
 
 def _offset_policy(task: str, controller: str = "ppc") -> Path:
+    from training.jsonio import dump_json
     from training.offset_policy import calibrate
 
     path = MODELS / f"offset_{task.replace('-', '_')}.json"
     if not path.exists():
         doc = calibrate(task, controller)
-        path.write_text(json.dumps(doc, indent=1) + "\n")
+        dump_json(doc, path, indent=1)
         print(f"suite: calibrated {path}", flush=True)
     return path
 
@@ -118,7 +119,8 @@ def _spread(values: Sequence[float]) -> dict[str, float]:
 def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
     """Results of every task of the plan (module docstring)."""
     from formation_env.tasks import get_task
-    from training.evaluate import evaluate, git_commit
+    from training.evaluate import evaluate
+    from training.provenance import git_commit
 
     doc: dict[str, Any] = {"git_commit": git_commit(), "tasks": {}}
     for task_name in dict.fromkeys(t for _, t in PLAN):
@@ -181,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.jobs < 1:
             p.error("--jobs must be >= 1")
         return run(out, args.jobs, args.only, args.timesteps)
-    from training.evaluate import write_json
+    from training.jsonio import write_json
 
     doc = evaluate_suite(out, args.episodes)
     if args.json:
