@@ -92,7 +92,7 @@ def check_output_dir(path: str, option: str) -> Path:
 def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
     """Every policy is a known name or an existing model, before any runs; a warning line
     for each saved model whose sidecar names another training scenario."""
-    from training.evaluate import POLICY_NAMES, read_model_metadata
+    from training.policies import POLICY_NAMES, read_model_metadata
 
     for policy in policies:
         if policy in POLICY_NAMES:

@@ -45,8 +45,9 @@ Output folder::
 The cell id is a hash of the canonical cell spec: policy as written plus a hash of the
 model file(s), scenario, the resolved scenario config, seed, episodes, overrides, the
 package version and a hash of the code that produces the numbers (``formation_env``,
-``baselines``, ``training/evaluate.py``). Changing any of them gives new cells; the old
-lines stay in the file and are ignored. Each finished cell is appended as one line
+``baselines`` and the evaluation modules of ``training``: evaluate, policies, episodes,
+statistics). Changing any of them gives new cells; the old lines stay in the file and
+are ignored. Each finished cell is appended as one line
 (one write, flushed and fsynced) as soon as its task returns (a ``ray.wait`` loop), so an
 interruption loses at most the cells still running; a torn last line (a crash inside
 the write) is dropped on the next run and that cell recomputed.
@@ -71,6 +72,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from training.jsonio import plain, write_json
 from training.sweep_config import (  # re-exported: the sweep's public names
     SCHEMA,
     SweepCell,
@@ -112,7 +114,7 @@ def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
-    from training.evaluate import POLICY_NAMES
+    from training.policies import POLICY_NAMES
 
     def absolute(p: str) -> str:
         return str(Path(p).resolve()) if Path(p).exists() else p
@@ -125,13 +127,6 @@ def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- the store
-def _plain(obj: Any) -> Any:
-    """json.dumps fallback: numpy scalars and arrays -> Python (non-finite floats kept)."""
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
-
-
 class ResultsStore:
     """``results.jsonl``: one JSON line per finished cell, keyed by ``cell_id``.
 
@@ -166,7 +161,7 @@ class ResultsStore:
 
     def append(self, record: Mapping[str, Any]) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        line = (json.dumps(record, sort_keys=True, default=_plain) + "\n").encode()
+        line = (json.dumps(record, sort_keys=True, default=plain) + "\n").encode()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
             written = os.write(fd, line)
@@ -182,7 +177,7 @@ def group_result(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """The ``formation eval`` result of one group from its cells' records (seed order):
     the first cell's policy fields, ``episodes``/``seed`` of the whole range,
     :func:`~training.evaluate.summarize` of all rows, and the rows."""
-    from training.evaluate import summarize
+    from training.statistics import summarize
 
     recs = sorted(records, key=lambda r: r["cell"]["seed"])
     rows = [row for r in recs for row in r["result"]["per_episode"]]
@@ -207,7 +202,8 @@ def summary_document(config: SweepConfig, records: Mapping[str, Mapping[str, Any
     from formation_env import __version__
     from formation_env.config import to_dict
     from formation_env.presets import resolve
-    from training.evaluate import git_commit, jsonable
+    from training.jsonio import jsonable
+    from training.provenance import git_commit
 
     results, groups, incomplete = [], [], []
     for key, cells in group_cells(config.cells).items():
@@ -232,21 +228,21 @@ def write_episodes_csv(config: SweepConfig, records: Mapping[str, Mapping[str, A
                        path: str | Path) -> Path:
     """Every per-episode row of the finished cells with policy, scenario, label and
     cell id columns; ``max_abs_z`` as a JSON list; nan/inf written as such."""
-    from training.evaluate import _PER_EPISODE_KEYS
+    from training.episodes import PER_EPISODE_KEYS
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["policy", "scenario", "label", "cell_id", *_PER_EPISODE_KEYS])
+        w.writerow(["policy", "scenario", "label", "cell_id", *PER_EPISODE_KEYS])
         for c in config.cells:
             rec = records.get(cell_id(c))
             if rec is None:
                 continue
             for row in rec["result"]["per_episode"]:
                 vals = [json.dumps(row[k]) if k == "max_abs_z" else row[k]
-                        for k in _PER_EPISODE_KEYS]
+                        for k in PER_EPISODE_KEYS]
                 w.writerow([c.policy, c.scenario, c.label, rec["cell_id"], *vals])
     os.replace(tmp, path)
     return path
@@ -258,8 +254,7 @@ def write_outputs(config: SweepConfig, out: str | Path, records: Mapping[str, Ma
     out = Path(out)
     doc = summary_document(config, records, command)
     write_episodes_csv(config, records, out / EPISODES_FILE)
-    tmp = out / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    tmp = write_json(doc, out / (SUMMARY_FILE + ".tmp"))
     os.replace(tmp, out / SUMMARY_FILE)
     return doc
 
@@ -299,6 +294,39 @@ def _connect(address: str | None, num_cpus: int | None) -> bool:
                              f"{address!r} has its own CPUs (ray start --num-cpus)")
         ray.init(address=address)
     return True
+
+
+def _record(ray: Any, ref: Any, cid: str, cell: SweepCell, mine: dict[str, Any]
+            ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(record, task result) of a finished cell's task; RuntimeError when the task failed
+    or its worker runs other code than this driver."""
+    try:
+        got = ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        raise RuntimeError(f"cell {cell.policy} on {cell.scenario} seeds {cell.seed}.."
+                           f"{cell.seed + cell.episodes - 1} failed: {exc}") from exc
+    if got["code"] != mine:
+        import formation_env
+
+        here = Path(formation_env.__file__).resolve().parent
+        raise RuntimeError(
+            f"a worker on {got['host']} runs other code ({got['code']}, imported "
+            f"from {got['package']}) than this driver ({mine}, from {here}): "
+            "install the same formation-env on every node; Ray also puts the "
+            "driver's working directory first on the workers' path, so run the "
+            "sweep outside a source tree that differs from the installed package")
+    rec = {"cell_id": cid, "cell": dataclasses.asdict(cell), "result": got["result"],
+           "code": got["code"], "host": got["host"], "pid": got["pid"],
+           "seconds": round(got["seconds"], 3),
+           "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return rec, got
+
+
+def _print_done(got: Mapping[str, Any], cell: SweepCell, done: int, total: int) -> None:
+    print(f"[{done}/{total}] {cell.policy} on "
+          f"{cell.scenario}{' [' + cell.label + ']' if cell.label else ''} "
+          f"seeds {cell.seed}..{cell.seed + cell.episodes - 1}: "
+          f"{got['seconds']:.1f} s ({got['host']}:{got['pid']})", flush=True)
 
 
 def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
@@ -351,35 +379,12 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
             finished, _ = ray.wait(list(pending), num_returns=1)
             for ref in finished:
                 cid = pending.pop(ref)
-                try:
-                    got = ray.get(ref)
-                except ray.exceptions.RayTaskError as exc:
-                    c = by_id[cid]
-                    raise RuntimeError(f"cell {c.policy} on {c.scenario} seeds {c.seed}.."
-                                       f"{c.seed + c.episodes - 1} failed: {exc}") from exc
-                if got["code"] != mine:
-                    import formation_env
-
-                    here = Path(formation_env.__file__).resolve().parent
-                    raise RuntimeError(
-                        f"a worker on {got['host']} runs other code ({got['code']}, imported "
-                        f"from {got['package']}) than this driver ({mine}, from {here}): "
-                        "install the same formation-env on every node; Ray also puts the "
-                        "driver's working directory first on the workers' path, so run the "
-                        "sweep outside a source tree that differs from the installed package")
-                cell = by_id[cid]
-                rec = {"cell_id": cid, "cell": dataclasses.asdict(cell), "result": got["result"],
-                       "code": got["code"], "host": got["host"], "pid": got["pid"],
-                       "seconds": round(got["seconds"], 3),
-                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                rec, got = _record(ray, ref, cid, by_id[cid], mine)
                 store.append(rec)
                 records[cid] = rec
                 ran.append(cid)
                 if verbose:
-                    print(f"[{len(skipped) + len(ran)}/{len(ids)}] {cell.policy} on "
-                          f"{cell.scenario}{' [' + cell.label + ']' if cell.label else ''} "
-                          f"seeds {cell.seed}..{cell.seed + cell.episodes - 1}: "
-                          f"{got['seconds']:.1f} s ({got['host']}:{got['pid']})", flush=True)
+                    _print_done(got, by_id[cid], len(skipped) + len(ran), len(ids))
                 if on_record is not None:
                     on_record(rec)
         seconds = time.perf_counter() - t0

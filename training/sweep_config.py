@@ -89,7 +89,7 @@ def _check_keys(data: Any, allowed: Sequence[str], where: str) -> None:
 
 
 def _check_policy(policy: Any, where: str) -> None:
-    from training.evaluate import POLICY_NAMES
+    from training.policies import POLICY_NAMES
 
     check(isinstance(policy, str) and (policy in POLICY_NAMES or Path(policy).exists()), where,
           f"one of {POLICY_NAMES} or an existing model path (.zip or RLlib checkpoint folder)",
@@ -220,7 +220,7 @@ def group_cells(cells: Iterable[SweepCell]) -> dict[tuple[str, str, str, str], l
 
 # --------------------------------------------------------------------------- cell ids
 def _canonical(obj: Any) -> str:
-    from training.evaluate import jsonable
+    from training.jsonio import jsonable
 
     return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"))
 
@@ -239,7 +239,7 @@ def _sha256_path(path: Path) -> str:
 def policy_fingerprint(policy: str) -> str | None:
     """Hash of a saved policy (model file or checkpoint folder, plus its sidecar); None for
     a named reference policy."""
-    from training.evaluate import POLICY_NAMES, sidecar_path
+    from training.policies import POLICY_NAMES, sidecar_path
 
     if policy in POLICY_NAMES:
         return None
@@ -248,19 +248,27 @@ def policy_fingerprint(policy: str) -> str | None:
     return _sha256_path(path) + (_sha256_path(side) if side.is_file() else "")
 
 
+EVALUATION_MODULES = ("training.evaluate", "training.policies", "training.episodes",
+                      "training.statistics")
+"""The modules of ``training`` that turn episodes into a cell's numbers."""
+
+
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> dict[str, Any]:
     """What makes the numbers: package version, sha256 over the simulator's, the
-    controllers' and the evaluation's source files, and whether the compiled (numba)
-    physics path is on (it agrees with numpy to 1e-9, not bit for bit)."""
+    controllers' and the evaluation's source files (:data:`EVALUATION_MODULES`), and
+    whether the compiled (numba) physics path is on (it agrees with numpy to 1e-9, not bit
+    for bit)."""
+    import importlib
+
     import baselines
     import formation_env
-    import training.evaluate as ev
     from formation_env.compiled import jit
 
     h = hashlib.sha256()
     roots = [Path(formation_env.__file__).parent, Path(baselines.__file__).parent]
-    files = [p for r in roots for p in sorted(r.rglob("*.py"))] + [Path(ev.__file__)]
+    files = [p for r in roots for p in sorted(r.rglob("*.py"))]
+    files += [Path(str(importlib.import_module(m).__file__)) for m in EVALUATION_MODULES]
     for p in files:
         h.update(p.name.encode())
         h.update(p.read_bytes())

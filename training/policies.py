@@ -1,0 +1,261 @@
+"""Policies for evaluation: names, saved models and controllers -> how to run them.
+
+A policy is one of
+
+- a reference controller by name (:data:`REFERENCE_POLICIES`: every controller
+  ``baselines.make_controller`` knows): the env in ``residual`` mode with that inner-loop
+  controller and a zero action, so a reference controller and a learned residual policy
+  run on exactly the same machinery;
+- ``"zero"``: ``torque`` mode with a zero action (the commanded torque is 0; the applied
+  torque is then only the faults' bias);
+- a saved stable-baselines3 PPO model (``.zip``), loaded lazily, or an RLlib checkpoint
+  folder written by ``formation train --backend rllib`` (its shared follower RLModule,
+  needs the ``ray`` extra). Its sidecar ``<model>.json`` (:func:`read_model_metadata`)
+  decides the action mode and the inner controller; without a sidecar, ``residual`` +
+  ``ppc`` is assumed. The policy acts on per-follower observations with parameter
+  sharing: observations (B * F, obs) -> actions (B * F, 2), deterministic;
+- a constant-offset policy file (``.json``, written by ``formation calibrate``);
+- an :class:`~formation_env.controller.InnerController` instance (residual mode, zero
+  action): for tests and user extensions.
+
+:func:`make_policy` turns any of them into a :class:`PolicySpec`; :func:`policy_config`
+is the scenario as that policy runs it and :func:`make_sim` its simulator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from baselines import CONTROLLERS
+from formation_env.config import ACTION_MODES, EnvConfig
+from formation_env.core import FormationSim
+
+REFERENCE_POLICIES: tuple[str, ...] = tuple(CONTROLLERS)
+"""Policy names that mean: residual mode, that inner controller, zero action (every
+controller of :func:`baselines.make_controller`)."""
+POLICY_NAMES = (*REFERENCE_POLICIES, "zero")
+SIDECAR_KEYS = ("action_mode", "controller", "controller_overrides", "scenario",
+                "scenario_overrides", "vecnormalize", "deterministic")
+INTERFACE_PREFIXES = ("action.", "observation.", "sensing.max_obstacles",
+                      "sensing.max_neighbors", "sim.env_dt")
+"""Sidecar scenario overrides that define a learned policy's interface (action scaling
+and saturation, observation layout, policy period) and are therefore imposed on the
+evaluated scenario; all other training overrides (episode length, faults, ...) describe
+the training task, not the policy, and are ignored (listed in the result)."""
+
+
+@dataclasses.dataclass
+class PolicySpec:
+    """How to run one policy.
+
+    Attributes:
+        label: name in the results (the policy name or the model path as given).
+        action_mode: ``"torque"``, ``"residual"`` or ``"reference"``.
+        controller: inner loop for residual mode: None (zero), a baseline name, or an
+            InnerController instance.
+        controller_overrides: fields of the controller's config (``make_controller``).
+        scenario_overrides: dotted config overrides the policy needs (from a sidecar).
+        ignored_overrides: sidecar overrides not imposed (training-task settings).
+        act: observations (B, F, obs) float32 -> actions (B, F, 2) in [-1, 1]; None means
+            the zero action.
+    """
+
+    label: str
+    action_mode: str
+    controller: Any = None
+    controller_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    scenario_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    ignored_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    act: Callable[[np.ndarray], np.ndarray] | None = None
+
+    @property
+    def controller_name(self) -> str | None:
+        if self.action_mode == "torque" or self.controller is None:
+            return None
+        if isinstance(self.controller, str):
+            return self.controller
+        return type(self.controller).__name__
+
+
+def sidecar_path(model_path: str | Path) -> Path:
+    """``model.zip`` -> ``model.json`` (the metadata written beside a saved model)."""
+    p = Path(model_path)
+    return p.with_suffix(".json") if p.suffix.lower() == ".zip" else Path(str(p) + ".json")
+
+
+def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
+    """The sidecar of a saved model, with defaults.
+
+    The sidecar ``<model>.json`` (``model.zip`` -> ``model.json``; ``model.zip.json`` is
+    accepted too) is a mapping::
+
+        {"action_mode": "residual" | "reference" | "torque",  # default "residual"
+         "controller": "ppc" | ... | null,            # inner loop, default "ppc"
+         "controller_overrides": {...},               # optional make_controller fields
+         "scenario": "default",                       # optional, the training scenario (informational)
+         "scenario_overrides": {"action.residual_scale": 0.2, ...},  # optional, dotted or nested
+         "vecnormalize": "vecnormalize.pkl",          # optional, relative to the sidecar
+         "deterministic": true}                       # optional
+
+    Of ``scenario_overrides`` only the keys that define the policy's interface
+    (:data:`INTERFACE_PREFIXES`: ``action.*`` except the mode, ``sensing.max_obstacles``,
+    ``sim.env_dt``) are imposed on the evaluated scenario (the caller's own overrides
+    still win); the rest describe the training task and are ignored. Unknown keys are
+    errors.
+    """
+    candidates = [sidecar_path(model_path), Path(str(model_path) + ".json")]
+    meta: dict[str, Any] = {}
+    for c in candidates:
+        if c.is_file():
+            meta = json.loads(c.read_text())
+            if not isinstance(meta, dict):
+                raise ValueError(f"{c}: model metadata must be a JSON object")
+            unknown = sorted(set(meta) - set(SIDECAR_KEYS))
+            if unknown:
+                raise ValueError(f"{c}: unknown key(s) {unknown}; allowed: {list(SIDECAR_KEYS)}")
+            meta = {**meta, "_path": str(c)}
+            break
+    out = {"action_mode": "residual", "controller": "ppc", "controller_overrides": {},
+           "scenario_overrides": {}, "vecnormalize": None, "deterministic": True, **meta}
+    if out["action_mode"] not in ACTION_MODES:
+        raise ValueError(f"model metadata action_mode must be one of {ACTION_MODES}; "
+                         f"got {out['action_mode']!r}")
+    return out
+
+
+def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+    try:
+        from stable_baselines3 import PPO
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError("evaluating a saved model needs stable-baselines3: "
+                          "pip install 'formation-env[train]'") from exc
+    model = PPO.load(str(path), device="cpu")
+    normalizer = None
+    if meta.get("vecnormalize"):
+        import pickle
+
+        vn_path = Path(meta["_path"]).parent / meta["vecnormalize"] if "_path" in meta \
+            else Path(meta["vecnormalize"])
+        with open(vn_path, "rb") as fh:
+            normalizer = pickle.load(fh)  # a VecNormalize without its venv
+    deterministic = bool(meta.get("deterministic", True))
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        b, f, n = obs.shape
+        flat = obs.reshape(b * f, n)
+        if normalizer is not None:
+            flat = normalizer.normalize_obs(flat).astype(np.float32)
+        actions, _ = model.predict(flat, deterministic=deterministic)
+        return np.clip(np.asarray(actions, dtype=np.float64).reshape(b, f, 2), -1.0, 1.0)
+
+    return act
+
+
+def _load_rllib(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+    """An RLlib checkpoint folder (``formation train --backend rllib``): its shared
+    follower RLModule, (B, F, obs) -> (B, F, 2) (see :mod:`training.rllib_backend`)."""
+    from training.rllib_backend import load_policy
+
+    return load_policy(path, deterministic=bool(meta.get("deterministic", True)))
+
+
+def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, val in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(val, Mapping):
+            out.update(_flatten(val, name + "."))
+        else:
+            out[name] = val
+    return out
+
+
+def split_model_overrides(overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(interface overrides imposed at evaluation, training-task overrides ignored), both
+    dotted; ``action.mode`` is never taken from here (``action_mode`` decides)."""
+    flat = _flatten(overrides)
+    keep = {k: v for k, v in flat.items() if k != "action.mode"
+            and any(k == p or (p.endswith(".") and k.startswith(p)) for p in INTERFACE_PREFIXES)}
+    return keep, {k: v for k, v in flat.items() if k not in keep}
+
+
+def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = None) -> PolicySpec:
+    """A policy name, a saved-model path or an InnerController -> :class:`PolicySpec`."""
+    ov = dict(controller_overrides or {})
+    if isinstance(policy, PolicySpec):
+        return policy
+    if isinstance(policy, str) and policy in REFERENCE_POLICIES:
+        return PolicySpec(label=policy, action_mode="residual", controller=policy,
+                          controller_overrides=ov)
+    if isinstance(policy, str) and policy == "zero":
+        return PolicySpec(label="zero", action_mode="torque")
+    if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
+        from training.offset_policy import is_policy_file, offset_actions, read_policy_file
+
+        if not is_policy_file(policy):
+            raise ValueError(f"policy file {str(policy)!r} not found or not a constant-offset "
+                             "policy (formation calibrate writes them)")
+        data = read_policy_file(policy)
+        return PolicySpec(label=str(policy), action_mode="reference",
+                          controller=data["controller"], controller_overrides=ov,
+                          act=offset_actions(float(data["distance"]), float(data["outward"])))
+    if isinstance(policy, (str, Path)):
+        path = Path(policy)
+        rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
+        if not rllib and (path.suffix.lower() != ".zip" or not path.is_file()):
+            raise ValueError(f"policy must be one of {POLICY_NAMES}, the path of a saved "
+                             f"model (.zip) or an RLlib checkpoint folder; got {str(policy)!r}"
+                             + ("" if path.suffix.lower() != ".zip" else " (file not found)"))
+        meta = read_model_metadata(path)
+        interface, ignored = split_model_overrides(meta["scenario_overrides"])
+        return PolicySpec(label=str(policy), action_mode=meta["action_mode"],
+                          controller=meta["controller"] if meta["action_mode"] != "torque" else None,
+                          controller_overrides={**meta["controller_overrides"], **ov},
+                          scenario_overrides=interface, ignored_overrides=ignored,
+                          act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta))
+    if all(hasattr(policy, a) for a in ("reset", "step", "funnel_violation")):
+        return PolicySpec(label=type(policy).__name__, action_mode="residual", controller=policy)
+    raise ValueError(f"policy must be one of {POLICY_NAMES}, a saved model path (.zip) or an "
+                     f"InnerController; got {policy!r}")
+
+
+def policy_config(spec: PolicySpec, config: EnvConfig,
+                  overrides: Mapping[str, Any] | None = None) -> EnvConfig:
+    """The scenario as this policy runs it: sidecar overrides, the action mode, then the
+    caller's overrides."""
+    cfg = config
+    if spec.scenario_overrides:
+        cfg = cfg.replace(**spec.scenario_overrides)
+    if cfg.action.mode != spec.action_mode:
+        cfg = cfg.replace(**{"action.mode": spec.action_mode})
+    if overrides:
+        cfg = cfg.replace(**dict(overrides))
+        if cfg.action.mode != spec.action_mode:
+            raise ValueError(f"overrides set action.mode = {cfg.action.mode!r} but policy "
+                             f"{spec.label!r} runs in {spec.action_mode!r} mode")
+    return cfg
+
+
+def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
+    """The simulator of ``batch`` environments for ``spec`` on ``cfg`` (its inner loop built
+    with the spec's controller overrides)."""
+    if spec.action_mode == "torque" or spec.controller is None:
+        return FormationSim(cfg, batch_size=batch, controller=None)
+    if isinstance(spec.controller, str) and spec.controller_overrides:
+        from baselines import make_controller
+        from formation_env.core import controller_context
+
+        built = make_controller(spec.controller, controller_context(cfg),
+                                **spec.controller_overrides)
+        return FormationSim(cfg, batch_size=batch, controller=built)
+    return FormationSim(cfg, batch_size=batch, controller=spec.controller)
+
+
+__all__ = ["INTERFACE_PREFIXES", "POLICY_NAMES", "REFERENCE_POLICIES", "SIDECAR_KEYS",
+           "PolicySpec", "make_policy", "make_sim", "policy_config", "read_model_metadata",
+           "sidecar_path", "split_model_overrides"]

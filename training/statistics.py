@@ -1,0 +1,153 @@
+"""The summary of an evaluation: metrics over episodes, with 95 % intervals.
+
+:func:`summarize` turns the per-episode rows of :mod:`training.episodes` (each episode's
+metrics as :mod:`formation_env.metrics` defines them) into the numbers a results file
+reports. Over K episodes:
+
+- ``distance_error_rms`` [m], ``bearing_error_rms`` [rad]: RMS over all followers and
+  every physics sub-step of the steady-state window (t > duration / 2 of the *scheduled*
+  episode, accumulated by the simulator at the physics rate), then the mean over
+  episodes. An episode that terminates early (collision) contributes the part of the
+  window it reached; one that ended before the window has no tracking error and is left
+  out of these two means (``window_episodes`` counts the episodes that entered it) - it
+  is counted in ``collision_episodes`` instead, never hidden.
+- ``connectivity_rate``: fraction of episodes in which every tree edge stayed connected
+  (d_ij < D) at every simulated physics sub-step.
+- ``collision_episodes``: episodes with any robot-robot collision OR obstacle collision
+  (clearance < 0); also ``robot_collision_episodes``, ``obstacle_collision_episodes`` and
+  ``collision_rate``. ``early_terminations`` counts episodes that ended before the time
+  limit.
+- ``min_obstacle_clearance`` [m]: minimum over episodes (and followers and sub-steps) of
+  distance to obstacle centre - radius - R_m; ``null`` for scenarios without obstacles.
+- ``funnel_violation_rate``: fraction of episodes in which the inner controller reported
+  any |z| >= 1 (its sticky ``funnel_violation`` flag); ``null`` when the inner loop has no
+  funnels (classical, potential field, zero, pure torque-mode policies).
+- ``max_abs_z``: per channel (distance, bearing, heading, linear_velocity,
+  angular_velocity), the maximum over episodes and followers of the controller's running
+  max |z| (when it provides ``diagnostics()``), else ``null``.
+- ``torque_rms`` [N m]: RMS of the applied torque (after faults) over both wheels, all
+  followers and every simulated physics sub-step, mean over episodes.
+- ``torque_variation`` [N m/s]: total variation of the applied torque at the physics rate
+  divided by the simulated time, averaged over wheels and followers, mean over episodes.
+  It counts every jump of the applied torque between sub-steps, including the steps
+  caused by fault onsets and ends (the simulator does not count a jump from rest at the
+  episode's first sub-step).
+- ``peak_torque`` [N m]: maximum |applied torque| over episodes.
+- ``diverged_episodes``: episodes the simulator ended because the closed loop blew up
+  numerically (its ``diverged`` flag; e.g. the printed PPC law), or whose state became
+  non-finite. They count in ``early_terminations``; a mean that would include a
+  non-finite value is written as ``null``, never silently averaged over the rest.
+- ``<metric>_ci95 = [lo, hi]``: for means (errors, torques) a percentile bootstrap over
+  episodes (2000 resamples, fixed generator seed 0, so the interval is reproducible); for
+  rates (connectivity, collision, funnel violation) the Wilson score interval, which
+  stays honest at 0 % and 100 %. ``ci_method`` in every result says so.
+
+Non-finite numbers are written to JSON as ``null``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from training.episodes import PER_EPISODE_KEYS
+
+Z_CHANNELS = ("distance", "bearing", "heading", "linear_velocity", "angular_velocity")
+"""Names of the PPC's five normalised errors z1..z5 (eq. (9))."""
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+CI_METHOD = {
+    "means": f"percentile bootstrap over episodes ({BOOTSTRAP_RESAMPLES} resamples, "
+             f"generator seed {BOOTSTRAP_SEED})",
+    "rates": "Wilson score interval",
+}
+MEAN_METRICS = ("distance_error_rms", "bearing_error_rms", "torque_rms", "torque_variation")
+RATE_METRICS = ("connectivity_rate", "collision_rate", "funnel_violation_rate")
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list[float]:
+    """95 % Wilson score interval of a proportion."""
+    if n <= 0:
+        return [math.nan, math.nan]
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return [lo, hi]
+
+
+def bootstrap_interval(values: Sequence[float]) -> list[float]:
+    """95 % percentile-bootstrap interval of the mean (finite values only)."""
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return [math.nan, math.nan]
+    if x.size == 1:
+        return [float(x[0]), float(x[0])]
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    idx = rng.integers(0, x.size, size=(BOOTSTRAP_RESAMPLES, x.size))
+    means = x[idx].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def _mean(values: Sequence[float], include: Sequence[bool]) -> float:
+    """Mean over the included episodes; NaN (JSON null) if any of them is not finite
+    (a diverged simulation has no honest finite value) or none is included."""
+    x = [float(v) for v, ok in zip(values, include) if ok]
+    if not x or not all(math.isfinite(v) for v in x):
+        return math.nan
+    return float(np.mean(x))
+
+
+def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The summary metrics of per-episode rows (see the module docstring)."""
+    n = len(rows)
+    col = {k: [r[k] for r in rows] for k in PER_EPISODE_KEYS}
+    out: dict[str, Any] = {}
+    in_window = [w > 0 for w in col["window_substeps"]]
+    for key in MEAN_METRICS:
+        include = in_window if key in ("distance_error_rms", "bearing_error_rms") else [True] * n
+        out[key] = _mean(col[key], include)
+        vals = [v for v, ok in zip(col[key], include) if ok]
+        out[f"{key}_ci95"] = bootstrap_interval(vals) if math.isfinite(out[key]) \
+            else [math.nan, math.nan]
+    out["window_episodes"] = int(sum(in_window))
+    out["diverged_episodes"] = int(sum(col["diverged"]))
+    connected = int(sum(col["connected"]))
+    collisions = int(sum(col["collision"]))
+    out["connectivity_rate"] = connected / n
+    out["connectivity_rate_ci95"] = wilson_interval(connected, n)
+    out["collision_episodes"] = collisions
+    out["robot_collision_episodes"] = int(sum(col["robot_collision"]))
+    out["obstacle_collision_episodes"] = int(sum(col["obstacle_collision"]))
+    out["collision_rate"] = collisions / n
+    out["collision_rate_ci95"] = wilson_interval(collisions, n)
+    out["early_terminations"] = int(sum(col["terminated"]))
+    out["mean_episode_duration"] = float(np.mean(col["duration"]))
+    clear = float(np.min(col["min_obstacle_clearance"]))
+    out["min_obstacle_clearance"] = clear if math.isfinite(clear) else None
+    if any(v is None for v in col["funnel_violation"]):
+        out["funnel_violation_rate"] = None
+        out["funnel_violation_rate_ci95"] = None
+    else:
+        k = int(sum(col["funnel_violation"]))
+        out["funnel_violation_rate"] = k / n
+        out["funnel_violation_rate_ci95"] = wilson_interval(k, n)
+    peaks = np.asarray(col["peak_torque"], dtype=float)
+    out["peak_torque"] = float(peaks.max()) if np.all(np.isfinite(peaks)) else math.nan
+    if any(v is None for v in col["max_abs_z"]):
+        out["max_abs_z"] = None
+    else:
+        mz = np.max(np.asarray(col["max_abs_z"], dtype=float), axis=0)
+        out["max_abs_z"] = {name: float(v) for name, v in zip(Z_CHANNELS, mz)}
+    out["ci_method"] = dict(CI_METHOD)
+    return out
+
+
+
+__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "CI_METHOD", "MEAN_METRICS", "RATE_METRICS",
+           "Z_CHANNELS", "bootstrap_interval", "summarize", "wilson_interval"]
