@@ -33,7 +33,6 @@ import json
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -42,23 +41,17 @@ from typing import Any
 import numpy as np
 
 from training import checkpoints
-from training.checkpoints import CHECKPOINT_PREFIX, list_checkpoints
+from training.checkpoints import list_checkpoints
 from training.errors import UserError, check_output_dir, report, warn
+from training.jsonio import dump_json
+from training.provenance import git_dirty, git_head
 
 BACKENDS = ("sb3", "rllib")
 
 
 # ---------------------------------------------------------------------- run records
 def _git_commit() -> dict[str, Any]:
-    root = Path(__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True,
-                               text=True, timeout=10).stdout.strip() != ""
-        return {"commit": commit or None, "dirty": dirty}
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None}
+    return {"commit": git_head(), "dirty": git_dirty()}
 
 
 def source_hashes() -> dict[str, str]:
@@ -95,7 +88,7 @@ def write_sidecar(model_zip: str | Path, cfg: dict[str, Any]) -> Path:
     from training.ppo import sidecar
 
     path = Path(model_zip).with_suffix(".json")
-    path.write_text(json.dumps(sidecar(cfg), indent=2) + "\n")
+    dump_json(sidecar(cfg), path)
     return path
 
 
@@ -136,103 +129,6 @@ def load_checkpoint(out: Path, cfg: dict[str, Any]):
     """(model, wall_clock_s) of the newest checkpoint that loads; skipped ones are warned
     about on stderr (training/checkpoints.py)."""
     return checkpoints.load_checkpoint(out, cfg, lambda m: warn("formation train --resume", m))
-
-
-# ---------------------------------------------------------------------- callbacks
-def _callbacks(out: Path, cfg: dict[str, Any], start_steps: int, wall_clock_before: float,
-               segment_start: float):
-    from stable_baselines3.common.callbacks import CheckpointCallback
-
-    class RolloutBoundaryCheckpoint(CheckpointCallback):
-        """SB3's CheckpointCallback, but saving when a rollout *starts* (after the previous
-        PPO update) once ``save_freq`` timesteps have passed since the last save, and at
-        the end of training; see the module docstring."""
-
-        def __init__(self, save_freq: int) -> None:
-            super().__init__(save_freq=save_freq, save_path=str(out / "checkpoints"),
-                             name_prefix=CHECKPOINT_PREFIX, save_vecnormalize=True)
-            self.last_saved = start_steps
-
-        def _save(self) -> None:
-            save_checkpoint(self.model, out, cfg, wall_clock_before, segment_start)
-            self.last_saved = self.model.num_timesteps
-
-        def _on_step(self) -> bool:
-            return True
-
-        def _on_rollout_start(self) -> None:
-            if self.model.num_timesteps - self.last_saved >= self.save_freq:
-                self._save()
-
-        def _on_training_end(self) -> None:
-            if self.model.num_timesteps != self.last_saved:
-                self._save()
-
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class RolloutMetrics(BaseCallback):
-        """Per-rollout formation metrics and throughput for TensorBoard: mean cost per
-        follower step (constraint violations), mean |distance error| [m], mean
-        |bearing error| [rad], formation-episodes ended, follower-steps/s, env-steps/s."""
-
-        def _on_rollout_start(self) -> None:
-            self.t0 = time.time()
-            self.n0 = self.model.num_timesteps
-            self.cost = 0.0
-            self.abs_ed = 0.0
-            self.abs_ep = 0.0
-            self.count = 0
-            self.ends = 0
-
-        def _on_step(self) -> bool:
-            vec_norm = self.model.get_vec_normalize_env()
-            obs = np.asarray(self.locals["new_obs"] if vec_norm is None
-                             else vec_norm.get_original_obs())
-            self.abs_ed += float(np.abs(obs[:, 0]).sum())
-            self.abs_ep += float(np.abs(np.arctan2(obs[:, 1], obs[:, 2])).sum())
-            self.cost += sum(i["cost"] for i in self.locals["infos"])
-            self.count += obs.shape[0]
-            self.ends += int(self.locals["dones"].sum())
-            return True
-
-        def _on_rollout_end(self) -> None:
-            env = self.model.get_env()
-            assert env is not None
-            f = env.num_envs // int(cfg["env"]["num_envs"])
-            dt = max(time.time() - self.t0, 1e-9)
-            n = self.model.num_timesteps - self.n0
-            rec = self.logger.record
-            rec("formation/cost_per_step", self.cost / max(self.count, 1))
-            rec("formation/abs_distance_error", self.abs_ed / max(self.count, 1))
-            rec("formation/abs_bearing_error", self.abs_ep / max(self.count, 1))
-            rec("formation/episodes_ended", self.ends // max(f, 1))
-            rec("time/rollout_follower_steps_per_s", n / dt)
-            rec("time/rollout_env_steps_per_s", n / f / dt)
-            rec("time/wall_clock_s", wall_clock_before + time.time() - segment_start)
-
-    class TqdmProgress(BaseCallback):
-        """A tqdm progress bar over timesteps (SB3's own needs ``rich`` as well)."""
-
-        def _on_training_start(self) -> None:
-            from tqdm.auto import tqdm
-
-            total = self.locals["total_timesteps"]
-            self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
-                            dynamic_ncols=True, mininterval=5.0, desc=cfg["name"])
-
-        def _on_step(self) -> bool:
-            self.bar.update(self.model.num_timesteps - self.bar.n)
-            return True
-
-        def _on_training_end(self) -> None:
-            self.bar.update(self.model.num_timesteps - self.bar.n)
-            self.bar.close()
-
-    every = int(cfg["train"]["checkpoint_every"])
-    cbs = [RolloutBoundaryCheckpoint(every), RolloutMetrics()]
-    if cfg["train"]["progress_bar"]:
-        cbs.append(TqdmProgress())
-    return cbs
 
 
 # ---------------------------------------------------------------------- main
@@ -360,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Path,
          model: Any, wall_before: float) -> int:
     """One training session (the model of a resumed run is given)."""
+    from training.callbacks import make_callbacks
     from training.ppo import make_model, make_vec_env
 
     target = int(cfg["train"]["total_timesteps"])
@@ -367,8 +264,8 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
     if not args.resume:
         shutil.copyfile(args.config, out / "config_source.yaml")
     info = run_info(argv)
-    (out / ("run_info.json" if not args.resume else f"run_info_resume_{int(time.time())}.json")
-     ).write_text(json.dumps(info, indent=2) + "\n")
+    dump_json(info, out / ("run_info.json" if not args.resume
+                           else f"run_info_resume_{int(time.time())}.json"))
 
     segment_start = time.time()
     if model is None:
@@ -378,7 +275,8 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
     print(f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"
           f"{' (resumed)' if args.resume else ''}", flush=True)
     if remaining > 0:
-        callbacks = _callbacks(out, cfg, start_steps, wall_before, segment_start)
+        callbacks = make_callbacks(out, cfg, start_steps, wall_before, segment_start,
+                                   save=save_checkpoint)
         model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callbacks,
                     tb_log_name="PPO", progress_bar=False,
                     log_interval=int(cfg["train"]["log_interval"]))
@@ -413,7 +311,7 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
                "follower_steps_per_s": round(end_steps / max(total_wall, 1e-9), 1),
                "env_steps_per_s": round(end_steps / followers / max(total_wall, 1e-9), 1),
                "final_model": str(final)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    dump_json(summary, out / "summary.json")
     print(f"formation train: done, {end_steps} timesteps; this session {seconds:.1f} s, "
           f"{seg['follower_steps_per_s']} follower-steps/s ({seg['env_steps_per_s']} "
           f"env-steps/s); model {final}", flush=True)
