@@ -54,9 +54,10 @@ def follower_color(k: int) -> str:
     return _PALETTE[k % len(_PALETTE)]
 
 
-def _figure(width: float, height: float, dpi: float = 100):
-    """A figure on an Agg canvas. Made at the dpi it is saved with, the text measured for
-    its layout is measured once (matplotlib caches text extents per dpi)."""
+def agg_figure(width: float, height: float, dpi: float | None = 100):
+    """A figure on an Agg canvas, ``width`` x ``height`` inches (``dpi`` None: matplotlib's
+    default). Made at the dpi it is saved with, the text measured for its layout is
+    measured once (matplotlib caches text extents per dpi)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -78,7 +79,8 @@ def _margins(fig, left: float, right: float, top: float, bottom: float) -> None:
     fig.subplots_adjust(left=left / w, right=1.0 - right / w, top=1.0 - top / h, bottom=bottom / h)
 
 
-def _save(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
+def save_figure(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
+    """``fig`` as ``path`` with each suffix of ``formats`` (folders made); the files."""
     out = []
     for fmt in formats:
         p = path.with_suffix("." + fmt)
@@ -86,6 +88,17 @@ def _save(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
         fig.savefig(p, dpi=dpi)
         out.append(p)
     return out
+
+
+def _finish_rows(fig, axes, title: str, path: str | Path, formats: Sequence[str],
+                 dpi: int) -> list[Path]:
+    """The end of a figure with a row per follower: time labels under the last row, the
+    title, the layout, the files."""
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    _tight_layout(fig)
+    return save_figure(fig, Path(path), formats, dpi)
 
 
 def _rows(rec: Mapping[str, Any]) -> tuple[list[int], str]:
@@ -146,7 +159,7 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         span = np.ptp(poses[..., :2].reshape(-1, 2), axis=0) + 2 * D
         width = 7.0
         height = float(np.clip(width * span[1] / max(span[0], 1e-6), 3.0, 7.0)) + 0.6
-        fig = _figure(width, height, dpi)
+        fig = agg_figure(width, height, dpi)
         ax = fig.add_subplot(1, 1, 1)
         for ob in obstacles:
             ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35", zorder=2))
@@ -195,7 +208,7 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         ax.set_ylabel("y [m]")
         ax.set_title(f"Trajectories: {_title(rec)}", y=1.0)
         _margins(fig, left=0.75, right=0.15, top=0.35, bottom=0.5)
-        return _save(fig, Path(path), formats, dpi)
+        return save_figure(fig, Path(path), formats, dpi)
 
 
 def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
@@ -215,7 +228,7 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
     e_d = np.asarray(rec["distance_error"])
     e_p = np.asarray(rec["bearing_error"])
     with _style():
-        fig = _figure(8.0, 1.9 * len(shown) + 0.8, dpi)
+        fig = agg_figure(8.0, 1.9 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -252,12 +265,9 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
             if row == 0:
                 ax_d.legend(loc="upper right")
                 ax_p.legend(loc="upper right")
-        axes[-1, 0].set_xlabel("time [s]")
-        axes[-1, 1].set_xlabel("time [s]")
-        fig.suptitle(f"Tracking errors{' in prescribed-performance funnels' if funnels else ''}: "
-                     f"{_title(rec)}{note}")
-        _tight_layout(fig)
-        return _save(fig, Path(path), formats, dpi)
+        title = ("Tracking errors" + (" in prescribed-performance funnels" if funnels else "")
+                 + f": {_title(rec)}{note}")
+        return _finish_rows(fig, axes, title, path, formats, dpi)
 
 
 def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
@@ -271,7 +281,7 @@ def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str
     app = np.asarray(rec["applied_torque"])
     faults = _fault_mask(rec)
     with _style():
-        fig = _figure(8.0, 1.8 * len(shown) + 0.8, dpi)
+        fig = agg_figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, sharey="row", squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -286,11 +296,8 @@ def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str
                     ax.set_ylabel("torque [N m]")
                 if row == 0:
                     ax.legend(loc="upper right")
-        axes[-1, 0].set_xlabel("time [s]")
-        axes[-1, 1].set_xlabel("time [s]")
-        fig.suptitle(f"Wheel torques (sampled at the env step): {_title(rec)}{note}")
-        _tight_layout(fig)
-        return _save(fig, Path(path), formats, dpi)
+        return _finish_rows(fig, axes, f"Wheel torques (sampled at the env step): {_title(rec)}{note}",
+                            path, formats, dpi)
 
 
 def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
@@ -308,7 +315,7 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
     bias = np.asarray(rec["fault_bias"])
     styles = {0: "-", 1: "-."}
     with _style():
-        fig = _figure(8.0, 1.8 * len(shown) + 0.8, dpi)
+        fig = agg_figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
@@ -328,11 +335,68 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
             if row == 0:  # outside the axes: the estimates use the whole range
                 ax_r.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
                 ax_z.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
-        axes[-1, 0].set_xlabel("time [s]")
-        axes[-1, 1].set_xlabel("time [s]")
-        fig.suptitle(f"Adaptive fault estimates vs truth: {_title(rec)}{note}")
-        _tight_layout(fig)
-        return _save(fig, Path(path), formats, dpi)
+        return _finish_rows(fig, axes, f"Adaptive fault estimates vs truth: {_title(rec)}{note}",
+                            path, formats, dpi)
+
+
+def _frame_indices(steps: int, max_frames: int) -> list[int]:
+    """Every s-th env step, at most ``max_frames`` of them, and always the last."""
+    stride = max(1, int(math.ceil(steps / max_frames)))
+    idx = list(range(0, steps, stride))
+    if idx[-1] != steps - 1:
+        idx.append(steps - 1)
+    return idx
+
+
+def _gif_canvas(rec: Mapping[str, Any], size: tuple[int, int]) -> Any:
+    """The rasteriser frame of the GIF with its static part: the view around every pose,
+    the grid and the obstacles (with their R_m-inflated boundary)."""
+    from formation_env.raster import Frame
+
+    poses = np.asarray(rec["poses"])
+    R = float(rec["collision_radius"])
+    xy = poses[..., :2].reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
+    fr = Frame(size, dpi=100, aspect=float((hi[1] - lo[1]) / (hi[0] - lo[0])),
+               font_pt=_RC["axes.labelsize"], tick_pt=_RC["xtick.labelsize"])
+    fr.set_view((lo[0], hi[0]), (lo[1], hi[1]))
+    fr.grid(0.8, "#b0b0b0", _RC["grid.alpha"])
+    for ob in np.asarray(rec["obstacles"]).reshape(-1, 3):
+        fr.disc(ob[:2], ob[2], "0.35")
+        fr.circle(ob[:2], ob[2], 1.0, "0.35")
+        fr.circle(ob[:2], ob[2] + R, 1.0, "0.35", ls=":")
+    return fr
+
+
+def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str]) -> None:
+    """The robots of env step ``i`` onto ``fr``: tree edges (red dashed when out of
+    range), discs, ranges, red rings on faulty followers, heading ticks, the time."""
+    poses = np.asarray(rec["poses"])
+    R, D, a = float(rec["collision_radius"]), float(rec["comm_range"]), float(rec["axle_offset"])
+    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
+    n = poses.shape[1]
+    p = poses[i]
+    ok = np.asarray(rec["connected"], dtype=bool)[i]
+    base = _rear_axle(p[np.asarray(rec["parents"], dtype=int)], a)
+    fr.segments(base[ok], p[1:][ok, :2], 0.9, "0.45")
+    for k in np.flatnonzero(~ok):
+        fr.polyline(np.stack([base[k], p[k + 1, :2]]), 0.9, "red", ls="--")
+    for r in range(n):
+        fr.disc(p[r, :2], R / 2, colors[r], alpha=0.5)
+        fr.circle(p[r, :2], R / 2, 1.0, colors[r], alpha=0.5)
+    for r in range(n):
+        fr.circle(p[r, :2], D, 0.4, colors[r], alpha=0.25)
+    for k in np.flatnonzero(faulty[i]):
+        fr.circle(p[k + 1, :2], R / 2 + 0.25, 1.8, "red")
+    heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
+    fr.segments(p[:, :2], heads, 1.3, "k")
+    collided = "collision" in rec and "obstacle_collision" in rec and bool(
+        (np.asarray(rec["collision"], dtype=bool)[i]
+         | np.asarray(rec["obstacle_collision"], dtype=bool)[i]).any())
+    fr.text(f"t = {np.asarray(rec['time'])[i]:5.2f} s", 0.02 * fr.width, 0.03 * fr.height,
+            size_pt=8, color="red" if collided else "k", va="top", box=("white", 0.8),
+            tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
+                 + ("   COLLISION" if collided else ""))
 
 
 def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
@@ -352,61 +416,19 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
         print("animate: Pillow is not installed, skipping the GIF "
               "(pip install 'formation-env[gif]')")
         return None
-    from formation_env.raster import Frame, GrowingPaths
+    from formation_env.raster import GrowingPaths
 
     poses = np.asarray(rec["poses"])
-    t = np.asarray(rec["time"])
-    parents = np.asarray(rec["parents"], dtype=int)
-    R, D, a = float(rec["collision_radius"]), float(rec["comm_range"]), float(rec["axle_offset"])
-    obstacles = np.asarray(rec["obstacles"]).reshape(-1, 3)
-    connected = np.asarray(rec["connected"], dtype=bool)
-    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
-    hit: np.ndarray | None = None
-    if "collision" in rec and "obstacle_collision" in rec:
-        hit = np.asarray(rec["collision"], dtype=bool) | np.asarray(rec["obstacle_collision"], dtype=bool)
-    n = poses.shape[1]
-    stride = max(1, int(math.ceil(len(t) / max_frames)))
-    frames_idx = list(range(0, len(t), stride))
-    if frames_idx[-1] != len(t) - 1:
-        frames_idx.append(len(t) - 1)
-    xy = poses[..., :2].reshape(-1, 2)
-    lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
-    fr = Frame(size, dpi=100, aspect=float((hi[1] - lo[1]) / (hi[0] - lo[0])),
-               font_pt=_RC["axes.labelsize"], tick_pt=_RC["xtick.labelsize"])
-    fr.set_view((lo[0], hi[0]), (lo[1], hi[1]))
-    fr.grid(0.8, "#b0b0b0", _RC["grid.alpha"])
-    for ob in obstacles:
-        fr.disc(ob[:2], ob[2], "0.35")
-        fr.circle(ob[:2], ob[2], 1.0, "0.35")
-        fr.circle(ob[:2], ob[2] + R, 1.0, "0.35", ls=":")
-    colors = [LEADER_COLOR] + [follower_color(k) for k in range(n - 1)]
+    fr = _gif_canvas(rec, size)
+    colors = [LEADER_COLOR] + [follower_color(k) for k in range(poses.shape[1] - 1)]
     # the static part (grid, obstacles), then the trails growing over it
     trails = GrowingPaths(fr, np.swapaxes(poses[..., :2], 0, 1), 0.9, colors, alpha=0.7)
     title = _title(rec)
     images = []
     palette = None
-    for i in frames_idx:
+    for i in _frame_indices(len(np.asarray(rec["time"])), max_frames):
         trails.reveal(i)
-        p = poses[i]
-        ok = connected[i]
-        base = _rear_axle(p[parents], a)
-        fr.segments(base[ok], p[1:][ok, :2], 0.9, "0.45")
-        for k in np.flatnonzero(~ok):
-            fr.polyline(np.stack([base[k], p[k + 1, :2]]), 0.9, "red", ls="--")
-        for r in range(n):
-            fr.disc(p[r, :2], R / 2, colors[r], alpha=0.5)
-            fr.circle(p[r, :2], R / 2, 1.0, colors[r], alpha=0.5)
-        for r in range(n):
-            fr.circle(p[r, :2], D, 0.4, colors[r], alpha=0.25)
-        for k in np.flatnonzero(faulty[i]):
-            fr.circle(p[k + 1, :2], R / 2 + 0.25, 1.8, "red")
-        heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
-        fr.segments(p[:, :2], heads, 1.3, "k")
-        collided = hit is not None and bool(hit[i].any())
-        fr.text(f"t = {t[i]:5.2f} s", 0.02 * fr.width, 0.03 * fr.height, size_pt=8,
-                color="red" if collided else "k", va="top", box=("white", 0.8),
-                tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
-                     + ("   COLLISION" if collided else ""))
+        _draw_step(fr, rec, i, colors)
         frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=_RC["axes.titlesize"]))
         if palette is None:  # one palette for the whole GIF, from the first frame
             palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
@@ -438,5 +460,5 @@ def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
     return written
 
 
-__all__ = ["animate", "follower_color", "plot_errors", "plot_estimates", "plot_torques",
-           "plot_trajectories", "write_figures"]
+__all__ = ["agg_figure", "animate", "follower_color", "plot_errors", "plot_estimates",
+           "plot_torques", "plot_trajectories", "save_figure", "write_figures"]

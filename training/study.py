@@ -1,9 +1,9 @@
-"""The reference-controller study (issue 4, items 7 and 8): the evidence behind docs/results.md.
+"""The reference-controller study: the evidence behind docs/results.md.
 
 Command::
 
-    python -m training.study --episodes 100 --out docs/results_data [--quick]
-    (also ``formation study ...`` once the CLI wires it to ``training.study:main``)
+    formation study --episodes 100 --out docs/results_data [--quick]
+    (the same as ``python -m training.study ...``)
 
 What it runs (every call of :func:`training.evaluate.evaluate` is one batch of all its
 episodes; episode k of every cell uses seed ``--seed + k``, so every controller meets the
@@ -35,8 +35,9 @@ same initial conditions, faults, disturbances and parameter draws):
 
 Outputs in ``--out``: ``study.json`` (every number, the settings, the git commit, the
 package version and each preset's full config), ``study_episodes.json`` (the per-episode
-rows), ``tables.md`` (markdown tables to paste into docs/results.md); figures in
-``--figures`` (default ``docs/figures``).
+rows), ``tables.md`` (markdown tables to paste into docs/results.md, written by
+:mod:`training.study_tables`); figures in ``--figures`` (default ``docs/figures``, drawn by
+:mod:`training.study_figures`).
 
 ``--quick``: 4 episodes, two presets, three controllers, a reduced sensitivity sweep - a
 smoke run of the whole pipeline (its numbers are not evidence).
@@ -45,6 +46,7 @@ smoke run of the whole pipeline (its numbers are not evidence).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import shlex
@@ -57,7 +59,12 @@ import numpy as np
 
 from formation_env.config import to_dict
 from formation_env.presets import get_preset, list_presets
-from training.evaluate import PolicySpec, evaluate, git_commit, jsonable, write_json
+from training.evaluate import evaluate
+from training.formatting import fmt_cell as _f
+from training.jsonio import finite_or_none, jsonable, write_json
+from training.policies import PolicySpec
+from training.provenance import git_commit
+from training.statistics import Z_CHANNELS
 
 DEFAULT_CONTROLLERS = ("ppc", "ppc-nonadaptive", "classical", "potential-field",
                        "ppc-own", "ppc-safe", "ppc-own-safe", "classical-safe")
@@ -79,15 +86,14 @@ STUDY_OVERRIDES = {"termination.on_collision": False}
 RHO_INF = {"distance": 0.1, "bearing": 0.1}
 """The PPC's steady-state funnel widths (``PPCConfig.distance_end`` [m], ``bearing_end``
 [rad]) against which the steady-state errors are read."""
-Z_CHANNELS = ("distance", "bearing", "heading", "linear_velocity", "angular_velocity")
 DEPTH_PRESET = "large"
 
 
 # --------------------------------------------------------------------------- helpers
-
 def _diagnostics(controller: Any) -> dict[str, np.ndarray]:
     """The inner controller's diagnostics (the PPC and the safety filter provide them)."""
     return controller.diagnostics()
+
 
 def spec(name: str, controller_overrides: Mapping[str, Any] | None = None) -> PolicySpec:
     """A reference-controller policy by ``baselines.make_controller`` name.
@@ -100,16 +106,6 @@ def spec(name: str, controller_overrides: Mapping[str, Any] | None = None) -> Po
         return PolicySpec(label="zero", action_mode="torque")
     return PolicySpec(label=name, action_mode="residual", controller=name,
                       controller_overrides=dict(controller_overrides or {}))
-
-
-def _finite(x: Any) -> float | None:
-    if x is None:
-        return None
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
 
 
 def cell_summary(result: Mapping[str, Any]) -> dict[str, Any]:
@@ -147,7 +143,7 @@ def cell_summary(result: Mapping[str, Any]) -> dict[str, Any]:
         "torque_rms_ci95": result["torque_rms_ci95"],
         "torque_variation": result["torque_variation"],
         "torque_variation_ci95": result["torque_variation_ci95"],
-        "torque_variation_median": _finite(np.median([r["torque_variation"] for r in rows])),
+        "torque_variation_median": finite_or_none(np.median([r["torque_variation"] for r in rows])),
         "peak_torque": result["peak_torque"],
         "diverged_episodes": result["diverged_episodes"],
         "window_episodes": result["window_episodes"],
@@ -265,294 +261,14 @@ def obstacle_gap_analysis(preset: str, episodes: int, seed: int) -> dict[str, An
             "gap_max": float(gap.max()), "share_gap_below_needed": float(np.mean(gap < 3 * rm))}
 
 
-# --------------------------------------------------------------------------- figures
-def _figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (7.0, 4.0)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, ncols, squeeze=False)
-    return fig, axes
-
-
-def figure_events(main: Sequence[Mapping[str, Any]], presets: Sequence[str],
-                  controllers: Sequence[str], path: Path) -> Path:
-    """Share of episodes with a robot-robot collision, an obstacle collision, a
-    disconnection, per preset and controller (grouped bars)."""
-    import matplotlib
-
-    with matplotlib.rc_context({"font.size": 8}):
-        fig, axes = _figure(3, 1, (10.0, 8.0))
-        cell = {(r["preset"], r["controller"]): r for r in main}
-        width = 0.8 / max(len(controllers), 1)
-        x = np.arange(len(presets))
-        for ax, (key, title) in zip(axes[:, 0], (
-                ("robot_collision_episodes", "episodes with a robot-robot collision"),
-                ("obstacle_collision_episodes", "episodes with an obstacle collision"),
-                ("disconnected_episodes", "episodes with an edge out of range"))):
-            for i, c in enumerate(controllers):
-                vals = [100.0 * cell[(p, c)][key] / cell[(p, c)]["episodes"]
-                        if (p, c) in cell else np.nan for p in presets]
-                ax.bar(x + (i - (len(controllers) - 1) / 2) * width, vals, width, label=c)
-            ax.set_ylabel("% of episodes")
-            ax.set_title(title)
-            ax.set_xticks(x)
-            ax.set_xticklabels(presets, rotation=20, ha="right")
-            ax.set_ylim(0, 105)
-        axes[0, 0].legend(ncol=4, loc="upper left")
-        fig.tight_layout()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-    return path
-
-
-def figure_depth(analysis: Mapping[str, Any], path: Path) -> Path:
-    rows = analysis["by_depth"]
-    dep = [r["depth"] for r in rows]
-    med = [r["max_abs_z_median"] for r in rows]
-    lo = [r["max_abs_z_p10"] for r in rows]
-    hi = [r["max_abs_z_p90"] for r in rows]
-    fig, axes = _figure(1, 1, (6.0, 3.6))
-    ax = axes[0, 0]
-    ax.fill_between(dep, lo, hi, alpha=0.3, label="10-90 % of episodes")
-    ax.plot(dep, med, "o-", label="median")
-    ax.axhline(1.0, color="red", ls="--", lw=1, label="|z| = 1 (funnel boundary)")
-    ax.set_yscale("log")
-    ax.set_xlabel("depth of the follower in the tree (1 = child of the root leader)")
-    ax.set_ylabel("max over the episode and z1..z5 of |z|")
-    ax.set_title(f"{analysis['controller']} on {DEPTH_PRESET} "
-                 f"({analysis['episodes']} episodes, seeds {analysis['seed']}..)")
-    ax.legend()
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
-
-
-def figure_trace(records: Mapping[str, Mapping[str, Any]], path: Path) -> Path:
-    """Paths and the follower-0/follower-1 distance of one recorded episode per controller."""
-    from matplotlib.patches import Circle
-
-    names = list(records)
-    fig, axes = _figure(2, len(names), (5.0 * len(names), 7.5))
-    for j, name in enumerate(names):
-        rec = records[name]
-        poses = np.asarray(rec["poses"])
-        t = np.asarray(rec["time"])
-        rm = float(rec["collision_radius"])
-        ax = axes[0, j]
-        for k in range(poses.shape[1]):
-            label = "leader" if k == 0 else f"follower {k - 1}"
-            ax.plot(poses[:, k, 0], poses[:, k, 1], lw=1, label=label,
-                    color="black" if k == 0 else None)
-        for ob in np.asarray(rec["obstacles"]):
-            ax.add_patch(Circle(ob[:2], ob[2], color="gray", alpha=0.6))
-            ax.add_patch(Circle(ob[:2], ob[2] + rm, fill=False, ls="--", color="gray"))
-        d01 = np.linalg.norm(poses[:, 1, :2] - poses[:, 2, :2], axis=-1)
-        k = int(np.argmin(d01))
-        ax.plot(poses[k, 1:3, 0], poses[k, 1:3, 1], "rx", ms=8, label=f"closest, t = {t[k]:.1f} s")
-        ax.set_aspect("equal")
-        ax.set_title(f"{name}: paths (dashed: obstacle + R_m)")
-        ax.legend(fontsize=7)
-        ax2 = axes[1, j]
-        ax2.plot(t, d01, label="|p(follower 0) - p(follower 1)| [m]")
-        ax2.axhline(rm, color="red", ls="--", lw=1, label="R_m")
-        ax2.plot(t, np.asarray(rec["bearing"])[:, 0], label="psi follower 0 [rad]")
-        ax2.plot(t, np.asarray(rec["bearing"])[:, 1], label="psi follower 1 [rad]")
-        clr = np.asarray(rec["obstacle_clearance"]).min(axis=1)
-        ax2.plot(t, np.clip(clr, -2, 6), label="min obstacle clearance [m]")
-        ax2.axhline(0.0, color="black", lw=0.8)
-        ax2.set_xlabel("t [s]")
-        ax2.set_ylim(-2.2, 6.0)
-        ax2.legend(fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
-
-
-def figure_sensitivity(sens: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    presets = sorted({r["preset"] for r in sens}, key=lambda p: [r["preset"] for r in sens].index(p))
-    labels = [s[0] for s in RATE_SETTINGS if any(r["setting"] == s[0] for r in sens)]
-    ctrls = sorted({r["controller"] for r in sens}, key=lambda c: [r["controller"] for r in sens].index(c))
-    fig, axes = _figure(2, len(presets), (5.5 * len(presets), 6.5))
-    cell = {(r["preset"], r["controller"], r["setting"]): r for r in sens}
-    x = np.arange(len(labels))
-    width = 0.8 / max(len(ctrls), 1)
-    for j, p in enumerate(presets):
-        for i, c in enumerate(ctrls):
-            tv = [(cell.get((p, c, s)) or {}).get("torque_variation") for s in labels]
-            fv = [(cell.get((p, c, s)) or {}).get("funnel_violation_rate") for s in labels]
-            axes[0, j].bar(x + (i - (len(ctrls) - 1) / 2) * width,
-                           [np.nan if v is None else v for v in tv], width, label=c)
-            axes[1, j].bar(x + (i - (len(ctrls) - 1) / 2) * width,
-                           [np.nan if v is None else 100 * v for v in fv], width, label=c)
-        axes[0, j].set_yscale("log")
-        axes[0, j].set_title(f"{p}: torque total variation [N m/s] (mean)")
-        axes[1, j].set_title(f"{p}: episodes with a funnel violation [%]")
-        for ax in axes[:, j]:
-            ax.set_xticks(x)
-            ax.set_xticklabels([s.replace("physics ", "ph ").replace("controller ", "ctl ")
-                                for s in labels], rotation=25, ha="right", fontsize=7)
-        axes[0, j].legend(fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
-
-
-# --------------------------------------------------------------------------- tables
-def _f(x: Any, digits: int = 3) -> str:
-    if isinstance(x, (bool, np.bool_)):
-        return str(bool(x))
-    if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    x = _finite(x)
-    if x is None:
-        return "-"
-    if abs(x) >= 1000:
-        return f"{x:.3g}" if abs(x) < 1e6 else f"{x:.1e}"
-    if abs(x) >= 100:
-        return f"{x:.0f}"
-    return f"{x:.{digits}f}"
-
-
-def _z(mz: Mapping[str, float] | None) -> str:
-    if not mz:
-        return "-"
-    return ", ".join(_f(mz[c], 2) for c in Z_CHANNELS)
-
-
-def tables_markdown(doc: Mapping[str, Any]) -> str:
-    main = doc["main"]
-    presets = doc["settings"]["presets"]
-    ctrls = doc["settings"]["controllers"]
-    cell = {(r["preset"], r["controller"]): r for r in main}
-    lines: list[str] = []
-    cmd = doc["command"]
-    lines += [f"Produced by `{cmd}` (git {doc['git_commit']}, formation_env {doc['version']}); "
-              f"episode k of every cell uses seed {doc['settings']['seed']} + k; termination on "
-              "collision off (every episode runs its full length).", ""]
-
-    def matrix(title: str, fn) -> None:
-        lines.append(f"**{title}**")
-        lines.append("")
-        lines.append("| preset | " + " | ".join(f"`{c}`" for c in ctrls) + " |")
-        lines.append("|---|" + "---|" * len(ctrls))
-        for p in presets:
-            vals = [fn(cell[(p, c)]) if (p, c) in cell else "-" for c in ctrls]
-            lines.append(f"| {p} | " + " | ".join(vals) + " |")
-        lines.append("")
-
-    def frac(key: str):
-        return lambda r: f"{r[key]}/{r['episodes']}"
-
-    matrix("Connectivity kept on every edge at every physics sub-step (episodes)",
-           lambda r: f"{r['episodes'] - r['disconnected_episodes']}/{r['episodes']}")
-    matrix("Episodes with a robot-robot collision (any pair, centre distance < R_m)",
-           frac("robot_collision_episodes"))
-    matrix("Episodes with an obstacle collision (clearance < 0)", frac("obstacle_collision_episodes"))
-    matrix("Minimum obstacle clearance over all episodes [m]",
-           lambda r: _f(r["min_obstacle_clearance"], 2))
-    matrix("Episodes with a funnel violation (any |z| >= 1; PPC family only)",
-           lambda r: "-" if r["funnel_violation_rate"] is None
-           else f"{round(r['funnel_violation_rate'] * r['episodes'])}/{r['episodes']}")
-    matrix("Steady-state distance error RMS [m], mean over episodes (share of episodes <= rho(inf) = 0.1 m)",
-           lambda r: f"{_f(r['distance_error_rms'])} ({_f(r['share_distance_rms_within_rho_inf'], 2)})")
-    matrix("Steady-state bearing error RMS [rad] against the nominal bearing, mean (share <= rho(inf) = 0.1 rad)",
-           lambda r: f"{_f(r['bearing_error_rms'])} ({_f(r['share_bearing_rms_within_rho_inf'], 2)})")
-    matrix("Applied torque RMS [N m], mean over episodes", lambda r: _f(r["torque_rms"], 1))
-    matrix("Applied torque total variation [N m/s], mean (median)",
-           lambda r: f"{_f(r['torque_variation'], 1)} ({_f(r['torque_variation_median'], 1)})")
-    matrix("Peak |applied torque| [N m]", lambda r: _f(r["peak_torque"], 0))
-
-    lines.append("**Max |z| per channel (z1 distance, z2 bearing, z3 heading, z4 linear velocity, "
-                 "z5 angular velocity): maximum over all episodes / 95th percentile over episodes**")
-    lines.append("")
-    lines.append("| preset | controller | max | p95 |")
-    lines.append("|---|---|---|---|")
-    for p in presets:
-        for c in ctrls:
-            r = cell.get((p, c))
-            if r is None or not r["max_abs_z"]:
-                continue
-            lines.append(f"| {p} | `{c}` | {_z(r['max_abs_z'])} | {_z(r['max_abs_z_p95'])} |")
-    lines.append("")
-
-    if doc.get("paired"):
-        lines.append("**Options beyond the paper vs `ppc`, same seeds: episodes with the event "
-                     "under ppc -> under the option (removed / introduced)**")
-        lines.append("")
-        lines.append("| preset | option | robot-robot | obstacle | disconnected | funnel violation | "
-                     "median change of min clearance [m] |")
-        lines.append("|---|---|---|---|---|---|---|")
-        for row in doc["paired"]:
-            def ev(k: str) -> str:
-                e = row[k]
-                return f"{e['base']} -> {e['option']} (-{e['removed']} / +{e['introduced']})"
-            lines.append(f"| {row['preset']} | `{row['option']}` | {ev('robot_collision')} | "
-                         f"{ev('obstacle_collision')} | {ev('disconnected')} | {ev('funnel_violation')} | "
-                         f"{_f(row['median_clearance_change'], 3)} |")
-        lines.append("")
-
-    if doc.get("sensitivity"):
-        lines.append("**Rate sensitivity (physics step, controller period)**")
-        lines.append("")
-        lines.append("| preset | controller | setting | connected | robot / obstacle collisions | "
-                     "funnel viol. | max \\|z\\| (z1..z5) | e_d RMS [m] | e_psi RMS [rad] | "
-                     "tau RMS [N m] | TV [N m/s] | peak [N m] | diverged |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for r in doc["sensitivity"]:
-            fv = "-" if r["funnel_violation_rate"] is None else \
-                f"{round(r['funnel_violation_rate'] * r['episodes'])}/{r['episodes']}"
-            lines.append(
-                f"| {r['preset']} | `{r['controller']}` | {r['setting']} | "
-                f"{r['episodes'] - r['disconnected_episodes']}/{r['episodes']} | "
-                f"{r['robot_collision_episodes']} / {r['obstacle_collision_episodes']} | {fv} | "
-                f"{_z(r['max_abs_z'])} | {_f(r['distance_error_rms'])} | {_f(r['bearing_error_rms'])} | "
-                f"{_f(r['torque_rms'], 1)} | {_f(r['torque_variation'], 1)} | {_f(r['peak_torque'], 0)} | "
-                f"{r['diverged_episodes']} |")
-        lines.append("")
-
-    an = doc.get("analyses", {})
-    if an.get("depth"):
-        a = an["depth"]
-        lines.append(f"**`{a['controller']}` on `{DEPTH_PRESET}` by tree depth "
-                     f"({a['episodes']} episodes, seeds {a['seed']}..)**")
-        lines.append("")
-        lines.append("| depth | followers | median max \\|z\\| (10-90 %) | episodes with a violation | "
-                     "median first-violation time [s] | first channel (counts) |")
-        lines.append("|---|---|---|---|---|---|")
-        for r in a["by_depth"]:
-            lines.append(f"| {r['depth']} | {r['followers']} | {_f(r['max_abs_z_median'], 2)} "
-                         f"({_f(r['max_abs_z_p10'], 2)}-{_f(r['max_abs_z_p90'], 2)}) | "
-                         f"{_f(r['violation_share'], 2)} | {_f(r['first_violation_time_median'], 1)} | "
-                         f"{r['first_channel_counts']} |")
-        lines.append("")
-    for key in ("depth_variants",):
-        for a in an.get(key, []):
-            lines.append(f"- `{a['controller']}` on `{DEPTH_PRESET}` with {a['overrides']}: median max |z| "
-                         "by depth " + ", ".join(f"{r['depth']}: {_f(r['max_abs_z_median'], 2)}"
-                                                 for r in a["by_depth"]))
-        if an.get(key):
-            lines.append("")
-    if an.get("gap"):
-        g = an["gap"]
-        lines.append(f"**`{g['preset']}` obstacle geometry ({g['episodes']} seeds):** surface-to-surface "
-                     f"gap between the two obstacles {_f(g['gap_min'], 2)}-{_f(g['gap_max'], 2)} m "
-                     f"(median {_f(g['gap_median'], 2)}); two followers passing between them side by "
-                     f"side need 3 R_m = {_f(g['needed'], 2)} m; gap below that in "
-                     f"{_f(100 * g['share_gap_below_needed'], 0)} % of the seeds.")
-        lines.append("")
-    return "\n".join(lines) + "\n"
-
 
 # --------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m training.study",
-        description="The reference-controller study of docs/results.md (issue 4 items 7, 8).")
+        description="The reference-controller study of docs/results.md: every controller on "
+                    "every preset, the options beyond the paper on the same seeds, the rate "
+                    "sensitivity and the analyses behind its findings.")
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
     p.add_argument("--large-episodes", type=int, default=None,
                    help="episodes for the 16-follower 'large' preset (default: --episodes)")
@@ -588,7 +304,35 @@ def _log(msg: str) -> None:
     print(msg, flush=True)
 
 
-def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
+@dataclasses.dataclass
+class Plan:
+    """What one study runs (from the command line; see :func:`build_parser`)."""
+
+    episodes: int
+    presets: list[str]
+    controllers: list[str]
+    variants: dict[str, tuple[str, dict[str, Any]]]
+    large_episodes: int
+    sensitivity_presets: list[str]
+    sensitivity_settings: list[tuple[str, float, float, float]]
+    sensitivity_episodes: int
+    sensitivity_controllers: list[str]
+    overrides: dict[str, Any]
+    seed: int
+    duration: float | None
+
+    def spec(self, label: str) -> PolicySpec:
+        """The policy of a controller column (a variant: its controller and overrides)."""
+        if label in self.variants:
+            name, ov = self.variants[label]
+            s = spec(name, ov)
+            s.label = label
+            return s
+        return spec(label)
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    """The study's cells and settings from the parsed command line (presets checked)."""
     if args.quick:
         episodes = min(args.episodes, 4)
         presets = args.presets or ["default", "obstacles-simultaneous"]
@@ -612,37 +356,35 @@ def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
             raise SystemExit(f"--variant expects LABEL=NAME:JSON; got {item!r}")
         variants[label] = (name, json.loads(js) if js else {})
     controllers = [*controllers, *[v for v in variants if v not in controllers]]
-
-    def make_spec(label: str) -> PolicySpec:
-        if label in variants:
-            name, ov = variants[label]
-            s = spec(name, ov)
-            s.label = label
-            return s
-        return spec(label)
-
-    large_eps = args.large_episodes or episodes
-    sens_eps = args.sensitivity_episodes or episodes
-    sens_ctrls = args.sensitivity_controllers or list(SENSITIVITY_CONTROLLERS)
     base_ov: dict[str, Any] = dict(STUDY_OVERRIDES)
     if args.duration is not None:
         base_ov["sim.duration"] = float(args.duration)
-    seed = args.seed
-    t_start = time.time()
+    return Plan(episodes=episodes, presets=presets, controllers=controllers, variants=variants,
+                large_episodes=args.large_episodes or episodes,
+                sensitivity_presets=sens_presets, sensitivity_settings=sens_settings,
+                sensitivity_episodes=args.sensitivity_episodes or episodes,
+                sensitivity_controllers=args.sensitivity_controllers
+                or list(SENSITIVITY_CONTROLLERS),
+                overrides=base_ov, seed=args.seed, duration=args.duration)
+
+
+def run_grid(plan: Plan, t_start: float
+             ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[tuple[str, str], Any]]:
+    """The main grid: (rows, per-episode cells, per-episode rows by (preset, controller))."""
     main_rows: list[dict[str, Any]] = []
     episodes_out: list[dict[str, Any]] = []
     per_ep: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    total = len(presets) * len(controllers)
+    total = len(plan.presets) * len(plan.controllers)
     i = 0
-    for p in presets:
-        n = large_eps if p == "large" else episodes
-        for c in controllers:
+    for p in plan.presets:
+        n = plan.large_episodes if p == "large" else plan.episodes
+        for c in plan.controllers:
             i += 1
             t0 = time.time()
-            res = evaluate(make_spec(c), p, n, seed, overrides=base_ov)
+            res = evaluate(plan.spec(c), p, n, plan.seed, overrides=plan.overrides)
             wall = time.time() - t0
-            row = {"preset": p, "controller": c, "seed": seed, "overrides": base_ov,
-                   "controller_spec": list(variants.get(c, (c, {}))),
+            row = {"preset": p, "controller": c, "seed": plan.seed, "overrides": plan.overrides,
+                   "controller_spec": list(plan.variants.get(c, (c, {}))),
                    "wall_time_s": wall, **cell_summary(res)}
             main_rows.append(row)
             eps = episode_rows(res)
@@ -653,71 +395,117 @@ def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
                  f"obstacle {row['obstacle_collision_episodes']}, funnel "
                  f"{row['funnel_violation_rate']}, e_d {_f(row['distance_error_rms'])}, "
                  f"TV {_f(row['torque_variation'], 1)} | total {time.time() - t_start:.0f} s")
-    paired_rows = []
-    if "ppc" in controllers:
-        for p in presets:
-            for c in controllers:
-                if (c in BEYOND_PAPER or c in variants) and (p, c) in per_ep:
-                    paired_rows.append({"preset": p, "option": c,
-                                        **paired(per_ep[(p, "ppc")], per_ep[(p, c)])})
-    sens_rows: list[dict[str, Any]] = []
-    for p in sens_presets:
-        for label, ph, ctl, env in sens_settings:
-            ov = {**base_ov, "sim.physics_dt": ph, "sim.controller_dt": ctl, "sim.env_dt": env}
-            for c in sens_ctrls:
+    return main_rows, episodes_out, per_ep
+
+
+def paired_rows(plan: Plan, per_ep: Mapping[tuple[str, str], Any]) -> list[dict[str, Any]]:
+    """Every option beyond the paper (and every variant) against ``ppc`` on the same seeds."""
+    rows = []
+    if "ppc" in plan.controllers:
+        for p in plan.presets:
+            for c in plan.controllers:
+                if (c in BEYOND_PAPER or c in plan.variants) and (p, c) in per_ep:
+                    rows.append({"preset": p, "option": c,
+                                 **paired(per_ep[(p, "ppc")], per_ep[(p, c)])})
+    return rows
+
+
+def run_sensitivity(plan: Plan, t_start: float) -> list[dict[str, Any]]:
+    """The rate sweep: every setting x preset x controller of the plan."""
+    rows: list[dict[str, Any]] = []
+    for p in plan.sensitivity_presets:
+        for label, ph, ctl, env in plan.sensitivity_settings:
+            ov = {**plan.overrides, "sim.physics_dt": ph, "sim.controller_dt": ctl,
+                  "sim.env_dt": env}
+            for c in plan.sensitivity_controllers:
                 t0 = time.time()
-                res = evaluate(spec(c), p, sens_eps, seed, overrides=ov)
+                res = evaluate(spec(c), p, plan.sensitivity_episodes, plan.seed, overrides=ov)
                 wall = time.time() - t0
                 row = {"preset": p, "controller": c, "setting": label, "physics_dt": ph,
-                       "controller_dt": ctl, "env_dt": env, "seed": seed, "overrides": ov,
+                       "controller_dt": ctl, "env_dt": env, "seed": plan.seed, "overrides": ov,
                        "wall_time_s": wall, **cell_summary(res)}
-                sens_rows.append(row)
+                rows.append(row)
                 _log(f"[rates] {p:14s} {c:16s} {label:42s} {wall:6.1f} s | funnel "
                      f"{row['funnel_violation_rate']}, diverged {row['diverged_episodes']}, "
                      f"TV {_f(row['torque_variation'], 1)} | total {time.time() - t_start:.0f} s")
+    return rows
+
+
+def _depth_analyses(plan: Plan) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The PPC by tree depth on ``large``, then with each suspect switched off, and the
+    safety filter."""
+    n_depth = min(plan.large_episodes, 100)
+    ov = {} if plan.duration is None else {"sim.duration": float(plan.duration)}
+    depth = depth_analysis("ppc", n_depth, plan.seed, ov)
+    variants = [
+        depth_analysis("ppc", min(n_depth, 20), plan.seed, {**ov, **extra})
+        for extra in ({"faults.kind": "none", "disturbance.kind": "none",
+                       "model.uncertainty": 0.0},
+                      {"initial.distance_offset": 0.0, "initial.bearing_offset": 0.0,
+                       "initial.heading_offset": 0.0},
+                      {"sim.physics_dt": 0.0025, "sim.controller_dt": 0.005})]
+    variants.append(depth_analysis("ppc-safe", min(n_depth, 20), plan.seed, ov))
+    return depth, variants
+
+
+def _trace(record: Mapping[str, Any], seed: int) -> dict[str, Any]:
+    """Closest approach of followers 0 and 1 and the least obstacle clearance of a record."""
+    d01 = np.linalg.norm(record["poses"][:, 1, :2] - record["poses"][:, 2, :2], axis=-1)
+    return {"seed": seed, "min_follower01_distance": float(np.min(d01)),
+            "time_of_min": float(record["time"][int(np.argmin(d01))]),
+            "min_clearance": float(np.min(record["obstacle_clearance"]))}
+
+
+def run_analyses(plan: Plan) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(analyses, recorded episodes) of the presets that show why a claim fails."""
     analyses: dict[str, Any] = {}
     records: dict[str, Any] = {}
-    if not args.no_analyses:
-        if "large" in presets and "ppc" in controllers:
-            t0 = time.time()
-            n_depth = min(large_eps, 100)
-            ov = {} if args.duration is None else {"sim.duration": float(args.duration)}
-            analyses["depth"] = depth_analysis("ppc", n_depth, seed, ov)
-            analyses["depth_variants"] = [
-                depth_analysis("ppc", min(n_depth, 20), seed, {**ov, **extra})
-                for extra in ({"faults.kind": "none", "disturbance.kind": "none",
-                               "model.uncertainty": 0.0},
-                              {"initial.distance_offset": 0.0, "initial.bearing_offset": 0.0,
-                               "initial.heading_offset": 0.0},
-                              {"sim.physics_dt": 0.0025, "sim.controller_dt": 0.005})]
-            analyses["depth_variants"].append(depth_analysis("ppc-safe", min(n_depth, 20), seed, ov))
-            _log(f"[analysis] depth on large {time.time() - t0:.1f} s")
-        if "obstacles-simultaneous" in presets:
-            analyses["gap"] = obstacle_gap_analysis("obstacles-simultaneous", episodes, seed)
-            names = [c for c in ("ppc", "ppc-safe") if c in controllers]
-            for c in names:
-                res = evaluate(spec(c), "obstacles-simultaneous", 1, seed, overrides=base_ov,
-                               record=True)
-                records[c] = res["record"]
-            analyses["trace"] = {
-                c: {"seed": seed,
-                    "min_follower01_distance": float(np.min(np.linalg.norm(
-                        records[c]["poses"][:, 1, :2] - records[c]["poses"][:, 2, :2], axis=-1))),
-                    "time_of_min": float(records[c]["time"][int(np.argmin(np.linalg.norm(
-                        records[c]["poses"][:, 1, :2] - records[c]["poses"][:, 2, :2], axis=-1)))]),
-                    "min_clearance": float(np.min(records[c]["obstacle_clearance"]))}
-                for c in names}
-    figures: list[str] = []
-    if not args.no_figures:
-        fig_dir = Path(args.figures)
-        figures.append(str(figure_events(main_rows, presets, controllers,
-                                         fig_dir / "study_events.png")))
-        if analyses.get("depth"):
-            figures.append(str(figure_depth(analyses["depth"], fig_dir / "study_large_depth.png")))
-        if records:
-            figures.append(str(figure_trace(records, fig_dir / "study_simultaneous_trace.png")))
-        if sens_rows:
-            figures.append(str(figure_sensitivity(sens_rows, fig_dir / "study_rates.png")))
+    if "large" in plan.presets and "ppc" in plan.controllers:
+        t0 = time.time()
+        analyses["depth"], analyses["depth_variants"] = _depth_analyses(plan)
+        _log(f"[analysis] depth on large {time.time() - t0:.1f} s")
+    if "obstacles-simultaneous" in plan.presets:
+        analyses["gap"] = obstacle_gap_analysis("obstacles-simultaneous", plan.episodes,
+                                                plan.seed)
+        names = [c for c in ("ppc", "ppc-safe") if c in plan.controllers]
+        for c in names:
+            res = evaluate(spec(c), "obstacles-simultaneous", 1, plan.seed,
+                           overrides=plan.overrides, record=True)
+            records[c] = res["record"]
+        analyses["trace"] = {c: _trace(records[c], plan.seed) for c in names}
+    return analyses, records
+
+
+def write_study_figures(folder: Path, plan: Plan, main_rows: Sequence[Mapping[str, Any]],
+                        analyses: Mapping[str, Any], records: Mapping[str, Any],
+                        sens_rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The study's figures (training/study_figures.py) into ``folder``; their paths."""
+    from training import study_figures as sf
+
+    figures = [str(sf.figure_events(main_rows, plan.presets, plan.controllers,
+                                    folder / "study_events.png"))]
+    if analyses.get("depth"):
+        figures.append(str(sf.figure_depth(analyses["depth"], DEPTH_PRESET,
+                                           folder / "study_large_depth.png")))
+    if records:
+        figures.append(str(sf.figure_trace(records, folder / "study_simultaneous_trace.png")))
+    if sens_rows:
+        figures.append(str(sf.figure_sensitivity(sens_rows, [s[0] for s in RATE_SETTINGS],
+                                                 folder / "study_rates.png")))
+    return figures
+
+
+def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
+    """Run the study of ``args``; its results document (``_episodes``: the per-episode
+    cells, written to their own file)."""
+    plan = make_plan(args)
+    t_start = time.time()
+    main_rows, episodes_out, per_ep = run_grid(plan, t_start)
+    pairs = paired_rows(plan, per_ep)
+    sens_rows = run_sensitivity(plan, t_start)
+    analyses, records = ({}, {}) if args.no_analyses else run_analyses(plan)
+    figures = [] if args.no_figures else write_study_figures(
+        Path(args.figures), plan, main_rows, analyses, records, sens_rows)
     from formation_env import __version__
 
     doc = {
@@ -725,25 +513,27 @@ def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
         "version": __version__,
         "git_commit": git_commit(),
         "wall_time_s": time.time() - t_start,
-        "settings": {"episodes": episodes, "large_episodes": large_eps,
-                     "sensitivity_episodes": sens_eps, "seed": seed, "presets": presets,
-                     "controllers": controllers, "variants": variants,
-                     "sensitivity_presets": sens_presets,
-                     "sensitivity_controllers": sens_ctrls,
-                     "rate_settings": [list(s) for s in sens_settings],
-                     "overrides": base_ov, "rho_inf": RHO_INF, "quick": bool(args.quick)},
+        "settings": {"episodes": plan.episodes, "large_episodes": plan.large_episodes,
+                     "sensitivity_episodes": plan.sensitivity_episodes, "seed": plan.seed,
+                     "presets": plan.presets, "controllers": plan.controllers,
+                     "variants": plan.variants, "sensitivity_presets": plan.sensitivity_presets,
+                     "sensitivity_controllers": plan.sensitivity_controllers,
+                     "rate_settings": [list(s) for s in plan.sensitivity_settings],
+                     "overrides": plan.overrides, "rho_inf": RHO_INF, "quick": bool(args.quick)},
         "main": main_rows,
-        "paired": paired_rows,
+        "paired": pairs,
         "sensitivity": sens_rows,
         "analyses": analyses,
         "figures": figures,
-        "configs": {p: to_dict(get_preset(p, **base_ov)) for p in presets},
+        "configs": {p: to_dict(get_preset(p, **plan.overrides)) for p in plan.presets},
     }
     doc["_episodes"] = episodes_out
     return doc
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from training.study_tables import tables_markdown
+
     args = build_parser().parse_args(argv)
     if args.episodes < 1:
         raise SystemExit("--episodes must be >= 1")
@@ -760,7 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (out / "study_episodes.json").write_text(json.dumps(
         jsonable({"command": command, "seed": args.seed, "cells": episodes}),
         separators=(",", ":"), allow_nan=False) + "\n")
-    (out / "tables.md").write_text(tables_markdown(jsonable(doc)))
+    (out / "tables.md").write_text(tables_markdown(jsonable(doc), DEPTH_PRESET))
     _log(f"wrote {out / 'study.json'}, {out / 'study_episodes.json'}, {out / 'tables.md'}"
          + (f" and {len(doc['figures'])} figures" if doc["figures"] else "")
          + f" in {doc['wall_time_s']:.0f} s")
