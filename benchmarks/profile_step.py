@@ -21,7 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from training import bench  # noqa: E402
+from training.benchmarks.common import make_sim, run_steps  # noqa: E402
+from training.benchmarks.profile_bench import component_times  # noqa: E402
 
 
 def main() -> int:
@@ -40,18 +41,18 @@ def main() -> int:
     warm_up()
     controller = None if args.controller == "none" else args.controller
     fast = {"auto": None, "fast": True, "numpy": False}[args.path]
-    sim = bench._make_sim(get_preset(args.preset), args.batch, controller, fast)
+    sim = make_sim(get_preset(args.preset), args.batch, controller, fast)
     sim.reset(np.arange(args.batch))
-    bench._run_steps(sim, 2)
+    run_steps(sim, 2)
     prof = cProfile.Profile()
     prof.enable()
-    wall = bench._run_steps(sim, args.steps, collect=False)
+    wall = run_steps(sim, args.steps, collect=False)
     prof.disable()
     print(f"{args.preset}, B = {args.batch}, {args.steps} env steps, fast = "
           f"{getattr(sim, 'fast', False)}: {wall:.2f} s under the profiler")
     pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
     if controller == "ppc" and jit.AVAILABLE:
-        res = bench.component_times(args.preset, args.batch, min_time=1.0)
+        res = component_times(args.preset, args.batch, min_time=1.0)
         for key, value in res.items():
             if key.endswith("_us"):
                 print(f"{value:10.1f} us per env step  {key[:-3]}")

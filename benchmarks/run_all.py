@@ -1,4 +1,5 @@
-"""Run every benchmark: the same as ``formation bench`` (see training/bench.py).
+"""Run every benchmark from a source tree: the same as ``formation bench`` (training/bench.py,
+whose sections are the modules of training/benchmarks/).
 
     python benchmarks/run_all.py [--quick] [--json FILE] [--doc docs/performance.md] [--only SECTIONS]
 

@@ -27,14 +27,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a so
 
 import numpy as np  # noqa: E402
 
+from training.benchmarks.common import version  # noqa: E402
+
 
 def _version(module: str) -> str:
-    try:
-        from importlib.metadata import version
-
-        return version(module)
-    except Exception:
-        return "not installed"
+    return version(module) or "not installed"
 
 
 def _per_call(fn: Callable[[], Any], min_time: float, repeats: int = 5) -> float:

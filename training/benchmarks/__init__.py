@@ -1,0 +1,16 @@
+"""The benchmarks of ``formation bench``: one module per section, installed with the package.
+
+Every section module has ``run(quick) -> dict`` (its numbers, JSON data) and
+``markdown(result) -> str | None`` (its part of the report); the four that also run on
+their own (``render_bench``, ``figures_bench``, ``reset_bench``, ``vmas_compare``:
+``python -m training.benchmarks.render_bench`` or ``python benchmarks/render_bench.py``
+from a source tree) have ``target_rows(result)`` and a ``main`` as well.
+:mod:`training.benchmarks.common` holds the timing helpers and the machine record,
+:mod:`training.benchmarks.report` the headline numbers, the targets and the markdown of a
+whole run; ``training/bench.py`` is the command line that runs the sections.
+
+They live inside ``training`` (not in a top-level ``benchmarks`` package) because they
+measure training's own code (figures, evaluation, PPO) and so sit above it in the
+dependency order, and because a top-level package of that common name would be installed
+beside other distributions' folders of the same name.
+"""
