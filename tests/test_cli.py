@@ -11,7 +11,7 @@ import pytest
 from formation_env.config import from_dict
 from training import cli
 
-CONTRACT_METRICS = ("distance_error_rms", "bearing_error_rms", "connectivity_rate",
+RESULT_METRICS = ("distance_error_rms", "bearing_error_rms", "connectivity_rate",
                     "collision_episodes", "min_obstacle_clearance", "funnel_violation_rate",
                     "torque_rms", "torque_variation")
 
@@ -64,7 +64,7 @@ def test_eval_json_schema(tmp_path, capsys):
     assert [r["policy"] for r in doc["results"]] == ["ppc", "zero"]
     for r in doc["results"]:
         assert r["scenario"] == "obstacles" and r["episodes"] == 2 and r["seed"] == 7
-        for key in CONTRACT_METRICS:
+        for key in RESULT_METRICS:
             assert key in r, key
         for key in ("distance_error_rms", "torque_rms", "connectivity_rate"):
             lo, hi = r[f"{key}_ci95"]

@@ -1,5 +1,6 @@
-"""Configuration: presets of contract.md, dotted overrides, plain-data round trips and
-YAML/JSON scenario files (with a ``preset:`` base). Invalid values: test_bad_input.py."""
+"""Configuration: the presets (formation_env/presets.py), dotted overrides, plain-data round
+trips and YAML/JSON scenario files (with a ``preset:`` base). Invalid values:
+test_bad_input.py."""
 
 from __future__ import annotations
 

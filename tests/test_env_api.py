@@ -1,6 +1,6 @@
 """Conformance of the adapters: PettingZoo (parallel and AEC), Gymnasium (single and
 vector, registered id), Stable-Baselines3 (env checker and the batched VecEnv), rendering,
-and the contract's info keys."""
+and the info keys of docs/infos.md."""
 
 from __future__ import annotations
 

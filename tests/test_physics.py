@@ -68,7 +68,8 @@ def time_constant_v(kind: str) -> float:
 
 # ----------------------------------------------------------------------------- coefficients
 def test_printed_coefficients_match_the_paper():
-    """Eq. (2) as printed, hand-computed from the Fukao set (literature.md 1.1)."""
+    """Eq. (2) as printed, hand-computed from the robot parameters of Fukao et al. 2000 (the
+    defaults of RobotParams)."""
     p = RobotParams()
     r, b, a, mc, mw = p.wheel_radius, p.half_track, p.axle_offset, p.body_mass, p.wheel_mass
     m = mc + 2 * mw
@@ -82,7 +83,7 @@ def test_printed_coefficients_match_the_paper():
                     b_v=r / 2, b_w=r / (2 * b))
     for name, val in expected.items():
         assert float(getattr(k, name)) == pytest.approx(val, rel=1e-12, abs=1e-15), name
-    # paper-notes: v' = 0.205 (tau_r + tau_l) per N m in both readings
+    # in both readings of eq. (2): v' = 0.205 (tau_r + tau_l) per N m
     for kind in KINDS:
         kk = coeffs(kind)
         assert float(kk.b_v / kk.h_v) == pytest.approx(0.205, rel=0.01), kind

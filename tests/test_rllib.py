@@ -1,4 +1,4 @@
-"""RLlib training path (issue 6): multi-agent PPO with one policy shared by the followers
+"""RLlib training path: multi-agent PPO with one policy shared by the followers
 on RLlib's PettingZoo wrapper of our env; a tiny run gives a checkpoint that
 ``formation eval`` (and a sweep) loads beside SB3 models; --resume continues it.
 

@@ -1,4 +1,4 @@
-"""Evaluation sweeps (issue 6): the sweep file is validated once; on a local Ray instance
+"""Evaluation sweeps: the sweep file is validated once; on a local Ray instance
 a sweep's per-episode rows and summaries equal ``formation eval`` on the same seeds
 exactly; an interrupted sweep resumes without recomputing or losing finished cells.
 

@@ -1,5 +1,5 @@
 """Training pipeline: tiny run -> loadable model + sidecar, zero residual == PPC,
-fixed-seed determinism, interrupt + resume bit for bit (issue 5, item 7)."""
+fixed-seed determinism, interrupt + resume bit for bit."""
 
 from __future__ import annotations
 

@@ -146,7 +146,7 @@ def scenario_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The evaluation sidecar ``<model>.json`` (contract with training/evaluate.py)."""
+    """The evaluation sidecar ``<model>.json`` (read by :func:`training.policies.read_model_metadata`)."""
     env = cfg["env"]
     overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
     return {"action_mode": env["action_mode"], "controller": controller_of(cfg),

@@ -11,7 +11,8 @@ env:
   # Reward shaping of the training task only (the evaluation ignores it). The preset's
   # scales (0.5 m, 0.3 rad) are flat at the PPC's errors (~0.02 m, ~0.2 rad): with them
   # the reward cannot tell a better residual from the PPC. Tighter scales + a larger
-  # smoothness weight aim the residual at the issue's target (distance error, torque TV).
+  # smoothness weight aim the residual at what it should improve over the PPC (distance
+  # error, torque TV).
   scenario_overrides: {reward.distance_scale: 0.1, reward.bearing_scale: 0.15, reward.w_smooth: 0.2}
   action_mode: residual
   controller: ppc
