@@ -13,11 +13,9 @@ from training.benchmarks.common import (
     gc_off,
     load_average,
     log,
-    make_sim,
-    measure,
+    measure_new,
     paths,
     ppc_or_none,
-    run_steps,
     table,
 )
 
@@ -68,12 +66,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             row: dict[str, Any] = {"preset": preset, "followers": f, "batch": b, "robots": robots}
             for label, fast in paths():
                 for kind, c, ctrl in (("ppc", cfg, controller), ("physics", torque_cfg, None)):
-                    sim = make_sim(c, b, ctrl, fast)
-                    sim.reset(np.arange(b))
-                    run_steps(sim, 1)
-                    steps, wall = measure(sim, min_time)
+                    steps, wall = measure_new(c, b, ctrl, fast, min_time)
                     row[f"{label}_{kind}"] = robots * n_sub * steps / wall
-                    del sim
             row["bare_numpy"] = bare_kernel_rate(b, f, min_time=0.15 if quick else 0.4)
             row["load"] = load_average()
             rows.append(row)

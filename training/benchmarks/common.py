@@ -160,6 +160,16 @@ def measure(sim: Any, min_time: float, min_steps: int = 2) -> tuple[int, float]:
     return steps, wall
 
 
+def measure_new(cfg: Any, batch: int, controller: Any, fast: bool | None,
+                min_time: float) -> tuple[int, float]:
+    """:func:`measure` of a new simulator (seeds 0 .. batch - 1, one env step taken first,
+    so the timed steps run warm)."""
+    sim = make_sim(cfg, batch, controller, fast)
+    sim.reset(np.arange(batch))
+    run_steps(sim, 1)
+    return measure(sim, min_time)
+
+
 def best_wall(fn: Callable[[], Any], min_time: float, repeats: int = 5) -> float:
     """Smallest mean wall time per call of ``fn`` over ``repeats`` rounds of >= min_time/5."""
     best = math.inf
@@ -206,5 +216,5 @@ def script_main(doc: str | None, run: Callable[..., dict[str, Any]],
 
 
 __all__ = ["best_wall", "cpu_model", "gc_off", "has_fast", "kernel_threads", "load_average",
-           "log", "machine_info", "make_sim", "measure", "paths", "ppc_available",
+           "log", "machine_info", "make_sim", "measure", "measure_new", "paths", "ppc_available",
            "ppc_or_none", "run_steps", "script_main", "table", "version"]

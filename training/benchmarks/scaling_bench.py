@@ -5,9 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
-from training.benchmarks.common import log, make_sim, measure, paths, ppc_or_none, run_steps, table
+from training.benchmarks.common import log, measure_new, paths, ppc_or_none, table
 
 
 def _far_obstacles(count: int) -> Any:
@@ -36,12 +34,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         for label, fast in paths():
             for kind, c, ctrl in (("physics", cfg.replace(**{"action.mode": "torque"}), None),
                                   ("ppc", cfg, controller)):
-                sim = make_sim(c, b, ctrl, fast)
-                sim.reset(np.arange(b))
-                run_steps(sim, 1)
-                steps, wall = measure(sim, min_time)
+                steps, wall = measure_new(c, b, ctrl, fast, min_time)
                 row[f"{label}_{kind}_ns"] = 1e9 * wall / (b * f * c.sim.substeps * steps)
-                del sim
         rows.append(row)
         log(f"  scaling {axis} F={f} K={k} B={b}: " + ", ".join(
             f"{key}={v:.0f}" for key, v in row.items() if key.endswith("_ns")))
