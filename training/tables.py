@@ -15,11 +15,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _fmt(x: Any, digits: int = 3) -> str:
-    if x is None or (isinstance(x, float) and not np.isfinite(x)):
-        return "-"
-    return f"{x:.{digits}f}"
+from training.formatting import fmt_fixed as _fmt
 
 
 def _with_ci(r: dict[str, Any], key: str, digits: int = 3) -> str:
