@@ -368,12 +368,13 @@ def _gif_canvas(rec: Mapping[str, Any], size: tuple[int, int]) -> Any:
     return fr
 
 
-def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str]) -> None:
+def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str],
+               faulty: np.ndarray, hit: np.ndarray | None) -> None:
     """The robots of env step ``i`` onto ``fr``: tree edges (red dashed when out of
-    range), discs, ranges, red rings on faulty followers, heading ticks, the time."""
+    range), discs, ranges, red rings on ``faulty`` (T, F) followers, heading ticks, the
+    time (red when ``hit`` (T, N), any collision, is set)."""
     poses = np.asarray(rec["poses"])
     R, D, a = float(rec["collision_radius"]), float(rec["comm_range"]), float(rec["axle_offset"])
-    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
     n = poses.shape[1]
     p = poses[i]
     ok = np.asarray(rec["connected"], dtype=bool)[i]
@@ -390,9 +391,7 @@ def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str]) -
         fr.circle(p[k + 1, :2], R / 2 + 0.25, 1.8, "red")
     heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
     fr.segments(p[:, :2], heads, 1.3, "k")
-    collided = "collision" in rec and "obstacle_collision" in rec and bool(
-        (np.asarray(rec["collision"], dtype=bool)[i]
-         | np.asarray(rec["obstacle_collision"], dtype=bool)[i]).any())
+    collided = hit is not None and bool(hit[i].any())
     fr.text(f"t = {np.asarray(rec['time'])[i]:5.2f} s", 0.02 * fr.width, 0.03 * fr.height,
             size_pt=8, color="red" if collided else "k", va="top", box=("white", 0.8),
             tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
@@ -423,12 +422,16 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     colors = [LEADER_COLOR] + [follower_color(k) for k in range(poses.shape[1] - 1)]
     # the static part (grid, obstacles), then the trails growing over it
     trails = GrowingPaths(fr, np.swapaxes(poses[..., :2], 0, 1), 0.9, colors, alpha=0.7)
+    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
+    hit: np.ndarray | None = None
+    if "collision" in rec and "obstacle_collision" in rec:
+        hit = np.asarray(rec["collision"], dtype=bool) | np.asarray(rec["obstacle_collision"], dtype=bool)
     title = _title(rec)
     images = []
     palette = None
     for i in _frame_indices(len(np.asarray(rec["time"])), max_frames):
         trails.reveal(i)
-        _draw_step(fr, rec, i, colors)
+        _draw_step(fr, rec, i, colors, faulty, hit)
         frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=_RC["axes.titlesize"]))
         if palette is None:  # one palette for the whole GIF, from the first frame
             palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
