@@ -112,7 +112,8 @@ def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.nd
     return np.stack([x, y, theta], axis=-1)
 
 
-def _obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator) -> np.ndarray:
+def place_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
+                    ) -> np.ndarray:
     """(K, 3) obstacles: fixed ones, then one on each listed follower's nominal path.
 
     The path is where the follower's slot is when the (noise-free) leader trajectory is
@@ -161,10 +162,39 @@ def sample_episode(config: EnvConfig, seed: int) -> dict:
         "disturbance": sample_disturbance(config.disturbance, config.num_followers, r_dist),
         "faults": sample_faults(config, r_fault),
         "leader": leader,
-        "obstacles": _obstacles(config, leader, r_obs),
+        "obstacles": _clear_obstacles(config, leader, r_obs, followers, seed),
         "leader_pose": leader_pose,
         "followers": followers,
     }
+
+
+def start_clearance(config: EnvConfig, obstacles: np.ndarray, followers: np.ndarray
+                    ) -> np.ndarray:
+    """(F, K) obstacle clearance of every follower at the start (centre distance - radius -
+    R_m, the obstacle-collision event below 0); ``obstacles`` (K, 3), ``followers`` (F, >= 2)."""
+    delta = obstacles[None, :, :2] - followers[:, None, :2]
+    return np.hypot(delta[..., 0], delta[..., 1]) - obstacles[None, :, 2] \
+        - config.sensing.collision_radius
+
+
+def _clear_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator,
+                     followers: np.ndarray, seed: int) -> np.ndarray:
+    """The episode's obstacles, redrawn (from their own stream, so nothing else of the
+    episode changes) while one would start in collision with a follower: no episode begins
+    with an obstacle collision. A scenario whose obstacles cannot be placed clear (e.g. a
+    fixed obstacle on a slot) is a ValueError naming the obstacle and follower."""
+    for _ in range(_MAX_TRIES):
+        obstacles = place_obstacles(config, leader, rng)
+        clearance = start_clearance(config, obstacles, followers)
+        if obstacles.shape[0] == 0 or np.all(clearance >= 0.0):
+            return obstacles
+    k, j = (int(i) for i in np.argwhere(clearance < 0.0)[0])
+    x, y, r = obstacles[j]
+    raise ValueError(
+        f"obstacles: obstacle {j} (x={x:.3g}, y={y:.3g}, radius={r:.3g}) starts within "
+        f"collision_radius = {config.sensing.collision_radius} m of follower {k} in every one "
+        f"of {_MAX_TRIES} draws (episode seed {seed}): move it, or change the formation or "
+        "the initial offsets")
 
 
 def sample_batch(config: EnvConfig, seeds: np.ndarray) -> EpisodeBatch:
@@ -184,28 +214,3 @@ def sample_batch(config: EnvConfig, seeds: np.ndarray) -> EpisodeBatch:
         leader_pose=np.stack([e["leader_pose"] for e in eps]),
         followers=np.stack([e["followers"] for e in eps]),
     )
-
-
-def check_start_clear(config: EnvConfig, seeds: np.ndarray, obstacles: np.ndarray,
-                      followers: np.ndarray) -> None:
-    """ValueError if a follower starts in collision with an obstacle (clearance < 0, the
-    obstacle-collision event), which ends that episode at its first step. ``obstacles``
-    (B, K, 3) and ``followers`` (B, F, >= 2) of episodes ``seeds`` (B,).
-
-    The simulator itself runs such an episode (and counts the collision); the adapters and
-    the command line call this check so that a misplaced obstacle is an error, not a
-    silent one-step episode."""
-    if obstacles.shape[1] == 0:
-        return
-    delta = obstacles[:, None, :, :2] - followers[:, :, None, :2]  # (B, F, K, 2)
-    clearance = np.hypot(delta[..., 0], delta[..., 1]) - obstacles[:, None, :, 2] \
-        - config.sensing.collision_radius
-    if np.all(clearance >= 0.0):
-        return
-    b, k, j = (int(i) for i in np.argwhere(clearance < 0.0)[0])
-    x, y, r = obstacles[b, j]
-    raise ValueError(
-        f"obstacles: obstacle {j} (x={x:.3g}, y={y:.3g}, radius={r:.3g}) overlaps follower {k} "
-        f"at the start of episode seed {int(seeds[b])} (clearance {clearance[b, k, j]:.3g} m "
-        f"< 0 with collision_radius {config.sensing.collision_radius}), so the episode would "
-        "end at its first step: move the obstacle or change the formation or initial offsets")

@@ -95,7 +95,7 @@ def test_overlapping_obstacle_at_start_is_rejected_before_work(tmp_path, capsys,
     path.write_text("preset: default\nobstacles: {fixed: [{x: -2.1, y: 2.1, radius: 0.5}]}\n")
     assert cli.main(["eval", "--policy", "ppc", "--scenario", str(path), "--episodes", "2",
                      "--no-progress"]) == 2
-    one_line_error(capsys, "overlaps follower 0", "episode seed 0")
+    one_line_error(capsys, "of follower 0 in every one of", "episode seed 0")
 
 
 def test_model_trained_on_another_scenario_is_warned_about(tmp_path, capsys):

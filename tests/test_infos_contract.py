@@ -245,7 +245,7 @@ def test_make_sb3():
 
 
 # ----------------------------------------------------------------------------- obstacles
-def test_obstacle_overlapping_a_follower_at_start_is_an_error_in_the_adapters():
+def test_a_fixed_obstacle_on_a_start_slot_is_an_error_everywhere():
     from formation_env.formation import nominal_slots
 
     cfg = quiet(**{"initial.distance_offset": 0.0})
@@ -255,13 +255,25 @@ def test_obstacle_overlapping_a_follower_at_start_is_an_error_in_the_adapters():
                                               "radius": 0.3}]})
     for api in ("parallel", "gymnasium", "vector"):
         env = formation_env.make(cfg, api=api, controller=None)
-        with pytest.raises(ValueError, match=r"obstacle 1 .* overlaps follower 1 at the start "
-                                             r"of episode seed 4"):
+        with pytest.raises(ValueError, match=r"obstacle 1 .* of follower 1 in every one of "
+                                             r"\d+ draws \(episode seed 4\)"):
             env.reset(seed=4)
-    # the simulator itself still runs it: one step, an obstacle collision
     from formation_env.core import FormationSim
 
     sim = FormationSim(cfg, controller=None)
-    sim.reset([4])
-    out = sim.step(np.zeros((1, F, 2)))
-    assert out.terminated[0] and out.obstacle_collision[0, 1]
+    with pytest.raises(ValueError, match="obstacle 1"):
+        sim.reset([4])
+
+
+def test_random_obstacles_never_start_in_collision():
+    """Obstacles drawn per seed are redrawn (from their own stream) when one would start
+    within R_m of a follower; the other draws of the episode are untouched."""
+    from formation_env.scenario import sample_episode, start_clearance
+
+    cfg = formation_env.get_preset("obstacle-behind")
+    for seed in range(1_000_000, 1_000_400):
+        ep = sample_episode(cfg, seed)
+        assert start_clearance(cfg, ep["obstacles"], ep["followers"]).min() >= 0.0
+        free = sample_episode(cfg.replace(**{"obstacles.on_paths": []}), seed)
+        np.testing.assert_array_equal(ep["followers"], free["followers"])
+        np.testing.assert_array_equal(ep["faults"]["start"], free["faults"]["start"])

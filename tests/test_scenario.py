@@ -18,7 +18,7 @@ from formation_env.config import LEADER_KINDS, EnvConfig, Obstacle, ObstacleConf
 from formation_env.dynamics import rk4_leader
 from formation_env.geometry import slot_position
 from formation_env.leader import LeaderParams, leader_velocity, sample_leader
-from formation_env.scenario import sample_batch, sample_episode
+from formation_env.scenario import place_obstacles, sample_batch, sample_episode, start_clearance
 
 OBSTACLE_PRESETS = ("obstacles", "faults-heavy", "obstacles-simultaneous", "obstacle-behind",
                     "obstacle-inboard")
@@ -60,6 +60,28 @@ def reference_obstacles(config: EnvConfig, seed: int) -> np.ndarray:
     return np.array(out, dtype=float).reshape(-1, 3)
 
 
+def first_draw(config: EnvConfig, seed: int) -> np.ndarray:
+    """``scenario.place_obstacles`` on episode ``seed``'s streams: the obstacles before any
+    redraw (sampling redraws them when one would start in collision with a follower)."""
+    rng = np.random.default_rng(int(seed))
+    _, _, _, r_lead, r_obs, _ = rng.spawn(6)
+    return place_obstacles(config, sample_leader(config.leader, r_lead), r_obs)
+
+
+def sampled(config: EnvConfig, seed: int) -> np.ndarray:
+    """``first_draw``, checked to be what ``sample_episode`` uses when it starts clear."""
+    first = first_draw(config, seed)
+    try:
+        ep = sample_episode(config, seed)
+    except ValueError:  # no draw is clear (obstacles met at t = 0 on the slots)
+        return first
+    if start_clearance(config, first, ep["followers"]).min() >= 0.0:
+        assert ep["obstacles"].tobytes() == first.tobytes()
+    else:
+        assert start_clearance(config, ep["obstacles"], ep["followers"]).min() >= 0.0
+    return first
+
+
 def assert_bits_equal(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert got.dtype == want.dtype and got.shape == want.shape, what
     assert got.tobytes() == want.tobytes(), (
@@ -82,7 +104,7 @@ def test_path_obstacles_match_step_by_step_loop_on_presets(preset):
     for seed in (0, 7, 123, 2**31 + 5):
         want = reference_obstacles(cfg, seed)
         assert want.shape == (len(cfg.obstacles.on_paths), 3)
-        assert_bits_equal(sample_episode(cfg, seed)["obstacles"], want, f"{preset} seed {seed}")
+        assert_bits_equal(sampled(cfg, seed), want, f"{preset} seed {seed}")
 
 
 @pytest.mark.parametrize("kind", LEADER_KINDS)
@@ -91,19 +113,21 @@ def test_path_obstacles_match_step_by_step_loop_for_every_leader_kind(kind):
     for seed in range(20):
         want = reference_obstacles(cfg, seed)
         assert want.shape == (4, 3)
-        assert_bits_equal(sample_episode(cfg, seed)["obstacles"], want, f"{kind} seed {seed}")
+        assert_bits_equal(sampled(cfg, seed), want, f"{kind} seed {seed}")
 
 
 def test_batch_obstacles_match_per_seed_reference_and_no_obstacle_edge_cases():
     cfg = get_preset("obstacles")
     seeds = np.array([3, 99, 4242, 10**9])
     batch = sample_batch(cfg, seeds)
-    assert_bits_equal(batch.obstacles, np.stack([reference_obstacles(cfg, s) for s in seeds]),
-                      "batch")
+    assert_bits_equal(batch.obstacles, np.stack([sample_episode(cfg, s)["obstacles"]
+                                                 for s in seeds]), "batch")
+    for s in seeds:
+        assert_bits_equal(sampled(cfg, s), reference_obstacles(cfg, s), f"seed {s}")
     # an encounter at t = 0 (no RK4 step at all) and presets without path obstacles
     at_start = cfg.replace(obstacles=ObstacleConfig(on_paths=(1,), encounter_time=(0.0, 0.0)))
-    got = sample_episode(at_start, 5)["obstacles"]
-    assert_bits_equal(got, reference_obstacles(at_start, 5), "encounter at t = 0")
+    assert_bits_equal(first_draw(at_start, 5), reference_obstacles(at_start, 5),
+                      "encounter at t = 0")
     assert sample_episode(get_preset("default"), 5)["obstacles"].shape == (0, 3)
 
 
@@ -112,5 +136,5 @@ def test_batch_obstacles_match_per_seed_reference_and_no_obstacle_edge_cases():
 def test_path_obstacles_match_step_by_step_loop_many_seeds(preset):
     cfg = get_preset(preset)
     for seed in range(200):
-        assert_bits_equal(sample_episode(cfg, seed)["obstacles"], reference_obstacles(cfg, seed),
+        assert_bits_equal(sampled(cfg, seed), reference_obstacles(cfg, seed),
                           f"{preset} seed {seed}")

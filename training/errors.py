@@ -112,18 +112,17 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
 
 
 def check_episodes_start_clear(config: Any, seeds: Sequence[int]) -> None:
-    """UserError if an obstacle overlaps a follower at the start of one of the episodes
-    ``seeds`` of ``config`` (such an episode would end at its first step)."""
+    """UserError if the episodes ``seeds`` of ``config`` cannot be sampled, e.g. because an
+    obstacle cannot be placed clear of the followers' start (scenario sampling redraws a
+    random obstacle that would start in collision; a fixed one cannot be moved)."""
     if config.obstacles.count == 0:
         return
     import numpy as np
 
-    from formation_env.scenario import check_start_clear, sample_batch
+    from formation_env.scenario import sample_batch
 
-    arr = np.asarray(list(seeds), dtype=np.int64)
-    episodes = sample_batch(config, arr)
     try:
-        check_start_clear(config, arr, episodes.obstacles, episodes.followers)
+        sample_batch(config, np.asarray(list(seeds), dtype=np.int64))
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -17,7 +17,6 @@ import numpy as np
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.presets import resolve
-from formation_env.scenario import check_start_clear
 
 RESET_OPTIONS = ("episode_seed",)
 """Keys ``reset(options=...)`` understands."""
@@ -31,15 +30,9 @@ def scenario_config(scenario: Any, overrides: Mapping[str, Any]) -> EnvConfig:
 
 
 def start_episodes(sim: FormationSim, seeds: Any, mask: np.ndarray | None = None) -> np.ndarray:
-    """``sim.reset(seeds, mask)``, then ValueError if an obstacle overlaps a follower at the
-    start of one of the new episodes (it would end at its first step)."""
-    obs = sim.reset(seeds, mask=mask)
-    st = sim.require_state()
-    if st.episode.obstacles.shape[1]:
-        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
-        check_start_clear(sim.config, st.episode.seeds[m], st.episode.obstacles[m],
-                          st.followers[m])
-    return obs
+    """``sim.reset(seeds, mask)``: new episodes, none of which starts in collision with an
+    obstacle (scenario sampling redraws such obstacles; formation_env.scenario)."""
+    return sim.reset(seeds, mask=mask)
 
 
 def check_seed(name: str, value: Any) -> int:
