@@ -66,28 +66,32 @@ def test_tasks_command_lists_every_task(capsys):
 
 
 # ------------------------------------------------------------------ constant offset
-def test_offset_policy_widens_slots_by_their_side():
+def test_offset_policy_widens_slots_and_spreads_followers_by_their_side():
     obs = np.zeros((1, 3, 40), np.float32)
     obs[0, :, DESIRED_BEARING_FEATURE] = [0.5, -0.5, 0.0]
     a = offset_actions(-0.1, 0.3)(obs)
     np.testing.assert_array_equal(a[0, :, 0], -0.1)
     np.testing.assert_array_equal(a[0, :, 1], [0.3, -0.3, 0.0])
+    a = offset_actions(-0.1, 0.0, spread=0.5)(obs)
+    np.testing.assert_allclose(a[0, :, 0], [0.4, -0.6, -0.1])
 
 
 def test_calibration_picks_the_best_point_on_training_seeds_and_the_file_evaluates(tmp_path):
     doc = calibrate("default", episodes=2, distance_grid=(-0.04, 0.0, 0.04),
-                    outward_grid=(0.0, 0.1), overrides=SHORT)
+                    outward_grid=(0.0, 0.1), spread_grid=(0.0, 0.5),
+                    overrides={**SHORT, "action.reference_distance_rate": 0.1})
+    assert doc["scenario_overrides"] == {"action.reference_distance_rate": 0.1}
     pts = doc["calibration"]["points"]
     assert doc["calibration"]["seeds"] == [TRAIN_SEED, TRAIN_SEED + 1]
     chosen = [p for p in pts if p["distance"] == doc["distance"]
-              and p["outward"] == doc["outward"]]
+              and p["outward"] == doc["outward"] and p["spread"] == doc["spread"]]
     assert chosen and all(tuple(chosen[0]["score"]) <= tuple(p["score"]) for p in pts
                           if p["outward"] == doc["outward"])
     path = tmp_path / "offset.json"
     path.write_text(json.dumps(doc))
     r = evaluate(str(path), "default", 2, 0, overrides=SHORT)
     assert r["action_mode"] == "reference" and r["controller"] == "ppc"
-    zero = dict(doc, distance=0.0, outward=0.0)
+    zero = dict(doc, distance=0.0, outward=0.0, spread=0.0)
     path.write_text(json.dumps(zero))
     r0 = evaluate(str(path), "default", 2, 0, overrides=SHORT)
     ppc = evaluate("ppc", "default", 2, 0, overrides=SHORT)

@@ -1,24 +1,28 @@
 """The trivial baseline of reference shaping: a constant offset, calibrated on training seeds.
 
 A learned reference-shaping policy has to beat the paper's controller, and also the same
-controller with the best *constant* reference offset: a distance offset for every follower
-and a bearing offset that widens (or narrows) every follower's slot, i.e. it points away
-from (toward) the leader's centre line (``sign(psi_des)``; zero for a slot straight
-behind). In action units ([-1, 1], the reference mode's band, see
-:mod:`formation_env.reference`)::
+controller with the best *constant* reference offset. The constant may depend on the side
+of a follower's slot, ``side = sign(psi_des)`` (+1 left of the leader, -1 right, 0 straight
+behind), as a learned policy's may: in action units ([-1, 1], the reference mode's band,
+see :mod:`formation_env.reference`)::
 
-    a = [distance, outward * sign(psi_des)]
+    a = [distance + spread * side, outward * side]
 
-``formation calibrate --task NAME`` picks the two numbers on training seeds (never the
-task's held-out seeds) by a coordinate search: first ``outward`` on a grid with
-``distance = 0``, then ``distance`` on a grid given that ``outward`` and on a grid four
-times finer around the best of it, each point scored by
-the task's objective (:func:`score`: fewer collision episodes, then more connected
-episodes, then fewer funnel violations, then the smaller distance-error RMS). It writes a
-policy file (JSON) that ``formation eval --policy FILE`` runs::
+``distance`` shifts every follower's desired distance, ``spread`` moves the left and right
+followers apart radially (one out, one in), ``outward`` widens (or narrows) every slot.
+
+``formation calibrate --task NAME`` picks the three numbers on training seeds (never the
+task's held-out seeds) by a coordinate search: ``outward`` on a grid (the others 0), then
+``spread``, then ``distance`` on a grid and on a grid four times finer around its best,
+each point scored by the task's objective (:func:`score`: fewer collision episodes, then
+more connected episodes, then fewer funnel violations, then the smaller distance-error
+RMS). ``--set`` overrides of the action interface (e.g. a faster rate limit a learned
+policy is trained with) are used in the calibration and recorded. It writes a policy file
+(JSON) that ``formation eval --policy FILE`` runs::
 
     {"kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
-     "distance": -0.02, "outward": 0.0, "task": "faults-heavy", "calibration": {...}}
+     "distance": -0.02, "spread": 0.0, "outward": 0.0, "scenario_overrides": {},
+     "task": "faults-heavy", "calibration": {...}}
 """
 
 from __future__ import annotations
@@ -34,19 +38,21 @@ import numpy as np
 
 from formation_env.observation import DESIRED_BEARING_FEATURE
 from formation_env.tasks import TRAIN_SEED, get_task
-from training.jsonio import dump_json
 
 KIND = "constant-offset"
 DISTANCE_GRID = tuple(np.round(np.arange(-0.08, 0.0401, 0.01), 4))
+SPREAD_GRID = (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
 OUTWARD_GRID = (-0.4, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.6)
+PARAMETERS = ("distance", "spread", "outward")
 
 
-def offset_actions(distance: float, outward: float) -> Callable[[np.ndarray], np.ndarray]:
+def offset_actions(distance: float, outward: float, spread: float = 0.0
+                   ) -> Callable[[np.ndarray], np.ndarray]:
     """obs (B, F, n) -> actions (B, F, 2): the constant offset of the module docstring."""
     def act(obs: np.ndarray) -> np.ndarray:
         side = np.sign(obs[..., DESIRED_BEARING_FEATURE]).astype(np.float64)
         out = np.empty(obs.shape[:-1] + (2,))
-        out[..., 0] = distance
+        out[..., 0] = np.clip(distance + spread * side, -1.0, 1.0)
         out[..., 1] = outward * side
         return out
 
@@ -68,7 +74,9 @@ def is_policy_file(path: str | Path) -> bool:
 def read_policy_file(path: str | Path) -> dict[str, Any]:
     """A policy file's contents, checked (ValueError naming the file and field)."""
     data = json.loads(Path(path).read_text())
-    for key in ("distance", "outward"):
+    data.setdefault("spread", 0.0)
+    data.setdefault("scenario_overrides", {})
+    for key in PARAMETERS:
         val = data.get(key)
         if not isinstance(val, (int, float)) or not -1.0 <= float(val) <= 1.0:
             raise ValueError(f"{path}: {key} must be a number in [-1, 1]; got {val!r}")
@@ -76,7 +84,16 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path}: action_mode must be 'reference'; got {data.get('action_mode')!r}")
     if not isinstance(data.get("controller"), str):
         raise ValueError(f"{path}: controller must be a controller name")
+    if not isinstance(data["scenario_overrides"], dict) or any(
+            not str(k).startswith("action.") for k in data["scenario_overrides"]):
+        raise ValueError(f"{path}: scenario_overrides must be a mapping of action.* fields")
     return data
+
+
+def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+    """The actions of a read policy file."""
+    return offset_actions(float(data["distance"]), float(data["outward"]),
+                          float(data.get("spread", 0.0)))
 
 
 def score(result: Mapping[str, Any]) -> tuple[float, ...]:
@@ -88,49 +105,62 @@ def score(result: Mapping[str, Any]) -> tuple[float, ...]:
             float("inf") if err is None or not np.isfinite(err) else float(err))
 
 
+class _Search:
+    """The calibration's evaluations, each recorded (shared by the three grids)."""
+
+    def __init__(self, cfg: Any, controller: str, episodes: int, seed: int) -> None:
+        self.cfg, self.controller, self.episodes, self.seed = cfg, controller, episodes, seed
+        self.points: list[dict[str, Any]] = []
+
+    def __call__(self, distance: float, spread: float, outward: float) -> tuple[float, ...]:
+        from training.evaluate import PolicySpec, evaluate
+
+        spec = PolicySpec(label=f"offset({distance:+.3f}, {spread:+.3f}, {outward:+.3f})",
+                          action_mode="reference", controller=self.controller,
+                          act=offset_actions(distance, outward, spread))
+        r = evaluate(spec, self.cfg, self.episodes, self.seed)
+        s = score(r)
+        self.points.append({"distance": float(distance), "spread": float(spread),
+                            "outward": float(outward), "score": list(s), **{k: r[k] for k in (
+                                "distance_error_rms", "bearing_error_rms", "torque_variation",
+                                "connectivity_rate", "collision_episodes",
+                                "robot_collision_episodes", "obstacle_collision_episodes",
+                                "funnel_violation_rate")}})
+        return s
+
+
 def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
               seed: int = TRAIN_SEED, distance_grid: Sequence[float] = DISTANCE_GRID,
               outward_grid: Sequence[float] = OUTWARD_GRID,
+              spread_grid: Sequence[float] = SPREAD_GRID,
               overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The calibrated policy file contents (module docstring) for ``task_name``."""
-    from training.evaluate import evaluate
-    from training.policies import PolicySpec
-
+    """The calibrated policy file contents (module docstring) for ``task_name``;
+    ``overrides`` are dotted scenario overrides used in the calibration; those of the
+    action interface (``action.*``) are recorded in the file and imposed at evaluation."""
     task = get_task(task_name)
-    cfg = task.config(**{"action.mode": "reference", **dict(overrides or {})})
-    points: list[dict[str, Any]] = []
-
-    def run(distance: float, outward: float) -> tuple[float, ...]:
-        spec = PolicySpec(label=f"offset({distance:+.3f}, {outward:+.3f})",
-                          action_mode="reference", controller=controller,
-                          act=offset_actions(distance, outward))
-        r = evaluate(spec, cfg, episodes, seed)
-        s = score(r)
-        points.append({"distance": float(distance), "outward": float(outward),
-                       "score": list(s), **{k: r[k] for k in (
-                           "distance_error_rms", "bearing_error_rms", "torque_variation",
-                           "connectivity_rate", "collision_episodes",
-                           "robot_collision_episodes", "obstacle_collision_episodes",
-                           "funnel_violation_rate")}})
-        return s
-
+    overrides = dict(overrides or {})
+    cfg = task.config(**{"action.mode": "reference", **overrides})
+    run = _Search(cfg, controller, episodes, seed)
     t0 = time.perf_counter()
-    best_out = min(outward_grid, key=lambda o: (run(0.0, o), abs(o)))
-    scored = {float(d): run(float(d), best_out) for d in distance_grid}
+    best_out = min(outward_grid, key=lambda o: (run(0.0, 0.0, o), abs(o)))
+    best_spread = min(spread_grid, key=lambda v: (run(0.0, v, best_out), abs(v)))
+    scored = {float(d): run(float(d), best_spread, best_out) for d in distance_grid}
     best_dist = min(scored, key=lambda d: (scored[d], abs(d)))
     if len(distance_grid) > 1:  # a grid four times finer around the best distance
         quarter = float(min(np.diff(sorted(distance_grid)))) / 4
         for k in (-3, -2, -1, 1, 2, 3):
             d = round(best_dist + k * quarter, 6)
             if -1.0 <= d <= 1.0 and d not in scored:
-                scored[d] = run(d, best_out)
+                scored[d] = run(d, best_spread, best_out)
         best_dist = min(scored, key=lambda d: (scored[d], abs(d)))
+    interface = {k: v for k, v in overrides.items() if k.startswith("action.")}
     return {"kind": KIND, "action_mode": "reference", "controller": controller,
-            "distance": float(best_dist), "outward": float(best_out), "task": task_name,
+            "distance": float(best_dist), "spread": float(best_spread),
+            "outward": float(best_out), "scenario_overrides": interface, "task": task_name,
             "calibration": {"episodes": episodes, "seeds": [seed, seed + episodes - 1],
-                            "overrides": dict(overrides or {}),
+                            "overrides": overrides,
                             "wall_time_s": round(time.perf_counter() - t0, 1),
-                            "points": points}}
+                            "points": run.points}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--controller", default="ppc", help="inner controller (default ppc)")
     p.add_argument("--episodes", type=int, default=16,
                    help=f"training episodes per grid point (seeds {TRAIN_SEED}..; default 16)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="dotted scenario override (repeatable; action.* ones are recorded "
+                        "in the policy file and imposed at evaluation)")
     p.add_argument("--out", required=True, help="the policy file to write (.json)")
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -146,15 +179,19 @@ def main(argv: list[str] | None = None) -> int:
     if not args.out.endswith(".json"):
         p.error(f"--out must end in .json; got {args.out!r}")
     try:
-        doc = calibrate(args.task, args.controller, args.episodes)
+        from training.errors import parse_set
+
+        doc = calibrate(args.task, args.controller, args.episodes,
+                        overrides=parse_set(args.set))
     except ValueError as exc:
         print(f"formation calibrate: error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    dump_json(doc, out, indent=1)
-    print(f"formation calibrate: {args.task} -> distance {doc['distance']:+.3f}, outward "
-          f"{doc['outward']:+.3f} ({len(doc['calibration']['points'])} points, "
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"formation calibrate: {args.task} -> distance {doc['distance']:+.3f}, spread "
+          f"{doc['spread']:+.3f}, outward {doc['outward']:+.3f} "
+          f"({len(doc['calibration']['points'])} points, "
           f"{doc['calibration']['wall_time_s']} s); {out}")
     return 0
 

@@ -195,7 +195,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
     if isinstance(policy, str) and policy == "zero":
         return PolicySpec(label="zero", action_mode="torque")
     if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
-        from training.offset_policy import is_policy_file, offset_actions, read_policy_file
+        from training.offset_policy import is_policy_file, policy_actions, read_policy_file
 
         if not is_policy_file(policy):
             raise ValueError(f"policy file {str(policy)!r} not found or not a constant-offset "
@@ -203,7 +203,8 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
         data = read_policy_file(policy)
         return PolicySpec(label=str(policy), action_mode="reference",
                           controller=data["controller"], controller_overrides=ov,
-                          act=offset_actions(float(data["distance"]), float(data["outward"])))
+                          scenario_overrides=dict(data["scenario_overrides"]),
+                          act=policy_actions(data))
     if isinstance(policy, (str, Path)):
         path = Path(policy)
         rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()

@@ -71,6 +71,8 @@ DEFAULTS: dict[str, Any] = {
         "vf_coef": 0.5,
         "max_grad_norm": 0.5,
         "target_kl": None,
+        "use_sde": False,
+        "sde_sample_freq": -1,
     },
     "policy": {
         "net_arch": {"pi": [64, 64], "vf": [64, 64]},

@@ -7,6 +7,8 @@ env:
   scenario: obstacle-behind
   scenario_overrides:
     action.reference_command: increment  # a moves the commanded offsets (a = 0 holds them)
+    action.reference_distance_rate: 0.1  # twice the default: the followers must separate
+                                         #   by ~1 m within ~10 s (funnels hold at 0.1 here)
     observation.neighbors: true      # the nearest other robots (only tree edges are
     observation.controller_state: true #   protected by the funnels)
     # the training task: the reward relative to the PPC alone on the same seed (faults
@@ -29,21 +31,23 @@ ppo:
   batch_size: 4096
   n_epochs: 5
   learning_rate: 3.0e-4
-  gamma: 0.99
+  gamma: 0.995                # the manoeuvre starts ~10 s (200 steps) before the collision
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
   target_kl: 0.03
+  use_sde: true               # exploration noise held over 1 s (20 steps): a low-passed
+  sde_sample_freq: 20         #   reference does not answer per-step noise
 policy:
   net_arch: {pi: [64, 64], vf: [64, 64]}
   activation_fn: tanh
-  log_std_init: -1.5          # exploration std 0.22 of the action range
+  log_std_init: -2.0          # gSDE: the noise is latent . theta, std ~0.5 of the action range
   ortho_init: true
   zero_init_action_mean: true # the fresh policy is the inner controller exactly
 train:
-  total_timesteps: 4915200    # ~10-15 min on the 2 cores (docs/results.md has each run's wall time)
+  total_timesteps: 5898240    # ~15-25 min on the 2 cores (docs/results.md has each run's wall time)
   checkpoint_every: 983040
   progress_bar: false
   device: cpu
