@@ -89,13 +89,30 @@ def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
     return 1 if failed else 0
 
 
+RATE_KEYS = ("action.reference_distance_rate", "action.reference_bearing_rate")
+"""The reference runs' interface settings the constant-offset baseline is calibrated with
+(the same rate limits as the learned policy it is compared with)."""
+
+
+def calibration_overrides(task: str) -> dict[str, Any]:
+    """The rate limits of the plan's reference-shaping config for ``task``."""
+    import yaml
+
+    for name, t in PLAN:
+        if t == task and name.startswith("ref_"):
+            data = yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+            over = data["env"]["scenario_overrides"]
+            return {k: over[k] for k in RATE_KEYS if k in over}
+    return {}
+
+
 def _offset_policy(task: str, controller: str = "ppc") -> Path:
     from training.jsonio import dump_json
     from training.offset_policy import calibrate
 
     path = MODELS / f"offset_{task.replace('-', '_')}.json"
     if not path.exists():
-        doc = calibrate(task, controller)
+        doc = calibrate(task, controller, overrides=calibration_overrides(task))
         dump_json(doc, path, indent=1)
         print(f"suite: calibrated {path}", flush=True)
     return path
