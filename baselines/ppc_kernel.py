@@ -24,8 +24,8 @@ import numpy as np
 
 from formation_env.compiled import sensing as pk
 from formation_env.compiled.env_step import (
-    EnvStepArgs,
     command_into,
+    env_step_record,
     group_size,
     reference_into,
     sense_into,
@@ -356,10 +356,13 @@ def ppc_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCSta
 
 
 @njit(**JIT_OPTIONS)
-def ppc_env_step(lo: int, hi: int, args: EnvStepArgs, state: PPCState) -> None:
+def ppc_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
     """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
     :mod:`formation_env.compiled.env_step` with :func:`ppc_tick`, over groups of
-    environments small enough to stay in cache across the ticks."""
+    environments small enough to stay in cache across the ticks. The records arrive as
+    plain tuples (compiled.env_step.run) and are rebuilt by name here."""
+    args = env_step_record(args_tuple)
+    state = PPCState(*state_tuple)
     group = group_size(args.inner.shape[1])
     for g_lo in range(lo, hi, group):
         g_hi = min(hi, g_lo + group)

@@ -18,8 +18,8 @@ from conftest import short
 
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import (
-    EnvStepArgs,
     command_into,
+    env_step_record,
     group_size,
     reference_into,
     sense_into,
@@ -66,8 +66,11 @@ def example_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: Ex
 
 
 @njit(**JIT_OPTIONS)
-def example_env_step(lo: int, hi: int, args: EnvStepArgs, state: ExampleState) -> None:
-    """The env step of the recipe in compiled.env_step's docstring, with example_tick."""
+def example_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
+    """The env step of the recipe in compiled.env_step's docstring, with example_tick; the
+    records arrive as plain tuples and are rebuilt by name."""
+    args = env_step_record(args_tuple)
+    state = ExampleState(*state_tuple)
     group = group_size(args.inner.shape[1])
     for g_lo in range(lo, hi, group):
         g_hi = min(hi, g_lo + group)

@@ -129,7 +129,7 @@ def test_kernel_matches_numpy_reference(preset: str, overrides: dict[str, Any]) 
 def test_kernel_events_match_reference() -> None:
     """Collisions (own and the leader's), an obstacle overlap and a lost edge all occur and
     are flagged exactly as by the numpy events."""
-    cfg = short("obstacles", **{"obstacles.encounter_time": [0.3, 0.6]})
+    cfg = short("obstacles")  # the follower is moved into an obstacle by hand below
 
     def prepare(sim: FormationSim) -> None:
         st = sim.state
@@ -294,3 +294,54 @@ def test_compiled_lambda2_matches_lapack() -> None:
             disconnected += int((ref == 0).sum())
             connected += int((ref > 0).sum())
     assert disconnected > 20 and connected > 20  # both kinds of graph were drawn
+
+
+def _same_record(a: Any, b: Any, where: str) -> None:
+    assert type(a) is type(b), where
+    if isinstance(a, tuple):
+        assert a._fields == b._fields if hasattr(a, "_fields") else len(a) == len(b), where
+        for name, x, y in zip(getattr(a, "_fields", range(len(a))), a, b):
+            _same_record(x, y, f"{where}.{name}")
+    elif isinstance(a, np.ndarray):
+        assert np.shares_memory(a, b) and a.shape == b.shape and a.dtype == b.dtype, where
+    else:
+        assert a == b, where
+
+
+def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> None:
+    """physics_record and env_step_record rebuild every field of the records from their
+    plain-tuple form (jit.as_tuple) in declaration order."""
+    import numba
+
+    from formation_env.compiled.env_step import env_step_record
+    from formation_env.compiled.jit import as_tuple
+    from formation_env.compiled.physics import physics_record
+    from formation_env.fast_step import fused_step
+
+    cfg = short("faults-heavy", **{"action.mode": "reference"})
+    sim = FormationSim(cfg, batch_size=2, controller="ppc")
+    sim.reset([0, 1])
+    st = sim.require_state()
+    args = physics_args(cfg, sim.parents, st, episode_arrays(st.episode), StepEvents.zeros(2, 3),
+                        zero_persists=True)
+    back = numba.njit(lambda t: physics_record(t))(as_tuple(args))
+    _same_record(args, back, "PhysicsArgs")
+    captured: dict[str, Any] = {}
+
+    def grab(env_step: Any, eargs: Any, state: Any) -> None:
+        captured["args"] = eargs
+
+    import formation_env.fast_step as fs
+
+    original = fs.es.run
+    fs.es.run = grab
+    try:
+        compiled = sim.controller.compiled_env_step()
+        residual, reference = sim._plan(np.zeros((2, 3, 2)))
+        fused_step(cfg, st, args, compiled, sim.controller, residual, reference,
+                   fs.sense_buffers(cfg, sim.parents, st, *sim.robot_arrays()))
+    finally:
+        fs.es.run = original
+    eargs = captured["args"]
+    _same_record(eargs, numba.njit(lambda t: env_step_record(t))(as_tuple(eargs)),
+                 "EnvStepArgs")

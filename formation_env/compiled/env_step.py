@@ -6,7 +6,8 @@ medium batch the Python between them (wrappers, records, ~15 calls per env step)
 much as the arithmetic. A controller may offer ``compiled_env_step()`` (see
 :class:`formation_env.controller.InnerController`): a compiled function
 ``env_step(lo, hi, args, state)`` that runs the whole env step of environments lo .. hi - 1
-from the pieces here, given one named record :class:`EnvStepArgs` and its own state. The
+from the pieces here, given one record :class:`EnvStepArgs` (as a plain tuple: it starts
+with ``args = env_step_record(args)``) and its own state record (likewise). The
 simulator then makes that one call per env step instead of its tick loop, splitting large
 batches over threads with one dispatch per step (:func:`run`).
 
@@ -39,10 +40,16 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from formation_env.compiled.jit import FUSED_PARALLEL_MIN_ROBOTS, JIT_OPTIONS, clip, njit
+from formation_env.compiled.jit import (
+    FUSED_PARALLEL_MIN_ROBOTS,
+    JIT_OPTIONS,
+    as_tuple,
+    clip,
+    njit,
+)
 from formation_env.compiled.jit import run_split as _run_split
 from formation_env.compiled.leader import LeaderArrays
-from formation_env.compiled.physics import PhysicsArgs, robot_arrays
+from formation_env.compiled.physics import PhysicsArgs, physics_record, robot_arrays
 from formation_env.compiled.sensing import (
     FLOAT_DISTANCE_OFFSET,
     FLOAT_DISTANCE_OFFSET_RATE,
@@ -213,14 +220,30 @@ def reference_into(lo: int, hi: int, k: int, n_ticks: int, dt: float, reference:
                 out_float[FLOAT_DISTANCE_OFFSET_RATE + c, b, f] = rate
 
 
+@njit(inline="always", **JIT_OPTIONS)
+def env_step_record(t: Any) -> EnvStepArgs:
+    """:class:`EnvStepArgs` rebuilt from its plain-tuple form (``jit.as_tuple``, how
+    :func:`run` hands it over), field by field in declaration order; a controller's env
+    step starts with ``args = env_step_record(args)``."""
+    rb = t[9]
+    return EnvStepArgs(t[0], t[1], t[2], t[3], t[4], ResidualArgs(*t[5]), ReferenceArgs(*t[6]),
+                       t[7], t[8], RobotBuffers(rb[0], rb[1], rb[2], LeaderArrays(*rb[3]), rb[4],
+                                                rb[5]),
+                       SenseArgs(*t[10]), HeldArrays(*t[11]), SensingBuffers(*t[12]),
+                       SensingBuffers(*t[13]), physics_record(t[14]))
+
+
 def run(env_step: Callable[..., None], args: EnvStepArgs, state: Any) -> None:
     """``env_step(lo, hi, args, state)`` over the batch, split over threads from
     B * F >= :data:`formation_env.compiled.jit.FUSED_PARALLEL_MIN_ROBOTS` (results never
-    depend on the split)."""
+    depend on the split). Both records arrive as plain tuples (``jit.as_tuple``: numba
+    dispatches on exact tuples much faster): the env step rebuilds them by name,
+    ``env_step_record(args)`` and its own state record."""
     b, f = args.inner.shape[:2]
-    _run_split(env_step, b, (args, state), b * f >= FUSED_PARALLEL_MIN_ROBOTS)
+    _run_split(env_step, b, (as_tuple(args), as_tuple(state)),
+               b * f >= FUSED_PARALLEL_MIN_ROBOTS)
 
 
-__all__ = ["EnvStepArgs", "GROUP_ROBOTS", "HeldArrays", "ReferenceArgs", "ResidualArgs",
+__all__ = ["EnvStepArgs", "GROUP_ROBOTS", "env_step_record", "HeldArrays", "ReferenceArgs", "ResidualArgs",
            "RobotBuffers", "SenseArgs", "command_into", "group_size", "reference_into", "run",
            "sense_into"]

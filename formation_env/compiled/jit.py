@@ -87,6 +87,16 @@ def contiguous(x: Any, dtype: Any = np.float64) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=dtype)
 
 
+def as_tuple(record: Any) -> Any:
+    """A record (a ``typing.NamedTuple``, nested) as plain tuples, for the call into compiled
+    code: numba types an exact tuple from a cached fingerprint in C, a named one in Python
+    (~1 ms for the env-step record against ~10 us). The entry kernels rebuild the records
+    by name (``physics.physics_record``, ``env_step.env_step_record``)."""
+    if isinstance(record, tuple):
+        return tuple(as_tuple(x) for x in record)
+    return record
+
+
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
 
 
@@ -117,4 +127,5 @@ def run_split(fn: Any, batch: int, args: tuple[Any, ...], parallel: bool) -> Non
 
 
 __all__ = ["AVAILABLE", "FUSED_PARALLEL_MIN_ROBOTS", "JIT_OPTIONS", "PARALLEL_MIN_ROBOTS",
-           "PI", "THREADS", "TWO_PI", "clip", "contiguous", "njit", "run_split", "wrap"]
+           "PI", "THREADS", "TWO_PI", "as_tuple", "clip", "contiguous", "njit", "run_split",
+           "wrap"]

@@ -41,6 +41,7 @@ from formation_env.compiled.jit import (
     JIT_OPTIONS,
     PARALLEL_MIN_ROBOTS,
     PI,
+    as_tuple,
     contiguous,
     njit,
     run_split,
@@ -299,6 +300,23 @@ def advance(b_lo: int, b_hi: int, n_sub: int, args: PhysicsArgs, command: np.nda
                 steady_substeps[b] += 1
 
 
+@njit(inline="always", **JIT_OPTIONS)
+def physics_record(t: Any) -> PhysicsArgs:
+    """:class:`PhysicsArgs` rebuilt from its plain-tuple form (``jit.as_tuple``), field by
+    field in declaration order (``tests/test_kernels.py`` checks the round trip)."""
+    ep = t[10]
+    return PhysicsArgs(t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], RobotState(*t[9]),
+                       EpisodeArrays(LeaderArrays(*ep[0]), FaultArrays(*ep[1]),
+                                     DisturbanceArrays(*ep[2]), ep[3], ep[4]),
+                       FormationArrays(*t[11]), StepAccumulators(*t[12]), StatsArrays(*t[13]))
+
+
+@njit(**JIT_OPTIONS)
+def advance_tuple(b_lo: int, b_hi: int, n_sub: int, t: Any, command: np.ndarray) -> None:
+    """:func:`advance` on the plain-tuple form of its record (the entry from Python)."""
+    advance(b_lo, b_hi, n_sub, physics_record(t), command)
+
+
 @njit(**JIT_OPTIONS)
 def robot_arrays(lo: int, hi: int, time: np.ndarray, leader_pose: np.ndarray,
                  followers: np.ndarray, lead: LeaderArrays, poses: np.ndarray,
@@ -343,9 +361,9 @@ def run_physics(args: PhysicsArgs, command: np.ndarray, n_sub: int,
     b, f = args.robots.followers.shape[:2]
     if parallel is None:
         parallel = b * f >= PARALLEL_MIN_ROBOTS
-    run_split(advance, b, (int(n_sub), args, contiguous(command)), parallel)
+    run_split(advance_tuple, b, (int(n_sub), as_tuple(args), contiguous(command)), parallel)
 
 
-__all__ = ["EpisodeArrays", "PhysicsArgs", "RobotState", "StatsArrays",
+__all__ = ["EpisodeArrays", "PhysicsArgs", "advance_tuple", "physics_record", "RobotState", "StatsArrays",
            "StepAccumulators", "advance", "episode_arrays", "physics_args",
            "robot_arrays", "run_physics"]
