@@ -172,15 +172,7 @@ def modified_bearing(
             psi_d.copy(), none, np.zeros(shape), psi_d.copy(), np.zeros(shape), inf, inf, none
         )
 
-    # Nearest obstacle of the follower (surface distance from its CoM).
-    dist_all = np.where(mask, sensing.obstacle_distance, np.inf)
-    k = np.argmin(dist_all, axis=-1)
-    has = np.take_along_axis(mask, k[..., None], axis=-1)[..., 0]
-    d_jb = np.where(has, _take(np.asarray(sensing.obstacle_distance, dtype=float), k), np.inf)
-    bear = _take(np.asarray(sensing.obstacle_bearing, dtype=float), k)
-    r_o = np.where(has, _take(np.asarray(sensing.obstacle_radius, dtype=float), k), 0.0)
-    d_jb_c = np.where(has, d_jb, 0.0) + r_o
-    cx, cy = d_jb_c * np.cos(bear), d_jb_c * np.sin(bear)  # obstacle centre, follower frame
+    has, d_jb, r_o, cx, cy = _nearest_obstacle(sensing, mask)
 
     # Leader rear-axle point in the follower frame: direction theta_ij - psi = -phi.
     d = np.asarray(sensing.distance, dtype=float)
@@ -193,39 +185,15 @@ def modified_bearing(
     gx, gy = px - cx, py - cy
     lc_own = np.hypot(gx, gy)
     varpi_own = wrap_angle(th_ij - np.arctan2(gy, gx))
-    lc, varpi = lc_own, varpi_own
-    from_relay = none
-
+    lc, varpi, from_relay = lc_own, varpi_own, none
     lmask = np.asarray(sensing.leader_obstacle_mask, dtype=bool)
     if config.use_leader_relay and lmask.shape[-1] > 0 and lmask.any():
-        # Leader's obstacles relative to its rear-axle point, leader frame (CoM = P + a e_x).
-        ldc = np.asarray(sensing.leader_obstacle_distance, dtype=float) + np.asarray(
-            sensing.leader_obstacle_radius, dtype=float
-        )
-        lb = np.asarray(sensing.leader_obstacle_bearing, dtype=float)
-        qx, qy = ldc * np.cos(lb) + axle_offset, ldc * np.sin(lb)
-        # The same points in the follower frame: rotate by theta_ij, shift by P.
-        c, s = np.cos(th_ij)[..., None], np.sin(th_ij)[..., None]
-        fx = px[..., None] + c * qx - s * qy
-        fy = py[..., None] + s * qx + c * qy
-        gap = np.where(lmask, np.hypot(fx - cx[..., None], fy - cy[..., None]), np.inf)
-        m = np.argmin(gap, axis=-1)
-        matched = has & (_take(gap, m) <= config.match_tolerance)
-        qxm, qym = _take(qx, m), _take(qy, m)
-        lc_rel = np.hypot(qxm, qym)
-        varpi_rel = wrap_angle(-np.arctan2(-qym, -qxm))
+        matched, lc_rel, varpi_rel = _relayed(sensing, lmask, axle_offset, config,
+                                              th_ij, px, py, cx, cy, has)
         lc = np.where(matched, lc_rel, lc_own)
         varpi = np.where(matched, varpi_rel, varpi_own)
         from_relay = matched
-
-    # Triangle of Fig. 3 with centre distances; arccos arguments clipped.
-    rc = ra + r_o
-    lc_safe = np.maximum(lc, 1e-9)
-    cos1 = (dd**2 + rc**2 - lc_safe**2) / (2.0 * dd * rc)
-    cos2 = (lc_safe**2 + rc**2 - dd**2) / (2.0 * lc_safe * rc)
-    beta = (
-        np.arccos(np.clip(cos1, -1.0, 1.0)) + np.arccos(np.clip(cos2, -1.0, 1.0)) - np.pi
-    )  # beta_ij <= 0
+    beta = _triangle_angle(dd, ra + r_o, lc)  # beta_ij <= 0
 
     if config.avoid_side == "paper":
         full = varpi + beta * np.tanh(varpi / config.side_smoothing)  # (6) as printed
@@ -245,3 +213,50 @@ def modified_bearing(
         follower_obstacle_distance=d_jb,
         from_relay=from_relay,
     )
+
+
+def _nearest_obstacle(sensing: Sensing, mask: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The follower's nearest sensed obstacle (surface distance from its CoM), each (B, F):
+    (has one, surface distance d_jb [m] (inf without), radius [m] (0 without), centre x, y
+    in the follower frame [m])."""
+    dist_all = np.where(mask, sensing.obstacle_distance, np.inf)
+    k = np.argmin(dist_all, axis=-1)
+    has = np.take_along_axis(mask, k[..., None], axis=-1)[..., 0]
+    d_jb = np.where(has, _take(np.asarray(sensing.obstacle_distance, dtype=float), k), np.inf)
+    bear = _take(np.asarray(sensing.obstacle_bearing, dtype=float), k)
+    r_o = np.where(has, _take(np.asarray(sensing.obstacle_radius, dtype=float), k), 0.0)
+    d_jb_c = np.where(has, d_jb, 0.0) + r_o
+    return has, d_jb, r_o, d_jb_c * np.cos(bear), d_jb_c * np.sin(bear)
+
+
+def _relayed(sensing: Sensing, lmask: np.ndarray, axle_offset: float,
+             config: ObstacleStrategyConfig, th_ij: np.ndarray, px: np.ndarray, py: np.ndarray,
+             cx: np.ndarray, cy: np.ndarray, has: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The leader's relayed measurement of the follower's nearest obstacle, each (B, F):
+    (matched within ``match_tolerance``, l_c [m] and varpi [rad] of (7) from the leader's
+    own measurement). ``px, py``: the leader's rear-axle point, ``cx, cy``: the obstacle
+    centre, both in the follower frame."""
+    # Leader's obstacles relative to its rear-axle point, leader frame (CoM = P + a e_x).
+    ldc = np.asarray(sensing.leader_obstacle_distance, dtype=float) + np.asarray(
+        sensing.leader_obstacle_radius, dtype=float
+    )
+    lb = np.asarray(sensing.leader_obstacle_bearing, dtype=float)
+    qx, qy = ldc * np.cos(lb) + axle_offset, ldc * np.sin(lb)
+    # The same points in the follower frame: rotate by theta_ij, shift by P.
+    c, s = np.cos(th_ij)[..., None], np.sin(th_ij)[..., None]
+    fx = px[..., None] + c * qx - s * qy
+    fy = py[..., None] + s * qx + c * qy
+    gap = np.where(lmask, np.hypot(fx - cx[..., None], fy - cy[..., None]), np.inf)
+    m = np.argmin(gap, axis=-1)
+    matched = has & (_take(gap, m) <= config.match_tolerance)
+    qxm, qym = _take(qx, m), _take(qy, m)
+    return matched, np.hypot(qxm, qym), wrap_angle(-np.arctan2(-qym, -qxm))
+
+
+def _triangle_angle(dd: np.ndarray, rc: np.ndarray, lc: np.ndarray) -> np.ndarray:
+    """beta_ij <= 0 of the triangle of Fig. 3 (sides d_ij,d, R_a + r_o, l_c; centre
+    distances), arccos arguments clipped."""
+    lc_safe = np.maximum(lc, 1e-9)
+    cos1 = (dd**2 + rc**2 - lc_safe**2) / (2.0 * dd * rc)
+    cos2 = (lc_safe**2 + rc**2 - dd**2) / (2.0 * lc_safe * rc)
+    return np.arccos(np.clip(cos1, -1.0, 1.0)) + np.arccos(np.clip(cos2, -1.0, 1.0)) - np.pi
