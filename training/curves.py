@@ -18,12 +18,21 @@ The followers-per-environment factor is ``--followers`` when given, else the run
 else 1.
 Resume boundaries (from ``segments.jsonl``) are drawn as dotted vertical lines.
 
+Seed bands (``--bands``): runs of one configuration trained with different seeds live in
+directories ``<config>-s<seed>``. With ``--bands`` the runs are grouped by ``<config>`` (the
+name without its trailing ``-s<digits>``) and each group is drawn as one line, the mean over
+its seeds, with a shaded min-max band; the curves are interpolated on a common grid of
+environment steps over the range every seed covers (so an unfinished seed cuts the band
+short). A group of one run is drawn as a plain line.
+
 Usage::
 
     python -m training.curves runs/residual_ppo --out docs/figures/learning_residual_ppo.png
     python -m training.curves runs/residual_ppo runs/pure_ppo \\
         --out docs/figures/learning_overlay.png \\
         --tags formation/abs_distance_error,formation/abs_bearing_error
+    python -m training.curves runs/suite/ref_faults_heavy-s* runs/suite/res_faults_heavy-s* \\
+        --bands --out docs/figures/learning_faults_heavy.png
     python -m training.curves RUN --list          # which scalars the logs hold
 
 Nothing here touches pyplot's global state (figures are built on an Agg canvas).
@@ -35,6 +44,8 @@ import argparse
 import csv
 import json
 import math
+import re
+import warnings
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -162,6 +173,77 @@ def load_run(run: str | Path, monitor: bool = False,
     return {**run_meta(run, followers), "scalars": scalars, "path": str(run)}
 
 
+# ------------------------------------------------------------------------------ seeds
+_SEED_SUFFIX = re.compile(r"^(?P<config>.+)-s\d+$")
+
+
+def config_name(name: str) -> str | None:
+    """``name`` without a trailing ``-s<digits>`` (``"ref_faults_heavy-s2"`` ->
+    ``"ref_faults_heavy"``), or None when ``name`` has no such suffix."""
+    m = _SEED_SUFFIX.match(name)
+    return m.group("config") if m else None
+
+
+def group_by_config(runs: Sequence[Mapping[str, Any]]) -> dict[str, list[Mapping[str, Any]]]:
+    """``{config name: [runs]}`` in order of first appearance; the config name is the run's
+    ``"name"`` with a trailing ``-s<digits>`` removed, so ``X-s0``, ``X-s1`` form group ``X``.
+    A run without that suffix is a group of its own, keyed by its name (by
+    ``"name (path)"`` should that name already be taken, so it never joins a seed group)."""
+    seeded = {c for r in runs if (c := config_name(r["name"])) is not None}
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for r in runs:
+        key = config_name(r["name"])
+        if key is None:
+            key = r["name"]
+            if key in seeded or key in groups:
+                key = f"{r['name']} ({r.get('path', len(groups))})"
+        groups.setdefault(key, []).append(r)
+    return groups
+
+
+def env_curve(run: Mapping[str, Any], tag: str,
+              smooth: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` of ``tag`` in ``run``: x in environment steps (SB3 steps / followers,
+    float, shape (n,)), y the logged values (moving average over ``smooth`` points)."""
+    steps, vals = run["scalars"][tag]
+    return (np.asarray(steps, dtype=float) / run["followers"],
+            _smooth(np.asarray(vals, dtype=float), smooth))
+
+
+def band(runs: Sequence[Mapping[str, Any]], tag: str, points: int = 200, smooth: int = 1
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Spread of ``tag`` over the runs (the seeds of one configuration).
+
+    Each run that logged ``tag`` is taken in environment steps (SB3 steps / its followers),
+    smoothed over ``smooth`` logged points (see ``_smooth``) and linearly interpolated
+    (``np.interp``) on ``points`` evenly spaced environment steps from the largest first
+    step to the smallest last step of those runs, the range all of them cover. Runs
+    without ``tag`` are left out.
+
+    Returns ``(x, mean, low, high, n)``: ``x`` the grid [environment steps], and the mean,
+    minimum and maximum across the runs at each grid point, all float arrays of shape
+    ``(points,)``; ``n`` the number of runs that went in. A NaN in a run's values
+    propagates to the statistics at the grid points it touches.
+
+    Raises ValueError (naming ``tag``) when no run logged ``tag`` or the common range is
+    empty (its last step not past its first), and when ``points < 2``.
+    """
+    if points < 2:
+        raise ValueError(f"{tag!r}: points={points}, need at least 2 grid points")
+    curves = [env_curve(r, tag, smooth) for r in runs if tag in r["scalars"]]
+    curves = [(x, y) for x, y in curves if len(x)]
+    if not curves:
+        raise ValueError(f"no run has scalar {tag!r}")
+    lo = max(float(x[0]) for x, _ in curves)
+    hi = min(float(x[-1]) for x, _ in curves)
+    if not hi > lo:
+        raise ValueError(f"{tag!r}: the runs cover no common range of environment steps "
+                         f"(largest first step {lo:g}, smallest last step {hi:g})")
+    grid = np.linspace(lo, hi, int(points))
+    ys = np.stack([np.interp(grid, x, y) for x, y in curves])
+    return grid, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0), len(curves)
+
+
 # ---------------------------------------------------------------------------- plotting
 def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     """Centred moving average (no lag); the window shrinks at both ends. A window that
@@ -176,10 +258,57 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
-def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
-              tags: Sequence[str] | None = None, smooth: int = 1,
-              title: str | None = None, ncols: int = 2) -> Path:
-    """One panel per tag, one line per run, x = environment steps (millions)."""
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:red")
+"""Line colours, cycled over runs (or over configurations with bands)."""
+
+
+def _draw_run(ax: Any, r: Mapping[str, Any], tag: str, c: str, smooth: int) -> None:
+    """One run's curve of ``tag`` (raw faintly when smoothed) and its resume boundaries."""
+    steps, vals = r["scalars"][tag]
+    x = steps / r["followers"] / 1e6
+    if smooth > 1:
+        ax.plot(x, vals, color=c, alpha=0.25, lw=0.8)
+    ax.plot(x, _smooth(vals, smooth), color=c, lw=1.3,
+            label=f"{r['name']} ({r['followers']} followers/env)")
+    _draw_boundaries(ax, r, c)
+
+
+def _draw_boundaries(ax: Any, r: Mapping[str, Any], c: str) -> None:
+    for b in r["boundaries"]:
+        ax.axvline(b / r["followers"] / 1e6, color=c, ls=":", lw=1.0)
+
+
+def _draw_group(ax: Any, config: str, group: Sequence[Mapping[str, Any]], tag: str, c: str,
+                smooth: int) -> None:
+    """A configuration's seeds: mean line with a min-max band (one run: a plain line)."""
+    have = [r for r in group if tag in r["scalars"]]
+    if not have:
+        return
+    if len(have) == 1:
+        _draw_run(ax, have[0], tag, c, smooth)
+        return
+    try:
+        x, mean, low, high, n = band(have, tag, smooth=smooth)
+    except ValueError as e:  # seeds that share no steps: draw them one by one
+        warnings.warn(f"{config}: {e}; drawing its runs separately", stacklevel=3)
+        for r in have:
+            _draw_run(ax, r, tag, c, smooth)
+        return
+    ax.fill_between(x / 1e6, low, high, color=c, alpha=0.2, lw=0)
+    ax.plot(x / 1e6, mean, color=c, lw=1.3, label=f"{config} (n={n} seeds)")
+    for r in have:
+        _draw_boundaries(ax, r, c)
+
+
+def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None = None,
+                 smooth: int = 1, title: str | None = None, ncols: int = 2,
+                 bands: bool = False) -> Any:
+    """The learning-curve figure (a matplotlib ``Figure`` on an Agg canvas): one panel per
+    tag present in any run, x = environment steps [millions]. ``bands=False``: one line
+    per run. ``bands=True``: one line per configuration (``group_by_config``), the mean
+    over its seeds with a shaded min-max band (see ``band``). ``smooth``: centred moving
+    average over that many logged points, applied to each run before banding (with bands
+    the raw curves are not drawn)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -192,20 +321,21 @@ def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
     fig = Figure(figsize=(5.2 * ncols, 2.5 * nrows + 0.5))
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    colors = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:red")
+    groups = group_by_config(runs) if bands else {}
+    for config, group in groups.items():
+        if len({r["followers"] for r in group}) > 1:
+            warnings.warn(f"{config}: seeds with different followers/env "
+                          f"{[(r['name'], r['followers']) for r in group]}; is one of them "
+                          "missing segments.jsonl / summary.json (an unfinished run)?",
+                          stacklevel=2)
     for ax, tag in zip(axes, present):
-        for i, r in enumerate(runs):
-            if tag not in r["scalars"]:
-                continue
-            steps, vals = r["scalars"][tag]
-            x = steps / r["followers"] / 1e6
-            c = colors[i % len(colors)]
-            if smooth > 1:
-                ax.plot(x, vals, color=c, alpha=0.25, lw=0.8)
-            ax.plot(x, _smooth(vals, smooth), color=c, lw=1.3,
-                    label=f"{r['name']} ({r['followers']} followers/env)")
-            for b in r["boundaries"]:
-                ax.axvline(b / r["followers"] / 1e6, color=c, ls=":", lw=1.0)
+        if bands:
+            for i, (config, group) in enumerate(groups.items()):
+                _draw_group(ax, config, group, tag, COLORS[i % len(COLORS)], smooth)
+        else:
+            for i, r in enumerate(runs):
+                if tag in r["scalars"]:
+                    _draw_run(ax, r, tag, COLORS[i % len(COLORS)], smooth)
         ax.set_title(LABELS.get(tag, tag), fontsize=9)
         ax.set_xlabel("environment steps [M]", fontsize=8)
         ax.tick_params(labelsize=8)
@@ -216,6 +346,16 @@ def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    return fig
+
+
+def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
+              tags: Sequence[str] | None = None, smooth: int = 1,
+              title: str | None = None, ncols: int = 2, bands: bool = False) -> Path:
+    """Write ``build_figure(runs, tags, smooth, title, ncols, bands)`` to the PNG ``out``
+    (parent directories created, 90 dpi); returns ``out``. ``bands=True`` draws one line
+    per configuration (mean over its seeds ``<config>-s<N>``) with a min-max band."""
+    fig = build_figure(runs, tags, smooth, title, ncols, bands)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
@@ -250,6 +390,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--monitor", action="store_true", help="read monitor CSVs, not TensorBoard")
     p.add_argument("--followers", type=int, help="followers per env if the run does not say")
     p.add_argument("--list", action="store_true", help="list the scalars and exit")
+    p.add_argument("--bands", action="store_true",
+                   help="one line per configuration: mean over the training seeds "
+                        "`<config>-s<N>` with a min-max band")
     a = p.parse_args(argv)
     runs = [load_run(r, a.monitor, a.followers) for r in a.runs]
     if a.list:
@@ -262,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     if a.out:
         tags = [t.strip() for t in a.tags.split(",")] if a.tags else None
-        print(f"wrote {plot_runs(runs, a.out, tags, a.smooth, a.title)}")
+        print(f"wrote {plot_runs(runs, a.out, tags, a.smooth, a.title, bands=a.bands)}")
     return 0
 
 
