@@ -2,6 +2,9 @@
 
     python -m training.suite run [--out runs/suite] [--jobs 2] [--only SUBSTRING] [--timesteps N]
     python -m training.suite evaluate [--out runs/suite] [--json FILE] [--episodes K]
+    python -m training.suite ship [--out runs/suite] [--models training/models]
+    python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
+    python -m training.suite table --json FILE [--depth FILE]
 
 ``run`` trains each (config, training seed) of :data:`PLAN` with ``formation train
 --config C --seed S --out OUT/<name>-s<S>``, at most ``--jobs`` at a time, each in its own
@@ -15,6 +18,11 @@ written by ``formation calibrate`` when missing) and the final model of every fi
 run, and writes one JSON document: per task the results (``formation eval``'s schema) and
 per configuration the mean and spread over training seeds of the task's headline metrics,
 the paired difference to the PPC per held-out episode, and each run's wall time.
+
+``ship`` exports the best run per task, selected on validation seeds, into
+``training/models/``; ``depth`` evaluates policies on chains of growing depth and on
+``large``; ``table`` prints the markdown tables of docs/results.md from the JSON documents
+(:mod:`training.suite_report`).
 """
 
 from __future__ import annotations
@@ -159,8 +167,9 @@ def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
                     continue
                 r = evaluate(str(d / "final_model.zip"), cfg, k, task.seed)
                 summary = json.loads((d / "summary.json").read_text())
-                r["train"] = {k2: summary[k2] for k2 in ("timesteps", "wall_clock_s",
-                                                          "follower_steps_per_s")}
+                chain = float(summary["wall_clock_chain_s"])  # the model's training time
+                r["train"] = {"timesteps": summary["timesteps"], "wall_clock_s": chain,
+                              "follower_steps_per_s": summary["timesteps"] / max(chain, 1e-9)}
                 runs[s] = r
                 entry["results"][f"{name}-s{s}"] = r
             if runs:
@@ -194,15 +203,45 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", default="runs/suite")
     e.add_argument("--json", default=None, help="write the results document here")
     e.add_argument("--episodes", type=int, default=None, help="default: each task's")
+    sh = sub.add_parser("ship", help="export the best run per task (validation seeds)")
+    sh.add_argument("--out", default="runs/suite")
+    sh.add_argument("--models", default=str(MODELS))
+    d = sub.add_parser("depth", help="policies on chains of growing depth and on large")
+    d.add_argument("--policy", action="append", required=True)
+    d.add_argument("--depths", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
+    d.add_argument("--episodes", type=int, default=32)
+    d.add_argument("--json", default=None)
+    t = sub.add_parser("table", help="markdown tables from the JSON documents")
+    t.add_argument("--json", required=True, help="the document of `evaluate`")
+    t.add_argument("--depth", default=None, help="the document of `depth`")
     args = p.parse_args(argv)
-    out = Path(args.out)
+    from training import suite_report
+    from training.jsonio import write_json
+
     if args.command == "run":
         if args.jobs < 1:
             p.error("--jobs must be >= 1")
-        return run(out, args.jobs, args.only, args.timesteps)
-    from training.jsonio import write_json
-
-    doc = evaluate_suite(out, args.episodes)
+        return run(Path(args.out), args.jobs, args.only, args.timesteps)
+    if args.command == "ship":
+        suite_report.select_and_ship(Path(args.out), Path(args.models), PLAN, SEEDS)
+        return 0
+    if args.command == "table":
+        docs = {}
+        for flag, path in (("--json", args.json), ("--depth", args.depth)):
+            try:
+                docs[flag] = None if path is None else json.loads(Path(path).read_text())
+            except (OSError, ValueError) as e:
+                p.error(f"{flag} {path}: not a readable JSON document ({e})")
+        print(suite_report.suite_markdown(docs["--json"]))
+        if docs["--depth"] is not None:
+            print(suite_report.depth_markdown(docs["--depth"]))
+        return 0
+    if args.command == "depth":
+        if min(args.depths) < 1 or args.episodes < 1:
+            p.error("--depths and --episodes must be >= 1")
+        doc = suite_report.depth_report(args.policy, args.depths, args.episodes)
+    else:
+        doc = evaluate_suite(Path(args.out), args.episodes)
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
     return 0

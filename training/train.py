@@ -308,8 +308,11 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
                # training time along the checkpoint chain that produced this model (a
                # crashed session counts up to its last checkpoint)
                "wall_clock_chain_s": seg["wall_clock_chain_s"], "segments": len(segs),
-               "follower_steps_per_s": round(end_steps / max(total_wall, 1e-9), 1),
-               "env_steps_per_s": round(end_steps / followers / max(total_wall, 1e-9), 1),
+               # rates along that chain (the finished sessions' total would leave out
+               # the part of a crashed session up to its last checkpoint)
+               "follower_steps_per_s": round(end_steps / max(seg["wall_clock_chain_s"], 1e-9), 1),
+               "env_steps_per_s": round(end_steps / followers
+                                        / max(seg["wall_clock_chain_s"], 1e-9), 1),
                "final_model": str(final)}
     dump_json(summary, out / "summary.json")
     print(f"formation train: done, {end_steps} timesteps; this session {seconds:.1f} s, "

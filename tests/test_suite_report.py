@@ -1,0 +1,94 @@
+"""The suite's reporting: model selection on validation seeds, the deep-tree report and
+the markdown tables."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from training import suite_report
+from training.suite_report import VALIDATION_SEED, depth_markdown, depth_report, suite_markdown
+
+
+def _result(collisions: int, connected: float, error: float) -> dict:
+    return {"distance_error_rms": error, "bearing_error_rms": 0.1, "torque_variation": 5.0,
+            "connectivity_rate": connected, "collision_episodes": collisions,
+            "robot_collision_episodes": collisions, "obstacle_collision_episodes": 0,
+            "funnel_violation_rate": 0.0}
+
+
+def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
+        tmp_path: Path, monkeypatch) -> None:
+    canned = {"a-s0": _result(0, 1.0, 0.010), "a-s1": _result(1, 1.0, 0.001),
+              "b-s0": _result(0, 1.0, 0.005)}
+    seen = []
+
+    def fake_evaluate(policy, cfg, episodes, seed):
+        run = Path(policy).parent.name
+        seen.append((run, episodes, seed, cfg.name))
+        return canned[run]
+
+    def fake_export(src, dst):
+        dst = Path(dst)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+        return dst
+
+    monkeypatch.setattr("training.evaluate.evaluate", fake_evaluate)
+    monkeypatch.setattr("training.train.export_model", fake_export)
+    for run in canned:
+        (tmp_path / "runs" / run).mkdir(parents=True)
+        (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
+    models = tmp_path / "models"
+    models.mkdir()
+    rec = suite_report.select_and_ship(tmp_path / "runs", models,
+                                       [("a", "faults-heavy"), ("b", "faults-heavy")],
+                                       seeds=(0, 1, 2), episodes=4)
+    # a-s1 has the smallest error but a collision: b-s0 wins; a-s2 does not exist
+    assert rec["tasks"]["faults-heavy"]["run"] == "b-s0"
+    assert (models / "ppo_b.zip").read_bytes() == b"b-s0"
+    assert {s[0] for s in seen} == set(canned)
+    assert all(s[1:] == (4, VALIDATION_SEED, "faults-heavy") for s in seen)
+    on_disk = json.loads((models / "selection.json").read_text())
+    assert on_disk["validation_seeds"] == [VALIDATION_SEED, VALIDATION_SEED + 3]
+    assert len(on_disk["tasks"]["faults-heavy"]["candidates"]) == 3
+
+
+def test_depth_report_runs_chains_and_large_with_their_depths() -> None:
+    doc = depth_report(["ppc"], depths=[2, 3], episodes=1,
+                       overrides={"sim.duration": 0.5})
+    assert {k: (c["followers"], c["depth"]) for k, c in doc["cases"].items()} == {
+        "chain-2": (2, 2), "chain-3": (3, 3), "large": (16, 8)}
+    table = depth_markdown(doc)
+    assert table.count("\n") == 4  # header, rule, three rows
+    assert "| chain-3 | 3 | PPC |" in table
+
+
+def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
+    doc = {"tasks": {"obstacle-behind": {
+        "episodes": 32, "seed": 0,
+        "headline": ["robot_collision_episodes", "connectivity_rate", "distance_error_rms"],
+        "results": {"ppc": _result(12, 0.5, 0.03), "ppc+offset": _result(0, 1.0, 0.02),
+                    "ref-s0": _result(1, 1.0, 0.01)},
+        "configs": {"ref": {"seeds": [0], "wall_clock_s": [600.0], "timesteps": [5.9e6],
+                            "paired_vs_ppc": {
+                                "distance_error_rms": {"mean": -0.02, "min": -0.02,
+                                                       "max": -0.02, "n": 1},
+                                "torque_variation": {"n": 0}}}}}}}
+    text = suite_markdown(doc)
+    assert "| PPC | 12/32 | 16/32 | 0.03 |" in text
+    assert "| PPC + calibrated constant offset | 0/32 | 32/32 | 0.02 |" in text
+    assert "| ref | 1 | -0.02 (-0.02, -0.02) | - | 10 | 5.9 (follower steps) |" in text
+
+
+@pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])
+def test_table_command_names_the_unreadable_file(tmp_path: Path, bad: str, capsys) -> None:
+    from training.suite import main
+
+    (tmp_path / "notjson.json").write_text("{")
+    with pytest.raises(SystemExit):
+        main(["table", "--json", str(tmp_path / bad)])
+    assert f"--json {tmp_path / bad}: not a readable JSON document" in capsys.readouterr().err

@@ -1,0 +1,184 @@
+"""What the suite's runs are reported and shipped as: model selection, the deep-tree
+report and the markdown tables of docs/results.md.
+
+- :func:`select_and_ship`: per task, the finished run (of any configuration judged on it)
+  with the best :func:`training.offset_policy.score` on **validation** seeds
+  (:data:`VALIDATION_SEED` .., never a task's held-out seeds nor a training seed) is
+  exported to ``training/models/ppo_<config>.zip`` with its sidecar; ``selection.json``
+  beside them records what was compared and why that run won.
+- :func:`depth_report`: policies on chains of growing depth (the ``chain-4`` task's
+  settings with the formation ``presets.chain(n)``) and on the ``large`` task.
+- :func:`suite_markdown`, :func:`depth_markdown`: the tables, from the JSON documents of
+  ``python -m training.suite evaluate`` and ``... depth``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+VALIDATION_SEED = 900_000
+"""First seed of the model-selection episodes (below ``tasks.TRAIN_SEED``, far above every
+task's held-out seeds)."""
+VALIDATION_EPISODES = 16
+
+
+def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
+                    seeds: Sequence[int], episodes: int = VALIDATION_EPISODES
+                    ) -> dict[str, Any]:
+    """Select the best finished run per task of ``plan`` ((config, task) pairs) on
+    validation seeds and export it into ``models``; returns the selection record (also
+    written to ``models/selection.json``)."""
+    from formation_env.tasks import get_task
+    from training.evaluate import evaluate
+    from training.offset_policy import score
+    from training.train import export_model
+
+    record: dict[str, Any] = {"validation_seeds": [VALIDATION_SEED,
+                                                   VALIDATION_SEED + episodes - 1],
+                              "rule": "smallest (collision episodes, -connectivity rate, "
+                                      "funnel-violation rate, distance-error RMS)",
+                              "tasks": {}}
+    for task_name in dict.fromkeys(t for _, t in plan):
+        cfg = get_task(task_name).config()
+        candidates = []
+        for name, t in plan:
+            for s in seeds if t == task_name else ():
+                model = out / f"{name}-s{s}" / "final_model.zip"
+                if model.is_file():
+                    r = evaluate(str(model), cfg, episodes, VALIDATION_SEED)
+                    candidates.append({"run": f"{name}-s{s}", "config": name,
+                                       "score": list(score(r)), **_brief(r)})
+        if not candidates:
+            continue
+        best = min(candidates, key=lambda c: tuple(c["score"]))
+        dst = export_model(out / best["run"] / "final_model.zip",
+                           models / f"ppo_{best['config']}.zip")
+        record["tasks"][task_name] = {"shipped": dst.name, "run": best["run"],
+                                      "size_bytes": dst.stat().st_size,
+                                      "candidates": candidates}
+        print(f"suite: {task_name}: shipped {best['run']} as {dst}", flush=True)
+    (models / "selection.json").write_text(json.dumps(record, indent=1) + "\n")
+    return record
+
+
+_BRIEF = ("distance_error_rms", "bearing_error_rms", "torque_variation", "connectivity_rate",
+          "collision_episodes", "robot_collision_episodes", "obstacle_collision_episodes",
+          "funnel_violation_rate")
+
+
+def _brief(result: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: result.get(k) for k in _BRIEF}
+
+
+def depth_report(policies: Sequence[str], depths: Sequence[int], episodes: int,
+                 large: bool = True, overrides: Mapping[str, Any] | None = None
+                 ) -> dict[str, Any]:
+    """Every policy on a chain of each depth (the ``chain-4`` task's settings and held-out
+    seeds, formation ``presets.chain(depth)``) and, with ``large``, on the ``large`` task;
+    ``overrides`` (dotted) apply to every case."""
+    from formation_env.presets import chain
+    from formation_env.tasks import get_task
+    from training.evaluate import evaluate
+    from training.provenance import git_commit
+    from training.study import chain_depths
+
+    task = get_task("chain-4")
+    extra = dict(overrides or {})
+    cases = [(f"chain-{n}", task.config(**extra).replace(formation=chain(int(n))), task.seed)
+             for n in depths]
+    if large:
+        big = get_task("large")
+        cases.append(("large", big.config(**extra), big.seed))
+    doc: dict[str, Any] = {"git_commit": git_commit(), "episodes": episodes,
+                           "policies": list(policies), "cases": {}}
+    for label, cfg, seed in cases:
+        t0 = time.perf_counter()
+        doc["cases"][label] = {"followers": cfg.num_followers,
+                               "depth": int(chain_depths(cfg.formation.parents).max()),
+                               "results": {p: _brief(evaluate(p, cfg, episodes, seed))
+                                           for p in policies}}
+        print(f"suite: depth {label} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return doc
+
+
+# ---------------------------------------------------------------------- markdown
+_NAMES = {"distance_error_rms": "distance RMS [m]", "bearing_error_rms": "bearing RMS [rad]",
+          "torque_variation": "torque variation [N m/s]", "connectivity_rate": "connected",
+          "collision_episodes": "collision eps", "robot_collision_episodes": "robot-collision eps",
+          "obstacle_collision_episodes": "obstacle-hit eps",
+          "funnel_violation_rate": "funnel-violation eps"}
+_COUNTS = ("collision_episodes", "robot_collision_episodes", "obstacle_collision_episodes")
+_RATES = ("connectivity_rate", "funnel_violation_rate")
+
+
+def _cell(key: str, value: Any, episodes: int) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    if key in _COUNTS:
+        return f"{int(value)}/{episodes}"
+    if key in _RATES:
+        return f"{round(float(value) * episodes)}/{episodes}"
+    return f"{float(value):.4g}"
+
+
+def _label(name: str) -> str:
+    return {"ppc": "PPC", "ppc+offset": "PPC + calibrated constant offset"}.get(name, name)
+
+
+def suite_markdown(doc: Mapping[str, Any]) -> str:
+    """Per task: the PPC, the calibrated-offset PPC and every configuration (its seeds one
+    by one, then paired differences to the PPC and wall time)."""
+    lines: list[str] = []
+    for task_name, entry in doc["tasks"].items():
+        k, head = entry["episodes"], list(entry["headline"])
+        lines += [f"**`{task_name}`** ({k} held-out episodes, seeds {entry['seed']}.."
+                  f"{entry['seed'] + k - 1})", "",
+                  "| policy | " + " | ".join(_NAMES.get(m, m) for m in head) + " |",
+                  "|---" * (len(head) + 1) + "|"]
+        for name, r in entry["results"].items():
+            lines.append(f"| {_label(name)} | "
+                         + " | ".join(_cell(m, r.get(m), k) for m in head) + " |")
+        lines.append("")
+        if entry["configs"]:
+            lines += ["| configuration | seeds | paired distance RMS - PPC [m], mean (min, max) "
+                      "over seeds | paired torque variation - PPC [N m/s] | train wall time "
+                      "[min] | env steps [M] |", "|---|---|---|---|---|---|"]
+            for name, c in entry["configs"].items():
+                pd, pt = c["paired_vs_ppc"]["distance_error_rms"], \
+                    c["paired_vs_ppc"]["torque_variation"]
+                wall = ", ".join(f"{w / 60:.0f}" for w in c["wall_clock_s"])
+                steps = ", ".join(f"{t / 1e6:.1f}" for t in c["timesteps"])
+                lines.append(f"| {name} | {len(c['seeds'])} | {_spread_text(pd)} | "
+                             f"{_spread_text(pt)} | {wall} | {steps} (follower steps) |")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _spread_text(s: Mapping[str, Any]) -> str:
+    if not s.get("n"):
+        return "-"
+    return f"{s['mean']:+.4g} ({s['min']:+.4g}, {s['max']:+.4g})"
+
+
+def depth_markdown(doc: Mapping[str, Any]) -> str:
+    """One row per case and policy: connectivity, robot collisions, funnel violations and
+    the distance-error RMS."""
+    k = doc["episodes"]
+    cols = ("connectivity_rate", "robot_collision_episodes", "funnel_violation_rate",
+            "distance_error_rms")
+    lines = ["| case | depth | policy | " + " | ".join(_NAMES[c] for c in cols) + " |",
+             "|---" * (len(cols) + 3) + "|"]
+    for label, case in doc["cases"].items():
+        for p, r in case["results"].items():
+            lines.append(f"| {label} | {case['depth']} | {_label(Path(p).stem if '/' in p else p)}"
+                         " | " + " | ".join(_cell(c, r.get(c), k) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+__all__ = ["VALIDATION_EPISODES", "VALIDATION_SEED", "depth_markdown", "depth_report",
+           "select_and_ship", "suite_markdown"]
