@@ -63,6 +63,26 @@ def ppc_own(context: ControllerContext, **overrides: Any) -> InnerController:
     return _ppc(context, {}, overrides)
 
 
+SMOOTH_START = {"distance_normalisation": "centred", "start_blend_time": 5.0}
+"""The start-transient remedy (docs/sensitivity.md): the distance error normalised to zero
+at the slot, and the reference blended from the measured start over 5 s."""
+DEEP_TREE = {**SMOOTH_START, "depth_relax": 2.0}
+"""The deep-tree variant (docs/sensitivity.md): the smooth start plus bearing funnels whose
+rate is divided by 1 + 2 (depth - 1)."""
+
+
+def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC with the smooth start (beyond the paper): centred distance normalisation and
+    a 5 s blend of the reference from the measured initial pose."""
+    return _ppc(context, SMOOTH_START, overrides)
+
+
+def ppc_deep(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC for deep trees (beyond the paper): the smooth start plus bearing funnels that
+    close more slowly with the follower's depth in the tree."""
+    return _ppc(context, DEEP_TREE, overrides)
+
+
 def classical(context: ControllerContext, **overrides: Any) -> InnerController:
     """l-psi tracker + PI velocity loop."""
     return ClassicalController(context, build_config(ClassicalConfig, {}, overrides))
@@ -110,5 +130,6 @@ def classical_safe(context: ControllerContext, **overrides: Any) -> InnerControl
 FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_printed,
              "classical": classical, "potential-field": potential_field, "ppc-own": ppc_own,
              "ppc-safe": ppc_safe, "ppc-own-safe": ppc_own_safe,
-             "classical-safe": classical_safe}
+             "classical-safe": classical_safe, "ppc-smooth-start": ppc_smooth_start,
+             "ppc-deep": ppc_deep}
 """Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""

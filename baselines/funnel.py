@@ -6,7 +6,9 @@ m/s and rad/s for the velocity errors).
 
 - :class:`Funnel` is the exponential performance function (10),
   ``rho(t) = (rho(0) - rho(inf)) exp(-rate t) + rho(inf)``, with its analytic derivative.
-- :func:`normalize_asymmetric` / :func:`normalize_symmetric` are the normalisations (9).
+- :func:`normalize_asymmetric` / :func:`normalize_symmetric` are the normalisations (9);
+  :func:`normalize_centred` is an option beyond the paper (the same funnel, z1 = 0 at e1 = 0).
+- :func:`start_blend` is the smooth start profile of the PPC's optional reference blend.
 - :func:`transform` is ``eps = ln((1 + z) / (1 - z))`` saturated numerically, and
   :func:`transform_gain` its derivative ``d eps / d z = 2 / (1 - z^2)``.
 """
@@ -90,6 +92,33 @@ def normalize_asymmetric(error: ArrayLike, lower: ArrayLike, upper: ArrayLike) -
     lo = np.asarray(lower, dtype=float)
     up = np.asarray(upper, dtype=float)
     return (2.0 * e + lo - up) / (lo + up)
+
+
+def normalize_centred(error: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> Array:
+    """z1 with the same funnel as (9) but zero at e = 0 (beyond the paper).
+
+    Inside the funnel, ``z = e (rho^L + rho^U) / (2 rho^L rho^U + e (rho^U - rho^L))``: smooth,
+    increasing, -1 at e = -rho^L, 0 at e = 0, +1 at e = rho^U, so ``|z| < 1`` exactly when
+    ``-rho^L < e < rho^U`` as with (9). Outside it, (9) itself (continuous at the edges; the
+    fraction would reach a pole there). (9) is zero at the funnel's midpoint
+    ``e = (rho^U - rho^L) / 2`` instead: with the paper's start widths (1.5 m below, 2 m above
+    d_des) the law first drives the follower 0.25 m beyond its slot, a target that moves
+    back to the slot as the funnel closes.
+    """
+    e = np.asarray(error, dtype=float)
+    lo = np.asarray(lower, dtype=float)
+    up = np.asarray(upper, dtype=float)
+    inside = (e > -lo) & (e < up)
+    centred = e * (lo + up) / (2.0 * lo * up + e * (up - lo))
+    return np.where(inside, centred, (2.0 * e + lo - up) / (lo + up))
+
+
+def start_blend(elapsed: ArrayLike, duration: float) -> Array:
+    """Weight of the initial offset in a smooth start of the reference: 1 at t = 0, 0 from
+    ``duration`` [s] on, the quintic ``1 - x^3 (10 - 15 x + 6 x^2)``, x = t / duration
+    (zero slope and curvature at both ends)."""
+    x = np.clip(np.asarray(elapsed, dtype=float) / duration, 0.0, 1.0)
+    return 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
 def normalize_symmetric(error: ArrayLike, width: ArrayLike) -> Array:

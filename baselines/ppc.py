@@ -19,6 +19,12 @@ Two variants (``PPCConfig.variant``):
 
 e3 and the virtual heading (14) do not enter the torques (21)-(22) (paper-notes point 11):
 they are integrated and reported, and count in the funnel-violation flag.
+
+Options beyond the paper (all off by default, and then the law above bit for bit):
+``distance_normalisation="centred"`` (z1 = 0 at e1 = 0 within the same funnel),
+``start_blend_time`` (a smooth start of the reference from the measured initial distance
+and bearing) and ``depth_relax`` (bearing funnels that close more slowly deeper in the
+tree). docs/sensitivity.md measures them.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from baselines import ppc_kernel
 from baselines.funnel import (
     exp_funnel,
     normalize_asymmetric,
+    normalize_centred,
+    start_blend,
     transform,
     transform_gain,
     violated,
@@ -48,6 +56,22 @@ from formation_env.validation import require_nonnegative, require_positive
 Array = npt.NDArray[np.float64]
 
 VARIANTS = ("printed", "regularised")
+NORMALISATIONS = ("paper", "centred")
+
+
+def tree_depths(parents: tuple[int, ...] | list[int]) -> np.ndarray:
+    """(F,) depth of each follower in the tree: 1 for a child of the root leader (robot
+    index 0), its leader's depth + 1 otherwise (``parents[k]`` = robot index of follower
+    k's leader, follower j being robot j + 1)."""
+    depth = np.zeros(len(parents), dtype=np.int64)
+    for k in range(len(parents)):
+        n, j = 1, int(parents[k])
+        while j != 0:
+            n, j = n + 1, int(parents[j - 1])
+            if n > len(parents):
+                raise ValueError(f"parents {tuple(parents)} contain a cycle")
+        depth[k] = n
+    return depth
 
 
 @dataclass(frozen=True)
@@ -70,6 +94,15 @@ class PPCConfig:
     zeta_hat = 0 and rho_hat = 1 (the ``ppc-nonadaptive`` baseline);
     ``effectiveness_min`` rho_min of the projection; ``bias_max`` [N m] bound of zeta_hat
     (regularised variant only).
+
+    Beyond the paper (defaults: off): ``distance_normalisation`` ``"paper"`` (9) or
+    ``"centred"`` (:func:`baselines.funnel.normalize_centred`: the same funnel, z1 = 0 at
+    e1 = 0); ``start_blend_time`` [s] > 0 starts the distance and bearing references at
+    the measured d(0), psi(0) and blends them into the desired ones over that time
+    (:func:`baselines.funnel.start_blend`), with the distance funnel's start widths
+    ``min(d(0), d_des) - R_m`` and ``D - max(d(0), d_des)`` so that ``|z1| < 1`` still
+    implies ``R_m < d < D``; ``depth_relax`` kappa >= 0 divides the bearing funnel's rate
+    of a follower at tree depth k by ``1 + kappa (k - 1)``.
     """
 
     variant: str = "regularised"
@@ -106,10 +139,16 @@ class PPCConfig:
     angular_rate: float = 0.25
     start_margin: float = 4.0
     obstacle: ObstacleStrategyConfig = field(default_factory=ObstacleStrategyConfig)
+    distance_normalisation: str = "paper"
+    start_blend_time: float = 0.0
+    depth_relax: float = 0.0
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.distance_normalisation not in NORMALISATIONS:
+            raise ValueError(f"distance_normalisation must be one of {NORMALISATIONS}, "
+                             f"got {self.distance_normalisation!r}")
         for name in (
             "k_distance", "k_bearing", "k_heading", "k_linear", "k_angular",
             "sigma_linear", "sigma_angular", "regularisation", "printed_eps_floor",
@@ -119,7 +158,8 @@ class PPCConfig:
         ):  # fmt: skip
             require_positive(name, getattr(self, name))
         for name in ("bias_leak_right", "bias_leak_left", "distance_rate", "bearing_rate",
-                     "heading_rate", "linear_rate", "angular_rate"):  # fmt: skip
+                     "heading_rate", "linear_rate", "angular_rate", "start_blend_time",
+                     "depth_relax"):  # fmt: skip
             require_nonnegative(name, getattr(self, name))
         if not 0 < self.effectiveness_min <= 1:
             raise ValueError(f"effectiveness_min must be in (0, 1], got {self.effectiveness_min}")
@@ -166,6 +206,9 @@ class PPCController:
             raise ValueError(
                 f"context.axle_offset must be > 0 (the CoM output needs a != 0), got {context.axle_offset}"
             )
+        # bearing-rate divisor per follower (depth_relax); exactly 1.0 when the option is off
+        self.depth_scale = 1.0 + self.config.depth_relax * (
+            tree_depths(context.parents).astype(float) - 1.0)
         self.funnel_violation = np.zeros((0, context.num_followers), dtype=bool)
         self._allocate(0, context.num_followers)
         self._last: dict[str, np.ndarray] = {}
@@ -181,6 +224,7 @@ class PPCController:
         self.start_width = np.ones(shape + (5,))  # rho_n(0), n = 1..5 (index 0: unused)
         self.distance_start = np.ones(shape + (2,))  # [rho^L(0), rho^U(0)]
         self.avoid_range = np.zeros(shape)  # R_a [m]
+        self.start_offset = np.zeros(shape + (2,))  # [d(0) - d_des, psi(0) - psi_d] (blend)
         self.max_abs_z = np.zeros(shape + (5,))
         self.funnel_violation = np.zeros(shape, dtype=bool)
 
@@ -209,13 +253,21 @@ class PPCController:
             self._allocate(*shape)
         c, ctx = self.config, self.context
         dd = shaped_distance(sensing)
+        near = far = dd
+        if c.start_blend_time > 0:  # smooth start: the reference begins at d(0), psi(0)
+            d0 = np.asarray(sensing.distance, dtype=float)
+            psi_d = shaped_bearing(np.asarray(sensing.desired_bearing, dtype=float), sensing)
+            offset = np.stack([d0 - dd, wrap_angle(np.asarray(sensing.bearing, dtype=float)
+                                                   - psi_d)], axis=-1)
+            self.start_offset[mask] = offset[mask]
+            near, far = np.minimum(dd, d0), np.maximum(dd, d0)
         lower = (
-            dd - ctx.collision_radius
+            near - ctx.collision_radius
             if c.distance_start_lower is None
             else np.full(shape, c.distance_start_lower)
         )
         upper = (
-            ctx.comm_range - dd
+            ctx.comm_range - far
             if c.distance_start_upper is None
             else np.full(shape, c.distance_start_upper)
         )
@@ -254,13 +306,33 @@ class PPCController:
         self.avoid_range[m] = np.broadcast_to(ra_all, shape)[m]
 
     # --------------------------------------------------------------- the law
+    def _distance_ref(self, sensing: Sensing) -> np.ndarray:
+        """The distance reference (B, F) [m]: the (shaped) d_des, plus the start blend."""
+        dd = shaped_distance(sensing)
+        if self.config.start_blend_time > 0:
+            blend = start_blend(self.elapsed, self.config.start_blend_time)
+            dd = dd + self.start_offset[..., 0] * blend
+        return dd
+
+    def _bearing_ref(self, bearing_ref: np.ndarray, sensing: Sensing) -> np.ndarray:
+        """psi_bar_d (B, F) [rad] after (6): the policy's offset, plus the start blend."""
+        if self.config.start_blend_time <= 0:
+            return shaped_bearing(bearing_ref, sensing)
+        blend = start_blend(self.elapsed, self.config.start_blend_time)
+        off = np.asarray(sensing.bearing_offset, dtype=float) + self.start_offset[..., 1] * blend
+        return np.where(off != 0.0, wrap_angle(bearing_ref + off), bearing_ref)
+
     def _widths(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(rho^L, rho^U, widths (B,F,5), derivatives (B,F,5)) at the current clock, (10)."""
         c = self.config
         t = self.elapsed
         lo, dlo = exp_funnel(self.distance_start[..., 0], c.distance_end, c.distance_rate, t)
         up, dup = exp_funnel(self.distance_start[..., 1], c.distance_end, c.distance_rate, t)
-        w, dw = exp_funnel(self.start_width, self._ends(), self._rates(), t[..., None])
+        rates = self._rates()
+        if c.depth_relax > 0:  # per follower (F, 5): the bearing rate over the depth scale
+            rates = np.tile(rates, (len(self.depth_scale), 1))
+            rates[:, 1] = c.bearing_rate / self.depth_scale
+        w, dw = exp_funnel(self.start_width, self._ends(), rates, t[..., None])
         w = w.copy()
         dw = dw.copy()
         w[..., 0] = 0.5 * (lo + up)
@@ -279,9 +351,11 @@ class PPCController:
         phi = wrap_angle(
             psi - np.asarray(sensing.heading_diff, dtype=float)
         )  # phi_ij = psi_ij - theta_ij
-        e1 = d - shaped_distance(sensing)  # (8), the (possibly shaped) reference
+        e1 = d - self._distance_ref(sensing)  # (8), the (possibly shaped) reference
         e2 = wrap_angle(psi - psi_f)
-        z1 = normalize_asymmetric(e1, lo, up)  # (9)
+        normalise = normalize_centred if c.distance_normalisation == "centred" \
+            else normalize_asymmetric
+        z1 = normalise(e1, lo, up)  # (9)
         z2 = e2 / w[..., 1]
         eps1, eps2 = transform(z1), transform(z2)
         cphi, sphi = np.cos(phi), np.sin(phi)
@@ -313,8 +387,8 @@ class PPCController:
             return self._step_compiled(sensing, dt)
         self._diag = None
         geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset,
-                               desired_distance=shaped_distance(sensing))
-        psi_bar = shaped_bearing(geo.bearing_ref, sensing)  # (6), then the policy's offset
+                               desired_distance=self._distance_ref(sensing))
+        psi_bar = self._bearing_ref(geo.bearing_ref, sensing)  # (6), then the offsets
         err = self._errors(sensing)
         z, w = err["z"], err["w"]
         eps = transform(z)
@@ -400,6 +474,8 @@ class PPCController:
             start_width=np.ascontiguousarray(self.start_width, dtype=f64),
             distance_start=np.ascontiguousarray(self.distance_start, dtype=f64),
             avoid_range=np.ascontiguousarray(self.avoid_range, dtype=f64),
+            start_offset=np.ascontiguousarray(self.start_offset, dtype=f64),
+            depth_scale=np.ascontiguousarray(self.depth_scale, dtype=f64),
             max_abs_z=np.array(self.max_abs_z, dtype=f64, order="C"),
             violation=np.array(self.funnel_violation, dtype=bool, order="C"),
             diag=np.empty((b, f, ppc_kernel.N_DIAG)))
@@ -419,7 +495,8 @@ class PPCController:
                 c(s.leader_obstacle_bearing), c(s.leader_obstacle_radius),
                 c(s.leader_obstacle_mask, np.bool_), st.elapsed, st.bearing_filtered,
                 st.heading_error, st.rho_hat, st.zeta_hat, st.start_width, st.distance_start,
-                st.avoid_range, st.max_abs_z, st.violation, torque, st.diag)
+                st.avoid_range, st.start_offset, st.depth_scale, st.max_abs_z, st.violation,
+                torque, st.diag)
         ppc_kernel.run(args, b, f)
         self.compiled_done(st, torque)
         return torque

@@ -40,12 +40,13 @@ if TYPE_CHECKING:
 # ---------------------------------------------------------------- parameter layout
 (P_K1, P_K2, P_K3, P_K4, P_K5, P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA,
  P_EPS_FLOOR, P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE,
- P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, N_PARAMS) = (
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29)
+ P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, P_BLEND_TIME, N_PARAMS) = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29, 30)
 """Indices into the float parameter vector; ``P_END`` and ``P_RATE`` start the five
 funnel end widths and rates (e1..e5; index 0 unused: the distance funnel has its own)."""
 
-F_PRINTED, F_ADAPTIVE, F_AVOID, F_OWN_SIDE, F_RELAY, N_FLAGS = 0, 1, 2, 3, 4, 5
+F_PRINTED, F_ADAPTIVE, F_AVOID, F_OWN_SIDE, F_RELAY, F_CENTRED, F_BLEND, F_DEPTH, N_FLAGS = \
+    0, 1, 2, 3, 4, 5, 6, 7, 8
 """Indices into the integer flag vector."""
 
 # diagnostics buffer (B, F, N_DIAG): what PPCController.diagnostics() reports of a step
@@ -69,6 +70,8 @@ class PPCState(NamedTuple):
     start_width: np.ndarray  # (B, F, 5)
     distance_start: np.ndarray  # (B, F, 2)
     avoid_range: np.ndarray  # (B, F) [m]
+    start_offset: np.ndarray  # (B, F, 2) [m, rad] initial offsets of the start blend
+    depth_scale: np.ndarray  # (F,) bearing-rate divisor (depth_relax)
     max_abs_z: np.ndarray  # (B, F, 5)
     violation: np.ndarray  # (B, F) bool
     diag: np.ndarray  # (B, F, N_DIAG), layout D_*
@@ -90,9 +93,11 @@ def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.
     p[P_RATE:P_RATE + 5] = (c.distance_rate, c.bearing_rate, c.heading_rate, c.linear_rate,
                             c.angular_rate)
     p[[P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL]] = axle_offset, o.side_smoothing, o.match_tolerance
+    p[P_BLEND_TIME] = c.start_blend_time
     flags = np.zeros(N_FLAGS, dtype=np.int64)
     flags[:] = (c.variant == "printed", c.adaptive, o.enabled, o.avoid_side == "own",
-                o.use_leader_relay)
+                o.use_leader_relay, c.distance_normalisation == "centred",
+                c.start_blend_time > 0, c.depth_relax > 0)
     return p, flags
 
 
@@ -204,16 +209,19 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
              desired_bearing: np.ndarray, distance_offset: np.ndarray,
              bearing_offset: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
              o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
-             l_rad: np.ndarray, l_mask: np.ndarray, elapsed: np.ndarray, bearing_filtered: np.ndarray, heading_error: np.ndarray,
+             l_rad: np.ndarray, l_mask: np.ndarray, elapsed: np.ndarray,
+             bearing_filtered: np.ndarray, heading_error: np.ndarray,
              rho_hat: np.ndarray, zeta_hat: np.ndarray, start_width: np.ndarray,
-             distance_start: np.ndarray, avoid_range: np.ndarray, max_abs_z: np.ndarray,
+             distance_start: np.ndarray, avoid_range: np.ndarray, start_offset: np.ndarray,
+             depth_scale: np.ndarray, max_abs_z: np.ndarray,
              violation: np.ndarray, torque: np.ndarray, diag: np.ndarray) -> None:
     """One tick of PPCController.step for environments lo..hi, state updated in place.
 
     Sensing inputs (B, F) [m, rad, m/s, rad/s], the reference offsets of reference mode
     among them (zero otherwise); ``o_*``/``l_*`` (B, F, K) surface
     distance [m], bearing [rad], radius [m] and mask of the own and relayed obstacle
-    slots. State as the PPCController attributes of the same names. Outputs:
+    slots. State as the PPCController attributes of the same names (``start_offset`` and
+    ``depth_scale`` are read only). Outputs:
     ``torque`` (B, F, 2) [N m], ``diag`` (B, F, N_DIAG) (layout: the D_* constants).
     """
     printed = flags[F_PRINTED] != 0
@@ -224,31 +232,45 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
     gain_filter = 1.0 - math.exp(-dt / p[P_FILTER_TIME])
     w = np.empty(5)
     e = np.empty(5)
+    blend_on = flags[F_BLEND] != 0
     for b in range(lo, hi):
         for f in range(distance.shape[1]):
+            t = elapsed[b, f]
             dd_ref = desired_distance[b, f] + distance_offset[b, f]  # reference.shaped_distance
+            blend = 0.0
+            if blend_on:  # funnel.start_blend: the smooth start of the reference
+                x = min(max(t / p[P_BLEND_TIME], 0.0), 1.0)
+                blend = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
+                dd_ref = dd_ref + start_offset[b, f, 0] * blend
             psi_bar, activation, active = _bearing_ref(
                 b, f, p, flags, distance, bearing, heading_diff, dd_ref,
                 desired_bearing, o_dist, o_bear, o_rad, o_mask, l_dist, l_bear, l_rad, l_mask,
                 avoid_range)
             off = bearing_offset[b, f]  # reference.shaped_bearing: after (6)
+            if blend_on:
+                off = off + start_offset[b, f, 1] * blend
             if off != 0.0:
                 psi_bar = wrap(psi_bar + off)
             # funnels (10) at the controller clock
-            t = elapsed[b, f]
             decay = math.exp(-p[P_D_RATE] * t)
             lower = (distance_start[b, f, 0] - p[P_D_END]) * decay + p[P_D_END]
             upper = (distance_start[b, f, 1] - p[P_D_END]) * decay + p[P_D_END]
             for n in range(1, 5):
                 end = p[P_END + n]
-                w[n] = (start_width[b, f, n] - end) * math.exp(-p[P_RATE + n] * t) + end
+                rate = p[P_RATE + n]
+                if n == 1 and flags[F_DEPTH] != 0:
+                    rate = rate / depth_scale[f]
+                w[n] = (start_width[b, f, n] - end) * math.exp(-rate * t) + end
             w[0] = 0.5 * (lower + upper)
             # errors (8), normalisation (9), virtual controls (12)-(13)
             psi = bearing[b, f]
             phi = wrap(psi - heading_diff[b, f])
             e[0] = distance[b, f] - dd_ref
             e[1] = wrap(psi - bearing_filtered[b, f])
-            z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
+            if flags[F_CENTRED] != 0 and e[0] > -lower and e[0] < upper:
+                z1 = e[0] * (lower + upper) / (2.0 * lower * upper + e[0] * (upper - lower))
+            else:
+                z1 = (2.0 * e[0] + lower - upper) / (lower + upper)
             z2 = e[1] / w[1]
             eps1, gain1 = _transform(z1)
             eps2, gain2 = _transform(z2)
@@ -352,7 +374,8 @@ def ppc_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCSta
              out_mask[pk.OBSTACLE_MASK_LEADER],
              state.elapsed, state.bearing_filtered, state.heading_error, state.rho_hat,
              state.zeta_hat, state.start_width, state.distance_start, state.avoid_range,
-             state.max_abs_z, state.violation, torque, state.diag)
+             state.start_offset, state.depth_scale, state.max_abs_z, state.violation, torque,
+             state.diag)
 
 
 @njit(**JIT_OPTIONS)
