@@ -42,6 +42,8 @@ DELEGATED = {
                                 "(needs the ray extra; see `formation sweep --help`)"),
     "calibrate": ("training.offset_policy", "the constant reference offset that serves a "
                                             "task best, on training seeds (a policy file)"),
+    "sensitivity": ("training.sensitivity", "the sensitivity map of the PPC over tuning and "
+                                            "geometry (docs/sensitivity.md)"),
 }
 
 
