@@ -63,17 +63,19 @@ def ppc_own(context: ControllerContext, **overrides: Any) -> InnerController:
     return _ppc(context, {}, overrides)
 
 
-SMOOTH_START = {"distance_normalisation": "centred", "start_blend_time": 5.0}
+SMOOTH_START = {"distance_normalisation": "centred", "start_blend_time": 3.0}
 """The start-transient remedy (docs/sensitivity.md): the distance error normalised to zero
-at the slot, and the reference blended from the measured start over 5 s."""
-DEEP_TREE = {**SMOOTH_START, "depth_relax": 2.0}
-"""The deep-tree variant (docs/sensitivity.md): the smooth start plus bearing funnels whose
-rate is divided by 1 + 2 (depth - 1)."""
+at the slot, and the reference blended from the measured start over 3 s (a 5 s blend
+smooths more but meets an obstacle on the slot track in the start in 1 of 50 episodes)."""
+DEEP_TREE = {"distance_normalisation": "centred", "start_blend_time": 5.0, "depth_relax": 2.0}
+"""The deep-tree variant (docs/sensitivity.md): the smooth start over 5 s (3 s leaves
+chains of 7-8 in 1-2 of 100 episodes) plus bearing funnels whose rate is divided by
+1 + 2 (depth - 1)."""
 
 
 def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerController:
     """The PPC with the smooth start (beyond the paper): centred distance normalisation and
-    a 5 s blend of the reference from the measured initial pose."""
+    a 3 s blend of the reference from the measured initial pose."""
     return _ppc(context, SMOOTH_START, overrides)
 
 

@@ -93,6 +93,11 @@ CASES = [
     ("ppc", {"obstacle": {"enabled": False}}),
     ("ppc", {"obstacle": {"avoid_range": 2.0, "match_tolerance": 1e-3}}),
     ("ppc", {"distance_start_lower": 0.5, "distance_start_upper": 1.0, "bearing_rate": 2.0}),
+    ("ppc", {"distance_normalisation": "centred"}),
+    ("ppc", {"start_blend_time": 0.3}),  # the 60 ticks run past the blend
+    ("ppc", {"depth_relax": 2.0, "bearing_rate": 2.0}),
+    ("ppc-smooth-start", {"start_blend_time": 0.25}),
+    ("ppc-deep", {}),
 ]
 
 
@@ -146,6 +151,26 @@ def test_closed_loop_compiled_controller_matches_numpy(preset: str) -> None:
         assert active > 0
 
 
+@pytest.mark.parametrize("controller, preset", [("ppc-smooth-start", "obstacles"),
+                                                 ("ppc-deep", "chain-4")])
+def test_closed_loop_compiled_options_match_numpy(controller: str, preset: str) -> None:
+    """The options beyond the paper in closed loop, compiled vs numpy, 5.5 simulated
+    seconds (through the smooth start) on 2 episodes: the same trajectory to rounding."""
+    cfg = get_preset(preset, **{"sim.duration": 5.5})
+    sims = [FormationSim(cfg, batch_size=2, controller=controller, fast=fast)
+            for fast in (False, True)]
+    for sim in sims:
+        sim.reset([3, 4])
+    zero = np.zeros((2, cfg.num_followers, 2))
+    for step in range(cfg.sim.max_steps):
+        out = [sim.step(zero) for sim in sims]
+        _close(sims[0].state.followers, sims[1].state.followers,  # type: ignore[union-attr]
+               f"{controller} step {step} followers")
+        assert np.array_equal(out[0].funnel_violation, out[1].funnel_violation)
+    for name in STATE + ("start_offset",):
+        _close(getattr(sims[0].controller, name), getattr(sims[1].controller, name), name)
+
+
 def test_simulator_fast_switch_reaches_the_named_controller() -> None:
     cfg = get_preset("default")
     assert FormationSim(cfg, 1, "ppc", fast=True).controller.fast is True  # type: ignore[attr-defined]
@@ -189,6 +214,7 @@ def test_fast_argument_is_checked() -> None:
 
 @pytest.mark.parametrize("preset, overrides", [
     ("obstacles", {}),
+    ("chain-4", {"controller": "ppc-deep"}),
     ("faults-heavy", {"action.saturate": True}),
     ("formation-switch", {"sensing.distance_noise": 0.01, "sensing.message_loss": 0.2}),
 ])
@@ -196,8 +222,10 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
     """FormationSim's fused env step (formation_env.compiled.env_step, one compiled call per env step)
     against the same compiled pieces called tick by tick from Python: identical episodes,
     partial resets included."""
+    overrides = dict(overrides)
+    controller = overrides.pop("controller", "ppc")
     cfg = get_preset(preset, **overrides)
-    sims = [FormationSim(cfg, batch_size=3, controller="ppc") for _ in range(2)]
+    sims = [FormationSim(cfg, batch_size=3, controller=controller) for _ in range(2)]
     sims[1].controller.compiled_env_step = lambda: None  # type: ignore[attr-defined]
     rng = np.random.default_rng(5)
     for sim in sims:

@@ -60,6 +60,7 @@ class Plan:
     depth_controllers: tuple[grid.Candidate, ...]
     relax_values: tuple[float, ...]
     transient_controllers: tuple[grid.Candidate, ...]
+    check_controllers: tuple[grid.Candidate, ...]
     transient_periods: tuple[float, ...]
     check_presets: tuple[str, ...]
     large: bool
@@ -67,21 +68,22 @@ class Plan:
 
 
 def plan(quick: bool) -> Plan:
-    """The full grids, or with ``quick`` two values per axis, one scene, 2 x 2 maps, short
-    episodes (6 s): a smoke test of every section."""
+    """The full grids, or with ``quick`` one value per axis on one scene, one 2 x 2 map, two
+    candidates on two region cells, short episodes (6 s): a smoke test of every section."""
     if not quick:
         return Plan(grid.AXES, grid.MAPS, grid.CANDIDATES, grid.REGION, tuple(range(1, 9)),
                     grid.DEPTH_CONTROLLERS, grid.DEPTH_RELAX_VALUES,
-                    grid.TRANSIENT_CONTROLLERS, grid.TRANSIENT_PERIODS,
+                    grid.TRANSIENT_CONTROLLERS, grid.TRANSIENT_CHECK, grid.TRANSIENT_PERIODS,
                     grid.TRANSIENT_CHECK_PRESETS, True, {})
     from dataclasses import replace
 
-    axes = tuple(replace(a, values=a.values[:2], scenes=a.scenes[:1]) for a in grid.AXES)
+    axes = tuple(replace(a, values=a.values[:1], scenes=a.scenes[:1]) for a in grid.AXES)
     maps = tuple(replace(m, x=replace(m.x, values=m.x.values[:2]),
-                         y=replace(m.y, values=m.y.values[:2])) for m in grid.MAPS[:2])
+                         y=replace(m.y, values=m.y.values[:2])) for m in grid.MAPS[:1])
     return Plan(axes, maps, grid.CANDIDATES[:2], grid.REGION[:1] + grid.REGION[-1:], (1, 2),
                 grid.DEPTH_CONTROLLERS[::3], grid.DEPTH_RELAX_VALUES[:2],
-                grid.TRANSIENT_CONTROLLERS[::3], grid.TRANSIENT_PERIODS[:1],
+                grid.TRANSIENT_CONTROLLERS[::3], grid.TRANSIENT_CHECK[:2],
+                grid.TRANSIENT_PERIODS[:1],
                 grid.TRANSIENT_CHECK_PRESETS[:1], False, {"sim.duration": 6.0})
 
 
@@ -94,12 +96,13 @@ class Runner:
         self.cells = 0
         self.t0 = time.perf_counter()
 
-    def __call__(self, cell: Cell, episodes: int | None = None, per_tick: bool = False
-                 ) -> dict[str, Any]:
+    def __call__(self, cell: Cell, episodes: int | None = None, per_tick: bool = False,
+                 per_episode: bool = False) -> dict[str, Any]:
         if self.overrides:
             cell = Cell(cell.config.replace(**dict(self.overrides)), cell.controller,
                         cell.controller_overrides, cell.label)
-        res = run_cell(cell, episodes or self.episodes, self.seed, per_tick=per_tick)
+        res = run_cell(cell, episodes or self.episodes, self.seed, per_tick=per_tick,
+                       per_episode=per_episode)
         self.cells += 1
         what = ", ".join(f"{k}={v}" for k, v in cell.label.items())
         self.log(f"[{time.perf_counter() - self.t0:7.1f} s] cell {self.cells}: "
@@ -154,7 +157,7 @@ def run_tuning(p: Plan, run: Runner, episodes: int) -> dict[str, Any]:
     """Every candidate on every region cell, the ranking and the recommendation."""
     cands = []
     for cand in p.candidates:
-        cells = []
+        cells: list[dict[str, Any]] = []
         for cell, (scene, ov) in zip(grid.region_cells(cand, p.region), p.region):
             res = _public(run(cell, episodes))
             cells.append({"label": grid.region_label(scene, ov), "scene": scene,
@@ -190,15 +193,33 @@ def run_transient(p: Plan, run: Runner) -> tuple[dict[str, Any], dict[str, np.nd
     checks = []
     from formation_env.presets import get_preset
 
-    remedy = p.transient_controllers[-1]
     for preset in p.check_presets:
-        pair = {}
-        for cand in (p.transient_controllers[0], remedy):
-            pair[cand.name] = _public(run(Cell(get_preset(preset), cand.controller,
-                                               dict(cand.overrides), {"preset": preset})))
-        checks.append({"preset": preset, "results": pair})
-    return {"cells": cells, "checks": checks, "remedy": remedy.name,
+        results = {}
+        for cand in p.check_controllers:
+            results[cand.name] = _public(run(Cell(get_preset(preset), cand.controller,
+                                                  dict(cand.overrides), {"preset": preset}),
+                                             per_episode=True))
+        checks.append({"preset": preset, "results": results,
+                       "paired": {name: paired(results[p.check_controllers[0].name], r)
+                                  for name, r in list(results.items())[1:]}})
+    return {"cells": cells, "checks": checks, "remedy": p.check_controllers[1].name,
             "period_of_trace": p.transient_periods[0]}, traces
+
+
+EVENTS = ("robot_collision", "obstacle_collision", "disconnected", "funnel_violation")
+
+
+def paired(base: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, Any]:
+    """Per event, the episodes (same seeds) with it under ``base`` and ``other`` and how
+    many ``other`` removed and introduced (both results run with ``per_episode``)."""
+    out: dict[str, Any] = {}
+    for event in EVENTS:
+        a = [bool(e[event]) for e in base["per_episode"]]
+        b = [bool(e[event]) for e in other["per_episode"]]
+        out[event] = {"base": sum(a), "option": sum(b),
+                      "removed": sum(x and not y for x, y in zip(a, b)),
+                      "introduced": sum(y and not x for x, y in zip(a, b))}
+    return out
 
 
 def depth_limit(results: Sequence[tuple[int, Mapping[str, Any]]], key: str = "connected"

@@ -21,7 +21,7 @@ Everything here is data plus the functions that turn it into
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 from formation_env.config import EnvConfig, to_dict
@@ -124,8 +124,9 @@ MAPS: tuple[Map, ...] = (
         _axis("gamma1"), "obstacle-behind"),
     Map("gamma1 x obstacle offset, psi_d = +pi/4 slot",
         _axis("obstacle offset, psi_d = +pi/4 slot"), _axis("gamma1"), "obstacle-side"),
-    Map("controller period x bearing rate", _axis("controller period"),
-        _axis("bearing rate"), "nominal"),
+    Map("controller period x bearing rate",
+        replace(_axis("controller period"), values=(0.01, 0.02, 0.03, 0.04, 0.05)),
+        replace(_axis("bearing rate"), values=(0.1, 0.2, 0.3, 0.5, 1.0)), "nominal"),
     Map("distance funnel rate x initial distance offset", _axis("initial distance offset"),
         _axis("distance rate"), "nominal"),
 )
@@ -149,8 +150,10 @@ CANDIDATES: tuple[Candidate, ...] = (
                                                        "bearing_end": 0.05}),
     Candidate("bearing end 0.2", overrides={"bearing_end": 0.2}),
     Candidate("distance rate 0.25", overrides={"distance_rate": 0.25}),
-    Candidate("smooth start", "ppc-smooth-start"),
-    Candidate("deep (smooth start + depth relax 2)", "ppc-deep"),
+    Candidate("ppc-smooth-start", "ppc-smooth-start"),
+    Candidate("ppc-smooth-start, bearing rate 0.2", "ppc-smooth-start",
+              {"bearing_rate": 0.2}),
+    Candidate("ppc-deep", "ppc-deep"),
 )
 """Tunings ranked on the region; the first is today's default."""
 
@@ -173,16 +176,25 @@ DEPTH_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc-deep", "ppc-deep"),
 )
 DEPTH_RELAX_VALUES = (0.0, 0.5, 1.0, 2.0, 4.0)
+SMOOTH_START_5S = Candidate("ppc-smooth-start, 5 s blend", "ppc-smooth-start",
+                           {"start_blend_time": 5.0})
 TRANSIENT_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
     Candidate("centred normalisation only", overrides={"distance_normalisation": "centred"}),
-    Candidate("start blend 5 s only", overrides={"start_blend_time": 5.0}),
+    Candidate("start blend 3 s only", overrides={"start_blend_time": 3.0}),
     Candidate("ppc-smooth-start", "ppc-smooth-start"),
+    SMOOTH_START_5S,
 )
+"""The PPC, the two parts of the remedy alone, the remedy, and the remedy with a longer
+blend; the first one is the reference of the event check."""
+TRANSIENT_CHECK: tuple[Candidate, ...] = (Candidate("ppc"),
+                                          Candidate("ppc-smooth-start", "ppc-smooth-start"),
+                                          SMOOTH_START_5S)
 TRANSIENT_PERIODS = (0.01, 0.02, 0.025)
-TRANSIENT_CHECK_PRESETS = ("faults-heavy", "obstacle-behind", "obstacle-inboard",
+TRANSIENT_CHECK_PRESETS = ("obstacles", "faults-heavy", "obstacle-behind", "obstacle-inboard",
                            "formation-switch")
-"""Presets on which the transient remedy must not introduce an event (same seeds)."""
+"""Presets on which the remedy is checked against the PPC (same seeds): events it removes
+or introduces."""
 
 
 def axis_cell(axis: Axis, value: Any, scene: str, controller: str = "ppc",

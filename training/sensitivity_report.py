@@ -121,12 +121,18 @@ def transient_tables(tr: Mapping[str, Any]) -> list[str]:
     body = []
     for chk in tr["checks"]:
         for name, r in chk["results"].items():
-            body.append([chk["preset"], f"`{name}`", _events(r), _zmax(r),
+            pair = chk["paired"].get(name)
+            change = "-" if pair is None else ", ".join(
+                f"{k.split('_')[0]} -{v['removed']}/+{v['introduced']}"
+                for k, v in pair.items())
+            body.append([chk["preset"], f"`{name}`", _events(r), change, _zmax(r),
                          _num(r["min_clearance"]), _num(r["distance_error_rms"], 4),
                          _num(r["torque_variation"], 2), _num(r["tv_start"], 1)])
-    out += _table(["preset", "controller", "episodes ok (d, r, o, f)", "max abs z",
-                   "min clearance [m]", "e_d RMS [m]", "TV [N m/s]", "TV 0-5 s [N m/s]"],
-                  body) + [""]
+    out += ["The remedy against the PPC on further presets (same seeds; removed / introduced "
+            "episodes per event):", ""]
+    out += _table(["preset", "controller", "episodes ok (d, r, o, f)",
+                   "vs the first row: removed/introduced", "max abs z", "min clearance [m]",
+                   "e_d RMS [m]", "TV [N m/s]", "TV 0-5 s [N m/s]"], body) + [""]
     return out
 
 

@@ -95,7 +95,8 @@ class _Episodes:
         st = self.sim.require_state()
         ctrl = self.sim.controller
         row = episode_metrics(st.stats, st.time, st.followers, b)
-        diag = ctrl.diagnostics() if callable(getattr(ctrl, "diagnostics", None)) else None
+        diagnose = getattr(ctrl, "diagnostics", None)
+        diag = diagnose() if callable(diagnose) else None
         if diag is not None and "max_abs_z" in diag:
             row["funnel_violation"] = bool(np.asarray(diag["funnel_violation"][b]).any())
             row["max_abs_z"] = np.asarray(diag["max_abs_z"][b]).max(axis=0).tolist()
@@ -112,10 +113,11 @@ class _Episodes:
         self.rows[b] = row
 
 
-def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False
-             ) -> dict[str, Any]:
+def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False,
+             per_episode: bool = False) -> dict[str, Any]:
     """Run the cell's ``episodes`` episodes (seeds ``seed`` ..) in one batch; the summary of
-    :func:`summarize_cell`, plus ``ticks`` (T, B, F, 2) commanded torques with ``per_tick``."""
+    :func:`summarize_cell`, plus ``ticks`` (T, B, F, 2) commanded torques with ``per_tick``
+    and ``per_episode`` (each episode's seed and events) with ``per_episode``."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1; got {episodes}")
     cfg = cell.config.replace(**{"termination.on_collision": False, "action.mode": "residual"})
@@ -147,8 +149,15 @@ def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False
             break
         if ended.any():  # an episode ended early (diverged): restart the slot, discard it
             sim.reset(seeds[ended], mask=ended)
-    result = summarize_cell([r for r in book.rows if r is not None])
+    rows = [r for r in book.rows if r is not None]
+    result = summarize_cell(rows)
     result["wall_s"] = time.perf_counter() - t0
+    if per_episode:
+        result["per_episode"] = [
+            {"seed": r["seed"], "robot_collision": r["robot_collision"],
+             "obstacle_collision": r["obstacle_collision"], "disconnected": not r["connected"],
+             "funnel_violation": bool(r["funnel_violation"]),
+             "min_clearance": r["min_obstacle_clearance"]} for r in rows]
     if per_tick:
         tau = np.stack(ticks)  # (T, B, F, 2)
         result["reversal_share"] = reversal_share(tau, cfg.sim.controller_dt)
