@@ -143,13 +143,12 @@ class Candidate:
 
 CANDIDATES: tuple[Candidate, ...] = (
     Candidate("default"),
-    Candidate("gamma1 0.5 s", overrides={"bearing_filter_time": 0.5}),
     Candidate("gamma1 2 s", overrides={"bearing_filter_time": 2.0}),
+    Candidate("bearing rate 0.15", overrides={"bearing_rate": 0.15}),
     Candidate("bearing rate 0.2", overrides={"bearing_rate": 0.2}),
     Candidate("bearing rate 0.5, end 0.05", overrides={"bearing_rate": 0.5,
                                                        "bearing_end": 0.05}),
     Candidate("bearing end 0.2", overrides={"bearing_end": 0.2}),
-    Candidate("distance rate 0.25", overrides={"distance_rate": 0.25}),
     Candidate("ppc-smooth-start", "ppc-smooth-start"),
     Candidate("ppc-smooth-start, bearing rate 0.2", "ppc-smooth-start",
               {"bearing_rate": 0.2}),
