@@ -23,7 +23,8 @@ off, so every event is counted over the whole episode. Sections (``--sections``)
    at 10, 20, 25 ms controller periods, with the torque at every controller tick, and the
    remedy against the PPC on further presets (events introduced or removed).
 5. ``depth``: chains of 1-8 followers for the PPC and the deep-tree variants, the
-   variant's depth relaxation swept, and the ``large`` preset.
+   variant's depth relaxation swept, chains of 10, 12 and 16 for the PPC and
+   ``ppc-deep``, and the ``large`` preset.
 
 Outputs: ``--out``/sensitivity.json (every cell's numbers, settings, commit, version),
 ``--out``/tables.md (the markdown tables of docs/sensitivity.md), figures in ``--figures``.
@@ -65,6 +66,7 @@ class Plan:
     check_presets: tuple[str, ...]
     large: bool
     overrides: Mapping[str, Any]
+    beyond: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> Plan:
@@ -74,14 +76,14 @@ def plan(quick: bool) -> Plan:
         return Plan(grid.AXES, grid.MAPS, grid.CANDIDATES, grid.REGION, tuple(range(1, 9)),
                     grid.DEPTH_CONTROLLERS, grid.DEPTH_RELAX_VALUES,
                     grid.TRANSIENT_CONTROLLERS, grid.TRANSIENT_CHECK, grid.TRANSIENT_PERIODS,
-                    grid.TRANSIENT_CHECK_PRESETS, True, {})
+                    grid.TRANSIENT_CHECK_PRESETS, True, {}, (10, 12, 16))
     from dataclasses import replace
 
     axes = tuple(replace(a, values=a.values[:1], scenes=a.scenes[:1]) for a in grid.AXES)
     maps = tuple(replace(m, x=replace(m.x, values=m.x.values[:2]),
                          y=replace(m.y, values=m.y.values[:2])) for m in grid.MAPS[:1])
     return Plan(axes, maps, grid.CANDIDATES[:2], grid.REGION[:1] + grid.REGION[-1:], (1, 2),
-                grid.DEPTH_CONTROLLERS[::3], grid.DEPTH_RELAX_VALUES[:2],
+                grid.DEPTH_CONTROLLERS[::4], grid.DEPTH_RELAX_VALUES[:2],
                 grid.TRANSIENT_CONTROLLERS[::3], grid.TRANSIENT_CHECK[:2],
                 grid.TRANSIENT_PERIODS[:1],
                 grid.TRANSIENT_CHECK_PRESETS[:1], False, {"sim.duration": 6.0})
@@ -236,7 +238,7 @@ def depth_limit(results: Sequence[tuple[int, Mapping[str, Any]]], key: str = "co
 
 
 def run_depth(p: Plan, run: Runner, episodes: int) -> dict[str, Any]:
-    """Chains of 1-8 per controller; the relaxation sweep (with the smooth start); large."""
+    """Chains of 1-8 per controller; ``ppc-deep``'s relaxation swept; longer chains; large."""
     rows, limits = [], {}
     for cand in p.depth_controllers:
         got = []
@@ -247,9 +249,13 @@ def run_depth(p: Plan, run: Runner, episodes: int) -> dict[str, Any]:
             rows.append({"name": cand.name, "depth": n, "result": res})
         limits[cand.name] = {"connected": depth_limit(got, "connected"),
                              "holds": depth_limit(got, "holds")}
-    relax = [[_public(run(Cell(grid.scene_config(f"chain-{n}"), "ppc-smooth-start",
+    relax = [[_public(run(Cell(grid.scene_config(f"chain-{n}"), "ppc-deep",
                                {"depth_relax": k}, {"chain": n, "depth_relax": k}), episodes))
               for n in p.depths] for k in p.relax_values]
+    beyond = [{"name": cand.name, "depth": n, "result": _public(run(Cell(
+        grid.scene_config(f"chain-{n}"), cand.controller, dict(cand.overrides),
+        {"chain": n}), episodes))}
+        for cand in (p.depth_controllers[0], p.depth_controllers[-1]) for n in p.beyond]
     large = []
     if p.large:
         from formation_env.presets import get_preset
@@ -259,7 +265,8 @@ def run_depth(p: Plan, run: Runner, episodes: int) -> dict[str, Any]:
                 get_preset("large"), cand.controller, dict(cand.overrides),
                 {"preset": "large"})))})
     return {"rows": rows, "limits": limits, "depths": list(p.depths),
-            "relax_values": list(p.relax_values), "relax": relax, "large": large}
+            "relax_values": list(p.relax_values), "relax": relax, "large": large,
+            "beyond": beyond}
 
 
 # --------------------------------------------------------------------------- command

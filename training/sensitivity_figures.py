@@ -183,7 +183,7 @@ def figure_depth(dp: Mapping[str, Any], path: Path) -> Path:
     im = _heat(ax, share, text, dp["depths"], dp["relax_values"], "RdYlGn", 0, 100, None)
     fig.colorbar(im, ax=ax, shrink=0.85).ax.tick_params(labelsize=7)
     ax.set_xlabel("chain of n followers", fontsize=8)
-    ax.set_ylabel("depth_relax (with the smooth start)", fontsize=8)
+    ax.set_ylabel("depth_relax of ppc-deep", fontsize=8)
     ax.set_title("episodes that hold [%] (counts)", fontsize=8)
     return _save(fig, path)
 

@@ -168,15 +168,19 @@ REGION: tuple[tuple[str, dict[str, Any]], ...] = (
 initial offsets (scaled together: 0, 1, 1.5, 2 x the default 0.5 m, 0.3 rad, 0.3 rad) and
 tree depth."""
 
+SMOOTH_START_5S = Candidate("ppc-smooth-start, 5 s blend", "ppc-smooth-start",
+                           {"start_blend_time": 5.0})
 DEPTH_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
-    Candidate("smooth start only", "ppc-smooth-start"),
+    Candidate("ppc-smooth-start", "ppc-smooth-start"),
+    SMOOTH_START_5S,
     Candidate("depth relax 2 only", overrides={"depth_relax": 2.0}),
     Candidate("ppc-deep", "ppc-deep"),
 )
+"""The PPC, its parts and ``ppc-deep`` (= the 5 s smooth start + depth relax 2); the first
+and the last also run the longer chains."""
 DEPTH_RELAX_VALUES = (0.0, 0.5, 1.0, 2.0, 4.0)
-SMOOTH_START_5S = Candidate("ppc-smooth-start, 5 s blend", "ppc-smooth-start",
-                           {"start_blend_time": 5.0})
+"""``depth_relax`` values of ``ppc-deep`` swept over the chains."""
 TRANSIENT_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
     Candidate("centred normalisation only", overrides={"distance_normalisation": "centred"}),

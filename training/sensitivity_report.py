@@ -154,8 +154,16 @@ def depth_tables(dp: Mapping[str, Any]) -> list[str]:
     header = ["depth_relax \\ chain of n"] + [str(d) for d in dp["depths"]]
     body = [[f"{k:g}"] + [f"{c['episodes_ok']}/{c['episodes']}" for c in row]
             for k, row in zip(dp["relax_values"], dp["relax"])]
-    out += ["`ppc-smooth-start` with `depth_relax` swept (episodes that hold / episodes):",
+    out += ["`ppc-deep` with `depth_relax` swept (episodes that hold / episodes; 0 is the "
+            "5 s smooth start alone):",
             ""] + _table(header, body) + [""]
+    if dp.get("beyond"):
+        body = [[f"`{x['name']}`", str(x["depth"]), _events(x["result"]), _zmax(x["result"]),
+                 _num(x["result"]["distance_error_rms"], 3),
+                 _num(x["result"]["bearing_error_rms"], 3)] for x in dp["beyond"]]
+        out += ["Longer chains:", ""] + _table(
+            ["controller", "chain of n", "episodes ok (d, r, o, f)", "max abs z",
+             "e_d RMS [m]", "e_psi RMS [rad]"], body) + [""]
     if dp["large"]:
         body = [[f"`{x['name']}`", _events(x["result"]), _zmax(x["result"]),
                  _num(x["result"]["distance_error_rms"], 3),
