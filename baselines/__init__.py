@@ -25,8 +25,9 @@ Beyond the paper (options measured against it, docs/results.md):
   :class:`SafetyFilterConfig` fields.
 - ``ppc-smooth-start``: ``ppc`` with the centred distance normalisation and a 3 s smooth
   start of the reference (the start-transient remedy of docs/sensitivity.md).
-- ``ppc-deep``: the smooth start over 5 s plus bearing funnels that close more slowly with
-  the follower's depth in the tree (``depth_relax = 2``), for deep trees.
+- ``ppc-deep``: the smooth start, 1 s longer per tree level, plus bearing funnels that
+  close more slowly with the follower's depth in the tree (``depth_relax = 2``), for deep
+  trees.
 """
 
 from __future__ import annotations

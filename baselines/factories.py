@@ -67,10 +67,10 @@ SMOOTH_START = {"distance_normalisation": "centred", "start_blend_time": 3.0}
 """The start-transient remedy (docs/sensitivity.md): the distance error normalised to zero
 at the slot, and the reference blended from the measured start over 3 s (a 5 s blend
 smooths more but meets an obstacle on the slot track in the start in 1 of 50 episodes)."""
-DEEP_TREE = {"distance_normalisation": "centred", "start_blend_time": 5.0, "depth_relax": 2.0}
-"""The deep-tree variant (docs/sensitivity.md): the smooth start over 5 s (3 s leaves
-chains of 7-8 in 1-2 of 100 episodes) plus bearing funnels whose rate is divided by
-1 + 2 (depth - 1)."""
+DEEP_TREE = {**SMOOTH_START, "start_blend_per_level": 1.0, "depth_relax": 2.0}
+"""The deep-tree variant (docs/sensitivity.md): the smooth start, 1 s longer per tree level
+below the first (3 s for all leaves chains of 7-8 failing in 1-2 of 100 episodes), plus
+bearing funnels whose rate is divided by 1 + 2 (depth - 1)."""
 
 
 def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerController:
@@ -80,8 +80,8 @@ def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerContr
 
 
 def ppc_deep(context: ControllerContext, **overrides: Any) -> InnerController:
-    """The PPC for deep trees (beyond the paper): the smooth start plus bearing funnels that
-    close more slowly with the follower's depth in the tree."""
+    """The PPC for deep trees (beyond the paper): the smooth start, longer deeper in the
+    tree, plus bearing funnels that close more slowly with the follower's depth."""
     return _ppc(context, DEEP_TREE, overrides)
 
 

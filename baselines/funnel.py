@@ -113,11 +113,12 @@ def normalize_centred(error: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> A
     return np.where(inside, centred, (2.0 * e + lo - up) / (lo + up))
 
 
-def start_blend(elapsed: ArrayLike, duration: float) -> Array:
+def start_blend(elapsed: ArrayLike, duration: ArrayLike) -> Array:
     """Weight of the initial offset in a smooth start of the reference: 1 at t = 0, 0 from
-    ``duration`` [s] on, the quintic ``1 - x^3 (10 - 15 x + 6 x^2)``, x = t / duration
-    (zero slope and curvature at both ends)."""
-    x = np.clip(np.asarray(elapsed, dtype=float) / duration, 0.0, 1.0)
+    ``duration`` [s] (> 0, broadcast with ``elapsed``) on, the quintic
+    ``1 - x^3 (10 - 15 x + 6 x^2)``, x = t / duration (zero slope and curvature at both
+    ends)."""
+    x = np.clip(np.asarray(elapsed, dtype=float) / np.asarray(duration, dtype=float), 0.0, 1.0)
     return 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
 
 

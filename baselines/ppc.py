@@ -101,8 +101,10 @@ class PPCConfig:
     the measured d(0), psi(0) and blends them into the desired ones over that time
     (:func:`baselines.funnel.start_blend`), with the distance funnel's start widths
     ``min(d(0), d_des) - R_m`` and ``D - max(d(0), d_des)`` so that ``|z1| < 1`` still
-    implies ``R_m < d < D``; ``depth_relax`` kappa >= 0 divides the bearing funnel's rate
-    of a follower at tree depth k by ``1 + kappa (k - 1)``.
+    implies ``R_m < d < D``; ``start_blend_per_level`` [s] lengthens the blend of a follower
+    at tree depth k to ``start_blend_time + start_blend_per_level (k - 1)``;
+    ``depth_relax`` kappa >= 0 divides the bearing funnel's rate of a follower at tree depth
+    k by ``1 + kappa (k - 1)``.
     """
 
     variant: str = "regularised"
@@ -141,6 +143,7 @@ class PPCConfig:
     obstacle: ObstacleStrategyConfig = field(default_factory=ObstacleStrategyConfig)
     distance_normalisation: str = "paper"
     start_blend_time: float = 0.0
+    start_blend_per_level: float = 0.0
     depth_relax: float = 0.0
 
     def __post_init__(self) -> None:
@@ -159,10 +162,13 @@ class PPCConfig:
             require_positive(name, getattr(self, name))
         for name in ("bias_leak_right", "bias_leak_left", "distance_rate", "bearing_rate",
                      "heading_rate", "linear_rate", "angular_rate", "start_blend_time",
-                     "depth_relax"):  # fmt: skip
+                     "start_blend_per_level", "depth_relax"):  # fmt: skip
             require_nonnegative(name, getattr(self, name))
         if not 0 < self.effectiveness_min <= 1:
             raise ValueError(f"effectiveness_min must be in (0, 1], got {self.effectiveness_min}")
+        if self.start_blend_per_level > 0 and not self.start_blend_time > 0:
+            raise ValueError("start_blend_per_level > 0 needs start_blend_time > 0, got "
+                             f"start_blend_time={self.start_blend_time}")
         if self.bearing_start > np.pi:
             raise ValueError(f"bearing_start must be in (0, pi], got {self.bearing_start}")
         for name in ("distance_start_lower", "distance_start_upper"):
@@ -206,9 +212,11 @@ class PPCController:
             raise ValueError(
                 f"context.axle_offset must be > 0 (the CoM output needs a != 0), got {context.axle_offset}"
             )
-        # bearing-rate divisor per follower (depth_relax); exactly 1.0 when the option is off
-        self.depth_scale = 1.0 + self.config.depth_relax * (
-            tree_depths(context.parents).astype(float) - 1.0)
+        # per follower: the bearing-rate divisor (depth_relax; exactly 1.0 when off) and the
+        # start blend's duration (exactly start_blend_time without start_blend_per_level)
+        levels = tree_depths(context.parents).astype(float) - 1.0
+        self.depth_scale = 1.0 + self.config.depth_relax * levels
+        self.blend_time = self.config.start_blend_time + self.config.start_blend_per_level * levels
         self.funnel_violation = np.zeros((0, context.num_followers), dtype=bool)
         self._allocate(0, context.num_followers)
         self._last: dict[str, np.ndarray] = {}
@@ -310,7 +318,7 @@ class PPCController:
         """The distance reference (B, F) [m]: the (shaped) d_des, plus the start blend."""
         dd = shaped_distance(sensing)
         if self.config.start_blend_time > 0:
-            blend = start_blend(self.elapsed, self.config.start_blend_time)
+            blend = start_blend(self.elapsed, self.blend_time)
             dd = dd + self.start_offset[..., 0] * blend
         return dd
 
@@ -318,7 +326,7 @@ class PPCController:
         """psi_bar_d (B, F) [rad] after (6): the policy's offset, plus the start blend."""
         if self.config.start_blend_time <= 0:
             return shaped_bearing(bearing_ref, sensing)
-        blend = start_blend(self.elapsed, self.config.start_blend_time)
+        blend = start_blend(self.elapsed, self.blend_time)
         off = np.asarray(sensing.bearing_offset, dtype=float) + self.start_offset[..., 1] * blend
         return np.where(off != 0.0, wrap_angle(bearing_ref + off), bearing_ref)
 
@@ -476,6 +484,7 @@ class PPCController:
             avoid_range=np.ascontiguousarray(self.avoid_range, dtype=f64),
             start_offset=np.ascontiguousarray(self.start_offset, dtype=f64),
             depth_scale=np.ascontiguousarray(self.depth_scale, dtype=f64),
+            blend_time=np.ascontiguousarray(self.blend_time, dtype=f64),
             max_abs_z=np.array(self.max_abs_z, dtype=f64, order="C"),
             violation=np.array(self.funnel_violation, dtype=bool, order="C"),
             diag=np.empty((b, f, ppc_kernel.N_DIAG)))
@@ -495,8 +504,8 @@ class PPCController:
                 c(s.leader_obstacle_bearing), c(s.leader_obstacle_radius),
                 c(s.leader_obstacle_mask, np.bool_), st.elapsed, st.bearing_filtered,
                 st.heading_error, st.rho_hat, st.zeta_hat, st.start_width, st.distance_start,
-                st.avoid_range, st.start_offset, st.depth_scale, st.max_abs_z, st.violation,
-                torque, st.diag)
+                st.avoid_range, st.start_offset, st.depth_scale, st.blend_time, st.max_abs_z,
+                st.violation, torque, st.diag)
         ppc_kernel.run(args, b, f)
         self.compiled_done(st, torque)
         return torque

@@ -40,8 +40,8 @@ if TYPE_CHECKING:
 # ---------------------------------------------------------------- parameter layout
 (P_K1, P_K2, P_K3, P_K4, P_K5, P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA,
  P_EPS_FLOOR, P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE,
- P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, P_BLEND_TIME, N_PARAMS) = (
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29, 30)
+ P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, N_PARAMS) = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29)
 """Indices into the float parameter vector; ``P_END`` and ``P_RATE`` start the five
 funnel end widths and rates (e1..e5; index 0 unused: the distance funnel has its own)."""
 
@@ -72,6 +72,7 @@ class PPCState(NamedTuple):
     avoid_range: np.ndarray  # (B, F) [m]
     start_offset: np.ndarray  # (B, F, 2) [m, rad] initial offsets of the start blend
     depth_scale: np.ndarray  # (F,) bearing-rate divisor (depth_relax)
+    blend_time: np.ndarray  # (F,) duration of the start blend [s]
     max_abs_z: np.ndarray  # (B, F, 5)
     violation: np.ndarray  # (B, F) bool
     diag: np.ndarray  # (B, F, N_DIAG), layout D_*
@@ -93,7 +94,6 @@ def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.
     p[P_RATE:P_RATE + 5] = (c.distance_rate, c.bearing_rate, c.heading_rate, c.linear_rate,
                             c.angular_rate)
     p[[P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL]] = axle_offset, o.side_smoothing, o.match_tolerance
-    p[P_BLEND_TIME] = c.start_blend_time
     flags = np.zeros(N_FLAGS, dtype=np.int64)
     flags[:] = (c.variant == "printed", c.adaptive, o.enabled, o.avoid_side == "own",
                 o.use_leader_relay, c.distance_normalisation == "centred",
@@ -213,15 +213,15 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
              bearing_filtered: np.ndarray, heading_error: np.ndarray,
              rho_hat: np.ndarray, zeta_hat: np.ndarray, start_width: np.ndarray,
              distance_start: np.ndarray, avoid_range: np.ndarray, start_offset: np.ndarray,
-             depth_scale: np.ndarray, max_abs_z: np.ndarray,
+             depth_scale: np.ndarray, blend_time: np.ndarray, max_abs_z: np.ndarray,
              violation: np.ndarray, torque: np.ndarray, diag: np.ndarray) -> None:
     """One tick of PPCController.step for environments lo..hi, state updated in place.
 
     Sensing inputs (B, F) [m, rad, m/s, rad/s], the reference offsets of reference mode
     among them (zero otherwise); ``o_*``/``l_*`` (B, F, K) surface
     distance [m], bearing [rad], radius [m] and mask of the own and relayed obstacle
-    slots. State as the PPCController attributes of the same names (``start_offset`` and
-    ``depth_scale`` are read only). Outputs:
+    slots. State as the PPCController attributes of the same names (``start_offset``,
+    ``depth_scale`` and ``blend_time`` are read only). Outputs:
     ``torque`` (B, F, 2) [N m], ``diag`` (B, F, N_DIAG) (layout: the D_* constants).
     """
     printed = flags[F_PRINTED] != 0
@@ -239,7 +239,7 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             dd_ref = desired_distance[b, f] + distance_offset[b, f]  # reference.shaped_distance
             blend = 0.0
             if blend_on:  # funnel.start_blend: the smooth start of the reference
-                x = min(max(t / p[P_BLEND_TIME], 0.0), 1.0)
+                x = min(max(t / blend_time[f], 0.0), 1.0)
                 blend = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
                 dd_ref = dd_ref + start_offset[b, f, 0] * blend
             psi_bar, activation, active = _bearing_ref(
@@ -374,8 +374,8 @@ def ppc_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCSta
              out_mask[pk.OBSTACLE_MASK_LEADER],
              state.elapsed, state.bearing_filtered, state.heading_error, state.rho_hat,
              state.zeta_hat, state.start_width, state.distance_start, state.avoid_range,
-             state.start_offset, state.depth_scale, state.max_abs_z, state.violation, torque,
-             state.diag)
+             state.start_offset, state.depth_scale, state.blend_time, state.max_abs_z,
+             state.violation, torque, state.diag)
 
 
 @njit(**JIT_OPTIONS)

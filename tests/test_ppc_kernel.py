@@ -95,6 +95,7 @@ CASES = [
     ("ppc", {"distance_start_lower": 0.5, "distance_start_upper": 1.0, "bearing_rate": 2.0}),
     ("ppc", {"distance_normalisation": "centred"}),
     ("ppc", {"start_blend_time": 0.3}),  # the 60 ticks run past the blend
+    ("ppc", {"start_blend_time": 0.2, "start_blend_per_level": 0.2}),
     ("ppc", {"depth_relax": 2.0, "bearing_rate": 2.0}),
     ("ppc-smooth-start", {"start_blend_time": 0.25}),
     ("ppc-deep", {}),

@@ -18,19 +18,22 @@ from formation_env import registry
 from formation_env.core import FormationSim
 from formation_env.presets import chain, get_preset, wedge
 
-OFF = {"distance_normalisation": "paper", "start_blend_time": 0.0, "depth_relax": 0.0}
+OFF = {"distance_normalisation": "paper", "start_blend_time": 0.0,
+       "start_blend_per_level": 0.0, "depth_relax": 0.0}
 
 
 def test_defaults_are_off():
     c = PPCConfig()
-    assert (c.distance_normalisation, c.start_blend_time, c.depth_relax) == ("paper", 0.0, 0.0)
+    assert all(getattr(c, k) == v for k, v in OFF.items())
 
 
 @pytest.mark.parametrize("field, value", [("distance_normalisation", "middle"),
                                           ("start_blend_time", -1.0), ("depth_relax", -0.5),
-                                          ("start_blend_time", float("nan"))])
+                                          ("start_blend_time", float("nan")),
+                                          ("start_blend_per_level", -1.0),
+                                          ("start_blend_per_level", 1.0)])
 def test_option_validation_names_the_field(field, value):
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=field):  # a per-level blend needs a blend
         PPCConfig(**{field: value})
 
 
@@ -117,6 +120,18 @@ def test_start_blend_starts_the_reference_at_the_measured_pose():
     assert np.allclose(ctrl._bearing_ref(psi_d, s), psi_d)
     ctrl.elapsed = np.zeros_like(ctrl.elapsed)
     assert np.allclose(ctrl._bearing_ref(psi_d, s), s.bearing)  # starts at psi(0)
+
+
+def test_start_blend_per_level_lengthens_the_blend_deeper_in_the_tree():
+    ctrl, s = _started(PPCConfig(start_blend_time=2.0, start_blend_per_level=1.5))
+    assert ctrl.blend_time.tolist() == [2.0, 2.0, 3.5]  # depths (1, 1, 2)
+    ctrl.elapsed = np.full_like(ctrl.elapsed, 2.5)  # past the first level's blend only
+    dd = s.desired_distance + s.distance_offset
+    ref = ctrl._distance_ref(s)
+    assert np.allclose(ref[:, :2], dd[:, :2])
+    assert not np.allclose(ref[:, 2], dd[:, 2])
+    ctrl.elapsed = np.full_like(ctrl.elapsed, 3.5)
+    assert np.allclose(ctrl._distance_ref(s), dd)
 
 
 def test_centred_start_blend_starts_with_zero_distance_error():

@@ -83,7 +83,7 @@ def plan(quick: bool) -> Plan:
     maps = tuple(replace(m, x=replace(m.x, values=m.x.values[:2]),
                          y=replace(m.y, values=m.y.values[:2])) for m in grid.MAPS[:1])
     return Plan(axes, maps, grid.CANDIDATES[:2], grid.REGION[:1] + grid.REGION[-1:], (1, 2),
-                grid.DEPTH_CONTROLLERS[::4], grid.DEPTH_RELAX_VALUES[:2],
+                grid.DEPTH_CONTROLLERS[::5], grid.DEPTH_RELAX_VALUES[:2],
                 grid.TRANSIENT_CONTROLLERS[::3], grid.TRANSIENT_CHECK[:2],
                 grid.TRANSIENT_PERIODS[:1],
                 grid.TRANSIENT_CHECK_PRESETS[:1], False, {"sim.duration": 6.0})

@@ -174,13 +174,16 @@ DEPTH_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
     Candidate("ppc-smooth-start", "ppc-smooth-start"),
     SMOOTH_START_5S,
+    Candidate("ppc-smooth-start, +1 s per level", "ppc-smooth-start",
+              {"start_blend_per_level": 1.0}),
     Candidate("depth relax 2 only", overrides={"depth_relax": 2.0}),
     Candidate("ppc-deep", "ppc-deep"),
 )
-"""The PPC, its parts and ``ppc-deep`` (= the 5 s smooth start + depth relax 2); the first
-and the last also run the longer chains."""
+"""The PPC, its parts and ``ppc-deep`` (= the smooth start + 1 s per level + depth relax 2);
+the first and the last also run the longer chains."""
 DEPTH_RELAX_VALUES = (0.0, 0.5, 1.0, 2.0, 4.0)
-"""``depth_relax`` values of ``ppc-deep`` swept over the chains."""
+"""``depth_relax`` values of ``ppc-deep`` swept over the chains (0: its smooth start
+alone)."""
 TRANSIENT_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
     Candidate("centred normalisation only", overrides={"distance_normalisation": "centred"}),

@@ -154,8 +154,8 @@ def depth_tables(dp: Mapping[str, Any]) -> list[str]:
     header = ["depth_relax \\ chain of n"] + [str(d) for d in dp["depths"]]
     body = [[f"{k:g}"] + [f"{c['episodes_ok']}/{c['episodes']}" for c in row]
             for k, row in zip(dp["relax_values"], dp["relax"])]
-    out += ["`ppc-deep` with `depth_relax` swept (episodes that hold / episodes; 0 is the "
-            "5 s smooth start alone):",
+    out += ["`ppc-deep` with `depth_relax` swept (episodes that hold / episodes; 0 is its "
+            "smooth start alone):",
             ""] + _table(header, body) + [""]
     if dp.get("beyond"):
         body = [[f"`{x['name']}`", str(x["depth"]), _events(x["result"]), _zmax(x["result"]),
