@@ -25,6 +25,8 @@ Beyond the paper (options measured against it, docs/results.md):
   :class:`SafetyFilterConfig` fields.
 - ``ppc-smooth-start``: ``ppc`` with the centred distance normalisation and a 3 s smooth
   start of the reference (the start-transient remedy of docs/sensitivity.md).
+- ``ppc-tuned``: ``ppc`` with the bearing funnel rate 0.15 1/s, the plain tuning of the
+  paper's law that held its objectives over the widest region of the sensitivity map.
 - ``ppc-deep``: the smooth start, 1 s longer per tree level, plus bearing funnels that
   close more slowly with the follower's depth in the tree (``depth_relax = 2``), for deep
   trees.

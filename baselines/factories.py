@@ -73,6 +73,17 @@ below the first (3 s for all leaves chains of 7-8 failing in 1-2 of 100 episodes
 bearing funnels whose rate is divided by 1 + 2 (depth - 1)."""
 
 
+TUNED = {"bearing_rate": 0.15}
+"""The tuning of the paper's law (no option beyond it) that held objectives (1)-(3) on the
+most cells of the sensitivity map's region (docs/sensitivity.md): the bearing funnel
+closing at 0.15 1/s instead of 0.3 1/s."""
+
+
+def ppc_tuned(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The paper's PPC with the bearing funnel rate chosen from the sensitivity map."""
+    return _ppc(context, TUNED, overrides)
+
+
 def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerController:
     """The PPC with the smooth start (beyond the paper): centred distance normalisation and
     a 3 s blend of the reference from the measured initial pose."""
@@ -133,5 +144,5 @@ FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_
              "classical": classical, "potential-field": potential_field, "ppc-own": ppc_own,
              "ppc-safe": ppc_safe, "ppc-own-safe": ppc_own_safe,
              "classical-safe": classical_safe, "ppc-smooth-start": ppc_smooth_start,
-             "ppc-deep": ppc_deep}
+             "ppc-deep": ppc_deep, "ppc-tuned": ppc_tuned}
 """Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""

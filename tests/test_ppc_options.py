@@ -11,7 +11,7 @@ import pytest
 from test_ppc import context, random_sensing
 
 from baselines import PPCConfig, PPCController, make_controller
-from baselines.factories import DEEP_TREE, SMOOTH_START
+from baselines.factories import DEEP_TREE, SMOOTH_START, TUNED
 from baselines.funnel import normalize_asymmetric, normalize_centred, start_blend
 from baselines.ppc import tree_depths
 from formation_env import registry
@@ -163,7 +163,10 @@ def test_depth_relax_slows_the_bearing_funnel_by_depth():
 
 def test_registered_variants():
     names = registry.names()
-    assert "ppc-smooth-start" in names and "ppc-deep" in names
+    assert {"ppc-smooth-start", "ppc-deep", "ppc-tuned"} <= set(names)
+    tuned = make_controller("ppc-tuned", context())
+    assert isinstance(tuned, PPCController)
+    assert tuned.config == PPCConfig(**TUNED) and TUNED == {"bearing_rate": 0.15}
     ctx = context()
     smooth = make_controller("ppc-smooth-start", ctx)
     deep = make_controller("ppc-deep", ctx, bearing_rate=0.4)  # overrides still apply

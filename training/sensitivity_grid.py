@@ -144,7 +144,7 @@ class Candidate:
 CANDIDATES: tuple[Candidate, ...] = (
     Candidate("default"),
     Candidate("gamma1 2 s", overrides={"bearing_filter_time": 2.0}),
-    Candidate("bearing rate 0.15", overrides={"bearing_rate": 0.15}),
+    Candidate("ppc-tuned (bearing rate 0.15)", "ppc-tuned"),
     Candidate("bearing rate 0.2", overrides={"bearing_rate": 0.2}),
     Candidate("bearing rate 0.5, end 0.05", overrides={"bearing_rate": 0.5,
                                                        "bearing_end": 0.05}),
