@@ -63,6 +63,39 @@ def ppc_own(context: ControllerContext, **overrides: Any) -> InnerController:
     return _ppc(context, {}, overrides)
 
 
+SMOOTH_START = {"distance_normalisation": "centred", "start_blend_time": 3.0}
+"""The start-transient remedy (docs/sensitivity.md): the distance error normalised to zero
+at the slot, and the reference blended from the measured start over 3 s (a 5 s blend
+smooths more but meets an obstacle on the slot track in the start in 1 of 50 episodes)."""
+DEEP_TREE = {**SMOOTH_START, "start_blend_per_level": 1.0, "depth_relax": 2.0}
+"""The deep-tree variant (docs/sensitivity.md): the smooth start, 1 s longer per tree level
+below the first (3 s for all leaves chains of 7-8 failing in 1-2 of 100 episodes), plus
+bearing funnels whose rate is divided by 1 + 2 (depth - 1)."""
+
+
+TUNED = {"bearing_rate": 0.15}
+"""The tuning of the paper's law (no option beyond it) that held objectives (1)-(3) on the
+most cells of the sensitivity map's region (docs/sensitivity.md): the bearing funnel
+closing at 0.15 1/s instead of 0.3 1/s."""
+
+
+def ppc_tuned(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The paper's PPC with the bearing funnel rate chosen from the sensitivity map."""
+    return _ppc(context, TUNED, overrides)
+
+
+def ppc_smooth_start(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC with the smooth start (beyond the paper): centred distance normalisation and
+    a 3 s blend of the reference from the measured initial pose."""
+    return _ppc(context, SMOOTH_START, overrides)
+
+
+def ppc_deep(context: ControllerContext, **overrides: Any) -> InnerController:
+    """The PPC for deep trees (beyond the paper): the smooth start, longer deeper in the
+    tree, plus bearing funnels that close more slowly with the follower's depth."""
+    return _ppc(context, DEEP_TREE, overrides)
+
+
 def classical(context: ControllerContext, **overrides: Any) -> InnerController:
     """l-psi tracker + PI velocity loop."""
     return ClassicalController(context, build_config(ClassicalConfig, {}, overrides))
@@ -110,5 +143,6 @@ def classical_safe(context: ControllerContext, **overrides: Any) -> InnerControl
 FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_printed,
              "classical": classical, "potential-field": potential_field, "ppc-own": ppc_own,
              "ppc-safe": ppc_safe, "ppc-own-safe": ppc_own_safe,
-             "classical-safe": classical_safe}
+             "classical-safe": classical_safe, "ppc-smooth-start": ppc_smooth_start,
+             "ppc-deep": ppc_deep, "ppc-tuned": ppc_tuned}
 """Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""
