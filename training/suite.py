@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         suite_report.select_and_ship(Path(args.out), Path(args.models), PLAN, SEEDS)
         return 0
     if args.command == "table":
-        docs = {}
+        docs: dict[str, Any] = {}
         for flag, path in (("--json", args.json), ("--depth", args.depth)):
             try:
                 docs[flag] = None if path is None else json.loads(Path(path).read_text())
