@@ -81,7 +81,7 @@ def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
     text = suite_markdown(doc)
     assert "| PPC | 12/32 | 16/32 | 0.03 |" in text
     assert "| PPC + calibrated constant offset | 0/32 | 32/32 | 0.02 |" in text
-    assert "| ref | 1 | -0.02 (-0.02, -0.02) | - | 10 | 5.9 (follower steps) |" in text
+    assert "| ref | 1 | -0.02 (-0.02, -0.02) | - | 10 | 5.9 |" in text
 
 
 @pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])

@@ -147,14 +147,14 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
         if entry["configs"]:
             lines += ["| configuration | seeds | paired distance RMS - PPC [m], mean (min, max) "
                       "over seeds | paired torque variation - PPC [N m/s] | train wall time "
-                      "[min] | env steps [M] |", "|---|---|---|---|---|---|"]
+                      "[min] | SB3 timesteps = follower steps [M] |", "|---|---|---|---|---|---|"]
             for name, c in entry["configs"].items():
                 pd, pt = c["paired_vs_ppc"]["distance_error_rms"], \
                     c["paired_vs_ppc"]["torque_variation"]
                 wall = ", ".join(f"{w / 60:.0f}" for w in c["wall_clock_s"])
                 steps = ", ".join(f"{t / 1e6:.1f}" for t in c["timesteps"])
                 lines.append(f"| {name} | {len(c['seeds'])} | {_spread_text(pd)} | "
-                             f"{_spread_text(pt)} | {wall} | {steps} (follower steps) |")
+                             f"{_spread_text(pt)} | {wall} | {steps} |")
             lines.append("")
     return "\n".join(lines)
 
