@@ -92,9 +92,11 @@ def as_tuple(record: Any) -> Any:
     code: numba types an exact tuple from a cached fingerprint in C, a named one in Python
     (~1 ms for the env-step record against ~10 us). The entry kernels rebuild the records
     by name (``physics.physics_record``, ``env_step.env_step_record``)."""
-    if isinstance(record, tuple):
-        return tuple(as_tuple(x) for x in record)
-    return record
+    if not isinstance(record, tuple):
+        return record
+    # leaves are tested inline (not by a call each): this runs on every env step, over
+    # ~110 leaves of ~30 nested records
+    return tuple(as_tuple(x) if isinstance(x, tuple) else x for x in record)
 
 
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
