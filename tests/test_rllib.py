@@ -121,6 +121,9 @@ def test_unknown_rllib_keys_are_errors(ray_local) -> None:
         resolve_config({"resources": {"bogus": 1}})
     with pytest.raises(ValueError, match="env.action_mode"):
         resolve_config({"env": {"action_mode": "teleport"}})
+    for bad in (0, -5.0, "long", True):
+        with pytest.raises(ValueError, match="train.sample_timeout_s"):
+            resolve_config({"train": {"sample_timeout_s": bad}})
 
 
 def test_zero_initialised_residual_policy_is_exactly_the_ppc(ray_local, tmp_path: Path) -> None:

@@ -23,7 +23,10 @@ Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are e
     ppo:      keyword arguments of ``PPOConfig.training`` (train_batch_size_per_learner
               [env steps], minibatch_size, num_epochs, lr, gamma, lambda_, clip_param, ...)
     model:    RLModule ``model_config`` (fcnet_hiddens, fcnet_activation, vf_share_layers, ...)
-    train:    {iterations, checkpoint_every (iterations), rollout_fragment_length}
+    train:    {iterations, checkpoint_every (iterations), rollout_fragment_length,
+               sample_timeout_s: how long an iteration waits for its env runners' samples
+               (RLlib's default 60 s drops every sample of an iteration that takes longer,
+               as a single env runner on a busy 2-core machine does)}
     init:     zero_action_mean: true sets the action-mean rows of the policy head's last
               layer to exactly zero before training (its log-std rows keep RLlib's init),
               so the fresh deterministic policy outputs 0: in residual mode it IS the inner
@@ -83,7 +86,8 @@ DEFAULTS: dict[str, Any] = {
             "lr": 3.0e-4, "gamma": 0.99, "lambda_": 0.95, "clip_param": 0.2,
             "entropy_coeff": 0.0, "vf_loss_coeff": 0.5, "grad_clip": 0.5},
     "model": {"fcnet_hiddens": [64, 64], "fcnet_activation": "tanh", "vf_share_layers": False},
-    "train": {"iterations": 10, "checkpoint_every": 1, "rollout_fragment_length": "auto"},
+    "train": {"iterations": 10, "checkpoint_every": 1, "rollout_fragment_length": "auto",
+              "sample_timeout_s": 600.0},
     "init": {"zero_action_mean": True},
 }
 _FREE = {"env.scenario_overrides", "ppo", "model"}  # keys checked by RLlib itself
@@ -129,6 +133,9 @@ def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
     for key in ("iterations", "checkpoint_every"):
         check(isinstance(train[key], int) and train[key] >= 1, f"train.{key}",
               "an integer >= 1", train[key])
+    timeout = train["sample_timeout_s"]
+    check(isinstance(timeout, (int, float)) and not isinstance(timeout, bool) and timeout > 0,
+          "train.sample_timeout_s", "a number of seconds > 0", timeout)
     check(isinstance(cfg["seed"], int) and cfg["seed"] >= 0, "seed", "an integer >= 0",
           cfg["seed"])
     _check_rllib_keys(cfg)
@@ -214,7 +221,8 @@ def algorithm_config(cfg: Mapping[str, Any]):
         .env_runners(num_env_runners=res["num_env_runners"],
                      num_envs_per_env_runner=res["num_envs_per_env_runner"],
                      num_cpus_per_env_runner=res["num_cpus_per_env_runner"],
-                     rollout_fragment_length=train["rollout_fragment_length"])
+                     rollout_fragment_length=train["rollout_fragment_length"],
+                     sample_timeout_s=float(train["sample_timeout_s"]))
         .learners(num_learners=0)
         .multi_agent(policies={POLICY_ID}, policy_mapping_fn=_map_to_shared)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
