@@ -189,6 +189,7 @@ class FormationSim:
         self.resets = 0  # reset() calls so far
         self._sense_buffers: tuple[Sensing, SensingBuffers] | None = None
         self._compiled_episode: tuple[tuple[int, ...], EpisodeArrays] | None = None
+        self._idle_args: tuple[ResidualArgs, ReferenceArgs] | None = None
 
     def set_fast(self, fast: bool) -> None:
         """Switch between the compiled paths and the numpy reference paths (physics, and a
@@ -207,6 +208,7 @@ class FormationSim:
         state = self.__dict__.copy()
         state["_compiled_episode"] = None  # caches
         state["_sense_buffers"] = None
+        state["_idle_args"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -328,7 +330,11 @@ class FormationSim:
         loop: the residual torque and the reference shaping."""
         st = self.require_state()
         act = self.config.action
-        zero = np.zeros_like(a)
+        if self._idle_args is None:  # the part of each mode that is off: built once, never
+            zero = np.zeros_like(a)  # written (the kernels read it only in its own mode)
+            self._idle_args = (residual_args(zero, zero, False),
+                               reference_args(False, zero, zero, rates_of(self.config), 0.0))
+        idle_residual, idle_reference = self._idle_args
         if act.mode == "reference":
             lower, upper = self._offset_band
             if act.reference_command == "increment":
@@ -337,12 +343,12 @@ class FormationSim:
             else:
                 target = target_offsets(a, lower, upper)
             st.reference_target = target
-            return (residual_args(zero, zero, False),
+            return (idle_residual,
                     reference_args(True, st.reference_offset, target, rates_of(self.config),
                                    lag_gain(self.config)))
         end = act.residual_scale * act.torque_limit * a
         residual = residual_args(st.residual, end, act.residual_hold == "linear")
-        return residual, reference_args(False, zero, zero, rates_of(self.config), 0.0)
+        return residual, idle_reference
 
     def _twin_step(self) -> np.ndarray:
         """Step the twin (zero action) and return its reward (B, F); environments whose twin
@@ -412,9 +418,10 @@ class FormationSim:
         st.steps += 1
         st.stats.fold(events)
         if residual is not None and reference is not None:
-            st.residual = residual.end
             if reference.enabled:  # the offsets reached at the end of the step
                 st.reference_offset = reference.current if path is None else path[0][n_ticks]
+            else:  # (in reference mode the residual stays the zeros of the reset)
+                st.residual = residual.end
         if compiled is None:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)

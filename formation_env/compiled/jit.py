@@ -87,6 +87,12 @@ def contiguous(x: Any, dtype: Any = np.float64) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=dtype)
 
 
+_LAST_TUPLE: dict[type, tuple[Any, tuple[Any, ...]]] = {}
+"""Per record type, the last record converted and its plain form: a tuple is immutable, so
+the same object converts to the same plain tuple (the episode's arrays, built once per
+reset, are converted once instead of on every env step)."""
+
+
 def as_tuple(record: Any) -> Any:
     """A record (a ``typing.NamedTuple``, nested) as plain tuples, for the call into compiled
     code: numba types an exact tuple from a cached fingerprint in C, a named one in Python
@@ -94,9 +100,16 @@ def as_tuple(record: Any) -> Any:
     by name (``physics.physics_record``, ``env_step.env_step_record``)."""
     if not isinstance(record, tuple):
         return record
+    kind = type(record)
+    last = _LAST_TUPLE.get(kind)
+    if last is not None and last[0] is record:
+        return last[1]
     # leaves are tested inline (not by a call each): this runs on every env step, over
     # ~110 leaves of ~30 nested records
-    return tuple(as_tuple(x) if isinstance(x, tuple) else x for x in record)
+    plain = tuple(as_tuple(x) if isinstance(x, tuple) else x for x in record)
+    if kind is not tuple:
+        _LAST_TUPLE[kind] = (record, plain)
+    return plain
 
 
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
