@@ -279,10 +279,21 @@ class FormationSim:
             held=HeldMeasurement(np.zeros((n, f)), np.zeros((n, f)), np.zeros((n, f))),
             inner_torque=np.zeros((n, f, 2)), commanded_torque=np.zeros((n, f, 2)),
             applied_torque=np.zeros((n, f, 2)), residual=np.zeros((n, f, 2)),
-            reference_offset=np.zeros((n, f, 2)), reference_target=np.zeros((n, f, 2)),
+            reference_offset=np.zeros((n, f, 2)), reference_target=self._start_target(n),
             done=np.zeros(n, dtype=bool),
             stats=EpisodeStats.zeros(n, f), episode=episode)
 
+
+    def _start_target(self, n: int) -> np.ndarray:
+        """(n, F, 2) commanded offsets at an episode's start: ``action.reference_start``
+        through the band (zero without it; the offsets themselves start at zero and follow
+        through the lag)."""
+        start = self.config.action.reference_start
+        if not start or self.config.action.mode != "reference":
+            return np.zeros((n, self.num_followers, 2))
+        lower, upper = self._offset_band
+        a = np.broadcast_to(np.asarray(start, dtype=np.float64), (n, self.num_followers, 2))
+        return target_offsets(a, lower, upper)
 
     # ------------------------------------------------------------------ helpers
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:

@@ -330,3 +330,40 @@ def test_increment_command_zero_action_is_the_inner_controller(fast):
         np.testing.assert_array_equal(a.reward, b.reward)
     np.testing.assert_array_equal(ref_sim.require_state().followers,
                                   sim.require_state().followers)
+
+
+@pytest.mark.parametrize("fast", PATHS)
+def test_reference_start_with_zero_increments_is_the_constant_offset(fast):
+    """A start offset held by zero increments gives the episode of the same constant
+    action in offset mode, bit for bit (the warm start of a learned policy at a baseline)."""
+    start = ((0.3, -0.2), (-0.5, 0.4), (0.1, 0.0))
+    base = short("faults-heavy", **{"sim.duration": 2.0, "action.mode": "reference"})
+    const = np.broadcast_to(np.asarray(start), (2, 3, 2))
+    _, _, offset_out = _run(base, "ppc", [const] * base.sim.max_steps, fast=fast)
+    cfg = base.replace(**{"action.reference_command": "increment",
+                          "action.reference_start": [list(p) for p in start]})
+    zeros = [np.zeros((2, 3, 2))] * base.sim.max_steps
+    sim, _, out = _run(cfg, "ppc", zeros, fast=fast)
+    lower, upper = offset_bounds(cfg)
+    np.testing.assert_array_equal(sim.require_state().reference_target[0],
+                                  target_offsets(const[0], lower, upper))
+    for a, b in zip(offset_out, out):
+        np.testing.assert_array_equal(a.reward, b.reward)
+        np.testing.assert_array_equal(a.distance, b.distance)
+        np.testing.assert_array_equal(a.bearing, b.bearing)
+    assert np.abs(out[-1].distance_error).max() > 0.05  # the offset did move the formation
+
+
+@pytest.mark.parametrize("bad,needle", [
+    ({"action.reference_start": [[0.1, 0.0]] * 3}, "increment"),  # offset command
+    ({"action.reference_command": "increment", "action.reference_start": [[0.1, 0.0]] * 2},
+     "one pair per follower"),
+    ({"action.reference_command": "increment", "action.reference_start": [[1.5, 0.0]] * 3},
+     "in [-1, 1]"),
+    ({"action.reference_command": "increment", "action.reference_start": [[0.1]] * 3},
+     "in [-1, 1]"),
+])
+def test_bad_reference_starts_name_the_field(bad, needle):
+    with pytest.raises(ValueError, match="action.reference_start") as e:
+        get_preset("default").replace(**{"action.mode": "reference", **bad})
+    assert needle in str(e.value)

@@ -4,10 +4,12 @@ the SB3 and evaluation paths."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import training
 from formation_env import get_preset
 from formation_env.observation import DESIRED_BEARING_FEATURE
 from formation_env.tasks import TASKS, TRAIN_SEED, get_task, list_tasks
@@ -143,3 +145,36 @@ def test_saved_reference_model_with_zero_output_equals_the_ppc(tmp_path):
     assert learned["policy_scenario_overrides"]["observation.controller_state"] is True
     for k in (*MEAN_METRICS, "connectivity_rate", "max_abs_z"):
         assert learned[k] == ppc[k], k
+
+
+def test_a_zero_model_started_at_the_calibrated_offset_is_that_baseline(tmp_path):
+    """Warm start: an increment-command model whose output is 0, with the shipped
+    obstacle-behind offset as its ``action.reference_start``, evaluates exactly as the
+    offset's policy file."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    torch = pytest.importorskip("torch")
+    from formation_env.adapters.sb3 import FormationSB3VecEnv
+    from training.offset_policy import read_policy_file, start_pairs
+
+    offset_file = Path(training.__file__).resolve().parent / "models" / "offset_obstacle_behind.json"
+    data = read_policy_file(offset_file)
+    cfg = get_task("obstacle-behind").config()
+    overrides = {**data["scenario_overrides"], "action.reference_command": "increment",
+                 "action.reference_start": start_pairs(data, cfg)}
+    env = FormationSB3VecEnv(cfg, num_envs=1, controller="ppc", **SHORT,
+                             **{"action.mode": "reference", **overrides})
+    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
+                    policy_kwargs={"net_arch": [8]})
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+    path = tmp_path / "warm.zip"
+    model.save(path)
+    (tmp_path / "warm.json").write_text(json.dumps({
+        "action_mode": "reference", "controller": "ppc", "scenario": "obstacle-behind",
+        "scenario_overrides": overrides}))
+    warm = evaluate(str(path), cfg, 2, 0, overrides=SHORT)
+    offset = evaluate(str(offset_file), cfg, 2, 0, overrides=SHORT)
+    for k in (*MEAN_METRICS, "connectivity_rate", "max_abs_z"):
+        assert warm[k] == offset[k], k
+    assert warm["distance_error_rms"] > 0.05  # the start offset is in effect

@@ -59,6 +59,16 @@ def offset_actions(distance: float, outward: float, spread: float = 0.0
     return act
 
 
+def start_pairs(data: Mapping[str, Any], config: Any) -> list[list[float]]:
+    """The policy file's constant actions per follower of ``config`` (its slots' sides),
+    as ``action.reference_start`` takes them: an increment-command policy that starts
+    there and holds (zero action) runs this baseline's episodes."""
+    side = np.sign(np.asarray(config.formation.bearing, dtype=np.float64))
+    obs = np.zeros((1, side.size, DESIRED_BEARING_FEATURE + 1))
+    obs[0, :, DESIRED_BEARING_FEATURE] = side
+    return policy_actions(data)(obs)[0].tolist()
+
+
 def is_policy_file(path: str | Path) -> bool:
     """True for a JSON policy file of this module (``kind`` = constant-offset)."""
     p = Path(path)

@@ -48,6 +48,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("res_obstacles_simultaneous", "obstacles-simultaneous"),
     ("res_obstacle_behind", "obstacle-behind"),
     ("pure_faults_heavy", "faults-heavy"),
+    ("warm_obstacle_behind", "obstacle-behind"),
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 

@@ -88,6 +88,9 @@ class EnvConfig:
         if self.reward.relative:
             check(self.action.uses_controller, "reward.relative",
                    "False in torque mode (there is no inner controller to compare with)", True)
+        start = self.action.reference_start
+        check(not start or len(start) == n, "action.reference_start",
+              f"empty or one pair per follower ({n})", len(start))
         if self.action.mode == "reference":
             from formation_env.reference import offset_bounds  # validates the offset band
 

@@ -30,10 +30,11 @@ class RewardConfig:
     by crashing is never rewarding. ``cost`` is the step's constraint count (the info's
     ``cost``); ``w_cost`` = 0 keeps costs out of the reward (Safety-Gymnasium style).
 
-    ``relative``: the reward is r minus the r that the inner controller alone (zero
-    action) earns on the same seed, in a twin episode run beside it (residual and
-    reference modes): the advantage no longer carries the seed's luck (faults,
-    disturbance), only what the policy adds. Costs and infos are the policy's own.
+    ``relative``: the reward is r minus the r that a zero action (the inner controller
+    alone; with ``action.reference_start`` that start offset held) earns on the same seed,
+    in a twin episode run beside it (residual and reference modes): the advantage no
+    longer carries the seed's luck (faults, disturbance), only what the policy adds. Costs
+    and infos are the policy's own.
     """
 
     w_track: float = 1.0
@@ -106,7 +107,11 @@ class ActionConfig:
     ``reference_command = "offset"`` the action is the commanded offset: a = +-1 reaches the
     edge of the offset band; with ``"increment"`` it moves the commanded offset: a = +-1
     changes it by one rate limit's worth per env step (a zero action holds it), which keeps
-    a jittering policy from shaking the reference. The band is at most
+    a jittering policy from shaking the reference. ``reference_start`` (increment only; one
+    [a_distance, a_bearing] pair in [-1, 1] per follower, or empty for zeros) is the
+    commanded offset every episode starts from, in the action units of ``"offset"``: a policy
+    that learns increments then starts at a chosen constant offset (e.g. the calibrated
+    baseline it must beat) instead of at the bare inner controller. The band is at most
     ``reference_distance`` [m] / ``reference_bearing`` [rad], always keeping d_des + offset inside (R_m + reference_margin, D -
     reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets follow
     the commanded ones through a first-order lag (``reference_time_constant`` [s]) whose
@@ -130,6 +135,7 @@ class ActionConfig:
     reference_margin: float = 0.3  # [m] kept from R_m and D
     reference_time_constant: float = 0.5  # [s] first-order lag of the offsets
     reference_command: str = "offset"  # the action is the offset, or its increment
+    reference_start: tuple[tuple[float, float], ...] = ()  # per follower (increment only)
 
     def __post_init__(self) -> None:
         require_one_of("action.mode", self.mode, ACTION_MODES)
@@ -146,6 +152,15 @@ class ActionConfig:
         require_nonnegative("action.reference_margin", self.reference_margin)
         require_positive("action.reference_time_constant", self.reference_time_constant)
         require_one_of("action.reference_command", self.reference_command, REFERENCE_COMMANDS)
+        start = self.reference_start
+        check(isinstance(start, tuple) and all(
+            isinstance(p, tuple) and len(p) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and is_finite(v)
+                and -1.0 <= v <= 1.0 for v in p) for p in start),
+            "action.reference_start", "one [a_distance, a_bearing] pair in [-1, 1] per follower",
+            start)
+        check(not start or self.reference_command == "increment", "action.reference_start",
+              "empty unless action.reference_command is 'increment'", start)
 
     @property
     def uses_controller(self) -> bool:
