@@ -82,6 +82,32 @@ def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
     assert "| PPC | 12/32 | 16/32 | 0.03 |" in text
     assert "| PPC + calibrated constant offset | 0/32 | 32/32 | 0.02 |" in text
     assert "| ref | 1 | -0.02 (-0.02, -0.02) | - | 10 | 5.9 |" in text
+    assert "pairs" not in text  # no pooled differences in this document
+
+
+def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
+    from training.suite import _pooled
+
+    base = {"per_episode": [{"seed": s, "d": 1.0} for s in range(4)]}
+    runs = [{"per_episode": [{"seed": s, "d": 1.0 - 0.1 * (k + 1)} for s in range(4)]}
+            for k in range(2)]
+    runs[1]["per_episode"][3]["d"] = None  # an episode without a value is left out
+    p = _pooled(runs, base, "d")
+    assert p["n"] == 7
+    assert abs(p["mean"] - (4 * -0.1 + 3 * -0.2) / 7) < 1e-12
+    assert -0.2 - 1e-12 <= p["ci95"][0] <= p["mean"] <= p["ci95"][1] <= -0.1 + 1e-12
+    doc = {"tasks": {"faults-heavy": {
+        "episodes": 4, "seed": 0, "headline": ["distance_error_rms"],
+        "results": {"ppc": {"distance_error_rms": 1.0}},
+        "configs": {"ref": {"seeds": [0, 1], "wall_clock_s": [60.0, 60.0],
+                            "timesteps": [1e6, 1e6],
+                            "paired_vs_ppc": {"distance_error_rms": {"n": 0},
+                                              "torque_variation": {"n": 0}},
+                            "pooled_vs_ppc": {"distance_error_rms": p,
+                                              "torque_variation": {"n": 0}},
+                            "pooled_vs_offset": {"distance_error_rms": p}}}}}}
+    row = next(ln for ln in suite_markdown(doc).splitlines() if ln.startswith("| ref | 7 |"))
+    assert row.count("[") == 2 and "| - |" in row
 
 
 @pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])

@@ -142,6 +142,17 @@ def _spread(values: Sequence[float]) -> dict[str, float]:
             "n": int(x.size)}
 
 
+def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> dict[str, Any]:
+    """Paired per-episode differences to ``base`` pooled over the runs (training seeds x
+    held-out episodes): mean and 95 % percentile-bootstrap interval of the mean."""
+    from training.statistics import bootstrap_interval
+
+    diffs = [d for r in runs for d in _paired(r["per_episode"], base["per_episode"], key)]
+    finite = [d for d in diffs if np.isfinite(d)]
+    return {"mean": float(np.mean(finite)) if finite else float("nan"),
+            "ci95": bootstrap_interval(finite), "n": len(finite)}
+
+
 def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
     """Results of every task of the plan (module docstring)."""
     from formation_env.tasks import get_task
@@ -182,6 +193,10 @@ def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
                         for r in runs.values() if _paired(r["per_episode"],
                                                           ppc["per_episode"], m)])
                         for m in ("distance_error_rms", "torque_variation")},
+                    "pooled_vs_ppc": {m: _pooled(list(runs.values()), ppc, m)
+                                      for m in ("distance_error_rms", "torque_variation")},
+                    "pooled_vs_offset": {m: _pooled(list(runs.values()), offset, m)
+                                         for m in ("distance_error_rms", "torque_variation")},
                     "wall_clock_s": [runs[s]["train"]["wall_clock_s"] for s in sorted(runs)],
                     "timesteps": [runs[s]["train"]["timesteps"] for s in sorted(runs)],
                 }

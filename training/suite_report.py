@@ -156,7 +156,28 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
                 lines.append(f"| {name} | {len(c['seeds'])} | {_spread_text(pd)} | "
                              f"{_spread_text(pt)} | {wall} | {steps} |")
             lines.append("")
+            if any("pooled_vs_ppc" in c for c in entry["configs"].values()):
+                lines += ["| configuration | pairs | distance RMS - PPC [m] | torque variation - "
+                          "PPC [N m/s] | distance RMS - calibrated offset [m] |",
+                          "|---|---|---|---|---|"]
+                for name, c in entry["configs"].items():
+                    if "pooled_vs_ppc" not in c:
+                        continue
+                    vp, vo = c["pooled_vs_ppc"], c["pooled_vs_offset"]
+                    lines.append(f"| {name} | {vp['distance_error_rms']['n']} | "
+                                 f"{_pooled_text(vp['distance_error_rms'])} | "
+                                 f"{_pooled_text(vp['torque_variation'])} | "
+                                 f"{_pooled_text(vo['distance_error_rms'])} |")
+                lines += ["", "(paired per-episode differences pooled over training seeds x "
+                          "held-out episodes: mean [95 % bootstrap interval])", ""]
     return "\n".join(lines)
+
+
+def _pooled_text(s: Mapping[str, Any]) -> str:
+    if not s.get("n"):
+        return "-"
+    lo, hi = s["ci95"]
+    return f"{s['mean']:+.4g} [{lo:+.4g}, {hi:+.4g}]"
 
 
 def _spread_text(s: Mapping[str, Any]) -> str:
