@@ -10,7 +10,6 @@ import pytest
 
 from formation_env import get_preset
 from formation_env.config import from_dict
-from formation_env.formation import nominal_slots
 from training.evaluate import (
     MEAN_METRICS,
     POLICY_NAMES,
@@ -96,29 +95,22 @@ def test_episode_k_uses_seed_s_plus_k():
     assert dumps(many["per_episode"][0]) != dumps(one["per_episode"][0])
 
 
-def _obstacle_near_slot(shift: float = 1.8, **overrides):
-    """No-faults scenario with an obstacle (r = 0.3 m) ``shift`` metres in +x of follower
-    0's nominal slot: with the random initial offsets some seeds start inside the
-    collision boundary (episode ends at the first step), others do not."""
-    cfg = get_preset("no-faults", **{"sim.duration": 1.0, **overrides})
-    slot = nominal_slots(cfg.formation, cfg.model.robot.axle_offset)[1]
-    return cfg.replace(**{"obstacles.fixed": [{"x": float(slot[0]) + shift,
-                                               "y": float(slot[1]), "radius": 0.3}]})
-
-
 def test_early_termination_inside_a_batch_does_not_change_other_episodes():
     """A batch in which episodes end at different times: every episode still equals its
-    one-at-a-time run (the restarted slots' results are discarded)."""
-    cfg = _obstacle_near_slot()
-    full = evaluate("ppc", cfg, 3, 0)
-    single = evaluate("ppc", cfg, 3, 0, batch_size=1)
+    one-at-a-time run (the restarted slots' results are discarded). On `obstacle-behind`
+    with termination on collision, seed 3's followers collide at 11 s, seeds 2 and 4 run
+    the full 30 s (no episode may start in collision, so the ends come from the dynamics)."""
+    cfg = get_preset("obstacle-behind", **{"termination.on_collision": True})
+    full = evaluate("ppc", cfg, 3, 2)
+    single = evaluate("ppc", cfg, 3, 2, batch_size=1)
     durations = [round(r["duration"], 6) for r in full["per_episode"]]
-    assert durations == [0.05, 1.0, 0.05], durations  # seed 1 survives, 0 and 2 do not
+    assert durations == [30.0, 11.0, 30.0], durations
     assert dumps(full) == dumps(single)
-    assert full["early_terminations"] == 2 and full["collision_episodes"] == 2
-    # the survivor's tracking error is the mean: early-ended episodes have no window
-    assert full["window_episodes"] == 1
-    assert full["distance_error_rms"] == full["per_episode"][1]["distance_error_rms"]
+    assert full["early_terminations"] == 1 and full["collision_episodes"] == 1
+    # the early-ended episode has no tracking window (the second half of 30 s)
+    assert full["window_episodes"] == 2
+    rms = [full["per_episode"][k]["distance_error_rms"] for k in (0, 2)]
+    assert full["distance_error_rms"] == pytest.approx(np.mean(rms), rel=1e-12)
 
 
 # --------------------------------------------------------------------------- policies
@@ -192,21 +184,20 @@ def test_connectivity_rate_is_one_when_kept_and_zero_when_the_leader_drives_away
 
 
 def test_obstacle_collision_terminates_early_and_is_counted_honestly():
-    """An obstacle on follower 0's start slot: every episode ends at the first sub-step; it
-    is counted as a collision, has no steady-state window, negative clearance."""
-    cfg = get_preset("no-faults", **{"sim.duration": 2.0, "initial.distance_offset": 0.0,
-                                     "initial.bearing_offset": 0.0})
-    slot = nominal_slots(cfg.formation, cfg.model.robot.axle_offset)[1]
-    cfg = cfg.replace(**{"obstacles.fixed": [{"x": float(slot[0]), "y": float(slot[1]),
-                                              "radius": 0.3}]})
-    r = evaluate("ppc", cfg, 3, 0)
+    """`classical` has no obstacle rule: on `faults-heavy` (termination on collision) every
+    episode ends at its first obstacle hit, 9-11 s into 40 s. Each is counted as a
+    collision, has no steady-state window (the second half), and a negative clearance."""
+    cfg = get_preset("faults-heavy", **{"termination.on_collision": True})
+    r = evaluate("classical", cfg, 3, 0)
     assert r["collision_episodes"] == 3 and r["obstacle_collision_episodes"] == 3
     assert r["robot_collision_episodes"] == 0
     assert r["early_terminations"] == 3 and r["window_episodes"] == 0
     assert r["collision_rate"] == 1.0
     assert r["min_obstacle_clearance"] < 0.0
     assert math.isnan(r["distance_error_rms"])  # no window: no tracking error, not 0
-    assert r["mean_episode_duration"] == pytest.approx(cfg.sim.env_dt)
+    durations = [e["duration"] for e in r["per_episode"]]
+    assert all(5.0 < d < cfg.sim.duration / 2 for d in durations), durations
+    assert r["mean_episode_duration"] == pytest.approx(np.mean(durations))
     doc = jsonable(r)
     assert doc["distance_error_rms"] is None  # written as null, never NaN
     json.dumps(doc, allow_nan=False)
