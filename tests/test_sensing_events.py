@@ -170,7 +170,9 @@ def test_passing_contact_inside_one_env_step_is_caught(target):
 # ----------------------------------------------------------------------------- obstacles
 def test_obstacle_clearance_formula():
     slots = nominal_slots(quiet().formation, A)
-    obs = [(slots[1][0] + 2.5, slots[1][1] + 1.0, 0.4), (slots[2][0] - 0.8, slots[2][1] - 1.0, 0.2),
+    # (no episode may start in collision: the obstacles sit 0.3-1.7 m clear; a hit is
+    # tested with moving robots above)
+    obs = [(slots[1][0] + 2.5, slots[1][1] + 1.0, 0.4), (slots[2][0] - 1.6, slots[2][1] - 1.2, 0.2),
            (30.0, 30.0, 1.0)]
     sim = static_sim(**{"obstacles.fixed": [{"x": x, "y": y, "radius": r} for x, y, r in obs]})
     out = sim.step(zeros(sim))
@@ -178,11 +180,9 @@ def test_obstacle_clearance_formula():
     for k in range(3):
         expected = min(np.hypot(pos[k, 0] - x, pos[k, 1] - y) - r - R for x, y, r in obs)
         assert out.obstacle_clearance[0, k] == pytest.approx(expected, abs=1e-12)
-    assert out.obstacle_clearance[0, 1] < 0 < out.obstacle_clearance[0, 0]
-    assert out.obstacle_collision[0].tolist() == [False, True, False]
-    assert out.cost[0].tolist() == [0, 1, 0]
-    assert out.terminated[0]  # an obstacle hit counts as a collision
-    assert not out.collision[0, 1]  # but not as a robot-robot collision
+    assert 0 < out.obstacle_clearance[0, 1] < out.obstacle_clearance[0, 0]
+    assert not out.obstacle_collision[0].any() and out.cost[0].tolist() == [0, 0, 0]
+    assert not out.terminated[0]
 
 
 def test_no_obstacles_clearance_is_infinite():
@@ -237,8 +237,10 @@ def test_k_nearest_obstacles_sorted_and_range_limited():
     obstacles = [(float(p[0] + dx), float(p[1] + dy), r) for (dx, dy), r in specs]
     cfg_obs = [{"x": x, "y": y, "radius": r} for x, y, r in obstacles]
     for k in (3, 6):
-        sim = FormationSim(quiet(**{**STATIC, "obstacles.fixed": cfg_obs, "sensing.max_obstacles": k}),
-                           controller=None)
+        # a small collision radius: the sensed obstacles sit closer than 1.5 m, and no
+        # episode may start in collision
+        sim = FormationSim(quiet(**{**STATIC, "obstacles.fixed": cfg_obs, "sensing.max_obstacles": k,
+                                    "sensing.collision_radius": 0.3}), controller=None)
         sim.reset([0])
         s = sim.last_sensing
         poses, _ = sim.robot_arrays()
@@ -283,8 +285,9 @@ def test_sensed_obstacles_in_body_frame_while_moving(rng):
 def test_obstacle_observation_features():
     slots = nominal_slots(quiet().formation, A)
     x, y = slots[1] + np.array([0.0, 2.0])
-    sim = FormationSim(quiet(**{**STATIC, "obstacles.fixed": [{"x": float(x), "y": float(y),
-                                                                "radius": 0.5}]}),
+    sim = FormationSim(quiet(**{**STATIC, "sensing.collision_radius": 0.3,
+                                "obstacles.fixed": [{"x": float(x), "y": float(y),
+                                                     "radius": 0.5}]}),
                        controller=None)
     obs = sim.reset([0])
     o = obs[0, 0, 15:20]
