@@ -100,7 +100,9 @@ def test_overlapping_obstacle_at_start_is_rejected_before_work(tmp_path, capsys,
 
 def test_model_trained_on_another_scenario_is_warned_about(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    model = PACKAGE / "models" / "residual_ppo_faults_heavy.zip"
+    models = PACKAGE / "models"
+    shipped = json.loads((models / "selection.json").read_text())["tasks"]["faults-heavy"]
+    model = models / shipped["shipped"]
     assert cli.main(["eval", "--policy", str(model), "--scenario", "no-faults", "--episodes", "1",
                      "--no-progress", "--set", "sim.duration=0.1"]) == 0
     err = capsys.readouterr().err

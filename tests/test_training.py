@@ -213,18 +213,34 @@ def test_export_is_small_and_predicts_the_same(reference_run: Path, tmp_path: Pa
     assert np.array_equal(a.predict(obs, deterministic=True)[0], b.predict(obs, deterministic=True)[0])
 
 
-def test_shipped_model_loads_with_its_sidecar() -> None:
+def test_every_shipped_model_loads_and_runs_its_task() -> None:
+    """Each model in training/models/ loads through its sidecar (action mode, inner
+    controller, interface overrides), is listed in selection.json with the task it was
+    selected on, and runs a short episode of that task; all together stay under 5 MB."""
+    from formation_env.tasks import get_task
+    from training.evaluate import evaluate
+    from training.policies import read_model_metadata
+
     models = PACKAGE / "models"
     zips = sorted(models.glob("*.zip"))
     if not zips:
         pytest.skip("no shipped model")
+    assert sum(p.stat().st_size for p in models.iterdir()) < 5_000_000
+    selection = json.loads((models / "selection.json").read_text())
+    task_of = {v["shipped"]: task for task, v in selection["tasks"].items()}
+    assert sorted(task_of) == [p.name for p in zips]
     for path in zips:
-        assert path.stat().st_size < 400_000
-        side = json.loads(path.with_suffix(".json").read_text())
-        assert side["action_mode"] in ("residual", "torque") and "scenario" in side
-        model = PPO.load(path, device="cpu")
-        obs = np.zeros((3, model.observation_space.shape[0]), np.float32)
-        assert model.predict(obs, deterministic=True)[0].shape == (3, 2)
+        side = read_model_metadata(path)
+        assert side["action_mode"] in ("residual", "reference", "torque")
+        r = evaluate(str(path), get_task(task_of[path.name]).config(), episodes=1, seed=0,
+                     overrides={"sim.duration": 0.5})
+        assert r["action_mode"] == side["action_mode"] and r["episodes"] == 1
+        assert np.isfinite(r["torque_rms"]) and r["diverged_episodes"] == 0
+    for path in sorted(models.glob("offset_*.json")):  # the calibrated constant offsets
+        task = json.loads(path.read_text())["task"]
+        r = evaluate(str(path), get_task(task).config(), episodes=1, seed=0,
+                     overrides={"sim.duration": 0.5})
+        assert r["action_mode"] == "reference" and np.isfinite(r["torque_rms"])
 
 
 def test_resume_falls_back_to_the_newest_checkpoint_that_loads(reference_run: Path,
