@@ -27,7 +27,7 @@ short). A group of one run is drawn as a plain line.
 
 Usage::
 
-    python -m training.curves runs/residual_ppo --out docs/figures/learning_residual_ppo.png
+    python -m training.curves runs/residual_ppo --out curve.png
     python -m training.curves runs/residual_ppo runs/pure_ppo \\
         --out docs/figures/learning_overlay.png \\
         --tags formation/abs_distance_error,formation/abs_bearing_error
