@@ -100,10 +100,13 @@ def event_files(run: str | Path) -> list[Path]:
 def read_tensorboard(run: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{tag: (steps, values)}`` over all event files of a run, merged by step (the later
     file wins on a duplicate step), steps in SB3 timesteps (follower steps)."""
+    files = event_files(run)
+    if not files:  # nothing to read (monitor CSVs may still be there): no tensorboard needed
+        return {}
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     merged: dict[str, dict[int, float]] = {}
-    for f in event_files(run):
+    for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
         for tag in acc.Tags().get("scalars", []):
