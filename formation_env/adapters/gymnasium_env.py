@@ -266,7 +266,10 @@ class FormationVectorEnv(VectorEnv):
         return tuple(r.draw(self.sim, index=i) for i, r in enumerate(self._renderers))
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderers is not None:
-            for r in self._renderers:
+        # getattr: gymnasium's __del__ closes an env whose constructor raised (bad
+        # arguments) before the renderers existed
+        renderers = getattr(self, "_renderers", None)
+        if renderers is not None:
+            for r in renderers:
                 r.close()
             self._renderers = None
