@@ -151,6 +151,8 @@ class FormationVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, scenario: Any = "default", controller: Any = "ppc",
                  render_mode: str | None = None, info_level: str = "full",
                  max_episode_steps: int | None = None, **overrides: Any) -> None:
+        # first: gymnasium's __del__ closes an env whose constructor raised below
+        self._renderers: list[Renderer] | None = None
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
@@ -173,7 +175,6 @@ class FormationVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._running = False
-        self._renderers: list[Renderer] | None = None
 
     def _draw_seeds(self, mask: np.ndarray) -> np.ndarray:
         """Episode seeds of the environments in ``mask``, each from its own generator (as
@@ -266,10 +267,7 @@ class FormationVectorEnv(VectorEnv):
         return tuple(r.draw(self.sim, index=i) for i, r in enumerate(self._renderers))
 
     def close_extras(self, **kwargs: Any) -> None:
-        # getattr: gymnasium's __del__ closes an env whose constructor raised (bad
-        # arguments) before the renderers existed
-        renderers = getattr(self, "_renderers", None)
-        if renderers is not None:
-            for r in renderers:
+        if self._renderers is not None:
+            for r in self._renderers:
                 r.close()
             self._renderers = None
