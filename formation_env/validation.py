@@ -33,6 +33,10 @@ def require_nonnegative(name: str, value: Any) -> None:
     check(is_finite(value) and value >= 0, name, "a finite number >= 0", value)
 
 
+def require_bool(name: str, value: Any) -> None:
+    check(isinstance(value, bool), name, "a bool", value)
+
+
 def require_one_of(name: str, value: Any, options: Sequence[Any]) -> None:
     check(value in options, name, f"one of {tuple(options)}", value)
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from formation_env.validation import (
     check,
     is_finite,
+    require_bool,
     require_nonnegative,
     require_one_of,
     require_positive,
@@ -51,7 +52,7 @@ class RewardConfig:
                 require_nonnegative(f"reward.{f.name}", getattr(self, f.name))
         require_positive("reward.distance_scale", self.distance_scale)
         require_positive("reward.bearing_scale", self.bearing_scale)
-        check(isinstance(self.relative, bool), "reward.relative", "a bool", self.relative)
+        require_bool("reward.relative", self.relative)
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class ActionConfig:
         require_positive("action.torque_limit", self.torque_limit)
         check(is_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
                "action.residual_scale", "in [0, 1]", self.residual_scale)
-        check(isinstance(self.saturate, bool), "action.saturate", "a bool", self.saturate)
+        require_bool("action.saturate", self.saturate)
         require_one_of("action.residual_hold", self.residual_hold, RESIDUAL_HOLDS)
         require_nonnegative("action.reference_distance", self.reference_distance)
         check(is_finite(self.reference_bearing) and 0 <= self.reference_bearing <= math.pi,
@@ -185,8 +186,7 @@ class ObservationConfig:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            check(isinstance(getattr(self, f.name), bool), f"observation.{f.name}", "a bool",
-                   getattr(self, f.name))
+            require_bool(f"observation.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -199,5 +199,4 @@ class TerminationConfig:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            check(isinstance(getattr(self, f.name), bool), f"termination.{f.name}", "a bool",
-                   getattr(self, f.name))
+            require_bool(f"termination.{f.name}", getattr(self, f.name))
