@@ -119,9 +119,21 @@ def test_bad_policy_file_is_a_clear_error(tmp_path):
 
 
 # ------------------------------------------------------------ reference-mode models
-def test_saved_reference_model_with_zero_output_equals_the_ppc(tmp_path):
+def _save_zero_model(env, path, sidecar):
+    """A tiny SB3 PPO on ``env`` whose deterministic action is exactly 0, saved at ``path``
+    with the sidecar ``sidecar`` beside it."""
     sb3 = pytest.importorskip("stable_baselines3")
-    torch = pytest.importorskip("torch")
+    from training.ppo import zero_action_mean
+
+    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
+                    policy_kwargs={"net_arch": [8]})
+    zero_action_mean(model)
+    model.save(path)
+    path.with_suffix(".json").write_text(json.dumps(sidecar))
+
+
+def test_saved_reference_model_with_zero_output_equals_the_ppc(tmp_path):
+    pytest.importorskip("stable_baselines3")
     from formation_env.adapters.sb3 import FormationSB3VecEnv
 
     overrides = {"action.mode": "reference", "observation.controller_state": True,
@@ -129,16 +141,10 @@ def test_saved_reference_model_with_zero_output_equals_the_ppc(tmp_path):
     env = FormationSB3VecEnv("default", num_envs=1, controller="ppc", **SHORT, **overrides)
     assert env.observation_space.shape[0] == get_preset("default").sensing.max_obstacles * 5 + \
         15 + 2 + 14
-    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
-                    policy_kwargs={"net_arch": [8]})
-    with torch.no_grad():
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.zero_()
     path = tmp_path / "ref.zip"
-    model.save(path)
-    (tmp_path / "ref.json").write_text(json.dumps({
+    _save_zero_model(env, path, {
         "action_mode": "reference", "controller": "ppc", "scenario": "default",
-        "scenario_overrides": {k: v for k, v in overrides.items() if k != "action.mode"}}))
+        "scenario_overrides": {k: v for k, v in overrides.items() if k != "action.mode"}})
     learned = evaluate(str(path), "faults-heavy", 2, 0, overrides=SHORT)
     ppc = evaluate("ppc", "faults-heavy", 2, 0, overrides=SHORT)
     assert learned["action_mode"] == "reference"
@@ -151,8 +157,7 @@ def test_a_zero_model_started_at_the_calibrated_offset_is_that_baseline(tmp_path
     """Warm start: an increment-command model whose output is 0, with the shipped
     obstacle-behind offset as its ``action.reference_start``, evaluates exactly as the
     offset's policy file."""
-    sb3 = pytest.importorskip("stable_baselines3")
-    torch = pytest.importorskip("torch")
+    pytest.importorskip("stable_baselines3")
     from formation_env.adapters.sb3 import FormationSB3VecEnv
     from training.offset_policy import read_policy_file, start_pairs
 
@@ -163,16 +168,9 @@ def test_a_zero_model_started_at_the_calibrated_offset_is_that_baseline(tmp_path
                  "action.reference_start": start_pairs(data, cfg)}
     env = FormationSB3VecEnv(cfg, num_envs=1, controller="ppc", **SHORT,
                              **{"action.mode": "reference", **overrides})
-    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
-                    policy_kwargs={"net_arch": [8]})
-    with torch.no_grad():
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.zero_()
     path = tmp_path / "warm.zip"
-    model.save(path)
-    (tmp_path / "warm.json").write_text(json.dumps({
-        "action_mode": "reference", "controller": "ppc", "scenario": "obstacle-behind",
-        "scenario_overrides": overrides}))
+    _save_zero_model(env, path, {"action_mode": "reference", "controller": "ppc",
+                                 "scenario": "obstacle-behind", "scenario_overrides": overrides})
     warm = evaluate(str(path), cfg, 2, 0, overrides=SHORT)
     offset = evaluate(str(offset_file), cfg, 2, 0, overrides=SHORT)
     for k in (*MEAN_METRICS, "connectivity_rate", "max_abs_z"):
