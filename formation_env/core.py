@@ -348,14 +348,15 @@ class FormationSim:
         idle_residual, idle_reference = self._idle_args
         if act.mode == "reference":
             lower, upper = self._offset_band
+            rates = rates_of(self.config)
             if act.reference_command == "increment":
-                steps = rates_of(self.config) * self.config.sim.env_dt
-                target = incremented_targets(st.reference_target, a, steps, lower, upper)
+                target = incremented_targets(st.reference_target, a,
+                                             rates * self.config.sim.env_dt, lower, upper)
             else:
                 target = target_offsets(a, lower, upper)
             st.reference_target = target
             return (idle_residual,
-                    reference_args(True, st.reference_offset, target, rates_of(self.config),
+                    reference_args(True, st.reference_offset, target, rates,
                                    lag_gain(self.config)))
         end = act.residual_scale * act.torque_limit * a
         residual = residual_args(st.residual, end, act.residual_hold == "linear")
