@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import os
+import typing
 from typing import Any
 
 import numpy as np
@@ -87,29 +88,41 @@ def contiguous(x: Any, dtype: Any = np.float64) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=dtype)
 
 
-_LAST_TUPLE: dict[type, tuple[Any, tuple[Any, ...]]] = {}
-"""Per record type, the last record converted and its plain form: a tuple is immutable, so
-the same object converts to the same plain tuple (the episode's arrays, built once per
-reset, are converted once instead of on every env step)."""
+_NESTED: dict[type, tuple[int, ...]] = {}
+"""Per record type, the positions of its fields that are records themselves (from the
+type hints, found once per type)."""
+
+
+def _nested_fields(kind: type) -> tuple[int, ...]:
+    """Positions of the fields of the ``typing.NamedTuple`` ``kind`` annotated with a tuple
+    type (a nested record)."""
+    hints = typing.get_type_hints(kind)
+    return tuple(i for i, name in enumerate(kind._fields)  # type: ignore[attr-defined]
+                 if isinstance(hints.get(name), type) and issubclass(hints[name], tuple))
 
 
 def as_tuple(record: Any) -> Any:
     """A record (a ``typing.NamedTuple``, nested) as plain tuples, for the call into compiled
     code: numba types an exact tuple from a cached fingerprint in C, a named one in Python
     (~1 ms for the env-step record against ~10 us). The entry kernels rebuild the records
-    by name (``physics.physics_record``, ``env_step.env_step_record``)."""
+    by name (``physics.physics_record``, ``env_step.env_step_record``). A field is
+    converted when its annotation is a tuple type (a nested record); a plain tuple is
+    converted element by element. This runs on every env step (~110 leaves of ~20
+    records, ~5 us)."""
     if not isinstance(record, tuple):
         return record
     kind = type(record)
-    last = _LAST_TUPLE.get(kind)
-    if last is not None and last[0] is record:
-        return last[1]
-    # leaves are tested inline (not by a call each): this runs on every env step, over
-    # ~110 leaves of ~30 nested records
-    plain = tuple(as_tuple(x) if isinstance(x, tuple) else x for x in record)
-    if kind is not tuple:
-        _LAST_TUPLE[kind] = (record, plain)
-    return plain
+    if kind is tuple:
+        return tuple(as_tuple(x) for x in record)
+    nested = _NESTED.get(kind)
+    if nested is None:
+        nested = _NESTED[kind] = _nested_fields(kind)
+    if not nested:
+        return tuple(record)
+    plain = list(record)
+    for i in nested:
+        plain[i] = as_tuple(plain[i])
+    return tuple(plain)
 
 
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
