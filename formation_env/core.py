@@ -387,11 +387,14 @@ class FormationSim:
         shape = (self.batch_size, self.num_followers, 2)
         if a.shape != shape:
             raise ValueError(f"action must have shape {shape}; got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("action must be finite (no NaN or inf)")
-        if np.any(np.abs(a) > 1.0 + 1e-6):
-            raise ValueError(f"action values must be in [-1, 1]; got max |a| = {np.abs(a).max():.4g}")
-        return np.clip(a, -1.0, 1.0)
+        peak = float(np.abs(a).max()) if a.size else 0.0  # NaN when any entry is NaN
+        if not peak <= 1.0:  # one reduction on the common path; the cause named below
+            if not np.all(np.isfinite(a)):
+                raise ValueError("action must be finite (no NaN or inf)")
+            if peak > 1.0 + 1e-6:
+                raise ValueError(f"action values must be in [-1, 1]; got max |a| = {peak:.4g}")
+            return np.clip(a, -1.0, 1.0)
+        return a if a is not action else a.copy()
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> StepOutput:

@@ -67,9 +67,13 @@ def check_action_dict(actions: Any, live: Sequence[str], order: Sequence[str]) -
     missing = [a for a in live if a not in actions]
     if missing:
         raise ValueError(f"actions missing for agents {missing}")
-    arr = _numeric([actions[a] for a in order])
-    if arr is not None and arr.shape == (len(order), 2) and np.all(np.isfinite(arr)):
-        return np.clip(arr, -1.0, 1.0).reshape(1, len(order), 2)
+    arr = _numeric([actions[a] for a in order])  # a fresh array
+    if arr is not None and arr.shape == (len(order), 2):
+        peak = float(np.abs(arr).max()) if arr.size else 0.0  # NaN when any value is NaN
+        if peak <= 1.0:  # the common case: in the box, nothing to clip
+            return arr.reshape(1, len(order), 2)
+        if np.all(np.isfinite(arr)):
+            return np.clip(arr, -1.0, 1.0).reshape(1, len(order), 2)
     out = np.zeros((1, len(order), 2))
     for k, a in enumerate(order):  # bad input only: find the first bad agent
         out[0, k] = check_agent_action(a, actions[a])
