@@ -88,9 +88,11 @@ class StepEvents:
 
     @staticmethod
     def zeros(b: int, f: int) -> "StepEvents":
-        return StepEvents(np.zeros((b, f), bool), np.zeros((b, f), bool),
-                          np.ones((b, f), bool), np.full((b, f), np.inf), np.zeros((b, f)),
-                          np.zeros((b, f)), np.zeros(b, bool))
+        connected, min_clear = np.empty((b, f), bool), np.empty((b, f))
+        connected.fill(True)  # (np.ones and np.full cost several times np.zeros at B = 1)
+        min_clear.fill(np.inf)
+        return StepEvents(np.zeros((b, f), bool), np.zeros((b, f), bool), connected, min_clear,
+                          np.zeros((b, f)), np.zeros((b, f)), np.zeros(b, bool))
 
     @property
     def cost(self) -> np.ndarray:
