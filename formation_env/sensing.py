@@ -103,3 +103,18 @@ class Sensing:
         for f in fields(self):
             out[f.name] = getattr(self, f.name)[mask]
         return Sensing(**out)
+
+    @classmethod
+    def from_fields(cls, values: dict[str, np.ndarray]) -> "Sensing":
+        """``Sensing(**values)`` without the frozen dataclass's field-by-field
+        ``object.__setattr__`` (10 us against 1 us: the simulator builds a record every env
+        step); ``values`` must name every field, nothing else (TypeError otherwise)."""
+        if values.keys() != _FIELD_NAMES:
+            raise TypeError(f"Sensing fields: missing {sorted(_FIELD_NAMES - values.keys())}, "
+                            f"unknown {sorted(values.keys() - _FIELD_NAMES)}")
+        record = object.__new__(cls)
+        record.__dict__.update(values)
+        return record
+
+
+_FIELD_NAMES = frozenset(f.name for f in fields(Sensing))

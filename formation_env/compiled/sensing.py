@@ -441,7 +441,7 @@ def record(time: np.ndarray, buffers: SensingBuffers) -> Sensing:
     o_dist, o_bear, o_rad, lo_dist, lo_bear, lo_rad = out_obstacle
     o_mask, lo_mask = out_obstacle_mask
     nb_dist, nb_bear = out_neighbor
-    return Sensing(
+    return Sensing.from_fields(dict(
         time=np.array(time, dtype=np.float64), distance=distance, bearing=bearing,
         heading_diff=heading_diff, v=v, omega=omega, leader_v=leader_v,
         leader_omega=leader_omega, connected=connected, leader_message=message,
@@ -453,7 +453,7 @@ def record(time: np.ndarray, buffers: SensingBuffers) -> Sensing:
         desired_bearing=desired_bearing, desired_distance_rate=desired_distance_rate,
         desired_bearing_rate=desired_bearing_rate, distance_offset=distance_offset,
         bearing_offset=bearing_offset, distance_offset_rate=distance_offset_rate,
-        bearing_offset_rate=bearing_offset_rate)
+        bearing_offset_rate=bearing_offset_rate))
 
 
 def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
