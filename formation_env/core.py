@@ -33,6 +33,7 @@ from formation_env import registry
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
 from formation_env.compiled.faults import fault_state
+from formation_env.compiled.geometry import distance_bearing_block
 from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays, run_physics
 from formation_env.compiled.sensing import SensingBuffers, record
 from formation_env.config import EnvConfig
@@ -427,7 +428,7 @@ class FormationSim:
                                reference.gain, cfg.sim.controller_dt, n_ticks)
         if compiled is not None:
             assert physics is not None and residual is not None and reference is not None
-            poses, _, sensing = self._step_fused(compiled, physics, residual, reference)
+            poses, vel, sensing = self._step_fused(compiled, physics, residual, reference)
         else:
             self._step_ticks(a, events, residual, path, physics)
         st.steps += 1
@@ -441,7 +442,7 @@ class FormationSim:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)
             _write_offsets(sensing, path, n_ticks)
-        return self._output(events, poses, sensing, twin_reward, fast)
+        return self._output(events, poses, vel, sensing, twin_reward, fast)
 
     def _step_ticks(self, a: np.ndarray, events: StepEvents, residual: ResidualArgs | None,
                     path: tuple[np.ndarray, np.ndarray] | None, physics: Any) -> None:
@@ -496,14 +497,20 @@ class FormationSim:
         self._sense_buffers = (sensing, cur)
         return poses, vel, sensing
 
-    def _output(self, events: StepEvents, poses: np.ndarray, sensing: Sensing,
+    def _output(self, events: StepEvents, poses: np.ndarray, vel: np.ndarray, sensing: Sensing,
                 twin_reward: np.ndarray | None, fast: bool) -> StepOutput:
         """Observations, rewards, costs, termination and infos at the end of an env step."""
         st = self.require_state()
         cfg = self.config
         b, f = self.batch_size, self.num_followers
         obs = self.observation()
-        distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:], self.axle_offset)
+        if fast:  # the same formulas in one compiled call (~1 us against ~19 us at B = 1)
+            distance, bearing = np.empty((b, f)), np.empty((b, f))
+            distance_bearing_block(jit.contiguous(poses), self.parents, float(self.axle_offset),
+                                   distance, bearing)
+        else:
+            distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:],
+                                                 self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)
         rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var)
@@ -536,5 +543,5 @@ class FormationSim:
             connected=events.connected_all, obstacle_clearance=events.min_clear,
             distance=distance, bearing=bearing, distance_error=e_d, bearing_error=e_p,
             fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=events.diverged, positions=poses[..., :2],
+            diverged=events.diverged, positions=poses[..., :2], poses=poses, velocities=vel,
             comm_range=cfg.sensing.comm_range, fast=fast)

@@ -62,6 +62,8 @@ class StepOutput:
     diverged: np.ndarray  # (B,) numerical blow-up this step: state frozen, env terminated
     extras: dict[str, Any] = field(default_factory=dict)
     positions: np.ndarray | None = None  # (B, N, 2) robot centres at the end of the step [m]
+    poses: np.ndarray | None = None  # (B, N, 3) robot poses then (robot 0 the root leader)
+    velocities: np.ndarray | None = None  # (B, N, 2) their (v [m/s], omega [rad/s])
     comm_range: float = float("inf")  # D [m]
     fast: bool = False  # lambda_2 by the compiled solver (events.algebraic_connectivity)
 

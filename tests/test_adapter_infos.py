@@ -193,7 +193,8 @@ def test_pettingzoo_step_matches_reference(case):
 
 
 def test_step_infos_wraps_headings_like_the_scalar_wrap():
-    """Headings at and around the wrap points, far out, and -0.0."""
+    """Headings at and around the wrap points, far out, and -0.0 (written into the state and
+    into the poses the step output carries, which the infos read)."""
     env = formation_env.parallel_env("default", controller=None, **SHORT)
     rec = Recorder(env.sim)
     env.reset(seed=0)
@@ -205,6 +206,7 @@ def test_step_infos_wraps_headings_like_the_scalar_wrap():
         values = (edge[start:] + edge)[: F + 1]
         st.leader_pose[0, 2] = values[0]
         st.followers[0, :, 2] = values[1:]
+        rec.last.poses[0, :, 2] = values
         assert_identical(step_infos(env.sim, rec.last), reference_step_infos(env.sim, rec.last))
 
 

@@ -123,3 +123,22 @@ def test_desired_constant_and_switching():
     np.testing.assert_allclose(np.gradient(d, dt, axis=0)[1:-1], dr[1:-1], atol=2e-3)
     np.testing.assert_allclose(np.gradient(p, dt, axis=0)[1:-1], pr[1:-1], atol=2e-3)
     assert np.abs(dr).max() > 0.3  # pi/(2*4) * 1 m
+
+
+def test_compiled_distance_bearing_matches_the_numpy_one(rng):
+    """compiled.geometry.distance_bearing_block (the fast path's infos) against
+    geometry.distance_bearing, over a tree of followers (parents 0, 1, 1) and random poses,
+    wrap boundaries included."""
+    pytest.importorskip("numba")
+    from formation_env.compiled.geometry import distance_bearing_block
+
+    b, parents = 4000, np.array([0, 1, 1], dtype=np.int64)
+    poses = rng.uniform(-20.0, 20.0, (b, 4, 3))
+    poses[..., 2] = rng.uniform(-10.0, 10.0, (b, 4))
+    poses[0, 2, :] = poses[0, 1, :]  # a follower on its leader: distance a, atan2 of zeros
+    d, p = np.empty((b, 3)), np.empty((b, 3))
+    distance_bearing_block(poses, parents, A, d, p)
+    d_ref, p_ref = distance_bearing(poses[:, parents], poses[:, 1:], A)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-15, atol=0.0)
+    np.testing.assert_allclose(wrap_angle(p - p_ref), 0.0, atol=1e-14)
+    assert np.all(p > -np.pi) and np.all(p <= np.pi)

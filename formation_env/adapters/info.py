@@ -80,13 +80,18 @@ def _per_env(values: np.ndarray, f: int) -> np.ndarray:
     return np.asarray(values)[:, None].repeat(f, axis=1)
 
 
-def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray]) -> None:
-    """leader, pose, velocity and leader_pose of every follower, if asked for."""
+def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray],
+              step: StepOutput | None = None) -> None:
+    """leader, pose, velocity and leader_pose of every follower, if asked for (from the
+    poses ``step`` carries, when given)."""
     if "leader" in keys:
         out["leader"] = sim.parents[None, :].repeat(sim.batch_size, axis=0)
     if "pose" not in keys and "velocity" not in keys and "leader_pose" not in keys:
         return
-    poses, vel = sim.robot_arrays()
+    if step is not None and step.poses is not None and step.velocities is not None:
+        poses, vel = step.poses, step.velocities
+    else:
+        poses, vel = sim.robot_arrays()
     pose = poses.copy()  # (B, N, 3), robot 0 = root leader
     pose[..., 2] = wrap_angle(pose[..., 2])
     out["pose"] = pose[:, 1:]
@@ -100,7 +105,7 @@ def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_K
     st = sim.require_state()
     f = sim.num_followers
     res: dict[str, np.ndarray] = {}
-    _geometry(sim, keys, res)
+    _geometry(sim, keys, res, out)
     for key in ("distance", "bearing", "distance_error", "bearing_error", "obstacle_clearance",
                 "connected", "collision", "obstacle_collision", "fault_effectiveness",
                 "fault_bias", "funnel_violation"):
