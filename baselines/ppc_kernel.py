@@ -391,7 +391,7 @@ def ppc_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
         g_hi = min(hi, g_lo + group)
         for k in range(args.n_ticks):
             if k == 0:
-                reference_into(g_lo, g_hi, 0, args.n_ticks, args.dt, args.reference, args.prev)
+                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.prev)
                 ppc_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
             else:
                 # the PPC reads no neighbour fields: they are sensed for the final record

@@ -345,3 +345,41 @@ def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> N
     eargs = captured["args"]
     _same_record(eargs, numba.njit(lambda t: env_step_record(t))(as_tuple(eargs)),
                  "EnvStepArgs")
+
+
+
+_COLD_CHILD = """
+import numpy as np
+from formation_env.core import FormationSim
+from formation_env.presets import get_preset
+from formation_env.compiled import env_step, sensing
+sim = FormationSim(get_preset("default", **{"sim.duration": 1.0}), batch_size=1,
+                   controller="ppc", fast=True)
+sim.reset(0)
+sim.step(np.zeros((1, sim.num_followers, 2)))
+assert sim.controller.compiled_env_step() is not None
+for fn in (sensing.sense_block, env_step.reference_into):
+    print(fn.py_func.__name__, len(fn.signatures),
+          sum(any("Literal" in str(t) for t in sig) for sig in fn.signatures))
+"""
+
+
+@pytest.mark.slow
+def test_fused_env_step_compiles_each_shared_piece_once(tmp_path) -> None:
+    """numba compiles a called function once per *literal* argument value it sees: a piece
+    called with the constants True and False (or 0 and a loop variable) compiles twice,
+    seconds of a cold start each. With an empty cache (a subprocess: a filled cache loads
+    the callers whole and records no callee signature), a reset and a fused PPC env step
+    compile the sensing and the reference shaping once each, with no literal-typed
+    specialisation. Slow: a cold compile (~30 s)."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("baselines")
+    res = subprocess.run([sys.executable, "-c", _COLD_CHILD], capture_output=True, text=True,
+                         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    counts = {name: (int(n), int(lit)) for name, n, lit in
+              (line.split() for line in res.stdout.strip().splitlines())}
+    assert counts == {"sense_block": (1, 0), "reference_into": (1, 0)}, counts

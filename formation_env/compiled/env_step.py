@@ -27,7 +27,9 @@ of a group before the next, so its working set stays in cache)::
     reference_into(lo, hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur)
 
 Records of intermediate ticks may skip the neighbour fields when the tick never reads
-them. The loop is written in the controller's own module, naming its tick directly: numba
+them. Pass the tick index as the loop variable ``k`` (also at ``k == 0``), not a constant:
+numba compiles a called function once per *literal* argument it sees (``0`` and a
+variable ``k`` would compile ``reference_into`` twice, seconds of a cold start). The loop is written in the controller's own module, naming its tick directly: numba
 caches a function on disk only when it calls other compiled functions by name (one that
 receives a compiled function as a value recompiles in every process, ~3 s).
 ``baselines/ppc_kernel.py: ppc_env_step`` is one; ``tests/test_compiled_controller.py``
@@ -149,13 +151,16 @@ def sense_into(lo: int, hi: int, rb: RobotBuffers, s: SenseArgs, held: HeldArray
     """Robot arrays, then the sensing into ``buffers``, then the held measurement updated
     in place (environments lo .. hi - 1); ``neighbors`` False skips the neighbour fields.
     (Pieces take the sub-records they read, not the whole EnvStepArgs: numba compiles
-    each piece for its argument types, and small records compile several times faster.)"""
+    each piece for its argument types, and small records compile several times faster.
+    ``bool(neighbors)``: numba compiles a callee once per *literal* argument, and the
+    callers pass the constants True and False; bool() makes it a plain boolean, so the
+    sensing compiles once, not twice.)"""
     robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses,
                  rb.velocities)
     sense_block(lo, hi, s.params, s.formation, s.parents, rb.time, rb.poses, rb.velocities,
                 s.obstacles, s.seeds, s.ticks, held.distance, held.bearing, held.heading_diff,
                 buffers.floats, buffers.flags, buffers.obstacles, buffers.obstacle_masks,
-                buffers.neighbors, buffers.neighbor_mask, neighbors)
+                buffers.neighbors, buffers.neighbor_mask, bool(neighbors))
     out_float = buffers.floats
     for b in range(lo, hi):
         for f in range(held.distance.shape[1]):

@@ -204,7 +204,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                 held_heading_diff: np.ndarray, out_float: np.ndarray, out_flag: np.ndarray,
                 out_obstacle: np.ndarray, out_obstacle_mask: np.ndarray,
                 out_neighbor: np.ndarray, out_neighbor_mask: np.ndarray,
-                neighbors: bool = True) -> None:
+                neighbors: bool) -> None:
     """perception.sense for environments ``lo .. hi - 1`` into the output buffers (module
     docstring). ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with robot 0 the root
     leader, ``obstacles`` (B, M, 3), ``parents`` (F,) int64 robot indices, ``seeds`` and
@@ -475,7 +475,7 @@ def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
     c = contiguous
     args = (params, formation, c(parents, np.int64), c(time), poses, c(velocities),
             c(obstacles), c(seeds, np.int64), c(ticks, np.int64), c(held.distance),
-            c(held.bearing), c(held.heading_diff), *buffers)
+            c(held.bearing), c(held.heading_diff), *buffers, True)
     if parallel is None:
         parallel = b * (n - 1) >= PARALLEL_MIN_ROBOTS
     run_split(sense_block, b, args, parallel)
