@@ -22,6 +22,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from formation_env.compiled import jit
+from formation_env.compiled.geometry import follower_poses
 from formation_env.core import FormationSim, StepOutput
 from formation_env.events import algebraic_connectivity, compute_events
 from formation_env.formation import desired
@@ -85,18 +87,31 @@ def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray]
     """leader, pose, velocity and leader_pose of every follower, if asked for (from the
     poses ``step`` carries, when given)."""
     if "leader" in keys:
-        out["leader"] = sim.parents[None, :].repeat(sim.batch_size, axis=0)
+        out["leader"] = _leaders(tuple(sim.parents.tolist()), sim.batch_size)
     if "pose" not in keys and "velocity" not in keys and "leader_pose" not in keys:
         return
     if step is not None and step.poses is not None and step.velocities is not None:
         poses, vel = step.poses, step.velocities
     else:
         poses, vel = sim.robot_arrays()
+    out["velocity"] = vel[:, 1:]
+    if sim.fast and jit.AVAILABLE:  # one compiled call instead of ~8 small numpy ones
+        b, f = sim.batch_size, sim.num_followers
+        out["pose"], out["leader_pose"] = np.empty((b, f, 3)), np.empty((b, f, 3))
+        follower_poses(jit.contiguous(poses), sim.parents, out["pose"], out["leader_pose"])
+        return
     pose = poses.copy()  # (B, N, 3), robot 0 = root leader
     pose[..., 2] = wrap_angle(pose[..., 2])
     out["pose"] = pose[:, 1:]
-    out["velocity"] = vel[:, 1:]
     out["leader_pose"] = pose[:, sim.parents]
+
+
+@functools.lru_cache(maxsize=32)
+def _leaders(parents: tuple[int, ...], batch: int) -> np.ndarray:
+    """(B, F) int64 leader index of every follower, read-only (shared by the steps)."""
+    out = np.array([parents] * batch, dtype=np.int64).reshape(batch, len(parents))
+    out.flags.writeable = False
+    return out
 
 
 def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_KEYS
@@ -111,7 +126,7 @@ def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_K
                 "fault_bias", "funnel_violation"):
         res[key] = getattr(out, key)
     eff, bias = out.fault_effectiveness, out.fault_bias
-    res["fault_active"] = np.any((eff < 1.0) | (bias != 0.0), axis=-1)  # any wheel
+    res["fault_active"] = ((eff < 1.0) | (bias != 0.0)).any(axis=-1)  # any wheel
     res["cost"] = out.cost
     res["diverged"] = _per_env(out.diverged, f)
     res["inner_torque"] = st.inner_torque
@@ -141,7 +156,7 @@ def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str
                bearing_error=wrap_angle(psi - p_des), connected=ev.connected,
                collision=ev.robot_collision[:, 1:], obstacle_clearance=ev.clearance[:, 1:],
                obstacle_collision=ev.clearance[:, 1:] < 0.0,
-               fault_active=np.any((eff < 1.0) | (bias != 0.0), axis=-1),
+               fault_active=((eff < 1.0) | (bias != 0.0)).any(axis=-1),
                fault_effectiveness=eff, fault_bias=bias, cost=np.zeros((b, f)),
                funnel_violation=np.zeros((b, f), bool), diverged=np.zeros((b, f), bool),
                inner_torque=st.inner_torque, commanded_torque=st.commanded_torque,
@@ -157,15 +172,20 @@ def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str
     ``tolist()`` per key), a fresh float64 copy for the array keys (shared with nothing)."""
     keys = tuple(arrays)
     columns: list[Any] = []
-    for key in keys:
-        row = arrays[key][b]
-        if key in SCALAR_KEYS:
-            columns.append(np.asarray(row, dtype=_DTYPES[SCALAR_KEYS[key]]).tolist())
-        else:
-            row = np.asarray(row, dtype=np.float64)
-            columns.append([r.copy() for r in row])
+    for key, dtype in zip(keys, _key_dtypes(keys)):
+        row = np.asarray(arrays[key][b])
+        if row.dtype != dtype:
+            row = row.astype(dtype)
+        columns.append(row.tolist() if dtype is not np.float64 or key in SCALAR_KEYS
+                       else [r.copy() for r in row])
     names = _agent_names(len(columns[0]) if columns else 0)
-    return {name: dict(zip(keys, [col[k] for col in columns])) for k, name in enumerate(names)}
+    return {name: dict(zip(keys, values)) for name, values in zip(names, zip(*columns))}
+
+
+@functools.lru_cache(maxsize=64)
+def _key_dtypes(keys: tuple[str, ...]) -> tuple[Any, ...]:
+    """The dtype of each key's values (float64 for the array keys)."""
+    return tuple(_DTYPES[SCALAR_KEYS[k]] if k in SCALAR_KEYS else np.float64 for k in keys)
 
 
 def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:

@@ -27,4 +27,21 @@ def distance_bearing_block(poses: np.ndarray, parents: np.ndarray, axle_offset: 
             bearing[b, f] = PI - np.mod(PI - (theta - math.atan2(dy, dx)), TWO_PI)
 
 
-__all__ = ["distance_bearing_block"]
+
+@njit(**JIT_OPTIONS)
+def follower_poses(poses: np.ndarray, parents: np.ndarray, pose: np.ndarray,
+                   leader_pose: np.ndarray) -> None:
+    """Every follower's pose and its leader's pose into ``pose``, ``leader_pose`` (B, F, 3),
+    headings wrapped to (-pi, pi] (geometry.wrap_angle's modulo), from ``poses`` (B, N, 3)
+    (robot 0 the root leader) and ``parents`` (F,) int64."""
+    for b in range(poses.shape[0]):
+        for f in range(parents.shape[0]):
+            p = parents[f]
+            for j in range(2):
+                pose[b, f, j] = poses[b, f + 1, j]
+                leader_pose[b, f, j] = poses[b, p, j]
+            pose[b, f, 2] = PI - np.mod(PI - poses[b, f + 1, 2], TWO_PI)
+            leader_pose[b, f, 2] = PI - np.mod(PI - poses[b, p, 2], TWO_PI)
+
+
+__all__ = ["distance_bearing_block", "follower_poses"]
