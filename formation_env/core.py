@@ -398,11 +398,18 @@ class FormationSim:
         return a if a is not action else a.copy()
 
     # ------------------------------------------------------------------ step
-    def step(self, action: Any) -> StepOutput:
+    def step(self, action: Any, checked: bool = False) -> StepOutput:
         """Advance every environment one env step. Environments already done must be
-        reset first (raises RuntimeError otherwise); the state is unchanged on error."""
+        reset first (raises RuntimeError otherwise); the state is unchanged on error.
+        ``checked``: the caller already applied the action rule of
+        :mod:`formation_env.adapters.actions` (a float64 array (B, F, 2), finite, in
+        [-1, 1]), as the adapters do; only shape and dtype are checked again."""
         st = self.require_state()
-        a = self.validate_action(action)
+        if checked and isinstance(action, np.ndarray) and action.dtype == np.float64 \
+                and action.shape == (self.batch_size, self.num_followers, 2):
+            a = action
+        else:
+            a = self.validate_action(action)
         if st.done.any():
             raise RuntimeError(f"environments {np.flatnonzero(st.done).tolist()} are done; "
                                "reset them before stepping")

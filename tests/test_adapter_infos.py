@@ -138,8 +138,8 @@ class Recorder:
         self.step, self.last = sim.step, None
         sim.step = self  # type: ignore[method-assign]
 
-    def __call__(self, action: Any) -> StepOutput:
-        self.last = self.step(action)
+    def __call__(self, action: Any, checked: bool = False) -> StepOutput:
+        self.last = self.step(action, checked=checked)
         return self.last
 
 

@@ -54,6 +54,18 @@ def test_core_rejects_bad_action_and_keeps_state(name):
     assert sim.state.steps[0] == 4
 
 
+@pytest.mark.parametrize("name", [n for n in sorted(BAD_ACTIONS) if n.startswith("shape")
+                                  or n == "string"])
+def test_core_checked_step_still_rejects_what_is_not_a_float64_batch(name):
+    """``checked=True`` (the adapters, after their own action rule) skips only the value
+    checks: an action of another shape or dtype goes through the full check."""
+    sim = running_sim()
+    before = snapshot(sim)
+    with pytest.raises(ValueError, match=None if name == "string" else "action"):
+        sim.step(BAD_ACTIONS[name], checked=True)
+    assert_unchanged(sim, before)
+
+
 def test_core_accepts_boundary_actions():
     sim = running_sim()
     sim.step(np.ones((1, F, 2)))

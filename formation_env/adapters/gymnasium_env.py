@@ -125,7 +125,7 @@ class FormationTrackingEnv(gym.Env):
             raise RuntimeError("call reset() before step(): no episode is running")
         f = self.config.num_followers
         a = check_action_array(action, self.action_space.shape, lambda i: f"follower_{i}")
-        out = self.sim.step(a.reshape(1, f, 2))
+        out = self.sim.step(a.reshape(1, f, 2), checked=True)
         term = bool(out.terminated[0])
         trunc = bool(truncate_at(self.max_steps, self.sim.require_state().steps,
                                  out.truncated)[0])
@@ -239,7 +239,7 @@ class FormationVectorEnv(VectorEnv):
             seeds = self._draw_seeds(again)
             start_episodes(self.sim, seeds, mask=again)
             a = np.where(again[:, None], 0.0, a)
-        out = self.sim.step(a.reshape(b, f, 2))
+        out = self.sim.step(a.reshape(b, f, 2), checked=True)
         obs = out.observation.reshape(b, -1)
         reward = out.reward.mean(axis=1)
         term = out.terminated.copy()

@@ -130,7 +130,7 @@ class FormationParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("call reset() before step(): no episode is running")
         arr = self._action_array(actions)
-        out = self.sim.step(arr)
+        out = self.sim.step(arr, checked=True)
         infos = agent_infos(step_arrays(self.sim, out, self.info_keys))
         names = self.agents
         obs = dict(zip(names, out.observation[0]))

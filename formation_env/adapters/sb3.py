@@ -78,7 +78,7 @@ class FormationSB3VecEnv(VecEnv):
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_async must be called before step_wait")
-        out = self.sim.step(self._actions)
+        out = self.sim.step(self._actions, checked=True)
         self._actions = None
         f = self.num_followers
         obs = out.observation.reshape(self.num_envs, -1)
