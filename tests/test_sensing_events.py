@@ -471,3 +471,24 @@ def test_noise_streams_are_disjoint():
     used = [u for s in noise.NORMAL_STREAMS.values() for u in (2 * s, 2 * s + 1)]
     assert len(set(used)) == len(used)
     assert noise.MESSAGE_LOSS_STREAM not in used
+
+
+def test_sensing_from_fields_equals_the_constructor_and_checks_the_field_set():
+    """Sensing.from_fields (the fast path's record) builds what Sensing(**values) builds,
+    frozen like it, and refuses a missing or an unknown field naming it."""
+    import dataclasses
+
+    from formation_env.sensing import Sensing
+
+    names = [f.name for f in dataclasses.fields(Sensing)]
+    values = {name: np.full((1, 2), float(k)) for k, name in enumerate(names)}
+    fast, ref = Sensing.from_fields(dict(values)), Sensing(**values)
+    assert all(getattr(fast, n) is getattr(ref, n) for n in names)
+    assert fast.batch_size == 1 and fast.num_followers == 2
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.distance = np.zeros((1, 2))  # type: ignore[misc]
+    missing = {k: v for k, v in values.items() if k != "bearing"}
+    with pytest.raises(TypeError, match="missing \\['bearing'\\]"):
+        Sensing.from_fields(missing)
+    with pytest.raises(TypeError, match="unknown \\['colour'\\]"):
+        Sensing.from_fields({**values, "colour": np.zeros((1, 2))})
