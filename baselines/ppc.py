@@ -204,7 +204,8 @@ class PPCController:
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
         if fast is True and not AVAILABLE:
-            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+            raise ValueError("fast=True needs numba (pip install numba) and "
+                             "FORMATION_ENV_DISABLE_NUMBA unset")
         self.fast = AVAILABLE if fast == "auto" else bool(fast)
         self._params = ppc_kernel.parameters(self.config, context.axle_offset)
         self._diag: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None

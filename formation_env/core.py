@@ -149,7 +149,8 @@ class FormationSim:
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
         if fast is True and not jit.AVAILABLE:
-            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+            raise ValueError("fast=True needs numba (pip install numba) and "
+                             "FORMATION_ENV_DISABLE_NUMBA unset")
         self.fast = jit.AVAILABLE if fast == "auto" else bool(fast)
         self.config = config
         self.batch_size = int(batch_size)
@@ -198,7 +199,8 @@ class FormationSim:
         if fast not in (True, False):
             raise ValueError(f"fast must be True or False; got {fast!r}")
         if fast and not jit.AVAILABLE:
-            raise ValueError("fast=True needs numba: pip install formation-env[fast]")
+            raise ValueError("fast=True needs numba (pip install numba) and "
+                             "FORMATION_ENV_DISABLE_NUMBA unset")
         self.fast = bool(fast)
         if self._named_controller:
             set_fast(self.controller, self.fast)

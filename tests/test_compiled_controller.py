@@ -37,7 +37,7 @@ from formation_env.compiled.sensing import (
 from formation_env.core import FormationSim
 from formation_env.geometry import wrap_angle
 
-pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba (the fast extra) missing")
+pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba missing or switched off")
 
 
 class ExampleState(NamedTuple):

@@ -8,7 +8,7 @@ last bit of ``exp``/``sin`` may differ (numpy's SIMD loops vs libm), so most run
 bit for bit. The kernel's results are bit-identical across batch sizes and between its
 single- and multi-threaded versions.
 
-Needs numba (the ``fast`` extra); skipped without it. Compiled code is cached on disk,
+Needs numba (a dependency); skipped without it. Compiled code is cached on disk,
 so only the first run on a machine pays the compile time (docs/performance.md).
 """
 

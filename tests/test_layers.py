@@ -88,3 +88,57 @@ def test_reference_controllers_are_registered_through_entry_points() -> None:
     names = {ep.name for ep in metadata.entry_points(group=registry.ENTRY_POINT_GROUP)}
     assert set(CONTROLLERS) <= names
     assert set(CONTROLLERS) <= set(registry.names())
+
+
+NO_NUMBA = textwrap.dedent("""
+    import importlib.abc, sys
+
+    class Blocker(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in ("numba", "llvmlite"):
+                raise ModuleNotFoundError(f"{name} is blocked in this test", name=name)
+            return None
+
+    sys.meta_path.insert(0, Blocker())
+""")
+
+EPISODE = textwrap.dedent("""
+    import numpy as np
+    import formation_env
+    from formation_env.compiled import jit
+
+    env = formation_env.parallel_env("obstacles", controller="ppc", **{"sim.duration": 2.0})
+    env.reset(seed=4)
+    total = 0.0
+    while env.agents:
+        _, rew, _, _, infos = env.step({a: np.full(2, 0.1) for a in env.agents})
+        total += sum(rew.values())
+    print("available:", jit.AVAILABLE, "fast:", env.sim.fast)
+    print("result:", repr(total), repr(infos["follower_0"]["distance_error"]))
+""")
+
+
+def _episode(prefix: str, env: dict[str, str] | None = None) -> tuple[str, list[float]]:
+    import os
+
+    res = subprocess.run([sys.executable, "-c", prefix + EPISODE], capture_output=True,
+                         text=True, timeout=300, env={**os.environ, **(env or {})})
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = dict(line.split(": ", 1) for line in res.stdout.strip().splitlines())
+    return lines["available"], [float(x) for x in lines["result"].split()]
+
+
+def test_numpy_path_where_numba_is_missing_or_switched_off() -> None:
+    """numba is a core dependency, but the numpy reference path still runs everything: where
+    numba cannot be imported and under FORMATION_ENV_DISABLE_NUMBA=1, an episode with the
+    PPC runs on it and agrees with the compiled path's to 1e-9."""
+    pytest.importorskip("numba")
+    compiled = _episode("")
+    missing = _episode(NO_NUMBA)
+    switched = _episode("", {"FORMATION_ENV_DISABLE_NUMBA": "1"})
+    assert compiled[0].startswith("True fast: True")
+    assert missing[0].startswith("False fast: False")
+    assert switched[0].startswith("False fast: False")
+    assert missing[1] == switched[1]  # the same numpy path
+    for a, b in zip(compiled[1], missing[1]):
+        assert abs(a - b) <= 1e-9 * (1.0 + abs(b))

@@ -10,7 +10,7 @@ exactly, including ties (numpy's stable argsort: the lower index first).
 
 States come from the numpy simulator (``fast=False``) with the PPC on every preset, plus
 hand-made scenes on an integer grid (many exactly equal distances), with noise and
-message loss on and off. Needs numba (the ``fast`` extra); skipped without it.
+message loss on and off. Needs numba (a dependency); skipped without it.
 """
 
 from __future__ import annotations

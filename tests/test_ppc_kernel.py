@@ -21,7 +21,7 @@ from formation_env.controller import ControllerContext
 from formation_env.core import FormationSim
 from formation_env.presets import get_preset
 
-pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba (the fast extra) missing")
+pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba missing or switched off")
 
 TOL = 1e-9
 STATE = ("elapsed", "bearing_filtered", "heading_error", "effectiveness_estimate",

@@ -162,7 +162,7 @@ def test_controller_sees_the_rate_limited_offsets_at_every_tick():
     assert np.all(sim.state.reference_offset == 0.0)
 
 
-@pytest.mark.skipif(not jit.AVAILABLE, reason="needs numba (the fast extra)")
+@pytest.mark.skipif(not jit.AVAILABLE, reason="needs numba")
 def test_fused_and_tick_by_tick_paths_agree_with_random_offsets():
     cfg = short("faults-heavy", **{"action.mode": "reference", "sim.duration": 2.0})
     rng = np.random.default_rng(7)

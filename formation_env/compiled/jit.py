@@ -1,7 +1,7 @@
 """numba options, scalar helpers and thread splitting shared by every compiled kernel.
 
-numba is optional: without it (or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE`
-is False, :func:`njit` returns the plain Python function (never called on the hot path)
+numba is a dependency, but the numpy reference paths do not need it: where it cannot be
+imported (or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE` is False, :func:`njit` returns the plain Python function (never called on the hot path)
 and the simulator keeps its numpy reference paths. Compiled code is cached on disk
 (``cache=True``: in ``__pycache__`` next to the source file, or numba's user cache when
 that is read-only, or ``NUMBA_CACHE_DIR``), so only the first use after an install pays
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 _numba: Any
-try:  # optional extra
+try:  # a dependency; the numpy paths run without it
     import numba as _numba
 except ImportError:  # pragma: no cover - exercised on machines without numba
     _numba = None

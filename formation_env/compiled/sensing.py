@@ -463,8 +463,9 @@ def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
     """:func:`sense_compiled` up to the output buffers (fresh ones, see
     :func:`new_buffers`); rebinds ``held`` to the updated held measurement."""
     if not AVAILABLE:
-        raise RuntimeError("formation_env.compiled.sensing needs numba: "
-                           "pip install formation-env[fast]")
+        raise RuntimeError("formation_env.compiled.sensing needs numba (a dependency of "
+                           "formation-env: pip install numba; or unset "
+                           "FORMATION_ENV_DISABLE_NUMBA)")
     params, formation, k_obs, k_nb = config_arrays(config)
     poses = contiguous(poses)
     b, n = poses.shape[0], poses.shape[1]
