@@ -45,6 +45,25 @@ def test_demo_writes_figures_gif_and_results(tmp_path, capsys):
     assert r["episodes"] == 2 and r["seed"] == 3
     assert doc["config"]["sim"]["duration"] == 1.0
     assert doc["command"].startswith("formation demo")
+    from formation_env.compiled import jit
+
+    assert ("kernels ready in" if jit.AVAILABLE else "numpy path") in printed
+
+
+def test_warmup_compiles_or_loads_the_kernels(capsys, monkeypatch):
+    """``formation warmup``: the physics alone, then the PPC env step, each timed."""
+    from formation_env import warmup
+
+    calls = []
+    real = warmup.warm_up
+    monkeypatch.setattr(warmup, "warm_up", lambda c: calls.append(c) or real(c))
+    assert cli.main(["warmup"]) == 0
+    printed = capsys.readouterr().out
+    assert "warm-up done in" in printed
+    from formation_env.compiled import jit
+
+    if jit.AVAILABLE:
+        assert calls == [None, "ppc"] and printed.count("kernels ready in") == 2
 
 
 def test_eval_json_schema(tmp_path, capsys):

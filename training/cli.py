@@ -2,6 +2,7 @@
 
 Subcommands::
 
+    formation warmup     compile the numba kernels now (otherwise the first run does)
     formation demo [--scenario NAME] [--out DIR] [--episodes K] [--seed S]
         The main job: the paper's PPC on the default scenario; prints the metrics table,
         writes results.json, figures and an animated GIF into --out (default ./demo_out).
@@ -242,6 +243,7 @@ def cmd_demo(args: argparse.Namespace, command: str) -> int:
     print(f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
           f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}), one batch", flush=True)
+    _report_warm_up("ppc" if args.policy == "ppc" else None)
     doc, raw, seconds = _run_eval([args.policy], args, record=True, command=command)
     print(format_table(doc["results"]))
     print(f"simulated in {seconds:.1f} s")
@@ -255,6 +257,28 @@ def cmd_demo(args: argparse.Namespace, command: str) -> int:
             print(f"  {name:13s} {f}")
     print(f"  {'record':13s} {out / 'episode0.npz'}")
     print(f"  {'results':13s} {path}")
+    return 0
+
+
+def _report_warm_up(controller: str | None) -> float:
+    """Compile or load the kernels (formation_env.warmup) and say how long it took."""
+    from formation_env.compiled import jit
+    from formation_env.warmup import warm_up
+
+    if not jit.AVAILABLE:
+        print("numba not available: the numpy path (about 20x slower per env step)")
+        return 0.0
+    seconds = warm_up(controller)
+    note = (" (compiled: the first run after an install; later runs load them from the "
+            "cache)" if seconds > 3.0 else " (loaded from the cache)")
+    print(f"kernels ready in {seconds:.1f} s{note}", flush=True)
+    return seconds
+
+
+def cmd_warmup(args: argparse.Namespace) -> int:
+    """Compile (or load) the kernels of the physics alone and of the PPC env step."""
+    total = _report_warm_up(None) + _report_warm_up("ppc")
+    print(f"warm-up done in {total:.1f} s")
     return 0
 
 
@@ -290,6 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("scenarios", help="list the scenario presets")
     sub.add_parser("tasks", help="list the benchmark tasks (`formation eval --task NAME`)")
+    sub.add_parser("warmup", help="compile the numba kernels now (the first run after an "
+                                  "install does it otherwise; later runs load the cache)")
 
     def common(p: argparse.ArgumentParser, episodes: int | None, what: str = "") -> None:
         p.add_argument("--episodes", type=int, default=episodes,
@@ -349,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_scenarios(args)
         if args.command == "tasks":
             return cmd_tasks(args)
+        if args.command == "warmup":
+            return cmd_warmup(args)
         if args.command == "demo":
             return cmd_demo(args, command)
         if args.command == "eval":
