@@ -51,6 +51,30 @@ def run(quick: bool = False) -> dict[str, Any]:
             out[f"{label}_physics_s"] = data["warm_up_s"]
             out[f"{label}_s"] = data["warm_up_s"] + data["first_step_s"]  # to a first PPC step
             out[f"{label}_import_s"] = data["import_s"]
+    out.update(demo_times())
+    return out
+
+
+_DEMO = ("from training.cli import main; raise SystemExit(main(['demo', '--out', {out!r}, "
+         "'--no-progress']))")
+
+
+def demo_times() -> dict[str, Any]:
+    """Wall time of ``formation demo`` (a fresh interpreter: imports, kernels, 8 episodes of
+    the default scenario, figures and GIF) with an empty numba cache (``demo_cold_s``: the
+    first demo after an install) and again with it filled (``demo_warm_s``)."""
+    import time
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as folder:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for label in ("cold", "warm"):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", _DEMO.format(out=folder)], env=env,
+                                 capture_output=True, text=True, timeout=900)
+            if res.returncode != 0:
+                return {"demo_error": res.stderr[-2000:]}
+            out[f"demo_{label}_s"] = time.perf_counter() - t0
     return out
 
 
@@ -59,5 +83,8 @@ def markdown(res: dict[str, Any]) -> str:
         return (f"Compile, up to the first PPC env step: cold start (empty cache) "
                 f"{res['cold_s']:.1f} s (the physics kernel alone "
                 f"{res.get('cold_physics_s', float('nan')):.1f} s), warm start (cache "
-                f"filled) {res['warm_s']:.2f} s.")
+                f"filled) {res['warm_s']:.2f} s. `formation demo` in a fresh interpreter "
+                f"(8 episodes, figures, GIF): {res.get('demo_cold_s', float('nan')):.1f} s "
+                f"with an empty cache (the first demo after an install), "
+                f"{res.get('demo_warm_s', float('nan')):.1f} s with it filled.")
     return f"Compile: {res.get('note') or res.get('error')}"

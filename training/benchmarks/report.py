@@ -19,9 +19,12 @@ BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # Speed targets on the 2-core CPU machine of docs/performance.md.
 TARGET_BATCHED = 5e6  # robot-sub-steps/s, physics + PPC, large batch
-TARGET_BARE_RATIO = 0.5  # physics + PPC >= half the bare numpy kernel rate
+TARGET_BARE_RATIO = 0.75  # physics + PPC >= 3/4 of the bare numpy kernel rate
 TARGET_REALTIME = 100.0  # single default episode, PPC at its default rate
-TARGET_ENV_SHARE = 0.20  # of PPO training wall time
+TARGET_ENV_SHARE = 0.15  # of PPO training wall time
+TARGET_COLD_START = 8.0  # s, first PPC env step with an empty numba cache
+TARGET_FIRST_DEMO = 20.0  # s, formation demo with an empty cache (first after an install)
+TARGET_WARM_DEMO = 4.0  # s, formation demo with the cache filled, figures included
 
 MODULES = {
     "compile": "compile_bench", "single": "single_bench", "batched": "batched_bench",
@@ -59,11 +62,15 @@ def _targets(out: dict[str, Any]) -> dict[str, bool]:
     targets = {}
     if "batched_robot_substeps_per_s" in out:
         targets["batched_ge_5e6"] = out["batched_robot_substeps_per_s"] >= TARGET_BATCHED
-        targets["batched_ge_half_bare"] = out["batched_over_bare"] >= TARGET_BARE_RATIO
+        targets["batched_ge_075_bare"] = out["batched_over_bare"] >= TARGET_BARE_RATIO
     if "single_env_realtime_factor" in out:
         targets["single_ge_100x_realtime"] = out["single_env_realtime_factor"] >= TARGET_REALTIME
     if "env_share_of_training" in out:
-        targets["env_le_20pct_of_training"] = out["env_share_of_training"] <= TARGET_ENV_SHARE
+        targets["env_le_15pct_of_training"] = out["env_share_of_training"] <= TARGET_ENV_SHARE
+    for key, limit in (("compile_cold_s", TARGET_COLD_START), ("demo_cold_s", TARGET_FIRST_DEMO),
+                       ("demo_warm_s", TARGET_WARM_DEMO)):
+        if key in out:
+            targets[f"{key}_le_{limit:g}"] = out[key] <= limit
     if "rss_growth_mb" in out:
         targets["memory_flat"] = out["rss_growth_mb"] < 0.05 * out["peak_rss_mb"] + 5.0
     return targets
@@ -92,6 +99,9 @@ def summarise(results: dict[str, Any]) -> dict[str, Any]:
     if comp and "cold_s" in comp:
         out["compile_cold_s"] = comp["cold_s"]
         out["compile_warm_s"] = comp["warm_s"]
+        for key in ("demo_cold_s", "demo_warm_s"):
+            if key in comp:
+                out[key] = comp[key]
     out["targets"] = _targets(out)
     return out
 
@@ -115,12 +125,21 @@ def _targets_table(results: dict[str, Any]) -> list[str]:
          t.get("single_ge_100x_realtime")],
         ["batched physics + PPC, robot-sub-steps/s", s.get("batched_robot_substeps_per_s"), ">= 5e6",
          t.get("batched_ge_5e6")],
-        ["... over the bare numpy RK4 kernel (same run)", s.get("batched_over_bare"), ">= 0.5",
-         t.get("batched_ge_half_bare")],
-        ["env share of PPO training wall time", s.get("env_share_of_training"), "<= 0.20",
-         t.get("env_le_20pct_of_training")],
+        ["... over the bare numpy RK4 kernel (same run)", s.get("batched_over_bare"), ">= 0.75",
+         t.get("batched_ge_075_bare")],
+        ["env share of PPO training wall time", s.get("env_share_of_training"), "<= 0.15",
+         t.get("env_le_15pct_of_training")],
         ["peak RSS over the long run [MB]", s.get("peak_rss_mb"), "flat", t.get("memory_flat")],
     ]
+    for key, label, limit in (
+            ("compile_cold_s", "cold start to a first PPC env step (empty cache) [s]",
+             TARGET_COLD_START),
+            ("demo_cold_s", "first formation demo after an install (empty cache) [s]",
+             TARGET_FIRST_DEMO),
+            ("demo_warm_s", "formation demo, cache filled, figures included [s]",
+             TARGET_WARM_DEMO)):
+        if key in s:
+            head.append([label, s[key], f"<= {limit:g}", t.get(f"{key}_le_{limit:g}")])
     for section in STANDALONE:
         res = results.get(section)
         if res and res.get("available"):
