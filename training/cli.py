@@ -233,13 +233,24 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
 
 
 def cmd_demo(args: argparse.Namespace, command: str) -> int:
-    from training.figures import write_figures
-    from training.jsonio import write_json
-    from training.results import save_record
+    from training.figures import start_worker
 
     out = Path(args.out)
     args.batch_size = None
     _check_inputs(args, [args.policy])
+    worker = start_worker()  # its imports overlap the simulation; it draws the GIF later
+    try:
+        return _demo(args, command, out, worker)
+    finally:
+        if worker is not None:
+            worker.shutdown()
+
+
+def _demo(args: argparse.Namespace, command: str, out: Path, worker: Any) -> int:
+    from training.figures import write_figures
+    from training.jsonio import write_json
+    from training.results import save_record
+
     print(f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
           f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}), one batch", flush=True)
@@ -248,7 +259,7 @@ def cmd_demo(args: argparse.Namespace, command: str) -> int:
     print(format_table(doc["results"]))
     print(f"simulated in {seconds:.1f} s")
     t0 = time.perf_counter()
-    written = write_figures(raw[0]["record"], out, gif=not args.no_gif)
+    written = write_figures(raw[0]["record"], out, gif=not args.no_gif, worker=worker)
     save_record(raw[0]["record"], out / "episode0.npz")
     path = write_json(doc, out / "results.json")
     print(f"figures in {time.perf_counter() - t0:.1f} s:")

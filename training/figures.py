@@ -15,7 +15,8 @@ display and in parallel workers.
 - :func:`plot_estimates`: the PPC's fault estimates rho_hat, zeta_hat against the true
   effectiveness and bias (truth shown for evaluation only; the controller never sees it).
 - :func:`animate`: an animated GIF (Pillow); skipped with a message if Pillow is missing.
-- :func:`write_figures`: all of the above into one folder.
+- :func:`write_figures`: all of the above into one folder, optionally with a worker
+  process (:func:`start_worker`) drawing some of them meanwhile (the same files).
 
 Colours: the root leader is black, follower k always has ``follower_color(k)``.
 """
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -443,25 +444,72 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     return path
 
 
+_DRAW: dict[str, Callable[..., list[Path]]] = {
+    "trajectories": plot_trajectories, "errors": plot_errors, "torques": plot_torques,
+    "estimates": plot_estimates}
+WORKER_FIGURES = ("animation", "estimates")
+"""The figures a worker process draws beside the calling one (:func:`start_worker`): the
+GIF and one static figure, about as long as the other three with the calling process's
+first matplotlib import and font loading."""
+
+
+def _draw(name: str, rec: Mapping[str, Any], out: Path, formats: Sequence[str]) -> list[Path]:
+    """One figure of :func:`write_figures` (``animation``: the GIF); its written files."""
+    if name == "animation":
+        g = animate(rec, out / "episode.gif")
+        return [] if g is None else [g]
+    return _DRAW[name](rec, out / name, formats=formats) or []
+
+
+def _ready() -> bool:
+    """Run in a fresh worker ahead of its figures: matplotlib imported, fonts loaded."""
+    import io
+
+    fig = agg_figure(1.0, 1.0)
+    fig.text(0.5, 0.5, "0.1 s")
+    fig.savefig(io.BytesIO(), format="png")
+    return True
+
+
+def start_worker() -> Any:
+    """A process that draws :data:`WORKER_FIGURES` for :func:`write_figures` (a spawned
+    interpreter, its imports started at once so that it is ready by the time the figures
+    are; ``shutdown()`` it after use), or None on one CPU or where it cannot start. As
+    with any spawned process, a script that calls this needs the
+    ``if __name__ == "__main__":`` guard (the worker imports the main module)."""
+    import concurrent.futures
+    import multiprocessing
+    import os
+
+    if (os.cpu_count() or 1) < 2:
+        return None
+    try:
+        worker = concurrent.futures.ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context("spawn"))
+        worker.submit(_ready)
+    except (OSError, RuntimeError):  # e.g. no process creation allowed here
+        return None
+    return worker
+
+
 def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
-                  formats: Sequence[str] = ("png",)) -> dict[str, list[Path]]:
-    """Every figure of one recorded episode into ``out_dir``; name -> written files."""
+                  formats: Sequence[str] = ("png",), worker: Any = None
+                  ) -> dict[str, list[Path]]:
+    """Every figure of one recorded episode into ``out_dir``; name -> written files.
+    ``worker`` (:func:`start_worker`): draw :data:`WORKER_FIGURES` in it meanwhile (the
+    same code: the same files)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, list[Path]] = {
-        "trajectories": plot_trajectories(rec, out / "trajectories", formats=formats),
-        "errors": plot_errors(rec, out / "errors", formats=formats),
-        "torques": plot_torques(rec, out / "torques", formats=formats),
-    }
-    est = plot_estimates(rec, out / "estimates", formats=formats)
-    if est:
-        written["estimates"] = est
-    if gif:
-        g = animate(rec, out / "episode.gif")
-        if g is not None:
-            written["animation"] = [g]
-    return written
+    names = ["trajectories", "errors", "torques", "estimates"] + (["animation"] if gif else [])
+    remote = {}
+    if worker is not None:
+        remote = {name: worker.submit(_draw, name, rec, out, tuple(formats))
+                  for name in names if name in WORKER_FIGURES}
+    drawn = {name: _draw(name, rec, out, formats) for name in names if name not in remote}
+    drawn.update({name: job.result() for name, job in remote.items()})
+    return {name: drawn[name] for name in names if drawn[name]}
 
 
-__all__ = ["agg_figure", "animate", "follower_color", "plot_errors", "plot_estimates",
-           "plot_torques", "plot_trajectories", "save_figure", "write_figures"]
+__all__ = ["WORKER_FIGURES", "agg_figure", "animate", "follower_color", "plot_errors",
+           "plot_estimates", "plot_torques", "plot_trajectories", "save_figure",
+           "start_worker", "write_figures"]

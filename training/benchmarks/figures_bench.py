@@ -9,7 +9,9 @@ scenario, seed 0, 30 s), then writes every figure (``write_figures``: trajectori
 errors, torques, estimates, the GIF) into a temporary folder, each timed alone (wall and
 CPU time of this process), best of a few repeats; the first repeat includes importing
 matplotlib's modules and fonts, as in a demo. CPU time is the steadier number on a shared
-machine (wall time also counts waiting for a core).
+machine (wall time also counts waiting for a core). The target is judged on the figures
+step as ``formation demo`` runs it (:func:`demo_figures_wall`: a fresh interpreter, a
+worker process drawing some figures meanwhile).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from training.benchmarks.common import script_main
+from training.figures import WORKER_FIGURES
 
 TARGET_S = 2.0
 
@@ -53,14 +56,46 @@ def run(quick: bool = False) -> dict[str, Any]:
                 first_total = sum(v[0] for v in wall.values())
     rows = [{"figure": name, "wall_s": min(wall[name]), "cpu_s": min(cpu[name])}
             for name, _ in steps]
+    demo = [demo_figures_wall() for _ in range(2 if quick else 3)]
     return {"scenario": "default", "steps": int(len(rec["time"])), "rows": rows,
             "total_wall_s": sum(r["wall_s"] for r in rows),
-            "total_cpu_s": sum(r["cpu_s"] for r in rows), "first_total_wall_s": first_total}
+            "total_cpu_s": sum(r["cpu_s"] for r in rows), "first_total_wall_s": first_total,
+            "demo_wall_s": min(demo), "demo_walls_s": demo}
+
+
+_DEMO_CHILD = """
+import json, sys, tempfile, time
+from training import figures
+from training.benchmarks.figures_bench import demo_record
+if __name__ == "__main__":
+    worker = figures.start_worker()
+    rec = demo_record()
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        figures.write_figures(rec, out, worker=worker)
+        wall = time.perf_counter() - t0
+    if worker is not None:
+        worker.shutdown()
+    print(json.dumps({"wall_s": wall, "worker": worker is not None}))
+"""
+
+
+def demo_figures_wall() -> float:
+    """The figures step of ``formation demo`` as it runs there: a fresh interpreter (its
+    first matplotlib import and fonts included), the worker process started before the
+    simulation, wall time of ``write_figures``."""
+    import json
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-c", _DEMO_CHILD], capture_output=True, text=True,
+                         timeout=600, check=True)
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["wall_s"])
 
 
 def target_rows(res: dict[str, Any]) -> list[list[Any]]:
-    return [["demo figures + GIF, wall [s] (best repeat)", res["total_wall_s"], "<= 2",
-             res["total_wall_s"] <= TARGET_S]]
+    value = res.get("demo_wall_s", res["total_wall_s"])
+    return [["demo figures + GIF, wall [s] (as in formation demo, best run)", value, "<= 2",
+             value <= TARGET_S]]
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -68,8 +103,10 @@ def markdown(res: dict[str, Any]) -> str:
              "best of the repeats)", "", "| figure | wall [s] | CPU [s] |", "|---|---|---|"]
     lines += [f"| {r['figure']} | {r['wall_s']:.2f} | {r['cpu_s']:.2f} |" for r in res["rows"]]
     lines += [f"| all | {res['total_wall_s']:.2f} | {res['total_cpu_s']:.2f} |", "",
-              f"First repeat (cold imports and fonts): {res['first_total_wall_s']:.2f} s wall.",
-              ""]
+              f"First repeat (cold imports and fonts): {res['first_total_wall_s']:.2f} s wall. "
+              f"As `formation demo` writes them (a fresh process, a worker process drawing "
+              f"{' and '.join(WORKER_FIGURES)} meanwhile): "
+              f"{res.get('demo_wall_s', float('nan')):.2f} s wall (best run).", ""]
     return "\n".join(lines)
 
 
