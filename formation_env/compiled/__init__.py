@@ -17,6 +17,8 @@ Python builders of the records):
   ``fault_state``);
 - :mod:`~formation_env.compiled.events`: collisions, clearance, lambda_2;
 - :mod:`~formation_env.compiled.formation`: the desired shape (``FormationArrays``);
+- :mod:`~formation_env.compiled.geometry`: the true distance and bearing and the wrapped
+  poses the step's infos report;
 - :mod:`~formation_env.compiled.physics`: ``advance(lo, hi, n_sub, PhysicsArgs, command)``,
   the physics sub-steps under a held command;
 - :mod:`~formation_env.compiled.sensing`: ``sense_block`` into ``SensingBuffers`` (their
