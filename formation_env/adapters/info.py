@@ -169,15 +169,16 @@ def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str
 
 def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str, Any]]:
     """One dict per agent of environment ``b``: Python numbers for the scalar keys (one
-    ``tolist()`` per key), a fresh float64 copy for the array keys (shared with nothing)."""
+    ``tolist()`` per key), float64 arrays for the array keys that share memory with
+    nothing else (each agent's row of one fresh copy per key: rows do not overlap)."""
     keys = tuple(arrays)
     columns: list[Any] = []
     for key, dtype in zip(keys, _key_dtypes(keys)):
-        row = np.asarray(arrays[key][b])
-        if row.dtype != dtype:
-            row = row.astype(dtype)
-        columns.append(row.tolist() if dtype is not np.float64 or key in SCALAR_KEYS
-                       else [r.copy() for r in row])
+        if key in SCALAR_KEYS:
+            row = np.asarray(arrays[key][b])
+            columns.append((row if row.dtype == dtype else row.astype(dtype)).tolist())
+        else:  # one copy, then views of its rows (a copy per row costs 3x as much)
+            columns.append(list(np.array(arrays[key][b], dtype=np.float64)))
     names = _agent_names(len(columns[0]) if columns else 0)
     return {name: dict(zip(keys, values)) for name, values in zip(names, zip(*columns))}
 
