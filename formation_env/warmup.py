@@ -2,7 +2,7 @@
 
 The first use of each compiled function in a process compiles it, or loads it from the
 cache in ``__pycache__`` (or ``NUMBA_CACHE_DIR``) when an earlier process compiled it: the
-first run after an install pays ~30 s of compiling on a 2-core machine, later processes
+first run after an install pays ~35 s of compiling on a 2-core machine, later processes
 ~0.3 s of loading. :func:`warm_up` pays that up front, on a tiny batch, so that a benchmark
 or a training run measures only steady-state steps and a demo can say where its time
 went; ``formation warmup`` runs it from the command line (e.g. in an image build, after
