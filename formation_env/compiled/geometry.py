@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from formation_env.compiled.jit import JIT_OPTIONS, PI, TWO_PI, njit
+from formation_env.compiled.jit import JIT_OPTIONS, njit, wrap
 
 
 @njit(**JIT_OPTIONS)
@@ -15,8 +15,7 @@ def distance_bearing_block(poses: np.ndarray, parents: np.ndarray, axle_offset: 
     """d_ij [m] and psi_ij [rad] of every follower into ``distance``, ``bearing`` (B, F),
     from ``poses`` (B, N, 3) (robot 0 the root leader, follower f is robot f + 1) and the
     leader index of each follower ``parents`` (F,) int64; the formulas and the order of
-    operations of :func:`formation_env.geometry.distance_bearing` (wrap by the same
-    modulo)."""
+    operations of :func:`formation_env.geometry.distance_bearing`."""
     for b in range(poses.shape[0]):
         for f in range(parents.shape[0]):
             p = parents[f]
@@ -24,15 +23,14 @@ def distance_bearing_block(poses: np.ndarray, parents: np.ndarray, axle_offset: 
             dx = (poses[b, p, 0] - axle_offset * math.cos(theta)) - poses[b, f + 1, 0]
             dy = (poses[b, p, 1] - axle_offset * math.sin(theta)) - poses[b, f + 1, 1]
             distance[b, f] = math.hypot(dx, dy)
-            bearing[b, f] = PI - np.mod(PI - (theta - math.atan2(dy, dx)), TWO_PI)
-
+            bearing[b, f] = wrap(theta - math.atan2(dy, dx))
 
 
 @njit(**JIT_OPTIONS)
 def follower_poses(poses: np.ndarray, parents: np.ndarray, pose: np.ndarray,
                    leader_pose: np.ndarray) -> None:
     """Every follower's pose and its leader's pose into ``pose``, ``leader_pose`` (B, F, 3),
-    headings wrapped to (-pi, pi] (geometry.wrap_angle's modulo), from ``poses`` (B, N, 3)
+    headings wrapped to (-pi, pi] (geometry.wrap_angle), from ``poses`` (B, N, 3)
     (robot 0 the root leader) and ``parents`` (F,) int64."""
     for b in range(poses.shape[0]):
         for f in range(parents.shape[0]):
@@ -40,8 +38,8 @@ def follower_poses(poses: np.ndarray, parents: np.ndarray, pose: np.ndarray,
             for j in range(2):
                 pose[b, f, j] = poses[b, f + 1, j]
                 leader_pose[b, f, j] = poses[b, p, j]
-            pose[b, f, 2] = PI - np.mod(PI - poses[b, f + 1, 2], TWO_PI)
-            leader_pose[b, f, 2] = PI - np.mod(PI - poses[b, p, 2], TWO_PI)
+            pose[b, f, 2] = wrap(poses[b, f + 1, 2])
+            leader_pose[b, f, 2] = wrap(poses[b, p, 2])
 
 
 __all__ = ["distance_bearing_block", "follower_poses"]
