@@ -552,5 +552,5 @@ class FormationSim:
             connected=events.connected_all, obstacle_clearance=events.min_clear,
             distance=distance, bearing=bearing, distance_error=e_d, bearing_error=e_p,
             fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=events.diverged, positions=poses[..., :2], poses=poses, velocities=vel,
+            diverged=events.diverged, poses=poses, velocities=vel,
             comm_range=cfg.sensing.comm_range, fast=fast)

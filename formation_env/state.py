@@ -61,20 +61,25 @@ class StepOutput:
     funnel_violation: np.ndarray  # controller's sticky flag (False without funnels)
     diverged: np.ndarray  # (B,) numerical blow-up this step: state frozen, env terminated
     extras: dict[str, Any] = field(default_factory=dict)
-    positions: np.ndarray | None = None  # (B, N, 2) robot centres at the end of the step [m]
-    poses: np.ndarray | None = None  # (B, N, 3) robot poses then (robot 0 the root leader)
+    poses: np.ndarray | None = None  # (B, N, 3) end-of-step poses (robot 0 the root leader)
     velocities: np.ndarray | None = None  # (B, N, 2) their (v [m/s], omega [rad/s])
     comm_range: float = float("inf")  # D [m]
     fast: bool = False  # lambda_2 by the compiled solver (events.algebraic_connectivity)
+
+    @property
+    def positions(self) -> np.ndarray | None:
+        """(B, N, 2) robot centres at the end of the step [m] (a view of ``poses``)."""
+        return None if self.poses is None else self.poses[..., :2]
 
     @functools.cached_property
     def algebraic_connectivity(self) -> np.ndarray:
         """(B,) lambda_2 of the range graph at the end of the step (events.py), computed
         on first access: an eigenvalue problem per environment that training loops never
         read."""
-        if self.positions is None:
+        positions = self.positions
+        if positions is None:
             return np.zeros(self.reward.shape[0])
-        return algebraic_connectivity(self.positions, self.comm_range, fast=self.fast)
+        return algebraic_connectivity(positions, self.comm_range, fast=self.fast)
 
 
 def assign(dst: Any, src: Any, mask: np.ndarray) -> None:
