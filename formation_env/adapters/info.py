@@ -52,6 +52,7 @@ INFO_KEYS = (
 MINIMAL_KEYS = ("distance_error", "bearing_error", "connected", "collision", "cost", "diverged")
 """The keys of the ``"minimal"`` level."""
 _DTYPES = {float: np.float64, bool: np.bool_, int: np.int64}
+_SCALAR_DTYPES = {key: _DTYPES[kind] for key, kind in SCALAR_KEYS.items()}
 
 
 def agent_names(num_followers: int) -> list[str]:
@@ -173,20 +174,15 @@ def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str
     nothing else (each agent's row of one fresh copy per key: rows do not overlap)."""
     keys = tuple(arrays)
     columns: list[Any] = []
-    for key, dtype in zip(keys, _key_dtypes(keys)):
-        if key in SCALAR_KEYS:
+    for key in keys:
+        dtype = _SCALAR_DTYPES.get(key)
+        if dtype is not None:
             row = np.asarray(arrays[key][b])
             columns.append((row if row.dtype == dtype else row.astype(dtype)).tolist())
         else:  # one copy, then views of its rows (a copy per row costs 3x as much)
             columns.append(list(np.array(arrays[key][b], dtype=np.float64)))
     names = _agent_names(len(columns[0]) if columns else 0)
     return {name: dict(zip(keys, values)) for name, values in zip(names, zip(*columns))}
-
-
-@functools.lru_cache(maxsize=64)
-def _key_dtypes(keys: tuple[str, ...]) -> tuple[Any, ...]:
-    """The dtype of each key's values (float64 for the array keys)."""
-    return tuple(_DTYPES[SCALAR_KEYS[k]] if k in SCALAR_KEYS else np.float64 for k in keys)
 
 
 def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
@@ -211,7 +207,7 @@ def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> d
     for k, name in enumerate(_agent_names(f)):
         per: dict[str, np.ndarray] = {}
         for key, val in arrays.items():
-            dtype = _DTYPES[SCALAR_KEYS[key]] if key in SCALAR_KEYS else np.float64
+            dtype = _SCALAR_DTYPES.get(key, np.float64)
             per[key] = np.array(val[:, k], dtype=dtype)
         agents[name] = _masked(per, mask)
     return _masked({"agents": _masked(agents, mask), **top}, mask)
