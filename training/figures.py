@@ -500,7 +500,7 @@ def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
     same code: the same files)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    names = ["trajectories", "errors", "torques", "estimates"] + (["animation"] if gif else [])
+    names = [*_DRAW, *(["animation"] if gif else [])]
     remote = {}
     if worker is not None:
         remote = {name: worker.submit(_draw, name, rec, out, tuple(formats))
