@@ -11,17 +11,23 @@ import pytest
 
 from formation_env import registry
 
-BLOCKED = textwrap.dedent("""
-    import importlib.abc, sys
 
-    class Blocker(importlib.abc.MetaPathFinder):
-        def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("baselines", "training"):
-                raise ModuleNotFoundError(f"{name} is blocked in this test", name=name)
-            return None
+def blocked(*packages: str) -> str:
+    """Code that makes every import of ``packages`` (and their submodules) fail."""
+    return textwrap.dedent(f"""
+        import importlib.abc, sys
 
-    sys.meta_path.insert(0, Blocker())
-""")
+        class Blocker(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in {packages!r}:
+                    raise ModuleNotFoundError(f"{{name}} is blocked in this test", name=name)
+                return None
+
+        sys.meta_path.insert(0, Blocker())
+    """)
+
+
+BLOCKED = blocked("baselines", "training")
 
 
 def test_simulator_runs_without_baselines_and_training() -> None:
@@ -90,17 +96,7 @@ def test_reference_controllers_are_registered_through_entry_points() -> None:
     assert set(CONTROLLERS) <= set(registry.names())
 
 
-NO_NUMBA = textwrap.dedent("""
-    import importlib.abc, sys
-
-    class Blocker(importlib.abc.MetaPathFinder):
-        def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("numba", "llvmlite"):
-                raise ModuleNotFoundError(f"{name} is blocked in this test", name=name)
-            return None
-
-    sys.meta_path.insert(0, Blocker())
-""")
+NO_NUMBA = blocked("numba", "llvmlite")
 
 EPISODE = textwrap.dedent("""
     import numpy as np
