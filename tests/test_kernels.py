@@ -296,16 +296,23 @@ def test_compiled_lambda2_matches_lapack() -> None:
     assert disconnected > 20 and connected > 20  # both kinds of graph were drawn
 
 
-def _same_record(a: Any, b: Any, where: str) -> None:
+def _same_record(a: Any, b: Any, where: str) -> int:
+    """Assert ``b`` is ``a`` rebuilt field by field (the same arrays, equal scalars);
+    returns the number of leaves compared."""
     assert type(a) is type(b), where
     if isinstance(a, tuple):
         assert a._fields == b._fields if hasattr(a, "_fields") else len(a) == len(b), where
-        for name, x, y in zip(getattr(a, "_fields", range(len(a))), a, b):
-            _same_record(x, y, f"{where}.{name}")
-    elif isinstance(a, np.ndarray):
+        return sum(_same_record(x, y, f"{where}.{name}")
+                   for name, x, y in zip(getattr(a, "_fields", range(len(a))), a, b))
+    if isinstance(a, np.ndarray):
         assert np.shares_memory(a, b) and a.shape == b.shape and a.dtype == b.dtype, where
     else:
         assert a == b, where
+    return 1
+
+
+def _leaves(record: Any) -> int:
+    return sum(map(_leaves, record)) if isinstance(record, tuple) else 1
 
 
 def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> None:
@@ -325,7 +332,7 @@ def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> N
     args = physics_args(cfg, sim.parents, st, episode_arrays(st.episode), StepEvents.zeros(2, 3),
                         zero_persists=True)
     back = numba.njit(lambda t: physics_record(t))(as_tuple(args))
-    _same_record(args, back, "PhysicsArgs")
+    assert _same_record(args, back, "PhysicsArgs") == _leaves(as_tuple(args)) > 40
     captured: dict[str, Any] = {}
 
     def grab(env_step: Any, eargs: Any, state: Any) -> None:
@@ -343,9 +350,8 @@ def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> N
     finally:
         fs.es.run = original
     eargs = captured["args"]
-    _same_record(eargs, numba.njit(lambda t: env_step_record(t))(as_tuple(eargs)),
-                 "EnvStepArgs")
-
+    rebuilt = numba.njit(lambda t: env_step_record(t))(as_tuple(eargs))
+    assert _same_record(eargs, rebuilt, "EnvStepArgs") == _leaves(as_tuple(eargs)) > 100
 
 
 _COLD_CHILD = """
