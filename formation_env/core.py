@@ -286,7 +286,6 @@ class FormationSim:
             done=np.zeros(n, dtype=bool),
             stats=EpisodeStats.zeros(n, f), episode=episode)
 
-
     def _start_target(self, n: int) -> np.ndarray:
         """(n, F, 2) commanded offsets at an episode's start: ``action.reference_start``
         through the band (zero without it; the offsets themselves start at zero and follow

@@ -29,8 +29,9 @@ of a group before the next, so its working set stays in cache)::
 Records of intermediate ticks may skip the neighbour fields when the tick never reads
 them. Pass the tick index as the loop variable ``k`` (also at ``k == 0``), not a constant:
 numba compiles a called function once per *literal* argument it sees (``0`` and a
-variable ``k`` would compile ``reference_into`` twice, seconds of a cold start). The loop is written in the controller's own module, naming its tick directly: numba
-caches a function on disk only when it calls other compiled functions by name (one that
+variable ``k`` would compile ``reference_into`` twice, seconds of a cold start). The loop
+is written in the controller's own module, naming its tick directly: numba caches a
+function on disk only when it calls other compiled functions by name (one that
 receives a compiled function as a value recompiles in every process, ~3 s).
 ``baselines/ppc_kernel.py: ppc_env_step`` is one; ``tests/test_compiled_controller.py``
 builds another from these pieces alone.

@@ -1,8 +1,9 @@
 """numba options, scalar helpers and thread splitting shared by every compiled kernel.
 
 numba is a dependency, but the numpy reference paths do not need it: where it cannot be
-imported (or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE` is False, :func:`njit` returns the plain Python function (never called on the hot path)
-and the simulator keeps its numpy reference paths. Compiled code is cached on disk
+imported (or with ``FORMATION_ENV_DISABLE_NUMBA=1``) :data:`AVAILABLE` is False,
+:func:`njit` returns the plain Python function (never called on the hot path) and the
+simulator keeps its numpy reference paths. Compiled code is cached on disk
 (``cache=True``: in ``__pycache__`` next to the source file, or numba's user cache when
 that is read-only, or ``NUMBA_CACHE_DIR``), so only the first use after an install pays
 the compile time.
