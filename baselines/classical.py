@@ -126,7 +126,7 @@ class ClassicalController:
         self.context = context
         self.config = ClassicalConfig() if config is None else config
         self.velocity_loop = VelocityPI(context, self.config)
-        self.funnel_violation = np.zeros((0, context.num_followers), dtype=bool)
+        self.funnel_violation: np.ndarray = np.zeros((0, context.num_followers), dtype=bool)
 
     def reset(self, mask: np.ndarray, sensing: Sensing) -> None:
         """Zero the integrators of the masked environments (B,)."""

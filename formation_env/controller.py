@@ -76,7 +76,7 @@ class ZeroController:
     """Commands zero torque; the inner loop of pure ``torque`` mode is no loop at all."""
 
     def __init__(self, context: ControllerContext | None = None) -> None:
-        self.funnel_violation = np.zeros((0, 0), dtype=bool)
+        self.funnel_violation: np.ndarray = np.zeros((0, 0), dtype=bool)
 
     def reset(self, mask: np.ndarray, sensing: Sensing) -> None:
         if self.funnel_violation.shape != sensing.distance.shape:
