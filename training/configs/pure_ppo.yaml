@@ -5,7 +5,10 @@ name: pure_ppo
 seed: 0                       # PPO: torch / numpy / python RNGs
 env:
   scenario: faults-heavy
-  scenario_overrides: {}
+  scenario_overrides:
+    # episodes run their full length, as every task is judged: with termination on
+    # collision and a per-step reward that starts negative, crashing early is optimal
+    termination.on_collision: false
   action_mode: torque
   controller: null            # no inner loop in torque mode
   num_envs: 64                # 64 formations x 3 followers = 192 SB3 sub-envs

@@ -1,6 +1,6 @@
 # Pure PPO (torque mode, no inner loop) on the task faults-heavy: wheel torques
 # tau = tau_max a from the same observations (with the nearest robots), the same reward
-# scales and cost weight as the other runs, episodes end at a collision.
+# scales and cost weight as the other runs; episodes run their full length.
 #   formation train --config training/configs/suite/pure_faults_heavy.yaml --out runs/suite/pure_faults_heavy-s0 --seed 0
 name: pure_faults_heavy
 seed: 0
@@ -8,6 +8,9 @@ env:
   scenario: faults-heavy
   scenario_overrides:
     observation.neighbors: true
+    # episodes run their full length, as every task is judged: with termination on
+    # collision and a per-step reward that starts negative, crashing early is optimal
+    termination.on_collision: false
     reward.distance_scale: 0.1
     reward.bearing_scale: 1.0
     reward.w_smooth: 10.0          # torque variation: the task allows at most 1.1x the PPC's
