@@ -49,4 +49,28 @@ def git_commit(path: str | Path | None = None) -> str | None:
     return head + ("-dirty" if git_dirty(path, untracked=False) else "")
 
 
-__all__ = ["git_commit", "git_dirty", "git_head"]
+class DirtyTreeError(RuntimeError):
+    """Published results were asked for from a checkout with uncommitted changes."""
+
+
+def require_clean_tree(what: str, allow_dirty: bool = False,
+                       where: str | Path | None = None) -> str | None:
+    """The commit that ``what`` (e.g. "the suite's tables") will be published from.
+
+    Published results come from committed code only: in a git checkout with a modified
+    tracked file or an untracked one, this raises :class:`DirtyTreeError` with one line
+    saying so, unless ``allow_dirty`` (then the commit carries ``-dirty``, which reports
+    print in bold). Outside a checkout (an installed wheel) it returns None: the version
+    installed is the provenance there."""
+    head = git_head(where)
+    if head is None:
+        return None
+    dirty = git_dirty(where, untracked=True)
+    if dirty and not allow_dirty:
+        raise DirtyTreeError(f"refusing to write {what} from a checkout with uncommitted "
+                             "changes (see git status): commit them first, or pass "
+                             "--allow-dirty to write results marked '-dirty'")
+    return head + ("-dirty" if dirty else "")
+
+
+__all__ = ["DirtyTreeError", "git_commit", "git_dirty", "git_head", "require_clean_tree"]
