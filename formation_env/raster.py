@@ -136,20 +136,29 @@ def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
     return local // bw + r0, local % bw + c0, best[local]
 
 
-def _ring_pixels(cx: float, cy: float, r: float, w: float, dash: tuple[float, float] | None
+def _ring_pixels(cx: float, cy: float, r: float, w: float, dash: tuple[float, float] | None,
+                 window: tuple[int, int, int, int] | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, cols, coverage) of a circle of radius r and width w [px] centred at
     (cx, cy) px: the pixels of the annulus around it, row by row, covered by their exact
-    distance to the circle; dashed along the arc (butt caps, 1-D box filter)."""
+    distance to the circle; dashed along the arc (butt caps, 1-D box filter). With
+    ``window`` = (row0, row1, col0, col1) only the pixels inside it: the work and memory
+    are then bounded by the window, whatever the radius."""
     m = w / 2.0 + 1.0
     r_out, r_in = r + m, max(r - m, 0.0)
-    row = np.arange(math.floor(cy - r_out), math.ceil(cy + r_out) + 1)
+    lo, hi = math.floor(cy - r_out), math.ceil(cy + r_out) + 1
+    if window is not None:
+        lo, hi = max(lo, window[0]), min(hi, window[1])
+    row = np.arange(lo, max(hi, lo))
     dy = row + 0.5 - cy
     xo = np.sqrt(np.maximum(r_out * r_out - dy * dy, 0.0))
     xi = np.sqrt(np.maximum(r_in * r_in - dy * dy, 0.0))
     l0, l1 = np.floor(cx - xo), np.ceil(cx - xi)  # the left and right runs of each row
     r1 = np.ceil(cx + xo)
     r0 = np.maximum(np.floor(cx + xi), l1)
+    if window is not None:
+        l0, r0 = np.maximum(l0, window[2]), np.maximum(r0, window[2])
+        l1, r1 = np.minimum(l1, window[3]), np.minimum(r1, window[3])
     starts = np.concatenate([l0, r0]).astype(np.int64)
     counts = np.maximum(np.concatenate([l1, r1]).astype(np.int64) - starts, 0)
     rows = np.repeat(np.concatenate([row, row]), counts)
@@ -264,6 +273,11 @@ class Frame:
         m = r + w / 2.0 + 2.0
         if not (np.all(np.isfinite(c)) and math.isfinite(r)) \
                 or c[0] + m < 0 or c[0] - m > W or c[1] + m < 0 or c[1] - m > H:
+            return
+        if m > 2.0 * max(H, W):  # much larger than the image: only the part that meets it
+            rows, cols, cover = _ring_pixels(float(c[0]), float(c[1]), r, w, _DASHES[ls],
+                                             window=(0, H, 0, W))
+            self._lay(rows, cols, cover, color, alpha)
             return
         q = np.round(c * 4.0) / 4.0
         whole = np.floor(q)
