@@ -197,6 +197,10 @@ class PPCController:
     ``[right, left]``, always finite.
     """
 
+    STATE_CONSTANTS = ("_params", "depth_scale", "blend_time")
+    """Arrays built from the config at construction: a saved state must hold the same
+    (``formation_env.state_io`` refuses one that would change the law)."""
+
     def __init__(self, context: ControllerContext, config: PPCConfig | None = None,
                  fast: bool | str = "auto") -> None:
         self.context = context

@@ -9,9 +9,11 @@ shaping the reference the inner controller tracks, :mod:`formation_env.reference
 with the inner-loop controller every ``controller_every`` sub-steps on a fresh
 :class:`~formation_env.sensing.Sensing` record; faults switch at the start of each
 sub-step; collisions, clearance and connectivity are checked after every sub-step
-(:mod:`formation_env.metrics`); the step ends with the observations, rewards and costs
-(:mod:`formation_env.observation`). Saturation (optional) clips the command to
-[-tau_max, tau_max]; the applied torque (3)-(4) is tau_f = rho tau + zeta.
+(:mod:`formation_env.metrics`); the step ends with the slot errors of the steady-state
+window (``metrics.fold_slot_errors``: one numpy path for both engines) and with the
+observations, rewards and costs (:mod:`formation_env.observation`). Saturation (optional)
+clips the command to [-tau_max, tau_max]; the applied torque (3)-(4) is tau_f = rho tau +
+zeta.
 
 With ``reward.relative`` a twin simulator runs the same seeds with the zero action (the
 inner controller alone) and its reward is subtracted from the policy's.
@@ -47,7 +49,7 @@ from formation_env.fast_step import (
 )
 from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
-from formation_env.metrics import EpisodeStats, StepEvents
+from formation_env.metrics import EpisodeStats, StepEvents, fold_slot_errors
 from formation_env.observation import extra_features, observation_size, observe, reward
 from formation_env.perception import HeldMeasurement, sense
 from formation_env.reference import (
@@ -521,6 +523,8 @@ class FormationSim:
                                                  self.axle_offset)
         e_d = distance - sensing.desired_distance
         e_p = wrap_angle(bearing - sensing.desired_bearing)
+        fold_slot_errors(st.stats, st.time, cfg.sim.duration, distance, sensing.desired_distance,
+                         e_p)  # the slot errors at the env-step rate (both engines)
         rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var)
         cost = events.cost
         if cfg.reward.w_cost > 0.0:

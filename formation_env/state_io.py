@@ -17,9 +17,13 @@ nodes, ``key`` naming an entry of the arrays.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
+import math
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +33,12 @@ from formation_env.config import from_dict, to_dict
 from formation_env.sensing import Sensing
 
 FORMAT = "formation_env.sim_state"
-VERSION = 1
+VERSION = 2
+ADDED_FIELDS = {2: ("state.stats.steady_steps", "state.stats.steady_slot_sq",
+                    "state.stats.steady_slot_sq_max")}
+"""Version -> the fields it added. A state of an older version is refused, naming what it
+lacks: its episode statistics cannot be completed after the fact (version 2 added the
+slot-error accumulators of the steady-state window, ``formation_env.metrics``)."""
 _NOT_RESTORED = frozenset({"fast", "context", "config"})
 """Attributes (at any depth) taken from the fresh simulator's controller: the choice of
 compiled paths belongs to the machine that resumes; context and config are construction
@@ -60,15 +69,51 @@ def _encode(obj: Any, key: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]
     return {"skip": type(obj).__name__}
 
 
+def _checked_array(arr: np.ndarray, current: Any, where: str) -> None:
+    """A saved array must match what the fresh simulator holds at the same place: the
+    same shape and dtype, and non-finite values only of a kind the fresh one holds there
+    (+-inf marks "no fault" or "no obstacle"; NaN is never saved). Compiled code indexes
+    these arrays without bounds checks, so a wrong shape must never reach it."""
+    if isinstance(current, (np.ndarray, np.generic)):
+        cur = np.asarray(current)
+        if arr.shape != cur.shape or arr.dtype != cur.dtype:
+            raise ValueError(f"saved state: {where} has shape {arr.shape} and dtype {arr.dtype}; "
+                             f"the simulator needs shape {cur.shape} and dtype {cur.dtype}")
+    else:
+        cur = None
+    if arr.dtype.kind in "fc":
+        nan, inf = bool(np.isnan(arr).any()), bool(np.isinf(arr).any())
+        cur_inf = cur is not None and cur.dtype.kind in "fc" and bool(np.isinf(cur).any())
+        if nan or (inf and not cur_inf):
+            raise ValueError(f"saved state: {where} holds {'NaN' if nan else 'infinite'} "
+                             "values; only finite numbers (and +-inf where the simulator "
+                             "uses it) are allowed")
+    elif arr.dtype.kind not in "biu":
+        raise ValueError(f"saved state: {where} has dtype {arr.dtype}; numbers only")
+
+
 def _decode(tree: dict[str, Any], current: Any, arrays: Any, where: str) -> Any:
-    """The value ``tree`` describes; objects are filled in place (``current``)."""
+    """The value ``tree`` describes, checked against ``current`` (what the fresh simulator
+    holds there); objects are filled in place."""
+    if not isinstance(tree, dict):
+        raise ValueError(f"saved state: {where} is not a node of the format")
     if "array" in tree:
+        if tree["array"] not in arrays:
+            raise ValueError(f"saved state: {where}: array {tree['array']!r} is missing")
         arr = np.array(arrays[tree["array"]], copy=True)
+        _checked_array(arr, current, where)
         return arr[()] if tree.get("scalar") else arr
     if "value" in tree:
-        return tree["value"]
+        value = tree["value"]
+        if current is not None and type(value) is not type(current):
+            raise ValueError(f"saved state: {where} is a {type(value).__name__}; the simulator "
+                             f"needs a {type(current).__name__}")
+        return value
     if "float" in tree:
-        return float.fromhex(tree["float"])
+        value = float.fromhex(tree["float"])
+        if isinstance(current, float) and math.isfinite(current) and not math.isfinite(value):
+            raise ValueError(f"saved state: {where} is {value}; it must be finite")
+        return value
     if "dict" in tree:
         cur = current if isinstance(current, dict) else {}
         return {k: _decode(t, cur.get(k), arrays, f"{where}.{k}") for k, t in tree["dict"].items()}
@@ -82,8 +127,22 @@ def _decode(tree: dict[str, Any], current: Any, arrays: Any, where: str) -> Any:
         if current is None or not hasattr(current, "__dict__"):
             raise ValueError(f"saved state: {where} is an object, but the fresh simulator has "
                              f"{type(current).__name__} there (another controller?)")
+        if dataclasses.is_dataclass(current):
+            missing = [f.name for f in dataclasses.fields(current)
+                       if f.name not in tree["object"] and f.name not in _NOT_RESTORED]
+            if missing:
+                raise ValueError(f"saved state: {where} has no {', '.join(missing)} (saved "
+                                 "by an older version?)")
+        constants = frozenset(getattr(current, "STATE_CONSTANTS", ()))
         for name, t in tree["object"].items():
             if name in _NOT_RESTORED:
+                continue
+            if name in constants:  # built from the config: a file may not change the law
+                saved = _decode(t, getattr(current, name, None), arrays, f"{where}.{name}")
+                if not _same(saved, getattr(current, name, None)):
+                    raise ValueError(f"saved state: {where}.{name} differs from the one this "
+                                     "simulator built from its configuration (a saved state "
+                                     "cannot change the controller's parameters)")
                 continue
             if not hasattr(current, name):
                 raise ValueError(f"saved state: {where}.{name} does not exist in the fresh "
@@ -92,6 +151,17 @@ def _decode(tree: dict[str, Any], current: Any, arrays: Any, where: str) -> Any:
             object.__setattr__(current, name, value)
         return current
     return current  # "skip": keep what the fresh object has
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Bit-for-bit equality of nested tuples/lists of arrays and numbers."""
+    if isinstance(a, (list, tuple)) or isinstance(b, (list, tuple)):
+        return (isinstance(a, (list, tuple)) and isinstance(b, (list, tuple))
+                and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b)))
+    if isinstance(a, (np.ndarray, np.generic)) or isinstance(b, (np.ndarray, np.generic)):
+        x, y = np.asarray(a), np.asarray(b)
+        return x.shape == y.shape and x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True)
+    return bool(a == b)
 
 
 def sim_state(sim: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -118,8 +188,33 @@ def sim_state(sim: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
 def restore_sim_state(sim: Any, meta: dict[str, Any], arrays: Any) -> None:
     """Restore ``meta``/``arrays`` (from :func:`sim_state`) into ``sim``, a fresh simulator
-    with the same scenario, batch size and kind of controller."""
-    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+    with the same scenario, batch size and kind of controller.
+
+    Every array is checked against the simulator before use (shape, dtype, finiteness:
+    see :func:`_checked_array`) and the controller's configuration-built constants
+    (its ``STATE_CONSTANTS``) must equal the fresh controller's. On any error the
+    simulator is left as it was and a ValueError names the offending entry."""
+    if not isinstance(meta, dict):
+        raise ValueError("saved state: the JSON document is not an object")
+    backup = copy.deepcopy(sim.__getstate__())
+    try:
+        _restore(sim, meta, arrays)
+    except (KeyError, TypeError, IndexError, AttributeError, OverflowError) as exc:
+        sim.__setstate__(backup)
+        raise ValueError(f"saved state: malformed ({type(exc).__name__}: {exc})") from None
+    except Exception:
+        sim.__setstate__(backup)
+        raise
+
+
+def _restore(sim: Any, meta: dict[str, Any], arrays: Any) -> None:
+    version = meta.get("version")
+    if meta.get("format") == FORMAT and isinstance(version, int) and 0 < version < VERSION:
+        lacks = [name for v in range(version + 1, VERSION + 1) for name in ADDED_FIELDS.get(v, ())]
+        raise ValueError(f"saved state: version {version} has no {', '.join(lacks)}; this "
+                         f"version reads {FORMAT!r} {VERSION} (run the episodes again from "
+                         "their start)")
+    if meta.get("format") != FORMAT or version != VERSION:
         raise ValueError(f"saved state: format {meta.get('format')!r} version "
                          f"{meta.get('version')!r}; this version reads {FORMAT!r} {VERSION}")
     saved_cfg = from_dict(meta["config"])
@@ -128,12 +223,17 @@ def restore_sim_state(sim: Any, meta: dict[str, Any], arrays: Any) -> None:
     if int(meta["batch_size"]) != sim.batch_size:
         raise ValueError(f"saved state: batch size {meta['batch_size']}, simulator "
                          f"{sim.batch_size}")
-    seeds = np.asarray(arrays["state.episode.seeds"], dtype=np.int64)
-    sim.reset(seeds)  # builds every structure (episode arrays, controller shapes)
+    seeds = np.asarray(arrays["state.episode.seeds"])
+    if seeds.shape != (sim.batch_size,) or seeds.dtype.kind not in "iu" or (seeds < 0).any():
+        raise ValueError(f"saved state: state.episode.seeds must be {sim.batch_size} "
+                         f"integers >= 0; got shape {seeds.shape}, dtype {seeds.dtype}")
+    sim.reset(seeds.astype(np.int64))  # builds every structure (episode arrays, controller shapes)
     sim.state = _decode(meta["state"], sim.state, arrays, "state")
     sim.controller = _decode(meta["controller"], sim.controller, arrays, "controller")
     if meta["sensing"] is not None:
-        sim.last_sensing = Sensing(**{name: _decode(t, None, arrays, f"sensing.{name}")
+        fresh = sim.last_sensing
+        sim.last_sensing = Sensing(**{name: _decode(t, getattr(fresh, name, None), arrays,
+                                                    f"sensing.{name}")
                                       for name, t in meta["sensing"]["object"].items()})
     sim._sense_buffers = None  # the compiled path senses again into fresh buffers
     sim._compiled_episode = None
@@ -156,12 +256,37 @@ def save(sim: Any, path: str | Path) -> tuple[Path, Path]:
     return npz, js
 
 
+MAX_BYTES = 1 << 30
+"""Largest total size [bytes] of a saved state's arrays once unpacked (1 GiB): a larger
+archive is refused before it is read (a state of 4096 environments of 16 followers is a
+few MB)."""
+
+
 def load(sim: Any, path: str | Path) -> None:
-    """Restore ``<path>.npz`` + ``<path>.json`` into ``sim`` (see :func:`restore_sim_state`)."""
+    """Restore ``<path>.npz`` + ``<path>.json`` into ``sim`` (see :func:`restore_sim_state`).
+    Any problem with the files, including a truncated or corrupt one, is a ValueError that
+    names the file; the simulator is then unchanged."""
     base = Path(path)
-    meta = json.loads(base.with_suffix(".json").read_text())
-    with np.load(base.with_suffix(".npz"), allow_pickle=False) as data:
-        restore_sim_state(sim, meta, {k: data[k] for k in data.files})
+    js, npz = base.with_suffix(".json"), base.with_suffix(".npz")
+    try:
+        meta = json.loads(js.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ValueError(f"{js}: not a readable saved state ({type(exc).__name__}: "
+                         f"{str(exc)[:200]})") from None
+    try:
+        with zipfile.ZipFile(npz) as archive:
+            size = sum(info.file_size for info in archive.infolist())
+        if size > MAX_BYTES:
+            raise ValueError(f"its arrays unpack to {size} bytes, more than {MAX_BYTES}")
+        with np.load(npz, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ValueError(f"{npz}: not a readable saved state ({type(exc).__name__}: "
+                         f"{str(exc)[:200]})") from None
+    try:
+        restore_sim_state(sim, meta, arrays)
+    except ValueError as exc:
+        raise ValueError(f"{base}: {exc}") from None
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -178,5 +303,5 @@ def write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ["FORMAT", "VERSION", "load", "restore_sim_state", "save", "sim_state", "write_json",
+__all__ = ["ADDED_FIELDS", "FORMAT", "MAX_BYTES", "VERSION", "load", "restore_sim_state", "save", "sim_state", "write_json",
            "write_npz"]

@@ -18,7 +18,7 @@ from formation_env.events import compute_events
 from formation_env.formation import desired
 from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
-from formation_env.metrics import StepEvents
+from formation_env.metrics import StepEvents, window_start
 
 if TYPE_CHECKING:
     from formation_env.config import EnvConfig
@@ -69,7 +69,7 @@ def substep(config: "EnvConfig", parents: np.ndarray, st: "SimState", command: n
     st.applied_torque = applied
     st.commanded_torque = command
     stats.substeps += 1
-    in_window = st.time > 0.5 * config.sim.duration - 1e-9
+    in_window = st.time > window_start(config.sim.duration)
     if in_window.any():
         d_des, p_des, _, _ = desired(config.formation, st.time)
         e_d = ev.edge_distance - d_des

@@ -47,3 +47,23 @@ def test_warning_only_when_something_differs():
         assert warn_differences(None, cfg, "m") == {}
     with pytest.warns(TrainingConfigWarning, match="leader"):
         warn_differences(cfg, cfg.replace(**{"leader.speed": 0.7}), "m")
+
+
+def test_formation_eval_names_what_differs_from_a_models_training_scenario():
+    pytest.importorskip("stable_baselines3")
+    from pathlib import Path
+
+    import training
+    from formation_env.tasks import get_task
+    from training.evaluate import evaluate
+
+    model = Path(training.__file__).parent / "models" / "ppo_ref_faults_heavy.zip"
+    task = get_task("faults-heavy")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # on its own task: no warning at all
+        same = evaluate(str(model), task.config(), 1, 0)
+    assert same["training_config_differences"] == {}
+    with pytest.warns(TrainingConfigWarning, match="faults.kind 'random' -> 'none'"):
+        moved = evaluate(str(model), task.config(), 1, 0,
+                         overrides={"faults.kind": "none", "sim.duration": 2.0})
+    assert set(moved["training_config_differences"]) == {"faults.kind", "sim.duration"}

@@ -176,3 +176,15 @@ def test_a_zero_model_started_at_the_calibrated_offset_is_that_baseline(tmp_path
     for k in (*MEAN_METRICS, "connectivity_rate", "max_abs_z"):
         assert warm[k] == offset[k], k
     assert warm["distance_error_rms"] > 0.05  # the start offset is in effect
+
+
+def test_validation_test_and_training_seeds_are_apart():
+    from formation_env.tasks import TASKS, TEST_SEED, TRAIN_SEED
+
+    for task in TASKS.values():
+        first, n = task.seeds("validation")
+        test_first, test_n = task.seeds("test")
+        assert first + n <= TEST_SEED and test_first == TEST_SEED
+        assert test_first + test_n <= TRAIN_SEED
+    with pytest.raises(ValueError, match="split"):
+        TASKS["default"].seeds("train")

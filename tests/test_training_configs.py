@@ -15,7 +15,9 @@ from formation_env.presets import resolve  # noqa: E402
 from training.ppo import load_run_config, scenario_overrides  # noqa: E402
 
 CONFIGS = sorted((Path(training.__file__).parent / "configs").rglob("*.yaml"))
-RUN_CONFIGS = [p for p in CONFIGS if not p.name.startswith(("sweep_", "rllib_"))]
+# run configs of `formation train` (sweeps, RLlib runs and the suite's ladder are others)
+RUN_CONFIGS = [p for p in CONFIGS if not p.name.startswith(("sweep_", "rllib_"))
+               and "\nppo:" in "\n" + p.read_text()]
 
 
 def test_configs_are_found():

@@ -17,7 +17,8 @@ Subcommands::
         `formation eval --task NAME` evaluates on one.
     formation train ...      (delegates to training.train; --backend rllib: training.rllib_backend)
     formation sweep ...      (delegates to training.sweep; needs the ray extra)
-    formation calibrate ...  (delegates to training.offset_policy)
+    formation calibrate ...  (delegates to training.calibration: the constant offset or the
+                             integral loop on the reference, tuned on training seeds)
     formation bench ...      (delegates to training.bench)
     formation study ...      (delegates to training.study)
 """
@@ -42,8 +43,9 @@ DELEGATED = {
                                 "(see `formation study --help`)"),
     "sweep": ("training.sweep", "evaluation sweeps as Ray tasks, local or on a cluster "
                                 "(needs the ray extra; see `formation sweep --help`)"),
-    "calibrate": ("training.offset_policy", "the constant reference offset that serves a "
-                                            "task best, on training seeds (a policy file)"),
+    "calibrate": ("training.calibration", "the constant reference offset or the integral "
+                                          "loop on the reference that serves a task best, "
+                                          "on training seeds (a policy file)"),
     "sensitivity": ("training.sensitivity", "the sensitivity map of the PPC over tuning and "
                                             "geometry (docs/sensitivity.md)"),
 }
@@ -82,22 +84,26 @@ def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
     errors.check_episodes_start_clear(cfg, range(args.seed, args.seed + args.episodes))
 
 
-def _fmt_ci(result: dict[str, Any], key: str) -> str:
+def _fmt_ci(result: dict[str, Any], key: str, digits: int = 3) -> str:
     ci = result.get(f"{key}_ci95")
-    base = fmt_metric(result.get(key))
+    base = fmt_metric(result.get(key), digits)
     if not ci or ci[0] is None:
         return base
-    return f"{base} [{fmt_metric(ci[0])}, {fmt_metric(ci[1])}]"
+    return f"{base} [{fmt_metric(ci[0], digits)}, {fmt_metric(ci[1], digits)}]"
 
 
 TABLE_COLUMNS = (
     ("policy", "policy", lambda r: str(r["policy"])),
+    ("success", "success_rate", lambda r: _fmt_ci(r, "success_rate", 2)),
+    ("slot RMS [m]", "slot_error_rms", lambda r: _fmt_ci(r, "slot_error_rms")),
+    ("slot max [m]", "slot_error_max", lambda r: fmt_metric(r.get("slot_error_max"))),
     ("dist RMS [m]", "distance_error_rms", lambda r: _fmt_ci(r, "distance_error_rms")),
     ("bear RMS [rad]", "bearing_error_rms", lambda r: _fmt_ci(r, "bearing_error_rms")),
     ("connected", "connectivity_rate", lambda r: fmt_metric(r["connectivity_rate"], 2)),
-    ("collisions (robot/obst)", "collision_episodes",
-     lambda r: f"{r['collision_episodes']}/{r['episodes']} "
-               f"({r['robot_collision_episodes']}/{r['obstacle_collision_episodes']})"),
+    ("robot coll", "robot_collision_episodes",
+     lambda r: f"{r['robot_collision_episodes']}/{r['episodes']}"),
+    ("obst coll", "obstacle_collision_episodes",
+     lambda r: f"{r['obstacle_collision_episodes']}/{r['episodes']}"),
     ("min clear [m]", "min_obstacle_clearance", lambda r: fmt_metric(r["min_obstacle_clearance"], 2)),
     ("funnel viol", "funnel_violation_rate", lambda r: fmt_metric(r["funnel_violation_rate"], 2)),
     ("max|z|", "max_abs_z",
@@ -120,7 +126,8 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
         r0 = results[0]
         out.append(f"scenario {r0['scenario']}, {r0['episodes']} episodes, seeds "
                    f"{r0['seed']}..{r0['seed'] + r0['episodes'] - 1}; errors over the second "
-                   "half of each episode; [95 % CI]: "
+                   "half of each episode; success: safe, connected and slot RMS <= "
+                   f"{r0.get('success_slot_error', '?')} m; [95 % CI]: "
                    f"{r0['ci_method']['means']}; rates: {r0['ci_method']['rates']}")
     return "\n".join(out)
 
@@ -350,8 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="evaluate policies on the same seeds; table + JSON")
     ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
-                    help=f"one of {', '.join(POLICY_NAMES)}, a saved model .zip or an "
-                         "RLlib checkpoint folder (repeatable)")
+                    help=f"one of {', '.join(POLICY_NAMES)}, a saved model .zip, an "
+                         "RLlib checkpoint folder or a policy file .json of `formation "
+                         "calibrate` (repeatable)")
     ev.add_argument("--scenario", default=None, help="preset name or scenario file "
                     "(.yaml/.json); `formation scenarios` lists the presets")
     ev.add_argument("--task", default=None, help="a benchmark task instead of --scenario: its "

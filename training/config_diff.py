@@ -15,8 +15,11 @@ from typing import Any, Mapping
 
 from formation_env.config import EnvConfig
 
-IGNORED_FIELDS = ("name",)
-"""Fields whose difference says nothing about the scenario (its label)."""
+IGNORED_FIELDS = ("name", "description", "random_per_seed")
+IGNORED_PREFIXES = ("reward.",)
+"""Fields whose difference says nothing about what the policy meets: the scenario's label
+and the shaped reward (an evaluation reports no reward; the policy's observations and the
+dynamics do not depend on it)."""
 
 
 class TrainingConfigWarning(UserWarning):
@@ -40,10 +43,11 @@ def flat_config(config: EnvConfig) -> dict[str, Any]:
 
 def config_differences(trained: EnvConfig, evaluated: EnvConfig) -> dict[str, list[Any]]:
     """``{dotted field: [training value, evaluated value]}`` for every field that differs
-    (sorted by name; :data:`IGNORED_FIELDS` left out)."""
+    (sorted by name; :data:`IGNORED_FIELDS` and :data:`IGNORED_PREFIXES` left out)."""
     a, b = flat_config(trained), flat_config(evaluated)
     return {k: [a.get(k), b.get(k)] for k in sorted(set(a) | set(b))
-            if k not in IGNORED_FIELDS and a.get(k) != b.get(k)}
+            if k not in IGNORED_FIELDS and not k.startswith(IGNORED_PREFIXES)
+            and a.get(k) != b.get(k)}
 
 
 def describe(differences: Mapping[str, list[Any]], label: str, limit: int = 8) -> str:
@@ -66,5 +70,5 @@ def warn_differences(trained: EnvConfig | None, evaluated: EnvConfig,
     return diff
 
 
-__all__ = ["IGNORED_FIELDS", "TrainingConfigWarning", "config_differences", "describe",
+__all__ = ["IGNORED_FIELDS", "IGNORED_PREFIXES", "TrainingConfigWarning", "config_differences", "describe",
            "flat_config", "warn_differences"]

@@ -21,10 +21,10 @@ from formation_env.metrics import episode_metrics
 from training.policies import PolicySpec, make_sim
 
 PER_EPISODE_KEYS = (
-    "seed", "duration", "terminated", "robot_collision", "obstacle_collision", "collision",
-    "connected", "window_substeps", "distance_error_rms", "bearing_error_rms",
-    "min_obstacle_clearance", "torque_rms", "torque_variation", "peak_torque",
-    "funnel_violation", "max_abs_z", "diverged",
+    "seed", "duration", "terminated", "success", "slot_error_rms", "slot_error_max",
+    "robot_collision", "obstacle_collision", "collision", "connected", "window_substeps",
+    "distance_error_rms", "bearing_error_rms", "min_obstacle_clearance", "torque_rms",
+    "torque_variation", "peak_torque", "funnel_violation", "max_abs_z", "diverged",
 )
 """The keys of a per-episode row, in the order they are written."""
 
@@ -33,7 +33,8 @@ def episode_row(sim: FormationSim, b: int, seed: int, terminated: bool, violatio
                 max_abs_z: Any) -> dict[str, Any]:
     """The row of environment ``b``'s episode that just ended (keys :data:`PER_EPISODE_KEYS`)."""
     st = sim.require_state()
-    row = {**episode_metrics(st.stats, st.time, st.followers, b), "seed": int(seed),
+    row = {**episode_metrics(st.stats, st.time, st.followers, b,
+                             sim.config.success.slot_error), "seed": int(seed),
            "terminated": bool(terminated), "funnel_violation": violation,
            "max_abs_z": max_abs_z}
     return {key: row[key] for key in PER_EPISODE_KEYS}

@@ -92,18 +92,24 @@ def check_output_dir(path: str, option: str) -> Path:
 def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
     """Every policy is a known name or an existing model, before any runs; a warning line
     for each saved model whose sidecar names another training scenario."""
-    from training.offset_policy import is_policy_file, read_policy_file
-    from training.policies import POLICY_NAMES, read_model_metadata
+    from training.policies import (
+        POLICY_FILE_KINDS,
+        POLICY_NAMES,
+        policy_file_kind,
+        read_model_metadata,
+        read_policy_file,
+    )
 
     for policy in policies:
         if policy in POLICY_NAMES:
             continue
         p = Path(policy)
         if p.suffix.lower() == ".json":
-            if not is_policy_file(p):
-                raise UserError(f"--policy: {policy!r} is not a constant-offset policy file "
-                                "(formation calibrate writes them)"
-                                + ("" if p.is_file() else " (file not found)"))
+            if policy_file_kind(p) is None:
+                raise UserError(f"--policy: {policy!r} is not a "
+                                f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation "
+                                "calibrate writes them)" + ("" if p.is_file() else
+                                                            " (file not found)"))
             try:
                 read_policy_file(p)
             except ValueError as exc:
@@ -113,8 +119,8 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
         if not rllib and not (p.suffix.lower() == ".zip" and p.is_file()):
             hint = " (file not found)" if p.suffix.lower() == ".zip" else ""
             raise UserError(f"--policy: policy must be one of {', '.join(POLICY_NAMES)}, a "
-                            f"saved model (.zip), a constant-offset policy file (.json) or an "
-                            f"RLlib checkpoint folder; got {policy!r}{hint}")
+                            "saved model (.zip), a policy file of formation calibrate "
+                            f"(.json) or an RLlib checkpoint folder; got {policy!r}{hint}")
         meta = read_model_metadata(p)
         trained = meta.get("scenario")
         if trained is not None and str(trained) != str(scenario):

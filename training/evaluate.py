@@ -10,8 +10,8 @@ per-episode numbers (``per_episode`` in the result) and so the same summary.
 The pieces, one module each:
 
 - :mod:`training.policies`: what a policy is (a reference controller by name, ``zero``,
-  a saved SB3 model or RLlib checkpoint with its sidecar, a constant-offset policy file,
-  an InnerController) and how it runs;
+  a saved SB3 model or RLlib checkpoint with its sidecar, a policy file of ``formation
+  calibrate`` (constant offset or integral loop), an InnerController) and how it runs;
 - :mod:`training.episodes`: the batched episodes and their per-episode rows (the
   per-episode metrics are defined in :mod:`formation_env.metrics`);
 - :mod:`training.statistics`: the metrics over episodes and their 95 % intervals (the
@@ -29,6 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from formation_env.presets import resolve
+from training.config_diff import warn_differences
 from training.episodes import PER_EPISODE_KEYS, run_episodes
 from training.jsonio import jsonable, write_json
 from training.policies import (
@@ -112,6 +113,8 @@ def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
         "controller_overrides": dict(spec.controller_overrides),
         "policy_scenario_overrides": dict(spec.scenario_overrides),
         "ignored_model_overrides": dict(spec.ignored_overrides),
+        "success_slot_error": cfg.success.slot_error,
+        "training_config_differences": warn_differences(spec.training_config, cfg, spec.label),
     }
     result.update(summarize(rows))
     result["per_episode"] = rows

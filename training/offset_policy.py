@@ -6,28 +6,33 @@ of a follower's slot, ``side = sign(psi_des)`` (+1 left of the leader, -1 right,
 behind), as a learned policy's may: in action units ([-1, 1], the reference mode's band,
 see :mod:`formation_env.reference`)::
 
-    a = [distance + spread * side, outward * side]
+    a = [distance + spread * side + stagger * (1 - |side|), outward * side]
 
 ``distance`` shifts every follower's desired distance, ``spread`` moves the left and right
-followers apart radially (one out, one in), ``outward`` widens (or narrows) every slot.
+followers apart radially (one out, one in), ``stagger`` moves the followers whose slot is
+straight behind their leader (psi_des = 0, e.g. the third robot of a chain) relative to
+the wings, ``outward`` widens (or narrows) every slot. Everything comes from the
+observation's desired bearing (feature 12), the same for every follower on the same side.
 
-``formation calibrate --task NAME`` picks the three numbers on training seeds (never the
-task's held-out seeds) by a coordinate search: ``outward`` on a grid (the others 0), then
-``spread``, then ``distance`` on a grid and on a grid four times finer around its best,
-each point scored by the task's objective (:func:`score`: fewer collision episodes, then
-more connected episodes, then fewer funnel violations, then the smaller distance-error
-RMS). ``--set`` overrides of the action interface (e.g. a faster rate limit a learned
-policy is trained with) are used in the calibration and recorded. It writes a policy file
-(JSON) that ``formation eval --policy FILE`` runs::
+``formation calibrate --task NAME`` (:mod:`training.calibration`) picks the numbers on
+training seeds (never the task's held-out seeds) by a joint search over all four (a
+coarse joint grid, then a local refinement; :mod:`training.search`). :func:`calibrate`
+here is the older coordinate search (``--search coordinate``; ``stagger`` stays 0):
+``outward`` on a grid (the others 0), then ``spread``, then ``distance`` on a grid and on
+a grid four times finer around its best, each point scored by the task's objective
+(:func:`score`: fewer collision episodes, then more connected episodes, then fewer funnel
+violations, then the smaller distance-error RMS). ``--set`` overrides of the action
+interface (e.g. a faster rate limit a learned policy is trained with) are used in the
+calibration and recorded. It writes a policy file (JSON) that ``formation eval --policy
+FILE`` runs (``stagger`` may be left out: 0)::
 
     {"kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
-     "distance": -0.02, "spread": 0.0, "outward": 0.0, "scenario_overrides": {},
-     "task": "faults-heavy", "calibration": {...}}
+     "distance": -0.02, "spread": 0.0, "outward": 0.0, "stagger": 0.0,
+     "scenario_overrides": {}, "task": "faults-heavy", "calibration": {...}}
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -43,17 +48,19 @@ KIND = "constant-offset"
 DISTANCE_GRID = tuple(np.round(np.arange(-0.08, 0.0401, 0.01), 4))
 SPREAD_GRID = (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
 OUTWARD_GRID = (-0.4, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.6)
-PARAMETERS = ("distance", "spread", "outward")
+PARAMETERS = ("distance", "spread", "outward", "stagger")
 
 
-def offset_actions(distance: float, outward: float, spread: float = 0.0
-                   ) -> Callable[[np.ndarray], np.ndarray]:
-    """obs (B, F, n) -> actions (B, F, 2): the constant offset of the module docstring."""
+def offset_actions(distance: float, outward: float, spread: float = 0.0,
+                   stagger: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+    """obs (B, F, n) -> actions (B, F, 2) in [-1, 1]: the constant offset of the module
+    docstring (all four numbers in action units)."""
     def act(obs: np.ndarray) -> np.ndarray:
         side = np.sign(obs[..., DESIRED_BEARING_FEATURE]).astype(np.float64)
         out = np.empty(obs.shape[:-1] + (2,))
-        out[..., 0] = np.clip(distance + spread * side, -1.0, 1.0)
-        out[..., 1] = outward * side
+        out[..., 0] = np.clip(distance + spread * side + stagger * (1.0 - np.abs(side)),
+                              -1.0, 1.0)
+        out[..., 1] = np.clip(outward * side, -1.0, 1.0)
         return out
 
     return act
@@ -85,6 +92,7 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
     """A policy file's contents, checked (ValueError naming the file and field)."""
     data = json.loads(Path(path).read_text())
     data.setdefault("spread", 0.0)
+    data.setdefault("stagger", 0.0)
     data.setdefault("scenario_overrides", {})
     for key in PARAMETERS:
         val = data.get(key)
@@ -103,7 +111,7 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
 def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
     """The actions of a read policy file."""
     return offset_actions(float(data["distance"]), float(data["outward"]),
-                          float(data.get("spread", 0.0)))
+                          float(data.get("spread", 0.0)), float(data.get("stagger", 0.0)))
 
 
 def score(result: Mapping[str, Any]) -> tuple[float, ...]:
@@ -166,44 +174,20 @@ def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
     interface = {k: v for k, v in overrides.items() if k.startswith("action.")}
     return {"kind": KIND, "action_mode": "reference", "controller": controller,
             "distance": float(best_dist), "spread": float(best_spread),
-            "outward": float(best_out), "scenario_overrides": interface, "task": task_name,
-            "calibration": {"episodes": episodes, "seeds": [seed, seed + episodes - 1],
+            "outward": float(best_out), "stagger": 0.0, "scenario_overrides": interface,
+            "task": task_name,
+            "calibration": {"search": "coordinate", "candidates": len(run.points),
+                            "episodes": episodes, "seeds": [seed, seed + episodes - 1],
                             "overrides": overrides,
                             "wall_time_s": round(time.perf_counter() - t0, 1),
                             "points": run.points}}
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="formation calibrate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--task", required=True, help="a task of `formation tasks`")
-    p.add_argument("--controller", default="ppc", help="inner controller (default ppc)")
-    p.add_argument("--episodes", type=int, default=16,
-                   help=f"training episodes per grid point (seeds {TRAIN_SEED}..; default 16)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
-                   help="dotted scenario override (repeatable; action.* ones are recorded "
-                        "in the policy file and imposed at evaluation)")
-    p.add_argument("--out", required=True, help="the policy file to write (.json)")
-    args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error("--episodes must be >= 1")
-    if not args.out.endswith(".json"):
-        p.error(f"--out must end in .json; got {args.out!r}")
-    try:
-        from training.errors import parse_set
+    """``formation calibrate`` (:func:`training.calibration.main`)."""
+    from training.calibration import main as calibrate_main
 
-        doc = calibrate(args.task, args.controller, args.episodes,
-                        overrides=parse_set(args.set))
-    except ValueError as exc:
-        print(f"formation calibrate: error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"formation calibrate: {args.task} -> distance {doc['distance']:+.3f}, spread "
-          f"{doc['spread']:+.3f}, outward {doc['outward']:+.3f} "
-          f"({len(doc['calibration']['points'])} points, "
-          f"{doc['calibration']['wall_time_s']} s); {out}")
-    return 0
+    return calibrate_main(argv)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,9 @@ A policy is one of
   decides the action mode and the inner controller; without a sidecar, ``residual`` +
   ``ppc`` is assumed. The policy acts on per-follower observations with parameter
   sharing: observations (B * F, obs) -> actions (B * F, 2), deterministic;
-- a constant-offset policy file (``.json``, written by ``formation calibrate``);
+- a policy file (``.json``, written by ``formation calibrate``): a constant reference
+  offset (:mod:`training.offset_policy`) or the integral outer loop on the reference
+  (:mod:`training.pi_policy`), both in reference mode (:func:`read_policy_file`);
 - an :class:`~formation_env.controller.InnerController` instance (residual mode, zero
   action): for tests and user extensions.
 
@@ -35,6 +37,9 @@ from baselines import CONTROLLERS
 from formation_env.config import ACTION_MODES, EnvConfig
 from formation_env.core import FormationSim
 
+POLICY_FILE_KINDS = {"constant-offset": "training.offset_policy",
+                     "pi-loop": "training.pi_policy"}
+"""Kinds of JSON policy file -> the module that reads and runs them."""
 REFERENCE_POLICIES: tuple[str, ...] = tuple(CONTROLLERS)
 """Policy names that mean: residual mode, that inner controller, zero action (every
 controller of :func:`baselines.make_controller`)."""
@@ -63,6 +68,10 @@ class PolicySpec:
         ignored_overrides: sidecar overrides not imposed (training-task settings).
         act: observations (B, F, obs) float32 -> actions (B, F, 2) in [-1, 1]; None means
             the zero action.
+        training_config: the scenario a learned model was trained on (from its sidecar's
+            ``scenario`` and ``scenario_overrides``), or a policy file's calibration task;
+            None when not recorded. An evaluation names every field it differs in
+            (:mod:`training.config_diff`).
     """
 
     label: str
@@ -72,6 +81,7 @@ class PolicySpec:
     scenario_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     ignored_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     act: Callable[[np.ndarray], np.ndarray] | None = None
+    training_config: EnvConfig | None = None
 
     @property
     def controller_name(self) -> str | None:
@@ -195,16 +205,11 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
     if isinstance(policy, str) and policy == "zero":
         return PolicySpec(label="zero", action_mode="torque")
     if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
-        from training.offset_policy import is_policy_file, policy_actions, read_policy_file
-
-        if not is_policy_file(policy):
-            raise ValueError(f"policy file {str(policy)!r} not found or not a constant-offset "
-                             "policy (formation calibrate writes them)")
-        data = read_policy_file(policy)
+        data, act = read_policy_file(policy)
         return PolicySpec(label=str(policy), action_mode="reference",
                           controller=data["controller"], controller_overrides=ov,
-                          scenario_overrides=dict(data["scenario_overrides"]),
-                          act=policy_actions(data))
+                          scenario_overrides=dict(data["scenario_overrides"]), act=act,
+                          training_config=_task_config(data))
     if isinstance(policy, (str, Path)):
         path = Path(policy)
         rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
@@ -218,11 +223,72 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
                           controller=meta["controller"] if meta["action_mode"] != "torque" else None,
                           controller_overrides={**meta["controller_overrides"], **ov},
                           scenario_overrides=interface, ignored_overrides=ignored,
-                          act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta))
+                          act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta),
+                          training_config=_training_scenario(meta))
     if all(hasattr(policy, a) for a in ("reset", "step", "funnel_violation")):
         return PolicySpec(label=type(policy).__name__, action_mode="residual", controller=policy)
     raise ValueError(f"policy must be one of {POLICY_NAMES}, a saved model path (.zip) or an "
                      f"InnerController; got {policy!r}")
+
+
+def _training_scenario(meta: Mapping[str, Any]) -> EnvConfig | None:
+    """The scenario a model was trained on, from its sidecar (None when it names none or
+    it cannot be built any more)."""
+    if not isinstance(meta.get("scenario"), str):
+        return None
+    from formation_env.presets import resolve
+
+    try:
+        cfg = resolve(meta["scenario"])
+        return cfg.replace(**{**_flatten(meta.get("scenario_overrides") or {}),
+                              "action.mode": meta["action_mode"]})
+    except (ValueError, TypeError, OSError):
+        return None
+
+
+def _task_config(data: Mapping[str, Any]) -> EnvConfig | None:
+    """The task a policy file was calibrated on, with its interface overrides (None when
+    the file names no known task)."""
+    from formation_env.tasks import TASKS
+
+    task = TASKS.get(str(data.get("task")))
+    if task is None:
+        return None
+    try:
+        return task.config(**{**dict(data.get("scenario_overrides") or {}),
+                              "action.mode": "reference"})
+    except (ValueError, TypeError):
+        return None
+
+
+def policy_file_kind(path: str | Path) -> str | None:
+    """The ``kind`` of a JSON policy file of :data:`POLICY_FILE_KINDS`, or None (not a
+    readable JSON object of a known kind, or no such file)."""
+    p = Path(path)
+    if p.suffix.lower() != ".json" or not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    return kind if kind in POLICY_FILE_KINDS else None
+
+
+def read_policy_file(path: str | Path
+                     ) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
+    """A policy file's checked contents and its actions, obs (B, F, n) -> (B, F, 2);
+    ValueError naming the file (and the field) otherwise."""
+    import importlib
+
+    kind = policy_file_kind(path)
+    if kind is None:
+        raise ValueError(f"policy file {str(path)!r} not found or not a "
+                         f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation calibrate "
+                         "writes them)")
+    module = importlib.import_module(POLICY_FILE_KINDS[kind])
+    data = module.read_policy_file(path)
+    return data, module.policy_actions(data)
 
 
 def policy_config(spec: PolicySpec, config: EnvConfig,
@@ -257,6 +323,7 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
     return FormationSim(cfg, batch_size=batch, controller=spec.controller)
 
 
-__all__ = ["INTERFACE_PREFIXES", "POLICY_NAMES", "REFERENCE_POLICIES", "SIDECAR_KEYS",
-           "PolicySpec", "make_policy", "make_sim", "policy_config", "read_model_metadata",
-           "sidecar_path", "split_model_overrides"]
+__all__ = ["INTERFACE_PREFIXES", "POLICY_FILE_KINDS", "POLICY_NAMES", "REFERENCE_POLICIES",
+           "SIDECAR_KEYS", "PolicySpec", "make_policy", "make_sim", "policy_config",
+           "policy_file_kind", "read_model_metadata", "read_policy_file", "sidecar_path",
+           "split_model_overrides"]

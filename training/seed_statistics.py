@@ -25,10 +25,12 @@ The bootstrap uses a fixed generator seed, so intervals are reproducible.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, Union
 
 import numpy as np
 
+Scores = Union[Sequence[float], np.ndarray]
+"""Per-seed scores: a sequence of floats or a 1-d array."""
 RESAMPLES = 2000
 GENERATOR_SEED = 0
 # two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom (t_{0.975, df})
@@ -37,7 +39,7 @@ _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 
          2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
 
 
-def _scores(values: Sequence[float], name: str = "values") -> np.ndarray:
+def _scores(values: Scores, name: str = "values") -> np.ndarray:
     x = np.asarray(list(values), dtype=float)
     if x.ndim != 1 or x.size == 0:
         raise ValueError(f"{name} must be a non-empty sequence of per-seed scores; got {x.shape}")
@@ -53,7 +55,7 @@ def t_quantile(df: int) -> float:
     return _T975[df - 1] if df <= len(_T975) else 1.959963984540054
 
 
-def t_interval(values: Sequence[float]) -> tuple[float, list[float]]:
+def t_interval(values: Scores) -> tuple[float, list[float]]:
     """(mean, [lo, hi]): the mean of the per-seed scores and its 95 % t-interval
     (a single seed has no interval: [nan, nan])."""
     x = _scores(values)
@@ -64,7 +66,7 @@ def t_interval(values: Sequence[float]) -> tuple[float, list[float]]:
     return mean, [mean - half, mean + half]
 
 
-def iqm(values: Sequence[float]) -> float:
+def iqm(values: Scores) -> float:
     """Interquartile mean: the mean of the sorted scores without the lowest and the highest
     ``floor(n / 4)`` (``scipy.stats.trim_mean(x, 0.25)``, the definition rliable uses)."""
     x = np.sort(_scores(values))
@@ -72,8 +74,8 @@ def iqm(values: Sequence[float]) -> float:
     return float(x[k:x.size - k].mean())
 
 
-def bootstrap_over_seeds(values: Sequence[float], statistic: Callable[[np.ndarray], float]
-                         = iqm) -> list[float]:
+def bootstrap_over_seeds(values: Scores,
+                         statistic: Callable[[np.ndarray], float] = iqm) -> list[float]:
     """95 % percentile-bootstrap interval of ``statistic`` over per-seed scores, resampling
     seeds with replacement (``RESAMPLES`` times, generator seed ``GENERATOR_SEED``)."""
     x = _scores(values)
@@ -86,7 +88,7 @@ def bootstrap_over_seeds(values: Sequence[float], statistic: Callable[[np.ndarra
     return [float(lo), float(hi)]
 
 
-def probability_of_improvement(x: Sequence[float], y: Sequence[float],
+def probability_of_improvement(x: Scores, y: Scores,
                                lower_is_better: bool = True) -> tuple[float, list[float]]:
     """(P(X better than Y), 95 % bootstrap interval) over pairs of seeds, ties counting
     one half; "better" is smaller when ``lower_is_better`` (errors), larger otherwise
@@ -108,7 +110,7 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float],
     return point, [float(lo), float(hi)]
 
 
-def seed_summary(values: Sequence[float]) -> dict[str, Any]:
+def seed_summary(values: Scores) -> dict[str, Any]:
     """The over-seeds statistics of one metric: ``seeds``, ``mean`` with ``mean_ci95``
     (t-interval), ``iqm`` with ``iqm_ci95`` (bootstrap over seeds), ``min``, ``max``."""
     x = _scores(values)

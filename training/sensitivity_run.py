@@ -94,7 +94,8 @@ class _Episodes:
     def finish(self, b: int, terminated: bool) -> None:
         st = self.sim.require_state()
         ctrl = self.sim.controller
-        row = episode_metrics(st.stats, st.time, st.followers, b)
+        row = episode_metrics(st.stats, st.time, st.followers, b,
+                              self.sim.config.success.slot_error)
         diagnose = getattr(ctrl, "diagnostics", None)
         diag = diagnose() if callable(diagnose) else None
         if diag is not None and "max_abs_z" in diag:

@@ -4,6 +4,15 @@
 metrics as :mod:`formation_env.metrics` defines them) into the numbers a results file
 reports. Over K episodes:
 
+- ``success_rate`` (headline): fraction of episodes with ``success`` (no robot collision,
+  no obstacle collision, connected throughout, not diverged, and a slot-error RMS at most
+  ``formation_env.metrics.SUCCESS_SLOT_ERROR`` = 1.0 m, its docstring says why); ``success_episodes`` counts
+  them. Every episode counts: one that ended before the steady-state window failed.
+- ``slot_error_rms`` [m] (headline), ``slot_error_max`` [m]: per episode the RMS and the
+  max, over followers and env steps of the steady-state window, of the world-frame
+  distance from each follower to its nominal slot (``formation_env.metrics``), then the
+  mean over the episodes that entered the window (like the two RMS below). A policy cannot
+  hold it by trading the bearing for the distance or the reverse.
 - ``distance_error_rms`` [m], ``bearing_error_rms`` [rad]: RMS over all followers and
   every physics sub-step of the steady-state window (t > duration / 2 of the *scheduled*
   episode, accumulated by the simulator at the physics rate), then the mean over
@@ -39,7 +48,7 @@ reports. Over K episodes:
   non-finite value is written as ``null``, never silently averaged over the rest.
 - ``<metric>_ci95 = [lo, hi]``: for means (errors, torques) a percentile bootstrap over
   episodes (2000 resamples, fixed generator seed 0, so the interval is reproducible); for
-  rates (connectivity, collision, funnel violation) the Wilson score interval, which
+  rates (success, connectivity, collision, funnel violation) the Wilson score interval, which
   stays honest at 0 % and 100 %. ``ci_method`` in every result says so.
 
 Non-finite numbers are written to JSON as ``null``.
@@ -63,8 +72,12 @@ CI_METHOD = {
              f"generator seed {BOOTSTRAP_SEED})",
     "rates": "Wilson score interval",
 }
-MEAN_METRICS = ("distance_error_rms", "bearing_error_rms", "torque_rms", "torque_variation")
-RATE_METRICS = ("connectivity_rate", "collision_rate", "funnel_violation_rate")
+MEAN_METRICS = ("slot_error_rms", "slot_error_max", "distance_error_rms", "bearing_error_rms",
+                "torque_rms", "torque_variation")
+RATE_METRICS = ("success_rate", "connectivity_rate", "collision_rate", "funnel_violation_rate")
+WINDOW_METRICS = frozenset({"slot_error_rms", "slot_error_max", "distance_error_rms",
+                            "bearing_error_rms"})
+"""The means over the episodes that entered the steady-state window only."""
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list[float]:
@@ -106,11 +119,19 @@ def _mean(values: Sequence[float], include: Sequence[bool]) -> float:
 def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """The summary metrics of per-episode rows (see the module docstring)."""
     n = len(rows)
+    lacking = [k for k in PER_EPISODE_KEYS if any(k not in r for r in rows)]
+    if lacking:
+        raise ValueError(f"per-episode rows without {', '.join(lacking)} (written by an older "
+                         "version: evaluate those episodes again)")
     col = {k: [r[k] for r in rows] for k in PER_EPISODE_KEYS}
     out: dict[str, Any] = {}
+    successes = int(sum(col["success"]))
+    out["success_rate"] = successes / n
+    out["success_rate_ci95"] = wilson_interval(successes, n)
+    out["success_episodes"] = successes
     in_window = [w > 0 for w in col["window_substeps"]]
     for key in MEAN_METRICS:
-        include = in_window if key in ("distance_error_rms", "bearing_error_rms") else [True] * n
+        include = in_window if key in WINDOW_METRICS else [True] * n
         out[key] = _mean(col[key], include)
         vals = [v for v, ok in zip(col[key], include) if ok]
         out[f"{key}_ci95"] = bootstrap_interval(vals) if math.isfinite(out[key]) \
@@ -150,4 +171,4 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "CI_METHOD", "MEAN_METRICS", "RATE_METRICS",
-           "Z_CHANNELS", "bootstrap_interval", "summarize", "wilson_interval"]
+           "WINDOW_METRICS", "Z_CHANNELS", "bootstrap_interval", "summarize", "wilson_interval"]

@@ -2,6 +2,7 @@
 
     python -m training.suite run [--out runs/suite] [--jobs 2] [--only SUBSTRING] [--timesteps N]
     python -m training.suite evaluate [--out runs/suite] [--json FILE] [--episodes K]
+                                      [--ladder FILE] [--models DIR]
     python -m training.suite ship [--out runs/suite] [--models training/models]
     python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
     python -m training.suite table --json FILE [--depth FILE]
@@ -12,12 +13,17 @@ process (its log in ``train.log`` beside the run). A run whose ``summary.json`` 
 skipped, so an interrupted suite resumes where it stopped (an interrupted run restarts
 from its newest checkpoint).
 
-``evaluate`` evaluates, on each task's held-out seeds, the PPC (zero action), the PPC
-with the constant offset calibrated on training seeds (``training/models/offset_<task>.json``,
-written by ``formation calibrate`` when missing) and the final model of every finished
-run, and writes one JSON document: per task the results (``formation eval``'s schema) and
-per configuration the mean and spread over training seeds of the task's headline metrics,
-the paired difference to the PPC per held-out episode, and each run's wall time.
+``evaluate`` evaluates, on each task's held-out seeds, the baseline ladder
+(:mod:`training.ladder`, configured in ``training/configs/suite/ladder.yaml``: the PPC and
+its registered variants, the PPC with the constant reference offset of the joint search
+and with the integral loop on the reference, both calibrated on training seeds into
+``training/models/ladder_<kind>_<task>.json`` when missing), the older coordinate-search
+offset ``training/models/offset_<task>.json`` where it exists (the warm start of
+``warm_obstacle_behind``), and the final model of every finished run, on the plan's tasks
+and the ladder's, and writes one JSON document: per task the results (``formation eval``'s
+schema) and per configuration the mean and spread over training seeds of the task's
+headline metrics, the paired difference per held-out episode to the PPC, to the
+calibrated offset and to the integral loop, and each run's wall time.
 
 ``ship`` exports the best run per task, selected on validation seeds, into
 ``training/models/``; ``depth`` evaluates policies on chains of growing depth and on
@@ -33,7 +39,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -101,30 +107,38 @@ def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
 RATE_KEYS = ("action.reference_distance_rate", "action.reference_bearing_rate")
 """The reference runs' interface settings the constant-offset baseline is calibrated with
 (the same rate limits as the learned policy it is compared with)."""
+NOT_INTERFACE = ("action.reference_start", "action.reference_command")
+"""Action settings of a reference run the integral loop does not take over (it starts at
+zero offset; it always runs the increment command)."""
 
 
-def calibration_overrides(task: str) -> dict[str, Any]:
-    """The rate limits of the plan's reference-shaping config for ``task``."""
+def _reference_overrides(task: str) -> dict[str, Any]:
     import yaml
 
     for name, t in PLAN:
         if t == task and name.startswith("ref_"):
             data = yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
-            over = data["env"]["scenario_overrides"]
-            return {k: over[k] for k in RATE_KEYS if k in over}
+            return dict(data["env"]["scenario_overrides"])
     return {}
 
 
-def _offset_policy(task: str, controller: str = "ppc") -> Path:
-    from training.jsonio import dump_json
-    from training.offset_policy import calibrate
+def calibration_overrides(task: str) -> dict[str, Any]:
+    """The rate limits of the plan's reference-shaping config for ``task`` (the constant
+    offset's interface)."""
+    over = _reference_overrides(task)
+    return {k: over[k] for k in RATE_KEYS if k in over}
 
-    path = MODELS / f"offset_{task.replace('-', '_')}.json"
-    if not path.exists():
-        doc = calibrate(task, controller, overrides=calibration_overrides(task))
-        dump_json(doc, path, indent=1)
-        print(f"suite: calibrated {path}", flush=True)
-    return path
+
+def reference_interface(task: str) -> dict[str, Any]:
+    """The ``action.*`` settings of the plan's reference-shaping config for ``task`` (rate
+    limits and offset band), less :data:`NOT_INTERFACE`: the integral loop's interface."""
+    return {k: v for k, v in _reference_overrides(task).items()
+            if k.startswith("action.") and k not in NOT_INTERFACE}
+
+
+def ladder_interfaces(task: str) -> dict[str, dict[str, Any]]:
+    """Per calibrated rung of :mod:`training.ladder`, the interface it is calibrated in."""
+    return {"offset": calibration_overrides(task), "pi-loop": reference_interface(task)}
 
 
 def _paired(rows: Sequence[dict[str, Any]], base: Sequence[dict[str, Any]], key: str
@@ -153,22 +167,44 @@ def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> d
             "ci95": bootstrap_interval(finite), "n": len(finite)}
 
 
-def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
-    """Results of every task of the plan (module docstring)."""
+def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None = None,
+                   models: Path = MODELS, tasks: Sequence[str] | None = None,
+                   overrides: Mapping[str, Any] | None = None, split: str = "validation",
+                   commit: str | None = None) -> dict[str, Any]:
+    """Results of every task of the plan and of the ladder (module docstring); ``ladder``:
+    the ladder config (default :data:`training.ladder.CONFIG`), ``models``: where the
+    calibrated rungs are read from (and written to when missing); ``tasks``: only these
+    (default: the plan's, then the ladder's); ``overrides``: dotted scenario overrides of
+    every evaluated task (quick checks; the calibrations do not see them); ``split``: the
+    task seeds evaluated ("validation", the CLI's default, or "test", the published
+    tables' :data:`formation_env.tasks.TEST_SEED` range); ``commit``: the checked commit
+    of the code (``provenance.require_clean_tree``), else the plain git commit."""
     from formation_env.tasks import get_task
     from training.evaluate import evaluate
+    from training.ladder import CONFIG, LABELS, ladder_policies, load_ladder
     from training.provenance import git_commit
 
-    doc: dict[str, Any] = {"git_commit": git_commit(), "tasks": {}}
-    for task_name in dict.fromkeys(t for _, t in PLAN):
+    rungs = load_ladder(CONFIG if ladder is None else ladder)
+    doc: dict[str, Any] = {"git_commit": commit or git_commit(), "split": split,
+                           "ladder": rungs, "tasks": {}}
+    names = [*(t for _, t in PLAN), *rungs["tasks"]] if tasks is None else list(tasks)
+    for task_name in dict.fromkeys(names):
         task = get_task(task_name)
-        cfg = task.config()
-        k = task.episodes if episodes is None else episodes
+        cfg = task.config(**dict(overrides or {}))
+        first, k = task.seeds(split)
+        k = k if episodes is None else episodes
         t0 = time.perf_counter()
-        ppc = evaluate("ppc", cfg, k, task.seed)
-        offset = evaluate(str(_offset_policy(task_name)), cfg, k, task.seed)
-        entry: dict[str, Any] = {"episodes": k, "seed": task.seed, "headline": task.headline,
-                                 "results": {"ppc": ppc, "ppc+offset": offset}, "configs": {}}
+        results = {name: evaluate(policy, cfg, k, first) for name, policy in
+                   ladder_policies(task_name, ladder_interfaces(task_name), models,
+                                   rungs).items()}
+        coordinate = MODELS / f"offset_{task_name.replace('-', '_')}.json"
+        if coordinate.is_file():
+            results["ppc+offset-coordinate"] = evaluate(str(coordinate), cfg, k, first)
+        ppc = results["ppc"]
+        offset = results.get(LABELS["offset"])
+        pi_loop = results.get(LABELS["pi-loop"])
+        entry: dict[str, Any] = {"episodes": k, "seed": first, "headline": task.headline,
+                                 "results": results, "configs": {}}
         for name, t in PLAN:
             if t != task_name:
                 continue
@@ -177,7 +213,7 @@ def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
                 d = run_dir(out, name, s)
                 if not (d / "summary.json").exists():
                     continue
-                r = evaluate(str(d / "final_model.zip"), cfg, k, task.seed)
+                r = evaluate(str(d / "final_model.zip"), cfg, k, first)
                 summary = json.loads((d / "summary.json").read_text())
                 chain = float(summary["wall_clock_chain_s"])  # the model's training time
                 r["train"] = {"timesteps": summary["timesteps"], "wall_clock_s": chain,
@@ -195,8 +231,10 @@ def evaluate_suite(out: Path, episodes: int | None = None) -> dict[str, Any]:
                         for m in ("distance_error_rms", "torque_variation")},
                     "pooled_vs_ppc": {m: _pooled(list(runs.values()), ppc, m)
                                       for m in ("distance_error_rms", "torque_variation")},
-                    "pooled_vs_offset": {m: _pooled(list(runs.values()), offset, m)
-                                         for m in ("distance_error_rms", "torque_variation")},
+                    **{f"pooled_vs_{rung}": {m: _pooled(list(runs.values()), base, m)
+                                             for m in ("distance_error_rms", "torque_variation")}
+                       for rung, base in (("offset", offset), ("pi_loop", pi_loop))
+                       if base is not None},
                     "wall_clock_s": [runs[s]["train"]["wall_clock_s"] for s in sorted(runs)],
                     "timesteps": [runs[s]["train"]["timesteps"] for s in sorted(runs)],
                 }
@@ -215,10 +253,21 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--jobs", type=int, default=2)
     r.add_argument("--only", default=None, help="only runs whose '<name>-s<seed>' contains this")
     r.add_argument("--timesteps", type=int, default=None)
-    e = sub.add_parser("evaluate", help="evaluate the PPC, the offset baseline and every run")
+    e = sub.add_parser("evaluate", help="evaluate the baseline ladder and every run")
     e.add_argument("--out", default="runs/suite")
+    e.add_argument("--ladder", default=None,
+                   help="the ladder config (default training/configs/suite/ladder.yaml)")
+    e.add_argument("--models", default=str(MODELS),
+                   help="where the calibrated rungs are read from (written when missing)")
     e.add_argument("--json", default=None, help="write the results document here")
     e.add_argument("--episodes", type=int, default=None, help="default: each task's")
+    e.add_argument("--split", choices=("validation", "test"), default="validation",
+                   help="the tasks' validation seeds (default) or the test split "
+                        "(for the published tables, used once)")
+    for q in (e,):
+        q.add_argument("--allow-dirty", action="store_true",
+                       help="write results from a tree with uncommitted changes (marked "
+                            "'-dirty'); refused otherwise")
     sh = sub.add_parser("ship", help="export the best run per task (validation seeds)")
     sh.add_argument("--out", default="runs/suite")
     sh.add_argument("--models", default=str(MODELS))
@@ -227,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--depths", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
     d.add_argument("--episodes", type=int, default=32)
     d.add_argument("--json", default=None)
+    d.add_argument("--allow-dirty", action="store_true",
+                   help="write results from a tree with uncommitted changes")
     t = sub.add_parser("table", help="markdown tables from the JSON documents")
     t.add_argument("--json", required=True, help="the document of `evaluate`")
     t.add_argument("--depth", default=None, help="the document of `depth`")
@@ -252,12 +303,27 @@ def main(argv: list[str] | None = None) -> int:
         if docs["--depth"] is not None:
             print(suite_report.depth_markdown(docs["--depth"]))
         return 0
+    from training.provenance import DirtyTreeError, require_clean_tree
+
+    try:  # published results come from committed code only (checked before the work)
+        commit = require_clean_tree("the suite's results", args.allow_dirty)
+    except DirtyTreeError as e:
+        p.error(str(e))
+    if args.json:
+        try:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            p.error(f"--json {args.json}: cannot create its folder ({e})")
     if args.command == "depth":
         if min(args.depths) < 1 or args.episodes < 1:
             p.error("--depths and --episodes must be >= 1")
         doc = suite_report.depth_report(args.policy, args.depths, args.episodes)
     else:
-        doc = evaluate_suite(Path(args.out), args.episodes)
+        if args.episodes is not None and args.episodes < 1:
+            p.error("--episodes must be >= 1")
+        doc = evaluate_suite(Path(args.out), args.episodes,
+                             None if args.ladder is None else Path(args.ladder),
+                             Path(args.models), split=args.split, commit=commit)
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
     return 0

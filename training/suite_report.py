@@ -66,9 +66,9 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
     return record
 
 
-_BRIEF = ("distance_error_rms", "bearing_error_rms", "torque_variation", "connectivity_rate",
-          "collision_episodes", "robot_collision_episodes", "obstacle_collision_episodes",
-          "funnel_violation_rate")
+_BRIEF = ("success_rate", "slot_error_rms", "slot_error_max", "distance_error_rms",
+          "bearing_error_rms", "torque_variation", "connectivity_rate", "collision_episodes",
+          "robot_collision_episodes", "obstacle_collision_episodes", "funnel_violation_rate")
 
 
 def _brief(result: Mapping[str, Any]) -> dict[str, Any]:
@@ -107,13 +107,21 @@ def depth_report(policies: Sequence[str], depths: Sequence[int], episodes: int,
 
 
 # ---------------------------------------------------------------------- markdown
-_NAMES = {"distance_error_rms": "distance RMS [m]", "bearing_error_rms": "bearing RMS [rad]",
+CORE_COLUMNS = ("success_rate", "slot_error_rms", "robot_collision_episodes",
+                "obstacle_collision_episodes", "bearing_error_rms", "distance_error_rms",
+                "torque_variation")
+"""What every table reports (after a task's headline metrics, if these are not among them):
+success, slot error, robot and obstacle collisions apart, bearing and distance RMS, torque
+variation."""
+_NAMES = {"success_rate": "success", "slot_error_rms": "slot RMS [m]",
+          "slot_error_max": "slot max [m]",
+          "distance_error_rms": "distance RMS [m]", "bearing_error_rms": "bearing RMS [rad]",
           "torque_variation": "torque variation [N m/s]", "connectivity_rate": "connected",
           "collision_episodes": "collision eps", "robot_collision_episodes": "robot-collision eps",
           "obstacle_collision_episodes": "obstacle-hit eps",
           "funnel_violation_rate": "funnel-violation eps"}
 _COUNTS = ("collision_episodes", "robot_collision_episodes", "obstacle_collision_episodes")
-_RATES = ("connectivity_rate", "funnel_violation_rate")
+_RATES = ("success_rate", "connectivity_rate", "funnel_violation_rate")
 
 
 def _cell(key: str, value: Any, episodes: int) -> str:
@@ -132,10 +140,12 @@ def _label(name: str) -> str:
 
 def suite_markdown(doc: Mapping[str, Any]) -> str:
     """Per task: the PPC, the calibrated-offset PPC and every configuration (its seeds one
-    by one, then paired differences to the PPC and wall time)."""
+    by one, then paired differences to the PPC and wall time); the columns are the task's
+    headline metrics, then those of :data:`CORE_COLUMNS` the headline lacks."""
     lines: list[str] = []
     for task_name, entry in doc["tasks"].items():
         k, head = entry["episodes"], list(entry["headline"])
+        head += [c for c in CORE_COLUMNS if c not in head]
         lines += [f"**`{task_name}`** ({k} held-out episodes, seeds {entry['seed']}.."
                   f"{entry['seed'] + k - 1})", "",
                   "| policy | " + " | ".join(_NAMES.get(m, m) for m in head) + " |",
@@ -187,11 +197,12 @@ def _spread_text(s: Mapping[str, Any]) -> str:
 
 
 def depth_markdown(doc: Mapping[str, Any]) -> str:
-    """One row per case and policy: connectivity, robot collisions, funnel violations and
-    the distance-error RMS."""
+    """One row per case and policy: success, slot-error RMS, robot and obstacle collisions,
+    connectivity, funnel violations, bearing and distance RMS, torque variation."""
     k = doc["episodes"]
-    cols = ("connectivity_rate", "robot_collision_episodes", "funnel_violation_rate",
-            "distance_error_rms")
+    cols = ("success_rate", "slot_error_rms", "robot_collision_episodes",
+            "obstacle_collision_episodes", "connectivity_rate", "funnel_violation_rate",
+            "bearing_error_rms", "distance_error_rms", "torque_variation")
     lines = ["| case | depth | policy | " + " | ".join(_NAMES[c] for c in cols) + " |",
              "|---" * (len(cols) + 3) + "|"]
     for label, case in doc["cases"].items():
@@ -201,5 +212,5 @@ def depth_markdown(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["VALIDATION_EPISODES", "VALIDATION_SEED", "depth_markdown", "depth_report",
+__all__ = ["CORE_COLUMNS", "VALIDATION_EPISODES", "VALIDATION_SEED", "depth_markdown", "depth_report",
            "select_and_ship", "suite_markdown"]

@@ -19,6 +19,7 @@ from formation_env.config.task import (
     ObservationConfig,
     RewardConfig,
     SimConfig,
+    SuccessConfig,
     TerminationConfig,
 )
 from formation_env.config.world import (
@@ -60,6 +61,7 @@ class EnvConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     action: ActionConfig = field(default_factory=ActionConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
+    success: SuccessConfig = field(default_factory=SuccessConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     random_per_seed: tuple[str, ...] = ()
 
@@ -126,6 +128,7 @@ _SECTIONS: dict[str, type] = {
     "sim": SimConfig,
     "action": ActionConfig,
     "termination": TerminationConfig,
+    "success": SuccessConfig,
     "observation": ObservationConfig,
 }
 
@@ -213,5 +216,5 @@ __all__ = ["ACTION_MODES", "DISTURBANCE_KINDS", "FAULT_KINDS", "LEADER_KINDS", "
            "REFERENCE_COMMANDS", "RESIDUAL_HOLDS", "TOPOLOGIES", "ActionConfig", "DisturbanceConfig", "EnvConfig",
            "FaultConfig", "FaultInterval", "FormationConfig", "InitialConfig", "LeaderConfig",
            "ModelConfig", "Obstacle", "ObstacleConfig", "ObservationConfig", "RewardConfig",
-           "RobotParams", "SensingConfig", "SimConfig", "TerminationConfig", "from_dict",
+           "RobotParams", "SensingConfig", "SimConfig", "SuccessConfig", "TerminationConfig", "from_dict",
            "to_dict"]

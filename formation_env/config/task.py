@@ -1,5 +1,5 @@
-"""Configuration of the task: reward, time stepping, actions, observations and termination
-(frozen, validated dataclasses; see :mod:`formation_env.config`)."""
+"""Configuration of the task: reward, time stepping, actions, observations, termination and
+what counts as a success (frozen, validated dataclasses; see :mod:`formation_env.config`)."""
 
 from __future__ import annotations
 
@@ -187,6 +187,20 @@ class ObservationConfig:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             require_bool(f"observation.{f.name}", getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class SuccessConfig:
+    """When an episode counts as a success (``formation_env.metrics``): no robot collision,
+    no obstacle collision, connected throughout, not diverged, and a steady-window
+    slot-error RMS of at most ``slot_error`` [m]. The default (1.0 m, a third of the 3 m
+    spacing) admits the detours that obstacles on the slots force; the benchmark tasks
+    without obstacles judge with 0.25 m (``formation_env.tasks``)."""
+
+    slot_error: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_positive("success.slot_error", self.slot_error)
 
 
 @dataclass(frozen=True)

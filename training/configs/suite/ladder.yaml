@@ -1,0 +1,19 @@
+# The baseline ladder of the task suite: the non-learned policies every task is evaluated
+# with beside the learned runs (`python -m training.suite evaluate`; training/ladder.py).
+#   - the PPC and its registered variants (every baselines.CONTROLLERS name matching one of
+#     `controllers`, fnmatch patterns), zero action;
+#   - the PPC with the constant reference offset of the joint search (`offset`) and with
+#     the integral loop on the reference (`pi-loop`), each calibrated on training seeds by
+#     `formation calibrate` into training/models/ladder_<kind>_<task>.json when missing,
+#     in the interface of the task's reference-shaping config (rate limits; the pi-loop
+#     also its offset band, with the increment command).
+# Budgets: candidates evaluated (at least the coarse grid's: offset 360, pi-loop 80), each on
+# `episodes` training episodes; objective: auto (success rate, then slot error, when the
+# evaluation rows have them; else collisions, connectivity, funnel violations, distance
+# error) or score; max_torque_ratio (optional) penalises torque variation above R x the
+# PPC's on the same training episodes.
+tasks: all          # every task of formation_env.tasks.TASKS, or a list of names
+controllers: ["ppc*"]
+calibrated:
+  offset: {budget: 420, episodes: 16, objective: auto}
+  pi-loop: {budget: 120, episodes: 16, objective: auto}

@@ -1,0 +1,106 @@
+"""The baseline ladder of the task suite: the non-learned policies each task is evaluated
+with beside the learned runs, read from ``training/configs/suite/ladder.yaml``.
+
+The rungs, in the order the results list them:
+
+- ``ppc``: the paper's controller (residual mode, zero action); then every registered
+  variant of it (the names of :data:`baselines.CONTROLLERS` matching the config's
+  ``controllers`` patterns: ``ppc-deep``, ``ppc-safe``, ...), each by its name;
+- ``ppc+offset``: the PPC with the constant reference offset of the joint search
+  (:func:`training.calibration.calibrate_offset`);
+- ``ppc+pi-loop``: the PPC with the integral loop on the reference
+  (:mod:`training.pi_policy`, :func:`training.calibration.calibrate_pi`).
+
+The two calibrated rungs are tuned on training seeds only, with the budget, episodes and
+objective of the config, in the interface of the task's learned reference-shaping policy
+(the suite passes its ``action.*`` settings), and written to
+``training/models/ladder_<kind>_<task>.json`` when that file is missing; an existing file
+is used as it is (its ``calibration`` record says how it was made).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from pathlib import Path
+from typing import Any, Mapping
+
+CONFIG = Path(__file__).resolve().parent / "configs" / "suite" / "ladder.yaml"
+CALIBRATED = ("offset", "pi-loop")
+"""The calibrated rungs (``formation calibrate --kind``), in order."""
+LABELS = {"offset": "ppc+offset", "pi-loop": "ppc+pi-loop"}
+"""Result names of the calibrated rungs."""
+KEYS = {"budget", "episodes", "objective", "max_torque_ratio"}
+
+
+def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
+    """The ladder config, checked (ValueError naming the file and field): ``{"tasks":
+    [names], "controllers": [names], "calibrated": {kind: {budget, episodes, objective,
+    max_torque_ratio}}}`` with the patterns and ``all`` resolved."""
+    import yaml
+
+    from baselines import CONTROLLERS
+    from formation_env.tasks import TASKS
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: must be a mapping")
+    unknown = sorted(set(data) - {"tasks", "controllers", "calibrated"})
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {unknown}")
+    tasks = data.get("tasks", "all")
+    tasks = list(TASKS) if tasks == "all" else tasks
+    if not isinstance(tasks, list) or any(t not in TASKS for t in tasks):
+        raise ValueError(f"{path}: tasks must be 'all' or a list of {tuple(TASKS)}; got {tasks!r}")
+    patterns = data.get("controllers", ["ppc*"])
+    if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
+        raise ValueError(f"{path}: controllers must be a list of name patterns")
+    controllers = [c for c in CONTROLLERS if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
+    if "ppc" not in controllers:
+        raise ValueError(f"{path}: controllers must include ppc (the reference of every "
+                         f"comparison); got {controllers}")
+    calibrated = data.get("calibrated", {}) or {}
+    if not isinstance(calibrated, dict) or any(k not in CALIBRATED for k in calibrated):
+        raise ValueError(f"{path}: calibrated must map kinds among {CALIBRATED} to settings")
+    for kind, settings in calibrated.items():
+        if not isinstance(settings, dict) or set(settings) - KEYS:
+            raise ValueError(f"{path}: calibrated.{kind} must be a mapping with keys among "
+                             f"{sorted(KEYS)}; got {settings!r}")
+    return {"tasks": tasks, "controllers": ["ppc"] + [c for c in controllers if c != "ppc"],
+            "calibrated": {k: dict(calibrated[k]) for k in CALIBRATED if k in calibrated}}
+
+
+def policy_path(models: Path, kind: str, task: str) -> Path:
+    """``models/ladder_<kind>_<task>.json`` (dashes as underscores)."""
+    return Path(models) / f"ladder_{kind.replace('-', '_')}_{task.replace('-', '_')}.json"
+
+
+def calibrated_policy(kind: str, task: str, interface: Mapping[str, Any], models: Path,
+                      settings: Mapping[str, Any]) -> Path:
+    """The policy file of rung ``kind`` for ``task``, calibrated on training seeds (with
+    the dotted ``interface`` overrides and the config's ``settings``) when missing."""
+    from training.calibration import calibrate
+    from training.jsonio import write_json
+
+    path = policy_path(models, kind, task)
+    if not path.exists():
+        doc = calibrate(task, kind, overrides=dict(interface), **dict(settings))
+        write_json(doc, path)
+        cal = doc["calibration"]
+        print(f"suite: calibrated {path} ({cal['candidates']} candidates x {cal['episodes']} "
+              f"training episodes, {cal['wall_time_s']} s)", flush=True)
+    return path
+
+
+def ladder_policies(task: str, interfaces: Mapping[str, Mapping[str, Any]], models: Path,
+                    ladder: Mapping[str, Any]) -> dict[str, str]:
+    """Result name -> policy (a controller name or a policy file) of every rung for
+    ``task``; ``interfaces``: per calibrated kind its dotted ``action.*`` overrides."""
+    out: dict[str, str] = {c: c for c in ladder["controllers"]}
+    for kind, settings in ladder["calibrated"].items():
+        out[LABELS[kind]] = str(calibrated_policy(kind, task, interfaces.get(kind, {}),
+                                                  models, settings))
+    return out
+
+
+__all__ = ["CALIBRATED", "CONFIG", "LABELS", "calibrated_policy", "ladder_policies",
+           "load_ladder", "policy_path"]
