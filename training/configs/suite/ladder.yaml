@@ -14,6 +14,8 @@
 # PPC's on the same training episodes.
 tasks: all          # every task of formation_env.tasks.TASKS, or a list of names
 controllers: ["ppc*"]
+# max_torque_ratio 1.1: the learned policies' target allows at most 1.1x the PPC's torque
+# variation, so the baselines are held to it too (a high-gain loop buys accuracy with it).
 calibrated:
-  offset: {budget: 420, episodes: 16, objective: auto}
-  pi-loop: {budget: 120, episodes: 16, objective: auto}
+  offset: {budget: 420, episodes: 16, objective: auto, max_torque_ratio: 1.1}
+  pi-loop: {budget: 120, episodes: 16, objective: auto, max_torque_ratio: 1.1}
