@@ -329,6 +329,9 @@ INVALID = [
     ("reward.distance_scale", 0.0, "reward.distance_scale"),
     ("sim.physics_dt", 0.1, "sim.physics_dt"),
     ("sim.physics_dt", math.inf, "sim.physics_dt"),
+    ("sim.physics_dt", 1e-9, "sim.physics_dt"),     # 65 s for one env step before
+    ("sim.physics_dt", 1e-300, "sim.physics_dt"),   # died in compiled code before
+    ("sim.duration", 1e300, "sim.duration"),
     ("sim.controller_dt", 0.007, "sim.controller_dt"),
     ("sim.env_dt", 0.055, "sim.env_dt"),
     ("sim.duration", 0.01, "sim.duration"),
@@ -467,3 +470,14 @@ def test_config_is_validated_once_at_construction():
     assert dataclasses.is_dataclass(cfg)
     with pytest.raises(ValueError):
         dataclasses.replace(cfg.sim, physics_dt=-1.0)
+
+
+def test_an_env_step_is_capped_at_a_bounded_number_of_substeps():
+    from formation_env.config.task import MAX_SUBSTEPS, MIN_PHYSICS_DT
+
+    ok = get_preset("default", **{"sim.physics_dt": MIN_PHYSICS_DT, "sim.controller_dt": 0.01,
+                                  "sim.env_dt": MIN_PHYSICS_DT * MAX_SUBSTEPS})
+    assert ok.sim.substeps == MAX_SUBSTEPS
+    with pytest.raises(ValueError, match=f"at most {MAX_SUBSTEPS} physics sub-steps"):
+        get_preset("default", **{"sim.physics_dt": MIN_PHYSICS_DT, "sim.controller_dt": 0.01,
+                                 "sim.env_dt": 0.2})

@@ -55,6 +55,14 @@ class RewardConfig:
         require_bool("reward.relative", self.relative)
 
 
+MIN_PHYSICS_DT = 1e-4
+"""[s] The smallest physics sub-step (0.1 ms, 50x below the default)."""
+MAX_SUBSTEPS = 1000
+"""The most physics sub-steps one env step may take."""
+MAX_DURATION = 86_400.0
+"""[s] The longest episode (a day of simulated time)."""
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Time stepping. The controller period and env step must be whole multiples of dt."""
@@ -65,19 +73,25 @@ class SimConfig:
     duration: float = 30.0  # episode length [s] (truncation)
 
     def __post_init__(self) -> None:
-        check(is_finite(self.physics_dt) and 0 < self.physics_dt <= 0.05, "sim.physics_dt",
-               "in (0, 0.05] s", self.physics_dt)
+        check(is_finite(self.physics_dt) and MIN_PHYSICS_DT <= self.physics_dt <= 0.05,
+              "sim.physics_dt", f"in [{MIN_PHYSICS_DT}, 0.05] s (RK4 at the default 5 ms is "
+              "already converged for these robots; a smaller step only multiplies the work)",
+              self.physics_dt)
         for name in ("controller_dt", "env_dt"):
             val = getattr(self, name)
             require_positive(f"sim.{name}", val)
             ratio = val / self.physics_dt
             check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, f"sim.{name}",
                    f"a whole multiple (>= 1) of sim.physics_dt ({self.physics_dt})", val)
+        check(self.env_dt / self.physics_dt <= MAX_SUBSTEPS + 1e-9, "sim.env_dt",
+              f"at most {MAX_SUBSTEPS} physics sub-steps (sim.physics_dt = {self.physics_dt}) "
+              "per env step, so that one step stays bounded in time", self.env_dt)
         ratio = self.env_dt / self.controller_dt
         check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "sim.env_dt",
                f"a whole multiple of sim.controller_dt ({self.controller_dt})", self.env_dt)
-        check(is_finite(self.duration) and self.duration >= self.env_dt, "sim.duration",
-               f">= sim.env_dt ({self.env_dt})", self.duration)
+        check(is_finite(self.duration) and self.env_dt <= self.duration <= MAX_DURATION,
+              "sim.duration", f"in [sim.env_dt ({self.env_dt}), {MAX_DURATION:g}] s",
+              self.duration)
 
     @property
     def substeps(self) -> int:
