@@ -36,12 +36,11 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     """The ladder config, checked (ValueError naming the file and field): ``{"tasks":
     [names], "controllers": [names], "calibrated": {kind: {budget, episodes, objective,
     max_torque_ratio}}}`` with the patterns and ``all`` resolved."""
-    import yaml
-
     from baselines import CONTROLLERS
+    from formation_env import yamlio
     from formation_env.tasks import TASKS
 
-    data = yaml.safe_load(Path(path).read_text()) or {}
+    data = yamlio.load_file(path) or {}  # names the file; limits, no duplicate keys
     if not isinstance(data, dict):
         raise ValueError(f"{path}: must be a mapping")
     unknown = sorted(set(data) - {"tasks", "controllers", "calibrated"})

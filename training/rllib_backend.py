@@ -164,9 +164,9 @@ def _check_rllib_keys(cfg: Mapping[str, Any]) -> None:
 
 def load_config(path: str | Path) -> dict[str, Any]:
     """Read a YAML run config and resolve it against :data:`DEFAULTS`."""
-    import yaml
+    from formation_env import yamlio
 
-    data = yaml.safe_load(Path(path).read_text()) or {}
+    data = yamlio.load_file(path) or {}  # names the file; limits, no duplicate keys
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a run config must be a mapping")
     return resolve_config(data)

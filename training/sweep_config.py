@@ -201,10 +201,10 @@ def _check_groups(cells: Sequence[SweepCell]) -> None:
 
 def load_sweep_config(path: str | Path) -> SweepConfig:
     """Read and validate a sweep YAML file."""
-    import yaml
+    from formation_env import yamlio
 
     path = Path(path)
-    data = yaml.safe_load(path.read_text())
+    data = yamlio.load_file(path)  # names the file; limits, no duplicate keys
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a sweep file must hold a mapping")
     return sweep_config_from_dict(data, default_name=path.stem)
