@@ -23,7 +23,7 @@ def test_an_alias_bomb_is_refused_before_it_expands(tmp_path):
         yamlio.loads(bomb, "bomb.yaml")
     # also through a scenario file, hidden in the free-text description
     path = tmp_path / "scenario.yaml"
-    path.write_text("preset: default\ndescription: &d " + bomb.split("\n", 1)[0][3:] + "\n"
+    path.write_text("preset: default\ndescription: " + bomb.split("\n", 1)[0][3:] + "\n"
                     + "\n".join("x" + line for line in bomb.splitlines()[1:]) + "\n")
     with pytest.raises(ValueError, match="scenario.yaml: .*aliases are expanded"):
         load_config(path)
