@@ -29,6 +29,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from formation_env.adapters.actions import check_action_array
 from formation_env.adapters.common import (
+    SEED_HIGH,
+    EpisodeSeeds,
+    check_num_envs,
     check_options,
     check_seed,
     check_step_limit,
@@ -54,8 +57,6 @@ from formation_env.render import (
     render_single,
     usable_render_modes,
 )
-
-_SEED_HIGH = 2**31 - 1  # episode seeds drawn for unseeded resets lie in [0, 2**31 - 1)
 
 
 def _env_level(arrays: dict[str, np.ndarray], seeds: np.ndarray) -> dict[str, np.ndarray]:
@@ -109,7 +110,7 @@ class FormationTrackingEnv(gym.Env):
         if seed is not None:
             seed = check_seed("seed", seed)
         super().reset(seed=seed)
-        episode_seed = int(self.np_random.integers(0, _SEED_HIGH)) if seed is None else seed
+        episode_seed = int(self.np_random.integers(0, SEED_HIGH)) if seed is None else seed
         episode_seed = opts.get("episode_seed", episode_seed)
         self._running = False  # until the new episode has started
         obs = start_episodes(self.sim, np.array([episode_seed]))
@@ -153,9 +154,7 @@ class FormationVectorEnv(VectorEnv):
                  max_episode_steps: int | None = None, **overrides: Any) -> None:
         # first: gymnasium's __del__ closes an env whose constructor raised below
         self._renderers: list[Renderer] | None = None
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
+        num_envs = check_num_envs(num_envs)
         self.config = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.info_keys = info_keys(info_level)
@@ -172,50 +171,13 @@ class FormationVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt)),
                          "robot_names": robot_names(f)}
         self.render_mode = render_mode
-        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._seeds = EpisodeSeeds(self.num_envs)  # the episode seeds of each environment
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._running = False
 
-    def _draw_seeds(self, mask: np.ndarray) -> np.ndarray:
-        """Episode seeds of the environments in ``mask``, each from its own generator (as
-        each sub-environment of a sync vector env draws from its own ``np_random``)."""
-        seeds = []
-        for i in map(int, np.flatnonzero(mask)):
-            rng = self._rngs[i]
-            if rng is None:
-                rng = self._rngs[i] = np.random.default_rng()
-            seeds.append(int(rng.integers(0, _SEED_HIGH)))
-        return np.asarray(seeds, dtype=np.int64)
-
-    def _reset_seeds(self, seed: Any) -> np.ndarray:
-        b = self.num_envs
-        if seed is None:
-            return self._draw_seeds(np.ones(b, dtype=bool))
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            given: list[Any] = [check_seed("seed", seed) + i for i in range(b)]
-        elif isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == b:
-            given = [None if s is None else check_seed(f"seed[{i}]", s)
-                     for i, s in enumerate(seed)]
-        else:
-            raise ValueError(f"seed must be None, an integer >= 0 or a list of {b} of them; "
-                             f"got {seed!r}")
-        out = np.zeros(b, dtype=np.int64)
-        for i, s in enumerate(given):
-            if s is None:
-                out[i] = self._draw_seeds(np.arange(b) == i)[0]
-            else:
-                self._rngs[i] = np.random.default_rng(s)
-                out[i] = s
-        return out
-
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         opts = check_options(options)
-        rngs = list(self._rngs)
-        try:
-            seeds = self._reset_seeds(seed)
-        except ValueError:
-            self._rngs = rngs  # a rejected call changes nothing
-            raise
+        seeds = self._seeds.seed(seed)  # a rejected seed changes nothing
         if "episode_seed" in opts:
             seeds = np.full(self.num_envs, opts["episode_seed"], dtype=np.int64)
         self._running = False  # until the new episodes have started
@@ -236,7 +198,7 @@ class FormationVectorEnv(VectorEnv):
                                lambda i: f"follower_{i % f} of env {i // f}")
         again = self._autoreset.copy()  # environments whose episode ended last step
         if again.any():
-            seeds = self._draw_seeds(again)
+            seeds = self._seeds.draw(again)
             start_episodes(self.sim, seeds, mask=again)
             a = np.where(again[:, None], 0.0, a)
         out = self.sim.step(a.reshape(b, f, 2), checked=True)
