@@ -80,7 +80,7 @@ def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
                                 "torque_variation": {"n": 0}}}}}}}
     text = suite_markdown(doc)
     assert "| PPC | 12/32 | 16/32 | 0.03 |" in text
-    assert "| PPC + calibrated constant offset | 0/32 | 32/32 | 0.02 |" in text
+    assert "| PPC + constant offset (joint search) | 0/32 | 32/32 | 0.02 |" in text
     assert "| ref | 1 | -0.02 (-0.02, -0.02) | - | 10 | 5.9 |" in text
     assert "pairs" not in text  # no pooled differences in this document
 

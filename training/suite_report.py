@@ -134,8 +134,15 @@ def _cell(key: str, value: Any, episodes: int) -> str:
     return f"{float(value):.4g}"
 
 
+LABELS = {"ppc": "PPC",
+          "ppc+offset": "PPC + constant offset (joint search)",
+          "ppc+pi-loop": "PPC + integral loop on the reference",
+          "ppc+offset-coordinate": "PPC + constant offset (earlier coordinate search)"}
+"""Readable names of the ladder's rungs in the tables."""
+
+
 def _label(name: str) -> str:
-    return {"ppc": "PPC", "ppc+offset": "PPC + calibrated constant offset"}.get(name, name)
+    return LABELS.get(name, name)
 
 
 def suite_markdown(doc: Mapping[str, Any]) -> str:
