@@ -525,7 +525,8 @@ class FormationSim:
         e_p = wrap_angle(bearing - sensing.desired_bearing)
         fold_slot_errors(st.stats, st.time, cfg.sim.duration, distance, sensing.desired_distance,
                          e_p)  # the slot errors at the env-step rate (both engines)
-        rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var)
+        rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var,
+                     sensing.desired_distance)
         cost = events.cost
         if cfg.reward.w_cost > 0.0:
             rew = rew - cfg.reward.w_cost * cost

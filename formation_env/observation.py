@@ -37,6 +37,7 @@ from formation_env.compiled import jit
 from formation_env.compiled.observation import observe_block
 from formation_env.config import EnvConfig
 from formation_env.geometry import wrap_angle
+from formation_env.metrics import slot_error_sq
 from formation_env.sensing import Sensing
 
 OBS_LIMIT = 10.0
@@ -146,14 +147,25 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
 
 
 def reward(config: EnvConfig, distance_error: np.ndarray, bearing_error: np.ndarray,
-           torque_sq_mean: np.ndarray, torque_variation: np.ndarray) -> np.ndarray:
+           torque_sq_mean: np.ndarray, torque_variation: np.ndarray,
+           desired_distance: np.ndarray | None = None) -> np.ndarray:
     """(B, F) shaped tracking reward (see :class:`~formation_env.config.RewardConfig`).
 
     ``torque_sq_mean``: (B, F) mean over the env step's sub-steps and both wheels of
     (tau / tau_max)^2 of the commanded torque; ``torque_variation``: (B, F) total variation
-    of the commanded torque over the env step divided by tau_max, mean of both wheels.
+    of the commanded torque over the env step divided by tau_max, mean of both wheels;
+    ``desired_distance`` (B, F) [m]: the nominal d_des, needed by the slot term
+    (``reward.w_slot`` > 0: ``w_slot exp(-(slot / slot_scale)^2)`` with the world-frame
+    slot error of :func:`formation_env.metrics.slot_error`).
     """
     rc = config.reward
     track = 0.5 * np.exp(-(distance_error / rc.distance_scale) ** 2) \
         + 0.5 * np.exp(-(bearing_error / rc.bearing_scale) ** 2)
-    return rc.w_track * track - rc.w_torque * torque_sq_mean - rc.w_smooth * torque_variation
+    out = rc.w_track * track - rc.w_torque * torque_sq_mean - rc.w_smooth * torque_variation
+    if rc.w_slot > 0.0:
+        if desired_distance is None:
+            raise ValueError("reward.w_slot > 0 needs the desired distance")
+        slot_sq = slot_error_sq(desired_distance + distance_error, desired_distance,
+                                bearing_error)
+        out = out + rc.w_slot * np.exp(-slot_sq / (rc.slot_scale * rc.slot_scale))
+    return out

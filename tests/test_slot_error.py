@@ -266,3 +266,22 @@ def test_a_state_of_the_previous_version_is_refused_naming_the_fields(tmp_path):
         state_io.restore_sim_state(fresh, lacking, arrays)
     assert {f.name for f in dataclasses.fields(EpisodeStats)} >= {
         "steady_steps", "steady_slot_sq", "steady_slot_sq_max"}
+
+
+def test_the_slot_reward_term_pays_for_the_slot_not_for_the_distance_alone():
+    from formation_env.observation import reward
+    from formation_env.presets import get_preset
+
+    cfg = get_preset("default", **{"reward.w_slot": 2.0, "reward.slot_scale": 0.5})
+    d_des = np.full((1, 2), 3.0)
+    e_d = np.zeros((1, 2))
+    e_psi = np.array([[0.0, np.pi / 2]])  # on the slot / turned a quarter round the leader
+    zero = np.zeros((1, 2))
+    with_slot = reward(cfg, e_d, e_psi, zero, zero, d_des)
+    without = reward(get_preset("default"), e_d, e_psi, zero, zero, d_des)
+    gain = with_slot - without
+    assert gain[0, 0] == pytest.approx(2.0)                  # exactly on the slot
+    slot = 2 * 3.0 * np.sin(np.pi / 4)                         # 4.24 m away from it
+    assert gain[0, 1] == pytest.approx(2.0 * np.exp(-(slot / 0.5) ** 2)) and gain[0, 1] < 1e-20
+    with pytest.raises(ValueError, match="desired distance"):
+        reward(cfg, e_d, e_psi, zero, zero)

@@ -55,6 +55,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("res_obstacle_behind", "obstacle-behind"),
     ("pure_faults_heavy", "faults-heavy"),
     ("warm_obstacle_behind", "obstacle-behind"),
+    ("warm_obstacles_simultaneous", "obstacles-simultaneous"),
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 

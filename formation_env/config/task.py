@@ -26,9 +26,13 @@ class RewardConfig:
     """Shaped formation-tracking reward (costs are separate, Safety-Gymnasium style).
 
     r = w_track [0.5 exp(-(e_d/distance_scale)^2) + 0.5 exp(-(e_psi/bearing_scale)^2)]
+        + w_slot exp(-(slot/slot_scale)^2)
         - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2) - w_cost cost
     per follower and env step; positive while tracking well, so ending an episode early
-    by crashing is never rewarding. ``cost`` is the step's constraint count (the info's
+    by crashing is never rewarding. ``slot`` is the world-frame distance from the
+    follower to its nominal slot (``formation_env.metrics``, the headline metric of the
+    benchmark tasks): unlike the separate distance and bearing terms it cannot be earned
+    by holding the distance on the wrong side of the leader (off by default). ``cost`` is the step's constraint count (the info's
     ``cost``); ``w_cost`` = 0 keeps costs out of the reward (Safety-Gymnasium style).
 
     ``relative``: the reward is r minus the r that a zero action (the inner controller
@@ -44,6 +48,8 @@ class RewardConfig:
     w_torque: float = 0.05
     w_smooth: float = 0.05
     w_cost: float = 0.0
+    w_slot: float = 0.0
+    slot_scale: float = 0.5
     relative: bool = False
 
     def __post_init__(self) -> None:
@@ -52,6 +58,7 @@ class RewardConfig:
                 require_nonnegative(f"reward.{f.name}", getattr(self, f.name))
         require_positive("reward.distance_scale", self.distance_scale)
         require_positive("reward.bearing_scale", self.bearing_scale)
+        require_positive("reward.slot_scale", self.slot_scale)
         require_bool("reward.relative", self.relative)
 
 
