@@ -74,7 +74,8 @@ def pettingzoo_route(preset: str, steps: int, level: str, seed: int) -> Callable
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = PettingZooWrapper(env=formation_env.make(preset, api="parallel", info_level=level),
+        env = PettingZooWrapper(env=formation_env.make(preset, api="parallel", info_level=level,
+                                                       episode_statistics=False),
                                 use_mask=False, seed=seed)
     td = env.reset()
     f = env.full_action_spec["follower", "action"].shape[0]

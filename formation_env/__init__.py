@@ -7,7 +7,8 @@ adapters): ``config`` (frozen, validated dataclasses), ``presets`` (named scenar
 (eq. (1)-(2), RK4), ``faults`` (eq. (3)-(4), disturbance), ``leader``, ``formation``,
 ``geometry`` (eq. (5)), ``perception`` / ``sensing`` (what a follower measures),
 ``events`` (collisions, clearance, connectivity), ``observation`` (obs and reward),
-``adapters`` (PettingZoo, Gymnasium, SB3), ``render``.
+``observation_names`` (one name per observation feature), ``adapters`` (PettingZoo,
+Gymnasium, SB3, TorchRL), ``render``.
 
 Quick start::
 

@@ -16,18 +16,34 @@ overrides, as one of:
 ==============  ===============================================================  ==========
 
 The constructors (``parallel_env``, ``env``, ``gymnasium.make``, ...) stay as they are;
-``make`` only picks one and passes the same arguments. ``torchrl`` needs the
-``integrations`` extra (torchrl, tensordict), imported only then.
+``make`` only picks one and passes the same arguments, after the same argument checks for
+every ``api`` (:func:`formation_env.adapters.common.check_make_arguments`: ``num_envs``,
+``seed``, ``device``; the overrides' types, :mod:`formation_env.adapters.field_types`).
+``torchrl`` needs the ``integrations`` extra (torchrl, tensordict), imported only then.
+
+Type checkers see the class of each ``api`` literal (``typing.overload``; the package
+ships ``py.typed``): ``env: FormationParallelEnv = make("default")`` checks, and
+``make("default", api="sb3")`` is a :class:`~formation_env.adapters.sb3.FormationSB3VecEnv`.
 """
 
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, Sequence, overload
 
 from formation_env.config import EnvConfig
 from formation_env.presets import resolve
+
+if TYPE_CHECKING:  # the return types of make(); none of these is imported at run time here
+    import gymnasium
+    import numpy as np
+    from pettingzoo import AECEnv
+
+    from formation_env.adapters.gymnasium_env import FormationVectorEnv
+    from formation_env.adapters.pettingzoo_env import FormationParallelEnv
+    from formation_env.adapters.sb3 import FormationSB3VecEnv
+    from formation_env.adapters.torchrl_env import FormationTorchRLEnv
 
 APIS = ("parallel", "aec", "gymnasium", "vector", "sb3", "torchrl")
 ENV_ID = "formation_env:FormationTracking-v0"
@@ -41,6 +57,10 @@ def scenario_of(name: Any) -> EnvConfig:
     scenario together with how it is evaluated) are to be looked up here too, before the
     presets, so that ``make("<task>")`` works for them with no change elsewhere.
     """
+    if isinstance(name, dict):
+        from formation_env.adapters.field_types import check_field_types
+
+        check_field_types(name)
     if isinstance(name, (EnvConfig, dict, Path)):
         return resolve(name)
     if not isinstance(name, str):
@@ -49,22 +69,76 @@ def scenario_of(name: Any) -> EnvConfig:
     return resolve(name)
 
 
+@overload
+def make(name: Any = ..., api: Literal["parallel"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         **overrides: Any
+         ) -> FormationParallelEnv: ...
+@overload
+def make(name: Any = ..., api: Literal["aec"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         **overrides: Any
+         ) -> AECEnv[str, np.ndarray, np.ndarray]: ...
+@overload
+def make(name: Any = ..., api: Literal["gymnasium"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         **overrides: Any
+         ) -> gymnasium.Env[np.ndarray, np.ndarray]: ...
+@overload
+def make(name: Any = ..., api: Literal["vector"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         **overrides: Any
+         ) -> FormationVectorEnv: ...
+@overload
+def make(name: Any = ..., api: Literal["sb3"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         **overrides: Any
+         ) -> FormationSB3VecEnv: ...
+@overload
+def make(name: Any = ..., api: Literal["torchrl"] = ..., num_envs: int | None = ..., *,
+         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
+         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
+         seed: int | Sequence[int | None] | None = ..., device: Any = ...,
+         episode_statistics: bool = ..., **overrides: Any
+         ) -> FormationTorchRLEnv: ...
+@overload
+def make(*args: Any, **kwargs: Any) -> Any: ...  # an api in a variable, **{"a.b": v}, ...
+
+
 def make(name: Any = "default", api: str = "parallel", num_envs: int | None = None, *,
          controller: Any = "ppc", render_mode: str | None = None, info_level: str = "full",
          max_episode_steps: int | None = None, max_cycles: int | None = None,
-         seed: int | None = None, device: Any = None, **overrides: Any) -> Any:
+         seed: Any = None, device: Any = None, episode_statistics: bool = True,
+         **overrides: Any) -> Any:
     """The environment ``name`` (see :func:`scenario_of`) as ``api`` (see module docstring).
 
     Args:
         controller: inner loop of ``residual`` mode (default the PPC; None = zero torque).
-        render_mode: None, ``"rgb_array"`` or ``"human"`` (not for ``vector`` and
-            ``torchrl``: rgb_array only; not for ``sb3``).
+        render_mode: None, ``"rgb_array"`` or ``"human"`` (``vector``, ``sb3`` and
+            ``torchrl``: ``"rgb_array"`` only).
         info_level: ``"full"`` or ``"minimal"`` per-agent infos (docs/infos.md).
         max_episode_steps / max_cycles: the episode length in env steps (two names of the
             same thing; whichever of it and ``sim.duration`` comes first ends the episode).
-        seed: ``sb3``: base of the episode seeds; ``torchrl``: ``env.set_seed(seed)``
-            (the others take ``reset(seed=...)``).
+        seed: ``sb3``: base of the episode seeds (an integer >= 0); ``torchrl``:
+            ``env.set_seed(seed)`` (an integer >= 0 or one per environment); the others
+            take ``reset(seed=...)`` (a seed here is an error, after its value is checked).
         device: ``torchrl`` only: the device of its tensordicts (default ``"cpu"``).
+        episode_statistics: each follower's episode return and length in the infos at
+            its episode's end (``infos[agent]["episode"]``, ``info["agents"][agent]
+            ["episode"]``, SB3's ``infos[i]["episode"]``; docs/infos.md); False keeps
+            the reset's keys at every step (TorchRL's ``PettingZooWrapper`` needs that).
+            ``torchrl`` has none of its own (TorchRL's ``RewardSum`` and ``StepCounter``
+            transforms are its convention), so it takes either value.
         **overrides: dotted config overrides (``**{"sim.duration": 10}``) or whole
             sections (``sim={"duration": 10}``).
     """
@@ -73,15 +147,15 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if max_cycles is not None and max_episode_steps is not None:
         raise ValueError("give max_episode_steps or max_cycles (the same thing), not both")
     steps = max_cycles if max_cycles is not None else max_episode_steps
-    if api in ("parallel", "aec", "gymnasium") and num_envs not in (None, 1):
-        raise ValueError(f"num_envs applies to api='vector', api='sb3' and api='torchrl'; "
-                         f"api={api!r} is one environment (got num_envs={num_envs!r})")
-    if seed is not None and api not in ("sb3", "torchrl"):
-        raise ValueError(f"seed applies to api='sb3' and api='torchrl'; with api={api!r} pass "
-                         f"it to reset(seed=...)")
-    if device is not None and api != "torchrl":
-        raise ValueError(f"device applies to api='torchrl'; got device={device!r} with "
-                         f"api={api!r}")
+    from formation_env.adapters.common import check_make_arguments
+    from formation_env.adapters.field_types import check_field_types
+
+    n = check_make_arguments(api, num_envs=num_envs, seed=seed, device=device,
+                             episode_statistics=episode_statistics)
+    if api == "sb3" and (steps is not None or info_level != "full"):
+        raise ValueError("api='sb3' takes no episode step limit (max_episode_steps, "
+                         "max_cycles) and no info_level (its infos are SB3's: cost and the "
+                         "episode statistics)")
     if api == "torchrl":
         missing = [m for m in ("torchrl", "tensordict") if importlib.util.find_spec(m) is None]
         if missing:
@@ -89,6 +163,7 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
                               f"'integrations' extra (pip install 'formation-env[integrations]')")
     cfg = scenario_of(name)
     if overrides:
+        check_field_types(overrides)
         cfg = cfg.replace(**overrides)
     if api in ("parallel", "aec"):
         from formation_env import env as aec_env
@@ -96,34 +171,38 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
 
         build = parallel_env if api == "parallel" else aec_env
         return build(cfg, controller=controller, render_mode=render_mode,
-                     info_level=info_level, max_cycles=steps)
+                     info_level=info_level, max_cycles=steps,
+                     episode_statistics=episode_statistics)
     if api == "gymnasium":
         import gymnasium
 
-        return gymnasium.make(ENV_ID, scenario=cfg, controller=controller,
-                              render_mode=render_mode, info_level=info_level,
-                              max_episode_steps=steps)
+        env = gymnasium.make(ENV_ID, scenario=cfg, controller=controller,
+                             render_mode=render_mode, info_level=info_level,
+                             max_episode_steps=steps, episode_statistics=episode_statistics)
+        if steps is not None:  # the env's own limit too (the same step as the TimeLimit):
+            env.unwrapped.max_steps = steps  # type: ignore[attr-defined]  # its infos see the end
+        return env
     if api == "vector":
         import gymnasium
 
-        return gymnasium.make_vec(ENV_ID, num_envs=1 if num_envs is None else num_envs,
+        return gymnasium.make_vec(ENV_ID, num_envs=n,
                                   vectorization_mode="vector_entry_point", scenario=cfg,
                                   controller=controller, render_mode=render_mode,
-                                  info_level=info_level, max_episode_steps=steps)
+                                  info_level=info_level, max_episode_steps=steps,
+                                  episode_statistics=episode_statistics)
     if api == "torchrl":
         from formation_env.adapters.torchrl_env import FormationTorchRLEnv
 
-        return FormationTorchRLEnv(cfg, num_envs=1 if num_envs is None else num_envs,
+        return FormationTorchRLEnv(cfg, num_envs=n,
                                    controller=controller,
                                    device="cpu" if device is None else device,
                                    render_mode=render_mode, info_level=info_level,
                                    max_episode_steps=steps, seed=seed)
-    if render_mode is not None or steps is not None or info_level != "full":
-        raise ValueError("api='sb3' takes no render_mode, episode step limit or info_level")
     from formation_env.adapters.sb3 import FormationSB3VecEnv
 
-    return FormationSB3VecEnv(cfg, num_envs=8 if num_envs is None else num_envs,
-                              controller=controller, seed=0 if seed is None else seed)
+    return FormationSB3VecEnv(cfg, num_envs=n, controller=controller,
+                              seed=0 if seed is None else seed, render_mode=render_mode,
+                              episode_statistics=episode_statistics)
 
 
 __all__ = ["APIS", "make", "scenario_of"]

@@ -169,12 +169,20 @@ def test_pettingzoo_step_matches_reference(case):
     seen: dict[str, set] = {"fault_active": set(), "collision": set(), "connected": set(),
                             "funnel_violation": set(), "obstacle_collision": set()}
     wrapped = False
+    returns, length, ends = np.zeros(F), 0, 0
     for _ in range(200):
         if not env.agents:
             env.reset()
+            returns, length = np.zeros(F), 0
         agents = list(env.agents)
         obs, rew, term, trunc, infos = env.step(_actions(rng, agents))
         out = rec.last
+        returns, length = returns + out.reward[0], length + 1
+        if not env.agents:  # the episode statistics of its last step
+            ends += 1
+            for k, a in enumerate(agents):
+                assert_identical(infos[a].pop("episode"),
+                                 {"r": float(returns[k]), "l": length}, f"episode[{a}]")
         assert_identical(infos, reference_step_infos(env.sim, out), "infos")
         assert_arrays_own_their_memory(infos, env.sim, out)
         assert_identical(rew, {a: float(out.reward[0, k]) for k, a in enumerate(agents)}, "rew")
@@ -188,6 +196,7 @@ def test_pettingzoo_step_matches_reference(case):
                 seen[key].add(info[key])
         wrapped |= bool(np.any(np.abs(env.sim.robot_arrays()[0][..., 2]) > np.pi))
     assert seen["fault_active"] == {False, True} or case == "circle"
+    assert ends >= 2
     if case == "circle":
         assert wrapped, "the leader never turned past pi: the wrap is not exercised"
 
@@ -329,12 +338,20 @@ def test_gymnasium_step_matches_reference(case):
     rng = np.random.default_rng(6)
     env.reset(seed=12)
     running = True
+    returns, length, ends = np.zeros(F), 0, 0
     for _ in range(150):
         if not running:
             env.reset()
+            returns, length = np.zeros(F), 0
         obs, rew, term, trunc, info = env.step(rng.uniform(-1.0, 1.0, 2 * F))
         running = not (term or trunc)
         out = rec.last
+        returns, length = returns + out.reward[0], length + 1
+        if not running:  # the per-follower episode statistics of its last step
+            ends += 1
+            for k, (a, agent_info) in enumerate(info["agents"].items()):
+                assert_identical(agent_info.pop("episode"),
+                                 {"r": float(returns[k]), "l": length}, f"episode[{a}]")
         ref = {"agents": reference_step_infos(env.sim, out), "cost": float(out.cost[0].sum()),
                "algebraic_connectivity": float(out.algebraic_connectivity[0]),
                "diverged": bool(out.diverged[0]),
@@ -344,3 +361,4 @@ def test_gymnasium_step_matches_reference(case):
         assert_identical(rew, float(out.reward[0].mean()), "reward")
         assert_identical(obs, out.observation[0].reshape(-1), "obs")
         assert_identical((term, trunc), (bool(out.terminated[0]), bool(out.truncated[0])))
+    assert ends >= 1

@@ -43,11 +43,16 @@ class Exploding(TestController):
         return super().step(sensing, dt) * 1e200
 
 
+@pytest.mark.parametrize("stats", [True, False])
 @pytest.mark.parametrize("level", ["full", "minimal"])
 @pytest.mark.parametrize("scenario,overrides", [
     ("faults-heavy", {}), ("obstacles", {"action.mode": "torque"}), ("default", {})])
-def test_parallel_infos_same_keys_and_types_at_reset_and_every_step(level, scenario, overrides):
+def test_parallel_infos_same_keys_and_types_at_reset_and_every_step(level, scenario, overrides,
+                                                                    stats):
+    """The reset's keys at every step; at an episode's last step also ``"episode"`` (the
+    episode statistics), unless ``episode_statistics=False``."""
     env = formation_env.parallel_env(scenario, controller=TestController(), info_level=level,
+                                     episode_statistics=stats,
                                      **{**SHORT, "sim.duration": 1.0, **overrides})
     keys = INFO_KEYS if level == "full" else MINIMAL_KEYS
     want = {k: EXPECTED[k] for k in keys}
@@ -62,7 +67,12 @@ def test_parallel_infos_same_keys_and_types_at_reset_and_every_step(level, scena
         while env.agents:
             _, _, _, _, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
             steps += 1
+            last = not env.agents
             for info in infos.values():
+                if last and stats:
+                    episode_stats = info.pop("episode")
+                    assert set(episode_stats) == {"r", "l"}
+                    assert type(episode_stats["r"]) is float and episode_stats["l"] == 20
                 assert list(info) == list(keys) and signature(info) == want
     assert steps == 40
 

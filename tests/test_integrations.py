@@ -2,7 +2,9 @@
 skips when its library is not installed).
 
 - TorchRL: ``PettingZooWrapper`` over the parallel env passes ``check_env_specs`` and
-  rolls out, at both info levels, with the infos as tensors.
+  rolls out, at both info levels, with the infos as tensors. It builds its info specs from
+  the reset's infos, so the env is built with ``episode_statistics=False`` (no
+  ``"episode"`` dict at episode ends; docs/infos.md).
 - Gymnasium's vector wrappers over the batched vector env: tests/test_vector_autoreset.py.
 """
 
@@ -24,6 +26,7 @@ def test_torchrl_pettingzoo_wrapper(level):
     from torchrl.envs.utils import check_env_specs
 
     par = formation_env.parallel_env("obstacles", controller="ppc", info_level=level,
+                                     episode_statistics=False,
                                      **{**SHORT, "sim.duration": 1.0})  # 20-step episodes
     env = PettingZooWrapper(env=par, use_mask=False, seed=0)
     check_env_specs(env)
@@ -47,7 +50,7 @@ def test_torchrl_pettingzoo_wrapper_on_the_aec_env():
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
-    aec = formation_env.env("default", controller=None, **SHORT)
+    aec = formation_env.env("default", controller=None, episode_statistics=False, **SHORT)
     env = PettingZooWrapper(env=aec, use_mask=True, seed=0)
     check_env_specs(env)
     td = env.rollout(6)  # AEC: one group per agent, one agent acting per step

@@ -90,14 +90,36 @@ def test_batched_vector_env_steps_like_sync_vector_env(seed):
 
 def test_batched_vector_env_with_inner_loop_and_step_limit_like_sync():
     """The PPC inner loop (controller state across autoresets) and max_episode_steps
-    (Gymnasium's TimeLimit in the sync env, the env's own limit in the batched one)."""
-    batched, sync = pair(2, scenario="default", controller="ppc", max_episode_steps=6,
-                         **{"sim.duration": 1.0})
+    (Gymnasium's TimeLimit in the sync env, the env's own limit in the batched one).
+
+    The sync env is built from ``formation_env.make(api="gymnasium")``, which gives each
+    env its TimeLimit's limit too, so the per-follower episode statistics at a step-limit
+    cut are there on both sides (a bare ``gymnasium.make`` TimeLimit cuts where the env
+    cannot see it: tested below)."""
+    import formation_env
+
+    kw = {"scenario": "default", "controller": "ppc", "max_episode_steps": 6,
+          "sim.duration": 1.0}
+    batched = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                                 **kw)
+    sync = gymnasium.vector.SyncVectorEnv([
+        lambda: formation_env.make("default", api="gymnasium", controller="ppc",
+                                   max_episode_steps=6, **{"sim.duration": 1.0})] * 2)
     assert batched.max_steps == 6
     seen = _compare_run(batched, sync, 20, 0, {2: [1]}, np.random.default_rng(1))
     assert seen["terminated"] == 1 and seen["truncated"] >= 4
     batched.close()
     sync.close()
+
+
+def test_bare_time_limit_cut_has_no_episode_statistics():
+    """``gymnasium.make(..., max_episode_steps=N)``: the TimeLimit truncates, the env
+    inside does not know, so no per-follower statistics at that cut (docs/infos.md)."""
+    env = gymnasium.make(ENV_ID, scenario=quiet(), controller=None, max_episode_steps=3)
+    env.reset(seed=0)
+    for _ in range(3):
+        _, _, term, trunc, info = env.step(np.zeros(2 * F, np.float32))
+    assert trunc and not term and "episode" not in info["agents"]["follower_0"]
 
 
 def test_minimal_info_level_like_sync():

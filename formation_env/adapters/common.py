@@ -1,5 +1,8 @@
 """Checks and rules shared by the adapters: reset seeds and options, the episode seeds of a
-batch (:class:`EpisodeSeeds`), the episode length in steps, the scenario with overrides.
+batch (:class:`EpisodeSeeds`, :func:`seed_values`), the episode length in steps, the
+scenario with overrides (their types first, :mod:`formation_env.adapters.field_types`),
+the episode statistics (:func:`episode_stats`), and the argument checks of
+``formation_env.make``, the same for every api (:func:`check_make_arguments`).
 
 Episode length: ``sim.duration`` truncates an episode after ``sim.max_steps`` env steps
 (``truncated`` only when it did not terminate on that step). A step limit given to an
@@ -14,6 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from formation_env.adapters.field_types import check_field_types
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.presets import resolve
@@ -26,9 +30,16 @@ SEED_HIGH = 2**31 - 1
 
 
 def scenario_config(scenario: Any, overrides: Mapping[str, Any]) -> EnvConfig:
-    """A preset name, config file, dict or EnvConfig, with dotted overrides applied."""
+    """A preset name, config file, dict or EnvConfig, with dotted overrides applied; a
+    value of the wrong kind in a dict or an override is a
+    :class:`~formation_env.adapters.field_types.FieldTypeError` naming the field."""
+    if isinstance(scenario, Mapping):
+        check_field_types(scenario)
     cfg = resolve(scenario)
-    return cfg.replace(**dict(overrides)) if overrides else cfg
+    if not overrides:
+        return cfg
+    check_field_types(overrides)
+    return cfg.replace(**dict(overrides))
 
 
 def start_episodes(sim: FormationSim, seeds: Any, mask: np.ndarray | None = None) -> np.ndarray:
@@ -43,6 +54,22 @@ def check_seed(name: str, value: Any) -> int:
             or not 0 <= int(value) <= MAX_SEED:
         raise ValueError(f"{name} must be an integer in [0, 2**63 - 1]; got {value!r}")
     return int(value)
+
+
+def seed_values(seed: Any, num_envs: int) -> list[int | None] | None:
+    """The rule of a batch's ``seed`` argument (``reset(seed=...)`` of the vector env,
+    ``set_seed`` of the TorchRL env, ``make(..., seed=...)``): None, an integer in
+    [0, 2**63 - 1] (environment i gets ``seed + i``), or a list of ``num_envs`` of them
+    (or None). Returns None or one value per environment; ValueError naming ``seed``
+    otherwise (a float, a bool or a string is an error, never truncated or parsed)."""
+    if seed is None:
+        return None
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        return [check_seed("seed", seed) + i for i in range(num_envs)]
+    if isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == num_envs:
+        return [None if s is None else check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
+    raise ValueError(f"seed must be None, an integer >= 0 or a list of {num_envs} of them; "
+                     f"got {seed!r}")
 
 
 def check_num_envs(value: Any) -> int:
@@ -83,16 +110,9 @@ class EpisodeSeeds:
         docstring); ValueError naming ``seed`` for anything else, and then nothing
         changes."""
         b = self.num_envs
-        if seed is None:
+        given = seed_values(seed, b)
+        if given is None:
             return self.draw(np.ones(b, dtype=bool))
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            given: list[Any] = [check_seed("seed", seed) + i for i in range(b)]
-        elif isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == b:
-            given = [None if s is None else check_seed(f"seed[{i}]", s)
-                     for i, s in enumerate(seed)]
-        else:
-            raise ValueError(f"seed must be None, an integer >= 0 or a list of {b} of them; "
-                             f"got {seed!r}")
         out = np.zeros(b, dtype=np.int64)
         for i, s in enumerate(given):
             if s is None:
@@ -128,6 +148,57 @@ def check_step_limit(name: str, value: Any) -> int | None:
     return int(value)
 
 
+SINGLE_APIS = ("parallel", "aec", "gymnasium")
+"""``make`` APIs of one environment (``num_envs`` None or 1)."""
+SEEDED_APIS = ("sb3", "torchrl")
+"""``make`` APIs that take ``seed`` (the others take ``reset(seed=...)``)."""
+DEFAULT_NUM_ENVS = {"vector": 1, "sb3": 8, "torchrl": 1}
+
+
+def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
+                         device: Any = None, episode_statistics: Any = True) -> int:
+    """The checks of ``formation_env.make``'s own arguments, the same for every ``api``,
+    before anything is built: ``num_envs`` (None or an integer >= 1, and 1 for the APIs
+    of one environment), ``seed`` (its value first, then whether this API takes one),
+    ``device`` (TorchRL only) and ``episode_statistics`` (a bool). Returns the number of
+    environments (the API's default when ``num_envs`` is None); ValueError naming the
+    argument otherwise."""
+    if num_envs is None:
+        n = DEFAULT_NUM_ENVS.get(api, 1)
+    else:
+        n = check_num_envs(num_envs)
+        if api in SINGLE_APIS and n != 1:
+            raise ValueError(f"num_envs must be 1 or None with api={api!r} (one environment); "
+                             f"batches are api='vector', api='sb3' and api='torchrl' "
+                             f"(got num_envs={num_envs!r})")
+    if seed is not None:
+        if api == "torchrl":
+            seed_values(seed, n)  # as set_seed takes it: an integer or one per environment
+        else:
+            check_seed("seed", seed)
+        if api not in SEEDED_APIS:
+            raise ValueError(f"seed applies to api='sb3' and api='torchrl'; with api={api!r} "
+                             f"pass it to reset(seed=...)")
+    if device is not None and api != "torchrl":
+        raise ValueError(f"device applies to api='torchrl'; got device={device!r} with "
+                         f"api={api!r}")
+    check_episode_statistics(episode_statistics)
+    return n
+
+
+def check_episode_statistics(value: Any) -> bool:
+    """The ``episode_statistics`` switch of the adapters: a bool (ValueError otherwise)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"episode_statistics must be a bool; got {value!r}")
+    return bool(value)
+
+
+def episode_stats(returns: np.ndarray, length: int) -> list[dict[str, Any]]:
+    """``{"r": return, "l": length}`` per agent of one environment: ``returns`` (F,)
+    float64 sums of each agent's rewards [reward units], ``length`` env steps."""
+    return [{"r": r, "l": int(length)} for r in np.asarray(returns, dtype=np.float64).tolist()]
+
+
 def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> np.ndarray:
     """``truncated`` (B,) or'ed with "the step limit is reached" (see the module docstring)."""
     if limit is None:
@@ -135,6 +206,8 @@ def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> 
     return truncated | (steps >= limit)
 
 
-__all__ = ["MAX_SEED", "RESET_OPTIONS", "SEED_HIGH", "EpisodeSeeds", "check_num_envs",
-           "check_options", "check_seed", "check_step_limit", "scenario_config",
+__all__ = ["DEFAULT_NUM_ENVS", "MAX_SEED", "RESET_OPTIONS", "SEEDED_APIS", "SEED_HIGH",
+           "SINGLE_APIS", "EpisodeSeeds", "check_episode_statistics", "check_make_arguments",
+           "check_num_envs", "episode_stats",
+           "check_options", "check_seed", "check_step_limit", "scenario_config", "seed_values",
            "start_episodes", "truncate_at"]

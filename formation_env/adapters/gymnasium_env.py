@@ -16,6 +16,20 @@ episode seeds of later episodes).
 
 Both follow the action rule of :mod:`formation_env.adapters.actions` and take the episode
 length in steps as ``max_episode_steps`` (:mod:`formation_env.adapters.common`).
+
+Episode statistics, per follower: at the step that ends an episode,
+``info["agents"][agent]["episode"] = {"r": return, "l": length}`` (the follower's summed
+reward, float, and the length in env steps, int; ``episode_statistics=False`` leaves them
+out) whenever the env itself ends the episode: a termination, ``sim.duration`` or its own
+``max_episode_steps``. A ``TimeLimit`` put around the single env by ``gymnasium.make(...,
+max_episode_steps=N)`` cuts episodes where the env cannot see it, so there are none at
+such a cut; ``formation_env.make(..., api="gymnasium", max_episode_steps=N)`` gives the
+env the same limit as its ``TimeLimit`` (both truncate at the same step), so its infos
+have them. The vector env (which takes ``max_episode_steps`` itself) always has them and
+lays them out as ``SyncVectorEnv`` does (arrays over the environments with ``_episode``,
+``_r`` and ``_l`` masks, True where an episode ended). The environment-level
+``info["episode"]`` is left to Gymnasium's ``RecordEpisodeStatistics`` (which refuses an
+info that already has it).
 """
 
 from __future__ import annotations
@@ -31,16 +45,19 @@ from formation_env.adapters.actions import check_action_array
 from formation_env.adapters.common import (
     SEED_HIGH,
     EpisodeSeeds,
+    check_episode_statistics,
     check_num_envs,
     check_options,
     check_seed,
     check_step_limit,
+    episode_stats,
     scenario_config,
     start_episodes,
     truncate_at,
 )
 from formation_env.adapters.info import (
     agent_infos,
+    agent_names,
     info_keys,
     reset_arrays,
     robot_names,
@@ -50,6 +67,7 @@ from formation_env.adapters.info import (
 )
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
+from formation_env.observation_names import sim_observation_names
 from formation_env.render import (
     Renderer,
     check_render_mode,
@@ -71,26 +89,48 @@ def _env_level(arrays: dict[str, np.ndarray], seeds: np.ndarray) -> dict[str, np
     return top
 
 
+def add_vector_episode_stats(info: dict[str, Any], ended: np.ndarray, returns: np.ndarray,
+                             lengths: np.ndarray) -> None:
+    """Put the per-follower episode statistics of the environments in ``ended`` (B,) into
+    the vector info, in ``SyncVectorEnv``'s layout: ``info["agents"][agent]["episode"] =
+    {"r": (B,) float64, "_r": mask, "l": (B,) int64, "_l": mask}`` beside
+    ``info["agents"][agent]["_episode"]`` (zeros and False where no episode ended);
+    ``returns`` (B, F) [reward units], ``lengths`` (B,) env steps."""
+    mask = np.asarray(ended, dtype=np.bool_)
+    agents = info["agents"]
+    for k, name in enumerate(agent_names(returns.shape[1])):
+        r = np.where(mask, returns[:, k], 0.0).astype(np.float64)
+        length = np.where(mask, lengths, 0).astype(np.int64)
+        agents[name]["episode"] = {"r": r, "_r": mask.copy(), "l": length, "_l": mask.copy()}
+        agents[name]["_episode"] = mask.copy()
+
+
 class FormationTrackingEnv(gym.Env):
     """Centralised view of all followers of one environment (see module docstring).
 
     ``info_level``: ``"full"`` or ``"minimal"`` per-agent infos; ``max_episode_steps``: an
     episode length in env steps besides ``sim.duration`` (``gymnasium.make(...,
     max_episode_steps=N)`` applies Gymnasium's own ``TimeLimit`` instead, to the same
-    effect).
+    effect); ``episode_statistics``: the per-follower episode statistics at episode ends
+    (module docstring).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
     def __init__(self, scenario: Any = "default", controller: Any = "ppc",
                  render_mode: str | None = None, info_level: str = "full",
-                 max_episode_steps: int | None = None, **overrides: Any) -> None:
+                 max_episode_steps: int | None = None, episode_statistics: bool = True,
+                 **overrides: Any) -> None:
         self.config = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.info_keys = info_keys(info_level)
         self.max_steps = check_step_limit("max_episode_steps", max_episode_steps)
+        self.episode_statistics = check_episode_statistics(episode_statistics)
         self.render_mode = render_mode
         self.sim = FormationSim(self.config, batch_size=1, controller=controller)
+        self.observation_names = sim_observation_names(self.sim)
+        """One name per feature of one follower's block of the observation
+        (:mod:`formation_env.observation_names`; the observation is F such blocks)."""
         f = self.config.num_followers
         self.observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (f * self.sim.obs_size,),
                                             np.float32)
@@ -100,6 +140,8 @@ class FormationTrackingEnv(gym.Env):
                          "robot_names": robot_names(f)}
         self._renderer = None
         self._running = False
+        self._returns = np.zeros(f)  # (F,) each follower's return so far
+        self._length = 0  # env steps of the running episode
 
     def _info(self, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         top = _env_level(arrays, self.sim.require_state().episode.seeds)
@@ -114,6 +156,8 @@ class FormationTrackingEnv(gym.Env):
         episode_seed = opts.get("episode_seed", episode_seed)
         self._running = False  # until the new episode has started
         obs = start_episodes(self.sim, np.array([episode_seed]))
+        self._returns[:] = 0.0
+        self._length = 0
         self._running = True
         if self._renderer is not None:
             self._renderer.reset()
@@ -132,6 +176,11 @@ class FormationTrackingEnv(gym.Env):
                                  out.truncated)[0])
         self._running = not (term or trunc)
         info = self._info(step_arrays(self.sim, out, self.info_keys))
+        self._returns += out.reward[0]
+        self._length += 1
+        if self.episode_statistics and (term or trunc):
+            for name, stats in zip(info["agents"], episode_stats(self._returns, self._length)):
+                info["agents"][name]["episode"] = stats
         if self.render_mode == "human":
             self.render()
         return out.observation[0].reshape(-1), float(out.reward[0].mean()), term, trunc, info
@@ -151,7 +200,8 @@ class FormationVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, scenario: Any = "default", controller: Any = "ppc",
                  render_mode: str | None = None, info_level: str = "full",
-                 max_episode_steps: int | None = None, **overrides: Any) -> None:
+                 max_episode_steps: int | None = None, episode_statistics: bool = True,
+                 **overrides: Any) -> None:
         # first: gymnasium's __del__ closes an env whose constructor raised below
         self._renderers: list[Renderer] | None = None
         num_envs = check_num_envs(num_envs)
@@ -159,8 +209,11 @@ class FormationVectorEnv(VectorEnv):
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.info_keys = info_keys(info_level)
         self.max_steps = check_step_limit("max_episode_steps", max_episode_steps)
+        self.episode_statistics = check_episode_statistics(episode_statistics)
         self.num_envs = int(num_envs)
         self.sim = FormationSim(self.config, batch_size=self.num_envs, controller=controller)
+        self.observation_names = sim_observation_names(self.sim)
+        """One name per feature of one follower's block of an environment's observation."""
         f = self.config.num_followers
         self.single_observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT,
                                                    (f * self.sim.obs_size,), np.float32)
@@ -174,6 +227,8 @@ class FormationVectorEnv(VectorEnv):
         self._seeds = EpisodeSeeds(self.num_envs)  # the episode seeds of each environment
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._running = False
+        self._returns = np.zeros((self.num_envs, f))  # (B, F) returns so far
+        self._lengths = np.zeros(self.num_envs, dtype=np.int64)  # (B,) env steps so far
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         opts = check_options(options)
@@ -183,6 +238,8 @@ class FormationVectorEnv(VectorEnv):
         self._running = False  # until the new episodes have started
         obs = start_episodes(self.sim, seeds)
         self._autoreset[:] = False
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
         self._running = True
         if self._renderers is not None:
             for r in self._renderers:
@@ -216,6 +273,17 @@ class FormationVectorEnv(VectorEnv):
             arrays = select(again, reset_arrays(self.sim, self.info_keys), arrays)
         self._autoreset = term | trunc
         info = vector_infos(arrays, _env_level(arrays, self.sim.require_state().episode.seeds))
+        if again.any():  # the autoresetting environments start their count at zero
+            ran = ~again
+            self._returns[again] = 0.0
+            self._lengths[again] = 0
+            self._returns[ran] += out.reward[ran]
+            self._lengths[ran] += 1
+        else:
+            self._returns += out.reward
+            self._lengths += 1
+        if self.episode_statistics and self._autoreset.any():
+            add_vector_episode_stats(info, self._autoreset, self._returns, self._lengths)
         return obs, reward, term, trunc, info
 
     def render(self):

@@ -3,6 +3,12 @@
 Agents ``follower_0 .. follower_{N-1}``; each observes only what it senses (see
 :mod:`formation_env.observation`) and acts with two normalised wheel torques in [-1, 1]
 ([right, left]). All agents of the environment end together.
+
+Episode statistics: at the step that ends an episode, ``infos[agent]["episode"] = {"r":
+return, "l": length}`` for every agent (``r`` the sum of that agent's rewards over the
+episode, float; ``l`` the episode's length in env steps, int), unless built with
+``episode_statistics=False``: tensor wrappers that build their specs from the reset infos
+(TorchRL's ``PettingZooWrapper``) need every step to have the reset's keys.
 """
 
 from __future__ import annotations
@@ -16,9 +22,11 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from formation_env.adapters.actions import check_action_dict, check_agent_action
 from formation_env.adapters.common import (
+    check_episode_statistics,
     check_options,
     check_seed,
     check_step_limit,
+    episode_stats,
     scenario_config,
     start_episodes,
     truncate_at,
@@ -35,6 +43,7 @@ from formation_env.adapters.info import (
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
+from formation_env.observation_names import sim_observation_names
 from formation_env.render import (
     check_render_mode,
     close_renderer,
@@ -58,6 +67,8 @@ class FormationParallelEnv(ParallelEnv):
             :mod:`formation_env.adapters.info`).
         max_cycles: episode length in env steps (None: ``sim.duration`` alone decides;
             otherwise whichever comes first, see :mod:`formation_env.adapters.common`).
+        episode_statistics: add ``infos[agent]["episode"]`` at each episode's end (module
+            docstring); False keeps the reset's keys at every step.
         **overrides: dotted config overrides, e.g. ``**{"action.mode": "torque"}``.
 
     Actions follow :mod:`formation_env.adapters.actions`: finite values are clipped to
@@ -70,15 +81,19 @@ class FormationParallelEnv(ParallelEnv):
 
     def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
                  render_mode: str | None = None, info_level: str = "full",
-                 max_cycles: int | None = None, **overrides: Any) -> None:
+                 max_cycles: int | None = None, episode_statistics: bool = True,
+                 **overrides: Any) -> None:
         cfg = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.RENDER_MODES)
         self.info_keys = info_keys(info_level)
         self.info_level = info_level
         self.max_cycles = check_step_limit("max_cycles", max_cycles)
+        self.episode_statistics = check_episode_statistics(episode_statistics)
         self.config = cfg
         self.render_mode = render_mode
         self.sim = FormationSim(cfg, batch_size=1, controller=controller)
+        self.observation_names = sim_observation_names(self.sim)
+        """One name per observation feature (:mod:`formation_env.observation_names`)."""
         self.possible_agents = agent_names(cfg.num_followers)
         self.agents: list[str] = []
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt)),
@@ -91,6 +106,8 @@ class FormationParallelEnv(ParallelEnv):
         self._seed_rng: np.random.Generator | None = None
         self._renderer = None
         self.episode_seed: int | None = None
+        self._returns = np.zeros(cfg.num_followers)  # (F,) each agent's return so far
+        self._length = 0  # env steps of the running episode
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -113,6 +130,8 @@ class FormationParallelEnv(ParallelEnv):
         self.episode_seed = episode_seed
         self.agents = []  # until the new episode has started
         obs = start_episodes(self.sim, np.array([episode_seed]))
+        self._returns[:] = 0.0
+        self._length = 0
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
             self._renderer.reset()
@@ -140,23 +159,28 @@ class FormationParallelEnv(ParallelEnv):
                                  out.truncated)[0])
         terminations = dict.fromkeys(names, term)
         truncations = dict.fromkeys(names, trunc)
+        self._returns += out.reward[0]
+        self._length += 1
         if term or trunc:
+            if self.episode_statistics:
+                for name, stats in zip(names, episode_stats(self._returns, self._length)):
+                    infos[name]["episode"] = stats
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """Global state: all followers' observations concatenated."""
-        s = self.sim.last_sensing
-        if s is None:
+        """Global state (F * obs,) float32: all followers' observations concatenated,
+        follower 0 first, every feature of the layout (optional neighbour slots,
+        reference offsets and controller state included), as :attr:`state_space`."""
+        if self.sim.last_sensing is None:
             raise RuntimeError("call reset() before state()")
-        from formation_env.observation import observe
-
-        return observe(self.config, s, self.sim.require_state().inner_torque)[0].reshape(-1)
+        return self.sim.observation()[0].reshape(-1)
 
     @property
     def state_space(self) -> spaces.Box:
+        """Box (F * obs,) float32 in [-OBS_LIMIT, OBS_LIMIT]."""
         n = self.sim.obs_size * len(self.possible_agents)
         return spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n,), np.float32)
 
@@ -172,6 +196,11 @@ class FormationAECEnv(parallel_to_aec_wrapper):
     conversion) that checks each agent's action when that agent acts: a bad action raises
     ``ValueError`` naming the agent right away and nothing is stored; a finite one is
     clipped to [-1, 1] (the rule of :mod:`formation_env.adapters.actions`)."""
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """The parallel env's :attr:`FormationParallelEnv.observation_names`."""
+        return self.env.observation_names
 
     def step(self, action: Any):
         agent = self.agent_selection

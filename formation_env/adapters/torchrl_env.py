@@ -80,6 +80,7 @@ from formation_env.adapters.info import (
 )
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
+from formation_env.observation_names import sim_observation_names
 from formation_env.render import Renderer, check_render_mode
 
 GROUP = "follower"
@@ -134,6 +135,8 @@ class FormationTorchRLEnv(EnvBase):
         self.max_steps = max_steps
         self.render_mode = render_mode
         self.sim = FormationSim(config, batch_size=b, controller=controller)
+        self.observation_names = sim_observation_names(self.sim)
+        """One name per feature of ``("follower", "observation")``'s last axis."""
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.sim.env_dt)),
                          "robot_names": robot_names(self.num_followers)}
         self.episode_seeds = EpisodeSeeds(b)

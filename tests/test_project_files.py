@@ -1,0 +1,39 @@
+"""CITATION.cff holds what CFF 1.2.0 requires (with the paper under ``references``) and
+CHANGELOG.md is in Keep a Changelog form with an Unreleased section."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+import formation_env
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ("Connectivity and Obstacle Avoidance Method for Formation Tracking with Uncertain "
+         "Multiple Nonholonomic Mobile Robots with Unknown Faults")
+
+
+def test_citation_file():
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert cff["cff-version"] == "1.2.0"
+    for key in ("message", "title", "authors", "type", "version", "license"):
+        assert cff.get(key), key
+    assert cff["version"] == formation_env.__version__
+    assert all("name" in a or "family-names" in a for a in cff["authors"])
+    (paper,) = cff["references"]
+    assert paper["type"] == "article" and " ".join(paper["title"].split()) == PAPER
+    assert paper["authors"], "CFF requires authors for a reference"
+
+
+def test_changelog():
+    text = (ROOT / "CHANGELOG.md").read_text()
+    assert text.startswith("# Changelog\n")
+    assert "keepachangelog.com" in text
+    headings = re.findall(r"^## \[(.+?)\]", text, flags=re.M)
+    assert headings[0] == "Unreleased"
+    sections = re.findall(r"^### (\w+)", text, flags=re.M)
+    assert set(sections) <= {"Added", "Changed", "Deprecated", "Removed", "Fixed", "Security"}
+    assert {"Added", "Changed", "Fixed"} <= set(sections)
+    assert not re.search(r"#\d+|issue ?\d+", text, flags=re.I), "no issue numbers"
