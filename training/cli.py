@@ -21,6 +21,7 @@ Subcommands::
                              integral loop on the reference, tuned on training seeds)
     formation bench ...      (delegates to training.bench)
     formation study ...      (delegates to training.study)
+    formation plan ...       (delegates to training.planner: the privileged ceiling)
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ DELEGATED = {
                                           "on training seeds (a policy file)"),
     "sensitivity": ("training.sensitivity", "the sensitivity map of the PPC over tuning and "
                                             "geometry (docs/sensitivity.md)"),
+    "plan": ("training.planner", "the PRIVILEGED planner (it sees the whole simulator): the "
+                                 "ceiling of a task in the reference interface, not a "
+                                 "controller"),
 }
 
 
