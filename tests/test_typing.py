@@ -48,8 +48,9 @@ def test_py_typed_markers_are_shipped():
         else pytest.importorskip("tomli")
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     package_data = data["tool"]["setuptools"]["package-data"]
-    for package in PACKAGES:
-        assert (ROOT / package / "py.typed").is_file(), package
+    for package in PACKAGES:  # in the installed packages (CI runs against the wheel)
+        installed = Path(importlib.import_module(package).__file__).parent
+        assert (installed / "py.typed").is_file(), package
         assert "py.typed" in package_data[package], package
 
 
