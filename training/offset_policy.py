@@ -78,14 +78,9 @@ def start_pairs(data: Mapping[str, Any], config: Any) -> list[list[float]]:
 
 def is_policy_file(path: str | Path) -> bool:
     """True for a JSON policy file of this module (``kind`` = constant-offset)."""
-    p = Path(path)
-    if p.suffix.lower() != ".json" or not p.is_file():
-        return False
-    try:
-        data = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and data.get("kind") == KIND
+    from training.policies import policy_file_kind
+
+    return policy_file_kind(path) == KIND
 
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:

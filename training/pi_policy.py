@@ -106,14 +106,9 @@ def pi_actions(k_distance: float, k_bearing: float, k_rate: float = 0.0,
 
 def is_policy_file(path: str | Path) -> bool:
     """True for a JSON policy file of this module (``kind`` = pi-loop)."""
-    p = Path(path)
-    if p.suffix.lower() != ".json" or not p.is_file():
-        return False
-    try:
-        data = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and data.get("kind") == KIND
+    from training.policies import policy_file_kind
+
+    return policy_file_kind(path) == KIND
 
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:
