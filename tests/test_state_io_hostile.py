@@ -51,7 +51,7 @@ def _fresh_after_steps() -> FormationSim:
     return sim
 
 
-def _refused(base, match):
+def assert_refused(base, match):
     """Loading ``base`` fails naming ``match``; the simulator is unchanged and still steps."""
     sim = _fresh_after_steps()
     before = _fresh_after_steps()
@@ -72,7 +72,7 @@ def test_wrong_shapes_and_dtypes_are_refused(saved, key, bad):
     with np.load(saved.with_suffix(".npz")) as data:
         assert key in data.files, sorted(data.files)
     _rewrite(saved, lambda a: a.__setitem__(key, bad))
-    _refused(saved, r"state[.:].*(shape|dtype)|controller._params")
+    assert_refused(saved, r"state[.:].*(shape|dtype)|controller._params")
 
 
 def test_nan_in_the_state_is_refused(saved):
@@ -80,47 +80,55 @@ def test_nan_in_the_state_is_refused(saved):
         a["state.followers"] = a["state.followers"].copy()
         a["state.followers"][0, 1, 2] = np.nan
     _rewrite(saved, poison)
-    _refused(saved, "state.followers holds NaN")
+    assert_refused(saved, "state.followers holds NaN")
 
 
 def test_a_state_cannot_change_the_controller_parameters(saved):
     def edit(a):
         a["controller._params[0]"] = a["controller._params[0]"] * 1.5
     _rewrite(saved, edit)
-    _refused(saved, "controller._params differs")
+    assert_refused(saved, "controller._params differs")
 
 
 def test_bad_seeds_are_refused(saved):
     _rewrite(saved, lambda a: a.__setitem__("state.episode.seeds", np.array([1.5, 2.0])))
-    _refused(saved, "seeds")
+    assert_refused(saved, "seeds")
 
 
 def test_broken_files_name_the_file(saved):
     npz, js = saved.with_suffix(".npz"), saved.with_suffix(".json")
     data = npz.read_bytes()
     npz.write_bytes(data[: len(data) // 2])                  # truncated archive
-    _refused(saved, f"{npz.name}: not a readable saved state")
+    assert_refused(saved, f"{npz.name}: not a readable saved state")
     npz.write_bytes(data)
     text = js.read_text()
     js.write_text(text[: len(text) // 2])                    # truncated JSON
-    _refused(saved, f"{js.name}: not a readable saved state")
+    assert_refused(saved, f"{js.name}: not a readable saved state")
     js.write_text("[" * 100_000 + "]" * 100_000)              # nesting too deep
-    _refused(saved, f"{js.name}: not a readable saved state")
+    assert_refused(saved, f"{js.name}: not a readable saved state")
     js.write_text(json.dumps([1, 2]))
-    _refused(saved, "not an object")
+    assert_refused(saved, "not an object")
 
 
 def test_an_archive_that_unpacks_too_large_is_refused_unread(saved, monkeypatch):
     monkeypatch.setattr(state_io, "MAX_BYTES", 1000)
     with zipfile.ZipFile(saved.with_suffix(".npz")) as z:
         assert sum(i.file_size for i in z.infolist()) > 1000
-    _refused(saved, "unpack to")
+    assert_refused(saved, "unpack to")
 
 
 def test_a_valid_state_still_restores(saved):
+    """The checks refuse nothing valid: the restored simulator continues as the one that
+    was saved (replayed here from the same seeds and actions), bit for bit."""
     sim = _sim()
     state_io.load(sim, saved)
-    sim.step(np.zeros((2, 3, 2)))
+    replay = _sim()
+    replay.reset([3, 4])
+    for _ in range(5):
+        replay.step(np.zeros((2, 3, 2)))
+    assert_same_state(state_arrays(sim), state_arrays(replay))
+    a, b = sim.step(np.zeros((2, 3, 2))), replay.step(np.zeros((2, 3, 2)))
+    assert np.array_equal(a.observation, b.observation)
 
 
 FUZZ = textwrap.dedent("""
