@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -40,22 +41,37 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """``text`` into ``path`` through a temporary file beside it, renamed into place: a
+    reader never sees a half-written file, and a full disk or a kill leaves the previous
+    file (if any) intact. An OSError names the file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror}") from exc
+    return path
+
+
 def write_json(doc: Mapping[str, Any], path: str | Path) -> Path:
     """``doc`` as strict JSON (non-finite numbers -> null), indented, into ``path``
-    (parent folders created)."""
+    (parent folders created; written atomically, :func:`write_text_atomic`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n")
-    return path
+    return write_text_atomic(path, json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n")
 
 
 def dump_json(data: Any, path: str | Path, indent: int = 2,
               default: Callable[[Any], Any] | None = None) -> Path:
     """``json.dumps(data, indent=indent, default=default)`` and a newline into ``path``
-    (Python's JSON: NaN and Infinity are written as such)."""
-    path = Path(path)
-    path.write_text(json.dumps(data, indent=indent, default=default) + "\n")
-    return path
+    (Python's JSON: NaN and Infinity are written as such; written atomically)."""
+    return write_text_atomic(path, json.dumps(data, indent=indent, default=default) + "\n")
 
 
 def finite_or_none(x: Any) -> float | None:
@@ -76,4 +92,4 @@ def plain(obj: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
 
 
-__all__ = ["dump_json", "finite_or_none", "jsonable", "plain", "write_json"]
+__all__ = ["dump_json", "finite_or_none", "jsonable", "plain", "write_json", "write_text_atomic"]
