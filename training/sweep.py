@@ -186,7 +186,7 @@ def group_result(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     out["episodes"] = len(rows)
     out["seed"] = int(recs[0]["cell"]["seed"])
     for k in ("action_mode", "controller", "controller_overrides", "policy_scenario_overrides",
-              "ignored_model_overrides"):
+              "ignored_model_overrides", "success_slot_error", "training_config_differences"):
         out[k] = first[k]
     out.update(summarize(rows))
     out["per_episode"] = rows
