@@ -58,6 +58,12 @@ def torchrl_route(preset: str, b: int, steps: int, level: str, seed: int) -> Cal
     gen = torch.Generator().manual_seed(seed)
     acts = torch.rand((steps, b, f, 2), generator=gen) * 2.0 - 1.0
 
+    return _stepper(env, td, acts)
+
+
+def _stepper(env: Any, td: Any, acts: Any) -> Callable[[], None]:
+    """A timed run: step ``env`` (from ``td``) through the actions ``acts``, resetting
+    ended episodes (TorchRL's ``step_and_maybe_reset``)."""
     def run() -> None:
         nonlocal td
         for a in acts:
@@ -82,12 +88,7 @@ def pettingzoo_route(preset: str, steps: int, level: str, seed: int) -> Callable
     gen = torch.Generator().manual_seed(seed)
     acts = torch.rand((steps, f, 2), generator=gen) * 2.0 - 1.0
 
-    def run() -> None:
-        nonlocal td
-        for a in acts:
-            td.set(("follower", "action"), a)
-            _, td = env.step_and_maybe_reset(td)
-    return run
+    return _stepper(env, td, acts)
 
 
 def main(argv: list[str] | None = None) -> int:

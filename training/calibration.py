@@ -211,17 +211,12 @@ def calibrate_offset(task_name: str, controller: str = "ppc", episodes: int = 16
         return offset_policy.offset_actions(c.get("distance", 0.0), c.get("outward", 0.0),
                                             c.get("spread", 0.0), c.get("stagger", 0.0))
 
-    t0 = time.perf_counter()
-    limit, torque_record = _torque_limit(cfg, controller, episodes, seed, max_torque_ratio)
-    run = Candidates(cfg, controller, build, episodes, seed, limit, objective)
-    found = grid_then_compass(run, params, budget)
-    best = {k: float(found.best.get(k, 0.0)) for k in offset_policy.PARAMETERS}
-    interface = {k: v for k, v in overrides.items() if k.startswith("action.")}
+    best, record = _joint_search(cfg, controller, build, episodes, seed, max_torque_ratio,
+                                 objective, params, budget, overrides,
+                                 offset_policy.PARAMETERS)
     return {"kind": offset_policy.KIND, "action_mode": "reference", "controller": controller,
-            **best, "scenario_overrides": interface, "task": task_name,
-            "calibration": _calibration("joint", params, budget, found, episodes, seed,
-                                        overrides, t0, torque_record, run.metrics,
-                                        objective)}
+            **best, "scenario_overrides": _interface(overrides), "task": task_name,
+            "calibration": record}
 
 
 def calibrate_pi(task_name: str, controller: str = "ppc", episodes: int = 16,
@@ -248,17 +243,32 @@ def calibrate_pi(task_name: str, controller: str = "ppc", episodes: int = 16,
         return pi_policy.pi_actions(c.get("k_distance", 0.0), c.get("k_bearing", 0.0),
                                     c.get("k_rate", 0.0), axle)
 
+    gains, record = _joint_search(cfg, controller, build, episodes, seed, max_torque_ratio,
+                                  objective, params, budget, overrides, pi_policy.GAINS)
+    return {"kind": pi_policy.KIND, "action_mode": "reference", "controller": controller,
+            **gains, "axle_offset": axle, "scenario_overrides": _interface(overrides),
+            "task": task_name, "calibration": record}
+
+
+def _interface(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``action.*`` overrides: the interface a policy file records and imposes."""
+    return {k: v for k, v in overrides.items() if k.startswith("action.")}
+
+
+def _joint_search(cfg: Any, controller: str, build: Callable[[dict[str, float]], Any],
+                  episodes: int, seed: int, max_torque_ratio: float | None, objective: str,
+                  params: Sequence[Parameter], budget: int, overrides: Mapping[str, Any],
+                  names: Sequence[str]) -> tuple[dict[str, float], dict[str, Any]]:
+    """The joint search both calibrations share: (the best values of ``names``, 0 for a
+    parameter not searched; the calibration record with budget, wall time and every
+    candidate)."""
     t0 = time.perf_counter()
     limit, torque_record = _torque_limit(cfg, controller, episodes, seed, max_torque_ratio)
     run = Candidates(cfg, controller, build, episodes, seed, limit, objective)
     found = grid_then_compass(run, params, budget)
-    gains = {k: float(found.best.get(k, 0.0)) for k in pi_policy.GAINS}
-    interface = {k: v for k, v in overrides.items() if k.startswith("action.")}
-    return {"kind": pi_policy.KIND, "action_mode": "reference", "controller": controller,
-            **gains, "axle_offset": axle, "scenario_overrides": interface, "task": task_name,
-            "calibration": _calibration("joint", params, budget, found, episodes, seed,
-                                        overrides, t0, torque_record, run.metrics,
-                                        objective)}
+    best = {k: float(found.best.get(k, 0.0)) for k in names}
+    return best, _calibration("joint", params, budget, found, episodes, seed, overrides, t0,
+                              torque_record, run.metrics, objective)
 
 
 def _calibration(search: str, params: Sequence[Parameter], budget: int, found: Any,
