@@ -85,7 +85,14 @@ def is_policy_file(path: str | Path) -> bool:
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:
     """A policy file's contents, checked (ValueError naming the file and field)."""
-    data = json.loads(Path(path).read_text())
+    return check_policy_data(json.loads(Path(path).read_text()), str(path))
+
+
+def check_policy_data(data: Any, path: str) -> dict[str, Any]:
+    """A policy file's contents (a mapping), checked (ValueError naming the file and field)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a policy file must be a JSON object")
+    data = dict(data)
     data.setdefault("spread", 0.0)
     data.setdefault("stagger", 0.0)
     data.setdefault("scenario_overrides", {})

@@ -112,9 +112,16 @@ def is_policy_file(path: str | Path) -> bool:
 
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:
-    """A pi-loop policy file's contents, checked (ValueError naming the file and field);
+    """A policy file's contents, checked (ValueError naming the file and field)."""
+    return check_policy_data(json.loads(Path(path).read_text()), str(path))
+
+
+def check_policy_data(data: Any, path: str) -> dict[str, Any]:
+    """A pi-loop policy file's contents (a mapping), checked (ValueError naming the file and field);
     ``k_rate`` defaults to 0 and ``axle_offset`` to 0.3 m."""
-    data = json.loads(Path(path).read_text())
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a policy file must be a JSON object")
+    data = dict(data)
     if not isinstance(data, dict) or data.get("kind") != KIND:
         raise ValueError(f"{path}: not a {KIND} policy file (kind must be {KIND!r})")
     data.setdefault("k_rate", 0.0)
@@ -149,5 +156,5 @@ def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray
                       float(data.get("k_rate", 0.0)), float(data.get("axle_offset", 0.3)))
 
 
-__all__ = ["GAINS", "INCREMENT", "KIND", "distance_rate", "is_policy_file", "pi_actions",
+__all__ = ["check_policy_data", "GAINS", "INCREMENT", "KIND", "distance_rate", "is_policy_file", "pi_actions",
            "policy_actions", "read_policy_file"]

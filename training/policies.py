@@ -45,7 +45,7 @@ REFERENCE_POLICIES: tuple[str, ...] = tuple(CONTROLLERS)
 controller of :func:`baselines.make_controller`)."""
 POLICY_NAMES = (*REFERENCE_POLICIES, "zero")
 SIDECAR_KEYS = ("action_mode", "controller", "controller_overrides", "scenario",
-                "scenario_overrides", "vecnormalize", "deterministic")
+                "scenario_overrides", "vecnormalize", "deterministic", "base_policy")
 INTERFACE_PREFIXES = ("action.", "observation.", "sensing.max_obstacles",
                       "sensing.max_neighbors", "sim.env_dt")
 """Sidecar scenario overrides that define a learned policy's interface (action scaling
@@ -110,7 +110,10 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
          "scenario": "default",                       # optional, the training scenario (informational)
          "scenario_overrides": {"action.residual_scale": 0.2, ...},  # optional, dotted or nested
          "vecnormalize": "vecnormalize.pkl",          # optional, relative to the sidecar
-         "deterministic": true}                       # optional
+         "deterministic": true,                       # optional
+         "base_policy": {"kind": "pi-loop", ...}}     # optional: the model's action is
+                                                      #   added to this baseline's
+                                                      #   (training.base_policy)
 
     Of ``scenario_overrides`` only the keys that define the policy's interface
     (:data:`INTERFACE_PREFIXES`: ``action.*`` except the mode, ``sensing.max_obstacles``,
@@ -131,7 +134,15 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
             meta = {**meta, "_path": str(c)}
             break
     out = {"action_mode": "residual", "controller": "ppc", "controller_overrides": {},
-           "scenario_overrides": {}, "vecnormalize": None, "deterministic": True, **meta}
+           "scenario_overrides": {}, "vecnormalize": None, "deterministic": True,
+           "base_policy": None, **meta}
+    if out["base_policy"] is not None:
+        from training import base_policy
+
+        out["base_policy"] = base_policy.check(out["base_policy"],
+                                               f"{meta.get('_path')}: base_policy")
+        if out["action_mode"] != "reference":
+            raise ValueError(f"{meta.get('_path')}: base_policy needs action_mode 'reference'")
     if out["action_mode"] not in ACTION_MODES:
         raise ValueError(f"model metadata action_mode must be one of {ACTION_MODES}; "
                          f"got {out['action_mode']!r}")
@@ -163,6 +174,10 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
         actions, _ = model.predict(flat, deterministic=deterministic)
         return np.clip(np.asarray(actions, dtype=np.float64).reshape(b, f, 2), -1.0, 1.0)
 
+    if meta.get("base_policy") is not None:
+        from training import base_policy
+
+        return base_policy.composed(act, meta["base_policy"])
     return act
 
 

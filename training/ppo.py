@@ -15,7 +15,10 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
     ``num_envs`` (B environments stepped by one batched core; SB3 sees B x F sub-envs,
     one per follower, sharing one policy) and ``seed`` (episode seeds of training are
     ``seed, seed + 1, ...`` in the order episodes start; keep them away from the
-    held-out evaluation seeds).
+    held-out evaluation seeds), ``base_policy`` (null, or a policy file of ``formation
+    calibrate``: the learned action is added to that baseline's action, whose interface
+    overrides the run shares; the file's content is embedded on reading,
+    :mod:`training.base_policy`).
 ``normalize``
     ``reward``: VecNormalize return-based reward scaling (training only; observations
     are never normalised, so a saved policy needs no extra statistics at evaluation).
@@ -46,6 +49,7 @@ import numpy as np
 
 from formation_env.adapters.sb3 import FormationSB3VecEnv
 from formation_env.config import ACTION_MODES
+from training import base_policy
 
 DEFAULTS: dict[str, Any] = {
     "name": "run",
@@ -57,6 +61,7 @@ DEFAULTS: dict[str, Any] = {
         "controller": "ppc",
         "num_envs": 64,
         "seed": 1_000_000,
+        "base_policy": None,
     },
     "normalize": {"reward": True},
     "ppo": {
@@ -122,6 +127,15 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
             raise ValueError(f"train.{key} must be >= 1")
     if int(cfg["env"]["num_envs"]) < 1:
         raise ValueError("env.num_envs must be >= 1")
+    env = cfg["env"]
+    env["base_policy"] = base_policy.resolve(env["base_policy"])
+    if env["base_policy"] is not None:
+        if mode != "reference":
+            raise ValueError(f"env.base_policy needs env.action_mode 'reference'; got {mode!r}")
+        if env["controller"] != env["base_policy"]["controller"]:
+            raise ValueError(f"env.controller {env['controller']!r} differs from the base "
+                             f"policy's {env['base_policy']['controller']!r}")
+        base_policy.interface_overrides(env["base_policy"], env["scenario_overrides"])
     return cfg
 
 
@@ -144,15 +158,19 @@ def controller_of(cfg: Mapping[str, Any]) -> str | None:
 def scenario_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """Dotted scenario overrides including ``action.mode``."""
     env = cfg["env"]
-    return {**dict(env["scenario_overrides"]), "action.mode": env["action_mode"]}
+    base = base_policy.interface_overrides(env.get("base_policy"), env["scenario_overrides"])
+    return {**base, **dict(env["scenario_overrides"]), "action.mode": env["action_mode"]}
 
 
 def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """The evaluation sidecar ``<model>.json`` (read by :func:`training.policies.read_model_metadata`)."""
     env = cfg["env"]
-    overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
-    return {"action_mode": env["action_mode"], "controller": controller_of(cfg),
-            "scenario": env["scenario"], "scenario_overrides": overrides}
+    overrides = {k: v for k, v in scenario_overrides(cfg).items() if k != "action.mode"}
+    out = {"action_mode": env["action_mode"], "controller": controller_of(cfg),
+           "scenario": env["scenario"], "scenario_overrides": overrides}
+    if env.get("base_policy") is not None:
+        out["base_policy"] = copy.deepcopy(env["base_policy"])
+    return out
 
 
 def make_vec_env(cfg: Mapping[str, Any]):
@@ -163,6 +181,7 @@ def make_vec_env(cfg: Mapping[str, Any]):
     venv = TrainingVecEnv(env_cfg["scenario"], num_envs=int(env_cfg["num_envs"]),
                           controller=controller_of(cfg), seed=int(env_cfg["seed"]),
                           **scenario_overrides(cfg))
+    venv = base_policy.wrap(venv, env_cfg.get("base_policy"))
     if cfg["normalize"]["reward"]:
         from stable_baselines3.common.vec_env import VecNormalize
 

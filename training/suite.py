@@ -45,8 +45,12 @@ import numpy as np
 
 CONFIGS = Path(__file__).resolve().parent / "configs" / "suite"
 MODELS = Path(__file__).resolve().parent / "models"
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1, 2, 3, 4)
+"""Training seeds of every configuration (a reviewer's minimum of five)."""
 PLAN: tuple[tuple[str, str], ...] = (
+    ("base_faults_heavy", "faults-heavy"),
+    ("base_obstacle_behind", "obstacle-behind"),
+    ("base_obstacles_simultaneous", "obstacles-simultaneous"),
     ("ref_faults_heavy", "faults-heavy"),
     ("ref_obstacles_simultaneous", "obstacles-simultaneous"),
     ("ref_obstacle_behind", "obstacle-behind"),
@@ -168,6 +172,21 @@ def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> d
             "ci95": bootstrap_interval(finite), "n": len(finite)}
 
 
+def _over_seeds(runs: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[str, Any]:
+    """Per headline metric, the statistics over training seeds (one score per seed: its
+    mean over the held-out episodes; :func:`training.seed_statistics.seed_summary`, the
+    t-interval of the seed means), for the metrics every seed has."""
+    from training.seed_statistics import seed_summary
+
+    out: dict[str, Any] = {}
+    for m in metrics:
+        vals = [r.get(m) for r in runs]
+        finite = [float(v) for v in vals if isinstance(v, (int, float)) and np.isfinite(v)]
+        if vals and len(finite) == len(vals):
+            out[m] = seed_summary(finite)
+    return out
+
+
 def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None = None,
                    models: Path = MODELS, tasks: Sequence[str] | None = None,
                    overrides: Mapping[str, Any] | None = None, split: str = "validation",
@@ -225,6 +244,7 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
                 entry["configs"][name] = {
                     "seeds": sorted(runs),
                     "metrics": {m: _spread([r[m] for r in runs.values()]) for m in task.headline},
+                    "over_seeds": _over_seeds(list(runs.values()), task.headline),
                     "paired_vs_ppc": {m: _spread([float(np.mean(_paired(
                         r["per_episode"], ppc["per_episode"], m)))
                         for r in runs.values() if _paired(r["per_episode"],

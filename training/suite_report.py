@@ -161,6 +161,17 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
             lines.append(f"| {_label(name)} | "
                          + " | ".join(_cell(m, r.get(m), k) for m in head) + " |")
         lines.append("")
+        if any(c.get("over_seeds") for c in entry["configs"].values()):
+            cols = [m for m in head if any(m in c.get("over_seeds", {})
+                                          for c in entry["configs"].values())]
+            lines += ["| configuration | seeds | " + " | ".join(_NAMES.get(m, m) for m in cols)
+                      + " |", "|---" * (len(cols) + 2) + "|"]
+            for name, c in entry["configs"].items():
+                o = c.get("over_seeds", {})
+                lines.append(f"| {name} | {len(c['seeds'])} | "
+                             + " | ".join(_seed_text(o.get(m)) for m in cols) + " |")
+            lines += ["", "(over training seeds: the mean of the per-seed results [95 % "
+                      "t-interval of the seed means]; IQM in braces)", ""]
         if entry["configs"]:
             lines += ["| configuration | seeds | paired distance RMS - PPC [m], mean (min, max) "
                       "over seeds | paired torque variation - PPC [N m/s] | train wall time "
@@ -188,6 +199,15 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
                 lines += ["", "(paired per-episode differences pooled over training seeds x "
                           "held-out episodes: mean [95 % bootstrap interval])", ""]
     return "\n".join(lines)
+
+
+def _seed_text(s: Mapping[str, Any] | None) -> str:
+    if not s:
+        return "-"
+    lo, hi = s["mean_ci95"]
+    if s["seeds"] < 2:
+        return f"{s['mean']:.4g}"
+    return f"{s['mean']:.4g} [{lo:.4g}, {hi:.4g}] {{{s['iqm']:.4g}}}"
 
 
 def _pooled_text(s: Mapping[str, Any]) -> str:
