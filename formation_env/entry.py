@@ -147,7 +147,12 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if max_cycles is not None and max_episode_steps is not None:
         raise ValueError("give max_episode_steps or max_cycles (the same thing), not both")
     steps = max_cycles if max_cycles is not None else max_episode_steps
-    from formation_env.adapters.common import check_make_arguments
+    from formation_env.adapters.common import check_make_arguments, check_step_limit
+
+    # every API, before anything is built (gymnasium.make would hand the value to its
+    # TimeLimit wrapper unchecked)
+    steps = check_step_limit("max_cycles" if max_cycles is not None else "max_episode_steps",
+                             steps)
     from formation_env.adapters.field_types import check_field_types
 
     n = check_make_arguments(api, num_envs=num_envs, seed=seed, device=device,

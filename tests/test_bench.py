@@ -28,9 +28,20 @@ def test_every_section_is_a_module_of_the_package():
         assert callable(mod.target_rows) and callable(mod.main), section
 
 
-def test_unknown_section_is_named():
-    with pytest.raises(SystemExit, match="unknown section.*'nope'"):
-        bench.main(["--only", "single,nope"])
+@pytest.mark.parametrize("only,bad", [("single,nope", "'nope'"), ("bogus", "'bogus'"),
+                                      ("", "''")])
+def test_unknown_section_is_one_line_listing_the_valid_names(only, bad, capsys, monkeypatch):
+    import formation_env.warmup
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the benchmarks started although --only was bad")
+
+    monkeypatch.setattr(formation_env.warmup, "warm_up", no_work)
+    assert bench.main(["--only", only]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err, err
+    assert err.startswith("formation bench: error: --only: unknown section") and bad in err
+    assert ",".join(bench.SECTIONS) in err  # the valid names
 
 
 def test_driver_writes_report_json_and_doc_block(tmp_path, monkeypatch, capsys):

@@ -4,6 +4,7 @@ temporary file, and the error names the file."""
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -13,15 +14,15 @@ from training import jsonio
 def test_a_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
     path = tmp_path / "res.json"
     jsonio.write_json({"a": 1}, path)
-    real_replace = jsonio.os.replace
+    real_replace = os.replace
 
     def full_disk(src, dst):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(jsonio.os, "replace", full_disk)
+    monkeypatch.setattr(os, "replace", full_disk)
     with pytest.raises(OSError, match="cannot write .*res.json"):
         jsonio.write_json({"a": 2}, path)
-    monkeypatch.setattr(jsonio.os, "replace", real_replace)
+    monkeypatch.setattr(os, "replace", real_replace)
     assert json.loads(path.read_text()) == {"a": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res.json"]
     jsonio.dump_json({"b": float("nan")}, path)

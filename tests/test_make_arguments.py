@@ -47,6 +47,13 @@ CASES: dict[str, tuple[dict[str, Any], str]] = {
                                       r"^model\.robot\.body_mass must be a number; got 'heavy'$"),
     "episode_statistics='yes'": ({"episode_statistics": "yes"},
                                  r"^episode_statistics must be a bool; got 'yes'$"),
+    "max_episode_steps=-1": ({"max_episode_steps": -1},
+                             r"^max_episode_steps must be an integer >= 1 \(env steps\) or "
+                             r"None; got -1$"),
+    "max_episode_steps=0": ({"max_episode_steps": 0}, r"^max_episode_steps must be .*; got 0$"),
+    "max_episode_steps=2.5": ({"max_episode_steps": 2.5},
+                              r"^max_episode_steps must be .*; got 2\.5$"),
+    "max_cycles=-1": ({"max_cycles": -1}, r"^max_cycles must be an integer >= 1 .*; got -1$"),
 }
 
 

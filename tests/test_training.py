@@ -83,9 +83,12 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
         raise KeyboardInterrupt("simulated interruption after the first checkpoint")
 
     monkeypatch.setattr(train_mod, "save_checkpoint", save_then_crash)
-    with pytest.raises(KeyboardInterrupt):
-        _train(tmp_path, "--timesteps", str(2 * ROLLOUT))
+    assert train_mod.main(["--config", str(TINY), "--out", str(tmp_path), "--no-progress",
+                           "--timesteps", str(2 * ROLLOUT)]) == 130  # one line, no traceback
     monkeypatch.setattr(train_mod, "save_checkpoint", real_save)
+    partial = json.loads((tmp_path / "summary_interrupted.json").read_text())
+    assert partial["checkpoint_timesteps"] == ROLLOUT and partial["signal"] == "SIGINT"
+    assert not (tmp_path / "summary.json").exists()
     assert [s for s, _ in train_mod.list_checkpoints(tmp_path)] == [ROLLOUT]
     assert not (tmp_path / "final_model.zip").exists()
     # resume (with or without --config) and extend to 2N
@@ -103,6 +106,7 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
     assert all(torch.equal(opt_a[k]["exp_avg"], opt_b[k]["exp_avg"]) for k in opt_a)
     seg = [json.loads(x) for x in (tmp_path / "segments.jsonl").read_text().splitlines()]
     assert seg[-1]["resumed"] and seg[-1]["timesteps_start"] == ROLLOUT
+    assert not (tmp_path / "summary_interrupted.json").exists()  # stale once finished
     # and extend a finished run: N -> 2N -> 3N
     assert train_mod.main(["--resume", "--config", str(TINY), "--out", str(tmp_path),
                            "--no-progress", "--timesteps", str(3 * ROLLOUT)]) == 0

@@ -72,11 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    sections = SECTIONS if not args.only else tuple(s.strip() for s in args.only.split(","))
-    unknown = set(sections) - set(SECTIONS)
-    if unknown:
-        raise SystemExit(f"formation bench: unknown section(s) {sorted(unknown)}; "
-                         f"choose from {','.join(SECTIONS)}")
+    sections = SECTIONS if args.only is None else tuple(s.strip() for s in args.only.split(","))
+    unknown = [s for s in sections if s not in SECTIONS]
+    if unknown or not sections:
+        from training.errors import report
+
+        return report("formation bench", f"--only: unknown section(s) {unknown}; choose "
+                                         f"from {','.join(SECTIONS)} (comma-separated)")
     argv_list = sys.argv[1:] if argv is None else list(argv)
     results: dict[str, Any] = {
         "command": "formation bench " + " ".join(argv_list),

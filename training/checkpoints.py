@@ -15,12 +15,17 @@ The npz is read with ``allow_pickle=False`` and the JSON is JSON: loading an env
 runs no code from the file. (The SB3 model zip is SB3's format; see the README on what
 loading a model from elsewhere can do.)
 
+Each file is written atomically (a temporary file, renamed into place), the env state's
+JSON last, and a SIGINT or SIGTERM during a checkpoint takes effect once it is complete.
+With ``train.keep_checkpoints: N`` only the newest N complete checkpoints are kept.
+
 ``--resume`` loads the newest complete checkpoint; if it cannot be loaded (a truncated or
 corrupt file), it warns naming the file and the reason and tries the next older one.
 """
 
 from __future__ import annotations
 
+import json
 import random
 import re
 import time
@@ -29,8 +34,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from formation_env import state_io
-from training.errors import UserError
+from training.atomic import save_model, write_atomic
+from training.errors import UserError, warn
+from training.interrupts import deferred
 
 CHECKPOINT_PREFIX = "rl_model"
 ENV_STATE_FORMAT = "formation.train.envstate"
@@ -118,33 +124,72 @@ def _set_vecnormalize_state(vec_norm: Any, meta: dict[str, Any], arrays: Any) ->
 def save_checkpoint(model: Any, out: Path, cfg: dict[str, Any], wall_clock_before: float,
                     segment_start: float, write_sidecar: Callable[[Path, dict], Any]) -> Path:
     """Save the model (+ optimiser, counters), its sidecar, and the env, VecNormalize and
-    RNG state at the current (rollout-boundary) point."""
+    RNG state at the current (rollout-boundary) point; then, with
+    ``train.keep_checkpoints: N``, delete the complete checkpoints older than the newest N
+    (:func:`prune_checkpoints`).
+
+    Every file is written atomically (:mod:`training.atomic`: a temporary file beside it,
+    renamed into place; an OSError names the file), the env state's JSON last, and a
+    SIGINT or SIGTERM meanwhile takes effect after the checkpoint is complete
+    (:func:`training.interrupts.deferred`)."""
     from training.ppo import base_env
 
     steps = int(model.num_timesteps)
     zip_path = ckpt_file(out, "", steps, "zip")
     zip_path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(zip_path)
-    write_sidecar(zip_path, cfg)
-    env_meta, arrays = base_env(model.get_env()).get_state()
-    rng_meta, rng_arrays = _rng_state()
-    meta: dict[str, Any] = {"format": ENV_STATE_FORMAT, "version": ENV_STATE_VERSION,
-                            "num_timesteps": steps, "env": env_meta, "rng": rng_meta,
-                            "wall_clock_s": wall_clock_before + (time.time() - segment_start),
-                            "vecnormalize": None}
-    arrays.update(rng_arrays)
-    vec_norm = model.get_vec_normalize_env()
-    if vec_norm is not None:
-        meta["vecnormalize"], vn_arrays = _vecnormalize_state(vec_norm)
-        arrays.update(vn_arrays)
-    state_io.write_npz(ckpt_file(out, "envstate_", steps, "npz"), arrays)
-    state_io.write_json(ckpt_file(out, "envstate_", steps, "json"), meta)  # last: complete
+    with deferred():
+        save_model(model, zip_path)
+        write_sidecar(zip_path, cfg)
+        env_meta, arrays = base_env(model.get_env()).get_state()
+        rng_meta, rng_arrays = _rng_state()
+        meta: dict[str, Any] = {"format": ENV_STATE_FORMAT, "version": ENV_STATE_VERSION,
+                                "num_timesteps": steps, "env": env_meta, "rng": rng_meta,
+                                "wall_clock_s": wall_clock_before + (time.time() - segment_start),
+                                "vecnormalize": None}
+        arrays.update(rng_arrays)
+        vec_norm = model.get_vec_normalize_env()
+        if vec_norm is not None:
+            meta["vecnormalize"], vn_arrays = _vecnormalize_state(vec_norm)
+            arrays.update(vn_arrays)
+        write_atomic(ckpt_file(out, "envstate_", steps, "npz"),
+                     lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
+        text = (json.dumps(meta) + "\n").encode("utf-8")
+        write_atomic(ckpt_file(out, "envstate_", steps, "json"),  # last: complete
+                     lambda fh: fh.write(text))
+        prune_checkpoints(out, cfg["train"].get("keep_checkpoints"))
     return zip_path
 
 
-def _load_one(out: Path, cfg: dict[str, Any], steps: int, zip_path: Path):
-    import json
+def checkpoint_files(out: Path, steps: int) -> tuple[Path, ...]:
+    """The files of the checkpoint at ``steps``: model zip, sidecar, env state npz and
+    JSON (the order in which :func:`prune_checkpoints` deletes them)."""
+    return (ckpt_file(out, "", steps, "zip"), ckpt_file(out, "", steps, "json"),
+            ckpt_file(out, "envstate_", steps, "npz"), ckpt_file(out, "envstate_", steps, "json"))
 
+
+def prune_checkpoints(out: Path, keep: int | None) -> list[int]:
+    """Delete the complete checkpoints older than the newest ``keep`` (None: keep all);
+    the timesteps of those deleted. The model zip goes first, so a deletion cut short
+    leaves files no checkpoint listing sees rather than a checkpoint that looks complete;
+    incomplete checkpoints are left alone. A file that cannot be deleted is warned about
+    and kept."""
+    if keep is None:
+        return []
+    complete = complete_checkpoints(out)
+    removed = []
+    for steps, _ in complete[:max(len(complete) - int(keep), 0)]:
+        try:
+            for p in checkpoint_files(out, steps):
+                p.unlink(missing_ok=True)
+        except OSError as exc:
+            warn("formation train", f"cannot delete the old checkpoint {p} "
+                                    f"({exc.strerror or exc}); it is kept")
+            continue
+        removed.append(steps)
+    return removed
+
+
+def _load_one(out: Path, cfg: dict[str, Any], steps: int, zip_path: Path):
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -193,5 +238,5 @@ def load_checkpoint(out: Path, cfg: dict[str, Any], warn: Callable[[str], None])
     raise UserError(f"--resume: no checkpoint in {out / 'checkpoints'} can be loaded")
 
 
-__all__ = ["CHECKPOINT_PREFIX", "ckpt_file", "complete_checkpoints", "list_checkpoints",
-           "load_checkpoint", "save_checkpoint"]
+__all__ = ["CHECKPOINT_PREFIX", "checkpoint_files", "ckpt_file", "complete_checkpoints",
+           "list_checkpoints", "load_checkpoint", "prune_checkpoints", "save_checkpoint"]

@@ -22,6 +22,10 @@ Subcommands::
     formation bench ...      (delegates to training.bench)
     formation study ...      (delegates to training.study)
     formation plan ...       (delegates to training.planner: the privileged ceiling)
+
+User errors are one line on stderr and exit code 2, found before any work; SIGINT (Ctrl-C)
+and SIGTERM end ``eval`` and ``demo`` (and ``train``, training/train.py) with one line and
+exit code 130 / 143 (training/interrupts.py).
 """
 
 from __future__ import annotations
@@ -216,6 +220,8 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
     from training.results import save_record
 
     _resolve_task(args, default_episodes=16)
+    _check_counts(args)
+    _check_seed_range(args)
     _check_inputs(args, args.policy)
     doc, raw, seconds = _run_eval(args.policy, args, record=args.figures is not None,
                                   command=command)
@@ -248,13 +254,29 @@ def cmd_demo(args: argparse.Namespace, command: str) -> int:
 
     out = Path(args.out)
     args.batch_size = None
+    _check_seed_range(args)
     _check_inputs(args, [args.policy])
     worker = start_worker()  # its imports overlap the simulation; it draws the GIF later
     try:
         return _demo(args, command, out, worker)
+    except BaseException:  # e.g. SIGINT: do not wait for the figures it is drawing
+        if worker is not None:
+            _stop_worker(worker)
+            worker = None
+        raise
     finally:
         if worker is not None:
             worker.shutdown()
+
+
+def _stop_worker(worker: Any) -> None:
+    """Shut the figure worker (a ProcessPoolExecutor) down without waiting for its work:
+    pending jobs are cancelled, its process is terminated."""
+    processes = list((getattr(worker, "_processes", None) or {}).values())
+    worker.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
 
 
 def _demo(args: argparse.Namespace, command: str, out: Path, worker: Any) -> int:
@@ -322,7 +344,14 @@ def _delegate(name: str, argv: list[str]) -> int:
                   "pip install 'formation-env[ray]'", file=sys.stderr)
             return 2
         raise
-    return int(mod.main(argv) or 0)
+    try:
+        return int(mod.main(argv) or 0)
+    except KeyboardInterrupt as exc:  # Ctrl-C: one line, no traceback (exit code 130)
+        from training import interrupts
+
+        print(f"formation {name}: interrupted by {interrupts.signal_name(exc)}",
+              file=sys.stderr, flush=True)
+        return interrupts.exit_code(exc)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -389,27 +418,57 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     command = shlex.join(["formation", *argv])
-    if (getattr(args, "episodes", 1) or 1) < 1:
-        parser.error("--episodes must be >= 1")
-    if (getattr(args, "seed", 0) or 0) < 0:
-        parser.error("--seed must be >= 0")
-    try:
-        if args.command == "scenarios":
-            return cmd_scenarios(args)
-        if args.command == "tasks":
-            return cmd_tasks(args)
-        if args.command == "warmup":
-            return cmd_warmup(args)
-        if args.command == "demo":
-            return cmd_demo(args, command)
-        if args.command == "eval":
-            return cmd_eval(args, command)
-    except (ValueError, OSError) as exc:  # user errors (training.errors): one line, exit 2
-        from training.errors import report
+    from training import interrupts
+    from training.errors import report
 
-        return report(f"formation {args.command}", exc)
+    prog = f"formation {args.command}"
+    with interrupts.signals_interrupt():  # SIGINT, SIGTERM -> KeyboardInterrupt
+        try:
+            _check_counts(args)
+            if args.command == "scenarios":
+                return cmd_scenarios(args)
+            if args.command == "tasks":
+                return cmd_tasks(args)
+            if args.command == "warmup":
+                return cmd_warmup(args)
+            if args.command == "demo":
+                return cmd_demo(args, command)
+            if args.command == "eval":
+                return cmd_eval(args, command)
+        except (ValueError, OSError) as exc:  # user errors (training.errors): one line, exit 2
+            return report(prog, exc)
+        except KeyboardInterrupt as exc:  # one line, exit code 130 (SIGINT) / 143 (SIGTERM)
+            print(f"{prog}: interrupted by {interrupts.signal_name(exc)}", file=sys.stderr,
+                  flush=True)
+            return interrupts.exit_code(exc)
     parser.error(f"unknown command {args.command!r}")
     return 2
+
+
+MAX_EPISODE_SEED = 2**63 - 1
+"""Episode seeds are 64-bit integers: the last one, S + K - 1, must fit."""
+
+
+def _check_counts(args: argparse.Namespace) -> None:
+    """``--episodes`` >= 1 and ``--seed`` >= 0 as given (a task fills them in later,
+    :func:`_check_seed_range` checks the result)."""
+    from training.errors import UserError
+
+    episodes, seed = getattr(args, "episodes", None), getattr(args, "seed", None)
+    if episodes is not None and episodes < 1:
+        raise UserError(f"--episodes must be an integer >= 1; got {episodes}")
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be an integer >= 0; got {seed}")
+
+
+def _check_seed_range(args: argparse.Namespace) -> None:
+    """The episode seeds ``S .. S + K - 1`` fit in 64 bits."""
+    from training.errors import UserError
+
+    top = MAX_EPISODE_SEED - (args.episodes - 1)
+    if not 0 <= args.seed <= top:
+        raise UserError(f"--seed must be an integer in [0, {top}] (the episode seeds S .. "
+                        f"S + K - 1 are 64-bit integers; K = {args.episodes}); got {args.seed}")
 
 
 if __name__ == "__main__":

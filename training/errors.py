@@ -144,60 +144,17 @@ def check_episodes_start_clear(config: Any, seeds: Sequence[int]) -> None:
         raise UserError(str(exc)) from None
 
 
-_RUN_INTS = {("seed",): 0, ("env", "num_envs"): 1, ("env", "seed"): 0,
-             ("train", "total_timesteps"): 1, ("train", "checkpoint_every"): 1,
-             ("train", "torch_threads"): 1, ("train", "log_interval"): 1,
-             ("ppo", "n_steps"): 1, ("ppo", "batch_size"): 1, ("ppo", "n_epochs"): 1}
-"""Integer fields of a run config and their minimum."""
-_RUN_FLOATS = {("ppo", "learning_rate"): (0.0, False), ("ppo", "gamma"): (0.0, False),
-               ("ppo", "gae_lambda"): (0.0, True), ("ppo", "clip_range"): (0.0, False),
-               ("ppo", "ent_coef"): (0.0, True), ("ppo", "vf_coef"): (0.0, True),
-               ("ppo", "max_grad_norm"): (0.0, False)}
-"""Float fields of a run config: (bound, bound allowed)."""
-_RUN_BOOLS = (("normalize", "reward"), ("train", "progress_bar"), ("policy", "ortho_init"),
-              ("policy", "zero_init_action_mean"))
-
-
-def _lookup(data: Any, path: tuple[str, ...]) -> tuple[bool, Any]:
-    for key in path:
-        if not isinstance(data, dict) or key not in data:
-            return False, None
-        data = data[key]
-    return True, data
-
-
-def _set(data: dict[str, Any], path: tuple[str, ...], value: Any) -> None:
-    for key in path[:-1]:
-        data = data[key]
-    data[path[-1]] = value
-
-
 def check_run_numbers(data: Any, source: str) -> None:
-    """The numeric and boolean fields present in a run config (raw or resolved): the right
-    type and range, UserError naming the field and ``source`` otherwise. Whole floats
-    (``1e6``) in integer fields become ints."""
-    import math
+    """Every field present in a run config (raw or resolved) has the right type and range
+    (:func:`training.run_checks.check_run_fields`: numbers, booleans, the run name, the
+    network layout, the device), UserError naming ``source`` and the field otherwise.
+    Whole floats (``1e6``) in integer fields become ints."""
+    from training.run_checks import check_run_fields
 
-    for path, low in _RUN_INTS.items():
-        found, val = _lookup(data, path)
-        if not found:
-            continue
-        if isinstance(val, float) and val.is_integer():
-            val = int(val)
-            _set(data, path, val)
-        if isinstance(val, bool) or not isinstance(val, int) or val < low:
-            raise UserError(f"{source}: {'.'.join(path)} must be an integer >= {low}; got {val!r}")
-    for path, (bound, inclusive) in _RUN_FLOATS.items():
-        found, val = _lookup(data, path)
-        ok = isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val) \
-            and (val >= bound if inclusive else val > bound)
-        if found and not ok:
-            raise UserError(f"{source}: {'.'.join(path)} must be a number "
-                            f"{'>=' if inclusive else '>'} {bound}; got {val!r}")
-    for path in _RUN_BOOLS:
-        found, val = _lookup(data, path)
-        if found and not isinstance(val, bool):
-            raise UserError(f"{source}: {'.'.join(path)} must be true or false; got {val!r}")
+    try:
+        check_run_fields(data)
+    except ValueError as exc:
+        raise UserError(f"{source}: {exc}") from None
 
 
 def check_run_scenario(cfg: dict[str, Any], source: str) -> None:

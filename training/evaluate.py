@@ -95,8 +95,10 @@ def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
     """
     if not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1; got {episodes!r}")
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+    top = 2**63 - 1 - (int(episodes) - 1)  # episode seeds are 64-bit integers
+    if not isinstance(seed, (int, np.integer)) or not 0 <= seed <= top:
+        raise ValueError(f"seed must be an integer in [0, {top}] (seeds seed .. seed + "
+                         f"episodes - 1 are 64-bit integers); got {seed!r}")
     spec = make_policy(policy, controller_overrides)
     base = resolve(scenario)
     cfg = policy_config(spec, base, overrides)

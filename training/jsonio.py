@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -44,19 +43,11 @@ def jsonable(obj: Any) -> Any:
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """``text`` into ``path`` through a temporary file beside it, renamed into place: a
     reader never sees a half-written file, and a full disk or a kill leaves the previous
-    file (if any) intact. An OSError names the file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror}") from exc
-    return path
+    file (if any) intact. An OSError names the file (:func:`training.atomic.write_atomic`)."""
+    from training.atomic import write_atomic
+
+    data = text.encode("utf-8")
+    return write_atomic(path, lambda fh: fh.write(data))
 
 
 def write_json(doc: Mapping[str, Any], path: str | Path) -> Path:

@@ -109,7 +109,9 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
          "controller_overrides": {...},               # optional make_controller fields
          "scenario": "default",                       # optional, the training scenario (informational)
          "scenario_overrides": {"action.residual_scale": 0.2, ...},  # optional, dotted or nested
-         "vecnormalize": "vecnormalize.pkl",          # optional, relative to the sidecar
+         "vecnormalize": "vecnormalize.pkl",          # optional: a file in the model's
+                                                      #   folder, relative to it
+                                                      #   (vecnormalize_path)
          "deterministic": true,                       # optional
          "base_policy": {"kind": "pi-loop", ...}}     # optional: the model's action is
                                                       #   added to this baseline's
@@ -118,14 +120,21 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
     Of ``scenario_overrides`` only the keys that define the policy's interface
     (:data:`INTERFACE_PREFIXES`: ``action.*`` except the mode, ``sensing.max_obstacles``,
     ``sim.env_dt``) are imposed on the evaluated scenario (the caller's own overrides
-    still win); the rest describe the training task and are ignored. Unknown keys are
-    errors.
+    still win); the rest describe the training task and are ignored. Unknown keys, a
+    sidecar that is not JSON and a ``vecnormalize`` outside the model's folder are errors
+    naming the sidecar.
     """
     candidates = [sidecar_path(model_path), Path(str(model_path) + ".json")]
     meta: dict[str, Any] = {}
     for c in candidates:
         if c.is_file():
-            meta = json.loads(c.read_text())
+            try:
+                meta = json.loads(c.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{c}: the model's sidecar is not valid JSON ({exc.msg} at "
+                                 f"line {exc.lineno}, column {exc.colno})") from None
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ValueError(f"{c}: the model's sidecar cannot be read ({exc})") from None
             if not isinstance(meta, dict):
                 raise ValueError(f"{c}: model metadata must be a JSON object")
             unknown = sorted(set(meta) - set(SIDECAR_KEYS))
@@ -146,7 +155,28 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
     if out["action_mode"] not in ACTION_MODES:
         raise ValueError(f"model metadata action_mode must be one of {ACTION_MODES}; "
                          f"got {out['action_mode']!r}")
+    if out["vecnormalize"]:
+        vecnormalize_path(out, model_path)  # refused here, before anything runs
     return out
+
+
+def vecnormalize_path(meta: Mapping[str, Any], model_path: str | Path) -> Path:
+    """The VecNormalize statistics a sidecar names (``"vecnormalize"``): a file inside the
+    model's folder, given relative to it. An absolute path, a ``..`` that leaves the
+    folder or a link that points out of it is refused (ValueError naming the sidecar):
+    a model folder from elsewhere must not make evaluation unpickle an arbitrary file."""
+    side = meta.get("_path", sidecar_path(model_path))
+    name = meta.get("vecnormalize")
+    folder = Path(model_path).parent
+    rel = Path(name) if isinstance(name, str) and name.strip() else None
+    inside = (rel is not None and not rel.is_absolute() and not rel.drive
+              and ".." not in rel.parts
+              and (folder / rel).resolve().is_relative_to(folder.resolve()))
+    if not inside:
+        raise ValueError(f"{side}: vecnormalize must name a file inside the model's folder "
+                         f"{folder}, relative to it (no absolute path, no '..'); got {name!r}")
+    assert rel is not None
+    return folder / rel
 
 
 def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
@@ -160,8 +190,7 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
     if meta.get("vecnormalize"):
         import pickle
 
-        vn_path = Path(meta["_path"]).parent / meta["vecnormalize"] if "_path" in meta \
-            else Path(meta["vecnormalize"])
+        vn_path = vecnormalize_path(meta, path)  # inside the model's folder
         with open(vn_path, "rb") as fh:
             normalizer = pickle.load(fh)  # a VecNormalize without its venv
     deterministic = bool(meta.get("deterministic", True))
@@ -341,4 +370,4 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
 __all__ = ["INTERFACE_PREFIXES", "POLICY_FILE_KINDS", "POLICY_NAMES", "REFERENCE_POLICIES",
            "SIDECAR_KEYS", "PolicySpec", "make_policy", "make_sim", "policy_config",
            "policy_file_kind", "read_model_metadata", "read_policy_file", "sidecar_path",
-           "split_model_overrides"]
+           "split_model_overrides", "vecnormalize_path"]

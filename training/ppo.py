@@ -4,7 +4,7 @@ A run config (``training/configs/*.yaml``) is a mapping with these sections; eve
 checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
 
 ``name``
-    Run name (used for the default output directory).
+    Run name (the default output directory is ``runs/<name>``: a plain folder name).
 ``seed``
     Seed of PPO itself: torch, numpy and Python RNGs (weights init, action sampling,
     minibatch order).
@@ -33,7 +33,10 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
 ``train``
     ``total_timesteps`` (SB3 timesteps = follower steps: one vec step of B envs x F
     followers counts B x F), ``checkpoint_every`` (timesteps between checkpoints),
-    ``progress_bar``, ``device``, ``torch_threads``, ``log_interval``.
+    ``keep_checkpoints`` (null: keep every checkpoint; N: after a checkpoint is written,
+    delete the older complete ones beyond the newest N), ``progress_bar``, ``device``
+    (``cpu``, ``auto``, ``cuda[:N]``, ``mps``; a device this machine lacks is an error),
+    ``torch_threads``, ``log_interval``.
 
 Time units: a *timestep* is one follower's env step (SB3's ``num_timesteps``); an
 *env step* is one step of one formation (F followers), ``env_dt`` of simulated time.
@@ -48,8 +51,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from formation_env.adapters.sb3 import FormationSB3VecEnv
-from formation_env.config import ACTION_MODES
 from training import base_policy
+from training.run_checks import check_run_fields
 
 DEFAULTS: dict[str, Any] = {
     "name": "run",
@@ -89,6 +92,7 @@ DEFAULTS: dict[str, Any] = {
     "train": {
         "total_timesteps": 1_000_000,
         "checkpoint_every": 100_000,
+        "keep_checkpoints": None,
         "progress_bar": True,
         "device": "cpu",
         "torch_threads": 1,
@@ -115,18 +119,12 @@ def _merge_checked(base: Mapping[str, Any], new: Mapping[str, Any], path: str = 
 
 
 def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Defaults + ``data`` with every key checked; returns a fresh plain dict."""
+    """Defaults + ``data`` with every key checked (unknown keys; each field's type and
+    range, :func:`training.run_checks.check_run_fields`: one ValueError line naming the
+    dotted field and what it allows); returns a fresh plain dict."""
     cfg = _merge_checked(DEFAULTS, data or {})
+    check_run_fields(cfg)  # every field's type and range (training/run_checks.py)
     mode = cfg["env"]["action_mode"]
-    if mode not in ACTION_MODES:
-        raise ValueError(f"env.action_mode must be one of {ACTION_MODES}; got {mode!r}")
-    if cfg["policy"]["activation_fn"] not in ("tanh", "relu"):
-        raise ValueError("policy.activation_fn must be 'tanh' or 'relu'")
-    for key in ("total_timesteps", "checkpoint_every"):
-        if int(cfg["train"][key]) < 1:
-            raise ValueError(f"train.{key} must be >= 1")
-    if int(cfg["env"]["num_envs"]) < 1:
-        raise ValueError("env.num_envs must be >= 1")
     env = cfg["env"]
     env["base_policy"] = base_policy.resolve(env["base_policy"])
     if env["base_policy"] is not None:

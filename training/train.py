@@ -15,6 +15,11 @@ Output directory (default ``runs/<config name>``)::
                          counter, RNG states, VecNormalize statistics: plain arrays and
                          JSON, no pickled code (training/checkpoints.py)
     final_model.{zip,json}
+    summary_interrupted.json  written when SIGINT / SIGTERM ended a session (removed by
+                         the next session that finishes): the signal, the timesteps
+                         reached, the newest complete checkpoint and how to resume
+    .train.lock          the run folder's lock (training/runlock.py): a second
+                         ``formation train`` into a folder a live one uses is refused
 
 Checkpoints are written at rollout boundaries (right after a PPO update, before the
 next rollout starts), so a checkpoint holds no half-collected rollout: ``--resume``
@@ -22,6 +27,10 @@ loads the newest one that loads (a corrupt one is skipped with a warning naming 
 continues exactly where it was; a run resumed from a checkpoint takes the same trajectory
 as one never interrupted (tested bit for bit). Configuration and command-line errors are
 one line and exit code 2, found before any training starts (training/errors.py).
+Every model, checkpoint and record is written atomically (training/atomic.py). SIGINT
+(Ctrl-C) and SIGTERM end a session with one line on stderr and exit code 130 / 143; a
+checkpoint being written is finished first, so the newest complete checkpoint is always
+one ``--resume`` loads.
 ``--timesteps N`` is the *total* target (SB3 timesteps, one per follower step); with
 ``--resume`` it may extend the run (e.g. train N, then ``--resume --timesteps 2N``).
 """
@@ -32,7 +41,6 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -40,11 +48,13 @@ from typing import Any
 
 import numpy as np
 
-from training import checkpoints
+from training import checkpoints, interrupts, runlock
+from training.atomic import save_model, write_atomic
 from training.checkpoints import list_checkpoints
 from training.errors import UserError, check_output_dir, report, warn
-from training.jsonio import dump_json
+from training.jsonio import dump_json, write_text_atomic
 from training.provenance import git_dirty, git_head
+from training.run_checks import MAX_SEED
 
 BACKENDS = ("sb3", "rllib")
 
@@ -95,13 +105,19 @@ def write_sidecar(model_zip: str | Path, cfg: dict[str, Any]) -> Path:
 def _dump_yaml(data: Any, path: Path) -> None:
     import yaml
 
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    write_text_atomic(path, yaml.safe_dump(data, sort_keys=False))
+
+
+def _copy_atomic(src: str | Path, dst: Path) -> None:
+    data = Path(src).read_bytes()
+    write_atomic(dst, lambda fh: fh.write(data))
 
 
 def export_model(src: str | Path, dst: str | Path) -> Path:
     """Copy a saved model without its training-only state (optimiser moments, last
     observations, episode buffers): a small zip that predicts exactly like ``src``, plus
-    the sidecar copied from ``src``'s. For shipping under ``training/models/``."""
+    the sidecar copied from ``src``'s. For shipping under ``training/models/``. Both are
+    written atomically (an OSError names the file)."""
     from stable_baselines3 import PPO
 
     model = PPO.load(src, device="cpu")
@@ -109,11 +125,11 @@ def export_model(src: str | Path, dst: str | Path) -> Path:
     model.policy.optimizer = type(opt)(model.policy.parameters(), **opt.defaults)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
-    model.save(dst, exclude=["_last_obs", "_last_episode_starts", "_last_original_obs",
-                             "ep_info_buffer", "ep_success_buffer"])
+    save_model(model, dst, exclude=["_last_obs", "_last_episode_starts", "_last_original_obs",
+                                    "ep_info_buffer", "ep_success_buffer"])
     side = Path(src).with_suffix(".json")
     if side.exists():
-        shutil.copyfile(side, dst.with_suffix(".json"))
+        _copy_atomic(side, dst.with_suffix(".json"))
     return dst
 
 
@@ -186,21 +202,40 @@ def _load_config(path: str) -> dict[str, Any]:
         raise UserError(f"{path}: {exc}") from None
 
 
-def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
-    """The run config and output folder, every user error found before any work."""
-    from training.errors import check_run_numbers, check_run_scenario
-
+def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path, runlock.RunLock]:
+    """The run config, the output folder and its lock (training/runlock.py), every user
+    error found before any work. The folder is locked before its contents are read when
+    it exists, else right after it is created."""
     if args.timesteps is not None and args.timesteps < 1:
         raise UserError(f"--timesteps must be >= 1 (the total to reach); got {args.timesteps}")
     if args.config is None and not args.resume:
         raise UserError("--config is required (unless --resume)")
     given = _load_config(args.config) if args.config else None
     if args.seed is not None:
-        if args.seed < 0:
-            raise UserError(f"--seed must be >= 0; got {args.seed}")
+        if not 0 <= args.seed <= MAX_SEED:
+            raise UserError(f"--seed must be an integer in [0, {MAX_SEED}] (PPO's seed "
+                            f"seeds 32-bit generators); got {args.seed}")
         if given is not None:
             given = with_training_seed(given, args.seed)
     out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
+    lock = runlock.acquire(out, "--out") if out.is_dir() else None
+    try:
+        cfg = _check_folder(args, given, out)
+        if lock is None:
+            lock = runlock.acquire(out, "--out")
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+    return cfg, out, lock
+
+
+def _check_folder(args: argparse.Namespace, given: dict[str, Any] | None, out: Path
+                  ) -> dict[str, Any]:
+    """The run config for the folder ``out`` (a fresh run, or the recorded one with
+    --resume); the folder is created."""
+    from training.errors import check_run_numbers, check_run_scenario
+
     if args.resume:
         recorded = out / "config.yaml"
         if not recorded.is_file():
@@ -230,7 +265,7 @@ def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     check_run_numbers(cfg, args.config or str(out / "config.yaml"))
     check_run_scenario(cfg, args.config or str(out / "config.yaml"))
     check_output_dir(str(out), "--out")
-    return cfg, out
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,26 +278,81 @@ def main(argv: list[str] | None = None) -> int:
 
         return rllib_main(rest)
     args = build_parser().parse_args(argv)
+    session: dict[str, Any] = {}  # what _run has reached, for the interruption's report
+    lock: runlock.RunLock | None = None
+    with interrupts.signals_interrupt():  # SIGINT, SIGTERM -> KeyboardInterrupt
+        try:
+            try:
+                cfg, out, lock = _prepare(args)
+                session["out"] = out
+                if args.resume:  # before anything is written: a run whose checkpoints all fail
+                    model, wall_before = load_checkpoint(out, cfg)
+            except (ValueError, OSError) as exc:
+                return report("formation train", exc)
+            try:
+                return _run(args, argv, cfg, out, model if args.resume else None,
+                            wall_before if args.resume else 0.0, session)
+            except OSError as exc:  # e.g. a full disk: the error names the file
+                print(f"formation train: error: {' '.join(str(exc).split())}",
+                      file=sys.stderr, flush=True)
+                return 1
+        except KeyboardInterrupt as exc:
+            with interrupts.deferred():  # a second Ctrl-C does not cut the report short
+                print(_interrupted(exc, session), file=sys.stderr, flush=True)
+            return interrupts.exit_code(exc)
+        finally:
+            if lock is not None:
+                lock.release()
+
+
+INTERRUPTED_FILE = "summary_interrupted.json"
+
+
+def _interrupted(exc: BaseException, session: dict[str, Any]) -> str:
+    """The one line that reports an interruption; once training started, also
+    :data:`INTERRUPTED_FILE` (the partial summary: what the session reached and the
+    newest complete checkpoint, the one ``--resume`` continues from)."""
+    name = interrupts.signal_name(exc)
+    out = session.get("out")
+    if session.get("finished"):
+        return f"formation train: interrupted by {name} after the run finished ({out})"
+    if "model" not in session or out is None:
+        return f"formation train: interrupted by {name} before training started"
+    newest = checkpoints.complete_checkpoints(out)
+    steps, zip_path = newest[-1] if newest else (None, None)
+    doc = {"name": session["cfg"]["name"], "interrupted": True, "signal": name,
+           "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+           "session_start": time.strftime("%Y-%m-%dT%H:%M:%S",
+                                          time.localtime(session["segment_start"])),
+           "session_wall_clock_s": round(time.time() - session["segment_start"], 2),
+           "timesteps_start": session["start_steps"],
+           "timesteps_reached": int(session["model"].num_timesteps),
+           "newest_checkpoint": None if zip_path is None else str(zip_path),
+           "checkpoint_timesteps": steps,
+           "resume": f"formation train --resume --out {out}" if newest else None}
     try:
-        cfg, out = _prepare(args)
-        if args.resume:  # before anything is written: a run whose checkpoints all fail
-            model, wall_before = load_checkpoint(out, cfg)
-    except (ValueError, OSError) as exc:
-        return report("formation train", exc)
-    return _run(args, argv, cfg, out, model if args.resume else None,
-                wall_before if args.resume else 0.0)
+        dump_json(doc, out / INTERRUPTED_FILE)
+    except OSError as err:
+        warn("formation train", str(err))
+    if zip_path is None:
+        return (f"formation train: interrupted by {name} at {doc['timesteps_reached']} "
+                f"timesteps, before the first checkpoint; {out / INTERRUPTED_FILE}")
+    return (f"formation train: interrupted by {name} at {doc['timesteps_reached']} timesteps; "
+            f"newest complete checkpoint {zip_path.name} ({steps} timesteps); continue with "
+            f"formation train --resume --out {out}")
 
 
 def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Path,
-         model: Any, wall_before: float) -> int:
-    """One training session (the model of a resumed run is given)."""
+         model: Any, wall_before: float, session: dict[str, Any]) -> int:
+    """One training session (the model of a resumed run is given); ``session`` records
+    how far it got."""
     from training.callbacks import make_callbacks
     from training.ppo import make_model, make_vec_env
 
     target = int(cfg["train"]["total_timesteps"])
     _dump_yaml(cfg, out / "config.yaml")
     if not args.resume:
-        shutil.copyfile(args.config, out / "config_source.yaml")
+        _copy_atomic(args.config, out / "config_source.yaml")
     info = run_info(argv)
     dump_json(info, out / ("run_info.json" if not args.resume
                            else f"run_info_resume_{int(time.time())}.json"))
@@ -271,6 +361,7 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
     if model is None:
         model = make_model(cfg, make_vec_env(cfg), tensorboard_log=str(out / "tb"))
     start_steps = int(model.num_timesteps)
+    session.update(model=model, cfg=cfg, segment_start=segment_start, start_steps=start_steps)
     remaining = target - start_steps
     print(f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"
           f"{' (resumed)' if args.resume else ''}", flush=True)
@@ -280,14 +371,31 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
         model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callbacks,
                     tb_log_name="PPO", progress_bar=False,
                     log_interval=int(cfg["train"]["log_interval"]))
-    seconds = time.time() - segment_start
+    with interrupts.deferred():  # the final model and the records: all of them or none
+        seconds = time.time() - segment_start
+        final, seg = _finish(args, cfg, out, model, start_steps, wall_before, seconds,
+                             segment_start)
+        session["finished"] = True
+    print(f"formation train: done, {seg['timesteps_end']} timesteps; this session "
+          f"{seconds:.1f} s, {seg['follower_steps_per_s']} follower-steps/s "
+          f"({seg['env_steps_per_s']} env-steps/s); model {final}", flush=True)
+    return 0
+
+
+def _finish(args: argparse.Namespace, cfg: dict[str, Any], out: Path, model: Any,
+            start_steps: int, wall_before: float, seconds: float, segment_start: float
+            ) -> tuple[Path, dict[str, Any]]:
+    """The final model (+ sidecar, VecNormalize statistics), the session's line in
+    segments.jsonl and summary.json, each written atomically."""
+    import pickle
+
     end_steps = int(model.num_timesteps)
     final = out / "final_model.zip"
-    model.save(final)
+    save_model(model, final)
     write_sidecar(final, cfg)
     vec_norm = model.get_vec_normalize_env()
-    if vec_norm is not None:
-        vec_norm.save(str(out / "final_vecnormalize.pkl"))
+    if vec_norm is not None:  # as VecNormalize.save writes it
+        write_atomic(out / "final_vecnormalize.pkl", lambda fh: pickle.dump(vec_norm, fh))
     f = cfg["env"]  # followers per formation, from the env itself
     followers = model.get_env().num_envs // int(f["num_envs"])
     steps = end_steps - start_steps
@@ -299,9 +407,12 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
            "env_steps_per_s": round(steps / followers / max(seconds, 1e-9), 1),
            "num_envs": int(f["num_envs"]), "followers": followers,
            "torch_threads": int(cfg["train"]["torch_threads"])}
-    with open(out / "segments.jsonl", "a") as fh:
-        fh.write(json.dumps(seg) + "\n")
-    segs = [json.loads(line) for line in (out / "segments.jsonl").read_text().splitlines() if line]
+    seg_path = out / "segments.jsonl"
+    before = seg_path.read_text() if seg_path.exists() else ""
+    if before and not before.endswith("\n"):
+        before += "\n"
+    write_text_atomic(seg_path, before + json.dumps(seg) + "\n")
+    segs = [json.loads(line) for line in seg_path.read_text().splitlines() if line]
     total_wall = sum(s["wall_clock_s"] for s in segs)
     summary = {"name": cfg["name"], "timesteps": end_steps, "env_steps": end_steps // followers,
                "wall_clock_s": round(total_wall, 2),
@@ -315,10 +426,8 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
                                         / max(seg["wall_clock_chain_s"], 1e-9), 1),
                "final_model": str(final)}
     dump_json(summary, out / "summary.json")
-    print(f"formation train: done, {end_steps} timesteps; this session {seconds:.1f} s, "
-          f"{seg['follower_steps_per_s']} follower-steps/s ({seg['env_steps_per_s']} "
-          f"env-steps/s); model {final}", flush=True)
-    return 0
+    (out / INTERRUPTED_FILE).unlink(missing_ok=True)  # an earlier session's, now stale
+    return final, seg
 
 
 if __name__ == "__main__":

@@ -77,8 +77,8 @@ class EnvConfig:
                        f"in (collision_radius, comm_range) = ({R}, {D}) (Assumption 2)", vals[k])
         for iv in self.faults.intervals:
             check(iv.follower < n, "fault.follower", f"an integer in [0, {n - 1}]", iv.follower)
-        for k in self.obstacles.on_paths:
-            check(k < n, "obstacles.on_paths", f"follower indices in [0, {n - 1}]", k)
+        for i, k in enumerate(self.obstacles.on_paths):
+            check(k < n, f"obstacles.on_paths[{i}]", f"a follower index in [0, {n - 1}]", k)
         for k in range(n):
             d0 = self.formation.distance[k]
             check(self.initial.distance_offset < min(d0 - R, D - d0), "initial.distance_offset",
@@ -160,17 +160,29 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
         if cls is ModelConfig and key == "robot":
             kwargs[key] = _build(RobotParams, val, f"{prefix}.robot")
         elif cls is FaultConfig and key == "intervals":
-            kwargs[key] = tuple(_build(FaultInterval, v, f"{prefix}.intervals[]")
-                                for v in require_list(f"{prefix}.intervals", val))
+            kwargs[key] = _build_items(FaultInterval, val, f"{prefix}.intervals")
         elif cls is ObstacleConfig and key == "fixed":
-            kwargs[key] = tuple(_build(Obstacle, v, f"{prefix}.fixed[]")
-                                for v in require_list(f"{prefix}.fixed", val))
+            kwargs[key] = _build_items(Obstacle, val, f"{prefix}.fixed")
         else:
             kwargs[key] = _tuple(val)
     try:
         return cls(**kwargs)
     except TypeError as exc:  # a wrongly typed value
         raise ValueError(f"{prefix}: {exc}") from exc
+
+
+def _build_items(cls: type, data: Any, prefix: str) -> tuple[Any, ...]:
+    """A list of ``cls`` items; an error names the item's index (``obstacles.fixed[2]``)."""
+    items = []
+    for i, item in enumerate(require_list(prefix, data)):
+        where = f"{prefix}[{i}]"
+        try:
+            items.append(_build(cls, item, where))
+        except ValueError as exc:
+            if str(exc).startswith(where):
+                raise
+            raise ValueError(f"{where}: {exc}") from None
+    return tuple(items)
 
 
 def from_dict(data: Mapping[str, Any]) -> EnvConfig:

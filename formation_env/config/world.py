@@ -306,10 +306,11 @@ class ObstacleConfig:
     stagger: float = 0.0
 
     def __post_init__(self) -> None:
-        for o in self.fixed:
-            check(isinstance(o, Obstacle), "obstacles.fixed", "Obstacle items", o)
-        for k in self.on_paths:
-            check(isinstance(k, int) and k >= 0, "obstacles.on_paths", "follower indices >= 0", k)
+        for i, o in enumerate(self.fixed):
+            check(isinstance(o, Obstacle), f"obstacles.fixed[{i}]", "an Obstacle", o)
+        for i, k in enumerate(self.on_paths):
+            check(isinstance(k, int) and not isinstance(k, bool) and k >= 0,
+                  f"obstacles.on_paths[{i}]", "a follower index >= 0", k)
         require_positive("obstacles.radius", self.radius)
         check(len(self.encounter_time) == 2 and all(is_finite(v) for v in self.encounter_time)
                and 0 <= self.encounter_time[0] <= self.encounter_time[1],
