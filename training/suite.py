@@ -5,7 +5,8 @@
                                       [--ladder FILE] [--models DIR]
     python -m training.suite ship [--out runs/suite] [--models training/models]
     python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
-    python -m training.suite table --json FILE [--depth FILE]
+    python -m training.suite generalise --policy P [--policy P ...] [--episodes 16] [--json FILE]
+    python -m training.suite table --json FILE [--depth FILE] [--generalisation FILE]
 
 ``run`` trains each (config, training seed) of :data:`PLAN` with ``formation train
 --config C --seed S --out OUT/<name>-s<S>``, at most ``--jobs`` at a time, each in its own
@@ -27,7 +28,8 @@ calibrated offset and to the integral loop, and each run's wall time.
 
 ``ship`` exports the best run per task, selected on validation seeds, into
 ``training/models/``; ``depth`` evaluates policies on chains of growing depth and on
-``large``; ``table`` prints the markdown tables of docs/results.md from the JSON documents
+``large``; ``generalise`` evaluates policies on the other tasks and on variations of their
+own (:mod:`training.generalisation`); ``table`` prints the markdown tables of docs/results.md from the JSON documents
 (:mod:`training.suite_report`).
 """
 
@@ -299,9 +301,17 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--json", default=None)
     d.add_argument("--allow-dirty", action="store_true",
                    help="write results from a tree with uncommitted changes")
+    g = sub.add_parser("generalise", help="policies on the other tasks and on variations")
+    g.add_argument("--policy", action="append", required=True)
+    g.add_argument("--episodes", type=int, default=16)
+    g.add_argument("--split", choices=("validation", "test"), default="validation")
+    g.add_argument("--json", default=None)
+    g.add_argument("--allow-dirty", action="store_true",
+                   help="write results from a tree with uncommitted changes")
     t = sub.add_parser("table", help="markdown tables from the JSON documents")
-    t.add_argument("--json", required=True, help="the document of `evaluate`")
+    t.add_argument("--json", default=None, help="the document of `evaluate`")
     t.add_argument("--depth", default=None, help="the document of `depth`")
+    t.add_argument("--generalisation", default=None, help="the document of `generalise`")
     args = p.parse_args(argv)
     from training import suite_report
     from training.jsonio import write_json
@@ -315,14 +325,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "table":
         docs: dict[str, Any] = {}
-        for flag, path in (("--json", args.json), ("--depth", args.depth)):
+        for flag, path in (("--json", args.json), ("--depth", args.depth),
+                           ("--generalisation", args.generalisation)):
             try:
                 docs[flag] = None if path is None else json.loads(Path(path).read_text())
             except (OSError, ValueError) as e:
                 p.error(f"{flag} {path}: not a readable JSON document ({e})")
-        print(suite_report.suite_markdown(docs["--json"]))
+        if all(d is None for d in docs.values()):
+            p.error("table needs --json, --depth or --generalisation")
+        if docs["--json"] is not None:
+            print(suite_report.suite_markdown(docs["--json"]))
         if docs["--depth"] is not None:
             print(suite_report.depth_markdown(docs["--depth"]))
+        if docs["--generalisation"] is not None:
+            from training.generalisation import generalisation_markdown
+
+            print(generalisation_markdown(docs["--generalisation"]))
         return 0
     from training.provenance import DirtyTreeError, require_clean_tree
 
@@ -335,7 +353,18 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             p.error(f"--json {args.json}: cannot create its folder ({e})")
-    if args.command == "depth":
+    if args.command == "generalise":
+        from training.generalisation import generalisation_report, home_task
+
+        if args.episodes < 1:
+            p.error("--episodes must be >= 1")
+        for pol in args.policy:  # every policy checked before the first runs
+            try:
+                home_task(pol)
+            except (OSError, ValueError) as e:
+                p.error(str(e))
+        doc = generalisation_report(args.policy, args.episodes, args.split, commit)
+    elif args.command == "depth":
         if min(args.depths) < 1 or args.episodes < 1:
             p.error("--depths and --episodes must be >= 1")
         doc = suite_report.depth_report(args.policy, args.depths, args.episodes)

@@ -32,20 +32,19 @@ ppo:
   n_steps: 128                # rollout = 64 x F x 128 follower-steps
   batch_size: 4096
   n_epochs: 5
-  learning_rate: 3.0e-4
+  learning_rate: 1.0e-4      # small steps: the start is already the best rung
   gamma: 0.995                # the manoeuvre starts ~10 s (200 steps) before the encounter
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  target_kl: 0.03
-  use_sde: true               # exploration noise held over 1 s (20 steps)
-  sde_sample_freq: 20
+  target_kl: 0.01
 policy:
   net_arch: {pi: [64, 64], vf: [64, 64]}
   activation_fn: tanh
-  log_std_init: -2.0
+  log_std_init: -3.0          # white noise of std 0.05 of the action range, smoothed by the
+                              #   reference lag (0.5 s): exploration that keeps the rung safe
   ortho_init: true
   zero_init_action_mean: true # the fresh policy is the base offset exactly
 train:
