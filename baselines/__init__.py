@@ -3,9 +3,12 @@
 Each has a factory in :mod:`baselines.factories`, registered with the simulator through
 the entry-point group ``formation_env.controllers`` (``pyproject.toml``), so
 ``FormationSim(config, controller="ppc")`` finds it by name without the simulator importing
-this package. ``make_controller(name, context, **overrides)`` builds one by name;
-``CONTROLLERS`` lists the names. Overrides are fields of the controller's config dataclass
-(unknown names raise ValueError):
+this package; importing it registers them too (:func:`formation_env.registry.register`, in
+the order below, so every list of names starts with them). ``CONTROLLERS`` lists this
+package's names; :func:`formation_env.registry.controller_names` lists every registered
+controller, those of other installed packages included. ``make_controller(name, context,
+**overrides)`` builds any registered controller by name. Overrides are fields of the
+controller's config dataclass (unknown names raise ValueError):
 
 - ``ppc``: the paper's adaptive PPC, regularised variant (:mod:`baselines.ppc`).
 - ``ppc-nonadaptive``: the same with zeta_hat = 0, rho_hat = 1 frozen.
@@ -42,6 +45,7 @@ from baselines.obstacle_strategy import ObstacleStrategyConfig
 from baselines.potential_field import PotentialFieldConfig, PotentialFieldController
 from baselines.ppc import PPCConfig, PPCController
 from baselines.safety_filter import SafetyFilterConfig, SafetyFilteredController
+from formation_env import registry
 from formation_env.controller import ControllerContext, InnerController
 
 __all__ = [
@@ -59,10 +63,16 @@ __all__ = [
 ]
 
 CONTROLLERS = tuple(FACTORIES)
+"""The reference controllers of this package (every registered controller:
+:func:`formation_env.registry.controller_names`)."""
+
+for _name, _factory in FACTORIES.items():  # the same factories as the entry points
+    registry.register(_name, _factory, exist_ok=True)
 
 
 def make_controller(name: str, context: ControllerContext, **overrides: Any) -> InnerController:
-    """Controller ``name`` (one of :data:`CONTROLLERS`) for ``context``.
+    """Controller ``name`` (one of :data:`CONTROLLERS`, or any other registered controller:
+    :func:`formation_env.registry.make`) for ``context``.
 
     ``overrides`` replace fields of its config (``PPCConfig``, ``ClassicalConfig`` or
     ``PotentialFieldConfig``); the PPC's ``obstacle`` may be given as a dict of
@@ -71,5 +81,5 @@ def make_controller(name: str, context: ControllerContext, **overrides: Any) -> 
     :class:`SafetyFilterConfig` fields.
     """
     if name not in FACTORIES:
-        raise ValueError(f"unknown controller {name!r}; choose one of {CONTROLLERS}")
+        return registry.make(name, context, **overrides)  # unknown: one line naming them all
     return FACTORIES[name](context, **overrides)

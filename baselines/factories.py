@@ -10,7 +10,7 @@ package (:mod:`formation_env.registry`).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Callable
 
 from baselines.classical import ClassicalConfig, ClassicalController
 from baselines.obstacle_strategy import ObstacleStrategyConfig
@@ -146,3 +146,34 @@ FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_
              "classical-safe": classical_safe, "ppc-smooth-start": ppc_smooth_start,
              "ppc-deep": ppc_deep, "ppc-tuned": ppc_tuned}
 """Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""
+
+
+def _config_defaults(cls: type, base: dict[str, Any]) -> Callable[[], dict[str, Any]]:
+    return lambda: dataclasses.asdict(build_config(cls, base, {}))
+
+
+def _safe_defaults(inner: Callable[[], dict[str, Any]], mode: str
+                   ) -> Callable[[], dict[str, Any]]:
+    return lambda: {**inner(), "safety": dataclasses.asdict(SafetyFilterConfig(mode=mode))}
+
+
+_OWN = {"obstacle": ObstacleStrategyConfig(avoid_side="own")}
+DEFAULT_CONFIGS: dict[str, Callable[[], dict[str, Any]]] = {
+    "ppc": _config_defaults(PPCConfig, {}),
+    "ppc-nonadaptive": _config_defaults(PPCConfig, {"adaptive": False}),
+    "ppc-printed": _config_defaults(PPCConfig, {"variant": "printed"}),
+    "classical": _config_defaults(ClassicalConfig, {}),
+    "potential-field": _config_defaults(PotentialFieldConfig, {}),
+    "ppc-own": _config_defaults(PPCConfig, _OWN),
+    "ppc-safe": _safe_defaults(_config_defaults(PPCConfig, {}), "bearing"),
+    "ppc-own-safe": _safe_defaults(_config_defaults(PPCConfig, _OWN), "bearing"),
+    "classical-safe": _safe_defaults(_config_defaults(ClassicalConfig, {}), "both"),
+    "ppc-smooth-start": _config_defaults(PPCConfig, SMOOTH_START),
+    "ppc-deep": _config_defaults(PPCConfig, DEEP_TREE),
+    "ppc-tuned": _config_defaults(PPCConfig, TUNED),
+}
+"""Name -> a function returning the controller's default config as a dict (the overrides
+it takes, with their defaults). Each factory carries its own as ``default_config``, which
+:func:`formation_env.registry.describe` reads."""
+for _name, _factory in FACTORIES.items():
+    setattr(_factory, "default_config", DEFAULT_CONFIGS[_name])

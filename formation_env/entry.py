@@ -18,7 +18,9 @@ overrides, as one of:
 The constructors (``parallel_env``, ``env``, ``gymnasium.make``, ...) stay as they are;
 ``make`` only picks one and passes the same arguments, after the same argument checks for
 every ``api`` (:func:`formation_env.adapters.common.check_make_arguments`: ``num_envs``,
-``seed``, ``device``; the overrides' types, :mod:`formation_env.adapters.field_types`).
+``seed``, ``device``; the overrides' types, :mod:`formation_env.adapters.field_types`;
+``controller``, a registered name of :func:`formation_env.registry.controller_names`,
+:func:`~formation_env.adapters.common.check_controller`).
 ``torchrl`` needs the ``integrations`` extra (torchrl, tensordict), imported only then.
 
 Type checkers see the class of each ``api`` literal (``typing.overload``; the package
@@ -147,7 +149,11 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if max_cycles is not None and max_episode_steps is not None:
         raise ValueError("give max_episode_steps or max_cycles (the same thing), not both")
     steps = max_cycles if max_cycles is not None else max_episode_steps
-    from formation_env.adapters.common import check_make_arguments, check_step_limit
+    from formation_env.adapters.common import (
+        check_controller,
+        check_make_arguments,
+        check_step_limit,
+    )
 
     # every API, before anything is built (gymnasium.make would hand the value to its
     # TimeLimit wrapper unchecked)
@@ -170,6 +176,8 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if overrides:
         check_field_types(overrides)
         cfg = cfg.replace(**overrides)
+    # a registered name (plug-ins included), None or an object; torque mode ignores it
+    check_controller(controller if cfg.action.uses_controller else None)
     if api in ("parallel", "aec"):
         from formation_env import env as aec_env
         from formation_env import parallel_env

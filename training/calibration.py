@@ -340,7 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", default=None, metavar="N",
                    help="candidates evaluated, at least the coarse grid's (default: "
                         + ", ".join(f"{k} {v}" for k, v in DEFAULT_BUDGET.items()) + ")")
-    p.add_argument("--controller", default="ppc", help="inner controller (default ppc)")
+    p.add_argument("--controller", default="ppc",
+                   help="inner controller: a registered name (`formation controllers`; "
+                        "default ppc)")
     p.add_argument("--episodes", default="16", metavar="M",
                    help=f"training episodes per candidate (seeds {TRAIN_SEED}..; default 16)")
     p.add_argument("--objective", default="auto",
@@ -361,10 +363,12 @@ def build_parser() -> argparse.ArgumentParser:
 def _parse(args: argparse.Namespace) -> dict[str, Any]:
     """The calibration's arguments, every user error one ValueError line."""
     from training.errors import check_output_file, parse_set
+    from training.policies import check_controller_name
 
     if args.task is None:
         raise ValueError("--task NAME is required (`formation tasks` lists the tasks)")
     get_task(args.task)
+    check_controller_name(args.controller, "--controller")
     if args.kind not in KINDS:
         raise ValueError(f"--kind must be one of {', '.join(KINDS)}; got {args.kind!r}")
     if args.search not in SEARCHES:

@@ -8,8 +8,14 @@ Subcommands::
         writes results.json, figures and an animated GIF into --out (default ./demo_out).
     formation eval --policy NAME_OR_PATH [--policy ...] --scenario NAME_OR_FILE
                    --episodes K --seed S [--json FILE] [--figures DIR]
-        Evaluate reference controllers (ppc, ppc-nonadaptive, ppc-printed, classical,
-        potential-field, zero) or saved models (.zip) on the same seeds S .. S+K-1.
+        Evaluate reference controllers (any registered controller name: ppc, classical,
+        ..., and those of other installed packages; or zero) or saved models (.zip) on the
+        same seeds S .. S+K-1.
+    formation controllers
+        List the registered controllers (formation_env.registry: this project's and those
+        other installed packages register through the entry-point group
+        formation_env.controllers), each with a one-line description and where it comes
+        from; --defaults adds its default config.
     formation scenarios
         List the scenario presets.
     formation tasks
@@ -158,6 +164,18 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
     for name, desc in list_presets().items():
         print(f"{name:18s} {desc}")
+    return 0
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    import json
+
+    from formation_env import registry
+
+    for row in registry.controllers():
+        print(f"{row.name:18s} {row.description}  [{row.source}]")
+        if args.defaults and row.default_config is not None:
+            print(f"{'':18s} defaults: {json.dumps(row.default_config, sort_keys=True)}")
     return 0
 
 
@@ -355,7 +373,7 @@ def _delegate(name: str, argv: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from training.policies import POLICY_NAMES
+    from training.policies import policy_names
 
     parser = argparse.ArgumentParser(
         prog="formation",
@@ -364,6 +382,10 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run `formation COMMAND --help` for the options of a command.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("scenarios", help="list the scenario presets")
+    ctl = sub.add_parser("controllers", help="list the registered controllers (built-in and "
+                                             "of other installed packages)")
+    ctl.add_argument("--defaults", action="store_true",
+                     help="also print each controller's default config")
     sub.add_parser("tasks", help="list the benchmark tasks (`formation eval --task NAME`)")
     sub.add_parser("warmup", help="compile the numba kernels now (the first run after an "
                                   "install does it otherwise; later runs load the cache)")
@@ -390,7 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="evaluate policies on the same seeds; table + JSON")
     ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
-                    help=f"one of {', '.join(POLICY_NAMES)}, a saved model .zip, an "
+                    help=f"a policy name ({', '.join(policy_names())}: the registered "
+                         "controllers, `formation controllers` describes them, and zero), "
+                         "a saved model .zip, an "
                          "RLlib checkpoint folder or a policy file .json of `formation "
                          "calibrate` (repeatable)")
     ev.add_argument("--scenario", default=None, help="preset name or scenario file "
@@ -427,6 +451,8 @@ def main(argv: list[str] | None = None) -> int:
             _check_counts(args)
             if args.command == "scenarios":
                 return cmd_scenarios(args)
+            if args.command == "controllers":
+                return cmd_controllers(args)
             if args.command == "tasks":
                 return cmd_tasks(args)
             if args.command == "warmup":

@@ -94,14 +94,15 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
     for each saved model whose sidecar names another training scenario."""
     from training.policies import (
         POLICY_FILE_KINDS,
-        POLICY_NAMES,
         policy_file_kind,
+        policy_names,
         read_model_metadata,
         read_policy_file,
     )
 
+    names = policy_names()  # every registered controller, plug-ins included, and zero
     for policy in policies:
-        if policy in POLICY_NAMES:
+        if policy in names:
             continue
         p = Path(policy)
         if p.suffix.lower() == ".json":
@@ -118,7 +119,7 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
         rllib = p.is_dir() and (p / "rllib_checkpoint.json").is_file()
         if not rllib and not (p.suffix.lower() == ".zip" and p.is_file()):
             hint = " (file not found)" if p.suffix.lower() == ".zip" else ""
-            raise UserError(f"--policy: policy must be one of {', '.join(POLICY_NAMES)}, a "
+            raise UserError(f"--policy: policy must be one of {', '.join(names)}, a "
                             "saved model (.zip), a policy file of formation calibrate "
                             f"(.json) or an RLlib checkpoint folder; got {policy!r}{hint}")
         meta = read_model_metadata(p)
@@ -160,8 +161,8 @@ def check_run_numbers(data: Any, source: str) -> None:
 def check_run_scenario(cfg: dict[str, Any], source: str) -> None:
     """The run's scenario builds (preset or file, overrides, action mode) and its inner
     controller exists: UserError naming the field otherwise."""
-    from baselines import CONTROLLERS
     from formation_env.presets import resolve
+    from training.policies import check_controller_name
     from training.ppo import controller_of, scenario_overrides
 
     env = cfg["env"]
@@ -171,9 +172,11 @@ def check_run_scenario(cfg: dict[str, Any], source: str) -> None:
         raise UserError(f"{source}: env.scenario {env['scenario']!r} with "
                         f"env.scenario_overrides: {exc}") from None
     controller = controller_of(cfg)
-    if controller is not None and controller not in CONTROLLERS:
-        raise UserError(f"{source}: env.controller must be one of {CONTROLLERS}; got "
-                        f"{controller!r}")
+    if controller is not None:
+        try:  # every registered controller, those of other installed packages included
+            check_controller_name(controller, "env.controller")
+        except ValueError as exc:
+            raise UserError(f"{source}: {exc}") from None
 
 
 def exit_on_sigterm() -> None:

@@ -34,13 +34,13 @@ from training.episodes import PER_EPISODE_KEYS, run_episodes
 from training.jsonio import jsonable, write_json
 from training.policies import (
     INTERFACE_PREFIXES,
-    POLICY_NAMES,
-    REFERENCE_POLICIES,
     SIDECAR_KEYS,
     PolicySpec,
     make_policy,
     policy_config,
+    policy_names,
     read_model_metadata,
+    reference_policies,
     sidecar_path,
     split_model_overrides,
 )
@@ -143,10 +143,21 @@ def evaluate_many(policies: Sequence[Any], scenario: Any, episodes: int, seed: i
     return results_document(raw, cfg, command), raw
 
 
+def __getattr__(name: str) -> tuple[str, ...]:
+    """``POLICY_NAMES`` and ``REFERENCE_POLICIES`` of :mod:`training.policies`, read when
+    asked (every registered controller, plug-ins included)."""
+    if name == "POLICY_NAMES":
+        return policy_names()
+    if name == "REFERENCE_POLICIES":
+        return reference_policies()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "CI_METHOD", "INTERFACE_PREFIXES",
-           "MEAN_METRICS", "PER_EPISODE_KEYS", "POLICY_NAMES", "RATE_METRICS",
-           "REFERENCE_POLICIES", "SIDECAR_KEYS", "Z_CHANNELS", "PolicySpec",
-           "bootstrap_interval", "evaluate", "evaluate_many", "git_commit", "jsonable",
-           "load_record", "make_policy", "policy_config", "read_model_metadata",
-           "results_document", "run_episodes", "save_record", "sidecar_path",
-           "split_model_overrides", "summarize", "wilson_interval", "write_json"]
+           "MEAN_METRICS", "PER_EPISODE_KEYS", "RATE_METRICS", "SIDECAR_KEYS", "Z_CHANNELS",
+           "PolicySpec", "bootstrap_interval", "evaluate", "evaluate_many", "git_commit",
+           "jsonable", "load_record", "make_policy", "policy_config", "policy_names",
+           "read_model_metadata", "reference_policies", "results_document", "run_episodes",
+           "save_record", "sidecar_path", "split_model_overrides", "summarize",
+           "wilson_interval", "write_json"]
+# POLICY_NAMES and REFERENCE_POLICIES: module __getattr__ above (read when asked)

@@ -4,8 +4,10 @@ with beside the learned runs, read from ``training/configs/suite/ladder.yaml``.
 The rungs, in the order the results list them:
 
 - ``ppc``: the paper's controller (residual mode, zero action); then every registered
-  variant of it (the names of :data:`baselines.CONTROLLERS` matching the config's
-  ``controllers`` patterns: ``ppc-deep``, ``ppc-safe``, ...), each by its name;
+  variant of it (the registered controller names,
+  :func:`formation_env.registry.controller_names`, matching the config's ``controllers``
+  patterns: ``ppc-deep``, ``ppc-safe``, ..., and a controller of another installed package
+  whose name matches), each by its name;
 - ``ppc+offset``: the PPC with the constant reference offset of the joint search
   (:func:`training.calibration.calibrate_offset`);
 - ``ppc+pi-loop``: the PPC with the integral loop on the reference
@@ -36,9 +38,9 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     """The ladder config, checked (ValueError naming the file and field): ``{"tasks":
     [names], "controllers": [names], "calibrated": {kind: {budget, episodes, objective,
     max_torque_ratio}}}`` with the patterns and ``all`` resolved."""
-    from baselines import CONTROLLERS
     from formation_env import yamlio
     from formation_env.tasks import TASKS
+    from training.policies import reference_policies
 
     data = yamlio.load_file(path) or {}  # names the file; limits, no duplicate keys
     if not isinstance(data, dict):
@@ -53,7 +55,8 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     patterns = data.get("controllers", ["ppc*"])
     if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
         raise ValueError(f"{path}: controllers must be a list of name patterns")
-    controllers = [c for c in CONTROLLERS if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
+    controllers = [c for c in reference_policies()
+                   if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
     if "ppc" not in controllers:
         raise ValueError(f"{path}: controllers must include ppc (the reference of every "
                          f"comparison); got {controllers}")

@@ -2,8 +2,10 @@
 
 A policy is one of
 
-- a reference controller by name (:data:`REFERENCE_POLICIES`: every controller
-  ``baselines.make_controller`` knows): the env in ``residual`` mode with that inner-loop
+- a reference controller by name (:func:`reference_policies`: every controller of
+  :func:`formation_env.registry.controller_names`, this project's ``baselines`` and those
+  other installed packages register through the entry-point group
+  ``formation_env.controllers``): the env in ``residual`` mode with that inner-loop
   controller and a zero action, so a reference controller and a learned residual policy
   run on exactly the same machinery;
 - ``"zero"``: ``torque`` mode with a zero action (the commanded torque is 0; the applied
@@ -33,17 +35,48 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from baselines import CONTROLLERS
+import baselines  # noqa: F401  (registers the reference controllers first, in their order)
+from formation_env import registry
 from formation_env.config import ACTION_MODES, EnvConfig
 from formation_env.core import FormationSim
 
 POLICY_FILE_KINDS = {"constant-offset": "training.offset_policy",
                      "pi-loop": "training.pi_policy"}
 """Kinds of JSON policy file -> the module that reads and runs them."""
-REFERENCE_POLICIES: tuple[str, ...] = tuple(CONTROLLERS)
-"""Policy names that mean: residual mode, that inner controller, zero action (every
-controller of :func:`baselines.make_controller`)."""
-POLICY_NAMES = (*REFERENCE_POLICIES, "zero")
+ZERO_POLICY = "zero"
+"""The policy name of torque mode with a zero action (not a controller name)."""
+
+
+def reference_policies() -> tuple[str, ...]:
+    """Policy names that mean: residual mode, that inner controller, zero action (every
+    registered controller, :func:`formation_env.registry.controller_names`, except
+    ``"zero"``, which names the torque-mode policy)."""
+    return tuple(n for n in registry.controller_names() if n != ZERO_POLICY)
+
+
+def policy_names() -> tuple[str, ...]:
+    """Every policy given by name: :func:`reference_policies` and ``"zero"``."""
+    return (*reference_policies(), ZERO_POLICY)
+
+
+def check_controller_name(name: Any, where: str) -> str:
+    """A registered controller name; ValueError ``"<where>: unknown controller ...;
+    registered: ..."`` (one line) otherwise."""
+    if not isinstance(name, str) or name not in registry.controller_names():
+        raise ValueError(f"{where}: {registry.unknown_message(name)}")
+    return name
+
+
+def __getattr__(name: str) -> tuple[str, ...]:
+    """``REFERENCE_POLICIES`` and ``POLICY_NAMES``: the lists of the functions above, read
+    when asked (a controller registered later is in them)."""
+    if name == "REFERENCE_POLICIES":
+        return reference_policies()
+    if name == "POLICY_NAMES":
+        return policy_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 SIDECAR_KEYS = ("action_mode", "controller", "controller_overrides", "scenario",
                 "scenario_overrides", "vecnormalize", "deterministic", "base_policy")
 INTERFACE_PREFIXES = ("action.", "observation.", "sensing.max_obstacles",
@@ -63,7 +96,8 @@ class PolicySpec:
         action_mode: ``"torque"``, ``"residual"`` or ``"reference"``.
         controller: inner loop for residual mode: None (zero), a baseline name, or an
             InnerController instance.
-        controller_overrides: fields of the controller's config (``make_controller``).
+        controller_overrides: fields of the controller's config (overrides of its factory,
+            :func:`formation_env.registry.make`).
         scenario_overrides: dotted config overrides the policy needs (from a sidecar).
         ignored_overrides: sidecar overrides not imposed (training-task settings).
         act: observations (B, F, obs) float32 -> actions (B, F, 2) in [-1, 1]; None means
@@ -243,10 +277,10 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
     ov = dict(controller_overrides or {})
     if isinstance(policy, PolicySpec):
         return policy
-    if isinstance(policy, str) and policy in REFERENCE_POLICIES:
+    if isinstance(policy, str) and policy in reference_policies():
         return PolicySpec(label=policy, action_mode="residual", controller=policy,
                           controller_overrides=ov)
-    if isinstance(policy, str) and policy == "zero":
+    if isinstance(policy, str) and policy == ZERO_POLICY:
         return PolicySpec(label="zero", action_mode="torque")
     if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
         data, act = read_policy_file(policy)
@@ -258,7 +292,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
         path = Path(policy)
         rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
         if not rllib and (path.suffix.lower() != ".zip" or not path.is_file()):
-            raise ValueError(f"policy must be one of {POLICY_NAMES}, the path of a saved "
+            raise ValueError(f"policy must be one of {policy_names()}, the path of a saved "
                              f"model (.zip) or an RLlib checkpoint folder; got {str(policy)!r}"
                              + ("" if path.suffix.lower() != ".zip" else " (file not found)"))
         meta = read_model_metadata(path)
@@ -271,7 +305,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
                           training_config=_training_scenario(meta))
     if all(hasattr(policy, a) for a in ("reset", "step", "funnel_violation")):
         return PolicySpec(label=type(policy).__name__, action_mode="residual", controller=policy)
-    raise ValueError(f"policy must be one of {POLICY_NAMES}, a saved model path (.zip) or an "
+    raise ValueError(f"policy must be one of {policy_names()}, a saved model path (.zip) or an "
                      f"InnerController; got {policy!r}")
 
 
@@ -358,16 +392,16 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
     if spec.action_mode == "torque" or spec.controller is None:
         return FormationSim(cfg, batch_size=batch, controller=None)
     if isinstance(spec.controller, str) and spec.controller_overrides:
-        from baselines import make_controller
         from formation_env.core import controller_context
 
-        built = make_controller(spec.controller, controller_context(cfg),
-                                **spec.controller_overrides)
+        built = registry.make(spec.controller, controller_context(cfg),
+                              **spec.controller_overrides)
         return FormationSim(cfg, batch_size=batch, controller=built)
     return FormationSim(cfg, batch_size=batch, controller=spec.controller)
 
 
-__all__ = ["INTERFACE_PREFIXES", "POLICY_FILE_KINDS", "POLICY_NAMES", "REFERENCE_POLICIES",
-           "SIDECAR_KEYS", "PolicySpec", "make_policy", "make_sim", "policy_config",
-           "policy_file_kind", "read_model_metadata", "read_policy_file", "sidecar_path",
-           "split_model_overrides", "vecnormalize_path"]
+__all__ = ["INTERFACE_PREFIXES", "POLICY_FILE_KINDS", "SIDECAR_KEYS", "ZERO_POLICY",
+           "PolicySpec", "check_controller_name", "make_policy", "make_sim", "policy_config",
+           "policy_file_kind", "policy_names", "read_model_metadata", "read_policy_file",
+           "reference_policies", "sidecar_path", "split_model_overrides", "vecnormalize_path"]
+# POLICY_NAMES and REFERENCE_POLICIES: module __getattr__ above (read when asked)

@@ -122,6 +122,10 @@ def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
     env = cfg["env"]
     check(env["action_mode"] in ACTION_MODES, "env.action_mode",
           f"one of {ACTION_MODES}", env["action_mode"])
+    if env["action_mode"] != "torque":  # any registered controller, plug-ins included
+        from training.policies import check_controller_name
+
+        check_controller_name(env["controller"], "env.controller")
     resolve(env["scenario"]).replace(**_env_overrides(cfg))  # a bad override fails here
     res, train = cfg["resources"], cfg["train"]
     for key, low in (("num_cpus", 1), ("num_env_runners", 0), ("num_envs_per_env_runner", 1),

@@ -101,7 +101,7 @@ FIELDS: dict[str, Spec] = {
     "env.scenario_overrides": Spec("a mapping of dotted keys to values "
                                    "(e.g. {sim.duration: 2})", _overrides),
     "env.action_mode": one_of(*ACTION_MODES),
-    "env.controller": Spec("a controller name or null",
+    "env.controller": Spec("a controller name (`formation controllers`) or null",
                            lambda v: v is None or (isinstance(v, str) and v != "")),
     "env.num_envs": integer(1),
     "env.seed": integer(0, MAX_EPISODE_SEED),

@@ -62,7 +62,7 @@ from formation_env.presets import get_preset, list_presets
 from training.evaluate import evaluate
 from training.formatting import fmt_cell as _f
 from training.jsonio import finite_or_none, jsonable, write_json
-from training.policies import PolicySpec
+from training.policies import PolicySpec, check_controller_name
 from training.provenance import git_commit
 from training.statistics import Z_CHANNELS
 
@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", default="docs/figures", help="folder for the figures")
     p.add_argument("--presets", nargs="+", default=None, help="presets (default: all)")
     p.add_argument("--controllers", nargs="+", default=None,
-                   help=f"controllers (default: {' '.join(DEFAULT_CONTROLLERS)})")
+                   help=f"registered controller names (`formation controllers`; default: "
+                        f"{' '.join(DEFAULT_CONTROLLERS)})")
     p.add_argument("--sensitivity-presets", nargs="*", default=None,
                    help=f"presets of the rate sweep (default: {' '.join(SENSITIVITY_PRESETS)}; "
                         "none to skip)")
@@ -348,6 +349,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
         sens_settings = list(RATE_SETTINGS)
     for p in presets:
         get_preset(p)  # validate early
+    checked = [("--controllers", c) for c in controllers]
+    checked += [("--sensitivity-controllers", c) for c in args.sensitivity_controllers or []]
     variants: dict[str, tuple[str, dict[str, Any]]] = {}
     for item in args.variant:
         label, _, rest = item.partition("=")
@@ -355,6 +358,12 @@ def make_plan(args: argparse.Namespace) -> Plan:
         if not label or not name:
             raise SystemExit(f"--variant expects LABEL=NAME:JSON; got {item!r}")
         variants[label] = (name, json.loads(js) if js else {})
+        checked.append(("--variant", name))
+    for option, name in checked:  # registered names, plug-ins included (formation_env.registry)
+        try:
+            check_controller_name(name, option)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
     controllers = [*controllers, *[v for v in variants if v not in controllers]]
     base_ov: dict[str, Any] = dict(STUDY_OVERRIDES)
     if args.duration is not None:

@@ -114,12 +114,12 @@ def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
-    from training.policies import POLICY_NAMES
+    from training.policies import policy_names
 
     def absolute(p: str) -> str:
         return str(Path(p).resolve()) if Path(p).exists() else p
 
-    return {"policy": cell.policy if cell.policy in POLICY_NAMES else absolute(cell.policy),
+    return {"policy": cell.policy if cell.policy in policy_names() else absolute(cell.policy),
             "scenario": absolute(cell.scenario) if Path(cell.scenario).suffix else cell.scenario,
             "policy_label": cell.policy, "scenario_label": cell.scenario, "seed": cell.seed,
             "episodes": cell.episodes, "overrides": dict(cell.overrides),

@@ -33,7 +33,8 @@ class SweepCell:
     """One Ray task: ``evaluate(policy, scenario, episodes, seed, overrides=overrides)``.
 
     Attributes:
-        policy: a policy name of :data:`training.evaluate.POLICY_NAMES` or a model path
+        policy: a policy name of :func:`training.policies.policy_names` (any registered
+            controller, plug-ins included, or ``zero``) or a model path
             (SB3 ``.zip`` or an RLlib checkpoint folder), as written in the sweep file.
         scenario: preset name or scenario file, as written.
         seed: first episode seed S >= 0; the cell runs seeds S .. S + episodes - 1.
@@ -89,10 +90,11 @@ def _check_keys(data: Any, allowed: Sequence[str], where: str) -> None:
 
 
 def _check_policy(policy: Any, where: str) -> None:
-    from training.policies import POLICY_NAMES
+    from training.policies import policy_names
 
-    check(isinstance(policy, str) and (policy in POLICY_NAMES or Path(policy).exists()), where,
-          f"one of {POLICY_NAMES} or an existing model path (.zip or RLlib checkpoint folder)",
+    names = policy_names()
+    check(isinstance(policy, str) and (policy in names or Path(policy).exists()), where,
+          f"one of {names} or an existing model path (.zip or RLlib checkpoint folder)",
           policy)
 
 
@@ -237,15 +239,45 @@ def _sha256_path(path: Path) -> str:
 
 @functools.lru_cache(maxsize=None)
 def policy_fingerprint(policy: str) -> str | None:
-    """Hash of a saved policy (model file or checkpoint folder, plus its sidecar); None for
-    a named reference policy."""
-    from training.policies import POLICY_NAMES, sidecar_path
+    """Hash of a saved policy (model file or checkpoint folder, plus its sidecar); for a
+    named reference policy None (``zero`` and this project's controllers:
+    :func:`code_fingerprint` covers them), or the hash of the source of the package that
+    registered it (another installed package's controller: a change of its code is a new
+    cell)."""
+    from training.policies import policy_names, sidecar_path
 
-    if policy in POLICY_NAMES:
-        return None
+    if policy in policy_names():
+        return _plugin_fingerprint(policy)
     path = Path(policy)
     side = sidecar_path(path)
     return _sha256_path(path) + (_sha256_path(side) if side.is_file() else "")
+
+
+def _plugin_fingerprint(name: str) -> str | None:
+    """sha256 over the ``.py`` files of the top-level package of controller ``name``'s
+    factory, or None for ``zero`` and for this project's own packages."""
+    import importlib
+    import inspect
+
+    from formation_env import registry
+
+    if name not in registry.controller_names():
+        return None  # "zero"
+    factory = registry.spec(name).load()
+    top = str(getattr(factory, "__module__", "") or "").split(".")[0]
+    if top in ("formation_env", "baselines", "training", ""):
+        return None
+    module = importlib.import_module(top)
+    source = inspect.getsourcefile(module) if module.__spec__ is not None else None
+    if source is None:
+        return None
+    root = Path(source)
+    files = sorted(root.parent.rglob("*.py")) if root.name == "__init__.py" else [root]
+    h = hashlib.sha256()
+    for p in files:  # sources only: compiled caches change with every recompilation
+        h.update(str(p.relative_to(root.parent)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
 
 
 EVALUATION_MODULES = ("training.evaluate", "training.policies", "training.episodes",

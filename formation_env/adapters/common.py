@@ -2,7 +2,8 @@
 batch (:class:`EpisodeSeeds`, :func:`seed_values`), the episode length in steps, the
 scenario with overrides (their types first, :mod:`formation_env.adapters.field_types`),
 the episode statistics (:func:`episode_stats`), and the argument checks of
-``formation_env.make``, the same for every api (:func:`check_make_arguments`).
+``formation_env.make``, the same for every api (:func:`check_make_arguments`, and
+:func:`check_controller` against the registry's names).
 
 Episode length: ``sim.duration`` truncates an episode after ``sim.max_steps`` env steps
 (``truncated`` only when it did not terminate on that step). A step limit given to an
@@ -17,8 +18,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from formation_env import registry
 from formation_env.adapters.field_types import check_field_types
 from formation_env.config import EnvConfig
+from formation_env.controller import InnerController
 from formation_env.core import FormationSim
 from formation_env.presets import resolve
 
@@ -155,6 +158,22 @@ SEEDED_APIS = ("sb3", "torchrl")
 DEFAULT_NUM_ENVS = {"vector": 1, "sb3": 8, "torchrl": 1}
 
 
+def check_controller(controller: Any) -> Any:
+    """The ``controller`` argument of ``make`` and the adapters: None (zero torque), a
+    registered name (:func:`formation_env.registry.controller_names`: built-in and
+    entry-point controllers alike) or an InnerController object; ValueError (one line,
+    listing the registered names) otherwise."""
+    if controller is None or isinstance(controller, InnerController):
+        return controller
+    if isinstance(controller, str):
+        if controller not in registry.controller_names():
+            raise ValueError(f"controller: {registry.unknown_message(controller)}")
+        return controller
+    raise ValueError("controller must be None, a registered controller name "
+                     f"{registry.controller_names()}, or an object with reset(mask, sensing), "
+                     f"step(sensing, dt) and funnel_violation; got {controller!r}")
+
+
 def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
                          device: Any = None, episode_statistics: Any = True) -> int:
     """The checks of ``formation_env.make``'s own arguments, the same for every ``api``,
@@ -162,7 +181,8 @@ def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
     of one environment), ``seed`` (its value first, then whether this API takes one),
     ``device`` (TorchRL only) and ``episode_statistics`` (a bool). Returns the number of
     environments (the API's default when ``num_envs`` is None); ValueError naming the
-    argument otherwise."""
+    argument otherwise. ``make`` checks its ``controller`` with :func:`check_controller`
+    once the scenario is known (torque mode ignores it)."""
     if num_envs is None:
         n = DEFAULT_NUM_ENVS.get(api, 1)
     else:
@@ -207,7 +227,8 @@ def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> 
 
 
 __all__ = ["DEFAULT_NUM_ENVS", "MAX_SEED", "RESET_OPTIONS", "SEEDED_APIS", "SEED_HIGH",
-           "SINGLE_APIS", "EpisodeSeeds", "check_episode_statistics", "check_make_arguments",
+           "SINGLE_APIS", "EpisodeSeeds", "check_controller", "check_episode_statistics",
+           "check_make_arguments",
            "check_num_envs", "episode_stats",
            "check_options", "check_seed", "check_step_limit", "scenario_config", "seed_values",
            "start_episodes", "truncate_at"]
