@@ -27,6 +27,8 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
     seen = []
 
     def fake_evaluate(policy, cfg, episodes, seed):
+        if policy == "ppc":  # the torque budget's reference
+            return _result(0, 1.0, 0.02)
         run = Path(policy).parent.name
         seen.append((run, episodes, seed, cfg.name))
         return canned[run]
@@ -104,10 +106,13 @@ def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
                             "paired_vs_ppc": {"distance_error_rms": {"n": 0},
                                               "torque_variation": {"n": 0}},
                             "pooled_vs_ppc": {"distance_error_rms": p,
-                                              "torque_variation": {"n": 0}},
-                            "pooled_vs_offset": {"distance_error_rms": p}}}}}}
+                                              "torque_variation": {"n": 0}, "success": p},
+                            "pooled_vs_offset": {"slot_error_rms": p}}}}}}
     row = next(ln for ln in suite_markdown(doc).splitlines() if ln.startswith("| ref | 7 |"))
-    assert row.count("[") == 2 and "| - |" in row
+    # success and distance vs the PPC, slot vs the offset rung; the rest has no pairs
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert [c.startswith("-0.1") for c in cells[2:]] == [True, False, True, False, True, False]
+    assert cells[3] == cells[5] == cells[7] == "-"
 
 
 @pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])

@@ -228,13 +228,27 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
         with open(vn_path, "rb") as fh:
             normalizer = pickle.load(fh)  # a VecNormalize without its venv
     deterministic = bool(meta.get("deterministic", True))
+    policy = model.policy
+    policy.set_training_mode(False)  # once, not per call as SB3's predict() does
 
     def act(obs: np.ndarray) -> np.ndarray:
+        import torch
+
         b, f, n = obs.shape
-        flat = obs.reshape(b * f, n)
+        flat = np.asarray(obs, dtype=np.float32).reshape(b * f, n)
         if normalizer is not None:
             flat = normalizer.normalize_obs(flat).astype(np.float32)
-        actions, _ = model.predict(flat, deterministic=deterministic)
+        # One thread: at these batch sizes (B x F rows of a 64-unit MLP) a second thread
+        # only waits, and under load it made inference 10x slower in CPU time (measured);
+        # the rows are split between threads, so the actions do not depend on it.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with torch.no_grad():
+                actions = policy.get_distribution(torch.as_tensor(flat)).get_actions(
+                    deterministic=deterministic).numpy()
+        finally:
+            torch.set_num_threads(threads)
         return np.clip(np.asarray(actions, dtype=np.float64).reshape(b, f, 2), -1.0, 1.0)
 
     if meta.get("base_policy") is not None:

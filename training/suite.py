@@ -4,6 +4,7 @@
     python -m training.suite evaluate [--out runs/suite] [--json FILE] [--episodes K]
                                       [--ladder FILE] [--models DIR]
     python -m training.suite ship [--out runs/suite] [--models training/models]
+    python -m training.suite record-shipped [--models training/models]
     python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
     python -m training.suite generalise --policy P [--policy P ...] [--episodes 16] [--json FILE]
     python -m training.suite table --json FILE [--depth FILE] [--generalisation FILE]
@@ -27,7 +28,9 @@ headline metrics, the paired difference per held-out episode to the PPC, to the
 calibrated offset and to the integral loop, and each run's wall time.
 
 ``ship`` exports the best run per task, selected on validation seeds, into
-``training/models/``; ``depth`` evaluates policies on chains of growing depth and on
+``training/models/`` and records what every shipped model gives on its task's first
+selection episodes (``shipped_checks.json``, replayed by ``tests/test_shipped_models.py``;
+``record-shipped`` rewrites it alone); ``depth`` evaluates policies on chains of growing depth and on
 ``large``; ``generalise`` evaluates policies on the other tasks and on variations of their
 own (:mod:`training.generalisation`); ``table`` prints the markdown tables of docs/results.md from the JSON documents
 (:mod:`training.suite_report`).
@@ -174,6 +177,11 @@ def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> d
             "ci95": bootstrap_interval(finite), "n": len(finite)}
 
 
+POOLED_METRICS = ("distance_error_rms", "torque_variation", "slot_error_rms", "success")
+"""The per-episode metrics compared with the PPC and the calibrated rungs, episode by
+episode (``success`` as 0/1: a mean difference is a difference of success rates)."""
+
+
 def _over_seeds(runs: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[str, Any]:
     """Per headline metric, the statistics over training seeds (one score per seed: its
     mean over the held-out episodes; :func:`training.seed_statistics.seed_summary`, the
@@ -253,9 +261,9 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
                                                           ppc["per_episode"], m)])
                         for m in ("distance_error_rms", "torque_variation")},
                     "pooled_vs_ppc": {m: _pooled(list(runs.values()), ppc, m)
-                                      for m in ("distance_error_rms", "torque_variation")},
+                                      for m in POOLED_METRICS},
                     **{f"pooled_vs_{rung}": {m: _pooled(list(runs.values()), base, m)
-                                             for m in ("distance_error_rms", "torque_variation")}
+                                             for m in POOLED_METRICS}
                        for rung, base in (("offset", offset), ("pi_loop", pi_loop))
                        if base is not None},
                     "wall_clock_s": [runs[s]["train"]["wall_clock_s"] for s in sorted(runs)],
@@ -284,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="where the calibrated rungs are read from (written when missing)")
     e.add_argument("--json", default=None, help="write the results document here")
     e.add_argument("--episodes", type=int, default=None, help="default: each task's")
+    e.add_argument("--tasks", nargs="+", default=None,
+                   help="only these tasks (default: the plan's and the ladder's)")
     e.add_argument("--split", choices=("validation", "test"), default="validation",
                    help="the tasks' validation seeds (default) or the test split "
                         "(for the published tables, used once)")
@@ -294,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
     sh = sub.add_parser("ship", help="export the best run per task (validation seeds)")
     sh.add_argument("--out", default="runs/suite")
     sh.add_argument("--models", default=str(MODELS))
+    rs = sub.add_parser("record-shipped", help="re-record what the shipped models give on "
+                        "their tasks (training/models/shipped_checks.json)")
+    rs.add_argument("--models", default=str(MODELS))
     d = sub.add_parser("depth", help="policies on chains of growing depth and on large")
     d.add_argument("--policy", action="append", required=True)
     d.add_argument("--depths", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
@@ -322,6 +335,10 @@ def main(argv: list[str] | None = None) -> int:
         return run(Path(args.out), args.jobs, args.only, args.timesteps)
     if args.command == "ship":
         suite_report.select_and_ship(Path(args.out), Path(args.models), PLAN, SEEDS)
+        suite_report.record_shipped(Path(args.models))  # what the test suite replays
+        return 0
+    if args.command == "record-shipped":
+        suite_report.record_shipped(Path(args.models))
         return 0
     if args.command == "table":
         docs: dict[str, Any] = {}
@@ -371,9 +388,15 @@ def main(argv: list[str] | None = None) -> int:
     else:
         if args.episodes is not None and args.episodes < 1:
             p.error("--episodes must be >= 1")
+        from formation_env.tasks import TASKS
+
+        bad = [t for t in args.tasks or () if t not in TASKS]
+        if bad:
+            p.error(f"--tasks: unknown task(s) {bad}; known: {sorted(TASKS)}")
         doc = evaluate_suite(Path(args.out), args.episodes,
                              None if args.ladder is None else Path(args.ladder),
-                             Path(args.models), split=args.split, commit=commit)
+                             Path(args.models), tasks=args.tasks, split=args.split,
+                             commit=commit)
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
     return 0

@@ -2,7 +2,8 @@
 report and the markdown tables of docs/results.md.
 
 - :func:`select_and_ship`: per task, the finished run (of any configuration judged on it)
-  with the best :func:`training.offset_policy.score` on **validation** seeds
+  with the best :func:`training.calibration.objective` (success first, torque variation
+  held to :data:`TORQUE_BUDGET` x the PPC's) on **validation** seeds
   (:data:`VALIDATION_SEED` .., never a task's held-out seeds nor a training seed) is
   exported to ``training/models/ppo_<config>.zip`` with its sidecar; ``selection.json``
   beside them records what was compared and why that run won.
@@ -25,6 +26,8 @@ VALIDATION_SEED = 900_000
 """First seed of the model-selection episodes (below ``tasks.TRAIN_SEED``, far above every
 task's held-out seeds)."""
 VALIDATION_EPISODES = 16
+TORQUE_BUDGET = 1.1
+"""The learned policies' torque-variation budget: at most 1.1x the PPC's (as the ladder's)."""
 
 
 def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
@@ -34,17 +37,21 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
     validation seeds and export it into ``models``; returns the selection record (also
     written to ``models/selection.json``)."""
     from formation_env.tasks import get_task
+    from training.calibration import objective
     from training.evaluate import evaluate
-    from training.offset_policy import score
     from training.train import export_model
 
     record: dict[str, Any] = {"validation_seeds": [VALIDATION_SEED,
                                                    VALIDATION_SEED + episodes - 1],
-                              "rule": "smallest (collision episodes, -connectivity rate, "
-                                      "funnel-violation rate, distance-error RMS)",
+                              "rule": "smallest training.calibration.objective (success rate "
+                                      "first, then collision episodes, connectivity, funnel "
+                                      f"violations, torque variation above {TORQUE_BUDGET}x "
+                                      "the PPC's, slot error, distance error), the ladder's",
                               "tasks": {}}
     for task_name in dict.fromkeys(t for _, t in plan):
         cfg = get_task(task_name).config()
+        ppc = evaluate("ppc", cfg, episodes, VALIDATION_SEED)
+        limit = TORQUE_BUDGET * float(ppc["torque_variation"])
         candidates = []
         for name, t in plan:
             for s in seeds if t == task_name else ():
@@ -52,7 +59,7 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
                 if model.is_file():
                     r = evaluate(str(model), cfg, episodes, VALIDATION_SEED)
                     candidates.append({"run": f"{name}-s{s}", "config": name,
-                                       "score": list(score(r)), **_brief(r)})
+                                       "score": list(objective(r, limit)), **_brief(r)})
         if not candidates:
             continue
         best = min(candidates, key=lambda c: tuple(c["score"]))
@@ -64,6 +71,38 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
         print(f"suite: {task_name}: shipped {best['run']} as {dst}", flush=True)
     (models / "selection.json").write_text(json.dumps(record, indent=1) + "\n")
     return record
+
+
+SHIPPED_CHECKS = "shipped_checks.json"
+"""Beside the shipped models: per model, its task and the per-episode rows of its first
+:data:`CHECK_EPISODES` selection episodes, which ``tests/test_shipped_models.py`` replays."""
+CHECK_EPISODES = 4
+CHECK_KEYS = ("seed", "success", "robot_collision", "obstacle_collision", "connected",
+              "slot_error_rms", "distance_error_rms", "bearing_error_rms", "torque_variation")
+
+
+def record_shipped(models: Path, episodes: int = CHECK_EPISODES) -> dict[str, Any]:
+    """Evaluate every shipped learned model (``models/ppo_*.zip``) on its training task
+    (its sidecar's scenario) over the selection seeds (:data:`VALIDATION_SEED` ..) and
+    write what each episode gave to ``models/`` :data:`SHIPPED_CHECKS`: the record the
+    test suite checks every shipped model against."""
+    from training.evaluate import evaluate
+    from training.generalisation import home_task
+    from training.jsonio import write_json
+    from training.provenance import git_commit
+
+    doc: dict[str, Any] = {"git_commit": git_commit(), "episodes": episodes,
+                           "seed": VALIDATION_SEED, "models": {}}
+    for model in sorted(models.glob("ppo_*.zip")):
+        task = home_task(str(model))
+        from formation_env.tasks import get_task
+
+        r = evaluate(str(model), get_task(task).config(), episodes, VALIDATION_SEED)
+        doc["models"][model.name] = {
+            "task": task, "per_episode": [{k: row[k] for k in CHECK_KEYS}
+                                          for row in r["per_episode"]]}
+    write_json(doc, models / SHIPPED_CHECKS)
+    return doc
 
 
 _BRIEF = ("success_rate", "slot_error_rms", "slot_error_max", "distance_error_rms",
@@ -185,19 +224,25 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
                              f"{_spread_text(pt)} | {wall} | {steps} |")
             lines.append("")
             if any("pooled_vs_ppc" in c for c in entry["configs"].values()):
-                lines += ["| configuration | pairs | distance RMS - PPC [m] | torque variation - "
-                          "PPC [N m/s] | distance RMS - calibrated offset [m] |",
-                          "|---|---|---|---|---|"]
+                lines += ["| configuration | pairs | success - PPC | slot RMS - PPC [m] | "
+                          "slot RMS - offset rung [m] | slot RMS - loop rung [m] | distance "
+                          "RMS - PPC [m] | torque variation - PPC [N m/s] |",
+                          "|---|---|---|---|---|---|---|---|"]
                 for name, c in entry["configs"].items():
                     if "pooled_vs_ppc" not in c:
                         continue
-                    vp, vo = c["pooled_vs_ppc"], c["pooled_vs_offset"]
+                    vp = c["pooled_vs_ppc"]
+                    cells = [_pooled_text(vp.get("success", {})),
+                             _pooled_text(vp.get("slot_error_rms", {})),
+                             *(_pooled_text(c.get(f"pooled_vs_{rung}", {}).get(
+                                 "slot_error_rms", {})) for rung in ("offset", "pi_loop")),
+                             _pooled_text(vp["distance_error_rms"]),
+                             _pooled_text(vp["torque_variation"])]
                     lines.append(f"| {name} | {vp['distance_error_rms']['n']} | "
-                                 f"{_pooled_text(vp['distance_error_rms'])} | "
-                                 f"{_pooled_text(vp['torque_variation'])} | "
-                                 f"{_pooled_text(vo['distance_error_rms'])} |")
+                                 + " | ".join(cells) + " |")
                 lines += ["", "(paired per-episode differences pooled over training seeds x "
-                          "held-out episodes: mean [95 % bootstrap interval])", ""]
+                          "held-out episodes: mean [95 % bootstrap interval]; success as 0/1)",
+                          ""]
     return "\n".join(lines)
 
 
