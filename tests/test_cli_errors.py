@@ -126,6 +126,15 @@ def _train(*argv: str) -> int:
     ("ppo: {learning_rate: fast}\n", ["run.yaml", "ppo.learning_rate"]),
     ("train: {progress_bar: 3}\n", ["run.yaml", "train.progress_bar"]),
     ("env: [1, 2\n", ["run.yaml", "not valid YAML"]),
+    ("policy: {net_arch: {pi: [-3]}}\n",
+     ["run.yaml", "policy.net_arch", "positive integers", "-3"]),
+    ("ppo: {gamma: 5}\n", ["run.yaml", "ppo.gamma", "(0, 1]"]),
+    ("ppo: {gae_lambda: 7}\n", ["run.yaml", "ppo.gae_lambda", "[0, 1]"]),
+    ("ppo: {use_sde: maybe}\n", ["run.yaml", "ppo.use_sde", "true or false"]),
+    ("ppo: {target_kl: abc}\n", ["run.yaml", "ppo.target_kl", "null or a finite number > 0"]),
+    ("env: {scenario_overrides: [1, 2]}\n", ["run.yaml", "env.scenario_overrides", "mapping"]),
+    ("name: '../..'\n", ["run.yaml", "name must be a plain folder name", "'../..'"]),
+    ("policy: {log_std_init: abc}\n", ["run.yaml", "policy.log_std_init", "finite number"]),
 ])
 def test_train_config_errors_are_one_line(tmp_path, content, needles, capsys):
     pytest.importorskip("stable_baselines3")

@@ -379,28 +379,6 @@ def test_cuda_on_a_machine_without_it_is_an_error_not_the_cpu(monkeypatch):
             resolve_run_config({"train": {"device": device}})
 
 
-@pytest.mark.parametrize("content,needles", [
-    ("policy: {net_arch: {pi: [-3]}}\n", ["policy.net_arch", "positive integers", "-3"]),
-    ("ppo: {gamma: 5}\n", ["ppo.gamma", "(0, 1]"]),
-    ("ppo: {gae_lambda: 7}\n", ["ppo.gae_lambda", "[0, 1]"]),
-    ("ppo: {use_sde: maybe}\n", ["ppo.use_sde", "true or false"]),
-    ("ppo: {target_kl: abc}\n", ["ppo.target_kl", "null or a finite number > 0"]),
-    ("env: {scenario_overrides: [1, 2]}\n", ["env.scenario_overrides", "mapping"]),
-    ("name: '../..'\n", ["name must be a plain folder name", "'../..'"]),
-    ("policy: {log_std_init: abc}\n", ["policy.log_std_init", "finite number"]),
-])
-def test_train_refuses_bad_run_configs_in_one_line(tmp_path, content, needles, capsys):
-    pytest.importorskip("stable_baselines3")
-    from training import train
-
-    path = tmp_path / "run.yaml"
-    path.write_text(content)
-    out = tmp_path / "out"
-    assert train.main(["--config", str(path), "--out", str(out), "--no-progress"]) == 2
-    one_line_error(capsys, "run.yaml", *needles)
-    assert not out.exists()
-
-
 # ----------------------------------------------------------------- 5. sidecars
 def _model_with_sidecar(folder: Path, sidecar: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
