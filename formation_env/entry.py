@@ -18,8 +18,10 @@ overrides, as one of:
 The constructors (``parallel_env``, ``env``, ``gymnasium.make``, ...) stay as they are;
 ``make`` only picks one and passes the same arguments, after the same argument checks for
 every ``api`` (:func:`formation_env.adapters.common.check_make_arguments`: ``num_envs``,
-``seed``, ``device``; the overrides' types, :mod:`formation_env.adapters.field_types`;
-``controller``, a registered name of :func:`formation_env.registry.controller_names`,
+``seed``, ``device``, the options of some apis: ``autoreset_mode`` and ``agent_infos``
+(``vector``), ``observation_format`` (``parallel``, ``aec``, ``gymnasium``); the
+overrides' types, :mod:`formation_env.adapters.field_types`; ``controller``, a
+registered name of :func:`formation_env.registry.controller_names`,
 :func:`~formation_env.adapters.common.check_controller`).
 ``torchrl`` needs the ``integrations`` extra (torchrl, tensordict), imported only then.
 
@@ -76,6 +78,7 @@ def make(name: Any = ..., api: Literal["parallel"] = ..., num_envs: int | None =
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
          **overrides: Any
          ) -> FormationParallelEnv: ...
 @overload
@@ -83,6 +86,7 @@ def make(name: Any = ..., api: Literal["aec"] = ..., num_envs: int | None = ...,
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
          **overrides: Any
          ) -> AECEnv[str, np.ndarray, np.ndarray]: ...
 @overload
@@ -90,6 +94,7 @@ def make(name: Any = ..., api: Literal["gymnasium"] = ..., num_envs: int | None 
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
          **overrides: Any
          ) -> gymnasium.Env[np.ndarray, np.ndarray]: ...
 @overload
@@ -97,6 +102,7 @@ def make(name: Any = ..., api: Literal["vector"] = ..., num_envs: int | None = .
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
          **overrides: Any
          ) -> FormationVectorEnv: ...
 @overload
@@ -104,6 +110,7 @@ def make(name: Any = ..., api: Literal["sb3"] = ..., num_envs: int | None = ...,
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
+         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
          **overrides: Any
          ) -> FormationSB3VecEnv: ...
 @overload
@@ -111,7 +118,8 @@ def make(name: Any = ..., api: Literal["torchrl"] = ..., num_envs: int | None = 
          controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
          max_episode_steps: int | None = ..., max_cycles: int | None = ...,
          seed: int | Sequence[int | None] | None = ..., device: Any = ...,
-         episode_statistics: bool = ..., **overrides: Any
+         episode_statistics: bool = ..., autoreset_mode: Any = ...,
+         observation_format: str = ..., agent_infos: bool = ..., **overrides: Any
          ) -> FormationTorchRLEnv: ...
 @overload
 def make(*args: Any, **kwargs: Any) -> Any: ...  # an api in a variable, **{"a.b": v}, ...
@@ -121,7 +129,8 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
          controller: Any = "ppc", render_mode: str | None = None, info_level: str = "full",
          max_episode_steps: int | None = None, max_cycles: int | None = None,
          seed: Any = None, device: Any = None, episode_statistics: bool = True,
-         **overrides: Any) -> Any:
+         autoreset_mode: Any = None, observation_format: str = "flat",
+         agent_infos: bool = True, **overrides: Any) -> Any:
     """The environment ``name`` (see :func:`scenario_of`) as ``api`` (see module docstring).
 
     Args:
@@ -141,6 +150,15 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
             the reset's keys at every step (TorchRL's ``PettingZooWrapper`` needs that).
             ``torchrl`` has none of its own (TorchRL's ``RewardSum`` and ``StepCounter``
             transforms are its convention), so it takes either value.
+        autoreset_mode: ``vector`` only: ``gymnasium.vector.AutoresetMode.NEXT_STEP`` (the
+            default, as None) or ``SAME_STEP`` (or ``"NextStep"``, ``"SameStep"``; the
+            ended episode's last observation in ``infos["final_obs"]``; docs/infos.md).
+        observation_format: ``"flat"`` (default) or ``"dict"``: ``parallel``, ``aec`` and
+            ``gymnasium`` only, a ``gymnasium.spaces.Dict`` of the named groups of
+            :func:`formation_env.observation_names.observation_groups` (``env.
+            observation_groups``), the same values as the flat arrays.
+        agent_infos: ``vector`` only: False leaves the per-agent dicts out of the infos
+            (flat (B,) arrays, as TorchRL's ``GymWrapper`` needs them).
         **overrides: dotted config overrides (``**{"sim.duration": 10}``) or whole
             sections (``sim={"duration": 10}``).
     """
@@ -162,7 +180,9 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     from formation_env.adapters.field_types import check_field_types
 
     n = check_make_arguments(api, num_envs=num_envs, seed=seed, device=device,
-                             episode_statistics=episode_statistics)
+                             episode_statistics=episode_statistics,
+                             autoreset_mode=autoreset_mode,
+                             observation_format=observation_format, agent_infos=agent_infos)
     if api == "sb3" and (steps is not None or info_level != "full"):
         raise ValueError("api='sb3' takes no episode step limit (max_episode_steps, "
                          "max_cycles) and no info_level (its infos are SB3's: cost and the "
@@ -185,13 +205,15 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
         build = parallel_env if api == "parallel" else aec_env
         return build(cfg, controller=controller, render_mode=render_mode,
                      info_level=info_level, max_cycles=steps,
-                     episode_statistics=episode_statistics)
+                     episode_statistics=episode_statistics,
+                     observation_format=observation_format)
     if api == "gymnasium":
         import gymnasium
 
         env = gymnasium.make(ENV_ID, scenario=cfg, controller=controller,
                              render_mode=render_mode, info_level=info_level,
-                             max_episode_steps=steps, episode_statistics=episode_statistics)
+                             max_episode_steps=steps, episode_statistics=episode_statistics,
+                             observation_format=observation_format)
         if steps is not None:  # the env's own limit too (the same step as the TimeLimit):
             env.unwrapped.max_steps = steps  # type: ignore[attr-defined]  # its infos see the end
         return env
@@ -202,7 +224,9 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
                                   vectorization_mode="vector_entry_point", scenario=cfg,
                                   controller=controller, render_mode=render_mode,
                                   info_level=info_level, max_episode_steps=steps,
-                                  episode_statistics=episode_statistics)
+                                  episode_statistics=episode_statistics,
+                                  autoreset_mode="NextStep" if autoreset_mode is None
+                                  else autoreset_mode, agent_infos=agent_infos)
     if api == "torchrl":
         from formation_env.adapters.torchrl_env import FormationTorchRLEnv
 

@@ -28,6 +28,12 @@ left_norm``                            :data:`BASE_NAMES`
 
 The centralised observations (Gymnasium's ``(F * obs,)``, the vector env's, the PettingZoo
 ``state()``, TorchRL's ``"state"``) are F consecutive blocks of these, follower 0 first.
+
+Groups (:func:`observation_groups`, the keys of the dict observations,
+``observation_format="dict"``): consecutive runs of these names, in layout order:
+``tracking``, ``own_speed``, ``leader``, ``slot``, ``inner_torque`` (the base features,
+:data:`BASE_GROUPS`), then ``obstacles``, ``neighbors``, ``reference`` and
+``controller_state`` where the layout has them (:data:`PREFIX_GROUPS`).
 """
 
 from __future__ import annotations
@@ -62,6 +68,55 @@ REFERENCE_NAMES = ("distance_norm", "bearing_norm")
 
 assert len(BASE_NAMES) == BASE_FEATURES and len(OBSTACLE_NAMES) == OBSTACLE_FEATURES
 assert len(NEIGHBOR_NAMES) == NEIGHBOR_FEATURES and len(REFERENCE_NAMES) == REFERENCE_FEATURES
+
+BASE_GROUPS: dict[str, tuple[str, ...]] = {
+    # d - d_des [m], sin and cos of the bearing error and of the heading difference
+    "tracking": ("distance_error", "sin_bearing_error", "cos_bearing_error",
+                 "sin_heading_diff", "cos_heading_diff"),
+    "own_speed": ("v", "omega"),  # [m/s], [rad/s]
+    # the leader's v [m/s] and omega [rad/s] (0 without its message), connected (0/1)
+    "leader": ("leader_v", "leader_omega", "connected"),
+    # d / D, d_des / D, psi_des / (pi / 2)
+    "slot": ("distance_norm", "desired_distance_norm", "desired_bearing_norm"),
+    "inner_torque": ("inner_torque_right_norm", "inner_torque_left_norm"),  # / tau_max
+}
+"""The groups of the base features, in layout order (together exactly :data:`BASE_NAMES`)."""
+PREFIX_GROUPS = (("obstacle_", "obstacles"), ("neighbor_", "neighbors"),
+                 ("reference_", "reference"), ("controller_", "controller_state"))
+"""(name prefix, group) of the optional parts of the layout, in layout order."""
+
+assert sum(BASE_GROUPS.values(), ()) == BASE_NAMES
+_BASE_GROUP = {name: group for group, names in BASE_GROUPS.items() for name in names}
+
+
+def group_of(name: str) -> str:
+    """The group of one feature name (module docstring); ValueError for a name outside
+    the layout."""
+    if name in _BASE_GROUP:
+        return _BASE_GROUP[name]
+    for prefix, group in PREFIX_GROUPS:
+        if name.startswith(prefix):
+            return group
+    raise ValueError(f"{name!r} is not an observation feature name")
+
+
+def observation_groups(names: Sequence[str]) -> dict[str, slice]:
+    """The groups of a follower's observation, in layout order: group -> the slice of the
+    feature axis holding it (``obs[..., groups[g]]``; the names of a group are
+    ``names[groups[g]]``). Computed from ``names`` (:func:`observation_names`), so it
+    follows every option of the layout; a group whose names are not one consecutive run
+    is an AssertionError (the layout and the groups disagree)."""
+    out: dict[str, slice] = {}
+    for i, name in enumerate(names):
+        group = group_of(name)
+        if group not in out:
+            out[group] = slice(i, i + 1)
+        elif out[group].stop == i:
+            out[group] = slice(out[group].start, i + 1)
+        else:
+            raise AssertionError(f"observation group {group!r} is not one consecutive run "
+                                 f"of the layout (at {name!r}, index {i})")
+    return out
 
 
 def controller_names(controller: Any, size: int) -> tuple[str, ...]:
@@ -106,5 +161,6 @@ def sim_observation_names(sim: Any) -> tuple[str, ...]:
                              sim.controller if sim.controller_features else None)
 
 
-__all__ = ["BASE_NAMES", "NEIGHBOR_NAMES", "OBSTACLE_NAMES", "REFERENCE_NAMES",
-           "controller_names", "observation_names", "sim_observation_names"]
+__all__ = ["BASE_GROUPS", "BASE_NAMES", "NEIGHBOR_NAMES", "OBSTACLE_NAMES", "PREFIX_GROUPS",
+           "REFERENCE_NAMES", "controller_names", "group_of", "observation_groups",
+           "observation_names", "sim_observation_names"]

@@ -139,3 +139,56 @@ def test_sb3_takes_render_mode_but_no_step_limit_or_info_level():
             formation_env.make("default", api="sb3", controller=None, **kw)
     with pytest.raises(ValueError, match="render_mode must be one of"):
         formation_env.make("default", api="sb3", controller=None, render_mode="human")
+
+
+# the options of one api or a few: each value checked on every api, then whether the api
+# takes it (one line naming the argument and the allowed values or apis)
+OPTION_CASES: dict[str, tuple[dict[str, Any], str]] = {
+    "autoreset_mode='Disabled'": (
+        {"autoreset_mode": "Disabled"},
+        r"^autoreset_mode must be one of \('NextStep', 'SameStep'\) \(gymnasium\.vector\."
+        r"AutoresetMode\.NEXT_STEP or SAME_STEP\); got 'Disabled'$"),
+    "autoreset_mode=3": ({"autoreset_mode": 3}, r"^autoreset_mode must be one of .*; got 3$"),
+    "observation_format='tuple'": (
+        {"observation_format": "tuple"},
+        r"^observation_format must be one of \('flat', 'dict'\); got 'tuple'$"),
+    "observation_format=None": ({"observation_format": None},
+                                r"^observation_format must be one of .*; got None$"),
+    "agent_infos='no'": ({"agent_infos": "no"}, r"^agent_infos must be a bool; got 'no'$"),
+}
+
+
+@pytest.mark.parametrize("api", APIS)
+@pytest.mark.parametrize("case", sorted(OPTION_CASES))
+def test_every_api_rejects_bad_option_values_with_one_message(api, case):
+    if not available(api):
+        pytest.skip(f"api={api!r} needs its extra")
+    kwargs, message = OPTION_CASES[case]
+    with pytest.raises(ValueError, match=message):
+        formation_env.make("default", api=api, controller=None, **kwargs)
+
+
+@pytest.mark.parametrize("api", [a for a in APIS if a != "vector"])
+def test_vector_options_are_refused_by_the_other_apis(api):
+    if not available(api):
+        pytest.skip(f"api={api!r} needs its extra")
+    with pytest.raises(ValueError, match=rf"^autoreset_mode applies to api='vector'; got "
+                                         rf"autoreset_mode='SameStep' with api='{api}'$"):
+        formation_env.make("default", api=api, controller=None, autoreset_mode="SameStep")
+    with pytest.raises(ValueError, match=rf"^agent_infos=False applies to api='vector'; "
+                                         rf"got api='{api}'$"):
+        formation_env.make("default", api=api, controller=None, agent_infos=False)
+    # the default values are every api's
+    formation_env.make("default", api=api, controller=None, agent_infos=True, **SHORT)
+
+
+@pytest.mark.parametrize("api", ["vector", "sb3", "torchrl"])
+def test_dict_observations_are_refused_by_the_batched_apis(api):
+    if not available(api):
+        pytest.skip(f"api={api!r} needs its extra")
+    with pytest.raises(ValueError, match=rf"^observation_format='dict' applies to api="
+                                         rf"'parallel', 'aec' or 'gymnasium'; got "
+                                         rf"api='{api}'$"):
+        formation_env.make("default", api=api, controller=None, observation_format="dict")
+    formation_env.make("default", api=api, controller=None, observation_format="flat",
+                       **SHORT)

@@ -3,7 +3,10 @@ batch (:class:`EpisodeSeeds`, :func:`seed_values`), the episode length in steps,
 scenario with overrides (their types first, :mod:`formation_env.adapters.field_types`),
 the episode statistics (:func:`episode_stats`), and the argument checks of
 ``formation_env.make``, the same for every api (:func:`check_make_arguments`, and
-:func:`check_controller` against the registry's names).
+:func:`check_controller` against the registry's names), among them the options of one api
+or a few: the vector env's ``autoreset_mode`` (:func:`check_autoreset_mode`) and
+``agent_infos``, the dict observations of PettingZoo and Gymnasium
+(:func:`check_observation_format`).
 
 Episode length: ``sim.duration`` truncates an episode after ``sim.max_steps`` env steps
 (``truncated`` only when it did not terminate on that step). A step limit given to an
@@ -17,6 +20,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from formation_env import registry
 from formation_env.adapters.field_types import check_field_types
@@ -156,6 +160,42 @@ SINGLE_APIS = ("parallel", "aec", "gymnasium")
 SEEDED_APIS = ("sb3", "torchrl")
 """``make`` APIs that take ``seed`` (the others take ``reset(seed=...)``)."""
 DEFAULT_NUM_ENVS = {"vector": 1, "sb3": 8, "torchrl": 1}
+OBSERVATION_FORMATS = ("flat", "dict")
+"""``observation_format``: ``"flat"`` arrays (the default) or a ``gymnasium.spaces.Dict`` of
+named groups (:func:`formation_env.observation_names.observation_groups`)."""
+DICT_OBSERVATION_APIS = ("parallel", "aec", "gymnasium")
+"""``make`` APIs that take ``observation_format="dict"``."""
+AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+"""The autoreset modes of the batched vector env (``api="vector"``); NEXT_STEP is the
+default."""
+
+
+def check_observation_format(value: Any) -> str:
+    """``"flat"`` or ``"dict"`` (:data:`OBSERVATION_FORMATS`); ValueError otherwise."""
+    if not isinstance(value, str) or value not in OBSERVATION_FORMATS:
+        raise ValueError(f"observation_format must be one of {OBSERVATION_FORMATS}; "
+                         f"got {value!r}")
+    return value
+
+
+def check_autoreset_mode(value: Any) -> AutoresetMode:
+    """The vector env's autoreset mode: ``gymnasium.vector.AutoresetMode.NEXT_STEP`` or
+    ``SAME_STEP``, or its value (``"NextStep"``, ``"SameStep"``) or name
+    (``"next_step"``, ``"same_step"``, any case); ValueError (one line) otherwise,
+    ``DISABLED`` included."""
+    mode: AutoresetMode | None = None
+    if isinstance(value, AutoresetMode):
+        mode = value
+    elif isinstance(value, str):
+        for m in AutoresetMode:
+            if value == m.value or value.upper() == m.name:
+                mode = m
+    if mode not in AUTORESET_MODES:
+        allowed = tuple(m.value for m in AUTORESET_MODES)
+        raise ValueError(f"autoreset_mode must be one of {allowed} (gymnasium.vector."
+                         f"AutoresetMode.NEXT_STEP or SAME_STEP); got {value!r}")
+    assert mode is not None
+    return mode
 
 
 def check_controller(controller: Any) -> Any:
@@ -175,11 +215,16 @@ def check_controller(controller: Any) -> Any:
 
 
 def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
-                         device: Any = None, episode_statistics: Any = True) -> int:
+                         device: Any = None, episode_statistics: Any = True,
+                         autoreset_mode: Any = None, observation_format: Any = "flat",
+                         agent_infos: Any = True) -> int:
     """The checks of ``formation_env.make``'s own arguments, the same for every ``api``,
     before anything is built: ``num_envs`` (None or an integer >= 1, and 1 for the APIs
     of one environment), ``seed`` (its value first, then whether this API takes one),
-    ``device`` (TorchRL only) and ``episode_statistics`` (a bool). Returns the number of
+    ``device`` (TorchRL only), ``episode_statistics`` (a bool), ``autoreset_mode`` (None
+    or :func:`check_autoreset_mode`; ``vector`` only), ``observation_format``
+    (:func:`check_observation_format`; ``"dict"`` for :data:`DICT_OBSERVATION_APIS`
+    only) and ``agent_infos`` (a bool; False for ``vector`` only). Returns the number of
     environments (the API's default when ``num_envs`` is None); ValueError naming the
     argument otherwise. ``make`` checks its ``controller`` with :func:`check_controller`
     once the scenario is known (torque mode ignores it)."""
@@ -203,14 +248,31 @@ def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
         raise ValueError(f"device applies to api='torchrl'; got device={device!r} with "
                          f"api={api!r}")
     check_episode_statistics(episode_statistics)
+    if autoreset_mode is not None:
+        check_autoreset_mode(autoreset_mode)
+        if api != "vector":
+            raise ValueError(f"autoreset_mode applies to api='vector'; got "
+                             f"autoreset_mode={autoreset_mode!r} with api={api!r}")
+    if check_observation_format(observation_format) != "flat" \
+            and api not in DICT_OBSERVATION_APIS:
+        *first, last = map(repr, DICT_OBSERVATION_APIS)
+        raise ValueError(f"observation_format={observation_format!r} applies to api="
+                         f"{', '.join(first)} or {last}; got api={api!r}")
+    if not check_flag("agent_infos", agent_infos) and api != "vector":
+        raise ValueError(f"agent_infos=False applies to api='vector'; got api={api!r}")
     return n
+
+
+def check_flag(name: str, value: Any) -> bool:
+    """A bool switch of the adapters (``name`` in the message): ValueError otherwise."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a bool; got {value!r}")
+    return bool(value)
 
 
 def check_episode_statistics(value: Any) -> bool:
     """The ``episode_statistics`` switch of the adapters: a bool (ValueError otherwise)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"episode_statistics must be a bool; got {value!r}")
-    return bool(value)
+    return check_flag("episode_statistics", value)
 
 
 def episode_stats(returns: np.ndarray, length: int) -> list[dict[str, Any]]:
@@ -226,9 +288,11 @@ def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> 
     return truncated | (steps >= limit)
 
 
-__all__ = ["DEFAULT_NUM_ENVS", "MAX_SEED", "RESET_OPTIONS", "SEEDED_APIS", "SEED_HIGH",
-           "SINGLE_APIS", "EpisodeSeeds", "check_controller", "check_episode_statistics",
-           "check_make_arguments",
+__all__ = ["AUTORESET_MODES", "DEFAULT_NUM_ENVS", "DICT_OBSERVATION_APIS", "MAX_SEED",
+           "OBSERVATION_FORMATS", "RESET_OPTIONS", "SEEDED_APIS", "SEED_HIGH",
+           "SINGLE_APIS", "EpisodeSeeds", "check_autoreset_mode", "check_controller",
+           "check_episode_statistics", "check_flag", "check_make_arguments",
+           "check_observation_format",
            "check_num_envs", "episode_stats",
            "check_options", "check_seed", "check_step_limit", "scenario_config", "seed_values",
            "start_episodes", "truncate_at"]

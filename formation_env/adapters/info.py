@@ -51,6 +51,9 @@ INFO_KEYS = (
 """Every key of the ``"full"`` level, in the order of the dicts."""
 MINIMAL_KEYS = ("distance_error", "bearing_error", "connected", "collision", "cost", "diverged")
 """The keys of the ``"minimal"`` level."""
+ENV_LEVEL_KEYS = ("cost", "algebraic_connectivity", "diverged")
+"""The per-agent keys the environment-level infos are made of (the total cost, lambda_2,
+diverged; the vector env with ``agent_infos=False`` computes only these)."""
 _DTYPES = {float: np.float64, bool: np.bool_, int: np.int64}
 _SCALAR_DTYPES = {key: _DTYPES[kind] for key, kind in SCALAR_KEYS.items()}
 
@@ -194,14 +197,18 @@ def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     return out
 
 
-def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> dict[str, Any]:
+def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray],
+                 agents_too: bool = True) -> dict[str, Any]:
     """The info of the batched vector env, laid out as Gymnasium's sync and async vector
     envs lay out the infos of their sub-environments (``{key: (B, ...), "_key": mask}``,
     nested for the per-agent dicts): ``top`` holds the environment-level keys. Every mask
-    is all True (each environment reports every key), one read-only array shared by all."""
+    is all True (each environment reports every key), one read-only array shared by all.
+    ``agents_too=False``: ``top`` alone, no ``"agents"`` dict."""
     n = next(iter(top.values())).shape[0]
     mask = np.ones(n, dtype=np.bool_)
     mask.flags.writeable = False
+    if not agents_too:
+        return _masked(dict(top), mask)
     f = next(iter(arrays.values())).shape[1] if arrays else 0
     agents: dict[str, Any] = {}
     for k, name in enumerate(_agent_names(f)):
@@ -211,6 +218,25 @@ def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray]) -> d
             per[key] = np.array(val[:, k], dtype=dtype)
         agents[name] = _masked(per, mask)
     return _masked({"agents": _masked(agents, mask), **top}, mask)
+
+
+def only_where(mask: np.ndarray, info: dict[str, Any]) -> dict[str, Any]:
+    """A vector info (:func:`vector_infos`' layout) of the environments in ``mask`` (B,)
+    only, as Gymnasium's ``SyncVectorEnv`` gathers the infos of some of its environments
+    (its same-step ``final_info``): every value keeps its dtype and shape, with zeros (False)
+    in the other rows; every ``_key`` mask is a copy of ``mask``."""
+    mask = np.asarray(mask, dtype=np.bool_)
+    out: dict[str, Any] = {}
+    for key, val in info.items():
+        if isinstance(val, dict):
+            out[key] = only_where(mask, val)
+        elif key.startswith("_") and key[1:] in info:
+            out[key] = mask.copy()
+        else:
+            v = np.asarray(val)
+            m = mask.reshape((-1,) + (1,) * (v.ndim - 1))
+            out[key] = np.where(m, v, np.zeros_like(v))
+    return out
 
 
 def select(mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]

@@ -9,6 +9,10 @@ return, "l": length}`` for every agent (``r`` the sum of that agent's rewards ov
 episode, float; ``l`` the episode's length in env steps, int), unless built with
 ``episode_statistics=False``: tensor wrappers that build their specs from the reset infos
 (TorchRL's ``PettingZooWrapper``) need every step to have the reset's keys.
+
+``observation_format="dict"``: each agent's observation is a ``spaces.Dict`` of named
+groups, ``{group: (n_group,)}`` float32 (:mod:`formation_env.adapters.observation_dict`);
+``state()`` stays the flat (F * obs,) array.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from formation_env.adapters.actions import check_action_dict, check_agent_action
 from formation_env.adapters.common import (
     check_episode_statistics,
+    check_observation_format,
     check_options,
     check_seed,
     check_step_limit,
@@ -40,10 +45,11 @@ from formation_env.adapters.info import (
     robot_names,
     step_arrays,
 )
+from formation_env.adapters.observation_dict import dict_observation, dict_space
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.observation import OBS_LIMIT
-from formation_env.observation_names import sim_observation_names
+from formation_env.observation_names import observation_groups, sim_observation_names
 from formation_env.render import (
     check_render_mode,
     close_renderer,
@@ -69,6 +75,8 @@ class FormationParallelEnv(ParallelEnv):
             otherwise whichever comes first, see :mod:`formation_env.adapters.common`).
         episode_statistics: add ``infos[agent]["episode"]`` at each episode's end (module
             docstring); False keeps the reset's keys at every step.
+        observation_format: ``"flat"`` (obs,) or ``"dict"`` ``{group: (n_group,)}``
+            observations (module docstring; :attr:`observation_groups`).
         **overrides: dotted config overrides, e.g. ``**{"action.mode": "torque"}``.
 
     Actions follow :mod:`formation_env.adapters.actions`: finite values are clipped to
@@ -82,9 +90,10 @@ class FormationParallelEnv(ParallelEnv):
     def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
                  render_mode: str | None = None, info_level: str = "full",
                  max_cycles: int | None = None, episode_statistics: bool = True,
-                 **overrides: Any) -> None:
+                 observation_format: str = "flat", **overrides: Any) -> None:
         cfg = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.RENDER_MODES)
+        self.observation_format = check_observation_format(observation_format)
         self.info_keys = info_keys(info_level)
         self.info_level = info_level
         self.max_cycles = check_step_limit("max_cycles", max_cycles)
@@ -94,12 +103,16 @@ class FormationParallelEnv(ParallelEnv):
         self.sim = FormationSim(cfg, batch_size=1, controller=controller)
         self.observation_names = sim_observation_names(self.sim)
         """One name per observation feature (:mod:`formation_env.observation_names`)."""
+        self.observation_groups = observation_groups(self.observation_names)
+        """Group -> slice of the flat observation (the keys of the dict observation)."""
         self.possible_agents = agent_names(cfg.num_followers)
         self.agents: list[str] = []
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt)),
                          "render_modes": usable_render_modes(self.RENDER_MODES),
                          "robot_names": robot_names(cfg.num_followers)}
-        obs_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
+        box = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
+        obs_space: spaces.Space = box if self.observation_format == "flat" \
+            else dict_space(box, self.observation_groups)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: act_space for a in self.possible_agents}
@@ -109,8 +122,17 @@ class FormationParallelEnv(ParallelEnv):
         self._returns = np.zeros(cfg.num_followers)  # (F,) each agent's return so far
         self._length = 0  # env steps of the running episode
 
-    def observation_space(self, agent: str) -> spaces.Box:
+    def observation_space(self, agent: str) -> spaces.Space:
+        """Box (obs,) float32 in [-OBS_LIMIT, OBS_LIMIT], or its Dict of groups."""
         return self.observation_spaces[agent]
+
+    def _observations(self, obs: np.ndarray) -> dict[str, Any]:
+        """Each agent's observation of ``obs`` (F, obs) float32, in
+        :attr:`observation_format`."""
+        if self.observation_format == "dict":
+            return {a: dict_observation(obs[k], self.observation_groups)
+                    for k, a in enumerate(self.agents)}
+        return dict(zip(self.agents, obs))
 
     def action_space(self, agent: str) -> spaces.Box:
         return self.action_spaces[agent]
@@ -138,7 +160,7 @@ class FormationParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         infos = agent_infos(reset_arrays(self.sim, self.info_keys))
-        return ({a: obs[0, k] for k, a in enumerate(self.agents)}, infos)
+        return self._observations(obs[0]), infos
 
     def _action_array(self, actions: dict) -> np.ndarray:
         """(1, F, 2) float64 array of a dict of actions (the rule of
@@ -152,7 +174,7 @@ class FormationParallelEnv(ParallelEnv):
         out = self.sim.step(arr, checked=True)
         infos = agent_infos(step_arrays(self.sim, out, self.info_keys))
         names = self.agents
-        obs = dict(zip(names, out.observation[0]))
+        obs = self._observations(out.observation[0])
         rewards = dict(zip(names, float_list(out.reward[0])))
         term = bool(out.terminated[0])
         trunc = bool(truncate_at(self.max_cycles, self.sim.require_state().steps,
@@ -201,6 +223,11 @@ class FormationAECEnv(parallel_to_aec_wrapper):
     def observation_names(self) -> tuple[str, ...]:
         """The parallel env's :attr:`FormationParallelEnv.observation_names`."""
         return self.env.observation_names
+
+    @property
+    def observation_groups(self) -> dict[str, slice]:
+        """The parallel env's :attr:`FormationParallelEnv.observation_groups`."""
+        return self.env.observation_groups
 
     def step(self, action: Any):
         agent = self.agent_selection
