@@ -24,12 +24,10 @@ from typing import Any
 import gymnasium
 
 from formation_env.config import EnvConfig
-from formation_env.entry import make
+from formation_env.entry import ENV_ID, make
 from formation_env.presets import get_preset, list_presets, load_config
 
 __version__ = "0.1.0"
-
-ENV_ID = "FormationTracking-v0"
 
 
 def parallel_env(scenario: Any = "default", controller: Any = "ppc",

@@ -50,7 +50,10 @@ if TYPE_CHECKING:  # the return types of make(); none of these is imported at ru
     from formation_env.adapters.torchrl_env import FormationTorchRLEnv
 
 APIS = ("parallel", "aec", "gymnasium", "vector", "sb3", "torchrl")
-ENV_ID = "formation_env:FormationTracking-v0"
+ENV_ID = "FormationTracking-v0"
+"""The Gymnasium id of the centralised env (registered when ``formation_env`` is imported)."""
+MODULE_ENV_ID = f"formation_env:{ENV_ID}"
+"""The same id with its module: ``gymnasium.make`` imports ``formation_env`` first."""
 
 
 def scenario_of(name: Any) -> EnvConfig:
@@ -210,7 +213,7 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if api == "gymnasium":
         import gymnasium
 
-        env = gymnasium.make(ENV_ID, scenario=cfg, controller=controller,
+        env = gymnasium.make(MODULE_ENV_ID, scenario=cfg, controller=controller,
                              render_mode=render_mode, info_level=info_level,
                              max_episode_steps=steps, episode_statistics=episode_statistics,
                              observation_format=observation_format)
@@ -220,7 +223,7 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
     if api == "vector":
         import gymnasium
 
-        return gymnasium.make_vec(ENV_ID, num_envs=n,
+        return gymnasium.make_vec(MODULE_ENV_ID, num_envs=n,
                                   vectorization_mode="vector_entry_point", scenario=cfg,
                                   controller=controller, render_mode=render_mode,
                                   info_level=info_level, max_episode_steps=steps,
