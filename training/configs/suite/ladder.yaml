@@ -1,7 +1,7 @@
 # The baseline ladder of the task suite: the non-learned policies every task is evaluated
 # with beside the learned runs (`python -m training.suite evaluate`; training/ladder.py).
-#   - the PPC and its registered variants (every baselines.CONTROLLERS name matching one of
-#     `controllers`, fnmatch patterns), zero action;
+#   - the PPC and its registered variants (every name of formation_env.registry.controller_names()
+#     matching one of `controllers`, fnmatch patterns: entry-point plugins included), zero action;
 #   - the PPC with the constant reference offset of the joint search (`offset`) and with
 #     the integral loop on the reference (`pi-loop`), each calibrated on training seeds by
 #     `formation calibrate` into training/models/ladder_<kind>_<task>.json when missing,
