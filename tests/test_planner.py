@@ -5,6 +5,8 @@ worse than the zero plan."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -116,6 +118,35 @@ def test_best_plan_never_above_zero_plan():
         assert np.array_equal(costs[:, 1], log["best"])
         for _ in range(settings.replan_every):
             sim.step(planner.act())
+
+
+def test_a_seed_policy_starts_the_search_and_is_never_beaten_by_the_score(tmp_path):
+    rung = {"kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
+            "distance": 0.0, "spread": 1.0, "outward": 0.0, "stagger": 0.0,
+            "scenario_overrides": {"action.reference_distance_rate": 0.1}}
+    path = tmp_path / "rung.json"
+    path.write_text(json.dumps(rung))
+    cfg = _cfg(1.0, **{"action.reference_distance_rate": 0.1})
+    sim = FormationSim(cfg, 2, "ppc")
+    sim.reset(np.array([0, 1]))
+    settings = PlannerSettings(**{**SMALL, "candidates": 7}, seed_policy=str(path))
+    planner = RecedingHorizonPlanner(sim, [0, 1], settings)
+    side = np.sign(np.asarray(cfg.formation.bearing))
+    assert np.array_equal(planner.shifted()[0, 0, :, 0], side)  # the spread's distance offset
+    for _ in range(2):
+        planner.replan()
+        log = planner.log[-1]
+        assert np.all(np.isfinite(log["seed"]))
+        assert np.all(log["best"] <= np.minimum(log["zero"], log["seed"]))
+        for _ in range(settings.replan_every):
+            sim.step(planner.act())
+    res = evaluate_planner(TASK, 1, 3, overrides={"sim.duration": 0.5}, batch_size=1,
+                           seed_policy=str(path), **{**SMALL, "candidates": 4})
+    assert res["policy_scenario_overrides"] == rung["scenario_overrides"]
+    with pytest.raises(ValueError, match="candidates"):
+        PlannerSettings(**{**SMALL, "candidates": 3}, seed_policy=str(path))
+    with pytest.raises(ValueError, match="controller"):
+        evaluate_planner(TASK, 1, 3, seed_policy=str(path), controller="classical")
 
 
 def test_zero_only_planner_is_the_ppc():

@@ -124,6 +124,11 @@ class PlannerSettings:
             ``*_margin`` [m].
         planner_seed: seeds the sampling with the episode seed.
         controller: the inner loop tracked (a registered name).
+        seed_policy: a constant-offset policy file (a ladder rung,
+            :mod:`training.offset_policy`) or ``""``: its constant offset is the search's
+            first mean and a candidate of every replan, and its ``scenario_overrides``
+            (the rung's interface, e.g. a faster rate limit) apply to the episodes, so
+            the chosen plan is never worse than that rung by the planner's own score.
     """
 
     horizon: int = 300
@@ -148,6 +153,7 @@ class PlannerSettings:
     w_torque_variation: float = 0.01
     planner_seed: int = 0
     controller: str = "ppc"
+    seed_policy: str = ""
 
     def __post_init__(self) -> None:
         for name in ("horizon", "candidates", "iterations", "replan_every", "knot_every",
@@ -155,8 +161,9 @@ class PlannerSettings:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"planner: {name} must be an integer >= 1; got {value!r}")
-        if self.candidates < 3:
-            raise ValueError("planner: candidates must be >= 3 (zero, previous plan, a sample)")
+        if self.candidates < 3 + bool(self.seed_policy):
+            raise ValueError("planner: candidates must be >= 3 (zero, previous plan, a sample; "
+                             "one more with a seed_policy)")
         if self.elites > self.candidates:
             raise ValueError(f"planner: elites ({self.elites}) must be <= candidates "
                              f"({self.candidates})")
@@ -203,8 +210,9 @@ class RecedingHorizonPlanner:
             episode b).
         plan: (B, H, F, 2) the current best plans; ``last_action`` (B, F, 2) the action
             applied last.
-        log: one dict per replan: ``time`` [s], ``best``, ``zero`` and ``previous`` (B,)
-            the costs of the chosen, the zero and the shifted previous plan, and
+        log: one dict per replan: ``time`` [s], ``best``, ``zero``, ``previous`` and
+            ``seed`` (B,) the costs of the chosen, the zero, the shifted previous and the
+            seed policy's plan (NaN without one), and
             ``mismatch`` (max |re-scored best - its recorded cost|, 0 when replication is
             exact).
     """
@@ -221,6 +229,12 @@ class RecedingHorizonPlanner:
         self.owner = np.repeat(np.arange(self.b), s.candidates)
         self.knots = -(-s.horizon // s.knot_every)
         self.rngs = [np.random.default_rng([s.planner_seed, int(x)]) for x in self.seeds]
+        self.seed_plan = None  # (H, F, 2) the seed policy's constant offset, or None
+        if s.seed_policy:
+            from training.offset_policy import read_policy_file, start_pairs
+
+            pairs = np.asarray(start_pairs(read_policy_file(s.seed_policy), sim.config))
+            self.seed_plan = np.broadcast_to(pairs, (s.horizon, self.f, 2)).copy()
         self.plan = np.zeros((self.b, s.horizon, self.f, 2))
         self.last_action = np.zeros((self.b, self.f, 2))
         self.pending = 0  # actions of the current plan already applied
@@ -232,7 +246,7 @@ class RecedingHorizonPlanner:
         its plan, last action and generator start afresh."""
         self.seeds[b] = seed
         self.rngs[b] = np.random.default_rng([self.settings.planner_seed, int(seed)])
-        self.plan[b] = 0.0
+        self.plan[b] = 0.0 if self.seed_plan is None else self.seed_plan
         self.last_action[b] = 0.0
 
     def act(self) -> np.ndarray:
@@ -245,8 +259,11 @@ class RecedingHorizonPlanner:
         return a
 
     def shifted(self) -> np.ndarray:
-        """(B, H, F, 2) the current plans shifted by the steps applied, the last held."""
+        """(B, H, F, 2) the current plans shifted by the steps applied, the last held
+        (before the first plan: the seed policy's offset, else zeros)."""
         if self.fresh:
+            if self.seed_plan is not None:
+                return np.broadcast_to(self.seed_plan, self.plan.shape).copy()
             return np.zeros_like(self.plan)
         k = self.pending
         tail = np.repeat(self.plan[:, -1:], k, axis=1)
@@ -313,10 +330,11 @@ class RecedingHorizonPlanner:
         std = np.full((self.b, self.knots, self.f, 2), s.init_std)
         best = mean.copy()
         best_cost = np.full(self.b, np.inf)
-        zero_cost = prev_cost = np.full(self.b, np.nan)
+        zero_cost = prev_cost = seed_cost = np.full(self.b, np.nan)
         mismatch = 0.0
         for it in range(s.iterations):
-            special = 2 if it == 0 else 1
+            seeded = it == 0 and self.seed_plan is not None
+            special = (3 if seeded else 2) if it == 0 else 1
             noise = np.stack([rng.standard_normal((s.candidates - special, self.knots, self.f,
                                                    2)) for rng in self.rngs])
             n_const = int(round(s.constant_fraction * noise.shape[1]))
@@ -324,10 +342,14 @@ class RecedingHorizonPlanner:
             steps = knot_noise(noise * std[:, None], s.horizon, s.knot_every, s.shape)
             seqs = np.clip(mean[:, None] + steps, -1.0, 1.0)
             lead = [np.zeros_like(mean), mean] if it == 0 else [best]
+            if seeded:
+                lead.append(np.broadcast_to(self.seed_plan, mean.shape))
             seqs = np.concatenate([x[:, None] for x in lead] + [seqs], axis=1)
             costs = self.rollout(snapshot, seqs[:, :, :h])
             if it == 0:
                 zero_cost, prev_cost = costs[:, 0].copy(), costs[:, 1].copy()
+                if seeded:
+                    seed_cost = costs[:, 2].copy()
             else:
                 mismatch = max(mismatch, float(np.max(np.abs(costs[:, 0] - best_cost))))
             pick = np.argmin(costs, axis=1)
@@ -347,7 +369,8 @@ class RecedingHorizonPlanner:
         self.pending = 0
         self.fresh = False
         self.log.append({"time": float(st.time.min()), "best": best_cost, "zero": zero_cost,
-                         "previous": prev_cost, "mismatch": mismatch})
+                         "previous": prev_cost, "seed": seed_cost,
+                         "mismatch": mismatch})
 
 
 def _config(task: Any, overrides: Mapping[str, Any] | None) -> tuple[EnvConfig, str, Any]:
@@ -443,7 +466,17 @@ def evaluate_planner(task: Any, episodes: int | None = None, seed: int | None = 
         "wall_time_s", "wall_time_per_episode_s", ...summary (training.statistics
         .summarize)..., "per_episode": rows, "planner_diagnostics": per episode}``.
     """
-    cfg, label, t = _config(task, overrides)
+    rung_overrides: dict[str, Any] = {}
+    if settings.get("seed_policy"):
+        from training.offset_policy import read_policy_file
+
+        rung = read_policy_file(settings["seed_policy"])
+        if rung["controller"] != settings.get("controller", "ppc"):
+            raise ValueError(f"planner: seed_policy {settings['seed_policy']} runs controller "
+                             f"{rung['controller']!r}, the planner "
+                             f"{settings.get('controller', 'ppc')!r}")
+        rung_overrides = dict(rung["scenario_overrides"])
+    cfg, label, t = _config(task, {**rung_overrides, **dict(overrides or {})})
     if episodes is None:
         episodes = t.episodes if t is not None else 1
     if seed is None:
@@ -476,7 +509,7 @@ def evaluate_planner(task: Any, episodes: int | None = None, seed: int | None = 
         "policy": PLANNER_LABEL, "privileged": True, "scenario": label,
         "task": t.name if t is not None else None, "episodes": k, "seed": s0,
         "action_mode": "reference", "controller": conf.controller,
-        "controller_overrides": {}, "policy_scenario_overrides": {},
+        "controller_overrides": {}, "policy_scenario_overrides": rung_overrides,
         "ignored_model_overrides": {}, "planner": conf.to_dict(), "batch_size": batch_size,
         "wall_time_s": wall, "wall_time_per_episode_s": wall / k}
     result.update(summarize(rows))
