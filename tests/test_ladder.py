@@ -355,3 +355,39 @@ def test_the_suite_ladder_lists_the_ppc_variants_and_both_calibrated_rungs(tmp_p
         load_ladder(bad)
     assert policy_path(models, "pi-loop", "obstacle-behind").name == \
         "ladder_pi_loop_obstacle_behind.json"
+
+
+def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(tmp_path):
+    from training.ladder import load_ladder, policy_path
+    from training.suite import evaluate_suite
+
+    assert load_ladder()["planner"]["seed_rung"] == "offset"  # the shipped config's ceiling
+    cfg = tmp_path / "ladder.yaml"
+    cfg.write_text("tasks: [default]\ncontrollers: [ppc]\ncalibrated: {offset: {budget: 400}}\n"
+                   "planner: {tasks: [default], seed_rung: offset, settings: {horizon: 10, "
+                   "candidates: 4, iterations: 1, replan_every: 5, knot_every: 5, elites: 2}}\n")
+    models = tmp_path / "models"
+    models.mkdir()
+    policy_path(models, "offset", "default").write_text(json.dumps({
+        "kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
+        "distance": -0.02, "spread": 0.0, "outward": 0.1,
+        "scenario_overrides": {"action.reference_distance_rate": 0.1}}))
+    kw = dict(episodes=1, ladder=cfg, models=models, tasks=["default"],
+              overrides={"sim.duration": 0.5})
+    results = evaluate_suite(tmp_path / "runs", **kw)["tasks"]["default"]["results"]
+    assert list(results) == ["ppc", "ppc+offset", "privileged-planner"]
+    top = results["privileged-planner"]
+    assert top["privileged"] is True and top["planner"]["horizon"] == 10
+    assert top["planner"]["seed_policy"] == str(policy_path(models, "offset", "default"))
+    assert top["policy_scenario_overrides"] == {"action.reference_distance_rate": 0.1}
+    assert "privileged-planner" not in evaluate_suite(tmp_path / "runs", planner=False,
+                                                      **kw)["tasks"]["default"]["results"]
+    bad = tmp_path / "bad.yaml"
+    for text, match in [("planner: {tasks: [nope]}\n", "planner.tasks"),
+                        ("planner: {seed_rung: pi-loop}\n", "planner.seed_rung"),
+                        ("planner: {settings: {horizon: 0}}\n", "horizon"),
+                        ("planner: {settings: {seed_policy: x.json}}\n", "seed_rung"),
+                        ("planner: {when: now}\n", "planner must be a mapping")]:
+        bad.write_text("calibrated: {offset: {budget: 400}}\n" + text)
+        with pytest.raises(ValueError, match=match):
+            load_ladder(bad)

@@ -111,8 +111,9 @@ def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
     row = next(ln for ln in suite_markdown(doc).splitlines() if ln.startswith("| ref | 7 |"))
     # success and distance vs the PPC, slot vs the offset rung; the rest has no pairs
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert [c.startswith("-0.1") for c in cells[2:]] == [True, False, True, False, True, False]
-    assert cells[3] == cells[5] == cells[7] == "-"
+    assert [c.startswith("-0.1") for c in cells[2:]] == [True, False, True, False, False,
+                                                         True, False]
+    assert cells[3] == cells[5] == cells[6] == cells[8] == "-"  # loop and ceiling: no pairs
 
 
 @pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])

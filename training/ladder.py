@@ -11,7 +11,12 @@ The rungs, in the order the results list them:
 - ``ppc+offset``: the PPC with the constant reference offset of the joint search
   (:func:`training.calibration.calibrate_offset`);
 - ``ppc+pi-loop``: the PPC with the integral loop on the reference
-  (:mod:`training.pi_policy`, :func:`training.calibration.calibrate_pi`).
+  (:mod:`training.pi_policy`, :func:`training.calibration.calibrate_pi`);
+- ``privileged-planner`` on the config's ``planner.tasks`` only: the ceiling
+  (:mod:`training.planner`, it sees the whole simulator), its search seeded with the
+  calibrated rung ``planner.seed_rung``, its ``planner.settings`` fields of
+  :class:`training.planner.PlannerSettings`. It is not a baseline a learned policy could
+  be: it says how much headroom the interface leaves.
 
 The two calibrated rungs are tuned on training seeds only, with the budget, episodes and
 objective of the config, in the interface of the task's learned reference-shaping policy
@@ -37,7 +42,8 @@ KEYS = {"budget", "episodes", "objective", "max_torque_ratio"}
 def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     """The ladder config, checked (ValueError naming the file and field): ``{"tasks":
     [names], "controllers": [names], "calibrated": {kind: {budget, episodes, objective,
-    max_torque_ratio}}}`` with the patterns and ``all`` resolved."""
+    max_torque_ratio}}, "planner": {"tasks": [names], "seed_rung": kind or None,
+    "settings": {field: value}}}`` with the patterns and ``all`` resolved."""
     from formation_env import yamlio
     from formation_env.tasks import TASKS
     from training.policies import reference_policies
@@ -45,7 +51,7 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     data = yamlio.load_file(path) or {}  # names the file; limits, no duplicate keys
     if not isinstance(data, dict):
         raise ValueError(f"{path}: must be a mapping")
-    unknown = sorted(set(data) - {"tasks", "controllers", "calibrated"})
+    unknown = sorted(set(data) - {"tasks", "controllers", "calibrated", "planner"})
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}")
     tasks = data.get("tasks", "all")
@@ -68,7 +74,34 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
             raise ValueError(f"{path}: calibrated.{kind} must be a mapping with keys among "
                              f"{sorted(KEYS)}; got {settings!r}")
     return {"tasks": tasks, "controllers": ["ppc"] + [c for c in controllers if c != "ppc"],
-            "calibrated": {k: dict(calibrated[k]) for k in CALIBRATED if k in calibrated}}
+            "calibrated": {k: dict(calibrated[k]) for k in CALIBRATED if k in calibrated},
+            "planner": _planner_settings(data.get("planner") or {}, calibrated, path)}
+
+
+def _planner_settings(data: Any, calibrated: Mapping[str, Any], path: Any) -> dict[str, Any]:
+    """The ``planner`` entry of the ladder config, checked (ValueError naming the field)."""
+    from formation_env.tasks import TASKS
+    from training.planner import PlannerSettings
+
+    if not isinstance(data, dict) or set(data) - {"tasks", "seed_rung", "settings"}:
+        raise ValueError(f"{path}: planner must be a mapping with keys among "
+                         f"['seed_rung', 'settings', 'tasks']; got {data!r}")
+    tasks = data.get("tasks", [])
+    if not isinstance(tasks, list) or any(t not in TASKS for t in tasks):
+        raise ValueError(f"{path}: planner.tasks must be a list of {tuple(TASKS)}; got {tasks!r}")
+    rung = data.get("seed_rung")
+    if rung is not None and rung not in calibrated:
+        raise ValueError(f"{path}: planner.seed_rung must be a calibrated rung of this "
+                         f"config {sorted(calibrated)} or null; got {rung!r}")
+    settings = data.get("settings", {}) or {}
+    if not isinstance(settings, dict) or "seed_policy" in settings:
+        raise ValueError(f"{path}: planner.settings must map PlannerSettings fields (not "
+                         f"seed_policy: use seed_rung) to values; got {settings!r}")
+    try:
+        PlannerSettings(**settings)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: planner.settings: {e}") from None
+    return {"tasks": list(tasks), "seed_rung": rung, "settings": dict(settings)}
 
 
 def policy_path(models: Path, kind: str, task: str) -> Path:

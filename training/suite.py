@@ -21,7 +21,8 @@ its registered variants, the PPC with the constant reference offset of the joint
 and with the integral loop on the reference, both calibrated on training seeds into
 ``training/models/ladder_<kind>_<task>.json`` when missing), the older coordinate-search
 offset ``training/models/offset_<task>.json`` where it exists (the warm start of
-``warm_obstacle_behind``), and the final model of every finished run, on the plan's tasks
+``warm_obstacle_behind``), the privileged planner seeded with the offset rung on the
+ladder's ``planner.tasks`` (the ceiling; ``--no-planner`` leaves it out), and the final model of every finished run, on the plan's tasks
 and the ladder's, and writes one JSON document: per task the results (``formation eval``'s
 schema) and per configuration the mean and spread over training seeds of the task's
 headline metrics, the paired difference per held-out episode to the PPC, to the
@@ -200,7 +201,7 @@ def _over_seeds(runs: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[
 def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None = None,
                    models: Path = MODELS, tasks: Sequence[str] | None = None,
                    overrides: Mapping[str, Any] | None = None, split: str = "validation",
-                   commit: str | None = None) -> dict[str, Any]:
+                   commit: str | None = None, planner: bool = True) -> dict[str, Any]:
     """Results of every task of the plan and of the ladder (module docstring); ``ladder``:
     the ladder config (default :data:`training.ladder.CONFIG`), ``models``: where the
     calibrated rungs are read from (and written to when missing); ``tasks``: only these
@@ -208,7 +209,8 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
     every evaluated task (quick checks; the calibrations do not see them); ``split``: the
     task seeds evaluated ("validation", the CLI's default, or "test", the published
     tables' :data:`formation_env.tasks.TEST_SEED` range); ``commit``: the checked commit
-    of the code (``provenance.require_clean_tree``), else the plain git commit."""
+    of the code (``provenance.require_clean_tree``), else the plain git commit;
+    ``planner``: run the ladder's privileged planner on its tasks (slow: ~40 s an episode)."""
     from formation_env.tasks import get_task
     from training.evaluate import evaluate
     from training.ladder import CONFIG, LABELS, ladder_policies, load_ladder
@@ -224,15 +226,23 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
         first, k = task.seeds(split)
         k = k if episodes is None else episodes
         t0 = time.perf_counter()
-        results = {name: evaluate(policy, cfg, k, first) for name, policy in
-                   ladder_policies(task_name, ladder_interfaces(task_name), models,
-                                   rungs).items()}
+        policies = ladder_policies(task_name, ladder_interfaces(task_name), models, rungs)
+        results = {name: evaluate(policy, cfg, k, first) for name, policy in policies.items()}
         coordinate = MODELS / f"offset_{task_name.replace('-', '_')}.json"
         if coordinate.is_file():
             results["ppc+offset-coordinate"] = evaluate(str(coordinate), cfg, k, first)
+        ceiling = rungs["planner"]
+        if planner and task_name in ceiling["tasks"]:
+            from training.planner import PLANNER_LABEL, evaluate_planner
+
+            seeded = {} if ceiling["seed_rung"] is None else {
+                "seed_policy": policies[LABELS[ceiling["seed_rung"]]]}
+            results[PLANNER_LABEL] = evaluate_planner(task_name, k, first, overrides=overrides,
+                                                      **ceiling["settings"], **seeded)
         ppc = results["ppc"]
         offset = results.get(LABELS["offset"])
         pi_loop = results.get(LABELS["pi-loop"])
+        top = results.get("privileged-planner")
         entry: dict[str, Any] = {"episodes": k, "seed": first, "headline": task.headline,
                                  "results": results, "configs": {}}
         for name, t in PLAN:
@@ -264,7 +274,8 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
                                       for m in POOLED_METRICS},
                     **{f"pooled_vs_{rung}": {m: _pooled(list(runs.values()), base, m)
                                              for m in POOLED_METRICS}
-                       for rung, base in (("offset", offset), ("pi_loop", pi_loop))
+                       for rung, base in (("offset", offset), ("pi_loop", pi_loop),
+                                          ("planner", top))
                        if base is not None},
                     "wall_clock_s": [runs[s]["train"]["wall_clock_s"] for s in sorted(runs)],
                     "timesteps": [runs[s]["train"]["timesteps"] for s in sorted(runs)],
@@ -294,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episodes", type=int, default=None, help="default: each task's")
     e.add_argument("--tasks", nargs="+", default=None,
                    help="only these tasks (default: the plan's and the ladder's)")
+    e.add_argument("--no-planner", action="store_true",
+                   help="leave out the ladder's privileged planner (~40 s an episode)")
     e.add_argument("--split", choices=("validation", "test"), default="validation",
                    help="the tasks' validation seeds (default) or the test split "
                         "(for the published tables, used once)")
@@ -396,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = evaluate_suite(Path(args.out), args.episodes,
                              None if args.ladder is None else Path(args.ladder),
                              Path(args.models), tasks=args.tasks, split=args.split,
-                             commit=commit)
+                             commit=commit, planner=not args.no_planner)
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
     return 0

@@ -176,7 +176,8 @@ def _cell(key: str, value: Any, episodes: int) -> str:
 LABELS = {"ppc": "PPC",
           "ppc+offset": "PPC + constant offset (joint search)",
           "ppc+pi-loop": "PPC + integral loop on the reference",
-          "ppc+offset-coordinate": "PPC + constant offset (earlier coordinate search)"}
+          "ppc+offset-coordinate": "PPC + constant offset (earlier coordinate search)",
+          "privileged-planner": "privileged planner, seeded with the offset (ceiling)"}
 """Readable names of the ladder's rungs in the tables."""
 
 
@@ -225,9 +226,9 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
             lines.append("")
             if any("pooled_vs_ppc" in c for c in entry["configs"].values()):
                 lines += ["| configuration | pairs | success - PPC | slot RMS - PPC [m] | "
-                          "slot RMS - offset rung [m] | slot RMS - loop rung [m] | distance "
-                          "RMS - PPC [m] | torque variation - PPC [N m/s] |",
-                          "|---|---|---|---|---|---|---|---|"]
+                          "slot RMS - offset rung [m] | slot RMS - loop rung [m] | slot RMS - "
+                          "ceiling [m] | distance RMS - PPC [m] | torque variation - PPC "
+                          "[N m/s] |", "|---|---|---|---|---|---|---|---|---|"]
                 for name, c in entry["configs"].items():
                     if "pooled_vs_ppc" not in c:
                         continue
@@ -235,7 +236,8 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
                     cells = [_pooled_text(vp.get("success", {})),
                              _pooled_text(vp.get("slot_error_rms", {})),
                              *(_pooled_text(c.get(f"pooled_vs_{rung}", {}).get(
-                                 "slot_error_rms", {})) for rung in ("offset", "pi_loop")),
+                                 "slot_error_rms", {})) for rung in ("offset", "pi_loop",
+                                                                     "planner")),
                              _pooled_text(vp["distance_error_rms"]),
                              _pooled_text(vp["torque_variation"])]
                     lines.append(f"| {name} | {vp['distance_error_rms']['n']} | "

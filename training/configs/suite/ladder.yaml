@@ -19,3 +19,10 @@ controllers: ["ppc*"]
 calibrated:
   offset: {budget: 420, episodes: 16, objective: auto, max_torque_ratio: 1.1}
   pi-loop: {budget: 120, episodes: 16, objective: auto, max_torque_ratio: 1.1}
+# The ceiling (training/planner.py, privileged: it sees the whole simulator), on the tasks
+# where coordination decides; its search starts at the task's calibrated offset rung (a
+# candidate of every replan) in that rung's interface; ~40 s per episode on 2 cores.
+planner:
+  tasks: [faults-heavy, obstacle-behind, obstacles-simultaneous]
+  seed_rung: offset
+  settings: {}
