@@ -124,3 +124,17 @@ def test_table_command_names_the_unreadable_file(tmp_path: Path, bad: str, capsy
     with pytest.raises(SystemExit):
         main(["table", "--json", str(tmp_path / bad)])
     assert f"--json {tmp_path / bad}: not a readable JSON document" in capsys.readouterr().err
+
+
+def test_table_prints_every_document_of_tasks_evaluated_apart(tmp_path: Path, capsys) -> None:
+    from training.suite import main
+
+    for task in ("faults-heavy", "obstacle-behind"):
+        doc = {"tasks": {task: {"episodes": 2, "seed": 500000, "headline": ["success_rate"],
+                                "results": {"ppc": {"success_rate": 0.5}}, "configs": {}}}}
+        (tmp_path / f"{task}.json").write_text(json.dumps(doc))
+    assert main(["table", "--json", str(tmp_path / "faults-heavy.json"),
+                 "--json", str(tmp_path / "obstacle-behind.json")]) == 0
+    out = capsys.readouterr().out
+    assert out.index("**`faults-heavy`**") < out.index("**`obstacle-behind`**")
+    assert out.count("| PPC | 1/2 |") == 2

@@ -335,7 +335,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--allow-dirty", action="store_true",
                    help="write results from a tree with uncommitted changes")
     t = sub.add_parser("table", help="markdown tables from the JSON documents")
-    t.add_argument("--json", default=None, help="the document of `evaluate`")
+    t.add_argument("--json", action="append", default=None,
+                   help="a document of `evaluate` (repeatable: one per task run apart)")
     t.add_argument("--depth", default=None, help="the document of `depth`")
     t.add_argument("--generalisation", default=None, help="the document of `generalise`")
     args = p.parse_args(argv)
@@ -355,16 +356,19 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "table":
         docs: dict[str, Any] = {}
-        for flag, path in (("--json", args.json), ("--depth", args.depth),
+        suites = []
+        for flag, path in (*(("--json", x) for x in args.json or ()), ("--depth", args.depth),
                            ("--generalisation", args.generalisation)):
             try:
                 docs[flag] = None if path is None else json.loads(Path(path).read_text())
             except (OSError, ValueError) as e:
                 p.error(f"{flag} {path}: not a readable JSON document ({e})")
-        if all(d is None for d in docs.values()):
+            if flag == "--json":
+                suites.append(docs.pop(flag))
+        if not suites and all(d is None for d in docs.values()):
             p.error("table needs --json, --depth or --generalisation")
-        if docs["--json"] is not None:
-            print(suite_report.suite_markdown(docs["--json"]))
+        for doc in suites:
+            print(suite_report.suite_markdown(doc))
         if docs["--depth"] is not None:
             print(suite_report.depth_markdown(docs["--depth"]))
         if docs["--generalisation"] is not None:
