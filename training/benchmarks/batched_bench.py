@@ -18,6 +18,7 @@ from training.benchmarks.common import (
     ppc_or_none,
     table,
 )
+from training.benchmarks.repeats import cell
 
 
 def bare_kernel_rate(batch: int, followers: int, dtype: Any = np.float64,
@@ -85,4 +86,4 @@ def markdown(res: dict[str, Any]) -> str:
         "physics, events, statistics); `*_physics`: torque mode, no inner loop; "
         "`bare_numpy`: `dynamics.rk4_followers` alone (robot-steps/s).", "",
         table(["F", "B", *cols],
-              [[r["followers"], r["batch"], *[r.get(c) for c in cols]] for r in res["rows"]])])
+              [[r["followers"], r["batch"], *[cell(r, c) for c in cols]] for r in res["rows"]])])

@@ -80,11 +80,13 @@ def demo_times() -> dict[str, Any]:
 
 def markdown(res: dict[str, Any]) -> str:
     if "cold_s" in res:
+        from training.benchmarks.repeats import spread
+
         return (f"Compile, up to the first PPC env step: cold start (empty cache) "
-                f"{res['cold_s']:.1f} s (the physics kernel alone "
-                f"{res.get('cold_physics_s', float('nan')):.1f} s), warm start (cache "
-                f"filled) {res['warm_s']:.2f} s. `formation demo` in a fresh interpreter "
-                f"(8 episodes, figures, GIF): {res.get('demo_cold_s', float('nan')):.1f} s "
+                f"{spread(res, 'cold_s', '.1f')} s (the physics kernel alone "
+                f"{spread(res, 'cold_physics_s', '.1f')} s), warm start (cache "
+                f"filled) {spread(res, 'warm_s', '.2f')} s. `formation demo` in a fresh "
+                f"interpreter (8 episodes, figures, GIF): {spread(res, 'demo_cold_s', '.1f')} s "
                 f"with an empty cache (the first demo after an install), "
-                f"{res.get('demo_warm_s', float('nan')):.1f} s with it filled.")
+                f"{spread(res, 'demo_warm_s', '.1f')} s with it filled.")
     return f"Compile: {res.get('note') or res.get('error')}"

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from training.benchmarks.common import script_main
+from training.benchmarks.repeats import spread
 from training.figures import WORKER_FIGURES
 
 TARGET_S = 2.0
@@ -101,12 +102,15 @@ def target_rows(res: dict[str, Any]) -> list[list[Any]]:
 def markdown(res: dict[str, Any]) -> str:
     lines = [f"### Demo figures and GIF ({res['scenario']}, {res['steps']} env steps recorded; "
              "best of the repeats)", "", "| figure | wall [s] | CPU [s] |", "|---|---|---|"]
-    lines += [f"| {r['figure']} | {r['wall_s']:.2f} | {r['cpu_s']:.2f} |" for r in res["rows"]]
-    lines += [f"| all | {res['total_wall_s']:.2f} | {res['total_cpu_s']:.2f} |", "",
-              f"First repeat (cold imports and fonts): {res['first_total_wall_s']:.2f} s wall. "
+    lines += [f"| {r['figure']} | {spread(r, 'wall_s', '.2f')} | {spread(r, 'cpu_s', '.2f')} |"
+              for r in res["rows"]]
+    lines += [f"| all | {spread(res, 'total_wall_s', '.2f')} | "
+              f"{spread(res, 'total_cpu_s', '.2f')} |", "",
+              f"First repeat (cold imports and fonts): "
+              f"{spread(res, 'first_total_wall_s', '.2f')} s wall. "
               f"As `formation demo` writes them (a fresh process, a worker process drawing "
               f"{' and '.join(WORKER_FIGURES)} meanwhile): "
-              f"{res.get('demo_wall_s', float('nan')):.2f} s wall (best run).", ""]
+              f"{spread(res, 'demo_wall_s', '.2f')} s wall (best run).", ""]
     return "\n".join(lines)
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from training.benchmarks.batched_bench import bare_kernel_rate
 from training.benchmarks.common import table
+from training.benchmarks.repeats import cell
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -54,6 +55,6 @@ def markdown(res: dict[str, Any]) -> str:
         "### float32 vs float64 (bare numpy kernel)", "",
         table(["B x F", "float64 robot-steps/s", "float32 robot-steps/s", "speed-up",
                "max position error after 30 s [m]", "max heading error [rad]"],
-              [[f"{res['batch']} x {res['followers']}", res["float64_robot_steps_per_s"],
-                res["float32_robot_steps_per_s"], res["speedup"],
-                res["max_position_error_m"], res["max_heading_error_rad"]]])])
+              [[f"{res['batch']} x {res['followers']}", *[cell(res, k) for k in (
+                  "float64_robot_steps_per_s", "float32_robot_steps_per_s", "speedup",
+                  "max_position_error_m", "max_heading_error_rad")]]])])

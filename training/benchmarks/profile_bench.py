@@ -17,7 +17,7 @@ from training.benchmarks.common import (
     run_steps,
     table,
 )
-from training.formatting import fmt_rate
+from training.benchmarks.repeats import spread
 
 PIECES = (
     ("sensing (compiled.sensing), all ticks + end of step", "sensing_us"),
@@ -98,7 +98,7 @@ def markdown(res: dict[str, Any]) -> str | None:
     runs = res.get("runs")
     if not runs:
         return None
-    rows = [[label, *[fmt_rate(r[key]) for r in runs]] for label, key in PIECES]
+    rows = [[label, *[spread(r, key) for r in runs]] for label, key in PIECES]
     return "\n".join([
         "### Where the time of an env step goes (us per env step, compiled path, "
         "controller ppc; each piece timed alone on the same state)", "",

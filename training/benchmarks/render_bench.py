@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from training.benchmarks.common import ppc_or_none, script_main
+from training.benchmarks.repeats import spread
 
 SIZE = (640, 480)
 TARGET_FPS = 30.0
@@ -147,13 +148,13 @@ def markdown(res: dict[str, Any]) -> str:
         f"{res['frames']} frames)", "",
         "| renderer | frames/s (render alone) | frames/s (env step + render) |",
         "|---|---|---|",
-        f"| numpy rasteriser (formation_env.raster) | {res['render_fps']:.1f} | "
-        f"{res['step_render_fps']:.1f} |",
+        f"| numpy rasteriser (formation_env.raster) | {spread(res, 'render_fps', '.1f')} | "
+        f"{spread(res, 'step_render_fps', '.1f')} |",
         f"| matplotlib artists (previous renderer, same states) | "
-        f"{res['matplotlib_render_fps']:.1f} | - |", "",
-        f"Speed-up of rendering in this run: {res['speedup_over_matplotlib']:.1f}x; 60 env steps "
-        f"with a frame after each (RecordVideo's work without encoding): "
-        f"{res['record_60_steps_s']:.2f} s.", ""])
+        f"{spread(res, 'matplotlib_render_fps', '.1f')} | - |", "",
+        f"Speed-up of rendering in this run: {spread(res, 'speedup_over_matplotlib', '.1f')}x; "
+        f"60 env steps with a frame after each (RecordVideo's work without encoding): "
+        f"{spread(res, 'record_60_steps_s', '.2f')} s.", ""])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from training.benchmarks.common import ppc_or_none, script_main
+from training.benchmarks.repeats import spread
 
 PRESETS = ("default", "obstacles", "faults-heavy", "obstacles-simultaneous", "obstacle-behind",
            "obstacle-inboard")
@@ -70,8 +71,9 @@ def markdown(res: dict[str, Any]) -> str:
              f"{res['controller']})", "",
              "| preset | path obstacles | env.reset [ms] | FormationSim.reset [ms] "
              "| sample_batch [ms] |", "|---|---|---|---|---|"]
-    lines += [f"| {r['preset']} | {r['obstacles_on_paths']} | {r['env_ms']:.2f} | "
-              f"{r['sim_ms']:.2f} | {r['sample_ms']:.2f} |" for r in res["rows"]]
+    lines += [f"| {r['preset']} | {r['obstacles_on_paths']} | {spread(r, 'env_ms', '.2f')} | "
+              f"{spread(r, 'sim_ms', '.2f')} | {spread(r, 'sample_ms', '.2f')} |"
+              for r in res["rows"]]
     return "\n".join(lines) + "\n"
 
 

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from training.benchmarks.common import gc_off, log, paths, ppc_available, table
+from training.benchmarks.repeats import cell
 
 
 def _timed_vec_env(venv: Any) -> Any:
@@ -128,5 +129,6 @@ def markdown(res: dict[str, Any]) -> str:
         f"{res['torch_threads']})", "",
         table(["path", "formations", "env steps/s", "SB3 timesteps/s",
                "PPO timesteps/s", "env share of PPO wall time"],
-              [[r["path"], r["num_envs"], r["env_steps_per_s"], r["timesteps_per_s"],
-                r["ppo_timesteps_per_s"], r["env_share_of_training"]] for r in res["rows"]])])
+              [[r["path"], r["num_envs"], *[cell(r, k) for k in (
+                  "env_steps_per_s", "timesteps_per_s", "ppo_timesteps_per_s",
+                  "env_share_of_training")]] for r in res["rows"]])])

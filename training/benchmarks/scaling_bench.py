@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from training.benchmarks.common import log, measure_new, paths, ppc_or_none, table
+from training.benchmarks.repeats import cell
 
 
 def _far_obstacles(count: int) -> Any:
@@ -49,5 +50,5 @@ def markdown(res: dict[str, Any]) -> str:
         f"### Scaling: ns per robot-sub-step (about {res['robots_per_batch']} "
         "robots per batch; wedge formation; obstacles far away, no faults)", "",
         table(["followers", "obstacles", "B", *cols],
-              [[r["followers"], r["obstacles"], r["batch"], *[r.get(c) for c in cols]]
+              [[r["followers"], r["obstacles"], r["batch"], *[cell(r, c) for c in cols]]
                for r in res["rows"]])])

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from training.benchmarks.common import gc_off, paths, ppc_or_none, table
+from training.benchmarks.repeats import cell
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -53,6 +54,6 @@ def markdown(res: dict[str, Any]) -> str:
     if res.get("note"):
         parts += [f"Note: {res['note']}", ""]
     parts += [table(["path", "env steps", "env steps/s", "real-time factor"],
-                    [[r["path"], r["env_steps"], r["env_steps_per_s"], r["realtime_factor"]]
+                    [[r["path"], r["env_steps"], cell(r, "env_steps_per_s"), cell(r, "realtime_factor")]
                      for r in res["rows"]])]
     return "\n".join(parts)

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from training.benchmarks.common import log, script_main
+from training.benchmarks.repeats import spread
 
 BATCHES = (1, 64, 4096)
 PHYSICS_DT = 0.005
@@ -204,9 +205,11 @@ def markdown(res: dict[str, Any]) -> str:
              "| B | ours: physics | ours: physics + PPC | VMAS | physics / VMAS "
              "| physics + PPC / VMAS |", "|---|---|---|---|---|---|"]
     for r in res["rows"]:
-        lines.append(f"| {r['batch']} | {r['ours_physics_robot_s_per_s']:.3g} | "
-                     f"{r['ours_ppc_robot_s_per_s']:.3g} | {r['vmas_robot_s_per_s']:.3g} | "
-                     f"{r['physics_over_vmas']:.2f} | {r['ppc_over_vmas']:.2f} |")
+        cells = [spread(r, k, f) for k, f in (
+            ("ours_physics_robot_s_per_s", ".3g"), ("ours_ppc_robot_s_per_s", ".3g"),
+            ("vmas_robot_s_per_s", ".3g"), ("physics_over_vmas", ".2f"),
+            ("ppc_over_vmas", ".2f"))]
+        lines.append(f"| {r['batch']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
