@@ -391,3 +391,37 @@ def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(
         bad.write_text("calibrated: {offset: {budget: 400}}\n" + text)
         with pytest.raises(ValueError, match=match):
             load_ladder(bad)
+
+
+def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path,
+                                                                           monkeypatch):
+    import training.planner as planner
+    from training.suite import ceiling
+
+    calls = []
+
+    def fake(task, episodes, seed, overrides=None, **settings):
+        calls.append(settings)
+        return {"planner": planner.PlannerSettings(**settings).to_dict(), "success_rate": 1.0}
+
+    monkeypatch.setattr(planner, "evaluate_planner", fake)
+    rungs = {"planner": {"tasks": ["default"], "seed_rung": "offset", "settings": {}}}
+    policies = {"ppc+offset": "rung.json"}
+    first = ceiling(tmp_path, "default", 2, 500000, rungs, policies)
+    assert (tmp_path / "ceiling" / "default-s500000-k2.json").is_file()
+    assert ceiling(tmp_path, "default", 2, 500000, rungs, policies) == first
+    assert calls == [{"seed_policy": "rung.json"}]  # the second call read the file
+    rungs["planner"]["settings"] = {"horizon": 200}
+    ceiling(tmp_path, "default", 2, 500000, rungs, policies)
+    ceiling(tmp_path, "default", 2, 500000, rungs, policies, {"sim.duration": 1.0})
+    assert len(calls) == 3  # new settings run again; overrides always run
+    kept = json.loads((tmp_path / "ceiling" / "default-s500000-k2.json").read_text())
+    assert kept["planner"]["horizon"] == 200  # overridden runs are not kept
+
+
+def test_suite_ceiling_refuses_a_task_the_ladder_does_not_plan(capsys):
+    from training.suite import main
+
+    with pytest.raises(SystemExit):
+        main(["ceiling", "--tasks", "default", "--allow-dirty"])
+    assert "'default' is not among the ladder's planner.tasks" in capsys.readouterr().err

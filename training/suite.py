@@ -5,6 +5,7 @@
                                       [--ladder FILE] [--models DIR]
     python -m training.suite ship [--out runs/suite] [--models training/models]
     python -m training.suite record-shipped [--models training/models]
+    python -m training.suite ceiling [--out runs/suite] [--tasks T ...] [--split test]
     python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
     python -m training.suite generalise --policy P [--policy P ...] [--episodes 16] [--json FILE]
     python -m training.suite table --json FILE [--depth FILE] [--generalisation FILE]
@@ -198,6 +199,36 @@ def _over_seeds(runs: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[
     return out
 
 
+def ceiling(out: Path, task: str, episodes: int, seed: int, rungs: Mapping[str, Any],
+            policies: Mapping[str, str], overrides: Mapping[str, Any] | None = None
+            ) -> dict[str, Any]:
+    """The ladder's privileged planner on ``episodes`` episodes of ``task`` from ``seed``
+    (:func:`training.planner.evaluate_planner`, seeded with the ladder's ``seed_rung``
+    policy of ``policies``). Kept in ``out/ceiling/<task>-s<seed>-k<episodes>.json`` and
+    reused while its planner settings are the same (at ~40 s an episode it can run apart,
+    ``suite ceiling``, beside the training); ``overrides`` (quick checks) bypass it."""
+    from training.jsonio import write_json
+    from training.ladder import LABELS
+    from training.planner import PlannerSettings, evaluate_planner
+    from training.provenance import git_commit
+
+    conf = rungs["planner"]
+    seeded = {} if conf["seed_rung"] is None else {
+        "seed_policy": policies[LABELS[conf["seed_rung"]]]}
+    settings = {**conf["settings"], **seeded}
+    path = Path(out) / "ceiling" / f"{task}-s{seed}-k{episodes}.json"
+    if not overrides and path.is_file():
+        kept = json.loads(path.read_text())
+        if kept.get("planner") == PlannerSettings(**settings).to_dict():
+            print(f"suite: {task}: the ceiling of {path}", flush=True)
+            return kept
+    result = evaluate_planner(task, episodes, seed, overrides=overrides, **settings)
+    if not overrides:
+        result["git_commit"] = git_commit()
+        write_json(result, path)
+    return result
+
+
 def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None = None,
                    models: Path = MODELS, tasks: Sequence[str] | None = None,
                    overrides: Mapping[str, Any] | None = None, split: str = "validation",
@@ -231,14 +262,9 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
         coordinate = MODELS / f"offset_{task_name.replace('-', '_')}.json"
         if coordinate.is_file():
             results["ppc+offset-coordinate"] = evaluate(str(coordinate), cfg, k, first)
-        ceiling = rungs["planner"]
-        if planner and task_name in ceiling["tasks"]:
-            from training.planner import PLANNER_LABEL, evaluate_planner
-
-            seeded = {} if ceiling["seed_rung"] is None else {
-                "seed_policy": policies[LABELS[ceiling["seed_rung"]]]}
-            results[PLANNER_LABEL] = evaluate_planner(task_name, k, first, overrides=overrides,
-                                                      **ceiling["settings"], **seeded)
+        if planner and task_name in rungs["planner"]["tasks"]:
+            results["privileged-planner"] = ceiling(out, task_name, k, first, rungs, policies,
+                                                    overrides)
         ppc = results["ppc"]
         offset = results.get(LABELS["offset"])
         pi_loop = results.get(LABELS["pi-loop"])
@@ -320,6 +346,14 @@ def main(argv: list[str] | None = None) -> int:
     rs = sub.add_parser("record-shipped", help="re-record what the shipped models give on "
                         "their tasks (training/models/shipped_checks.json)")
     rs.add_argument("--models", default=str(MODELS))
+    c = sub.add_parser("ceiling", help="run the ladder's privileged planner alone (kept "
+                       "in OUT/ceiling/ for evaluate)")
+    c.add_argument("--out", default="runs/suite")
+    c.add_argument("--tasks", nargs="+", default=None, help="default: the ladder's planner.tasks")
+    c.add_argument("--split", choices=("validation", "test"), default="validation")
+    c.add_argument("--models", default=str(MODELS))
+    c.add_argument("--allow-dirty", action="store_true",
+                   help="run from a tree with uncommitted changes")
     d = sub.add_parser("depth", help="policies on chains of growing depth and on large")
     d.add_argument("--policy", action="append", required=True)
     d.add_argument("--depths", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
@@ -398,6 +432,22 @@ def main(argv: list[str] | None = None) -> int:
             except (OSError, ValueError) as e:
                 p.error(str(e))
         doc = generalisation_report(args.policy, args.episodes, args.split, commit)
+    elif args.command == "ceiling":
+        from formation_env.tasks import get_task
+        from training.ladder import ladder_policies, load_ladder
+
+        rungs = load_ladder()
+        for name in args.tasks or rungs["planner"]["tasks"]:
+            if name not in rungs["planner"]["tasks"]:
+                p.error(f"--tasks: {name!r} is not among the ladder's planner.tasks "
+                        f"{rungs['planner']['tasks']}")
+        for name in args.tasks or rungs["planner"]["tasks"]:
+            first, k = get_task(name).seeds(args.split)
+            policies = ladder_policies(name, ladder_interfaces(name), Path(args.models), rungs)
+            r = ceiling(Path(args.out), name, k, first, rungs, policies)
+            print(f"suite: {name}: ceiling success {r['success_rate']:.3f}, slot RMS "
+                  f"{r['slot_error_rms']}", flush=True)
+        return 0
     elif args.command == "depth":
         if min(args.depths) < 1 or args.episodes < 1:
             p.error("--depths and --episodes must be >= 1")
