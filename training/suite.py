@@ -416,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         commit = require_clean_tree("the suite's results", args.allow_dirty)
     except DirtyTreeError as e:
         p.error(str(e))
-    if args.json:
+    if getattr(args, "json", None):
         try:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
