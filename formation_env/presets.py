@@ -11,7 +11,6 @@ mapping with an optional ``preset`` (the base) and any sections to override, e.g
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any, Callable
@@ -184,7 +183,7 @@ def list_presets() -> dict[str, str]:
 
 def get_preset(name: str, **overrides: Any) -> EnvConfig:
     """A named preset, optionally with dotted overrides (``**{"sim.physics_dt": 0.001}``)."""
-    if name not in _PRESETS:
+    if not isinstance(name, str) or name not in _PRESETS:
         raise ValueError(f"scenario must be one of {tuple(_PRESETS)}; got {name!r}")
     cfg = _PRESETS[name]()
     return cfg.replace(**overrides) if overrides else cfg
@@ -196,13 +195,7 @@ def load_config(path: str | Path) -> EnvConfig:
     if path.suffix.lower() not in (".yaml", ".yml", ".json"):
         raise ValueError(f"config file must end in .yaml, .yml or .json; got {path.name!r}")
     if path.suffix.lower() == ".json":
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ValueError(f"{path}: file not found") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column "
-                             f"{exc.colno}): {exc.msg}") from None
+        data = yamlio.load_json_file(path)  # names the file; the limits of YAML files
     else:
         data = yamlio.load_file(path)  # names the file; 1e-3 is a float
     if not isinstance(data, dict):

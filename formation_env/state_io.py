@@ -22,10 +22,11 @@ import dataclasses
 import json
 import math
 import os
+import secrets
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, Callable
 
 import numpy as np
 
@@ -92,11 +93,23 @@ def _checked_array(arr: np.ndarray, current: Any, where: str) -> None:
         raise ValueError(f"saved state: {where} has dtype {arr.dtype}; numbers only")
 
 
+_NODE_KINDS = ("array", "value", "float", "dict", "list", "tuple", "object")
+_HOLDS: dict[str, tuple[type, ...]] = {
+    "array": (np.ndarray, np.generic, int, float), "float": (float, int, np.generic),
+    "dict": (dict,), "list": (list,), "tuple": (tuple,)}
+"""Node kind -> what the fresh simulator may hold where a saved node of that kind goes
+(an array may replace a plain number: some attributes become arrays on the first step)."""
+
+
 def _decode(tree: dict[str, Any], current: Any, arrays: Any, where: str) -> Any:
     """The value ``tree`` describes, checked against ``current`` (what the fresh simulator
     holds there); objects are filled in place."""
     if not isinstance(tree, dict):
         raise ValueError(f"saved state: {where} is not a node of the format")
+    kind = next((k for k in _NODE_KINDS if k in tree), None)  # the branch taken below
+    if kind in _HOLDS and current is not None and not isinstance(current, _HOLDS[kind]):
+        raise ValueError(f"saved state: {where} is a {kind}; the simulator holds a "
+                         f"{type(current).__name__} there")
     if "array" in tree:
         if tree["array"] not in arrays:
             raise ValueError(f"saved state: {where}: array {tree['array']!r} is missing")
@@ -199,7 +212,8 @@ def restore_sim_state(sim: Any, meta: dict[str, Any], arrays: Any) -> None:
     backup = copy.deepcopy(sim.__getstate__())
     try:
         _restore(sim, meta, arrays)
-    except (KeyError, TypeError, IndexError, AttributeError, OverflowError) as exc:
+    except (KeyError, TypeError, IndexError, AttributeError, OverflowError,
+            RecursionError) as exc:
         sim.__setstate__(backup)
         raise ValueError(f"saved state: malformed ({type(exc).__name__}: {exc})") from None
     except Exception:
@@ -276,11 +290,13 @@ def load(sim: Any, path: str | Path) -> None:
     try:
         with zipfile.ZipFile(npz) as archive:
             size = sum(info.file_size for info in archive.infolist())
-        if size > MAX_BYTES:
-            raise ValueError(f"its arrays unpack to {size} bytes, more than {MAX_BYTES}")
+            if size > MAX_BYTES:
+                raise ValueError(f"its arrays unpack to {size} bytes, more than {MAX_BYTES}")
+            _check_headers(archive)
         with np.load(npz, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+    except (OSError, ValueError, EOFError, MemoryError, NotImplementedError,
+            zipfile.BadZipFile, zlib.error) as exc:  # NotImplemented: a compression method
         raise ValueError(f"{npz}: not a readable saved state ({type(exc).__name__}: "
                          f"{str(exc)[:200]})") from None
     try:
@@ -289,18 +305,53 @@ def load(sim: Any, path: str | Path) -> None:
         raise ValueError(f"{base}: {exc}") from None
 
 
+def _check_headers(archive: zipfile.ZipFile) -> None:
+    """Every member of ``archive`` is an ``.npy`` (format 1.0 or 2.0, as ``np.savez``
+    writes) whose header claims at most ``MAX_BYTES`` in all: ``np.load`` allocates the
+    shape a header claims before it reads the data."""
+    claimed = 0
+    for info in archive.infolist():
+        with archive.open(info) as fh:
+            version = np.lib.format.read_magic(fh)
+            if version not in ((1, 0), (2, 0)):
+                raise ValueError(f"array {info.filename}: .npy format {version}; this "
+                                 "version reads 1.0 and 2.0")
+            read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0)
+            shape, _, dtype = read(fh)
+        claimed += math.prod(shape) * dtype.itemsize
+        if claimed > MAX_BYTES:
+            raise ValueError(f"array {info.filename} claims shape {shape} of {dtype}: more "
+                             f"than {MAX_BYTES} bytes of arrays in all")
+
+
+def _write_atomic(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
+    """``write(fh)`` into a temporary file of its own beside ``path`` (a unique name: two
+    writers of the same file do not collide), flushed to disk and renamed to ``path``.
+    On any failure the temporary file is removed and ``path`` is left as it was."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp")
+    fh = open(tmp, "xb")  # "x": never another writer's file
+    try:
+        with fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez`` through a temporary file, renamed into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)  # type: ignore[arg-type]
-    os.replace(tmp, path)
+    """``np.savez`` of ``arrays`` into ``path``, atomically (a unique temporary file beside
+    it, renamed into place)."""
+    _write_atomic(Path(path), lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
 
 
 def write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data) + "\n")
-    os.replace(tmp, path)
+    """``data`` as one line of JSON into ``path``, atomically (as :func:`write_npz`)."""
+    text = (json.dumps(data) + "\n").encode("utf-8")
+    _write_atomic(Path(path), lambda fh: fh.write(text))
 
 
 __all__ = ["ADDED_FIELDS", "FORMAT", "MAX_BYTES", "VERSION", "load", "restore_sim_state", "save", "sim_state", "write_json",

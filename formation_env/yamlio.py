@@ -8,10 +8,14 @@ values once every alias is expanded (a 427-byte file of nested aliases otherwise
 to gigabytes), checked before anything is built; a key given twice in one mapping is an
 error, not silently the last one. A malformed or over-limit file raises ``ValueError``
 naming the file and the line.
+
+:func:`load_json_file` reads a JSON scenario file with the same limits (size, nesting,
+duplicate keys).
 """
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -40,9 +44,9 @@ def _check_expanded(root: yaml.Node) -> None:
     once per use without being expanded, so the check itself stays cheap."""
     size: dict[int, int] = {}
     depth: dict[int, int] = {}
-    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    stack: list[tuple[yaml.Node, bool, int]] = [(root, False, 1)]  # (node, done, level)
     while stack:
-        node, done = stack.pop()
+        node, done, level = stack.pop()
         key = id(node)
         if key in size and not done:
             continue
@@ -52,10 +56,10 @@ def _check_expanded(root: yaml.Node) -> None:
         elif isinstance(node, yaml.SequenceNode):
             children = list(node.value)
         if not done:
-            if len(stack) > 4 * MAX_DEPTH + 16:
+            if level > MAX_DEPTH:  # (a long flat list is not deep)
                 raise yaml.YAMLError(f"nesting deeper than {MAX_DEPTH} levels")
-            stack.append((node, True))
-            stack.extend((c, False) for c in children if id(c) not in size)
+            stack.append((node, True, level))
+            stack.extend((c, False, level + 1) for c in children if id(c) not in size)
             continue
         size[key] = 1 + sum(size[id(c)] for c in children)
         depth[key] = 1 + max((depth[id(c)] for c in children), default=0)
@@ -113,19 +117,71 @@ def loads(text: str, source: str = "<string>") -> Any:
         raise ValueError(f"{source}: not valid YAML{where}: {problem}") from None
 
 
-def load_file(path: str | Path) -> Any:
-    """Parse a YAML file; ValueError naming the file if it is missing, unreadable or
-    malformed."""
-    p = Path(path)
+def _read_text(p: Path) -> str:
+    """The text of ``p``; ValueError naming it if missing, unreadable or not UTF-8."""
     try:
-        text = p.read_text()
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ValueError(f"{p}: file not found") from None
     except IsADirectoryError:
         raise ValueError(f"{p}: is a directory, not a file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{p}: cannot be read ({exc.__class__.__name__}: {exc})") from None
-    return loads(text, str(p))
 
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "Loader", "load_file", "loads"]
+def load_file(path: str | Path) -> Any:
+    """Parse a YAML file; ValueError naming the file if it is missing, unreadable or
+    malformed."""
+    p = Path(path)
+    return loads(_read_text(p), str(p))
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _depth(data: Any) -> int:
+    """Levels of nesting of a parsed document (1 for a scalar), without recursion."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        node, level = stack.pop()
+        deepest = max(deepest, level)
+        if isinstance(node, dict):
+            stack.extend((v, level + 1) for v in node.values())
+        elif isinstance(node, list):
+            stack.extend((v, level + 1) for v in node)
+    return deepest
+
+
+def load_json_file(path: str | Path) -> Any:
+    """Parse a JSON file with the limits of YAML files (``MAX_BYTES`` of text,
+    ``MAX_DEPTH`` levels of nesting, no key twice in one object); ValueError naming the
+    file (and the line, where the parser knows it) if it is missing, unreadable,
+    malformed or over a limit."""
+    p = Path(path)
+    text = _read_text(p)
+    if len(text) > MAX_BYTES:
+        raise ValueError(f"{p}: {len(text)} characters, more than the {MAX_BYTES} a JSON "
+                         "file may have here")
+    try:
+        data = json.loads(text, object_pairs_hook=_unique_keys)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}): "
+                         f"{exc.msg}") from None
+    except RecursionError:
+        raise ValueError(f"{p}: not valid JSON: nesting deeper than {MAX_DEPTH} levels") \
+            from None
+    except ValueError as exc:  # a duplicate key; an integer of too many digits
+        raise ValueError(f"{p}: not valid JSON: {exc}") from None
+    if _depth(data) > MAX_DEPTH:
+        raise ValueError(f"{p}: not valid JSON: nesting deeper than {MAX_DEPTH} levels")
+    return data
+
+
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "Loader", "load_file", "load_json_file",
+           "loads"]

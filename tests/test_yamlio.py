@@ -49,3 +49,14 @@ def test_deep_nesting_and_huge_files_are_refused():
     with pytest.raises(ValueError, match="big.yaml: .*characters"):
         yamlio.loads("x: " + "y" * (yamlio.MAX_BYTES + 1), "big.yaml")
     assert yamlio.loads("[" * 10 + "]" * 10) == [[[[[[[[[[]]]]]]]]]]
+
+
+def test_long_flat_lists_and_wide_mappings_are_not_deep():
+    """The nesting limit counts levels, not values (a list of 5000 numbers was refused as
+    "nesting deeper than 64 levels")."""
+    assert len(yamlio.loads("x: [" + ", ".join(["1"] * 5000) + "]")["x"]) == 5000
+    assert len(yamlio.loads("x:\n" + "".join(f"  k{i}: {i}\n" for i in range(3000)))["x"]) == 3000
+    depth = yamlio.MAX_DEPTH
+    assert yamlio.loads("[" * depth + "]" * depth) is not None
+    with pytest.raises(ValueError, match=f"deeper than {depth}"):
+        yamlio.loads("[" * (depth + 1) + "]" * (depth + 1))

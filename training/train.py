@@ -202,6 +202,18 @@ def _load_config(path: str) -> dict[str, Any]:
         raise UserError(f"{path}: {exc}") from None
 
 
+def check_config(path: str) -> dict[str, Any]:
+    """The resolved run config of ``formation train --config path`` after every check that
+    runs before training (YAML limits, unknown keys, each field's type and range, the
+    scenario with its overrides, the controller); UserError naming the file otherwise.
+    Nothing is trained or written."""
+    from training.errors import check_run_scenario
+
+    cfg = _load_config(path)
+    check_run_scenario(cfg, path)
+    return cfg
+
+
 def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path, runlock.RunLock]:
     """The run config, the output folder and its lock (training/runlock.py), every user
     error found before any work. The folder is locked before its contents are read when

@@ -8,6 +8,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from formation_env.config.task import MAX_DURATION
 from formation_env.validation import (
     check,
     is_finite,
@@ -239,15 +240,16 @@ class FormationConfig:
     switch_bearing: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        check(isinstance(self.parents, (tuple, list)) and len(self.parents) >= 1,
+              "formation.parents", "a non-empty tuple", self.parents)
         n = len(self.parents)
-        check(n >= 1, "formation.parents", "a non-empty tuple", self.parents)
         for k, p in enumerate(self.parents):
             check(isinstance(p, int) and 0 <= p <= k, f"formation.parents[{k}]",
                    f"an integer in [0, {k}] (a robot listed before follower {k})", p)
-        check(len(self.distance) == n, "formation.distance", f"a tuple of {n} values",
-               self.distance)
-        check(len(self.bearing) == n, "formation.bearing", f"a tuple of {n} values",
-               self.bearing)
+        for name in ("distance", "bearing"):
+            val = getattr(self, name)
+            check(isinstance(val, (tuple, list)) and len(val) == n, f"formation.{name}",
+                  f"a tuple of {n} values", val)
         for k in range(n):
             require_positive(f"formation.distance[{k}]", self.distance[k])
             check(is_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
@@ -256,15 +258,19 @@ class FormationConfig:
         if self.switch_time is not None:
             require_nonnegative("formation.switch_time", self.switch_time)
             require_positive("formation.switch_duration", self.switch_duration)
-            for name in ("switch_distance", "switch_bearing"):
-                val = getattr(self, name)
-                check(val is not None and len(val) == n, f"formation.{name}",
-                       f"a tuple of {n} values when switch_time is set", val)
-            for k in range(n):
-                require_positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
-                b = self.switch_bearing[k]  # type: ignore[index]
-                check(is_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
-                       f"formation.switch_bearing[{k}]", "in [-pi/2, pi/2]", b)
+        for name in ("switch_distance", "switch_bearing"):  # checked whenever given
+            val = getattr(self, name)
+            if val is not None or self.switch_time is not None:
+                check(isinstance(val, (tuple, list)) and len(val) == n, f"formation.{name}",
+                       f"a tuple of {n} values" + (" when switch_time is set"
+                                                   if self.switch_time is not None else ""),
+                       val)
+        for k in range(n if self.switch_distance is not None else 0):
+            require_positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
+        for k in range(n if self.switch_bearing is not None else 0):
+            b = self.switch_bearing[k]  # type: ignore[index]
+            check(is_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
+                   f"formation.switch_bearing[{k}]", "in [-pi/2, pi/2]", b)
 
     @property
     def num_followers(self) -> int:
@@ -318,6 +324,11 @@ class ObstacleConfig:
         check(is_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
                self.lateral_offset)
         require_nonnegative("obstacles.stagger", self.stagger)
+        last = self.encounter_time[1] + self.stagger * max(len(self.on_paths) - 1, 0)
+        check(last <= MAX_DURATION, "obstacles.encounter_time and obstacles.stagger",
+              f"such that the last encounter, encounter_time[1] + stagger x (len(on_paths) "
+              f"- 1), is at most {MAX_DURATION:g} s (the longest episode; the leader's track "
+              "is computed up to it)", last)
 
     @property
     def count(self) -> int:
