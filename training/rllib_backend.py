@@ -255,32 +255,47 @@ def zero_action_mean(algo: Any) -> None:
                                        inference_only=True)
 
 
-def _connect(address: str | None, num_cpus: int) -> bool:
+def _connect(address: str | None, num_cpus: int) -> None:
+    """Start a local Ray instance or join ``address``, keeping the SIGINT / SIGTERM
+    handlers of :func:`training.interrupts.signals_interrupt` (``ray.init`` would install
+    its own; see :func:`training.interrupts.library_start`). A signal while a local
+    instance starts takes effect once it is up."""
     import ray
 
-    if ray.is_initialized():
-        return False
-    if address is None:
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False)
-    else:
-        ray.init(address=address)
-    return True
+    from training import interrupts
+
+    try:  # what ray.init installs its Python SIGTERM handler with (Ray 2.6x)
+        import ray._private.utils as ray_utils
+
+        setters: list[tuple[Any, str]] = [(ray_utils, "set_sigterm_handler")]
+    except ImportError:  # another Ray: its handler is replaced once ray.init returns
+        setters = []
+
+    with interrupts.library_start(hold=address is None, setters=setters):
+        if address is None:
+            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False)
+        else:
+            ray.init(address=address)
 
 
 def save_checkpoint(algo: Any, out: Path, cfg: Mapping[str, Any]) -> Path:
     """Write ``out/checkpoint`` (replacing the previous one only once the new one is
-    complete) and its sidecar ``out/checkpoint.json``."""
+    complete) and its sidecar ``out/checkpoint.json``; SIGINT / SIGTERM meanwhile wait for
+    its end (:func:`training.interrupts.deferred`)."""
+    from training import interrupts
+
     final = out / CHECKPOINT_DIR
     tmp, old = out / (CHECKPOINT_DIR + ".tmp"), out / (CHECKPOINT_DIR + ".old")
-    for p in (tmp, old):
-        shutil.rmtree(p, ignore_errors=True)
-    algo.save_to_path(str(tmp.resolve()))
-    if final.exists():
-        os.replace(final, old)
-    os.replace(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-    side = out / (CHECKPOINT_DIR + ".json")
-    dump_json(sidecar(cfg), side)
+    with interrupts.deferred():
+        for p in (tmp, old):
+            shutil.rmtree(p, ignore_errors=True)
+        algo.save_to_path(str(tmp.resolve()))
+        if final.exists():
+            os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+        side = out / (CHECKPOINT_DIR + ".json")
+        dump_json(sidecar(cfg), side)
     return final
 
 
@@ -299,43 +314,67 @@ def _iteration_record(result: Mapping[str, Any], seconds: float) -> dict[str, An
 
 
 def train(cfg: Mapping[str, Any], out: str | Path, iterations: int | None = None,
-          resume: bool = False, address: str | None = None) -> Path:
-    """Train to ``iterations`` (default the config's) and return the checkpoint folder."""
+          resume: bool = False, address: str | None = None,
+          session: dict[str, Any] | None = None) -> Path:
+    """Train to ``iterations`` (default the config's) and return the checkpoint folder.
+
+    ``session`` (optional) is kept up to date for an interruption's report: ``target``,
+    ``iteration`` (the last one finished) and ``saved`` (the iteration in ``checkpoint/``).
+    Ray is shut down at the end, also when interrupted (SIGINT / SIGTERM inside
+    :func:`training.interrupts.signals_interrupt`) or failed.
+    """
     import ray
     import torch
 
+    from training import interrupts
+
     out = Path(out)
+    state: dict[str, Any] = {} if session is None else session
     target = int(iterations or cfg["train"]["iterations"])
+    state["target"] = target
     torch.set_num_threads(int(cfg["resources"]["torch_threads"]))
-    started = _connect(address, int(cfg["resources"]["num_cpus"]))
+    started = not ray.is_initialized()  # this call starts Ray, so it shuts it down
     algo = None
     try:
+        if started:
+            _connect(address, int(cfg["resources"]["num_cpus"]))
         algo = algorithm_config(cfg).build_algo()
+        interrupts.reclaim()  # in case building the algorithm installed handlers of its own
         if resume:
             algo.restore_from_path(str((out / CHECKPOINT_DIR).resolve()))
+            state["saved"] = algo.iteration
         elif cfg["init"]["zero_action_mean"]:
             zero_action_mean(algo)
         every = int(cfg["train"]["checkpoint_every"])
         saved = algo.iteration
+        state["iteration"] = saved
         while algo.iteration < target:
             t0 = time.perf_counter()
             result = algo.train()
             rec = _iteration_record(result, time.perf_counter() - t0)
-            with open(out / "progress.jsonl", "a") as fh:
-                fh.write(json.dumps(rec) + "\n")
+            with interrupts.deferred():  # the progress line: all of it or none
+                with open(out / "progress.jsonl", "a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+                state["iteration"] = algo.iteration
             print(f"formation train (rllib): iteration {rec['iteration']}/{target}, "
                   f"{rec['env_steps']} env steps, mean return {rec['episode_return_mean']}, "
                   f"{rec['seconds']:.1f} s", flush=True)
             if algo.iteration - saved >= every:
-                save_checkpoint(algo, out, cfg)
-                saved = algo.iteration
+                with interrupts.deferred():  # the checkpoint and its record: both or neither
+                    save_checkpoint(algo, out, cfg)
+                    saved = state["saved"] = algo.iteration
         if saved != algo.iteration or not (out / CHECKPOINT_DIR).exists():
-            save_checkpoint(algo, out, cfg)
+            with interrupts.deferred():
+                save_checkpoint(algo, out, cfg)
+                state["saved"] = algo.iteration
     finally:
-        if algo is not None:
-            algo.stop()
-        if started:
-            ray.shutdown()
+        with interrupts.deferred():  # a second signal waits until Ray is shut down
+            try:
+                if algo is not None:
+                    algo.stop()
+            finally:
+                if started:
+                    ray.shutdown()
     return out / CHECKPOINT_DIR
 
 
@@ -410,8 +449,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``formation train --backend rllib``. SIGINT and SIGTERM (training/interrupts.py;
+    Ray's own SIGTERM handlers are replaced) end it with one line on stderr, the newest
+    complete checkpoint kept, Ray shut down and exit code 130 / 143."""
+    from training import interrupts
+
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    session: dict[str, Any] = {}  # what the run has reached, for the interruption's report
+    with interrupts.signals_interrupt():  # SIGINT, SIGTERM -> KeyboardInterrupt
+        try:
+            return _main(args, argv, session)
+        except KeyboardInterrupt as exc:
+            print(_interrupted(exc, session), file=sys.stderr, flush=True)
+            return interrupts.exit_code(exc)
+
+
+def _interrupted(exc: BaseException, session: Mapping[str, Any]) -> str:
+    """The one line that reports an interruption: where the run got to, what
+    ``checkpoint/`` holds and the command that continues it."""
+    from training import interrupts
+
+    head = f"formation train (rllib): interrupted by {interrupts.signal_name(exc)}"
+    out = session.get("out")
+    if out is None or "iteration" not in session:
+        return f"{head} before training started"
+    ckpt = out / CHECKPOINT_DIR
+    held = (f"{ckpt} holds iteration {session['saved']}" if session.get("saved") is not None
+            and is_checkpoint(ckpt) else "no checkpoint was written yet")
+    return (f"{head} after iteration {session['iteration']} of {session['target']}; {held}"
+            + (f"; continue: formation train --backend rllib --resume --out {out} "
+               f"--iterations {session['target']}" if is_checkpoint(ckpt) else ""))
+
+
+def _main(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) -> int:
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -442,9 +513,10 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         dump_json(_run_info(argv), out / "run_info.json")
+    session["out"] = out
     t0 = time.perf_counter()
     ckpt = train(cfg, out, iterations=args.iterations, resume=args.resume,
-                 address=args.address)
+                 address=args.address, session=session)
     print(f"formation train (rllib): done in {time.perf_counter() - t0:.1f} s; checkpoint "
           f"{ckpt} (evaluate: formation eval --policy {ckpt} --scenario ...)", flush=True)
     return 0

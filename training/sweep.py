@@ -56,6 +56,11 @@ Without ``--address`` a local Ray instance is started on this machine (``--num-c
 limits it); with ``--address auto`` (a ``ray start --head`` on this machine) or
 ``--address ray://HOST:10001`` the same code runs on that cluster. Ray is imported only
 when a sweep runs (``pip install 'formation-env[ray]'``).
+
+SIGINT and SIGTERM (training/interrupts.py, whose handlers are kept across ``ray.init``)
+end a sweep with one line on stderr, ``summary.json`` and ``episodes.csv`` of the finished
+cells written, Ray shut down and exit code 130 / 143; a signal while a local instance
+starts takes effect once it is up (docs/scaleout.md).
 """
 
 from __future__ import annotations
@@ -279,21 +284,33 @@ class SweepOutcome:
     cluster_cpus: float
 
 
-def _connect(address: str | None, num_cpus: int | None) -> bool:
-    """Connect to Ray; True when this call started it (and so must shut it down)."""
+def _connect(address: str | None, num_cpus: int | None) -> None:
+    """Start a local Ray instance or join ``address``, keeping the handlers of
+    :func:`training.interrupts.signals_interrupt`: ``ray.init`` would install SIGTERM
+    handlers of its own (a ``sys.exit(15)`` and, in Ray's C++ core, one that prints a stack
+    trace), so that SIGTERM raises ``Interrupted`` like Ctrl-C and the caller's ``finally``
+    shuts Ray down. A signal while a local instance starts takes effect once it is up (a
+    start cut short leaves Ray's agents running); joining a cluster can be interrupted."""
     import ray
 
-    if ray.is_initialized():
-        return False
-    if address is None:
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
-                 log_to_driver=True)
-    else:
-        if num_cpus is not None:
-            raise ValueError("--num-cpus applies to a local Ray instance only; the cluster at "
-                             f"{address!r} has its own CPUs (ray start --num-cpus)")
-        ray.init(address=address)
-    return True
+    from training import interrupts
+
+    try:  # what ray.init installs its Python SIGTERM handler with (Ray 2.6x)
+        import ray._private.utils as ray_utils
+
+        setters: list[tuple[Any, str]] = [(ray_utils, "set_sigterm_handler")]
+    except ImportError:  # another Ray: its handler is replaced once ray.init returns
+        setters = []
+
+    if address is not None and num_cpus is not None:
+        raise ValueError("--num-cpus applies to a local Ray instance only; the cluster at "
+                         f"{address!r} has its own CPUs (ray start --num-cpus)")
+    with interrupts.library_start(hold=address is None, setters=setters):
+        if address is None:
+            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
+                     log_to_driver=True)
+        else:
+            ray.init(address=address)
 
 
 def _record(ray: Any, ref: Any, cid: str, cell: SweepCell, mine: dict[str, Any]
@@ -362,10 +379,14 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
               f"{store.path}, {len(todo)} to run", flush=True)
     if not todo:
         return SweepOutcome(records, (), skipped, 0.0, 0.0)
-    started = _connect(address, num_cpus)
+    from training import interrupts
+
+    started = not ray.is_initialized()  # this call starts Ray, so it shuts it down
     ran: list[str] = []
     pending: dict[Any, str] = {}
     try:
+        if started:
+            _connect(address, num_cpus)
         cpus = float(ray.cluster_resources().get("CPU", 1.0))
         window = max_in_flight or max(1, int(2 * cpus / config.cpus_per_task))
         remote = ray.remote(num_cpus=config.cpus_per_task)(evaluate_cell)
@@ -389,10 +410,17 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
                     on_record(rec)
         seconds = time.perf_counter() - t0
     finally:
-        for ref in pending:  # interrupted: the running cells are lost, nothing else
-            ray.cancel(ref, force=True)
-        if started:
-            ray.shutdown()
+        # interrupted (Ctrl-C, SIGTERM: training.interrupts) or failed: the running cells are
+        # lost, nothing else; a second signal waits until Ray is shut down (no process left).
+        # Ray started here: shutting it down ends the job and its workers (a force-cancel
+        # of a task that is just finishing can crash Ray 2.61's driver: "Tried to complete
+        # task that was not pending"); Ray of the caller's: cancel this sweep's tasks.
+        with interrupts.deferred():
+            if started:
+                ray.shutdown()
+            else:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
     return SweepOutcome(records, tuple(ran), skipped, seconds, cpus)
 
 
@@ -417,17 +445,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``formation sweep``. SIGINT and SIGTERM (training/interrupts.py; also once Ray is
+    up, whose own SIGTERM handlers are replaced) end it with one line on stderr, the
+    outputs of the finished cells written, Ray shut down and exit code 130 / 143."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     if args.num_cpus is not None and args.num_cpus < 1:
         raise SystemExit("formation sweep: --num-cpus must be >= 1")
+    from training import interrupts
+
+    session: dict[str, Any] = {}  # what the command has reached, for the interruption's report
+    with interrupts.signals_interrupt():  # SIGINT, SIGTERM -> KeyboardInterrupt
+        try:
+            try:
+                import ray  # noqa: F401
+            except ImportError:
+                print("formation sweep: needs Ray: pip install 'formation-env[ray]'",
+                      file=sys.stderr)
+                return 2
+            return _run(args, argv, session)
+        except KeyboardInterrupt as exc:
+            with interrupts.deferred():  # a second signal does not cut the summary short
+                print(_interrupted(exc, session), file=sys.stderr, flush=True)
+            return interrupts.exit_code(exc)
+
+
+def _run(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) -> int:
     from training.cli import format_table
 
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        print("formation sweep: needs Ray: pip install 'formation-env[ray]'", file=sys.stderr)
-        return 2
     try:
         config = load_sweep_config(args.config)
     except (ValueError, OSError) as exc:
@@ -435,9 +480,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out) if args.out else Path("sweeps") / config.name
     command = shlex.join(["formation", "sweep", *argv])
-    from training.errors import exit_on_sigterm
-
-    exit_on_sigterm()  # a terminated driver still shuts its local Ray instance down
+    session.update(config=config, out=out, command=command)
     try:
         outcome = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
                             max_in_flight=args.max_in_flight, verbose=not args.quiet)
@@ -449,14 +492,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{out / RESULTS_FILE}; fix the cause and run the same command again",
               file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        records = ResultsStore(out / RESULTS_FILE).load()
-        doc = write_outputs(config, out, records, command)
-        print(f"\nformation sweep: interrupted; {len(records)} finished cells are in "
-              f"{out / RESULTS_FILE} ({len(doc['incomplete'])} groups incomplete). Run the "
-              "same command again to finish: finished cells are skipped.", file=sys.stderr)
-        return 130
     doc = write_outputs(config, out, outcome.records, command)
+    session["finished"] = True
     by_scenario: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for res, grp in zip(doc["results"], doc["groups"]):
         by_scenario.setdefault((grp["scenario"], grp["label"]), []).append(res)
@@ -470,6 +507,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nall {len(outcome.skipped)} cells were already finished; nothing recomputed")
     print(f"results: {out / RESULTS_FILE}, {out / EPISODES_FILE}, {out / SUMMARY_FILE}")
     return 0
+
+
+def _interrupted(exc: BaseException, session: Mapping[str, Any]) -> str:
+    """The one line that reports an interruption; once the sweep started, also writes
+    ``summary.json`` and ``episodes.csv`` of the cells in the results file (atomically)."""
+    from training import interrupts
+
+    head = f"formation sweep: interrupted by {interrupts.signal_name(exc)}"
+    config, out = session.get("config"), session.get("out")
+    if config is None or out is None:
+        return f"{head} before the sweep started"
+    if session.get("finished"):
+        return f"{head} after the sweep finished ({out / SUMMARY_FILE})"
+    try:
+        records = ResultsStore(out / RESULTS_FILE).load()
+        doc = write_outputs(config, out, records, session.get("command"))
+    except (ValueError, OSError) as err:
+        return f"{head}; no summary written ({' '.join(str(err).split())})"
+    ids = {cell_id(c) for c in config.cells}
+    finished = sum(1 for i in ids if i in records)
+    return (f"{head}: {finished} of {len(ids)} cells finished ({out / RESULTS_FILE}); "
+            f"{out / SUMMARY_FILE} has {len(doc['results'])} complete groups, "
+            f"{len(doc['incomplete'])} incomplete; run the same command again to finish "
+            "(finished cells are skipped)")
 
 
 if __name__ == "__main__":
