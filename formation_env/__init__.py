@@ -3,6 +3,7 @@ with intermittent actuator faults, obstacles and limited communication/sensing r
 
 Folder map (configuration -> scenario -> batched state -> dynamics -> observations ->
 adapters): ``config`` (frozen, validated dataclasses), ``presets`` (named scenarios),
+``scenario_registry`` (more of them: :func:`register_scenario`, entry points),
 ``scenario`` (per-seed sampling), ``core`` (the batched simulator), ``dynamics``
 (eq. (1)-(2), RK4), ``faults`` (eq. (3)-(4), disturbance), ``leader``, ``formation``,
 ``geometry`` (eq. (5)), ``perception`` / ``sensing`` (what a follower measures),
@@ -25,7 +26,8 @@ import gymnasium
 
 from formation_env.config import EnvConfig
 from formation_env.entry import ENV_ID, make
-from formation_env.presets import get_preset, list_presets, load_config
+from formation_env.presets import get_preset, list_presets, list_scenarios, load_config
+from formation_env.scenario_registry import register as register_scenario
 
 __version__ = "0.1.0"
 
@@ -62,5 +64,5 @@ def _register() -> None:
 
 _register()
 
-__all__ = ["EnvConfig", "ENV_ID", "env", "get_preset", "list_presets", "load_config", "make",
-           "parallel_env", "__version__"]
+__all__ = ["EnvConfig", "ENV_ID", "env", "get_preset", "list_presets", "list_scenarios",
+           "load_config", "make", "parallel_env", "register_scenario", "__version__"]

@@ -1,8 +1,12 @@
 """Named scenarios, and loading scenarios from YAML/JSON files.
 
 ``get_preset(name)`` returns a validated :class:`EnvConfig`; every preset's
-``random_per_seed`` lists what is drawn from the episode seed. A config file is a
-mapping with an optional ``preset`` (the base) and any sections to override, e.g.::
+``random_per_seed`` lists what is drawn from the episode seed. The names are the built-in
+presets below and the scenarios of :mod:`formation_env.scenario_registry` (registered with
+``formation_env.register_scenario`` or by an installed package's entry point in the group
+``formation_env.scenarios``): every function here takes any of them. A config file is a
+mapping with an optional ``preset`` (the base, any scenario name) and any sections to
+override, e.g.::
 
     preset: obstacles
     sim: {physics_dt: 0.001, controller_dt: 0.002}
@@ -15,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-from formation_env import yamlio
+from formation_env import scenario_registry, yamlio
 from formation_env.config import (
     EnvConfig,
     FaultConfig,
@@ -176,16 +180,28 @@ _PRESETS: dict[str, Callable[[], EnvConfig]] = {
 }
 
 
+def builtin_presets() -> dict[str, Callable[[], EnvConfig]]:
+    """The built-in presets: name -> function of no arguments returning its EnvConfig."""
+    return dict(_PRESETS)
+
+
 def list_presets() -> dict[str, str]:
-    """Preset name -> one-line description."""
+    """Built-in preset name -> one-line description (:func:`list_scenarios` adds the
+    registered and entry-point scenarios)."""
     return {name: make().description for name, make in _PRESETS.items()}
 
 
+def list_scenarios() -> dict[str, str]:
+    """Every scenario name :func:`get_preset` takes -> its one-line description: the
+    built-in presets, then the registered ones, then those of installed packages' entry
+    points (one that cannot be built is a warning, and its description says so)."""
+    return {row.name: row.description for row in scenario_registry.scenarios()}
+
+
 def get_preset(name: str, **overrides: Any) -> EnvConfig:
-    """A named preset, optionally with dotted overrides (``**{"sim.physics_dt": 0.001}``)."""
-    if not isinstance(name, str) or name not in _PRESETS:
-        raise ValueError(f"scenario must be one of {tuple(_PRESETS)}; got {name!r}")
-    cfg = _PRESETS[name]()
+    """A named scenario (a built-in preset, a registered or an entry-point scenario),
+    optionally with dotted overrides (``**{"sim.physics_dt": 0.001}``)."""
+    cfg = scenario_registry.build(name)
     return cfg.replace(**overrides) if overrides else cfg
 
 
@@ -210,7 +226,8 @@ def load_config(path: str | Path) -> EnvConfig:
 
 
 def resolve(scenario: str | EnvConfig | dict | Path) -> EnvConfig:
-    """A preset name, a config file path, a plain dict or an EnvConfig -> EnvConfig."""
+    """A scenario name (:func:`get_preset`), a config file path, a plain dict (optionally
+    with ``preset``) or an EnvConfig -> EnvConfig."""
     if isinstance(scenario, EnvConfig):
         return scenario
     if isinstance(scenario, dict):
@@ -219,11 +236,18 @@ def resolve(scenario: str | EnvConfig | dict | Path) -> EnvConfig:
         base = to_dict(get_preset(base_name)) if base_name else {}
         return from_dict(_merge(base, data))
     text = str(scenario)
-    if text in _PRESETS:
+    if text in scenario_registry.scenario_names():
         return get_preset(text)
     if Path(text).suffix.lower() in (".yaml", ".yml", ".json"):
         return load_config(text)
-    raise ValueError(f"scenario must be one of {tuple(_PRESETS)} or a .yaml/.json file; got {text!r}")
+    raise ValueError(f"scenario must be one of {scenario_registry.scenario_names()} or a "
+                     f".yaml/.json file; got {text!r} (scenarios register with "
+                     "formation_env.register_scenario or through the entry-point group "
+                     f"{scenario_registry.ENTRY_POINT_GROUP!r} of an installed package)")
 
 
-__all__ = ["get_preset", "list_presets", "load_config", "resolve", "wedge", "chain", "Obstacle"]
+register_scenario = scenario_registry.register
+"""Register a scenario by name (:func:`formation_env.scenario_registry.register`)."""
+
+__all__ = ["builtin_presets", "get_preset", "list_presets", "list_scenarios", "load_config",
+           "register_scenario", "resolve", "wedge", "chain", "Obstacle"]

@@ -113,46 +113,56 @@ def _distribution_name(dist: Any) -> str:
     return str(name) if name else "(a distribution without a name)"
 
 
-def _scan() -> dict[str, ControllerSpec]:
-    """Every entry point of :data:`ENTRY_POINT_GROUP`, distribution by distribution (none
-    imported); a distribution or an entry point that cannot be read is skipped with a
-    warning naming it."""
-    found: dict[str, ControllerSpec] = {}
+def read_entry_points(group: str, what: str = "controllers",
+                      who: str = "formation_env.registry") -> list[tuple[str, str, str]]:
+    """Every entry point of ``group`` as ``(name, "module:attribute", distribution name)``,
+    distribution by distribution, in the order they are installed, none imported. A
+    distribution whose entry points cannot be read, or an entry point that is not
+    ``module:attribute``, is skipped with a RuntimeWarning naming it (``who`` opens the
+    message, ``what`` names what is skipped). The scenario registry reads its group with it."""
+    found: list[tuple[str, str, str]] = []
     try:
         dists = list(metadata.distributions())
     except Exception as exc:
-        warnings.warn(f"formation_env.registry: the installed distributions cannot be listed "
-                      f"({type(exc).__name__}: {exc}); no entry-point controllers",
-                      RuntimeWarning, stacklevel=3)
+        warnings.warn(f"{who}: the installed distributions cannot be listed "
+                      f"({type(exc).__name__}: {exc}); no entry-point {what}",
+                      RuntimeWarning, stacklevel=4)
         return found
     for dist in dists:
         label = _distribution_name(dist)
         try:
-            eps = [ep for ep in dist.entry_points if ep.group == ENTRY_POINT_GROUP]
+            eps = [ep for ep in dist.entry_points if ep.group == group]
         except Exception as exc:
-            warnings.warn(f"formation_env.registry: the entry points of distribution "
+            warnings.warn(f"{who}: the entry points of distribution "
                           f"{label!r} cannot be read ({type(exc).__name__}: {exc}); its "
-                          "controllers are skipped", RuntimeWarning, stacklevel=3)
+                          f"{what} are skipped", RuntimeWarning, stacklevel=4)
             continue
         for ep in eps:
             module, sep, attr = ep.value.partition(":")
             attr = attr.split("[")[0].strip()  # "module:attr [extra]" (legacy extras)
             if not ep.name.strip() or not sep or not module.strip() or not attr:
-                warnings.warn(f"formation_env.registry: entry point {ep.name!r} = "
+                warnings.warn(f"{who}: entry point {ep.name!r} = "
                               f"{ep.value!r} of distribution {label!r} (group "
-                              f"{ENTRY_POINT_GROUP!r}) is not 'module:function'; skipped",
-                              RuntimeWarning, stacklevel=3)
+                              f"{group!r}) is not 'module:function'; skipped",
+                              RuntimeWarning, stacklevel=4)
                 continue
-            target = f"{module.strip()}:{attr}"
-            known = found.get(ep.name)
-            if known is None:
-                found[ep.name] = ControllerSpec(ep.name, target,
-                                                source=f"entry point of {label}")
-            elif known.factory != target:  # the same distribution twice is no conflict
-                warnings.warn(f"formation_env.registry: controller {ep.name!r} is declared "
-                              f"by {known.source} ({known.factory}) and by distribution "
-                              f"{label!r} ({target}); the first is used",
-                              RuntimeWarning, stacklevel=3)
+            found.append((ep.name, f"{module.strip()}:{attr}", label))
+    return found
+
+
+def _scan() -> dict[str, ControllerSpec]:
+    """Every entry point of :data:`ENTRY_POINT_GROUP` (:func:`read_entry_points`); a name
+    declared by two distributions with different factories is a warning, the first used."""
+    found: dict[str, ControllerSpec] = {}
+    for name, target, label in read_entry_points(ENTRY_POINT_GROUP):
+        known = found.get(name)
+        if known is None:
+            found[name] = ControllerSpec(name, target, source=f"entry point of {label}")
+        elif known.factory != target:  # the same distribution twice is no conflict
+            warnings.warn(f"formation_env.registry: controller {name!r} is declared "
+                          f"by {known.source} ({known.factory}) and by distribution "
+                          f"{label!r} ({target}); the first is used",
+                          RuntimeWarning, stacklevel=3)
     return found
 
 
@@ -251,4 +261,5 @@ def make(name: str, context: Any, **overrides: Any) -> Any:
 
 
 __all__ = ["ENTRY_POINT_GROUP", "ControllerSpec", "controller_names", "controllers",
-           "describe", "make", "names", "refresh", "register", "spec", "unknown_message"]
+           "describe", "make", "names", "read_entry_points", "refresh", "register", "spec",
+           "unknown_message"]

@@ -17,7 +17,10 @@ Subcommands::
         formation_env.controllers), each with a one-line description and where it comes
         from; --defaults adds its default config.
     formation scenarios
-        List the scenario presets.
+        List the scenarios (formation_env.scenario_registry): the built-in presets, those
+        registered with formation_env.register_scenario and those other installed packages
+        declare in the entry-point group formation_env.scenarios, each with a one-line
+        description and where it comes from.
     formation tasks
         List the benchmark tasks (a preset, the settings it is judged with, headline metrics);
         `formation eval --task NAME` evaluates on one.
@@ -160,10 +163,10 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- commands
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from formation_env.presets import list_presets
+    from formation_env import scenario_registry
 
-    for name, desc in list_presets().items():
-        print(f"{name:18s} {desc}")
+    for row in scenario_registry.scenarios():
+        print(f"{row.name:18s} {row.description}  [{row.source}]")
     return 0
 
 
@@ -381,7 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "demo, evaluation, training and benchmarks.",
         epilog="Run `formation COMMAND --help` for the options of a command.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sub.add_parser("scenarios", help="list the scenario presets")
+    sub.add_parser("scenarios", help="list the scenarios (built-in presets, registered and "
+                                     "of other installed packages)")
     ctl = sub.add_parser("controllers", help="list the registered controllers (built-in and "
                                              "of other installed packages)")
     ctl.add_argument("--defaults", action="store_true",
@@ -417,8 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "a saved model .zip, an "
                          "RLlib checkpoint folder or a policy file .json of `formation "
                          "calibrate` (repeatable)")
-    ev.add_argument("--scenario", default=None, help="preset name or scenario file "
-                    "(.yaml/.json); `formation scenarios` lists the presets")
+    ev.add_argument("--scenario", default=None, help="scenario name or scenario file "
+                    "(.yaml/.json); `formation scenarios` lists the names")
     ev.add_argument("--task", default=None, help="a benchmark task instead of --scenario: its "
                     "scenario, judging settings, held-out seeds and headline metrics "
                     "(`formation tasks` lists them)")
