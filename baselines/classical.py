@@ -145,8 +145,9 @@ class ClassicalController:
         phi = wrap_angle(psi - np.asarray(sensing.heading_diff, dtype=float))
         # the (possibly shaped) reference and its rate as feed-forward (reference mode)
         e_d = d - shaped_distance(sensing)
-        e_psi = wrap_angle(psi - shaped_bearing(np.asarray(sensing.desired_bearing, float),
-                                                sensing))
+        e_psi = wrap_angle(
+            psi - shaped_bearing(np.asarray(sensing.desired_bearing, float), sensing)
+        )
         u1 = -c.k_distance * e_d + (sensing.desired_distance_rate + sensing.distance_offset_rate)
         u2 = -c.k_bearing * e_psi + (sensing.desired_bearing_rate + sensing.bearing_offset_rate)
         if c.leader_feedforward:

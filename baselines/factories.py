@@ -10,7 +10,8 @@ package (:mod:`formation_env.registry`).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from baselines.classical import ClassicalConfig, ClassicalController
 from baselines.obstacle_strategy import ObstacleStrategyConfig
@@ -29,8 +30,9 @@ def build_config(cls: type, base: dict[str, Any], overrides: dict[str, Any]) -> 
     return cls(**{**base, **overrides})
 
 
-def _ppc(context: ControllerContext, base: dict[str, Any], overrides: dict[str, Any]
-         ) -> PPCController:
+def _ppc(
+    context: ControllerContext, base: dict[str, Any], overrides: dict[str, Any]
+) -> PPCController:
     overrides = dict(overrides)
     if isinstance(overrides.get("obstacle"), dict):
         overrides["obstacle"] = build_config(ObstacleStrategyConfig, {}, overrides["obstacle"])
@@ -109,8 +111,9 @@ def potential_field(context: ControllerContext, **overrides: Any) -> InnerContro
     return PotentialFieldController(context, build_config(PotentialFieldConfig, {}, overrides))
 
 
-def _safe(inner: Any, mode: str, context: ControllerContext, overrides: dict[str, Any]
-          ) -> InnerController:
+def _safe(
+    inner: Any, mode: str, context: ControllerContext, overrides: dict[str, Any]
+) -> InnerController:
     """``inner`` (a factory) wrapped in the safety filter; ``overrides["safety"]`` = a dict
     of SafetyFilterConfig fields (or one), the rest go to the inner controller."""
     overrides = dict(overrides)
@@ -140,11 +143,20 @@ def classical_safe(context: ControllerContext, **overrides: Any) -> InnerControl
     return _safe(classical, "both", context, overrides)
 
 
-FACTORIES = {"ppc": ppc, "ppc-nonadaptive": ppc_nonadaptive, "ppc-printed": ppc_printed,
-             "classical": classical, "potential-field": potential_field, "ppc-own": ppc_own,
-             "ppc-safe": ppc_safe, "ppc-own-safe": ppc_own_safe,
-             "classical-safe": classical_safe, "ppc-smooth-start": ppc_smooth_start,
-             "ppc-deep": ppc_deep, "ppc-tuned": ppc_tuned}
+FACTORIES = {
+    "ppc": ppc,
+    "ppc-nonadaptive": ppc_nonadaptive,
+    "ppc-printed": ppc_printed,
+    "classical": classical,
+    "potential-field": potential_field,
+    "ppc-own": ppc_own,
+    "ppc-safe": ppc_safe,
+    "ppc-own-safe": ppc_own_safe,
+    "classical-safe": classical_safe,
+    "ppc-smooth-start": ppc_smooth_start,
+    "ppc-deep": ppc_deep,
+    "ppc-tuned": ppc_tuned,
+}
 """Name -> factory, the order of ``formation eval``'s policy list (pyproject registers each)."""
 
 
@@ -152,8 +164,7 @@ def _config_defaults(cls: type, base: dict[str, Any]) -> Callable[[], dict[str, 
     return lambda: dataclasses.asdict(build_config(cls, base, {}))
 
 
-def _safe_defaults(inner: Callable[[], dict[str, Any]], mode: str
-                   ) -> Callable[[], dict[str, Any]]:
+def _safe_defaults(inner: Callable[[], dict[str, Any]], mode: str) -> Callable[[], dict[str, Any]]:
     return lambda: {**inner(), "safety": dataclasses.asdict(SafetyFilterConfig(mode=mode))}
 
 
@@ -176,4 +187,4 @@ DEFAULT_CONFIGS: dict[str, Callable[[], dict[str, Any]]] = {
 it takes, with their defaults). Each factory carries its own as ``default_config``, which
 :func:`formation_env.registry.describe` reads."""
 for _name, _factory in FACTORIES.items():
-    setattr(_factory, "default_config", DEFAULT_CONFIGS[_name])
+    _factory.default_config = DEFAULT_CONFIGS[_name]  # type: ignore[attr-defined]  # a function attribute

@@ -188,8 +188,9 @@ def modified_bearing(
     lc, varpi, from_relay = lc_own, varpi_own, none
     lmask = np.asarray(sensing.leader_obstacle_mask, dtype=bool)
     if config.use_leader_relay and lmask.shape[-1] > 0 and lmask.any():
-        matched, lc_rel, varpi_rel = _relayed(sensing, lmask, axle_offset, config,
-                                              th_ij, px, py, cx, cy, has)
+        matched, lc_rel, varpi_rel = _relayed(
+            sensing, lmask, axle_offset, config, th_ij, px, py, cx, cy, has
+        )
         lc = np.where(matched, lc_rel, lc_own)
         varpi = np.where(matched, varpi_rel, varpi_own)
         from_relay = matched
@@ -229,9 +230,18 @@ def _nearest_obstacle(sensing: Sensing, mask: np.ndarray) -> tuple[np.ndarray, .
     return has, d_jb, r_o, d_jb_c * np.cos(bear), d_jb_c * np.sin(bear)
 
 
-def _relayed(sensing: Sensing, lmask: np.ndarray, axle_offset: float,
-             config: ObstacleStrategyConfig, th_ij: np.ndarray, px: np.ndarray, py: np.ndarray,
-             cx: np.ndarray, cy: np.ndarray, has: np.ndarray) -> tuple[np.ndarray, ...]:
+def _relayed(
+    sensing: Sensing,
+    lmask: np.ndarray,
+    axle_offset: float,
+    config: ObstacleStrategyConfig,
+    th_ij: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    cx: np.ndarray,
+    cy: np.ndarray,
+    has: np.ndarray,
+) -> tuple[np.ndarray, ...]:
     """The leader's relayed measurement of the follower's nearest obstacle, each (B, F):
     (matched within ``match_tolerance``, l_c [m] and varpi [rad] of (7) from the leader's
     own measurement). ``px, py``: the leader's rear-axle point, ``cx, cy``: the obstacle

@@ -24,12 +24,12 @@ Options beyond the paper (all off by default, and then the law above bit for bit
 ``distance_normalisation="centred"`` (z1 = 0 at e1 = 0 within the same funnel),
 ``start_blend_time`` (a smooth start of the reference from the measured initial distance
 and bearing) and ``depth_relax`` (bearing funnels that close more slowly deeper in the
-tree). docs/sensitivity.md measures them.
+tree). docs/sensitivity.md measures them. The configuration, :class:`PPCConfig`, is
+:mod:`baselines.ppc_config`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,17 +46,16 @@ from baselines.funnel import (
     violated,
     wrap_angle,
 )
-from baselines.obstacle_strategy import ObstacleStrategyConfig, avoidance_range, modified_bearing
+from baselines.obstacle_strategy import avoidance_range, modified_bearing
+from baselines.ppc_config import NORMALISATIONS, VARIANTS, PPCConfig
 from formation_env.compiled.jit import AVAILABLE, contiguous
 from formation_env.controller import ControllerContext
 from formation_env.reference import shaped_bearing, shaped_distance
 from formation_env.sensing import Sensing
-from formation_env.validation import require_nonnegative, require_positive
 
 Array = npt.NDArray[np.float64]
 
-VARIANTS = ("printed", "regularised")
-NORMALISATIONS = ("paper", "centred")
+__all__ = ["NORMALISATIONS", "VARIANTS", "PPCConfig", "PPCController", "tree_depths"]
 
 
 def tree_depths(parents: tuple[int, ...] | list[int]) -> np.ndarray:
@@ -72,111 +71,6 @@ def tree_depths(parents: tuple[int, ...] | list[int]) -> np.ndarray:
                 raise ValueError(f"parents {tuple(parents)} contain a cycle")
         depth[k] = n
     return depth
-
-
-@dataclass(frozen=True)
-class PPCConfig:
-    """Gains, funnels and options of the PPC law. Units in brackets.
-
-    Gains (12)-(22): ``k_distance`` k1 [m/s], ``k_bearing`` k2 [m/s], ``k_heading`` k3
-    [rad/s], ``k_linear`` k4 and ``k_angular`` k5 [N m], ``sigma_linear`` sigma1 and
-    ``sigma_angular`` sigma2 (smoothing widths of (21)-(22), weights of (15)-(16), (19)-(20)),
-    ``bias_leak_right``/``bias_leak_left`` lambda1, lambda2 [1/s] of (17)-(18),
-    ``regularisation`` delta of 1/x -> x/(x^2+delta) (regularised variant only).
-
-    Funnels (10), (11): distance ``distance_start_lower``/``_upper`` (None: d_des - R_m and
-    D - d_des at reset, so z1 in (-1,1) iff R_m < d < D), ``distance_end`` [m],
-    ``distance_rate`` [1/s]; bearing ``bearing_start`` [rad] (paper: pi), ``bearing_end``,
-    ``bearing_rate``; e3, e4, e5 ``*_end`` and ``*_rate``, with start widths set at reset
-    to ``max(start_margin |e(0)| + *_floor, *_end)``.
-
-    Filter and adaptation: ``bearing_filter_time`` gamma1 [s]; ``adaptive`` False freezes
-    zeta_hat = 0 and rho_hat = 1 (the ``ppc-nonadaptive`` baseline);
-    ``effectiveness_min`` rho_min of the projection; ``bias_max`` [N m] bound of zeta_hat
-    (regularised variant only).
-
-    Beyond the paper (defaults: off): ``distance_normalisation`` ``"paper"`` (9) or
-    ``"centred"`` (:func:`baselines.funnel.normalize_centred`: the same funnel, z1 = 0 at
-    e1 = 0); ``start_blend_time`` [s] > 0 starts the distance and bearing references at
-    the measured d(0), psi(0) and blends them into the desired ones over that time
-    (:func:`baselines.funnel.start_blend`), with the distance funnel's start widths
-    ``min(d(0), d_des) - R_m`` and ``D - max(d(0), d_des)`` so that ``|z1| < 1`` still
-    implies ``R_m < d < D``; ``start_blend_per_level`` [s] lengthens the blend of a follower
-    at tree depth k to ``start_blend_time + start_blend_per_level (k - 1)``;
-    ``depth_relax`` kappa >= 0 divides the bearing funnel's rate of a follower at tree depth
-    k by ``1 + kappa (k - 1)``.
-    """
-
-    variant: str = "regularised"
-    adaptive: bool = True
-    k_distance: float = 1.0
-    k_bearing: float = 1.0
-    k_heading: float = 2.0
-    k_linear: float = 20.0
-    k_angular: float = 20.0
-    sigma_linear: float = 5.0
-    sigma_angular: float = 5.0
-    bias_leak_right: float = 0.05
-    bias_leak_left: float = 0.05
-    regularisation: float = 0.05
-    printed_eps_floor: float = 1e-6
-    effectiveness_min: float = 0.2
-    bias_max: float = 60.0
-    bearing_filter_time: float = 1.0
-    distance_start_lower: float | None = None
-    distance_start_upper: float | None = None
-    distance_end: float = 0.1
-    distance_rate: float = 0.5
-    bearing_start: float = float(np.pi)
-    bearing_end: float = 0.1
-    bearing_rate: float = 0.3
-    heading_end: float = 0.5
-    heading_floor: float = 1.0
-    heading_rate: float = 0.5
-    linear_end: float = 1.0
-    linear_floor: float = 0.5
-    linear_rate: float = 0.25
-    angular_end: float = 1.0
-    angular_floor: float = 0.5
-    angular_rate: float = 0.25
-    start_margin: float = 4.0
-    obstacle: ObstacleStrategyConfig = field(default_factory=ObstacleStrategyConfig)
-    distance_normalisation: str = "paper"
-    start_blend_time: float = 0.0
-    start_blend_per_level: float = 0.0
-    depth_relax: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
-        if self.distance_normalisation not in NORMALISATIONS:
-            raise ValueError(f"distance_normalisation must be one of {NORMALISATIONS}, "
-                             f"got {self.distance_normalisation!r}")
-        for name in (
-            "k_distance", "k_bearing", "k_heading", "k_linear", "k_angular",
-            "sigma_linear", "sigma_angular", "regularisation", "printed_eps_floor",
-            "bias_max", "bearing_filter_time", "distance_end", "bearing_start", "bearing_end",
-            "heading_end", "heading_floor", "linear_end", "linear_floor", "angular_end",
-            "angular_floor", "start_margin",
-        ):  # fmt: skip
-            require_positive(name, getattr(self, name))
-        for name in ("bias_leak_right", "bias_leak_left", "distance_rate", "bearing_rate",
-                     "heading_rate", "linear_rate", "angular_rate", "start_blend_time",
-                     "start_blend_per_level", "depth_relax"):  # fmt: skip
-            require_nonnegative(name, getattr(self, name))
-        if not 0 < self.effectiveness_min <= 1:
-            raise ValueError(f"effectiveness_min must be in (0, 1], got {self.effectiveness_min}")
-        if self.start_blend_per_level > 0 and not self.start_blend_time > 0:
-            raise ValueError("start_blend_per_level > 0 needs start_blend_time > 0, got "
-                             f"start_blend_time={self.start_blend_time}")
-        if self.bearing_start > np.pi:
-            raise ValueError(f"bearing_start must be in (0, pi], got {self.bearing_start}")
-        for name in ("distance_start_lower", "distance_start_upper"):
-            value = getattr(self, name)
-            if value is not None:
-                require_positive(name, value)
-        if not isinstance(self.obstacle, ObstacleStrategyConfig):
-            raise ValueError("obstacle must be an ObstacleStrategyConfig")
 
 
 class PPCController:
@@ -201,21 +95,24 @@ class PPCController:
     """Arrays built from the config at construction: a saved state must hold the same
     (``formation_env.state_io`` refuses one that would change the law)."""
 
-    def __init__(self, context: ControllerContext, config: PPCConfig | None = None,
-                 fast: bool | str = "auto") -> None:
+    def __init__(
+        self, context: ControllerContext, config: PPCConfig | None = None, fast: bool | str = "auto"
+    ) -> None:
         self.context = context
         self.config = PPCConfig() if config is None else config
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
         if fast is True and not AVAILABLE:
-            raise ValueError("fast=True needs numba (pip install numba) and "
-                             "FORMATION_ENV_DISABLE_NUMBA unset")
+            raise ValueError(
+                "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"
+            )
         self.fast = AVAILABLE if fast == "auto" else bool(fast)
         self._params = ppc_kernel.parameters(self.config, context.axle_offset)
         self._diag: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if not context.axle_offset > 0:
             raise ValueError(
-                f"context.axle_offset must be > 0 (the CoM output needs a != 0), got {context.axle_offset}"
+                "context.axle_offset must be > 0 (the CoM output needs a != 0), got "
+                f"{context.axle_offset}"
             )
         # per follower: the bearing-rate divisor (depth_relax; exactly 1.0 when off) and the
         # start blend's duration (exactly start_blend_time without start_blend_per_level)
@@ -270,8 +167,9 @@ class PPCController:
         if c.start_blend_time > 0:  # smooth start: the reference begins at d(0), psi(0)
             d0 = np.asarray(sensing.distance, dtype=float)
             psi_d = shaped_bearing(np.asarray(sensing.desired_bearing, dtype=float), sensing)
-            offset = np.stack([d0 - dd, wrap_angle(np.asarray(sensing.bearing, dtype=float)
-                                                   - psi_d)], axis=-1)
+            offset = np.stack(
+                [d0 - dd, wrap_angle(np.asarray(sensing.bearing, dtype=float) - psi_d)], axis=-1
+            )
             self.start_offset[mask] = offset[mask]
             near, far = np.minimum(dd, d0), np.maximum(dd, d0)
         lower = (
@@ -366,8 +264,9 @@ class PPCController:
         )  # phi_ij = psi_ij - theta_ij
         e1 = d - self._distance_ref(sensing)  # (8), the (possibly shaped) reference
         e2 = wrap_angle(psi - psi_f)
-        normalise = normalize_centred if c.distance_normalisation == "centred" \
-            else normalize_asymmetric
+        normalise = (
+            normalize_centred if c.distance_normalisation == "centred" else normalize_asymmetric
+        )
         z1 = normalise(e1, lo, up)  # (9)
         z2 = e2 / w[..., 1]
         eps1, eps2 = transform(z1), transform(z2)
@@ -399,8 +298,13 @@ class PPCController:
         if self.fast and AVAILABLE:
             return self._step_compiled(sensing, dt)
         self._diag = None
-        geo = modified_bearing(sensing, self.avoid_range, c.obstacle, self.context.axle_offset,
-                               desired_distance=self._distance_ref(sensing))
+        geo = modified_bearing(
+            sensing,
+            self.avoid_range,
+            c.obstacle,
+            self.context.axle_offset,
+            desired_distance=self._distance_ref(sensing),
+        )
         psi_bar = self._bearing_ref(geo.bearing_ref, sensing)  # (6), then the offsets
         err = self._errors(sensing)
         z, w = err["z"], err["w"]
@@ -441,12 +345,15 @@ class PPCController:
         self.heading_error = wrap_angle(self.heading_error + dt * (theta_a_dot_rel - omega))
         if c.adaptive:
             xi_for_left_rho = xi_plus if c.variant == "printed" else xi_minus  # (20)
-            zeta_dot = np.stack([xi_plus - c.bias_leak_right * zeta_hat[..., 0],
-                                 xi_minus - c.bias_leak_left * zeta_hat[..., 1]], axis=-1)  # (17)-(18)  # fmt: skip
-            rho_dot = np.stack([
+            zeta_dot = np.stack([  # (17)-(18)
+                xi_plus - c.bias_leak_right * zeta_hat[..., 0],
+                xi_minus - c.bias_leak_left * zeta_hat[..., 1],
+            ], axis=-1)  # fmt: skip
+            rho_dot = np.stack([  # (19)-(20)
                 c.sigma_linear * (1.0 - rho_hat[..., 0]) - xi_plus * alpha_r / rho_hat[..., 0],
-                c.sigma_angular * (1.0 - rho_hat[..., 1]) - xi_for_left_rho * alpha_l / rho_hat[..., 1],
-            ], axis=-1)  # (19)-(20)  # fmt: skip
+                c.sigma_angular * (1.0 - rho_hat[..., 1])
+                - xi_for_left_rho * alpha_l / rho_hat[..., 1],
+            ], axis=-1)  # fmt: skip
             zeta_dot = np.nan_to_num(zeta_dot, nan=0.0)
             rho_dot = np.nan_to_num(rho_dot, nan=0.0)
             zeta_new = zeta_hat + dt * zeta_dot
@@ -478,7 +385,8 @@ class PPCController:
         f64 = np.float64
         b, f = self.elapsed.shape
         return ppc_kernel.PPCState(
-            params=self._params[0], flags=self._params[1],
+            params=self._params[0],
+            flags=self._params[1],
             elapsed=np.array(self.elapsed, dtype=f64, order="C"),
             bearing_filtered=np.array(self.bearing_filtered, dtype=f64, order="C"),
             heading_error=np.array(self.heading_error, dtype=f64, order="C"),
@@ -492,7 +400,8 @@ class PPCController:
             blend_time=np.ascontiguousarray(self.blend_time, dtype=f64),
             max_abs_z=np.array(self.max_abs_z, dtype=f64, order="C"),
             violation=np.array(self.funnel_violation, dtype=bool, order="C"),
-            diag=np.empty((b, f, ppc_kernel.N_DIAG)))
+            diag=np.empty((b, f, ppc_kernel.N_DIAG)),
+        )
 
     def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:
         """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step`)."""
@@ -501,16 +410,43 @@ class PPCController:
         b, f = self.elapsed.shape
         torque = np.empty((b, f, 2))
         s = sensing
-        args = (float(dt), st.params, st.flags, c(s.distance), c(s.bearing),
-                c(s.heading_diff), c(s.v), c(s.omega), c(s.desired_distance),
-                c(s.desired_bearing), c(s.distance_offset), c(s.bearing_offset),
-                c(s.obstacle_distance), c(s.obstacle_bearing), c(s.obstacle_radius),
-                c(s.obstacle_mask, np.bool_), c(s.leader_obstacle_distance),
-                c(s.leader_obstacle_bearing), c(s.leader_obstacle_radius),
-                c(s.leader_obstacle_mask, np.bool_), st.elapsed, st.bearing_filtered,
-                st.heading_error, st.rho_hat, st.zeta_hat, st.start_width, st.distance_start,
-                st.avoid_range, st.start_offset, st.depth_scale, st.blend_time, st.max_abs_z,
-                st.violation, torque, st.diag)
+        args = (
+            float(dt),
+            st.params,
+            st.flags,
+            c(s.distance),
+            c(s.bearing),
+            c(s.heading_diff),
+            c(s.v),
+            c(s.omega),
+            c(s.desired_distance),
+            c(s.desired_bearing),
+            c(s.distance_offset),
+            c(s.bearing_offset),
+            c(s.obstacle_distance),
+            c(s.obstacle_bearing),
+            c(s.obstacle_radius),
+            c(s.obstacle_mask, np.bool_),
+            c(s.leader_obstacle_distance),
+            c(s.leader_obstacle_bearing),
+            c(s.leader_obstacle_radius),
+            c(s.leader_obstacle_mask, np.bool_),
+            st.elapsed,
+            st.bearing_filtered,
+            st.heading_error,
+            st.rho_hat,
+            st.zeta_hat,
+            st.start_width,
+            st.distance_start,
+            st.avoid_range,
+            st.start_offset,
+            st.depth_scale,
+            st.blend_time,
+            st.max_abs_z,
+            st.violation,
+            torque,
+            st.diag,
+        )
         ppc_kernel.run(args, b, f)
         self.compiled_done(st, torque)
         return torque
@@ -533,17 +469,20 @@ class PPCController:
         self.max_abs_z, self.funnel_violation = state.max_abs_z, state.violation
         self._diag = (state.diag, torque.copy(), self.bearing_filtered.copy())
 
-    def _diagnostics_compiled(self, diag: np.ndarray, torque: np.ndarray,
-                              bearing_filtered: np.ndarray) -> dict[str, np.ndarray]:
+    def _diagnostics_compiled(
+        self, diag: np.ndarray, torque: np.ndarray, bearing_filtered: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """The ``_last`` dictionary of the numpy step, from the compiled step's buffer."""
         k = ppc_kernel
         return {
-            "z": diag[..., k.D_Z:k.D_Z + 5], "eps": diag[..., k.D_EPS:k.D_EPS + 5],
-            "width": diag[..., k.D_WIDTH:k.D_WIDTH + 5],
-            "distance_lower": diag[..., k.D_LOWER], "distance_upper": diag[..., k.D_UPPER],
+            "z": diag[..., k.D_Z : k.D_Z + 5],
+            "eps": diag[..., k.D_EPS : k.D_EPS + 5],
+            "width": diag[..., k.D_WIDTH : k.D_WIDTH + 5],
+            "distance_lower": diag[..., k.D_LOWER],
+            "distance_upper": diag[..., k.D_UPPER],
             "bearing_ref": diag[..., k.D_BEARING_REF],
             "bearing_filtered": bearing_filtered,
-            "virtual_velocity": diag[..., k.D_V_VIRTUAL:k.D_W_VIRTUAL + 1],
+            "virtual_velocity": diag[..., k.D_V_VIRTUAL : k.D_W_VIRTUAL + 1],
             "avoid_active": diag[..., k.D_ACTIVE] > 0.5,
             "avoid_activation": diag[..., k.D_ACTIVATION],
             "torque": torque,
@@ -560,12 +499,20 @@ class PPCController:
         shape = self.elapsed.shape
         last = self._last if self._diag is None else self._diagnostics_compiled(*self._diag)
         fresh = self.elapsed <= 0.0  # reset since the last tick
-        z = np.zeros(shape + (5,)) if "z" not in last else np.where(fresh[..., None], 0.0,
-                                                                    last["z"])
-        w = np.zeros(shape + (5,)) if "width" not in last else np.where(fresh[..., None], 0.0,
-                                                                        last["width"])
-        return np.concatenate([z, w, self.effectiveness_estimate,
-                               self.bias_estimate / self.context.torque_limit], axis=-1)
+        z = (
+            np.zeros(shape + (5,))
+            if "z" not in last
+            else np.where(fresh[..., None], 0.0, last["z"])
+        )
+        w = (
+            np.zeros(shape + (5,))
+            if "width" not in last
+            else np.where(fresh[..., None], 0.0, last["width"])
+        )
+        return np.concatenate(
+            [z, w, self.effectiveness_estimate, self.bias_estimate / self.context.torque_limit],
+            axis=-1,
+        )
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Arrays for figures, from the last :meth:`step` (copies).

@@ -35,23 +35,63 @@ from formation_env.compiled.physics import advance
 from formation_env.compiled.sensing import SensingBuffers
 
 if TYPE_CHECKING:
-    from baselines.ppc import PPCConfig
+    from baselines.ppc_config import PPCConfig
 
 # ---------------------------------------------------------------- parameter layout
-(P_K1, P_K2, P_K3, P_K4, P_K5, P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA,
- P_EPS_FLOOR, P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE,
- P_END, P_RATE, P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL, N_PARAMS) = (
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29)
+(
+    P_K1,
+    P_K2,
+    P_K3,
+    P_K4,
+    P_K5,
+    P_SIG_LIN,
+    P_SIG_ANG,
+    P_LEAK_R,
+    P_LEAK_L,
+    P_DELTA,
+    P_EPS_FLOOR,
+    P_RHO_MIN,
+    P_BIAS_MAX,
+    P_FILTER_TIME,
+    P_D_END,
+    P_D_RATE,
+    P_END,
+    P_RATE,
+    P_AXLE,
+    P_SIDE_SMOOTH,
+    P_MATCH_TOL,
+    N_PARAMS,
+) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 21, 26, 27, 28, 29)
 """Indices into the float parameter vector; ``P_END`` and ``P_RATE`` start the five
 funnel end widths and rates (e1..e5; index 0 unused: the distance funnel has its own)."""
 
-F_PRINTED, F_ADAPTIVE, F_AVOID, F_OWN_SIDE, F_RELAY, F_CENTRED, F_BLEND, F_DEPTH, N_FLAGS = \
-    0, 1, 2, 3, 4, 5, 6, 7, 8
+F_PRINTED, F_ADAPTIVE, F_AVOID, F_OWN_SIDE, F_RELAY, F_CENTRED, F_BLEND, F_DEPTH, N_FLAGS = (
+    0,
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+    8,
+)
 """Indices into the integer flag vector."""
 
 # diagnostics buffer (B, F, N_DIAG): what PPCController.diagnostics() reports of a step
-D_Z, D_EPS, D_WIDTH, D_LOWER, D_UPPER, D_BEARING_REF, D_V_VIRTUAL, D_W_VIRTUAL, \
-    D_ACTIVATION, D_ACTIVE, N_DIAG = 0, 5, 10, 15, 16, 17, 18, 19, 20, 21, 22
+(
+    D_Z,
+    D_EPS,
+    D_WIDTH,
+    D_LOWER,
+    D_UPPER,
+    D_BEARING_REF,
+    D_V_VIRTUAL,
+    D_W_VIRTUAL,
+    D_ACTIVATION,
+    D_ACTIVE,
+    N_DIAG,
+) = 0, 5, 10, 15, 16, 17, 18, 19, 20, 21, 22
 
 Z_LIMIT = 1.0 - 1e-9  # baselines.funnel.Z_LIMIT
 
@@ -76,28 +116,57 @@ class PPCState(NamedTuple):
     max_abs_z: np.ndarray  # (B, F, 5)
     violation: np.ndarray  # (B, F) bool
     diag: np.ndarray  # (B, F, N_DIAG), layout D_*
+
+
 _DBL_MAX = float(np.finfo(np.float64).max)
 
 
-def parameters(config: "PPCConfig", axle_offset: float) -> tuple[np.ndarray, np.ndarray]:
+def parameters(config: PPCConfig, axle_offset: float) -> tuple[np.ndarray, np.ndarray]:
     """The float parameter vector (N_PARAMS,) and flag vector (N_FLAGS,) of ``config``."""
     c, o = config, config.obstacle
     p = np.zeros(N_PARAMS)
-    p[[P_K1, P_K2, P_K3, P_K4, P_K5]] = c.k_distance, c.k_bearing, c.k_heading, c.k_linear, \
-        c.k_angular
+    p[[P_K1, P_K2, P_K3, P_K4, P_K5]] = (
+        c.k_distance,
+        c.k_bearing,
+        c.k_heading,
+        c.k_linear,
+        c.k_angular,
+    )
     p[[P_SIG_LIN, P_SIG_ANG, P_LEAK_R, P_LEAK_L, P_DELTA, P_EPS_FLOOR]] = (
-        c.sigma_linear, c.sigma_angular, c.bias_leak_right, c.bias_leak_left, c.regularisation,
-        c.printed_eps_floor)
+        c.sigma_linear,
+        c.sigma_angular,
+        c.bias_leak_right,
+        c.bias_leak_left,
+        c.regularisation,
+        c.printed_eps_floor,
+    )
     p[[P_RHO_MIN, P_BIAS_MAX, P_FILTER_TIME, P_D_END, P_D_RATE]] = (
-        c.effectiveness_min, c.bias_max, c.bearing_filter_time, c.distance_end, c.distance_rate)
-    p[P_END:P_END + 5] = c.distance_end, c.bearing_end, c.heading_end, c.linear_end, c.angular_end
-    p[P_RATE:P_RATE + 5] = (c.distance_rate, c.bearing_rate, c.heading_rate, c.linear_rate,
-                            c.angular_rate)
+        c.effectiveness_min,
+        c.bias_max,
+        c.bearing_filter_time,
+        c.distance_end,
+        c.distance_rate,
+    )
+    p[P_END : P_END + 5] = c.distance_end, c.bearing_end, c.heading_end, c.linear_end, c.angular_end
+    p[P_RATE : P_RATE + 5] = (
+        c.distance_rate,
+        c.bearing_rate,
+        c.heading_rate,
+        c.linear_rate,
+        c.angular_rate,
+    )
     p[[P_AXLE, P_SIDE_SMOOTH, P_MATCH_TOL]] = axle_offset, o.side_smoothing, o.match_tolerance
     flags = np.zeros(N_FLAGS, dtype=np.int64)
-    flags[:] = (c.variant == "printed", c.adaptive, o.enabled, o.avoid_side == "own",
-                o.use_leader_relay, c.distance_normalisation == "centred",
-                c.start_blend_time > 0, c.depth_relax > 0)
+    flags[:] = (
+        c.variant == "printed",
+        c.adaptive,
+        o.enabled,
+        o.avoid_side == "own",
+        o.use_leader_relay,
+        c.distance_normalisation == "centred",
+        c.start_blend_time > 0,
+        c.depth_relax > 0,
+    )
     return p, flags
 
 
@@ -131,12 +200,26 @@ def _nan_to_num(x: float, nan: float, big: float) -> float:
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.ndarray,
-                 bearing: np.ndarray, heading_diff: np.ndarray, dd: float,
-                 desired_bearing: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
-                 o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
-                 l_rad: np.ndarray, l_mask: np.ndarray, avoid_range: np.ndarray
-                 ) -> tuple[float, float, bool]:
+def _bearing_ref(
+    b: int,
+    f: int,
+    p: np.ndarray,
+    flags: np.ndarray,
+    distance: np.ndarray,
+    bearing: np.ndarray,
+    heading_diff: np.ndarray,
+    dd: float,
+    desired_bearing: np.ndarray,
+    o_dist: np.ndarray,
+    o_bear: np.ndarray,
+    o_rad: np.ndarray,
+    o_mask: np.ndarray,
+    l_dist: np.ndarray,
+    l_bear: np.ndarray,
+    l_rad: np.ndarray,
+    l_mask: np.ndarray,
+    avoid_range: np.ndarray,
+) -> tuple[float, float, bool]:
     """obstacle_strategy.modified_bearing of one follower: (psi_bar_d, activation, active).
     ``dd``: the distance reference [m]; ``o_*`` / ``l_*`` (B, F, K): the own / relayed
     obstacle slots (surface distance, bearing, radius, mask)."""
@@ -203,18 +286,45 @@ def _bearing_ref(b: int, f: int, p: np.ndarray, flags: np.ndarray, distance: np.
 
 
 @njit(**JIT_OPTIONS)
-def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
-             distance: np.ndarray, bearing: np.ndarray, heading_diff: np.ndarray,
-             v: np.ndarray, omega: np.ndarray, desired_distance: np.ndarray,
-             desired_bearing: np.ndarray, distance_offset: np.ndarray,
-             bearing_offset: np.ndarray, o_dist: np.ndarray, o_bear: np.ndarray,
-             o_rad: np.ndarray, o_mask: np.ndarray, l_dist: np.ndarray, l_bear: np.ndarray,
-             l_rad: np.ndarray, l_mask: np.ndarray, elapsed: np.ndarray,
-             bearing_filtered: np.ndarray, heading_error: np.ndarray,
-             rho_hat: np.ndarray, zeta_hat: np.ndarray, start_width: np.ndarray,
-             distance_start: np.ndarray, avoid_range: np.ndarray, start_offset: np.ndarray,
-             depth_scale: np.ndarray, blend_time: np.ndarray, max_abs_z: np.ndarray,
-             violation: np.ndarray, torque: np.ndarray, diag: np.ndarray) -> None:
+def ppc_step(
+    lo: int,
+    hi: int,
+    dt: float,
+    p: np.ndarray,
+    flags: np.ndarray,
+    distance: np.ndarray,
+    bearing: np.ndarray,
+    heading_diff: np.ndarray,
+    v: np.ndarray,
+    omega: np.ndarray,
+    desired_distance: np.ndarray,
+    desired_bearing: np.ndarray,
+    distance_offset: np.ndarray,
+    bearing_offset: np.ndarray,
+    o_dist: np.ndarray,
+    o_bear: np.ndarray,
+    o_rad: np.ndarray,
+    o_mask: np.ndarray,
+    l_dist: np.ndarray,
+    l_bear: np.ndarray,
+    l_rad: np.ndarray,
+    l_mask: np.ndarray,
+    elapsed: np.ndarray,
+    bearing_filtered: np.ndarray,
+    heading_error: np.ndarray,
+    rho_hat: np.ndarray,
+    zeta_hat: np.ndarray,
+    start_width: np.ndarray,
+    distance_start: np.ndarray,
+    avoid_range: np.ndarray,
+    start_offset: np.ndarray,
+    depth_scale: np.ndarray,
+    blend_time: np.ndarray,
+    max_abs_z: np.ndarray,
+    violation: np.ndarray,
+    torque: np.ndarray,
+    diag: np.ndarray,
+) -> None:
     """One tick of PPCController.step for environments lo..hi, state updated in place.
 
     Sensing inputs (B, F) [m, rad, m/s, rad/s], the reference offsets of reference mode
@@ -243,9 +353,25 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
                 blend = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
                 dd_ref = dd_ref + start_offset[b, f, 0] * blend
             psi_bar, activation, active = _bearing_ref(
-                b, f, p, flags, distance, bearing, heading_diff, dd_ref,
-                desired_bearing, o_dist, o_bear, o_rad, o_mask, l_dist, l_bear, l_rad, l_mask,
-                avoid_range)
+                b,
+                f,
+                p,
+                flags,
+                distance,
+                bearing,
+                heading_diff,
+                dd_ref,
+                desired_bearing,
+                o_dist,
+                o_bear,
+                o_rad,
+                o_mask,
+                l_dist,
+                l_bear,
+                l_rad,
+                l_mask,
+                avoid_range,
+            )
             off = bearing_offset[b, f]  # reference.shaped_bearing: after (6)
             if blend_on:
                 off = off + start_offset[b, f, 1] * blend
@@ -320,24 +446,27 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
             g_r, g_l = 1.0 / rho_r, 1.0 / rho_l
             x_r = xi_plus * g_r * alpha_r
             x_l = xi_minus * g_l * alpha_l
-            torque[b, f, 0] = _nan_to_num(-x_r * g_r * alpha_r / math.hypot(x_r, sig_l),
-                                          0.0, 1e12)  # (21)
-            torque[b, f, 1] = _nan_to_num(-x_l * g_l * alpha_l / math.hypot(x_l, sig_w),
-                                          0.0, 1e12)  # (22)
+            torque[b, f, 0] = _nan_to_num(
+                -x_r * g_r * alpha_r / math.hypot(x_r, sig_l), 0.0, 1e12
+            )  # (21)
+            torque[b, f, 1] = _nan_to_num(
+                -x_l * g_l * alpha_l / math.hypot(x_l, sig_w), 0.0, 1e12
+            )  # (22)
             # state updates (explicit Euler over dt, exact for the linear filter)
             psi_f = bearing_filtered[b, f]
             bearing_filtered[b, f] = wrap(psi_f + gain_filter * wrap(psi_bar - psi_f))
             theta_a_dot_rel = -k3 * eps3 + w_virtual  # (14)
-            heading_error[b, f] = wrap(heading_error[b, f]
-                                        + dt * (theta_a_dot_rel - omega[b, f]))
+            heading_error[b, f] = wrap(heading_error[b, f] + dt * (theta_a_dot_rel - omega[b, f]))
             if flags[F_ADAPTIVE] != 0:
                 xi_left = xi_plus if printed else xi_minus  # (20)
                 zd_r = _nan_to_num(xi_plus - p[P_LEAK_R] * zeta_r, 0.0, _DBL_MAX)  # (17)
                 zd_l = _nan_to_num(xi_minus - p[P_LEAK_L] * zeta_l, 0.0, _DBL_MAX)  # (18)
-                rd_r = _nan_to_num(sig_l * (1.0 - rho_r) - xi_plus * alpha_r / rho_r,
-                                   0.0, _DBL_MAX)  # (19)
-                rd_l = _nan_to_num(sig_w * (1.0 - rho_l) - xi_left * alpha_l / rho_l,
-                                   0.0, _DBL_MAX)  # (20)
+                rd_r = _nan_to_num(
+                    sig_l * (1.0 - rho_r) - xi_plus * alpha_r / rho_r, 0.0, _DBL_MAX
+                )  # (19)
+                rd_l = _nan_to_num(
+                    sig_w * (1.0 - rho_l) - xi_left * alpha_l / rho_l, 0.0, _DBL_MAX
+                )  # (20)
                 zn_r, zn_l = zeta_r + dt * zd_r, zeta_l + dt * zd_l
                 if not printed:  # projection of zeta_hat (not in the printed law)
                     zn_r = clip(zn_r, -p[P_BIAS_MAX], p[P_BIAS_MAX])
@@ -356,26 +485,51 @@ def ppc_step(lo: int, hi: int, dt: float, p: np.ndarray, flags: np.ndarray,
 
 
 @njit(**JIT_OPTIONS)
-def ppc_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCState,
-             torque: np.ndarray) -> None:
+def ppc_tick(
+    lo: int, hi: int, dt: float, buffers: SensingBuffers, state: PPCState, torque: np.ndarray
+) -> None:
     """:func:`ppc_step` on the sensing buffers of :mod:`formation_env.compiled.sensing`:
     the controller tick of a fused env step."""
-    out_float, out_obstacle, out_mask = buffers.floats, buffers.obstacles, \
-        buffers.obstacle_masks
-    ppc_step(lo, hi, dt, state.params, state.flags, out_float[pk.FLOAT_DISTANCE],
-             out_float[pk.FLOAT_BEARING], out_float[pk.FLOAT_HEADING_DIFF],
-             out_float[pk.FLOAT_V], out_float[pk.FLOAT_OMEGA],
-             out_float[pk.FLOAT_DESIRED_DISTANCE], out_float[pk.FLOAT_DESIRED_BEARING],
-             out_float[pk.FLOAT_DISTANCE_OFFSET], out_float[pk.FLOAT_BEARING_OFFSET],
-             out_obstacle[pk.OBSTACLE_DISTANCE], out_obstacle[pk.OBSTACLE_BEARING],
-             out_obstacle[pk.OBSTACLE_RADIUS], out_mask[pk.OBSTACLE_MASK],
-             out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
-             out_obstacle[pk.OBSTACLE_LEADER_BEARING], out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
-             out_mask[pk.OBSTACLE_MASK_LEADER],
-             state.elapsed, state.bearing_filtered, state.heading_error, state.rho_hat,
-             state.zeta_hat, state.start_width, state.distance_start, state.avoid_range,
-             state.start_offset, state.depth_scale, state.blend_time, state.max_abs_z,
-             state.violation, torque, state.diag)
+    out_float, out_obstacle, out_mask = buffers.floats, buffers.obstacles, buffers.obstacle_masks
+    ppc_step(
+        lo,
+        hi,
+        dt,
+        state.params,
+        state.flags,
+        out_float[pk.FLOAT_DISTANCE],
+        out_float[pk.FLOAT_BEARING],
+        out_float[pk.FLOAT_HEADING_DIFF],
+        out_float[pk.FLOAT_V],
+        out_float[pk.FLOAT_OMEGA],
+        out_float[pk.FLOAT_DESIRED_DISTANCE],
+        out_float[pk.FLOAT_DESIRED_BEARING],
+        out_float[pk.FLOAT_DISTANCE_OFFSET],
+        out_float[pk.FLOAT_BEARING_OFFSET],
+        out_obstacle[pk.OBSTACLE_DISTANCE],
+        out_obstacle[pk.OBSTACLE_BEARING],
+        out_obstacle[pk.OBSTACLE_RADIUS],
+        out_mask[pk.OBSTACLE_MASK],
+        out_obstacle[pk.OBSTACLE_LEADER_DISTANCE],
+        out_obstacle[pk.OBSTACLE_LEADER_BEARING],
+        out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
+        out_mask[pk.OBSTACLE_MASK_LEADER],
+        state.elapsed,
+        state.bearing_filtered,
+        state.heading_error,
+        state.rho_hat,
+        state.zeta_hat,
+        state.start_width,
+        state.distance_start,
+        state.avoid_range,
+        state.start_offset,
+        state.depth_scale,
+        state.blend_time,
+        state.max_abs_z,
+        state.violation,
+        torque,
+        state.diag,
+    )
 
 
 @njit(**JIT_OPTIONS)
@@ -398,12 +552,21 @@ def ppc_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
                 sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
                 reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
                 ppc_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(g_lo, g_hi, args.residual, args.inner, args.command, args.saturate,
-                         args.tau_max, (k + 1) / args.n_ticks)
+            command_into(
+                g_lo,
+                g_hi,
+                args.residual,
+                args.inner,
+                args.command,
+                args.saturate,
+                args.tau_max,
+                (k + 1) / args.n_ticks,
+            )
             advance(g_lo, g_hi, args.block, args.physics, args.command)
         sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
-        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference,
-                       args.cur)  # the offsets now
+        reference_into(
+            g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur
+        )  # the offsets now
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

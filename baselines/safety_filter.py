@@ -128,8 +128,14 @@ class SafetyFilterConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        for name in ("decay", "horizon", "observer_time", "feasibility_tol", "bearing_buffer",
-                     "bearing_fade"):
+        for name in (
+            "decay",
+            "horizon",
+            "observer_time",
+            "feasibility_tol",
+            "bearing_buffer",
+            "bearing_fade",
+        ):
             require_positive(name, getattr(self, name))
         require_nonnegative("margin", self.margin)
 
@@ -168,14 +174,20 @@ def solve_halfplane_qp(
     cc = np.sum(c * c, axis=-1)  # (..., K)
     for i in range(k):  # projections onto each line
         viol = np.sum(c[..., i, :] * tau0, axis=-1) - b[..., i]
-        step = np.where(active[..., i] & (cc[..., i] > 0), viol / np.maximum(cc[..., i], 1e-300), 0.0)
+        step = np.where(
+            active[..., i] & (cc[..., i] > 0), viol / np.maximum(cc[..., i], 1e-300), 0.0
+        )
         cands.append(tau0 - step[..., None] * c[..., i, :])
     for i in range(k):  # pairwise intersections
         for j in range(i + 1, k):
             a11, a12 = c[..., i, 0], c[..., i, 1]
             a21, a22 = c[..., j, 0], c[..., j, 1]
             det = a11 * a22 - a12 * a21
-            ok = active[..., i] & active[..., j] & (np.abs(det) > 1e-12 * (cc[..., i] * cc[..., j]) ** 0.5)
+            ok = (
+                active[..., i]
+                & active[..., j]
+                & (np.abs(det) > 1e-12 * (cc[..., i] * cc[..., j]) ** 0.5)
+            )
             bi = np.where(ok, b[..., i], 0.0)
             bj = np.where(ok, b[..., j], 0.0)
             safe = np.where(ok, det, 1.0)
@@ -210,8 +222,9 @@ def _smoothstep(x: Array) -> Array:
     return x * x * (3.0 - 2.0 * x)
 
 
-def bearing_clamp(sensing: Sensing, collision_radius: float, config: SafetyFilterConfig
-                  ) -> tuple[Array, Array]:
+def bearing_clamp(
+    sensing: Sensing, collision_radius: float, config: SafetyFilterConfig
+) -> tuple[Array, Array]:
     """Reference modification: (modified desired bearing (B, F) [rad], number of
     neighbours whose clamp changed it (B, F)).
 
@@ -288,8 +301,12 @@ class SafetyFilteredController:
         config: :class:`SafetyFilterConfig`.
     """
 
-    def __init__(self, inner: InnerController, context: ControllerContext,
-                 config: SafetyFilterConfig | None = None) -> None:
+    def __init__(
+        self,
+        inner: InnerController,
+        context: ControllerContext,
+        config: SafetyFilterConfig | None = None,
+    ) -> None:
         if not context.axle_offset > 0:
             raise ValueError(f"context.axle_offset must be > 0, got {context.axle_offset}")
         self.inner = inner
@@ -407,19 +424,33 @@ class SafetyFilteredController:
                 # clamp then acts on its output, and the inner sees no obstacle (its (6)
                 # would otherwise blend the clamp away near an obstacle)
                 avoid_range, ocfg = strategy
-                geo = modified_bearing(sensing, avoid_range, ocfg, self.context.axle_offset,
-                                       desired_distance=distance_ref)
+                geo = modified_bearing(
+                    sensing,
+                    avoid_range,
+                    ocfg,
+                    self.context.axle_offset,
+                    desired_distance=distance_ref,
+                )
                 bearing_ref = geo.bearing_ref
-                hide = {"obstacle_mask": np.zeros_like(sensing.obstacle_mask),
-                        "leader_obstacle_mask": np.zeros_like(sensing.leader_obstacle_mask)}
-            base = dataclasses.replace(sensing, desired_distance=distance_ref,
-                                       desired_bearing=shaped_bearing(bearing_ref, sensing))
+                hide = {
+                    "obstacle_mask": np.zeros_like(sensing.obstacle_mask),
+                    "leader_obstacle_mask": np.zeros_like(sensing.leader_obstacle_mask),
+                }
+            base = dataclasses.replace(
+                sensing,
+                desired_distance=distance_ref,
+                desired_bearing=shaped_bearing(bearing_ref, sensing),
+            )
             shifted, weight = bearing_clamp(base, self.context.collision_radius, cfg)
             offset = _wrap(shifted - np.asarray(base.desired_bearing, float))
             zero = np.zeros(sensing.distance.shape)
-            inner_sensing = dataclasses.replace(sensing, desired_bearing=shifted,
-                                                bearing_offset=zero, bearing_offset_rate=zero,
-                                                **hide)
+            inner_sensing = dataclasses.replace(
+                sensing,
+                desired_bearing=shifted,
+                bearing_offset=zero,
+                bearing_offset_rate=zero,
+                **hide,
+            )
             self.bearing_active_time += np.where(weight > 0, dt, 0.0)
             self.max_bearing_offset = np.maximum(self.max_bearing_offset, np.abs(offset))
         tau0 = np.asarray(self.inner.step(inner_sensing, dt), dtype=float)
@@ -428,8 +459,9 @@ class SafetyFilteredController:
             return tau0
         vel = np.stack([np.asarray(sensing.v, float), np.asarray(sensing.omega, float)], axis=-1)
         # disturbance observer: f = measured acceleration - M tau(previous period)
-        raw = (vel - self.last_velocity) / dt - np.einsum("de,...e->...d", self.input_matrix,
-                                                          self.last_torque)
+        raw = (vel - self.last_velocity) / dt - np.einsum(
+            "de,...e->...d", self.input_matrix, self.last_torque
+        )
         gain = 1.0 - np.exp(-dt / cfg.observer_time)
         upd = self.disturbance + gain * (raw - self.disturbance)
         self.disturbance = np.where(self.observer_ready[..., None], upd, 0.0)
@@ -450,32 +482,49 @@ class SafetyFilteredController:
         self.last_velocity = vel
         self.last_torque = tau
         self.observer_ready[:] = True
-        self._last = {"safety_active": changed, "safety_correction": corr,
-                      "safety_min_barrier": hmin, "safety_feasible": feasible,
-                      "safety_inner_torque": tau0, "safety_bearing_offset": offset,
-                      "safety_bearing_weight": weight}
+        self._last = {
+            "safety_active": changed,
+            "safety_correction": corr,
+            "safety_min_barrier": hmin,
+            "safety_feasible": feasible,
+            "safety_inner_torque": tau0,
+            "safety_bearing_offset": offset,
+            "safety_bearing_weight": weight,
+        }
         return tau
 
     def _diagnostics(self) -> dict[str, np.ndarray]:
         out = dict(self.inner.diagnostics())  # type: ignore[attr-defined]
         out.update({k: np.array(v, copy=True) for k, v in self._last.items()})
-        out.update(safety_active_time=self.active_time.copy(),
-                   safety_min_barrier_ever=self.min_barrier.copy(),
-                   safety_max_correction=self.max_correction.copy(),
-                   safety_infeasible_time=self.infeasible_time.copy(),
-                   safety_bearing_active_time=self.bearing_active_time.copy(),
-                   safety_max_bearing_offset=self.max_bearing_offset.copy(),
-                   safety_disturbance=self.disturbance.copy())
+        out.update(
+            safety_active_time=self.active_time.copy(),
+            safety_min_barrier_ever=self.min_barrier.copy(),
+            safety_max_correction=self.max_correction.copy(),
+            safety_infeasible_time=self.infeasible_time.copy(),
+            safety_bearing_active_time=self.bearing_active_time.copy(),
+            safety_max_bearing_offset=self.max_bearing_offset.copy(),
+            safety_disturbance=self.disturbance.copy(),
+        )
         return out
 
     def summary(self) -> dict[str, np.ndarray]:
         """Running statistics since reset, (B, F): active/infeasible time [s], min h [m],
         max correction [N m]."""
-        return {"active_time": self.active_time.copy(), "infeasible_time": self.infeasible_time.copy(),
-                "min_barrier": self.min_barrier.copy(), "max_correction": self.max_correction.copy(),
-                "bearing_active_time": self.bearing_active_time.copy(),
-                "max_bearing_offset": self.max_bearing_offset.copy()}
+        return {
+            "active_time": self.active_time.copy(),
+            "infeasible_time": self.infeasible_time.copy(),
+            "min_barrier": self.min_barrier.copy(),
+            "max_correction": self.max_correction.copy(),
+            "bearing_active_time": self.bearing_active_time.copy(),
+            "max_bearing_offset": self.max_bearing_offset.copy(),
+        }
 
 
-__all__ = ["MODES", "SafetyFilterConfig", "SafetyFilteredController", "bearing_clamp",
-           "input_matrix", "solve_halfplane_qp"]
+__all__ = [
+    "MODES",
+    "SafetyFilterConfig",
+    "SafetyFilteredController",
+    "bearing_clamp",
+    "input_matrix",
+    "solve_halfplane_qp",
+]

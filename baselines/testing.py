@@ -80,10 +80,12 @@ def sensing_from_world(
         leader_obstacle_mask=lm & m3,
         # the only other robot in these hand-built scenes is the leader
         neighbor_distance=np.hypot(lp[..., 0] - fp[..., 0], lp[..., 1] - fp[..., 1])[..., None],
-        neighbor_bearing=wrap_angle(np.arctan2(lp[..., 1] - fp[..., 1], lp[..., 0] - fp[..., 0])
-                                    - fp[..., 2])[..., None],
-        neighbor_mask=(np.hypot(lp[..., 0] - fp[..., 0], lp[..., 1] - fp[..., 1])
-                       < comm_range)[..., None],
+        neighbor_bearing=wrap_angle(
+            np.arctan2(lp[..., 1] - fp[..., 1], lp[..., 0] - fp[..., 0]) - fp[..., 2]
+        )[..., None],
+        neighbor_mask=(np.hypot(lp[..., 0] - fp[..., 0], lp[..., 1] - fp[..., 1]) < comm_range)[
+            ..., None
+        ],
         desired_distance=np.broadcast_to(np.asarray(desired_distance, dtype=float), shape).copy(),
         desired_bearing=np.broadcast_to(np.asarray(desired_bearing, dtype=float), shape).copy(),
         desired_distance_rate=np.zeros(shape),
@@ -104,6 +106,7 @@ def follower_at(
 ) -> Array:
     """Follower CoM pose (..., 3) at (distance, bearing) from the leader's rear-axle point."""
     lp = np.asarray(leader_pose, dtype=float)
-    x, y = slot_position(lp, np.asarray(distance, dtype=float), np.asarray(bearing, dtype=float),
-                         axle_offset)
+    x, y = slot_position(
+        lp, np.asarray(distance, dtype=float), np.asarray(bearing, dtype=float), axle_offset
+    )
     return np.stack(np.broadcast_arrays(x, y, np.asarray(heading, dtype=float)), axis=-1)

@@ -22,7 +22,9 @@ import numpy as np  # noqa: E402
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--preset", default="large")
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--substeps", type=int, default=2)
@@ -40,8 +42,11 @@ def main() -> int:
     rng = np.random.default_rng(0)
     commands = rng.uniform(-10, 10, (args.calls, b, f, 2))
     results = {}
-    for label, block in (("numpy", reference_block), ("kernel", kernel_block),
-                         ("kernel, threads", lambda *a: kernel_block(*a, parallel=True))):
+    for label, block in (
+        ("numpy", reference_block),
+        ("kernel", kernel_block),
+        ("kernel, threads", lambda *a: kernel_block(*a, parallel=True)),
+    ):
         sim = FormationSim(cfg, batch_size=b)
         sim.reset(np.arange(b))
         acc = _accumulators(b, f)
@@ -53,8 +58,10 @@ def main() -> int:
         rate = b * f * args.substeps * args.calls / wall
         print(f"{label:16s} {rate:10.3g} robot-sub-steps/s")
     diff = np.abs(results["numpy"] - results["kernel"]).max()
-    print(f"max |follower state difference| numpy vs kernel: {diff:.3g}; kernel vs threads: "
-          f"{np.abs(results['kernel'] - results['kernel, threads']).max():.3g}")
+    print(
+        f"max |follower state difference| numpy vs kernel: {diff:.3g}; kernel vs threads: "
+        f"{np.abs(results['kernel'] - results['kernel, threads']).max():.3g}"
+    )
     return 0
 
 

@@ -26,7 +26,9 @@ from training.benchmarks.profile_bench import component_times  # noqa: E402
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--preset", default="default")
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--steps", type=int, default=300)
@@ -48,8 +50,10 @@ def main() -> int:
     prof.enable()
     wall = run_steps(sim, args.steps, collect=False)
     prof.disable()
-    print(f"{args.preset}, B = {args.batch}, {args.steps} env steps, fast = "
-          f"{getattr(sim, 'fast', False)}: {wall:.2f} s under the profiler")
+    print(
+        f"{args.preset}, B = {args.batch}, {args.steps} env steps, fast = "
+        f"{getattr(sim, 'fast', False)}: {wall:.2f} s under the profiler"
+    )
     pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
     if controller == "ppc" and jit.AVAILABLE:
         res = component_times(args.preset, args.batch, min_time=1.0)

@@ -9,6 +9,7 @@ initial exploration noise of the suite's reference configs) read as target offse
 (``offset``) or as changes of the target (``increment``), and prints the torque variation
 (N m/s, mean/min/max over the episodes).
 """
+
 import sys
 from pathlib import Path
 
@@ -25,8 +26,14 @@ def main() -> None:
     for command in ("zero", "offset", "increment"):
         over = {"termination.on_collision": False}
         if command != "zero":
-            over.update({"action.mode": "reference", "action.reference_command": command,
-                         "action.reference_distance": 0.2, "action.reference_bearing": 0.1})
+            over.update(
+                {
+                    "action.mode": "reference",
+                    "action.reference_command": command,
+                    "action.reference_distance": 0.2,
+                    "action.reference_bearing": 0.1,
+                }
+            )
         else:
             over["action.mode"] = "reference"
         cfg = get_preset("faults-heavy", **over)
@@ -43,8 +50,13 @@ def main() -> None:
             if (out.terminated | out.truncated).all():
                 break
         st = sim.state
-        tv = [episode_metrics(st.stats, st.time, st.followers, b)["torque_variation"] for b in range(n)]
-        print(command, f"TV mean {np.mean(tv):.2f} N m/s  min {np.min(tv):.2f} max {np.max(tv):.2f}")
+        tv = [
+            episode_metrics(st.stats, st.time, st.followers, b)["torque_variation"]
+            for b in range(n)
+        ]
+        print(
+            command, f"TV mean {np.mean(tv):.2f} N m/s  min {np.min(tv):.2f} max {np.max(tv):.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -31,9 +31,15 @@ PATTERNS = ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0))
 
 
 def run(preset: str, rates: tuple[float, float], episodes: int, seed: int, actions) -> tuple:
-    cfg = get_preset(preset, **{"action.mode": "reference", "termination.on_collision": False,
-                                "action.reference_distance_rate": rates[0],
-                                "action.reference_bearing_rate": rates[1]})
+    cfg = get_preset(
+        preset,
+        **{
+            "action.mode": "reference",
+            "termination.on_collision": False,
+            "action.reference_distance_rate": rates[0],
+            "action.reference_bearing_rate": rates[1],
+        },
+    )
     sim = FormationSim(cfg, episodes, "ppc")
     sim.reset(np.arange(episodes) + seed)
     f = cfg.num_followers
@@ -45,8 +51,9 @@ def run(preset: str, rates: tuple[float, float], episodes: int, seed: int, actio
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--rates", nargs="+", default=["0.05,0.1", "0.1,0.1", "0.15,0.15",
-                                                  "0.25,0.25", "0.5,0.5"])
+    p.add_argument(
+        "--rates", nargs="+", default=["0.05,0.1", "0.1,0.1", "0.15,0.15", "0.25,0.25", "0.5,0.5"]
+    )
     p.add_argument("--quick", action="store_true", help="2 and 4 episodes instead of 8 and 16")
     args = p.parse_args(argv)
     n_step, n_rand = (2, 4) if args.quick else (8, 16)
@@ -59,14 +66,18 @@ def main(argv: list[str] | None = None) -> int:
                 pat = np.asarray(pattern)
 
                 def step_actions(t, shape, pat=pat):
-                    return np.broadcast_to(0.0 if t < 160 else (pat if t < 400 else -pat),
-                                           shape).astype(float)
+                    return np.broadcast_to(
+                        0.0 if t < 160 else (pat if t < 400 else -pat), shape
+                    ).astype(float)
 
                 v, z = run(preset, rates, n_step, 500, step_actions)
                 total += v
                 worst = np.maximum(worst, z)
-            print(f"rates {rates}  full steps  {preset:16s} violations {total}/"
-                  f"{n_step * len(PATTERNS)}  max|z| {np.round(worst, 2).tolist()}", flush=True)
+            print(
+                f"rates {rates}  full steps  {preset:16s} violations {total}/"
+                f"{n_step * len(PATTERNS)}  max|z| {np.round(worst, 2).tolist()}",
+                flush=True,
+            )
         for preset in ("default", "faults-heavy", "obstacle-behind"):
             for kind in ("uniform", "bang-bang"):
                 rng = np.random.default_rng(1)
@@ -76,8 +87,11 @@ def main(argv: list[str] | None = None) -> int:
                     return a if kind == "uniform" else np.sign(a)
 
                 v, z = run(preset, rates, n_rand, 2000, random_actions)
-                print(f"rates {rates}  random {kind:9s} {preset:16s} violations {v}/{n_rand}"
-                      f"  max|z| {np.round(z, 2).tolist()}", flush=True)
+                print(
+                    f"rates {rates}  random {kind:9s} {preset:16s} violations {v}/{n_rand}"
+                    f"  max|z| {np.round(z, 2).tolist()}",
+                    flush=True,
+                )
     return 0
 
 

@@ -1,7 +1,8 @@
 """Run every benchmark from a source tree: the same as ``formation bench`` (training/bench.py,
 whose sections are the modules of training/benchmarks/).
 
-    python benchmarks/run_all.py [--quick] [--json FILE] [--doc docs/performance.md] [--only SECTIONS]
+    python benchmarks/run_all.py [--quick] [--json FILE] [--doc docs/performance.md] \
+        [--only SECTIONS]
 
 Not part of the test run. Prints the machine and package versions and the result
 tables; ``--doc`` rewrites the results block of docs/performance.md.

@@ -16,12 +16,14 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import functools
 import os
 import platform
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source tree
 
@@ -59,15 +61,17 @@ def _case(name: str, batch: int) -> tuple[str, Any]:
     from formation_env.presets import get_preset, wedge
 
     if name.startswith("wedge"):
-        f = int(name[len("wedge"):])
+        f = int(name[len("wedge") :])
         return f"default, wedge({f})", get_preset("default").replace(
-            formation=wedge(f), **{"faults.kind": "none"})
+            formation=wedge(f), **{"faults.kind": "none"}
+        )
     return name, get_preset(name)
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--min-time", type=float, default=0.5, help="seconds per path and size")
     p.add_argument("--steps", type=int, default=3, help="env steps before measuring")
     args = p.parse_args()
@@ -79,19 +83,22 @@ def main() -> int:
     from formation_env.warmup import warm_up
 
     load0 = os.getloadavg()[0]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"{platform.platform()}; Python {platform.python_version()}, numpy "
-          f"{_version('numpy')}, numba {_version('numba')}; kernel threads {jit.THREADS}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"{platform.platform()}; Python {platform.python_version()}, numpy "
+        f"{_version('numpy')}, numba {_version('numba')}; kernel threads {jit.THREADS}"
+    )
     print(f"load average at start: {load0:.2f}")
     if not jit.AVAILABLE:
         print("numba unavailable (or FORMATION_ENV_DISABLE_NUMBA set): nothing to compare")
         return 1
     print(f"compile/load of the compiled paths: {warm_up():.2f} s")
     print()
-    print(f"{'scenario':22s} {'B':>5s} {'F':>3s} {'numpy [us]':>11s} {'fast [us]':>10s} "
-          f"{'serial [us]':>12s} {'speed-up':>9s} {'max diff':>9s}")
-    cases = [("default", 1), ("obstacles", 1), ("default", 64), ("large", 1024),
-             ("wedge64", 64)]
+    print(
+        f"{'scenario':22s} {'B':>5s} {'F':>3s} {'numpy [us]':>11s} {'fast [us]':>10s} "
+        f"{'serial [us]':>12s} {'speed-up':>9s} {'max diff':>9s}"
+    )
+    cases = [("default", 1), ("obstacles", 1), ("default", 64), ("large", 1024), ("wedge64", 64)]
     for name, b in cases:
         label, cfg = _case(name, b)
         sim = FormationSim(cfg, batch_size=b, controller="ppc")
@@ -105,15 +112,11 @@ def main() -> int:
         held = copy.deepcopy(st.held)
         seeds, ticks = st.episode.seeds, st.ticks
 
-        def numpy_path() -> Any:
-            return perception.sense(*inputs, held, seeds, ticks)
-
-        def fast_path() -> Any:
-            return perception.sense(*inputs, held, seeds, ticks, fast=True)
-
-        def serial_path() -> Any:
-            return perception_kernel.sense_compiled(*inputs, held, seeds, ticks,
-                                                    parallel=False)
+        # this case's arguments bound now (the calls are timed in this iteration only)
+        args_now = (*inputs, held, seeds, ticks)
+        numpy_path = functools.partial(perception.sense, *args_now)
+        fast_path = functools.partial(perception.sense, *args_now, fast=True)
+        serial_path = functools.partial(perception_kernel.sense_compiled, *args_now, parallel=False)
 
         t_np = _per_call(numpy_path, args.min_time)
         t_fast = _per_call(fast_path, args.min_time)
@@ -127,9 +130,12 @@ def main() -> int:
                 diff = max(diff, float(np.any(x != y)))
             elif x.size:
                 diff = max(diff, float(np.max(np.abs(x - y) / (1.0 + np.abs(x)))))
-        print(f"{label:22s} {b:5d} {cfg.num_followers:3d} {1e6 * t_np:11.1f} "
-              f"{1e6 * t_fast:10.1f} {1e6 * t_serial:12.1f} {t_np / t_fast:8.1f}x "
-              f"{diff:9.2g}", flush=True)
+        print(
+            f"{label:22s} {b:5d} {cfg.num_followers:3d} {1e6 * t_np:11.1f} "
+            f"{1e6 * t_fast:10.1f} {1e6 * t_serial:12.1f} {t_np / t_fast:8.1f}x "
+            f"{diff:9.2g}",
+            flush=True,
+        )
     print(f"\nload average at end: {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -20,8 +20,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -40,12 +41,16 @@ def _clock(run: Callable[[], None]) -> tuple[float, float]:
 def vector_route(preset: str, b: int, steps: int, level: str, seed: int) -> Callable[[], Any]:
     env = formation_env.make(preset, api="vector", num_envs=b, info_level=level)
     env.reset(seed=seed)
-    acts = np.random.default_rng(seed).uniform(-1, 1, (steps,) + env.action_space.shape
-                                               ).astype(np.float32)
+    acts = (
+        np.random.default_rng(seed)
+        .uniform(-1, 1, (steps,) + env.action_space.shape)
+        .astype(np.float32)
+    )
 
     def run() -> None:
         for a in acts:
             env.step(a)
+
     return run
 
 
@@ -64,11 +69,13 @@ def torchrl_route(preset: str, b: int, steps: int, level: str, seed: int) -> Cal
 def _stepper(env: Any, td: Any, acts: Any) -> Callable[[], None]:
     """A timed run: step ``env`` (from ``td``) through the actions ``acts``, resetting
     ended episodes (TorchRL's ``step_and_maybe_reset``)."""
+
     def run() -> None:
         nonlocal td
         for a in acts:
             td.set(("follower", "action"), a)
             _, td = env.step_and_maybe_reset(td)
+
     return run
 
 
@@ -80,9 +87,13 @@ def pettingzoo_route(preset: str, steps: int, level: str, seed: int) -> Callable
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = PettingZooWrapper(env=formation_env.make(preset, api="parallel", info_level=level,
-                                                       episode_statistics=False),
-                                use_mask=False, seed=seed)
+        env = PettingZooWrapper(
+            env=formation_env.make(
+                preset, api="parallel", info_level=level, episode_statistics=False
+            ),
+            use_mask=False,
+            seed=seed,
+        )
     td = env.reset()
     f = env.full_action_spec["follower", "action"].shape[0]
     gen = torch.Generator().manual_seed(seed)
@@ -98,8 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=300, help="batched steps per repeat")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--info-level", default="full", choices=("full", "minimal"))
-    p.add_argument("--pz-steps", type=int, default=None,
-                   help="PettingZoo steps per repeat (default steps * num-envs)")
+    p.add_argument(
+        "--pz-steps",
+        type=int,
+        default=None,
+        help="PettingZoo steps per repeat (default steps * num-envs)",
+    )
     p.add_argument("--no-pz", action="store_true", help="skip the PettingZooWrapper route")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -110,8 +125,10 @@ def main(argv: list[str] | None = None) -> int:
         "vector": (lambda: vector_route(args.preset, b, steps, level, args.seed), steps * b),
     }
     if not args.no_pz:
-        routes["pettingzoo"] = (lambda: pettingzoo_route(args.preset, pz_steps, level,
-                                                         args.seed), pz_steps)
+        routes["pettingzoo"] = (
+            lambda: pettingzoo_route(args.preset, pz_steps, level, args.seed),
+            pz_steps,
+        )
     best: dict[str, tuple[float, float]] = {}
     for rep in range(args.repeats):
         for name, (build, env_steps) in routes.items():
@@ -119,15 +136,22 @@ def main(argv: list[str] | None = None) -> int:
             rate = (env_steps / wall, env_steps / cpu)
             old = best.get(name, (0.0, 0.0))
             best[name] = (max(old[0], rate[0]), max(old[1], rate[1]))
-            print(f"repeat {rep + 1}: {name:10s} {env_steps:6d} env steps in {wall:7.2f} s "
-                  f"wall ({rate[0]:9.0f}/s), {cpu:7.2f} s CPU ({rate[1]:9.0f}/s)", flush=True)
+            print(
+                f"repeat {rep + 1}: {name:10s} {env_steps:6d} env steps in {wall:7.2f} s "
+                f"wall ({rate[0]:9.0f}/s), {cpu:7.2f} s CPU ({rate[1]:9.0f}/s)",
+                flush=True,
+            )
     import torch
     import torchrl
 
-    print(f"\n{args.preset}, B = {b}, info_level={level}, best of {args.repeats}; "
-          f"torchrl {torchrl.__version__}, torch {torch.__version__}")
-    print(f"{'route':12s} {'env steps/s wall':>17s} {'CPU':>9s} {'vs vector':>10s} "
-          f"{'vs pettingzoo':>14s}")
+    print(
+        f"\n{args.preset}, B = {b}, info_level={level}, best of {args.repeats}; "
+        f"torchrl {torchrl.__version__}, torch {torch.__version__}"
+    )
+    print(
+        f"{'route':12s} {'env steps/s wall':>17s} {'CPU':>9s} {'vs vector':>10s} "
+        f"{'vs pettingzoo':>14s}"
+    )
     for name, (wall, cpu) in best.items():
         vs_vec = wall / best["vector"][0]
         vs_pz = f"{wall / best['pettingzoo'][0]:13.1f}x" if "pettingzoo" in best else ""

@@ -32,24 +32,35 @@ from formation_env.scenario_registry import register as register_scenario
 __version__ = "0.1.0"
 
 
-def parallel_env(scenario: Any = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, **overrides: Any):
-    """PettingZoo ParallelEnv (see :class:`formation_env.adapters.pettingzoo_env.FormationParallelEnv`)."""
+def parallel_env(
+    scenario: Any = "default",
+    controller: Any = "ppc",
+    render_mode: str | None = None,
+    **overrides: Any,
+):
+    """PettingZoo ParallelEnv (see
+    :class:`formation_env.adapters.pettingzoo_env.FormationParallelEnv`)."""
     from formation_env.adapters.pettingzoo_env import FormationParallelEnv
 
-    return FormationParallelEnv(scenario, controller=controller, render_mode=render_mode,
-                                **overrides)
+    return FormationParallelEnv(
+        scenario, controller=controller, render_mode=render_mode, **overrides
+    )
 
 
-def env(scenario: Any = "default", controller: Any = "ppc", render_mode: str | None = None,
-        **overrides: Any):
+def env(
+    scenario: Any = "default",
+    controller: Any = "ppc",
+    render_mode: str | None = None,
+    **overrides: Any,
+):
     """PettingZoo AEC env, through PettingZoo's parallel-to-AEC converter."""
     from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
     from formation_env.adapters.pettingzoo_env import FormationAECEnv
 
-    return OrderEnforcingWrapper(FormationAECEnv(parallel_env(scenario, controller, render_mode,
-                                                              **overrides)))
+    return OrderEnforcingWrapper(
+        FormationAECEnv(parallel_env(scenario, controller, render_mode, **overrides))
+    )
 
 
 def _register() -> None:
@@ -64,5 +75,16 @@ def _register() -> None:
 
 _register()
 
-__all__ = ["EnvConfig", "ENV_ID", "env", "get_preset", "list_presets", "list_scenarios",
-           "load_config", "make", "parallel_env", "register_scenario", "__version__"]
+__all__ = [
+    "EnvConfig",
+    "ENV_ID",
+    "env",
+    "get_preset",
+    "list_presets",
+    "list_scenarios",
+    "load_config",
+    "make",
+    "parallel_env",
+    "register_scenario",
+    "__version__",
+]

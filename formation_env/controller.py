@@ -4,17 +4,24 @@ An inner-loop controller runs between policy actions at its own period (a multip
 the physics sub-step). It is batched over ``(batch, follower)`` and sees only a
 :class:`~formation_env.sensing.Sensing` record plus its own state: never fault truth or
 the robots' true parameters. What it may know by design (nominal geometry, ranges,
-torque limit) comes in a :class:`ControllerContext` at construction.
+torque limit) comes in a :class:`ControllerContext` at construction
+(:func:`controller_context` of a scenario); :func:`resolve_controller` turns what
+:class:`~formation_env.core.FormationSim` is given (None, a registered name or an object)
+into the controller.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from formation_env import registry
 from formation_env.sensing import Sensing
+
+if TYPE_CHECKING:
+    from formation_env.config import EnvConfig
 
 
 @dataclass(frozen=True)
@@ -69,7 +76,8 @@ class InnerController(Protocol):
         """Initialise internal state for environments where ``mask`` (B,) is True."""
 
     def step(self, sensing: Sensing, dt: float) -> np.ndarray:
-        """Advance internal state by ``dt`` [s]; return wheel torques (B, F, 2) [N m], [right, left]."""
+        """Advance internal state by ``dt`` [s]; return wheel torques (B, F, 2) [N m],
+        [right, left]."""
 
 
 class ZeroController:
@@ -85,3 +93,47 @@ class ZeroController:
 
     def step(self, sensing: Sensing, dt: float) -> np.ndarray:
         return np.zeros(sensing.distance.shape + (2,))
+
+
+def resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
+    """None (zero torque), a registered name (:mod:`formation_env.registry`) or an
+    InnerController object -> the controller."""
+    if controller is None:
+        return ZeroController(context)
+    if isinstance(controller, str):
+        return registry.make(controller, context)
+    if not isinstance(controller, InnerController):
+        raise ValueError(
+            "controller must be None, a registered controller name "
+            f"{registry.names()}, or an object with reset(mask, sensing), "
+            f"step(sensing, dt) and funnel_violation; got {controller!r}"
+        )
+    return controller
+
+
+def set_fast(controller: Any, fast: bool) -> None:
+    """Switch a controller with a ``fast`` attribute (its compiled step), and the controller
+    it wraps (``.inner``), to the simulator's choice of path."""
+    if hasattr(controller, "fast"):
+        controller.fast = fast
+    inner = getattr(controller, "inner", None)
+    if inner is not None:
+        set_fast(inner, fast)
+
+
+def controller_context(config: EnvConfig) -> ControllerContext:
+    """What an inner controller may know of a scenario by design: nominal values only."""
+    robot = config.model.robot
+    return ControllerContext(
+        num_followers=config.num_followers,
+        parents=tuple(config.formation.parents),
+        axle_offset=robot.axle_offset,
+        wheel_radius=robot.wheel_radius,
+        half_track=robot.half_track,
+        nominal_mass=robot.total_mass,
+        nominal_inertia=robot.total_inertia,
+        collision_radius=config.sensing.collision_radius,
+        comm_range=config.sensing.comm_range,
+        torque_limit=config.action.torque_limit,
+        control_period=config.sim.controller_dt,
+    )

@@ -31,15 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from formation_env import registry
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
-from formation_env.compiled.faults import fault_state
-from formation_env.compiled.geometry import distance_bearing_block
 from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays, run_physics
 from formation_env.compiled.sensing import SensingBuffers, record
 from formation_env.config import EnvConfig
-from formation_env.controller import ControllerContext, InnerController, ZeroController
+from formation_env.controller import controller_context, resolve_controller, set_fast
 from formation_env.fast_step import (
     fused_step,
     physics_args,
@@ -47,10 +44,9 @@ from formation_env.fast_step import (
     residual_args,
     sense_buffers,
 )
-from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
-from formation_env.metrics import EpisodeStats, StepEvents, fold_slot_errors
-from formation_env.observation import extra_features, observation_size, observe, reward
+from formation_env.metrics import EpisodeStats, StepEvents
+from formation_env.observation import extra_features, observation_size, observe
 from formation_env.perception import HeldMeasurement, sense
 from formation_env.reference import (
     incremented_targets,
@@ -63,6 +59,7 @@ from formation_env.reference import (
 from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
 from formation_env.state import SimState, StepOutput, assign
+from formation_env.step_end import step_output
 from formation_env.substeps import substep
 
 __all__ = ["FormationSim", "SimState", "StepOutput", "controller_context"]
@@ -75,8 +72,7 @@ def _residual_at(residual: ResidualArgs, fraction: float) -> np.ndarray:
     return start + (end - start) * fraction if linear else end
 
 
-def _write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None, k: int
-                   ) -> None:
+def _write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None, k: int) -> None:
     """Write tick ``k`` of an offset path (reference.offset_path) into the record's offset
     fields, in place (compiled.env_step.reference_into on the compiled path); nothing
     outside reference mode (``path`` None)."""
@@ -87,43 +83,6 @@ def _write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None,
     sensing.bearing_offset[...] = offset[..., 1]
     sensing.distance_offset_rate[...] = rate[..., 0]
     sensing.bearing_offset_rate[...] = rate[..., 1]
-
-
-def resolve_controller(controller: Any, context: ControllerContext) -> InnerController:
-    """None (zero torque), a registered name (:mod:`formation_env.registry`) or an
-    InnerController object -> the controller."""
-    if controller is None:
-        return ZeroController(context)
-    if isinstance(controller, str):
-        return registry.make(controller, context)
-    if not isinstance(controller, InnerController):
-        raise ValueError("controller must be None, a registered controller name "
-                         f"{registry.names()}, or an object with reset(mask, sensing), "
-                         f"step(sensing, dt) and funnel_violation; got {controller!r}")
-    return controller
-
-
-def set_fast(controller: Any, fast: bool) -> None:
-    """Switch a controller with a ``fast`` attribute (its compiled step), and the controller
-    it wraps (``.inner``), to the simulator's choice of path."""
-    if hasattr(controller, "fast"):
-        controller.fast = fast
-    inner = getattr(controller, "inner", None)
-    if inner is not None:
-        set_fast(inner, fast)
-
-
-def controller_context(config: EnvConfig) -> ControllerContext:
-    """What an inner controller may know of a scenario by design: nominal values only."""
-    robot = config.model.robot
-    return ControllerContext(
-        num_followers=config.num_followers, parents=tuple(config.formation.parents),
-        axle_offset=robot.axle_offset, wheel_radius=robot.wheel_radius,
-        half_track=robot.half_track, nominal_mass=robot.total_mass,
-        nominal_inertia=robot.total_inertia,
-        collision_radius=config.sensing.collision_radius,
-        comm_range=config.sensing.comm_range, torque_limit=config.action.torque_limit,
-        control_period=config.sim.controller_dt)
 
 
 class FormationSim:
@@ -142,8 +101,13 @@ class FormationSim:
             True (requires numba), or False (the numpy reference paths).
     """
 
-    def __init__(self, config: EnvConfig, batch_size: int = 1, controller: Any = None,
-                 fast: bool | str = "auto") -> None:
+    def __init__(
+        self,
+        config: EnvConfig,
+        batch_size: int = 1,
+        controller: Any = None,
+        fast: bool | str = "auto",
+    ) -> None:
         if not isinstance(config, EnvConfig):
             raise ValueError(f"config must be an EnvConfig; got {type(config).__name__}")
         if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
@@ -151,8 +115,9 @@ class FormationSim:
         if fast not in (True, False, "auto"):
             raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
         if fast is True and not jit.AVAILABLE:
-            raise ValueError("fast=True needs numba (pip install numba) and "
-                             "FORMATION_ENV_DISABLE_NUMBA unset")
+            raise ValueError(
+                "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"
+            )
         self.fast = jit.AVAILABLE if fast == "auto" else bool(fast)
         self.config = config
         self.batch_size = int(batch_size)
@@ -162,19 +127,25 @@ class FormationSim:
         self.context = controller_context(config)
         self.uses_controller = config.action.uses_controller
         # the twin of a relative reward gets its own copy of a controller object
-        twin_controller = copy.deepcopy(controller) if config.reward.relative and not \
-            isinstance(controller, str) else controller
-        self.controller = resolve_controller(controller if self.uses_controller else None,
-                                             self.context)
+        twin_controller = (
+            copy.deepcopy(controller)
+            if config.reward.relative and not isinstance(controller, str)
+            else controller
+        )
+        self.controller = resolve_controller(
+            controller if self.uses_controller else None, self.context
+        )
         self._named_controller = isinstance(controller, str)
         if self._named_controller:  # a controller built here follows `fast`
             set_fast(self.controller, self.fast)
         self.controller_features = 0  # observation.controller_state: the controller's own
         if config.observation.controller_state:
             if not callable(getattr(self.controller, "features", None)):
-                raise ValueError("observation.controller_state needs an inner controller with "
-                                 "features() and feature_size (e.g. 'ppc'); got "
-                                 f"{type(self.controller).__name__}")
+                raise ValueError(
+                    "observation.controller_state needs an inner controller with "
+                    "features() and feature_size (e.g. 'ppc'); got "
+                    f"{type(self.controller).__name__}"
+                )
             self.controller_features = int(self.controller.feature_size)  # type: ignore[attr-defined]
         self.obs_size = observation_size(config, self.controller_features)
         if config.action.mode == "reference":
@@ -183,10 +154,14 @@ class FormationSim:
         self.twin: FormationSim | None = None  # reward.relative: the inner loop alone
         self._twin_valid = np.ones(batch_size, dtype=bool)  # twin not restarted mid-episode
         if config.reward.relative:
-            twin_cfg = config.replace(**{"reward.relative": False,
-                                         "termination.on_collision": False,
-                                         "termination.on_disconnect": False,
-                                         "termination.on_funnel_violation": False})
+            twin_cfg = config.replace(
+                **{
+                    "reward.relative": False,
+                    "termination.on_collision": False,
+                    "termination.on_disconnect": False,
+                    "termination.on_funnel_violation": False,
+                }
+            )
             self.twin = FormationSim(twin_cfg, batch_size, twin_controller, fast=self.fast)
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
@@ -201,8 +176,9 @@ class FormationSim:
         if fast not in (True, False):
             raise ValueError(f"fast must be True or False; got {fast!r}")
         if fast and not jit.AVAILABLE:
-            raise ValueError("fast=True needs numba (pip install numba) and "
-                             "FORMATION_ENV_DISABLE_NUMBA unset")
+            raise ValueError(
+                "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"
+            )
         self.fast = bool(fast)
         if self._named_controller:
             set_fast(self.controller, self.fast)
@@ -220,7 +196,9 @@ class FormationSim:
         self.__dict__.update(state)
 
     # ------------------------------------------------------------------ reset
-    def reset(self, seeds: np.ndarray | list[int] | int, mask: np.ndarray | None = None) -> np.ndarray:
+    def reset(
+        self, seeds: np.ndarray | list[int] | int, mask: np.ndarray | None = None
+    ) -> np.ndarray:
         """Start new episodes from ``seeds`` ((B,) or a scalar for B = 1) where ``mask``
         (B,) is True (all when None). Returns observations (B, F, obs)."""
         b = self.batch_size
@@ -237,8 +215,10 @@ class FormationSim:
             raise RuntimeError("the first reset must reset every environment (mask all True)")
         n_new = int(mask.sum())
         if seeds_arr.shape not in ((n_new,), (b,)):
-            raise ValueError(f"seeds must have {n_new} entries (one per reset environment) "
-                             f"or {b}; got {seeds_arr.shape[0]}")
+            raise ValueError(
+                f"seeds must have {n_new} entries (one per reset environment) "
+                f"or {b}; got {seeds_arr.shape[0]}"
+            )
         if seeds_arr.shape[0] == b and n_new != b:
             seeds_arr = seeds_arr[mask]
         if np.any(seeds_arr < 0):
@@ -247,8 +227,9 @@ class FormationSim:
         self._start(episode, mask)
         if self.twin is not None:  # the same episodes (sampling ignores reward, termination)
             self.twin._start(copy.deepcopy(episode), mask)
-            self._twin_valid = np.ones(b, dtype=bool) if mask.all() else \
-                np.where(mask, True, self._twin_valid)
+            self._twin_valid = (
+                np.ones(b, dtype=bool) if mask.all() else np.where(mask, True, self._twin_valid)
+            )
         return self.observation()
 
     def _start(self, episode: EpisodeBatch, mask: np.ndarray) -> None:
@@ -269,24 +250,38 @@ class FormationSim:
         st = self.require_state()
         if self.last_sensing is None:
             raise RuntimeError("call reset() before observation()")
-        obs = observe(self.config, self.last_sensing, st.inner_torque, fast=self.fast,
-                      size=self.obs_size)
-        extra_features(self.config, self.last_sensing, st.reference_offset,
-                       st.reference_target, self.controller if self.controller_features
-                       else None, obs)
+        obs = observe(
+            self.config, self.last_sensing, st.inner_torque, fast=self.fast, size=self.obs_size
+        )
+        extra_features(
+            self.config,
+            self.last_sensing,
+            st.reference_offset,
+            st.reference_target,
+            self.controller if self.controller_features else None,
+            obs,
+        )
         return obs
 
     def _fresh_state(self, episode: EpisodeBatch) -> SimState:
         n, f = episode.seeds.shape[0], self.num_followers
         return SimState(
-            time=np.zeros(n), steps=np.zeros(n, dtype=np.int64), ticks=np.zeros(n, dtype=np.int64),
-            leader_pose=episode.leader_pose.copy(), followers=episode.followers.copy(),
+            time=np.zeros(n),
+            steps=np.zeros(n, dtype=np.int64),
+            ticks=np.zeros(n, dtype=np.int64),
+            leader_pose=episode.leader_pose.copy(),
+            followers=episode.followers.copy(),
             held=HeldMeasurement(np.zeros((n, f)), np.zeros((n, f)), np.zeros((n, f))),
-            inner_torque=np.zeros((n, f, 2)), commanded_torque=np.zeros((n, f, 2)),
-            applied_torque=np.zeros((n, f, 2)), residual=np.zeros((n, f, 2)),
-            reference_offset=np.zeros((n, f, 2)), reference_target=self._start_target(n),
+            inner_torque=np.zeros((n, f, 2)),
+            commanded_torque=np.zeros((n, f, 2)),
+            applied_torque=np.zeros((n, f, 2)),
+            residual=np.zeros((n, f, 2)),
+            reference_offset=np.zeros((n, f, 2)),
+            reference_target=self._start_target(n),
             done=np.zeros(n, dtype=bool),
-            stats=EpisodeStats.zeros(n, f), episode=episode)
+            stats=EpisodeStats.zeros(n, f),
+            episode=episode,
+        )
 
     def _start_target(self, n: int) -> np.ndarray:
         """(n, F, 2) commanded offsets at an episode's start: ``action.reference_start``
@@ -306,12 +301,22 @@ class FormationSim:
         if self.fast and jit.AVAILABLE:
             b, f = st.followers.shape[:2]
             poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-            robot_arrays(0, b, jit.contiguous(st.time), jit.contiguous(st.leader_pose),
-                         jit.contiguous(st.followers), self._episode_arrays().leader, poses, vel)
+            robot_arrays(
+                0,
+                b,
+                jit.contiguous(st.time),
+                jit.contiguous(st.leader_pose),
+                jit.contiguous(st.followers),
+                self._episode_arrays().leader,
+                poses,
+                vel,
+            )
             return poses, vel
         v, w = leader_velocity(st.episode.leader, st.time)
         poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-        vel = np.concatenate([np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1)
+        vel = np.concatenate(
+            [np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1
+        )
         return poses, vel
 
     def _episode_arrays(self) -> EpisodeArrays:
@@ -319,8 +324,15 @@ class FormationSim:
         count and the identity of every source array: a partial reset writes new episodes
         into the same arrays, but the stacked plant coefficients are a copy)."""
         ep = self.require_state().episode
-        key = (self.resets, id(ep), id(ep.leader), id(ep.faults), id(ep.disturbance),
-               id(ep.plant), id(ep.obstacles))
+        key = (
+            self.resets,
+            id(ep),
+            id(ep.leader),
+            id(ep.faults),
+            id(ep.disturbance),
+            id(ep.plant),
+            id(ep.obstacles),
+        )
         if self._compiled_episode is None or self._compiled_episode[0] != key:
             self._compiled_episode = (key, episode_arrays(ep))
         return self._compiled_episode[1]
@@ -335,8 +347,17 @@ class FormationSim:
             s = record(st.time, buffers)
             self._sense_buffers = (s, buffers)  # the fused step starts from these
         else:
-            s = sense(self.config, st.time, poses, vel, st.episode.obstacles, self.parents,
-                      st.held, st.episode.seeds, st.ticks)
+            s = sense(
+                self.config,
+                st.time,
+                poses,
+                vel,
+                st.episode.obstacles,
+                self.parents,
+                st.held,
+                st.episode.seeds,
+                st.ticks,
+            )
         self.last_sensing = s
         return s
 
@@ -347,21 +368,25 @@ class FormationSim:
         act = self.config.action
         if self._idle_args is None:  # the part of each mode that is off: built once, never
             zero = np.zeros_like(a)  # written (the kernels read it only in its own mode)
-            self._idle_args = (residual_args(zero, zero, False),
-                               reference_args(False, zero, zero, rates_of(self.config), 0.0))
+            self._idle_args = (
+                residual_args(zero, zero, False),
+                reference_args(False, zero, zero, rates_of(self.config), 0.0),
+            )
         idle_residual, idle_reference = self._idle_args
         if act.mode == "reference":
             lower, upper = self._offset_band
             rates = rates_of(self.config)
             if act.reference_command == "increment":
-                target = incremented_targets(st.reference_target, a,
-                                             rates * self.config.sim.env_dt, lower, upper)
+                target = incremented_targets(
+                    st.reference_target, a, rates * self.config.sim.env_dt, lower, upper
+                )
             else:
                 target = target_offsets(a, lower, upper)
             st.reference_target = target
-            return (idle_residual,
-                    reference_args(True, st.reference_offset, target, rates,
-                                   lag_gain(self.config)))
+            return (
+                idle_residual,
+                reference_args(True, st.reference_offset, target, rates, lag_gain(self.config)),
+            )
         end = act.residual_scale * act.torque_limit * a
         residual = residual_args(st.residual, end, act.residual_hold == "linear")
         return residual, idle_reference
@@ -408,14 +433,20 @@ class FormationSim:
         :mod:`formation_env.adapters.actions` (a float64 array (B, F, 2), finite, in
         [-1, 1]), as the adapters do; only shape and dtype are checked again."""
         st = self.require_state()
-        if checked and isinstance(action, np.ndarray) and action.dtype == np.float64 \
-                and action.shape == (self.batch_size, self.num_followers, 2):
+        if (
+            checked
+            and isinstance(action, np.ndarray)
+            and action.dtype == np.float64
+            and action.shape == (self.batch_size, self.num_followers, 2)
+        ):
             a = action
         else:
             a = self.validate_action(action)
         if st.done.any():
-            raise RuntimeError(f"environments {np.flatnonzero(st.done).tolist()} are done; "
-                               "reset them before stepping")
+            raise RuntimeError(
+                f"environments {np.flatnonzero(st.done).tolist()} are done; "
+                "reset them before stepping"
+            )
         cfg = self.config
         twin_reward = self._twin_step() if self.twin is not None else None
         residual = reference = None
@@ -425,8 +456,14 @@ class FormationSim:
         fast = self.fast and jit.AVAILABLE
         physics = None
         if fast:
-            physics = physics_args(cfg, self.parents, st, self._episode_arrays(), events,
-                                   zero_persists=self.uses_controller)
+            physics = physics_args(
+                cfg,
+                self.parents,
+                st,
+                self._episode_arrays(),
+                events,
+                zero_persists=self.uses_controller,
+            )
         compiled = None  # a controller with a compiled env step: the whole loop in one call
         if fast and self.uses_controller and cfg.sim.substeps % cfg.sim.controller_every == 0:
             hook = getattr(self.controller, "compiled_env_step", None)
@@ -434,8 +471,14 @@ class FormationSim:
         n_ticks = cfg.sim.substeps // cfg.sim.controller_every
         path = None  # reference mode: the offsets at every tick (numpy and per-tick paths)
         if reference is not None and reference.enabled and compiled is None:
-            path = offset_path(reference.start, reference.target, reference.rates,
-                               reference.gain, cfg.sim.controller_dt, n_ticks)
+            path = offset_path(
+                reference.start,
+                reference.target,
+                reference.rates,
+                reference.gain,
+                cfg.sim.controller_dt,
+                n_ticks,
+            )
         if compiled is not None:
             assert physics is not None and residual is not None and reference is not None
             poses, vel, sensing = self._step_fused(compiled, physics, residual, reference)
@@ -452,10 +495,17 @@ class FormationSim:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)
             _write_offsets(sensing, path, n_ticks)
-        return self._output(events, poses, vel, sensing, twin_reward, fast)
+        faults = self._episode_arrays().faults if fast else None
+        return step_output(self, events, poses, vel, sensing, twin_reward, faults)
 
-    def _step_ticks(self, a: np.ndarray, events: StepEvents, residual: ResidualArgs | None,
-                    path: tuple[np.ndarray, np.ndarray] | None, physics: Any) -> None:
+    def _step_ticks(
+        self,
+        a: np.ndarray,
+        events: StepEvents,
+        residual: ResidualArgs | None,
+        path: tuple[np.ndarray, np.ndarray] | None,
+        physics: Any,
+    ) -> None:
         """The env step's controller ticks and physics sub-steps: numpy sub-steps, or one
         compiled physics call per tick (per env step without an inner loop)."""
         st = self.require_state()
@@ -467,18 +517,25 @@ class FormationSim:
             command_fixed = tau_max * a
             if act.saturate:
                 command_fixed = np.clip(command_fixed, -tau_max, tau_max)
-        block = (sim.controller_every if self.uses_controller else sim.substeps) \
-            if physics is not None else 1
+        block = (
+            (sim.controller_every if self.uses_controller else sim.substeps)
+            if physics is not None
+            else 1
+        )
         for sub in range(0, sim.substeps, block):
             if residual is not None and sub % sim.controller_every == 0:
                 # at sub == 0 the record made at the end of the last step (or at reset)
                 # describes exactly this state
-                sensing = self.last_sensing if sub == 0 and self.last_sensing is not None \
+                sensing = (
+                    self.last_sensing
+                    if sub == 0 and self.last_sensing is not None
                     else self._sense()
+                )
                 k = sub // sim.controller_every
                 _write_offsets(sensing, path, k)
-                st.inner_torque = np.asarray(self.controller.step(sensing, sim.controller_dt),
-                                             dtype=np.float64)
+                st.inner_torque = np.asarray(
+                    self.controller.step(sensing, sim.controller_dt), dtype=np.float64
+                )
                 command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
                 if act.saturate:
                     command = np.clip(command, -tau_max, tau_max)
@@ -489,8 +546,9 @@ class FormationSim:
                 continue
             command = substep(cfg, self.parents, st, command, events)
 
-    def _step_fused(self, compiled: Any, physics: Any, residual: ResidualArgs,
-                    reference: ReferenceArgs) -> tuple[np.ndarray, np.ndarray, Sensing]:
+    def _step_fused(
+        self, compiled: Any, physics: Any, residual: ResidualArgs, reference: ReferenceArgs
+    ) -> tuple[np.ndarray, np.ndarray, Sensing]:
         """The env step in one compiled call (fast_step.fused_step); returns the end-of-step
         robot arrays and record."""
         st = self.require_state()
@@ -500,61 +558,10 @@ class FormationSim:
         else:  # the last record came from the numpy path: sense it again, into buffers
             poses, vel = self.robot_arrays()
             prev = sense_buffers(self.config, self.parents, st, poses, vel)
-        poses, vel, cur = fused_step(self.config, st, physics, compiled, self.controller,
-                                     residual, reference, prev)
+        poses, vel, cur = fused_step(
+            self.config, st, physics, compiled, self.controller, residual, reference, prev
+        )
         sensing = record(st.time, cur)
         self.last_sensing = sensing
         self._sense_buffers = (sensing, cur)
         return poses, vel, sensing
-
-    def _output(self, events: StepEvents, poses: np.ndarray, vel: np.ndarray, sensing: Sensing,
-                twin_reward: np.ndarray | None, fast: bool) -> StepOutput:
-        """Observations, rewards, costs, termination and infos at the end of an env step."""
-        st = self.require_state()
-        cfg = self.config
-        b, f = self.batch_size, self.num_followers
-        obs = self.observation()
-        if fast:  # the same formulas in one compiled call (~1 us against ~19 us at B = 1)
-            distance, bearing = np.empty((b, f)), np.empty((b, f))
-            distance_bearing_block(jit.contiguous(poses), self.parents, float(self.axle_offset),
-                                   distance, bearing)
-        else:
-            distance, bearing = distance_bearing(poses[:, self.parents], poses[:, 1:],
-                                                 self.axle_offset)
-        e_d = distance - sensing.desired_distance
-        e_p = wrap_angle(bearing - sensing.desired_bearing)
-        fold_slot_errors(st.stats, st.time, cfg.sim.duration, distance, sensing.desired_distance,
-                         e_p)  # the slot errors at the env-step rate (both engines)
-        rew = reward(cfg, e_d, e_p, events.cmd_sq / cfg.sim.substeps, events.cmd_var,
-                     sensing.desired_distance)
-        cost = events.cost
-        if cfg.reward.w_cost > 0.0:
-            rew = rew - cfg.reward.w_cost * cost
-        if twin_reward is not None:
-            rew = rew - twin_reward
-        violation = np.asarray(getattr(self.controller, "funnel_violation", np.zeros((b, f), bool)))
-        if violation.shape != (b, f):
-            violation = np.zeros((b, f), bool)
-        term = events.diverged.copy()
-        tc = cfg.termination
-        if tc.on_collision:
-            term |= (events.collided | events.obstacle_hit).any(axis=1)
-        if tc.on_disconnect:
-            term |= (~events.connected_all).any(axis=1)
-        if tc.on_funnel_violation and self.uses_controller:
-            term |= violation.any(axis=1)
-        trunc = (st.steps >= cfg.sim.max_steps) & ~term
-        st.done = term | trunc
-        if fast:
-            eff, bias = np.empty((b, f, 2)), np.empty((b, f, 2))
-            fault_state(jit.contiguous(st.time), self._episode_arrays().faults, eff, bias)
-        else:
-            eff, bias = st.episode.faults.evaluate(st.time)
-        return StepOutput(
-            observation=obs, reward=rew, cost=cost, terminated=term, truncated=trunc,
-            collision=events.collided, obstacle_collision=events.obstacle_hit,
-            connected=events.connected_all, obstacle_clearance=events.min_clear,
-            distance=distance, bearing=bearing, distance_error=e_d, bearing_error=e_p,
-            fault_effectiveness=eff, fault_bias=bias, funnel_violation=violation.copy(),
-            diverged=events.diverged, poses=poses, velocities=vel,
-            comm_range=cfg.sensing.comm_range, fast=fast)

@@ -67,20 +67,38 @@ def plant_coefficients(kind: str, p: dict[str, np.ndarray] | RobotParams) -> Pla
         return PlantCoefficients(
             h_v=0.5 * r**2 * m + i_w,
             h_w=0.5 * r**2 * m + r**2 / (2.0 * b**2) * inertia + i_w,
-            c_v=b * c, c_w=c / b,
-            d_vv=0.5 * d1, d_vw=0.5 * d2, d_wv=0.5 * d3, d_ww=0.5 * d1,
-            b_v=0.5 * r * one, b_w=r / (2.0 * b) * one)
+            c_v=b * c,
+            c_w=c / b,
+            d_vv=0.5 * d1,
+            d_vw=0.5 * d2,
+            d_wv=0.5 * d3,
+            d_ww=0.5 * d1,
+            b_v=0.5 * r * one,
+            b_w=r / (2.0 * b) * one,
+        )
     if kind == "physical":
         return PlantCoefficients(
-            h_v=m + 2.0 * i_w / r**2, h_w=inertia + 2.0 * b**2 * i_w / r**2,
-            c_v=m_c * a * one, c_w=m_c * a * one,
-            d_vv=d11 * one, d_vw=0.0 * one, d_wv=0.0 * one, d_ww=d22 * one,
-            b_v=one / r, b_w=b / r * one)
+            h_v=m + 2.0 * i_w / r**2,
+            h_w=inertia + 2.0 * b**2 * i_w / r**2,
+            c_v=m_c * a * one,
+            c_w=m_c * a * one,
+            d_vv=d11 * one,
+            d_vw=0.0 * one,
+            d_wv=0.0 * one,
+            d_ww=d22 * one,
+            b_v=one / r,
+            b_w=b / r * one,
+        )
     raise ValueError(f"model.kind must be one of ('printed', 'physical'); got {kind!r}")
 
 
-def follower_derivative(state: np.ndarray, torque: np.ndarray, disturbance: np.ndarray,
-                        k: PlantCoefficients, axle_offset: float) -> np.ndarray:
+def follower_derivative(
+    state: np.ndarray,
+    torque: np.ndarray,
+    disturbance: np.ndarray,
+    k: PlantCoefficients,
+    axle_offset: float,
+) -> np.ndarray:
     """d/dt of follower states (..., 5) under applied wheel torques (..., 2) [N m] and the
     wheel-torque-equivalent disturbance (..., 2) [N m]."""
     theta, v, w = state[..., 2], state[..., 3], state[..., 4]
@@ -90,13 +108,24 @@ def follower_derivative(state: np.ndarray, torque: np.ndarray, disturbance: np.n
     out[..., 0] = v * cos - axle_offset * w * sin  # (1)
     out[..., 1] = v * sin + axle_offset * w * cos
     out[..., 2] = w
-    out[..., 3] = (k.c_v * w * w - k.d_vv * v - k.d_vw * w + k.b_v * (u[..., 0] + u[..., 1])) / k.h_v
-    out[..., 4] = (-k.c_w * w * v - k.d_wv * v - k.d_ww * w + k.b_w * (u[..., 0] - u[..., 1])) / k.h_w
+    out[..., 3] = (
+        k.c_v * w * w - k.d_vv * v - k.d_vw * w + k.b_v * (u[..., 0] + u[..., 1])
+    ) / k.h_v
+    out[..., 4] = (
+        -k.c_w * w * v - k.d_wv * v - k.d_ww * w + k.b_w * (u[..., 0] - u[..., 1])
+    ) / k.h_w
     return out
 
 
-def rk4_followers(state: np.ndarray, torque: np.ndarray, disturbance_fn, t: np.ndarray,
-                  h: float, k: PlantCoefficients, axle_offset: float) -> np.ndarray:
+def rk4_followers(
+    state: np.ndarray,
+    torque: np.ndarray,
+    disturbance_fn,
+    t: np.ndarray,
+    h: float,
+    k: PlantCoefficients,
+    axle_offset: float,
+) -> np.ndarray:
     """One RK4 step of length h [s]; torque held (zero-order hold); the disturbance is a
     function ``disturbance_fn(t) -> (..., 2)`` evaluated at the stage times."""
     w0 = disturbance_fn(t)
@@ -109,15 +138,17 @@ def rk4_followers(state: np.ndarray, torque: np.ndarray, disturbance_fn, t: np.n
     return state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def leader_derivative(pose: np.ndarray, v: np.ndarray, w: np.ndarray,
-                      axle_offset: float) -> np.ndarray:
+def leader_derivative(
+    pose: np.ndarray, v: np.ndarray, w: np.ndarray, axle_offset: float
+) -> np.ndarray:
     """d/dt of the kinematic leader pose (B, 3) with commanded v, omega (B,)."""
     cos, sin = np.cos(pose[..., 2]), np.sin(pose[..., 2])
     return np.stack([v * cos - axle_offset * w * sin, v * sin + axle_offset * w * cos, w], axis=-1)
 
 
-def rk4_leader(pose: np.ndarray, velocity_fn, t: np.ndarray, h: float,
-               axle_offset: float) -> np.ndarray:
+def rk4_leader(
+    pose: np.ndarray, velocity_fn, t: np.ndarray, h: float, axle_offset: float
+) -> np.ndarray:
     """One RK4 step of the leader kinematics; ``velocity_fn(t) -> (v, omega)``."""
     v0, w0 = velocity_fn(t)
     vm, wm = velocity_fn(t + 0.5 * h)

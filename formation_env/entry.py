@@ -33,8 +33,9 @@ ships ``py.typed``): ``env: FormationParallelEnv = make("default")`` checks, and
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Sequence, overload
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 from formation_env.config import EnvConfig
 from formation_env.presets import resolve
@@ -71,69 +72,149 @@ def scenario_of(name: Any) -> EnvConfig:
     if isinstance(name, (EnvConfig, dict, Path)):
         return resolve(name)
     if not isinstance(name, str):
-        raise ValueError(f"name must be a preset name, a scenario file, a dict or an "
-                         f"EnvConfig; got {type(name).__name__}")
+        raise ValueError(
+            f"name must be a preset name, a scenario file, a dict or an "
+            f"EnvConfig; got {type(name).__name__}"
+        )
     return resolve(name)
 
 
 @overload
-def make(name: Any = ..., api: Literal["parallel"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
-         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
-         **overrides: Any
-         ) -> FormationParallelEnv: ...
+def make(
+    name: Any = ...,
+    api: Literal["parallel"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> FormationParallelEnv: ...
 @overload
-def make(name: Any = ..., api: Literal["aec"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
-         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
-         **overrides: Any
-         ) -> AECEnv[str, np.ndarray, np.ndarray]: ...
+def make(
+    name: Any = ...,
+    api: Literal["aec"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> AECEnv[str, np.ndarray, np.ndarray]: ...
 @overload
-def make(name: Any = ..., api: Literal["gymnasium"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
-         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
-         **overrides: Any
-         ) -> gymnasium.Env[np.ndarray, np.ndarray]: ...
+def make(
+    name: Any = ...,
+    api: Literal["gymnasium"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> gymnasium.Env[np.ndarray, np.ndarray]: ...
 @overload
-def make(name: Any = ..., api: Literal["vector"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
-         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
-         **overrides: Any
-         ) -> FormationVectorEnv: ...
+def make(
+    name: Any = ...,
+    api: Literal["vector"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> FormationVectorEnv: ...
 @overload
-def make(name: Any = ..., api: Literal["sb3"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | None = ..., device: Any = ..., episode_statistics: bool = ...,
-         autoreset_mode: Any = ..., observation_format: str = ..., agent_infos: bool = ...,
-         **overrides: Any
-         ) -> FormationSB3VecEnv: ...
+def make(
+    name: Any = ...,
+    api: Literal["sb3"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> FormationSB3VecEnv: ...
 @overload
-def make(name: Any = ..., api: Literal["torchrl"] = ..., num_envs: int | None = ..., *,
-         controller: Any = ..., render_mode: str | None = ..., info_level: str = ...,
-         max_episode_steps: int | None = ..., max_cycles: int | None = ...,
-         seed: int | Sequence[int | None] | None = ..., device: Any = ...,
-         episode_statistics: bool = ..., autoreset_mode: Any = ...,
-         observation_format: str = ..., agent_infos: bool = ..., **overrides: Any
-         ) -> FormationTorchRLEnv: ...
+def make(
+    name: Any = ...,
+    api: Literal["torchrl"] = ...,
+    num_envs: int | None = ...,
+    *,
+    controller: Any = ...,
+    render_mode: str | None = ...,
+    info_level: str = ...,
+    max_episode_steps: int | None = ...,
+    max_cycles: int | None = ...,
+    seed: int | Sequence[int | None] | None = ...,
+    device: Any = ...,
+    episode_statistics: bool = ...,
+    autoreset_mode: Any = ...,
+    observation_format: str = ...,
+    agent_infos: bool = ...,
+    **overrides: Any,
+) -> FormationTorchRLEnv: ...
 @overload
 def make(*args: Any, **kwargs: Any) -> Any: ...  # an api in a variable, **{"a.b": v}, ...
 
 
-def make(name: Any = "default", api: str = "parallel", num_envs: int | None = None, *,
-         controller: Any = "ppc", render_mode: str | None = None, info_level: str = "full",
-         max_episode_steps: int | None = None, max_cycles: int | None = None,
-         seed: Any = None, device: Any = None, episode_statistics: bool = True,
-         autoreset_mode: Any = None, observation_format: str = "flat",
-         agent_infos: bool = True, **overrides: Any) -> Any:
+def make(
+    name: Any = "default",
+    api: str = "parallel",
+    num_envs: int | None = None,
+    *,
+    controller: Any = "ppc",
+    render_mode: str | None = None,
+    info_level: str = "full",
+    max_episode_steps: int | None = None,
+    max_cycles: int | None = None,
+    seed: Any = None,
+    device: Any = None,
+    episode_statistics: bool = True,
+    autoreset_mode: Any = None,
+    observation_format: str = "flat",
+    agent_infos: bool = True,
+    **overrides: Any,
+) -> Any:
     """The environment ``name`` (see :func:`scenario_of`) as ``api`` (see module docstring).
 
     Args:
@@ -178,23 +259,32 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
 
     # every API, before anything is built (gymnasium.make would hand the value to its
     # TimeLimit wrapper unchecked)
-    steps = check_step_limit("max_cycles" if max_cycles is not None else "max_episode_steps",
-                             steps)
+    steps = check_step_limit("max_cycles" if max_cycles is not None else "max_episode_steps", steps)
     from formation_env.adapters.field_types import check_field_types
 
-    n = check_make_arguments(api, num_envs=num_envs, seed=seed, device=device,
-                             episode_statistics=episode_statistics,
-                             autoreset_mode=autoreset_mode,
-                             observation_format=observation_format, agent_infos=agent_infos)
+    n = check_make_arguments(
+        api,
+        num_envs=num_envs,
+        seed=seed,
+        device=device,
+        episode_statistics=episode_statistics,
+        autoreset_mode=autoreset_mode,
+        observation_format=observation_format,
+        agent_infos=agent_infos,
+    )
     if api == "sb3" and (steps is not None or info_level != "full"):
-        raise ValueError("api='sb3' takes no episode step limit (max_episode_steps, "
-                         "max_cycles) and no info_level (its infos are SB3's: cost and the "
-                         "episode statistics)")
+        raise ValueError(
+            "api='sb3' takes no episode step limit (max_episode_steps, "
+            "max_cycles) and no info_level (its infos are SB3's: cost and the "
+            "episode statistics)"
+        )
     if api == "torchrl":
         missing = [m for m in ("torchrl", "tensordict") if importlib.util.find_spec(m) is None]
         if missing:
-            raise ImportError(f"api='torchrl' needs {' and '.join(missing)}: install the "
-                              f"'integrations' extra (pip install 'formation-env[integrations]')")
+            raise ImportError(
+                f"api='torchrl' needs {' and '.join(missing)}: install the "
+                f"'integrations' extra (pip install 'formation-env[integrations]')"
+            )
     cfg = scenario_of(name)
     if overrides:
         check_field_types(overrides)
@@ -206,43 +296,70 @@ def make(name: Any = "default", api: str = "parallel", num_envs: int | None = No
         from formation_env import parallel_env
 
         build = parallel_env if api == "parallel" else aec_env
-        return build(cfg, controller=controller, render_mode=render_mode,
-                     info_level=info_level, max_cycles=steps,
-                     episode_statistics=episode_statistics,
-                     observation_format=observation_format)
+        return build(
+            cfg,
+            controller=controller,
+            render_mode=render_mode,
+            info_level=info_level,
+            max_cycles=steps,
+            episode_statistics=episode_statistics,
+            observation_format=observation_format,
+        )
     if api == "gymnasium":
         import gymnasium
 
-        env = gymnasium.make(MODULE_ENV_ID, scenario=cfg, controller=controller,
-                             render_mode=render_mode, info_level=info_level,
-                             max_episode_steps=steps, episode_statistics=episode_statistics,
-                             observation_format=observation_format)
+        env = gymnasium.make(
+            MODULE_ENV_ID,
+            scenario=cfg,
+            controller=controller,
+            render_mode=render_mode,
+            info_level=info_level,
+            max_episode_steps=steps,
+            episode_statistics=episode_statistics,
+            observation_format=observation_format,
+        )
         if steps is not None:  # the env's own limit too (the same step as the TimeLimit):
             env.unwrapped.max_steps = steps  # type: ignore[attr-defined]  # its infos see the end
         return env
     if api == "vector":
         import gymnasium
 
-        return gymnasium.make_vec(MODULE_ENV_ID, num_envs=n,
-                                  vectorization_mode="vector_entry_point", scenario=cfg,
-                                  controller=controller, render_mode=render_mode,
-                                  info_level=info_level, max_episode_steps=steps,
-                                  episode_statistics=episode_statistics,
-                                  autoreset_mode="NextStep" if autoreset_mode is None
-                                  else autoreset_mode, agent_infos=agent_infos)
+        return gymnasium.make_vec(
+            MODULE_ENV_ID,
+            num_envs=n,
+            vectorization_mode="vector_entry_point",
+            scenario=cfg,
+            controller=controller,
+            render_mode=render_mode,
+            info_level=info_level,
+            max_episode_steps=steps,
+            episode_statistics=episode_statistics,
+            autoreset_mode="NextStep" if autoreset_mode is None else autoreset_mode,
+            agent_infos=agent_infos,
+        )
     if api == "torchrl":
         from formation_env.adapters.torchrl_env import FormationTorchRLEnv
 
-        return FormationTorchRLEnv(cfg, num_envs=n,
-                                   controller=controller,
-                                   device="cpu" if device is None else device,
-                                   render_mode=render_mode, info_level=info_level,
-                                   max_episode_steps=steps, seed=seed)
+        return FormationTorchRLEnv(
+            cfg,
+            num_envs=n,
+            controller=controller,
+            device="cpu" if device is None else device,
+            render_mode=render_mode,
+            info_level=info_level,
+            max_episode_steps=steps,
+            seed=seed,
+        )
     from formation_env.adapters.sb3 import FormationSB3VecEnv
 
-    return FormationSB3VecEnv(cfg, num_envs=n, controller=controller,
-                              seed=0 if seed is None else seed, render_mode=render_mode,
-                              episode_statistics=episode_statistics)
+    return FormationSB3VecEnv(
+        cfg,
+        num_envs=n,
+        controller=controller,
+        seed=0 if seed is None else seed,
+        render_mode=render_mode,
+        episode_statistics=episode_statistics,
+    )
 
 
 __all__ = ["APIS", "make", "scenario_of"]

@@ -46,19 +46,28 @@ def pair_distances(pos: np.ndarray) -> np.ndarray:
     return d
 
 
-def obstacle_geometry(pos: np.ndarray, obstacles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def obstacle_geometry(
+    pos: np.ndarray, obstacles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre offsets (B, N, K, 2), centre distances (B, N, K) and surface distances."""
     delta = obstacles[:, None, :, :2] - pos[:, :, None, :]
     centre = np.sqrt(np.sum(delta * delta, axis=-1))
     return delta, centre, centre - obstacles[:, None, :, 2]
 
 
-def compute_events(poses: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
-                   axle_offset: float, collision_radius: float, comm_range: float) -> Events:
+def compute_events(
+    poses: np.ndarray,
+    obstacles: np.ndarray,
+    parents: np.ndarray,
+    axle_offset: float,
+    collision_radius: float,
+    comm_range: float,
+) -> Events:
     """Events for robot poses (B, N, 3) and obstacles (B, K, 3)."""
     pos = poses[..., :2]
-    xb, yb = rear_axle_point(poses[:, parents, 0], poses[:, parents, 1], poses[:, parents, 2],
-                             axle_offset)
+    xb, yb = rear_axle_point(
+        poses[:, parents, 0], poses[:, parents, 1], poses[:, parents, 2], axle_offset
+    )
     edge = np.hypot(xb - poses[:, 1:, 0], yb - poses[:, 1:, 1])
     collision = np.any(pair_distances(pos) < collision_radius, axis=-1)
     if obstacles.shape[1]:
@@ -66,17 +75,20 @@ def compute_events(poses: np.ndarray, obstacles: np.ndarray, parents: np.ndarray
         clearance = np.min(surface, axis=-1) - collision_radius
     else:
         clearance = np.full(pos.shape[:2], np.inf)
-    return Events(edge_distance=edge, connected=edge < comm_range, robot_collision=collision,
-                  clearance=clearance)
+    return Events(
+        edge_distance=edge,
+        connected=edge < comm_range,
+        robot_collision=collision,
+        clearance=clearance,
+    )
 
 
-def algebraic_connectivity(pos: np.ndarray, comm_range: float, fast: bool = False
-                           ) -> np.ndarray:
+def algebraic_connectivity(pos: np.ndarray, comm_range: float, fast: bool = False) -> np.ndarray:
     """lambda_2 of the Laplacian of the range graph (edge where centre distance < D), (B,).
 
     Positive iff the graph of all robots is connected. ``fast``: the compiled cyclic
-    Jacobi eigenvalue solver :func:`formation_env.compiled.events.lambda2_jacobi` for up to :data:`JACOBI_MAX_ROBOTS`
-    robots (numba installed; eigenvalues to ~1e-14 of LAPACK's)."""
+    Jacobi eigenvalue solver :func:`formation_env.compiled.events.lambda2_jacobi` for up to
+    :data:`JACOBI_MAX_ROBOTS` robots (numba installed; eigenvalues to ~1e-14 of LAPACK's)."""
     n = pos.shape[1]
     if fast and jit.AVAILABLE and 2 <= n <= JACOBI_MAX_ROBOTS:
         out = np.empty(pos.shape[0])

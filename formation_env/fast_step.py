@@ -40,8 +40,14 @@ def writable(obj: Any, name: str, dtype: Any = np.float64, copy: bool = False) -
     return arr
 
 
-def physics_args(config: EnvConfig, parents: np.ndarray, st: SimState, episode: EpisodeArrays,
-                 events: StepEvents, zero_persists: bool) -> PhysicsArgs:
+def physics_args(
+    config: EnvConfig,
+    parents: np.ndarray,
+    st: SimState,
+    episode: EpisodeArrays,
+    events: StepEvents,
+    zero_persists: bool,
+) -> PhysicsArgs:
     """The compiled physics' record of one env step. The state arrays the numpy path
     rebinds every sub-step become fresh copies (arrays a caller kept from an earlier step
     are never written in place); the statistics are updated in place."""
@@ -54,27 +60,59 @@ def physics_args(config: EnvConfig, parents: np.ndarray, st: SimState, episode: 
     writable(st, "ticks", np.int64)
     writable(stats, "substeps", np.int64)
     writable(stats, "steady_substeps", np.int64)
-    robots = RobotState(st.time, st.ticks, st.leader_pose, st.followers, st.applied_torque,
-                        st.commanded_torque)
-    step = StepAccumulators(events.collided, events.obstacle_hit, events.connected_all,
-                            events.min_clear, events.cmd_sq, events.cmd_var, events.diverged)
-    accum = StatsArrays(stats.torque_sq_sum, stats.torque_variation, stats.peak_torque,
-                        stats.substeps, stats.steady_substeps, stats.steady_distance_sq,
-                        stats.steady_bearing_sq)
-    return _build_physics_args(config, parents, robots, episode, step, accum,
-                               DIVERGENCE_LIMIT, zero_persists)
+    robots = RobotState(
+        st.time, st.ticks, st.leader_pose, st.followers, st.applied_torque, st.commanded_torque
+    )
+    step = StepAccumulators(
+        events.collided,
+        events.obstacle_hit,
+        events.connected_all,
+        events.min_clear,
+        events.cmd_sq,
+        events.cmd_var,
+        events.diverged,
+    )
+    accum = StatsArrays(
+        stats.torque_sq_sum,
+        stats.torque_variation,
+        stats.peak_torque,
+        stats.substeps,
+        stats.steady_substeps,
+        stats.steady_distance_sq,
+        stats.steady_bearing_sq,
+    )
+    return _build_physics_args(
+        config, parents, robots, episode, step, accum, DIVERGENCE_LIMIT, zero_persists
+    )
 
 
-def sense_buffers(config: EnvConfig, parents: np.ndarray, st: SimState, poses: np.ndarray,
-                  velocities: np.ndarray) -> cs.SensingBuffers:
+def sense_buffers(
+    config: EnvConfig, parents: np.ndarray, st: SimState, poses: np.ndarray, velocities: np.ndarray
+) -> cs.SensingBuffers:
     """The compiled sensing of the current state (updates ``st.held``)."""
-    return cs.sense_buffers(config, st.time, poses, velocities, st.episode.obstacles, parents,
-                            st.held, st.episode.seeds, st.ticks)
+    return cs.sense_buffers(
+        config,
+        st.time,
+        poses,
+        velocities,
+        st.episode.obstacles,
+        parents,
+        st.held,
+        st.episode.seeds,
+        st.ticks,
+    )
 
 
-def fused_step(config: EnvConfig, st: SimState, physics: PhysicsArgs, compiled: Any,
-               controller: Any, residual: es.ResidualArgs, reference: es.ReferenceArgs,
-               prev: cs.SensingBuffers) -> tuple[np.ndarray, np.ndarray, cs.SensingBuffers]:
+def fused_step(
+    config: EnvConfig,
+    st: SimState,
+    physics: PhysicsArgs,
+    compiled: Any,
+    controller: Any,
+    residual: es.ResidualArgs,
+    reference: es.ReferenceArgs,
+    prev: cs.SensingBuffers,
+) -> tuple[np.ndarray, np.ndarray, cs.SensingBuffers]:
     """One env step in one compiled call: ``compiled`` = ``(env_step, state)`` from the
     controller's ``compiled_env_step()``, ``prev`` the sensing buffers of the last record;
     returns the end-of-step robot arrays (B, N, 3), (B, N, 2) and sensing buffers, and
@@ -84,19 +122,39 @@ def fused_step(config: EnvConfig, st: SimState, physics: PhysicsArgs, compiled: 
     b, f = st.followers.shape[:2]
     params, formation, k_obs, k_nb = cs.config_arrays(config)
     poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-    held = es.HeldArrays(*(np.array(x, dtype=np.float64, order="C")
-                           for x in (st.held.distance, st.held.bearing, st.held.heading_diff)))
+    held = es.HeldArrays(
+        *(
+            np.array(x, dtype=np.float64, order="C")
+            for x in (st.held.distance, st.held.bearing, st.held.heading_diff)
+        )
+    )
     robots = physics.robots
     args = es.EnvStepArgs(
-        n_ticks=sim.substeps // sim.controller_every, block=sim.controller_every,
-        dt=sim.controller_dt, saturate=bool(config.action.saturate),
-        tau_max=float(config.action.torque_limit), residual=residual, reference=reference,
-        inner=np.empty((b, f, 2)), command=np.empty((b, f, 2)),
-        robot=es.RobotBuffers(robots.time, robots.leader_pose, robots.followers,
-                              physics.episode.leader, poses, vel),
-        sense=es.SenseArgs(params, formation, physics.parents, physics.episode.obstacles,
-                           contiguous(st.episode.seeds, np.int64), robots.ticks),
-        held=held, prev=prev, cur=cs.new_buffers(b, f, k_obs, k_nb), physics=physics)
+        n_ticks=sim.substeps // sim.controller_every,
+        block=sim.controller_every,
+        dt=sim.controller_dt,
+        saturate=bool(config.action.saturate),
+        tau_max=float(config.action.torque_limit),
+        residual=residual,
+        reference=reference,
+        inner=np.empty((b, f, 2)),
+        command=np.empty((b, f, 2)),
+        robot=es.RobotBuffers(
+            robots.time, robots.leader_pose, robots.followers, physics.episode.leader, poses, vel
+        ),
+        sense=es.SenseArgs(
+            params,
+            formation,
+            physics.parents,
+            physics.episode.obstacles,
+            contiguous(st.episode.seeds, np.int64),
+            robots.ticks,
+        ),
+        held=held,
+        prev=prev,
+        cur=cs.new_buffers(b, f, k_obs, k_nb),
+        physics=physics,
+    )
     es.run(env_step, args, state)
     controller.compiled_done(state, args.inner)
     st.inner_torque = args.inner
@@ -108,12 +166,24 @@ def residual_args(start: np.ndarray, end: np.ndarray, linear: bool) -> es.Residu
     return es.ResidualArgs(contiguous(start), contiguous(end), bool(linear))
 
 
-def reference_args(enabled: bool, start: np.ndarray, target: np.ndarray, rates: np.ndarray,
-                   gain: float) -> es.ReferenceArgs:
-    return es.ReferenceArgs(bool(enabled), contiguous(start), contiguous(target),
-                            contiguous(rates), float(gain), np.array(start, dtype=np.float64,
-                                                                     order="C", copy=True))
+def reference_args(
+    enabled: bool, start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: float
+) -> es.ReferenceArgs:
+    return es.ReferenceArgs(
+        bool(enabled),
+        contiguous(start),
+        contiguous(target),
+        contiguous(rates),
+        float(gain),
+        np.array(start, dtype=np.float64, order="C", copy=True),
+    )
 
 
-__all__ = ["fused_step", "physics_args", "reference_args", "residual_args", "sense_buffers",
-           "writable"]
+__all__ = [
+    "fused_step",
+    "physics_args",
+    "reference_args",
+    "residual_args",
+    "sense_buffers",
+    "writable",
+]

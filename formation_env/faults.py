@@ -39,9 +39,12 @@ class FaultSchedule:
 def _empty(num_followers: int, m: int) -> dict[str, np.ndarray]:
     shape = (num_followers, 2, m)
     return {
-        "start": np.full(shape, np.inf), "end": np.full(shape, np.inf),
-        "effectiveness": np.ones(shape), "bias": np.zeros(shape),
-        "bias_amplitude": np.zeros(shape), "bias_frequency": np.zeros(shape),
+        "start": np.full(shape, np.inf),
+        "end": np.full(shape, np.inf),
+        "effectiveness": np.ones(shape),
+        "bias": np.zeros(shape),
+        "bias_amplitude": np.zeros(shape),
+        "bias_frequency": np.zeros(shape),
     }
 
 
@@ -50,9 +53,12 @@ def paper_intervals(config: EnvConfig) -> tuple[FaultInterval, ...]:
     80 s scenario to the episode duration and mapped onto followers 0-2 (cycled for more)."""
     s = config.sim.duration / 80.0
     base = [
-        (0, 0, 25, 35, 0.6, 1.0, 0.0, 0.0), (0, 0, 55, 65, 0.6, 1.0, 0.0, 0.0),
-        (1, 1, 10, 20, 0.5, -1.0, 0.0, 0.0), (1, 1, 42, 50, 0.5, -1.0, 0.0, 0.0),
-        (2, 0, 60, 70, 0.7, 0.0, 0.5, 0.5), (2, 1, 60, 70, 0.7, 0.0, 0.5, 0.5),
+        (0, 0, 25, 35, 0.6, 1.0, 0.0, 0.0),
+        (0, 0, 55, 65, 0.6, 1.0, 0.0, 0.0),
+        (1, 1, 10, 20, 0.5, -1.0, 0.0, 0.0),
+        (1, 1, 42, 50, 0.5, -1.0, 0.0, 0.0),
+        (2, 0, 60, 70, 0.7, 0.0, 0.5, 0.5),
+        (2, 1, 60, 70, 0.7, 0.0, 0.5, 0.5),
     ]
     out = []
     n = config.num_followers
@@ -68,8 +74,10 @@ def _fill(arr: dict[str, np.ndarray], intervals: tuple[FaultInterval, ...]) -> N
     for iv in sorted(intervals, key=lambda i: (i.follower, i.wheel, i.start)):
         j = count[iv.follower, iv.wheel]
         if j > 0 and iv.start < arr["end"][iv.follower, iv.wheel, j - 1]:
-            raise ValueError(f"faults.intervals: intervals of follower {iv.follower} wheel "
-                             f"{iv.wheel} overlap at t = {iv.start}; they must be disjoint")
+            raise ValueError(
+                f"faults.intervals: intervals of follower {iv.follower} wheel "
+                f"{iv.wheel} overlap at t = {iv.start}; they must be disjoint"
+            )
         for name in ("start", "end", "effectiveness", "bias", "bias_amplitude", "bias_frequency"):
             arr[name][iv.follower, iv.wheel, j] = getattr(iv, name)
         count[iv.follower, iv.wheel] += 1
@@ -109,8 +117,9 @@ def sample_faults(config: EnvConfig, rng: np.random.Generator) -> dict[str, np.n
         start = np.arange(m) * slot + (slot - dur) * u[..., 2]
         arr["start"] = np.where(present, start, np.inf)
         arr["end"] = np.where(present, start + dur, np.inf)
-        arr["effectiveness"] = fc.effectiveness_floor + (
-            fc.effectiveness_ceiling - fc.effectiveness_floor) * u[..., 3]
+        arr["effectiveness"] = (
+            fc.effectiveness_floor + (fc.effectiveness_ceiling - fc.effectiveness_floor) * u[..., 3]
+        )
         arr["bias"] = fc.max_bias * (2.0 * u[..., 4] - 1.0)
     return arr
 
@@ -133,8 +142,9 @@ def disturbance_width(config: DisturbanceConfig) -> int:
     return config.components if config.kind == "random" else 1
 
 
-def sample_disturbance(config: DisturbanceConfig, num_followers: int,
-                       rng: np.random.Generator) -> dict[str, np.ndarray]:
+def sample_disturbance(
+    config: DisturbanceConfig, num_followers: int, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
     """One episode's disturbance parameters, arrays (F, 2, C)."""
     c = disturbance_width(config)
     shape = (num_followers, 2, c)
@@ -144,8 +154,11 @@ def sample_disturbance(config: DisturbanceConfig, num_followers: int,
         return {"amplitude": np.zeros(shape), "frequency": np.zeros(shape), "phase": phase}
     if config.kind == "sinusoid":
         freq = np.broadcast_to(np.asarray(config.frequency, dtype=float)[None, :, None], shape)
-        return {"amplitude": np.broadcast_to(amp, shape).copy(), "frequency": freq.copy(),
-                "phase": phase}
+        return {
+            "amplitude": np.broadcast_to(amp, shape).copy(),
+            "frequency": freq.copy(),
+            "phase": phase,
+        }
     weights = rng.uniform(0.2, 1.0, shape)
     weights = weights / weights.sum(axis=-1, keepdims=True)
     freq = rng.uniform(0.05, 1.0, shape) * config.max_frequency

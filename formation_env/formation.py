@@ -17,8 +17,9 @@ if TYPE_CHECKING:
     from formation_env.config import EnvConfig, FormationConfig
 
 
-def desired(formation: "FormationConfig", t: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def desired(
+    formation: FormationConfig, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(d_des, psi_des, d_des_rate, psi_des_rate), each (B, F), at times ``t`` (B,)."""
     d0 = np.asarray(formation.distance, dtype=float)[None, :]
     p0 = np.asarray(formation.bearing, dtype=float)[None, :]
@@ -26,7 +27,12 @@ def desired(formation: "FormationConfig", t: np.ndarray
     if formation.switch_time is None:
         shape = np.broadcast_shapes(t.shape, d0.shape)
         zeros = np.zeros(shape)
-        return np.broadcast_to(d0, shape).copy(), np.broadcast_to(p0, shape).copy(), zeros, zeros.copy()
+        return (
+            np.broadcast_to(d0, shape).copy(),
+            np.broadcast_to(p0, shape).copy(),
+            zeros,
+            zeros.copy(),
+        )
     d1 = np.asarray(formation.switch_distance, dtype=float)[None, :]
     p1 = np.asarray(formation.switch_bearing, dtype=float)[None, :]
     T = formation.switch_duration
@@ -37,9 +43,12 @@ def desired(formation: "FormationConfig", t: np.ndarray
     return d0 + (d1 - d0) * s, p0 + (p1 - p0) * s, (d1 - d0) * s_rate, (p1 - p0) * s_rate
 
 
-def nominal_slots(formation: "FormationConfig", axle_offset: float,
-                  distance: tuple[float, ...] | None = None,
-                  bearing: tuple[float, ...] | None = None) -> np.ndarray:
+def nominal_slots(
+    formation: FormationConfig,
+    axle_offset: float,
+    distance: tuple[float, ...] | None = None,
+    bearing: tuple[float, ...] | None = None,
+) -> np.ndarray:
     """Centres of mass (F + 1, 2) of every robot in its slot, root leader at the origin
     heading +x, all headings equal (straight motion). Row 0 is the root leader."""
     distance = formation.distance if distance is None else distance
@@ -49,12 +58,13 @@ def nominal_slots(formation: "FormationConfig", axle_offset: float,
     for k in range(n):
         p = formation.parents[k]
         leader_pose = np.array([pos[p, 0], pos[p, 1], 0.0])
-        pos[k + 1] = slot_position(leader_pose, np.float64(distance[k]), np.float64(bearing[k]),
-                                   axle_offset)
+        pos[k + 1] = slot_position(
+            leader_pose, np.float64(distance[k]), np.float64(bearing[k]), axle_offset
+        )
     return pos
 
 
-def check_slot_spacing(config: "EnvConfig") -> None:
+def check_slot_spacing(config: EnvConfig) -> None:
     """Raise ValueError if any two robots' nominal slots are within R_m (only leader-follower
     pairs are protected by the funnels, docs/paper_mapping.md):
     only tree edges are protected by the funnels, so such a formation designs a
@@ -62,10 +72,10 @@ def check_slot_spacing(config: "EnvConfig") -> None:
     R = config.sensing.collision_radius
     a = config.model.robot.axle_offset
     f = config.formation
-    shapes = [(f.distance, f.bearing)]
+    shapes = [("formation", f.distance, f.bearing)]
     if f.switch_time is not None:
-        shapes.append((f.switch_distance, f.switch_bearing))  # type: ignore[arg-type]
-    for label, (dist, bear) in zip(("formation", "formation.switch"), shapes):
+        shapes.append(("formation.switch", f.switch_distance, f.switch_bearing))  # type: ignore[arg-type]
+    for label, dist, bear in shapes:
         pos = nominal_slots(f, a, dist, bear)
         diff = pos[:, None, :] - pos[None, :, :]
         gap = np.hypot(diff[..., 0], diff[..., 1])
@@ -75,4 +85,5 @@ def check_slot_spacing(config: "EnvConfig") -> None:
             names = ["leader"] + [f"follower_{k}" for k in range(len(f.parents))]
             raise ValueError(
                 f"{label}: nominal slots of {names[min(i, j)]} and {names[max(i, j)]} are "
-                f"{gap[i, j]:.3f} m apart; every pair must be more than collision_radius = {R} m")
+                f"{gap[i, j]:.3f} m apart; every pair must be more than collision_radius = {R} m"
+            )

@@ -18,17 +18,20 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - angle, TWO_PI)
 
 
-def rear_axle_point(x: np.ndarray, y: np.ndarray, theta: np.ndarray,
-                    axle_offset: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def rear_axle_point(
+    x: np.ndarray, y: np.ndarray, theta: np.ndarray, axle_offset: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(x_bar, y_bar) = centre of mass minus a along the heading [m]."""
     return x - axle_offset * np.cos(theta), y - axle_offset * np.sin(theta)
 
 
-def distance_bearing(leader_pose: np.ndarray, follower_pose: np.ndarray,
-                     axle_offset: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def distance_bearing(
+    leader_pose: np.ndarray, follower_pose: np.ndarray, axle_offset: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """d_ij [m] and psi_ij [rad] from poses [..., 3] = (x, y, theta)."""
-    xb, yb = rear_axle_point(leader_pose[..., 0], leader_pose[..., 1], leader_pose[..., 2],
-                             axle_offset)
+    xb, yb = rear_axle_point(
+        leader_pose[..., 0], leader_pose[..., 1], leader_pose[..., 2], axle_offset
+    )
     dx = xb - follower_pose[..., 0]
     dy = yb - follower_pose[..., 1]
     distance = np.hypot(dx, dy)
@@ -36,24 +39,41 @@ def distance_bearing(leader_pose: np.ndarray, follower_pose: np.ndarray,
     return distance, bearing
 
 
-def slot_position(leader_pose: np.ndarray, distance: np.ndarray, bearing: np.ndarray,
-                  axle_offset: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def slot_position(
+    leader_pose: np.ndarray,
+    distance: np.ndarray,
+    bearing: np.ndarray,
+    axle_offset: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Follower centre of mass at (distance, bearing) from the leader: inverse of
     :func:`distance_bearing`."""
-    xb, yb = rear_axle_point(leader_pose[..., 0], leader_pose[..., 1], leader_pose[..., 2],
-                             axle_offset)
+    xb, yb = rear_axle_point(
+        leader_pose[..., 0], leader_pose[..., 1], leader_pose[..., 2], axle_offset
+    )
     direction = leader_pose[..., 2] - bearing  # direction from follower to leader point
     return xb - distance * np.cos(direction), yb - distance * np.sin(direction)
 
 
-def relative_rates(distance: np.ndarray, bearing: np.ndarray, heading_diff: np.ndarray,
-                   v_follower: np.ndarray, w_follower: np.ndarray, v_leader: np.ndarray,
-                   w_leader: np.ndarray, axle_offset: float | np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def relative_rates(
+    distance: np.ndarray,
+    bearing: np.ndarray,
+    heading_diff: np.ndarray,
+    v_follower: np.ndarray,
+    w_follower: np.ndarray,
+    v_leader: np.ndarray,
+    w_leader: np.ndarray,
+    axle_offset: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (5): (d_dot, psi_dot) with phi = psi - theta_ij."""
     phi = bearing - heading_diff
-    d_dot = -v_follower * np.cos(phi) + axle_offset * w_follower * np.sin(phi) \
+    d_dot = (
+        -v_follower * np.cos(phi)
+        + axle_offset * w_follower * np.sin(phi)
         + v_leader * np.cos(bearing)
-    psi_dot = (v_follower * np.sin(phi) + axle_offset * w_follower * np.cos(phi)
-               - v_leader * np.sin(bearing)) / distance + w_leader
+    )
+    psi_dot = (
+        v_follower * np.sin(phi)
+        + axle_offset * w_follower * np.cos(phi)
+        - v_leader * np.sin(bearing)
+    ) / distance + w_leader
     return d_dot, psi_dot

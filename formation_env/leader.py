@@ -31,9 +31,10 @@ class LeaderParams:
     random_phase: np.ndarray
 
     @staticmethod
-    def stack(items: list["LeaderParams"]) -> "LeaderParams":
-        return LeaderParams(**{f.name: np.stack([getattr(p, f.name) for p in items])
-                               for f in fields(LeaderParams)})
+    def stack(items: list[LeaderParams]) -> LeaderParams:
+        return LeaderParams(
+            **{f.name: np.stack([getattr(p, f.name) for p in items]) for f in fields(LeaderParams)}
+        )
 
 
 def sample_leader(config: LeaderConfig, rng: np.random.Generator) -> LeaderParams:
@@ -47,11 +48,17 @@ def sample_leader(config: LeaderConfig, rng: np.random.Generator) -> LeaderParam
     freq = 2.0 * np.pi / (config.period * rng.uniform(0.5, 2.0, _N_RANDOM))
     rphase = rng.uniform(-np.pi, np.pi, _N_RANDOM)
     return LeaderParams(
-        kind=np.asarray(LEADER_KINDS.index(config.kind)), speed=np.asarray(speed),
-        ramp_time=np.asarray(config.ramp_time), turn_rate=np.asarray(turn),
-        period=np.asarray(config.period), phase=np.asarray(phase),
-        turn_time=np.asarray(config.turn_time), random_amplitude=amp,
-        random_frequency=freq, random_phase=rphase)
+        kind=np.asarray(LEADER_KINDS.index(config.kind)),
+        speed=np.asarray(speed),
+        ramp_time=np.asarray(config.ramp_time),
+        turn_rate=np.asarray(turn),
+        period=np.asarray(config.period),
+        phase=np.asarray(phase),
+        turn_time=np.asarray(config.turn_time),
+        random_amplitude=amp,
+        random_frequency=freq,
+        random_phase=rphase,
+    )
 
 
 def leader_velocity(p: LeaderParams, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,10 +70,12 @@ def leader_velocity(p: LeaderParams, t: np.ndarray) -> tuple[np.ndarray, np.ndar
     w = np.zeros_like(t)
     w = np.where(k == LEADER_KINDS.index("circle"), p.turn_rate, w)
     w = np.where(k == LEADER_KINDS.index("sinusoid"), p.turn_rate * np.sin(two_pi_t + p.phase), w)
-    w = np.where(k == LEADER_KINDS.index("figure_eight"),
-                 (2.0 * np.pi**2 / p.period) * np.sin(two_pi_t), w)
-    rand = np.sum(p.random_amplitude * np.sin(p.random_frequency * t[..., None] + p.random_phase),
-                  axis=-1)
+    w = np.where(
+        k == LEADER_KINDS.index("figure_eight"), (2.0 * np.pi**2 / p.period) * np.sin(two_pi_t), w
+    )
+    rand = np.sum(
+        p.random_amplitude * np.sin(p.random_frequency * t[..., None] + p.random_phase), axis=-1
+    )
     w = np.where(k == LEADER_KINDS.index("random"), rand, w)
     turn = p.turn_rate * (1.0 - np.exp(-np.maximum(t - p.turn_time, 0.0)))
     w = np.where(k == LEADER_KINDS.index("straight_turn"), turn, w)

@@ -43,16 +43,17 @@ Definitions (per episode; an evaluation then averages over episodes):
   ``SUCCESS_SLOT_ERROR``; the benchmark tasks without obstacles on the slots (``default``,
   ``chain-4``, ``large``) judge with 0.25 m (``formation_env.tasks``).
 
-Why the default ``SUCCESS_SLOT_ERROR`` = 1.0 m (a third of the 3 m spacing), measured with the PPC on
-the 32 held-out episodes of every task of :mod:`formation_env.tasks`: where it holds the
+Why the default ``SUCCESS_SLOT_ERROR`` = 1.0 m (a third of the 3 m spacing), measured with
+the PPC on the 32 held-out episodes of every task of :mod:`formation_env.tasks`: where it holds the
 formation its slot-error RMS is 0.05-0.10 m without obstacles (``default``, ``chain-4``)
 and 0.33-0.98 m in its collision-free episodes with obstacles (``faults-heavy``,
 ``obstacle-behind``). There the nominal slot runs through an obstacle inside the window,
 so every collision-free policy must leave it: the clearance of the ideal formation's slot
 paths alone forces a slot-error RMS above 0.25 m (8 % of the spacing) in 17/32, 32/32 and
 32/32 episodes of ``faults-heavy``, ``obstacle-behind`` and ``obstacles-simultaneous``,
-and a bound that tight would fail every safe policy there. Where the formation is abandoned the slot-error RMS is 1.3 m and
-more: one wing follower of three turned to bearing 0 gives 1.33 m, turned past its leader
+and a bound that tight would fail every safe policy there. Where the formation is
+abandoned the slot-error RMS is 1.3 m and more: one wing follower of three turned to
+bearing 0 gives 1.33 m, turned past its leader
 to the other side 1.66 m (at an unchanged distance-error RMS of 0.025 m), the lost chains
 of ``large`` 2.6-8.5 m. Temporary detours and a permanent offset of similar RMS are not
 told apart: ``slot_error_max`` and the RMS itself stay in every table.
@@ -78,8 +79,9 @@ def window_start(duration: float) -> float:
     return 0.5 * duration - 1e-9
 
 
-def slot_error_sq(distance: np.ndarray, desired_distance: np.ndarray,
-                  bearing_error: np.ndarray) -> np.ndarray:
+def slot_error_sq(
+    distance: np.ndarray, desired_distance: np.ndarray, bearing_error: np.ndarray
+) -> np.ndarray:
     """Squared world-frame distance [m^2] from a follower to its slot, elementwise (any
     shape): ``e_d^2 + 4 d d_des sin^2(e_psi / 2)`` with ``distance`` d [m] the true d_ij,
     ``desired_distance`` d_des [m] and ``bearing_error`` e_psi [rad], e_d = d - d_des (the
@@ -94,8 +96,9 @@ def slot_error_sq(distance: np.ndarray, desired_distance: np.ndarray,
     return out
 
 
-def slot_error(distance: np.ndarray, desired_distance: np.ndarray, bearing_error: np.ndarray
-               ) -> np.ndarray:
+def slot_error(
+    distance: np.ndarray, desired_distance: np.ndarray, bearing_error: np.ndarray
+) -> np.ndarray:
     """World-frame distance [m] from a follower to its slot (:func:`slot_error_sq`)."""
     return np.sqrt(slot_error_sq(distance, desired_distance, bearing_error))
 
@@ -123,18 +126,26 @@ class EpisodeStats:
     steady_slot_sq_max: np.ndarray  # (B, F) max slot error^2 over them [m^2] (0 before any)
 
     @staticmethod
-    def zeros(b: int, f: int) -> "EpisodeStats":
+    def zeros(b: int, f: int) -> EpisodeStats:
         return EpisodeStats(
-            substeps=np.zeros(b, dtype=np.int64), torque_sq_sum=np.zeros((b, f, 2)),
-            torque_variation=np.zeros((b, f, 2)), steady_substeps=np.zeros(b, dtype=np.int64),
-            steady_distance_sq=np.zeros((b, f)), steady_bearing_sq=np.zeros((b, f)),
-            min_clearance=np.full((b, f), np.inf), ever_disconnected=np.zeros((b, f), bool),
-            ever_collided=np.zeros((b, f), bool), ever_obstacle_hit=np.zeros((b, f), bool),
-            peak_torque=np.zeros((b, f)), diverged=np.zeros(b, bool),
-            steady_steps=np.zeros(b, dtype=np.int64), steady_slot_sq=np.zeros((b, f)),
-            steady_slot_sq_max=np.zeros((b, f)))
+            substeps=np.zeros(b, dtype=np.int64),
+            torque_sq_sum=np.zeros((b, f, 2)),
+            torque_variation=np.zeros((b, f, 2)),
+            steady_substeps=np.zeros(b, dtype=np.int64),
+            steady_distance_sq=np.zeros((b, f)),
+            steady_bearing_sq=np.zeros((b, f)),
+            min_clearance=np.full((b, f), np.inf),
+            ever_disconnected=np.zeros((b, f), bool),
+            ever_collided=np.zeros((b, f), bool),
+            ever_obstacle_hit=np.zeros((b, f), bool),
+            peak_torque=np.zeros((b, f)),
+            diverged=np.zeros(b, bool),
+            steady_steps=np.zeros(b, dtype=np.int64),
+            steady_slot_sq=np.zeros((b, f)),
+            steady_slot_sq_max=np.zeros((b, f)),
+        )
 
-    def fold(self, events: "StepEvents") -> None:
+    def fold(self, events: StepEvents) -> None:
         """Add one env step's events to the episode's."""
         self.ever_collided |= events.collided
         self.ever_obstacle_hit |= events.obstacle_hit
@@ -143,9 +154,14 @@ class EpisodeStats:
         self.diverged |= events.diverged
 
 
-def fold_slot_errors(stats: EpisodeStats, time: np.ndarray, duration: float,
-                     distance: np.ndarray, desired_distance: np.ndarray,
-                     bearing_error: np.ndarray) -> None:
+def fold_slot_errors(
+    stats: EpisodeStats,
+    time: np.ndarray,
+    duration: float,
+    distance: np.ndarray,
+    desired_distance: np.ndarray,
+    bearing_error: np.ndarray,
+) -> None:
     """Add one env step's end-of-step slot errors (:func:`slot_error`) to the window
     accumulators of the environments whose ``time`` (B,) [s] is in the steady-state window
     of a ``duration`` [s] episode (:func:`window_start`); ``distance``, ``desired_distance``
@@ -179,23 +195,39 @@ class StepEvents:
     diverged: np.ndarray
 
     @staticmethod
-    def zeros(b: int, f: int) -> "StepEvents":
+    def zeros(b: int, f: int) -> StepEvents:
         connected, min_clear = np.empty((b, f), bool), np.empty((b, f))
         connected.fill(True)  # (np.ones and np.full cost several times np.zeros at B = 1)
         min_clear.fill(np.inf)
-        return StepEvents(np.zeros((b, f), bool), np.zeros((b, f), bool), connected, min_clear,
-                          np.zeros((b, f)), np.zeros((b, f)), np.zeros(b, bool))
+        return StepEvents(
+            np.zeros((b, f), bool),
+            np.zeros((b, f), bool),
+            connected,
+            min_clear,
+            np.zeros((b, f)),
+            np.zeros((b, f)),
+            np.zeros(b, bool),
+        )
 
     @property
     def cost(self) -> np.ndarray:
         """(B, F) constraints violated this step: robot collision, obstacle, connectivity,
         plus 1 where the closed loop diverged."""
-        return self.collided.astype(np.int64) + self.obstacle_hit + (~self.connected_all) \
+        return (
+            self.collided.astype(np.int64)
+            + self.obstacle_hit
+            + (~self.connected_all)
             + self.diverged[:, None]
+        )
 
 
-def episode_metrics(stats: EpisodeStats, time: np.ndarray, followers: np.ndarray, b: int,
-                    success_slot_error: float = SUCCESS_SLOT_ERROR) -> dict[str, Any]:
+def episode_metrics(
+    stats: EpisodeStats,
+    time: np.ndarray,
+    followers: np.ndarray,
+    b: int,
+    success_slot_error: float = SUCCESS_SLOT_ERROR,
+) -> dict[str, Any]:
     """The metrics of environment ``b``'s episode (module docstring); ``time`` (B,) [s] and
     ``followers`` (B, F, 5) are the simulator's state at its end; ``success_slot_error``
     [m] the success bound (the scenario's ``success.slot_error``)."""
@@ -235,19 +267,37 @@ def episode_metrics(stats: EpisodeStats, time: np.ndarray, followers: np.ndarray
         "torque_variation": float(s.torque_variation[b].sum()) / (2 * f * max(duration, 1e-12)),
         "peak_torque": float(s.peak_torque[b].max()),
         "diverged": diverged,
-        "success": is_success(robot, obstacle, connected, diverged, slot_rms,
-                              success_slot_error),
+        "success": is_success(robot, obstacle, connected, diverged, slot_rms, success_slot_error),
     }
 
 
-def is_success(robot_collision: bool, obstacle_collision: bool, connected: bool,
-               diverged: bool, slot_error_rms: float,
-               bound: float = SUCCESS_SLOT_ERROR) -> bool:
+def is_success(
+    robot_collision: bool,
+    obstacle_collision: bool,
+    connected: bool,
+    diverged: bool,
+    slot_error_rms: float,
+    bound: float = SUCCESS_SLOT_ERROR,
+) -> bool:
     """An episode's ``success`` (module docstring): safe, connected, finite, and its
     ``slot_error_rms`` [m] at most ``bound`` [m] (NaN, no window: False)."""
-    return (not robot_collision and not obstacle_collision and connected and not diverged
-            and bool(slot_error_rms <= bound))
+    return (
+        not robot_collision
+        and not obstacle_collision
+        and connected
+        and not diverged
+        and bool(slot_error_rms <= bound)
+    )
 
 
-__all__ = ["SUCCESS_SLOT_ERROR", "EpisodeStats", "StepEvents", "episode_metrics",
-           "fold_slot_errors", "is_success", "slot_error", "slot_error_sq", "window_start"]
+__all__ = [
+    "SUCCESS_SLOT_ERROR",
+    "EpisodeStats",
+    "StepEvents",
+    "episode_metrics",
+    "fold_slot_errors",
+    "is_success",
+    "slot_error",
+    "slot_error_sq",
+    "window_start",
+]

@@ -29,21 +29,26 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
         return z ^ (z >> np.uint64(31))
 
 
-def uniform(seeds: np.ndarray, tick: np.ndarray | int, stream: int,
-            shape_tail: tuple[int, ...]) -> np.ndarray:
+def uniform(
+    seeds: np.ndarray, tick: np.ndarray | int, stream: int, shape_tail: tuple[int, ...]
+) -> np.ndarray:
     """Uniform [0, 1) of shape (B, *shape_tail) for episode ``seeds`` (B,) at ``tick``
     (scalar or (B,), e.g. each episode's own sub-step counter)."""
     n = int(np.prod(shape_tail)) if shape_tail else 1
     idx = np.arange(n, dtype=np.uint64).reshape(shape_tail) if shape_tail else np.uint64(0)
     with np.errstate(over="ignore"):
-        base = _splitmix64(seeds.astype(np.uint64) * np.uint64(0x100000001B3)
-                           + np.uint64(stream) * np.uint64(0xD1B54A32D192ED03))
+        base = _splitmix64(
+            seeds.astype(np.uint64) * np.uint64(0x100000001B3)
+            + np.uint64(stream) * np.uint64(0xD1B54A32D192ED03)
+        )
         key = _splitmix64(base + np.asarray(tick).astype(np.uint64))
         bits = _splitmix64(key.reshape((-1,) + (1,) * len(shape_tail)) + idx)
     return (bits >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
-def normal(seeds: np.ndarray, tick: np.ndarray | int, stream: int, shape_tail: tuple[int, ...]) -> np.ndarray:
+def normal(
+    seeds: np.ndarray, tick: np.ndarray | int, stream: int, shape_tail: tuple[int, ...]
+) -> np.ndarray:
     """Standard normal (Box-Muller) of shape (B, *shape_tail)."""
     u1 = uniform(seeds, tick, 2 * stream, shape_tail)
     u2 = uniform(seeds, tick, 2 * stream + 1, shape_tail)

@@ -73,8 +73,14 @@ def observation_size(config: EnvConfig, controller_features: int = 0) -> int:
     return n
 
 
-def extra_features(config: EnvConfig, s: Sensing, reference_offset: np.ndarray,
-                   reference_target: np.ndarray, controller: Any, out: np.ndarray) -> None:
+def extra_features(
+    config: EnvConfig,
+    s: Sensing,
+    reference_offset: np.ndarray,
+    reference_target: np.ndarray,
+    controller: Any,
+    out: np.ndarray,
+) -> None:
     """Write the optional features (module docstring) into ``out[..., base_size:]``
     (B, F, obs) float32, in place; ``reference_offset`` and ``reference_target`` (B, F, 2)
     [m, rad]; ``controller`` offers ``features()`` (B, F, n) when
@@ -83,28 +89,44 @@ def extra_features(config: EnvConfig, s: Sensing, reference_offset: np.ndarray,
     parts: list[np.ndarray] = []
     if config.observation.neighbors:
         mask = s.neighbor_mask.astype(float)
-        parts.append(np.stack([mask, s.neighbor_distance / config.sensing.comm_range,
-                               np.sin(s.neighbor_bearing) * mask,
-                               np.cos(s.neighbor_bearing) * mask], axis=-1
-                              ).reshape(s.distance.shape + (-1,)))
+        parts.append(
+            np.stack(
+                [
+                    mask,
+                    s.neighbor_distance / config.sensing.comm_range,
+                    np.sin(s.neighbor_bearing) * mask,
+                    np.cos(s.neighbor_bearing) * mask,
+                ],
+                axis=-1,
+            ).reshape(s.distance.shape + (-1,))
+        )
     if config.action.mode == "reference":
         act = config.action
         scale = np.array([act.reference_distance, act.reference_bearing])
-        parts.append(np.divide(reference_offset, scale, out=np.zeros_like(reference_offset),
-                               where=scale > 0))
+        parts.append(
+            np.divide(reference_offset, scale, out=np.zeros_like(reference_offset), where=scale > 0)
+        )
         if act.reference_command == "increment":
-            parts.append(np.divide(reference_target, scale,
-                                   out=np.zeros_like(reference_target), where=scale > 0))
+            parts.append(
+                np.divide(
+                    reference_target, scale, out=np.zeros_like(reference_target), where=scale > 0
+                )
+            )
     if config.observation.controller_state and controller is not None:
         parts.append(np.asarray(controller.features(), dtype=float))
     for part in parts:
         n = int(part.shape[-1])
-        out[..., i:i + n] = np.clip(part, -OBS_LIMIT, OBS_LIMIT)
+        out[..., i : i + n] = np.clip(part, -OBS_LIMIT, OBS_LIMIT)
         i += n
 
 
-def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool = False,
-            size: int | None = None) -> np.ndarray:
+def observe(
+    config: EnvConfig,
+    s: Sensing,
+    inner_torque: np.ndarray,
+    fast: bool = False,
+    size: int | None = None,
+) -> np.ndarray:
     """(B, F, ``size``) float32 with the base layout filled (``size`` default: the base
     layout's length; :func:`extra_features` fills the rest). ``fast``: the compiled mirror
     :func:`formation_env.compiled.observation.observe_block` (same features; numba
@@ -113,30 +135,66 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
     size = n_base if size is None else size
     if fast and jit.AVAILABLE:
         c = jit.contiguous
-        out = (np.empty if size == n_base else np.zeros)(s.distance.shape + (size,),
-                                                         dtype=np.float32)
-        observe_block(OBS_LIMIT, float(config.sensing.comm_range),
-                      float(config.action.torque_limit), c(s.distance), c(s.desired_distance),
-                      c(s.bearing), c(s.desired_bearing), c(s.heading_diff), c(s.v),
-                      c(s.omega), c(s.leader_v), c(s.leader_omega), c(s.connected, np.bool_),
-                      c(s.obstacle_distance), c(s.obstacle_bearing), c(s.obstacle_radius),
-                      c(s.obstacle_mask, np.bool_), c(inner_torque), out)
+        out = (np.empty if size == n_base else np.zeros)(
+            s.distance.shape + (size,), dtype=np.float32
+        )
+        observe_block(
+            OBS_LIMIT,
+            float(config.sensing.comm_range),
+            float(config.action.torque_limit),
+            c(s.distance),
+            c(s.desired_distance),
+            c(s.bearing),
+            c(s.desired_bearing),
+            c(s.heading_diff),
+            c(s.v),
+            c(s.omega),
+            c(s.leader_v),
+            c(s.leader_omega),
+            c(s.connected, np.bool_),
+            c(s.obstacle_distance),
+            c(s.obstacle_bearing),
+            c(s.obstacle_radius),
+            c(s.obstacle_mask, np.bool_),
+            c(inner_torque),
+            out,
+        )
         return out
     D = config.sensing.comm_range
     tau = config.action.torque_limit
     e_d = s.distance - s.desired_distance
     e_psi = wrap_angle(s.bearing - s.desired_bearing)
-    base = np.stack([
-        e_d, np.sin(e_psi), np.cos(e_psi), np.sin(s.heading_diff), np.cos(s.heading_diff),
-        s.v, s.omega, s.leader_v, s.leader_omega, s.connected.astype(float), s.distance / D,
-        s.desired_distance / D, s.desired_bearing / (np.pi / 2),
-        inner_torque[..., 0] / tau, inner_torque[..., 1] / tau,
-    ], axis=-1)
+    base = np.stack(
+        [
+            e_d,
+            np.sin(e_psi),
+            np.cos(e_psi),
+            np.sin(s.heading_diff),
+            np.cos(s.heading_diff),
+            s.v,
+            s.omega,
+            s.leader_v,
+            s.leader_omega,
+            s.connected.astype(float),
+            s.distance / D,
+            s.desired_distance / D,
+            s.desired_bearing / (np.pi / 2),
+            inner_torque[..., 0] / tau,
+            inner_torque[..., 1] / tau,
+        ],
+        axis=-1,
+    )
     mask = s.obstacle_mask.astype(float)
-    obst = np.stack([
-        mask, s.obstacle_distance / D, np.sin(s.obstacle_bearing) * mask,
-        np.cos(s.obstacle_bearing) * mask, s.obstacle_radius / D,
-    ], axis=-1).reshape(s.distance.shape + (-1,))
+    obst = np.stack(
+        [
+            mask,
+            s.obstacle_distance / D,
+            np.sin(s.obstacle_bearing) * mask,
+            np.cos(s.obstacle_bearing) * mask,
+            s.obstacle_radius / D,
+        ],
+        axis=-1,
+    ).reshape(s.distance.shape + (-1,))
     out = np.concatenate([base, obst], axis=-1)
     out = np.clip(out, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
     if size == n_base:
@@ -146,9 +204,14 @@ def observe(config: EnvConfig, s: Sensing, inner_torque: np.ndarray, fast: bool 
     return full
 
 
-def reward(config: EnvConfig, distance_error: np.ndarray, bearing_error: np.ndarray,
-           torque_sq_mean: np.ndarray, torque_variation: np.ndarray,
-           desired_distance: np.ndarray | None = None) -> np.ndarray:
+def reward(
+    config: EnvConfig,
+    distance_error: np.ndarray,
+    bearing_error: np.ndarray,
+    torque_sq_mean: np.ndarray,
+    torque_variation: np.ndarray,
+    desired_distance: np.ndarray | None = None,
+) -> np.ndarray:
     """(B, F) shaped tracking reward (see :class:`~formation_env.config.RewardConfig`).
 
     ``torque_sq_mean``: (B, F) mean over the env step's sub-steps and both wheels of
@@ -159,13 +222,13 @@ def reward(config: EnvConfig, distance_error: np.ndarray, bearing_error: np.ndar
     slot error of :func:`formation_env.metrics.slot_error`).
     """
     rc = config.reward
-    track = 0.5 * np.exp(-(distance_error / rc.distance_scale) ** 2) \
-        + 0.5 * np.exp(-(bearing_error / rc.bearing_scale) ** 2)
+    track = 0.5 * np.exp(-((distance_error / rc.distance_scale) ** 2)) + 0.5 * np.exp(
+        -((bearing_error / rc.bearing_scale) ** 2)
+    )
     out = rc.w_track * track - rc.w_torque * torque_sq_mean - rc.w_smooth * torque_variation
     if rc.w_slot > 0.0:
         if desired_distance is None:
             raise ValueError("reward.w_slot > 0 needs the desired distance")
-        slot_sq = slot_error_sq(desired_distance + distance_error, desired_distance,
-                                bearing_error)
+        slot_sq = slot_error_sq(desired_distance + distance_error, desired_distance, bearing_error)
         out = out + rc.w_slot * np.exp(-slot_sq / (rc.slot_scale * rc.slot_scale))
     return out

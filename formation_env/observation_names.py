@@ -38,7 +38,8 @@ Groups (:func:`observation_groups`, the keys of the dict observations,
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from formation_env.config import EnvConfig
 from formation_env.observation import (
@@ -51,10 +52,21 @@ from formation_env.observation import (
 )
 
 BASE_NAMES = (
-    "distance_error", "sin_bearing_error", "cos_bearing_error", "sin_heading_diff",
-    "cos_heading_diff", "v", "omega", "leader_v", "leader_omega", "connected",
-    "distance_norm", "desired_distance_norm", "desired_bearing_norm",
-    "inner_torque_right_norm", "inner_torque_left_norm",
+    "distance_error",
+    "sin_bearing_error",
+    "cos_bearing_error",
+    "sin_heading_diff",
+    "cos_heading_diff",
+    "v",
+    "omega",
+    "leader_v",
+    "leader_omega",
+    "connected",
+    "distance_norm",
+    "desired_distance_norm",
+    "desired_bearing_norm",
+    "inner_torque_right_norm",
+    "inner_torque_left_norm",
 )
 """The base features, index 0-14 (units: m for the distance error, m/s and rad/s for the
 speeds, 0/1 for ``connected``, the rest dimensionless)."""
@@ -71,8 +83,13 @@ assert len(NEIGHBOR_NAMES) == NEIGHBOR_FEATURES and len(REFERENCE_NAMES) == REFE
 
 BASE_GROUPS: dict[str, tuple[str, ...]] = {
     # d - d_des [m], sin and cos of the bearing error and of the heading difference
-    "tracking": ("distance_error", "sin_bearing_error", "cos_bearing_error",
-                 "sin_heading_diff", "cos_heading_diff"),
+    "tracking": (
+        "distance_error",
+        "sin_bearing_error",
+        "cos_bearing_error",
+        "sin_heading_diff",
+        "cos_heading_diff",
+    ),
     "own_speed": ("v", "omega"),  # [m/s], [rad/s]
     # the leader's v [m/s] and omega [rad/s] (0 without its message), connected (0/1)
     "leader": ("leader_v", "leader_omega", "connected"),
@@ -81,8 +98,12 @@ BASE_GROUPS: dict[str, tuple[str, ...]] = {
     "inner_torque": ("inner_torque_right_norm", "inner_torque_left_norm"),  # / tau_max
 }
 """The groups of the base features, in layout order (together exactly :data:`BASE_NAMES`)."""
-PREFIX_GROUPS = (("obstacle_", "obstacles"), ("neighbor_", "neighbors"),
-                 ("reference_", "reference"), ("controller_", "controller_state"))
+PREFIX_GROUPS = (
+    ("obstacle_", "obstacles"),
+    ("neighbor_", "neighbors"),
+    ("reference_", "reference"),
+    ("controller_", "controller_state"),
+)
 """(name prefix, group) of the optional parts of the layout, in layout order."""
 
 assert sum(BASE_GROUPS.values(), ()) == BASE_NAMES
@@ -114,8 +135,10 @@ def observation_groups(names: Sequence[str]) -> dict[str, slice]:
         elif out[group].stop == i:
             out[group] = slice(out[group].start, i + 1)
         else:
-            raise AssertionError(f"observation group {group!r} is not one consecutive run "
-                                 f"of the layout (at {name!r}, index {i})")
+            raise AssertionError(
+                f"observation group {group!r} is not one consecutive run "
+                f"of the layout (at {name!r}, index {i})"
+            )
     return out
 
 
@@ -128,19 +151,22 @@ def controller_names(controller: Any, size: int) -> tuple[str, ...]:
     return tuple(f"controller_{i}" for i in range(size))
 
 
-def observation_names(config: EnvConfig, controller_features: int = 0,
-                      controller: Any = None) -> tuple[str, ...]:
+def observation_names(
+    config: EnvConfig, controller_features: int = 0, controller: Any = None
+) -> tuple[str, ...]:
     """The names of a follower's observation features (module docstring), one per
     feature: ``len(...) == observation_size(config, controller_features)``.
     ``controller_features``: the inner controller's ``feature_size`` when
     ``observation.controller_state`` is on (``FormationSim.controller_features``)."""
     names = list(BASE_NAMES)
-    names += [f"obstacle_{k}_{n}" for k in range(config.sensing.max_obstacles)
-              for n in OBSTACLE_NAMES]
+    names += [
+        f"obstacle_{k}_{n}" for k in range(config.sensing.max_obstacles) for n in OBSTACLE_NAMES
+    ]
     assert len(names) == base_size(config)
     if config.observation.neighbors:
-        names += [f"neighbor_{j}_{n}" for j in range(config.sensing.max_neighbors)
-                  for n in NEIGHBOR_NAMES]
+        names += [
+            f"neighbor_{j}_{n}" for j in range(config.sensing.max_neighbors) for n in NEIGHBOR_NAMES
+        ]
     if config.action.mode == "reference":
         names += [f"reference_offset_{n}" for n in REFERENCE_NAMES]
         if config.action.reference_command == "increment":
@@ -149,18 +175,31 @@ def observation_names(config: EnvConfig, controller_features: int = 0,
         names += controller_names(controller, controller_features)
     out = tuple(names)
     if len(out) != observation_size(config, controller_features):
-        raise AssertionError(f"observation names ({len(out)}) do not match the layout "
-                             f"({observation_size(config, controller_features)})")
+        raise AssertionError(
+            f"observation names ({len(out)}) do not match the layout "
+            f"({observation_size(config, controller_features)})"
+        )
     return out
 
 
 def sim_observation_names(sim: Any) -> tuple[str, ...]:
     """:func:`observation_names` of a :class:`~formation_env.core.FormationSim` (its
     config, its controller and that controller's feature count)."""
-    return observation_names(sim.config, sim.controller_features,
-                             sim.controller if sim.controller_features else None)
+    return observation_names(
+        sim.config, sim.controller_features, sim.controller if sim.controller_features else None
+    )
 
 
-__all__ = ["BASE_GROUPS", "BASE_NAMES", "NEIGHBOR_NAMES", "OBSTACLE_NAMES", "PREFIX_GROUPS",
-           "REFERENCE_NAMES", "controller_names", "group_of", "observation_groups",
-           "observation_names", "sim_observation_names"]
+__all__ = [
+    "BASE_GROUPS",
+    "BASE_NAMES",
+    "NEIGHBOR_NAMES",
+    "OBSTACLE_NAMES",
+    "PREFIX_GROUPS",
+    "REFERENCE_NAMES",
+    "controller_names",
+    "group_of",
+    "observation_groups",
+    "observation_names",
+    "sim_observation_names",
+]

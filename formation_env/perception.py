@@ -33,8 +33,9 @@ class HeldMeasurement:
     heading_diff: np.ndarray
 
 
-def sense_obstacles(poses: np.ndarray, obstacles: np.ndarray, comm_range: float, k: int
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def sense_obstacles(
+    poses: np.ndarray, obstacles: np.ndarray, comm_range: float, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """K nearest obstacles within range for every robot: (B, N, K) surface distance,
     body-frame bearing of the centre, radius, mask."""
     b, n = poses.shape[:2]
@@ -60,8 +61,9 @@ def sense_obstacles(poses: np.ndarray, obstacles: np.ndarray, comm_range: float,
     return dist, bear, rad, mask
 
 
-def _neighbors(poses: np.ndarray, comm_range: float, k: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _neighbors(
+    poses: np.ndarray, comm_range: float, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Kn nearest other robots within range for every follower: (B, F, Kn) centre
     distance, body-frame bearing, mask."""
     b, n = poses.shape[:2]
@@ -83,9 +85,18 @@ def _neighbors(poses: np.ndarray, comm_range: float, k: int
     return nd, nb, nm
 
 
-def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np.ndarray,
-          obstacles: np.ndarray, parents: np.ndarray, held: HeldMeasurement,
-          seeds: np.ndarray, tick: np.ndarray, fast: bool = False) -> Sensing:
+def sense(
+    config: EnvConfig,
+    time: np.ndarray,
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    obstacles: np.ndarray,
+    parents: np.ndarray,
+    held: HeldMeasurement,
+    seeds: np.ndarray,
+    tick: np.ndarray,
+    fast: bool = False,
+) -> Sensing:
     """Measurements of every follower. ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with
     robot 0 the root leader; updates ``held`` in place where connected.
 
@@ -93,8 +104,9 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     :mod:`formation_env.compiled.sensing` (same values to rounding, same masks and
     selections) when numba is available; the numpy code below otherwise."""
     if fast and jit.AVAILABLE:
-        return sense_compiled(config, time, poses, velocities, obstacles, parents, held,
-                              seeds, tick)
+        return sense_compiled(
+            config, time, poses, velocities, obstacles, parents, held, seeds, tick
+        )
     sc = config.sensing
     a = config.model.robot.axle_offset
     leader_pose = poses[:, parents]
@@ -104,11 +116,19 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     v, w = velocities[:, 1:, 0].copy(), velocities[:, 1:, 1].copy()
     shape = distance.shape
     if sc.distance_noise > 0:
-        distance = np.maximum(distance + sc.distance_noise * noise.normal(seeds, tick, _STREAM["distance"], shape[1:]),
-                              1e-3)
+        distance = np.maximum(
+            distance
+            + sc.distance_noise * noise.normal(seeds, tick, _STREAM["distance"], shape[1:]),
+            1e-3,
+        )
     if sc.bearing_noise > 0:
-        bearing = wrap_angle(bearing + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["bearing"], shape[1:]))
-        heading_diff = wrap_angle(heading_diff + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["heading"], shape[1:]))
+        bearing = wrap_angle(
+            bearing + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["bearing"], shape[1:])
+        )
+        heading_diff = wrap_angle(
+            heading_diff
+            + sc.bearing_noise * noise.normal(seeds, tick, _STREAM["heading"], shape[1:])
+        )
     if sc.velocity_noise > 0:
         v = v + sc.velocity_noise * noise.normal(seeds, tick, _STREAM["speed"], shape[1:])
         w = w + sc.velocity_noise * noise.normal(seeds, tick, _STREAM["turn_rate"], shape[1:])
@@ -117,28 +137,41 @@ def sense(config: EnvConfig, time: np.ndarray, poses: np.ndarray, velocities: np
     held.heading_diff = np.where(connected, heading_diff, held.heading_diff)
     message = connected.copy()
     if sc.message_loss > 0:
-        message &= noise.uniform(seeds, tick, noise.MESSAGE_LOSS_STREAM, shape[1:]) >= sc.message_loss
+        message &= (
+            noise.uniform(seeds, tick, noise.MESSAGE_LOSS_STREAM, shape[1:]) >= sc.message_loss
+        )
     od, ob, orad, om = sense_obstacles(poses, obstacles, sc.comm_range, sc.max_obstacles)
     msg3 = message[..., None]
     nd, nb, nm = _neighbors(poses, sc.comm_range, sc.max_neighbors)
     d_des, p_des, d_rate, p_rate = desired(config.formation, time)
     return Sensing(
         time=time.copy(),
-        distance=held.distance.copy(), bearing=held.bearing.copy(),
+        distance=held.distance.copy(),
+        bearing=held.bearing.copy(),
         heading_diff=held.heading_diff.copy(),
-        v=v, omega=w,
+        v=v,
+        omega=w,
         leader_v=np.where(message, velocities[:, parents, 0], 0.0),
         leader_omega=np.where(message, velocities[:, parents, 1], 0.0),
-        connected=connected, leader_message=message,
-        obstacle_distance=od[:, 1:], obstacle_bearing=ob[:, 1:], obstacle_radius=orad[:, 1:],
+        connected=connected,
+        leader_message=message,
+        obstacle_distance=od[:, 1:],
+        obstacle_bearing=ob[:, 1:],
+        obstacle_radius=orad[:, 1:],
         obstacle_mask=om[:, 1:],
         leader_obstacle_distance=np.where(msg3, od[:, parents], 0.0),
         leader_obstacle_bearing=np.where(msg3, ob[:, parents], 0.0),
         leader_obstacle_radius=np.where(msg3, orad[:, parents], 0.0),
         leader_obstacle_mask=om[:, parents] & msg3,
-        neighbor_distance=nd, neighbor_bearing=nb, neighbor_mask=nm,
-        desired_distance=d_des, desired_bearing=p_des,
-        desired_distance_rate=d_rate, desired_bearing_rate=p_rate,
-        distance_offset=np.zeros(shape), bearing_offset=np.zeros(shape),
-        distance_offset_rate=np.zeros(shape), bearing_offset_rate=np.zeros(shape),
+        neighbor_distance=nd,
+        neighbor_bearing=nb,
+        neighbor_mask=nm,
+        desired_distance=d_des,
+        desired_bearing=p_des,
+        desired_distance_rate=d_rate,
+        desired_bearing_rate=p_rate,
+        distance_offset=np.zeros(shape),
+        bearing_offset=np.zeros(shape),
+        distance_offset_rate=np.zeros(shape),
+        bearing_offset_rate=np.zeros(shape),
     )

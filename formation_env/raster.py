@@ -21,30 +21,33 @@ draws the same picture directly into a pixel array in a few milliseconds:
   frame with outward ticks and labels where matplotlib's ``MaxNLocator`` and
   ``ScalarFormatter`` put them, axis labels and a title. Text is rasterised by
   matplotlib's FreeType font (DejaVu Sans by default) and cached per string.
+
+The coverage computations (strokes, dashes, rings) are :mod:`formation_env.raster_coverage`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-_DASHES = {"-": None, "--": (3.7, 1.6), ":": (1.0, 1.65)}  # matplotlib's, in units of lw
-_SAMPLE = 0.5  # px between samples along a stroke
+from formation_env.raster_coverage import (
+    DASHES,
+    SAMPLE,
+    arc_samples,
+    blend,
+    rgb,
+    ring_pixels,
+    stroke_coverage,
+    stroke_entries,
+)
+
+__all__ = ["Frame", "GrowingPaths", "rgb", "text_bitmap"]
+
 _TICK_PT, _PAD_PT, _LABEL_PAD_PT, _TITLE_PAD_PT = 3.5, 3.5, 4.0, 6.0
-
-
-@lru_cache(maxsize=256)
-def rgb(color) -> np.ndarray:
-    """A matplotlib colour spec (hashable) as float32 RGB in [0, 1]."""
-    from matplotlib.colors import to_rgb
-
-    out = np.asarray(to_rgb(color), dtype=np.float32)
-    out.setflags(write=False)
-    return out
 
 
 @lru_cache(maxsize=1024)
@@ -54,8 +57,9 @@ def text_bitmap(text: str, size_pt: float, dpi: float) -> tuple[np.ndarray, int]
     from matplotlib import font_manager, rcParams
     from matplotlib.backends.backend_agg import get_hinting_flag
 
-    font = font_manager.get_font(font_manager.findfont(
-        font_manager.FontProperties(family=rcParams["font.family"])))
+    font = font_manager.get_font(
+        font_manager.findfont(font_manager.FontProperties(family=rcParams["font.family"]))
+    )
     font.clear()
     font.set_size(size_pt, dpi)
     font.set_text(text, 0.0, flags=get_hinting_flag())
@@ -65,126 +69,19 @@ def text_bitmap(text: str, size_pt: float, dpi: float) -> tuple[np.ndarray, int]
     return alpha, int(round(font.get_descent() / 64.0))
 
 
-def _strip_coverage(d: np.ndarray, half_width: float) -> np.ndarray:
-    """Share of a pixel covered by a strip of half-width w/2 whose centre line passes at
-    distance d from the pixel's centre (1-D box filter)."""
-    return np.clip(np.minimum(d + half_width, 0.5) - np.maximum(d - half_width, -0.5), 0.0, 1.0)
-
-
-def _arc_samples(length: float, w: float, dash: tuple[float, float] | None) -> np.ndarray:
-    """Arc-length positions [px] of the samples of a stroke of ``length`` and width w:
-    every half pixel, or, dashed (on, off in units of w, butt caps as in matplotlib), the
-    centre lines of the dashes shortened by w/2 at each end (a sample reaches w/2 around
-    itself), at least one sample per dash."""
-    if dash is None:
-        return np.linspace(0.0, length, max(int(math.ceil(length / _SAMPLE)), 0) + 1)
-    on, period = dash[0] * w, (dash[0] + dash[1]) * w
-    if on > w:
-        pattern = np.linspace(w / 2.0, on - w / 2.0, int(math.ceil((on - w) / _SAMPLE)) + 1)
-    else:
-        pattern = np.array([on / 2.0])
-    s = (np.arange(int(length // period) + 1)[:, None] * period + pattern[None, :]).ravel()
-    return s[s <= length]
-
-
-def _blend(pixels: np.ndarray, cover: np.ndarray, color, alpha: float) -> np.ndarray:
-    """uint8 pixels (..., 3) with ``color`` laid over them at opacity alpha * cover."""
-    a = (alpha * cover)[..., None]
-    return (pixels * (1.0 - a) + a * (255.0 * rgb(color)) + 0.5).astype(np.uint8)
-
-
-def _entries(samples: np.ndarray, tangent: np.ndarray, w: float
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every (row, col, coverage > 0) that the samples (n, 2) (column, row in px; unit
-    tangents (n, 2)) of a stroke of width w [px] give, in sample order, and the number of
-    entries of each sample. A sample stands for the piece of centre line within half a
-    sample spacing of it; a pixel is covered by the strip around that piece (1-D box
-    filter)."""
-    reach = int(math.ceil(w / 2.0 + 0.5))
-    sx, sy = samples[:, 0], samples[:, 1]
-    ix, iy = np.floor(sx), np.floor(sy)
-    off = np.arange(-reach, reach + 1)
-    dx = ((off + 0.5)[None, :] - (sx - ix)[:, None]).astype(np.float32)[:, None, :]
-    dy = ((off + 0.5)[None, :] - (sy - iy)[:, None]).astype(np.float32)[:, :, None]
-    tx = tangent[:, 0, None, None].astype(np.float32)
-    ty = tangent[:, 1, None, None].astype(np.float32)
-    along = np.maximum(np.abs(dx * tx + dy * ty) - np.float32(_SAMPLE / 2.0), 0.0)
-    cover = _strip_coverage(np.sqrt((dy * tx - dx * ty) ** 2 + along ** 2), w / 2.0)
-    hit = cover > 0.0
-    rows = (iy.astype(np.int64)[:, None, None] + off[None, :, None]).repeat(len(off), 2)[hit]
-    cols = (ix.astype(np.int64)[:, None, None] + off[None, None, :]).repeat(len(off), 1)[hit]
-    return rows, cols, cover[hit].astype(np.float32), hit.reshape(len(sx), -1).sum(axis=1)
-
-
-def _coverage(samples: np.ndarray, tangent: np.ndarray, w: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, cols, coverage) of the pixels a stroke covers (see :func:`_entries`), each
-    pixel once with the largest coverage of any sample (so a stroke never darkens twice
-    where it overlaps itself)."""
-    rows, cols, cover, _ = _entries(samples, tangent, w)
-    if len(rows) == 0:
-        return rows, cols, cover
-    r0, c0 = int(rows.min()), int(cols.min())
-    bw = int(cols.max()) + 1 - c0
-    local = (rows - r0) * bw + (cols - c0)
-    best = np.zeros((int(rows.max()) + 1 - r0) * bw, np.float32)
-    np.maximum.at(best, local, cover)
-    order = np.arange(len(local))
-    owner = np.empty(best.shape, np.int64)
-    owner[local] = order  # one entry per pixel keeps its own position, whichever
-    local = local[owner[local] == order]
-    return local // bw + r0, local % bw + c0, best[local]
-
-
-def _ring_pixels(cx: float, cy: float, r: float, w: float, dash: tuple[float, float] | None,
-                 window: tuple[int, int, int, int] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, cols, coverage) of a circle of radius r and width w [px] centred at
-    (cx, cy) px: the pixels of the annulus around it, row by row, covered by their exact
-    distance to the circle; dashed along the arc (butt caps, 1-D box filter). With
-    ``window`` = (row0, row1, col0, col1) only the pixels inside it: the work and memory
-    are then bounded by the window, whatever the radius."""
-    m = w / 2.0 + 1.0
-    r_out, r_in = r + m, max(r - m, 0.0)
-    lo, hi = math.floor(cy - r_out), math.ceil(cy + r_out) + 1
-    if window is not None:
-        lo, hi = max(lo, window[0]), min(hi, window[1])
-    row = np.arange(lo, max(hi, lo))
-    dy = row + 0.5 - cy
-    xo = np.sqrt(np.maximum(r_out * r_out - dy * dy, 0.0))
-    xi = np.sqrt(np.maximum(r_in * r_in - dy * dy, 0.0))
-    l0, l1 = np.floor(cx - xo), np.ceil(cx - xi)  # the left and right runs of each row
-    r1 = np.ceil(cx + xo)
-    r0 = np.maximum(np.floor(cx + xi), l1)
-    if window is not None:
-        l0, r0 = np.maximum(l0, window[2]), np.maximum(r0, window[2])
-        l1, r1 = np.minimum(l1, window[3]), np.minimum(r1, window[3])
-    starts = np.concatenate([l0, r0]).astype(np.int64)
-    counts = np.maximum(np.concatenate([l1, r1]).astype(np.int64) - starts, 0)
-    rows = np.repeat(np.concatenate([row, row]), counts)
-    first = np.repeat(np.cumsum(counts) - counts, counts)
-    cols = np.repeat(starts, counts) + (np.arange(int(counts.sum())) - first)
-    ddx, ddy = cols + 0.5 - cx, rows + 0.5 - cy
-    cover = _strip_coverage(np.abs(np.hypot(ddx, ddy) - r), w / 2.0)
-    if dash is not None:
-        on, period = dash[0] * w, (dash[0] + dash[1]) * w
-        arc = np.mod(np.arctan2(-ddy, ddx), 2.0 * math.pi) * r
-        phase = np.mod(arc, period)
-        cover = cover * (np.clip(np.minimum(phase + 0.5, on) - np.maximum(phase - 0.5, 0.0), 0, 1)
-                         + np.clip(np.minimum(phase + 0.5, period + on)
-                                   - np.maximum(phase - 0.5, period), 0, 1))
-    hit = cover > 0.0
-    return rows[hit], cols[hit], cover[hit].astype(np.float32)
-
-
 class Frame:
     """One figure with one plot area (see the module doc)."""
 
     PAD = 8  # px of margin around the plot area that strokes may spill into
 
-    def __init__(self, size: tuple[int, int] = (640, 480), dpi: float = 80.0,
-                 aspect: float = 0.75, font_pt: float = 10.0,
-                 tick_pt: float | None = None) -> None:
+    def __init__(
+        self,
+        size: tuple[int, int] = (640, 480),
+        dpi: float = 80.0,
+        aspect: float = 0.75,
+        font_pt: float = 10.0,
+        tick_pt: float | None = None,
+    ) -> None:
         w, h = int(size[0]), int(size[1])
         if w < 64 or h < 48:
             raise ValueError(f"size must be at least (64, 48) pixels; got {size!r}")
@@ -212,7 +109,7 @@ class Frame:
     def plot(self) -> np.ndarray:
         """The plot area (height, width, 3) uint8 (a view)."""
         P = self.PAD
-        return self._canvas[P:P + self.height, P:P + self.width]
+        return self._canvas[P : P + self.height, P : P + self.width]
 
     # ----------------------------------------------------------------- plot area
     def px(self, points_pt: float) -> float:
@@ -222,8 +119,10 @@ class Frame:
         """Data window of the plot area; clears it to white."""
         x0, x1, y0, y1 = float(xlim[0]), float(xlim[1]), float(ylim[0]), float(ylim[1])
         if not (x1 > x0 and y1 > y0 and all(map(math.isfinite, (x0, x1, y0, y1)))):
-            raise ValueError(f"view must be finite with xlim[0] < xlim[1], ylim[0] < ylim[1]; "
-                             f"got {xlim!r}, {ylim!r}")
+            raise ValueError(
+                f"view must be finite with xlim[0] < xlim[1], ylim[0] < ylim[1]; "
+                f"got {xlim!r}, {ylim!r}"
+            )
         self.view = (x0, x1, y0, y1)
         self._scale = (self.width / (x1 - x0), self.height / (y1 - y0))
         self._canvas.fill(255)
@@ -240,8 +139,9 @@ class Frame:
         """Data (..., 2) -> plot-area pixel coordinates (..., 2): column, row (down)."""
         xy = np.asarray(xy, dtype=np.float64)
         x0, _, _, y1 = self.view
-        return np.stack([(xy[..., 0] - x0) * self._scale[0], (y1 - xy[..., 1]) * self._scale[1]],
-                        axis=-1)
+        return np.stack(
+            [(xy[..., 0] - x0) * self._scale[0], (y1 - xy[..., 1]) * self._scale[1]], axis=-1
+        )
 
     def disc(self, centre: ArrayLike, radius: float, color, alpha: float = 1.0) -> None:
         """Filled disc of ``radius`` [data units] (the x scale) around ``centre``."""
@@ -256,27 +156,34 @@ class Frame:
         dy = (np.arange(r0, r1, dtype=np.float32) + np.float32(0.5 - cy))[:, None]
         cover = np.clip(np.float32(r + 0.5) - np.sqrt(dx * dx + dy * dy), 0.0, 1.0)
         region = self._canvas[r0:r1, c0:c1]
-        region[...] = _blend(region, cover, color, alpha)
+        region[...] = blend(region, cover, color, alpha)
 
-    def circle(self, centre: ArrayLike, radius: float, lw: float, color,
-               alpha: float = 1.0, ls: str = "-") -> None:
+    def circle(
+        self, centre: ArrayLike, radius: float, lw: float, color, alpha: float = 1.0, ls: str = "-"
+    ) -> None:
         """Circle outline, line width ``lw`` [pt], line style ``ls`` ("-", "--", ":").
 
         A ring's pixels depend only on its radius, width, style and where its centre
         falls inside a pixel; they are kept for centres on a quarter-pixel grid (moving a
         ring by at most 1/8 px) and reused while the scale stays the same."""
-        if ls not in _DASHES:
-            raise ValueError(f"ls must be one of {sorted(_DASHES)}; got {ls!r}")
+        if ls not in DASHES:
+            raise ValueError(f"ls must be one of {sorted(DASHES)}; got {ls!r}")
         c = self.to_px(np.asarray(centre, dtype=float)) + self.PAD
         r, w = radius * self._scale[0], self.px(lw)
         H, W = self._canvas.shape[:2]
         m = r + w / 2.0 + 2.0
-        if not (np.all(np.isfinite(c)) and math.isfinite(r)) \
-                or c[0] + m < 0 or c[0] - m > W or c[1] + m < 0 or c[1] - m > H:
+        if (
+            not (np.all(np.isfinite(c)) and math.isfinite(r))
+            or c[0] + m < 0
+            or c[0] - m > W
+            or c[1] + m < 0
+            or c[1] - m > H
+        ):
             return
         if m > 2.0 * max(H, W):  # much larger than the image: only the part that meets it
-            rows, cols, cover = _ring_pixels(float(c[0]), float(c[1]), r, w, _DASHES[ls],
-                                             window=(0, H, 0, W))
+            rows, cols, cover = ring_pixels(
+                float(c[0]), float(c[1]), r, w, DASHES[ls], window=(0, H, 0, W)
+            )
             self._lay(rows, cols, cover, color, alpha)
             return
         q = np.round(c * 4.0) / 4.0
@@ -284,33 +191,36 @@ class Frame:
         key = (r, w, ls, float(q[0] - whole[0]), float(q[1] - whole[1]))
         ring = self._rings.get(key)
         if ring is None:
-            ring = _ring_pixels(key[3], key[4], r, w, _DASHES[ls])
+            ring = ring_pixels(key[3], key[4], r, w, DASHES[ls])
             if len(self._rings) >= 64:
                 self._rings.clear()
             self._rings[key] = ring
         rows, cols, cover = ring
         self._lay(rows + int(whole[1]), cols + int(whole[0]), cover, color, alpha)
 
-    def segments(self, starts: np.ndarray, ends: np.ndarray, lw: float, color,
-                 alpha: float = 1.0) -> None:
+    def segments(
+        self, starts: np.ndarray, ends: np.ndarray, lw: float, color, alpha: float = 1.0
+    ) -> None:
         """Separate solid straight segments (n, 2) -> (n, 2) in one style, one stroke."""
-        a, b = self.to_px(np.asarray(starts, dtype=float)), self.to_px(np.asarray(ends, dtype=float))
+        a, b = (
+            self.to_px(np.asarray(starts, dtype=float)),
+            self.to_px(np.asarray(ends, dtype=float)),
+        )
         length = np.hypot(*(b - a).T)
         ok = np.isfinite(length) & (length > 0.0)
         a, b, length = a[ok], b[ok], length[ok]
         if len(a) == 0:
             return
-        n = int(np.ceil(length.max() / _SAMPLE)) + 1
+        n = int(np.ceil(length.max() / SAMPLE)) + 1
         u = np.linspace(0.0, 1.0, n)[None, :, None]
         pts = (a[:, None, :] + u * (b - a)[:, None, :]).reshape(-1, 2)
         tangent = np.repeat((b - a) / np.maximum(length, 1e-12)[:, None], n, axis=0)
         self._stroke(pts, tangent, self.px(lw), color, alpha)
 
-    def polyline(self, xy: np.ndarray, lw: float, color, alpha: float = 1.0,
-                 ls: str = "-") -> None:
+    def polyline(self, xy: np.ndarray, lw: float, color, alpha: float = 1.0, ls: str = "-") -> None:
         """Polyline through the data points ``xy`` (m, 2), ``lw`` [pt]."""
-        if ls not in _DASHES:
-            raise ValueError(f"ls must be one of {sorted(_DASHES)}; got {ls!r}")
+        if ls not in DASHES:
+            raise ValueError(f"ls must be one of {sorted(DASHES)}; got {ls!r}")
         pts = self.to_px(np.asarray(xy, dtype=float).reshape(-1, 2))
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) == 0:
@@ -320,7 +230,7 @@ class Frame:
         pts, step = pts[keep], step[keep[1:]]
         arc = np.concatenate([[0.0], np.cumsum(step)])
         w = self.px(lw)
-        s = _arc_samples(float(arc[-1]), w, _DASHES[ls])
+        s = arc_samples(float(arc[-1]), w, DASHES[ls])
         samples = np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], -1)
         if len(step):  # the direction of the piece each sample lies on
             piece = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(step) - 1)
@@ -329,29 +239,43 @@ class Frame:
             tangent = np.tile([1.0, 0.0], (len(s), 1))
         self._stroke(samples, tangent, w, color, alpha)
 
-    def _stroke(self, samples: np.ndarray, tangent: np.ndarray, w: float, color,
-                alpha: float) -> None:
+    def _stroke(
+        self, samples: np.ndarray, tangent: np.ndarray, w: float, color, alpha: float
+    ) -> None:
         """Lay a stroke of width w [px] given by samples (n, 2) (plot-area px) and unit
-        tangents (n, 2) over the canvas (see :func:`_coverage`)."""
+        tangents (n, 2) over the canvas (see
+        :func:`formation_env.raster_coverage.stroke_coverage`)."""
         reach = min(int(math.ceil(w / 2.0 + 0.5)), self.PAD)
         sx, sy = samples[:, 0], samples[:, 1]
-        inside = ((sx > -reach) & (sx < self.width + reach) & (sy > -reach)
-                  & (sy < self.height + reach))
+        inside = (
+            (sx > -reach) & (sx < self.width + reach) & (sy > -reach) & (sy < self.height + reach)
+        )
         if inside.any():
-            rows, cols, cover = _coverage(samples[inside] + self.PAD, tangent[inside], w)
+            rows, cols, cover = stroke_coverage(samples[inside] + self.PAD, tangent[inside], w)
             self._lay(rows, cols, cover, color, alpha)
 
-    def _lay(self, rows: np.ndarray, cols: np.ndarray, cover: np.ndarray, color,
-             alpha: float) -> None:
+    def _lay(
+        self, rows: np.ndarray, cols: np.ndarray, cover: np.ndarray, color, alpha: float
+    ) -> None:
         """Blend ``color`` over canvas pixels (each at most once) with opacity alpha * cover."""
         H, W = self._canvas.shape[:2]
         ok = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
         flat = rows[ok] * W + cols[ok]
         pix = self._canvas.reshape(-1, 3)
-        pix[flat] = _blend(pix[flat], cover[ok], color, alpha)
+        pix[flat] = blend(pix[flat], cover[ok], color, alpha)
 
-    def text(self, text: str, x: float, y: float, size_pt: float | None = None, color="k",
-             ha: str = "left", va: str = "baseline", box=None, tail: str = "") -> None:
+    def text(
+        self,
+        text: str,
+        x: float,
+        y: float,
+        size_pt: float | None = None,
+        color="k",
+        ha: str = "left",
+        va: str = "baseline",
+        box=None,
+        tail: str = "",
+    ) -> None:
         """Text in the plot area at pixel (x, y) of the plot area; ``box``: (colour,
         opacity) of a background behind it (2-3 pixels of margin). ``tail`` follows
         ``text`` after a space; pass the part that does not change from frame to frame
@@ -362,55 +286,69 @@ class Frame:
             rest, d_rest = text_bitmap(tail, size, self.dpi)
             gap = _space(size, self.dpi)
             up = max(alpha.shape[0] - descent, rest.shape[0] - d_rest)  # above the baseline
-            joined = np.zeros((up + max(descent, d_rest), alpha.shape[1] + gap + rest.shape[1]),
-                              np.float32)
+            joined = np.zeros(
+                (up + max(descent, d_rest), alpha.shape[1] + gap + rest.shape[1]), np.float32
+            )
             for bmp, d, c0 in ((alpha, descent, 0), (rest, d_rest, alpha.shape[1] + gap)):
                 top = up - (bmp.shape[0] - d)
-                joined[top:top + bmp.shape[0], c0:c0 + bmp.shape[1]] = bmp
+                joined[top : top + bmp.shape[0], c0 : c0 + bmp.shape[1]] = bmp
             alpha, descent = joined, max(descent, d_rest)
         r0, c0 = _anchor(alpha.shape, descent, x + self.PAD, y + self.PAD, ha, va)
         if box is not None:
-            self._paste(self._canvas, r0 - 2, c0 - 3,
-                        np.ones((alpha.shape[0] + 4, alpha.shape[1] + 6), np.float32),
-                        box[0], box[1])
+            self._paste(
+                self._canvas,
+                r0 - 2,
+                c0 - 3,
+                np.ones((alpha.shape[0] + 4, alpha.shape[1] + 6), np.float32),
+                box[0],
+                box[1],
+            )
         self._paste(self._canvas, r0, c0, alpha, color, 1.0)
 
     @staticmethod
-    def _paste(canvas: np.ndarray, r0: int, c0: int, alpha: np.ndarray, color,
-               opacity: float) -> None:
+    def _paste(
+        canvas: np.ndarray, r0: int, c0: int, alpha: np.ndarray, color, opacity: float
+    ) -> None:
         h, w = canvas.shape[:2]
         rr0, cc0 = max(r0, 0), max(c0, 0)
         rr1, cc1 = min(r0 + alpha.shape[0], h), min(c0 + alpha.shape[1], w)
         if rr0 >= rr1 or cc0 >= cc1:
             return
         region = canvas[rr0:rr1, cc0:cc1]
-        region[...] = _blend(region, alpha[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0], color, opacity)
+        region[...] = blend(region, alpha[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0], color, opacity)
 
     def grid(self, lw: float = 0.8, color="#b0b0b0", alpha: float = 1.0) -> None:
         """Grid lines at the ticks of the current view (matplotlib's ``axes.grid``)."""
         x0, x1, y0, y1 = self.view
         xt, yt = self._ticks(x0, x1)[0], self._ticks(y0, y1)[0]
-        starts = np.concatenate([np.stack([xt, np.full_like(xt, y0)], -1),
-                                 np.stack([np.full_like(yt, x0), yt], -1)])
-        ends = np.concatenate([np.stack([xt, np.full_like(xt, y1)], -1),
-                               np.stack([np.full_like(yt, x1), yt], -1)])
+        starts = np.concatenate(
+            [np.stack([xt, np.full_like(xt, y0)], -1), np.stack([np.full_like(yt, x0), yt], -1)]
+        )
+        ends = np.concatenate(
+            [np.stack([xt, np.full_like(xt, y1)], -1), np.stack([np.full_like(yt, x1), yt], -1)]
+        )
         self.segments(starts, ends, lw, color, alpha)
 
     # ----------------------------------------------------------------- the frame
-    def image(self, title: str = "", xlabel: str = "", ylabel: str = "",
-              title_pt: float | None = None) -> np.ndarray:
+    def image(
+        self, title: str = "", xlabel: str = "", ylabel: str = "", title_pt: float | None = None
+    ) -> np.ndarray:
         """(H, W, 3) uint8: the plot area in its frame with ticks, labels and title."""
         w, h = self.size
         L, T, W, H = self.left, self.top, self.width, self.height
         key = (self.view, title, xlabel, ylabel, title_pt)
         if self._chrome is not None and self._chrome[0] == key:  # same axes: reuse them
             fig = self._chrome[1].copy()
-            fig[T:T + H, L:L + W] = self.plot
+            fig[T : T + H, L : L + W] = self.plot
             return fig
         fig = np.full((h, w, 3), 255, dtype=np.uint8)
         spine = self.px(0.8)
-        for r0, c0, hh, ww in ((T - 1, L - 1, H + 2, 1), (T - 1, L + W, H + 2, 1),
-                               (T - 1, L - 1, 1, W + 2), (T + H, L - 1, 1, W + 2)):
+        for r0, c0, hh, ww in (
+            (T - 1, L - 1, H + 2, 1),
+            (T - 1, L + W, H + 2, 1),
+            (T - 1, L - 1, 1, W + 2),
+            (T + H, L - 1, 1, W + 2),
+        ):
             self._paste(fig, r0, c0, np.ones((hh, ww), np.float32), "k", min(spine, 1.0))
         tick, pad = int(round(self.px(_TICK_PT))), self.px(_PAD_PT)
         x0, x1, y0, y1 = self.view
@@ -419,48 +357,65 @@ class Frame:
         tp = self.tick_pt
         ascent = _ascent(tp, self.dpi)
         xt, xlab, xoff = self._ticks(x0, x1)
-        for v, s in zip(xt, xlab):
+        for v, s in zip(xt, xlab, strict=True):
             c = int(L + (v - x0) * self._scale[0])
             self._paste(fig, T + H, c, np.ones((tick, 1), np.float32), "k", min(spine, 1.0))
             self._text(fig, s, c + 0.5, bottom + ascent, "center", tp)
         yt, ylab, yoff = self._ticks(y0, y1)
         widest = 0
-        for v, s in zip(yt, ylab):
+        for v, s in zip(yt, ylab, strict=True):
             r = int(T + (y1 - v) * self._scale[1])
             self._paste(fig, r, L - tick, np.ones((1, tick), np.float32), "k", min(spine, 1.0))
-            widest = max(widest, self._text(fig, s, left_edge, r + 0.5 + ascent / 2.0, "right",
-                                            tp))
+            widest = max(widest, self._text(fig, s, left_edge, r + 0.5 + ascent / 2.0, "right", tp))
         line = ascent + _descent(tp, self.dpi)
         if xoff:
             self._text(fig, xoff, L + W, bottom + line + ascent, "right", tp)
         if yoff:
             self._text(fig, yoff, L, T - self.px(_TITLE_PAD_PT) / 2.0, "left", tp)
         if xlabel:
-            self._text(fig, xlabel, L + W / 2.0,
-                       bottom + line + self.px(_LABEL_PAD_PT) + _ascent(self.font_pt, self.dpi),
-                       "center")
+            self._text(
+                fig,
+                xlabel,
+                L + W / 2.0,
+                bottom + line + self.px(_LABEL_PAD_PT) + _ascent(self.font_pt, self.dpi),
+                "center",
+            )
         if ylabel:
             alpha, _ = text_bitmap(ylabel, self.font_pt, self.dpi)
             rot = np.rot90(alpha)
             c0 = int(round(left_edge - widest - self.px(_LABEL_PAD_PT) - rot.shape[1]))
             self._paste(fig, int(round(T + H / 2.0 - rot.shape[0] / 2.0)), c0, rot, "k", 1.0)
         if title:
-            self._text(fig, title, L + W / 2.0, T - self.px(_TITLE_PAD_PT), "center",
-                       title_pt or self.font_pt)
+            self._text(
+                fig,
+                title,
+                L + W / 2.0,
+                T - self.px(_TITLE_PAD_PT),
+                "center",
+                title_pt or self.font_pt,
+            )
         self._chrome = (key, fig.copy())
-        fig[T:T + H, L:L + W] = self.plot
+        fig[T : T + H, L : L + W] = self.plot
         return fig
 
-    def _text(self, canvas: np.ndarray, text: str, x: float, baseline: float, ha: str,
-              size_pt: float | None = None) -> int:
+    def _text(
+        self,
+        canvas: np.ndarray,
+        text: str,
+        x: float,
+        baseline: float,
+        ha: str,
+        size_pt: float | None = None,
+    ) -> int:
         alpha, descent = text_bitmap(text, size_pt or self.font_pt, self.dpi)
         r0, c0 = _anchor(alpha.shape, descent, x, baseline, ha, "baseline")
         self._paste(canvas, r0, c0, alpha, "k", 1.0)
         return int(alpha.shape[1])
 
 
-def _anchor(shape: tuple[int, ...], descent: int, x: float, y: float, ha: str,
-            va: str) -> tuple[int, int]:
+def _anchor(
+    shape: tuple[int, ...], descent: int, x: float, y: float, ha: str, va: str
+) -> tuple[int, int]:
     """Top-left pixel of a text bitmap anchored at (x, y)."""
     h, w = shape[0], shape[1]
     c0 = {"left": x, "center": x - w / 2.0, "right": x - w}[ha]
@@ -477,7 +432,9 @@ def _ascent(size_pt: float, dpi: float) -> float:
 @lru_cache(maxsize=16)
 def _space(size_pt: float, dpi: float) -> int:
     """Advance of a space [px]: the gap it opens between two letters."""
-    return text_bitmap("x x", size_pt, dpi)[0].shape[1] - text_bitmap("xx", size_pt, dpi)[0].shape[1]
+    return (
+        text_bitmap("x x", size_pt, dpi)[0].shape[1] - text_bitmap("xx", size_pt, dpi)[0].shape[1]
+    )
 
 
 @lru_cache(maxsize=16)
@@ -520,8 +477,9 @@ class GrowingPaths:
         lw: line width [pt]; colors: R colour specs; alpha: opacity.
     """
 
-    def __init__(self, frame: Frame, paths: np.ndarray, lw: float, colors: Sequence,
-                 alpha: float = 1.0) -> None:
+    def __init__(
+        self, frame: Frame, paths: np.ndarray, lw: float, colors: Sequence, alpha: float = 1.0
+    ) -> None:
         self.frame, self.colors, self.alpha = frame, list(colors), float(alpha)
         self.background = frame.snapshot()
         self.canvas = self.background.copy()
@@ -532,16 +490,17 @@ class GrowingPaths:
             pts = frame.to_px(path) + frame.PAD
             step = np.hypot(*np.diff(pts, axis=0).T)
             arc = np.concatenate([[0.0], np.cumsum(step)])
-            s = _arc_samples(float(arc[-1]), w, None)
+            s = arc_samples(float(arc[-1]), w, None)
             moving = np.flatnonzero(step > 0.0)
             xy = np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], -1)
             if len(moving):  # the direction of the piece each sample lies on
-                piece = moving[np.clip(np.searchsorted(arc[moving], s, side="right") - 1, 0,
-                                       len(moving) - 1)]
+                piece = moving[
+                    np.clip(np.searchsorted(arc[moving], s, side="right") - 1, 0, len(moving) - 1)
+                ]
                 tangent = np.diff(pts, axis=0)[piece] / step[piece, None]
             else:
                 tangent = np.tile([1.0, 0.0], (len(s), 1))
-            rows, cols, cover, counts = _entries(xy, tangent, w)
+            rows, cols, cover, counts = stroke_entries(xy, tangent, w)
             inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
             flat = np.where(inside, rows * W + cols, 0)
             first = np.concatenate([[0], np.cumsum(counts)])  # entries of samples < k
@@ -572,7 +531,6 @@ class GrowingPaths:
                 canvas = self.canvas.reshape(-1, 3)
                 value = self.background.reshape(-1, 3)[pix]
                 for r, color in enumerate(self.colors):
-                    value = _blend(value, self._best[r, pix], color, self.alpha)
+                    value = blend(value, self._best[r, pix], color, self.alpha)
                 canvas[pix] = value
         self.frame.restore(self.canvas)
-

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from formation_env.sensing import Sensing
 
 
-def offset_bounds(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray]:
+def offset_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper), each (F, 2): the band of allowed offsets per follower and channel.
 
     Distance: within +-``action.reference_distance`` and such that every desired distance
@@ -55,17 +55,28 @@ def offset_bounds(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray]:
         bear.append(np.asarray(f.switch_bearing, dtype=float))
     d_min, d_max = np.min(dist, axis=0), np.max(dist, axis=0)
     p_min, p_max = np.min(bear, axis=0), np.max(bear, axis=0)
-    lower = np.stack([np.maximum(-act.reference_distance, low_d - d_min),
-                      np.maximum(-act.reference_bearing, -math.pi / 2 - p_min)], axis=-1)
-    upper = np.stack([np.minimum(act.reference_distance, high_d - d_max),
-                      np.minimum(act.reference_bearing, math.pi / 2 - p_max)], axis=-1)
+    lower = np.stack(
+        [
+            np.maximum(-act.reference_distance, low_d - d_min),
+            np.maximum(-act.reference_bearing, -math.pi / 2 - p_min),
+        ],
+        axis=-1,
+    )
+    upper = np.stack(
+        [
+            np.minimum(act.reference_distance, high_d - d_max),
+            np.minimum(act.reference_bearing, math.pi / 2 - p_max),
+        ],
+        axis=-1,
+    )
     bad = np.flatnonzero(~((lower[:, 0] <= 0.0) & (upper[:, 0] >= 0.0)))
     if bad.size:
         k = int(bad[0])
         raise ValueError(
             f"action.reference_margin must leave every desired distance inside (R_m + margin, "
             f"D - margin) = ({low_d:.3g}, {high_d:.3g}) m; follower {k} has desired distance "
-            f"in [{d_min[k]:.3g}, {d_max[k]:.3g}] m; got {act.reference_margin!r}")
+            f"in [{d_min[k]:.3g}, {d_max[k]:.3g}] m; got {act.reference_margin!r}"
+        )
     return lower, upper
 
 
@@ -75,16 +86,22 @@ def target_offsets(action: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> 
     return np.where(action >= 0.0, action * upper, -action * lower)
 
 
-def incremented_targets(previous: np.ndarray, action: np.ndarray, steps: np.ndarray,
-                        lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def incremented_targets(
+    previous: np.ndarray,
+    action: np.ndarray,
+    steps: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> np.ndarray:
     """``reference_command = "increment"``: the commanded offsets (B, F, 2) moved by
     ``action * steps`` (``steps`` (2,): the most one env step may move them [m, rad]) and
     kept in the band."""
     return np.clip(previous + action * steps, lower, upper)
 
 
-def offset_path(start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: float,
-                dt: float, n_ticks: int) -> tuple[np.ndarray, np.ndarray]:
+def offset_path(
+    start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: float, dt: float, n_ticks: int
+) -> tuple[np.ndarray, np.ndarray]:
     """(offsets, offset rates), each (n_ticks + 1, B, F, 2): what the controller sees at
     the ticks k = 0 .. n_ticks - 1 of an env step that starts at ``start`` with command
     ``target``, and (index n_ticks) the offsets at its end (rate 0 there: the next command
@@ -106,19 +123,20 @@ def offset_path(start: np.ndarray, target: np.ndarray, rates: np.ndarray, gain: 
     return offsets, out_rates
 
 
-def lag_gain(config: "EnvConfig") -> float:
+def lag_gain(config: EnvConfig) -> float:
     """1 - exp(-controller_dt / tau): the per-tick gain of the offsets' first-order lag."""
     return float(-np.expm1(-config.sim.controller_dt / config.action.reference_time_constant))
 
 
-def shaped_distance(sensing: "Sensing") -> np.ndarray:
+def shaped_distance(sensing: Sensing) -> np.ndarray:
     """The distance reference a controller tracks, (B, F) [m]: d_ij,d plus the policy's
     offset (zero outside reference mode, and then exactly d_ij,d)."""
     return np.asarray(sensing.desired_distance, dtype=float) + np.asarray(
-        sensing.distance_offset, dtype=float)
+        sensing.distance_offset, dtype=float
+    )
 
 
-def shaped_bearing(bearing_ref: np.ndarray, sensing: "Sensing") -> np.ndarray:
+def shaped_bearing(bearing_ref: np.ndarray, sensing: Sensing) -> np.ndarray:
     """A bearing reference (B, F) [rad] after the controller's own modification (e.g. the
     PPC's obstacle rule (6)) plus the policy's bearing offset, wrapped to (-pi, pi];
     exactly ``bearing_ref`` where the offset is zero."""
@@ -126,10 +144,18 @@ def shaped_bearing(bearing_ref: np.ndarray, sensing: "Sensing") -> np.ndarray:
     return np.where(off != 0.0, wrap_angle(bearing_ref + off), bearing_ref)
 
 
-def rates_of(config: "EnvConfig") -> np.ndarray:
+def rates_of(config: EnvConfig) -> np.ndarray:
     """(2,) rate limits [m/s, rad/s] of the distance and bearing offsets."""
     return np.array([config.action.reference_distance_rate, config.action.reference_bearing_rate])
 
 
-__all__ = ["incremented_targets", "lag_gain", "offset_bounds", "offset_path", "rates_of", "shaped_bearing",
-           "shaped_distance", "target_offsets"]
+__all__ = [
+    "incremented_targets",
+    "lag_gain",
+    "offset_bounds",
+    "offset_path",
+    "rates_of",
+    "shaped_bearing",
+    "shaped_distance",
+    "target_offsets",
+]

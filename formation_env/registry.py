@@ -39,9 +39,10 @@ import dataclasses
 import importlib
 import inspect
 import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any, Callable, Mapping
+from typing import Any
 
 ENTRY_POINT_GROUP = "formation_env.controllers"
 
@@ -64,19 +65,24 @@ class ControllerSpec:
             return self.factory
         module, _, attr = self.factory.partition(":")
         if not module or not attr:
-            raise ValueError(f"controller {self.name!r}: factory must be 'module:function'; "
-                             f"got {self.factory!r}")
+            raise ValueError(
+                f"controller {self.name!r}: factory must be 'module:function'; got {self.factory!r}"
+            )
         try:
             found: Any = importlib.import_module(module)
             for part in attr.split("."):  # "module:Class.method" too
                 found = getattr(found, part)
         except Exception as exc:  # an import error of any kind inside a plug-in
-            raise ValueError(f"controller {self.name!r} ({self.source}): its factory "
-                             f"{self.factory!r} could not be loaded "
-                             f"({type(exc).__name__}: {exc})") from exc
+            raise ValueError(
+                f"controller {self.name!r} ({self.source}): its factory "
+                f"{self.factory!r} could not be loaded "
+                f"({type(exc).__name__}: {exc})"
+            ) from exc
         if not callable(found):
-            raise ValueError(f"controller {self.name!r} ({self.source}): its factory "
-                             f"{self.factory!r} is not callable")
+            raise ValueError(
+                f"controller {self.name!r} ({self.source}): its factory "
+                f"{self.factory!r} is not callable"
+            )
         return found
 
 
@@ -84,9 +90,14 @@ _REGISTERED: dict[str, ControllerSpec] = {}
 _ENTRY_POINTS: dict[str, ControllerSpec] | None = None
 
 
-def register(name: str, factory: Callable[..., Any] | str, description: str = "",
-             override: bool = False, default_config: Mapping[str, Any] | None = None,
-             exist_ok: bool = False) -> None:
+def register(
+    name: str,
+    factory: Callable[..., Any] | str,
+    description: str = "",
+    override: bool = False,
+    default_config: Mapping[str, Any] | None = None,
+    exist_ok: bool = False,
+) -> None:
     """Register controller ``name``. A name registered here before raises ValueError unless
     ``override`` (replace it) or ``exist_ok`` (keep the earlier one); an entry point of the
     same name is shadowed."""
@@ -100,9 +111,9 @@ def register(name: str, factory: Callable[..., Any] | str, description: str = ""
         raise ValueError(f"controller {name!r} is already registered (override=True replaces it)")
     module = getattr(factory, "__module__", None) if callable(factory) else factory
     source = f"registered by {str(module).partition(':')[0]}" if module else "register()"
-    _REGISTERED[name] = ControllerSpec(name, factory, description,
-                                       None if default_config is None else dict(default_config),
-                                       source)
+    _REGISTERED[name] = ControllerSpec(
+        name, factory, description, None if default_config is None else dict(default_config), source
+    )
 
 
 def _distribution_name(dist: Any) -> str:
@@ -113,8 +124,9 @@ def _distribution_name(dist: Any) -> str:
     return str(name) if name else "(a distribution without a name)"
 
 
-def read_entry_points(group: str, what: str = "controllers",
-                      who: str = "formation_env.registry") -> list[tuple[str, str, str]]:
+def read_entry_points(
+    group: str, what: str = "controllers", who: str = "formation_env.registry"
+) -> list[tuple[str, str, str]]:
     """Every entry point of ``group`` as ``(name, "module:attribute", distribution name)``,
     distribution by distribution, in the order they are installed, none imported. A
     distribution whose entry points cannot be read, or an entry point that is not
@@ -124,27 +136,37 @@ def read_entry_points(group: str, what: str = "controllers",
     try:
         dists = list(metadata.distributions())
     except Exception as exc:
-        warnings.warn(f"{who}: the installed distributions cannot be listed "
-                      f"({type(exc).__name__}: {exc}); no entry-point {what}",
-                      RuntimeWarning, stacklevel=4)
+        warnings.warn(
+            f"{who}: the installed distributions cannot be listed "
+            f"({type(exc).__name__}: {exc}); no entry-point {what}",
+            RuntimeWarning,
+            stacklevel=4,
+        )
         return found
     for dist in dists:
         label = _distribution_name(dist)
         try:
             eps = [ep for ep in dist.entry_points if ep.group == group]
         except Exception as exc:
-            warnings.warn(f"{who}: the entry points of distribution "
-                          f"{label!r} cannot be read ({type(exc).__name__}: {exc}); its "
-                          f"{what} are skipped", RuntimeWarning, stacklevel=4)
+            warnings.warn(
+                f"{who}: the entry points of distribution "
+                f"{label!r} cannot be read ({type(exc).__name__}: {exc}); its "
+                f"{what} are skipped",
+                RuntimeWarning,
+                stacklevel=4,
+            )
             continue
         for ep in eps:
             module, sep, attr = ep.value.partition(":")
             attr = attr.split("[")[0].strip()  # "module:attr [extra]" (legacy extras)
             if not ep.name.strip() or not sep or not module.strip() or not attr:
-                warnings.warn(f"{who}: entry point {ep.name!r} = "
-                              f"{ep.value!r} of distribution {label!r} (group "
-                              f"{group!r}) is not 'module:function'; skipped",
-                              RuntimeWarning, stacklevel=4)
+                warnings.warn(
+                    f"{who}: entry point {ep.name!r} = "
+                    f"{ep.value!r} of distribution {label!r} (group "
+                    f"{group!r}) is not 'module:function'; skipped",
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
                 continue
             found.append((ep.name, f"{module.strip()}:{attr}", label))
     return found
@@ -159,10 +181,13 @@ def _scan() -> dict[str, ControllerSpec]:
         if known is None:
             found[name] = ControllerSpec(name, target, source=f"entry point of {label}")
         elif known.factory != target:  # the same distribution twice is no conflict
-            warnings.warn(f"formation_env.registry: controller {name!r} is declared "
-                          f"by {known.source} ({known.factory}) and by distribution "
-                          f"{label!r} ({target}); the first is used",
-                          RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"formation_env.registry: controller {name!r} is declared "
+                f"by {known.source} ({known.factory}) and by distribution "
+                f"{label!r} ({target}); the first is used",
+                RuntimeWarning,
+                stacklevel=3,
+            )
     return found
 
 
@@ -193,9 +218,11 @@ names = controller_names
 def unknown_message(name: Any, what: str = "controller") -> str:
     """The one-line error of an unknown controller name, listing the registered ones."""
     known = ", ".join(controller_names()) or "none"
-    return (f"unknown {what} {name!r}; registered: {known} (controllers register through "
-            f"the entry-point group {ENTRY_POINT_GROUP!r} of an installed package, or "
-            "formation_env.registry.register)")
+    return (
+        f"unknown {what} {name!r}; registered: {known} (controllers register through "
+        f"the entry-point group {ENTRY_POINT_GROUP!r} of an installed package, or "
+        "formation_env.registry.register)"
+    )
 
 
 def spec(name: str) -> ControllerSpec:
@@ -222,8 +249,9 @@ def _defaults_of(value: Any) -> dict[str, Any] | None:
         return dataclasses.asdict(value)
     if isinstance(value, Mapping):
         return copy.deepcopy(dict(value))
-    raise TypeError(f"default_config must be a mapping or a dataclass instance; got "
-                    f"{type(value).__name__}")
+    raise TypeError(
+        f"default_config must be a mapping or a dataclass instance; got {type(value).__name__}"
+    )
 
 
 def describe(name: str) -> ControllerSpec:
@@ -235,18 +263,21 @@ def describe(name: str) -> ControllerSpec:
         factory = row.load()
     except ValueError as exc:
         warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
-        return dataclasses.replace(row, description=row.description
-                                   or "(cannot be loaded; see the warning)")
+        return dataclasses.replace(
+            row, description=row.description or "(cannot be loaded; see the warning)"
+        )
     description = row.description or _first_line(getattr(factory, "__doc__", None))
-    default = copy.deepcopy(dict(row.default_config)) if row.default_config is not None \
-        else None
+    default = copy.deepcopy(dict(row.default_config)) if row.default_config is not None else None
     if default is None:
         try:
             default = _defaults_of(getattr(factory, "default_config", None))
         except Exception as exc:
-            warnings.warn(f"controller {name!r} ({row.source}): its default_config cannot "
-                          f"be built ({type(exc).__name__}: {exc})", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn(
+                f"controller {name!r} ({row.source}): its default_config cannot "
+                f"be built ({type(exc).__name__}: {exc})",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     return dataclasses.replace(row, description=description, default_config=default)
 
 
@@ -260,6 +291,17 @@ def make(name: str, context: Any, **overrides: Any) -> Any:
     return spec(name).load()(context, **overrides)
 
 
-__all__ = ["ENTRY_POINT_GROUP", "ControllerSpec", "controller_names", "controllers",
-           "describe", "make", "names", "read_entry_points", "refresh", "register", "spec",
-           "unknown_message"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "ControllerSpec",
+    "controller_names",
+    "controllers",
+    "describe",
+    "make",
+    "names",
+    "read_entry_points",
+    "refresh",
+    "register",
+    "spec",
+    "unknown_message",
+]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -21,8 +21,16 @@ from formation_env.config import EnvConfig
 from formation_env.geometry import rear_axle_point
 from formation_env.raster import Frame
 
-_COLORS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
-           "tab:cyan", "tab:gray")
+_COLORS = (
+    "tab:blue",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 _DPI = 80
 
 
@@ -59,8 +67,9 @@ class Renderer:
         centre = p[:, :2].mean(axis=0)
         span = max(8.0, float(np.ptp(p[:, :2], axis=0).max()) * 0.75 + 4.0)
         fr = self.frame
-        fr.set_view((centre[0] - span, centre[0] + span),
-                    (centre[1] - span * 0.75, centre[1] + span * 0.75))
+        fr.set_view(
+            (centre[0] - span, centre[0] + span), (centre[1] - span * 0.75, centre[1] + span * 0.75)
+        )
         eff, bias = st.episode.faults.evaluate(st.time)
         connected = sim.last_sensing.connected[i0] if sim.last_sensing is not None else None
         # matplotlib's order: patches (in the order added), then lines
@@ -79,8 +88,12 @@ class Renderer:
         for k, parent in enumerate(sim.parents):
             xb, yb = rear_axle_point(p[parent, 0], p[parent, 1], p[parent, 2], a)
             ok = True if connected is None else bool(connected[k])
-            fr.polyline(np.array([[xb, yb], p[k + 1, :2]]), 1.0, "0.5" if ok else "red",
-                        ls="-" if ok else "--")
+            fr.polyline(
+                np.array([[xb, yb], p[k + 1, :2]]),
+                1.0,
+                "0.5" if ok else "red",
+                ls="-" if ok else "--",
+            )
         heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
         fr.segments(p[:, :2], heads, 1.2, "k")
         img = fr.image(f"{cfg.name}  t = {st.time[i0]:.2f} s", "x [m]", "y [m]", title_pt=9)
@@ -115,8 +128,10 @@ def check_render_mode(mode: str | None, allowed: Sequence[str]) -> None:
     if mode is not None and mode not in allowed:
         raise ValueError(f"render_mode must be one of {tuple(allowed)} or None; got {mode!r}")
     if mode == "human" and not display_available():
-        raise ValueError("render_mode='human' needs a display, and neither DISPLAY nor "
-                         "WAYLAND_DISPLAY is set; use render_mode='rgb_array' to get frames")
+        raise ValueError(
+            "render_mode='human' needs a display, and neither DISPLAY nor "
+            "WAYLAND_DISPLAY is set; use render_mode='rgb_array' to get frames"
+        )
 
 
 def render_single(env) -> np.ndarray | None:

@@ -24,8 +24,15 @@ from formation_env.faults import (
 from formation_env.geometry import slot_position
 from formation_env.leader import LeaderParams, leader_velocity, sample_leader
 
-UNCERTAIN_PARAMETERS = ("body_mass", "wheel_mass", "body_inertia", "wheel_inertia",
-                        "wheel_diameter_inertia", "damping_v", "damping_w")
+UNCERTAIN_PARAMETERS = (
+    "body_mass",
+    "wheel_mass",
+    "body_inertia",
+    "wheel_inertia",
+    "wheel_diameter_inertia",
+    "damping_v",
+    "damping_w",
+)
 _MAX_TRIES = 200
 
 
@@ -77,8 +84,10 @@ def _initial_state(config: EnvConfig, rng: np.random.Generator) -> tuple[np.ndar
             followers = np.zeros((n, 5))
             followers[:, :3] = poses[1:]
             return leader, followers
-    raise ValueError("initial: could not place followers more than collision_radius + 0.1 m "
-                     f"apart in {_MAX_TRIES} draws; reduce initial offsets or widen the formation")
+    raise ValueError(
+        "initial: could not place followers more than collision_radius + 0.1 m "
+        f"apart in {_MAX_TRIES} draws; reduce initial offsets or widen the formation"
+    )
 
 
 def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.ndarray:
@@ -100,8 +109,12 @@ def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.nd
     theta = np.cumsum(np.concatenate([[0.0], c * (w0 + 2.0 * wm + 2.0 * wm + w1)]))
     th = theta[:-1]
     # headings of the four stages: pose, pose + h/2 k1, pose + h/2 k2, pose + h k3
-    stages = ((th, v0, w0), (th + 0.5 * h * w0, vm, wm), (th + 0.5 * h * wm, vm, wm),
-              (th + h * wm, v1, w1))
+    stages = (
+        (th, v0, w0),
+        (th + 0.5 * h * w0, vm, wm),
+        (th + 0.5 * h * wm, vm, wm),
+        (th + h * wm, v1, w1),
+    )
     kx, ky = [], []
     for heading, v, w in stages:
         cos, sin = np.cos(heading), np.sin(heading)
@@ -112,8 +125,9 @@ def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.nd
     return np.stack([x, y, theta], axis=-1)
 
 
-def place_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
-                    ) -> np.ndarray:
+def place_obstacles(
+    config: EnvConfig, leader: LeaderParams, rng: np.random.Generator
+) -> np.ndarray:
     """(K, 3) obstacles: fixed ones, then one on each listed follower's nominal path.
 
     The path is where the follower's slot is when the (noise-free) leader trajectory is
@@ -124,23 +138,26 @@ def place_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Gene
     out = [(o.x, o.y, o.radius) for o in oc.fixed]
     if oc.on_paths:
         a = config.model.robot.axle_offset
-        times = rng.uniform(oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths)) \
-            + oc.stagger * np.arange(len(oc.on_paths))
+        times = rng.uniform(
+            oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths)
+        ) + oc.stagger * np.arange(len(oc.on_paths))
         horizon = float(times.max())
         h = 0.05
         steps = int(np.ceil(horizon / h))
-        lp = LeaderParams(**{fl.name: np.asarray(getattr(leader, fl.name))[None]
-                             for fl in fields(LeaderParams)})
+        lp = LeaderParams(
+            **{fl.name: np.asarray(getattr(leader, fl.name))[None] for fl in fields(LeaderParams)}
+        )
         track_arr = _leader_track(lp, steps, h, a)
         fm = config.formation
-        for k, t_enc in zip(oc.on_paths, times):
+        for k, t_enc in zip(oc.on_paths, times, strict=True):
             lpose = track_arr[min(int(round(t_enc / h)), steps)]
             # slot chain from the root with all headings equal to the root's
             poses = {0: lpose}
             for j in range(k + 1):
                 parent = poses[fm.parents[j]]
-                x, y = slot_position(parent, np.float64(fm.distance[j]),
-                                     np.float64(fm.bearing[j]), a)
+                x, y = slot_position(
+                    parent, np.float64(fm.distance[j]), np.float64(fm.bearing[j]), a
+                )
                 poses[j + 1] = np.array([x, y, lpose[2]])
             x, y, th = poses[k + 1]
             side = -1.0 if fm.bearing[k] < 0 else 1.0  # outboard: the slot's side of the leader
@@ -168,17 +185,24 @@ def sample_episode(config: EnvConfig, seed: int) -> dict:
     }
 
 
-def start_clearance(config: EnvConfig, obstacles: np.ndarray, followers: np.ndarray
-                    ) -> np.ndarray:
+def start_clearance(config: EnvConfig, obstacles: np.ndarray, followers: np.ndarray) -> np.ndarray:
     """(F, K) obstacle clearance of every follower at the start (centre distance - radius -
     R_m, the obstacle-collision event below 0); ``obstacles`` (K, 3), ``followers`` (F, >= 2)."""
     delta = obstacles[None, :, :2] - followers[:, None, :2]
-    return np.hypot(delta[..., 0], delta[..., 1]) - obstacles[None, :, 2] \
+    return (
+        np.hypot(delta[..., 0], delta[..., 1])
+        - obstacles[None, :, 2]
         - config.sensing.collision_radius
+    )
 
 
-def _clear_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Generator,
-                     followers: np.ndarray, seed: int) -> np.ndarray:
+def _clear_obstacles(
+    config: EnvConfig,
+    leader: LeaderParams,
+    rng: np.random.Generator,
+    followers: np.ndarray,
+    seed: int,
+) -> np.ndarray:
     """The episode's obstacles, redrawn (from their own stream, so nothing else of the
     episode changes) while one would start in collision with a follower: no episode begins
     with an obstacle collision. A scenario whose obstacles cannot be placed clear (e.g. a
@@ -194,7 +218,8 @@ def _clear_obstacles(config: EnvConfig, leader: LeaderParams, rng: np.random.Gen
         f"obstacles: obstacle {j} (x={x:.3g}, y={y:.3g}, radius={r:.3g}) starts within "
         f"collision_radius = {config.sensing.collision_radius} m of follower {k} in every one "
         f"of {_MAX_TRIES} draws (episode seed {seed}): move it, or change the formation or "
-        "the initial offsets")
+        "the initial offsets"
+    )
 
 
 def sample_batch(config: EnvConfig, seeds: np.ndarray) -> EpisodeBatch:

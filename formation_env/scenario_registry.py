@@ -43,9 +43,10 @@ import inspect
 import os
 import threading
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from formation_env import registry
 from formation_env.config import EnvConfig
@@ -74,11 +75,12 @@ class ScenarioSpec:
     def origin(self) -> str:
         """Where it was declared, for messages (the entry point and distribution, the file)."""
         if self.distribution is not None:
-            return (f"entry point {self.name} = {self.factory!r} of distribution "
-                    f"{self.distribution!r}")
+            return (
+                f"entry point {self.name} = {self.factory!r} of distribution {self.distribution!r}"
+            )
         where = self.source
         if where.startswith("registered by "):
-            where = f"register_scenario in {where[len('registered by '):]}"
+            where = f"register_scenario in {where[len('registered by ') :]}"
         elif where == BUILTIN_SOURCE:
             where = f"the {BUILTIN_SOURCE} of formation_env"
         return f"{where}, file {self.factory}" if isinstance(self.factory, Path) else where
@@ -93,11 +95,15 @@ class ScenarioSpec:
             for part in attr.split("."):  # "module:Class.method" too
                 found = getattr(found, part)
         except Exception as exc:  # an import error of any kind inside a plug-in
-            raise ValueError(f"scenario {self.name!r} ({self.origin}): its factory could not "
-                             f"be loaded ({type(exc).__name__}: {exc})") from exc
+            raise ValueError(
+                f"scenario {self.name!r} ({self.origin}): its factory could not "
+                f"be loaded ({type(exc).__name__}: {exc})"
+            ) from exc
         if not (callable(found) or isinstance(found, EnvConfig)):
-            raise ValueError(f"scenario {self.name!r} ({self.origin}): {self.factory!r} is "
-                             f"a {type(found).__name__}, not a callable returning an EnvConfig")
+            raise ValueError(
+                f"scenario {self.name!r} ({self.origin}): {self.factory!r} is "
+                f"a {type(found).__name__}, not a callable returning an EnvConfig"
+            )
         return found
 
     def build(self) -> EnvConfig:
@@ -113,13 +119,17 @@ class ScenarioSpec:
                 cfg = made if isinstance(made, EnvConfig) else made()
         except Exception as exc:  # plug-in code: any failure is the scenario's
             what = "its file" if isinstance(made, Path) else "its factory"
-            raise ValueError(f"scenario {self.name!r} ({self.origin}): {what} failed "
-                             f"({type(exc).__name__}: {exc})") from exc
+            raise ValueError(
+                f"scenario {self.name!r} ({self.origin}): {what} failed "
+                f"({type(exc).__name__}: {exc})"
+            ) from exc
         if not isinstance(cfg, EnvConfig):
-            raise ValueError(f"scenario {self.name!r} ({self.origin}): its factory returned "
-                             f"a value of type {type(cfg).__name__}, not an EnvConfig (make "
-                             "one with formation_env.get_preset(...).replace(...) or "
-                             "EnvConfig.from_dict)")
+            raise ValueError(
+                f"scenario {self.name!r} ({self.origin}): its factory returned "
+                f"a value of type {type(cfg).__name__}, not an EnvConfig (make "
+                "one with formation_env.get_preset(...).replace(...) or "
+                "EnvConfig.from_dict)"
+            )
         changes: dict[str, Any] = {}
         if cfg.name != self.name:
             changes["name"] = self.name
@@ -136,8 +146,10 @@ _BUILDING = threading.local()  # .names: the scenarios being built in this threa
 def _builtins() -> dict[str, ScenarioSpec]:
     from formation_env.presets import builtin_presets
 
-    return {name: ScenarioSpec(name, make, source=BUILTIN_SOURCE)
-            for name, make in builtin_presets().items()}
+    return {
+        name: ScenarioSpec(name, make, source=BUILTIN_SOURCE)
+        for name, make in builtin_presets().items()
+    }
 
 
 def _target(factory: Any) -> str | None:
@@ -156,8 +168,13 @@ def _caller_module() -> str | None:
         del frame
 
 
-def register(name: str, factory: Callable[[], EnvConfig] | EnvConfig | str | os.PathLike[str],
-             description: str = "", override: bool = False, exist_ok: bool = False) -> None:
+def register(
+    name: str,
+    factory: Callable[[], EnvConfig] | EnvConfig | str | os.PathLike[str],
+    description: str = "",
+    override: bool = False,
+    exist_ok: bool = False,
+) -> None:
     """Register scenario ``name``: ``factory`` is a callable of no arguments returning an
     EnvConfig, an EnvConfig, or the path of a .yaml/.yml/.json scenario file (it must
     exist; it is read when the name is used). The name of a built-in preset or of an entry
@@ -166,24 +183,31 @@ def register(name: str, factory: Callable[[], EnvConfig] | EnvConfig | str | os.
     if not isinstance(name, str) or not name.strip():
         raise ValueError(f"scenario name must be a non-empty string; got {name!r}")
     if not isinstance(description, str):
-        raise ValueError(f"scenario {name!r}: description must be a string; got "
-                         f"{type(description).__name__}")
+        raise ValueError(
+            f"scenario {name!r}: description must be a string; got {type(description).__name__}"
+        )
     if isinstance(factory, (str, os.PathLike)):
         path = Path(factory).expanduser().resolve()
         if path.suffix.lower() not in FILE_SUFFIXES:
-            raise ValueError(f"scenario {name!r}: a scenario file must end in .yaml, .yml or "
-                             f".json; got {str(factory)!r}")
+            raise ValueError(
+                f"scenario {name!r}: a scenario file must end in .yaml, .yml or "
+                f".json; got {str(factory)!r}"
+            )
         if not path.is_file():
             raise ValueError(f"scenario {name!r}: no scenario file {str(path)!r}")
         factory = path
     elif not (callable(factory) or isinstance(factory, EnvConfig)):
-        raise ValueError(f"scenario {name!r}: factory must be a callable returning an "
-                         "EnvConfig, an EnvConfig or a .yaml/.json file; got "
-                         f"{type(factory).__name__}")
-    module = _caller_module() or (getattr(factory, "__module__", None) if callable(factory)
-                                  else None)
-    row = ScenarioSpec(name, factory, description,
-                       f"registered by {module}" if module else "register_scenario()")
+        raise ValueError(
+            f"scenario {name!r}: factory must be a callable returning an "
+            "EnvConfig, an EnvConfig or a .yaml/.json file; got "
+            f"{type(factory).__name__}"
+        )
+    module = _caller_module() or (
+        getattr(factory, "__module__", None) if callable(factory) else None
+    )
+    row = ScenarioSpec(
+        name, factory, description, f"registered by {module}" if module else "register_scenario()"
+    )
     builtin = _builtins().get(name)
     if builtin is not None:
         raise _taken(name, builtin, row, "choose another name")
@@ -199,8 +223,10 @@ def register(name: str, factory: Callable[[], EnvConfig] | EnvConfig | str | os.
 
 
 def _taken(name: str, first: ScenarioSpec, row: ScenarioSpec, hint: str) -> ValueError:
-    return ValueError(f"scenario {name!r} is already declared by {first.origin}; "
-                      f"{row.origin} cannot declare it too ({hint})")
+    return ValueError(
+        f"scenario {name!r} is already declared by {first.origin}; "
+        f"{row.origin} cannot declare it too ({hint})"
+    )
 
 
 def unregister(name: str) -> None:
@@ -217,14 +243,14 @@ def _scan() -> dict[str, list[ScenarioSpec]]:
     for name, target, dist in registry.read_entry_points(ENTRY_POINT_GROUP, "scenarios", _WHO):
         decls = found.setdefault(name, [])
         if all(d.factory != target for d in decls):  # the same distribution twice is one
-            decls.append(ScenarioSpec(name, target, source=f"entry point of {dist}",
-                                      distribution=dist))
+            decls.append(
+                ScenarioSpec(name, target, source=f"entry point of {dist}", distribution=dist)
+            )
     builtins = _builtins()
     for name in found:
         origins = _declarations(name, builtins, found)
         if len(origins) > 1:
-            warnings.warn(f"{_WHO}: {clash_message(name, origins)}", RuntimeWarning,
-                          stacklevel=4)
+            warnings.warn(f"{_WHO}: {clash_message(name, origins)}", RuntimeWarning, stacklevel=4)
     return found
 
 
@@ -243,8 +269,9 @@ def refresh() -> None:
     importlib.invalidate_caches()
 
 
-def _declarations(name: str, builtins: dict[str, ScenarioSpec],
-                  eps: dict[str, list[ScenarioSpec]]) -> list[str]:
+def _declarations(
+    name: str, builtins: dict[str, ScenarioSpec], eps: dict[str, list[ScenarioSpec]]
+) -> list[str]:
     """Where ``name`` is declared (one entry each); more than one is a clash."""
     out = [builtins[name].origin] if name in builtins else []
     reg = _REGISTERED.get(name)
@@ -257,22 +284,29 @@ def _declarations(name: str, builtins: dict[str, ScenarioSpec],
 
 def clash_message(name: str, origins: list[str]) -> str:
     """The one-line error of a name declared more than once, naming every declaration."""
-    return (f"scenario {name!r} is declared by {' and by '.join(origins)}; a scenario name "
-            "must be declared once (rename or uninstall one of them)")
+    return (
+        f"scenario {name!r} is declared by {' and by '.join(origins)}; a scenario name "
+        "must be declared once (rename or uninstall one of them)"
+    )
 
 
 def scenario_names() -> tuple[str, ...]:
     """Every scenario name: the built-in presets', :func:`register`'s, the entry points'."""
     builtins = tuple(_builtins())
-    return builtins + tuple(n for n in _REGISTERED if n not in builtins) + tuple(
-        n for n in _entry_points() if n not in builtins and n not in _REGISTERED)
+    return (
+        builtins
+        + tuple(n for n in _REGISTERED if n not in builtins)
+        + tuple(n for n in _entry_points() if n not in builtins and n not in _REGISTERED)
+    )
 
 
 def unknown_message(name: Any) -> str:
     """The one-line error of an unknown scenario name, listing the known ones."""
-    return (f"scenario must be one of {scenario_names()}; got {name!r} (scenarios register "
-            "with formation_env.register_scenario or through the entry-point group "
-            f"{ENTRY_POINT_GROUP!r} of an installed package)")
+    return (
+        f"scenario must be one of {scenario_names()}; got {name!r} (scenarios register "
+        "with formation_env.register_scenario or through the entry-point group "
+        f"{ENTRY_POINT_GROUP!r} of an installed package)"
+    )
 
 
 def spec(name: str) -> ScenarioSpec:
@@ -299,7 +333,7 @@ def build(name: str) -> EnvConfig:
     row = spec(name)
     building: list[str] = _BUILDING.__dict__.setdefault("names", [])
     if name in building:  # e.g. a registered file whose ``preset:`` is its own name
-        chain = " -> ".join([*building[building.index(name):], name])
+        chain = " -> ".join([*building[building.index(name) :], name])
         raise ValueError(f"scenario {name!r} is defined in terms of itself ({chain})")
     building.append(name)
     try:
@@ -318,19 +352,22 @@ def describe(name: str) -> ScenarioSpec:
     the first line of the factory's docstring, else the built config's description. A name
     declared more than once, or one that cannot be built, is a warning naming it, and the
     row says so; an unknown name is a ValueError."""
-    origins = _declarations(name, _builtins(), _entry_points()) if isinstance(name, str) \
-        else []
+    origins = _declarations(name, _builtins(), _entry_points()) if isinstance(name, str) else []
     if len(origins) > 1:
         warnings.warn(clash_message(name, origins), RuntimeWarning, stacklevel=2)
-        return ScenarioSpec(name, "", "(declared more than once; see the warning)",
-                            " and ".join(origins))
+        return ScenarioSpec(
+            name, "", "(declared more than once; see the warning)", " and ".join(origins)
+        )
     row = spec(name)
     if row.description:
         return row
     try:
         made = row.load()
-        doc = "" if isinstance(made, (EnvConfig, Path)) or row.source == BUILTIN_SOURCE \
+        doc = (
+            ""
+            if isinstance(made, (EnvConfig, Path)) or row.source == BUILTIN_SOURCE
             else _first_line(getattr(made, "__doc__", None))
+        )
         return dataclasses.replace(row, description=doc or build(name).description)
     except ValueError as exc:
         warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
@@ -342,6 +379,19 @@ def scenarios() -> tuple[ScenarioSpec, ...]:
     return tuple(describe(n) for n in scenario_names())
 
 
-__all__ = ["BUILTIN_SOURCE", "ENTRY_POINT_GROUP", "FILE_SUFFIXES", "ScenarioSpec", "build",
-           "clash_message", "describe", "refresh", "register", "scenario_names", "scenarios",
-           "spec", "unknown_message", "unregister"]
+__all__ = [
+    "BUILTIN_SOURCE",
+    "ENTRY_POINT_GROUP",
+    "FILE_SUFFIXES",
+    "ScenarioSpec",
+    "build",
+    "clash_message",
+    "describe",
+    "refresh",
+    "register",
+    "scenario_names",
+    "scenarios",
+    "spec",
+    "unknown_message",
+    "unregister",
+]

@@ -97,7 +97,7 @@ class Sensing:
     def num_followers(self) -> int:
         return int(self.distance.shape[1])
 
-    def select(self, mask: np.ndarray) -> "Sensing":
+    def select(self, mask: np.ndarray) -> Sensing:
         """The record restricted to the environments where ``mask`` (B,) is True."""
         out = {}
         for f in fields(self):
@@ -105,13 +105,15 @@ class Sensing:
         return Sensing(**out)
 
     @classmethod
-    def from_fields(cls, values: dict[str, np.ndarray]) -> "Sensing":
+    def from_fields(cls, values: dict[str, np.ndarray]) -> Sensing:
         """``Sensing(**values)`` without the frozen dataclass's field-by-field
         ``object.__setattr__`` (10 us against 1 us: the simulator builds a record every env
         step); ``values`` must name every field, nothing else (TypeError otherwise)."""
         if values.keys() != _FIELD_NAMES:
-            raise TypeError(f"Sensing fields: missing {sorted(_FIELD_NAMES - values.keys())}, "
-                            f"unknown {sorted(values.keys() - _FIELD_NAMES)}")
+            raise TypeError(
+                f"Sensing fields: missing {sorted(_FIELD_NAMES - values.keys())}, "
+                f"unknown {sorted(values.keys() - _FIELD_NAMES)}"
+            )
         record = object.__new__(cls)
         record.__dict__.update(values)
         return record

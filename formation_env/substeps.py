@@ -25,8 +25,9 @@ if TYPE_CHECKING:
     from formation_env.state import SimState
 
 
-def substep(config: "EnvConfig", parents: np.ndarray, st: "SimState", command: np.ndarray,
-            events: StepEvents) -> np.ndarray:
+def substep(
+    config: EnvConfig, parents: np.ndarray, st: SimState, command: np.ndarray, events: StepEvents
+) -> np.ndarray:
     """Advance ``st`` by one physics sub-step under ``command`` (B, F, 2) [N m] (after
     saturation, before faults), updating ``events`` and ``st.stats`` in place; returns the
     command as applied (the caller holds it for the next sub-step).
@@ -47,14 +48,16 @@ def substep(config: "EnvConfig", parents: np.ndarray, st: "SimState", command: n
         applied = np.where(blown[:, None, None], 0.0, applied)
         command = np.where(blown[:, None, None], 0.0, command)
     st.followers = new
-    st.leader_pose = rk4_leader(st.leader_pose, lambda t: leader_velocity(ep.leader, t),
-                                st.time, h, a)
+    st.leader_pose = rk4_leader(
+        st.leader_pose, lambda t: leader_velocity(ep.leader, t), st.time, h, a
+    )
     st.time = st.time + h
     st.ticks += 1
     # events after the sub-step
     poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-    ev = compute_events(poses, ep.obstacles, parents, a, config.sensing.collision_radius,
-                        config.sensing.comm_range)
+    ev = compute_events(
+        poses, ep.obstacles, parents, a, config.sensing.collision_radius, config.sensing.comm_range
+    )
     events.collided |= ev.robot_collision[:, 1:]
     events.obstacle_hit |= ev.clearance[:, 1:] < 0.0
     events.connected_all &= ev.connected

@@ -62,11 +62,14 @@ class Task:
 
     def __post_init__(self) -> None:
         if not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ValueError(f"task {self.name}: episodes must be an integer >= 1; "
-                             f"got {self.episodes!r}")
+            raise ValueError(
+                f"task {self.name}: episodes must be an integer >= 1; got {self.episodes!r}"
+            )
         if not isinstance(self.seed, int) or not 0 <= self.seed <= TEST_SEED - self.episodes:
-            raise ValueError(f"task {self.name}: seed must leave the validation seeds below "
-                             f"the test split's {TEST_SEED}; got {self.seed!r}")
+            raise ValueError(
+                f"task {self.name}: seed must leave the validation seeds below "
+                f"the test split's {TEST_SEED}; got {self.seed!r}"
+            )
 
     def seeds(self, split: str = "validation") -> tuple[int, int]:
         """(first seed, episodes) of ``split``: "validation" (``seed``, the CLI's default)
@@ -90,33 +93,82 @@ HEADLINE_FIRST = ("success_rate", "slot_error_rms")
 """Every task's headline starts with these: the share of episodes that held the formation
 safely and the world-frame slot error (``formation_env.metrics``), which no trade between
 distance and bearing, nor a drive through an obstacle, can improve."""
-_TRACKING = (*HEADLINE_FIRST, "distance_error_rms", "bearing_error_rms", "torque_variation",
-             "connectivity_rate", "robot_collision_episodes", "obstacle_collision_episodes")
-_SAFETY = (*HEADLINE_FIRST, "robot_collision_episodes", "obstacle_collision_episodes",
-           "connectivity_rate", "distance_error_rms", "bearing_error_rms", "torque_variation")
-_DEPTH = (*HEADLINE_FIRST, "connectivity_rate", "robot_collision_episodes",
-          "obstacle_collision_episodes", "funnel_violation_rate", "distance_error_rms",
-          "bearing_error_rms", "torque_variation")
+_TRACKING = (
+    *HEADLINE_FIRST,
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+    "connectivity_rate",
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+)
+_SAFETY = (
+    *HEADLINE_FIRST,
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+    "connectivity_rate",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+)
+_DEPTH = (
+    *HEADLINE_FIRST,
+    "connectivity_rate",
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+    "funnel_violation_rate",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+)
 
 _NO_DETOUR = (("success.slot_error", 0.25),)
 """Tasks with no obstacle on the slots judge success with a slot-error RMS of 0.25 m (8 %
 of the 3 m spacing; the PPC holds 0.05-0.10 m there); the others keep the scenario
 default of 1.0 m, which admits the detours obstacles force (``formation_env.metrics``)."""
 
-TASKS: dict[str, Task] = {t.name: t for t in (
-    Task("default", "default", "paper-like faults, no obstacles: tracking accuracy and "
-         "chattering where the paper's setting holds", _TRACKING, _NO_DETOUR),
-    Task("faults-heavy", "faults-heavy", "random intermittent faults plus two obstacles: "
-         "tracking accuracy under faults, without extra chattering", _TRACKING),
-    Task("obstacles-simultaneous", "obstacles-simultaneous", "two followers meet obstacles "
-         "at once and swing into each other (the reference collides in every episode)",
-         _SAFETY),
-    Task("obstacle-behind", "obstacle-behind", "an obstacle on the slot straight behind a "
-         "follower's leader, where the avoidance rule aims at it", _SAFETY),
-    Task("chain-4", "chain-4", "a chain of depth 4: errors amplify down the chain",
-         _DEPTH, _NO_DETOUR),
-    Task("large", "large", "16 followers in two chains of 8 (depth 8)", _DEPTH, _NO_DETOUR),
-)}
+TASKS: dict[str, Task] = {
+    t.name: t
+    for t in (
+        Task(
+            "default",
+            "default",
+            "paper-like faults, no obstacles: tracking accuracy and "
+            "chattering where the paper's setting holds",
+            _TRACKING,
+            _NO_DETOUR,
+        ),
+        Task(
+            "faults-heavy",
+            "faults-heavy",
+            "random intermittent faults plus two obstacles: "
+            "tracking accuracy under faults, without extra chattering",
+            _TRACKING,
+        ),
+        Task(
+            "obstacles-simultaneous",
+            "obstacles-simultaneous",
+            "two followers meet obstacles "
+            "at once and swing into each other (the reference collides in every episode)",
+            _SAFETY,
+        ),
+        Task(
+            "obstacle-behind",
+            "obstacle-behind",
+            "an obstacle on the slot straight behind a "
+            "follower's leader, where the avoidance rule aims at it",
+            _SAFETY,
+        ),
+        Task(
+            "chain-4",
+            "chain-4",
+            "a chain of depth 4: errors amplify down the chain",
+            _DEPTH,
+            _NO_DETOUR,
+        ),
+        Task("large", "large", "16 followers in two chains of 8 (depth 8)", _DEPTH, _NO_DETOUR),
+    )
+}
 
 
 def list_tasks() -> dict[str, str]:
@@ -131,4 +183,13 @@ def get_task(name: str) -> Task:
     return TASKS[name]
 
 
-__all__ = ["HEADLINE_FIRST", "JUDGED", "TASKS", "TEST_SEED", "TRAIN_SEED", "Task", "get_task", "list_tasks"]
+__all__ = [
+    "HEADLINE_FIRST",
+    "JUDGED",
+    "TASKS",
+    "TEST_SEED",
+    "TRAIN_SEED",
+    "Task",
+    "get_task",
+    "list_tasks",
+]

@@ -7,7 +7,8 @@ reported with the field's name and its allowed range.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 
 def check(cond: bool, name: str, allowed: str, value: Any) -> None:

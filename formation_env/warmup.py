@@ -30,8 +30,12 @@ def warm_up(controller: str | None = "ppc") -> float:
 
     t0 = time.perf_counter()
     mode = "torque" if controller is None else "residual"
-    sim = FormationSim(get_preset("obstacles", **{"action.mode": mode}), batch_size=1,
-                       controller=controller, fast=True)
+    sim = FormationSim(
+        get_preset("obstacles", **{"action.mode": mode}),
+        batch_size=1,
+        controller=controller,
+        fast=True,
+    )
     sim.reset(0)
     out = sim.step(np.zeros((1, sim.num_followers, 2)))
     step_arrays(sim, out)  # the infos, lambda_2 among them

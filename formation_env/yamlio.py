@@ -22,12 +22,15 @@ from typing import Any
 
 import yaml
 
-_FLOAT = re.compile(r"""^(?:
+_FLOAT = re.compile(
+    r"""^(?:
      [-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
     |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
     |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
     |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X)
+    |\.(?:nan|NaN|NAN))$""",
+    re.X,
+)
 
 
 MAX_BYTES = 1 << 20
@@ -66,8 +69,7 @@ def _check_expanded(root: yaml.Node) -> None:
         if depth[key] > MAX_DEPTH:
             raise yaml.YAMLError(f"nesting deeper than {MAX_DEPTH} levels")
         if size[key] > MAX_NODES:
-            raise yaml.YAMLError(f"more than {MAX_NODES} values once its aliases are "
-                                 "expanded")
+            raise yaml.YAMLError(f"more than {MAX_NODES} values once its aliases are expanded")
 
 
 class Loader(yaml.SafeLoader):
@@ -90,10 +92,12 @@ class Loader(yaml.SafeLoader):
                 seen.add(key)
             except TypeError:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f"unhashable key {key!r}", key_node.start_mark) from None
+                    None, None, f"unhashable key {key!r}", key_node.start_mark
+                ) from None
             if duplicate:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
         return super().construct_mapping(node, deep)
 
 
@@ -104,8 +108,9 @@ def loads(text: str, source: str = "<string>") -> Any:
     """Parse YAML ``text``; ValueError naming ``source`` (and the line) if malformed or past
     the limits (module docstring)."""
     if len(text) > MAX_BYTES:
-        raise ValueError(f"{source}: {len(text)} characters, more than the {MAX_BYTES} a "
-                         "YAML file may have here")
+        raise ValueError(
+            f"{source}: {len(text)} characters, more than the {MAX_BYTES} a YAML file may have here"
+        )
     try:
         return yaml.load(text, Loader=Loader)  # noqa: S506 - a SafeLoader subclass
     except RecursionError:
@@ -166,16 +171,17 @@ def load_json_file(path: str | Path) -> Any:
     p = Path(path)
     text = _read_text(p)
     if len(text) > MAX_BYTES:
-        raise ValueError(f"{p}: {len(text)} characters, more than the {MAX_BYTES} a JSON "
-                         "file may have here")
+        raise ValueError(
+            f"{p}: {len(text)} characters, more than the {MAX_BYTES} a JSON file may have here"
+        )
     try:
         data = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}): "
-                         f"{exc.msg}") from None
+        raise ValueError(
+            f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"
+        ) from None
     except RecursionError:
-        raise ValueError(f"{p}: not valid JSON: nesting deeper than {MAX_DEPTH} levels") \
-            from None
+        raise ValueError(f"{p}: not valid JSON: nesting deeper than {MAX_DEPTH} levels") from None
     except ValueError as exc:  # a duplicate key; an integer of too many digits
         raise ValueError(f"{p}: not valid JSON: {exc}") from None
     if _depth(data) > MAX_DEPTH:
@@ -183,5 +189,4 @@ def load_json_file(path: str | Path) -> Any:
     return data
 
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "Loader", "load_file", "load_json_file",
-           "loads"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "Loader", "load_file", "load_json_file", "loads"]

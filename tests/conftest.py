@@ -7,12 +7,14 @@
 - :class:`TestController`: a small stateful, batched inner-loop controller that reads the
   sensing record, so the controller plumbing (reset mask, per-tick sensing) is exercised
   without depending on the PPC of ``baselines``.
+- :func:`assert_no_temporary_files`: nothing half written (``*.tmp``) left in a folder.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,8 +49,12 @@ def quiet(preset: str = "default", **overrides: Any) -> EnvConfig:
 
 def one_follower(distance: float = 3.0, bearing: float = 0.0) -> dict[str, Any]:
     """Dotted overrides for a single follower of the root leader."""
-    return {"formation.parents": [0], "formation.distance": [distance],
-            "formation.bearing": [bearing], "obstacles.on_paths": []}
+    return {
+        "formation.parents": [0],
+        "formation.distance": [distance],
+        "formation.bearing": [bearing],
+        "obstacles.on_paths": [],
+    }
 
 
 def _walk(obj: Any, prefix: str, out: dict[str, np.ndarray]) -> None:
@@ -75,8 +81,13 @@ def state_arrays(sim: Any, index: int | None = None) -> dict[str, np.ndarray]:
 def assert_same_state(a: dict[str, np.ndarray], b: dict[str, np.ndarray], what: str = "") -> None:
     """Bit-for-bit equality of two :func:`state_arrays` dicts (NaN == NaN, inf == inf)."""
     assert a.keys() == b.keys()
-    diff = [k for k in a if a[k].shape != b[k].shape or a[k].dtype != b[k].dtype
-            or not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")]
+    diff = [
+        k
+        for k in a
+        if a[k].shape != b[k].shape
+        or a[k].dtype != b[k].dtype
+        or not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")
+    ]
     assert not diff, f"{what}: state arrays differ: {diff}"
 
 
@@ -90,7 +101,9 @@ def assert_unchanged(sim: Any, before: tuple[dict[str, np.ndarray], Any]) -> Non
     assert_same_state(arrays, state_arrays(sim), "after a rejected call")
     if sensing is not None:
         for f in dataclasses.fields(sensing):
-            assert np.array_equal(getattr(sensing, f.name), getattr(sim.last_sensing, f.name)), f.name
+            assert np.array_equal(getattr(sensing, f.name), getattr(sim.last_sensing, f.name)), (
+                f.name
+            )
     for key, val in vars(controller).items():
         cur = getattr(sim.controller, key)
         if isinstance(val, np.ndarray):
@@ -129,10 +142,28 @@ class TestController:
         return np.stack([u + r, u - r], axis=-1)
 
 
+def assert_no_temporary_files(folder: Path) -> None:
+    """No ``*.tmp`` file anywhere under ``folder`` (every atomic write finished or cleaned
+    up after itself)."""
+    stray = [p.name for p in folder.rglob("*.tmp")]
+    assert not stray, stray
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-__all__ = ["SHORT", "QUIET", "short", "quiet", "one_follower", "state_arrays",
-           "assert_same_state", "snapshot", "assert_unchanged", "TestController"]
+__all__ = [
+    "SHORT",
+    "QUIET",
+    "short",
+    "quiet",
+    "one_follower",
+    "state_arrays",
+    "assert_same_state",
+    "snapshot",
+    "assert_unchanged",
+    "TestController",
+    "assert_no_temporary_files",
+]

@@ -26,7 +26,8 @@ import json
 import sys
 import time
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 EXPECTED = (ValueError,)
 """Refusals: ValueError and its subclasses (training.errors.UserError is one)."""
@@ -99,11 +100,20 @@ def main(manifest_path: str) -> int:
             use(loaded)
             out: dict[str, Any] = {"status": "ok"}
         except EXPECTED as exc:
-            out = {"status": "error", "stage": stage, "type": type(exc).__name__,
-                   "message": str(exc)[:2000]}
+            out = {
+                "status": "error",
+                "stage": stage,
+                "type": type(exc).__name__,
+                "message": str(exc)[:2000],
+            }
         except Exception as exc:
-            out = {"status": "unexpected", "stage": stage, "type": type(exc).__name__,
-                   "message": str(exc)[:2000], "traceback": traceback.format_exc()[-4000:]}
+            out = {
+                "status": "unexpected",
+                "stage": stage,
+                "type": type(exc).__name__,
+                "message": str(exc)[:2000],
+                "traceback": traceback.format_exc()[-4000:],
+            }
         finally:
             faulthandler.cancel_dump_traceback_later()
         out["seconds"] = round(time.perf_counter() - start, 3)

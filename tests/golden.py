@@ -56,14 +56,42 @@ ATOL = 1e-9
 # recorded above like every preset's.
 LONG_RTOL = 1e-6
 CHAOTIC = ("large", "chain-4")
-LONG_STATS = ("substeps", "torque_sq_sum", "torque_variation", "steady_distance_sq",
-              "steady_bearing_sq", "min_clearance", "peak_torque", "ever_collided",
-              "ever_obstacle_hit", "ever_disconnected")
-FIELDS = ("reward", "cost", "terminated", "truncated", "distance_error", "bearing_error",
-          "obstacle_clearance", "funnel_violation", "connected", "collision")
-STATS = ("substeps", "torque_sq_sum", "torque_variation", "steady_distance_sq",
-         "steady_bearing_sq", "min_clearance", "peak_torque", "ever_disconnected",
-         "ever_collided", "ever_obstacle_hit")
+LONG_STATS = (
+    "substeps",
+    "torque_sq_sum",
+    "torque_variation",
+    "steady_distance_sq",
+    "steady_bearing_sq",
+    "min_clearance",
+    "peak_torque",
+    "ever_collided",
+    "ever_obstacle_hit",
+    "ever_disconnected",
+)
+FIELDS = (
+    "reward",
+    "cost",
+    "terminated",
+    "truncated",
+    "distance_error",
+    "bearing_error",
+    "obstacle_clearance",
+    "funnel_violation",
+    "connected",
+    "collision",
+)
+STATS = (
+    "substeps",
+    "torque_sq_sum",
+    "torque_variation",
+    "steady_distance_sq",
+    "steady_bearing_sq",
+    "min_clearance",
+    "peak_torque",
+    "ever_disconnected",
+    "ever_collided",
+    "ever_obstacle_hit",
+)
 
 Case = tuple[str, str, dict[str, Any], Any, str, bool]
 
@@ -77,11 +105,15 @@ def versions() -> dict[str, str]:
     except ImportError:  # numpy < 2
         cpu = {}
     found = sorted(k for k, v in cpu.items() if v and k.startswith(("AVX512", "X86_V")))
-    return {"python": platform.python_version(), "numpy": np.__version__,
-            "numba": numba.__version__, "machine": platform.machine(),
-            "numpy_simd_found": " ".join(found),
-            "NPY_DISABLE_CPU_FEATURES": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""),
-            "NUMBA_CPU_NAME": os.environ.get("NUMBA_CPU_NAME", "")}
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "machine": platform.machine(),
+        "numpy_simd_found": " ".join(found),
+        "NPY_DISABLE_CPU_FEATURES": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""),
+        "NUMBA_CPU_NAME": os.environ.get("NUMBA_CPU_NAME", ""),
+    }
 
 
 def cases() -> list[Case]:
@@ -91,28 +123,71 @@ def cases() -> list[Case]:
     out: list[Case] = []
     for preset in list_presets():
         out.append((f"{preset}/residual-ppc", preset, {}, "ppc", "zero", True))
-        out.append((f"{preset}/reference-ppc", preset, {"action.mode": "reference"}, "ppc",
-                    "random", True))
+        out.append(
+            (f"{preset}/reference-ppc", preset, {"action.mode": "reference"}, "ppc", "random", True)
+        )
     for preset in ("default", "faults-heavy"):
-        out.append((f"{preset}/torque", preset, {"action.mode": "torque"}, None, "random",
-                    True))
+        out.append((f"{preset}/torque", preset, {"action.mode": "torque"}, None, "random", True))
         out.append((f"{preset}/residual-ppc-random", preset, {}, "ppc", "random", True))
     for ctrl in ("classical", "ppc-safe", "potential-field"):
-        out.append((f"faults-heavy/reference-{ctrl}", "faults-heavy",
-                    {"action.mode": "reference"}, ctrl, "random", True))
-    out.append(("faults-heavy/features-relative", "faults-heavy",
-                {"action.mode": "reference", "observation.neighbors": True,
-                 "observation.controller_state": True, "reward.relative": True,
-                 "reward.w_cost": 1.0}, "ppc", "random", True))
-    out.append(("faults-heavy/residual-linear", "faults-heavy",
-                {"action.residual_hold": "linear"}, "ppc", "random", True))
+        out.append(
+            (
+                f"faults-heavy/reference-{ctrl}",
+                "faults-heavy",
+                {"action.mode": "reference"},
+                ctrl,
+                "random",
+                True,
+            )
+        )
+    out.append(
+        (
+            "faults-heavy/features-relative",
+            "faults-heavy",
+            {
+                "action.mode": "reference",
+                "observation.neighbors": True,
+                "observation.controller_state": True,
+                "reward.relative": True,
+                "reward.w_cost": 1.0,
+            },
+            "ppc",
+            "random",
+            True,
+        )
+    )
+    out.append(
+        (
+            "faults-heavy/residual-linear",
+            "faults-heavy",
+            {"action.residual_hold": "linear"},
+            "ppc",
+            "random",
+            True,
+        )
+    )
     # 1 s episodes: each environment truncates and resets twice inside the record
-    out.append(("faults-heavy/reference-ppc-resets", "faults-heavy",
-                {"action.mode": "reference", "sim.duration": 1.0,
-                 "initial.distance_offset": 1.4}, "ppc", "random", True))
+    out.append(
+        (
+            "faults-heavy/reference-ppc-resets",
+            "faults-heavy",
+            {"action.mode": "reference", "sim.duration": 1.0, "initial.distance_offset": 1.4},
+            "ppc",
+            "random",
+            True,
+        )
+    )
     out.append(("default/residual-ppc-numpy", "default", {}, "ppc", "random", False))
-    out.append(("obstacles/reference-ppc-numpy", "obstacles", {"action.mode": "reference"},
-                "ppc", "random", False))
+    out.append(
+        (
+            "obstacles/reference-ppc-numpy",
+            "obstacles",
+            {"action.mode": "reference"},
+            "ppc",
+            "random",
+            False,
+        )
+    )
     return out
 
 
@@ -123,8 +198,9 @@ def _observation_summary(obs: np.ndarray) -> np.ndarray:
     return np.stack([obs.sum(axis=-1), obs @ weights], axis=-1)
 
 
-def record(preset: str, overrides: dict[str, Any], controller: Any, actions: str,
-           fast: bool) -> dict[str, np.ndarray]:
+def record(
+    preset: str, overrides: dict[str, Any], controller: Any, actions: str, fast: bool
+) -> dict[str, np.ndarray]:
     """Every recorded array of one case, by name (module docstring). Per-step arrays are
     stacked over steps: (STEPS, B, F) or (STEPS, B); observations (STEPS, B, F, 2)."""
     from formation_env.core import FormationSim
@@ -192,14 +268,16 @@ def compute_long() -> dict[str, dict[str, np.ndarray]]:
     return {f"long/{p}": record_long(p) for p in long_presets()}
 
 
-def compute(labels: list[str] | None = None,
-            fast: bool | None = None) -> dict[str, dict[str, np.ndarray]]:
+def compute(
+    labels: list[str] | None = None, fast: bool | None = None
+) -> dict[str, dict[str, np.ndarray]]:
     """Every case's record (or only the named cases'), by label; ``fast`` True or False runs
     every case on the compiled or the numpy engine instead of the case's own."""
-    return {label: record(preset, overrides, controller, actions,
-                          own_fast if fast is None else fast)
-            for label, preset, overrides, controller, actions, own_fast in cases()
-            if labels is None or label in labels}
+    return {
+        label: record(preset, overrides, controller, actions, own_fast if fast is None else fast)
+        for label, preset, overrides, controller, actions, own_fast in cases()
+        if labels is None or label in labels
+    }
 
 
 def load() -> dict[str, dict[str, np.ndarray]]:
@@ -212,8 +290,9 @@ def load() -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def differences(got: dict[str, np.ndarray], want: dict[str, np.ndarray],
-                rtol: float = RTOL, atol: float = ATOL) -> list[str]:
+def differences(
+    got: dict[str, np.ndarray], want: dict[str, np.ndarray], rtol: float = RTOL, atol: float = ATOL
+) -> list[str]:
     """What of ``got`` is outside the tolerance of ``want`` (an empty list when all holds):
     floats to ``atol + rtol*|want|`` (NaN only where NaN was recorded), everything else
     (flags, counts) exactly, and every name and shape the same."""
@@ -228,17 +307,18 @@ def differences(got: dict[str, np.ndarray], want: dict[str, np.ndarray],
             if bad.any():
                 first = np.argwhere(bad)[0]
                 err = np.abs(g - w)[bad]
-                problems.append(f"{name}: {int(bad.sum())} of {w.size} values off (largest "
-                                f"difference {np.nanmax(err):.3g}; first at index "
-                                f"{tuple(int(i) for i in first)}: {g[tuple(first)]!r} vs "
-                                f"recorded {w[tuple(first)]!r})")
+                problems.append(
+                    f"{name}: {int(bad.sum())} of {w.size} values off (largest "
+                    f"difference {np.nanmax(err):.3g}; first at index "
+                    f"{tuple(int(i) for i in first)}: {g[tuple(first)]!r} vs "
+                    f"recorded {w[tuple(first)]!r})"
+                )
         elif g.dtype != w.dtype or not np.array_equal(g, w):
             problems.append(f"{name}: differs from the record (exact: {w.dtype})")
     return problems
 
 
-def largest_relative_difference(got: dict[str, np.ndarray],
-                                want: dict[str, np.ndarray]) -> float:
+def largest_relative_difference(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> float:
     """max |got - want| / (1 + |want|) over every float of one case (NaN pairs skipped)."""
     worst = 0.0
     for name, w in want.items():
@@ -266,14 +346,27 @@ def digests() -> dict[str, str]:
 def write() -> None:
     """Record every case (``--write``)."""
     DATA.mkdir(exist_ok=True)
-    flat = {f"{label}|{name}": a for label, arrays in {**compute(), **compute_long()}.items()
-            for name, a in arrays.items()}
+    flat = {
+        f"{label}|{name}": a
+        for label, arrays in {**compute(), **compute_long()}.items()
+        for name, a in arrays.items()
+    }
     np.savez_compressed(TRAJECTORIES, **flat)  # type: ignore[arg-type]
-    META.write_text(json.dumps({"recorded_with": versions(), "steps": STEPS,
-                                "rtol": RTOL, "atol": ATOL, "long_rtol": LONG_RTOL,
-                                "cases": [c[0] for c in cases()],
-                                "long_cases": [f"long/{p}" for p in long_presets()]},
-                               indent=1) + "\n")
+    META.write_text(
+        json.dumps(
+            {
+                "recorded_with": versions(),
+                "steps": STEPS,
+                "rtol": RTOL,
+                "atol": ATOL,
+                "long_rtol": LONG_RTOL,
+                "cases": [c[0] for c in cases()],
+                "long_cases": [f"long/{p}" for p in long_presets()],
+            },
+            indent=1,
+        )
+        + "\n"
+    )
 
 
 def against(rev: str) -> int:
@@ -281,27 +374,41 @@ def against(rev: str) -> int:
     (each tree in its own interpreter; the commit through a temporary git worktree)."""
     root = Path(__file__).resolve().parent.parent
     # each interpreter must import its own tree's packages (not an installed copy)
-    snippet = ("import json, sys, pathlib; sys.path.insert(0, 'tests'); import golden; "
-               "import formation_env, baselines; "
-               "assert all(pathlib.Path(m.__file__).resolve().is_relative_to(pathlib.Path.cwd()"
-               ".resolve()) for m in (formation_env, baselines)), 'imported another tree'; "
-               "print(json.dumps(golden.digests()))")
+    snippet = (
+        "import json, sys, pathlib; sys.path.insert(0, 'tests'); import golden; "
+        "import formation_env, baselines; "
+        "assert all(pathlib.Path(m.__file__).resolve().is_relative_to(pathlib.Path.cwd()"
+        ".resolve()) for m in (formation_env, baselines)), 'imported another tree'; "
+        "print(json.dumps(golden.digests()))"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "tree"
-        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev],
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev],
+            check=True,
+            capture_output=True,
+        )
         try:
             # the commit's tests/golden.py may predate digests(): use this tree's module
             (tree / "tests" / "golden.py").write_text(Path(__file__).read_text())
             results = []
             for where in (tree, root):
                 env = {**os.environ, "PYTHONPATH": str(where)}
-                run = subprocess.run([sys.executable, "-c", snippet], cwd=where, env=env,
-                                     check=True, capture_output=True, text=True)
+                run = subprocess.run(
+                    [sys.executable, "-c", snippet],
+                    cwd=where,
+                    env=env,
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
                 results.append(json.loads(run.stdout.strip().splitlines()[-1]))
         finally:
-            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
-                           check=False, capture_output=True)
+            subprocess.run(
+                ["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
+                check=False,
+                capture_output=True,
+            )
     old, new = results
     changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
     for label in changed:

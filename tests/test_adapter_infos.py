@@ -74,8 +74,9 @@ def reference_action_array(agents: list[str], actions: dict) -> np.ndarray:
         raise ValueError(f"actions must be a dict agent -> action; got {type(actions).__name__}")
     unknown = set(actions) - set(agents)
     if unknown:
-        raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live "
-                         f"agents are {agents}")
+        raise ValueError(
+            f"actions for unknown or finished agents {sorted(unknown)}; live agents are {agents}"
+        )
     missing = [a for a in agents if a not in actions]
     if missing:
         raise ValueError(f"actions missing for agents {missing}")
@@ -86,8 +87,9 @@ def reference_action_array(agents: list[str], actions: dict) -> np.ndarray:
         except ValueError:
             raw = np.asarray(None)
         if raw.dtype.kind not in "biuf":
-            raise ValueError(f"action of {a} must be numeric (two wheel torques in [-1, 1]); "
-                             f"got {actions[a]!r}")
+            raise ValueError(
+                f"action of {a} must be numeric (two wheel torques in [-1, 1]); got {actions[a]!r}"
+            )
         val = raw.astype(np.float64)
         if val.shape != (2,):
             raise ValueError(f"action of {a} must have shape (2,); got {val.shape}")
@@ -109,24 +111,36 @@ def assert_identical(got: Any, ref: Any, where: str = "") -> None:
         assert (got.dtype, got.shape) == (ref.dtype, ref.shape), where
         assert got.tobytes() == ref.tobytes(), f"{where}: {got!r} != {ref!r}"
     elif isinstance(ref, float):
-        assert repr(got) == repr(ref) and math.copysign(1, got) == math.copysign(1, ref), \
+        assert repr(got) == repr(ref) and math.copysign(1, got) == math.copysign(1, ref), (
             f"{where}: {got!r} != {ref!r}"
+        )
     else:
         assert got == ref, f"{where}: {got!r} != {ref!r}"
 
 
-def assert_arrays_own_their_memory(infos: dict[str, Any], sim: FormationSim,
-                                   out: StepOutput) -> None:
+def assert_arrays_own_their_memory(
+    infos: dict[str, Any], sim: FormationSim, out: StepOutput
+) -> None:
     """No info array aliases another info array, the StepOutput or the simulator's state."""
-    arrays = [(f"{a}.{k}", v) for a, info in infos.items() for k, v in info.items()
-              if isinstance(v, np.ndarray)]
+    arrays = [
+        (f"{a}.{k}", v)
+        for a, info in infos.items()
+        for k, v in info.items()
+        if isinstance(v, np.ndarray)
+    ]
     for (na, a), (nb, b) in itertools.combinations(arrays, 2):
         assert not np.shares_memory(a, b), f"{na} shares memory with {nb}"
     st = sim.state
     assert st is not None
-    others = [st.followers, st.leader_pose, st.inner_torque, st.commanded_torque,
-              st.applied_torque, st.time, *(v for v in vars(out).values()
-                                            if isinstance(v, np.ndarray))]
+    others = [
+        st.followers,
+        st.leader_pose,
+        st.inner_torque,
+        st.commanded_torque,
+        st.applied_torque,
+        st.time,
+        *(v for v in vars(out).values() if isinstance(v, np.ndarray)),
+    ]
     for name, a in arrays:
         assert not any(np.shares_memory(a, o) for o in others), f"{name} aliases sim or out"
 
@@ -161,13 +175,19 @@ def _actions(rng: np.random.Generator, agents: list[str]) -> dict[str, np.ndarra
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_pettingzoo_step_matches_reference(case):
     scenario, overrides = CASES[case]
-    env = formation_env.parallel_env(scenario, controller=TestController(),
-                                     **{**SHORT, "sim.duration": 4.0, **overrides})
+    env = formation_env.parallel_env(
+        scenario, controller=TestController(), **{**SHORT, "sim.duration": 4.0, **overrides}
+    )
     rec = Recorder(env.sim)
     rng = np.random.default_rng(5)
     env.reset(seed=11)
-    seen: dict[str, set] = {"fault_active": set(), "collision": set(), "connected": set(),
-                            "funnel_violation": set(), "obstacle_collision": set()}
+    seen: dict[str, set] = {
+        "fault_active": set(),
+        "collision": set(),
+        "connected": set(),
+        "funnel_violation": set(),
+        "obstacle_collision": set(),
+    }
     wrapped = False
     returns, length, ends = np.zeros(F), 0, 0
     for _ in range(200):
@@ -181,8 +201,9 @@ def test_pettingzoo_step_matches_reference(case):
         if not env.agents:  # the episode statistics of its last step
             ends += 1
             for k, a in enumerate(agents):
-                assert_identical(infos[a].pop("episode"),
-                                 {"r": float(returns[k]), "l": length}, f"episode[{a}]")
+                assert_identical(
+                    infos[a].pop("episode"), {"r": float(returns[k]), "l": length}, f"episode[{a}]"
+                )
         assert_identical(infos, reference_step_infos(env.sim, out), "infos")
         assert_arrays_own_their_memory(infos, env.sim, out)
         assert_identical(rew, {a: float(out.reward[0, k]) for k, a in enumerate(agents)}, "rew")
@@ -209,8 +230,21 @@ def test_step_infos_wraps_headings_like_the_scalar_wrap():
     env.reset(seed=0)
     env.step({a: np.zeros(2) for a in env.agents})
     st = env.sim.state
-    edge = [np.pi, -np.pi, np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4), 3 * np.pi,
-            -3 * np.pi, 2 * np.pi, -0.0, 0.0, 1e3 + 0.1, -1e6 - 0.3, 5e-324, 7.0]
+    edge = [
+        np.pi,
+        -np.pi,
+        np.nextafter(np.pi, 4),
+        np.nextafter(-np.pi, -4),
+        3 * np.pi,
+        -3 * np.pi,
+        2 * np.pi,
+        -0.0,
+        0.0,
+        1e3 + 0.1,
+        -1e6 - 0.3,
+        5e-324,
+        7.0,
+    ]
     for start in range(0, len(edge), F + 1):
         values = (edge[start:] + edge)[: F + 1]
         st.leader_pose[0, 2] = values[0]
@@ -229,16 +263,27 @@ def test_step_infos_of_arbitrary_step_outputs():
     st = env.sim.state
     rng = np.random.default_rng(7)
     specials = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1.0, 1.0 - 1e-16, 5e-324, -2.5])
-    wheel = np.array([[1.0, 1.0], [0.5, 1.0], [1.0, 0.3], [1.0, np.nan], [0.0, 0.0],
-                      [1.0, 1.0 + 1e-12]])
+    wheel = np.array(
+        [[1.0, 1.0], [0.5, 1.0], [1.0, 0.3], [1.0, np.nan], [0.0, 0.0], [1.0, 1.0 + 1e-12]]
+    )
     bias = np.array([[0.0, 0.0], [0.0, -0.0], [0.2, 0.0], [0.0, -1e-300], [np.nan, 0.0]])
     for _ in range(60):
         fields: dict[str, Any] = {
             name: rng.choice(specials, (1, F))
-            for name in ("distance", "bearing", "distance_error", "bearing_error",
-                         "obstacle_clearance")}
-        fields.update({name: rng.random((1, F)) < 0.5 for name in (
-            "connected", "collision", "obstacle_collision", "funnel_violation")})
+            for name in (
+                "distance",
+                "bearing",
+                "distance_error",
+                "bearing_error",
+                "obstacle_clearance",
+            )
+        }
+        fields.update(
+            {
+                name: rng.random((1, F)) < 0.5
+                for name in ("connected", "collision", "obstacle_collision", "funnel_violation")
+            }
+        )
         fields["cost"] = rng.integers(0, 5, (1, F))
         fields["diverged"] = rng.random(1) < 0.3
         fields["fault_effectiveness"] = wheel[rng.integers(0, len(wheel), (1, F))]
@@ -286,11 +331,22 @@ def _bad_action_sets() -> dict[str, Any]:
     sets: dict[str, Any] = {"not-a-dict": [ok] * F, "empty": {}}
     names = [f"follower_{k}" for k in range(F)]
     bad_values: dict[str, Any] = {
-        "nan": [np.nan, 0.0], "inf": [0.0, np.inf], "-inf": [-np.inf, 0.0],
-        "range": [1.5, 0.0], "range-small": [0.0, -1.0 - 2e-6], "shape3": [0.0, 0.0, 0.0],
-        "scalar": 0.5, "shape12": [[0.0, 0.0]], "string": ["a", "b"], "none": None,
-        "numeric-strings": ["0.5", "2"], "object": {"x": 1}, "bool": [True, False],
-        "complex": [1j, 0.0], "ragged": [[0.0], 0.0], "object-array": np.array([0.1, 0.2], object),
+        "nan": [np.nan, 0.0],
+        "inf": [0.0, np.inf],
+        "-inf": [-np.inf, 0.0],
+        "range": [1.5, 0.0],
+        "range-small": [0.0, -1.0 - 2e-6],
+        "shape3": [0.0, 0.0, 0.0],
+        "scalar": 0.5,
+        "shape12": [[0.0, 0.0]],
+        "string": ["a", "b"],
+        "none": None,
+        "numeric-strings": ["0.5", "2"],
+        "object": {"x": 1},
+        "bool": [True, False],
+        "complex": [1j, 0.0],
+        "ragged": [[0.0], 0.0],
+        "object-array": np.array([0.1, 0.2], object),
     }
     for (na, va), k in itertools.product(bad_values.items(), range(F)):
         acts = {n: list(ok) for n in names}
@@ -298,7 +354,8 @@ def _bad_action_sets() -> dict[str, Any]:
         sets[f"{na}@{k}"] = acts
     # two bad agents: the first in agent order is reported, whatever the kinds
     for (na, va), (nb, vb) in itertools.permutations(
-            [("nan", [np.nan, 0.0]), ("range", [3.0, 0.0]), ("shape3", [0.0] * 3)], 2):
+        [("nan", [np.nan, 0.0]), ("range", [3.0, 0.0]), ("shape3", [0.0] * 3)], 2
+    ):
         sets[f"{na}@0+{nb}@2"] = {names[0]: va, names[1]: ok, names[2]: vb}
     sets["all-scalar"] = {n: 0.3 for n in names}  # stacks to (F,), not (F, 2)
     sets["all-shape12"] = {n: [[0.0, 0.0]] for n in names}  # stacks to (F, 1, 2)
@@ -332,8 +389,9 @@ def test_pettingzoo_bad_actions_raise_as_per_agent_loop(name):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_gymnasium_step_matches_reference(case):
     scenario, overrides = CASES[case]
-    env = FormationTrackingEnv(scenario, controller=TestController(),
-                               **{**SHORT, "sim.duration": 4.0, **overrides})
+    env = FormationTrackingEnv(
+        scenario, controller=TestController(), **{**SHORT, "sim.duration": 4.0, **overrides}
+    )
     rec = Recorder(env.sim)
     rng = np.random.default_rng(6)
     env.reset(seed=12)
@@ -350,12 +408,18 @@ def test_gymnasium_step_matches_reference(case):
         if not running:  # the per-follower episode statistics of its last step
             ends += 1
             for k, (a, agent_info) in enumerate(info["agents"].items()):
-                assert_identical(agent_info.pop("episode"),
-                                 {"r": float(returns[k]), "l": length}, f"episode[{a}]")
-        ref = {"agents": reference_step_infos(env.sim, out), "cost": float(out.cost[0].sum()),
-               "algebraic_connectivity": float(out.algebraic_connectivity[0]),
-               "diverged": bool(out.diverged[0]),
-               "episode_seed": int(env.sim.state.episode.seeds[0])}
+                assert_identical(
+                    agent_info.pop("episode"),
+                    {"r": float(returns[k]), "l": length},
+                    f"episode[{a}]",
+                )
+        ref = {
+            "agents": reference_step_infos(env.sim, out),
+            "cost": float(out.cost[0].sum()),
+            "algebraic_connectivity": float(out.algebraic_connectivity[0]),
+            "diverged": bool(out.diverged[0]),
+            "episode_seed": int(env.sim.state.episode.seeds[0]),
+        }
         assert_identical(info, ref, "info")
         assert_arrays_own_their_memory(info["agents"], env.sim, out)
         assert_identical(rew, float(out.reward[0].mean()), "reward")

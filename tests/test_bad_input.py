@@ -34,8 +34,9 @@ BAD_ACTIONS = {
 
 
 def running_sim(controller=None, steps: int = 3) -> FormationSim:
-    sim = FormationSim(short(), batch_size=1,
-                       controller=controller if controller is not None else TestController())
+    sim = FormationSim(
+        short(), batch_size=1, controller=controller if controller is not None else TestController()
+    )
     sim.reset([7])
     for _ in range(steps):
         sim.step(np.full((1, F, 2), 0.1))
@@ -54,8 +55,9 @@ def test_core_rejects_bad_action_and_keeps_state(name):
     assert sim.state.steps[0] == 4
 
 
-@pytest.mark.parametrize("name", [n for n in sorted(BAD_ACTIONS) if n.startswith("shape")
-                                  or n == "string"])
+@pytest.mark.parametrize(
+    "name", [n for n in sorted(BAD_ACTIONS) if n.startswith("shape") or n == "string"]
+)
 def test_core_checked_step_still_rejects_what_is_not_a_float64_batch(name):
     """``checked=True`` (the adapters, after their own action rule) skips only the value
     checks: an action of another shape or dtype goes through the full check."""
@@ -143,17 +145,25 @@ def pz_env(**kw):
 
 
 PZ_BAD = {
-    "unknown-agent": ({"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": [0, 0],
-                       "follower_9": [0, 0]}, "unknown"),
-    "leader-name": ({"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": [0, 0],
-                     "leader": [0, 0]}, "unknown"),
+    "unknown-agent": (
+        {"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": [0, 0], "follower_9": [0, 0]},
+        "unknown",
+    ),
+    "leader-name": (
+        {"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": [0, 0], "leader": [0, 0]},
+        "unknown",
+    ),
     "missing-agent": ({"follower_0": [0, 0], "follower_1": [0, 0]}, "missing"),
     "nan": ({"follower_0": [np.nan, 0], "follower_1": [0, 0], "follower_2": [0, 0]}, "finite"),
     "inf": ({"follower_0": [0, 0], "follower_1": [0, np.inf], "follower_2": [0, 0]}, "finite"),
-    "string": ({"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": ["a", 0]},
-               "follower_2 must be numeric"),
-    "none": ({"follower_0": None, "follower_1": [0, 0], "follower_2": [0, 0]},
-             "follower_0 must be numeric"),
+    "string": (
+        {"follower_0": [0, 0], "follower_1": [0, 0], "follower_2": ["a", 0]},
+        "follower_2 must be numeric",
+    ),
+    "none": (
+        {"follower_0": None, "follower_1": [0, 0], "follower_2": [0, 0]},
+        "follower_0 must be numeric",
+    ),
     "shape": ({"follower_0": [0, 0, 0], "follower_1": [0, 0], "follower_2": [0, 0]}, "shape"),
     "scalar": ({"follower_0": 0.5, "follower_1": [0, 0], "follower_2": [0, 0]}, "shape"),
     "not-a-dict": (np.zeros((3, 2)), "dict"),
@@ -207,10 +217,16 @@ def gym_env():
     return env
 
 
-@pytest.mark.parametrize("action,match", [
-    (np.full(F * 2, np.nan), "follower_0 must be finite"),
-    (np.array(["1"] * (F * 2)), "numeric"), (np.array([0.1] * (F * 2), object), "numeric"),
-    (np.zeros((F, 2)), "shape"), (np.zeros(F * 2 + 1), "shape")])
+@pytest.mark.parametrize(
+    "action,match",
+    [
+        (np.full(F * 2, np.nan), "follower_0 must be finite"),
+        (np.array(["1"] * (F * 2)), "numeric"),
+        (np.array([0.1] * (F * 2), object), "numeric"),
+        (np.zeros((F, 2)), "shape"),
+        (np.zeros(F * 2 + 1), "shape"),
+    ],
+)
 def test_gym_env_rejects_bad_actions(action, match):
     env = gym_env()
     env.step(np.zeros(F * 2))
@@ -329,8 +345,8 @@ INVALID = [
     ("reward.distance_scale", 0.0, "reward.distance_scale"),
     ("sim.physics_dt", 0.1, "sim.physics_dt"),
     ("sim.physics_dt", math.inf, "sim.physics_dt"),
-    ("sim.physics_dt", 1e-9, "sim.physics_dt"),     # 65 s for one env step before
-    ("sim.physics_dt", 1e-300, "sim.physics_dt"),   # died in compiled code before
+    ("sim.physics_dt", 1e-9, "sim.physics_dt"),  # 65 s for one env step before
+    ("sim.physics_dt", 1e-300, "sim.physics_dt"),  # died in compiled code before
     ("sim.duration", 1e300, "sim.duration"),
     ("sim.controller_dt", 0.007, "sim.controller_dt"),
     ("sim.env_dt", 0.055, "sim.env_dt"),
@@ -352,12 +368,15 @@ def test_invalid_config_names_field(field, value, match):
         get_preset("default", **{field: value})
 
 
-@pytest.mark.parametrize("field,value", [
-    ("formation.distance", [6.0, 3.0, 3.0]),  # beyond D
-    ("formation.distance", [1.0, 3.0, 3.0]),  # inside R_m
-    ("formation.bearing", [2.0, 0.0, 0.0]),  # |psi_d| > pi/2
-    ("formation.bearing", [0.0, -1.6, 0.0]),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("formation.distance", [6.0, 3.0, 3.0]),  # beyond D
+        ("formation.distance", [1.0, 3.0, 3.0]),  # inside R_m
+        ("formation.bearing", [2.0, 0.0, 0.0]),  # |psi_d| > pi/2
+        ("formation.bearing", [0.0, -1.6, 0.0]),
+    ],
+)
 def test_assumption_2_violations(field, value):
     with pytest.raises(ValueError, match=r"formation\.(distance|bearing)\[\d\].*Assumption 2"):
         get_preset("default", **{field: value})
@@ -373,13 +392,19 @@ def test_assumption_2_for_switched_formation():
 def test_slot_spacing_below_collision_radius():
     # followers 0 and 1 both 3 m from the leader at bearings 0.2 and 0: 0.6 m apart
     with pytest.raises(ValueError, match="follower_0 and follower_1.*collision_radius"):
-        get_preset("default", **{"formation.bearing": [0.2, 0.0, -0.9],
-                                 "formation.parents": [0, 0, 0]})
+        get_preset(
+            "default", **{"formation.bearing": [0.2, 0.0, -0.9], "formation.parents": [0, 0, 0]}
+        )
     # a non-edge pair: follower 2 (behind follower 0) onto follower 1's slot
     with pytest.raises(ValueError, match="slots"):
-        get_preset("default", **{"formation.parents": [0, 0, 0],
-                                 "formation.distance": [3.0, 3.0, 3.2],
-                                 "formation.bearing": [math.pi / 4, -math.pi / 4, -0.7]})
+        get_preset(
+            "default",
+            **{
+                "formation.parents": [0, 0, 0],
+                "formation.distance": [3.0, 3.0, 3.2],
+                "formation.bearing": [math.pi / 4, -math.pi / 4, -0.7],
+            },
+        )
     # a valid, tighter wedge passes
     ok = get_preset("default", **{"formation.bearing": [0.6, -0.6, 0.0]})
     assert ok.formation.bearing[0] == 0.6
@@ -387,21 +412,33 @@ def test_slot_spacing_below_collision_radius():
 
 def test_fault_interval_for_missing_follower():
     with pytest.raises(ValueError, match="fault.follower"):
-        get_preset("default", faults=FaultConfig(kind="custom", intervals=(
-            FaultInterval(5, 0, 0.0, 1.0, 0.5),)))
+        get_preset(
+            "default",
+            faults=FaultConfig(kind="custom", intervals=(FaultInterval(5, 0, 0.0, 1.0, 0.5),)),
+        )
 
 
 def test_overlapping_custom_intervals_rejected_at_construction():
     with pytest.raises(ValueError, match="overlap"):
-        get_preset("default", faults=FaultConfig(kind="custom", intervals=(
-            FaultInterval(0, 0, 1.0, 3.0, 0.5), FaultInterval(0, 0, 2.0, 4.0, 0.7))))
+        get_preset(
+            "default",
+            faults=FaultConfig(
+                kind="custom",
+                intervals=(FaultInterval(0, 0, 1.0, 3.0, 0.5), FaultInterval(0, 0, 2.0, 4.0, 0.7)),
+            ),
+        )
 
 
 def test_overlapping_custom_intervals_never_run():
     """Rejected at construction (the fix) or, today, at the latest by reset."""
     with pytest.raises(ValueError, match="overlap"):
-        cfg = get_preset("default", faults=FaultConfig(kind="custom", intervals=(
-            FaultInterval(0, 0, 1.0, 3.0, 0.5), FaultInterval(0, 0, 2.0, 4.0, 0.7))))
+        cfg = get_preset(
+            "default",
+            faults=FaultConfig(
+                kind="custom",
+                intervals=(FaultInterval(0, 0, 1.0, 3.0, 0.5), FaultInterval(0, 0, 2.0, 4.0, 0.7)),
+            ),
+        )
         FormationSim(cfg, controller=None).reset([0])
 
 
@@ -475,9 +512,17 @@ def test_config_is_validated_once_at_construction():
 def test_an_env_step_is_capped_at_a_bounded_number_of_substeps():
     from formation_env.config.task import MAX_SUBSTEPS, MIN_PHYSICS_DT
 
-    ok = get_preset("default", **{"sim.physics_dt": MIN_PHYSICS_DT, "sim.controller_dt": 0.01,
-                                  "sim.env_dt": MIN_PHYSICS_DT * MAX_SUBSTEPS})
+    ok = get_preset(
+        "default",
+        **{
+            "sim.physics_dt": MIN_PHYSICS_DT,
+            "sim.controller_dt": 0.01,
+            "sim.env_dt": MIN_PHYSICS_DT * MAX_SUBSTEPS,
+        },
+    )
     assert ok.sim.substeps == MAX_SUBSTEPS
     with pytest.raises(ValueError, match=f"at most {MAX_SUBSTEPS} physics sub-steps"):
-        get_preset("default", **{"sim.physics_dt": MIN_PHYSICS_DT, "sim.controller_dt": 0.01,
-                                 "sim.env_dt": 0.2})
+        get_preset(
+            "default",
+            **{"sim.physics_dt": MIN_PHYSICS_DT, "sim.controller_dt": 0.01, "sim.env_dt": 0.2},
+        )

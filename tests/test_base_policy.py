@@ -34,8 +34,7 @@ BASE = PACKAGE / "models" / "ladder_pi_loop_default.json"
 def _cfg(**env):
     cfg = load_run_config(PACKAGE / "configs" / "tiny.yaml")
     cfg["normalize"]["reward"] = False
-    cfg["env"].update({"num_envs": 2, "action_mode": "reference", "base_policy": str(BASE),
-                       **env})
+    cfg["env"].update({"num_envs": 2, "action_mode": "reference", "base_policy": str(BASE), **env})
     return resolve_run_config(cfg)
 
 
@@ -77,17 +76,29 @@ def test_zero_learned_action_in_training_is_the_base_bit_for_bit() -> None:
     cfg = _cfg()
     wrapped = make_vec_env(cfg)
     assert base_env(wrapped) is not wrapped
-    base = pi_actions(cfg["env"]["base_policy"]["k_distance"],
-                      cfg["env"]["base_policy"]["k_bearing"],
-                      cfg["env"]["base_policy"]["k_rate"])
-    plain = TrainingVecEnv(cfg["env"]["scenario"], num_envs=2, controller="ppc",
-                           seed=cfg["env"]["seed"], **scenario_overrides(cfg))
+    base = pi_actions(
+        cfg["env"]["base_policy"]["k_distance"],
+        cfg["env"]["base_policy"]["k_bearing"],
+        cfg["env"]["base_policy"]["k_rate"],
+    )
+    plain = TrainingVecEnv(
+        cfg["env"]["scenario"],
+        num_envs=2,
+        controller="ppc",
+        seed=cfg["env"]["seed"],
+        **scenario_overrides(cfg),
+    )
     got = _rollout(wrapped, lambda o: np.zeros((o.shape[0], 2), np.float32), 30)
     want = _rollout(plain, lambda o: base(o).astype(np.float32), 30)
     assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
     # the base moved the reference: not the PPC alone
-    ppc = TrainingVecEnv(cfg["env"]["scenario"], num_envs=2, controller="ppc",
-                         seed=cfg["env"]["seed"], **scenario_overrides(cfg))
+    ppc = TrainingVecEnv(
+        cfg["env"]["scenario"],
+        num_envs=2,
+        controller="ppc",
+        seed=cfg["env"]["seed"],
+        **scenario_overrides(cfg),
+    )
     alone = _rollout(ppc, lambda o: np.zeros((o.shape[0], 2), np.float32), 30)
     assert not all(np.array_equal(a, b) for a, b in zip(got, alone, strict=True))
 
@@ -113,8 +124,13 @@ def test_a_saved_fresh_model_evaluates_as_its_base(tmp_path: Path) -> None:
     meta = read_model_metadata(path)
     assert meta["base_policy"]["kind"] == "pi-loop"
     overrides = {"sim.duration": 3.0}
-    keys = ("slot_error_rms", "distance_error_rms", "bearing_error_rms", "torque_variation",
-            "per_episode")
+    keys = (
+        "slot_error_rms",
+        "distance_error_rms",
+        "bearing_error_rms",
+        "torque_variation",
+        "per_episode",
+    )
     learned = evaluate(str(path), "default", episodes=3, seed=7, overrides=overrides)
     base = evaluate(str(BASE), "default", episodes=3, seed=7, overrides=overrides)
     assert {k: learned[k] for k in keys} == {k: base[k] for k in keys}

@@ -14,10 +14,23 @@ import pytest
 from training import bench
 from training.benchmarks import report
 
-SINGLE = {"scenario": "default", "controller": "ppc", "note": None, "controller_dt": 0.01,
-          "physics_dt": 0.005, "env_dt": 0.05,
-          "rows": [{"path": "fast", "env_steps": 200, "wall_s": 0.3, "env_steps_per_s": 629.4,
-                    "realtime_factor": 31.47}]}
+SINGLE = {
+    "scenario": "default",
+    "controller": "ppc",
+    "note": None,
+    "controller_dt": 0.01,
+    "physics_dt": 0.005,
+    "env_dt": 0.05,
+    "rows": [
+        {
+            "path": "fast",
+            "env_steps": 200,
+            "wall_s": 0.3,
+            "env_steps_per_s": 629.4,
+            "realtime_factor": 31.47,
+        }
+    ],
+}
 
 
 def test_every_section_is_a_module_of_the_package():
@@ -31,8 +44,7 @@ def test_every_section_is_a_module_of_the_package():
         assert callable(mod.target_rows) and callable(mod.main), section
 
 
-@pytest.mark.parametrize("only,bad", [("single,nope", "'nope'"), ("bogus", "'bogus'"),
-                                      ("", "''")])
+@pytest.mark.parametrize("only,bad", [("single,nope", "'nope'"), ("bogus", "'bogus'"), ("", "''")])
 def test_unknown_section_is_one_line_listing_the_valid_names(only, bad, capsys, monkeypatch):
     import formation_env.warmup
 
@@ -56,8 +68,22 @@ def test_driver_writes_report_json_and_doc_block(tmp_path, monkeypatch, capsys):
     doc = tmp_path / "perf.md"
     doc.write_text("# Performance\n\n<!-- bench:begin -->\nold\n<!-- bench:end -->\ntail\n")
     out = tmp_path / "bench.json"
-    assert bench.main(["--quick", "--only", "single,vmas", "--repeats", "1", "--json",
-                       str(out), "--doc", str(doc)]) == 0
+    assert (
+        bench.main(
+            [
+                "--quick",
+                "--only",
+                "single,vmas",
+                "--repeats",
+                "1",
+                "--json",
+                str(out),
+                "--doc",
+                str(doc),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "| single default episode, real-time factor | 31.5 | >= 100 | no |" in text
     assert "| fast | 200 | 629 | 31.5 |" in text
@@ -66,8 +92,14 @@ def test_driver_writes_report_json_and_doc_block(tmp_path, monkeypatch, capsys):
     assert res["quick"] is True and res["command"].startswith("formation bench --quick")
     assert res["single_env_realtime_factor"] == pytest.approx(31.47)
     assert res["summary"]["targets"] == {"single_ge_100x_realtime": False}
-    assert set(res["vmas"]) == {"available", "note", "section_wall_s", "load_average_end",
-                                "section_wall_s_repeats", "load_average_end_repeats"}
+    assert set(res["vmas"]) == {
+        "available",
+        "note",
+        "section_wall_s",
+        "load_average_end",
+        "section_wall_s_repeats",
+        "load_average_end_repeats",
+    }
     assert res["vmas"]["available"] is False
     written = doc.read_text()
     assert written.startswith("# Performance\n\n<!-- bench:begin -->\nRun of ")
@@ -78,11 +110,24 @@ def test_driver_writes_report_json_and_doc_block(tmp_path, monkeypatch, capsys):
 def test_merge_rounds_keeps_the_old_keys_as_medians_and_lists_the_rounds():
     from training.benchmarks.repeats import merge_rounds, spread
 
-    rounds = [{"rate": 3.0, "n": 200, "path": "fast", "rows": [{"b": 1, "x": 1.0}],
-               "samples": [[0.0, 1.0]]},
-              {"rate": 1.0, "n": 200, "path": "numpy", "rows": [{"b": 1, "x": 5.0}],
-               "samples": [[9.0, 9.0]], "rate_repeats": [7.0]},  # recomputed, not merged
-              {"rate": 2.0, "n": 201, "rows": [{"b": 1, "x": 2.0}]}]
+    rounds = [
+        {
+            "rate": 3.0,
+            "n": 200,
+            "path": "fast",
+            "rows": [{"b": 1, "x": 1.0}],
+            "samples": [[0.0, 1.0]],
+        },
+        {
+            "rate": 1.0,
+            "n": 200,
+            "path": "numpy",
+            "rows": [{"b": 1, "x": 5.0}],
+            "samples": [[9.0, 9.0]],
+            "rate_repeats": [7.0],
+        },  # recomputed, not merged
+        {"rate": 2.0, "n": 201, "rows": [{"b": 1, "x": 2.0}]},
+    ]
     out = merge_rounds(rounds)
     assert out["rate"] == 2.0 and out["rate_repeats"] == [3.0, 1.0, 2.0]
     assert out["n"] == 200.0 and out["n_repeats"] == [200.0, 200.0, 201.0]  # ints that differ
@@ -104,6 +149,7 @@ def _fake_single(values):
         v = next(calls)
         res["rows"][0].update(env_steps_per_s=v, realtime_factor=v / 20)
         return res
+
     return run
 
 
@@ -112,10 +158,22 @@ def test_repeats_report_median_and_range_and_judge_the_median(tmp_path, monkeypa
     float32 = importlib.import_module("training.benchmarks.float32_bench")
     once = []
     monkeypatch.setattr(single, "run", _fake_single([1000.0, 3000.0, 2200.0]))
-    monkeypatch.setattr(float32, "run", lambda quick: once.append(1) or {
-        "batch": 2, "followers": 3, "float64_robot_steps_per_s": 1.0,
-        "float32_robot_steps_per_s": 2.0, "speedup": 2.0, "max_position_error_m": 0.0,
-        "max_heading_error_rad": 0.0})
+    monkeypatch.setattr(
+        float32,
+        "run",
+        lambda quick: (
+            once.append(1)
+            or {
+                "batch": 2,
+                "followers": 3,
+                "float64_robot_steps_per_s": 1.0,
+                "float32_robot_steps_per_s": 2.0,
+                "speedup": 2.0,
+                "max_position_error_m": 0.0,
+                "max_heading_error_rad": 0.0,
+            }
+        ),
+    )
     monkeypatch.setattr("formation_env.warmup.warm_up", lambda *args: 0.0)
     out = tmp_path / "bench.json"
     # --quick: 3 rounds by default; float32 is measured in the first round only
@@ -123,8 +181,7 @@ def test_repeats_report_median_and_range_and_judge_the_median(tmp_path, monkeypa
     assert len(once) == 1
     text = capsys.readouterr().out
     assert "| fast | 200 | 2200 (1000 .. 3000) | 110 (50 .. 150) |" in text
-    assert "| single default episode, real-time factor | 110 (50 .. 150) | >= 100 | yes |" \
-        in text
+    assert "| single default episode, real-time factor | 110 (50 .. 150) | >= 100 | yes |" in text
     assert "median of 3 rounds" in text and "first round only" in text and "float32" in text
     res = json.loads(out.read_text())
     assert res["repeats"] == 3 and res["measured_once"] == ["float32"]
@@ -154,8 +211,13 @@ def _no_work(*args, **kwargs):
 def _worktrees():
     from training.benchmarks import against
 
-    out = subprocess.run(["git", "worktree", "list", "--porcelain"], capture_output=True,
-                         text=True, cwd=against.source_root(), check=True).stdout
+    out = subprocess.run(
+        ["git", "worktree", "list", "--porcelain"],
+        capture_output=True,
+        text=True,
+        cwd=against.source_root(),
+        check=True,
+    ).stdout
     return {line.split(" ", 1)[1] for line in out.splitlines() if line.startswith("worktree ")}
 
 
@@ -173,8 +235,9 @@ needs_git = pytest.mark.skipif(not _in_git_checkout(), reason="not a git checkou
 
 
 @needs_git
-@pytest.mark.parametrize("rev,says", [("no-such-rev-zz9", "unknown git revision"),
-                                      ("-x", "expected a git revision")])
+@pytest.mark.parametrize(
+    "rev,says", [("no-such-rev-zz9", "unknown git revision"), ("-x", "expected a git revision")]
+)
 def test_against_unknown_revision_is_one_line_naming_it(rev, says, capsys, monkeypatch):
     from training.benchmarks import against
 
@@ -195,8 +258,9 @@ def test_against_outside_a_git_checkout_is_one_line(tmp_path, capsys, monkeypatc
     assert bench.main(["--only", "single", "--against", "HEAD"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0, err
-    assert err.startswith(f"formation bench: error: --against HEAD: {tmp_path} is not a git "
-                          "checkout"), err
+    assert err.startswith(
+        f"formation bench: error: --against HEAD: {tmp_path} is not a git checkout"
+    ), err
 
 
 def test_probe_refuses_a_tree_whose_imports_resolve_elsewhere(tmp_path):
@@ -212,11 +276,20 @@ def test_child_command_passes_repeats_only_where_the_tree_has_it(tmp_path):
 
     tree = against.Tree("old", tmp_path, {}, ("single",), has_repeats=False)
     cmd = against.child_command(tree, ("single", "reset"), True, tmp_path / "r.json")
-    assert cmd[1:] == ["-m", "training.bench", "--only", "single,reset", "--json",
-                       str(tmp_path / "r.json"), "--quick"]
+    assert cmd[1:] == [
+        "-m",
+        "training.bench",
+        "--only",
+        "single,reset",
+        "--json",
+        str(tmp_path / "r.json"),
+        "--quick",
+    ]
     tree.has_repeats = True
-    assert against.child_command(tree, ("single",), False, tmp_path / "r.json")[-2:] == \
-        ["--repeats", "1"]
+    assert against.child_command(tree, ("single",), False, tmp_path / "r.json")[-2:] == [
+        "--repeats",
+        "1",
+    ]
 
 
 @needs_git
@@ -243,8 +316,7 @@ def test_worktree_is_removed_when_the_run_is_interrupted(monkeypatch):
 
 
 @needs_git
-def test_against_alternates_the_trees_and_reports_old_new_and_ratio(tmp_path, monkeypatch,
-                                                                    capsys):
+def test_against_alternates_the_trees_and_reports_old_new_and_ratio(tmp_path, monkeypatch, capsys):
     from training.benchmarks import against
 
     calls = []
@@ -254,8 +326,7 @@ def test_against_alternates_the_trees_and_reports_old_new_and_ratio(tmp_path, mo
         yield tmp_path
 
     def fake_probe(root, label, option):
-        return against.Tree(label, root, {"training": str(root)}, tuple(bench.SECTIONS),
-                            True)
+        return against.Tree(label, root, {"training": str(root)}, tuple(bench.SECTIONS), True)
 
     def fake_run(tree, sections, quick, json_path):
         calls.append((tree.label, sections))
@@ -270,8 +341,22 @@ def test_against_alternates_the_trees_and_reports_old_new_and_ratio(tmp_path, mo
     monkeypatch.setattr(against, "probe", fake_probe)
     monkeypatch.setattr(against, "run_tree", fake_run)
     out = tmp_path / "a.json"
-    assert bench.main(["--quick", "--only", "single,memory", "--repeats", "3", "--against",
-                       "HEAD", "--json", str(out)]) == 0
+    assert (
+        bench.main(
+            [
+                "--quick",
+                "--only",
+                "single,memory",
+                "--repeats",
+                "3",
+                "--against",
+                "HEAD",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert [c[0] for c in calls] == ["new", "old", "old", "new", "new", "old"]
     assert [c[1] for c in calls[:2]] == [("single", "memory")] * 2  # memory: round 1 only
     assert {c[1] for c in calls[2:]} == {("single",)}
@@ -296,8 +381,22 @@ def test_against_head_round_trip_through_a_real_worktree(tmp_path, monkeypatch, 
     monkeypatch.setenv("FORMATION_ENV_DISABLE_NUMBA", "1")  # no kernel compiling in the tree
     before = _worktrees()
     out = tmp_path / "a.json"
-    assert bench.main(["--quick", "--only", "reset", "--repeats", "1", "--against", "HEAD",
-                       "--json", str(out)]) == 0
+    assert (
+        bench.main(
+            [
+                "--quick",
+                "--only",
+                "reset",
+                "--repeats",
+                "1",
+                "--against",
+                "HEAD",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert _worktrees() == before
     res = json.loads(out.read_text())
     comp = res["against"]
@@ -309,7 +408,8 @@ def test_against_head_round_trip_through_a_real_worktree(tmp_path, monkeypatch, 
     assert Path(old_files["formation_env"]).is_relative_to(tree)
     assert comp["old_commit"] == comp["commit"] and comp["order"] == ["new", "old"]
     row = comp["headlines"]["obstacle_reset_ms"]
-    assert row["old"] > 0 and row["new"] > 0 and row["ratio"] == pytest.approx(
-        row["new"] / row["old"])
+    assert (
+        row["old"] > 0 and row["new"] > 0 and row["ratio"] == pytest.approx(row["new"] / row["old"])
+    )
     assert res["reset"]["rows"][0]["preset"] == "default"  # the new tree's section data
     assert "| obstacle_reset_ms |" in capsys.readouterr().out

@@ -49,10 +49,15 @@ def test_every_task_is_a_member_with_its_settings_as_config():
         assert isinstance(task, FormationTaskClass)
         assert task == member.get_task() == get_task(member.task_name) == get_task(member.name)
         formation = TASKS[member.task_name]
-        assert task.config == {"preset": formation.preset, "overrides": formation.settings(),
-                               "controller": "ppc", "info_level": "minimal",
-                               "max_steps": None, "seed_offset": TRAIN_SEED,
-                               "render": False}
+        assert task.config == {
+            "preset": formation.preset,
+            "overrides": formation.settings(),
+            "controller": "ppc",
+            "info_level": "minimal",
+            "max_steps": None,
+            "seed_offset": TRAIN_SEED,
+            "render": False,
+        }
         assert task.config == task_config(member.task_name)
         assert task.supports_continuous_actions() and not task.supports_discrete_actions()
         assert task.has_state() and task.env_name() == "formation_env"
@@ -99,12 +104,18 @@ def test_seed_stride_is_the_training_cli_one():
 
 def test_config_and_yaml_replace_the_defaults_fields(tmp_path):
     path = tmp_path / "task.yaml"
-    path.write_text("defaults:\n  - formation_env_faults_heavy_config\n  - _self_\n"
-                    "max_steps: 40\ninfo_level: full\n"
-                    "overrides:\n  sim.duration: 5.0\n")
+    path.write_text(
+        "defaults:\n  - formation_env_faults_heavy_config\n  - _self_\n"
+        "max_steps: 40\ninfo_level: full\n"
+        "overrides:\n  sim.duration: 5.0\n"
+    )
     task = FormationTask.FAULTS_HEAVY.get_from_yaml(str(path))
-    assert task.config == {**task_config("faults-heavy"), "max_steps": 40,
-                           "info_level": "full", "overrides": {"sim.duration": 5.0}}
+    assert task.config == {
+        **task_config("faults-heavy"),
+        "max_steps": 40,
+        "info_level": "full",
+        "overrides": {"sim.duration": 5.0},
+    }
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=None, device="cpu")()
     assert env.config.sim.duration == 5.0 and env.max_steps == 40 and env.info_level == "full"
     assert task.max_steps(env) == 40
@@ -147,11 +158,14 @@ def test_mappo_experiment_runs_on_faults_heavy(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "runs"
     out.mkdir()
-    exp = Experiment(task=FormationTask.FAULTS_HEAVY.get_task({"max_steps": 50}),
-                     algorithm_config=MappoConfig.get_from_yaml(),
-                     model_config=MlpConfig.get_from_yaml(),
-                     critic_model_config=MlpConfig.get_from_yaml(), seed=0,
-                     config=tiny_config(out, evaluation=True))
+    exp = Experiment(
+        task=FormationTask.FAULTS_HEAVY.get_task({"max_steps": 50}),
+        algorithm_config=MappoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=tiny_config(out, evaluation=True),
+    )
     assert exp.state_spec is not None  # the centralised critic reads "state"
     exp.run()
     assert exp.n_iters_performed == 1 and exp.total_frames == 200
@@ -167,9 +181,12 @@ def test_mappo_experiment_runs_on_faults_heavy(tmp_path, monkeypatch):
 def test_ippo_experiment_runs_on_faults_heavy(tmp_path, monkeypatch):
     """The task's own configuration (800-step episodes: none ends in the iteration)."""
     monkeypatch.chdir(tmp_path)
-    exp = Experiment(task=FormationTask.FAULTS_HEAVY.get_from_yaml(),
-                     algorithm_config=IppoConfig.get_from_yaml(),
-                     model_config=MlpConfig.get_from_yaml(), seed=0,
-                     config=tiny_config(tmp_path, evaluation=False))
+    exp = Experiment(
+        task=FormationTask.FAULTS_HEAVY.get_from_yaml(),
+        algorithm_config=IppoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=tiny_config(tmp_path, evaluation=False),
+    )
     exp.run()
     assert exp.n_iters_performed == 1 and exp.total_frames == 200

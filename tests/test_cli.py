@@ -11,9 +11,16 @@ import pytest
 from formation_env.config import from_dict
 from training import cli
 
-RESULT_METRICS = ("distance_error_rms", "bearing_error_rms", "connectivity_rate",
-                    "collision_episodes", "min_obstacle_clearance", "funnel_violation_rate",
-                    "torque_rms", "torque_variation")
+RESULT_METRICS = (
+    "distance_error_rms",
+    "bearing_error_rms",
+    "connectivity_rate",
+    "collision_episodes",
+    "min_obstacle_clearance",
+    "funnel_violation_rate",
+    "torque_rms",
+    "torque_variation",
+)
 
 
 def test_scenarios_lists_presets(capsys):
@@ -25,12 +32,33 @@ def test_scenarios_lists_presets(capsys):
 
 def test_demo_writes_figures_gif_and_results(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert cli.main(["demo", "--out", str(out), "--episodes", "2", "--seed", "3",
-                     "--duration", "1", "--no-progress"]) == 0
+    assert (
+        cli.main(
+            [
+                "demo",
+                "--out",
+                str(out),
+                "--episodes",
+                "2",
+                "--seed",
+                "3",
+                "--duration",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "ppc" in printed and "dist RMS [m]" in printed
-    for name in ("trajectories.png", "errors.png", "torques.png", "estimates.png",
-                 "results.json", "episode0.npz"):
+    for name in (
+        "trajectories.png",
+        "errors.png",
+        "torques.png",
+        "estimates.png",
+        "results.json",
+        "episode0.npz",
+    ):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     try:
         from PIL import Image
@@ -68,9 +96,24 @@ def test_warmup_compiles_or_loads_the_kernels(capsys, monkeypatch):
 
 def test_eval_json_schema(tmp_path, capsys):
     path = tmp_path / "res.json"
-    argv = ["eval", "--policy", "ppc", "--policy", "zero", "--scenario", "obstacles",
-            "--episodes", "2", "--seed", "7", "--json", str(path), "--set", "sim.duration=1",
-            "--no-progress"]
+    argv = [
+        "eval",
+        "--policy",
+        "ppc",
+        "--policy",
+        "zero",
+        "--scenario",
+        "obstacles",
+        "--episodes",
+        "2",
+        "--seed",
+        "7",
+        "--json",
+        str(path),
+        "--set",
+        "sim.duration=1",
+        "--no-progress",
+    ]
     assert cli.main(argv) == 0
     printed = capsys.readouterr().out
     assert "ppc" in printed and "zero" in printed
@@ -96,8 +139,21 @@ def test_eval_json_schema(tmp_path, capsys):
 
 def test_eval_is_reproducible_from_the_cli(tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    base = ["eval", "--policy", "classical", "--scenario", "default", "--episodes", "2",
-            "--seed", "1", "--duration", "1", "--no-progress", "--json"]
+    base = [
+        "eval",
+        "--policy",
+        "classical",
+        "--scenario",
+        "default",
+        "--episodes",
+        "2",
+        "--seed",
+        "1",
+        "--duration",
+        "1",
+        "--no-progress",
+        "--json",
+    ]
     assert cli.main(base + [str(a)]) == 0
     assert cli.main(base + [str(b), "--batch-size", "1"]) == 0
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
@@ -106,9 +162,26 @@ def test_eval_is_reproducible_from_the_cli(tmp_path):
 
 def test_eval_figures(tmp_path):
     figs = tmp_path / "figs"
-    assert cli.main(["eval", "--policy", "classical", "--scenario", "default", "--episodes",
-                     "1", "--duration", "1", "--no-progress", "--no-gif",
-                     "--figures", str(figs)]) == 0
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "classical",
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--duration",
+                "1",
+                "--no-progress",
+                "--no-gif",
+                "--figures",
+                str(figs),
+            ]
+        )
+        == 0
+    )
     folder = figs / "classical"
     for name in ("trajectories.png", "errors.png", "torques.png", "episode0.npz"):
         assert (folder / name).is_file(), name
@@ -117,14 +190,42 @@ def test_eval_figures(tmp_path):
 
 
 def test_eval_bad_policy_is_a_message_not_a_traceback(capsys):
-    assert cli.main(["eval", "--policy", "nope", "--scenario", "default", "--episodes", "1",
-                     "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "nope",
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "policy must be one of" in capsys.readouterr().err
 
 
 def test_eval_bad_override_is_a_message(capsys):
-    assert cli.main(["eval", "--policy", "zero", "--scenario", "default", "--episodes", "1",
-                     "--set", "sim.durashun=1", "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "zero",
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--set",
+                "sim.durashun=1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "durashun" in capsys.readouterr().err
 
 
@@ -152,9 +253,18 @@ def test_train_help_reaches_the_training_module(capsys):
 
 
 def test_set_values_are_parsed_as_yaml():
-    assert cli._parse_set(["sim.duration=2.5", "faults.kind=none", "action.saturate=true",
-                           "formation.bearing=[0.5, -0.5, 0]"]) == {
-        "sim.duration": 2.5, "faults.kind": "none", "action.saturate": True,
-        "formation.bearing": [0.5, -0.5, 0]}
+    assert cli._parse_set(
+        [
+            "sim.duration=2.5",
+            "faults.kind=none",
+            "action.saturate=true",
+            "formation.bearing=[0.5, -0.5, 0]",
+        ]
+    ) == {
+        "sim.duration": 2.5,
+        "faults.kind": "none",
+        "action.saturate": True,
+        "formation.bearing": [0.5, -0.5, 0],
+    }
     with pytest.raises(ValueError, match="KEY=VALUE"):
         cli._parse_set(["no-equals-sign"])

@@ -48,15 +48,17 @@ class ExampleState(NamedTuple):
 
 
 @njit(**JIT_OPTIONS)
-def example_tick(lo: int, hi: int, dt: float, buffers: SensingBuffers, state: ExampleState,
-                 torque: np.ndarray) -> None:
+def example_tick(
+    lo: int, hi: int, dt: float, buffers: SensingBuffers, state: ExampleState, torque: np.ndarray
+) -> None:
     """PI on the distance error, P on the bearing error, into wheel torques [N m]."""
     fl = buffers.floats
     kp, ki, kb = state.gains[0], state.gains[1], state.gains[2]
     for b in range(lo, hi):
         for f in range(torque.shape[1]):
-            e_d = fl[FLOAT_DISTANCE, b, f] - (fl[FLOAT_DESIRED_DISTANCE, b, f]
-                                              + fl[FLOAT_DISTANCE_OFFSET, b, f])
+            e_d = fl[FLOAT_DISTANCE, b, f] - (
+                fl[FLOAT_DESIRED_DISTANCE, b, f] + fl[FLOAT_DISTANCE_OFFSET, b, f]
+            )
             e_p = wrap(fl[FLOAT_BEARING, b, f] - fl[FLOAT_DESIRED_BEARING, b, f])
             state.integral[b, f] += e_d * dt
             u = kp * e_d + ki * state.integral[b, f]
@@ -83,19 +85,27 @@ def example_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> Non
                 sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
                 reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
                 example_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(g_lo, g_hi, args.residual, args.inner, args.command, args.saturate,
-                         args.tau_max, (k + 1) / args.n_ticks)
+            command_into(
+                g_lo,
+                g_hi,
+                args.residual,
+                args.inner,
+                args.command,
+                args.saturate,
+                args.tau_max,
+                (k + 1) / args.n_ticks,
+            )
             advance(g_lo, g_hi, args.block, args.physics, args.command)
         sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
-        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference,
-                       args.cur)
+        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur)
 
 
 class ExampleController:
     """The InnerController protocol, with the optional compiled env step."""
 
-    def __init__(self, gains: tuple[float, float, float] = (8.0, 2.0, 6.0),
-                 compiled: bool = True) -> None:
+    def __init__(
+        self, gains: tuple[float, float, float] = (8.0, 2.0, 6.0), compiled: bool = True
+    ) -> None:
         self.gains = np.array(gains)
         self.compiled = compiled
         self.integral = np.zeros((0, 0))
@@ -129,8 +139,7 @@ class ExampleController:
 def test_fused_episode_of_a_second_controller_matches_its_numpy_ticks(mode: str) -> None:
     cfg = short("obstacles", **{"action.mode": mode, "sim.duration": 3.0})
     fused = FormationSim(cfg, batch_size=3, controller=ExampleController(), fast=True)
-    ticks = FormationSim(cfg, batch_size=3, controller=ExampleController(compiled=False),
-                         fast=True)
+    ticks = FormationSim(cfg, batch_size=3, controller=ExampleController(compiled=False), fast=True)
     rng = np.random.default_rng(4)
     for sim in (fused, ticks):
         sim.reset([5, 6, 7])
@@ -141,6 +150,7 @@ def test_fused_episode_of_a_second_controller_matches_its_numpy_ticks(mode: str)
         np.testing.assert_array_equal(a.cost, b.cost)
     sa, sb = fused.require_state(), ticks.require_state()
     np.testing.assert_allclose(sa.followers, sb.followers, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(fused.controller.integral, ticks.controller.integral,
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        fused.controller.integral, ticks.controller.integral, rtol=1e-9, atol=1e-12
+    )
     assert np.abs(sa.inner_torque).max() > 0.1  # the controller did act

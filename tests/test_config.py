@@ -89,8 +89,14 @@ def test_configs_are_frozen():
 
 def test_replace_with_dotted_fields():
     cfg = get_preset("default")
-    new = cfg.replace(**{"sim.physics_dt": 0.001, "sim.controller_dt": 0.002,
-                         "action.mode": "torque", "model.robot.damping_v": 7.0})
+    new = cfg.replace(
+        **{
+            "sim.physics_dt": 0.001,
+            "sim.controller_dt": 0.002,
+            "action.mode": "torque",
+            "model.robot.damping_v": 7.0,
+        }
+    )
     assert new.sim.physics_dt == 0.001 and new.sim.controller_dt == 0.002
     assert new.action.mode == "torque" and new.model.robot.damping_v == 7.0
     assert new.sim.env_dt == cfg.sim.env_dt and new.faults == cfg.faults
@@ -106,8 +112,13 @@ def test_replace_with_dotted_fields():
 def test_replace_dotted_list_of_dataclasses():
     cfg = get_preset("default")
     iv = FaultInterval(follower=0, wheel=1, start=1.0, end=2.0, effectiveness=0.5)
-    new = cfg.replace(**{"faults.kind": "custom", "faults.intervals": [iv],
-                         "obstacles.fixed": [Obstacle(5.0, 5.0, 0.5)]})
+    new = cfg.replace(
+        **{
+            "faults.kind": "custom",
+            "faults.intervals": [iv],
+            "obstacles.fixed": [Obstacle(5.0, 5.0, 0.5)],
+        }
+    )
     assert new.faults.intervals == (iv,)
     assert new.obstacles.fixed == (Obstacle(5.0, 5.0, 0.5),)
 
@@ -123,9 +134,13 @@ def test_round_trip_through_json(name):
 
 
 def test_round_trip_with_custom_intervals_and_obstacles():
-    cfg = get_preset("default", faults=FaultConfig(kind="custom", intervals=(
-        FaultInterval(1, 0, 0.5, 1.5, 0.3, 0.2, 0.1, 2.0),)),
-        **{"obstacles.fixed": [{"x": 3.0, "y": -2.0, "radius": 0.4}]})
+    cfg = get_preset(
+        "default",
+        faults=FaultConfig(
+            kind="custom", intervals=(FaultInterval(1, 0, 0.5, 1.5, 0.3, 0.2, 0.1, 2.0),)
+        ),
+        **{"obstacles.fixed": [{"x": 3.0, "y": -2.0, "radius": 0.4}]},
+    )
     assert isinstance(cfg.obstacles.fixed[0], Obstacle)
     back = from_dict(json.loads(json.dumps(cfg.to_dict())))
     assert back == cfg
@@ -135,11 +150,13 @@ def test_round_trip_with_custom_intervals_and_obstacles():
 
 def test_yaml_file_with_preset_base(tmp_path):
     path = tmp_path / "scenario.yaml"
-    path.write_text("preset: obstacles\n"
-                    "name: my-run\n"
-                    "sim: {physics_dt: 0.001, controller_dt: 0.002}\n"
-                    "faults: {kind: random, max_bias: 2.0}\n"
-                    "formation:\n  distance: [3.5, 3.5, 3.0]\n")
+    path.write_text(
+        "preset: obstacles\n"
+        "name: my-run\n"
+        "sim: {physics_dt: 0.001, controller_dt: 0.002}\n"
+        "faults: {kind: random, max_bias: 2.0}\n"
+        "formation:\n  distance: [3.5, 3.5, 3.0]\n"
+    )
     cfg = load_config(path)
     base = get_preset("obstacles")
     assert cfg.name == "my-run"

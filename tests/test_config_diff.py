@@ -25,8 +25,9 @@ def test_same_scenario_has_no_difference():
 
 def test_every_changed_field_is_named_with_both_values():
     trained = get_preset("faults-heavy")
-    evaluated = trained.replace(**{"faults.kind": "none", "sim.duration": 10.0,
-                                   "formation.distance": [3.0, 3.0, 2.5]})
+    evaluated = trained.replace(
+        **{"faults.kind": "none", "sim.duration": 10.0, "formation.distance": [3.0, 3.0, 2.5]}
+    )
     diff = config_differences(trained, evaluated)
     assert set(diff) == {"faults.kind", "sim.duration", "formation.distance"}
     assert diff["faults.kind"][1] == "none" and diff["sim.duration"] == [trained.sim.duration, 10.0]
@@ -64,6 +65,7 @@ def test_formation_eval_names_what_differs_from_a_models_training_scenario():
         same = evaluate(str(model), task.config(), 1, 0)
     assert same["training_config_differences"] == {}
     with pytest.warns(TrainingConfigWarning, match="faults.kind 'random' -> 'none'"):
-        moved = evaluate(str(model), task.config(), 1, 0,
-                         overrides={"faults.kind": "none", "sim.duration": 2.0})
+        moved = evaluate(
+            str(model), task.config(), 1, 0, overrides={"faults.kind": "none", "sim.duration": 2.0}
+        )
     assert set(moved["training_config_differences"]) == {"faults.kind", "sim.duration"}

@@ -16,8 +16,8 @@ import subprocess
 import sys
 import textwrap
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -67,10 +67,12 @@ def write_plugin(folder: Path) -> Path:
     (folder / "formation_plugin_demo" / "__init__.py").write_text(PLUGIN)
     info = folder / "formation_plugin_demo-0.1.dist-info"
     info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: formation-plugin-demo\n"
-                                   "Version: 0.1\n")
-    (info / "entry_points.txt").write_text(f"[formation_env.controllers]\n{NAME} = "
-                                           "formation_plugin_demo:make\n")
+    (info / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: formation-plugin-demo\nVersion: 0.1\n"
+    )
+    (info / "entry_points.txt").write_text(
+        f"[formation_env.controllers]\n{NAME} = formation_plugin_demo:make\n"
+    )
     return folder
 
 
@@ -81,19 +83,24 @@ def write_broken(folder: Path, mangled: bool = False) -> Path:
     on it, before the registry is asked)."""
     info = folder / "formation_plugin_broken-0.1.dist-info"
     info.mkdir(parents=True)
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: formation-plugin-broken\n"
-                                   "Version: 0.1\n")
-    (info / "entry_points.txt").write_text("[formation_env.controllers]\n"
-                                           "demo-bad = no_colon_here\n"
-                                           "demo-missing = formation_plugin_missing:make\n")
+    (info / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: formation-plugin-broken\nVersion: 0.1\n"
+    )
+    (info / "entry_points.txt").write_text(
+        "[formation_env.controllers]\n"
+        "demo-bad = no_colon_here\n"
+        "demo-missing = formation_plugin_missing:make\n"
+    )
     if not mangled:
         return folder
     info = folder / "formation_plugin_mangled-0.1.dist-info"
     info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: formation-plugin-mangled\n"
-                                      "Version: 0.1\n")
-    (info / "entry_points.txt").write_text("[formation_env.controllers]\n"
-                                           "a line without an equals sign\n")
+    (info / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: formation-plugin-mangled\nVersion: 0.1\n"
+    )
+    (info / "entry_points.txt").write_text(
+        "[formation_env.controllers]\na line without an equals sign\n"
+    )
     return folder
 
 
@@ -121,11 +128,15 @@ def broken(tmp_path: Path) -> Iterator[Path]:
 
 
 def _run(args: list[str], *paths: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ,
-           "PYTHONPATH": os.pathsep.join([*map(str, paths), str(ROOT),
-                                          os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=ROOT,
-                          env=env, timeout=600)
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(
+            [*map(str, paths), str(ROOT), os.environ.get("PYTHONPATH", "")]
+        ).rstrip(os.pathsep),
+    }
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, cwd=ROOT, env=env, timeout=600
+    )
 
 
 # ------------------------------------------------------------------ end to end, a subprocess
@@ -135,9 +146,26 @@ def test_formation_eval_runs_a_plugin_controller_end_to_end(tmp_path: Path) -> N
     site = write_plugin(tmp_path / "site")
     bad = write_broken(tmp_path / "broken")
     out = tmp_path / "eval.json"
-    res = _run(["-m", "training.cli", "eval", "--policy", NAME, "--task", "default",
-                "--episodes", "1", "--set", "sim.duration=1.0", "--no-progress",
-                "--json", str(out)], site, bad)
+    res = _run(
+        [
+            "-m",
+            "training.cli",
+            "eval",
+            "--policy",
+            NAME,
+            "--task",
+            "default",
+            "--episodes",
+            "1",
+            "--set",
+            "sim.duration=1.0",
+            "--no-progress",
+            "--json",
+            str(out),
+        ],
+        site,
+        bad,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert NAME in res.stdout
     doc = json.loads(out.read_text())
@@ -174,13 +202,13 @@ def test_formation_sim_and_make_run_the_plugin(plugin: Path) -> None:
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset
 
-    sim = FormationSim(get_preset("default", **{"sim.duration": 1.0}), batch_size=2,
-                       controller=NAME)
+    sim = FormationSim(
+        get_preset("default", **{"sim.duration": 1.0}), batch_size=2, controller=NAME
+    )
     assert type(sim.controller).__name__ == "DemoZero"
     sim.reset(np.array([0, 1]))
     sim.step(np.zeros((2, sim.num_followers, 2)))
-    env = formation_env.make("default", api="gymnasium", controller=NAME,
-                             **{"sim.duration": 1.0})
+    env = formation_env.make("default", api="gymnasium", controller=NAME, **{"sim.duration": 1.0})
     env.reset(seed=0)
     env.close()
 
@@ -188,12 +216,19 @@ def test_formation_sim_and_make_run_the_plugin(plugin: Path) -> None:
 def test_evaluate_passes_controller_overrides_to_the_plugin(plugin: Path) -> None:
     from training.evaluate import evaluate
 
-    r = evaluate(NAME, "default", 1, 0, overrides={"sim.duration": 0.5},
-                 controller_overrides={"gain": 0.0})
+    r = evaluate(
+        NAME, "default", 1, 0, overrides={"sim.duration": 0.5}, controller_overrides={"gain": 0.0}
+    )
     assert r["controller"] == NAME and r["controller_overrides"] == {"gain": 0.0}
     with pytest.raises(ValueError, match="unknown demo-zero field"):
-        evaluate(NAME, "default", 1, 0, overrides={"sim.duration": 0.5},
-                 controller_overrides={"gian": 1.0})
+        evaluate(
+            NAME,
+            "default",
+            1,
+            0,
+            overrides={"sim.duration": 0.5},
+            controller_overrides={"gian": 1.0},
+        )
 
 
 def test_every_list_of_names_holds_the_plugin(plugin: Path, tmp_path: Path, capsys) -> None:
@@ -205,8 +240,12 @@ def test_every_list_of_names_holds_the_plugin(plugin: Path, tmp_path: Path, caps
 
     assert NAME in reference_policies() and NAME in policy_names() and NAME in POLICY_NAMES
     # a sweep file naming it is valid, and its cells hash the plug-in's source
-    sweep = sweep_config_from_dict({"name": "t", "grid": {
-        "policies": [NAME, "ppc"], "scenarios": ["default"], "seed": 0, "episodes": 1}})
+    sweep = sweep_config_from_dict(
+        {
+            "name": "t",
+            "grid": {"policies": [NAME, "ppc"], "scenarios": ["default"], "seed": 0, "episodes": 1},
+        }
+    )
     cells = {c.policy: c for c in sweep.cells}
     assert set(cells) == {NAME, "ppc"}
     assert isinstance(cell_spec(cells[NAME])["policy_sha256"], str)
@@ -233,8 +272,10 @@ def test_an_unknown_name_is_one_line_listing_the_plugin(plugin: Path, capsys) ->
     from training import cli, errors
     from training.ppo import resolve_run_config
 
-    for call in (lambda: FormationSim(get_preset("default"), controller="no-such"),
-                 lambda: check_controller("no-such")):
+    for call in (
+        lambda: FormationSim(get_preset("default"), controller="no-such"),
+        lambda: check_controller("no-such"),
+    ):
         with pytest.raises(ValueError) as info:
             call()
         assert "'no-such'" in str(info.value) and NAME in str(info.value)
@@ -242,15 +283,27 @@ def test_an_unknown_name_is_one_line_listing_the_plugin(plugin: Path, capsys) ->
     assert cli.main(["eval", "--policy", "no-such", "--task", "default", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no-such" in err and NAME in err
-    with pytest.raises(errors.UserError, match=f"env.controller: unknown controller "
-                                               f"'no-such'; registered: .*{NAME}"):
-        errors.check_run_scenario(resolve_run_config({"env": {"controller": "no-such"}}),
-                                  "run.yaml")
+    with pytest.raises(
+        errors.UserError,
+        match=f"env.controller: unknown controller 'no-such'; registered: .*{NAME}",
+    ):
+        errors.check_run_scenario(
+            resolve_run_config({"env": {"controller": "no-such"}}), "run.yaml"
+        )
     from training.sweep_config import sweep_config_from_dict
 
     with pytest.raises(ValueError, match=NAME):
-        sweep_config_from_dict({"name": "t", "grid": {
-            "policies": ["no-such"], "scenarios": ["default"], "seed": 0, "episodes": 1}})
+        sweep_config_from_dict(
+            {
+                "name": "t",
+                "grid": {
+                    "policies": ["no-such"],
+                    "scenarios": ["default"],
+                    "seed": 0,
+                    "episodes": 1,
+                },
+            }
+        )
 
 
 def test_broken_entry_points_warn_naming_them(broken: Path) -> None:

@@ -16,19 +16,42 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def run(name, scalars, followers=1, boundaries=()):
     """A dict shaped like ``curves.load_run``'s result."""
-    return {"name": name, "followers": followers, "segments": [],
-            "boundaries": list(boundaries), "path": f"/runs/{name}",
-            "scalars": {t: (np.asarray(s, dtype=np.int64), np.asarray(v, dtype=float))
-                        for t, (s, v) in scalars.items()}}
+    return {
+        "name": name,
+        "followers": followers,
+        "segments": [],
+        "boundaries": list(boundaries),
+        "path": f"/runs/{name}",
+        "scalars": {
+            t: (np.asarray(s, dtype=np.int64), np.asarray(v, dtype=float))
+            for t, (s, v) in scalars.items()
+        },
+    }
 
 
 def test_group_by_config_strips_only_a_trailing_seed_suffix():
-    names = ["ref_faults_heavy-s0", "res_faults_heavy-s0", "ref_faults_heavy-s12",
-             "a-s1-b", "x-s0-s1", "pure-s", "plain", "cfg-seed1", "x-s0-s7"]
+    names = [
+        "ref_faults_heavy-s0",
+        "res_faults_heavy-s0",
+        "ref_faults_heavy-s12",
+        "a-s1-b",
+        "x-s0-s1",
+        "pure-s",
+        "plain",
+        "cfg-seed1",
+        "x-s0-s7",
+    ]
     runs = [run(n, {TAG: ([1], [0.0])}) for n in names]
     groups = curves.group_by_config(runs)
-    assert list(groups) == ["ref_faults_heavy", "res_faults_heavy", "a-s1-b", "x-s0",
-                            "pure-s", "plain", "cfg-seed1"]
+    assert list(groups) == [
+        "ref_faults_heavy",
+        "res_faults_heavy",
+        "a-s1-b",
+        "x-s0",
+        "pure-s",
+        "plain",
+        "cfg-seed1",
+    ]
     members = {k: [r["name"] for r in v] for k, v in groups.items()}
     assert members["ref_faults_heavy"] == ["ref_faults_heavy-s0", "ref_faults_heavy-s12"]
     assert members["x-s0"] == ["x-s0-s1", "x-s0-s7"]
@@ -37,9 +60,13 @@ def test_group_by_config_strips_only_a_trailing_seed_suffix():
 
 
 def test_unsuffixed_run_never_joins_a_seed_group():
-    runs = [run("cfg", {TAG: ([1], [0.0])}), run("cfg-s0", {TAG: ([1], [0.0])}),
-            run("cfg-s1", {TAG: ([1], [0.0])}), run("solo", {TAG: ([1], [0.0])}),
-            run("solo", {TAG: ([1], [0.0])})]
+    runs = [
+        run("cfg", {TAG: ([1], [0.0])}),
+        run("cfg-s0", {TAG: ([1], [0.0])}),
+        run("cfg-s1", {TAG: ([1], [0.0])}),
+        run("solo", {TAG: ([1], [0.0])}),
+        run("solo", {TAG: ([1], [0.0])}),
+    ]
     groups = curves.group_by_config(runs)
     sizes = {k: len(v) for k, v in groups.items()}
     assert sizes["cfg"] == 2 and [r["name"] for r in groups["cfg"]] == ["cfg-s0", "cfg-s1"]
@@ -92,8 +119,7 @@ def _labels(fig):
 def _seeds():
     steps = np.arange(1, 11) * 30
     s0 = run("cfg-s0", {TAG: (steps, np.linspace(1.0, 0.1, 10))}, followers=3)
-    s1 = run("cfg-s1", {TAG: (steps[:8], np.linspace(1.2, 0.3, 8))}, followers=3,
-             boundaries=[120])
+    s1 = run("cfg-s1", {TAG: (steps[:8], np.linspace(1.2, 0.3, 8))}, followers=3, boundaries=[120])
     single = run("other-s0", {TAG: (steps, np.full(10, 0.5))}, followers=3)
     return [s0, s1, single]
 
@@ -118,8 +144,9 @@ def test_figure_default_is_one_line_per_run():
 
 
 def test_plot_runs_with_bands_writes_png(tmp_path):
-    out = curves.plot_runs(_seeds(), tmp_path / "sub" / "bands.png", tags=[TAG], bands=True,
-                           smooth=3)
+    out = curves.plot_runs(
+        _seeds(), tmp_path / "sub" / "bands.png", tags=[TAG], bands=True, smooth=3
+    )
     assert out == tmp_path / "sub" / "bands.png"
     data = out.read_bytes()
     assert data.startswith(PNG_MAGIC) and len(data) > 1000

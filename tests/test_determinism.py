@@ -14,9 +14,13 @@ import formation_env
 from formation_env.core import FormationSim
 from formation_env.scenario import sample_batch
 
-NOISY = {"sensing.distance_noise": 0.02, "sensing.bearing_noise": 0.01,
-         "sensing.velocity_noise": 0.01, "sensing.message_loss": 0.2,
-         "termination.on_collision": False}
+NOISY = {
+    "sensing.distance_noise": 0.02,
+    "sensing.bearing_noise": 0.01,
+    "sensing.velocity_noise": 0.01,
+    "sensing.message_loss": 0.2,
+    "termination.on_collision": False,
+}
 
 
 def noisy_config(preset: str = "faults-heavy", **extra):
@@ -30,19 +34,27 @@ def same(a, b) -> bool:
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+        return (
+            type(a) is type(b)
+            and len(a) == len(b)
+            and all(same(x, y) for x, y in zip(a, b, strict=True))
+        )
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         a, b = np.asarray(a), np.asarray(b)
-        return (a.shape == b.shape and a.dtype == b.dtype
-                and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+        return (
+            a.shape == b.shape
+            and a.dtype == b.dtype
+            and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+        )
     if isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b):
         return True
     return type(a) is type(b) and a == b
 
 
 def pz_episode(seed: int, action_seed: int = 0, preset: str = "faults-heavy"):
-    env = formation_env.parallel_env(noisy_config(preset, **{"sim.duration": 1.0}),
-                                     controller=TestController())
+    env = formation_env.parallel_env(
+        noisy_config(preset, **{"sim.duration": 1.0}), controller=TestController()
+    )
     rng = np.random.default_rng(action_seed)
     obs, infos = env.reset(seed=seed)
     record = [(obs, infos)]
@@ -55,7 +67,7 @@ def pz_episode(seed: int, action_seed: int = 0, preset: str = "faults-heavy"):
 def test_same_seed_bit_identical_episode():
     a, b = pz_episode(11), pz_episode(11)
     assert len(a) == len(b) == 21
-    for k, (x, y) in enumerate(zip(a, b)):
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
         assert same(x, y), f"step {k} differs"
     # the infos really carry the episode (faults, events)
     assert any(inf["fault_active"] for rec in a[1:] for inf in rec[4].values())

@@ -30,12 +30,25 @@ F = 3
 OPTIONS = {
     "plain": {},
     "neighbors": {"observation.neighbors": True},
-    "everything": {"observation.neighbors": True, "observation.controller_state": True,
-                   "action.mode": "reference", "action.reference_command": "increment"},
+    "everything": {
+        "observation.neighbors": True,
+        "observation.controller_state": True,
+        "action.mode": "reference",
+        "action.reference_command": "increment",
+    },
 }
-GROUPS = {"plain": ["tracking", "own_speed", "leader", "slot", "inner_torque", "obstacles"],
-          "neighbors": ["tracking", "own_speed", "leader", "slot", "inner_torque", "obstacles",
-                        "neighbors"]}
+GROUPS = {
+    "plain": ["tracking", "own_speed", "leader", "slot", "inner_torque", "obstacles"],
+    "neighbors": [
+        "tracking",
+        "own_speed",
+        "leader",
+        "slot",
+        "inner_torque",
+        "obstacles",
+        "neighbors",
+    ],
+}
 GROUPS["everything"] = GROUPS["neighbors"] + ["reference", "controller_state"]
 
 
@@ -48,12 +61,21 @@ def controller_for(option: str) -> Any:
 
 def test_groups_cover_the_layout_in_order():
     assert sum(BASE_GROUPS.values(), ()) == BASE_NAMES
-    cfg = formation_env.get_preset("obstacles", **{"observation.neighbors": True,
-                                                    "action.mode": "reference"})
+    cfg = formation_env.get_preset(
+        "obstacles", **{"observation.neighbors": True, "action.mode": "reference"}
+    )
     names = observation_names(cfg)
     groups = observation_groups(names)
-    assert list(groups) == ["tracking", "own_speed", "leader", "slot", "inner_torque",
-                            "obstacles", "neighbors", "reference"]
+    assert list(groups) == [
+        "tracking",
+        "own_speed",
+        "leader",
+        "slot",
+        "inner_torque",
+        "obstacles",
+        "neighbors",
+        "reference",
+    ]
     covered = [n for s in groups.values() for n in names[s]]
     assert tuple(covered) == names  # consecutive, in order, every feature once
     assert all(group_of(n) == g for g, s in groups.items() for n in names[s])
@@ -133,8 +155,9 @@ def test_gymnasium_dict_observations_equal_the_flat_slices(option):
 def test_gymnasium_check_env_passes_for_the_dict_variant():
     from gymnasium.utils.env_checker import check_env
 
-    env = formation_env.make("obstacles", api="gymnasium", controller=None,
-                             observation_format="dict", **SHORT)
+    env = formation_env.make(
+        "obstacles", api="gymnasium", controller=None, observation_format="dict", **SHORT
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
@@ -144,8 +167,9 @@ def test_gymnasium_check_env_passes_for_the_dict_variant():
             obs, _, term, trunc, _ = env.step(env.action_space.sample())
             done = term or trunc
     assert env.observation_space.contains(obs)
-    direct = gymnasium.make("formation_env:FormationTracking-v0", controller=None,
-                            observation_format="dict", **SHORT)
+    direct = gymnasium.make(
+        "formation_env:FormationTracking-v0", controller=None, observation_format="dict", **SHORT
+    )
     assert direct.observation_space == env.observation_space
 
 
@@ -153,8 +177,9 @@ def test_gymnasium_check_env_passes_for_the_dict_variant():
 def test_pettingzoo_parallel_api_test_passes_for_the_dict_variant(scenario):
     from pettingzoo.test import parallel_api_test
 
-    env = formation_env.make(scenario, api="parallel", controller=None,
-                             observation_format="dict", **SHORT)
+    env = formation_env.make(
+        scenario, api="parallel", controller=None, observation_format="dict", **SHORT
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         parallel_api_test(env, num_cycles=60)
@@ -163,8 +188,9 @@ def test_pettingzoo_parallel_api_test_passes_for_the_dict_variant(scenario):
 def test_pettingzoo_aec_api_test_passes_for_the_dict_variant():
     from pettingzoo.test import api_test
 
-    env = formation_env.make("obstacles", api="aec", controller=None,
-                             observation_format="dict", **SHORT)
+    env = formation_env.make(
+        "obstacles", api="aec", controller=None, observation_format="dict", **SHORT
+    )
     assert list(env.unwrapped.observation_groups) == GROUPS["plain"]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -184,8 +210,9 @@ def test_helpers_cut_any_leading_shape():
     assert not np.shares_memory(out["b"], obs)
 
 
-@pytest.mark.parametrize("api,option", list(itertools.product(["parallel", "gymnasium"],
-                                                              ["flat", "dict"])))
+@pytest.mark.parametrize(
+    "api,option", list(itertools.product(["parallel", "gymnasium"], ["flat", "dict"]))
+)
 def test_flat_stays_the_default_and_the_attribute_says_which(api, option):
     env = formation_env.make("default", api=api, controller=None, observation_format=option)
     base = env.unwrapped if api == "gymnasium" else env
@@ -194,5 +221,7 @@ def test_flat_stays_the_default_and_the_attribute_says_which(api, option):
     one = obs if api == "gymnasium" else obs["follower_0"]
     assert isinstance(one, dict) == (option == "dict")
     if option == "flat":
-        assert isinstance(env.observation_space if api == "gymnasium"
-                          else env.observation_space("follower_0"), spaces.Box)
+        assert isinstance(
+            env.observation_space if api == "gymnasium" else env.observation_space("follower_0"),
+            spaces.Box,
+        )

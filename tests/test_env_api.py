@@ -20,10 +20,24 @@ from formation_env.geometry import distance_bearing, wrap_angle
 
 ENV_ID = "formation_env:FormationTracking-v0"
 F = 3
-INFO_KEYS = {"pose", "velocity", "leader", "leader_pose", "distance", "bearing",
-             "distance_error", "bearing_error", "connected", "collision", "obstacle_clearance",
-             "fault_active", "fault_effectiveness", "fault_bias", "cost",
-             "algebraic_connectivity"}
+INFO_KEYS = {
+    "pose",
+    "velocity",
+    "leader",
+    "leader_pose",
+    "distance",
+    "bearing",
+    "distance_error",
+    "bearing_error",
+    "connected",
+    "collision",
+    "obstacle_clearance",
+    "fault_active",
+    "fault_effectiveness",
+    "fault_bias",
+    "cost",
+    "algebraic_connectivity",
+}
 
 
 def par_env(scenario="default", **kw):
@@ -96,7 +110,9 @@ def test_step_info_keys_and_values():
         assert info["distance"] == pytest.approx(d) and info["bearing"] == pytest.approx(b)
         dd = env.config.formation.distance[k]
         assert info["distance_error"] == pytest.approx(d - dd)
-        assert info["bearing_error"] == pytest.approx(wrap_angle(b - env.config.formation.bearing[k]))
+        assert info["bearing_error"] == pytest.approx(
+            wrap_angle(b - env.config.formation.bearing[k])
+        )
     assert "pose" in env.reset(seed=2)[1]["follower_0"]
 
 
@@ -132,9 +148,11 @@ def test_gym_make_without_prior_import():
         "check_env(env.unwrapped)\n"
         "obs, info = env.reset(seed=0)\n"
         "assert env.observation_space.contains(obs)\n"
-        "print('ok', obs.shape)\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd="/")
+        "print('ok', obs.shape)\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd="/"
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("ok")
 
@@ -156,8 +174,11 @@ def test_gymnasium_check_env():
             n += 1
     assert n == 40 and trunc
     assert env.observation_space.contains(obs)
-    assert isinstance(info["cost"], float) and set(info["agents"]) == {"follower_0", "follower_1",
-                                                                       "follower_2"}
+    assert isinstance(info["cost"], float) and set(info["agents"]) == {
+        "follower_0",
+        "follower_1",
+        "follower_2",
+    }
 
 
 def test_gym_env_reward_and_cost_aggregate_followers():
@@ -184,8 +205,9 @@ def test_sb3_check_env_warnings_are_errors():
 
 
 def test_make_vec_reset_seeds():
-    vec = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
-                             controller=None, **SHORT)
+    vec = gymnasium.make_vec(
+        ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", controller=None, **SHORT
+    )
     o1, i1 = vec.reset(seed=5)
     o2, i2 = vec.reset(seed=[5, 6, 7])
     np.testing.assert_array_equal(o1, o2)
@@ -270,8 +292,16 @@ def test_sb3_ppo_learns_a_few_steps_on_the_vec_env():
     from stable_baselines3 import PPO
 
     env = sb3_env(short(), num_envs=2)
-    model = PPO("MlpPolicy", env, n_steps=8, batch_size=24, n_epochs=1, device="cpu",
-                policy_kwargs={"net_arch": [16]}, seed=0)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=8,
+        batch_size=24,
+        n_epochs=1,
+        device="cpu",
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+    )
     model.learn(total_timesteps=96)
     assert model.num_timesteps >= 96
     assert state_arrays(env.sim)["time"].max() > 0

@@ -73,7 +73,8 @@ def test_off_switch_keeps_the_reset_keys():
 def test_gymnasium_single_env_per_agent_and_record_episode_statistics():
     want = parallel_stats()
     env = gymnasium.wrappers.RecordEpisodeStatistics(
-        formation_env.make(scenario(), api="gymnasium", controller=None))
+        formation_env.make(scenario(), api="gymnasium", controller=None)
+    )
     env.reset(seed=SEED)
     done = False
     while not done:
@@ -97,7 +98,8 @@ def test_gymnasium_make_step_limit_reports_at_the_cut():
 def test_vector_env_per_agent_in_sync_layout_and_record_episode_statistics():
     want = parallel_stats()
     vec = gymnasium.wrappers.vector.RecordEpisodeStatistics(
-        formation_env.make(scenario(), api="vector", num_envs=2, controller=None))
+        formation_env.make(scenario(), api="vector", num_envs=2, controller=None)
+    )
     vec.reset(seed=[SEED, SEED + 1])
     for t in range(STEPS):
         _, _, term, trunc, info = vec.step(np.full((2, 2 * F), 0.2, np.float32))
@@ -143,7 +145,7 @@ def test_sb3_every_follower_and_vec_monitor_agree():
     # SB3's VecMonitor (which writes its own over them): same lengths, same returns to its
     # float32 sums
     monitored = [i["episode"] for i in sb3_last_step(VecMonitor)]
-    for m, v in zip(mine, monitored):
+    for m, v in zip(mine, monitored, strict=True):
         assert v["l"] == m["l"] and v["r"] == pytest.approx(m["r"], abs=1e-4)
 
 
@@ -171,8 +173,11 @@ def test_torchrl_reward_sum_and_step_counter_give_the_same_statistics():
     want = parallel_stats()
     env = TransformedEnv(
         formation_env.make(scenario(), api="torchrl", num_envs=1, controller=None, seed=SEED),
-        Compose(RewardSum(in_keys=[("follower", "reward")],
-                          out_keys=[("follower", "episode_reward")]), StepCounter()))
+        Compose(
+            RewardSum(in_keys=[("follower", "reward")], out_keys=[("follower", "episode_reward")]),
+            StepCounter(),
+        ),
+    )
 
     def policy(td):
         return td.set(("follower", "action"), torch.full((1, F, 2), 0.2))

@@ -65,7 +65,10 @@ class FunnelStandIn:
         return np.stack([u + 10.0 * e_p, u - 10.0 * e_p], axis=-1)
 
     def diagnostics(self):
-        return {"max_abs_z": self.max_abs_z.copy(), "funnel_violation": self.funnel_violation.copy()}
+        return {
+            "max_abs_z": self.max_abs_z.copy(),
+            "funnel_violation": self.funnel_violation.copy(),
+        }
 
 
 # --------------------------------------------------------------------------- reproducibility
@@ -176,8 +179,13 @@ def test_connectivity_rate_is_one_when_kept_and_zero_when_the_leader_drives_away
     kept = evaluate("ppc", "default", 2, 0, overrides=SHORT)
     assert kept["connectivity_rate"] == 1.0
     # zero torque: the followers stand still while a fast leader leaves the range D = 5 m
-    lost = evaluate("zero", "no-faults", 3, 0,
-                    overrides={"sim.duration": 4.0, "leader.speed": 2.0, "leader.ramp_time": 0.1})
+    lost = evaluate(
+        "zero",
+        "no-faults",
+        3,
+        0,
+        overrides={"sim.duration": 4.0, "leader.speed": 2.0, "leader.ramp_time": 0.1},
+    )
     assert lost["connectivity_rate"] == 0.0
     assert lost["connectivity_rate_ci95"][0] == 0.0 < lost["connectivity_rate_ci95"][1] < 1.0
     assert all(not r["connected"] for r in lost["per_episode"])
@@ -254,13 +262,20 @@ def test_record_holds_the_time_series_of_episode_zero():
     assert rec["poses"].shape == (steps, f + 1, 3)
     for key in ("distance", "bearing", "distance_error", "bearing_error", "desired_distance"):
         assert rec[key].shape == (steps, f), key
-    for key in ("commanded_torque", "applied_torque", "fault_effectiveness", "fault_bias",
-                "diag_effectiveness_estimate", "diag_bias_estimate"):
+    for key in (
+        "commanded_torque",
+        "applied_torque",
+        "fault_effectiveness",
+        "fault_bias",
+        "diag_effectiveness_estimate",
+        "diag_bias_estimate",
+    ):
         assert rec[key].shape == (steps, f, 2), key
     assert rec["diag_z"].shape == (steps, f, 5) and rec["diag_width"].shape == (steps, f, 5)
     assert rec["obstacles"].shape[1] == 3 and rec["obstacles"].shape[0] >= 1
-    np.testing.assert_allclose(rec["distance_error"], rec["distance"] - rec["desired_distance"],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        rec["distance_error"], rec["distance"] - rec["desired_distance"], atol=1e-12
+    )
     # recording does not change the numbers
     plain = evaluate("ppc", "obstacles", 2, 5, overrides=SHORT)
     assert dumps(strip(r)) == dumps(plain)
@@ -281,8 +296,12 @@ def test_sidecar_defaults_and_strictness(tmp_path):
     with pytest.raises(ValueError, match="unknown key"):
         read_model_metadata(model)
     keep, ignored = split_model_overrides(
-        {"sim.duration": 2.0, "action": {"residual_scale": 0.3, "mode": "torque"},
-         "sensing.max_obstacles": 2})
+        {
+            "sim.duration": 2.0,
+            "action": {"residual_scale": 0.3, "mode": "torque"},
+            "sensing.max_obstacles": 2,
+        }
+    )
     assert keep == {"action.residual_scale": 0.3, "sensing.max_obstacles": 2}
     assert ignored == {"sim.duration": 2.0, "action.mode": "torque"}
 
@@ -294,8 +313,15 @@ def _saved_model(tmp_path, sidecar: dict, zero_actions: bool):
     from formation_env.adapters.sb3 import FormationSB3VecEnv
 
     env = FormationSB3VecEnv("default", num_envs=1, controller=None, **SHORT)
-    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
-                    policy_kwargs={"net_arch": [8]})
+    model = sb3.PPO(
+        "MlpPolicy",
+        env,
+        n_steps=8,
+        batch_size=8,
+        device="cpu",
+        seed=0,
+        policy_kwargs={"net_arch": [8]},
+    )
     if zero_actions:
         with torch.no_grad():
             model.policy.action_net.weight.zero_()
@@ -309,9 +335,16 @@ def _saved_model(tmp_path, sidecar: dict, zero_actions: bool):
 def test_saved_residual_model_with_zero_output_equals_the_ppc(tmp_path):
     """A learned residual policy that outputs exactly 0 runs the same machinery as
     `--policy ppc`: identical metrics."""
-    path = _saved_model(tmp_path, {"action_mode": "residual", "controller": "ppc",
-                                   "scenario": "default",
-                                   "scenario_overrides": {"sim.duration": 99.0}}, zero_actions=True)
+    path = _saved_model(
+        tmp_path,
+        {
+            "action_mode": "residual",
+            "controller": "ppc",
+            "scenario": "default",
+            "scenario_overrides": {"sim.duration": 99.0},
+        },
+        zero_actions=True,
+    )
     learned = evaluate(str(path), "default", 2, 0, overrides=SHORT)
     ppc = evaluate("ppc", "default", 2, 0, overrides=SHORT)
     assert learned["action_mode"] == "residual" and learned["controller"] == "ppc"
@@ -321,8 +354,7 @@ def test_saved_residual_model_with_zero_output_equals_the_ppc(tmp_path):
 
 
 def test_saved_torque_model_runs_in_torque_mode(tmp_path):
-    path = _saved_model(tmp_path, {"action_mode": "torque", "controller": None},
-                        zero_actions=False)
+    path = _saved_model(tmp_path, {"action_mode": "torque", "controller": None}, zero_actions=False)
     r = evaluate(str(path), "default", 2, 0, overrides=SHORT)
     assert r["action_mode"] == "torque" and r["controller"] is None
     assert r["funnel_violation_rate"] is None and r["torque_rms"] > 0.0

@@ -29,10 +29,19 @@ TAU_MAX = 30.0
 
 def fault_config(intervals, env_dt=H, **extra):
     ivs = [dataclasses.asdict(iv) for iv in intervals]
-    return quiet(**{"faults.kind": "custom", "faults.intervals": ivs,
-                    "sim.physics_dt": H, "sim.controller_dt": H, "sim.env_dt": env_dt,
-                    "sim.duration": 2.0, "action.mode": "torque", "leader.speed": 0.0,
-                    **extra})
+    return quiet(
+        **{
+            "faults.kind": "custom",
+            "faults.intervals": ivs,
+            "sim.physics_dt": H,
+            "sim.controller_dt": H,
+            "sim.env_dt": env_dt,
+            "sim.duration": 2.0,
+            "action.mode": "torque",
+            "leader.speed": 0.0,
+            **extra,
+        }
+    )
 
 
 def test_applied_torque_exact_on_interval_per_substep():
@@ -79,8 +88,9 @@ def test_fault_switch_inside_env_step_counts_substeps():
     sim.step(action)
     cmd = TAU_MAX * 0.6
     faulty = 0.5 * cmd + 2.0
-    assert sim.state.stats.torque_sq_sum[0, 0, 0] == pytest.approx(3 * cmd**2 + 5 * faulty**2,
-                                                                   rel=1e-14)
+    assert sim.state.stats.torque_sq_sum[0, 0, 0] == pytest.approx(
+        3 * cmd**2 + 5 * faulty**2, rel=1e-14
+    )
     assert sim.state.applied_torque[0, 0, 0] == faulty
 
 
@@ -106,8 +116,16 @@ def test_dynamics_receive_the_faulty_torque():
 
 
 def test_time_varying_bias():
-    iv = FaultInterval(2, 0, start=0.0, end=1.5, effectiveness=0.8, bias=0.5,
-                       bias_amplitude=1.2, bias_frequency=3.0)
+    iv = FaultInterval(
+        2,
+        0,
+        start=0.0,
+        end=1.5,
+        effectiveness=0.8,
+        bias=0.5,
+        bias_amplitude=1.2,
+        bias_frequency=3.0,
+    )
     sim = FormationSim(fault_config([iv]), controller=None)
     sim.reset([0])
     action = np.full((1, 3, 2), -0.2)
@@ -125,8 +143,13 @@ def test_time_varying_bias():
 def test_schedule_evaluate_edges():
     cfg = fault_config([FaultInterval(0, 0, 0.5, 1.0, 0.25, 0.75)])
     ep = sample_batch(cfg, np.array([0]))
-    for t, rho, zeta in [(0.4999, 1.0, 0.0), (0.5, 0.25, 0.75), (0.9999, 0.25, 0.75),
-                         (1.0, 1.0, 0.0), (1.5, 1.0, 0.0)]:
+    for t, rho, zeta in [
+        (0.4999, 1.0, 0.0),
+        (0.5, 0.25, 0.75),
+        (0.9999, 0.25, 0.75),
+        (1.0, 1.0, 0.0),
+        (1.5, 1.0, 0.0),
+    ]:
         eff, bias = ep.faults.evaluate(np.array([t]))
         assert eff[0, 0, 0] == rho and bias[0, 0, 0] == zeta, t
         assert np.all(eff[0, 1:] == 1.0) and np.all(bias[0, 1:] == 0.0)
@@ -140,7 +163,7 @@ def test_random_schedules_never_overlap_and_stay_in_range(duration):
     m = schedule_width(cfg)
     seeds = range(200)
     arrays = [sample_faults(cfg, np.random.default_rng(seed)) for seed in seeds]
-    for seed, arr in zip(seeds, arrays):
+    for seed, arr in zip(seeds, arrays, strict=True):
         start, end, eff = arr["start"], arr["end"], arr["effectiveness"]
         assert start.shape == (cfg.num_followers, 2, m)
         present = np.isfinite(start)
@@ -210,8 +233,9 @@ def test_paper_schedule_scales_with_duration_and_cycles_followers():
     assert {iv.follower for iv in ivs} == set(range(16))
     assert all(0 <= iv.start < iv.end <= 40.0 for iv in ivs)
     assert all(0 < iv.effectiveness < 1 for iv in ivs)
-    by3 = {k: sorted((iv.wheel, iv.start, iv.end) for iv in ivs if iv.follower == k)
-           for k in range(16)}
+    by3 = {
+        k: sorted((iv.wheel, iv.start, iv.end) for iv in ivs if iv.follower == k) for k in range(16)
+    }
     assert by3[0] == by3[3] == by3[15] and by3[1] == by3[4] and by3[0] != by3[1]
 
 
@@ -240,10 +264,12 @@ def test_fault_truth_in_info():
         active = 0.25 <= t < 0.5
         assert infos["follower_1"]["fault_active"] is active
         assert infos["follower_0"]["fault_active"] is False
-        np.testing.assert_array_equal(infos["follower_1"]["fault_effectiveness"],
-                                      [0.6 if active else 1.0, 1.0])
-        np.testing.assert_array_equal(infos["follower_1"]["fault_bias"],
-                                      [0.5 if active else 0.0, 0.0])
+        np.testing.assert_array_equal(
+            infos["follower_1"]["fault_effectiveness"], [0.6 if active else 1.0, 1.0]
+        )
+        np.testing.assert_array_equal(
+            infos["follower_1"]["fault_bias"], [0.5 if active else 0.0, 0.0]
+        )
         seen |= active
     assert seen
 
@@ -259,7 +285,7 @@ def test_observations_do_not_reveal_the_fault_switching_on():
     o1, o2 = faulty.reset([3]), healthy.reset([3])
     np.testing.assert_array_equal(o1, o2)
     action = np.full((1, 3, 2), 0.4)
-    for n in range(1, 7):
+    for _ in range(6):
         a, b = faulty.step(action), healthy.step(action)
         t = float(faulty.state.time[0])
         if t <= start:

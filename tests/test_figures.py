@@ -11,8 +11,9 @@ from training.evaluate import evaluate
 
 @pytest.fixture(scope="module")
 def record():
-    return evaluate("ppc", "obstacles", episodes=1, seed=1, record=True,
-                    overrides={"sim.duration": 3.0})["record"]
+    return evaluate(
+        "ppc", "obstacles", episodes=1, seed=1, record=True, overrides={"sim.duration": 3.0}
+    )["record"]
 
 
 def test_figures_with_a_worker_are_the_files_drawn_alone(record, tmp_path):
@@ -25,9 +26,12 @@ def test_figures_with_a_worker_are_the_files_drawn_alone(record, tmp_path):
         shared = figures.write_figures(record, tmp_path / "shared", worker=worker)
     finally:
         worker.shutdown()
-    assert list(alone) == list(shared) == ["trajectories", "errors", "torques", "estimates",
-                                           "animation"]
+    assert (
+        list(alone)
+        == list(shared)
+        == ["trajectories", "errors", "torques", "estimates", "animation"]
+    )
     for name in alone:
-        for a, b in zip(alone[name], shared[name]):
+        for a, b in zip(alone[name], shared[name], strict=True):
             assert a.name == b.name and a.stat().st_size > 0
             assert a.read_bytes() == b.read_bytes(), name

@@ -12,6 +12,7 @@ aliases, brackets), duplicated or deleted slices and keys, unknown keys, values 
 wrong type, NaN / inf, huge numbers and sizes, deep nesting; for the state also arrays of
 the wrong shape or dtype, pickled object arrays, an ``.npy`` header claiming a huge shape
 and a zip entry lying about its size. Deterministic (``numpy.random.default_rng(SEED)``).
+What it found is kept as fixed cases in tests/test_fuzz_found.py.
 """
 
 from __future__ import annotations
@@ -22,10 +23,8 @@ import json
 import math
 import os
 import re
-import struct
 import subprocess
 import sys
-import threading
 import time
 import zipfile
 from pathlib import Path
@@ -34,37 +33,91 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from fuzz_cases import STATE, lie_about_size, npy_with_header, write_zip
 
 from formation_env import get_preset, state_io
 from formation_env.config import to_dict
 from formation_env.core import FormationSim
-from formation_env.presets import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 HARNESS = Path(__file__).with_name("fuzz_harness.py")
 SEED = 20_250_101
-STATE = {"preset": "faults-heavy", "overrides": {"sim.duration": 1.0}, "batch_size": 2,
-         "controller": "ppc"}
 COUNTS = {"state": 140, "scenario": 130, "run": 130}
 CASE_TIMEOUT = 60.0
 """Seconds one load may take before the harness ends itself (a hang; generous, since a
 loaded 2-core machine runs the slowest legitimate case, ~3 s alone, 5-10x slower)."""
 BATCH_TIMEOUT = 900.0
 """Seconds one subprocess may take for its whole batch (a backstop)."""
-RUN_CONFIGS = sorted(p for p in (ROOT / "training" / "configs" / "suite").glob("*.yaml")
-                     if p.name != "ladder.yaml") + [ROOT / "training" / "configs" / "tiny.yaml"]
+RUN_CONFIGS = sorted(
+    p for p in (ROOT / "training" / "configs" / "suite").glob("*.yaml") if p.name != "ladder.yaml"
+) + [ROOT / "training" / "configs" / "tiny.yaml"]
 
-HOSTILE: list[Any] = [None, True, False, 0, -1, 1, 2**63, 10**30, -(10**30), 1e308, -1e308,
-                      math.nan, math.inf, -math.inf, 0.5, "", "x", "nan", "1e999",
-                      "../../../etc/passwd", "/dev/zero", [], [0], [1, 2, 3], [[[]]], {},
-                      {"a": 1}, list(range(5000)), "y" * 10_000]
-NASTY = [b"\x00", b"\xff\xfe\xfd", b"\xc3\x28", b"\xef\xbb\xbf", b"{", b"}", b"[", b"]]]]",
-         b"&a ", b"*a", b"*undefined", b"!!python/object/apply:os.system ['echo pwned']",
-         b"!!binary AAAA", b"\t", b"\n- ", b"\n  - [", b"NaN", b"1e999", b": :", b'"', b"'",
-         b"%YAML 1.1\n", b"---\n", b"? ", b"<<: *a\n", b"\r", b"\\u0000", b"\n...\n"]
+HOSTILE: list[Any] = [
+    None,
+    True,
+    False,
+    0,
+    -1,
+    1,
+    2**63,
+    10**30,
+    -(10**30),
+    1e308,
+    -1e308,
+    math.nan,
+    math.inf,
+    -math.inf,
+    0.5,
+    "",
+    "x",
+    "nan",
+    "1e999",
+    "../../../etc/passwd",
+    "/dev/zero",
+    [],
+    [0],
+    [1, 2, 3],
+    [[[]]],
+    {},
+    {"a": 1},
+    list(range(5000)),
+    "y" * 10_000,
+]
+NASTY = [
+    b"\x00",
+    b"\xff\xfe\xfd",
+    b"\xc3\x28",
+    b"\xef\xbb\xbf",
+    b"{",
+    b"}",
+    b"[",
+    b"]]]]",
+    b"&a ",
+    b"*a",
+    b"*undefined",
+    b"!!python/object/apply:os.system ['echo pwned']",
+    b"!!binary AAAA",
+    b"\t",
+    b"\n- ",
+    b"\n  - [",
+    b"NaN",
+    b"1e999",
+    b": :",
+    b'"',
+    b"'",
+    b"%YAML 1.1\n",
+    b"---\n",
+    b"? ",
+    b"<<: *a\n",
+    b"\r",
+    b"\\u0000",
+    b"\n...\n",
+]
 DUP, DEEP = "__fuzz_dup__", "__fuzz_deep__"
-FIELD = re.compile(r"\b(model|disturbance|faults?|leader|formation|obstacles?|sensing|initial|"
-                   r"reward|sim|action|termination|success|observation)\b")
+FIELD = re.compile(
+    r"\b(model|disturbance|faults?|leader|formation|obstacles?|sensing|initial|"
+    r"reward|sim|action|termination|success|observation)\b"
+)
 """A scenario field (its section) named in a message."""
 
 
@@ -84,8 +137,11 @@ def mutate_bytes(rng: np.random.Generator, data: bytes) -> tuple[bytes, str]:
         return bytes(buf), "bytes flipped"
     if kind == 2:
         at = int(rng.integers(0, n))
-        junk = (NASTY[int(rng.integers(len(NASTY)))] if rng.random() < 0.6
-                else rng.bytes(int(rng.integers(1, 64))))
+        junk = (
+            NASTY[int(rng.integers(len(NASTY)))]
+            if rng.random() < 0.6
+            else rng.bytes(int(rng.integers(1, 64)))
+        )
         return data[:at] + junk + data[at:], f"garbage {junk[:20]!r} at {at}"
     a = int(rng.integers(0, n))
     b = min(n, a + int(rng.integers(1, 200)))
@@ -99,8 +155,9 @@ def mutate_bytes(rng: np.random.Generator, data: bytes) -> tuple[bytes, str]:
 def tree_paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
     """Every path (tuple of keys and indices) of a nested dict/list document."""
     out: list[tuple] = []
-    items = doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) \
-        else ()
+    items = (
+        doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
+    )
     for k, v in items:
         out.append(prefix + (k,))
         out.extend(tree_paths(v, prefix + (k,)))
@@ -172,7 +229,7 @@ def spell(text: str, doc: Any, rng: np.random.Generator, json_syntax: bool) -> s
                 continue  # mutated again since: left as an unknown key
             value = json.dumps(_at(doc, path[:-1]).get(dup_key))
             old = f'"{DUP}": "{dup_key}"' if json_syntax else f"{DUP}: {dup_key}"
-            new = f'{json.dumps(dup_key)}: {value}' if json_syntax else f"{dup_key}: {value}"
+            new = f"{json.dumps(dup_key)}: {value}" if json_syntax else f"{dup_key}: {value}"
             text = text.replace(old, new, 1)
     return text
 
@@ -183,8 +240,9 @@ def dump(doc: Any, suffix: str) -> str:
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=10**6)
 
 
-def text_cases(rng: np.random.Generator, bases: list[tuple[dict, str]], folder: Path,
-               prefix: str, count: int) -> list[dict]:
+def text_cases(
+    rng: np.random.Generator, bases: list[tuple[dict, str]], folder: Path, prefix: str, count: int
+) -> list[dict]:
     """``count`` mutated YAML/JSON documents of ``bases`` (document, suffix) in ``folder``."""
     folder.mkdir()
     cases = []
@@ -209,26 +267,6 @@ def text_cases(rng: np.random.Generator, bases: list[tuple[dict, str]], folder: 
 
 
 # ---------------------------------------------------------------------- saved states
-def _npy_with_header(shape: tuple, descr: str = "<f8") -> bytes:
-    """An ``.npy`` whose header claims ``shape`` and that holds 64 bytes of data."""
-    buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False,
-                                               "shape": shape})
-    return buf.getvalue() + bytes(64)
-
-
-def _write_zip(path: Path, members: dict[str, bytes]) -> None:
-    with zipfile.ZipFile(path, "w") as z:
-        for name, data in members.items():
-            z.writestr(name, data)
-
-
-def _lie_about_size(data: bytes) -> bytes:
-    """The archive with its first central-directory entry claiming 4 GiB unpacked."""
-    at = data.find(b"PK\x01\x02")
-    return data[:at + 24] + struct.pack("<I", 0xFFFFFFFF) + data[at + 28:]
-
-
 def mutate_arrays(rng: np.random.Generator, clean: dict[str, np.ndarray], npz: Path) -> str:
     """Write to ``npz`` the saved arrays with one array-level mutation; its description."""
     arrays = {k: v.copy() for k, v in clean.items()}
@@ -241,14 +279,25 @@ def mutate_arrays(rng: np.random.Generator, clean: dict[str, np.ndarray], npz: P
         what = f"{k} shape {arrays[k].shape}"
     elif kind == 1 and a.size and a.dtype.kind in "fiu":
         flat = a.reshape(-1).copy()
-        pool = ([np.nan, np.inf, -np.inf, 1e308, -1e308] if a.dtype.kind == "f"
-                else [np.iinfo(a.dtype).max, np.iinfo(a.dtype).min, -1])
+        pool = (
+            [np.nan, np.inf, -np.inf, 1e308, -1e308]
+            if a.dtype.kind == "f"
+            else [np.iinfo(a.dtype).max, np.iinfo(a.dtype).min, -1]
+        )
         flat[int(rng.integers(flat.size))] = pool[int(rng.integers(len(pool)))]
         arrays[k] = flat.reshape(a.shape)
         what = f"{k} extreme value"
     elif kind == 2:
-        dtype = [np.float32, np.int32, np.int8, np.bool_, np.complex128, "<U4",
-                 np.uint64, np.float16][int(rng.integers(8))]
+        dtype = [
+            np.float32,
+            np.int32,
+            np.int8,
+            np.bool_,
+            np.complex128,
+            "<U4",
+            np.uint64,
+            np.float16,
+        ][int(rng.integers(8))]
         with np.errstate(invalid="ignore"):  # (inf -> an integer dtype)
             arrays[k] = a.astype(dtype)
         what = f"{k} dtype {np.dtype(dtype)}"
@@ -268,23 +317,25 @@ def mutate_arrays(rng: np.random.Generator, clean: dict[str, np.ndarray], npz: P
         what = f"{k} 0-d, extra array"
     elif kind == 7:
         shape = [(10**12,), (2**40, 2**40), (-1, 3), (2**62,), (3, 10**9, 10**9)][
-            int(rng.integers(5))]
+            int(rng.integers(5))
+        ]
         descr = ["<f8", "<i8", "|V100000000", "<U100000000"][int(rng.integers(4))]
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         with zipfile.ZipFile(io.BytesIO(buf.getvalue())) as z:
             members = {n: z.read(n) for n in z.namelist()}
-        members[f"{k}.npy"] = _npy_with_header(shape, descr)
-        _write_zip(npz, members)
+        members[f"{k}.npy"] = npy_with_header(shape, descr)
+        write_zip(npz, members)
         return f"{k} header claims shape {shape} of {descr}"
     elif kind == 8:
         buf = io.BytesIO()
         np.savez(buf, **arrays)
-        npz.write_bytes(_lie_about_size(buf.getvalue()))
+        npz.write_bytes(lie_about_size(buf.getvalue()))
         return "zip entry claims 4 GiB"
     elif kind == 9:
-        arrays[k] = np.broadcast_to(a.reshape(-1)[:1] if a.size else np.zeros(1),
-                                    (int(rng.integers(1000, 200_000)),)).astype(a.dtype)
+        arrays[k] = np.broadcast_to(
+            a.reshape(-1)[:1] if a.size else np.zeros(1), (int(rng.integers(1000, 200_000)),)
+        ).astype(a.dtype)
         what = f"{k} huge {arrays[k].shape}"
     else:
         arrays[k] = np.full(a.shape, rng.uniform(-1e6, 1e6)).astype(a.dtype)
@@ -294,8 +345,11 @@ def mutate_arrays(rng: np.random.Generator, clean: dict[str, np.ndarray], npz: P
 
 
 def state_cases(rng: np.random.Generator, folder: Path, count: int) -> list[dict]:
-    sim = FormationSim(get_preset(STATE["preset"], **STATE["overrides"]),
-                       batch_size=STATE["batch_size"], controller=STATE["controller"])
+    sim = FormationSim(
+        get_preset(STATE["preset"], **STATE["overrides"]),
+        batch_size=STATE["batch_size"],
+        controller=STATE["controller"],
+    )
     sim.reset([3, 4])
     for _ in range(5):
         sim.step(np.zeros((2, sim.num_followers, 2)))
@@ -337,15 +391,19 @@ def state_cases(rng: np.random.Generator, folder: Path, count: int) -> list[dict
 
 # ------------------------------------------------------------ scenarios and run configs
 def scenario_bases() -> list[tuple[dict, str]]:
-    small = {"preset": "faults-heavy", "sim": {"duration": 2.0},
-             "faults": {"kind": "random", "max_bias": 2.0}}
+    small = {
+        "preset": "faults-heavy",
+        "sim": {"duration": 2.0},
+        "faults": {"kind": "random", "max_bias": 2.0},
+    }
     full = to_dict(get_preset("obstacles", **{"sim.duration": 2.0}))
     switch = to_dict(get_preset("formation-switch", **{"sim.duration": 2.0}))
     return [(d, s) for d in (small, full, switch) for s in (".yaml", ".json")]
 
 
-def run_cases(rng: np.random.Generator, folder: Path, count: int,
-              scenarios: list[dict]) -> list[dict]:
+def run_cases(
+    rng: np.random.Generator, folder: Path, count: int, scenarios: list[dict]
+) -> list[dict]:
     """Mutated run configs; some name a fuzzed scenario file or get hostile overrides."""
     bases = [(yaml.safe_load(p.read_text()), ".yaml") for p in RUN_CONFIGS]
     cases = text_cases(rng, bases, folder, "run", count)
@@ -359,8 +417,10 @@ def run_cases(rng: np.random.Generator, folder: Path, count: int,
         else:
             key = flat[int(rng.integers(len(flat)))]
             value = hostile_value(rng, None)
-            doc["env"]["scenario_overrides"] = {**doc["env"].get("scenario_overrides", {}),
-                                                key: value}
+            doc["env"]["scenario_overrides"] = {
+                **doc["env"].get("scenario_overrides", {}),
+                key: value,
+            }
             case["what"] = f"env.scenario_overrides {key} = {str(value)[:60]}"
         Path(case["path"]).write_text(dump(doc, ".yaml"))
     return cases
@@ -379,12 +439,23 @@ def _dotted(d: dict, prefix: str = "") -> list[str]:
 # -------------------------------------------------------------------------- running
 def _start(kind: str, cases: list[dict], folder: Path, tag: str) -> subprocess.Popen:
     manifest = folder / f"manifest-{kind}-{tag}.json"
-    manifest.write_text(json.dumps({"kind": kind, "cases": cases, "case_timeout": CASE_TIMEOUT,
-                                    **STATE}))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    return subprocess.Popen([sys.executable, str(HARNESS), str(manifest)], cwd=folder, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    manifest.write_text(
+        json.dumps({"kind": kind, "cases": cases, "case_timeout": CASE_TIMEOUT, **STATE})
+    )
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep
+        ),
+    }
+    return subprocess.Popen(
+        [sys.executable, str(HARNESS), str(manifest)],
+        cwd=folder,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _finish(proc: subprocess.Popen, timeout: float) -> tuple[dict[str, dict], str]:
@@ -395,8 +466,11 @@ def _finish(proc: subprocess.Popen, timeout: float) -> tuple[dict[str, dict], st
         if proc.returncode < 0:
             ended = f"killed by signal {-proc.returncode}"
         elif proc.returncode != 0:
-            ended = ("hung (faulthandler timeout)" if "Timeout (" in err
-                     else f"exit code {proc.returncode}")
+            ended = (
+                "hung (faulthandler timeout)"
+                if "Timeout (" in err
+                else f"exit code {proc.returncode}"
+            )
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()
@@ -418,8 +492,10 @@ def _culprits(kind: str, cases: list[dict], folder: Path) -> list[str]:
     for case in cases[:4]:
         results, ended = _finish(_start(kind, [case], folder, case["id"]), CASE_TIMEOUT + 30)
         row = results.get(case["id"])
-        lines.append(f"  {case['id']} ({case['what']}): "
-                     + (ended if ended else json.dumps(row)[:500] if row else "no result"))
+        lines.append(
+            f"  {case['id']} ({case['what']}): "
+            + (ended if ended else json.dumps(row)[:500] if row else "no result")
+        )
     return lines
 
 
@@ -429,8 +505,7 @@ def _problems(case: dict, row: dict) -> str | None:
     no field of the scenario."""
     name = Path(case["path"]).name
     if row["status"] == "unexpected":
-        return (f"{row['type']} ({row['stage']}): {row['message'][:300]}\n"
-                f"{row['traceback'][-1500:]}")
+        return f"{row['type']} ({row['stage']}): {row['message'][:300]}\n{row['traceback'][-1500:]}"
     if row["status"] == "error" and row["stage"] == "load" and name not in row["message"]:
         return f"message does not name {name}: {row['message'][:300]!r}"
     if row["status"] == "error" and row["stage"] == "use" and not FIELD.search(row["message"]):
@@ -447,8 +522,9 @@ def test_fuzzed_files_are_loaded_or_refused_naming_the_file(tmp_path):
     rng = np.random.default_rng(SEED)
     (tmp_path / "state").mkdir()
     batches = {"state": state_cases(rng, tmp_path / "state", COUNTS["state"])}
-    batches["scenario"] = text_cases(rng, scenario_bases(), tmp_path / "scenario", "scenario",
-                                     COUNTS["scenario"])
+    batches["scenario"] = text_cases(
+        rng, scenario_bases(), tmp_path / "scenario", "scenario", COUNTS["scenario"]
+    )
     batches["run"] = run_cases(rng, tmp_path / "run", COUNTS["run"], batches["scenario"])
     procs = {kind: _start(kind, cases, tmp_path, "all") for kind, cases in batches.items()}
     failures: list[str] = []
@@ -459,9 +535,11 @@ def test_fuzzed_files_are_loaded_or_refused_naming_the_file(tmp_path):
             results, ended = _finish(proc, BATCH_TIMEOUT)
             missing = [c for c in cases if c["id"] not in results]
             if ended or missing:
-                failures.append(f"{kind}: the subprocess {ended or 'ended early'}; "
-                                f"{len(missing)} cases unreported; alone:\n"
-                                + "\n".join(_culprits(kind, missing, tmp_path)))
+                failures.append(
+                    f"{kind}: the subprocess {ended or 'ended early'}; "
+                    f"{len(missing)} cases unreported; alone:\n"
+                    + "\n".join(_culprits(kind, missing, tmp_path))
+                )
             counts = tally.setdefault(kind, {"ok": 0, "error": 0, "unexpected": 0})
             for case in cases:
                 row = results.get(case["id"])
@@ -480,110 +558,3 @@ def test_fuzzed_files_are_loaded_or_refused_naming_the_file(tmp_path):
     for kind, counts in tally.items():  # the mutations themselves: most refused, some load
         assert counts["error"] >= COUNTS[kind] // 3 and counts["ok"] >= 1, (kind, counts)
     print(f"fuzzed {sum(COUNTS.values())} files in {time.monotonic() - start:.1f} s: {tally}")
-
-
-# ------------------------------------------- what the fuzzing found, as fixed cases
-@pytest.fixture
-def saved(tmp_path):
-    """A saved state of the fuzzed simulator (``tmp_path / "s"``) and a fresh simulator."""
-    pytest.importorskip("baselines")
-    cfg = get_preset(STATE["preset"], **STATE["overrides"])
-    sim = FormationSim(cfg, batch_size=2, controller="ppc")
-    sim.reset([3, 4])
-    sim.step(np.zeros((2, 3, 2)))
-    state_io.save(sim, tmp_path / "s")
-    fresh = FormationSim(cfg, batch_size=2, controller="ppc")
-    fresh.reset([5, 6])
-    return tmp_path / "s", fresh
-
-
-def test_hostile_archives_and_nodes_of_a_saved_state_are_refused(saved):
-    base, sim = saved
-    npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
-    data, text = npz.read_bytes(), js.read_text()
-    with zipfile.ZipFile(npz) as z:
-        members = {n: z.read(n) for n in z.namelist()}
-    _write_zip(npz, {**members, "state.followers.npy": _npy_with_header((10**12,))})
-    with pytest.raises(ValueError, match=r"s.npz: .*state.followers.npy claims shape"):
-        state_io.load(sim, base)  # was a MemoryError: np.load allocates what it claims
-    at = data.find(b"PK\x01\x02")  # the central directory's compression method: 99
-    npz.write_bytes(data[:at + 10] + struct.pack("<H", 99) + data[at + 12:])
-    with pytest.raises(ValueError, match="s.npz: not a readable saved state"):
-        state_io.load(sim, base)  # was a NotImplementedError
-    npz.write_bytes(data)
-    meta = json.loads(text)
-    with np.load(npz) as arrays:
-        deep: dict = {"value": 1}
-        for _ in range(5000):  # nodes nested deeper than the decoder's recursion
-            deep = {"dict": {"k": deep}}
-        node = copy.deepcopy(meta)
-        node["state"]["object"]["episode"]["object"]["true_params"]["dict"]["k"] = deep
-        with pytest.raises(ValueError, match=r"saved state: malformed \(RecursionError"):
-            state_io.restore_sim_state(sim, node, arrays)  # was a RecursionError
-    meta["state"]["object"]["time"] = {"dict": {}}
-    state_io.write_json(js, meta)
-    with pytest.raises(ValueError, match="state.time is a dict; the simulator holds a ndarray"):
-        state_io.load(sim, base)  # was accepted, then failed in the first step
-
-
-def test_a_json_scenario_has_the_limits_of_a_yaml_one(tmp_path):
-    path = tmp_path / "s.json"
-    for text, match in [("[" * 5000 + "]" * 5000, "nesting deeper than 64"),  # RecursionError
-                        ('{"sim": ' * 70 + "{}" + "}" * 70, "nesting deeper than 64"),
-                        ('{"sim": {"duration": 2, "duration": 3}}', "duplicate key 'duration'"),
-                        ('{"preset": [1]}', "scenario must be one of")]:  # TypeError
-        path.write_text(text)
-        with pytest.raises(ValueError, match=f"s.json: .*{match}"):
-            load_config(path)
-    path.write_bytes(b'{"name": "\xff"}')  # was a UnicodeDecodeError naming no file
-    with pytest.raises(ValueError, match="s.json: cannot be read"):
-        load_config(path)
-
-
-@pytest.mark.parametrize("overrides,match", [
-    ({"formation.switch_distance": 1e308}, r"formation.switch_distance must be a tuple of 3"),
-    ({"formation.switch_bearing": [0.0, 3.0, 0.0]}, r"formation.switch_bearing\[1\]"),
-    ({"formation.bearing": 5.0}, "formation.bearing must be a tuple of 3"),
-    ({"obstacles.stagger": 1.2e21}, "obstacles.encounter_time and obstacles.stagger"),
-])
-def test_scenario_values_that_failed_later_are_refused_naming_the_field(overrides, match):
-    """Each was accepted (or a TypeError) and then failed when building or resetting."""
-    with pytest.raises(ValueError, match=match):
-        get_preset("obstacles", **overrides)
-
-
-def test_concurrent_writers_of_a_state_file_do_not_collide(tmp_path):
-    """Each write has a temporary file of its own (a fixed ``<name>.tmp`` was shared)."""
-    path = tmp_path / "a.npz"
-    errors: list[BaseException] = []
-
-    def write(k: int) -> None:
-        try:
-            for _ in range(25):
-                state_io.write_npz(path, {"x": np.full(20_000, k)})
-        except BaseException as exc:  # noqa: BLE001 - reported below
-            errors.append(exc)
-
-    threads = [threading.Thread(target=write, args=(k,)) for k in range(3)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors, errors
-    with np.load(path) as data:
-        assert data["x"].shape == (20_000,) and len(set(data["x"].tolist())) == 1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz"]
-
-
-def test_a_failed_state_write_keeps_the_old_file_and_no_temporary(tmp_path):
-    class Unsaveable:
-        def __array__(self, *args, **kwargs):
-            raise RuntimeError("cannot be saved")
-
-    path = tmp_path / "a.npz"
-    state_io.write_npz(path, {"x": np.arange(3)})
-    with pytest.raises(RuntimeError, match="cannot be saved"):
-        state_io.write_npz(path, {"y": np.arange(5), "z": Unsaveable()})  # type: ignore[dict-item]
-    with np.load(path) as data:
-        assert data.files == ["x"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz"]

@@ -43,8 +43,9 @@ def test_home_task_from_a_sidecar_and_from_a_policy_file(tmp_path: Path) -> None
     assert home_task(str(MODELS / "ladder_pi_loop_large.json")) == "large"
     model = tmp_path / "m.zip"
     model.write_bytes(b"")
-    model.with_suffix(".json").write_text(json.dumps({"action_mode": "reference",
-                                                      "scenario": "obstacle-behind"}))
+    model.with_suffix(".json").write_text(
+        json.dumps({"action_mode": "reference", "scenario": "obstacle-behind"})
+    )
     assert home_task(str(model)) == "obstacle-behind"
     model.with_suffix(".json").write_text(json.dumps({"scenario": "my-file.yaml"}))
     with pytest.raises(ValueError, match="m.zip: its training task 'my-file.yaml'"):
@@ -52,13 +53,31 @@ def test_home_task_from_a_sidecar_and_from_a_policy_file(tmp_path: Path) -> None
 
 
 def test_the_table_has_a_row_per_condition_and_the_base_rung_column() -> None:
-    row = {"success_rate": 0.5, "slot_error_rms": 0.61, "robot_collision_episodes": 1,
-           "obstacle_collision_episodes": 0}
-    doc = {"episodes": 4, "split": "test", "policies": {"runs/a.zip": {
-        "home_task": "faults-heavy", "conditions": {
-            "faults off": {"results": {"policy": row, "ppc": {**row, "success_rate": 1.0},
-                                       "base rung": {**row, "slot_error_rms": 0.7}}},
-            "two followers": {"error": "formation.parents: bad"}}}}}
+    row = {
+        "success_rate": 0.5,
+        "slot_error_rms": 0.61,
+        "robot_collision_episodes": 1,
+        "obstacle_collision_episodes": 0,
+    }
+    doc = {
+        "episodes": 4,
+        "split": "test",
+        "policies": {
+            "runs/a.zip": {
+                "home_task": "faults-heavy",
+                "conditions": {
+                    "faults off": {
+                        "results": {
+                            "policy": row,
+                            "ppc": {**row, "success_rate": 1.0},
+                            "base rung": {**row, "slot_error_rms": 0.7},
+                        }
+                    },
+                    "two followers": {"error": "formation.parents: bad"},
+                },
+            }
+        },
+    }
     text = generalisation_markdown(doc)
     assert "success: base rung" in text
     assert "| faults off | 2/4 | 4/4 | 2/4 | 0.61 | 0.61 | 0.7 | 1 / 0 | 1 / 0 |" in text

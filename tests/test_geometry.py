@@ -41,8 +41,12 @@ def test_bearing_convention(theta):
     xb, yb = rear_axle_point(leader[0], leader[1], theta, A)
     fwd = np.array([np.cos(theta), np.sin(theta)])
     left = np.array([-np.sin(theta), np.cos(theta)])
-    for offset, psi in [(-2 * fwd, 0.0), (2 * left, np.pi / 2), (-2 * left, -np.pi / 2),
-                        (2 * fwd, np.pi)]:
+    for offset, psi in [
+        (-2 * fwd, 0.0),
+        (2 * left, np.pi / 2),
+        (-2 * left, -np.pi / 2),
+        (2 * fwd, np.pi),
+    ]:
         follower = np.array([xb + offset[0], yb + offset[1], 0.7])
         d, b = distance_bearing(leader, follower, A)
         assert d == pytest.approx(2.0)
@@ -110,8 +114,12 @@ def test_desired_constant_and_switching():
     np.testing.assert_array_equal(d, [f.distance] * 2)
     np.testing.assert_array_equal(p, [f.bearing] * 2)
     assert np.all(dr == 0) and np.all(pr == 0)
-    s = FormationConfig(switch_time=2.0, switch_duration=4.0, switch_distance=(4.0, 4.0, 3.0),
-                        switch_bearing=(math.pi / 3, -math.pi / 3, 0.0))
+    s = FormationConfig(
+        switch_time=2.0,
+        switch_duration=4.0,
+        switch_distance=(4.0, 4.0, 3.0),
+        switch_bearing=(math.pi / 3, -math.pi / 3, 0.0),
+    )
     t = np.linspace(0.0, 8.0, 801)
     d, p, dr, pr = desired(s, t)
     np.testing.assert_allclose(d[t <= 2.0], 3.0)

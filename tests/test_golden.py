@@ -11,16 +11,20 @@ import pytest
 RECORD = golden.load()
 # cases run again on the other engine: the numpy reference engine must land on the
 # compiled engine's record (and the reverse) within the same tolerance
-CROSS_ENGINE = ("faults-heavy/reference-ppc", "obstacles-simultaneous/residual-ppc",
-                "default/residual-ppc-numpy")
+CROSS_ENGINE = (
+    "faults-heavy/reference-ppc",
+    "obstacles-simultaneous/residual-ppc",
+    "default/residual-ppc-numpy",
+)
 
 
 @pytest.mark.parametrize("case", golden.cases(), ids=lambda c: c[0])
 def test_episode_steps_match_the_record(case):
     label, preset, overrides, controller, actions, fast = case
     assert label in RECORD, f"{label}: not recorded (python tests/golden.py --write)"
-    problems = golden.differences(golden.record(preset, overrides, controller, actions, fast),
-                                  RECORD[label])
+    problems = golden.differences(
+        golden.record(preset, overrides, controller, actions, fast), RECORD[label]
+    )
     assert not problems, f"{label}: " + "; ".join(problems)
 
 
@@ -28,8 +32,7 @@ def test_episode_steps_match_the_record(case):
 def test_whole_episode_statistics_match_the_record(preset):
     label = f"long/{preset}"
     assert label in RECORD, f"{label}: not recorded (python tests/golden.py --write)"
-    problems = golden.differences(golden.record_long(preset), RECORD[label],
-                                  rtol=golden.LONG_RTOL)
+    problems = golden.differences(golden.record_long(preset), RECORD[label], rtol=golden.LONG_RTOL)
     assert not problems, f"{label}: " + "; ".join(problems)
 
 
@@ -39,8 +42,9 @@ def test_the_other_engine_lands_on_the_record(label):
     _, preset, overrides, controller, actions, fast = case
     got = golden.record(preset, overrides, controller, actions, not fast)
     problems = golden.differences(got, RECORD[label])
-    assert not problems, f"{label} on the {'numpy' if fast else 'compiled'} engine: " + \
-        "; ".join(problems)
+    assert not problems, f"{label} on the {'numpy' if fast else 'compiled'} engine: " + "; ".join(
+        problems
+    )
 
 
 def test_every_recorded_case_is_still_computed():
@@ -54,15 +58,20 @@ def test_the_comparison_fails_outside_the_tolerance():
     want = RECORD["default/residual-ppc"]
     got = {k: v.copy() for k, v in want.items()}
     assert golden.differences(got, want) == []
-    got["distance_error"][5, 0, 1] += 10 * (golden.ATOL + golden.RTOL * abs(
-        want["distance_error"][5, 0, 1]))
+    got["distance_error"][5, 0, 1] += 10 * (
+        golden.ATOL + golden.RTOL * abs(want["distance_error"][5, 0, 1])
+    )
     got["collision"][3, 1, 0] = ~got["collision"][3, 1, 0]
     got["reward"] = got["reward"][:-1]
     del got["stats.peak_torque"]
     problems = golden.differences(got, want)
     assert len(problems) == 4, problems
     assert [p.split(":")[0] for p in problems] == [
-        "stats.peak_torque", "collision", "distance_error", "reward"]
+        "stats.peak_torque",
+        "collision",
+        "distance_error",
+        "reward",
+    ]
     # inside the tolerance passes
     within = {k: v.copy() for k, v in want.items()}
     within["distance_error"] = within["distance_error"] * (1 + golden.RTOL / 10)

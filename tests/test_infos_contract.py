@@ -32,8 +32,10 @@ def signature(info: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-EXPECTED = {**{k: t for k, t in SCALAR_KEYS.items()},
-            **{k: ("float64", (n,)) for k, n in VECTOR_KEYS.items()}}
+EXPECTED = {
+    **{k: t for k, t in SCALAR_KEYS.items()},
+    **{k: ("float64", (n,)) for k, n in VECTOR_KEYS.items()},
+}
 
 
 class Exploding(TestController):
@@ -45,15 +47,22 @@ class Exploding(TestController):
 
 @pytest.mark.parametrize("stats", [True, False])
 @pytest.mark.parametrize("level", ["full", "minimal"])
-@pytest.mark.parametrize("scenario,overrides", [
-    ("faults-heavy", {}), ("obstacles", {"action.mode": "torque"}), ("default", {})])
-def test_parallel_infos_same_keys_and_types_at_reset_and_every_step(level, scenario, overrides,
-                                                                    stats):
+@pytest.mark.parametrize(
+    "scenario,overrides",
+    [("faults-heavy", {}), ("obstacles", {"action.mode": "torque"}), ("default", {})],
+)
+def test_parallel_infos_same_keys_and_types_at_reset_and_every_step(
+    level, scenario, overrides, stats
+):
     """The reset's keys at every step; at an episode's last step also ``"episode"`` (the
     episode statistics), unless ``episode_statistics=False``."""
-    env = formation_env.parallel_env(scenario, controller=TestController(), info_level=level,
-                                     episode_statistics=stats,
-                                     **{**SHORT, "sim.duration": 1.0, **overrides})
+    env = formation_env.parallel_env(
+        scenario,
+        controller=TestController(),
+        info_level=level,
+        episode_statistics=stats,
+        **{**SHORT, "sim.duration": 1.0, **overrides},
+    )
     keys = INFO_KEYS if level == "full" else MINIMAL_KEYS
     want = {k: EXPECTED[k] for k in keys}
     rng = np.random.default_rng(0)
@@ -99,8 +108,13 @@ def test_aec_infos_and_gymnasium_infos_keep_their_keys():
     _, info0 = g.reset(seed=0)
     _, _, _, _, info1 = g.step(np.zeros(F * 2))
     for info in (info0, info1):
-        assert list(info) == ["agents", "cost", "algebraic_connectivity", "diverged",
-                              "episode_seed"]
+        assert list(info) == [
+            "agents",
+            "cost",
+            "algebraic_connectivity",
+            "diverged",
+            "episode_seed",
+        ]
         assert type(info["cost"]) is float and type(info["episode_seed"]) is int
         assert signature(info["agents"]["follower_1"]) == EXPECTED
     assert info0["cost"] == 0.0 and info0["episode_seed"] == info1["episode_seed"] == 0
@@ -134,8 +148,9 @@ def test_printed_ppc_divergence_is_visible():
 # ----------------------------------------------------------------------------- step limit
 @pytest.mark.parametrize("limit,duration,expected", [(4, 2.0, 4), (60, 2.0, 40), (40, 2.0, 40)])
 def test_max_cycles_beside_duration(limit, duration, expected):
-    env = formation_env.parallel_env(quiet(), controller=None, max_cycles=limit,
-                                     **{"sim.duration": duration})
+    env = formation_env.parallel_env(
+        quiet(), controller=None, max_cycles=limit, **{"sim.duration": duration}
+    )
     env.reset(seed=0)
     n = 0
     while env.agents:
@@ -145,15 +160,22 @@ def test_max_cycles_beside_duration(limit, duration, expected):
 
 
 def test_max_episode_steps_in_gymnasium_make_and_direct():
-    for env in (gymnasium.make("formation_env:FormationTracking-v0", controller=None,
-                               max_episode_steps=5, scenario=quiet()),
-                formation_env.make(quiet(), api="gymnasium", controller=None, max_episode_steps=5)):
+    for env in (
+        gymnasium.make(
+            "formation_env:FormationTracking-v0",
+            controller=None,
+            max_episode_steps=5,
+            scenario=quiet(),
+        ),
+        formation_env.make(quiet(), api="gymnasium", controller=None, max_episode_steps=5),
+    ):
         assert env.spec.max_episode_steps == 5
         env.reset(seed=0)
         flags = [env.step(np.zeros(F * 2))[3] for _ in range(5)]
         assert flags == [False] * 4 + [True]
-    direct = formation_env.adapters.gymnasium_env.FormationTrackingEnv(quiet(), controller=None,
-                                                                       max_episode_steps=3)
+    direct = formation_env.adapters.gymnasium_env.FormationTrackingEnv(
+        quiet(), controller=None, max_episode_steps=3
+    )
     direct.reset(seed=0)
     assert [direct.step(np.zeros(F * 2))[3] for _ in range(3)] == [False, False, True]
 
@@ -163,8 +185,9 @@ def test_bad_step_limits_are_rejected(bad):
     with pytest.raises(ValueError, match="max_cycles"):
         formation_env.parallel_env(quiet(), controller=None, max_cycles=bad)
     with pytest.raises(ValueError, match="max_episode_steps"):
-        formation_env.adapters.gymnasium_env.FormationVectorEnv(2, quiet(), controller=None,
-                                                                max_episode_steps=bad)
+        formation_env.adapters.gymnasium_env.FormationVectorEnv(
+            2, quiet(), controller=None, max_episode_steps=bad
+        )
 
 
 # ----------------------------------------------------------------------------- reset input
@@ -174,9 +197,13 @@ def test_float_episode_seeds_and_non_dict_options_are_rejected(api):
     env.reset(seed=0)
     sim = env.unwrapped.sim
     before = snapshot(sim)
-    for opts, match in (({"episode_seed": 2.5}, "episode_seed"), ({"episode_seed": -1}, "episode_seed"),
-                        ({"episode_seed": "3"}, "episode_seed"), ([("episode_seed", 3)], "options"),
-                        ("seed=3", "options")):
+    for opts, match in (
+        ({"episode_seed": 2.5}, "episode_seed"),
+        ({"episode_seed": -1}, "episode_seed"),
+        ({"episode_seed": "3"}, "episode_seed"),
+        ([("episode_seed", 3)], "options"),
+        ("seed=3", "options"),
+    ):
         with pytest.raises(ValueError, match=match):
             env.reset(options=opts)
         assert_unchanged(sim, before)
@@ -190,9 +217,12 @@ def test_render_mode_human_without_a_display_says_so(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr("sys.platform", "linux")
-    for build in (lambda: formation_env.parallel_env(quiet(), render_mode="human"),
-                  lambda: formation_env.adapters.gymnasium_env.FormationTrackingEnv(
-                      quiet(), render_mode="human")):
+    for build in (
+        lambda: formation_env.parallel_env(quiet(), render_mode="human"),
+        lambda: formation_env.adapters.gymnasium_env.FormationTrackingEnv(
+            quiet(), render_mode="human"
+        ),
+    ):
         with pytest.raises(ValueError, match="display"):
             build()
     env = formation_env.parallel_env(quiet(), controller=None)
@@ -215,8 +245,10 @@ def test_aec_rejects_a_bad_action_at_the_agent_that_gives_it():
     aec.step(np.zeros(2))  # the last agent: the parallel step runs
     assert aec.unwrapped.sim.state.steps[0] == 1
     act = aec.unwrapped.config.action  # residual mode, zero inner loop: tau = s tau_max a
-    np.testing.assert_array_equal(aec.unwrapped.sim.state.commanded_torque[0, 1],
-                                  np.array([1.0, -1.0]) * act.residual_scale * act.torque_limit)
+    np.testing.assert_array_equal(
+        aec.unwrapped.sim.state.commanded_torque[0, 1],
+        np.array([1.0, -1.0]) * act.residual_scale * act.torque_limit,
+    )
 
 
 # ----------------------------------------------------------------------------- make
@@ -260,13 +292,21 @@ def test_a_fixed_obstacle_on_a_start_slot_is_an_error_everywhere():
 
     cfg = quiet(**{"initial.distance_offset": 0.0})
     slot = nominal_slots(cfg.formation, cfg.model.robot.axle_offset)[2]
-    cfg = cfg.replace(**{"obstacles.fixed": [{"x": 40.0, "y": 0.0, "radius": 0.5},
-                                             {"x": float(slot[0]), "y": float(slot[1]),
-                                              "radius": 0.3}]})
+    cfg = cfg.replace(
+        **{
+            "obstacles.fixed": [
+                {"x": 40.0, "y": 0.0, "radius": 0.5},
+                {"x": float(slot[0]), "y": float(slot[1]), "radius": 0.3},
+            ]
+        }
+    )
     for api in ("parallel", "gymnasium", "vector"):
         env = formation_env.make(cfg, api=api, controller=None)
-        with pytest.raises(ValueError, match=r"obstacle 1 .* of follower 1 in every one of "
-                                             r"\d+ draws \(episode seed 4\)"):
+        with pytest.raises(
+            ValueError,
+            match=r"obstacle 1 .* of follower 1 in every one of "
+            r"\d+ draws \(episode seed 4\)",
+        ):
             env.reset(seed=4)
     from formation_env.core import FormationSim
 

@@ -25,9 +25,13 @@ def test_torchrl_pettingzoo_wrapper(level):
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
-    par = formation_env.parallel_env("obstacles", controller="ppc", info_level=level,
-                                     episode_statistics=False,
-                                     **{**SHORT, "sim.duration": 1.0})  # 20-step episodes
+    par = formation_env.parallel_env(
+        "obstacles",
+        controller="ppc",
+        info_level=level,
+        episode_statistics=False,
+        **{**SHORT, "sim.duration": 1.0},
+    )  # 20-step episodes
     env = PettingZooWrapper(env=par, use_mask=False, seed=0)
     check_env_specs(env)
     td = env.rollout(45, break_when_any_done=False)  # two episode ends, auto-reset between

@@ -44,12 +44,12 @@ def _accumulators(b: int, f: int) -> StepEvents:
 
 
 def _as_dict(events: StepEvents) -> dict[str, np.ndarray]:
-    return {f.name: np.array(getattr(events, f.name), copy=True)
-            for f in dataclasses.fields(events)}
+    return {
+        f.name: np.array(getattr(events, f.name), copy=True) for f in dataclasses.fields(events)
+    }
 
 
-def reference_block(sim: FormationSim, command: np.ndarray, n_sub: int,
-                    acc: StepEvents) -> None:
+def reference_block(sim: FormationSim, command: np.ndarray, n_sub: int, acc: StepEvents) -> None:
     """``n_sub`` numpy sub-steps (formation_env.substeps, the reference) under a held
     command (with an inner loop: a command zeroed by a divergence stays zero until the
     block ends, as in the simulator's loop)."""
@@ -60,12 +60,23 @@ def reference_block(sim: FormationSim, command: np.ndarray, n_sub: int,
             command = used
 
 
-def kernel_block(sim: FormationSim, command: np.ndarray, n_sub: int,
-                 acc: StepEvents, parallel: bool | None = None) -> None:
+def kernel_block(
+    sim: FormationSim,
+    command: np.ndarray,
+    n_sub: int,
+    acc: StepEvents,
+    parallel: bool | None = None,
+) -> None:
     """The same sub-steps by the compiled physics (formation_env.compiled.physics)."""
     assert sim.state is not None
-    args = physics_args(sim.config, sim.parents, sim.state, episode_arrays(sim.state.episode),
-                        acc, zero_persists=sim.uses_controller)
+    args = physics_args(
+        sim.config,
+        sim.parents,
+        sim.state,
+        episode_arrays(sim.state.episode),
+        acc,
+        zero_persists=sim.uses_controller,
+    )
     run_physics(args, command, n_sub, parallel=parallel)
 
 
@@ -93,8 +104,9 @@ def _assert_close(ref: dict[str, np.ndarray], fast: dict[str, np.ndarray], what:
             assert np.array_equal(a, b), f"{what}: {key} differs"
 
 
-def _compare_blocks(cfg: Any, seeds: np.ndarray, blocks: int, n_sub: int, scale: float,
-                    prepare: Any = None) -> dict[str, np.ndarray]:
+def _compare_blocks(
+    cfg: Any, seeds: np.ndarray, blocks: int, n_sub: int, scale: float, prepare: Any = None
+) -> dict[str, np.ndarray]:
     ref, fast = _sims(cfg, seeds)
     if prepare is not None:
         prepare(ref)
@@ -111,14 +123,17 @@ def _compare_blocks(cfg: Any, seeds: np.ndarray, blocks: int, n_sub: int, scale:
     return _as_dict(acc_ref)
 
 
-@pytest.mark.parametrize("preset,overrides", [
-    ("default", {}),
-    ("faults-heavy", {"leader.kind": "random", "disturbance.kind": "random"}),
-    ("large", {"leader.kind": "figure_eight"}),
-    ("formation-switch", {"formation.switch_time": 0.5, "formation.switch_duration": 1.0}),
-    ("default", {"leader.kind": "straight_turn", "leader.turn_time": 0.5}),
-    ("default", {"leader.kind": "circle", "faults.kind": "random"}),
-])
+@pytest.mark.parametrize(
+    "preset,overrides",
+    [
+        ("default", {}),
+        ("faults-heavy", {"leader.kind": "random", "disturbance.kind": "random"}),
+        ("large", {"leader.kind": "figure_eight"}),
+        ("formation-switch", {"formation.switch_time": 0.5, "formation.switch_duration": 1.0}),
+        ("default", {"leader.kind": "straight_turn", "leader.turn_time": 0.5}),
+        ("default", {"leader.kind": "circle", "faults.kind": "random"}),
+    ],
+)
 def test_kernel_matches_numpy_reference(preset: str, overrides: dict[str, Any]) -> None:
     """Random held torques over 2 s of sub-steps (the steady-state window included)."""
     cfg = short(preset, **overrides)
@@ -199,11 +214,12 @@ def test_kernel_independent_of_batch_size_and_threads() -> None:
         one.reset([int(seed)])
         acc = _accumulators(1, cfg.num_followers)
         for command in commands:
-            kernel_block(one, command[i:i + 1], 2, acc)
-        whole = {k: v[i:i + 1] for k, v in results[0][0].items()}
+            kernel_block(one, command[i : i + 1], 2, acc)
+        whole = {k: v[i : i + 1] for k, v in results[0][0].items()}
         assert_same_state(whole, state_arrays(one), f"seed {seed} alone vs in a batch")
-        assert_same_state({k: v[i:i + 1] for k, v in results[0][1].items()}, _as_dict(acc),
-                          f"seed {seed}")
+        assert_same_state(
+            {k: v[i : i + 1] for k, v in results[0][1].items()}, _as_dict(acc), f"seed {seed}"
+        )
 
 
 def test_kernel_leaves_earlier_arrays_alone() -> None:
@@ -217,16 +233,25 @@ def test_kernel_leaves_earlier_arrays_alone() -> None:
     assert np.array_equal(kept, before) and not np.array_equal(sim.state.followers, before)
 
 
-@pytest.mark.parametrize("preset,mode", [("default", "residual"), ("obstacles", "torque"),
-                                         ("large", "residual"), ("faults-heavy", "torque")])
+@pytest.mark.parametrize(
+    "preset,mode",
+    [
+        ("default", "residual"),
+        ("obstacles", "torque"),
+        ("large", "residual"),
+        ("faults-heavy", "torque"),
+    ],
+)
 def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
     """Whole env steps through FormationSim (inner loop, sensing, observations, resets):
     fast=True and fast=False agree to the stated tolerance."""
     from conftest import TestController
 
     cfg = short(preset, **{"action.mode": mode})
-    sims = [FormationSim(cfg, batch_size=3, controller=TestController(), fast=fast)
-            for fast in (False, True)]
+    sims = [
+        FormationSim(cfg, batch_size=3, controller=TestController(), fast=fast)
+        for fast in (False, True)
+    ]
     for sim in sims:
         sim.reset([0, 1, 2])
     rng = np.random.default_rng(2)
@@ -240,9 +265,21 @@ def test_env_steps_fast_vs_numpy(preset: str, mode: str) -> None:
                 sim.reset(np.flatnonzero(done) + 100 + k, mask=done)
             outs.append(sim.step(action))
         _assert_close(state_arrays(sims[0]), state_arrays(sims[1]), f"step {k}")
-        for name in ("observation", "reward", "cost", "terminated", "truncated", "collision",
-                     "connected", "obstacle_clearance", "distance_error", "bearing_error",
-                     "fault_effectiveness", "fault_bias", "algebraic_connectivity"):
+        for name in (
+            "observation",
+            "reward",
+            "cost",
+            "terminated",
+            "truncated",
+            "collision",
+            "connected",
+            "obstacle_clearance",
+            "distance_error",
+            "bearing_error",
+            "fault_effectiveness",
+            "fault_bias",
+            "algebraic_connectivity",
+        ):
             a, b = np.asarray(getattr(outs[0], name)), np.asarray(getattr(outs[1], name))
             if a.dtype.kind == "f":
                 assert np.allclose(a, b, rtol=TOL, atol=TOL, equal_nan=True), f"step {k}: {name}"
@@ -302,8 +339,10 @@ def _same_record(a: Any, b: Any, where: str) -> int:
     assert type(a) is type(b), where
     if isinstance(a, tuple):
         assert a._fields == b._fields if hasattr(a, "_fields") else len(a) == len(b), where
-        return sum(_same_record(x, y, f"{where}.{name}")
-                   for name, x, y in zip(getattr(a, "_fields", range(len(a))), a, b))
+        return sum(
+            _same_record(x, y, f"{where}.{name}")
+            for name, x, y in zip(getattr(a, "_fields", range(len(a))), a, b, strict=True)
+        )
     if isinstance(a, np.ndarray):
         assert np.shares_memory(a, b) and a.shape == b.shape and a.dtype == b.dtype, where
     else:
@@ -329,8 +368,9 @@ def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> N
     sim = FormationSim(cfg, batch_size=2, controller="ppc")
     sim.reset([0, 1])
     st = sim.require_state()
-    args = physics_args(cfg, sim.parents, st, episode_arrays(st.episode), StepEvents.zeros(2, 3),
-                        zero_persists=True)
+    args = physics_args(
+        cfg, sim.parents, st, episode_arrays(st.episode), StepEvents.zeros(2, 3), zero_persists=True
+    )
     back = numba.njit(lambda t: physics_record(t))(as_tuple(args))
     assert _same_record(args, back, "PhysicsArgs") == _leaves(as_tuple(args)) > 40
     captured: dict[str, Any] = {}
@@ -345,8 +385,16 @@ def test_records_cross_into_compiled_code_as_tuples_and_come_back_by_name() -> N
     try:
         compiled = sim.controller.compiled_env_step()
         residual, reference = sim._plan(np.zeros((2, 3, 2)))
-        fused_step(cfg, st, args, compiled, sim.controller, residual, reference,
-                   fs.sense_buffers(cfg, sim.parents, st, *sim.robot_arrays()))
+        fused_step(
+            cfg,
+            st,
+            args,
+            compiled,
+            sim.controller,
+            residual,
+            reference,
+            fs.sense_buffers(cfg, sim.parents, st, *sim.robot_arrays()),
+        )
     finally:
         fs.es.run = original
     eargs = captured["args"]
@@ -383,9 +431,16 @@ def test_fused_env_step_compiles_each_shared_piece_once(tmp_path) -> None:
     import sys
 
     pytest.importorskip("baselines")
-    res = subprocess.run([sys.executable, "-c", _COLD_CHILD], capture_output=True, text=True,
-                         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}, timeout=600)
+    res = subprocess.run(
+        [sys.executable, "-c", _COLD_CHILD],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
-    counts = {name: (int(n), int(lit)) for name, n, lit in
-              (line.split() for line in res.stdout.strip().splitlines())}
+    counts = {
+        name: (int(n), int(lit))
+        for name, n, lit in (line.split() for line in res.stdout.strip().splitlines())
+    }
     assert counts == {"sense_block": (1, 0), "reference_into": (1, 0)}, counts

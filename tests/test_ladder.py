@@ -88,9 +88,15 @@ def test_pi_actions_read_only_the_observation_and_hold_no_state():
 
 
 def test_distance_rate_from_the_observation_is_the_rate_of_the_distance_error():
-    cfg = get_preset("default", **{"sim.duration": 3.0, "sensing.distance_noise": 0.0,
-                                   "sensing.bearing_noise": 0.0,
-                                   "sensing.velocity_noise": 0.0})
+    cfg = get_preset(
+        "default",
+        **{
+            "sim.duration": 3.0,
+            "sensing.distance_noise": 0.0,
+            "sensing.bearing_noise": 0.0,
+            "sensing.velocity_noise": 0.0,
+        },
+    )
     sim = FormationSim(cfg, 2, "ppc")
     obs = [sim.reset([3, 4])]
     for _ in range(40):
@@ -107,13 +113,22 @@ def test_distance_rate_from_the_observation_is_the_rate_of_the_distance_error():
 
 
 def test_a_pi_loop_file_round_trips_through_make_policy_and_evaluate(tmp_path):
-    params = (Parameter("k_distance", (0.0, 30.0), 3.0, 0.0, 1e4, log=True),
-              Parameter("k_rate", (0.0, 10.0), 3.0, 0.0, 1e4, log=True))
-    doc = calibrate_pi("faults-heavy", episodes=2, budget=5, params=params,
-                       overrides={**SHORT, "action.reference_distance": 0.2})
+    params = (
+        Parameter("k_distance", (0.0, 30.0), 3.0, 0.0, 1e4, log=True),
+        Parameter("k_rate", (0.0, 10.0), 3.0, 0.0, 1e4, log=True),
+    )
+    doc = calibrate_pi(
+        "faults-heavy",
+        episodes=2,
+        budget=5,
+        params=params,
+        overrides={**SHORT, "action.reference_distance": 0.2},
+    )
     assert doc["kind"] == "pi-loop" and doc["k_bearing"] == 0.0
-    assert doc["scenario_overrides"] == {"action.reference_distance": 0.2,
-                                         "action.reference_command": "increment"}
+    assert doc["scenario_overrides"] == {
+        "action.reference_distance": 0.2,
+        "action.reference_command": "increment",
+    }
     cal = doc["calibration"]
     assert cal["budget"] == 5 and cal["candidates"] == len(cal["points"]) <= 5
     assert cal["grid_candidates"] == 4 and cal["seeds"] == [TRAIN_SEED, TRAIN_SEED + 1]
@@ -126,8 +141,10 @@ def test_a_pi_loop_file_round_trips_through_make_policy_and_evaluate(tmp_path):
     assert spec.action_mode == "reference" and spec.controller == "ppc"
     assert spec.scenario_overrides["action.reference_command"] == "increment"
     obs = _obs(e_d=[0.01, -0.02, 0.0], e_psi=[0.0, 0.05, -0.05])
-    np.testing.assert_array_equal(spec.act(obs), pi_actions(
-        doc["k_distance"], doc["k_bearing"], doc["k_rate"], doc["axle_offset"])(obs))
+    np.testing.assert_array_equal(
+        spec.act(obs),
+        pi_actions(doc["k_distance"], doc["k_bearing"], doc["k_rate"], doc["axle_offset"])(obs),
+    )
     r = evaluate(str(path), "faults-heavy", 2, 0, overrides=SHORT)
     assert r["action_mode"] == "reference"
     assert r["policy_scenario_overrides"]["action.reference_command"] == "increment"
@@ -139,18 +156,27 @@ def test_a_pi_loop_file_round_trips_through_make_policy_and_evaluate(tmp_path):
         assert r0[k] == ppc[k], k
 
 
-@pytest.mark.parametrize("change,needle", [
-    ({"k_distance": -1.0}, "k_distance must be a finite number >= 0"),
-    ({"k_rate": "fast"}, "k_rate must be a finite number >= 0"),
-    ({"axle_offset": 0.0}, "axle_offset must be a number > 0"),
-    ({"scenario_overrides": {}}, "action.reference_command to 'increment'"),
-    ({"scenario_overrides": {"sim.duration": 3}}, "mapping of action.* fields"),
-    ({"action_mode": "residual"}, "action_mode must be 'reference'"),
-])
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        ({"k_distance": -1.0}, "k_distance must be a finite number >= 0"),
+        ({"k_rate": "fast"}, "k_rate must be a finite number >= 0"),
+        ({"axle_offset": 0.0}, "axle_offset must be a number > 0"),
+        ({"scenario_overrides": {}}, "action.reference_command to 'increment'"),
+        ({"scenario_overrides": {"sim.duration": 3}}, "mapping of action.* fields"),
+        ({"action_mode": "residual"}, "action_mode must be 'reference'"),
+    ],
+)
 def test_bad_pi_loop_files_name_the_field(tmp_path, change, needle):
-    good = {"kind": "pi-loop", "action_mode": "reference", "controller": "ppc",
-            "k_distance": 10.0, "k_bearing": 0.0, "k_rate": 0.0,
-            "scenario_overrides": {"action.reference_command": "increment"}}
+    good = {
+        "kind": "pi-loop",
+        "action_mode": "reference",
+        "controller": "ppc",
+        "k_distance": 10.0,
+        "k_bearing": 0.0,
+        "k_rate": 0.0,
+        "scenario_overrides": {"action.reference_command": "increment"},
+    }
     path = tmp_path / "bad.json"
     path.write_text(json.dumps({**good, **change}))
     with pytest.raises(ValueError, match=needle.replace("*", r"\*").replace("(", r"\(")):
@@ -169,13 +195,17 @@ def test_the_joint_search_finds_a_planted_optimum_in_a_safe_corner():
     def toy(c):
         calls.append(dict(c))
         unsafe = float(not (c["spread"] > 0.9 and abs(c["outward"]) < 0.05))
-        return (unsafe, (c["distance"] - 0.0137) ** 2 + (c["stagger"] - 0.2) ** 2
-                + 0.1 * c["outward"] ** 2)
+        return (
+            unsafe,
+            (c["distance"] - 0.0137) ** 2 + (c["stagger"] - 0.2) ** 2 + 0.1 * c["outward"] ** 2,
+        )
 
-    params = (Parameter("distance", (-0.06, 0.0, 0.06), 0.03),
-              Parameter("spread", (-1.0, 0.0, 1.0), 0.25),
-              Parameter("outward", (0.0, 0.2, 0.6), 0.1),
-              Parameter("stagger", (-0.5, 0.0, 0.5), 0.25))
+    params = (
+        Parameter("distance", (-0.06, 0.0, 0.06), 0.03),
+        Parameter("spread", (-1.0, 0.0, 1.0), 0.25),
+        Parameter("outward", (0.0, 0.2, 0.6), 0.1),
+        Parameter("stagger", (-0.5, 0.0, 0.5), 0.25),
+    )
     found = grid_then_compass(toy, params, budget=grid_size(params) + 40, halvings=6)
     assert found.score[0] == 0.0 and found.best["spread"] == 1.0
     assert found.best["outward"] == 0.0
@@ -190,8 +220,10 @@ def test_log_parameters_refine_by_factors_and_a_zero_gain_stays_zero():
     def toy(c):
         return (math.log(c["k"] / 137.0) ** 2 if c["k"] > 0 else 10.0, c["off"])
 
-    params = (Parameter("k", (0.0, 10.0, 100.0, 1000.0), 3.0, 0.0, 1e4, log=True),
-              Parameter("off", (0.0, 1.0), 3.0, 0.0, 1e4, log=True))
+    params = (
+        Parameter("k", (0.0, 10.0, 100.0, 1000.0), 3.0, 0.0, 1e4, log=True),
+        Parameter("off", (0.0, 1.0), 3.0, 0.0, 1e4, log=True),
+    )
     found = grid_then_compass(toy, params, budget=40)
     assert abs(found.best["k"] / 137.0 - 1.0) < 0.05
     assert found.best["off"] == 0.0
@@ -217,8 +249,13 @@ def test_stagger_moves_only_the_slots_straight_behind_their_leader():
 
 def test_the_joint_offset_calibration_records_its_budget_and_the_file_evaluates(tmp_path):
     params = (Parameter("distance", (-0.04, 0.0), 0.02), Parameter("spread", (0.0, 0.5), 0.25))
-    doc = calibrate_offset("default", episodes=2, budget=6, params=params,
-                           overrides={**SHORT, "action.reference_distance_rate": 0.1})
+    doc = calibrate_offset(
+        "default",
+        episodes=2,
+        budget=6,
+        params=params,
+        overrides={**SHORT, "action.reference_distance_rate": 0.1},
+    )
     assert doc["kind"] == "constant-offset" and doc["outward"] == doc["stagger"] == 0.0
     assert doc["scenario_overrides"] == {"action.reference_distance_rate": 0.1}
     cal = doc["calibration"]
@@ -234,8 +271,13 @@ def test_the_joint_offset_calibration_records_its_budget_and_the_file_evaluates(
 
 
 def test_the_objective_puts_success_first_when_the_rows_have_it():
-    safe = {"collision_episodes": 0, "connectivity_rate": 1.0, "funnel_violation_rate": 0.0,
-            "distance_error_rms": 0.5, "torque_variation": 5.0}
+    safe = {
+        "collision_episodes": 0,
+        "connectivity_rate": 1.0,
+        "funnel_violation_rate": 0.0,
+        "distance_error_rms": 0.5,
+        "torque_variation": 5.0,
+    }
     assert objective(safe) == score(safe)  # no success metric: the score
     rows = [{"success": True, "slot_error_rms": 0.1}, {"success": False, "slot_error_rms": 0.3}]
     half = dict(safe, per_episode=rows)
@@ -243,8 +285,9 @@ def test_the_objective_puts_success_first_when_the_rows_have_it():
     better = dict(safe, distance_error_rms=0.9, per_episode=[dict(r, success=True) for r in rows])
     assert objective(better) < objective(half)  # more successes win over distance error
     none = [dict(r, success=False) for r in rows]  # no success: safety before slot error
-    crash = dict(safe, collision_episodes=2, per_episode=[dict(r, slot_error_rms=0.01)
-                                                           for r in none])
+    crash = dict(
+        safe, collision_episodes=2, per_episode=[dict(r, slot_error_rms=0.01) for r in none]
+    )
     assert objective(dict(safe, per_episode=none)) < objective(crash)
     assert objective(better, kind="score") == score(better)
     capped = objective(safe, torque_limit=4.0)
@@ -260,21 +303,25 @@ def no_calibration(monkeypatch):
     monkeypatch.setattr(calibration, "calibrate", boom)
 
 
-@pytest.mark.parametrize("extra,needles", [
-    (["--kind", "pid"], ["--kind must be one of offset, pi-loop", "'pid'"]),
-    (["--kind", "pi-loop", "--budget", "5"], ["--budget must be >= 80 for --kind pi-loop"]),
-    (["--budget", "100"], ["--budget must be >= 360 for --kind offset"]),
-    (["--budget", "lots"], ["--budget must be an integer >= 1", "'lots'"]),
-    (["--budget", "0"], ["--budget must be an integer >= 1"]),
-    (["--episodes", "0"], ["--episodes must be an integer >= 1"]),
-    (["--search", "random"], ["--search must be one of joint, coordinate"]),
-    (["--objective", "fast"], ["--objective must be one of auto, score"]),
-    (["--max-torque-ratio", "-1"], ["--max-torque-ratio must be a number > 0"]),
-    (["--search", "coordinate", "--budget", "400"], ["--budget", "coordinate"]),
-    (["--task", "nope"], ["task must be one of"]),
-])
-def test_calibrate_user_errors_are_one_line_before_any_work(extra, needles, capsys, tmp_path,
-                                                            no_calibration):
+@pytest.mark.parametrize(
+    "extra,needles",
+    [
+        (["--kind", "pid"], ["--kind must be one of offset, pi-loop", "'pid'"]),
+        (["--kind", "pi-loop", "--budget", "5"], ["--budget must be >= 80 for --kind pi-loop"]),
+        (["--budget", "100"], ["--budget must be >= 360 for --kind offset"]),
+        (["--budget", "lots"], ["--budget must be an integer >= 1", "'lots'"]),
+        (["--budget", "0"], ["--budget must be an integer >= 1"]),
+        (["--episodes", "0"], ["--episodes must be an integer >= 1"]),
+        (["--search", "random"], ["--search must be one of joint, coordinate"]),
+        (["--objective", "fast"], ["--objective must be one of auto, score"]),
+        (["--max-torque-ratio", "-1"], ["--max-torque-ratio must be a number > 0"]),
+        (["--search", "coordinate", "--budget", "400"], ["--budget", "coordinate"]),
+        (["--task", "nope"], ["task must be one of"]),
+    ],
+)
+def test_calibrate_user_errors_are_one_line_before_any_work(
+    extra, needles, capsys, tmp_path, no_calibration
+):
     base = ["calibrate", "--task", "faults-heavy", "--out", str(tmp_path / "p.json")]
     assert cli.main([*base, *extra]) == 2
     err = capsys.readouterr().err.strip()
@@ -296,18 +343,49 @@ def test_calibrate_passes_kind_budget_and_objective(monkeypatch, tmp_path, capsy
 
     def fake(task, kind, search, **kwargs):
         seen.update(task=task, kind=kind, search=search, **kwargs)
-        return {"kind": "pi-loop", "k_distance": 1.0, "k_bearing": 0.0, "k_rate": 2.0,
-                "calibration": {"points": [{}], "episodes": 3, "wall_time_s": 0.1}}
+        return {
+            "kind": "pi-loop",
+            "k_distance": 1.0,
+            "k_bearing": 0.0,
+            "k_rate": 2.0,
+            "calibration": {"points": [{}], "episodes": 3, "wall_time_s": 0.1},
+        }
 
     monkeypatch.setattr(calibration, "calibrate", fake)
     out = tmp_path / "pi.json"
-    assert cli.main(["calibrate", "--task", "faults-heavy", "--kind", "pi-loop", "--budget",
-                     "90", "--episodes", "3", "--objective", "score", "--set",
-                     "action.reference_distance=0.2", "--out", str(out)]) == 0
-    assert seen == {"task": "faults-heavy", "kind": "pi-loop", "search": "joint",
-                    "controller": "ppc", "episodes": 3, "budget": 90, "objective": "score",
-                    "max_torque_ratio": None,
-                    "overrides": {"action.reference_distance": 0.2}}
+    assert (
+        cli.main(
+            [
+                "calibrate",
+                "--task",
+                "faults-heavy",
+                "--kind",
+                "pi-loop",
+                "--budget",
+                "90",
+                "--episodes",
+                "3",
+                "--objective",
+                "score",
+                "--set",
+                "action.reference_distance=0.2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert seen == {
+        "task": "faults-heavy",
+        "kind": "pi-loop",
+        "search": "joint",
+        "controller": "ppc",
+        "episodes": 3,
+        "budget": 90,
+        "objective": "score",
+        "max_torque_ratio": None,
+        "overrides": {"action.reference_distance": 0.2},
+    }
     assert json.loads(out.read_text())["k_rate"] == 2.0
     assert "k_distance +1, k_bearing +0, k_rate +2" in capsys.readouterr().out
     seen.clear()  # the old invocation: the constant offset, joint search, default budget
@@ -326,22 +404,51 @@ def test_the_suite_ladder_lists_the_ppc_variants_and_both_calibrated_rungs(tmp_p
     assert set(ladder["controllers"]) == {c for c in CONTROLLERS if c.startswith("ppc")}
     assert {"ppc-deep", "ppc-smooth-start", "ppc-safe", "ppc-own"} <= set(ladder["controllers"])
     assert list(ladder["calibrated"]) == ["offset", "pi-loop"]
-    assert reference_interface("faults-heavy") == {"action.reference_distance": 0.2,
-                                                   "action.reference_bearing": 0.1}
+    assert reference_interface("faults-heavy") == {
+        "action.reference_distance": 0.2,
+        "action.reference_bearing": 0.1,
+    }
     cfg = tmp_path / "ladder.yaml"
-    cfg.write_text("tasks: [default]\ncontrollers: [ppc, ppc-deep]\n"
-                   "calibrated: {offset: {budget: 400}, pi-loop: {budget: 90}}\n")
+    cfg.write_text(
+        "tasks: [default]\ncontrollers: [ppc, ppc-deep]\n"
+        "calibrated: {offset: {budget: 400}, pi-loop: {budget: 90}}\n"
+    )
     models = tmp_path / "models"
     models.mkdir()
-    policy_path(models, "offset", "default").write_text(json.dumps({
-        "kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
-        "distance": -0.02, "spread": 0.0, "outward": 0.0, "scenario_overrides": {}}))
-    policy_path(models, "pi-loop", "default").write_text(json.dumps({
-        "kind": "pi-loop", "action_mode": "reference", "controller": "ppc",
-        "k_distance": 30.0, "k_bearing": 0.0, "k_rate": 0.0,
-        "scenario_overrides": {"action.reference_command": "increment"}}))
-    doc = evaluate_suite(tmp_path / "runs", episodes=1, ladder=cfg, models=models,
-                         tasks=["default"], overrides={"sim.duration": 1.0})
+    policy_path(models, "offset", "default").write_text(
+        json.dumps(
+            {
+                "kind": "constant-offset",
+                "action_mode": "reference",
+                "controller": "ppc",
+                "distance": -0.02,
+                "spread": 0.0,
+                "outward": 0.0,
+                "scenario_overrides": {},
+            }
+        )
+    )
+    policy_path(models, "pi-loop", "default").write_text(
+        json.dumps(
+            {
+                "kind": "pi-loop",
+                "action_mode": "reference",
+                "controller": "ppc",
+                "k_distance": 30.0,
+                "k_bearing": 0.0,
+                "k_rate": 0.0,
+                "scenario_overrides": {"action.reference_command": "increment"},
+            }
+        )
+    )
+    doc = evaluate_suite(
+        tmp_path / "runs",
+        episodes=1,
+        ladder=cfg,
+        models=models,
+        tasks=["default"],
+        overrides={"sim.duration": 1.0},
+    )
     results = doc["tasks"]["default"]["results"]
     assert list(results) == ["ppc", "ppc-deep", "ppc+offset", "ppc+pi-loop"]
     assert results["ppc+pi-loop"]["action_mode"] == "reference"
@@ -353,8 +460,10 @@ def test_the_suite_ladder_lists_the_ppc_variants_and_both_calibrated_rungs(tmp_p
     bad.write_text("controllers: [classical]\n")
     with pytest.raises(ValueError, match="must include ppc"):
         load_ladder(bad)
-    assert policy_path(models, "pi-loop", "obstacle-behind").name == \
-        "ladder_pi_loop_obstacle_behind.json"
+    assert (
+        policy_path(models, "pi-loop", "obstacle-behind").name
+        == "ladder_pi_loop_obstacle_behind.json"
+    )
 
 
 def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(tmp_path):
@@ -363,38 +472,53 @@ def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(
 
     assert load_ladder()["planner"]["seed_rung"] == "offset"  # the shipped config's ceiling
     cfg = tmp_path / "ladder.yaml"
-    cfg.write_text("tasks: [default]\ncontrollers: [ppc]\ncalibrated: {offset: {budget: 400}}\n"
-                   "planner: {tasks: [default], seed_rung: offset, settings: {horizon: 10, "
-                   "candidates: 4, iterations: 1, replan_every: 5, knot_every: 5, elites: 2}}\n")
+    cfg.write_text(
+        "tasks: [default]\ncontrollers: [ppc]\ncalibrated: {offset: {budget: 400}}\n"
+        "planner: {tasks: [default], seed_rung: offset, settings: {horizon: 10, "
+        "candidates: 4, iterations: 1, replan_every: 5, knot_every: 5, elites: 2}}\n"
+    )
     models = tmp_path / "models"
     models.mkdir()
-    policy_path(models, "offset", "default").write_text(json.dumps({
-        "kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
-        "distance": -0.02, "spread": 0.0, "outward": 0.1,
-        "scenario_overrides": {"action.reference_distance_rate": 0.1}}))
-    kw = dict(episodes=1, ladder=cfg, models=models, tasks=["default"],
-              overrides={"sim.duration": 0.5})
+    policy_path(models, "offset", "default").write_text(
+        json.dumps(
+            {
+                "kind": "constant-offset",
+                "action_mode": "reference",
+                "controller": "ppc",
+                "distance": -0.02,
+                "spread": 0.0,
+                "outward": 0.1,
+                "scenario_overrides": {"action.reference_distance_rate": 0.1},
+            }
+        )
+    )
+    kw = dict(
+        episodes=1, ladder=cfg, models=models, tasks=["default"], overrides={"sim.duration": 0.5}
+    )
     results = evaluate_suite(tmp_path / "runs", **kw)["tasks"]["default"]["results"]
     assert list(results) == ["ppc", "ppc+offset", "privileged-planner"]
     top = results["privileged-planner"]
     assert top["privileged"] is True and top["planner"]["horizon"] == 10
     assert top["planner"]["seed_policy"] == str(policy_path(models, "offset", "default"))
     assert top["policy_scenario_overrides"] == {"action.reference_distance_rate": 0.1}
-    assert "privileged-planner" not in evaluate_suite(tmp_path / "runs", planner=False,
-                                                      **kw)["tasks"]["default"]["results"]
+    assert (
+        "privileged-planner"
+        not in evaluate_suite(tmp_path / "runs", planner=False, **kw)["tasks"]["default"]["results"]
+    )
     bad = tmp_path / "bad.yaml"
-    for text, match in [("planner: {tasks: [nope]}\n", "planner.tasks"),
-                        ("planner: {seed_rung: pi-loop}\n", "planner.seed_rung"),
-                        ("planner: {settings: {horizon: 0}}\n", "horizon"),
-                        ("planner: {settings: {seed_policy: x.json}}\n", "seed_rung"),
-                        ("planner: {when: now}\n", "planner must be a mapping")]:
+    for text, match in [
+        ("planner: {tasks: [nope]}\n", "planner.tasks"),
+        ("planner: {seed_rung: pi-loop}\n", "planner.seed_rung"),
+        ("planner: {settings: {horizon: 0}}\n", "horizon"),
+        ("planner: {settings: {seed_policy: x.json}}\n", "seed_rung"),
+        ("planner: {when: now}\n", "planner must be a mapping"),
+    ]:
         bad.write_text("calibrated: {offset: {budget: 400}}\n" + text)
         with pytest.raises(ValueError, match=match):
             load_ladder(bad)
 
 
-def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path,
-                                                                           monkeypatch):
+def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path, monkeypatch):
     import training.planner as planner
     from training.suite import ceiling
 

@@ -61,8 +61,7 @@ def test_simulator_runs_without_baselines_and_training() -> None:
         loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("baselines", "training"))
         print("loaded:", loaded)
     """)
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=300)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "loaded: []" in res.stdout
     assert "name:" in res.stdout and "ppc" in res.stdout
@@ -117,8 +116,13 @@ EPISODE = textwrap.dedent("""
 def _episode(prefix: str, env: dict[str, str] | None = None) -> tuple[str, list[float]]:
     import os
 
-    res = subprocess.run([sys.executable, "-c", prefix + EPISODE], capture_output=True,
-                         text=True, timeout=300, env={**os.environ, **(env or {})})
+    res = subprocess.run(
+        [sys.executable, "-c", prefix + EPISODE],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **(env or {})},
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     lines = dict(line.split(": ", 1) for line in res.stdout.strip().splitlines())
     return lines["available"], [float(x) for x in lines["result"].split()]
@@ -136,5 +140,5 @@ def test_numpy_path_where_numba_is_missing_or_switched_off() -> None:
     assert missing[0].startswith("False fast: False")
     assert switched[0].startswith("False fast: False")
     assert missing[1] == switched[1]  # the same numpy path
-    for a, b in zip(compiled[1], missing[1]):
+    for a, b in zip(compiled[1], missing[1], strict=True):
         assert abs(a - b) <= 1e-9 * (1.0 + abs(b))

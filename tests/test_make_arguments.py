@@ -33,26 +33,39 @@ CASES: dict[str, tuple[dict[str, Any], str]] = {
     "seed='abc'": ({"seed": "abc"}, r"^seed must be .*; got 'abc'$"),
     "seed=True": ({"seed": True}, r"^seed must be .*; got True$"),
     "seed=2**63": ({"seed": 2**63}, r"^seed must be an integer in \[0, 2\*\*63 - 1\]"),
-    "sim.duration='ten'": ({"sim.duration": "ten"},
-                           r"^sim\.duration must be a number; got 'ten'$"),
+    "sim.duration='ten'": ({"sim.duration": "ten"}, r"^sim\.duration must be a number; got 'ten'$"),
     "sim.duration=None": ({"sim.duration": None}, r"^sim\.duration must be a number; got None$"),
     "sim.duration=True": ({"sim.duration": True}, r"^sim\.duration must be a number; got True$"),
-    "sim={'duration': '10'}": ({"sim": {"duration": "10"}},
-                               r"^sim\.duration must be a number; got '10'$"),
-    "sensing.max_obstacles='3'": ({"sensing.max_obstacles": "3"},
-                                  r"^sensing\.max_obstacles must be an integer; got '3'$"),
-    "formation.distance=[3, 'x', 3]": ({"formation.distance": [3.0, "x", 3.0]},
-                                       r"^formation\.distance\[1\] must be a number; got 'x'$"),
-    "model.robot.body_mass='heavy'": ({"model.robot": {"body_mass": "heavy"}},
-                                      r"^model\.robot\.body_mass must be a number; got 'heavy'$"),
-    "episode_statistics='yes'": ({"episode_statistics": "yes"},
-                                 r"^episode_statistics must be a bool; got 'yes'$"),
-    "max_episode_steps=-1": ({"max_episode_steps": -1},
-                             r"^max_episode_steps must be an integer >= 1 \(env steps\) or "
-                             r"None; got -1$"),
+    "sim={'duration': '10'}": (
+        {"sim": {"duration": "10"}},
+        r"^sim\.duration must be a number; got '10'$",
+    ),
+    "sensing.max_obstacles='3'": (
+        {"sensing.max_obstacles": "3"},
+        r"^sensing\.max_obstacles must be an integer; got '3'$",
+    ),
+    "formation.distance=[3, 'x', 3]": (
+        {"formation.distance": [3.0, "x", 3.0]},
+        r"^formation\.distance\[1\] must be a number; got 'x'$",
+    ),
+    "model.robot.body_mass='heavy'": (
+        {"model.robot": {"body_mass": "heavy"}},
+        r"^model\.robot\.body_mass must be a number; got 'heavy'$",
+    ),
+    "episode_statistics='yes'": (
+        {"episode_statistics": "yes"},
+        r"^episode_statistics must be a bool; got 'yes'$",
+    ),
+    "max_episode_steps=-1": (
+        {"max_episode_steps": -1},
+        r"^max_episode_steps must be an integer >= 1 \(env steps\) or "
+        r"None; got -1$",
+    ),
     "max_episode_steps=0": ({"max_episode_steps": 0}, r"^max_episode_steps must be .*; got 0$"),
-    "max_episode_steps=2.5": ({"max_episode_steps": 2.5},
-                              r"^max_episode_steps must be .*; got 2\.5$"),
+    "max_episode_steps=2.5": (
+        {"max_episode_steps": 2.5},
+        r"^max_episode_steps must be .*; got 2\.5$",
+    ),
     "max_cycles=-1": ({"max_cycles": -1}, r"^max_cycles must be an integer >= 1 .*; got -1$"),
 }
 
@@ -106,10 +119,18 @@ def test_valid_values_still_pass_the_type_check():
     dicts go through to the config's own checks unchanged."""
     import numpy as np
 
-    check_field_types({"sim.duration": np.float32(3.0), "sim.env_dt": 0.1,
-                       "sensing.max_obstacles": 4, "formation.switch_time": None,
-                       "formation.distance": (3.0, np.int64(3), 3), "name": "x",
-                       "preset": "obstacles", "action.reference_start": [[0.1, 0.0]] * 3})
+    check_field_types(
+        {
+            "sim.duration": np.float32(3.0),
+            "sim.env_dt": 0.1,
+            "sensing.max_obstacles": 4,
+            "formation.switch_time": None,
+            "formation.distance": (3.0, np.int64(3), 3),
+            "name": "x",
+            "preset": "obstacles",
+            "action.reference_start": [[0.1, 0.0]] * 3,
+        }
+    )
     env = formation_env.make({"preset": "default", "sim": {"duration": 2}}, controller=None)
     assert env.config.sim.duration == 2.0
     with pytest.raises(FieldTypeError, match=r"^sim\.duration must be a number; got 'x'$"):
@@ -122,17 +143,20 @@ def test_valid_values_still_pass_the_type_check():
 def test_adapter_constructors_check_override_types_too():
     from formation_env.adapters.gymnasium_env import FormationTrackingEnv, FormationVectorEnv
 
-    for build in (lambda: formation_env.parallel_env("default", **{"sim.duration": "ten"}),
-                  lambda: FormationTrackingEnv("default", **{"sim.duration": "ten"}),
-                  lambda: FormationVectorEnv(2, "default", **{"sim.duration": "ten"})):
+    for build in (
+        lambda: formation_env.parallel_env("default", **{"sim.duration": "ten"}),
+        lambda: FormationTrackingEnv("default", **{"sim.duration": "ten"}),
+        lambda: FormationVectorEnv(2, "default", **{"sim.duration": "ten"}),
+    ):
         with pytest.raises(FieldTypeError, match=r"^sim\.duration must be a number"):
             build()
 
 
 def test_sb3_takes_render_mode_but_no_step_limit_or_info_level():
     pytest.importorskip("stable_baselines3")
-    env = formation_env.make("default", api="sb3", num_envs=1, controller=None,
-                             render_mode="rgb_array")
+    env = formation_env.make(
+        "default", api="sb3", num_envs=1, controller=None, render_mode="rgb_array"
+    )
     assert env.render_mode == "rgb_array"
     for kw in ({"max_episode_steps": 5}, {"max_cycles": 5}, {"info_level": "minimal"}):
         with pytest.raises(ValueError, match="api='sb3' takes no episode step limit"):
@@ -147,13 +171,17 @@ OPTION_CASES: dict[str, tuple[dict[str, Any], str]] = {
     "autoreset_mode='Disabled'": (
         {"autoreset_mode": "Disabled"},
         r"^autoreset_mode must be one of \('NextStep', 'SameStep'\) \(gymnasium\.vector\."
-        r"AutoresetMode\.NEXT_STEP or SAME_STEP\); got 'Disabled'$"),
+        r"AutoresetMode\.NEXT_STEP or SAME_STEP\); got 'Disabled'$",
+    ),
     "autoreset_mode=3": ({"autoreset_mode": 3}, r"^autoreset_mode must be one of .*; got 3$"),
     "observation_format='tuple'": (
         {"observation_format": "tuple"},
-        r"^observation_format must be one of \('flat', 'dict'\); got 'tuple'$"),
-    "observation_format=None": ({"observation_format": None},
-                                r"^observation_format must be one of .*; got None$"),
+        r"^observation_format must be one of \('flat', 'dict'\); got 'tuple'$",
+    ),
+    "observation_format=None": (
+        {"observation_format": None},
+        r"^observation_format must be one of .*; got None$",
+    ),
     "agent_infos='no'": ({"agent_infos": "no"}, r"^agent_infos must be a bool; got 'no'$"),
 }
 
@@ -172,11 +200,17 @@ def test_every_api_rejects_bad_option_values_with_one_message(api, case):
 def test_vector_options_are_refused_by_the_other_apis(api):
     if not available(api):
         pytest.skip(f"api={api!r} needs its extra")
-    with pytest.raises(ValueError, match=rf"^autoreset_mode applies to api='vector'; got "
-                                         rf"autoreset_mode='SameStep' with api='{api}'$"):
+    with pytest.raises(
+        ValueError,
+        match=rf"^autoreset_mode applies to api='vector'; got "
+        rf"autoreset_mode='SameStep' with api='{api}'$",
+    ):
         formation_env.make("default", api=api, controller=None, autoreset_mode="SameStep")
-    with pytest.raises(ValueError, match=rf"^agent_infos=False applies to api='vector'; "
-                                         rf"got api='{api}'$"):
+    with pytest.raises(
+        ValueError,
+        match=rf"^agent_infos=False applies to api='vector'; "
+        rf"got api='{api}'$",
+    ):
         formation_env.make("default", api=api, controller=None, agent_infos=False)
     # the default values are every api's
     formation_env.make("default", api=api, controller=None, agent_infos=True, **SHORT)
@@ -186,9 +220,11 @@ def test_vector_options_are_refused_by_the_other_apis(api):
 def test_dict_observations_are_refused_by_the_batched_apis(api):
     if not available(api):
         pytest.skip(f"api={api!r} needs its extra")
-    with pytest.raises(ValueError, match=rf"^observation_format='dict' applies to api="
-                                         rf"'parallel', 'aec' or 'gymnasium'; got "
-                                         rf"api='{api}'$"):
+    with pytest.raises(
+        ValueError,
+        match=rf"^observation_format='dict' applies to api="
+        rf"'parallel', 'aec' or 'gymnasium'; got "
+        rf"api='{api}'$",
+    ):
         formation_env.make("default", api=api, controller=None, observation_format="dict")
-    formation_env.make("default", api=api, controller=None, observation_format="flat",
-                       **SHORT)
+    formation_env.make("default", api=api, controller=None, observation_format="flat", **SHORT)

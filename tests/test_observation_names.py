@@ -27,18 +27,27 @@ MODES = {
     "torque": {"action.mode": "torque"},
     "residual": {"action.mode": "residual"},
     "reference-offset": {"action.mode": "reference", "action.reference_command": "offset"},
-    "reference-increment": {"action.mode": "reference",
-                            "action.reference_command": "increment"},
+    "reference-increment": {"action.mode": "reference", "action.reference_command": "increment"},
 }
-COMBOS = [(mode, nb, cs) for mode, nb, cs in itertools.product(MODES, (False, True),
-                                                               (False, True))
-          if not (mode == "torque" and cs)]  # controller state needs an inner loop
+COMBOS = [
+    (mode, nb, cs)
+    for mode, nb, cs in itertools.product(MODES, (False, True), (False, True))
+    if not (mode == "torque" and cs)
+]  # controller state needs an inner loop
 
 
 def build(mode: str, neighbors: bool, controller_state: bool, **more):
-    return formation_env.make("obstacles", controller="ppc", **{
-        **SHORT, **MODES[mode], "observation.neighbors": neighbors,
-        "observation.controller_state": controller_state, **more})
+    return formation_env.make(
+        "obstacles",
+        controller="ppc",
+        **{
+            **SHORT,
+            **MODES[mode],
+            "observation.neighbors": neighbors,
+            "observation.controller_state": controller_state,
+            **more,
+        },
+    )
 
 
 def names_index(env) -> dict[str, int]:
@@ -53,14 +62,14 @@ def test_names_and_state_match_the_layout(mode, neighbors, controller_state):
     cfg, sim = env.config, env.sim
     names = env.observation_names
     assert len(names) == sim.obs_size == observation_size(cfg, sim.controller_features)
-    assert names[:len(BASE_NAMES)] == BASE_NAMES
+    assert names[: len(BASE_NAMES)] == BASE_NAMES
     assert any(n.startswith("neighbor_") for n in names) == neighbors
     assert any(n.startswith("reference_offset_") for n in names) == mode.startswith("reference")
     assert any(n.startswith("reference_target_") for n in names) == (mode == "reference-increment")
     assert sum(n.startswith("controller_") for n in names) == sim.controller_features
     obs, _ = env.reset(seed=3)
     rng = np.random.default_rng(0)
-    for step in range(3):
+    for _ in range(3):
         state = env.state()
         assert state.shape == env.state_space.shape == (F * sim.obs_size,)
         assert state.dtype == np.float32 and env.state_space.contains(state)
@@ -78,10 +87,11 @@ def check_values(env, obs) -> None:
     for k, agent in enumerate(env.possible_agents):
         o = obs[agent]
 
-        def at(name, value):
+        def at(name, value, o=o, agent=agent):
             want = np.float32(np.clip(value, -OBS_LIMIT, OBS_LIMIT))
-            np.testing.assert_allclose(o[idx[name]], want, rtol=1e-6, atol=1e-6,
-                                       err_msg=f"{agent} {name}")
+            np.testing.assert_allclose(
+                o[idx[name]], want, rtol=1e-6, atol=1e-6, err_msg=f"{agent} {name}"
+            )
 
         at("distance_error", s.distance[0, k] - s.desired_distance[0, k])
         at("connected", float(s.connected[0, k]))
@@ -108,21 +118,28 @@ def check_values(env, obs) -> None:
                 at(controller_names(sim.controller, sim.controller_features)[i], features[i])
 
 
-@pytest.mark.parametrize("more", [{"sensing.max_obstacles": 1},
-                                  {"sensing.max_obstacles": 5, "sensing.max_neighbors": 2}])
+@pytest.mark.parametrize(
+    "more", [{"sensing.max_obstacles": 1}, {"sensing.max_obstacles": 5, "sensing.max_neighbors": 2}]
+)
 def test_other_slot_counts(more):
     env = build("reference-increment", True, True, **more)
     assert len(env.observation_names) == env.sim.obs_size
-    assert sum(n.endswith("_radius_norm") for n in env.observation_names) \
+    assert (
+        sum(n.endswith("_radius_norm") for n in env.observation_names)
         == env.config.sensing.max_obstacles
+    )
     env.reset(seed=1)
     env.step({a: np.zeros(2) for a in env.agents})
     assert env.state().shape == env.state_space.shape
 
 
 def test_every_api_has_the_same_names():
-    kw = {**SHORT, **MODES["reference-increment"], "observation.neighbors": True,
-          "observation.controller_state": True}
+    kw = {
+        **SHORT,
+        **MODES["reference-increment"],
+        "observation.neighbors": True,
+        "observation.controller_state": True,
+    }
     want = formation_env.make("obstacles", controller="ppc", **kw).observation_names
     assert isinstance(want, tuple) and want[-1].startswith("controller_")
     apis = ["parallel", "aec", "gymnasium", "vector"]
@@ -144,6 +161,10 @@ def test_names_of_a_config_without_an_env():
     cfg = formation_env.get_preset("default")
     names = observation_names(cfg)
     assert len(names) == observation_size(cfg) == 15 + 5 * cfg.sensing.max_obstacles
-    assert names[15:20] == ("obstacle_0_mask", "obstacle_0_distance_norm",
-                            "obstacle_0_sin_bearing", "obstacle_0_cos_bearing",
-                            "obstacle_0_radius_norm")
+    assert names[15:20] == (
+        "obstacle_0_mask",
+        "obstacle_0_distance_norm",
+        "obstacle_0_sin_bearing",
+        "obstacle_0_cos_bearing",
+        "obstacle_0_radius_norm",
+    )

@@ -38,24 +38,51 @@ if not jit.AVAILABLE:  # pragma: no cover
     pytest.skip("numba disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
 
 TOL = 1e-12
-ANGLES = {"bearing", "heading_diff", "obstacle_bearing", "leader_obstacle_bearing",
-          "neighbor_bearing"}
-NOISE = {"sensing.distance_noise": 0.05, "sensing.bearing_noise": 0.05,
-         "sensing.velocity_noise": 0.1, "sensing.message_loss": 0.3}
+ANGLES = {
+    "bearing",
+    "heading_diff",
+    "obstacle_bearing",
+    "leader_obstacle_bearing",
+    "neighbor_bearing",
+}
+NOISE = {
+    "sensing.distance_noise": 0.05,
+    "sensing.bearing_noise": 0.05,
+    "sensing.velocity_noise": 0.1,
+    "sensing.message_loss": 0.3,
+}
 WORST: dict[str, float] = {"difference": 0.0}  # largest difference seen in this module
 
 
 # --------------------------------------------------------------------------- helpers
-Inputs = tuple[EnvConfig, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-               HeldMeasurement, np.ndarray, Any]
+Inputs = tuple[
+    EnvConfig,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    HeldMeasurement,
+    np.ndarray,
+    Any,
+]
 
 
 def sim_inputs(sim: FormationSim, config: EnvConfig | None = None) -> Inputs:
     st = sim.state
     assert st is not None
     poses, vel = sim.robot_arrays()
-    return (config or sim.config, st.time.copy(), poses, vel, st.episode.obstacles.copy(),
-            sim.parents, st.held, st.episode.seeds.copy(), st.ticks.copy())
+    return (
+        config or sim.config,
+        st.time.copy(),
+        poses,
+        vel,
+        st.episode.obstacles.copy(),
+        sim.parents,
+        st.held,
+        st.episode.seeds.copy(),
+        st.ticks.copy(),
+    )
 
 
 def both(inputs: Inputs) -> tuple[Sensing, Sensing, HeldMeasurement, HeldMeasurement]:
@@ -63,8 +90,9 @@ def both(inputs: Inputs) -> tuple[Sensing, Sensing, HeldMeasurement, HeldMeasure
     config, time, poses, vel, obstacles, parents, held, seeds, tick = inputs
     held_np, held_fast = copy.deepcopy(held), copy.deepcopy(held)
     ref = perception.sense(config, time, poses, vel, obstacles, parents, held_np, seeds, tick)
-    got = perception.sense(config, time, poses, vel, obstacles, parents, held_fast, seeds,
-                           tick, fast=True)
+    got = perception.sense(
+        config, time, poses, vel, obstacles, parents, held_fast, seeds, tick, fast=True
+    )
     return ref, got, held_np, held_fast
 
 
@@ -85,8 +113,12 @@ def assert_close(name: str, x: np.ndarray, y: np.ndarray, angle: bool = False) -
 
 def assert_same_sensing(ref: Sensing, got: Sensing, what: str = "") -> None:
     for field in dataclasses.fields(Sensing):
-        assert_close(f"{what} {field.name}", getattr(ref, field.name), getattr(got, field.name),
-                     field.name in ANGLES)
+        assert_close(
+            f"{what} {field.name}",
+            getattr(ref, field.name),
+            getattr(got, field.name),
+            field.name in ANGLES,
+        )
 
 
 def assert_same_held(a: HeldMeasurement, b: HeldMeasurement) -> None:
@@ -111,26 +143,48 @@ def near_obstacles(poses: np.ndarray, count: int, rng: np.random.Generator) -> n
     return np.concatenate([centre + offset, radius], axis=-1)
 
 
-def grid_scene(config: EnvConfig, batch: int, num_obstacles: int, rng: np.random.Generator,
-               spread: int = 4) -> Inputs:
+def grid_scene(
+    config: EnvConfig, batch: int, num_obstacles: int, rng: np.random.Generator, spread: int = 4
+) -> Inputs:
     """Robots and obstacles on an integer grid (many exactly equal distances: ties in
     every selection), integer radii halves, random headings, held values, seeds, ticks."""
     n = config.num_followers + 1
-    poses = np.concatenate([rng.integers(-spread, spread + 1, (batch, n, 2)).astype(float),
-                            rng.uniform(-np.pi, np.pi, (batch, n, 1))], axis=-1)
+    poses = np.concatenate(
+        [
+            rng.integers(-spread, spread + 1, (batch, n, 2)).astype(float),
+            rng.uniform(-np.pi, np.pi, (batch, n, 1)),
+        ],
+        axis=-1,
+    )
     poses[:, :, 2][rng.random((batch, n)) < 0.2] = np.pi  # headings on the wrap boundary
     vel = rng.normal(0.0, 1.0, (batch, n, 2))
     obstacles = np.concatenate(
-        [rng.integers(-spread, spread + 1, (batch, num_obstacles, 2)).astype(float),
-         rng.integers(1, 3, (batch, num_obstacles, 1)) * 0.5], axis=-1)
+        [
+            rng.integers(-spread, spread + 1, (batch, num_obstacles, 2)).astype(float),
+            rng.integers(1, 3, (batch, num_obstacles, 1)) * 0.5,
+        ],
+        axis=-1,
+    )
     f = config.num_followers
-    held = HeldMeasurement(rng.uniform(0, 5, (batch, f)), rng.uniform(-3, 3, (batch, f)),
-                           rng.uniform(-3, 3, (batch, f)))
+    held = HeldMeasurement(
+        rng.uniform(0, 5, (batch, f)),
+        rng.uniform(-3, 3, (batch, f)),
+        rng.uniform(-3, 3, (batch, f)),
+    )
     seeds = rng.integers(0, 2**62, batch)
     ticks = rng.integers(0, 2**40, batch)
     time = rng.uniform(0.0, 30.0, batch)
-    return (config, time, poses, vel, obstacles, np.asarray(config.formation.parents),
-            held, seeds, ticks)
+    return (
+        config,
+        time,
+        poses,
+        vel,
+        obstacles,
+        np.asarray(config.formation.parents),
+        held,
+        seeds,
+        ticks,
+    )
 
 
 # --------------------------------------------------------------------------- presets
@@ -196,9 +250,17 @@ def test_tie_order_is_the_stable_argsort() -> None:
     # follower 0 at (-3, 0): obstacles 0 and 2 at 2 m on either side (surface 1.5 m),
     # obstacle 1 at 4 m (in range, but beyond the K = 2 slots)
     obstacles = np.array([[[-1.0, 0.0, 0.5], [-3.0, 4.0, 0.5], [-5.0, 0.0, 0.5]]])
-    inputs = (config, np.zeros(1), poses, np.zeros((1, 4, 2)), obstacles,
-              np.asarray(config.formation.parents), HeldMeasurement(*np.zeros((3, 1, 3))),
-              np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+    inputs = (
+        config,
+        np.zeros(1),
+        poses,
+        np.zeros((1, 4, 2)),
+        obstacles,
+        np.asarray(config.formation.parents),
+        HeldMeasurement(*np.zeros((3, 1, 3))),
+        np.zeros(1, dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+    )
     ref, got = check(inputs)
     np.testing.assert_array_equal(got.obstacle_distance[0, 0], [1.5, 1.5])
     # slot 0 holds obstacle 0 (bearing of (+2, 0) minus heading 0.5), slot 1 obstacle 2
@@ -232,8 +294,19 @@ def test_formation_switch_blend_and_rates() -> None:
     fs = config.formation
     assert fs.switch_time is not None
     t0, dt = fs.switch_time, fs.switch_duration
-    time = np.array([0.0, t0 - 1e-9, t0, t0 + 0.1, t0 + dt / 3, t0 + dt / 2, t0 + dt - 1e-9,
-                     t0 + dt, t0 + 2 * dt])
+    time = np.array(
+        [
+            0.0,
+            t0 - 1e-9,
+            t0,
+            t0 + 0.1,
+            t0 + dt / 3,
+            t0 + dt / 2,
+            t0 + dt - 1e-9,
+            t0 + dt,
+            t0 + 2 * dt,
+        ]
+    )
     ref, got = check((inputs[0], time) + inputs[2:])
     assert np.all(got.desired_distance_rate[[0, 1, 2, 7, 8]] == 0.0)
     assert np.all(np.any(got.desired_bearing_rate[3:7] != 0.0, axis=1))  # inside the window
@@ -245,8 +318,9 @@ def test_scalar_tick_and_non_contiguous_inputs() -> None:
     rng = np.random.default_rng(9)
     config_, time, poses, vel, obstacles, parents, held, seeds, _ = grid_scene(config, 6, 4, rng)
     wide = np.concatenate([poses, poses], axis=-1)[..., :3]  # not C-contiguous
-    _, got = check((config_, time, wide, vel, obstacles, parents.astype(np.int32), held, seeds,
-                    12345))
+    _, got = check(
+        (config_, time, wide, vel, obstacles, parents.astype(np.int32), held, seeds, 12345)
+    )
     assert got.distance.shape == (6, config.num_followers)
 
 
@@ -256,17 +330,49 @@ def test_results_independent_of_batch_and_threads() -> None:
     config = get_preset("large", **NOISE)
     rng = np.random.default_rng(3)
     config_, time, poses, vel, obstacles, parents, held, seeds, ticks = grid_scene(
-        config, 7, 6, rng, 6)
-    whole = perception_kernel.sense_compiled(config_, time, poses, vel, obstacles, parents,
-                                             copy.deepcopy(held), seeds, ticks, parallel=False)
-    split = perception_kernel.sense_compiled(config_, time, poses, vel, obstacles, parents,
-                                             copy.deepcopy(held), seeds, ticks, parallel=True)
+        config, 7, 6, rng, 6
+    )
+    whole = perception_kernel.sense_compiled(
+        config_,
+        time,
+        poses,
+        vel,
+        obstacles,
+        parents,
+        copy.deepcopy(held),
+        seeds,
+        ticks,
+        parallel=False,
+    )
+    split = perception_kernel.sense_compiled(
+        config_,
+        time,
+        poses,
+        vel,
+        obstacles,
+        parents,
+        copy.deepcopy(held),
+        seeds,
+        ticks,
+        parallel=True,
+    )
     for i in range(7):
-        one_held = HeldMeasurement(held.distance[i:i + 1].copy(), held.bearing[i:i + 1].copy(),
-                                   held.heading_diff[i:i + 1].copy())
+        one_held = HeldMeasurement(
+            held.distance[i : i + 1].copy(),
+            held.bearing[i : i + 1].copy(),
+            held.heading_diff[i : i + 1].copy(),
+        )
         one = perception_kernel.sense_compiled(
-            config_, time[i:i + 1], poses[i:i + 1], vel[i:i + 1], obstacles[i:i + 1], parents,
-            one_held, seeds[i:i + 1], ticks[i:i + 1])
+            config_,
+            time[i : i + 1],
+            poses[i : i + 1],
+            vel[i : i + 1],
+            obstacles[i : i + 1],
+            parents,
+            one_held,
+            seeds[i : i + 1],
+            ticks[i : i + 1],
+        )
         for field in dataclasses.fields(Sensing):
             name = field.name
             np.testing.assert_array_equal(getattr(one, name)[0], getattr(whole, name)[i], name)
@@ -286,14 +392,15 @@ def test_held_rebound_and_records_never_overwritten() -> None:
     first = perception.sense(*inputs[:6], held, seeds, ticks, fast=True)
     kept = copy.deepcopy(first)
     assert held.distance is not old[0] and held.bearing is not old[1]
-    for arr, val in zip(old, old_values):
+    for arr, val in zip(old, old_values, strict=True):
         np.testing.assert_array_equal(arr, val)
     np.testing.assert_array_equal(held.distance, first.distance)
     assert not np.shares_memory(held.distance, first.distance)
     held.distance[:] = -1.0  # as a partial reset does (state.assign)
     poses2 = poses + 0.25
-    perception.sense(config_, time + 1, poses2, vel, obstacles, parents, held, seeds, ticks + 1,
-                     fast=True)
+    perception.sense(
+        config_, time + 1, poses2, vel, obstacles, parents, held, seeds, ticks + 1, fast=True
+    )
     assert_same_sensing(kept, first, "kept record")
 
 

@@ -44,8 +44,15 @@ def no_disturbance(t: np.ndarray) -> np.ndarray:
     return np.zeros((t.shape[0], 2))
 
 
-def integrate(kind: str, torque, state0, t_end: float, h: float, disturbance=no_disturbance,
-              record: tuple[float, ...] = ()) -> tuple[np.ndarray, dict[float, np.ndarray]]:
+def integrate(
+    kind: str,
+    torque,
+    state0,
+    t_end: float,
+    h: float,
+    disturbance=no_disturbance,
+    record: tuple[float, ...] = (),
+) -> tuple[np.ndarray, dict[float, np.ndarray]]:
     """RK4 a single robot (batch of one) under a constant torque; states at ``record`` times."""
     k = coeffs(kind)
     s = np.asarray(state0, dtype=float).reshape(1, 5)
@@ -77,10 +84,18 @@ def test_printed_coefficients_match_the_paper():
     assert m == pytest.approx(32.0) and inertia == pytest.approx(19.455)
     c = r**2 * mc * a / (2 * b)
     k = coeffs("printed")
-    expected = dict(h_v=0.5 * r**2 * m + p.wheel_inertia,
-                    h_w=0.5 * r**2 * m + r**2 / (2 * b**2) * inertia + p.wheel_inertia,
-                    c_v=b * c, c_w=c / b, d_vv=0.5 * 5.0, d_vw=0.0, d_wv=0.0, d_ww=0.5 * 5.0,
-                    b_v=r / 2, b_w=r / (2 * b))
+    expected = dict(
+        h_v=0.5 * r**2 * m + p.wheel_inertia,
+        h_w=0.5 * r**2 * m + r**2 / (2 * b**2) * inertia + p.wheel_inertia,
+        c_v=b * c,
+        c_w=c / b,
+        d_vv=0.5 * 5.0,
+        d_vw=0.0,
+        d_wv=0.0,
+        d_ww=0.5 * 5.0,
+        b_v=r / 2,
+        b_w=r / (2 * b),
+    )
     for name, val in expected.items():
         assert float(getattr(k, name)) == pytest.approx(val, rel=1e-12, abs=1e-15), name
     # in both readings of eq. (2): v' = 0.205 (tau_r + tau_l) per N m
@@ -149,8 +164,9 @@ def steady_rotation(kind: str, tau: float) -> tuple[float, float]:
     return cv * w * w / dvv, w
 
 
-@pytest.mark.parametrize("kind,tau,t_end,h", [("printed", 50.0, 15.0, 0.005),
-                                              ("physical", 1.0, 120.0, 0.02)])
+@pytest.mark.parametrize(
+    "kind,tau,t_end,h", [("printed", 50.0, 15.0, 0.005), ("physical", 1.0, 120.0, 0.02)]
+)
 def test_opposite_torques_steady_state_with_coupling(kind, tau, t_end, h):
     k = coeffs(kind)
     v_star, w_star = steady_rotation(kind, tau)
@@ -203,8 +219,10 @@ def test_rk4_fourth_order(kind):
 
     x0 = [0.0, 0.0, 0.0, 0.2, 0.1]
     ref, _ = integrate(kind, tau, x0, t_end, h0 / 32, disturbance=dist)
-    errs = [np.abs(integrate(kind, tau, x0, t_end, h, disturbance=dist)[0] - ref).max()
-            for h in (h0, h0 / 2, h0 / 4)]
+    errs = [
+        np.abs(integrate(kind, tau, x0, t_end, h, disturbance=dist)[0] - ref).max()
+        for h in (h0, h0 / 2, h0 / 4)
+    ]
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
     for r in ratios:
         assert 12.0 < r < 20.0, (errs, ratios)
@@ -215,8 +233,9 @@ def test_centre_of_mass_velocity_eq1(rng):
     """CoM velocity = v [cos, sin] + a w [-sin, cos]; the rear-axle point has no lateral
     velocity (the nonholonomic constraint) and moves at v along the heading."""
     k = coeffs("printed")
-    states = np.column_stack([rng.normal(size=(50, 2)), rng.uniform(-np.pi, np.pi, 50),
-                              rng.normal(size=(50, 2))])
+    states = np.column_stack(
+        [rng.normal(size=(50, 2)), rng.uniform(-np.pi, np.pi, 50), rng.normal(size=(50, 2))]
+    )
     d = follower_derivative(states, rng.normal(size=(50, 2)), np.zeros((50, 2)), k, A)
     th, v, w = states[:, 2], states[:, 3], states[:, 4]
     np.testing.assert_allclose(d[:, 0], v * np.cos(th) - A * w * np.sin(th), rtol=1e-14)
@@ -249,8 +268,9 @@ def test_rear_axle_point_has_no_lateral_slip_along_trajectory():
     th = rear[1:-1, 2]
     lateral = -vel[:, 0] * np.sin(th) + vel[:, 1] * np.cos(th)
     assert np.abs(lateral).max() < 1e-6
-    np.testing.assert_allclose(vel[:, 0] * np.cos(th) + vel[:, 1] * np.sin(th), rear[1:-1, 3],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        vel[:, 0] * np.cos(th) + vel[:, 1] * np.sin(th), rear[1:-1, 3], atol=1e-5
+    )
     assert np.abs(np.diff(th)).max() > 0  # it did turn
 
 
@@ -276,11 +296,22 @@ def test_eq5_relative_rates_along_simulated_trajectory():
     """Numerically differentiate d_ij and psi_ij along an env trajectory (1 ms steps, a
     turning leader, a follower-follower edge) and compare with geometry.relative_rates."""
     h = 0.001
-    cfg = quiet(**{"sim.physics_dt": h, "sim.controller_dt": h, "sim.env_dt": h,
-                   "sim.duration": 1.0, "action.mode": "torque", "leader.kind": "sinusoid",
-                   "leader.turn_rate": 0.8, "leader.period": 2.0, "leader.ramp_time": 0.2,
-                   "initial.bearing_offset": 0.3, "initial.heading_offset": 0.4,
-                   "initial.distance_offset": 0.3})
+    cfg = quiet(
+        **{
+            "sim.physics_dt": h,
+            "sim.controller_dt": h,
+            "sim.env_dt": h,
+            "sim.duration": 1.0,
+            "action.mode": "torque",
+            "leader.kind": "sinusoid",
+            "leader.turn_rate": 0.8,
+            "leader.period": 2.0,
+            "leader.ramp_time": 0.2,
+            "initial.bearing_offset": 0.3,
+            "initial.heading_offset": 0.4,
+            "initial.distance_offset": 0.3,
+        }
+    )
     sim = FormationSim(cfg, batch_size=2, controller=None)
     sim.reset([1, 2])
     parents = sim.parents
@@ -290,13 +321,25 @@ def test_eq5_relative_rates_along_simulated_trajectory():
         lp, fp = poses[:, parents], poses[:, 1:]
         d, psi = distance_bearing(lp, fp, A)
         theta_ij = wrap_angle(lp[..., 2] - fp[..., 2])
-        rates.append(relative_rates(d, psi, theta_ij, vel[:, 1:, 0], vel[:, 1:, 1],
-                                    vel[:, parents, 0], vel[:, parents, 1], A))
+        rates.append(
+            relative_rates(
+                d,
+                psi,
+                theta_ij,
+                vel[:, 1:, 0],
+                vel[:, 1:, 1],
+                vel[:, parents, 0],
+                vel[:, parents, 1],
+                A,
+            )
+        )
         d_hist.append(d)
         p_hist.append(psi)
         t = n * h
-        action = np.stack([0.3 + 0.2 * np.sin(7 * t + np.arange(3)),
-                           0.3 + 0.2 * np.cos(5 * t + np.arange(3))], axis=-1)
+        action = np.stack(
+            [0.3 + 0.2 * np.sin(7 * t + np.arange(3)), 0.3 + 0.2 * np.cos(5 * t + np.arange(3))],
+            axis=-1,
+        )
         sim.step(np.broadcast_to(action, (2, 3, 2)))
     d_hist, p_hist = np.array(d_hist), np.unwrap(np.array(p_hist), axis=0)
     d_dot = np.array([r[0] for r in rates])
@@ -349,8 +392,15 @@ class Recorder:
 
 
 def test_inner_loop_period_and_residual_composition():
-    cfg = quiet(**{"sim.physics_dt": 0.005, "sim.controller_dt": 0.02, "sim.env_dt": 0.1,
-                   "action.residual_scale": 0.5, "action.torque_limit": 10.0})
+    cfg = quiet(
+        **{
+            "sim.physics_dt": 0.005,
+            "sim.controller_dt": 0.02,
+            "sim.env_dt": 0.1,
+            "action.residual_scale": 0.5,
+            "action.torque_limit": 10.0,
+        }
+    )
     ctl = Recorder()
     sim = FormationSim(cfg, controller=ctl)
     sim.reset([0])
@@ -358,8 +408,7 @@ def test_inner_loop_period_and_residual_composition():
     a[0, :, 0] = 0.4
     sim.step(a)
     # 20 sub-steps, a tick every 4: at t = 0, 0.02, ..., 0.08, each with dt = controller_dt
-    np.testing.assert_allclose([c[0] for c in ctl.calls], [0.0, 0.02, 0.04, 0.06, 0.08],
-                               atol=1e-12)
+    np.testing.assert_allclose([c[0] for c in ctl.calls], [0.0, 0.02, 0.04, 0.06, 0.08], atol=1e-12)
     assert all(c[1] == 0.02 for c in ctl.calls)
     # commanded = inner (5 at the last tick) + residual_scale * tau_max * a, held all step
     np.testing.assert_array_equal(sim.state.inner_torque[0], np.full((3, 2), 5.0))
@@ -371,9 +420,16 @@ def test_inner_loop_period_and_residual_composition():
 
 
 def test_saturation_clips_the_sum():
-    cfg = quiet(**{"sim.physics_dt": 0.005, "sim.controller_dt": 0.005, "sim.env_dt": 0.05,
-                   "action.residual_scale": 1.0, "action.torque_limit": 6.0,
-                   "action.saturate": True})
+    cfg = quiet(
+        **{
+            "sim.physics_dt": 0.005,
+            "sim.controller_dt": 0.005,
+            "sim.env_dt": 0.05,
+            "action.residual_scale": 1.0,
+            "action.torque_limit": 6.0,
+            "action.saturate": True,
+        }
+    )
     sim = FormationSim(cfg, controller=Recorder())
     sim.reset([0])
     sim.step(np.full((1, 3, 2), -0.5))  # inner 10 at the last tick, residual -3 -> 7 -> 6

@@ -18,19 +18,35 @@ from training.policies import PolicySpec
 from training.replica import Replicator
 
 TASK = "obstacles-simultaneous"
-FIELDS = ("observation", "distance_error", "bearing_error", "collision", "obstacle_collision",
-          "connected", "obstacle_clearance", "reward", "cost")
+FIELDS = (
+    "observation",
+    "distance_error",
+    "bearing_error",
+    "collision",
+    "obstacle_collision",
+    "connected",
+    "obstacle_clearance",
+    "reward",
+    "cost",
+)
 SMALL = dict(horizon=10, candidates=6, iterations=2, replan_every=5, knot_every=5, elites=2)
 
 
 def _cfg(duration: float = 2.0, **overrides):
-    return get_task(TASK).config(**{"action.mode": "reference", "sim.duration": duration,
-                                    **overrides})
+    return get_task(TASK).config(
+        **{"action.mode": "reference", "sim.duration": duration, **overrides}
+    )
 
 
-@pytest.mark.parametrize("method,batch,size,fast", [
-    ("walk", 3, 4, "auto"), ("walk", 4, 4, "auto"), ("walk", 2, 3, False),
-    ("state_io", 3, 2, "auto")])
+@pytest.mark.parametrize(
+    "method,batch,size,fast",
+    [
+        ("walk", 3, 4, "auto"),
+        ("walk", 4, 4, "auto"),
+        ("walk", 2, 3, False),
+        ("state_io", 3, 2, "auto"),
+    ],
+)
 def test_replica_steps_bit_for_bit(method, batch, size, fast):
     cfg = _cfg()
     f = cfg.num_followers
@@ -121,9 +137,16 @@ def test_best_plan_never_above_zero_plan():
 
 
 def test_a_seed_policy_starts_the_search_and_is_never_beaten_by_the_score(tmp_path):
-    rung = {"kind": "constant-offset", "action_mode": "reference", "controller": "ppc",
-            "distance": 0.0, "spread": 1.0, "outward": 0.0, "stagger": 0.0,
-            "scenario_overrides": {"action.reference_distance_rate": 0.1}}
+    rung = {
+        "kind": "constant-offset",
+        "action_mode": "reference",
+        "controller": "ppc",
+        "distance": 0.0,
+        "spread": 1.0,
+        "outward": 0.0,
+        "stagger": 0.0,
+        "scenario_overrides": {"action.reference_distance_rate": 0.1},
+    }
     path = tmp_path / "rung.json"
     path.write_text(json.dumps(rung))
     cfg = _cfg(1.0, **{"action.reference_distance_rate": 0.1})
@@ -140,8 +163,15 @@ def test_a_seed_policy_starts_the_search_and_is_never_beaten_by_the_score(tmp_pa
         assert np.all(log["best"] <= np.minimum(log["zero"], log["seed"]))
         for _ in range(settings.replan_every):
             sim.step(planner.act())
-    res = evaluate_planner(TASK, 1, 3, overrides={"sim.duration": 0.5}, batch_size=1,
-                           seed_policy=str(path), **{**SMALL, "candidates": 4})
+    res = evaluate_planner(
+        TASK,
+        1,
+        3,
+        overrides={"sim.duration": 0.5},
+        batch_size=1,
+        seed_policy=str(path),
+        **{**SMALL, "candidates": 4},
+    )
     assert res["policy_scenario_overrides"] == rung["scenario_overrides"]
     with pytest.raises(ValueError, match="candidates"):
         PlannerSettings(**{**SMALL, "candidates": 3}, seed_policy=str(path))
@@ -151,11 +181,23 @@ def test_a_seed_policy_starts_the_search_and_is_never_beaten_by_the_score(tmp_pa
 
 def test_zero_only_planner_is_the_ppc():
     overrides = {"sim.duration": 1.5}
-    res = evaluate_planner(TASK, 2, 7, overrides=overrides, batch_size=2, init_std=0.0,
-                           min_std=0.0, **{**SMALL, "candidates": 3})
+    res = evaluate_planner(
+        TASK,
+        2,
+        7,
+        overrides=overrides,
+        batch_size=2,
+        init_std=0.0,
+        min_std=0.0,
+        **{**SMALL, "candidates": 3},
+    )
     cfg = get_task(TASK).config(**overrides)
-    ref = evaluate(PolicySpec(label="ppc", action_mode="reference", controller="ppc"),
-                   cfg.replace(**{"action.mode": "reference"}), 2, 7)
+    ref = evaluate(
+        PolicySpec(label="ppc", action_mode="reference", controller="ppc"),
+        cfg.replace(**{"action.mode": "reference"}),
+        2,
+        7,
+    )
     assert res["per_episode"] == ref["per_episode"]
     assert res["per_episode"] == evaluate("ppc", cfg, 2, 7)["per_episode"]  # residual mode
     assert res["policy"] == "privileged-planner" and res["privileged"] is True

@@ -24,16 +24,34 @@ from formation_env.presets import get_preset
 pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba missing or switched off")
 
 TOL = 1e-9
-STATE = ("elapsed", "bearing_filtered", "heading_error", "effectiveness_estimate",
-         "bias_estimate", "max_abs_z", "start_width", "distance_start", "avoid_range")
+STATE = (
+    "elapsed",
+    "bearing_filtered",
+    "heading_error",
+    "effectiveness_estimate",
+    "bias_estimate",
+    "max_abs_z",
+    "start_width",
+    "distance_start",
+    "avoid_range",
+)
 A = 0.3  # axle offset [m]
 
 
 def _context(f: int = 2) -> ControllerContext:
-    return ControllerContext(num_followers=f, parents=tuple(range(f)), axle_offset=A,
-                             wheel_radius=0.1, half_track=0.25, nominal_mass=10.0,
-                             nominal_inertia=5.0, collision_radius=0.5, comm_range=5.0,
-                             torque_limit=20.0, control_period=0.01)
+    return ControllerContext(
+        num_followers=f,
+        parents=tuple(range(f)),
+        axle_offset=A,
+        wheel_radius=0.1,
+        half_track=0.25,
+        nominal_mass=10.0,
+        nominal_inertia=5.0,
+        collision_radius=0.5,
+        comm_range=5.0,
+        torque_limit=20.0,
+        control_period=0.01,
+    )
 
 
 def _close(a: Any, b: Any, what: str) -> float:
@@ -49,8 +67,9 @@ def _close(a: Any, b: Any, what: str) -> float:
     return err
 
 
-def _compare(ref: PPCController, fast: PPCController, t_ref: np.ndarray, t_fast: np.ndarray,
-             what: str) -> float:
+def _compare(
+    ref: PPCController, fast: PPCController, t_ref: np.ndarray, t_fast: np.ndarray, what: str
+) -> float:
     err = _close(t_ref, t_fast, f"{what} torque")
     for name in STATE:
         err = max(err, _close(getattr(ref, name), getattr(fast, name), f"{what} {name}"))
@@ -68,20 +87,36 @@ def _compare(ref: PPCController, fast: PPCController, t_ref: np.ndarray, t_fast:
 def _random_scene(rng: np.random.Generator, b: int, f: int, k: int) -> Any:
     """Followers at random offsets from their leaders, obstacles scattered around them (some
     in range of the initiation distance R_a, some straddling the leader), random relay."""
-    leader = np.stack([rng.uniform(-2, 2, (b, f)), rng.uniform(-2, 2, (b, f)),
-                       rng.uniform(-np.pi, np.pi, (b, f))], axis=-1)
-    follower = follower_at(leader, rng.uniform(1.0, 4.8, (b, f)),
-                           rng.uniform(-np.pi, np.pi, (b, f)), rng.uniform(-np.pi, np.pi, (b, f)), A)
+    leader = np.stack(
+        [
+            rng.uniform(-2, 2, (b, f)),
+            rng.uniform(-2, 2, (b, f)),
+            rng.uniform(-np.pi, np.pi, (b, f)),
+        ],
+        axis=-1,
+    )
+    follower = follower_at(
+        leader,
+        rng.uniform(1.0, 4.8, (b, f)),
+        rng.uniform(-np.pi, np.pi, (b, f)),
+        rng.uniform(-np.pi, np.pi, (b, f)),
+        A,
+    )
     centre = follower[:, :1, :2] + rng.uniform(-3.0, 3.0, (b, k, 2))
     if k > 1:  # an exact copy: two obstacles at the same distance (the argmin tie)
         centre[:, 1] = centre[:, 0]
     obstacles = np.concatenate([centre, rng.uniform(0.2, 1.0, (b, k, 1))], axis=-1)
     return sensing_from_world(
-        leader, follower, axle_offset=A, desired_distance=rng.uniform(2.0, 3.5, (b, f)),
+        leader,
+        follower,
+        axle_offset=A,
+        desired_distance=rng.uniform(2.0, 3.5, (b, f)),
         desired_bearing=rng.uniform(-np.pi, np.pi, (b, f)),
         follower_velocity=rng.normal(0.0, 0.8, (b, f, 2)),
-        leader_velocity=rng.normal(0.0, 0.8, (b, f, 2)), obstacles=obstacles,
-        relay=bool(rng.random() < 0.7))
+        leader_velocity=rng.normal(0.0, 0.8, (b, f, 2)),
+        obstacles=obstacles,
+        relay=bool(rng.random() < 0.7),
+    )
 
 
 CASES = [
@@ -142,8 +177,11 @@ def test_closed_loop_compiled_controller_matches_numpy(preset: str) -> None:
     active = 0
     for step in range(400):
         out = [sim.step(zero) for sim in sims]
-        err = _close(sims[0].state.followers, sims[1].state.followers,  # type: ignore[union-attr]
-                     f"{preset} step {step} followers")
+        err = _close(
+            sims[0].state.followers,
+            sims[1].state.followers,  # type: ignore[union-attr]
+            f"{preset} step {step} followers",
+        )
         assert err <= TOL
         _close(out[0].reward, out[1].reward, "reward")
         assert np.array_equal(out[0].funnel_violation, out[1].funnel_violation)
@@ -152,21 +190,26 @@ def test_closed_loop_compiled_controller_matches_numpy(preset: str) -> None:
         assert active > 0
 
 
-@pytest.mark.parametrize("controller, preset", [("ppc-smooth-start", "obstacles"),
-                                                 ("ppc-deep", "chain-4")])
+@pytest.mark.parametrize(
+    "controller, preset", [("ppc-smooth-start", "obstacles"), ("ppc-deep", "chain-4")]
+)
 def test_closed_loop_compiled_options_match_numpy(controller: str, preset: str) -> None:
     """The options beyond the paper in closed loop, compiled vs numpy, 5.5 simulated
     seconds (through the smooth start) on 2 episodes: the same trajectory to rounding."""
     cfg = get_preset(preset, **{"sim.duration": 5.5})
-    sims = [FormationSim(cfg, batch_size=2, controller=controller, fast=fast)
-            for fast in (False, True)]
+    sims = [
+        FormationSim(cfg, batch_size=2, controller=controller, fast=fast) for fast in (False, True)
+    ]
     for sim in sims:
         sim.reset([3, 4])
     zero = np.zeros((2, cfg.num_followers, 2))
     for step in range(cfg.sim.max_steps):
         out = [sim.step(zero) for sim in sims]
-        _close(sims[0].state.followers, sims[1].state.followers,  # type: ignore[union-attr]
-               f"{controller} step {step} followers")
+        _close(
+            sims[0].state.followers,
+            sims[1].state.followers,  # type: ignore[union-attr]
+            f"{controller} step {step} followers",
+        )
         assert np.array_equal(out[0].funnel_violation, out[1].funnel_violation)
     for name in STATE + ("start_offset",):
         _close(getattr(sims[0].controller, name), getattr(sims[1].controller, name), name)
@@ -213,16 +256,19 @@ def test_fast_argument_is_checked() -> None:
         PPCController(_context(), fast="yes")  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("preset, overrides", [
-    ("obstacles", {}),
-    ("chain-4", {"controller": "ppc-deep"}),
-    ("faults-heavy", {"action.saturate": True}),
-    ("formation-switch", {"sensing.distance_noise": 0.01, "sensing.message_loss": 0.2}),
-])
+@pytest.mark.parametrize(
+    "preset, overrides",
+    [
+        ("obstacles", {}),
+        ("chain-4", {"controller": "ppc-deep"}),
+        ("faults-heavy", {"action.saturate": True}),
+        ("formation-switch", {"sensing.distance_noise": 0.01, "sensing.message_loss": 0.2}),
+    ],
+)
 def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> None:
-    """FormationSim's fused env step (formation_env.compiled.env_step, one compiled call per env step)
-    against the same compiled pieces called tick by tick from Python: identical episodes,
-    partial resets included."""
+    """FormationSim's fused env step (formation_env.compiled.env_step, one compiled call per
+    env step) against the same compiled pieces called tick by tick from Python: identical
+    episodes, partial resets included."""
     overrides = dict(overrides)
     controller = overrides.pop("controller", "ppc")
     cfg = get_preset(preset, **overrides)
@@ -242,11 +288,25 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
             outs.append(sim.step(action))
         a, b = sims[0].state, sims[1].state
         assert a is not None and b is not None
-        for name in ("followers", "leader_pose", "inner_torque", "commanded_torque",
-                     "applied_torque", "time"):
+        for name in (
+            "followers",
+            "leader_pose",
+            "inner_torque",
+            "commanded_torque",
+            "applied_torque",
+            "time",
+        ):
             assert np.array_equal(getattr(a, name), getattr(b, name)), f"step {k}: {name}"
-        for name in ("observation", "reward", "cost", "connected", "funnel_violation",
-                     "distance_error", "terminated", "truncated"):
+        for name in (
+            "observation",
+            "reward",
+            "cost",
+            "connected",
+            "funnel_violation",
+            "distance_error",
+            "terminated",
+            "truncated",
+        ):
             assert np.array_equal(getattr(outs[0], name), getattr(outs[1], name)), name
         for name in ("distance", "bearing", "heading_diff"):
             assert np.array_equal(getattr(a.held, name), getattr(b.held, name)), name
@@ -258,8 +318,14 @@ def test_fused_env_step_matches_tick_by_tick(preset: str, overrides: dict) -> No
             assert np.array_equal(da[key], db[key]), f"step {k}: diagnostics {key}"
     sa, sb = sims[0].last_sensing, sims[1].last_sensing
     assert sa is not None and sb is not None
-    for field in ("obstacle_distance", "neighbor_distance", "neighbor_bearing", "neighbor_mask",
-                  "leader_message", "distance"):  # the fused step's record is complete
+    for field in (
+        "obstacle_distance",
+        "neighbor_distance",
+        "neighbor_bearing",
+        "neighbor_mask",
+        "leader_message",
+        "distance",
+    ):  # the fused step's record is complete
         assert np.array_equal(getattr(sa, field), getattr(sb, field)), field
 
 

@@ -18,8 +18,12 @@ from formation_env import registry
 from formation_env.core import FormationSim
 from formation_env.presets import chain, get_preset, wedge
 
-OFF = {"distance_normalisation": "paper", "start_blend_time": 0.0,
-       "start_blend_per_level": 0.0, "depth_relax": 0.0}
+OFF = {
+    "distance_normalisation": "paper",
+    "start_blend_time": 0.0,
+    "start_blend_per_level": 0.0,
+    "depth_relax": 0.0,
+}
 
 
 def test_defaults_are_off():
@@ -27,11 +31,17 @@ def test_defaults_are_off():
     assert all(getattr(c, k) == v for k, v in OFF.items())
 
 
-@pytest.mark.parametrize("field, value", [("distance_normalisation", "middle"),
-                                          ("start_blend_time", -1.0), ("depth_relax", -0.5),
-                                          ("start_blend_time", float("nan")),
-                                          ("start_blend_per_level", -1.0),
-                                          ("start_blend_per_level", 1.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("distance_normalisation", "middle"),
+        ("start_blend_time", -1.0),
+        ("depth_relax", -0.5),
+        ("start_blend_time", float("nan")),
+        ("start_blend_per_level", -1.0),
+        ("start_blend_per_level", 1.0),
+    ],
+)
 def test_option_validation_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):  # a per-level blend needs a blend
         PPCConfig(**{field: value})

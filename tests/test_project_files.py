@@ -11,8 +11,10 @@ import yaml
 import formation_env
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ("Connectivity and Obstacle Avoidance Method for Formation Tracking with Uncertain "
-         "Multiple Nonholonomic Mobile Robots with Unknown Faults")
+PAPER = (
+    "Connectivity and Obstacle Avoidance Method for Formation Tracking with Uncertain "
+    "Multiple Nonholonomic Mobile Robots with Unknown Faults"
+)
 
 
 def test_citation_file():

@@ -19,8 +19,16 @@ from formation_env.core import FormationSim, controller_context
 from formation_env.observation import base_size, observation_size
 from formation_env.reference import offset_bounds, offset_path, target_offsets
 
-INNER = ("ppc", "ppc-nonadaptive", "ppc-own", "classical", "potential-field", "ppc-safe",
-         "ppc-own-safe", "classical-safe")
+INNER = (
+    "ppc",
+    "ppc-nonadaptive",
+    "ppc-own",
+    "classical",
+    "potential-field",
+    "ppc-safe",
+    "ppc-own-safe",
+    "classical-safe",
+)
 PATHS = [False] + ([True] if jit.AVAILABLE else [])
 
 
@@ -45,10 +53,10 @@ def test_zero_action_reproduces_the_inner_controller_bit_for_bit(controller, fas
     cfg = base.replace(**{"action.mode": "reference"})
     sim, obs, out = _run(cfg, controller, zeros, fast=fast)
     n = base_size(cfg)
-    for o_ref, o in zip(ref_obs, obs):
+    for o_ref, o in zip(ref_obs, obs, strict=True):
         np.testing.assert_array_equal(o[..., :n], o_ref)
         np.testing.assert_array_equal(o[..., n:], 0.0)  # the offsets stay zero
-    for a, b in zip(ref_out, out):
+    for a, b in zip(ref_out, out, strict=True):
         for name in ("reward", "distance_error", "bearing_error", "cost", "funnel_violation"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     ref, got = state_arrays(ref_sim), state_arrays(sim)
@@ -65,8 +73,9 @@ def test_linear_residual_hold_with_zero_action_is_the_held_residual():
 
 # ------------------------------------------------------------------ bounds and the rate limit
 def test_offset_band_keeps_the_shaped_reference_inside_the_ranges():
-    cfg = get_preset("formation-switch", **{"action.mode": "reference",
-                                            "action.reference_distance": 5.0})
+    cfg = get_preset(
+        "formation-switch", **{"action.mode": "reference", "action.reference_distance": 5.0}
+    )
     lower, upper = offset_bounds(cfg)
     f = cfg.formation
     r_m, d_max = cfg.sensing.collision_radius, cfg.sensing.comm_range
@@ -128,9 +137,17 @@ class OffsetRecorder:
         self.seen.clear()
 
     def step(self, sensing, dt):
-        self.seen.append(np.stack([sensing.distance_offset, sensing.bearing_offset,
-                                   sensing.distance_offset_rate,
-                                   sensing.bearing_offset_rate], axis=-1).copy())
+        self.seen.append(
+            np.stack(
+                [
+                    sensing.distance_offset,
+                    sensing.bearing_offset,
+                    sensing.distance_offset_rate,
+                    sensing.bearing_offset_rate,
+                ],
+                axis=-1,
+            ).copy()
+        )
         return np.zeros(sensing.distance.shape + (2,))
 
 
@@ -155,8 +172,7 @@ def test_controller_sees_the_rate_limited_offsets_at_every_tick():
     np.testing.assert_allclose(sim.state.reference_offset[0, :, 0], end, atol=1e-12)
     # the observation carries the offsets, normalised by their maxima
     n = base_size(cfg)
-    np.testing.assert_allclose(out.observation[0, :, n], end / act.reference_distance,
-                               rtol=1e-6)
+    np.testing.assert_allclose(out.observation[0, :, n], end / act.reference_distance, rtol=1e-6)
     # a reset zeroes them
     sim.reset([1])
     assert np.all(sim.state.reference_offset == 0.0)
@@ -169,10 +185,11 @@ def test_fused_and_tick_by_tick_paths_agree_with_random_offsets():
     actions = [rng.uniform(-1, 1, (2, 3, 2)) for _ in range(cfg.sim.max_steps)]
     fused_sim, fused_obs, _ = _run(cfg, "ppc", actions, fast=True)
     numpy_sim, numpy_obs, _ = _run(cfg, "ppc", actions, fast=False)
-    for a, b in zip(fused_obs, numpy_obs):
+    for a, b in zip(fused_obs, numpy_obs, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-5)
-    np.testing.assert_array_equal(fused_sim.state.reference_offset,
-                                  numpy_sim.state.reference_offset)
+    np.testing.assert_array_equal(
+        fused_sim.state.reference_offset, numpy_sim.state.reference_offset
+    )
     np.testing.assert_allclose(fused_sim.state.followers, numpy_sim.state.followers, atol=1e-9)
 
 
@@ -190,9 +207,14 @@ def test_a_distance_offset_moves_the_formation(controller):
 
 def test_ppc_adds_the_bearing_offset_after_its_obstacle_rule():
     ctx = controller_context(get_preset("obstacle-behind"))
-    s = sensing_from_world([[[0.0, 0.0, 0.0]]], [[[-3.3, 0.0, 0.0]]],
-                           axle_offset=ctx.axle_offset, desired_distance=3.0,
-                           desired_bearing=0.0, obstacles=[[[-4.3, 1.2, 0.5]]])
+    s = sensing_from_world(
+        [[[0.0, 0.0, 0.0]]],
+        [[[-3.3, 0.0, 0.0]]],
+        axle_offset=ctx.axle_offset,
+        desired_distance=3.0,
+        desired_bearing=0.0,
+        obstacles=[[[-4.3, 1.2, 0.5]]],
+    )
     off = 0.3
     shaped = dataclasses.replace(s, bearing_offset=np.full((1, 1), off))
     ctx = dataclasses.replace(ctx, num_followers=1, parents=(0,))
@@ -221,8 +243,7 @@ def test_funnels_stay_valid_on_a_full_step_of_the_offsets():
             a[:] = 0.0 if t < 160 else (pattern if t < 400 else -np.asarray(pattern))
             sim.step(a)
             largest = np.maximum(largest, np.abs(sim.state.reference_offset).max(axis=(0, 1)))
-        assert not sim.controller.funnel_violation.any(), (pattern,
-                                                           sim.controller.max_abs_z.max())
+        assert not sim.controller.funnel_violation.any(), (pattern, sim.controller.max_abs_z.max())
         assert not sim.state.stats.ever_disconnected.any()
         assert np.all(largest > 0.5), largest  # the steps were taken on both channels
 
@@ -241,7 +262,7 @@ def test_relative_reward_is_zero_for_the_zero_action_and_the_difference_otherwis
     _, _, plain = _run(cfg, "ppc", actions)
     _, _, twin = _run(cfg, "ppc", zeros)
     _, _, got = _run(rel, "ppc", actions)
-    for p, t, g in zip(plain, twin, got):
+    for p, t, g in zip(plain, twin, got, strict=True):
         np.testing.assert_array_equal(g.reward, p.reward - t.reward)
         np.testing.assert_array_equal(g.cost, p.cost)  # costs stay the policy's own
     assert any(np.abs(g.reward).max() > 0 for g in got)
@@ -259,29 +280,33 @@ def test_cost_weight_subtracts_the_cost():
     actions = [rng.uniform(-1, 1, (2, 3, 2)) for _ in range(10)]
     _, _, plain = _run(cfg, "ppc", actions)
     _, _, got = _run(pen, "ppc", actions)
-    for p, g in zip(plain, got):
+    for p, g in zip(plain, got, strict=True):
         np.testing.assert_array_equal(g.reward, p.reward - 2.0 * p.cost)
 
 
 # ------------------------------------------------------------------ observation features
 def test_optional_observation_features():
-    cfg = short("obstacles-simultaneous", **{"observation.neighbors": True,
-                                             "observation.controller_state": True,
-                                             "action.mode": "reference"})
+    cfg = short(
+        "obstacles-simultaneous",
+        **{
+            "observation.neighbors": True,
+            "observation.controller_state": True,
+            "action.mode": "reference",
+        },
+    )
     sim = FormationSim(cfg, 2, "ppc")
     assert sim.obs_size == observation_size(cfg, 14) == base_size(cfg) + 4 * 3 + 2 + 14
     obs = sim.reset([0, 1])
     s = sim.last_sensing
     n = base_size(cfg)
-    nb = obs[..., n:n + 12].reshape(2, 3, 3, 4)
+    nb = obs[..., n : n + 12].reshape(2, 3, 3, 4)
     np.testing.assert_array_equal(nb[..., 0], s.neighbor_mask)
-    np.testing.assert_allclose(nb[..., 1], s.neighbor_distance / cfg.sensing.comm_range,
-                               rtol=1e-6)
-    feats = obs[..., n + 14:]
+    np.testing.assert_allclose(nb[..., 1], s.neighbor_distance / cfg.sensing.comm_range, rtol=1e-6)
+    feats = obs[..., n + 14 :]
     np.testing.assert_array_equal(feats[..., :10], 0.0)  # before the first tick
     np.testing.assert_array_equal(feats[..., 10:12], 1.0)  # rho_hat starts at 1
     out = sim.step(np.zeros((2, 3, 2)))
-    feats = out.observation[..., n + 14:]
+    feats = out.observation[..., n + 14 :]
     diag = sim.controller.diagnostics()
     np.testing.assert_allclose(feats[..., :5], diag["z"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(feats[..., 5:10], diag["width"], rtol=1e-5)
@@ -298,14 +323,21 @@ def test_controller_state_needs_a_controller_with_features():
 
 # ------------------------------------------------------------------ increment commands
 def test_increment_command_integrates_the_action_within_the_band():
-    cfg = quiet(**{"action.mode": "reference", "action.reference_command": "increment",
-                   "action.reference_distance": 0.02})
+    cfg = quiet(
+        **{
+            "action.mode": "reference",
+            "action.reference_command": "increment",
+            "action.reference_distance": 0.02,
+        }
+    )
     sim = FormationSim(cfg, controller=OffsetRecorder())
     n = base_size(cfg)
     assert sim.obs_size == n + 4  # offsets and commanded offsets
     sim.reset([0])
-    steps = np.array([cfg.action.reference_distance_rate, cfg.action.reference_bearing_rate]) \
+    steps = (
+        np.array([cfg.action.reference_distance_rate, cfg.action.reference_bearing_rate])
         * cfg.sim.env_dt
+    )
     a = np.zeros((1, 3, 2))
     a[0, :, 0], a[0, :, 1] = 1.0, -0.5
     for k in range(1, 11):  # the distance command reaches the band's edge at k = 8
@@ -326,10 +358,9 @@ def test_increment_command_zero_action_is_the_inner_controller(fast):
     ref_sim, _, ref_out = _run(base, "ppc", zeros, fast=fast)
     cfg = base.replace(**{"action.mode": "reference", "action.reference_command": "increment"})
     sim, _, out = _run(cfg, "ppc", zeros, fast=fast)
-    for a, b in zip(ref_out, out):
+    for a, b in zip(ref_out, out, strict=True):
         np.testing.assert_array_equal(a.reward, b.reward)
-    np.testing.assert_array_equal(ref_sim.require_state().followers,
-                                  sim.require_state().followers)
+    np.testing.assert_array_equal(ref_sim.require_state().followers, sim.require_state().followers)
 
 
 @pytest.mark.parametrize("fast", PATHS)
@@ -340,29 +371,43 @@ def test_reference_start_with_zero_increments_is_the_constant_offset(fast):
     base = short("faults-heavy", **{"sim.duration": 2.0, "action.mode": "reference"})
     const = np.broadcast_to(np.asarray(start), (2, 3, 2))
     _, _, offset_out = _run(base, "ppc", [const] * base.sim.max_steps, fast=fast)
-    cfg = base.replace(**{"action.reference_command": "increment",
-                          "action.reference_start": [list(p) for p in start]})
+    cfg = base.replace(
+        **{
+            "action.reference_command": "increment",
+            "action.reference_start": [list(p) for p in start],
+        }
+    )
     zeros = [np.zeros((2, 3, 2))] * base.sim.max_steps
     sim, _, out = _run(cfg, "ppc", zeros, fast=fast)
     lower, upper = offset_bounds(cfg)
-    np.testing.assert_array_equal(sim.require_state().reference_target[0],
-                                  target_offsets(const[0], lower, upper))
-    for a, b in zip(offset_out, out):
+    np.testing.assert_array_equal(
+        sim.require_state().reference_target[0], target_offsets(const[0], lower, upper)
+    )
+    for a, b in zip(offset_out, out, strict=True):
         np.testing.assert_array_equal(a.reward, b.reward)
         np.testing.assert_array_equal(a.distance, b.distance)
         np.testing.assert_array_equal(a.bearing, b.bearing)
     assert np.abs(out[-1].distance_error).max() > 0.05  # the offset did move the formation
 
 
-@pytest.mark.parametrize("bad,needle", [
-    ({"action.reference_start": [[0.1, 0.0]] * 3}, "increment"),  # offset command
-    ({"action.reference_command": "increment", "action.reference_start": [[0.1, 0.0]] * 2},
-     "one pair per follower"),
-    ({"action.reference_command": "increment", "action.reference_start": [[1.5, 0.0]] * 3},
-     "in [-1, 1]"),
-    ({"action.reference_command": "increment", "action.reference_start": [[0.1]] * 3},
-     "in [-1, 1]"),
-])
+@pytest.mark.parametrize(
+    "bad,needle",
+    [
+        ({"action.reference_start": [[0.1, 0.0]] * 3}, "increment"),  # offset command
+        (
+            {"action.reference_command": "increment", "action.reference_start": [[0.1, 0.0]] * 2},
+            "one pair per follower",
+        ),
+        (
+            {"action.reference_command": "increment", "action.reference_start": [[1.5, 0.0]] * 3},
+            "in [-1, 1]",
+        ),
+        (
+            {"action.reference_command": "increment", "action.reference_start": [[0.1]] * 3},
+            "in [-1, 1]",
+        ),
+    ],
+)
 def test_bad_reference_starts_name_the_field(bad, needle):
     with pytest.raises(ValueError, match="action.reference_start") as e:
         get_preset("default").replace(**{"action.mode": "reference", **bad})

@@ -63,7 +63,7 @@ def test_overlapping_strokes_of_one_path_do_not_darken_twice():
     once.polyline(np.array([[2.0, 6.0], [14.0, 6.0]]), 1.0, "k", alpha=0.5)
     end = int(fr.to_px(np.array([14.0, 6.0]))[0])  # the turn: samples fall elsewhere there
     diff = np.abs(fr.plot.astype(int) - once.plot.astype(int))
-    assert diff[:, :end - 2].max() <= 1 and diff.max() <= 8
+    assert diff[:, : end - 2].max() <= 1 and diff.max() <= 8
     assert fr.plot.min() >= 127  # alpha 0.5 black on white, never darker
 
 
@@ -84,11 +84,11 @@ def test_image_has_frame_ticks_labels_and_title():
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8
     L, T, W, H = fr.left, fr.top, fr.width, fr.height
     dark = img.mean(axis=-1) < 128
-    assert dark[T - 1, L:L + W].all() and dark[T + H, L:L + W].all()  # the frame
-    assert dark[T + H + 5:T + H + 30, L:L + W].sum() > 100  # x tick labels
-    assert dark[T:T + H, :L - 8].sum() > 100  # y tick labels and label
-    assert dark[:T - 2, L:L + W].sum() > 50  # title
-    assert not dark[T + 2:T + H - 2, L + 2:L + W - 2].any()  # empty plot area
+    assert dark[T - 1, L : L + W].all() and dark[T + H, L : L + W].all()  # the frame
+    assert dark[T + H + 5 : T + H + 30, L : L + W].sum() > 100  # x tick labels
+    assert dark[T : T + H, : L - 8].sum() > 100  # y tick labels and label
+    assert dark[: T - 2, L : L + W].sum() > 50  # title
+    assert not dark[T + 2 : T + H - 2, L + 2 : L + W - 2].any()  # empty plot area
     # the same axes again: the chrome is reused, the result identical
     assert np.array_equal(fr.image("title t = 1.00 s", "x [m]", "y [m]"), img)
     alpha, descent = text_bitmap("x [m]", 10.0, 80.0)
@@ -168,8 +168,12 @@ def test_growing_paths_reveal_incrementally_what_a_full_draw_shows():
     from formation_env.raster import GrowingPaths
 
     t = np.linspace(0.0, 2.0 * np.pi, 120)
-    paths = np.stack([np.stack([8 + 5 * np.cos(t), 6 + 4 * np.sin(2 * t)], -1),  # crosses itself
-                      np.stack([2 + 0.1 * np.arange(120), 6 + 0 * t], -1)])
+    paths = np.stack(
+        [
+            np.stack([8 + 5 * np.cos(t), 6 + 4 * np.sin(2 * t)], -1),  # crosses itself
+            np.stack([2 + 0.1 * np.arange(120), 6 + 0 * t], -1),
+        ]
+    )
     paths[1, 40:60] = paths[1, 40]  # standing still for a while
     colors = ("tab:blue", "tab:orange")
 
@@ -186,7 +190,7 @@ def test_growing_paths_reveal_incrementally_what_a_full_draw_shows():
     assert np.array_equal(fr.snapshot(), direct.snapshot())  # incremental == at once
     full = fresh()
     full.disc((8.0, 6.0), 1.0, "0.35")
-    for path, c in zip(paths, colors):
+    for path, c in zip(paths, colors, strict=True):
         full.polyline(path[:120], 0.9, c, alpha=0.7)
     diff = np.abs(fr.snapshot().astype(int) - full.snapshot().astype(int))
     assert diff.max() <= 40 and diff.mean() < 0.2  # the same strokes, sampled differently

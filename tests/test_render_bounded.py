@@ -10,19 +10,21 @@ import textwrap
 import numpy as np
 import pytest
 
-from formation_env.raster import _ring_pixels  # noqa: PLC2701 (same package's tests)
+from formation_env.raster_coverage import ring_pixels
 
 
 @pytest.mark.parametrize("dash", [None, (3.7, 1.6)])
 def test_a_windowed_ring_is_the_ring_cut_to_the_window(dash):
     cx, cy, r, w = 150.3, -40.8, 180.0, 2.5
-    rows, cols, cover = _ring_pixels(cx, cy, r, w, dash)
+    rows, cols, cover = ring_pixels(cx, cy, r, w, dash)
     window = (0, 200, 0, 240)
     inside = (rows >= 0) & (rows < 200) & (cols >= 0) & (cols < 240)
-    wr, wc, wcov = _ring_pixels(cx, cy, r, w, dash, window=window)
+    wr, wc, wcov = ring_pixels(cx, cy, r, w, dash, window=window)
     assert inside.sum() > 100
-    want = sorted(zip(rows[inside].tolist(), cols[inside].tolist(), cover[inside].tolist()))
-    got = sorted(zip(wr.tolist(), wc.tolist(), wcov.tolist()))
+    want = sorted(
+        zip(rows[inside].tolist(), cols[inside].tolist(), cover[inside].tolist(), strict=True)
+    )
+    got = sorted(zip(wr.tolist(), wc.tolist(), wcov.tolist(), strict=True))
     assert got == want
 
 
@@ -42,8 +44,9 @@ LIMITED = textwrap.dedent("""
 
 
 def test_huge_sensing_ranges_render_in_bounded_memory():
-    run = subprocess.run([sys.executable, "-c", LIMITED], capture_output=True, text=True,
-                         timeout=120)
+    run = subprocess.run(
+        [sys.executable, "-c", LIMITED], capture_output=True, text=True, timeout=120
+    )
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
 
 

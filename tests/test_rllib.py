@@ -55,8 +55,13 @@ def test_tiny_run_writes_a_checkpoint_sidecar_and_progress(tiny_run: Path) -> No
     ckpt = tiny_run / "checkpoint"
     assert (ckpt / "rllib_checkpoint.json").is_file()
     side = json.loads((tiny_run / "checkpoint.json").read_text())
-    assert side == {"action_mode": "residual", "controller": "ppc", "scenario": "default",
-                    "scenario_overrides": SHORT, "deterministic": True}
+    assert side == {
+        "action_mode": "residual",
+        "controller": "ppc",
+        "scenario": "default",
+        "scenario_overrides": SHORT,
+        "deterministic": True,
+    }
     lines = [json.loads(x) for x in (tiny_run / "progress.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in lines] == [1, 2]
     assert lines[-1]["env_steps"] == 400 and lines[-1]["agent_steps"] == 3 * 400
@@ -64,8 +69,7 @@ def test_tiny_run_writes_a_checkpoint_sidecar_and_progress(tiny_run: Path) -> No
     assert info["backend"] == "rllib" and info["ray"] and info["gymnasium"]
 
 
-def test_formation_eval_loads_the_checkpoint_beside_other_policies(tiny_run: Path,
-                                                                   capsys) -> None:
+def test_formation_eval_loads_the_checkpoint_beside_other_policies(tiny_run: Path, capsys) -> None:
     from training.cli import main
 
     ckpt = str(tiny_run / "checkpoint")
@@ -76,10 +80,28 @@ def test_formation_eval_loads_the_checkpoint_beside_other_policies(tiny_run: Pat
     assert a.shape == (2, 3, 2) and np.all(np.abs(a) <= 1.0)
     assert np.array_equal(a, spec.act(obs))  # deterministic
     one = evaluate(ckpt, "default", 2, 0, overrides=SHORT)
-    assert json.dumps(jsonable(one)) == json.dumps(jsonable(evaluate(ckpt, "default", 2, 0,
-                                                                     overrides=SHORT)))
-    assert main(["eval", "--policy", ckpt, "--policy", "ppc", "--scenario", "default",
-                 "--episodes", "2", "--set", "sim.duration=2", "--no-progress"]) == 0
+    assert json.dumps(jsonable(one)) == json.dumps(
+        jsonable(evaluate(ckpt, "default", 2, 0, overrides=SHORT))
+    )
+    assert (
+        main(
+            [
+                "eval",
+                "--policy",
+                ckpt,
+                "--policy",
+                "ppc",
+                "--scenario",
+                "default",
+                "--episodes",
+                "2",
+                "--set",
+                "sim.duration=2",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "checkpoint" in capsys.readouterr().out
 
 
@@ -87,13 +109,22 @@ def test_checkpoint_in_a_sweep_equals_formation_eval(tiny_run: Path, tmp_path: P
     from training.sweep import run_sweep, summary_document, sweep_config_from_dict
 
     ckpt = str(tiny_run / "checkpoint")
-    cfg = sweep_config_from_dict({"grid": {"policies": [ckpt], "scenarios": ["default"],
-                                           "overrides": {"short": SHORT}, "episodes": 4,
-                                           "episodes_per_cell": 2}})
+    cfg = sweep_config_from_dict(
+        {
+            "grid": {
+                "policies": [ckpt],
+                "scenarios": ["default"],
+                "overrides": {"short": SHORT},
+                "episodes": 4,
+                "episodes_per_cell": 2,
+            }
+        }
+    )
     outcome = run_sweep(cfg, tmp_path, verbose=False)
     doc = summary_document(cfg, outcome.records)
-    assert json.dumps(doc["results"][0], sort_keys=True) == \
-        json.dumps(jsonable(evaluate(ckpt, "default", 4, 0, overrides=SHORT)), sort_keys=True)
+    assert json.dumps(doc["results"][0], sort_keys=True) == json.dumps(
+        jsonable(evaluate(ckpt, "default", 4, 0, overrides=SHORT)), sort_keys=True
+    )
 
 
 def test_resume_trains_on_from_the_checkpoint(tiny_run: Path, tmp_path: Path) -> None:
@@ -101,8 +132,10 @@ def test_resume_trains_on_from_the_checkpoint(tiny_run: Path, tmp_path: Path) ->
 
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
-    assert train_mod.main(["--backend", "rllib", "--resume", "--out", str(run),
-                           "--iterations", "3"]) == 0
+    assert (
+        train_mod.main(["--backend", "rllib", "--resume", "--out", str(run), "--iterations", "3"])
+        == 0
+    )
     lines = [json.loads(x) for x in (run / "progress.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in lines] == [1, 2, 3]
     assert lines[-1]["env_steps"] == 600

@@ -1,27 +1,26 @@
 """Hostile files and runs: no crash, no hang, nothing lost.
 
 Atomic model and checkpoint saves (a failure names the file and leaves nothing half
-written), the run-folder lock, SIGINT / SIGTERM of train, eval and demo (one line, exit
-code 130 / 143, the newest checkpoint complete), the run config's type and range checks,
-the sidecar's VecNormalize path confined to the model's folder, and the small command-line
-checks (seed ranges, --episodes 0, --only, obstacle indices, checkpoint retention)."""
+written), the run-folder lock, the run config's type and range checks, the sidecar's
+VecNormalize path confined to the model's folder, and the small command-line checks (seed
+ranges, --episodes 0, --only, obstacle indices, checkpoint retention). SIGINT / SIGTERM of
+train, eval and demo: tests/test_run_signals.py."""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from conftest import assert_no_temporary_files
 
 import training
 from formation_env import get_preset
-from training import atomic, checkpoints, cli, interrupts, runlock
+from training import atomic, checkpoints, cli, runlock
 from training import evaluate as evaluate_mod
 from training.errors import UserError
 
@@ -70,11 +69,6 @@ def tiny_model():
     return model
 
 
-def _no_temporary_files(folder: Path) -> None:
-    stray = [p.name for p in folder.rglob("*.tmp")]
-    assert not stray, stray
-
-
 # ----------------------------------------------------------------- 1. atomic saves
 def test_write_atomic_keeps_the_old_file_on_any_failure(tmp_path):
     path = tmp_path / "model.zip"
@@ -101,7 +95,8 @@ def test_write_atomic_keeps_the_old_file_on_any_failure(tmp_path):
 
 
 def test_a_checkpoint_whose_model_cannot_be_written_names_it_and_leaves_no_zip(
-        tiny_model, tmp_path, monkeypatch):
+    tiny_model, tmp_path, monkeypatch
+):
     from training.train import write_sidecar
 
     real_save = tiny_model.save
@@ -113,10 +108,11 @@ def test_a_checkpoint_whose_model_cannot_be_written_names_it_and_leaves_no_zip(
     monkeypatch.setattr(tiny_model, "save", disk_full)
     zip_name = f"rl_model_{tiny_model.num_timesteps}_steps.zip"
     with pytest.raises(OSError, match=f"cannot write .*{zip_name}: No space left on device"):
-        checkpoints.save_checkpoint(tiny_model, tmp_path, _tiny_cfg(), 0.0, time.time(),
-                                    write_sidecar)
+        checkpoints.save_checkpoint(
+            tiny_model, tmp_path, _tiny_cfg(), 0.0, time.time(), write_sidecar
+        )
     assert checkpoints.list_checkpoints(tmp_path) == []  # no zip, not even a partial one
-    _no_temporary_files(tmp_path)
+    assert_no_temporary_files(tmp_path)
 
 
 def test_export_and_final_model_are_atomic(tiny_model, tmp_path, monkeypatch):
@@ -140,7 +136,7 @@ def test_export_and_final_model_are_atomic(tiny_model, tmp_path, monkeypatch):
         export_model(src, dst)
     monkeypatch.setattr(os, "replace", real_replace)
     assert dst.read_bytes() == b"previous export"
-    _no_temporary_files(tmp_path)
+    assert_no_temporary_files(tmp_path)
     assert export_model(src, dst) == dst and dst.with_suffix(".json").is_file()
     from stable_baselines3 import PPO
 
@@ -156,10 +152,17 @@ def test_a_folder_held_by_a_live_training_is_refused(tmp_path, capsys):
     out.mkdir()
     with runlock.acquire(out):  # held by this (live) process
         for extra in ([], ["--resume"]):
-            assert train.main(["--config", str(TINY), "--out", str(out), "--no-progress",
-                               *extra]) == 2
-            one_line_error(capsys, "--out", str(out), "in use by another live formation "
-                           "train", f"(pid {os.getpid()})", "another --out")
+            assert (
+                train.main(["--config", str(TINY), "--out", str(out), "--no-progress", *extra]) == 2
+            )
+            one_line_error(
+                capsys,
+                "--out",
+                str(out),
+                "in use by another live formation train",
+                f"(pid {os.getpid()})",
+                "another --out",
+            )
     assert sorted(p.name for p in out.iterdir()) == [runlock.LOCK_NAME]  # nothing written
 
 
@@ -167,9 +170,17 @@ def test_a_lock_left_by_a_dead_process_does_not_block(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from training.runlock import acquire; "
-         "lock = acquire(sys.argv[1]); print('locked', flush=True); time.sleep(60)", str(out)],
-        stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from training.runlock import acquire; "
+            "lock = acquire(sys.argv[1]); print('locked', flush=True); time.sleep(60)",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         with pytest.raises(UserError, match=rf"in use by .* \(pid {holder.pid}\)"):
@@ -185,164 +196,57 @@ def test_a_lock_left_by_a_dead_process_does_not_block(tmp_path):
         pass
 
 
-# ----------------------------------------------------------------- 3. SIGINT / SIGTERM
-def test_a_signal_inside_a_deferred_block_is_raised_after_it():
-    done: list[str] = []
-    before = signal.getsignal(signal.SIGTERM)
-    with interrupts.signals_interrupt():
-        with pytest.raises(interrupts.Interrupted) as info:
-            with interrupts.deferred():
-                os.kill(os.getpid(), signal.SIGTERM)
-                done.append("the block ran to its end")
-        assert info.value.signum == signal.SIGTERM and done
-        assert interrupts.exit_code(info.value) == 143
-        with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(5)  # not reached: the handler raises at once
-    assert interrupts.exit_code(KeyboardInterrupt()) == 130
-    assert signal.getsignal(signal.SIGTERM) == before  # restored
-
-
-def test_sigint_during_a_checkpoint_completes_it_then_ends_in_one_line(tmp_path, capsys,
-                                                                       monkeypatch):
-    """A real SIGINT in the middle of writing the first checkpoint (after its model zip,
-    before its env state): the checkpoint is finished, then the run ends with exit code
-    130, one line naming the checkpoint, the partial summary and no final model."""
-    pytest.importorskip("stable_baselines3")
-    from training import train
-
-    real = train.write_sidecar
-    calls = []
-
-    def sidecar_then_ctrl_c(path, cfg):
-        calls.append(path)
-        if len(calls) == 1:
-            os.kill(os.getpid(), signal.SIGINT)
-        return real(path, cfg)
-
-    monkeypatch.setattr(train, "write_sidecar", sidecar_then_ctrl_c)
-    out = tmp_path / "run"
-    assert train.main(["--config", str(TINY), "--out", str(out), "--no-progress",
-                       "--timesteps", "100000"]) == 130
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "Traceback" not in err, err
-    assert err.startswith("formation train: interrupted by SIGINT") and "384 timesteps" in err
-    assert f"--resume --out {out}" in err
-    assert [s for s, _ in checkpoints.complete_checkpoints(out)] == [384]
-    partial = json.loads((out / train.INTERRUPTED_FILE).read_text())
-    assert partial["signal"] == "SIGINT" and partial["checkpoint_timesteps"] == 384
-    assert not (out / "summary.json").exists() and not (out / "final_model.zip").exists()
-    _no_temporary_files(out)
-    with runlock.acquire(out):  # the lock was released
-        pass
-
-
-def _start(argv: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "training.cli", *argv], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _signal_when(proc: subprocess.Popen, ready, sig: int, timeout: float = 120.0):
-    """Send ``sig`` once ``ready()`` holds; (exit code, stdout, stderr)."""
-    try:
-        t0 = time.monotonic()
-        while not ready():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - t0 < timeout, "the command did not start in time"
-            time.sleep(0.05)
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=60)
-        return proc.returncode, out, err
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-
-
-def test_sigterm_ends_a_training_process_with_143_and_a_complete_checkpoint(tmp_path):
-    pytest.importorskip("stable_baselines3")
-    config = tmp_path / "small.yaml"  # rollouts of 1 x 3 x 16 = 48 timesteps
-    config.write_text(TINY.read_text().replace("num_envs: 4", "num_envs: 1")
-                      .replace("n_steps: 32", "n_steps: 16").replace("batch_size: 128",
-                                                                     "batch_size: 48")
-                      .replace("checkpoint_every: 384", "checkpoint_every: 48"))
-    out = tmp_path / "run"
-    proc = _start(["train", "--config", str(config), "--out", str(out), "--no-progress",
-                   "--timesteps", "10000000"])
-    rc, _, err = _signal_when(
-        proc, lambda: bool(list(out.glob("checkpoints/rl_model_envstate_*_steps.json"))),
-        signal.SIGTERM)
-    assert rc == 143, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith("formation train: interrupted by SIGTERM")
-    complete = checkpoints.complete_checkpoints(out)
-    assert complete and all(s % 48 == 0 for s, _ in complete)
-    steps = complete[-1][0]
-    meta = json.loads(checkpoints.ckpt_file(out, "envstate_", steps, "json").read_text())
-    assert meta["num_timesteps"] == steps
-    with np.load(checkpoints.ckpt_file(out, "envstate_", steps, "npz")) as data:
-        assert "rng.torch" in data.files
-    assert json.loads((out / "summary_interrupted.json").read_text())[
-        "checkpoint_timesteps"] == steps
-    assert not (out / "summary.json").exists()
-    _no_temporary_files(out)
-
-
-def test_sigterm_of_eval_is_one_line_and_143(tmp_path):
-    figures, result = tmp_path / "figures", tmp_path / "res.json"
-    proc = _start(["eval", "--policy", "ppc", "--scenario", "default", "--episodes", "64",
-                   "--no-progress", "--json", str(result), "--figures", str(figures)])
-    rc, _, err = _signal_when(proc, figures.is_dir, signal.SIGTERM)  # made before it runs
-    assert rc == 143 and err.strip() == "formation eval: interrupted by SIGTERM", err
-    assert not result.exists()
-
-
-def test_sigint_of_demo_is_one_line_and_130(tmp_path):
-    out = tmp_path / "demo"
-    proc = _start(["demo", "--out", str(out), "--no-progress", "--set", "sim.duration=120"])
-    first = []
-    rc, _, err = _signal_when(proc, lambda: first or first.append(proc.stdout.readline()),
-                              signal.SIGINT)
-    assert first[0].startswith("formation demo:"), first
-    assert rc == 130 and err.strip() == "formation demo: interrupted by SIGINT", err
-    assert not (out / "results.json").exists()
-
-
-# ----------------------------------------------------------------- 4. run config checks
-@pytest.mark.parametrize("data,message", [
-    ({"policy": {"net_arch": {"pi": [-3]}}},
-     "policy.net_arch must be a list of positive integers (layer widths) or a mapping "
-     "{pi: [...], vf: [...]} of such lists; got {'pi': [-3]}"),
-    ({"policy": {"net_arch": {"pi": [64], "q": [64]}}}, "policy.net_arch must be a list"),
-    ({"policy": {"net_arch": [64, 0]}}, "policy.net_arch must be a list"),
-    ({"policy": {"log_std_init": "abc"}}, "policy.log_std_init must be a finite number; "
-                                          "got 'abc'"),
-    ({"policy": {"log_std_init": float("nan")}}, "policy.log_std_init must be a finite number"),
-    ({"ppo": {"target_kl": "abc"}}, "ppo.target_kl must be null or a finite number > 0; "
-                                    "got 'abc'"),
-    ({"ppo": {"target_kl": 0}}, "ppo.target_kl must be null or a finite number > 0; got 0"),
-    ({"env": {"scenario_overrides": [1, 2]}},
-     "env.scenario_overrides must be a mapping of dotted keys to values (e.g. "
-     "{sim.duration: 2}); got [1, 2]"),
-    ({"ppo": {"gamma": 5}}, "ppo.gamma must be a number in (0, 1]; got 5"),
-    ({"ppo": {"gamma": 0}}, "ppo.gamma must be a number in (0, 1]; got 0"),
-    ({"ppo": {"gae_lambda": 7}}, "ppo.gae_lambda must be a number in [0, 1]; got 7"),
-    ({"ppo": {"use_sde": "maybe"}}, "ppo.use_sde must be true or false; got 'maybe'"),
-    ({"name": ""}, "name must be a plain folder name (no path separators; not empty, '.' "
-                   "or '..'); got ''"),
-    ({"name": "../.."}, "name must be a plain folder name"),
-    ({"name": ".."}, "name must be a plain folder name"),
-    ({"name": "."}, "name must be a plain folder name"),
-    ({"name": "a/b"}, "name must be a plain folder name"),
-    ({"name": 7}, "name must be a plain folder name"),
-    ({"seed": 2**32}, "seed must be an integer in [0, 4294967295]; got 4294967296"),
-    ({"train": {"keep_checkpoints": 0}},
-     "train.keep_checkpoints must be null (keep every checkpoint) or an integer >= 1; got 0"),
-    ({"train": {"device": "gpu"}}, "train.device must be one of ('cpu', 'auto', 'cuda', "
-                                   "'cuda:N', 'mps'); got 'gpu'"),
-    ({"env": {"num_envs": 0}}, "env.num_envs must be an integer >= 1; got 0"),
-])
+# ----------------------------------------------------------------- 3. run config checks
+@pytest.mark.parametrize(
+    "data,message",
+    [
+        (
+            {"policy": {"net_arch": {"pi": [-3]}}},
+            "policy.net_arch must be a list of positive integers (layer widths) or a mapping "
+            "{pi: [...], vf: [...]} of such lists; got {'pi': [-3]}",
+        ),
+        ({"policy": {"net_arch": {"pi": [64], "q": [64]}}}, "policy.net_arch must be a list"),
+        ({"policy": {"net_arch": [64, 0]}}, "policy.net_arch must be a list"),
+        (
+            {"policy": {"log_std_init": "abc"}},
+            "policy.log_std_init must be a finite number; got 'abc'",
+        ),
+        ({"policy": {"log_std_init": float("nan")}}, "policy.log_std_init must be a finite number"),
+        (
+            {"ppo": {"target_kl": "abc"}},
+            "ppo.target_kl must be null or a finite number > 0; got 'abc'",
+        ),
+        ({"ppo": {"target_kl": 0}}, "ppo.target_kl must be null or a finite number > 0; got 0"),
+        (
+            {"env": {"scenario_overrides": [1, 2]}},
+            "env.scenario_overrides must be a mapping of dotted keys to values (e.g. "
+            "{sim.duration: 2}); got [1, 2]",
+        ),
+        ({"ppo": {"gamma": 5}}, "ppo.gamma must be a number in (0, 1]; got 5"),
+        ({"ppo": {"gamma": 0}}, "ppo.gamma must be a number in (0, 1]; got 0"),
+        ({"ppo": {"gae_lambda": 7}}, "ppo.gae_lambda must be a number in [0, 1]; got 7"),
+        ({"ppo": {"use_sde": "maybe"}}, "ppo.use_sde must be true or false; got 'maybe'"),
+        (
+            {"name": ""},
+            "name must be a plain folder name (no path separators; not empty, '.' or '..'); got ''",
+        ),
+        ({"name": "../.."}, "name must be a plain folder name"),
+        ({"name": ".."}, "name must be a plain folder name"),
+        ({"name": "."}, "name must be a plain folder name"),
+        ({"name": "a/b"}, "name must be a plain folder name"),
+        ({"name": 7}, "name must be a plain folder name"),
+        ({"seed": 2**32}, "seed must be an integer in [0, 4294967295]; got 4294967296"),
+        (
+            {"train": {"keep_checkpoints": 0}},
+            "train.keep_checkpoints must be null (keep every checkpoint) or an integer >= 1; got 0",
+        ),
+        (
+            {"train": {"device": "gpu"}},
+            "train.device must be one of ('cpu', 'auto', 'cuda', 'cuda:N', 'mps'); got 'gpu'",
+        ),
+        ({"env": {"num_envs": 0}}, "env.num_envs must be an integer >= 1; got 0"),
+    ],
+)
 def test_run_config_fields_are_checked(data, message):
     pytest.importorskip("stable_baselines3")
     from training.ppo import resolve_run_config
@@ -357,12 +261,17 @@ def test_valid_run_config_values_pass():
     pytest.importorskip("stable_baselines3")
     from training.ppo import resolve_run_config
 
-    cfg = resolve_run_config({"name": "my run", "ppo": {"gamma": 1, "gae_lambda": 0,
-                                                        "target_kl": 0.02},
-                              "policy": {"net_arch": [16, 16], "log_std_init": -2},
-                              "train": {"keep_checkpoints": 2.0, "device": "auto"}})
+    cfg = resolve_run_config(
+        {
+            "name": "my run",
+            "ppo": {"gamma": 1, "gae_lambda": 0, "target_kl": 0.02},
+            "policy": {"net_arch": [16, 16], "log_std_init": -2},
+            "train": {"keep_checkpoints": 2.0, "device": "auto"},
+        }
+    )
     assert cfg["train"]["keep_checkpoints"] == 2 and isinstance(
-        cfg["train"]["keep_checkpoints"], int)
+        cfg["train"]["keep_checkpoints"], int
+    )
     assert resolve_run_config({})["train"]["keep_checkpoints"] is None  # keeps all
 
 
@@ -374,12 +283,15 @@ def test_cuda_on_a_machine_without_it_is_an_error_not_the_cpu(monkeypatch):
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     for device in ("cuda", "cuda:1"):
-        with pytest.raises(ValueError, match=rf"^train\.device '{device}': CUDA is not "
-                                             r"available on this machine .*use 'cpu'$"):
+        with pytest.raises(
+            ValueError,
+            match=rf"^train\.device '{device}': CUDA is not "
+            r"available on this machine .*use 'cpu'$",
+        ):
             resolve_run_config({"train": {"device": device}})
 
 
-# ----------------------------------------------------------------- 5. sidecars
+# ----------------------------------------------------------------- 4. sidecars
 def _model_with_sidecar(folder: Path, sidecar: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     model = folder / "model.zip"
@@ -388,8 +300,9 @@ def _model_with_sidecar(folder: Path, sidecar: str) -> Path:
     return model
 
 
-@pytest.mark.parametrize("name", ["../outside.pkl", str(Path("/etc/passwd")),
-                                  "sub/../../outside.pkl", "..", 3])
+@pytest.mark.parametrize(
+    "name", ["../outside.pkl", str(Path("/etc/passwd")), "sub/../../outside.pkl", "..", 3]
+)
 def test_sidecar_vecnormalize_must_stay_in_the_model_folder(tmp_path, name, capsys, no_work):
     from training.policies import make_policy, read_model_metadata
 
@@ -400,11 +313,25 @@ def test_sidecar_vecnormalize_must_stay_in_the_model_folder(tmp_path, name, caps
         with pytest.raises(ValueError) as info:
             load(str(model))
         msg = str(info.value)
-        assert msg.startswith(f"{side}: vecnormalize must name a file inside the model's "
-                              f"folder {tmp_path / 'm'}"), msg
+        assert msg.startswith(
+            f"{side}: vecnormalize must name a file inside the model's folder {tmp_path / 'm'}"
+        ), msg
         assert msg.endswith(f"(no absolute path, no '..'); got {name!r}"), msg
-    assert cli.main(["eval", "--policy", str(model), "--scenario", "default", "--episodes",
-                     "1", "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                str(model),
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     one_line_error(capsys, str(side), "vecnormalize", "inside the model's folder")
 
 
@@ -424,29 +351,60 @@ def test_a_sidecar_that_is_not_json_names_the_file(tmp_path, capsys, no_work):
 
     model = _model_with_sidecar(tmp_path, '{"action_mode": "residual",')
     side = tmp_path / "model.json"
-    with pytest.raises(ValueError, match=rf"^{side}: the model's sidecar is not valid JSON "
-                                         r"\(.* at line 1, column \d+\)$"):
+    with pytest.raises(
+        ValueError,
+        match=rf"^{side}: the model's sidecar is not valid JSON "
+        r"\(.* at line 1, column \d+\)$",
+    ):
         read_model_metadata(model)
-    assert cli.main(["eval", "--policy", "ppc", "--policy", str(model), "--scenario",
-                     "default", "--episodes", "1", "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "ppc",
+                "--policy",
+                str(model),
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     one_line_error(capsys, str(side), "not valid JSON")
 
 
-# ----------------------------------------------------------------- 6. small CLI items
-EVAL = ["eval", "--policy", "zero", "--scenario", "default", "--no-progress",
-        "--set", "sim.duration=0.1"]
+# ----------------------------------------------------------------- 5. small CLI items
+EVAL = [
+    "eval",
+    "--policy",
+    "zero",
+    "--scenario",
+    "default",
+    "--no-progress",
+    "--set",
+    "sim.duration=0.1",
+]
 
 
-@pytest.mark.parametrize("seed,episodes,top", [
-    (2**63 - 1, 2, 2**63 - 2), (2**63, 1, 2**63 - 1), (2**63 - 10, 16, 2**63 - 16)])
+@pytest.mark.parametrize(
+    "seed,episodes,top",
+    [(2**63 - 1, 2, 2**63 - 2), (2**63, 1, 2**63 - 1), (2**63 - 10, 16, 2**63 - 16)],
+)
 def test_eval_seed_range_is_one_line(seed, episodes, top, capsys, no_work):
     assert cli.main([*EVAL, "--seed", str(seed), "--episodes", str(episodes)]) == 2
     one_line_error(capsys, "--seed must be an integer in", f"[0, {top}]", f"got {seed}")
 
 
 def test_evaluate_refuses_episode_seeds_beyond_64_bits():
-    with pytest.raises(ValueError, match=r"^seed must be an integer in \[0, "
-                                         rf"{2**63 - 2}\] .*; got {2**63 - 1}$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^seed must be an integer in \[0, "
+        rf"{2**63 - 2}\] .*; got {2**63 - 1}$",
+    ):
         evaluate_mod.evaluate("zero", "default", episodes=2, seed=2**63 - 1)
 
 
@@ -455,8 +413,12 @@ def test_train_seed_beyond_32_bits_is_refused_before_writing(tmp_path, capsys):
     from training import train
 
     out = tmp_path / "out"
-    assert train.main(["--config", str(TINY), "--out", str(out), "--seed", "99999999999",
-                       "--no-progress"]) == 2
+    assert (
+        train.main(
+            ["--config", str(TINY), "--out", str(out), "--seed", "99999999999", "--no-progress"]
+        )
+        == 2
+    )
     one_line_error(capsys, "--seed must be an integer in [0, 4294967295]", "99999999999")
     assert not out.exists()
 
@@ -472,19 +434,43 @@ def test_demo_episodes_0_is_refused_before_warming_up(tmp_path, capsys, no_work)
 
 def test_a_missing_second_policy_is_found_before_the_first_runs(tmp_path, capsys, no_work):
     missing = tmp_path / "missing.zip"
-    assert cli.main(["eval", "--policy", "ppc", "--policy", str(missing), "--scenario",
-                     "default", "--episodes", "1", "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "ppc",
+                "--policy",
+                str(missing),
+                "--scenario",
+                "default",
+                "--episodes",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     one_line_error(capsys, "--policy", str(missing), "file not found")
 
 
-@pytest.mark.parametrize("obstacles,message", [
-    ([{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 0, "radius": -1}],
-     "obstacles.fixed[1]: obstacle.radius must be a finite number > 0; got -1"),
-    ([{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 0, "rad": 1}],
-     "obstacles.fixed[1]: unknown field(s) ['rad']"),
-    ([{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 9, "radius": 1}, 3],
-     "obstacles.fixed[2] must be a mapping; got 3"),
-])
+@pytest.mark.parametrize(
+    "obstacles,message",
+    [
+        (
+            [{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 0, "radius": -1}],
+            "obstacles.fixed[1]: obstacle.radius must be a finite number > 0; got -1",
+        ),
+        (
+            [{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 0, "rad": 1}],
+            "obstacles.fixed[1]: unknown field(s) ['rad']",
+        ),
+        (
+            [{"x": 0, "y": 9, "radius": 1}, {"x": 0, "y": 9, "radius": 1}, 3],
+            "obstacles.fixed[2] must be a mapping; got 3",
+        ),
+    ],
+)
 def test_obstacle_errors_name_the_obstacle(obstacles, message):
     with pytest.raises(ValueError) as info:
         get_preset("default", **{"obstacles.fixed": obstacles})
@@ -492,22 +478,42 @@ def test_obstacle_errors_name_the_obstacle(obstacles, message):
 
 
 def test_on_path_obstacle_errors_name_the_index(tmp_path, capsys, no_work):
-    with pytest.raises(ValueError, match=r"^obstacles\.on_paths\[1\] must be a follower "
-                                         r"index in \[0, 2\]; got 7$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^obstacles\.on_paths\[1\] must be a follower "
+        r"index in \[0, 2\]; got 7$",
+    ):
         get_preset("default", **{"obstacles.on_paths": [0, 7]})
-    with pytest.raises(ValueError, match=r"^obstacles\.on_paths\[0\] must be a follower "
-                                         r"index >= 0; got -1$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^obstacles\.on_paths\[0\] must be a follower "
+        r"index >= 0; got -1$",
+    ):
         get_preset("default", **{"obstacles.on_paths": [-1]})
     path = tmp_path / "s.yaml"
-    path.write_text("preset: default\nobstacles: {fixed: [{x: 0, y: 9, radius: 1}, "
-                    "{x: 0, y: 0, radius: 0}]}\n")
-    assert cli.main(["eval", "--policy", "zero", "--scenario", str(path), "--episodes", "1",
-                     "--no-progress"]) == 2
+    path.write_text(
+        "preset: default\nobstacles: {fixed: [{x: 0, y: 9, radius: 1}, {x: 0, y: 0, radius: 0}]}\n"
+    )
+    assert (
+        cli.main(
+            [
+                "eval",
+                "--policy",
+                "zero",
+                "--scenario",
+                str(path),
+                "--episodes",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     one_line_error(capsys, "s.yaml", "obstacles.fixed[1]", "radius", "> 0")
 
 
 def _fake_checkpoint(out: Path, steps: int, complete: bool = True) -> None:
-    for p in checkpoints.checkpoint_files(out, steps)[:4 if complete else 3]:
+    for p in checkpoints.checkpoint_files(out, steps)[: 4 if complete else 3]:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text("x")
 
@@ -525,8 +531,9 @@ def test_prune_keeps_the_newest_complete_checkpoints(tmp_path):
     assert checkpoints.prune_checkpoints(tmp_path, 5) == []
 
 
-def test_keep_checkpoints_deletes_older_ones_after_a_new_one_is_written(tiny_model, tmp_path,
-                                                                        monkeypatch):
+def test_keep_checkpoints_deletes_older_ones_after_a_new_one_is_written(
+    tiny_model, tmp_path, monkeypatch
+):
     from training.train import write_sidecar
 
     cfg = _tiny_cfg(keep_checkpoints=1)
@@ -534,10 +541,10 @@ def test_keep_checkpoints_deletes_older_ones_after_a_new_one_is_written(tiny_mod
     try:
         for steps in (start, start + 384):
             monkeypatch.setattr(tiny_model, "num_timesteps", steps)
-            checkpoints.save_checkpoint(tiny_model, tmp_path, cfg, 0.0, time.time(),
-                                        write_sidecar)
+            checkpoints.save_checkpoint(tiny_model, tmp_path, cfg, 0.0, time.time(), write_sidecar)
     finally:
         monkeypatch.undo()
     assert [s for s, _ in checkpoints.complete_checkpoints(tmp_path)] == [start + 384]
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == sorted(
-        p.name for p in checkpoints.checkpoint_files(tmp_path, start + 384))
+        p.name for p in checkpoints.checkpoint_files(tmp_path, start + 384)
+    )

@@ -28,10 +28,19 @@ RM = 1.5
 
 
 def context(f: int = 1) -> ControllerContext:
-    return ControllerContext(num_followers=f, parents=tuple([0] * f), axle_offset=A,
-                             wheel_radius=0.15, half_track=0.75, nominal_mass=32.0,
-                             nominal_inertia=17.0, collision_radius=RM, comm_range=5.0,
-                             torque_limit=30.0, control_period=0.01)
+    return ControllerContext(
+        num_followers=f,
+        parents=tuple([0] * f),
+        axle_offset=A,
+        wheel_radius=0.15,
+        half_track=0.75,
+        nominal_mass=32.0,
+        nominal_inertia=17.0,
+        collision_radius=RM,
+        comm_range=5.0,
+        torque_limit=30.0,
+        control_period=0.01,
+    )
 
 
 def with_neighbor(sensing, follower_pose, neighbor_xy):
@@ -41,9 +50,11 @@ def with_neighbor(sensing, follower_pose, neighbor_xy):
     dx, dy = nx[..., 0] - fp[..., 0], nx[..., 1] - fp[..., 1]
     n = np.hypot(dx, dy)
     return dataclasses.replace(
-        sensing, neighbor_distance=n[..., None],
+        sensing,
+        neighbor_distance=n[..., None],
         neighbor_bearing=wrap_angle(np.arctan2(dy, dx) - fp[..., 2])[..., None],
-        neighbor_mask=(n < 5.0)[..., None])
+        neighbor_mask=(n < 5.0)[..., None],
+    )
 
 
 def scene(psi_follower, psi_neighbor, psi_desired, d=3.0, d_neighbor=3.0, heading=0.0):
@@ -52,8 +63,9 @@ def scene(psi_follower, psi_neighbor, psi_desired, d=3.0, d_neighbor=3.0, headin
     leader = np.array([[[0.0, 0.0, 0.0]]])
     fp = follower_at(leader, d, psi_follower, heading, A)
     npos = follower_at(leader, d_neighbor, psi_neighbor, 0.0, A)[..., :2]
-    s = sensing_from_world(leader, fp, axle_offset=A, desired_distance=3.0,
-                           desired_bearing=psi_desired)
+    s = sensing_from_world(
+        leader, fp, axle_offset=A, desired_distance=3.0, desired_bearing=psi_desired
+    )
     return with_neighbor(s, fp, npos), fp
 
 
@@ -122,8 +134,10 @@ def test_bearing_clamp_stops_a_reference_that_crosses_a_neighbour():
 
 def test_bearing_clamp_leaves_a_safe_reference_exactly_unchanged():
     cfg = SafetyFilterConfig()
-    for psi_n, psi_d, d_n in ((-0.6, 0.9, 3.0),  # desired on the own side, outside the arc
-                              (-0.6, -0.9, 6.5)):  # neighbour radially far from the circle
+    for psi_n, psi_d, d_n in (
+        (-0.6, 0.9, 3.0),  # desired on the own side, outside the arc
+        (-0.6, -0.9, 6.5),
+    ):  # neighbour radially far from the circle
         s, _ = scene(psi_follower=0.6, psi_neighbor=psi_n, psi_desired=psi_d, d_neighbor=d_n)
         ref, n = bearing_clamp(s, RM, cfg)
         assert n[0, 0] == 0 and ref[0, 0] == s.desired_bearing[0, 0], (psi_n, psi_d, d_n)
@@ -165,12 +179,27 @@ def _sequence(rng, steps=6, b=3):
     leader = np.zeros((b, 1, 3))
     out = []
     for _ in range(steps):
-        fp = follower_at(leader, 3.0 + rng.uniform(-0.3, 0.3, (b, 1)),
-                         rng.uniform(-0.8, 0.8, (b, 1)), rng.uniform(-0.2, 0.2, (b, 1)), A)
-        vel = np.concatenate([rng.uniform(0, 0.6, (b, 1, 1)), rng.uniform(-0.3, 0.3, (b, 1, 1))], -1)
-        out.append(sensing_from_world(leader, fp, axle_offset=A, desired_distance=3.0,
-                                      desired_bearing=0.5, follower_velocity=vel,
-                                      leader_velocity=np.full((b, 1, 2), 0.3)))
+        fp = follower_at(
+            leader,
+            3.0 + rng.uniform(-0.3, 0.3, (b, 1)),
+            rng.uniform(-0.8, 0.8, (b, 1)),
+            rng.uniform(-0.2, 0.2, (b, 1)),
+            A,
+        )
+        vel = np.concatenate(
+            [rng.uniform(0, 0.6, (b, 1, 1)), rng.uniform(-0.3, 0.3, (b, 1, 1))], -1
+        )
+        out.append(
+            sensing_from_world(
+                leader,
+                fp,
+                axle_offset=A,
+                desired_distance=3.0,
+                desired_bearing=0.5,
+                follower_velocity=vel,
+                leader_velocity=np.full((b, 1, 2), 0.3),
+            )
+        )
     return out
 
 
@@ -199,8 +228,14 @@ def test_torque_mode_bounds_the_approach_speed_to_a_neighbour_ahead():
     ctx = context()
     leader = np.array([[[0.0, 0.0, 0.0]]])
     fp = follower_at(leader, 3.0, 0.0, 0.0, A)
-    s = sensing_from_world(leader, fp, axle_offset=A, desired_distance=3.0, desired_bearing=0.0,
-                           follower_velocity=np.array([[[1.0, 0.0]]]))
+    s = sensing_from_world(
+        leader,
+        fp,
+        axle_offset=A,
+        desired_distance=3.0,
+        desired_bearing=0.0,
+        follower_velocity=np.array([[[1.0, 0.0]]]),
+    )
     s = with_neighbor(s, fp, fp[..., :2] + np.array([2.0, 0.0]))  # 2 m straight ahead
     cfg = SafetyFilterConfig(mode="torque")
     f = SafetyFilteredController(Push(), ctx, cfg)
@@ -243,14 +278,25 @@ def test_wrapper_plumbing():
 
 
 # --------------------------------------------------------------------------- closed loop
-SWAP = {"formation.parents": [0, 0], "formation.distance": [3.0, 3.0],
-        "formation.bearing": [0.8, -0.8], "formation.switch_time": 0.5,
-        "formation.switch_duration": 3.0, "formation.switch_distance": [3.0, 3.0],
-        "formation.switch_bearing": [-0.8, 0.8], "leader.kind": "straight",
-        "sim.duration": 5.0, "termination.on_collision": False, "model.uncertainty": 0.0,
-        "disturbance.kind": "none", "faults.kind": "none", "leader.randomize": 0.0,
-        "initial.distance_offset": 0.0, "initial.bearing_offset": 0.0,
-        "initial.heading_offset": 0.0}
+SWAP = {
+    "formation.parents": [0, 0],
+    "formation.distance": [3.0, 3.0],
+    "formation.bearing": [0.8, -0.8],
+    "formation.switch_time": 0.5,
+    "formation.switch_duration": 3.0,
+    "formation.switch_distance": [3.0, 3.0],
+    "formation.switch_bearing": [-0.8, 0.8],
+    "leader.kind": "straight",
+    "sim.duration": 5.0,
+    "termination.on_collision": False,
+    "model.uncertainty": 0.0,
+    "disturbance.kind": "none",
+    "faults.kind": "none",
+    "leader.randomize": 0.0,
+    "initial.distance_offset": 0.0,
+    "initial.bearing_offset": 0.0,
+    "initial.heading_offset": 0.0,
+}
 
 
 def _min_pair_distance(controller: str) -> tuple[float, bool]:

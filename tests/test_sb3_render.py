@@ -27,8 +27,13 @@ F = 3
 
 
 def sb3(num_envs=4, render_mode="rgb_array", make_config=quiet):
-    return formation_env.make(make_config(**{"sim.duration": 0.5}), api="sb3",
-                              num_envs=num_envs, controller=None, render_mode=render_mode)
+    return formation_env.make(
+        make_config(**{"sim.duration": 0.5}),
+        api="sb3",
+        num_envs=num_envs,
+        controller=None,
+        render_mode=render_mode,
+    )
 
 
 def test_render_mode_contract():
@@ -77,6 +82,7 @@ def test_get_images_and_render_draw_each_environment():
 
 def stand_in_moviepy(monkeypatch, written: list) -> None:
     """A ``moviepy`` whose ImageSequenceClip saves the frames (no encoder needed)."""
+
     class ImageSequenceClip:
         def __init__(self, frames, fps):
             self.frames, self.fps = [np.asarray(f) for f in frames], fps
@@ -98,8 +104,14 @@ def test_vec_video_recorder_records_the_vec_env(tmp_path, monkeypatch):
     real = importlib.util.find_spec("moviepy") is not None
     if not real:
         stand_in_moviepy(monkeypatch, written)
-    venv = formation_env.make("default", api="sb3", num_envs=4, render_mode="rgb_array",
-                              controller=None, **{"sim.duration": 1.0})
+    venv = formation_env.make(
+        "default",
+        api="sb3",
+        num_envs=4,
+        render_mode="rgb_array",
+        controller=None,
+        **{"sim.duration": 1.0},
+    )
     rec = VecVideoRecorder(venv, str(tmp_path / "vid"), lambda s: s == 0, 10)
     rec.reset()
     for _ in range(12):

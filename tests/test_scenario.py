@@ -20,8 +20,13 @@ from formation_env.geometry import slot_position
 from formation_env.leader import LeaderParams, leader_velocity, sample_leader
 from formation_env.scenario import place_obstacles, sample_batch, sample_episode, start_clearance
 
-OBSTACLE_PRESETS = ("obstacles", "faults-heavy", "obstacles-simultaneous", "obstacle-behind",
-                    "obstacle-inboard")
+OBSTACLE_PRESETS = (
+    "obstacles",
+    "faults-heavy",
+    "obstacles-simultaneous",
+    "obstacle-behind",
+    "obstacle-inboard",
+)
 
 
 def reference_obstacles(config: EnvConfig, seed: int) -> np.ndarray:
@@ -35,19 +40,21 @@ def reference_obstacles(config: EnvConfig, seed: int) -> np.ndarray:
     if not oc.on_paths:
         return np.array(out, dtype=float).reshape(-1, 3)
     a = config.model.robot.axle_offset
-    times = r_obs.uniform(oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths)) \
-        + oc.stagger * np.arange(len(oc.on_paths))
+    times = r_obs.uniform(
+        oc.encounter_time[0], oc.encounter_time[1], len(oc.on_paths)
+    ) + oc.stagger * np.arange(len(oc.on_paths))
     h = 0.05
     steps = int(np.ceil(float(times.max()) / h))
-    lp = LeaderParams(**{fl.name: np.asarray(getattr(leader, fl.name))[None]
-                         for fl in fields(LeaderParams)})
+    lp = LeaderParams(
+        **{fl.name: np.asarray(getattr(leader, fl.name))[None] for fl in fields(LeaderParams)}
+    )
     pose = np.zeros((1, 3))
     track = [pose[0].copy()]
     for s in range(steps):
         pose = rk4_leader(pose, lambda tt: leader_velocity(lp, tt), np.array([s * h]), h, a)
         track.append(pose[0].copy())
     fm = config.formation
-    for k, t_enc in zip(oc.on_paths, times):
+    for k, t_enc in zip(oc.on_paths, times, strict=True):
         lpose = track[min(int(round(t_enc / h)), steps)]
         poses = {0: lpose}
         for j in range(k + 1):
@@ -85,17 +92,32 @@ def sampled(config: EnvConfig, seed: int) -> np.ndarray:
 def assert_bits_equal(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert got.dtype == want.dtype and got.shape == want.shape, what
     assert got.tobytes() == want.tobytes(), (
-        f"{what}: not bit for bit equal; max |diff| {np.max(np.abs(got - want)):.3g}")
+        f"{what}: not bit for bit equal; max |diff| {np.max(np.abs(got - want)):.3g}"
+    )
 
 
 def short_track(kind: str) -> EnvConfig:
     """Every follower gets an obstacle met within 0.3-3.5 s (a short reference loop), with
     a stagger, an inboard offset and a fixed obstacle; leader of the given kind."""
-    cfg = get_preset("default", **{"leader.kind": kind, "leader.turn_rate": 0.4,
-                                   "leader.period": 4.0, "leader.turn_time": 1.0})
-    return cfg.replace(obstacles=ObstacleConfig(
-        fixed=(Obstacle(x=4.0, y=-2.0, radius=0.3),), on_paths=(0, 1, 2), radius=0.4,
-        encounter_time=(0.3, 2.5), stagger=0.5, lateral_offset=-0.4))
+    cfg = get_preset(
+        "default",
+        **{
+            "leader.kind": kind,
+            "leader.turn_rate": 0.4,
+            "leader.period": 4.0,
+            "leader.turn_time": 1.0,
+        },
+    )
+    return cfg.replace(
+        obstacles=ObstacleConfig(
+            fixed=(Obstacle(x=4.0, y=-2.0, radius=0.3),),
+            on_paths=(0, 1, 2),
+            radius=0.4,
+            encounter_time=(0.3, 2.5),
+            stagger=0.5,
+            lateral_offset=-0.4,
+        )
+    )
 
 
 @pytest.mark.parametrize("preset", OBSTACLE_PRESETS)
@@ -120,14 +142,16 @@ def test_batch_obstacles_match_per_seed_reference_and_no_obstacle_edge_cases():
     cfg = get_preset("obstacles")
     seeds = np.array([3, 99, 4242, 10**9])
     batch = sample_batch(cfg, seeds)
-    assert_bits_equal(batch.obstacles, np.stack([sample_episode(cfg, s)["obstacles"]
-                                                 for s in seeds]), "batch")
+    assert_bits_equal(
+        batch.obstacles, np.stack([sample_episode(cfg, s)["obstacles"] for s in seeds]), "batch"
+    )
     for s in seeds:
         assert_bits_equal(sampled(cfg, s), reference_obstacles(cfg, s), f"seed {s}")
     # an encounter at t = 0 (no RK4 step at all) and presets without path obstacles
     at_start = cfg.replace(obstacles=ObstacleConfig(on_paths=(1,), encounter_time=(0.0, 0.0)))
-    assert_bits_equal(first_draw(at_start, 5), reference_obstacles(at_start, 5),
-                      "encounter at t = 0")
+    assert_bits_equal(
+        first_draw(at_start, 5), reference_obstacles(at_start, 5), "encounter at t = 0"
+    )
     assert sample_episode(get_preset("default"), 5)["obstacles"].shape == (0, 3)
 
 
@@ -136,5 +160,6 @@ def test_batch_obstacles_match_per_seed_reference_and_no_obstacle_edge_cases():
 def test_path_obstacles_match_step_by_step_loop_many_seeds(preset):
     cfg = get_preset(preset)
     for seed in range(200):
-        assert_bits_equal(sampled(cfg, seed), reference_obstacles(cfg, seed),
-                          f"{preset} seed {seed}")
+        assert_bits_equal(
+            sampled(cfg, seed), reference_obstacles(cfg, seed), f"{preset} seed {seed}"
+        )

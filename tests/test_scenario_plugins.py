@@ -17,8 +17,8 @@ import subprocess
 import sys
 import textwrap
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import gymnasium
 import numpy as np
@@ -78,28 +78,39 @@ def write_plugin(folder: Path) -> Path:
     return folder
 
 
-BROKEN = {"demo-missing": "formation_scenes_missing:scene",   # the module does not exist
-          "demo-raises": "formation_scenes_demo:raises",      # the factory raises
-          "demo-not-config": "formation_scenes_demo:not_config",  # returns a dict
-          "demo-invalid": "formation_scenes_demo:invalid",    # EnvConfig validation fails
-          "demo-not-callable": "formation_scenes_demo:NOT_CALLABLE"}
+BROKEN = {
+    "demo-missing": "formation_scenes_missing:scene",  # the module does not exist
+    "demo-raises": "formation_scenes_demo:raises",  # the factory raises
+    "demo-not-config": "formation_scenes_demo:not_config",  # returns a dict
+    "demo-invalid": "formation_scenes_demo:invalid",  # EnvConfig validation fails
+    "demo-not-callable": "formation_scenes_demo:NOT_CALLABLE",
+}
 
 
 def write_broken(folder: Path) -> Path:
     """A distribution whose entry points are broken in every way (and one that is not
     ``module:function``, skipped with a warning when the entry points are read)."""
     lines = "".join(f"{k} = {v}\n" for k, v in BROKEN.items())
-    _dist(folder, "formation-scenes-broken",
-          f"[formation_env.scenarios]\ndemo-bad = no_colon_here\n{lines}")
+    _dist(
+        folder,
+        "formation-scenes-broken",
+        f"[formation_env.scenarios]\ndemo-bad = no_colon_here\n{lines}",
+    )
     return folder
 
 
 def write_clashing(folder: Path) -> Path:
     """Two distributions: one declares the built-in ``default``, one ``demo-scene`` again."""
-    _dist(folder, "formation-scenes-clash",
-          "[formation_env.scenarios]\ndefault = formation_scenes_demo:demo_scene\n")
-    _dist(folder, "formation-scenes-again",
-          f"[formation_env.scenarios]\n{NAME} = formation_scenes_demo:raises\n")
+    _dist(
+        folder,
+        "formation-scenes-clash",
+        "[formation_env.scenarios]\ndefault = formation_scenes_demo:demo_scene\n",
+    )
+    _dist(
+        folder,
+        "formation-scenes-again",
+        f"[formation_env.scenarios]\n{NAME} = formation_scenes_demo:raises\n",
+    )
     return folder
 
 
@@ -155,11 +166,15 @@ def registered() -> Iterator[None]:
 
 
 def _run(args: list[str], *paths: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ,
-           "PYTHONPATH": os.pathsep.join([*map(str, paths), str(ROOT),
-                                          os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=ROOT,
-                          env=env, timeout=600)
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(
+            [*map(str, paths), str(ROOT), os.environ.get("PYTHONPATH", "")]
+        ).rstrip(os.pathsep),
+    }
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, cwd=ROOT, env=env, timeout=600
+    )
 
 
 # ------------------------------------------------------------------ end to end, a subprocess
@@ -168,9 +183,26 @@ def test_formation_eval_runs_a_plugin_scenario_end_to_end(tmp_path: Path) -> Non
     the scenario only through its entry point, next to broken entry points."""
     site, bad = write_plugin(tmp_path / "site"), write_broken(tmp_path / "broken")
     out = tmp_path / "eval.json"
-    res = _run(["-m", "training.cli", "eval", "--scenario", NAME, "--policy", "ppc",
-                "--episodes", "1", "--set", "sim.duration=1.0", "--no-progress",
-                "--json", str(out)], site, bad)
+    res = _run(
+        [
+            "-m",
+            "training.cli",
+            "eval",
+            "--scenario",
+            NAME,
+            "--policy",
+            "ppc",
+            "--episodes",
+            "1",
+            "--set",
+            "sim.duration=1.0",
+            "--no-progress",
+            "--json",
+            str(out),
+        ],
+        site,
+        bad,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"scenario {NAME}" in res.stdout
     (result,) = json.loads(out.read_text())["results"]
@@ -183,13 +215,14 @@ def test_formation_eval_runs_a_plugin_scenario_end_to_end(tmp_path: Path) -> Non
 def test_the_registry_lists_and_describes_the_plugin(plugin: None, capsys) -> None:
     names = scenario_registry.scenario_names()
     builtins = tuple(formation_env.list_presets())
-    assert names[:len(builtins)] == builtins and NAME in names  # built-ins first
+    assert names[: len(builtins)] == builtins and NAME in names  # built-ins first
     row = scenario_registry.spec(NAME)
     assert row.factory == "formation_scenes_demo:demo_scene"  # a string until used
     assert row.source == f"entry point of {DIST}" and row.distribution == DIST
     described = scenario_registry.describe(NAME)
-    assert described.description == ("Two followers in a chain, no faults, 4 s: the demo "
-                                      "plug-in scenario.")
+    assert described.description == (
+        "Two followers in a chain, no faults, 4 s: the demo plug-in scenario."
+    )
     assert formation_env.list_scenarios()[NAME] == described.description
     assert NAME not in formation_env.list_presets()  # the built-in presets only
     from training import cli
@@ -209,16 +242,18 @@ def test_every_constructor_takes_the_plugin_name(plugin: None, tmp_path: Path) -
     env = formation_env.make(NAME, api="parallel", **{"sim.duration": 1.0})
     obs, infos = env.reset(seed=0)
     assert env.agents == ["follower_0", "follower_1"]
-    obs, rew, term, trunc, infos = env.step({a: np.zeros(env.action_space(a).shape,
-                                                          np.float32) for a in env.agents})
+    obs, rew, term, trunc, infos = env.step(
+        {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    )
     assert set(rew) == {"follower_0", "follower_1"}
     assert all(np.isfinite(infos[a]["distance_error"]) for a in env.agents)
     env.close()
     par = formation_env.parallel_env(NAME, **{"sim.duration": 1.0})
     assert par.config.name == NAME
     par.close()
-    gym = gymnasium.make("formation_env:FormationTracking-v0", scenario=NAME,
-                         **{"sim.duration": 1.0})
+    gym = gymnasium.make(
+        "formation_env:FormationTracking-v0", scenario=NAME, **{"sim.duration": 1.0}
+    )
     gym.reset(seed=0)
     assert gym.unwrapped.config.num_followers == 2
     gym.close()
@@ -261,11 +296,16 @@ def test_register_scenario_in_code(registered: None, tmp_path: Path) -> None:
     assert from_file.sim.duration == 3.0
 
     # a name is declared once
-    with pytest.raises(ValueError, match="'default' is already declared by the built-in "
-                                         "preset of formation_env; register_scenario in"):
+    with pytest.raises(
+        ValueError,
+        match="'default' is already declared by the built-in "
+        "preset of formation_env; register_scenario in",
+    ):
         formation_env.register_scenario("default", mine)
-    with pytest.raises(ValueError, match=f"'mine' is already declared by register_scenario "
-                                         f"in {__name__}.*override=True"):
+    with pytest.raises(
+        ValueError,
+        match=f"'mine' is already declared by register_scenario in {__name__}.*override=True",
+    ):
         formation_env.register_scenario("mine", fixed)
     formation_env.register_scenario("mine", fixed, exist_ok=True)
     assert formation_env.get_preset("mine").sim.duration == 5.0
@@ -273,8 +313,11 @@ def test_register_scenario_in_code(registered: None, tmp_path: Path) -> None:
     assert formation_env.get_preset("mine").faults.kind == "none"
 
     # bad arguments and bad results
-    for bad, match in ((3, "factory must be a callable"), ("scene.txt", "must end in .yaml"),
-                       (tmp_path / "none.yaml", "no scenario file")):
+    for bad, match in (
+        (3, "factory must be a callable"),
+        ("scene.txt", "must end in .yaml"),
+        (tmp_path / "none.yaml", "no scenario file"),
+    ):
         with pytest.raises(ValueError, match=match):
             formation_env.register_scenario("bad", bad)
     (tmp_path / "loop.yaml").write_text("preset: loop\n")
@@ -286,13 +329,14 @@ def test_register_scenario_in_code(registered: None, tmp_path: Path) -> None:
         formation_env.make("dict", api="parallel")
 
 
-def test_a_registered_name_clashing_with_an_entry_point(plugin: None, registered: None
-                                                        ) -> None:
+def test_a_registered_name_clashing_with_an_entry_point(plugin: None, registered: None) -> None:
     with pytest.raises(ValueError) as info:
         formation_env.register_scenario(NAME, lambda: formation_env.get_preset("default"))
     text = str(info.value)
-    assert f"entry point {NAME} = 'formation_scenes_demo:demo_scene' of distribution " \
-           f"'{DIST}'" in text and f"register_scenario in {__name__}" in text
+    assert (
+        f"entry point {NAME} = 'formation_scenes_demo:demo_scene' of distribution '{DIST}'" in text
+        and f"register_scenario in {__name__}" in text
+    )
     # the package registering its own entry point's factory at import is no clash
     from formation_scenes_demo import demo_scene
 
@@ -334,8 +378,7 @@ def test_broken_entry_points_fail_when_used_naming_them(broken: None, capsys) ->
     assert len(err.splitlines()) == 1 and "demo-raises" in err and "formation-scenes-broken" in err
 
 
-def test_an_entry_point_not_module_function_is_skipped_with_a_warning(only_broken: None
-                                                                      ) -> None:
+def test_an_entry_point_not_module_function_is_skipped_with_a_warning(only_broken: None) -> None:
     with pytest.warns(RuntimeWarning) as record:
         names = scenario_registry.scenario_names()
     text = " | ".join(str(w.message) for w in record)
@@ -349,8 +392,9 @@ def test_an_entry_point_not_module_function_is_skipped_with_a_warning(only_broke
 def test_entry_point_clashes_are_errors_naming_both(clashing: None) -> None:
     with pytest.warns(RuntimeWarning) as record:
         scenario_registry.scenario_names()
-    assert any("'default'" in str(w.message) and "formation-scenes-clash" in str(w.message)
-               for w in record)
+    assert any(
+        "'default'" in str(w.message) and "formation-scenes-clash" in str(w.message) for w in record
+    )
     with pytest.raises(ValueError) as info:
         formation_env.get_preset("default")
     text = str(info.value)
@@ -381,8 +425,11 @@ def test_refresh_reads_the_entry_points_again(tmp_path: Path) -> None:
 
 
 def test_an_unknown_name_lists_the_registered_ones(plugin: None) -> None:
-    for call in (lambda: formation_env.get_preset("no-such"), lambda: resolve("no-such"),
-                 lambda: formation_env.make("no-such", api="parallel")):
+    for call in (
+        lambda: formation_env.get_preset("no-such"),
+        lambda: resolve("no-such"),
+        lambda: formation_env.make("no-such", api="parallel"),
+    ):
         with pytest.raises(ValueError) as info:
             call()
         text = str(info.value)

@@ -28,9 +28,9 @@ def test_t_interval_by_hand():
 
 
 def test_iqm_drops_the_outer_quarters():
-    assert iqm([1.0, 2.0, 3.0, 100.0]) == 2.5            # 1 and 100 dropped
+    assert iqm([1.0, 2.0, 3.0, 100.0]) == 2.5  # 1 and 100 dropped
     assert iqm([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 1e9]) == 3.5
-    assert iqm([5.0, 1.0, 3.0]) == 3.0                   # floor(3 / 4) = 0: the mean
+    assert iqm([5.0, 1.0, 3.0]) == 3.0  # floor(3 / 4) = 0: the mean
     assert iqm([7.0]) == 7.0
 
 
@@ -51,7 +51,7 @@ def test_probability_of_improvement():
     # larger is better (success rates): the same numbers read the other way
     assert probability_of_improvement(worse, better, lower_is_better=False)[0] == 1.0
     p, (lo, hi) = probability_of_improvement([0.1, 0.3], [0.2, 0.4])
-    assert p == 0.75 and lo <= p <= hi   # pairs: (.1<.2) (.1<.4) (.3>.2) (.3<.4)
+    assert p == 0.75 and lo <= p <= hi  # pairs: (.1<.2) (.1<.4) (.3>.2) (.3<.4)
 
 
 def test_non_finite_and_empty_scores_are_errors():

@@ -172,8 +172,11 @@ def test_obstacle_clearance_formula():
     slots = nominal_slots(quiet().formation, A)
     # (no episode may start in collision: the obstacles sit 0.3-1.7 m clear; a hit is
     # tested with moving robots above)
-    obs = [(slots[1][0] + 2.5, slots[1][1] + 1.0, 0.4), (slots[2][0] - 1.6, slots[2][1] - 1.2, 0.2),
-           (30.0, 30.0, 1.0)]
+    obs = [
+        (slots[1][0] + 2.5, slots[1][1] + 1.0, 0.4),
+        (slots[2][0] - 1.6, slots[2][1] - 1.2, 0.2),
+        (30.0, 30.0, 1.0),
+    ]
     sim = static_sim(**{"obstacles.fixed": [{"x": x, "y": y, "radius": r} for x, y, r in obs]})
     out = sim.step(zeros(sim))
     pos = sim.state.followers[0, :, :2]
@@ -197,7 +200,9 @@ def brute_force_obstacles(pose, obstacles, k):
     for x, y, r in obstacles:
         surface = math.hypot(x - pose[0], y - pose[1]) - r
         if surface < D:
-            rows.append((surface, float(wrap_angle(math.atan2(y - pose[1], x - pose[0]) - pose[2])), r))
+            rows.append(
+                (surface, float(wrap_angle(math.atan2(y - pose[1], x - pose[0]) - pose[2])), r)
+            )
     rows.sort()
     return rows[:k]
 
@@ -207,11 +212,23 @@ def check_sensed_obstacles(sensing, poses, obstacles, parents, k):
     for b in range(b_count):
         for f in range(f_count):
             for who, pose, dist, bear, rad, mask in [
-                ("own", poses[b, f + 1], sensing.obstacle_distance, sensing.obstacle_bearing,
-                 sensing.obstacle_radius, sensing.obstacle_mask),
-                ("leader", poses[b, parents[f]], sensing.leader_obstacle_distance,
-                 sensing.leader_obstacle_bearing, sensing.leader_obstacle_radius,
-                 sensing.leader_obstacle_mask)]:
+                (
+                    "own",
+                    poses[b, f + 1],
+                    sensing.obstacle_distance,
+                    sensing.obstacle_bearing,
+                    sensing.obstacle_radius,
+                    sensing.obstacle_mask,
+                ),
+                (
+                    "leader",
+                    poses[b, parents[f]],
+                    sensing.leader_obstacle_distance,
+                    sensing.leader_obstacle_bearing,
+                    sensing.leader_obstacle_radius,
+                    sensing.leader_obstacle_mask,
+                ),
+            ]:
                 if who == "leader" and not sensing.leader_message[b, f]:
                     assert not mask[b, f].any() and not dist[b, f].any()
                     continue
@@ -232,15 +249,30 @@ def test_k_nearest_obstacles_sorted_and_range_limited():
     p = slots[1]
     # surface distances from follower 0 (heading 0): 1.2, 3.5, 1.6, D + 0.05 (out of
     # range), 4.9, 3.84
-    specs = [((2.0, 0.0), 0.8), ((0.0, 4.0), 0.5), ((-1.5, -1.0), 0.2), ((D + 0.35, 0.0), 0.3),
-             ((0.0, -5.2), 0.3), ((3.0, 3.0), 0.4)]
+    specs = [
+        ((2.0, 0.0), 0.8),
+        ((0.0, 4.0), 0.5),
+        ((-1.5, -1.0), 0.2),
+        ((D + 0.35, 0.0), 0.3),
+        ((0.0, -5.2), 0.3),
+        ((3.0, 3.0), 0.4),
+    ]
     obstacles = [(float(p[0] + dx), float(p[1] + dy), r) for (dx, dy), r in specs]
     cfg_obs = [{"x": x, "y": y, "radius": r} for x, y, r in obstacles]
     for k in (3, 6):
         # a small collision radius: the sensed obstacles sit closer than 1.5 m, and no
         # episode may start in collision
-        sim = FormationSim(quiet(**{**STATIC, "obstacles.fixed": cfg_obs, "sensing.max_obstacles": k,
-                                    "sensing.collision_radius": 0.3}), controller=None)
+        sim = FormationSim(
+            quiet(
+                **{
+                    **STATIC,
+                    "obstacles.fixed": cfg_obs,
+                    "sensing.max_obstacles": k,
+                    "sensing.collision_radius": 0.3,
+                }
+            ),
+            controller=None,
+        )
         sim.reset([0])
         s = sim.last_sensing
         poses, _ = sim.robot_arrays()
@@ -249,17 +281,19 @@ def test_k_nearest_obstacles_sorted_and_range_limited():
         assert s.obstacle_mask[0, 0].sum() == min(k, 5)
         sensed = s.obstacle_distance[0, 0][s.obstacle_mask[0, 0]]
         assert not np.isclose(sensed, D + 0.05).any()
-        np.testing.assert_allclose(sensed, [1.2, np.hypot(1.5, 1.0) - 0.2, 3.5,
-                                            np.hypot(3, 3) - 0.4, 4.9][:k], atol=1e-12)
+        np.testing.assert_allclose(
+            sensed, [1.2, np.hypot(1.5, 1.0) - 0.2, 3.5, np.hypot(3, 3) - 0.4, 4.9][:k], atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("gap,sensed", [(-0.01, True), (0.01, False)])
 def test_obstacle_at_range_boundary(gap, sensed):
     slots = nominal_slots(quiet().formation, A)
     x, y, r = slots[1][0], slots[1][1] + D + gap + 0.4, 0.4
-    sim = FormationSim(quiet(**{**STATIC, "obstacles.fixed": [{"x": float(x), "y": float(y),
-                                                                "radius": r}]}),
-                       controller=None)
+    sim = FormationSim(
+        quiet(**{**STATIC, "obstacles.fixed": [{"x": float(x), "y": float(y), "radius": r}]}),
+        controller=None,
+    )
     sim.reset([0])
     assert sim.last_sensing.obstacle_mask[0, 0, 0] == sensed
 
@@ -267,14 +301,25 @@ def test_obstacle_at_range_boundary(gap, sensed):
 def test_sensed_obstacles_in_body_frame_while_moving(rng):
     """Random obstacles, robots turning and moving: every follower's own and relayed
     obstacle sensing equals a brute-force K-nearest in its (leader's) body frame."""
-    obstacles = [(float(x), float(y), float(r)) for x, y, r in
-                 zip(rng.uniform(-12, 8, 12), rng.uniform(-8, 8, 12), rng.uniform(0.2, 0.6, 12))]
-    cfg = quiet(**{"obstacles.fixed": [{"x": x, "y": y, "radius": r} for x, y, r in obstacles],
-                   "termination.on_collision": False, "action.mode": "torque",
-                   "leader.turn_rate": 0.5, "leader.kind": "circle", "leader.ramp_time": 0.1})
+    obstacles = [
+        (float(x), float(y), float(r))
+        for x, y, r in zip(
+            rng.uniform(-12, 8, 12), rng.uniform(-8, 8, 12), rng.uniform(0.2, 0.6, 12), strict=True
+        )
+    ]
+    cfg = quiet(
+        **{
+            "obstacles.fixed": [{"x": x, "y": y, "radius": r} for x, y, r in obstacles],
+            "termination.on_collision": False,
+            "action.mode": "torque",
+            "leader.turn_rate": 0.5,
+            "leader.kind": "circle",
+            "leader.ramp_time": 0.1,
+        }
+    )
     sim = FormationSim(cfg, batch_size=2, controller=None)
     sim.reset([0, 1])
-    for n in range(12):
+    for _ in range(12):
         sim.step(np.broadcast_to([[0.6, 0.2], [0.1, 0.5], [0.4, 0.4]], (2, 3, 2)))
     poses, _ = sim.robot_arrays()
     assert np.abs(poses[..., 2]).max() > 0.1
@@ -285,10 +330,16 @@ def test_sensed_obstacles_in_body_frame_while_moving(rng):
 def test_obstacle_observation_features():
     slots = nominal_slots(quiet().formation, A)
     x, y = slots[1] + np.array([0.0, 2.0])
-    sim = FormationSim(quiet(**{**STATIC, "sensing.collision_radius": 0.3,
-                                "obstacles.fixed": [{"x": float(x), "y": float(y),
-                                                     "radius": 0.5}]}),
-                       controller=None)
+    sim = FormationSim(
+        quiet(
+            **{
+                **STATIC,
+                "sensing.collision_radius": 0.3,
+                "obstacles.fixed": [{"x": float(x), "y": float(y), "radius": 0.5}],
+            }
+        ),
+        controller=None,
+    )
     obs = sim.reset([0])
     o = obs[0, 0, 15:20]
     np.testing.assert_allclose(o, [1.0, 1.5 / D, 1.0, 0.0, 0.5 / D], atol=1e-7)
@@ -297,8 +348,14 @@ def test_obstacle_observation_features():
 
 # ----------------------------------------------------------------------------- leader fields
 def test_leader_fields_zero_and_pose_held_when_disconnected():
-    cfg = quiet(**{"obstacles.fixed": [{"x": 1.5, "y": 3.0, "radius": 0.3},
-                                       {"x": -3.0, "y": -4.5, "radius": 0.3}]})
+    cfg = quiet(
+        **{
+            "obstacles.fixed": [
+                {"x": 1.5, "y": 3.0, "radius": 0.3},
+                {"x": -3.0, "y": -4.5, "radius": 0.3},
+            ]
+        }
+    )
     sim = FormationSim(cfg, controller=None)
     sim.reset([0])
     for _ in range(10):
@@ -326,15 +383,20 @@ def test_leader_fields_zero_and_pose_held_when_disconnected():
     o = out.observation[0, 1]
     assert o[7] == 0.0 and o[8] == 0.0 and o[9] == 0.0
     assert o[10] == pytest.approx(held_d / D, rel=1e-6)
-    assert out.observation[0, 0, 9] == 1.0 and out.observation[0, 0, 7] == pytest.approx(leader_v, rel=1e-6)
+    assert out.observation[0, 0, 9] == 1.0 and out.observation[0, 0, 7] == pytest.approx(
+        leader_v, rel=1e-6
+    )
     # a disconnection is a cost, not a termination (default)
     assert out.cost[0].tolist() == [0, 1, 0] and not out.terminated[0]
     assert out.connected[0].tolist() == [True, False, True]
 
 
 def test_message_loss_zeroes_leader_fields_while_connected():
-    sim = FormationSim(quiet(**{"sensing.message_loss": 0.5, "sim.controller_dt": 0.005}),
-                       batch_size=2, controller=None)
+    sim = FormationSim(
+        quiet(**{"sensing.message_loss": 0.5, "sim.controller_dt": 0.005}),
+        batch_size=2,
+        controller=None,
+    )
     sim.reset([0, 1])
     lost = received = 0
     for _ in range(20):
@@ -373,15 +435,18 @@ def test_algebraic_connectivity_positive_iff_connected(rng):
     np.testing.assert_array_equal(lam > 1e-9, truth)
     assert np.all(lam >= 0)
     # complete graph of n nodes: lambda_2 = n
-    assert algebraic_connectivity(np.zeros((1, 4, 2)) + np.arange(4)[None, :, None] * 0.1,
-                                  D)[0] == pytest.approx(4.0)
+    assert algebraic_connectivity(np.zeros((1, 4, 2)) + np.arange(4)[None, :, None] * 0.1, D)[
+        0
+    ] == pytest.approx(4.0)
 
 
 def test_step_reports_algebraic_connectivity_of_the_range_graph():
     sim = static_sim()
     out = sim.step(zeros(sim))
     poses, _ = sim.robot_arrays()
-    assert out.algebraic_connectivity[0] == pytest.approx(algebraic_connectivity(poses[..., :2], D)[0])
+    assert out.algebraic_connectivity[0] == pytest.approx(
+        algebraic_connectivity(poses[..., :2], D)[0]
+    )
     assert out.algebraic_connectivity[0] > 0
     sim.state.followers[0, 1, :2] = [30.0, 30.0]
     out = sim.step(zeros(sim))
@@ -402,8 +467,9 @@ def test_pair_distances_diagonal_infinite():
 
 def test_cost_counts_violated_constraints():
     P = np.array([-10.0, 10.0])
-    cfg = quiet(**{**STATIC, "obstacles.fixed": [{"x": float(P[0]), "y": float(P[1] + 0.5),
-                                                  "radius": 0.3}]})
+    cfg = quiet(
+        **{**STATIC, "obstacles.fixed": [{"x": float(P[0]), "y": float(P[1] + 0.5), "radius": 0.3}]}
+    )
     sim = FormationSim(cfg, controller=None)
     sim.reset([0])
     sim.state.followers[0, 1, :2] = P  # far from its leader, on the obstacle
@@ -411,8 +477,9 @@ def test_cost_counts_violated_constraints():
     out = sim.step(zeros(sim))
     assert not out.connected[0, 1] and out.collision[0, 1] and out.obstacle_collision[0, 1]
     assert out.cost[0].tolist() == [0, 3, 3]
-    np.testing.assert_array_equal(out.cost, out.collision.astype(int) + out.obstacle_collision
-                                  + ~out.connected)
+    np.testing.assert_array_equal(
+        out.cost, out.collision.astype(int) + out.obstacle_collision + ~out.connected
+    )
     assert out.terminated[0] and not out.truncated[0]
 
 
@@ -441,8 +508,9 @@ def test_funnel_violation_termination_needs_the_flag():
     sim.reset([0])
     out = sim.step(np.zeros((1, 3, 2)))
     assert out.funnel_violation.all() and not out.terminated[0]
-    sim = FormationSim(quiet(**{"termination.on_funnel_violation": True}),
-                       controller=Violating(np.zeros((3, 2))))
+    sim = FormationSim(
+        quiet(**{"termination.on_funnel_violation": True}), controller=Violating(np.zeros((3, 2)))
+    )
     sim.reset([0])
     assert sim.step(np.zeros((1, 3, 2))).terminated[0]
 

@@ -51,16 +51,36 @@ def test_reversal_share_tells_chatter_from_a_smooth_signal():
 
 
 def _row(**kw):
-    base = {"connected": True, "robot_collision": False, "obstacle_collision": False,
-            "funnel_violation": False, "max_abs_z": [0.1] * 5, "min_obstacle_clearance": 0.3,
-            "min_pair_distance": 2.0, "distance_error_rms": 0.02, "bearing_error_rms": 0.02,
-            "torque_variation": 3.0, "torque_rms": 9.0, "peak_torque": 40.0, "diverged": False,
-            "tv_start": np.ones((3, 2)), "tv_late": np.ones((3, 2)), "seed": 0}
+    base = {
+        "connected": True,
+        "robot_collision": False,
+        "obstacle_collision": False,
+        "funnel_violation": False,
+        "max_abs_z": [0.1] * 5,
+        "min_obstacle_clearance": 0.3,
+        "min_pair_distance": 2.0,
+        "distance_error_rms": 0.02,
+        "bearing_error_rms": 0.02,
+        "torque_variation": 3.0,
+        "torque_rms": 9.0,
+        "peak_torque": 40.0,
+        "diverged": False,
+        "tv_start": np.ones((3, 2)),
+        "tv_late": np.ones((3, 2)),
+        "seed": 0,
+    }
     return {**base, **kw}
 
 
-@pytest.mark.parametrize("bad", [{"connected": False}, {"robot_collision": True},
-                                 {"obstacle_collision": True}, {"funnel_violation": True}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"connected": False},
+        {"robot_collision": True},
+        {"obstacle_collision": True},
+        {"funnel_violation": True},
+    ],
+)
 def test_a_cell_holds_only_when_every_objective_holds_in_every_episode(bad):
     assert summarize_cell([_row(), _row()])["holds"]
     res = summarize_cell([_row(), _row(**bad)])
@@ -95,12 +115,14 @@ def _cand(name, held, ok, z):
 
 
 def test_ranking_and_depth_limit():
-    ranked = sensitivity.rank_tunings([_cand("a", 3, 90, 0.5), _cand("b", 4, 80, 0.9),
-                                       _cand("c", 3, 90, 0.4)])
+    ranked = sensitivity.rank_tunings(
+        [_cand("a", 3, 90, 0.5), _cand("b", 4, 80, 0.9), _cand("c", 3, 90, 0.4)]
+    )
     assert ranked == ["b", "c", "a"]
 
     def res(conn, holds=True):
         return {"connected": conn, "episodes": 10, "holds": holds}
+
     rows = [(1, res(10)), (2, res(10, False)), (3, res(9)), (4, res(10))]
     assert sensitivity.depth_limit(rows, "connected") == 2
     assert sensitivity.depth_limit(rows, "holds") == 1
@@ -109,8 +131,14 @@ def test_ranking_and_depth_limit():
 
 def test_paired_counts_per_seed():
     def ep(**kw):
-        return {"robot_collision": False, "obstacle_collision": False, "disconnected": False,
-                "funnel_violation": False, **kw}
+        return {
+            "robot_collision": False,
+            "obstacle_collision": False,
+            "disconnected": False,
+            "funnel_violation": False,
+            **kw,
+        }
+
     base = {"per_episode": [ep(robot_collision=True), ep(), ep(obstacle_collision=True)]}
     other = {"per_episode": [ep(), ep(robot_collision=True), ep(obstacle_collision=True)]}
     p = sensitivity.paired(base, other)
@@ -124,20 +152,27 @@ def test_quick_run_end_to_end(tmp_path):
     doc = json.loads((out / "sensitivity.json").read_text())
     assert doc["quick"] and doc["seed"] == 1000 and doc["episodes"] == 2
     assert {"axes", "maps", "tuning", "transient", "depth"} <= set(doc)
-    assert doc["cells"] == (len(doc["axes"]) + sum(len(m["cells"]) * len(m["cells"][0])
-                                                   for m in doc["maps"])
-                            + sum(len(c["cells"]) for c in doc["tuning"]["candidates"])
-                            + len(doc["transient"]["cells"])
-                            + sum(len(c["results"]) for c in doc["transient"]["checks"])
-                            + len(doc["depth"]["rows"])
-                            + sum(len(r) for r in doc["depth"]["relax"]))
+    assert doc["cells"] == (
+        len(doc["axes"])
+        + sum(len(m["cells"]) * len(m["cells"][0]) for m in doc["maps"])
+        + sum(len(c["cells"]) for c in doc["tuning"]["candidates"])
+        + len(doc["transient"]["cells"])
+        + sum(len(c["results"]) for c in doc["transient"]["checks"])
+        + len(doc["depth"]["rows"])
+        + sum(len(r) for r in doc["depth"]["relax"])
+    )
     for row in doc["axes"]:
         assert row["result"]["episodes"] == 2 and row["result"]["seeds"] == [1000, 1001]
     assert doc["tuning"]["recommended"] in doc["tuning"]["ranking"]
     assert "reversal_share" in doc["transient"]["cells"][0]["result"]
     tables = (out / "tables.md").read_text()
-    for head in ("## One knob at a time", "## Maps", "## Tuning over the region",
-                 "## Start transient", "## Tree depth"):
+    for head in (
+        "## One knob at a time",
+        "## Maps",
+        "## Tuning over the region",
+        "## Start transient",
+        "## Tree depth",
+    ):
         assert head in tables
     pngs = sorted(p.name for p in fig.glob("*.png"))
     assert "sensitivity_axes.png" in pngs and "sensitivity_depth.png" in pngs

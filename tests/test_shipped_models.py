@@ -29,8 +29,9 @@ def test_every_shipped_model_has_a_record() -> None:
 @pytest.mark.parametrize("name", sorted(RECORD["models"]))
 def test_a_shipped_model_gives_its_recorded_episodes(name: str) -> None:
     entry = RECORD["models"][name]
-    result = evaluate(str(MODELS / name), get_task(entry["task"]).config(),
-                      RECORD["episodes"], RECORD["seed"])
+    result = evaluate(
+        str(MODELS / name), get_task(entry["task"]).config(), RECORD["episodes"], RECORD["seed"]
+    )
     got = [{k: row[k] for k in CHECK_KEYS} for row in result["per_episode"]]
     want = entry["per_episode"]
     assert [{k: r[k] for k in EXACT} for r in got] == [{k: r[k] for k in EXACT} for r in want]

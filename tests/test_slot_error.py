@@ -33,8 +33,9 @@ from formation_env.metrics import (
 A = 0.3  # axle offset [m] of the tests' geometry
 
 
-def _explicit_slot_error(leader: np.ndarray, follower: np.ndarray, d_des: np.ndarray,
-                         p_des: np.ndarray, a: float) -> np.ndarray:
+def _explicit_slot_error(
+    leader: np.ndarray, follower: np.ndarray, d_des: np.ndarray, p_des: np.ndarray, a: float
+) -> np.ndarray:
     """World-frame distance from the follower's centre of mass to the slot point built from
     the leader's pose (geometry.slot_position)."""
     sx, sy = slot_position(leader, d_des, p_des, a)
@@ -50,11 +51,22 @@ def test_closed_form_matches_the_slot_point_built_from_poses():
     n, f = 500, cfg.num_followers
     t = rng.uniform(0.0, 30.0, n)  # before, inside and after the switch blend
     d_des, p_des, _, _ = desired(cfg.formation, t)
-    leader = np.stack([rng.uniform(-20, 20, (n, f)), rng.uniform(-20, 20, (n, f)),
-                       rng.uniform(-math.pi, math.pi, (n, f))], axis=-1)
-    follower = np.stack([leader[..., 0] + rng.uniform(-6, 6, (n, f)),
-                         leader[..., 1] + rng.uniform(-6, 6, (n, f)),
-                         rng.uniform(-math.pi, math.pi, (n, f))], axis=-1)
+    leader = np.stack(
+        [
+            rng.uniform(-20, 20, (n, f)),
+            rng.uniform(-20, 20, (n, f)),
+            rng.uniform(-math.pi, math.pi, (n, f)),
+        ],
+        axis=-1,
+    )
+    follower = np.stack(
+        [
+            leader[..., 0] + rng.uniform(-6, 6, (n, f)),
+            leader[..., 1] + rng.uniform(-6, 6, (n, f)),
+            rng.uniform(-math.pi, math.pi, (n, f)),
+        ],
+        axis=-1,
+    )
     d, psi = distance_bearing(leader, follower, A)
     got = slot_error(d, d_des, wrap_angle(psi - p_des))
     want = _explicit_slot_error(leader, follower, d_des, p_des, A)
@@ -64,8 +76,10 @@ def test_closed_form_matches_the_slot_point_built_from_poses():
 
 def test_a_follower_in_its_slot_has_zero_slot_error():
     rng = np.random.default_rng(1)
-    leader = np.stack([rng.uniform(-5, 5, 50), rng.uniform(-5, 5, 50),
-                       rng.uniform(-math.pi, math.pi, 50)], axis=-1)
+    leader = np.stack(
+        [rng.uniform(-5, 5, 50), rng.uniform(-5, 5, 50), rng.uniform(-math.pi, math.pi, 50)],
+        axis=-1,
+    )
     d_des, p_des = rng.uniform(2.0, 4.0, 50), rng.uniform(-1.5, 1.5, 50)
     x, y = slot_position(leader, d_des, p_des, A)
     follower = np.stack([x, y, rng.uniform(-math.pi, math.pi, 50)], axis=-1)
@@ -84,8 +98,10 @@ def test_a_mirrored_wing_follower_keeps_its_distance_but_not_its_slot():
     assert abs(d - d_des) < 1e-12
     slot = float(slot_error(d, np.float64(d_des), wrap_angle(psi - p_des)))
     assert slot == pytest.approx(2 * d_des * math.sin(p_des), rel=1e-12)
-    assert slot == pytest.approx(float(_explicit_slot_error(
-        leader, follower, np.float64(d_des), np.float64(p_des), A)), rel=1e-12)
+    assert slot == pytest.approx(
+        float(_explicit_slot_error(leader, follower, np.float64(d_des), np.float64(p_des), A)),
+        rel=1e-12,
+    )
     assert slot > 4.0 * SUCCESS_SLOT_ERROR
 
 
@@ -98,8 +114,14 @@ def test_fold_counts_only_the_window_and_reports_rms_and_max():
     assert stats.steady_steps.tolist() == [0, 0] and not stats.steady_slot_sq.any()
     # env 0 enters the window, env 1 not (an episode restarted later)
     for e in (0.3, 0.4):
-        fold_slot_errors(stats, np.array([start + 1.0, 1.0]), 10.0,
-                         d_des + np.array([[e, 0.0], [9.0, 9.0]]), d_des, np.zeros((2, 2)))
+        fold_slot_errors(
+            stats,
+            np.array([start + 1.0, 1.0]),
+            10.0,
+            d_des + np.array([[e, 0.0], [9.0, 9.0]]),
+            d_des,
+            np.zeros((2, 2)),
+        )
     assert stats.steady_steps.tolist() == [2, 0]
     followers = np.zeros((2, 2, 5))
     m0 = episode_metrics(stats, np.array([6.0, 1.0]), followers, 0)
@@ -116,8 +138,14 @@ def _run(sim: FormationSim, seeds: list[int], rng: np.random.Generator) -> list:
     while True:
         a = rng.uniform(-0.3, 0.3, (sim.batch_size, sim.num_followers, 2))
         out = sim.step(a)
-        outs.append((sim.require_state().time.copy(), out.distance.copy(),
-                     out.distance_error.copy(), out.bearing_error.copy()))
+        outs.append(
+            (
+                sim.require_state().time.copy(),
+                out.distance.copy(),
+                out.distance_error.copy(),
+                out.bearing_error.copy(),
+            )
+        )
         if (out.terminated | out.truncated).all():
             return outs
 
@@ -134,10 +162,15 @@ def test_simulator_accumulates_the_step_outputs_over_the_window(fast):
     in_win = times > cfg.sim.duration / 2 - 1e-9
     assert int(st.stats.steady_steps[0]) == int(in_win.sum()) == cfg.sim.max_steps // 2 + 1
     for b in range(2):
-        slots = np.array([slot_error(o[1][b], o[1][b] - o[2][b], o[3][b])
-                          for o, w in zip(outs, in_win) if w])
+        slots = np.array(
+            [
+                slot_error(o[1][b], o[1][b] - o[2][b], o[3][b])
+                for o, w in zip(outs, in_win, strict=True)
+                if w
+            ]
+        )
         m = episode_metrics(st.stats, st.time, st.followers, b)
-        assert m["slot_error_rms"] == pytest.approx(math.sqrt(np.mean(slots ** 2)), rel=1e-12)
+        assert m["slot_error_rms"] == pytest.approx(math.sqrt(np.mean(slots**2)), rel=1e-12)
         assert m["slot_error_max"] == pytest.approx(slots.max(), rel=1e-12)
 
 
@@ -151,7 +184,7 @@ def test_both_engines_give_the_same_slot_errors():
         _run(sim, [5, 6], np.random.default_rng(2))
         st = sim.require_state()
         rows.append([episode_metrics(st.stats, st.time, st.followers, b) for b in range(2)])
-    for numpy_row, fast_row in zip(*rows):
+    for numpy_row, fast_row in zip(*rows, strict=True):
         for key in ("slot_error_rms", "slot_error_max"):
             assert fast_row[key] == pytest.approx(numpy_row[key], rel=1e-9), key
         assert fast_row["success"] == numpy_row["success"]
@@ -162,8 +195,10 @@ def test_closed_loop_gaming_keeps_the_distance_error_but_fails():
     line behind its leader). The distance error stays as small as the PPC's own; the slot
     error shows the abandoned slot, and the episode does not succeed."""
     pytest.importorskip("baselines")
-    cfg = get_preset("default", **{"sim.duration": 20.0, "action.mode": "reference",
-                                   "termination.on_collision": False})
+    cfg = get_preset(
+        "default",
+        **{"sim.duration": 20.0, "action.mode": "reference", "termination.on_collision": False},
+    )
     rows = {}
     for label, turn in (("held", 0.0), ("gamed", -math.pi / 4)):
         sim = FormationSim(cfg, batch_size=2, controller="ppc")
@@ -174,7 +209,7 @@ def test_closed_loop_gaming_keeps_the_distance_error_but_fails():
             sim.step(a)
         st = sim.require_state()
         rows[label] = [episode_metrics(st.stats, st.time, st.followers, b) for b in range(2)]
-    for held, gamed in zip(rows["held"], rows["gamed"]):
+    for held, gamed in zip(rows["held"], rows["gamed"], strict=True):
         assert held["success"] and not gamed["success"]
         assert not gamed["collision"] and gamed["connected"]  # failed on the slot alone
         assert gamed["distance_error_rms"] < 0.05 and held["distance_error_rms"] < 0.05
@@ -187,15 +222,25 @@ def _held_stats() -> EpisodeStats:
     0.1 m over 10 window steps."""
     stats = EpisodeStats.zeros(1, 3)
     stats.steady_steps[:] = 10
-    stats.steady_slot_sq[:] = 10 * 0.1 ** 2
-    stats.steady_slot_sq_max[:] = 0.1 ** 2
+    stats.steady_slot_sq[:] = 10 * 0.1**2
+    stats.steady_slot_sq_max[:] = 0.1**2
     stats.steady_substeps[:] = 20
     stats.min_clearance[:] = 1.0
     return stats
 
 
-@pytest.mark.parametrize("failure", ["robot collision", "obstacle collision", "disconnected",
-                                     "diverged", "not finite", "slot error", "no window"])
+@pytest.mark.parametrize(
+    "failure",
+    [
+        "robot collision",
+        "obstacle collision",
+        "disconnected",
+        "diverged",
+        "not finite",
+        "slot error",
+        "no window",
+    ],
+)
 def test_success_fails_for_each_reason_alone(failure):
     followers = np.zeros((1, 3, 5))
     ok = episode_metrics(_held_stats(), np.array([10.0]), followers, 0)
@@ -240,8 +285,11 @@ def test_slot_accumulators_survive_save_load_copy_and_pickle(tmp_path):
     state_io.save(sim, tmp_path / "s")
     loaded = FormationSim(sim.config, batch_size=2, controller=TestController(), fast=False)
     state_io.load(loaded, tmp_path / "s")
-    for other, what in ((loaded, "loaded"), (copy.deepcopy(sim), "deepcopy"),
-                        (pickle.loads(pickle.dumps(sim)), "pickle")):
+    for other, what in (
+        (loaded, "loaded"),
+        (copy.deepcopy(sim), "deepcopy"),
+        (pickle.loads(pickle.dumps(sim)), "pickle"),
+    ):
         assert_same_state(state_arrays(sim), state_arrays(other), what)
         assert other.require_state().stats.steady_slot_sq.any(), what
 
@@ -255,8 +303,11 @@ def test_a_state_of_the_previous_version_is_refused_naming_the_fields(tmp_path):
     for name in ("steady_steps", "steady_slot_sq", "steady_slot_sq_max"):
         del old["state"]["object"]["stats"]["object"][name]
     fresh = FormationSim(sim.config, batch_size=2, controller=TestController(), fast=False)
-    with pytest.raises(ValueError, match=r"version 1 has no state\.stats\.steady_steps, "
-                                         r"state\.stats\.steady_slot_sq"):
+    with pytest.raises(
+        ValueError,
+        match=r"version 1 has no state\.stats\.steady_steps, "
+        r"state\.stats\.steady_slot_sq",
+    ):
         state_io.restore_sim_state(fresh, old, arrays)
     # the same lack under the current version number: refused too, naming the field
     lacking = json.loads(json.dumps(meta))
@@ -265,7 +316,10 @@ def test_a_state_of_the_previous_version_is_refused_naming_the_fields(tmp_path):
     with pytest.raises(ValueError, match=r"state\.stats has no steady_slot_sq_max"):
         state_io.restore_sim_state(fresh, lacking, arrays)
     assert {f.name for f in dataclasses.fields(EpisodeStats)} >= {
-        "steady_steps", "steady_slot_sq", "steady_slot_sq_max"}
+        "steady_steps",
+        "steady_slot_sq",
+        "steady_slot_sq_max",
+    }
 
 
 def test_the_slot_reward_term_pays_for_the_slot_not_for_the_distance_alone():
@@ -280,8 +334,8 @@ def test_the_slot_reward_term_pays_for_the_slot_not_for_the_distance_alone():
     with_slot = reward(cfg, e_d, e_psi, zero, zero, d_des)
     without = reward(get_preset("default"), e_d, e_psi, zero, zero, d_des)
     gain = with_slot - without
-    assert gain[0, 0] == pytest.approx(2.0)                  # exactly on the slot
-    slot = 2 * 3.0 * np.sin(np.pi / 4)                         # 4.24 m away from it
-    assert gain[0, 1] == pytest.approx(2.0 * np.exp(-(slot / 0.5) ** 2)) and gain[0, 1] < 1e-20
+    assert gain[0, 0] == pytest.approx(2.0)  # exactly on the slot
+    slot = 2 * 3.0 * np.sin(np.pi / 4)  # 4.24 m away from it
+    assert gain[0, 1] == pytest.approx(2.0 * np.exp(-((slot / 0.5) ** 2))) and gain[0, 1] < 1e-20
     with pytest.raises(ValueError, match="desired distance"):
         reward(cfg, e_d, e_psi, zero, zero)

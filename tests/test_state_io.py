@@ -31,8 +31,10 @@ def _run(sim: FormationSim, rng: np.random.Generator, steps: int) -> list[np.nda
 @pytest.mark.parametrize("controller,fast", CASES)
 def test_saved_state_continues_bit_for_bit(tmp_path, controller, fast):
     pytest.importorskip("baselines")
-    cfg = get_preset("faults-heavy", **{"sim.duration": 1.0, "sensing.distance_noise": 0.02,
-                                        "sensing.message_loss": 0.1})
+    cfg = get_preset(
+        "faults-heavy",
+        **{"sim.duration": 1.0, "sensing.distance_noise": 0.02, "sensing.message_loss": 0.1},
+    )
 
     def build():
         ctrl = TestController() if controller == "test" else controller
@@ -50,7 +52,9 @@ def test_saved_state_continues_bit_for_bit(tmp_path, controller, fast):
     state_io.load(b, tmp_path / "state")
     assert_same_state(state_arrays(a), state_arrays(b), "restored")
     ra, rb = np.random.default_rng(1), np.random.default_rng(1)
-    for oa, ob in zip(_run(a, ra, 25), _run(b, rb, 25)):  # across episode ends (20 steps)
+    for oa, ob in zip(
+        _run(a, ra, 25), _run(b, rb, 25), strict=True
+    ):  # across episode ends (20 steps)
         np.testing.assert_array_equal(oa, ob)
     assert_same_state(state_arrays(a), state_arrays(b), "after 25 steps")
 
@@ -59,9 +63,15 @@ def test_reference_mode_with_a_relative_reward_continues_bit_for_bit(tmp_path):
     """The reference offsets, the residual and the twin of a relative reward are saved too:
     the rewards (relative to the twin) continue identically across a restore."""
     pytest.importorskip("baselines")
-    cfg = get_preset("faults-heavy", **{"sim.duration": 1.0, "action.mode": "reference",
-                                        "reward.relative": True,
-                                        "observation.controller_state": True})
+    cfg = get_preset(
+        "faults-heavy",
+        **{
+            "sim.duration": 1.0,
+            "action.mode": "reference",
+            "reward.relative": True,
+            "observation.controller_state": True,
+        },
+    )
     a = FormationSim(cfg, batch_size=2, controller="ppc", fast=FAST)
     a.reset([3, 4])
     _run(a, np.random.default_rng(0), 8)
@@ -102,10 +112,10 @@ def test_restore_refuses_another_scenario_batch_or_version():
     a.reset([0, 1])
     meta, arrays = state_io.sim_state(a)
     with pytest.raises(ValueError, match="scenario"):
-        state_io.restore_sim_state(FormationSim(get_preset("obstacles"), batch_size=2), meta,
-                                   arrays)
+        state_io.restore_sim_state(
+            FormationSim(get_preset("obstacles"), batch_size=2), meta, arrays
+        )
     with pytest.raises(ValueError, match="batch size"):
         state_io.restore_sim_state(FormationSim(cfg, batch_size=3), meta, arrays)
     with pytest.raises(ValueError, match="version"):
-        state_io.restore_sim_state(FormationSim(cfg, batch_size=2),
-                                   {**meta, "version": 99}, arrays)
+        state_io.restore_sim_state(FormationSim(cfg, batch_size=2), {**meta, "version": 99}, arrays)

@@ -62,12 +62,15 @@ def assert_refused(base, match):
     assert np.array_equal(a.observation, b.observation)
 
 
-@pytest.mark.parametrize("key,bad", [
-    ("state.followers", np.zeros((50, 30, 5))),       # segfaulted the compiled step before
-    ("state.followers", np.zeros((2, 3, 2))),         # aborted with free(): invalid next size
-    ("state.followers", np.zeros((2, 3, 5), dtype=np.float32)),
-    ("controller._params[0]", np.zeros(3)),           # 29 are read
-])
+@pytest.mark.parametrize(
+    "key,bad",
+    [
+        ("state.followers", np.zeros((50, 30, 5))),  # segfaulted the compiled step before
+        ("state.followers", np.zeros((2, 3, 2))),  # aborted with free(): invalid next size
+        ("state.followers", np.zeros((2, 3, 5), dtype=np.float32)),
+        ("controller._params[0]", np.zeros(3)),  # 29 are read
+    ],
+)
 def test_wrong_shapes_and_dtypes_are_refused(saved, key, bad):
     with np.load(saved.with_suffix(".npz")) as data:
         assert key in data.files, sorted(data.files)
@@ -79,6 +82,7 @@ def test_nan_in_the_state_is_refused(saved):
     def poison(a):
         a["state.followers"] = a["state.followers"].copy()
         a["state.followers"][0, 1, 2] = np.nan
+
     _rewrite(saved, poison)
     assert_refused(saved, "state.followers holds NaN")
 
@@ -86,6 +90,7 @@ def test_nan_in_the_state_is_refused(saved):
 def test_a_state_cannot_change_the_controller_parameters(saved):
     def edit(a):
         a["controller._params[0]"] = a["controller._params[0]"] * 1.5
+
     _rewrite(saved, edit)
     assert_refused(saved, "controller._params differs")
 
@@ -98,13 +103,13 @@ def test_bad_seeds_are_refused(saved):
 def test_broken_files_name_the_file(saved):
     npz, js = saved.with_suffix(".npz"), saved.with_suffix(".json")
     data = npz.read_bytes()
-    npz.write_bytes(data[: len(data) // 2])                  # truncated archive
+    npz.write_bytes(data[: len(data) // 2])  # truncated archive
     assert_refused(saved, f"{npz.name}: not a readable saved state")
     npz.write_bytes(data)
     text = js.read_text()
-    js.write_text(text[: len(text) // 2])                    # truncated JSON
+    js.write_text(text[: len(text) // 2])  # truncated JSON
     assert_refused(saved, f"{js.name}: not a readable saved state")
-    js.write_text("[" * 100_000 + "]" * 100_000)              # nesting too deep
+    js.write_text("[" * 100_000 + "]" * 100_000)  # nesting too deep
     assert_refused(saved, f"{js.name}: not a readable saved state")
     js.write_text(json.dumps([1, 2]))
     assert_refused(saved, "not an object")
@@ -189,8 +194,9 @@ def test_fuzzed_states_never_crash_the_process(saved):
     """Random mutations of a saved state (shapes, dtypes, NaN/inf, deletions, truncation,
     extreme values), each restored and stepped in one subprocess: a refused one is a
     ValueError, an accepted one steps; never a signal, a hang or another exception."""
-    run = subprocess.run([sys.executable, "-c", FUZZ, str(saved), "150"],
-                         capture_output=True, text=True, timeout=240)
+    run = subprocess.run(
+        [sys.executable, "-c", FUZZ, str(saved), "150"], capture_output=True, text=True, timeout=240
+    )
     assert run.returncode == 0, (run.returncode, run.stderr[-2000:])
     refused, loaded = (int(x) for x in run.stdout.split()[1::2])
     assert refused + loaded == 150 and refused > 50, run.stdout

@@ -11,9 +11,14 @@ from training import study
 
 
 def _row(seed, robot=False, obstacle=False, connected=True, funnel=False, clearance=0.5):
-    return {"seed": seed, "robot_collision": robot, "obstacle_collision": obstacle,
-            "connected": connected, "funnel_violation": funnel,
-            "min_obstacle_clearance": clearance}
+    return {
+        "seed": seed,
+        "robot_collision": robot,
+        "obstacle_collision": obstacle,
+        "connected": connected,
+        "funnel_violation": funnel,
+        "min_obstacle_clearance": clearance,
+    }
 
 
 def test_paired_counts_removed_and_introduced_events_on_the_same_seeds():
@@ -41,23 +46,54 @@ def test_spec_accepts_the_controllers_beyond_the_paper():
 
 def test_tiny_study_end_to_end(tmp_path):
     out, fig = tmp_path / "data", tmp_path / "fig"
-    rc = study.main(["--episodes", "2", "--duration", "1.0", "--presets", "default",
-                     "obstacles-simultaneous", "--controllers", "ppc", "ppc-safe",
-                     "--sensitivity-presets", "default", "--sensitivity-controllers", "ppc",
-                     "--sensitivity-episodes", "1", "--no-analyses",
-                     "--out", str(out), "--figures", str(fig)])
+    rc = study.main(
+        [
+            "--episodes",
+            "2",
+            "--duration",
+            "1.0",
+            "--presets",
+            "default",
+            "obstacles-simultaneous",
+            "--controllers",
+            "ppc",
+            "ppc-safe",
+            "--sensitivity-presets",
+            "default",
+            "--sensitivity-controllers",
+            "ppc",
+            "--sensitivity-episodes",
+            "1",
+            "--no-analyses",
+            "--out",
+            str(out),
+            "--figures",
+            str(fig),
+        ]
+    )
     assert rc == 0
     doc = json.loads((out / "study.json").read_text())
-    assert doc["settings"]["episodes"] == 2 and doc["settings"]["overrides"][
-        "termination.on_collision"] is False
+    assert (
+        doc["settings"]["episodes"] == 2
+        and doc["settings"]["overrides"]["termination.on_collision"] is False
+    )
     cells = {(r["preset"], r["controller"]) for r in doc["main"]}
-    assert cells == {(p, c) for p in ("default", "obstacles-simultaneous")
-                     for c in ("ppc", "ppc-safe")}
+    assert cells == {
+        (p, c) for p in ("default", "obstacles-simultaneous") for c in ("ppc", "ppc-safe")
+    }
     for r in doc["main"]:
         assert r["episodes"] == 2
-        for key in ("connectivity_rate", "robot_collision_episodes", "obstacle_collision_episodes",
-                    "distance_error_rms", "bearing_error_rms", "max_abs_z", "torque_rms",
-                    "torque_variation", "share_distance_rms_within_rho_inf"):
+        for key in (
+            "connectivity_rate",
+            "robot_collision_episodes",
+            "obstacle_collision_episodes",
+            "distance_error_rms",
+            "bearing_error_rms",
+            "max_abs_z",
+            "torque_rms",
+            "torque_variation",
+            "share_distance_rms_within_rho_inf",
+        ):
             assert key in r
     assert {r["option"] for r in doc["paired"]} == {"ppc-safe"}
     assert len(doc["sensitivity"]) == len(study.RATE_SETTINGS)

@@ -14,16 +14,26 @@ from training.suite_report import VALIDATION_SEED, depth_markdown, depth_report,
 
 
 def _result(collisions: int, connected: float, error: float) -> dict:
-    return {"distance_error_rms": error, "bearing_error_rms": 0.1, "torque_variation": 5.0,
-            "connectivity_rate": connected, "collision_episodes": collisions,
-            "robot_collision_episodes": collisions, "obstacle_collision_episodes": 0,
-            "funnel_violation_rate": 0.0}
+    return {
+        "distance_error_rms": error,
+        "bearing_error_rms": 0.1,
+        "torque_variation": 5.0,
+        "connectivity_rate": connected,
+        "collision_episodes": collisions,
+        "robot_collision_episodes": collisions,
+        "obstacle_collision_episodes": 0,
+        "funnel_violation_rate": 0.0,
+    }
 
 
 def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
-        tmp_path: Path, monkeypatch) -> None:
-    canned = {"a-s0": _result(0, 1.0, 0.010), "a-s1": _result(1, 1.0, 0.001),
-              "b-s0": _result(0, 1.0, 0.005)}
+    tmp_path: Path, monkeypatch
+) -> None:
+    canned = {
+        "a-s0": _result(0, 1.0, 0.010),
+        "a-s1": _result(1, 1.0, 0.001),
+        "b-s0": _result(0, 1.0, 0.005),
+    }
     seen = []
 
     def fake_evaluate(policy, cfg, episodes, seed):
@@ -46,9 +56,13 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
         (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
     models = tmp_path / "models"
     models.mkdir()
-    rec = suite_report.select_and_ship(tmp_path / "runs", models,
-                                       [("a", "faults-heavy"), ("b", "faults-heavy")],
-                                       seeds=(0, 1, 2), episodes=4)
+    rec = suite_report.select_and_ship(
+        tmp_path / "runs",
+        models,
+        [("a", "faults-heavy"), ("b", "faults-heavy")],
+        seeds=(0, 1, 2),
+        episodes=4,
+    )
     # a-s1 has the smallest error but a collision: b-s0 wins; a-s2 does not exist
     assert rec["tasks"]["faults-heavy"]["run"] == "b-s0"
     assert (models / "ppo_b.zip").read_bytes() == b"b-s0"
@@ -60,26 +74,48 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
 
 
 def test_depth_report_runs_chains_and_large_with_their_depths() -> None:
-    doc = depth_report(["ppc"], depths=[2, 3], episodes=1,
-                       overrides={"sim.duration": 0.5})
+    doc = depth_report(["ppc"], depths=[2, 3], episodes=1, overrides={"sim.duration": 0.5})
     assert {k: (c["followers"], c["depth"]) for k, c in doc["cases"].items()} == {
-        "chain-2": (2, 2), "chain-3": (3, 3), "large": (16, 8)}
+        "chain-2": (2, 2),
+        "chain-3": (3, 3),
+        "large": (16, 8),
+    }
     table = depth_markdown(doc)
     assert table.count("\n") == 4  # header, rule, three rows
     assert "| chain-3 | 3 | PPC |" in table
 
 
 def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
-    doc = {"tasks": {"obstacle-behind": {
-        "episodes": 32, "seed": 0,
-        "headline": ["robot_collision_episodes", "connectivity_rate", "distance_error_rms"],
-        "results": {"ppc": _result(12, 0.5, 0.03), "ppc+offset": _result(0, 1.0, 0.02),
-                    "ref-s0": _result(1, 1.0, 0.01)},
-        "configs": {"ref": {"seeds": [0], "wall_clock_s": [600.0], "timesteps": [5.9e6],
-                            "paired_vs_ppc": {
-                                "distance_error_rms": {"mean": -0.02, "min": -0.02,
-                                                       "max": -0.02, "n": 1},
-                                "torque_variation": {"n": 0}}}}}}}
+    doc = {
+        "tasks": {
+            "obstacle-behind": {
+                "episodes": 32,
+                "seed": 0,
+                "headline": ["robot_collision_episodes", "connectivity_rate", "distance_error_rms"],
+                "results": {
+                    "ppc": _result(12, 0.5, 0.03),
+                    "ppc+offset": _result(0, 1.0, 0.02),
+                    "ref-s0": _result(1, 1.0, 0.01),
+                },
+                "configs": {
+                    "ref": {
+                        "seeds": [0],
+                        "wall_clock_s": [600.0],
+                        "timesteps": [5.9e6],
+                        "paired_vs_ppc": {
+                            "distance_error_rms": {
+                                "mean": -0.02,
+                                "min": -0.02,
+                                "max": -0.02,
+                                "n": 1,
+                            },
+                            "torque_variation": {"n": 0},
+                        },
+                    }
+                },
+            }
+        }
+    }
     text = suite_markdown(doc)
     assert "| PPC | 12/32 | 16/32 | 0.03 |" in text
     assert "| PPC + constant offset (joint search) | 0/32 | 32/32 | 0.02 |" in text
@@ -91,28 +127,53 @@ def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
     from training.suite import _pooled
 
     base = {"per_episode": [{"seed": s, "d": 1.0} for s in range(4)]}
-    runs = [{"per_episode": [{"seed": s, "d": 1.0 - 0.1 * (k + 1)} for s in range(4)]}
-            for k in range(2)]
+    runs = [
+        {"per_episode": [{"seed": s, "d": 1.0 - 0.1 * (k + 1)} for s in range(4)]} for k in range(2)
+    ]
     runs[1]["per_episode"][3]["d"] = None  # an episode without a value is left out
     p = _pooled(runs, base, "d")
     assert p["n"] == 7
     assert abs(p["mean"] - (4 * -0.1 + 3 * -0.2) / 7) < 1e-12
     assert -0.2 - 1e-12 <= p["ci95"][0] <= p["mean"] <= p["ci95"][1] <= -0.1 + 1e-12
-    doc = {"tasks": {"faults-heavy": {
-        "episodes": 4, "seed": 0, "headline": ["distance_error_rms"],
-        "results": {"ppc": {"distance_error_rms": 1.0}},
-        "configs": {"ref": {"seeds": [0, 1], "wall_clock_s": [60.0, 60.0],
-                            "timesteps": [1e6, 1e6],
-                            "paired_vs_ppc": {"distance_error_rms": {"n": 0},
-                                              "torque_variation": {"n": 0}},
-                            "pooled_vs_ppc": {"distance_error_rms": p,
-                                              "torque_variation": {"n": 0}, "success": p},
-                            "pooled_vs_offset": {"slot_error_rms": p}}}}}}
+    doc = {
+        "tasks": {
+            "faults-heavy": {
+                "episodes": 4,
+                "seed": 0,
+                "headline": ["distance_error_rms"],
+                "results": {"ppc": {"distance_error_rms": 1.0}},
+                "configs": {
+                    "ref": {
+                        "seeds": [0, 1],
+                        "wall_clock_s": [60.0, 60.0],
+                        "timesteps": [1e6, 1e6],
+                        "paired_vs_ppc": {
+                            "distance_error_rms": {"n": 0},
+                            "torque_variation": {"n": 0},
+                        },
+                        "pooled_vs_ppc": {
+                            "distance_error_rms": p,
+                            "torque_variation": {"n": 0},
+                            "success": p,
+                        },
+                        "pooled_vs_offset": {"slot_error_rms": p},
+                    }
+                },
+            }
+        }
+    }
     row = next(ln for ln in suite_markdown(doc).splitlines() if ln.startswith("| ref | 7 |"))
     # success and distance vs the PPC, slot vs the offset rung; the rest has no pairs
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert [c.startswith("-0.1") for c in cells[2:]] == [True, False, True, False, False,
-                                                         True, False]
+    assert [c.startswith("-0.1") for c in cells[2:]] == [
+        True,
+        False,
+        True,
+        False,
+        False,
+        True,
+        False,
+    ]
     assert cells[3] == cells[5] == cells[6] == cells[8] == "-"  # loop and ceiling: no pairs
 
 
@@ -130,11 +191,30 @@ def test_table_prints_every_document_of_tasks_evaluated_apart(tmp_path: Path, ca
     from training.suite import main
 
     for task in ("faults-heavy", "obstacle-behind"):
-        doc = {"tasks": {task: {"episodes": 2, "seed": 500000, "headline": ["success_rate"],
-                                "results": {"ppc": {"success_rate": 0.5}}, "configs": {}}}}
+        doc = {
+            "tasks": {
+                task: {
+                    "episodes": 2,
+                    "seed": 500000,
+                    "headline": ["success_rate"],
+                    "results": {"ppc": {"success_rate": 0.5}},
+                    "configs": {},
+                }
+            }
+        }
         (tmp_path / f"{task}.json").write_text(json.dumps(doc))
-    assert main(["table", "--json", str(tmp_path / "faults-heavy.json"),
-                 "--json", str(tmp_path / "obstacle-behind.json")]) == 0
+    assert (
+        main(
+            [
+                "table",
+                "--json",
+                str(tmp_path / "faults-heavy.json"),
+                "--json",
+                str(tmp_path / "obstacle-behind.json"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert out.index("**`faults-heavy`**") < out.index("**`obstacle-behind`**")
     assert out.count("| PPC | 1/2 |") == 2

@@ -30,11 +30,25 @@ from training.sweep import (
 SHORT = {"sim.duration": 2.0}
 GRID: dict[str, Any] = {
     "name": "t",
-    "grid": {"policies": ["ppc", "zero"], "scenarios": ["default", "obstacles"],
-             "overrides": {"short": SHORT}, "seed": 3, "episodes": 4, "episodes_per_cell": 2},
+    "grid": {
+        "policies": ["ppc", "zero"],
+        "scenarios": ["default", "obstacles"],
+        "overrides": {"short": SHORT},
+        "seed": 3,
+        "episodes": 4,
+        "episodes_per_cell": 2,
+    },
     # an explicit cell of its own group, batched one episode at a time
-    "cells": [{"policy": "classical", "scenario": "default", "seed": 10, "episodes": 3,
-               "overrides": {"sim.duration": 1.5}, "label": "x"}],
+    "cells": [
+        {
+            "policy": "classical",
+            "scenario": "default",
+            "seed": 10,
+            "episodes": 3,
+            "overrides": {"sim.duration": 1.5},
+            "label": "x",
+        }
+    ],
 }
 
 
@@ -51,28 +65,56 @@ def test_grid_expands_to_cells_in_order_with_contiguous_groups() -> None:
     cfg = _config()
     assert len(cfg.cells) == 2 * 2 * 2 + 1
     first = cfg.cells[0]
-    assert (first.policy, first.scenario, first.seed, first.episodes, first.label) == \
-        ("ppc", "default", 3, 2, "short")
+    assert (first.policy, first.scenario, first.seed, first.episodes, first.label) == (
+        "ppc",
+        "default",
+        3,
+        2,
+        "short",
+    )
     assert dict(first.overrides) == SHORT
     groups = group_cells(cfg.cells)
     assert len(groups) == 5
     assert [c.seed for c in groups[first.group]] == [3, 5]
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"bogus": 1}, "unknown: ['bogus']"),
-    ({"batch_size": 0}, "sweep.batch_size"),
-    ({"cpus_per_task": 0}, "sweep.cpus_per_task"),
-    ({"cells": [{"policy": "nope", "scenario": "default", "episodes": 1}]}, "sweep.cells[0].policy"),
-    ({"cells": [{"policy": "ppc", "scenario": "default", "episodes": 0}]},
-     "sweep.cells[0].episodes"),
-    ({"cells": [{"policy": "ppc", "scenario": "default", "episodes": 1,
-                 "overrides": {"sim.durration": 1}}]}, "sweep.cells[0].overrides"),
-    ({"cells": [{"policy": "ppc", "scenario": "nowhere", "episodes": 1}]},
-     "sweep.cells[0].scenario: scenario must be"),
-    ({"cells": [{"policy": "ppc", "scenario": "default", "episodes": 1, "seeed": 2}]},
-     "unknown: ['seeed']"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"bogus": 1}, "unknown: ['bogus']"),
+        ({"batch_size": 0}, "sweep.batch_size"),
+        ({"cpus_per_task": 0}, "sweep.cpus_per_task"),
+        (
+            {"cells": [{"policy": "nope", "scenario": "default", "episodes": 1}]},
+            "sweep.cells[0].policy",
+        ),
+        (
+            {"cells": [{"policy": "ppc", "scenario": "default", "episodes": 0}]},
+            "sweep.cells[0].episodes",
+        ),
+        (
+            {
+                "cells": [
+                    {
+                        "policy": "ppc",
+                        "scenario": "default",
+                        "episodes": 1,
+                        "overrides": {"sim.durration": 1},
+                    }
+                ]
+            },
+            "sweep.cells[0].overrides",
+        ),
+        (
+            {"cells": [{"policy": "ppc", "scenario": "nowhere", "episodes": 1}]},
+            "sweep.cells[0].scenario: scenario must be",
+        ),
+        (
+            {"cells": [{"policy": "ppc", "scenario": "default", "episodes": 1, "seeed": 2}]},
+            "unknown: ['seeed']",
+        ),
+    ],
+)
 def test_bad_sweep_files_name_the_field(changes: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError) as info:
         _config(**changes)
@@ -80,15 +122,23 @@ def test_bad_sweep_files_name_the_field(changes: dict[str, Any], message: str) -
 
 
 def test_overlapping_or_gapped_seeds_in_a_group_are_errors() -> None:
-    cell = {"policy": "classical", "scenario": "default", "overrides": {"sim.duration": 1.5},
-            "label": "x"}
+    cell = {
+        "policy": "classical",
+        "scenario": "default",
+        "overrides": {"sim.duration": 1.5},
+        "label": "x",
+    }
     with pytest.raises(ValueError, match="repeated episodes"):
         _config(cells=[{**cell, "seed": 10, "episodes": 3}, {**cell, "seed": 12, "episodes": 2}])
     with pytest.raises(ValueError, match="contiguous"):
         _config(cells=[{**cell, "seed": 10, "episodes": 3}, {**cell, "seed": 20, "episodes": 2}])
     # another label makes another group: fine
-    _config(cells=[{**cell, "seed": 10, "episodes": 3}, {**cell, "seed": 20, "episodes": 2,
-                                                         "label": "y"}])
+    _config(
+        cells=[
+            {**cell, "seed": 10, "episodes": 3},
+            {**cell, "seed": 20, "episodes": 2, "label": "y"},
+        ]
+    )
 
 
 def test_cell_ids_are_stable_and_depend_on_what_changes_results() -> None:
@@ -138,7 +188,9 @@ def test_sweep_equals_formation_eval_on_the_same_seeds(full_sweep) -> None:
     assert len(outcome.ran) == len(cfg.cells) and not outcome.skipped
     doc = write_outputs(cfg, out, outcome.records, command="test")
     assert not doc["incomplete"] and len(doc["results"]) == 5
-    for res, grp, cells in zip(doc["results"], doc["groups"], group_cells(cfg.cells).values()):
+    for res, grp, cells in zip(
+        doc["results"], doc["groups"], group_cells(cfg.cells).values(), strict=True
+    ):
         seed, episodes = cells[0].seed, sum(c.episodes for c in cells)
         ev = evaluate(grp["policy"], grp["scenario"], episodes, seed, overrides=grp["overrides"])
         assert _dumps(res["per_episode"]) == _dumps(ev["per_episode"])
@@ -178,8 +230,9 @@ def test_interrupted_sweep_resumes_and_loses_nothing(full_sweep, tmp_path: Path)
     resumed = run_sweep(cfg, tmp_path, verbose=False)
     assert set(resumed.skipped) == set(seen)
     assert set(resumed.ran) == {cell_id(c) for c in cfg.cells} - set(seen)
-    assert _dumps(summary_document(cfg, resumed.records)["results"]) == \
-        _dumps(summary_document(cfg, reference.records)["results"])
+    assert _dumps(summary_document(cfg, resumed.records)["results"]) == _dumps(
+        summary_document(cfg, reference.records)["results"]
+    )
 
 
 @pytest.mark.ray
@@ -189,8 +242,22 @@ def test_formation_sweep_command(ray_local, tmp_path: Path, capsys) -> None:
     from training.cli import main
 
     path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump({"name": "cli", "cells": [
-        {"policy": "ppc", "scenario": "default", "seed": 0, "episodes": 2, "overrides": SHORT}]}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "cli",
+                "cells": [
+                    {
+                        "policy": "ppc",
+                        "scenario": "default",
+                        "seed": 0,
+                        "episodes": 2,
+                        "overrides": SHORT,
+                    }
+                ],
+            }
+        )
+    )
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o")]) == 0
     text = capsys.readouterr().out
     assert "ppc" in text and "ran 1 cells" in text
@@ -201,8 +268,9 @@ def test_formation_sweep_command(ray_local, tmp_path: Path, capsys) -> None:
 
 
 @pytest.mark.ray
-def test_a_failing_cell_is_a_message_and_keeps_the_finished_cells(ray_local, tmp_path: Path,
-                                                                  capsys) -> None:
+def test_a_failing_cell_is_a_message_and_keeps_the_finished_cells(
+    ray_local, tmp_path: Path, capsys
+) -> None:
     import yaml
 
     from training.cli import main
@@ -210,11 +278,26 @@ def test_a_failing_cell_is_a_message_and_keeps_the_finished_cells(ray_local, tmp
     not_a_model = tmp_path / "empty_folder"
     not_a_model.mkdir()
     path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump({"name": "bad", "cells": [
-        {"policy": "zero", "scenario": "default", "episodes": 1, "overrides": SHORT},
-        {"policy": str(not_a_model), "scenario": "default", "episodes": 1, "overrides": SHORT}]}))
-    assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"),
-                 "--max-in-flight", "1"]) == 1
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "bad",
+                "cells": [
+                    {"policy": "zero", "scenario": "default", "episodes": 1, "overrides": SHORT},
+                    {
+                        "policy": str(not_a_model),
+                        "scenario": "default",
+                        "episodes": 1,
+                        "overrides": SHORT,
+                    },
+                ],
+            }
+        )
+    )
+    assert (
+        main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"), "--max-in-flight", "1"])
+        == 1
+    )
     err = capsys.readouterr().err
     assert "failed" in err and "RLlib checkpoint folder" in err and "run the same command" in err
     assert len(ResultsStore(tmp_path / "o" / RESULTS_FILE).load()) == 1  # the zero cell

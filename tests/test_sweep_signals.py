@@ -24,8 +24,8 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 import yaml
@@ -40,9 +40,14 @@ MARKER = "FORMATION_TEST_SIGNAL_MARKER"
 
 def _subprocess_test(test: Callable[[Path], None]) -> Callable[[Path], None]:
     """Marks of the tests that run a command with a local Ray instance."""
-    for mark in (pytest.mark.ray, pytest.mark.slow,
-                 pytest.mark.skipif(not Path("/proc/self/environ").exists(),
-                                    reason="finds the processes left behind through /proc")):
+    for mark in (
+        pytest.mark.ray,
+        pytest.mark.slow,
+        pytest.mark.skipif(
+            not Path("/proc/self/environ").exists(),
+            reason="finds the processes left behind through /proc",
+        ),
+    ):
         test = mark(test)
     return test
 
@@ -124,8 +129,11 @@ class _Processes:
         for entry in os.listdir("/proc"):
             if entry.isdigit() and (st := self._stat(int(entry))) is not None:
                 stats[int(entry)] = st
-        ours = {pid for pid, (_, start, _) in stats.items()
-                if pid in self.seen and self.seen[pid][0] == start}
+        ours = {
+            pid
+            for pid, (_, start, _) in stats.items()
+            if pid in self.seen and self.seen[pid][0] == start
+        }
         for pid in stats:
             try:
                 with open(f"/proc/{pid}/environ", "rb") as fh:
@@ -152,11 +160,17 @@ def _is_agent(cmdline: str) -> bool:
     """One of the agents a raylet starts (dashboard agent, runtime-env agent)?"""
     words = cmdline.split()[:3]  # the program, or python [-u] and its script
     return (cmdline.startswith("ray::") and "Agent" in cmdline) or any(
-        w.endswith(("/dashboard/agent.py", "/runtime_env/agent/main.py")) for w in words)
+        w.endswith(("/dashboard/agent.py", "/runtime_env/agent/main.py")) for w in words
+    )
 
 
-def _run_and_signal(argv: list[str], cwd: Path, ready: Callable[[dict[int, str]], bool],
-                    sig: int, timeout: float = 300.0) -> tuple[int, str, str]:
+def _run_and_signal(
+    argv: list[str],
+    cwd: Path,
+    ready: Callable[[dict[int, str]], bool],
+    sig: int,
+    timeout: float = 300.0,
+) -> tuple[int, str, str]:
     """Start ``formation ARGV``, send ``sig`` once ``ready(processes)`` holds (after
     checking that its raylet and GCS are found among its processes); (exit code, stdout,
     stderr), and none of its processes left (10 s of grace for those that are exiting)."""
@@ -164,8 +178,13 @@ def _run_and_signal(argv: list[str], cwd: Path, ready: Callable[[dict[int, str]]
     procs = _Processes(tag)
     out_path, err_path = cwd / "stdout.txt", cwd / "stderr.txt"
     with open(out_path, "w") as out, open(err_path, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "training.cli", *argv], cwd=cwd,
-                                env={**os.environ, MARKER: tag}, stdout=out, stderr=err)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "training.cli", *argv],
+            cwd=cwd,
+            env={**os.environ, MARKER: tag},
+            stdout=out,
+            stderr=err,
+        )
     left: dict[int, str] = {}
     try:
         t0 = time.monotonic()
@@ -205,10 +224,22 @@ def _last_line(err: str) -> str:
 def _sweep_file(tmp_path: Path) -> Path:
     """24 cells of one 4-second episode each (about 0.5 s a cell on one CPU)."""
     path = tmp_path / "signals.yaml"
-    path.write_text(yaml.safe_dump({"name": "signals", "cpus_per_task": 1, "grid": {
-        "policies": ["ppc", "zero"], "scenarios": ["default"],
-        "overrides": {"short": {"sim.duration": 4.0}}, "seed": 0, "episodes": 12,
-        "episodes_per_cell": 1}}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "signals",
+                "cpus_per_task": 1,
+                "grid": {
+                    "policies": ["ppc", "zero"],
+                    "scenarios": ["default"],
+                    "overrides": {"short": {"sim.duration": 4.0}},
+                    "seed": 0,
+                    "episodes": 12,
+                    "episodes_per_cell": 1,
+                },
+            }
+        )
+    )
     return path
 
 
@@ -219,13 +250,16 @@ def test_sigterm_of_a_sweep_writes_the_finished_cells_and_stops_ray(tmp_path: Pa
     results = out / "results.jsonl"
     rc, _, err = _run_and_signal(
         ["sweep", "--config", str(_sweep_file(tmp_path)), "--out", str(out), "--num-cpus", "1"],
-        tmp_path, lambda _: results.exists() and results.read_bytes().count(b"\n") >= 1,
-        signal.SIGTERM)
+        tmp_path,
+        lambda _: results.exists() and results.read_bytes().count(b"\n") >= 1,
+        signal.SIGTERM,
+    )
     assert rc == 143, err
     last = _last_line(err)
     finished = [json.loads(line)["cell_id"] for line in results.read_text().splitlines()]
-    assert last.startswith(f"formation sweep: interrupted by SIGTERM: {len(finished)} of 24 "
-                           "cells finished"), err
+    assert last.startswith(
+        f"formation sweep: interrupted by SIGTERM: {len(finished)} of 24 cells finished"
+    ), err
     doc = json.loads((out / "summary.json").read_text())
     assert doc["incomplete"], "the sweep ended before the signal"
     listed = {c for g in doc["groups"] + doc["incomplete"] for c in g["cells"]}
@@ -244,11 +278,15 @@ def test_sigint_while_ray_starts_ends_cleanly_once_it_is_up(tmp_path: Path) -> N
     out = tmp_path / "out"
     rc, stdout, err = _run_and_signal(
         ["sweep", "--config", str(_sweep_file(tmp_path)), "--out", str(out), "--num-cpus", "1"],
-        tmp_path, lambda running: any(map(_is_agent, running.values())), signal.SIGINT)
+        tmp_path,
+        lambda running: any(map(_is_agent, running.values())),
+        signal.SIGINT,
+    )
     assert stdout.startswith("formation sweep 'signals': 24 cells"), stdout
     assert rc == 130, err
-    assert _last_line(err).startswith("formation sweep: interrupted by SIGINT: 0 of 24 cells "
-                                      "finished"), err
+    assert _last_line(err).startswith(
+        "formation sweep: interrupted by SIGINT: 0 of 24 cells finished"
+    ), err
     doc = json.loads((out / "summary.json").read_text())
     assert not doc["results"] and len(doc["incomplete"]) == 2
     assert not (out / "results.jsonl").exists()  # no cell ran: the signal came first
@@ -261,10 +299,22 @@ def test_sigterm_of_an_rllib_run_keeps_its_checkpoint_and_stops_ray(tmp_path: Pa
     from training.rllib_backend import is_checkpoint
 
     out = tmp_path / "run"
-    rc, _, err = _run_and_signal(["train", "--backend", "rllib", "--config", str(RLLIB_TINY),
-                                  "--out", str(out), "--iterations", "100000"],
-                                 tmp_path, lambda _: is_checkpoint(out / "checkpoint"),
-                                 signal.SIGTERM)
+    rc, _, err = _run_and_signal(
+        [
+            "train",
+            "--backend",
+            "rllib",
+            "--config",
+            str(RLLIB_TINY),
+            "--out",
+            str(out),
+            "--iterations",
+            "100000",
+        ],
+        tmp_path,
+        lambda _: is_checkpoint(out / "checkpoint"),
+        signal.SIGTERM,
+    )
     assert rc == 143, err
     last = _last_line(err)
     assert last.startswith("formation train (rllib): interrupted by SIGTERM after iteration "), err

@@ -56,8 +56,9 @@ def test_specs_pass_check_env_specs_and_have_the_marl_layout():
     assert info["pose"].shape == (2, F, 3) and info["distance_error"].shape == (2, F, 1)
     assert info["connected"].dtype == torch.bool and info["leader"].dtype == torch.int64
     td = env.reset()
-    np.testing.assert_array_equal(td["state"].numpy(),
-                                  td["follower", "observation"].reshape(2, -1).numpy())
+    np.testing.assert_array_equal(
+        td["state"].numpy(), td["follower", "observation"].reshape(2, -1).numpy()
+    )
     minimal = make(2, info_level="minimal")
     assert set(minimal.observation_spec["follower", "info"].keys()) == set(MINIMAL_KEYS)
     check_env_specs(minimal)
@@ -81,8 +82,9 @@ def test_rollout_of_1300_steps_across_episode_ends():
     # the step after an end starts from the new episode's first observation
     i, t = (nxt["done"].squeeze(-1)[:, :-1]).nonzero()[0].tolist()
     assert td["episode_seed"][i, t + 1] != td["episode_seed"][i, t]
-    assert not torch.equal(td["follower", "observation"][i, t + 1],
-                           nxt["follower", "observation"][i, t])
+    assert not torch.equal(
+        td["follower", "observation"][i, t + 1], nxt["follower", "observation"][i, t]
+    )
 
 
 def test_partial_reset_resets_only_the_masked_envs():
@@ -105,8 +107,9 @@ def test_partial_reset_resets_only_the_masked_envs():
     assert out["episode_seed"][1] != seeds_before[1]
     assert torch.equal(out["episode_seed"][[0, 2]], seeds_before[[0, 2]])
     for i in (0, 2):  # untouched, bit for bit
-        assert_same_state({k: v[i] for k, v in before.items()}, state_arrays(env.sim, i),
-                          f"env {i}")
+        assert_same_state(
+            {k: v[i] for k, v in before.items()}, state_arrays(env.sim, i), f"env {i}"
+        )
         assert torch.equal(out["follower", "observation"][i], td_ref["follower", "observation"][i])
     # ... and they go on exactly as in an env that was not reset
     for _ in range(4):
@@ -115,10 +118,13 @@ def test_partial_reset_resets_only_the_masked_envs():
             t.set(("follower", "action"), a)
             e.step(t)
         for i in (0, 2):
-            assert torch.equal(out["next", "follower", "observation"][i],
-                               td_ref["next", "follower", "observation"][i])
-            assert torch.equal(out["next", "follower", "reward"][i],
-                               td_ref["next", "follower", "reward"][i])
+            assert torch.equal(
+                out["next", "follower", "observation"][i],
+                td_ref["next", "follower", "observation"][i],
+            )
+            assert torch.equal(
+                out["next", "follower", "reward"][i], td_ref["next", "follower", "reward"][i]
+            )
         out, td_ref = out["next"].clone(), td_ref["next"].clone()
 
 
@@ -133,8 +139,9 @@ def test_same_seed_same_rollout_bit_for_bit():
     assert (r1 == r2).all()
     assert (rollout(a, 11) == r1).all()  # seeding again replays it
     r3 = rollout(b, 12)
-    assert not torch.equal(r3["next", "follower", "observation"],
-                           r1["next", "follower", "observation"])
+    assert not torch.equal(
+        r3["next", "follower", "observation"], r1["next", "follower", "observation"]
+    )
     # environment i's first episode is seed + i, later ones from default_rng(seed + i)
     np.testing.assert_array_equal(r1["episode_seed"][:, 0, 0].numpy(), [11, 12, 13])
     first_end = int(r1["next", "done"][0, :, 0].nonzero()[0])
@@ -207,13 +214,16 @@ def test_values_equal_the_vector_env_bit_for_bit():
         td, nxt = env.step_and_maybe_reset(td)
         step = td["next"]
         vobs, vrew, vterm, vtrunc, vinfo = vec.step(a.reshape(b, -1))
-        np.testing.assert_array_equal(step["follower", "observation"].numpy().reshape(b, -1),
-                                      vobs)
+        np.testing.assert_array_equal(step["follower", "observation"].numpy().reshape(b, -1), vobs)
         np.testing.assert_array_equal(step["terminated"].numpy()[:, 0], vterm)
         np.testing.assert_array_equal(step["truncated"].numpy()[:, 0], vtrunc)
         np.testing.assert_array_equal(step["done"].numpy()[:, 0], vterm | vtrunc)
-        np.testing.assert_allclose(step["follower", "reward"].numpy()[..., 0].astype(np.float64)
-                                   .mean(axis=1), vrew, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(
+            step["follower", "reward"].numpy()[..., 0].astype(np.float64).mean(axis=1),
+            vrew,
+            rtol=0,
+            atol=1e-6,
+        )
         np.testing.assert_array_equal(step["episode_seed"].numpy()[:, 0], vinfo["episode_seed"])
         _assert_infos(step["follower"], vinfo)
         if vterm.any() or vtrunc.any():
@@ -221,10 +231,10 @@ def test_values_equal_the_vector_env_bit_for_bit():
             ends += 1
             # the vector env starts the new episodes on its next step (action ignored)
             vobs, vrew, vterm, vtrunc, vinfo = vec.step(np.zeros((b, F * 2)))
-            np.testing.assert_array_equal(nxt["follower", "observation"].numpy()
-                                          .reshape(b, -1), vobs)
-            np.testing.assert_array_equal(nxt["episode_seed"].numpy()[:, 0],
-                                          vinfo["episode_seed"])
+            np.testing.assert_array_equal(
+                nxt["follower", "observation"].numpy().reshape(b, -1), vobs
+            )
+            np.testing.assert_array_equal(nxt["episode_seed"].numpy()[:, 0], vinfo["episode_seed"])
             assert not nxt["done"].any() and not (vterm | vtrunc).any()
             _assert_infos(nxt["follower"], vinfo)
         td = nxt
@@ -243,15 +253,18 @@ def test_rewards_equal_the_parallel_env_bit_for_bit():
         td.set(("follower", "action"), torch.from_numpy(a))
         td, nxt = env.step_and_maybe_reset(td)
         pobs, prew, pterm, ptrunc, _ = par.step({n: a[0, k] for k, n in enumerate(names)})
-        np.testing.assert_array_equal(td["next", "follower", "reward"].numpy()[0, :, 0],
-                                      np.float32([prew[n] for n in names]))
-        np.testing.assert_array_equal(td["next", "follower", "observation"].numpy()[0],
-                                      np.stack([pobs[n] for n in names]))
+        np.testing.assert_array_equal(
+            td["next", "follower", "reward"].numpy()[0, :, 0], np.float32([prew[n] for n in names])
+        )
+        np.testing.assert_array_equal(
+            td["next", "follower", "observation"].numpy()[0], np.stack([pobs[n] for n in names])
+        )
         assert bool(td["next", "done"]) == (pterm[names[0]] or ptrunc[names[0]])
         if not par.agents:
             pobs, _ = par.reset()  # the next seed of its generator, as the torchrl env's
-            np.testing.assert_array_equal(nxt["follower", "observation"].numpy()[0],
-                                          np.stack([pobs[n] for n in names]))
+            np.testing.assert_array_equal(
+                nxt["follower", "observation"].numpy()[0], np.stack([pobs[n] for n in names])
+            )
             assert int(nxt["episode_seed"]) == par.episode_seed
         td = nxt
 
@@ -265,8 +278,7 @@ def _message(fn) -> str:
 @pytest.mark.parametrize("num_envs", [0, -2, 1.5, True, "4"])
 def test_bad_num_envs_same_message_as_the_vector_env(num_envs):
     want = _message(lambda: FormationVectorEnv(num_envs, "default"))
-    assert _message(lambda: formation_env.make("default", api="torchrl",
-                                               num_envs=num_envs)) == want
+    assert _message(lambda: formation_env.make("default", api="torchrl", num_envs=num_envs)) == want
 
 
 @pytest.mark.parametrize("seed", [-1, 1.5, "7", True, 2**63, [1, 2.5]])
@@ -303,8 +315,9 @@ def test_missing_torchrl_names_the_integrations_extra(monkeypatch):
     import importlib.util
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "torchrl" else real(name, *a))
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "torchrl" else real(name, *a)
+    )
     with pytest.raises(ImportError, match=r"torchrl.*integrations"):
         formation_env.make("default", api="torchrl", num_envs=2)
 

@@ -53,8 +53,12 @@ def test_tiny_run_gives_loadable_model_sidecar_and_records(reference_run: Path) 
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (5, 2)
     side = json.loads((out / "final_model.json").read_text())
-    assert side == {"action_mode": "residual", "controller": "ppc", "scenario": "default",
-                    "scenario_overrides": {"sim.duration": 2.0}}
+    assert side == {
+        "action_mode": "residual",
+        "controller": "ppc",
+        "scenario": "default",
+        "scenario_overrides": {"sim.duration": 2.0},
+    }
     cfg = load_run_config(out / "config.yaml")
     assert cfg["train"]["total_timesteps"] == 2 * ROLLOUT and cfg["seed"] == 0
     info = json.loads((out / "run_info.json").read_text())
@@ -74,8 +78,9 @@ def test_fixed_seed_run_is_deterministic(reference_run: Path, tmp_path: Path) ->
     assert _same_params(reference_run / "final_model.zip", tmp_path / "final_model.zip")
 
 
-def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path,
-                                             monkeypatch: pytest.MonkeyPatch) -> None:
+def test_interrupted_run_resumes_bit_for_bit(
+    reference_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     real_save = train_mod.save_checkpoint
 
     def save_then_crash(model, *args, **kwargs):
@@ -83,8 +88,20 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
         raise KeyboardInterrupt("simulated interruption after the first checkpoint")
 
     monkeypatch.setattr(train_mod, "save_checkpoint", save_then_crash)
-    assert train_mod.main(["--config", str(TINY), "--out", str(tmp_path), "--no-progress",
-                           "--timesteps", str(2 * ROLLOUT)]) == 130  # one line, no traceback
+    assert (
+        train_mod.main(
+            [
+                "--config",
+                str(TINY),
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+                "--timesteps",
+                str(2 * ROLLOUT),
+            ]
+        )
+        == 130
+    )  # one line, no traceback
     monkeypatch.setattr(train_mod, "save_checkpoint", real_save)
     partial = json.loads((tmp_path / "summary_interrupted.json").read_text())
     assert partial["checkpoint_timesteps"] == ROLLOUT and partial["signal"] == "SIGINT"
@@ -92,8 +109,12 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
     assert [s for s, _ in train_mod.list_checkpoints(tmp_path)] == [ROLLOUT]
     assert not (tmp_path / "final_model.zip").exists()
     # resume (with or without --config) and extend to 2N
-    assert train_mod.main(["--resume", "--out", str(tmp_path), "--no-progress",
-                           "--timesteps", str(2 * ROLLOUT)]) == 0
+    assert (
+        train_mod.main(
+            ["--resume", "--out", str(tmp_path), "--no-progress", "--timesteps", str(2 * ROLLOUT)]
+        )
+        == 0
+    )
     model = PPO.load(tmp_path / "final_model.zip", device="cpu")
     assert model.num_timesteps == 2 * ROLLOUT
     assert [s for s, _ in train_mod.list_checkpoints(tmp_path)] == [ROLLOUT, 2 * ROLLOUT]
@@ -108,16 +129,28 @@ def test_interrupted_run_resumes_bit_for_bit(reference_run: Path, tmp_path: Path
     assert seg[-1]["resumed"] and seg[-1]["timesteps_start"] == ROLLOUT
     assert not (tmp_path / "summary_interrupted.json").exists()  # stale once finished
     # and extend a finished run: N -> 2N -> 3N
-    assert train_mod.main(["--resume", "--config", str(TINY), "--out", str(tmp_path),
-                           "--no-progress", "--timesteps", str(3 * ROLLOUT)]) == 0
+    assert (
+        train_mod.main(
+            [
+                "--resume",
+                "--config",
+                str(TINY),
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+                "--timesteps",
+                str(3 * ROLLOUT),
+            ]
+        )
+        == 0
+    )
     assert PPO.load(tmp_path / "final_model.zip").num_timesteps == 3 * ROLLOUT
 
 
 def test_resume_refuses_changed_hyper_parameters(reference_run: Path, tmp_path: Path) -> None:
     changed = tmp_path / "changed.yaml"
     changed.write_text(TINY.read_text().replace("learning_rate: 3.0e-4", "learning_rate: 1.0e-3"))
-    assert train_mod.main(["--resume", "--config", str(changed), "--out",
-                           str(reference_run)]) == 2
+    assert train_mod.main(["--resume", "--config", str(changed), "--out", str(reference_run)]) == 2
     # a fresh run must not overwrite an existing one
     assert train_mod.main(["--config", str(TINY), "--out", str(reference_run)]) == 2
 
@@ -143,16 +176,21 @@ def _rollout_vec(cfg, actions_fn, steps: int):
     traj = [obs.copy()]
     for _ in range(steps):
         obs, rew, done, _ = env.step(actions_fn(obs))
-        traj += [obs.copy(), rew.copy(), env.sim.state.followers.copy(),
-                 env.sim.state.applied_torque.copy()]
+        traj += [
+            obs.copy(),
+            rew.copy(),
+            env.sim.state.followers.copy(),
+            env.sim.state.applied_torque.copy(),
+        ]
     return traj
 
 
 def _rollout_ppc(cfg, steps: int):
     """The reference: the bare simulator with the PPC inner loop and zero action, the way
     ``formation eval --policy ppc`` runs it."""
-    scen = get_preset(cfg["env"]["scenario"], **cfg["env"]["scenario_overrides"],
-                      **{"action.mode": "residual"})
+    scen = get_preset(
+        cfg["env"]["scenario"], **cfg["env"]["scenario_overrides"], **{"action.mode": "residual"}
+    )
     b = cfg["env"]["num_envs"]
     sim = FormationSim(scen, batch_size=b, controller="ppc")
     f = scen.num_followers
@@ -160,14 +198,17 @@ def _rollout_ppc(cfg, steps: int):
     traj = [obs.reshape(b * f, -1).copy()]
     for _ in range(steps):
         out = sim.step(np.zeros((b, f, 2)))
-        traj += [out.observation.reshape(b * f, -1).copy(),
-                 out.reward.reshape(-1).astype(np.float32), sim.state.followers.copy(),
-                 sim.state.applied_torque.copy()]
+        traj += [
+            out.observation.reshape(b * f, -1).copy(),
+            out.reward.reshape(-1).astype(np.float32),
+            sim.state.followers.copy(),
+            sim.state.applied_torque.copy(),
+        ]
     return traj
 
 
 def _identical(a, b) -> bool:
-    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 def test_zero_residual_reproduces_ppc_bit_for_bit() -> None:
@@ -213,8 +254,12 @@ def test_export_is_small_and_predicts_the_same(reference_run: Path, tmp_path: Pa
     assert dst.stat().st_size < src.stat().st_size
     assert json.loads(dst.with_suffix(".json").read_text())["controller"] == "ppc"
     a, b = PPO.load(src, device="cpu"), PPO.load(dst, device="cpu")
-    obs = np.random.default_rng(1).normal(size=(16, a.observation_space.shape[0])).astype(np.float32)
-    assert np.array_equal(a.predict(obs, deterministic=True)[0], b.predict(obs, deterministic=True)[0])
+    obs = (
+        np.random.default_rng(1).normal(size=(16, a.observation_space.shape[0])).astype(np.float32)
+    )
+    assert np.array_equal(
+        a.predict(obs, deterministic=True)[0], b.predict(obs, deterministic=True)[0]
+    )
 
 
 def test_every_shipped_model_loads_and_runs_its_task() -> None:
@@ -236,19 +281,26 @@ def test_every_shipped_model_loads_and_runs_its_task() -> None:
     for path in zips:
         side = read_model_metadata(path)
         assert side["action_mode"] in ("residual", "reference", "torque")
-        r = evaluate(str(path), get_task(task_of[path.name]).config(), episodes=1, seed=0,
-                     overrides={"sim.duration": 0.5})
+        r = evaluate(
+            str(path),
+            get_task(task_of[path.name]).config(),
+            episodes=1,
+            seed=0,
+            overrides={"sim.duration": 0.5},
+        )
         assert r["action_mode"] == side["action_mode"] and r["episodes"] == 1
         assert np.isfinite(r["torque_rms"]) and r["diverged_episodes"] == 0
     for path in sorted(models.glob("offset_*.json")):  # the calibrated constant offsets
         task = json.loads(path.read_text())["task"]
-        r = evaluate(str(path), get_task(task).config(), episodes=1, seed=0,
-                     overrides={"sim.duration": 0.5})
+        r = evaluate(
+            str(path), get_task(task).config(), episodes=1, seed=0, overrides={"sim.duration": 0.5}
+        )
         assert r["action_mode"] == "reference" and np.isfinite(r["torque_rms"])
 
 
-def test_resume_falls_back_to_the_newest_checkpoint_that_loads(reference_run: Path,
-                                                               tmp_path: Path, capsys) -> None:
+def test_resume_falls_back_to_the_newest_checkpoint_that_loads(
+    reference_run: Path, tmp_path: Path, capsys
+) -> None:
     """A truncated newest checkpoint is skipped with a warning naming it; the run continues
     from the one before, and reaches the uninterrupted run's weights."""
     import shutil
@@ -261,8 +313,12 @@ def test_resume_falls_back_to_the_newest_checkpoint_that_loads(reference_run: Pa
     newest.write_bytes(newest.read_bytes()[:100])  # truncated
     assert not list((run / "checkpoints").glob("*.pkl"))  # no pickled env state
     capsys.readouterr()
-    assert train_mod.main(["--resume", "--out", str(run), "--no-progress",
-                           "--timesteps", str(2 * ROLLOUT)]) == 0
+    assert (
+        train_mod.main(
+            ["--resume", "--out", str(run), "--no-progress", "--timesteps", str(2 * ROLLOUT)]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert f"skipping checkpoint rl_model_{2 * ROLLOUT}_steps.zip" in err
     seg = [json.loads(x) for x in (run / "segments.jsonl").read_text().splitlines()]

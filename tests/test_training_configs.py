@@ -16,8 +16,11 @@ from training.ppo import load_run_config, scenario_overrides  # noqa: E402
 
 CONFIGS = sorted((Path(training.__file__).parent / "configs").rglob("*.yaml"))
 # run configs of `formation train` (sweeps, RLlib runs and the suite's ladder are others)
-RUN_CONFIGS = [p for p in CONFIGS if not p.name.startswith(("sweep_", "rllib_"))
-               and "\nppo:" in "\n" + p.read_text()]
+RUN_CONFIGS = [
+    p
+    for p in CONFIGS
+    if not p.name.startswith(("sweep_", "rllib_")) and "\nppo:" in "\n" + p.read_text()
+]
 
 
 def test_configs_are_found():
@@ -29,5 +32,6 @@ def test_config_loads_and_builds_its_scenario(path):
     cfg = load_run_config(path)
     scenario = resolve(cfg["env"]["scenario"]).replace(**scenario_overrides(cfg))
     if cfg["env"]["action_mode"] == "torque":
-        assert scenario.termination.on_collision is False, \
+        assert scenario.termination.on_collision is False, (
             f"{path.name}: a pure-RL run must not end episodes at a collision"
+        )

@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("formation_env", "baselines", "training")
 
-CHECKED = '''\
+CHECKED = """\
 from typing import Any
 
 import gymnasium
@@ -40,12 +40,15 @@ wrong_sb3: FormationParallelEnv = make("default", api="sb3")  # WRONG
 wrong_gym: FormationVectorEnv = make("default", api="gymnasium")  # WRONG
 wrong_vec: int = make("default", api="vector")  # WRONG
 wrong_torchrl: FormationTorchRLEnv = make("default", api="sb3")  # WRONG
-'''
+"""
 
 
 def test_py_typed_markers_are_shipped():
-    tomllib = pytest.importorskip("tomllib") if sys.version_info >= (3, 11) \
+    tomllib = (
+        pytest.importorskip("tomllib")
+        if sys.version_info >= (3, 11)
         else pytest.importorskip("tomli")
+    )
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     package_data = data["tool"]["setuptools"]["package-data"]
     for package in PACKAGES:  # in the installed packages (CI runs against the wheel)
@@ -64,13 +67,29 @@ def test_make_is_typed_per_api(tmp_path):
     if (ROOT / ".mypy_cache").is_dir():  # warm: only what changed is checked again
         shutil.copytree(ROOT / ".mypy_cache", cache)
     proc = subprocess.run(
-        [sys.executable, "-m", "mypy", "--cache-dir", str(cache), "--no-error-summary",
-         "--hide-error-context", "--show-error-codes", str(source)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600)
+        [
+            sys.executable,
+            "-m",
+            "mypy",
+            "--cache-dir",
+            str(cache),
+            "--no-error-summary",
+            "--hide-error-context",
+            "--show-error-codes",
+            str(source),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     errors = [line for line in proc.stdout.splitlines() if ": error:" in line]
     lines = CHECKED.splitlines()
     flagged = {int(re.search(r":(\d+): error", e).group(1)) for e in errors}
     wrong = {i + 1 for i, line in enumerate(lines) if line.endswith("# WRONG")}
-    assert flagged == wrong, f"mypy flagged lines {sorted(flagged)}, expected {sorted(wrong)}:\n" \
-                             + proc.stdout + proc.stderr
+    assert flagged == wrong, (
+        f"mypy flagged lines {sorted(flagged)}, expected {sorted(wrong)}:\n"
+        + proc.stdout
+        + proc.stderr
+    )
     assert all("[assignment]" in e for e in errors), errors

@@ -26,14 +26,17 @@ def assert_same(a: Any, b: Any, where: str = "info") -> None:
             assert_same(a[key], b[key], f"{where}[{key!r}]")
         return
     a, b = np.asarray(a), np.asarray(b)
-    assert (a.dtype, a.shape) == (b.dtype, b.shape), f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+    assert (a.dtype, a.shape) == (b.dtype, b.shape), (
+        f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+    )
     assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), f"{where}: {a} != {b}"
 
 
 def pair(num_envs: int, **kw: Any):
     """(batched, sync) vector envs of the same id and arguments."""
-    batched = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                                 **kw)
+    batched = gymnasium.make_vec(
+        ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", **kw
+    )
     sync = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="sync", **kw)
     assert isinstance(batched, FormationVectorEnv)
     return batched, sync
@@ -44,8 +47,9 @@ def crash(sim, env: int) -> None:
     sim.state.followers[env, 2, :2] = sim.state.followers[env, 1, :2] + [0.5, 0.0]
 
 
-def _compare_run(batched, sync, steps: int, seed: Any, crashes: dict[int, list[int]],
-                 rng: np.random.Generator) -> dict[str, int]:
+def _compare_run(
+    batched, sync, steps: int, seed: Any, crashes: dict[int, list[int]], rng: np.random.Generator
+) -> dict[str, int]:
     ob, ib = batched.reset(seed=seed)
     os_, is_ = sync.reset(seed=seed)
     np.testing.assert_array_equal(ob, os_)
@@ -78,11 +82,15 @@ def _compare_run(batched, sync, steps: int, seed: Any, crashes: dict[int, list[i
 def test_batched_vector_env_steps_like_sync_vector_env(seed):
     cfg = quiet(**{"sim.duration": 0.5, "faults.kind": "random"})  # 10 steps
     batched, sync = pair(3, scenario=cfg, controller=None)
-    assert batched.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] \
+    assert (
+        batched.metadata["autoreset_mode"]
+        == sync.metadata["autoreset_mode"]
         == gymnasium.vector.AutoresetMode.NEXT_STEP
+    )
     # env 1 crashes at steps 3 and 17, env 0 at step 5: the episodes end apart
-    seen = _compare_run(batched, sync, 34, seed, {3: [1], 5: [0], 17: [1]},
-                        np.random.default_rng(0))
+    seen = _compare_run(
+        batched, sync, 34, seed, {3: [1], 5: [0], 17: [1]}, np.random.default_rng(0)
+    )
     assert seen["terminated"] == 3 and seen["truncated"] >= 4 and seen["autoreset"] >= 7
     batched.close()
     sync.close()
@@ -98,13 +106,20 @@ def test_batched_vector_env_with_inner_loop_and_step_limit_like_sync():
     cannot see it: tested below)."""
     import formation_env
 
-    kw = {"scenario": "default", "controller": "ppc", "max_episode_steps": 6,
-          "sim.duration": 1.0}
-    batched = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
-                                 **kw)
-    sync = gymnasium.vector.SyncVectorEnv([
-        lambda: formation_env.make("default", api="gymnasium", controller="ppc",
-                                   max_episode_steps=6, **{"sim.duration": 1.0})] * 2)
+    kw = {"scenario": "default", "controller": "ppc", "max_episode_steps": 6, "sim.duration": 1.0}
+    batched = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    sync = gymnasium.vector.SyncVectorEnv(
+        [
+            lambda: formation_env.make(
+                "default",
+                api="gymnasium",
+                controller="ppc",
+                max_episode_steps=6,
+                **{"sim.duration": 1.0},
+            )
+        ]
+        * 2
+    )
     assert batched.max_steps == 6
     seen = _compare_run(batched, sync, 20, 0, {2: [1]}, np.random.default_rng(1))
     assert seen["terminated"] == 1 and seen["truncated"] >= 4
@@ -123,14 +138,26 @@ def test_bare_time_limit_cut_has_no_episode_statistics():
 
 
 def test_minimal_info_level_like_sync():
-    batched, sync = pair(2, scenario=quiet(**{"sim.duration": 0.2}), controller=None,
-                         info_level="minimal")
+    batched, sync = pair(
+        2, scenario=quiet(**{"sim.duration": 0.2}), controller=None, info_level="minimal"
+    )
     seen = _compare_run(batched, sync, 9, 4, {}, np.random.default_rng(2))
     assert seen["truncated"] == 4
     _, info = batched.reset(seed=0)
     assert set(info["agents"]["follower_0"]) == {
-        "distance_error", "bearing_error", "connected", "collision", "cost", "diverged",
-        "_distance_error", "_bearing_error", "_connected", "_collision", "_cost", "_diverged"}
+        "distance_error",
+        "bearing_error",
+        "connected",
+        "collision",
+        "cost",
+        "diverged",
+        "_distance_error",
+        "_bearing_error",
+        "_connected",
+        "_collision",
+        "_cost",
+        "_diverged",
+    }
     assert "algebraic_connectivity" not in info
 
 
@@ -166,8 +193,9 @@ def test_step_before_reset_and_bad_seeds():
 
 
 def test_render_mode_rgb_array_like_sync():
-    batched, sync = pair(2, scenario=quiet(**{"sim.duration": 0.5}), controller=None,
-                         render_mode="rgb_array")
+    batched, sync = pair(
+        2, scenario=quiet(**{"sim.duration": 0.5}), controller=None, render_mode="rgb_array"
+    )
     assert batched.render_mode == "rgb_array"
     batched.reset(seed=3)
     sync.reset(seed=3)
@@ -176,7 +204,7 @@ def test_render_mode_rgb_array_like_sync():
         sync.step(np.zeros((2, 6)))
     fb, fs = batched.render(), sync.render()
     assert isinstance(fb, tuple) and len(fb) == 2
-    for a, b in zip(fb, fs):
+    for a, b in zip(fb, fs, strict=True):
         assert a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3
         np.testing.assert_array_equal(a, b)
     batched.close()
@@ -194,11 +222,21 @@ def test_vector_wrappers_accept_the_batched_env():
         TransformObservation,
     )
 
-    vec = gymnasium.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point",
-                             scenario=quiet(**{"sim.duration": 0.3}), controller=None)
+    vec = gymnasium.make_vec(
+        ENV_ID,
+        num_envs=4,
+        vectorization_mode="vector_entry_point",
+        scenario=quiet(**{"sim.duration": 0.3}),
+        controller=None,
+    )
     norm = NormalizeObservation(vec)
-    env = RecordEpisodeStatistics(FlattenObservation(TransformObservation(
-        norm, lambda o: o, single_observation_space=norm.single_observation_space)))
+    env = RecordEpisodeStatistics(
+        FlattenObservation(
+            TransformObservation(
+                norm, lambda o: o, single_observation_space=norm.single_observation_space
+            )
+        )
+    )
     obs, _ = env.reset(seed=0)
     ends = 0
     for _ in range(14):

@@ -35,9 +35,11 @@ def assert_same(a: Any, b: Any, where: str = "info") -> None:
             assert_same(a[key], b[key], f"{where}[{key!r}]")
         return
     a, b = np.asarray(a), np.asarray(b)
-    assert (a.dtype, a.shape) == (b.dtype, b.shape), f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+    assert (a.dtype, a.shape) == (b.dtype, b.shape), (
+        f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+    )
     if b.dtype == object:
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             assert (x is None) == (y is None), f"{where}[{i}]: {x} != {y}"
             if y is not None:
                 assert_same(x, y, f"{where}[{i}]")
@@ -56,16 +58,25 @@ def test_the_mode_is_in_metadata_and_attribute_and_defaults_to_next_step():
     raw = FormationVectorEnv(2, quiet(), controller=None)
     assert raw.autoreset_mode is AutoresetMode.NEXT_STEP
     for given in (SAME, "SameStep", "same_step", "SAME_STEP"):
-        env = formation_env.make("default", api="vector", num_envs=2, controller=None,
-                                 autoreset_mode=given)
+        env = formation_env.make(
+            "default", api="vector", num_envs=2, controller=None, autoreset_mode=given
+        )
         assert env.autoreset_mode is env.metadata["autoreset_mode"] is SAME
-    made = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
-                              controller=None, autoreset_mode=SAME)
+    made = gymnasium.make_vec(
+        ENV_ID,
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        controller=None,
+        autoreset_mode=SAME,
+    )
     assert made.metadata["autoreset_mode"] is SAME
     assert FormationVectorEnv.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP  # class
     for bad in (AutoresetMode.DISABLED, "Disabled", "sometimes", 1, None):
-        with pytest.raises(ValueError, match=r"^autoreset_mode must be one of \('NextStep', "
-                                             r"'SameStep'\)"):
+        with pytest.raises(
+            ValueError,
+            match=r"^autoreset_mode must be one of \('NextStep', "
+            r"'SameStep'\)",
+        ):
             FormationVectorEnv(2, quiet(), controller=None, autoreset_mode=bad)
 
 
@@ -74,10 +85,12 @@ def test_the_mode_is_in_metadata_and_attribute_and_defaults_to_next_step():
 def test_same_step_steps_like_sync_vector_env_same_step(seed, info_level):
     cfg = quiet(**{"sim.duration": 0.5, "faults.kind": "random"})  # 10 steps
     kw = {"scenario": cfg, "controller": None, "info_level": info_level}
-    batched = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
-                                 autoreset_mode=SAME, **kw)
-    sync = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="sync",
-                              vector_kwargs={"autoreset_mode": SAME}, **kw)
+    batched = gymnasium.make_vec(
+        ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", autoreset_mode=SAME, **kw
+    )
+    sync = gymnasium.make_vec(
+        ENV_ID, num_envs=3, vectorization_mode="sync", vector_kwargs={"autoreset_mode": SAME}, **kw
+    )
     assert batched.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == SAME
     ob, ib = batched.reset(seed=seed)
     os_, is_ = sync.reset(seed=seed)
@@ -94,8 +107,12 @@ def test_same_step_steps_like_sync_vector_env_same_step(seed, info_level):
         ob, rb, tb, trb, ib = batched.step(act)
         os_, rs, ts, trs, is_ = sync.step(act)
         np.testing.assert_array_equal(ob, os_, err_msg=f"obs at step {t}")
-        for name, x, y in (("reward", rb, rs), ("terminated", tb, ts), ("truncated", trb, trs),
-                           ("info", ib, is_)):
+        for name, x, y in (
+            ("reward", rb, rs),
+            ("terminated", tb, ts),
+            ("truncated", trb, trs),
+            ("info", ib, is_),
+        ):
             assert_same(x, y, f"{name} at step {t}")
         done = tb | trb
         assert ("final_obs" in ib) == done.any()
@@ -120,8 +137,10 @@ def test_final_observations_equal_a_next_step_twins_bit_for_bit():
     kw: dict[str, Any] = {"num_envs": b, "controller": "ppc", **ONE_S}
     same = formation_env.make("default", api="vector", autoreset_mode="SameStep", **kw)
     nxt = formation_env.make("default", api="vector", **kw)
-    streams = [np.random.default_rng(100 + i).uniform(-1, 1, (200, 2 * F)).astype(np.float32)
-               for i in range(b)]
+    streams = [
+        np.random.default_rng(100 + i).uniform(-1, 1, (200, 2 * F)).astype(np.float32)
+        for i in range(b)
+    ]
     crash_at = [{4, 31}, {12}, set()]  # env i crashes at these steps of its own
     logs: dict[str, list[list[Any]]] = {}
     for name, env in (("same", same), ("next", nxt)):
@@ -167,8 +186,13 @@ def test_final_observations_equal_a_next_step_twins_bit_for_bit():
 def test_episode_statistics_in_final_info_and_gymnasiums_record_episode_statistics():
     from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
 
-    vec = formation_env.make(quiet(**{"sim.duration": 0.3}), api="vector", num_envs=2,
-                             controller=None, autoreset_mode=SAME)
+    vec = formation_env.make(
+        quiet(**{"sim.duration": 0.3}),
+        api="vector",
+        num_envs=2,
+        controller=None,
+        autoreset_mode=SAME,
+    )
     env = RecordEpisodeStatistics(vec)
     env.reset(seed=0)
     rewards = np.zeros(2)
@@ -196,8 +220,9 @@ def test_episode_statistics_in_final_info_and_gymnasiums_record_episode_statisti
 def test_agent_infos_false_keeps_the_environment_level_keys_only():
     kw: dict[str, Any] = {"num_envs": 2, "controller": None, **ONE_S}
     for mode in (AutoresetMode.NEXT_STEP, SAME):
-        flat = formation_env.make("default", api="vector", agent_infos=False,
-                                  autoreset_mode=mode, **kw)
+        flat = formation_env.make(
+            "default", api="vector", agent_infos=False, autoreset_mode=mode, **kw
+        )
         full = formation_env.make("default", api="vector", autoreset_mode=mode, **kw)
         keys = {"cost", "algebraic_connectivity", "diverged", "episode_seed"}
         _, i1 = flat.reset(seed=4)
@@ -212,21 +237,31 @@ def test_agent_infos_false_keeps_the_environment_level_keys_only():
             top = {k: v for k, v in i2.items() if k.lstrip("_") in keys}
             if "final_info" in i2:
                 final = {k: v for k, v in i2["final_info"].items() if k.lstrip("_") in keys}
-                top.update(final_info=final, **{k: i2[k] for k in
-                                                ("_final_info", "final_obs", "_final_obs")})
+                top.update(
+                    final_info=final,
+                    **{k: i2[k] for k in ("_final_info", "final_obs", "_final_obs")},
+                )
             assert_same(i1, top)
             assert all(np.ndim(v) == 1 for k, v in i1.items() if k != "final_info")
-    minimal = formation_env.make("default", api="vector", agent_infos=False,
-                                 info_level="minimal", **kw)
-    assert set(minimal.reset(seed=0)[1]) == {"cost", "diverged", "episode_seed", "_cost",
-                                             "_diverged", "_episode_seed"}
+    minimal = formation_env.make(
+        "default", api="vector", agent_infos=False, info_level="minimal", **kw
+    )
+    assert set(minimal.reset(seed=0)[1]) == {
+        "cost",
+        "diverged",
+        "episode_seed",
+        "_cost",
+        "_diverged",
+        "_episode_seed",
+    }
 
 
 def test_infos_do_not_alias_the_simulator_state():
     """An info kept by the caller keeps its values after later steps and resets."""
     for mode in (AutoresetMode.NEXT_STEP, SAME):
-        vec = FormationVectorEnv(2, quiet(**{"sim.duration": 0.1}), controller=None,
-                                 autoreset_mode=mode)
+        vec = FormationVectorEnv(
+            2, quiet(**{"sim.duration": 0.1}), controller=None, autoreset_mode=mode
+        )
         _, info = vec.reset(seed=0)
         kept = info["episode_seed"].copy()
         for _ in range(5):
@@ -238,8 +273,14 @@ def test_infos_do_not_alias_the_simulator_state():
 def gym_wrapper(num_envs: int = 8, **kw: Any):
     from torchrl.envs import GymWrapper
 
-    vec = formation_env.make("default", api="vector", num_envs=num_envs,
-                             autoreset_mode="SameStep", agent_infos=False, **{**ONE_S, **kw})
+    vec = formation_env.make(
+        "default",
+        api="vector",
+        num_envs=num_envs,
+        autoreset_mode="SameStep",
+        agent_infos=False,
+        **{**ONE_S, **kw},
+    )
     return GymWrapper(vec), vec
 
 
@@ -305,15 +346,19 @@ def test_torchrl_gym_wrapper_rollout_crosses_resets_like_the_vector_env():
         ended = term | trunc
         np.testing.assert_array_equal(ended, done[:, t])
         np.testing.assert_array_equal(td["next", "terminated"][:, t, 0].numpy(), term)
-        np.testing.assert_array_equal(td["next", "reward"][:, t, 0].numpy(),
-                                      r.astype(np.float32))
+        np.testing.assert_array_equal(td["next", "reward"][:, t, 0].numpy(), r.astype(np.float32))
         last = np.stack([info["final_obs"][i] if ended[i] else o[i] for i in range(4)])
-        np.testing.assert_array_equal(td["next", "observation"][:, t].numpy(), last,
-                                      err_msg=f"step {t}")
-        seeds = np.where(ended, info["final_info"]["episode_seed"], info["episode_seed"]) \
-            if ended.any() else info["episode_seed"]
+        np.testing.assert_array_equal(
+            td["next", "observation"][:, t].numpy(), last, err_msg=f"step {t}"
+        )
+        seeds = (
+            np.where(ended, info["final_info"]["episode_seed"], info["episode_seed"])
+            if ended.any()
+            else info["episode_seed"]
+        )
         np.testing.assert_array_equal(td["next", "episode_seed"][:, t].numpy(), seeds)
         if t + 1 < 45:
             np.testing.assert_array_equal(td["observation"][:, t + 1].numpy(), o)
-            np.testing.assert_array_equal(td["episode_seed"][:, t + 1].numpy(),
-                                          info["episode_seed"])
+            np.testing.assert_array_equal(
+                td["episode_seed"][:, t + 1].numpy(), info["episode_seed"]
+            )

@@ -11,7 +11,7 @@ from formation_env.presets import load_config
 
 def _alias_bomb(levels: int = 9) -> str:
     text = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n'
-    for x, y in zip("abcdefghij"[:levels - 1], "bcdefghijk"[:levels - 1]):
+    for x, y in zip("abcdefghij"[: levels - 1], "bcdefghijk"[: levels - 1], strict=True):
         text += f"{y}: &{y} [" + ",".join([f"*{x}"] * 9) + "]\n"
     return text
 
@@ -23,8 +23,13 @@ def test_an_alias_bomb_is_refused_before_it_expands(tmp_path):
         yamlio.loads(bomb, "bomb.yaml")
     # also through a scenario file, hidden in the free-text description
     path = tmp_path / "scenario.yaml"
-    path.write_text("preset: default\ndescription: " + bomb.split("\n", 1)[0][3:] + "\n"
-                    + "\n".join("x" + line for line in bomb.splitlines()[1:]) + "\n")
+    path.write_text(
+        "preset: default\ndescription: "
+        + bomb.split("\n", 1)[0][3:]
+        + "\n"
+        + "\n".join("x" + line for line in bomb.splitlines()[1:])
+        + "\n"
+    )
     with pytest.raises(ValueError, match="scenario.yaml: .*aliases are expanded"):
         load_config(path)
 

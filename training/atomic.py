@@ -16,8 +16,9 @@ An ``OSError`` names the target file (``cannot write <path>: <reason>``).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import IO, Any, Callable, Sequence
+from typing import IO, Any
 
 
 def temporary_path(path: str | Path) -> Path:
@@ -53,8 +54,9 @@ def save_model(model: Any, path: str | Path, exclude: Sequence[str] | None = Non
     """``model.save`` (stable-baselines3: a zip of weights, optimiser and counters) into
     ``path`` atomically (:func:`write_atomic`). ``path`` is used as given (SB3 itself would
     append ``.zip`` to a name without a suffix)."""
-    return write_atomic(path, lambda fh: model.save(fh, exclude=None if exclude is None
-                                                    else list(exclude)))
+    return write_atomic(
+        path, lambda fh: model.save(fh, exclude=None if exclude is None else list(exclude))
+    )
 
 
 __all__ = ["save_model", "temporary_path", "write_atomic"]

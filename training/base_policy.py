@@ -24,8 +24,9 @@ last axis of 2.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -51,8 +52,9 @@ def resolve(value: Any, where: str = "env.base_policy") -> dict[str, Any] | None
         return {k: v for k, v in data.items() if k != "calibration"}
     if isinstance(value, Mapping):
         return check(value, where)
-    raise ValueError(f"{where} must be null, a policy file path or its content; got "
-                     f"{type(value).__name__}")
+    raise ValueError(
+        f"{where} must be null, a policy file path or its content; got {type(value).__name__}"
+    )
 
 
 def check(data: Mapping[str, Any], where: str = "base_policy") -> dict[str, Any]:
@@ -78,8 +80,9 @@ def actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
     return importlib.import_module(POLICY_FILE_KINDS[str(data["kind"])]).policy_actions(data)
 
 
-def interface_overrides(data: Mapping[str, Any] | None,
-                        run_overrides: Mapping[str, Any]) -> dict[str, Any]:
+def interface_overrides(
+    data: Mapping[str, Any] | None, run_overrides: Mapping[str, Any]
+) -> dict[str, Any]:
     """The base's ``action.*`` interface (its file's overrides; the command defaults to
     ``offset``), which the run must share exactly: the base's actions are in units of the
     band and rates it was calibrated with. ValueError naming the key when ``run_overrides``
@@ -92,16 +95,21 @@ def interface_overrides(data: Mapping[str, Any] | None,
         if not str(key).startswith("action."):
             continue
         if key not in base:
-            raise ValueError(f"env.scenario_overrides.{key}: the base policy was calibrated "
-                             "with the scenario's value; drop the override or recalibrate")
+            raise ValueError(
+                f"env.scenario_overrides.{key}: the base policy was calibrated "
+                "with the scenario's value; drop the override or recalibrate"
+            )
         if json.dumps(val) != json.dumps(base[key]):
-            raise ValueError(f"env.scenario_overrides.{key} = {val!r} contradicts the base "
-                             f"policy's interface ({key} = {base[key]!r})")
+            raise ValueError(
+                f"env.scenario_overrides.{key} = {val!r} contradicts the base "
+                f"policy's interface ({key} = {base[key]!r})"
+            )
     return base
 
 
-def composed(learned: Callable[[np.ndarray], np.ndarray],
-             data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+def composed(
+    learned: Callable[[np.ndarray], np.ndarray], data: Mapping[str, Any]
+) -> Callable[[np.ndarray], np.ndarray]:
     """obs -> clip(base(obs) + learned(obs), -1, 1)."""
     base = actions(data)
 

@@ -60,8 +60,20 @@ from training.benchmarks.report import (
 from training.errors import UserError
 from training.jsonio import dump_json
 
-SECTIONS = ("compile", "single", "batched", "profile", "scaling", "float32", "sb3", "vmas",
-            "memory", "render", "figures", "reset")
+SECTIONS = (
+    "compile",
+    "single",
+    "batched",
+    "profile",
+    "scaling",
+    "float32",
+    "sb3",
+    "vmas",
+    "memory",
+    "render",
+    "figures",
+    "reset",
+)
 """The sections in the order they run."""
 MEASURED_ONCE = ("profile", "scaling", "float32", "memory")
 """Sections run in the first round only: their tables are read as ratios within one run
@@ -101,22 +113,37 @@ def run_rounds(sections: tuple[str, ...], quick: bool, repeats: int) -> list[dic
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="formation bench", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--quick", action="store_true",
-                   help="shorter runs (about 3 minutes a round; 3 rounds by default)")
-    p.add_argument("--repeats", metavar="N", default=None,
-                   help=f"rounds of every section; each number is their median, with min "
-                        f"and max (default {DEFAULT_REPEATS}, {QUICK_REPEATS} with --quick; "
-                        f"{','.join(MEASURED_ONCE)} run in the first round only)")
-    p.add_argument("--against", metavar="REV", default=None,
-                   help="also run the rounds from a temporary git worktree of REV (a commit, "
-                        "branch or tag), alternating with this tree, and report old, new and "
-                        "new/old of every headline median")
+    p = argparse.ArgumentParser(
+        prog="formation bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="shorter runs (about 3 minutes a round; 3 rounds by default)",
+    )
+    p.add_argument(
+        "--repeats",
+        metavar="N",
+        default=None,
+        help=f"rounds of every section; each number is their median, with min "
+        f"and max (default {DEFAULT_REPEATS}, {QUICK_REPEATS} with --quick; "
+        f"{','.join(MEASURED_ONCE)} run in the first round only)",
+    )
+    p.add_argument(
+        "--against",
+        metavar="REV",
+        default=None,
+        help="also run the rounds from a temporary git worktree of REV (a commit, "
+        "branch or tag), alternating with this tree, and report old, new and "
+        "new/old of every headline median",
+    )
     p.add_argument("--json", metavar="FILE", help="write all results as JSON")
     p.add_argument("--doc", metavar="FILE", help="rewrite the results block of this markdown file")
-    p.add_argument("--only", metavar="SECTIONS",
-                   help=f"comma-separated subset of {','.join(SECTIONS)}")
+    p.add_argument(
+        "--only", metavar="SECTIONS", help=f"comma-separated subset of {','.join(SECTIONS)}"
+    )
     return p
 
 
@@ -128,8 +155,10 @@ def check_args(args: argparse.Namespace) -> tuple[tuple[str, ...], int]:
     chosen = None if args.only is None else [s.strip() for s in args.only.split(",")]
     unknown = [s for s in chosen if s not in SECTIONS] if chosen is not None else []
     if unknown or chosen == []:
-        raise UserError(f"--only: unknown section(s) {unknown}; choose from "
-                        f"{','.join(SECTIONS)} (comma-separated)")
+        raise UserError(
+            f"--only: unknown section(s) {unknown}; choose from "
+            f"{','.join(SECTIONS)} (comma-separated)"
+        )
     sections = SECTIONS if chosen is None else tuple(s for s in SECTIONS if s in chosen)
     if args.repeats is None:
         repeats = QUICK_REPEATS if args.quick else DEFAULT_REPEATS
@@ -159,8 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     argv_list = sys.argv[1:] if argv is None else list(argv)
     results: dict[str, Any] = {
         "command": "formation bench " + " ".join(argv_list),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "quick": bool(args.quick),
-        "repeats": repeats, "measured_once": [s for s in MEASURED_ONCE if s in sections],
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "quick": bool(args.quick),
+        "repeats": repeats,
+        "measured_once": [s for s in MEASURED_ONCE if s in sections],
         "machine": machine_info(),
     }
     log(f"machine: {json.dumps(results['machine'])}")
@@ -173,8 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         try:
             with interrupts.signals_interrupt():  # SIGTERM too ends in the worktree's removal
-                old, new = against.run(plan, sections, bool(args.quick), repeats,
-                                       round_sections)
+                old, new = against.run(plan, sections, bool(args.quick), repeats, round_sections)
         except UserError as exc:
             return report("formation bench", exc)
         rounds = new.rounds

@@ -12,8 +12,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -29,10 +30,22 @@ class RolloutBoundaryCheckpoint(CheckpointCallback):
     PPO update) once ``save_freq`` timesteps have passed since the last save, and at
     the end of training; see training/train.py."""
 
-    def __init__(self, save_freq: int, out: Path, cfg: dict[str, Any], start_steps: int,
-                 wall_clock_before: float, segment_start: float, save: SaveCheckpoint) -> None:
-        super().__init__(save_freq=save_freq, save_path=str(out / "checkpoints"),
-                         name_prefix=CHECKPOINT_PREFIX, save_vecnormalize=True)
+    def __init__(
+        self,
+        save_freq: int,
+        out: Path,
+        cfg: dict[str, Any],
+        start_steps: int,
+        wall_clock_before: float,
+        segment_start: float,
+        save: SaveCheckpoint,
+    ) -> None:
+        super().__init__(
+            save_freq=save_freq,
+            save_path=str(out / "checkpoints"),
+            name_prefix=CHECKPOINT_PREFIX,
+            save_vecnormalize=True,
+        )
         self.out, self.cfg, self.save = out, cfg, save
         self.wall_clock_before, self.segment_start = wall_clock_before, segment_start
         self.last_saved = start_steps
@@ -74,8 +87,9 @@ class RolloutMetrics(BaseCallback):
 
     def _on_step(self) -> bool:
         vec_norm = self.model.get_vec_normalize_env()
-        obs = np.asarray(self.locals["new_obs"] if vec_norm is None
-                         else vec_norm.get_original_obs())
+        obs = np.asarray(
+            self.locals["new_obs"] if vec_norm is None else vec_norm.get_original_obs()
+        )
         self.abs_ed += float(np.abs(obs[:, 0]).sum())
         self.abs_ep += float(np.abs(np.arctan2(obs[:, 1], obs[:, 2])).sum())
         self.cost += sum(i["cost"] for i in self.locals["infos"])
@@ -110,8 +124,14 @@ class TqdmProgress(BaseCallback):
         from tqdm.auto import tqdm
 
         total = self.locals["total_timesteps"]
-        self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
-                        dynamic_ncols=True, mininterval=5.0, desc=self.desc)
+        self.bar = tqdm(
+            total=total,
+            initial=self.model.num_timesteps,
+            unit="step",
+            dynamic_ncols=True,
+            mininterval=5.0,
+            desc=self.desc,
+        )
 
     def _on_step(self) -> bool:
         self.bar.update(self.model.num_timesteps - self.bar.n)
@@ -122,16 +142,24 @@ class TqdmProgress(BaseCallback):
         self.bar.close()
 
 
-def make_callbacks(out: Path, cfg: dict[str, Any], start_steps: int, wall_clock_before: float,
-                   segment_start: float, save: SaveCheckpoint) -> list[BaseCallback]:
+def make_callbacks(
+    out: Path,
+    cfg: dict[str, Any],
+    start_steps: int,
+    wall_clock_before: float,
+    segment_start: float,
+    save: SaveCheckpoint,
+) -> list[BaseCallback]:
     """The callbacks of one training session: checkpoints every
     ``train.checkpoint_every`` timesteps through ``save``, the rollout metrics, and the
     progress bar when ``train.progress_bar`` is on."""
     every = int(cfg["train"]["checkpoint_every"])
     cbs: list[BaseCallback] = [
-        RolloutBoundaryCheckpoint(every, out, cfg, start_steps, wall_clock_before,
-                                  segment_start, save),
-        RolloutMetrics(int(cfg["env"]["num_envs"]), wall_clock_before, segment_start)]
+        RolloutBoundaryCheckpoint(
+            every, out, cfg, start_steps, wall_clock_before, segment_start, save
+        ),
+        RolloutMetrics(int(cfg["env"]["num_envs"]), wall_clock_before, segment_start),
+    ]
     if cfg["train"]["progress_bar"]:
         cbs.append(TqdmProgress(cfg["name"]))
     return cbs

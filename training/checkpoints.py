@@ -29,8 +29,9 @@ import json
 import random
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -62,8 +63,9 @@ def ckpt_file(out: Path, kind: str, steps: int, ext: str) -> Path:
 
 def complete_checkpoints(out: Path) -> list[tuple[int, Path]]:
     """Checkpoints whose env state was written to the end (its JSON exists), oldest first."""
-    return [(s, p) for s, p in list_checkpoints(out)
-            if ckpt_file(out, "envstate_", s, "json").exists()]
+    return [
+        (s, p) for s, p in list_checkpoints(out) if ckpt_file(out, "envstate_", s, "json").exists()
+    ]
 
 
 def _rng_state() -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -71,13 +73,23 @@ def _rng_state() -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
     kind, keys, pos, has_gauss, cached = np.random.get_state()
     version, internal, gauss_next = random.getstate()
-    meta = {"numpy": {"kind": kind, "pos": int(pos), "has_gauss": int(has_gauss),
-                      "cached_gaussian": float(cached).hex()},
-            "python": {"version": version,
-                       "gauss_next": None if gauss_next is None else float(gauss_next).hex()}}
-    arrays = {"rng.torch": torch.get_rng_state().numpy().copy(),
-              "rng.numpy": np.asarray(keys, dtype=np.uint32),
-              "rng.python": np.asarray(internal, dtype=np.int64)}
+    meta = {
+        "numpy": {
+            "kind": kind,
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached).hex(),
+        },
+        "python": {
+            "version": version,
+            "gauss_next": None if gauss_next is None else float(gauss_next).hex(),
+        },
+    }
+    arrays = {
+        "rng.torch": torch.get_rng_state().numpy().copy(),
+        "rng.numpy": np.asarray(keys, dtype=np.uint32),
+        "rng.python": np.asarray(internal, dtype=np.int64),
+    }
     return meta, arrays
 
 
@@ -86,11 +98,23 @@ def _set_rng_state(meta: dict[str, Any], arrays: Any) -> None:
 
     n = meta["numpy"]
     torch.set_rng_state(torch.from_numpy(np.array(arrays["rng.torch"], dtype=np.uint8)))
-    np.random.set_state((n["kind"], np.array(arrays["rng.numpy"], dtype=np.uint32), n["pos"],
-                         n["has_gauss"], float.fromhex(n["cached_gaussian"])))
+    np.random.set_state(
+        (
+            n["kind"],
+            np.array(arrays["rng.numpy"], dtype=np.uint32),
+            n["pos"],
+            n["has_gauss"],
+            float.fromhex(n["cached_gaussian"]),
+        )
+    )
     p = meta["python"]
-    random.setstate((p["version"], tuple(int(x) for x in arrays["rng.python"]),
-                     None if p["gauss_next"] is None else float.fromhex(p["gauss_next"])))
+    random.setstate(
+        (
+            p["version"],
+            tuple(int(x) for x in arrays["rng.python"]),
+            None if p["gauss_next"] is None else float.fromhex(p["gauss_next"]),
+        )
+    )
 
 
 def _vecnormalize_state(vec_norm: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -110,8 +134,10 @@ def _set_vecnormalize_state(vec_norm: Any, meta: dict[str, Any], arrays: Any) ->
     for name in ("obs_rms", "ret_rms"):
         rms = vars(vec_norm).get(name)
         if (rms is None) != (name not in meta["counts"]):
-            raise ValueError(f"VecNormalize statistics {name}: the checkpoint and the run's "
-                             "normalisation settings differ")
+            raise ValueError(
+                f"VecNormalize statistics {name}: the checkpoint and the run's "
+                "normalisation settings differ"
+            )
         if rms is None:
             continue
         rms.mean = np.array(arrays[f"vecnormalize.{name}.mean"], copy=True)
@@ -121,8 +147,14 @@ def _set_vecnormalize_state(vec_norm: Any, meta: dict[str, Any], arrays: Any) ->
     vec_norm.training = True
 
 
-def save_checkpoint(model: Any, out: Path, cfg: dict[str, Any], wall_clock_before: float,
-                    segment_start: float, write_sidecar: Callable[[Path, dict], Any]) -> Path:
+def save_checkpoint(
+    model: Any,
+    out: Path,
+    cfg: dict[str, Any],
+    wall_clock_before: float,
+    segment_start: float,
+    write_sidecar: Callable[[Path, dict], Any],
+) -> Path:
     """Save the model (+ optimiser, counters), its sidecar, and the env, VecNormalize and
     RNG state at the current (rollout-boundary) point; then, with
     ``train.keep_checkpoints: N``, delete the complete checkpoints older than the newest N
@@ -142,20 +174,26 @@ def save_checkpoint(model: Any, out: Path, cfg: dict[str, Any], wall_clock_befor
         write_sidecar(zip_path, cfg)
         env_meta, arrays = base_env(model.get_env()).get_state()
         rng_meta, rng_arrays = _rng_state()
-        meta: dict[str, Any] = {"format": ENV_STATE_FORMAT, "version": ENV_STATE_VERSION,
-                                "num_timesteps": steps, "env": env_meta, "rng": rng_meta,
-                                "wall_clock_s": wall_clock_before + (time.time() - segment_start),
-                                "vecnormalize": None}
+        meta: dict[str, Any] = {
+            "format": ENV_STATE_FORMAT,
+            "version": ENV_STATE_VERSION,
+            "num_timesteps": steps,
+            "env": env_meta,
+            "rng": rng_meta,
+            "wall_clock_s": wall_clock_before + (time.time() - segment_start),
+            "vecnormalize": None,
+        }
         arrays.update(rng_arrays)
         vec_norm = model.get_vec_normalize_env()
         if vec_norm is not None:
             meta["vecnormalize"], vn_arrays = _vecnormalize_state(vec_norm)
             arrays.update(vn_arrays)
-        write_atomic(ckpt_file(out, "envstate_", steps, "npz"),
-                     lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
+        write_atomic(ckpt_file(out, "envstate_", steps, "npz"), lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
         text = (json.dumps(meta) + "\n").encode("utf-8")
-        write_atomic(ckpt_file(out, "envstate_", steps, "json"),  # last: complete
-                     lambda fh: fh.write(text))
+        write_atomic(
+            ckpt_file(out, "envstate_", steps, "json"),  # last: complete
+            lambda fh: fh.write(text),
+        )
         prune_checkpoints(out, cfg["train"].get("keep_checkpoints"))
     return zip_path
 
@@ -163,8 +201,12 @@ def save_checkpoint(model: Any, out: Path, cfg: dict[str, Any], wall_clock_befor
 def checkpoint_files(out: Path, steps: int) -> tuple[Path, ...]:
     """The files of the checkpoint at ``steps``: model zip, sidecar, env state npz and
     JSON (the order in which :func:`prune_checkpoints` deletes them)."""
-    return (ckpt_file(out, "", steps, "zip"), ckpt_file(out, "", steps, "json"),
-            ckpt_file(out, "envstate_", steps, "npz"), ckpt_file(out, "envstate_", steps, "json"))
+    return (
+        ckpt_file(out, "", steps, "zip"),
+        ckpt_file(out, "", steps, "json"),
+        ckpt_file(out, "envstate_", steps, "npz"),
+        ckpt_file(out, "envstate_", steps, "json"),
+    )
 
 
 def prune_checkpoints(out: Path, keep: int | None) -> list[int]:
@@ -177,13 +219,15 @@ def prune_checkpoints(out: Path, keep: int | None) -> list[int]:
         return []
     complete = complete_checkpoints(out)
     removed = []
-    for steps, _ in complete[:max(len(complete) - int(keep), 0)]:
+    for steps, _ in complete[: max(len(complete) - int(keep), 0)]:
         try:
             for p in checkpoint_files(out, steps):
                 p.unlink(missing_ok=True)
         except OSError as exc:
-            warn("formation train", f"cannot delete the old checkpoint {p} "
-                                    f"({exc.strerror or exc}); it is kept")
+            warn(
+                "formation train",
+                f"cannot delete the old checkpoint {p} ({exc.strerror or exc}); it is kept",
+            )
             continue
         removed.append(steps)
     return removed
@@ -198,8 +242,10 @@ def _load_one(out: Path, cfg: dict[str, Any], steps: int, zip_path: Path):
 
     meta = json.loads(ckpt_file(out, "envstate_", steps, "json").read_text())
     if meta.get("format") != ENV_STATE_FORMAT or meta.get("version") != ENV_STATE_VERSION:
-        raise ValueError(f"env state format {meta.get('format')!r} version "
-                         f"{meta.get('version')!r}, this version reads {ENV_STATE_VERSION}")
+        raise ValueError(
+            f"env state format {meta.get('format')!r} version "
+            f"{meta.get('version')!r}, this version reads {ENV_STATE_VERSION}"
+        )
     with np.load(ckpt_file(out, "envstate_", steps, "npz"), allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files}
     env = make_vec_env(cfg)
@@ -209,8 +255,13 @@ def _load_one(out: Path, cfg: dict[str, Any], steps: int, zip_path: Path):
         _set_vecnormalize_state(env, meta["vecnormalize"], arrays)
     base_env(env).set_state(meta["env"], arrays)
     torch.set_num_threads(int(cfg["train"]["torch_threads"]))
-    model = PPO.load(zip_path, env=env, device=cfg["train"]["device"], force_reset=False,
-                     tensorboard_log=str(out / "tb"))
+    model = PPO.load(
+        zip_path,
+        env=env,
+        device=cfg["train"]["device"],
+        force_reset=False,
+        tensorboard_log=str(out / "tb"),
+    )
     if model.num_timesteps != steps:
         raise ValueError(f"the model holds num_timesteps={model.num_timesteps}, not {steps}")
     _set_rng_state(meta["rng"], arrays)
@@ -227,16 +278,32 @@ def load_checkpoint(out: Path, cfg: dict[str, Any], warn: Callable[[str], None])
         if p.name in names:
             continue
         old = ckpt_file(out, "envstate_", steps, "pkl").exists()
-        warn(f"skipping checkpoint {p.name}: " + ("its env state is in the pickle format of "
-             "older versions, which is not loaded" if old else "incomplete (no env state)"))
+        warn(
+            f"skipping checkpoint {p.name}: "
+            + (
+                "its env state is in the pickle format of older versions, which is not loaded"
+                if old
+                else "incomplete (no env state)"
+            )
+        )
     for steps, zip_path in reversed(complete):
         try:
             return _load_one(out, cfg, steps, zip_path)
         except Exception as exc:  # noqa: BLE001 - any failure to load: try an older one
-            warn(f"skipping checkpoint {zip_path.name}: it does not load "
-                 f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})")
+            warn(
+                f"skipping checkpoint {zip_path.name}: it does not load "
+                f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+            )
     raise UserError(f"--resume: no checkpoint in {out / 'checkpoints'} can be loaded")
 
 
-__all__ = ["CHECKPOINT_PREFIX", "checkpoint_files", "ckpt_file", "complete_checkpoints",
-           "list_checkpoints", "load_checkpoint", "prune_checkpoints", "save_checkpoint"]
+__all__ = [
+    "CHECKPOINT_PREFIX",
+    "checkpoint_files",
+    "ckpt_file",
+    "complete_checkpoints",
+    "list_checkpoints",
+    "load_checkpoint",
+    "prune_checkpoints",
+    "save_checkpoint",
+]

@@ -45,26 +45,40 @@ import re
 import shlex
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-from training.formatting import fmt_metric
+from training.eval_table import format_headline, format_table
 
 DELEGATED = {
     "train": ("training.train", "train PPO / residual PPO policies (see `formation train --help`)"),
     "bench": ("training.bench", "throughput benchmarks (see `formation bench --help`)"),
-    "study": ("training.study", "the 100-episode evidence study of docs/results.md "
-                                "(see `formation study --help`)"),
-    "sweep": ("training.sweep", "evaluation sweeps as Ray tasks, local or on a cluster "
-                                "(needs the ray extra; see `formation sweep --help`)"),
-    "calibrate": ("training.calibration", "the constant reference offset or the integral "
-                                          "loop on the reference that serves a task best, "
-                                          "on training seeds (a policy file)"),
-    "sensitivity": ("training.sensitivity", "the sensitivity map of the PPC over tuning and "
-                                            "geometry (docs/sensitivity.md)"),
-    "plan": ("training.planner", "the PRIVILEGED planner (it sees the whole simulator): the "
-                                 "ceiling of a task in the reference interface, not a "
-                                 "controller"),
+    "study": (
+        "training.study",
+        "the 100-episode evidence study of docs/results.md (see `formation study --help`)",
+    ),
+    "sweep": (
+        "training.sweep",
+        "evaluation sweeps as Ray tasks, local or on a cluster "
+        "(needs the ray extra; see `formation sweep --help`)",
+    ),
+    "calibrate": (
+        "training.calibration",
+        "the constant reference offset or the integral "
+        "loop on the reference that serves a task best, "
+        "on training seeds (a policy file)",
+    ),
+    "sensitivity": (
+        "training.sensitivity",
+        "the sensitivity map of the PPC over tuning and geometry (docs/sensitivity.md)",
+    ),
+    "plan": (
+        "training.planner",
+        "the PRIVILEGED planner (it sees the whole simulator): the "
+        "ceiling of a task in the reference interface, not a "
+        "controller",
+    ),
 }
 
 
@@ -99,54 +113,6 @@ def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
     else:
         errors.check_output_dir(args.out, "--out")
     errors.check_episodes_start_clear(cfg, range(args.seed, args.seed + args.episodes))
-
-
-def _fmt_ci(result: dict[str, Any], key: str, digits: int = 3) -> str:
-    ci = result.get(f"{key}_ci95")
-    base = fmt_metric(result.get(key), digits)
-    if not ci or ci[0] is None:
-        return base
-    return f"{base} [{fmt_metric(ci[0], digits)}, {fmt_metric(ci[1], digits)}]"
-
-
-TABLE_COLUMNS = (
-    ("policy", "policy", lambda r: str(r["policy"])),
-    ("success", "success_rate", lambda r: _fmt_ci(r, "success_rate", 2)),
-    ("slot RMS [m]", "slot_error_rms", lambda r: _fmt_ci(r, "slot_error_rms")),
-    ("slot max [m]", "slot_error_max", lambda r: fmt_metric(r.get("slot_error_max"))),
-    ("dist RMS [m]", "distance_error_rms", lambda r: _fmt_ci(r, "distance_error_rms")),
-    ("bear RMS [rad]", "bearing_error_rms", lambda r: _fmt_ci(r, "bearing_error_rms")),
-    ("connected", "connectivity_rate", lambda r: fmt_metric(r["connectivity_rate"], 2)),
-    ("robot coll", "robot_collision_episodes",
-     lambda r: f"{r['robot_collision_episodes']}/{r['episodes']}"),
-    ("obst coll", "obstacle_collision_episodes",
-     lambda r: f"{r['obstacle_collision_episodes']}/{r['episodes']}"),
-    ("min clear [m]", "min_obstacle_clearance", lambda r: fmt_metric(r["min_obstacle_clearance"], 2)),
-    ("funnel viol", "funnel_violation_rate", lambda r: fmt_metric(r["funnel_violation_rate"], 2)),
-    ("max|z|", "max_abs_z",
-     lambda r: "-" if not r.get("max_abs_z") else fmt_metric(max(r["max_abs_z"].values()), 2)),
-    ("torque RMS [N m]", "torque_rms", lambda r: fmt_metric(r["torque_rms"], 2)),
-    ("torque TV [N m/s]", "torque_variation", lambda r: fmt_metric(r["torque_variation"], 1)),
-    ("peak [N m]", "peak_torque", lambda r: fmt_metric(r["peak_torque"], 1)),
-)
-
-
-def format_table(results: Sequence[dict[str, Any]]) -> str:
-    """A plain-text metrics table, one row per result (95 % intervals in brackets)."""
-    header = [c[0] for c in TABLE_COLUMNS]
-    rows = [[c[2](r) for c in TABLE_COLUMNS] for r in results]
-    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
-    line = "  ".join(h.ljust(w) for h, w in zip(header, widths))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
-    if results:
-        r0 = results[0]
-        out.append(f"scenario {r0['scenario']}, {r0['episodes']} episodes, seeds "
-                   f"{r0['seed']}..{r0['seed'] + r0['episodes'] - 1}; errors over the second "
-                   "half of each episode; success: safe, connected and slot RMS <= "
-                   f"{r0.get('success_slot_error', '?')} m; [95 % CI]: "
-                   f"{r0['ci_method']['means']}; rates: {r0['ci_method']['rates']}")
-    return "\n".join(out)
 
 
 def _safe_name(label: str) -> str:
@@ -187,9 +153,11 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
     for task in TASKS.values():
         settings = ", ".join(f"{k}={v}" for k, v in task.settings().items())
-        print(f"{task.name:24s} {task.description}\n{'':24s} preset {task.preset}; {settings}; "
-              f"seeds {task.seed}..{task.seed + task.episodes - 1}\n{'':24s} headline: "
-              f"{', '.join(task.headline)}")
+        print(
+            f"{task.name:24s} {task.description}\n{'':24s} preset {task.preset}; {settings}; "
+            f"seeds {task.seed}..{task.seed + task.episodes - 1}\n{'':24s} headline: "
+            f"{', '.join(task.headline)}"
+        )
     return 0
 
 
@@ -198,8 +166,9 @@ def _resolve_task(args: argparse.Namespace, default_episodes: int) -> None:
     task_name = getattr(args, "task", None)
     if task_name is None:
         if getattr(args, "scenario", None) is None:
-            raise ValueError("give --scenario NAME_OR_FILE or --task NAME "
-                             "(`formation tasks` lists the tasks)")
+            raise ValueError(
+                "give --scenario NAME_OR_FILE or --task NAME (`formation tasks` lists the tasks)"
+            )
         args.episodes = default_episodes if args.episodes is None else args.episodes
         args.seed = 0 if args.seed is None else args.seed
         return
@@ -214,25 +183,23 @@ def _resolve_task(args: argparse.Namespace, default_episodes: int) -> None:
     args.task_headline = task.headline
 
 
-def format_headline(task: str, headline: Sequence[str], results: Sequence[dict[str, Any]]
-                    ) -> str:
-    """One line per result with the task's headline metrics."""
-    lines = [f"task {task}, headline metrics:"]
-    for r in results:
-        vals = ", ".join(f"{m} {fmt_metric(r.get(m))}" for m in headline)
-        lines.append(f"  {r['policy']}: {vals}")
-    return "\n".join(lines)
-
-
-def _run_eval(policies: Sequence[str], args: argparse.Namespace, record: bool,
-              command: str) -> tuple[dict[str, Any], list[dict[str, Any]], float]:
+def _run_eval(
+    policies: Sequence[str], args: argparse.Namespace, record: bool, command: str
+) -> tuple[dict[str, Any], list[dict[str, Any]], float]:
     from training.evaluate import evaluate_many
 
     t0 = time.perf_counter()
-    doc, raw = evaluate_many(policies, args.scenario, args.episodes, args.seed,
-                             batch_size=args.batch_size, record=record,
-                             overrides=_overrides(args) or None,
-                             progress=not args.no_progress, command=command)
+    doc, raw = evaluate_many(
+        policies,
+        args.scenario,
+        args.episodes,
+        args.seed,
+        batch_size=args.batch_size,
+        record=record,
+        overrides=_overrides(args) or None,
+        progress=not args.no_progress,
+        command=command,
+    )
     return doc, raw, time.perf_counter() - t0
 
 
@@ -244,8 +211,9 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
     _check_counts(args)
     _check_seed_range(args)
     _check_inputs(args, args.policy)
-    doc, raw, seconds = _run_eval(args.policy, args, record=args.figures is not None,
-                                  command=command)
+    doc, raw, seconds = _run_eval(
+        args.policy, args, record=args.figures is not None, command=command
+    )
     if args.task is not None:
         doc["task"] = args.task
         for r in doc["results"]:
@@ -253,8 +221,10 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
     print(format_table(doc["results"]))
     if args.task is not None:
         print(format_headline(args.task, args.task_headline, doc["results"]))
-    print(f"evaluated {len(args.policy)} polic{'y' if len(args.policy) == 1 else 'ies'} in "
-          f"{seconds:.1f} s")
+    print(
+        f"evaluated {len(args.policy)} polic{'y' if len(args.policy) == 1 else 'ies'} in "
+        f"{seconds:.1f} s"
+    )
     if args.json:
         print(f"results: {write_json(doc, args.json)}")
     if args.figures is not None:
@@ -305,9 +275,12 @@ def _demo(args: argparse.Namespace, command: str, out: Path, worker: Any) -> int
     from training.jsonio import write_json
     from training.results import save_record
 
-    print(f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
-          f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
-          f"{args.seed + args.episodes - 1}), one batch", flush=True)
+    print(
+        f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
+        f"{args.scenario!r}, {args.episodes} episodes (seeds {args.seed}.."
+        f"{args.seed + args.episodes - 1}), one batch",
+        flush=True,
+    )
     _report_warm_up("ppc" if args.policy == "ppc" else None)
     doc, raw, seconds = _run_eval([args.policy], args, record=True, command=command)
     print(format_table(doc["results"]))
@@ -334,8 +307,11 @@ def _report_warm_up(controller: str | None) -> float:
         print("numba not available: the numpy path (about 20x slower per env step)")
         return 0.0
     seconds = warm_up(controller)
-    note = (" (compiled: the first run after an install; later runs load them from the "
-            "cache)" if seconds > 3.0 else " (loaded from the cache)")
+    note = (
+        " (compiled: the first run after an install; later runs load them from the cache)"
+        if seconds > 3.0
+        else " (loaded from the cache)"
+    )
     print(f"kernels ready in {seconds:.1f} s{note}", flush=True)
     return seconds
 
@@ -353,16 +329,25 @@ def _delegate(name: str, argv: list[str]) -> int:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as exc:
         if exc.name == module:
-            print(f"formation {name}: {module} is not available in this installation "
-                  f"(module {module!r} not found)", file=sys.stderr)
+            print(
+                f"formation {name}: {module} is not available in this installation "
+                f"(module {module!r} not found)",
+                file=sys.stderr,
+            )
             return 2
         if exc.name and exc.name.split(".")[0] in ("stable_baselines3", "torch", "tensorboard"):
-            print(f"formation {name}: needs the training extra ({exc.name} is missing): "
-                  "pip install 'formation-env[train]'", file=sys.stderr)
+            print(
+                f"formation {name}: needs the training extra ({exc.name} is missing): "
+                "pip install 'formation-env[train]'",
+                file=sys.stderr,
+            )
             return 2
         if exc.name and exc.name.split(".")[0] == "ray":
-            print(f"formation {name}: needs the ray extra ({exc.name} is missing): "
-                  "pip install 'formation-env[ray]'", file=sys.stderr)
+            print(
+                f"formation {name}: needs the ray extra ({exc.name} is missing): "
+                "pip install 'formation-env[ray]'",
+                file=sys.stderr,
+            )
             return 2
         raise
     try:
@@ -370,8 +355,11 @@ def _delegate(name: str, argv: list[str]) -> int:
     except KeyboardInterrupt as exc:  # Ctrl-C: one line, no traceback (exit code 130)
         from training import interrupts
 
-        print(f"formation {name}: interrupted by {interrupts.signal_name(exc)}",
-              file=sys.stderr, flush=True)
+        print(
+            f"formation {name}: interrupted by {interrupts.signal_name(exc)}",
+            file=sys.stderr,
+            flush=True,
+        )
         return interrupts.exit_code(exc)
 
 
@@ -381,57 +369,100 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="formation",
         description="Leader-follower formations of uncertain nonholonomic robots with faults: "
-                    "demo, evaluation, training and benchmarks.",
-        epilog="Run `formation COMMAND --help` for the options of a command.")
+        "demo, evaluation, training and benchmarks.",
+        epilog="Run `formation COMMAND --help` for the options of a command.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sub.add_parser("scenarios", help="list the scenarios (built-in presets, registered and "
-                                     "of other installed packages)")
-    ctl = sub.add_parser("controllers", help="list the registered controllers (built-in and "
-                                             "of other installed packages)")
-    ctl.add_argument("--defaults", action="store_true",
-                     help="also print each controller's default config")
+    sub.add_parser(
+        "scenarios",
+        help="list the scenarios (built-in presets, registered and of other installed packages)",
+    )
+    ctl = sub.add_parser(
+        "controllers",
+        help="list the registered controllers (built-in and of other installed packages)",
+    )
+    ctl.add_argument(
+        "--defaults", action="store_true", help="also print each controller's default config"
+    )
     sub.add_parser("tasks", help="list the benchmark tasks (`formation eval --task NAME`)")
-    sub.add_parser("warmup", help="compile the numba kernels now (the first run after an "
-                                  "install does it otherwise; later runs load the cache)")
+    sub.add_parser(
+        "warmup",
+        help="compile the numba kernels now (the first run after an "
+        "install does it otherwise; later runs load the cache)",
+    )
 
     def common(p: argparse.ArgumentParser, episodes: int | None, what: str = "") -> None:
-        p.add_argument("--episodes", type=int, default=episodes,
-                       help=f"number of episodes K (default {episodes or what})")
-        p.add_argument("--seed", type=int, default=None if episodes is None else 0,
-                       help=f"episode k uses seed S + k (default {what or 0})")
-        p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="dotted scenario override, e.g. --set sim.duration=10 "
-                            "(repeatable; VALUE parsed as YAML)")
+        p.add_argument(
+            "--episodes",
+            type=int,
+            default=episodes,
+            help=f"number of episodes K (default {episodes or what})",
+        )
+        p.add_argument(
+            "--seed",
+            type=int,
+            default=None if episodes is None else 0,
+            help=f"episode k uses seed S + k (default {what or 0})",
+        )
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="dotted scenario override, e.g. --set sim.duration=10 "
+            "(repeatable; VALUE parsed as YAML)",
+        )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
         p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
 
-    demo = sub.add_parser("demo", help="run the PPC on the default scenario: metrics, "
-                                       "figures, GIF, results JSON")
-    demo.add_argument("--scenario", default="default",
-                      help="preset name or scenario file (default: default)")
+    demo = sub.add_parser(
+        "demo", help="run the PPC on the default scenario: metrics, figures, GIF, results JSON"
+    )
+    demo.add_argument(
+        "--scenario", default="default", help="preset name or scenario file (default: default)"
+    )
     demo.add_argument("--out", default="demo_out", help="output folder (default ./demo_out)")
     demo.add_argument("--policy", default="ppc", help=argparse.SUPPRESS)
     common(demo, episodes=8)
 
     ev = sub.add_parser("eval", help="evaluate policies on the same seeds; table + JSON")
-    ev.add_argument("--policy", action="append", required=True, metavar="NAME_OR_PATH",
-                    help=f"a policy name ({', '.join(policy_names())}: the registered "
-                         "controllers, `formation controllers` describes them, and zero), "
-                         "a saved model .zip, an "
-                         "RLlib checkpoint folder or a policy file .json of `formation "
-                         "calibrate` (repeatable)")
-    ev.add_argument("--scenario", default=None, help="scenario name or scenario file "
-                    "(.yaml/.json); `formation scenarios` lists the names")
-    ev.add_argument("--task", default=None, help="a benchmark task instead of --scenario: its "
-                    "scenario, judging settings, held-out seeds and headline metrics "
-                    "(`formation tasks` lists them)")
+    ev.add_argument(
+        "--policy",
+        action="append",
+        required=True,
+        metavar="NAME_OR_PATH",
+        help=f"a policy name ({', '.join(policy_names())}: the registered "
+        "controllers, `formation controllers` describes them, and zero), "
+        "a saved model .zip, an "
+        "RLlib checkpoint folder or a policy file .json of `formation "
+        "calibrate` (repeatable)",
+    )
+    ev.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario name or scenario file (.yaml/.json); `formation scenarios` lists the names",
+    )
+    ev.add_argument(
+        "--task",
+        default=None,
+        help="a benchmark task instead of --scenario: its "
+        "scenario, judging settings, held-out seeds and headline metrics "
+        "(`formation tasks` lists them)",
+    )
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results JSON")
-    ev.add_argument("--figures", default=None, metavar="DIR",
-                    help="write figures of episode 0 of every policy into DIR/<policy>/")
-    ev.add_argument("--batch-size", type=int, default=None,
-                    help="environments stepped together (default: all episodes in one "
-                         "batch; results do not depend on it)")
+    ev.add_argument(
+        "--figures",
+        default=None,
+        metavar="DIR",
+        help="write figures of episode 0 of every policy into DIR/<policy>/",
+    )
+    ev.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="environments stepped together (default: all episodes in one "
+        "batch; results do not depend on it)",
+    )
     common(ev, episodes=None, what="the task's, else 16 episodes from seed 0")
 
     for name, (_, help_text) in DELEGATED.items():
@@ -468,8 +499,9 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, OSError) as exc:  # user errors (training.errors): one line, exit 2
             return report(prog, exc)
         except KeyboardInterrupt as exc:  # one line, exit code 130 (SIGINT) / 143 (SIGTERM)
-            print(f"{prog}: interrupted by {interrupts.signal_name(exc)}", file=sys.stderr,
-                  flush=True)
+            print(
+                f"{prog}: interrupted by {interrupts.signal_name(exc)}", file=sys.stderr, flush=True
+            )
             return interrupts.exit_code(exc)
     parser.error(f"unknown command {args.command!r}")
     return 2
@@ -497,8 +529,10 @@ def _check_seed_range(args: argparse.Namespace) -> None:
 
     top = MAX_EPISODE_SEED - (args.episodes - 1)
     if not 0 <= args.seed <= top:
-        raise UserError(f"--seed must be an integer in [0, {top}] (the episode seeds S .. "
-                        f"S + K - 1 are 64-bit integers; K = {args.episodes}); got {args.seed}")
+        raise UserError(
+            f"--seed must be an integer in [0, {top}] (the episode seeds S .. "
+            f"S + K - 1 are 64-bit integers; K = {args.episodes}); got {args.seed}"
+        )
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ length, not only a changed scenario name. The differences are written into the r
 from __future__ import annotations
 
 import warnings
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from formation_env.config import EnvConfig
 
@@ -45,21 +46,26 @@ def config_differences(trained: EnvConfig, evaluated: EnvConfig) -> dict[str, li
     """``{dotted field: [training value, evaluated value]}`` for every field that differs
     (sorted by name; :data:`IGNORED_FIELDS` and :data:`IGNORED_PREFIXES` left out)."""
     a, b = flat_config(trained), flat_config(evaluated)
-    return {k: [a.get(k), b.get(k)] for k in sorted(set(a) | set(b))
-            if k not in IGNORED_FIELDS and not k.startswith(IGNORED_PREFIXES)
-            and a.get(k) != b.get(k)}
+    return {
+        k: [a.get(k), b.get(k)]
+        for k in sorted(set(a) | set(b))
+        if k not in IGNORED_FIELDS and not k.startswith(IGNORED_PREFIXES) and a.get(k) != b.get(k)
+    }
 
 
 def describe(differences: Mapping[str, list[Any]], label: str, limit: int = 8) -> str:
     """One line naming the differing fields (the first ``limit`` with their values)."""
     items = [f"{k} {v[0]!r} -> {v[1]!r}" for k, v in differences.items()]
     more = f" and {len(items) - limit} more" if len(items) > limit else ""
-    return (f"{label}: evaluated on a scenario that differs from its training scenario in "
-            f"{len(items)} field(s): {'; '.join(items[:limit])}{more}")
+    return (
+        f"{label}: evaluated on a scenario that differs from its training scenario in "
+        f"{len(items)} field(s): {'; '.join(items[:limit])}{more}"
+    )
 
 
-def warn_differences(trained: EnvConfig | None, evaluated: EnvConfig,
-                     label: str) -> dict[str, list[Any]]:
+def warn_differences(
+    trained: EnvConfig | None, evaluated: EnvConfig, label: str
+) -> dict[str, list[Any]]:
     """The differences (empty without a recorded training scenario), warned about once
     as a :class:`TrainingConfigWarning` when there are any."""
     if trained is None:
@@ -70,5 +76,12 @@ def warn_differences(trained: EnvConfig | None, evaluated: EnvConfig,
     return diff
 
 
-__all__ = ["IGNORED_FIELDS", "IGNORED_PREFIXES", "TrainingConfigWarning", "config_differences", "describe",
-           "flat_config", "warn_differences"]
+__all__ = [
+    "IGNORED_FIELDS",
+    "IGNORED_PREFIXES",
+    "TrainingConfigWarning",
+    "config_differences",
+    "describe",
+    "flat_config",
+    "warn_differences",
+]

@@ -46,8 +46,9 @@ import json
 import math
 import re
 import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -88,12 +89,14 @@ def event_files(run: str | Path) -> list[Path]:
     if p.is_file():
         return [p]
     files = list(p.glob("**/events.out.tfevents.*"))
+
     # file names carry the creation time (seconds) after 'tfevents.'
     def key(f: Path) -> tuple[float, str]:
         try:
             return float(f.name.split("tfevents.")[1].split(".")[0]), str(f)
         except (IndexError, ValueError):
             return f.stat().st_mtime, str(f)
+
     return sorted(files, key=key)
 
 
@@ -138,7 +141,7 @@ def read_monitor(run: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     if not rows:
         return {}
     rows.sort()
-    _, ret, length = (np.array(c) for c in zip(*rows))
+    _, ret, length = (np.array(c) for c in zip(*rows, strict=True))
     steps = np.cumsum(length).astype(np.int64)
     return {"monitor/episode_return": (steps, ret), "monitor/episode_length": (steps, length)}
 
@@ -162,12 +165,17 @@ def run_meta(run: str | Path, followers: int | None = None) -> dict[str, Any]:
         s = json.loads((p / "summary.json").read_text())
         if s.get("env_steps"):
             f = int(round(s["timesteps"] / s["env_steps"]))
-    return {"name": p.name, "followers": f or 1, "segments": segs,
-            "boundaries": [int(s["timesteps_start"]) for s in segs if s.get("resumed")]}
+    return {
+        "name": p.name,
+        "followers": f or 1,
+        "segments": segs,
+        "boundaries": [int(s["timesteps_start"]) for s in segs if s.get("resumed")],
+    }
 
 
-def load_run(run: str | Path, monitor: bool = False,
-             followers: int | None = None) -> dict[str, Any]:
+def load_run(
+    run: str | Path, monitor: bool = False, followers: int | None = None
+) -> dict[str, Any]:
     scalars = {} if monitor else read_tensorboard(run)
     if not scalars:
         scalars = read_monitor(run)
@@ -204,17 +212,19 @@ def group_by_config(runs: Sequence[Mapping[str, Any]]) -> dict[str, list[Mapping
     return groups
 
 
-def env_curve(run: Mapping[str, Any], tag: str,
-              smooth: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def env_curve(run: Mapping[str, Any], tag: str, smooth: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """``(x, y)`` of ``tag`` in ``run``: x in environment steps (SB3 steps / followers,
     float, shape (n,)), y the logged values (moving average over ``smooth`` points)."""
     steps, vals = run["scalars"][tag]
-    return (np.asarray(steps, dtype=float) / run["followers"],
-            _smooth(np.asarray(vals, dtype=float), smooth))
+    return (
+        np.asarray(steps, dtype=float) / run["followers"],
+        _smooth(np.asarray(vals, dtype=float), smooth),
+    )
 
 
-def band(runs: Sequence[Mapping[str, Any]], tag: str, points: int = 200, smooth: int = 1
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def band(
+    runs: Sequence[Mapping[str, Any]], tag: str, points: int = 200, smooth: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Spread of ``tag`` over the runs (the seeds of one configuration).
 
     Each run that logged ``tag`` is taken in environment steps (SB3 steps / its followers),
@@ -240,8 +250,10 @@ def band(runs: Sequence[Mapping[str, Any]], tag: str, points: int = 200, smooth:
     lo = max(float(x[0]) for x, _ in curves)
     hi = min(float(x[-1]) for x, _ in curves)
     if not hi > lo:
-        raise ValueError(f"{tag!r}: the runs cover no common range of environment steps "
-                         f"(largest first step {lo:g}, smallest last step {hi:g})")
+        raise ValueError(
+            f"{tag!r}: the runs cover no common range of environment steps "
+            f"(largest first step {lo:g}, smallest last step {hi:g})"
+        )
     grid = np.linspace(lo, hi, int(points))
     ys = np.stack([np.interp(grid, x, y) for x, y in curves])
     return grid, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0), len(curves)
@@ -271,8 +283,13 @@ def _draw_run(ax: Any, r: Mapping[str, Any], tag: str, c: str, smooth: int) -> N
     x = steps / r["followers"] / 1e6
     if smooth > 1:
         ax.plot(x, vals, color=c, alpha=0.25, lw=0.8)
-    ax.plot(x, _smooth(vals, smooth), color=c, lw=1.3,
-            label=f"{r['name']} ({r['followers']} followers/env)")
+    ax.plot(
+        x,
+        _smooth(vals, smooth),
+        color=c,
+        lw=1.3,
+        label=f"{r['name']} ({r['followers']} followers/env)",
+    )
     _draw_boundaries(ax, r, c)
 
 
@@ -281,8 +298,9 @@ def _draw_boundaries(ax: Any, r: Mapping[str, Any], c: str) -> None:
         ax.axvline(b / r["followers"] / 1e6, color=c, ls=":", lw=1.0)
 
 
-def _draw_group(ax: Any, config: str, group: Sequence[Mapping[str, Any]], tag: str, c: str,
-                smooth: int) -> None:
+def _draw_group(
+    ax: Any, config: str, group: Sequence[Mapping[str, Any]], tag: str, c: str, smooth: int
+) -> None:
     """A configuration's seeds: mean line with a min-max band (one run: a plain line)."""
     have = [r for r in group if tag in r["scalars"]]
     if not have:
@@ -303,9 +321,14 @@ def _draw_group(ax: Any, config: str, group: Sequence[Mapping[str, Any]], tag: s
         _draw_boundaries(ax, r, c)
 
 
-def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None = None,
-                 smooth: int = 1, title: str | None = None, ncols: int = 2,
-                 bands: bool = False) -> Any:
+def build_figure(
+    runs: Sequence[Mapping[str, Any]],
+    tags: Sequence[str] | None = None,
+    smooth: int = 1,
+    title: str | None = None,
+    ncols: int = 2,
+    bands: bool = False,
+) -> Any:
     """The learning-curve figure (a matplotlib ``Figure`` on an Agg canvas): one panel per
     tag present in any run, x = environment steps [millions]. ``bands=False``: one line
     per run. ``bands=True``: one line per configuration (``group_by_config``), the mean
@@ -315,8 +338,11 @@ def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None =
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    wanted = list(tags) if tags else list(DEFAULT_TAGS) + ["monitor/episode_return",
-                                                           "monitor/episode_length"]
+    wanted = (
+        list(tags)
+        if tags
+        else list(DEFAULT_TAGS) + ["monitor/episode_return", "monitor/episode_length"]
+    )
     present = [t for t in wanted if any(t in r["scalars"] for r in runs)]
     if not present:
         raise ValueError(f"none of {wanted} in the logs")
@@ -327,11 +353,13 @@ def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None =
     groups = group_by_config(runs) if bands else {}
     for config, group in groups.items():
         if len({r["followers"] for r in group}) > 1:
-            warnings.warn(f"{config}: seeds with different followers/env "
-                          f"{[(r['name'], r['followers']) for r in group]}; is one of them "
-                          "missing segments.jsonl / summary.json (an unfinished run)?",
-                          stacklevel=2)
-    for ax, tag in zip(axes, present):
+            warnings.warn(
+                f"{config}: seeds with different followers/env "
+                f"{[(r['name'], r['followers']) for r in group]}; is one of them "
+                "missing segments.jsonl / summary.json (an unfinished run)?",
+                stacklevel=2,
+            )
+    for ax, tag in zip(axes, present, strict=False):  # the grid's spare axes: hidden below
         if bands:
             for i, (config, group) in enumerate(groups.items()):
                 _draw_group(ax, config, group, tag, COLORS[i % len(COLORS)], smooth)
@@ -343,7 +371,7 @@ def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None =
         ax.set_xlabel("environment steps [M]", fontsize=8)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    for ax in axes[len(present):]:
+    for ax in axes[len(present) :]:
         ax.set_visible(False)
     axes[0].legend(fontsize=7.5, loc="best")
     if title:
@@ -352,9 +380,15 @@ def build_figure(runs: Sequence[Mapping[str, Any]], tags: Sequence[str] | None =
     return fig
 
 
-def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
-              tags: Sequence[str] | None = None, smooth: int = 1,
-              title: str | None = None, ncols: int = 2, bands: bool = False) -> Path:
+def plot_runs(
+    runs: Sequence[Mapping[str, Any]],
+    out: str | Path,
+    tags: Sequence[str] | None = None,
+    smooth: int = 1,
+    title: str | None = None,
+    ncols: int = 2,
+    bands: bool = False,
+) -> Path:
     """Write ``build_figure(runs, tags, smooth, title, ncols, bands)`` to the PNG ``out``
     (parent directories created, 90 dpi); returns ``out``. ``bands=True`` draws one line
     per configuration (mean over its seeds ``<config>-s<N>``) with a min-max band."""
@@ -365,43 +399,58 @@ def plot_runs(runs: Sequence[Mapping[str, Any]], out: str | Path,
     return out
 
 
-def summary_rows(runs: Sequence[Mapping[str, Any]],
-                 tags: Sequence[str] = ("rollout/ep_rew_mean", "formation/abs_distance_error",
-                                        "formation/abs_bearing_error")) -> list[str]:
+def summary_rows(
+    runs: Sequence[Mapping[str, Any]],
+    tags: Sequence[str] = (
+        "rollout/ep_rew_mean",
+        "formation/abs_distance_error",
+        "formation/abs_bearing_error",
+    ),
+) -> list[str]:
     """First / last values of a few tags, as text lines (for the docs)."""
     lines = []
     for r in runs:
         for t in tags:
             if t in r["scalars"]:
                 s, v = r["scalars"][t]
-                lines.append(f"{r['name']:>14s} {t:32s} env_step {s[0] // r['followers']:>9d}: "
-                             f"{v[0]:.4g}  ->  env_step {s[-1] // r['followers']:>9d}: {v[-1]:.4g}"
-                             f"  (min {v.min():.4g}, max {v.max():.4g}, n={len(v)})")
+                lines.append(
+                    f"{r['name']:>14s} {t:32s} env_step {s[0] // r['followers']:>9d}: "
+                    f"{v[0]:.4g}  ->  env_step {s[-1] // r['followers']:>9d}: {v[-1]:.4g}"
+                    f"  (min {v.min():.4g}, max {v.max():.4g}, n={len(v)})"
+                )
     return lines
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m training.curves",
-                                description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m training.curves", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("runs", nargs="+", help="run directories (or event / monitor files)")
     p.add_argument("--out", help="PNG to write")
     p.add_argument("--tags", help="comma-separated scalar tags (default: a learning set)")
-    p.add_argument("--smooth", type=int, default=1,
-                   help="centred moving-average window [logged points, i.e. rollouts]; "
-                        "raw data stay drawn faintly")
+    p.add_argument(
+        "--smooth",
+        type=int,
+        default=1,
+        help="centred moving-average window [logged points, i.e. rollouts]; "
+        "raw data stay drawn faintly",
+    )
     p.add_argument("--title")
     p.add_argument("--monitor", action="store_true", help="read monitor CSVs, not TensorBoard")
     p.add_argument("--followers", type=int, help="followers per env if the run does not say")
     p.add_argument("--list", action="store_true", help="list the scalars and exit")
-    p.add_argument("--bands", action="store_true",
-                   help="one line per configuration: mean over the training seeds "
-                        "`<config>-s<N>` with a min-max band")
+    p.add_argument(
+        "--bands",
+        action="store_true",
+        help="one line per configuration: mean over the training seeds "
+        "`<config>-s<N>` with a min-max band",
+    )
     a = p.parse_args(argv)
     runs = [load_run(r, a.monitor, a.followers) for r in a.runs]
     if a.list:
         for r in runs:
             print(f"{r['path']} (followers/env {r['followers']}, resumes at {r['boundaries']})")
-            for t, (s, v) in sorted(r["scalars"].items()):
+            for t, (s, _) in sorted(r["scalars"].items()):
                 print(f"  {t:40s} n={len(s):4d} steps {s[0]}..{s[-1]}")
         return 0
     for line in summary_rows(runs):

@@ -10,7 +10,8 @@ series of the first seed's episode for the figures.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,22 +22,42 @@ from formation_env.metrics import episode_metrics
 from training.policies import PolicySpec, make_sim
 
 PER_EPISODE_KEYS = (
-    "seed", "duration", "terminated", "success", "slot_error_rms", "slot_error_max",
-    "robot_collision", "obstacle_collision", "collision", "connected", "window_substeps",
-    "distance_error_rms", "bearing_error_rms", "min_obstacle_clearance", "torque_rms",
-    "torque_variation", "peak_torque", "funnel_violation", "max_abs_z", "diverged",
+    "seed",
+    "duration",
+    "terminated",
+    "success",
+    "slot_error_rms",
+    "slot_error_max",
+    "robot_collision",
+    "obstacle_collision",
+    "collision",
+    "connected",
+    "window_substeps",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "min_obstacle_clearance",
+    "torque_rms",
+    "torque_variation",
+    "peak_torque",
+    "funnel_violation",
+    "max_abs_z",
+    "diverged",
 )
 """The keys of a per-episode row, in the order they are written."""
 
 
-def episode_row(sim: FormationSim, b: int, seed: int, terminated: bool, violation: Any,
-                max_abs_z: Any) -> dict[str, Any]:
+def episode_row(
+    sim: FormationSim, b: int, seed: int, terminated: bool, violation: Any, max_abs_z: Any
+) -> dict[str, Any]:
     """The row of environment ``b``'s episode that just ended (keys :data:`PER_EPISODE_KEYS`)."""
     st = sim.require_state()
-    row = {**episode_metrics(st.stats, st.time, st.followers, b,
-                             sim.config.success.slot_error), "seed": int(seed),
-           "terminated": bool(terminated), "funnel_violation": violation,
-           "max_abs_z": max_abs_z}
+    row = {
+        **episode_metrics(st.stats, st.time, st.followers, b, sim.config.success.slot_error),
+        "seed": int(seed),
+        "terminated": bool(terminated),
+        "funnel_violation": violation,
+        "max_abs_z": max_abs_z,
+    }
     return {key: row[key] for key in PER_EPISODE_KEYS}
 
 
@@ -45,8 +66,16 @@ def has_funnels(sim: FormationSim) -> bool:
     return sim.uses_controller and callable(getattr(sim.controller, "diagnostics", None))
 
 
+def controller_diagnostics(sim: FormationSim) -> dict[str, Any]:
+    """The inner controller's ``diagnostics()``; only where :func:`has_funnels` holds (the
+    :class:`~formation_env.controller.InnerController` protocol does not declare it)."""
+    controller: Any = sim.controller
+    return controller.diagnostics()
+
+
 class Recorder:
-    """Time series of batch index 0 at the env-step rate (see :func:`training.evaluate.evaluate`)."""
+    """Time series of batch index 0 at the env-step rate (see
+    :func:`training.evaluate.evaluate`)."""
 
     def __init__(self, sim: FormationSim) -> None:
         self.sim = sim
@@ -68,16 +97,27 @@ class Recorder:
         self._add("velocities", vel[0])
         self._add("desired_distance", d_des[0])
         self._add("desired_bearing", p_des[0])
-        for key in ("distance", "bearing", "distance_error", "bearing_error", "connected",
-                    "obstacle_clearance", "fault_effectiveness", "fault_bias",
-                    "funnel_violation", "cost", "collision", "obstacle_collision"):
+        for key in (
+            "distance",
+            "bearing",
+            "distance_error",
+            "bearing_error",
+            "connected",
+            "obstacle_clearance",
+            "fault_effectiveness",
+            "fault_bias",
+            "funnel_violation",
+            "cost",
+            "collision",
+            "obstacle_collision",
+        ):
             self._add(key, getattr(out, key)[0])
         self._add("algebraic_connectivity", out.algebraic_connectivity[0])
         self._add("inner_torque", st.inner_torque[0])
         self._add("commanded_torque", st.commanded_torque[0])
         self._add("applied_torque", st.applied_torque[0])
         if has_funnels(sim):
-            diag = getattr(sim.controller, "diagnostics")()
+            diag = controller_diagnostics(sim)
             for key, val in diag.items():
                 arr = np.asarray(val)
                 if arr.ndim >= 1 and arr.shape[0] == sim.batch_size:
@@ -89,20 +129,26 @@ class Recorder:
         cfg = sim.config
         rec: dict[str, Any] = {k: np.stack(v) for k, v in self.rows.items()}
         rec.update(
-            parents=np.asarray(sim.parents), obstacles=np.asarray(st.episode.obstacles[0]),
-            comm_range=cfg.sensing.comm_range, collision_radius=cfg.sensing.collision_radius,
-            axle_offset=cfg.model.robot.axle_offset, env_dt=cfg.sim.env_dt,
-            torque_limit=cfg.action.torque_limit, duration=cfg.sim.duration,
-            seed=int(st.episode.seeds[0]), scenario=cfg.name,
+            parents=np.asarray(sim.parents),
+            obstacles=np.asarray(st.episode.obstacles[0]),
+            comm_range=cfg.sensing.comm_range,
+            collision_radius=cfg.sensing.collision_radius,
+            axle_offset=cfg.model.robot.axle_offset,
+            env_dt=cfg.sim.env_dt,
+            torque_limit=cfg.action.torque_limit,
+            duration=cfg.sim.duration,
+            seed=int(st.episode.seeds[0]),
+            scenario=cfg.name,
             has_funnels=has_funnels(sim),
         )
         return rec
 
 
-def _finished_rows(sim: FormationSim, out: Any, new: np.ndarray, chunk: Sequence[int],
-                   funnels: bool) -> dict[int, dict[str, Any]]:
+def _finished_rows(
+    sim: FormationSim, out: Any, new: np.ndarray, chunk: Sequence[int], funnels: bool
+) -> dict[int, dict[str, Any]]:
     """Rows of the episodes of ``chunk`` that ended at this step (``new``), by batch index."""
-    diag = getattr(sim.controller, "diagnostics")() if funnels else None
+    diag = controller_diagnostics(sim) if funnels else None
     rows = {}
     for b in map(int, np.flatnonzero(new)):
         mz = None
@@ -113,8 +159,9 @@ def _finished_rows(sim: FormationSim, out: Any, new: np.ndarray, chunk: Sequence
     return rows
 
 
-def _run_chunk(spec: PolicySpec, cfg: EnvConfig, chunk: Sequence[int], record: bool,
-               bar: Any) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+def _run_chunk(
+    spec: PolicySpec, cfg: EnvConfig, chunk: Sequence[int], record: bool, bar: Any
+) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """The episodes of one batch of seeds: their rows (seed order) and the recording of
     the first one (with ``record``)."""
     max_steps = cfg.sim.max_steps
@@ -155,9 +202,14 @@ def _run_chunk(spec: PolicySpec, cfg: EnvConfig, chunk: Sequence[int], record: b
     return rows, recorder.result() if recorder is not None else None
 
 
-def run_episodes(spec: PolicySpec, cfg: EnvConfig, seeds: Sequence[int],
-                 batch_size: int | None = None, record: bool = False,
-                 progress: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+def run_episodes(
+    spec: PolicySpec,
+    cfg: EnvConfig,
+    seeds: Sequence[int],
+    batch_size: int | None = None,
+    record: bool = False,
+    progress: bool = False,
+) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """Run one episode per seed; per-episode rows (in seed order) and, with ``record``,
     the time series of the first seed's episode.
 
@@ -174,13 +226,18 @@ def run_episodes(spec: PolicySpec, cfg: EnvConfig, seeds: Sequence[int],
         raise ValueError(f"batch_size must be >= 1; got {batch_size!r}")
     rows: list[dict[str, Any]] = []
     recording: dict[str, Any] | None = None
-    chunks = [seeds[i:i + bs] for i in range(0, len(seeds), bs)]
+    chunks = [seeds[i : i + bs] for i in range(0, len(seeds), bs)]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=cfg.sim.max_steps * len(chunks), desc=spec.label, unit="step",
-                   leave=False, disable=None)
+        bar = tqdm(
+            total=cfg.sim.max_steps * len(chunks),
+            desc=spec.label,
+            unit="step",
+            leave=False,
+            disable=None,
+        )
     try:
         for ci, chunk in enumerate(chunks):
             chunk_rows, rec = _run_chunk(spec, cfg, chunk, record and ci == 0, bar)

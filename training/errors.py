@@ -19,8 +19,9 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from formation_env import yamlio
 
@@ -77,15 +78,13 @@ def check_output_dir(path: str, option: str) -> Path:
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"{option}: folder {p} cannot be created ({exc.strerror or exc})") \
-            from None
+        raise UserError(f"{option}: folder {p} cannot be created ({exc.strerror or exc})") from None
     probe = p / f".formation-write-test-{os.getpid()}"
     try:
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        raise UserError(f"{option}: folder {p} is not writable ({exc.strerror or exc})") \
-            from None
+        raise UserError(f"{option}: folder {p} is not writable ({exc.strerror or exc})") from None
     return p
 
 
@@ -107,10 +106,11 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
         p = Path(policy)
         if p.suffix.lower() == ".json":
             if policy_file_kind(p) is None:
-                raise UserError(f"--policy: {policy!r} is not a "
-                                f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation "
-                                "calibrate writes them)" + ("" if p.is_file() else
-                                                            " (file not found)"))
+                raise UserError(
+                    f"--policy: {policy!r} is not a "
+                    f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation "
+                    "calibrate writes them)" + ("" if p.is_file() else " (file not found)")
+                )
             try:
                 read_policy_file(p)
             except ValueError as exc:
@@ -119,14 +119,19 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
         rllib = p.is_dir() and (p / "rllib_checkpoint.json").is_file()
         if not rllib and not (p.suffix.lower() == ".zip" and p.is_file()):
             hint = " (file not found)" if p.suffix.lower() == ".zip" else ""
-            raise UserError(f"--policy: policy must be one of {', '.join(names)}, a "
-                            "saved model (.zip), a policy file of formation calibrate "
-                            f"(.json) or an RLlib checkpoint folder; got {policy!r}{hint}")
+            raise UserError(
+                f"--policy: policy must be one of {', '.join(names)}, a "
+                "saved model (.zip), a policy file of formation calibrate "
+                f"(.json) or an RLlib checkpoint folder; got {policy!r}{hint}"
+            )
         meta = read_model_metadata(p)
         trained = meta.get("scenario")
         if trained is not None and str(trained) != str(scenario):
-            warn(prog, f"model {policy} was trained on scenario {trained!r} (its sidecar "
-                       f"{meta.get('_path')}); it is evaluated on {scenario!r}")
+            warn(
+                prog,
+                f"model {policy} was trained on scenario {trained!r} (its sidecar "
+                f"{meta.get('_path')}); it is evaluated on {scenario!r}",
+            )
 
 
 def check_episodes_start_clear(config: Any, seeds: Sequence[int]) -> None:
@@ -169,8 +174,9 @@ def check_run_scenario(cfg: dict[str, Any], source: str) -> None:
     try:
         resolve(env["scenario"]).replace(**scenario_overrides(cfg))
     except ValueError as exc:
-        raise UserError(f"{source}: env.scenario {env['scenario']!r} with "
-                        f"env.scenario_overrides: {exc}") from None
+        raise UserError(
+            f"{source}: env.scenario {env['scenario']!r} with env.scenario_overrides: {exc}"
+        ) from None
     controller = controller_of(cfg)
     if controller is not None:
         try:  # every registered controller, those of other installed packages included
@@ -190,5 +196,16 @@ def exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _handler)
 
 
-__all__ = ["UserError", "check_episodes_start_clear", "check_run_numbers", "check_run_scenario", "check_output_dir", "check_output_file",
-           "check_policies", "exit_on_sigterm", "parse_set", "report", "warn"]
+__all__ = [
+    "UserError",
+    "check_episodes_start_clear",
+    "check_run_numbers",
+    "check_run_scenario",
+    "check_output_dir",
+    "check_output_file",
+    "check_policies",
+    "exit_on_sigterm",
+    "parse_set",
+    "report",
+    "warn",
+]

@@ -24,7 +24,8 @@ Their public names are importable from here too.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -59,11 +60,17 @@ from training.statistics import (
 )
 
 
-def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
-             batch_size: int | None = None, record: bool = False,
-             overrides: Mapping[str, Any] | None = None,
-             controller_overrides: Mapping[str, Any] | None = None,
-             progress: bool = False) -> dict[str, Any]:
+def evaluate(
+    policy: Any,
+    scenario: Any,
+    episodes: int,
+    seed: int,
+    batch_size: int | None = None,
+    record: bool = False,
+    overrides: Mapping[str, Any] | None = None,
+    controller_overrides: Mapping[str, Any] | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Evaluate ``policy`` on ``scenario`` for ``episodes`` episodes (seeds seed .. seed+K-1).
 
     Args:
@@ -97,14 +104,17 @@ def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
         raise ValueError(f"episodes must be an integer >= 1; got {episodes!r}")
     top = 2**63 - 1 - (int(episodes) - 1)  # episode seeds are 64-bit integers
     if not isinstance(seed, (int, np.integer)) or not 0 <= seed <= top:
-        raise ValueError(f"seed must be an integer in [0, {top}] (seeds seed .. seed + "
-                         f"episodes - 1 are 64-bit integers); got {seed!r}")
+        raise ValueError(
+            f"seed must be an integer in [0, {top}] (seeds seed .. seed + "
+            f"episodes - 1 are 64-bit integers); got {seed!r}"
+        )
     spec = make_policy(policy, controller_overrides)
     base = resolve(scenario)
     cfg = policy_config(spec, base, overrides)
     seeds = [int(seed) + k for k in range(int(episodes))]
-    rows, rec = run_episodes(spec, cfg, seeds, batch_size=batch_size, record=record,
-                             progress=progress)
+    rows, rec = run_episodes(
+        spec, cfg, seeds, batch_size=batch_size, record=record, progress=progress
+    )
     result: dict[str, Any] = {
         "policy": spec.label,
         "scenario": scenario if isinstance(scenario, str) else cfg.name,
@@ -126,17 +136,34 @@ def evaluate(policy: Any, scenario: Any, episodes: int, seed: int,
     return result
 
 
-def evaluate_many(policies: Sequence[Any], scenario: Any, episodes: int, seed: int,
-                  batch_size: int | None = None, record: bool = False,
-                  overrides: Mapping[str, Any] | None = None,
-                  controller_overrides: Mapping[str, Any] | None = None,
-                  progress: bool = False, command: str | None = None
-                  ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def evaluate_many(
+    policies: Sequence[Any],
+    scenario: Any,
+    episodes: int,
+    seed: int,
+    batch_size: int | None = None,
+    record: bool = False,
+    overrides: Mapping[str, Any] | None = None,
+    controller_overrides: Mapping[str, Any] | None = None,
+    progress: bool = False,
+    command: str | None = None,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Evaluate several policies on the same seeds: (results document, raw results with
     records)."""
-    raw = [evaluate(p, scenario, episodes, seed, batch_size=batch_size, record=record,
-                    overrides=overrides, controller_overrides=controller_overrides,
-                    progress=progress) for p in policies]
+    raw = [
+        evaluate(
+            p,
+            scenario,
+            episodes,
+            seed,
+            batch_size=batch_size,
+            record=record,
+            overrides=overrides,
+            controller_overrides=controller_overrides,
+            progress=progress,
+        )
+        for p in policies
+    ]
     cfg = resolve(scenario)
     if overrides:
         cfg = cfg.replace(**dict(overrides))
@@ -153,11 +180,35 @@ def __getattr__(name: str) -> tuple[str, ...]:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "CI_METHOD", "INTERFACE_PREFIXES",
-           "MEAN_METRICS", "PER_EPISODE_KEYS", "RATE_METRICS", "SIDECAR_KEYS", "Z_CHANNELS",
-           "PolicySpec", "bootstrap_interval", "evaluate", "evaluate_many", "git_commit",
-           "jsonable", "load_record", "make_policy", "policy_config", "policy_names",
-           "read_model_metadata", "reference_policies", "results_document", "run_episodes",
-           "save_record", "sidecar_path", "split_model_overrides", "summarize",
-           "wilson_interval", "write_json"]
+__all__ = [
+    "BOOTSTRAP_RESAMPLES",
+    "BOOTSTRAP_SEED",
+    "CI_METHOD",
+    "INTERFACE_PREFIXES",
+    "MEAN_METRICS",
+    "PER_EPISODE_KEYS",
+    "RATE_METRICS",
+    "SIDECAR_KEYS",
+    "Z_CHANNELS",
+    "PolicySpec",
+    "bootstrap_interval",
+    "evaluate",
+    "evaluate_many",
+    "git_commit",
+    "jsonable",
+    "load_record",
+    "make_policy",
+    "policy_config",
+    "policy_names",
+    "read_model_metadata",
+    "reference_policies",
+    "results_document",
+    "run_episodes",
+    "save_record",
+    "sidecar_path",
+    "split_model_overrides",
+    "summarize",
+    "wilson_interval",
+    "write_json",
+]
 # POLICY_NAMES and REFERENCE_POLICIES: module __getattr__ above (read when asked)

@@ -18,134 +18,45 @@ display and in parallel workers.
 - :func:`write_figures`: all of the above into one folder, optionally with a worker
   process (:func:`start_worker`) drawing some of them meanwhile (the same files).
 
-Colours: the root leader is black, follower k always has ``follower_color(k)``.
+Colours: the root leader is black, follower k always has ``follower_color(k)``
+(:mod:`training.figure_style`, with the style and the helpers the figures share).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
-            "tab:olive", "tab:cyan", "tab:gray", "tab:red")
-LEADER_COLOR = "black"
-MAX_ROWS = 6
-"""At most this many followers get their own row in the per-follower figures."""
-# Titles are placed at y = 1.0 explicitly: where matplotlib puts them anyway when no tick
-# labels are on top, without the pass that measures every axis's tick labels to decide.
-_RC: dict[str, Any] = {
-    "font.size": 9, "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 7.5,
-    "xtick.labelsize": 8, "ytick.labelsize": 8, "axes.grid": True, "grid.alpha": 0.3,
-    "lines.linewidth": 1.2,
-}
-
-
-def _style():
-    """Context manager applying the figure style (rcParams) locally."""
-    import matplotlib
-
-    return matplotlib.rc_context(_RC)  # type: ignore[arg-type]
-
-
-def follower_color(k: int) -> str:
-    """Colour of follower k, the same in every figure."""
-    return _PALETTE[k % len(_PALETTE)]
-
-
-def agg_figure(width: float, height: float, dpi: float | None = 100):
-    """A figure on an Agg canvas, ``width`` x ``height`` inches (``dpi`` None: matplotlib's
-    default). Made at the dpi it is saved with, the text measured for its layout is
-    measured once (matplotlib caches text extents per dpi)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=dpi)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _tight_layout(fig) -> None:
-    """``fig.tight_layout()``, keeping the positions it finds but not its layout engine:
-    with an engine set, ``savefig`` lays the figure out (a whole draw) once more."""
-    fig.tight_layout()
-    fig.set_layout_engine(None)
-
-
-def _margins(fig, left: float, right: float, top: float, bottom: float) -> None:
-    """Fixed figure margins [in] (a single axes needs no layout pass)."""
-    w, h = fig.get_size_inches()
-    fig.subplots_adjust(left=left / w, right=1.0 - right / w, top=1.0 - top / h, bottom=bottom / h)
-
-
-def save_figure(fig, path: Path, formats: Sequence[str], dpi: int) -> list[Path]:
-    """``fig`` as ``path`` with each suffix of ``formats`` (folders made); the files."""
-    out = []
-    for fmt in formats:
-        p = path.with_suffix("." + fmt)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=dpi)
-        out.append(p)
-    return out
-
-
-def _finish_rows(fig, axes, title: str, path: str | Path, formats: Sequence[str],
-                 dpi: int) -> list[Path]:
-    """The end of a figure with a row per follower: time labels under the last row, the
-    title, the layout, the files."""
-    axes[-1, 0].set_xlabel("time [s]")
-    axes[-1, 1].set_xlabel("time [s]")
-    fig.suptitle(title)
-    _tight_layout(fig)
-    return save_figure(fig, Path(path), formats, dpi)
-
-
-def _rows(rec: Mapping[str, Any]) -> tuple[list[int], str]:
-    f = int(np.asarray(rec["distance"]).shape[1])
-    shown = list(range(min(f, MAX_ROWS)))
-    note = "" if f <= MAX_ROWS else f" (followers 0-{MAX_ROWS - 1} of {f})"
-    return shown, note
-
-
-def _title(rec: Mapping[str, Any]) -> str:
-    return f"{rec.get('policy', '')} on {rec.get('scenario', '')}, seed {rec.get('seed', '')}"
-
-
-def _leader_name(parent: int) -> str:
-    return "leader" if parent == 0 else f"follower {parent - 1}"
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges [i, j) where mask (T,) is True."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    d = np.diff(m.astype(int))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
-
-
-def _fault_mask(rec: Mapping[str, Any]) -> np.ndarray:
-    """(T, F, 2) True where a wheel's actuator is faulty."""
-    eff = np.asarray(rec["fault_effectiveness"])
-    bias = np.asarray(rec["fault_bias"])
-    return (eff < 1.0) | (bias != 0.0)
-
-
-def _shade_faults(ax, t: np.ndarray, mask: np.ndarray, color: str, label: str | None) -> None:
-    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
-    for i, j in _runs(mask):
-        ax.axvspan(t[i] - dt, t[j - 1], color=color, alpha=0.18, lw=0, label=label)
-        label = None
-
-
-def _rear_axle(pose: np.ndarray, a: float) -> np.ndarray:
-    return np.stack([pose[..., 0] - a * np.cos(pose[..., 2]),
-                     pose[..., 1] - a * np.sin(pose[..., 2])], axis=-1)
+from training.figure_style import (
+    LEADER_COLOR,
+    RC,
+    agg_figure,
+    episode_title,
+    fault_mask,
+    finish_rows,
+    follower_color,
+    leader_name,
+    rear_axle,
+    save_figure,
+    set_margins,
+    shade_faults,
+    shown_followers,
+    style,
+)
 
 
 # --------------------------------------------------------------------------- figures
-def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int = 4,
-                      formats: Sequence[str] = ("png",), dpi: int = 150) -> list[Path]:
+def plot_trajectories(
+    rec: Mapping[str, Any],
+    path: str | Path,
+    snapshots: int = 4,
+    formats: Sequence[str] = ("png",),
+    dpi: int = 150,
+) -> list[Path]:
     """Paths, obstacles, robot snapshots with tree edges, and ranges (see module doc)."""
     from matplotlib.patches import Circle
 
@@ -156,7 +67,7 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
     obstacles = np.asarray(rec["obstacles"]).reshape(-1, 3)
     connected = np.asarray(rec["connected"], dtype=bool)
     n_f = poses.shape[1] - 1
-    with _style():
+    with style():
         span = np.ptp(poses[..., :2].reshape(-1, 2), axis=0) + 2 * D
         width = 7.0
         height = float(np.clip(width * span[1] / max(span[0], 1e-6), 3.0, 7.0)) + 0.6
@@ -164,42 +75,84 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         ax = fig.add_subplot(1, 1, 1)
         for ob in obstacles:
             ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]), color="0.35", zorder=2))
-            ax.add_patch(Circle((float(ob[0]), float(ob[1])), float(ob[2]) + R, fill=False, ls=":", color="0.35", lw=1.0,
-                                zorder=2))
+            ax.add_patch(
+                Circle(
+                    (float(ob[0]), float(ob[1])),
+                    float(ob[2]) + R,
+                    fill=False,
+                    ls=":",
+                    color="0.35",
+                    lw=1.0,
+                    zorder=2,
+                )
+            )
         ax.plot(poses[:, 0, 0], poses[:, 0, 1], color=LEADER_COLOR, lw=1.4, label="leader")
         for k in range(n_f):
-            ax.plot(poses[:, k + 1, 0], poses[:, k + 1, 1], color=follower_color(k),
-                    label=f"follower {k}")
+            ax.plot(
+                poses[:, k + 1, 0],
+                poses[:, k + 1, 1],
+                color=follower_color(k),
+                label=f"follower {k}",
+            )
         idx = np.unique(np.linspace(0, len(t) - 1, max(snapshots, 2)).round().astype(int))
         for s_i, i in enumerate(idx):
             last = s_i == len(idx) - 1
             p = poses[i]
             for k, parent in enumerate(parents):
-                xb, yb = _rear_axle(p[parent], a)
+                xb, yb = rear_axle(p[parent], a)
                 ok = bool(connected[i, k])
-                ax.plot([xb, p[k + 1, 0]], [yb, p[k + 1, 1]], color="0.45" if ok else "red",
-                        ls="-" if ok else "--", lw=0.8, zorder=3)
+                ax.plot(
+                    [xb, p[k + 1, 0]],
+                    [yb, p[k + 1, 1]],
+                    color="0.45" if ok else "red",
+                    ls="-" if ok else "--",
+                    lw=0.8,
+                    zorder=3,
+                )
             for r in range(p.shape[0]):
                 c = LEADER_COLOR if r == 0 else follower_color(r - 1)
                 x, y, th = p[r]
-                ax.add_patch(Circle((x, y), R / 2, color=c, alpha=0.25 if not last else 0.45,
-                                    zorder=4))
-                ax.annotate("", xy=(x + 0.9 * math.cos(th), y + 0.9 * math.sin(th)), xytext=(x, y),
-                            arrowprops=dict(arrowstyle="-|>", color=c, lw=1.0), zorder=5)
+                ax.add_patch(
+                    Circle((x, y), R / 2, color=c, alpha=0.25 if not last else 0.45, zorder=4)
+                )
+                ax.annotate(
+                    "",
+                    xy=(x + 0.9 * math.cos(th), y + 0.9 * math.sin(th)),
+                    xytext=(x, y),
+                    arrowprops=dict(arrowstyle="-|>", color=c, lw=1.0),
+                    zorder=5,
+                )
                 if last:
-                    ax.add_patch(Circle((x, y), D, fill=False, color=c, lw=0.6, alpha=0.35,
-                                        ls="--", zorder=1))
-            ax.annotate(f"t = {t[i]:.1f} s", xy=(p[0, 0], p[0, 1]), xytext=(0, 10),
-                        textcoords="offset points", ha="center", fontsize=7, color="0.2")
+                    ax.add_patch(
+                        Circle(
+                            (x, y), D, fill=False, color=c, lw=0.6, alpha=0.35, ls="--", zorder=1
+                        )
+                    )
+            ax.annotate(
+                f"t = {t[i]:.1f} s",
+                xy=(p[0, 0], p[0, 1]),
+                xytext=(0, 10),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                color="0.2",
+            )
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
 
         handles, labels = ax.get_legend_handles_labels()
-        handles += [Line2D([], [], color="0.45", lw=0.8), Line2D([], [], color="red", ls="--", lw=0.8),
-                    Line2D([], [], color="0.5", ls="--", lw=0.6)]
+        handles += [
+            Line2D([], [], color="0.45", lw=0.8),
+            Line2D([], [], color="red", ls="--", lw=0.8),
+            Line2D([], [], color="0.5", ls="--", lw=0.6),
+        ]
         handles += [Line2D([], [], marker="o", ls="", color="0.5", alpha=0.5, markersize=9)]
-        labels += ["tree edge (connected)", "tree edge (out of range)", f"range D = {D:g} m",
-                   f"robot (radius R_m/2 = {R / 2:g} m, arrow: heading)"]
+        labels += [
+            "tree edge (connected)",
+            "tree edge (out of range)",
+            f"range D = {D:g} m",
+            f"robot (radius R_m/2 = {R / 2:g} m, arrow: heading)",
+        ]
         if len(obstacles):
             handles += [Patch(color="0.35"), Line2D([], [], color="0.35", ls=":")]
             labels += ["obstacle", f"obstacle + R_m = {R:g} m"]
@@ -207,13 +160,14 @@ def plot_trajectories(rec: Mapping[str, Any], path: str | Path, snapshots: int =
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.set_title(f"Trajectories: {_title(rec)}", y=1.0)
-        _margins(fig, left=0.75, right=0.15, top=0.35, bottom=0.5)
+        ax.set_title(f"Trajectories: {episode_title(rec)}", y=1.0)
+        set_margins(fig, left=0.75, right=0.15, top=0.35, bottom=0.5)
         return save_figure(fig, Path(path), formats, dpi)
 
 
-def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
-                dpi: int = 150) -> list[Path]:
+def plot_errors(
+    rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150
+) -> list[Path]:
     """Distance and bearing errors per follower, inside the funnels when available.
 
     Distance error e1 = d - d_des against (-rho^L, rho^U). Bearing: the controller's e2 =
@@ -224,11 +178,11 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
     from formation_env.geometry import wrap_angle
 
     t = np.asarray(rec["time"])
-    shown, note = _rows(rec)
+    shown, note = shown_followers(rec)
     funnels = bool(rec.get("has_funnels")) and "diag_width" in rec
     e_d = np.asarray(rec["distance_error"])
     e_p = np.asarray(rec["bearing_error"])
-    with _style():
+    with style():
         fig = agg_figure(8.0, 1.9 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
@@ -244,8 +198,10 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
                 ax_p.fill_between(t, -w2, w2, color=c, alpha=0.12, lw=0, label="funnel ±ρ₂")
                 ax_p.plot(t, w2, color=c, lw=0.7, ls="--")
                 ax_p.plot(t, -w2, color=c, lw=0.7, ls="--")
-                e2 = wrap_angle(np.asarray(rec["bearing"])[:, k]
-                                - np.asarray(rec["diag_bearing_filtered"])[:, k])
+                e2 = wrap_angle(
+                    np.asarray(rec["bearing"])[:, k]
+                    - np.asarray(rec["diag_bearing_filtered"])[:, k]
+                )
                 ax_p.plot(t, e2, color=c, label="e₂ = ψ − ψ_f")
                 ax_p.plot(t, e_p[:, k], color="0.4", lw=0.7, label="ψ − ψ_d (nominal)")
                 # zoom to the error, keep the funnel visible where it matters
@@ -258,7 +214,7 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
             ax_d.plot(t, e_d[:, k], color=c, label="e₁ = d − d_d")
             ax_d.axhline(0.0, color="0.6", lw=0.5)
             ax_p.axhline(0.0, color="0.6", lw=0.5)
-            leader = _leader_name(int(np.asarray(rec["parents"])[k]))
+            leader = leader_name(int(np.asarray(rec["parents"])[k]))
             ax_d.set_ylabel(f"follower {k}\ndistance error [m]")
             ax_p.set_ylabel("bearing error [rad]")
             ax_d.set_title(f"follower {k} ← {leader}: distance", loc="left", y=1.0)
@@ -266,56 +222,66 @@ def plot_errors(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str]
             if row == 0:
                 ax_d.legend(loc="upper right")
                 ax_p.legend(loc="upper right")
-        title = ("Tracking errors" + (" in prescribed-performance funnels" if funnels else "")
-                 + f": {_title(rec)}{note}")
-        return _finish_rows(fig, axes, title, path, formats, dpi)
+        title = (
+            "Tracking errors"
+            + (" in prescribed-performance funnels" if funnels else "")
+            + f": {episode_title(rec)}{note}"
+        )
+        return finish_rows(fig, axes, title, path, formats, dpi)
 
 
-def plot_torques(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
-                 dpi: int = 150) -> list[Path]:
+def plot_torques(
+    rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150
+) -> list[Path]:
     """Commanded (before faults, dashed) vs applied (after faults, solid) wheel torques,
     per follower (rows) and wheel (columns), fault intervals of that wheel shaded."""
 
     t = np.asarray(rec["time"])
-    shown, note = _rows(rec)
+    shown, note = shown_followers(rec)
     cmd = np.asarray(rec["commanded_torque"])
     app = np.asarray(rec["applied_torque"])
-    faults = _fault_mask(rec)
-    with _style():
+    faults = fault_mask(rec)
+    with style():
         fig = agg_figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, sharey="row", squeeze=False)
         for row, k in enumerate(shown):
             c = follower_color(k)
             for w, wheel in enumerate(("right", "left")):
                 ax = axes[row, w]
-                _shade_faults(ax, t, faults[:, k, w], "tab:red", "fault active")
-                ax.plot(t, cmd[:, k, w], color=c, ls="--", lw=0.9, alpha=0.8,
-                        label="commanded τ")
+                shade_faults(ax, t, faults[:, k, w], "tab:red", "fault active")
+                ax.plot(t, cmd[:, k, w], color=c, ls="--", lw=0.9, alpha=0.8, label="commanded τ")
                 ax.plot(t, app[:, k, w], color=c, lw=1.1, label="applied τᶠ = ρτ + ζ")
                 ax.set_title(f"follower {k}, {wheel} wheel", loc="left", y=1.0)
                 if w == 0:
                     ax.set_ylabel("torque [N m]")
                 if row == 0:
                     ax.legend(loc="upper right")
-        return _finish_rows(fig, axes, f"Wheel torques (sampled at the env step): {_title(rec)}{note}",
-                            path, formats, dpi)
+        return finish_rows(
+            fig,
+            axes,
+            f"Wheel torques (sampled at the env step): {episode_title(rec)}{note}",
+            path,
+            formats,
+            dpi,
+        )
 
 
-def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",),
-                   dpi: int = 150) -> list[Path]:
+def plot_estimates(
+    rec: Mapping[str, Any], path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150
+) -> list[Path]:
     """rho_hat and zeta_hat of (17)-(20) against the true effectiveness and bias; returns
     [] when the controller reports no estimates."""
 
     if "diag_effectiveness_estimate" not in rec or "diag_bias_estimate" not in rec:
         return []
     t = np.asarray(rec["time"])
-    shown, note = _rows(rec)
+    shown, note = shown_followers(rec)
     rho_hat = np.asarray(rec["diag_effectiveness_estimate"])
     zeta_hat = np.asarray(rec["diag_bias_estimate"])
     eff = np.asarray(rec["fault_effectiveness"])
     bias = np.asarray(rec["fault_bias"])
     styles = {0: "-", 1: "-."}
-    with _style():
+    with style():
         fig = agg_figure(8.0, 1.8 * len(shown) + 0.8, dpi)
         axes = fig.subplots(len(shown), 2, sharex=True, squeeze=False)
         for row, k in enumerate(shown):
@@ -324,11 +290,23 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
             for w, wheel in enumerate(("right", "left")):
                 ls = styles[w]
                 ax_r.plot(t, rho_hat[:, k, w], color=c, ls=ls, label=f"ρ̂ {wheel}")
-                ax_r.plot(t, eff[:, k, w], color="0.3" if w == 0 else "0.6", ls=":", lw=1.0,
-                          label=f"true ρ {wheel}")
+                ax_r.plot(
+                    t,
+                    eff[:, k, w],
+                    color="0.3" if w == 0 else "0.6",
+                    ls=":",
+                    lw=1.0,
+                    label=f"true ρ {wheel}",
+                )
                 ax_z.plot(t, zeta_hat[:, k, w], color=c, ls=ls, label=f"ζ̂ {wheel}")
-                ax_z.plot(t, bias[:, k, w], color="0.3" if w == 0 else "0.6", ls=":", lw=1.0,
-                          label=f"true ζ {wheel}")
+                ax_z.plot(
+                    t,
+                    bias[:, k, w],
+                    color="0.3" if w == 0 else "0.6",
+                    ls=":",
+                    lw=1.0,
+                    label=f"true ζ {wheel}",
+                )
             ax_r.set_ylabel(f"follower {k}\neffectiveness [-]")
             ax_z.set_ylabel("bias [N m]")
             ax_r.set_title(f"follower {k}: effectiveness", loc="left", y=1.0)
@@ -336,8 +314,14 @@ def plot_estimates(rec: Mapping[str, Any], path: str | Path, formats: Sequence[s
             if row == 0:  # outside the axes: the estimates use the whole range
                 ax_r.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
                 ax_z.legend(loc="lower left", bbox_to_anchor=(0.0, 1.12), ncol=4, fontsize=7)
-        return _finish_rows(fig, axes, f"Adaptive fault estimates vs truth: {_title(rec)}{note}",
-                            path, formats, dpi)
+        return finish_rows(
+            fig,
+            axes,
+            f"Adaptive fault estimates vs truth: {episode_title(rec)}{note}",
+            path,
+            formats,
+            dpi,
+        )
 
 
 def _frame_indices(steps: int, max_frames: int) -> list[int]:
@@ -358,10 +342,15 @@ def _gif_canvas(rec: Mapping[str, Any], size: tuple[int, int]) -> Any:
     R = float(rec["collision_radius"])
     xy = poses[..., :2].reshape(-1, 2)
     lo, hi = xy.min(axis=0) - 2.0, xy.max(axis=0) + 2.0
-    fr = Frame(size, dpi=100, aspect=float((hi[1] - lo[1]) / (hi[0] - lo[0])),
-               font_pt=_RC["axes.labelsize"], tick_pt=_RC["xtick.labelsize"])
+    fr = Frame(
+        size,
+        dpi=100,
+        aspect=float((hi[1] - lo[1]) / (hi[0] - lo[0])),
+        font_pt=RC["axes.labelsize"],
+        tick_pt=RC["xtick.labelsize"],
+    )
     fr.set_view((lo[0], hi[0]), (lo[1], hi[1]))
-    fr.grid(0.8, "#b0b0b0", _RC["grid.alpha"])
+    fr.grid(0.8, "#b0b0b0", RC["grid.alpha"])
     for ob in np.asarray(rec["obstacles"]).reshape(-1, 3):
         fr.disc(ob[:2], ob[2], "0.35")
         fr.circle(ob[:2], ob[2], 1.0, "0.35")
@@ -369,8 +358,14 @@ def _gif_canvas(rec: Mapping[str, Any], size: tuple[int, int]) -> Any:
     return fr
 
 
-def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str],
-               faulty: np.ndarray, hit: np.ndarray | None) -> None:
+def _draw_step(
+    fr: Any,
+    rec: Mapping[str, Any],
+    i: int,
+    colors: Sequence[str],
+    faulty: np.ndarray,
+    hit: np.ndarray | None,
+) -> None:
     """The robots of env step ``i`` onto ``fr``: tree edges (red dashed when out of
     range), discs, ranges, red rings on ``faulty`` (T, F) followers, heading ticks, the
     time (red when ``hit`` (T, N), any collision, is set)."""
@@ -379,7 +374,7 @@ def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str],
     n = poses.shape[1]
     p = poses[i]
     ok = np.asarray(rec["connected"], dtype=bool)[i]
-    base = _rear_axle(p[np.asarray(rec["parents"], dtype=int)], a)
+    base = rear_axle(p[np.asarray(rec["parents"], dtype=int)], a)
     fr.segments(base[ok], p[1:][ok, :2], 0.9, "0.45")
     for k in np.flatnonzero(~ok):
         fr.polyline(np.stack([base[k], p[k + 1, :2]]), 0.9, "red", ls="--")
@@ -393,14 +388,26 @@ def _draw_step(fr: Any, rec: Mapping[str, Any], i: int, colors: Sequence[str],
     heads = p[:, :2] + 0.8 * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
     fr.segments(p[:, :2], heads, 1.3, "k")
     collided = hit is not None and bool(hit[i].any())
-    fr.text(f"t = {np.asarray(rec['time'])[i]:5.2f} s", 0.02 * fr.width, 0.03 * fr.height,
-            size_pt=8, color="red" if collided else "k", va="top", box=("white", 0.8),
-            tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
-                 + ("   COLLISION" if collided else ""))
+    fr.text(
+        f"t = {np.asarray(rec['time'])[i]:5.2f} s",
+        0.02 * fr.width,
+        0.03 * fr.height,
+        size_pt=8,
+        color="red" if collided else "k",
+        va="top",
+        box=("white", 0.8),
+        tail=f"  faulty followers (red ring): {int(faulty[i].sum())}"
+        + ("   COLLISION" if collided else ""),
+    )
 
 
-def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
-            frame_duration_ms: int = 100, size: tuple[int, int] = (640, 480)) -> Path | None:
+def animate(
+    rec: Mapping[str, Any],
+    path: str | Path,
+    max_frames: int = 150,
+    frame_duration_ms: int = 100,
+    size: tuple[int, int] = (640, 480),
+) -> Path | None:
     """An animated GIF of the episode; returns None (and prints why) without Pillow.
 
     At most ``max_frames`` frames (every s-th env step), each shown
@@ -413,8 +420,9 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     try:
         from PIL import Image
     except ImportError:
-        print("animate: Pillow is not installed, skipping the GIF "
-              "(pip install 'formation-env[gif]')")
+        print(
+            "animate: Pillow is not installed, skipping the GIF (pip install 'formation-env[gif]')"
+        )
         return None
     from formation_env.raster import GrowingPaths
 
@@ -423,30 +431,41 @@ def animate(rec: Mapping[str, Any], path: str | Path, max_frames: int = 150,
     colors = [LEADER_COLOR] + [follower_color(k) for k in range(poses.shape[1] - 1)]
     # the static part (grid, obstacles), then the trails growing over it
     trails = GrowingPaths(fr, np.swapaxes(poses[..., :2], 0, 1), 0.9, colors, alpha=0.7)
-    faulty = np.asarray(_fault_mask(rec).any(axis=-1))
+    faulty = np.asarray(fault_mask(rec).any(axis=-1))
     hit: np.ndarray | None = None
     if "collision" in rec and "obstacle_collision" in rec:
-        hit = np.asarray(rec["collision"], dtype=bool) | np.asarray(rec["obstacle_collision"], dtype=bool)
-    title = _title(rec)
+        hit = np.asarray(rec["collision"], dtype=bool) | np.asarray(
+            rec["obstacle_collision"], dtype=bool
+        )
+    title = episode_title(rec)
     images = []
     palette = None
     for i in _frame_indices(len(np.asarray(rec["time"])), max_frames):
         trails.reveal(i)
         _draw_step(fr, rec, i, colors, faulty, hit)
-        frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=_RC["axes.titlesize"]))
+        frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=RC["axes.titlesize"]))
         if palette is None:  # one palette for the whole GIF, from the first frame
             palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
         images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
     path = Path(path).with_suffix(".gif")
     path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=frame_duration_ms,
-                   loop=0, optimize=False)
+    images[0].save(
+        path,
+        save_all=True,
+        append_images=images[1:],
+        duration=frame_duration_ms,
+        loop=0,
+        optimize=False,
+    )
     return path
 
 
 _DRAW: dict[str, Callable[..., list[Path]]] = {
-    "trajectories": plot_trajectories, "errors": plot_errors, "torques": plot_torques,
-    "estimates": plot_estimates}
+    "trajectories": plot_trajectories,
+    "errors": plot_errors,
+    "torques": plot_torques,
+    "estimates": plot_estimates,
+}
 WORKER_FIGURES = ("animation", "estimates")
 """The figures a worker process draws beside the calling one (:func:`start_worker`): the
 GIF and one static figure, about as long as the other three with the calling process's
@@ -485,16 +504,21 @@ def start_worker() -> Any:
         return None
     try:
         worker = concurrent.futures.ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context("spawn"))
+            1, mp_context=multiprocessing.get_context("spawn")
+        )
         worker.submit(_ready)
     except (OSError, RuntimeError):  # e.g. no process creation allowed here
         return None
     return worker
 
 
-def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
-                  formats: Sequence[str] = ("png",), worker: Any = None
-                  ) -> dict[str, list[Path]]:
+def write_figures(
+    rec: Mapping[str, Any],
+    out_dir: str | Path,
+    gif: bool = True,
+    formats: Sequence[str] = ("png",),
+    worker: Any = None,
+) -> dict[str, list[Path]]:
     """Every figure of one recorded episode into ``out_dir``; name -> written files.
     ``worker`` (:func:`start_worker`): draw :data:`WORKER_FIGURES` in it meanwhile (the
     same code: the same files)."""
@@ -503,13 +527,26 @@ def write_figures(rec: Mapping[str, Any], out_dir: str | Path, gif: bool = True,
     names = [*_DRAW, *(["animation"] if gif else [])]
     remote = {}
     if worker is not None:
-        remote = {name: worker.submit(_draw, name, rec, out, tuple(formats))
-                  for name in names if name in WORKER_FIGURES}
+        remote = {
+            name: worker.submit(_draw, name, rec, out, tuple(formats))
+            for name in names
+            if name in WORKER_FIGURES
+        }
     drawn = {name: _draw(name, rec, out, formats) for name in names if name not in remote}
     drawn.update({name: job.result() for name, job in remote.items()})
     return {name: drawn[name] for name in names if drawn[name]}
 
 
-__all__ = ["WORKER_FIGURES", "agg_figure", "animate", "follower_color", "plot_errors",
-           "plot_estimates", "plot_torques", "plot_trajectories", "save_figure",
-           "start_worker", "write_figures"]
+__all__ = [
+    "WORKER_FIGURES",
+    "agg_figure",
+    "animate",
+    "follower_color",
+    "plot_errors",
+    "plot_estimates",
+    "plot_torques",
+    "plot_trajectories",
+    "save_figure",
+    "start_worker",
+    "write_figures",
+]

@@ -35,7 +35,7 @@ def fmt_metric(value: Any, digits: int = 3) -> str:
     if isinstance(value, float):
         if not math.isfinite(value):
             return MISSING
-        if value != 0 and (abs(value) >= 1e4 or abs(value) < 10 ** -digits):
+        if value != 0 and (abs(value) >= 1e4 or abs(value) < 10**-digits):
             return f"{value:.{digits - 1}e}"
         return f"{value:.{digits}f}" if abs(value) < 100 else f"{value:.1f}"
     return str(value)

@@ -28,28 +28,52 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from formation_env.config import EnvConfig
 
 VARIATIONS: tuple[tuple[str, Callable[[EnvConfig], dict[str, Any]]], ...] = (
     ("faults off", lambda c: {"faults.kind": "none"}),
-    ("faults harsher", lambda c: {"faults.kind": "random", "faults.effectiveness_floor": 0.2,
-                                  "faults.effectiveness_ceiling": 0.6, "faults.max_bias": 3.0}),
+    (
+        "faults harsher",
+        lambda c: {
+            "faults.kind": "random",
+            "faults.effectiveness_floor": 0.2,
+            "faults.effectiveness_ceiling": 0.6,
+            "faults.max_bias": 3.0,
+        },
+    ),
     ("leader figure eight", lambda c: {"leader.kind": "figure_eight"}),
-    ("leader straight, then turning", lambda c: {"leader.kind": "straight_turn",
-                                                 "leader.turn_rate": 0.15}),
-    ("formation 25 % wider", lambda c: {"formation.distance": tuple(
-        1.25 * d for d in c.formation.distance)}),
-    ("two followers", lambda c: {"formation.parents": tuple(c.formation.parents[:2]),
-                                 "formation.distance": tuple(c.formation.distance[:2]),
-                                 "formation.bearing": tuple(c.formation.bearing[:2])}),
+    (
+        "leader straight, then turning",
+        lambda c: {"leader.kind": "straight_turn", "leader.turn_rate": 0.15},
+    ),
+    (
+        "formation 25 % wider",
+        lambda c: {"formation.distance": tuple(1.25 * d for d in c.formation.distance)},
+    ),
+    (
+        "two followers",
+        lambda c: {
+            "formation.parents": tuple(c.formation.parents[:2]),
+            "formation.distance": tuple(c.formation.distance[:2]),
+            "formation.bearing": tuple(c.formation.bearing[:2]),
+        },
+    ),
 )
 """(label, the home task's config -> dotted overrides): one change of the home task each."""
-BRIEF = ("success_rate", "slot_error_rms", "robot_collision_episodes",
-         "obstacle_collision_episodes", "connectivity_rate", "distance_error_rms",
-         "bearing_error_rms", "torque_variation")
+BRIEF = (
+    "success_rate",
+    "slot_error_rms",
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+    "connectivity_rate",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+)
 
 
 def home_task(policy: str) -> str:
@@ -65,8 +89,9 @@ def home_task(policy: str) -> str:
     else:
         name = read_model_metadata(policy).get("scenario")
     if name not in TASKS:
-        raise ValueError(f"--policy {policy}: its training task {name!r} is not one of "
-                         f"{sorted(TASKS)}")
+        raise ValueError(
+            f"--policy {policy}: its training task {name!r} is not one of {sorted(TASKS)}"
+        )
     return str(name)
 
 
@@ -85,7 +110,8 @@ def conditions(task_name: str) -> list[tuple[str, str, dict[str, Any]]]:
 
     home = get_task(task_name).config()
     out: list[tuple[str, str, dict[str, Any]]] = [
-        (f"task {name}", name, {}) for name in TASKS if name != task_name]
+        (f"task {name}", name, {}) for name in TASKS if name != task_name
+    ]
     out += [(label, task_name, make(home)) for label, make in VARIATIONS]
     return out
 
@@ -93,19 +119,25 @@ def conditions(task_name: str) -> list[tuple[str, str, dict[str, Any]]]:
 def _brief(result: Mapping[str, Any]) -> dict[str, Any]:
     return {k: result.get(k) for k in BRIEF} | {
         "episodes": result["episodes"],
-        "training_config_differences": result.get("training_config_differences")}
+        "training_config_differences": result.get("training_config_differences"),
+    }
 
 
-def generalisation_report(policies: Sequence[str], episodes: int, split: str = "validation",
-                          commit: str | None = None) -> dict[str, Any]:
+def generalisation_report(
+    policies: Sequence[str], episodes: int, split: str = "validation", commit: str | None = None
+) -> dict[str, Any]:
     """The JSON document of ``python -m training.suite generalise`` (module docstring)."""
     from formation_env.tasks import get_task
     from training.evaluate import evaluate
     from training.policies import make_policy
     from training.provenance import git_commit
 
-    doc: dict[str, Any] = {"git_commit": commit or git_commit(), "split": split,
-                           "episodes": episodes, "policies": {}}
+    doc: dict[str, Any] = {
+        "git_commit": commit or git_commit(),
+        "split": split,
+        "episodes": episodes,
+        "policies": {},
+    }
     for policy in policies:
         home = home_task(policy)
         base = base_rung(policy)
@@ -120,8 +152,9 @@ def generalisation_report(policies: Sequence[str], episodes: int, split: str = "
                 runs = {"policy": policy, "ppc": "ppc"}
                 with warnings.catch_warnings():  # the differences are the point; recorded
                     warnings.simplefilter("ignore")
-                    row["results"] = {k: _brief(evaluate(p, cfg, episodes, first))
-                                      for k, p in runs.items()}
+                    row["results"] = {
+                        k: _brief(evaluate(p, cfg, episodes, first)) for k, p in runs.items()
+                    }
                     if base is not None:
                         spec = _base_spec(make_policy, base)
                         row["results"]["base rung"] = _brief(evaluate(spec, cfg, episodes, first))
@@ -129,8 +162,9 @@ def generalisation_report(policies: Sequence[str], episodes: int, split: str = "
                 row["error"] = " ".join(str(exc).split())
             row["wall_time_s"] = round(time.perf_counter() - t0, 1)
             entry["conditions"][label] = row
-            print(f"generalise: {Path(policy).name} / {label} in {row['wall_time_s']} s",
-                  flush=True)
+            print(
+                f"generalise: {Path(policy).name} / {label} in {row['wall_time_s']} s", flush=True
+            )
         doc["policies"][policy] = entry
     return doc
 
@@ -142,10 +176,14 @@ def _base_spec(make_policy: Callable[[Any], Any], base: Mapping[str, Any]) -> An
     from training import base_policy
 
     spec = make_policy("ppc")
-    return dataclasses.replace(spec, label=f"base {base['kind']}", action_mode="reference",
-                               controller=base["controller"],
-                               scenario_overrides=base_policy.interface_overrides(base, {}),
-                               act=base_policy.actions(base))
+    return dataclasses.replace(
+        spec,
+        label=f"base {base['kind']}",
+        action_mode="reference",
+        controller=base["controller"],
+        scenario_overrides=base_policy.interface_overrides(base, {}),
+        act=base_policy.actions(base),
+    )
 
 
 def generalisation_markdown(doc: Mapping[str, Any]) -> str:
@@ -157,12 +195,17 @@ def generalisation_markdown(doc: Mapping[str, Any]) -> str:
         has_base = any("base rung" in c.get("results", {}) for c in entry["conditions"].values())
         who = ["policy", "PPC"] + (["base rung"] if has_base else [])
         keys = ["policy", "ppc"] + (["base rung"] if has_base else [])
-        lines += [f"**`{Path(policy).name}`** (trained on `{entry['home_task']}`; {k} "
-                  f"{doc['split']} episodes per condition)", "",
-                  "| condition | " + " | ".join(f"success: {w}" for w in who) + " | "
-                  + " | ".join(f"slot RMS [m]: {w}" for w in who)
-                  + " | robot / obstacle collision eps: policy | ... PPC |",
-                  "|---" * (2 * len(who) + 3) + "|"]
+        lines += [
+            f"**`{Path(policy).name}`** (trained on `{entry['home_task']}`; {k} "
+            f"{doc['split']} episodes per condition)",
+            "",
+            "| condition | "
+            + " | ".join(f"success: {w}" for w in who)
+            + " | "
+            + " | ".join(f"slot RMS [m]: {w}" for w in who)
+            + " | robot / obstacle collision eps: policy | ... PPC |",
+            "|---" * (2 * len(who) + 3) + "|",
+        ]
         for label, c in entry["conditions"].items():
             if "error" in c:
                 lines.append(f"| {label} | n/a: {c['error'][:80]} |")
@@ -170,8 +213,10 @@ def generalisation_markdown(doc: Mapping[str, Any]) -> str:
             r = c["results"]
             succ = [_fraction(r[x]["success_rate"], k) for x in keys]
             slot = [_num(r[x]["slot_error_rms"]) for x in keys]
-            coll = [f"{r[x]['robot_collision_episodes']} / {r[x]['obstacle_collision_episodes']}"
-                    for x in ("policy", "ppc")]
+            coll = [
+                f"{r[x]['robot_collision_episodes']} / {r[x]['obstacle_collision_episodes']}"
+                for x in ("policy", "ppc")
+            ]
             lines.append(f"| {label} | " + " | ".join(succ + slot + coll) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -185,5 +230,12 @@ def _num(x: Any) -> str:
     return "-" if x is None else f"{float(x):.3g}"
 
 
-__all__ = ["BRIEF", "VARIATIONS", "base_rung", "conditions", "generalisation_markdown",
-           "generalisation_report", "home_task"]
+__all__ = [
+    "BRIEF",
+    "VARIATIONS",
+    "base_rung",
+    "conditions",
+    "generalisation_markdown",
+    "generalisation_report",
+    "home_task",
+]

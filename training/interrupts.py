@@ -23,7 +23,8 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from typing import Any, Iterator, Sequence
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _state: dict[str, Any] = {"defer": 0, "pending": None, "active": 0}
@@ -79,8 +80,7 @@ def _ignore(*args: Any, **kwargs: Any) -> None:
 
 
 @contextlib.contextmanager
-def library_start(hold: bool = True, setters: Sequence[tuple[Any, str]] = ()
-                  ) -> Iterator[None]:
+def library_start(hold: bool = True, setters: Sequence[tuple[Any, str]] = ()) -> Iterator[None]:
     """Around the start-up of a library that installs SIGTERM handlers of its own, inside
     :func:`signals_interrupt` (``ray.init`` sets a Python handler that calls
     ``sys.exit(15)``, and Ray's C++ core a failure handler that prints a stack trace).
@@ -144,5 +144,13 @@ def exit_code(exc: BaseException) -> int:
     return 128 + int(getattr(exc, "signum", signal.SIGINT))
 
 
-__all__ = ["SIGNALS", "Interrupted", "deferred", "exit_code", "library_start", "reclaim",
-           "signal_name", "signals_interrupt"]
+__all__ = [
+    "SIGNALS",
+    "Interrupted",
+    "deferred",
+    "exit_code",
+    "library_start",
+    "reclaim",
+    "signal_name",
+    "signals_interrupt",
+]

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -58,8 +59,9 @@ def write_json(doc: Mapping[str, Any], path: str | Path) -> Path:
     return write_text_atomic(path, json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n")
 
 
-def dump_json(data: Any, path: str | Path, indent: int = 2,
-              default: Callable[[Any], Any] | None = None) -> Path:
+def dump_json(
+    data: Any, path: str | Path, indent: int = 2, default: Callable[[Any], Any] | None = None
+) -> Path:
     """``json.dumps(data, indent=indent, default=default)`` and a newline into ``path``
     (Python's JSON: NaN and Infinity are written as such; written atomically)."""
     return write_text_atomic(path, json.dumps(data, indent=indent, default=default) + "\n")

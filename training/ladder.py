@@ -28,8 +28,9 @@ is used as it is (its ``calibration`` record says how it was made).
 from __future__ import annotations
 
 import fnmatch
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 CONFIG = Path(__file__).resolve().parent / "configs" / "suite" / "ladder.yaml"
 CALIBRATED = ("offset", "pi-loop")
@@ -61,21 +62,29 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
     patterns = data.get("controllers", ["ppc*"])
     if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
         raise ValueError(f"{path}: controllers must be a list of name patterns")
-    controllers = [c for c in reference_policies()
-                   if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
+    controllers = [
+        c for c in reference_policies() if any(fnmatch.fnmatchcase(c, p) for p in patterns)
+    ]
     if "ppc" not in controllers:
-        raise ValueError(f"{path}: controllers must include ppc (the reference of every "
-                         f"comparison); got {controllers}")
+        raise ValueError(
+            f"{path}: controllers must include ppc (the reference of every "
+            f"comparison); got {controllers}"
+        )
     calibrated = data.get("calibrated", {}) or {}
     if not isinstance(calibrated, dict) or any(k not in CALIBRATED for k in calibrated):
         raise ValueError(f"{path}: calibrated must map kinds among {CALIBRATED} to settings")
     for kind, settings in calibrated.items():
         if not isinstance(settings, dict) or set(settings) - KEYS:
-            raise ValueError(f"{path}: calibrated.{kind} must be a mapping with keys among "
-                             f"{sorted(KEYS)}; got {settings!r}")
-    return {"tasks": tasks, "controllers": ["ppc"] + [c for c in controllers if c != "ppc"],
-            "calibrated": {k: dict(calibrated[k]) for k in CALIBRATED if k in calibrated},
-            "planner": _planner_settings(data.get("planner") or {}, calibrated, path)}
+            raise ValueError(
+                f"{path}: calibrated.{kind} must be a mapping with keys among "
+                f"{sorted(KEYS)}; got {settings!r}"
+            )
+    return {
+        "tasks": tasks,
+        "controllers": ["ppc"] + [c for c in controllers if c != "ppc"],
+        "calibrated": {k: dict(calibrated[k]) for k in CALIBRATED if k in calibrated},
+        "planner": _planner_settings(data.get("planner") or {}, calibrated, path),
+    }
 
 
 def _planner_settings(data: Any, calibrated: Mapping[str, Any], path: Any) -> dict[str, Any]:
@@ -84,19 +93,25 @@ def _planner_settings(data: Any, calibrated: Mapping[str, Any], path: Any) -> di
     from training.planner import PlannerSettings
 
     if not isinstance(data, dict) or set(data) - {"tasks", "seed_rung", "settings"}:
-        raise ValueError(f"{path}: planner must be a mapping with keys among "
-                         f"['seed_rung', 'settings', 'tasks']; got {data!r}")
+        raise ValueError(
+            f"{path}: planner must be a mapping with keys among "
+            f"['seed_rung', 'settings', 'tasks']; got {data!r}"
+        )
     tasks = data.get("tasks", [])
     if not isinstance(tasks, list) or any(t not in TASKS for t in tasks):
         raise ValueError(f"{path}: planner.tasks must be a list of {tuple(TASKS)}; got {tasks!r}")
     rung = data.get("seed_rung")
     if rung is not None and rung not in calibrated:
-        raise ValueError(f"{path}: planner.seed_rung must be a calibrated rung of this "
-                         f"config {sorted(calibrated)} or null; got {rung!r}")
+        raise ValueError(
+            f"{path}: planner.seed_rung must be a calibrated rung of this "
+            f"config {sorted(calibrated)} or null; got {rung!r}"
+        )
     settings = data.get("settings", {}) or {}
     if not isinstance(settings, dict) or "seed_policy" in settings:
-        raise ValueError(f"{path}: planner.settings must map PlannerSettings fields (not "
-                         f"seed_policy: use seed_rung) to values; got {settings!r}")
+        raise ValueError(
+            f"{path}: planner.settings must map PlannerSettings fields (not "
+            f"seed_policy: use seed_rung) to values; got {settings!r}"
+        )
     try:
         PlannerSettings(**settings)
     except (TypeError, ValueError) as e:
@@ -109,8 +124,9 @@ def policy_path(models: Path, kind: str, task: str) -> Path:
     return Path(models) / f"ladder_{kind.replace('-', '_')}_{task.replace('-', '_')}.json"
 
 
-def calibrated_policy(kind: str, task: str, interface: Mapping[str, Any], models: Path,
-                      settings: Mapping[str, Any]) -> Path:
+def calibrated_policy(
+    kind: str, task: str, interface: Mapping[str, Any], models: Path, settings: Mapping[str, Any]
+) -> Path:
     """The policy file of rung ``kind`` for ``task``, calibrated on training seeds (with
     the dotted ``interface`` overrides and the config's ``settings``) when missing."""
     from training.calibration import calibrate
@@ -121,21 +137,33 @@ def calibrated_policy(kind: str, task: str, interface: Mapping[str, Any], models
         doc = calibrate(task, kind, overrides=dict(interface), **dict(settings))
         write_json(doc, path)
         cal = doc["calibration"]
-        print(f"suite: calibrated {path} ({cal['candidates']} candidates x {cal['episodes']} "
-              f"training episodes, {cal['wall_time_s']} s)", flush=True)
+        print(
+            f"suite: calibrated {path} ({cal['candidates']} candidates x {cal['episodes']} "
+            f"training episodes, {cal['wall_time_s']} s)",
+            flush=True,
+        )
     return path
 
 
-def ladder_policies(task: str, interfaces: Mapping[str, Mapping[str, Any]], models: Path,
-                    ladder: Mapping[str, Any]) -> dict[str, str]:
+def ladder_policies(
+    task: str, interfaces: Mapping[str, Mapping[str, Any]], models: Path, ladder: Mapping[str, Any]
+) -> dict[str, str]:
     """Result name -> policy (a controller name or a policy file) of every rung for
     ``task``; ``interfaces``: per calibrated kind its dotted ``action.*`` overrides."""
     out: dict[str, str] = {c: c for c in ladder["controllers"]}
     for kind, settings in ladder["calibrated"].items():
-        out[LABELS[kind]] = str(calibrated_policy(kind, task, interfaces.get(kind, {}),
-                                                  models, settings))
+        out[LABELS[kind]] = str(
+            calibrated_policy(kind, task, interfaces.get(kind, {}), models, settings)
+        )
     return out
 
 
-__all__ = ["CALIBRATED", "CONFIG", "LABELS", "calibrated_policy", "ladder_policies",
-           "load_ladder", "policy_path"]
+__all__ = [
+    "CALIBRATED",
+    "CONFIG",
+    "LABELS",
+    "calibrated_policy",
+    "ladder_policies",
+    "load_ladder",
+    "policy_path",
+]

@@ -36,8 +36,9 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -51,15 +52,16 @@ OUTWARD_GRID = (-0.4, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.6)
 PARAMETERS = ("distance", "spread", "outward", "stagger")
 
 
-def offset_actions(distance: float, outward: float, spread: float = 0.0,
-                   stagger: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+def offset_actions(
+    distance: float, outward: float, spread: float = 0.0, stagger: float = 0.0
+) -> Callable[[np.ndarray], np.ndarray]:
     """obs (B, F, n) -> actions (B, F, 2) in [-1, 1]: the constant offset of the module
     docstring (all four numbers in action units)."""
+
     def act(obs: np.ndarray) -> np.ndarray:
         side = np.sign(obs[..., DESIRED_BEARING_FEATURE]).astype(np.float64)
         out = np.empty(obs.shape[:-1] + (2,))
-        out[..., 0] = np.clip(distance + spread * side + stagger * (1.0 - np.abs(side)),
-                              -1.0, 1.0)
+        out[..., 0] = np.clip(distance + spread * side + stagger * (1.0 - np.abs(side)), -1.0, 1.0)
         out[..., 1] = np.clip(outward * side, -1.0, 1.0)
         return out
 
@@ -101,28 +103,38 @@ def check_policy_data(data: Any, path: str) -> dict[str, Any]:
         if not isinstance(val, (int, float)) or not -1.0 <= float(val) <= 1.0:
             raise ValueError(f"{path}: {key} must be a number in [-1, 1]; got {val!r}")
     if data.get("action_mode") != "reference":
-        raise ValueError(f"{path}: action_mode must be 'reference'; got {data.get('action_mode')!r}")
+        raise ValueError(
+            f"{path}: action_mode must be 'reference'; got {data.get('action_mode')!r}"
+        )
     if not isinstance(data.get("controller"), str):
         raise ValueError(f"{path}: controller must be a controller name")
     if not isinstance(data["scenario_overrides"], dict) or any(
-            not str(k).startswith("action.") for k in data["scenario_overrides"]):
+        not str(k).startswith("action.") for k in data["scenario_overrides"]
+    ):
         raise ValueError(f"{path}: scenario_overrides must be a mapping of action.* fields")
     return data
 
 
 def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
     """The actions of a read policy file."""
-    return offset_actions(float(data["distance"]), float(data["outward"]),
-                          float(data.get("spread", 0.0)), float(data.get("stagger", 0.0)))
+    return offset_actions(
+        float(data["distance"]),
+        float(data["outward"]),
+        float(data.get("spread", 0.0)),
+        float(data.get("stagger", 0.0)),
+    )
 
 
 def score(result: Mapping[str, Any]) -> tuple[float, ...]:
     """Lexicographic objective of a calibration point (smaller is better)."""
     err = result.get("distance_error_rms")
     viol = result.get("funnel_violation_rate")
-    return (float(result["collision_episodes"]), -float(result["connectivity_rate"]),
-            0.0 if viol is None else float(viol),
-            float("inf") if err is None or not np.isfinite(err) else float(err))
+    return (
+        float(result["collision_episodes"]),
+        -float(result["connectivity_rate"]),
+        0.0 if viol is None else float(viol),
+        float("inf") if err is None or not np.isfinite(err) else float(err),
+    )
 
 
 class _Search:
@@ -135,25 +147,48 @@ class _Search:
     def __call__(self, distance: float, spread: float, outward: float) -> tuple[float, ...]:
         from training.evaluate import PolicySpec, evaluate
 
-        spec = PolicySpec(label=f"offset({distance:+.3f}, {spread:+.3f}, {outward:+.3f})",
-                          action_mode="reference", controller=self.controller,
-                          act=offset_actions(distance, outward, spread))
+        spec = PolicySpec(
+            label=f"offset({distance:+.3f}, {spread:+.3f}, {outward:+.3f})",
+            action_mode="reference",
+            controller=self.controller,
+            act=offset_actions(distance, outward, spread),
+        )
         r = evaluate(spec, self.cfg, self.episodes, self.seed)
         s = score(r)
-        self.points.append({"distance": float(distance), "spread": float(spread),
-                            "outward": float(outward), "score": list(s), **{k: r[k] for k in (
-                                "distance_error_rms", "bearing_error_rms", "torque_variation",
-                                "connectivity_rate", "collision_episodes",
-                                "robot_collision_episodes", "obstacle_collision_episodes",
-                                "funnel_violation_rate")}})
+        self.points.append(
+            {
+                "distance": float(distance),
+                "spread": float(spread),
+                "outward": float(outward),
+                "score": list(s),
+                **{
+                    k: r[k]
+                    for k in (
+                        "distance_error_rms",
+                        "bearing_error_rms",
+                        "torque_variation",
+                        "connectivity_rate",
+                        "collision_episodes",
+                        "robot_collision_episodes",
+                        "obstacle_collision_episodes",
+                        "funnel_violation_rate",
+                    )
+                },
+            }
+        )
         return s
 
 
-def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
-              seed: int = TRAIN_SEED, distance_grid: Sequence[float] = DISTANCE_GRID,
-              outward_grid: Sequence[float] = OUTWARD_GRID,
-              spread_grid: Sequence[float] = SPREAD_GRID,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def calibrate(
+    task_name: str,
+    controller: str = "ppc",
+    episodes: int = 16,
+    seed: int = TRAIN_SEED,
+    distance_grid: Sequence[float] = DISTANCE_GRID,
+    outward_grid: Sequence[float] = OUTWARD_GRID,
+    spread_grid: Sequence[float] = SPREAD_GRID,
+    overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """The calibrated policy file contents (module docstring) for ``task_name``;
     ``overrides`` are dotted scenario overrides used in the calibration; those of the
     action interface (``action.*``) are recorded in the file and imposed at evaluation."""
@@ -174,15 +209,26 @@ def calibrate(task_name: str, controller: str = "ppc", episodes: int = 16,
                 scored[d] = run(d, best_spread, best_out)
         best_dist = min(scored, key=lambda d: (scored[d], abs(d)))
     interface = {k: v for k, v in overrides.items() if k.startswith("action.")}
-    return {"kind": KIND, "action_mode": "reference", "controller": controller,
-            "distance": float(best_dist), "spread": float(best_spread),
-            "outward": float(best_out), "stagger": 0.0, "scenario_overrides": interface,
-            "task": task_name,
-            "calibration": {"search": "coordinate", "candidates": len(run.points),
-                            "episodes": episodes, "seeds": [seed, seed + episodes - 1],
-                            "overrides": overrides,
-                            "wall_time_s": round(time.perf_counter() - t0, 1),
-                            "points": run.points}}
+    return {
+        "kind": KIND,
+        "action_mode": "reference",
+        "controller": controller,
+        "distance": float(best_dist),
+        "spread": float(best_spread),
+        "outward": float(best_out),
+        "stagger": 0.0,
+        "scenario_overrides": interface,
+        "task": task_name,
+        "calibration": {
+            "search": "coordinate",
+            "candidates": len(run.points),
+            "episodes": episodes,
+            "seeds": [seed, seed + episodes - 1],
+            "overrides": overrides,
+            "wall_time_s": round(time.perf_counter() - t0, 1),
+            "points": run.points,
+        },
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,8 +46,9 @@ writes the policy file (JSON) that ``formation eval --policy FILE`` runs::
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -75,8 +76,9 @@ def distance_rate(obs: np.ndarray, axle_offset: float) -> np.ndarray:
     """d_dot [m/s] (B, F) of observations (B, F, n), from eq. (5) with the observed bearing
     psi = psi_des + e_psi, heading difference and speeds (module docstring)."""
     o = np.asarray(obs, dtype=np.float64)
-    e_psi = np.arctan2(o[..., BEARING_ERROR_FEATURES.start],
-                       o[..., BEARING_ERROR_FEATURES.start + 1])
+    e_psi = np.arctan2(
+        o[..., BEARING_ERROR_FEATURES.start], o[..., BEARING_ERROR_FEATURES.start + 1]
+    )
     psi = o[..., DESIRED_BEARING_FEATURE] * (np.pi / 2) + e_psi
     theta = np.arctan2(o[..., HEADING_FEATURES.start], o[..., HEADING_FEATURES.start + 1])
     v, w, v_l, w_l = (o[..., SPEED_FEATURES.start + k] for k in range(4))
@@ -84,16 +86,18 @@ def distance_rate(obs: np.ndarray, axle_offset: float) -> np.ndarray:
     return d_dot
 
 
-def pi_actions(k_distance: float, k_bearing: float, k_rate: float = 0.0,
-               axle_offset: float = 0.3) -> Callable[[np.ndarray], np.ndarray]:
+def pi_actions(
+    k_distance: float, k_bearing: float, k_rate: float = 0.0, axle_offset: float = 0.3
+) -> Callable[[np.ndarray], np.ndarray]:
     """obs (B, F, n) -> actions (B, F, 2) in [-1, 1]: the loop of the module docstring
     (gains in action units per m, per rad and per m/s; ``axle_offset`` a [m])."""
     kd, kb, kr, a = float(k_distance), float(k_bearing), float(k_rate), float(axle_offset)
 
     def act(obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float64)
-        e_psi = np.arctan2(o[..., BEARING_ERROR_FEATURES.start],
-                           o[..., BEARING_ERROR_FEATURES.start + 1])
+        e_psi = np.arctan2(
+            o[..., BEARING_ERROR_FEATURES.start], o[..., BEARING_ERROR_FEATURES.start + 1]
+        )
         a_d = -kd * o[..., DISTANCE_ERROR_FEATURE]
         if kr != 0.0:
             a_d = a_d - kr * distance_rate(o, a)
@@ -129,32 +133,51 @@ def check_policy_data(data: Any, path: str) -> dict[str, Any]:
     data.setdefault("scenario_overrides", dict(INCREMENT))
     for key in GAINS:
         val = data.get(key)
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not (
-                np.isfinite(val) and val >= 0.0):
+        if (
+            isinstance(val, bool)
+            or not isinstance(val, (int, float))
+            or not (np.isfinite(val) and val >= 0.0)
+        ):
             raise ValueError(f"{path}: {key} must be a finite number >= 0; got {val!r}")
     a = data["axle_offset"]
     if isinstance(a, bool) or not isinstance(a, (int, float)) or not (np.isfinite(a) and a > 0):
         raise ValueError(f"{path}: axle_offset must be a number > 0 [m]; got {a!r}")
     if data.get("action_mode") != "reference":
-        raise ValueError(f"{path}: action_mode must be 'reference'; "
-                         f"got {data.get('action_mode')!r}")
+        raise ValueError(
+            f"{path}: action_mode must be 'reference'; got {data.get('action_mode')!r}"
+        )
     if not isinstance(data.get("controller"), str):
         raise ValueError(f"{path}: controller must be a controller name")
     over = data["scenario_overrides"]
     if not isinstance(over, dict) or any(not str(k).startswith("action.") for k in over):
         raise ValueError(f"{path}: scenario_overrides must be a mapping of action.* fields")
     if over.get("action.reference_command") != "increment":
-        raise ValueError(f"{path}: scenario_overrides must set action.reference_command to "
-                         f"'increment' (the env integrates the action); got "
-                         f"{over.get('action.reference_command')!r}")
+        raise ValueError(
+            f"{path}: scenario_overrides must set action.reference_command to "
+            f"'increment' (the env integrates the action); got "
+            f"{over.get('action.reference_command')!r}"
+        )
     return data
 
 
 def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
     """The actions of a read policy file."""
-    return pi_actions(float(data["k_distance"]), float(data["k_bearing"]),
-                      float(data.get("k_rate", 0.0)), float(data.get("axle_offset", 0.3)))
+    return pi_actions(
+        float(data["k_distance"]),
+        float(data["k_bearing"]),
+        float(data.get("k_rate", 0.0)),
+        float(data.get("axle_offset", 0.3)),
+    )
 
 
-__all__ = ["check_policy_data", "GAINS", "INCREMENT", "KIND", "distance_rate", "is_policy_file", "pi_actions",
-           "policy_actions", "read_policy_file"]
+__all__ = [
+    "check_policy_data",
+    "GAINS",
+    "INCREMENT",
+    "KIND",
+    "distance_rate",
+    "is_policy_file",
+    "pi_actions",
+    "policy_actions",
+    "read_policy_file",
+]

@@ -21,9 +21,10 @@ reference lag (time constant, rate limits) smooths either. A share
 (``constant_fraction``) of the samples has one noise value over the whole horizon: the
 offsets' rate limits (by default 0.05 m/s and 0.1 rad/s) make a large offset a matter of
 seconds of sustained command. Iteration 0 also scores the zero sequence (the PPC
-itself) and the shifted previous plan, later iterations the best so far, so the chosen plan is never worse than the PPC *by the planner's own score over
-the horizon*. The ``elites`` cheapest candidates set the next mean and per-knot std
-(floored at ``min_std``). ``init_std = min_std = 0`` makes every candidate the zero plan:
+itself) and the shifted previous plan, later iterations the best so far, so the chosen
+plan is never worse than the PPC *by the planner's own score over the horizon*. The
+``elites`` cheapest candidates set the next mean and per-knot std (floored at
+``min_std``). ``init_std = min_std = 0`` makes every candidate the zero plan:
 then the planner is exactly the PPC. Sampling uses one ``numpy`` Generator per episode,
 seeded ``[planner_seed, episode seed]``: results do not depend on the batch.
 
@@ -53,14 +54,14 @@ bursts (obstacle-behind seed 3: 3368 N m/s against the PPC's 10); with 50 per co
 and 0.05 per N m it preferred driving through an obstacle to the chatter of a robot
 collision (obstacles-simultaneous: 4 of 4 obstacle hits, 0 robot collisions).
 
-**Defaults** (:class:`PlannerSettings`): H = 300 env steps (15 s at 0.05 s), M = 64, 3
-CEM iterations, replanning every 25 steps (1.25 s), knots of 25 steps. The horizon is
-long because the interface is slow: at the offsets' rate limits a 1 m distance offset
-takes 20 s and the 0.7 rad bearing offset that clears an obstacle sitting on a slot takes
-7 s, so a planner that looks 2-5 s ahead sees a collision only once it can no longer
-avoid it (measured on ``obstacles-simultaneous``: H = 40, 100 and 200 steps still
-collided on seed 0, H = 300 did not). Cost of the defaults: 3 * 300 / 25 = 36 planning
-steps of batch M per real env step; measured with 4 episodes planned together (256
+**Defaults** (:class:`PlannerSettings`, :mod:`training.planner_settings`): H = 300 env
+steps (15 s at 0.05 s), M = 64, 3 CEM iterations, replanning every 25 steps (1.25 s), knots
+of 25 steps. The horizon is long because the interface is slow: at the offsets' rate limits
+a 1 m distance offset takes 20 s and the 0.7 rad bearing offset that clears an obstacle
+sitting on a slot takes 7 s, so a planner that looks 2-5 s ahead sees a collision only once
+it can no longer avoid it (measured on ``obstacles-simultaneous``: H = 40, 100 and 200
+steps still collided on seed 0, H = 300 did not). Cost of the defaults: 3 * 300 / 25 = 36
+planning steps of batch M per real env step; measured with 4 episodes planned together (256
 planning slots) on a shared 2-core machine, 30-50 s of wall time per 30-s episode, ~70 s
 per 40-s one (the PPC alone: ~0.1 s).
 
@@ -81,11 +82,11 @@ the ceiling. The cost weights and horizon were chosen on seeds 0-3 of these thre
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -94,93 +95,14 @@ from formation_env.core import FormationSim
 from formation_env.metrics import slot_error
 from formation_env.presets import resolve
 from formation_env.tasks import get_task
-from training.episodes import Recorder, episode_row, has_funnels
+from training.episodes import Recorder, controller_diagnostics, episode_row, has_funnels
+from training.planner_settings import SHAPES, PlannerSettings
 from training.replica import Replicator
 from training.statistics import summarize
 
 PLANNER_LABEL = "privileged-planner"
 DIVERGED_COST = 1e6
 """Cost of a rollout in which the closed loop diverged (the simulator's ``diverged``)."""
-SHAPES = ("hold", "linear")
-
-
-@dataclasses.dataclass(frozen=True)
-class PlannerSettings:
-    """The planner's settings (module docstring). Steps are env steps (``sim.env_dt``).
-
-    Attributes:
-        horizon: H, env steps planned ahead.
-        candidates: M sequences scored per episode and iteration.
-        iterations: CEM iterations per replan.
-        replan_every: env steps applied from a plan before replanning.
-        knot_every: env steps per knot of the sampled noise.
-        elites: candidates that set the next mean and std.
-        init_std: std of iteration 0 [action units]; ``min_std``: its floor later.
-        shape: ``"hold"`` (piecewise-constant noise) or ``"linear"`` (interpolated).
-        constant_fraction: share of the sampled candidates whose noise is one value over
-            the whole horizon (a sustained offset change, which the reference's rate
-            limits make slow to build).
-        w_*: cost weights [m per follower-step; ``w_torque_variation`` m per N m];
-            ``*_margin`` [m].
-        planner_seed: seeds the sampling with the episode seed.
-        controller: the inner loop tracked (a registered name).
-        seed_policy: a constant-offset policy file (a ladder rung,
-            :mod:`training.offset_policy`) or ``""``: its constant offset is the search's
-            first mean and a candidate of every replan, and its ``scenario_overrides``
-            (the rung's interface, e.g. a faster rate limit) apply to the episodes, so
-            the chosen plan is never worse than that rung by the planner's own score.
-    """
-
-    horizon: int = 300
-    candidates: int = 64
-    iterations: int = 3
-    replan_every: int = 25
-    knot_every: int = 25
-    elites: int = 8
-    init_std: float = 0.5
-    min_std: float = 0.05
-    shape: str = "hold"
-    constant_fraction: float = 0.25
-    w_slot: float = 1.0
-    w_robot_collision: float = 1000.0
-    w_obstacle_collision: float = 1000.0
-    w_disconnect: float = 1000.0
-    w_clearance: float = 10.0
-    clearance_margin: float = 0.2
-    w_proximity: float = 10.0
-    proximity_margin: float = 0.2
-    w_action_change: float = 0.05
-    w_torque_variation: float = 0.01
-    planner_seed: int = 0
-    controller: str = "ppc"
-    seed_policy: str = ""
-
-    def __post_init__(self) -> None:
-        for name in ("horizon", "candidates", "iterations", "replan_every", "knot_every",
-                     "elites"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"planner: {name} must be an integer >= 1; got {value!r}")
-        if self.candidates < 3 + bool(self.seed_policy):
-            raise ValueError("planner: candidates must be >= 3 (zero, previous plan, a sample; "
-                             "one more with a seed_policy)")
-        if self.elites > self.candidates:
-            raise ValueError(f"planner: elites ({self.elites}) must be <= candidates "
-                             f"({self.candidates})")
-        if self.replan_every > self.horizon:
-            raise ValueError("planner: replan_every must be <= horizon")
-        if not 0.0 <= self.constant_fraction <= 1.0:
-            raise ValueError("planner: constant_fraction must be in [0, 1]; got "
-                             f"{self.constant_fraction!r}")
-        if self.shape not in SHAPES:
-            raise ValueError(f"planner: shape must be one of {SHAPES}; got {self.shape!r}")
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"planner: {f.name} must be finite and >= 0; got {value!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 def knot_noise(noise: np.ndarray, horizon: int, knot_every: int, shape: str) -> np.ndarray:
@@ -217,8 +139,7 @@ class RecedingHorizonPlanner:
             exact).
     """
 
-    def __init__(self, sim: FormationSim, seeds: Sequence[int], settings: PlannerSettings
-                 ) -> None:
+    def __init__(self, sim: FormationSim, seeds: Sequence[int], settings: PlannerSettings) -> None:
         if sim.config.action.mode != "reference":
             raise ValueError("planner: the simulator must run action.mode = 'reference'")
         self.sim, self.settings = sim, settings
@@ -335,14 +256,19 @@ class RecedingHorizonPlanner:
         for it in range(s.iterations):
             seeded = it == 0 and self.seed_plan is not None
             special = (3 if seeded else 2) if it == 0 else 1
-            noise = np.stack([rng.standard_normal((s.candidates - special, self.knots, self.f,
-                                                   2)) for rng in self.rngs])
+            noise = np.stack(
+                [
+                    rng.standard_normal((s.candidates - special, self.knots, self.f, 2))
+                    for rng in self.rngs
+                ]
+            )
             n_const = int(round(s.constant_fraction * noise.shape[1]))
             noise[:, :n_const] = noise[:, :n_const, :1]  # one value over the horizon
             steps = knot_noise(noise * std[:, None], s.horizon, s.knot_every, s.shape)
             seqs = np.clip(mean[:, None] + steps, -1.0, 1.0)
             lead = [np.zeros_like(mean), mean] if it == 0 else [best]
             if seeded:
+                assert self.seed_plan is not None  # (seeded says so; for the type checker)
                 lead.append(np.broadcast_to(self.seed_plan, mean.shape))
             seqs = np.concatenate([x[:, None] for x in lead] + [seqs], axis=1)
             costs = self.rollout(snapshot, seqs[:, :, :h])
@@ -357,20 +283,28 @@ class RecedingHorizonPlanner:
             better = costs[rows, pick] < best_cost
             best[better] = seqs[rows, pick][better]
             best_cost = np.where(better, costs[rows, pick], best_cost)
-            order = np.argsort(costs, axis=1, kind="stable")[:, :s.elites]
+            order = np.argsort(costs, axis=1, kind="stable")[:, : s.elites]
             elite = np.take_along_axis(seqs, order[:, :, None, None, None], axis=1)
             mean = elite.mean(axis=1)
             spread = elite.std(axis=1)  # (B, H, F, 2) -> per knot
             pad = self.knots * s.knot_every - s.horizon
             spread = np.concatenate([spread, np.repeat(spread[:, -1:], pad, axis=1)], axis=1)
-            std = np.maximum(spread.reshape(self.b, self.knots, s.knot_every, self.f, 2)
-                             .mean(axis=2), s.min_std)
+            std = np.maximum(
+                spread.reshape(self.b, self.knots, s.knot_every, self.f, 2).mean(axis=2), s.min_std
+            )
         self.plan = best
         self.pending = 0
         self.fresh = False
-        self.log.append({"time": float(st.time.min()), "best": best_cost, "zero": zero_cost,
-                         "previous": prev_cost, "seed": seed_cost,
-                         "mismatch": mismatch})
+        self.log.append(
+            {
+                "time": float(st.time.min()),
+                "best": best_cost,
+                "zero": zero_cost,
+                "previous": prev_cost,
+                "seed": seed_cost,
+                "mismatch": mismatch,
+            }
+        )
 
 
 def _config(task: Any, overrides: Mapping[str, Any] | None) -> tuple[EnvConfig, str, Any]:
@@ -386,13 +320,16 @@ def _config(task: Any, overrides: Mapping[str, Any] | None) -> tuple[EnvConfig, 
     cfg = resolve(task)
     if overrides:
         cfg = cfg.replace(**dict(overrides))
-    return cfg.replace(**{"action.mode": "reference"}), task if isinstance(task, str) \
-        else cfg.name, None
+    return (
+        cfg.replace(**{"action.mode": "reference"}),
+        task if isinstance(task, str) else cfg.name,
+        None,
+    )
 
 
-def run_planned_episodes(cfg: EnvConfig, seeds: Sequence[int], settings: PlannerSettings,
-                         record: bool = False) -> tuple[list[dict[str, Any]],
-                                                       list[dict[str, Any]], Any]:
+def run_planned_episodes(
+    cfg: EnvConfig, seeds: Sequence[int], settings: PlannerSettings, record: bool = False
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], Any]:
     """One batch of planned episodes (all of ``seeds`` together): their rows
     (:func:`training.episodes.episode_row`, seed order), per-episode planner diagnostics
     and, with ``record``, the recording of the first (:class:`training.episodes.Recorder`)."""
@@ -410,7 +347,7 @@ def run_planned_episodes(cfg: EnvConfig, seeds: Sequence[int], settings: Planner
             recorder.add(out)
         done = out.terminated | out.truncated
         new = done & ~finished
-        diag = getattr(sim.controller, "diagnostics")() if funnels and new.any() else None
+        diag = controller_diagnostics(sim) if funnels and new.any() else None
         for b in map(int, np.flatnonzero(new)):
             mz = None
             if diag is not None and "max_abs_z" in diag:
@@ -432,20 +369,34 @@ def run_planned_episodes(cfg: EnvConfig, seeds: Sequence[int], settings: Planner
     for b, seed in enumerate(seeds):
         best = np.array([e["best"][b] for e in planner.log])
         zero = np.array([e["zero"][b] for e in planner.log])
-        diagnostics.append({
-            "seed": seed, "replans": len(planner.log),
-            "improved_replans": int(np.sum(best < zero)),
-            "mean_best_cost": float(best.mean()), "mean_zero_cost": float(zero.mean()),
-            "never_above_zero": bool(np.all(best <= zero)),
-            "max_rescore_mismatch": float(max(e["mismatch"] for e in planner.log))})
-    return [r for r in rows if r is not None], diagnostics, \
-        recorder.result() if recorder is not None else None
+        diagnostics.append(
+            {
+                "seed": seed,
+                "replans": len(planner.log),
+                "improved_replans": int(np.sum(best < zero)),
+                "mean_best_cost": float(best.mean()),
+                "mean_zero_cost": float(zero.mean()),
+                "never_above_zero": bool(np.all(best <= zero)),
+                "max_rescore_mismatch": float(max(e["mismatch"] for e in planner.log)),
+            }
+        )
+    return (
+        [r for r in rows if r is not None],
+        diagnostics,
+        recorder.result() if recorder is not None else None,
+    )
 
 
-def evaluate_planner(task: Any, episodes: int | None = None, seed: int | None = None,
-                     batch_size: int = 4, overrides: Mapping[str, Any] | None = None,
-                     record: bool = False, progress: bool = False, **settings: Any
-                     ) -> dict[str, Any]:
+def evaluate_planner(
+    task: Any,
+    episodes: int | None = None,
+    seed: int | None = None,
+    batch_size: int = 4,
+    overrides: Mapping[str, Any] | None = None,
+    record: bool = False,
+    progress: bool = False,
+    **settings: Any,
+) -> dict[str, Any]:
     """Evaluate the privileged planner on a task (or a scenario) like
     :func:`training.evaluate.evaluate`: episode k uses seed ``seed + k``.
 
@@ -472,9 +423,11 @@ def evaluate_planner(task: Any, episodes: int | None = None, seed: int | None = 
 
         rung = read_policy_file(settings["seed_policy"])
         if rung["controller"] != settings.get("controller", "ppc"):
-            raise ValueError(f"planner: seed_policy {settings['seed_policy']} runs controller "
-                             f"{rung['controller']!r}, the planner "
-                             f"{settings.get('controller', 'ppc')!r}")
+            raise ValueError(
+                f"planner: seed_policy {settings['seed_policy']} runs controller "
+                f"{rung['controller']!r}, the planner "
+                f"{settings.get('controller', 'ppc')!r}"
+            )
         rung_overrides = dict(rung["scenario_overrides"])
     cfg, label, t = _config(task, {**rung_overrides, **dict(overrides or {})})
     if episodes is None:
@@ -495,23 +448,37 @@ def evaluate_planner(task: Any, episodes: int | None = None, seed: int | None = 
     recording = None
     start = time.perf_counter()
     for i in range(0, k, batch_size):
-        chunk = seeds[i:i + batch_size]
+        chunk = seeds[i : i + batch_size]
         t0 = time.perf_counter()
         chunk_rows, chunk_diag, rec = run_planned_episodes(cfg, chunk, conf, record and i == 0)
         rows.extend(chunk_rows)
         diagnostics.extend(chunk_diag)
         recording = rec if rec is not None else recording
         if progress:
-            print(f"[planner] {label}: seeds {chunk[0]}..{chunk[-1]} in "
-                  f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            print(
+                f"[planner] {label}: seeds {chunk[0]}..{chunk[-1]} in "
+                f"{time.perf_counter() - t0:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     wall = time.perf_counter() - start
     result: dict[str, Any] = {
-        "policy": PLANNER_LABEL, "privileged": True, "scenario": label,
-        "task": t.name if t is not None else None, "episodes": k, "seed": s0,
-        "action_mode": "reference", "controller": conf.controller,
-        "controller_overrides": {}, "policy_scenario_overrides": rung_overrides,
-        "ignored_model_overrides": {}, "planner": conf.to_dict(), "batch_size": batch_size,
-        "wall_time_s": wall, "wall_time_per_episode_s": wall / k}
+        "policy": PLANNER_LABEL,
+        "privileged": True,
+        "scenario": label,
+        "task": t.name if t is not None else None,
+        "episodes": k,
+        "seed": s0,
+        "action_mode": "reference",
+        "controller": conf.controller,
+        "controller_overrides": {},
+        "policy_scenario_overrides": rung_overrides,
+        "ignored_model_overrides": {},
+        "planner": conf.to_dict(),
+        "batch_size": batch_size,
+        "wall_time_s": wall,
+        "wall_time_per_episode_s": wall / k,
+    }
     result.update(summarize(rows))
     result["per_episode"] = rows
     result["planner_diagnostics"] = diagnostics
@@ -531,8 +498,9 @@ def _setting(text: str) -> tuple[str, Any]:
     try:
         return name, int(value) if kind == "int" else float(value) if kind == "float" else value
     except ValueError:
-        raise ValueError(f"--set {name} must be a{'n integer' if kind == 'int' else ' number'}; "
-                         f"got {value!r}") from None
+        raise ValueError(
+            f"--set {name} must be a{'n integer' if kind == 'int' else ' number'}; got {value!r}"
+        ) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -543,22 +511,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from training.results import results_document
 
-    p = argparse.ArgumentParser(prog="python -m training.planner", description=__doc__
-                                .splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m training.planner", description=__doc__.splitlines()[0]
+    )
     p.add_argument("--task", required=True, help="task name (formation_env.tasks)")
     p.add_argument("--episodes", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a PlannerSettings field")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE", help="a PlannerSettings field"
+    )
     p.add_argument("--out", default=None, help="results JSON path")
     args = p.parse_args(argv)
     from formation_env.tasks import TASKS
 
     if args.task not in TASKS:
         p.error(f"--task must be one of {tuple(TASKS)}; got {args.task!r}")
-    if (args.episodes is not None and args.episodes < 1) or args.batch_size < 1 \
-            or (args.seed is not None and args.seed < 0):
+    if (
+        (args.episodes is not None and args.episodes < 1)
+        or args.batch_size < 1
+        or (args.seed is not None and args.seed < 0)
+    ):
         p.error("--episodes and --batch-size must be >= 1, --seed >= 0")
     if args.out:
         try:
@@ -569,11 +542,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = dict(_setting(x) for x in args.set)
     except ValueError as e:
         p.error(str(e))
-    res = evaluate_planner(args.task, args.episodes, args.seed, batch_size=args.batch_size,
-                           progress=True, **settings)
-    head = ("success_rate", "slot_error_rms", "robot_collision_episodes",
-            "obstacle_collision_episodes", "connectivity_rate", "distance_error_rms",
-            "bearing_error_rms", "torque_variation", "wall_time_per_episode_s")
+    res = evaluate_planner(
+        args.task, args.episodes, args.seed, batch_size=args.batch_size, progress=True, **settings
+    )
+    head = (
+        "success_rate",
+        "slot_error_rms",
+        "robot_collision_episodes",
+        "obstacle_collision_episodes",
+        "connectivity_rate",
+        "distance_error_rms",
+        "bearing_error_rms",
+        "torque_variation",
+        "wall_time_per_episode_s",
+    )
     for key in head:
         print(f"{key:28s} {res[key]}")
     if args.out:
@@ -583,8 +565,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["DIVERGED_COST", "PLANNER_LABEL", "SHAPES", "PlannerSettings",
-           "RecedingHorizonPlanner", "evaluate_planner", "knot_noise", "main", "run_planned_episodes"]
+__all__ = [
+    "DIVERGED_COST",
+    "PLANNER_LABEL",
+    "SHAPES",
+    "PlannerSettings",
+    "RecedingHorizonPlanner",
+    "evaluate_planner",
+    "knot_noise",
+    "main",
+    "run_planned_episodes",
+]
 
 
 if __name__ == "__main__":

@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -40,8 +41,7 @@ from formation_env import registry
 from formation_env.config import ACTION_MODES, EnvConfig
 from formation_env.core import FormationSim
 
-POLICY_FILE_KINDS = {"constant-offset": "training.offset_policy",
-                     "pi-loop": "training.pi_policy"}
+POLICY_FILE_KINDS = {"constant-offset": "training.offset_policy", "pi-loop": "training.pi_policy"}
 """Kinds of JSON policy file -> the module that reads and runs them."""
 ZERO_POLICY = "zero"
 """The policy name of torque mode with a zero action (not a controller name)."""
@@ -77,10 +77,23 @@ def __getattr__(name: str) -> tuple[str, ...]:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-SIDECAR_KEYS = ("action_mode", "controller", "controller_overrides", "scenario",
-                "scenario_overrides", "vecnormalize", "deterministic", "base_policy")
-INTERFACE_PREFIXES = ("action.", "observation.", "sensing.max_obstacles",
-                      "sensing.max_neighbors", "sim.env_dt")
+SIDECAR_KEYS = (
+    "action_mode",
+    "controller",
+    "controller_overrides",
+    "scenario",
+    "scenario_overrides",
+    "vecnormalize",
+    "deterministic",
+    "base_policy",
+)
+INTERFACE_PREFIXES = (
+    "action.",
+    "observation.",
+    "sensing.max_obstacles",
+    "sensing.max_neighbors",
+    "sim.env_dt",
+)
 """Sidecar scenario overrides that define a learned policy's interface (action scaling
 and saturation, observation layout, policy period) and are therefore imposed on the
 evaluated scenario; all other training overrides (episode length, faults, ...) describe
@@ -141,7 +154,8 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
         {"action_mode": "residual" | "reference" | "torque",  # default "residual"
          "controller": "ppc" | ... | null,            # inner loop, default "ppc"
          "controller_overrides": {...},               # optional make_controller fields
-         "scenario": "default",                       # optional, the training scenario (informational)
+         "scenario": "default",                       # optional, the training scenario
+                                                      #   (informational)
          "scenario_overrides": {"action.residual_scale": 0.2, ...},  # optional, dotted or nested
          "vecnormalize": "vecnormalize.pkl",          # optional: a file in the model's
                                                       #   folder, relative to it
@@ -165,8 +179,10 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
             try:
                 meta = json.loads(c.read_text(encoding="utf-8"))
             except json.JSONDecodeError as exc:
-                raise ValueError(f"{c}: the model's sidecar is not valid JSON ({exc.msg} at "
-                                 f"line {exc.lineno}, column {exc.colno})") from None
+                raise ValueError(
+                    f"{c}: the model's sidecar is not valid JSON ({exc.msg} at "
+                    f"line {exc.lineno}, column {exc.colno})"
+                ) from None
             except (OSError, UnicodeDecodeError) as exc:
                 raise ValueError(f"{c}: the model's sidecar cannot be read ({exc})") from None
             if not isinstance(meta, dict):
@@ -176,19 +192,28 @@ def read_model_metadata(model_path: str | Path) -> dict[str, Any]:
                 raise ValueError(f"{c}: unknown key(s) {unknown}; allowed: {list(SIDECAR_KEYS)}")
             meta = {**meta, "_path": str(c)}
             break
-    out = {"action_mode": "residual", "controller": "ppc", "controller_overrides": {},
-           "scenario_overrides": {}, "vecnormalize": None, "deterministic": True,
-           "base_policy": None, **meta}
+    out = {
+        "action_mode": "residual",
+        "controller": "ppc",
+        "controller_overrides": {},
+        "scenario_overrides": {},
+        "vecnormalize": None,
+        "deterministic": True,
+        "base_policy": None,
+        **meta,
+    }
     if out["base_policy"] is not None:
         from training import base_policy
 
-        out["base_policy"] = base_policy.check(out["base_policy"],
-                                               f"{meta.get('_path')}: base_policy")
+        out["base_policy"] = base_policy.check(
+            out["base_policy"], f"{meta.get('_path')}: base_policy"
+        )
         if out["action_mode"] != "reference":
             raise ValueError(f"{meta.get('_path')}: base_policy needs action_mode 'reference'")
     if out["action_mode"] not in ACTION_MODES:
-        raise ValueError(f"model metadata action_mode must be one of {ACTION_MODES}; "
-                         f"got {out['action_mode']!r}")
+        raise ValueError(
+            f"model metadata action_mode must be one of {ACTION_MODES}; got {out['action_mode']!r}"
+        )
     if out["vecnormalize"]:
         vecnormalize_path(out, model_path)  # refused here, before anything runs
     return out
@@ -203,12 +228,18 @@ def vecnormalize_path(meta: Mapping[str, Any], model_path: str | Path) -> Path:
     name = meta.get("vecnormalize")
     folder = Path(model_path).parent
     rel = Path(name) if isinstance(name, str) and name.strip() else None
-    inside = (rel is not None and not rel.is_absolute() and not rel.drive
-              and ".." not in rel.parts
-              and (folder / rel).resolve().is_relative_to(folder.resolve()))
+    inside = (
+        rel is not None
+        and not rel.is_absolute()
+        and not rel.drive
+        and ".." not in rel.parts
+        and (folder / rel).resolve().is_relative_to(folder.resolve())
+    )
     if not inside:
-        raise ValueError(f"{side}: vecnormalize must name a file inside the model's folder "
-                         f"{folder}, relative to it (no absolute path, no '..'); got {name!r}")
+        raise ValueError(
+            f"{side}: vecnormalize must name a file inside the model's folder "
+            f"{folder}, relative to it (no absolute path, no '..'); got {name!r}"
+        )
     assert rel is not None
     return folder / rel
 
@@ -217,8 +248,9 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
     try:
         from stable_baselines3 import PPO
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise ImportError("evaluating a saved model needs stable-baselines3: "
-                          "pip install 'formation-env[train]'") from exc
+        raise ImportError(
+            "evaluating a saved model needs stable-baselines3: pip install 'formation-env[train]'"
+        ) from exc
     model = PPO.load(str(path), device="cpu")
     normalizer = None
     if meta.get("vecnormalize"):
@@ -245,8 +277,11 @@ def _load_sb3(path: Path, meta: dict[str, Any]) -> Callable[[np.ndarray], np.nda
         torch.set_num_threads(1)
         try:
             with torch.no_grad():
-                actions = policy.get_distribution(torch.as_tensor(flat)).get_actions(
-                    deterministic=deterministic).numpy()
+                actions = (
+                    policy.get_distribution(torch.as_tensor(flat))
+                    .get_actions(deterministic=deterministic)
+                    .numpy()
+                )
         finally:
             torch.set_num_threads(threads)
         return np.clip(np.asarray(actions, dtype=np.float64).reshape(b, f, 2), -1.0, 1.0)
@@ -281,8 +316,12 @@ def split_model_overrides(overrides: Mapping[str, Any]) -> tuple[dict[str, Any],
     """(interface overrides imposed at evaluation, training-task overrides ignored), both
     dotted; ``action.mode`` is never taken from here (``action_mode`` decides)."""
     flat = _flatten(overrides)
-    keep = {k: v for k, v in flat.items() if k != "action.mode"
-            and any(k == p or (p.endswith(".") and k.startswith(p)) for p in INTERFACE_PREFIXES)}
+    keep = {
+        k: v
+        for k, v in flat.items()
+        if k != "action.mode"
+        and any(k == p or (p.endswith(".") and k.startswith(p)) for p in INTERFACE_PREFIXES)
+    }
     return keep, {k: v for k, v in flat.items() if k not in keep}
 
 
@@ -292,35 +331,49 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
     if isinstance(policy, PolicySpec):
         return policy
     if isinstance(policy, str) and policy in reference_policies():
-        return PolicySpec(label=policy, action_mode="residual", controller=policy,
-                          controller_overrides=ov)
+        return PolicySpec(
+            label=policy, action_mode="residual", controller=policy, controller_overrides=ov
+        )
     if isinstance(policy, str) and policy == ZERO_POLICY:
         return PolicySpec(label="zero", action_mode="torque")
     if isinstance(policy, (str, Path)) and str(policy).lower().endswith(".json"):
         data, act = read_policy_file(policy)
-        return PolicySpec(label=str(policy), action_mode="reference",
-                          controller=data["controller"], controller_overrides=ov,
-                          scenario_overrides=dict(data["scenario_overrides"]), act=act,
-                          training_config=_task_config(data))
+        return PolicySpec(
+            label=str(policy),
+            action_mode="reference",
+            controller=data["controller"],
+            controller_overrides=ov,
+            scenario_overrides=dict(data["scenario_overrides"]),
+            act=act,
+            training_config=_task_config(data),
+        )
     if isinstance(policy, (str, Path)):
         path = Path(policy)
         rllib = path.is_dir() and (path / "rllib_checkpoint.json").is_file()
         if not rllib and (path.suffix.lower() != ".zip" or not path.is_file()):
-            raise ValueError(f"policy must be one of {policy_names()}, the path of a saved "
-                             f"model (.zip) or an RLlib checkpoint folder; got {str(policy)!r}"
-                             + ("" if path.suffix.lower() != ".zip" else " (file not found)"))
+            raise ValueError(
+                f"policy must be one of {policy_names()}, the path of a saved "
+                f"model (.zip) or an RLlib checkpoint folder; got {str(policy)!r}"
+                + ("" if path.suffix.lower() != ".zip" else " (file not found)")
+            )
         meta = read_model_metadata(path)
         interface, ignored = split_model_overrides(meta["scenario_overrides"])
-        return PolicySpec(label=str(policy), action_mode=meta["action_mode"],
-                          controller=meta["controller"] if meta["action_mode"] != "torque" else None,
-                          controller_overrides={**meta["controller_overrides"], **ov},
-                          scenario_overrides=interface, ignored_overrides=ignored,
-                          act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta),
-                          training_config=_training_scenario(meta))
+        return PolicySpec(
+            label=str(policy),
+            action_mode=meta["action_mode"],
+            controller=meta["controller"] if meta["action_mode"] != "torque" else None,
+            controller_overrides={**meta["controller_overrides"], **ov},
+            scenario_overrides=interface,
+            ignored_overrides=ignored,
+            act=_load_rllib(path, meta) if rllib else _load_sb3(path, meta),
+            training_config=_training_scenario(meta),
+        )
     if all(hasattr(policy, a) for a in ("reset", "step", "funnel_violation")):
         return PolicySpec(label=type(policy).__name__, action_mode="residual", controller=policy)
-    raise ValueError(f"policy must be one of {policy_names()}, a saved model path (.zip) or an "
-                     f"InnerController; got {policy!r}")
+    raise ValueError(
+        f"policy must be one of {policy_names()}, a saved model path (.zip) or an "
+        f"InnerController; got {policy!r}"
+    )
 
 
 def _training_scenario(meta: Mapping[str, Any]) -> EnvConfig | None:
@@ -332,8 +385,9 @@ def _training_scenario(meta: Mapping[str, Any]) -> EnvConfig | None:
 
     try:
         cfg = resolve(meta["scenario"])
-        return cfg.replace(**{**_flatten(meta.get("scenario_overrides") or {}),
-                              "action.mode": meta["action_mode"]})
+        return cfg.replace(
+            **{**_flatten(meta.get("scenario_overrides") or {}), "action.mode": meta["action_mode"]}
+        )
     except (ValueError, TypeError, OSError):
         return None
 
@@ -347,8 +401,9 @@ def _task_config(data: Mapping[str, Any]) -> EnvConfig | None:
     if task is None:
         return None
     try:
-        return task.config(**{**dict(data.get("scenario_overrides") or {}),
-                              "action.mode": "reference"})
+        return task.config(
+            **{**dict(data.get("scenario_overrides") or {}), "action.mode": "reference"}
+        )
     except (ValueError, TypeError):
         return None
 
@@ -367,24 +422,26 @@ def policy_file_kind(path: str | Path) -> str | None:
     return kind if kind in POLICY_FILE_KINDS else None
 
 
-def read_policy_file(path: str | Path
-                     ) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
+def read_policy_file(path: str | Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
     """A policy file's checked contents and its actions, obs (B, F, n) -> (B, F, 2);
     ValueError naming the file (and the field) otherwise."""
     import importlib
 
     kind = policy_file_kind(path)
     if kind is None:
-        raise ValueError(f"policy file {str(path)!r} not found or not a "
-                         f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation calibrate "
-                         "writes them)")
+        raise ValueError(
+            f"policy file {str(path)!r} not found or not a "
+            f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation calibrate "
+            "writes them)"
+        )
     module = importlib.import_module(POLICY_FILE_KINDS[kind])
     data = module.read_policy_file(path)
     return data, module.policy_actions(data)
 
 
-def policy_config(spec: PolicySpec, config: EnvConfig,
-                  overrides: Mapping[str, Any] | None = None) -> EnvConfig:
+def policy_config(
+    spec: PolicySpec, config: EnvConfig, overrides: Mapping[str, Any] | None = None
+) -> EnvConfig:
     """The scenario as this policy runs it: sidecar overrides, the action mode, then the
     caller's overrides."""
     cfg = config
@@ -395,8 +452,10 @@ def policy_config(spec: PolicySpec, config: EnvConfig,
     if overrides:
         cfg = cfg.replace(**dict(overrides))
         if cfg.action.mode != spec.action_mode:
-            raise ValueError(f"overrides set action.mode = {cfg.action.mode!r} but policy "
-                             f"{spec.label!r} runs in {spec.action_mode!r} mode")
+            raise ValueError(
+                f"overrides set action.mode = {cfg.action.mode!r} but policy "
+                f"{spec.label!r} runs in {spec.action_mode!r} mode"
+            )
     return cfg
 
 
@@ -408,14 +467,28 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
     if isinstance(spec.controller, str) and spec.controller_overrides:
         from formation_env.core import controller_context
 
-        built = registry.make(spec.controller, controller_context(cfg),
-                              **spec.controller_overrides)
+        built = registry.make(spec.controller, controller_context(cfg), **spec.controller_overrides)
         return FormationSim(cfg, batch_size=batch, controller=built)
     return FormationSim(cfg, batch_size=batch, controller=spec.controller)
 
 
-__all__ = ["INTERFACE_PREFIXES", "POLICY_FILE_KINDS", "SIDECAR_KEYS", "ZERO_POLICY",
-           "PolicySpec", "check_controller_name", "make_policy", "make_sim", "policy_config",
-           "policy_file_kind", "policy_names", "read_model_metadata", "read_policy_file",
-           "reference_policies", "sidecar_path", "split_model_overrides", "vecnormalize_path"]
+__all__ = [
+    "INTERFACE_PREFIXES",
+    "POLICY_FILE_KINDS",
+    "SIDECAR_KEYS",
+    "ZERO_POLICY",
+    "PolicySpec",
+    "check_controller_name",
+    "make_policy",
+    "make_sim",
+    "policy_config",
+    "policy_file_kind",
+    "policy_names",
+    "read_model_metadata",
+    "read_policy_file",
+    "reference_policies",
+    "sidecar_path",
+    "split_model_overrides",
+    "vecnormalize_path",
+]
 # POLICY_NAMES and REFERENCE_POLICIES: module __getattr__ above (read when asked)

@@ -45,8 +45,9 @@ Time units: a *timestep* is one follower's env step (SB3's ``num_timesteps``); a
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,9 @@ DEFAULTS: dict[str, Any] = {
 _FREE_MAPPINGS = {"env.scenario_overrides", "policy.net_arch"}  # copied as given
 
 
-def _merge_checked(base: Mapping[str, Any], new: Mapping[str, Any], path: str = "") -> dict[str, Any]:
+def _merge_checked(
+    base: Mapping[str, Any], new: Mapping[str, Any], path: str = ""
+) -> dict[str, Any]:
     out = copy.deepcopy(dict(base))
     for key, val in new.items():
         where = f"{path}.{key}" if path else key
@@ -131,8 +134,10 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
         if mode != "reference":
             raise ValueError(f"env.base_policy needs env.action_mode 'reference'; got {mode!r}")
         if env["controller"] != env["base_policy"]["controller"]:
-            raise ValueError(f"env.controller {env['controller']!r} differs from the base "
-                             f"policy's {env['base_policy']['controller']!r}")
+            raise ValueError(
+                f"env.controller {env['controller']!r} differs from the base "
+                f"policy's {env['base_policy']['controller']!r}"
+            )
         base_policy.interface_overrides(env["base_policy"], env["scenario_overrides"])
     return cfg
 
@@ -161,11 +166,16 @@ def scenario_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The evaluation sidecar ``<model>.json`` (read by :func:`training.policies.read_model_metadata`)."""
+    """The evaluation sidecar ``<model>.json`` (read by
+    :func:`training.policies.read_model_metadata`)."""
     env = cfg["env"]
     overrides = {k: v for k, v in scenario_overrides(cfg).items() if k != "action.mode"}
-    out = {"action_mode": env["action_mode"], "controller": controller_of(cfg),
-           "scenario": env["scenario"], "scenario_overrides": overrides}
+    out = {
+        "action_mode": env["action_mode"],
+        "controller": controller_of(cfg),
+        "scenario": env["scenario"],
+        "scenario_overrides": overrides,
+    }
     if env.get("base_policy") is not None:
         out["base_policy"] = copy.deepcopy(env["base_policy"])
     return out
@@ -176,9 +186,13 @@ def make_vec_env(cfg: Mapping[str, Any]):
     ``num_envs`` formations x F followers (no Python loop over environments), wrapped in
     ``VecNormalize(norm_obs=False)`` when ``normalize.reward``."""
     env_cfg = cfg["env"]
-    venv = TrainingVecEnv(env_cfg["scenario"], num_envs=int(env_cfg["num_envs"]),
-                          controller=controller_of(cfg), seed=int(env_cfg["seed"]),
-                          **scenario_overrides(cfg))
+    venv = TrainingVecEnv(
+        env_cfg["scenario"],
+        num_envs=int(env_cfg["num_envs"]),
+        controller=controller_of(cfg),
+        seed=int(env_cfg["seed"]),
+        **scenario_overrides(cfg),
+    )
     venv = base_policy.wrap(venv, env_cfg.get("base_policy"))
     if cfg["normalize"]["reward"]:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -218,8 +232,11 @@ class TrainingVecEnv(FormationSB3VecEnv):
         from formation_env.state_io import sim_state
 
         meta, arrays = sim_state(self.sim)
-        arrays = {**arrays, "episode_returns": self.episode_returns.copy(),
-                  "episode_lengths": self.episode_lengths.copy()}
+        arrays = {
+            **arrays,
+            "episode_returns": self.episode_returns.copy(),
+            "episode_lengths": self.episode_lengths.copy(),
+        }
         return {"sim": meta, "base_seed": self._base_seed, "next_seed": self._next_seed}, arrays
 
     def set_state(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
@@ -250,17 +267,37 @@ def make_model(cfg: Mapping[str, Any], env, tensorboard_log: str | None = None):
     torch.set_num_threads(int(cfg["train"]["torch_threads"]))
     pol = cfg["policy"]
     act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pol["activation_fn"]]
-    policy_kwargs = {"net_arch": copy.deepcopy(pol["net_arch"]), "activation_fn": act,
-                     "log_std_init": float(pol["log_std_init"]),
-                     "ortho_init": bool(pol["ortho_init"])}
-    model = PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=int(cfg["seed"]),
-                device=cfg["train"]["device"], tensorboard_log=tensorboard_log, verbose=0,
-                **copy.deepcopy(dict(cfg["ppo"])))
+    policy_kwargs = {
+        "net_arch": copy.deepcopy(pol["net_arch"]),
+        "activation_fn": act,
+        "log_std_init": float(pol["log_std_init"]),
+        "ortho_init": bool(pol["ortho_init"]),
+    }
+    model = PPO(
+        "MlpPolicy",
+        env,
+        policy_kwargs=policy_kwargs,
+        seed=int(cfg["seed"]),
+        device=cfg["train"]["device"],
+        tensorboard_log=tensorboard_log,
+        verbose=0,
+        **copy.deepcopy(dict(cfg["ppo"])),
+    )
     if pol["zero_init_action_mean"]:
         zero_action_mean(model)
     return model
 
 
-__all__ = ["DEFAULTS", "TrainingVecEnv", "base_env", "controller_of", "load_run_config",
-           "make_model", "make_vec_env", "resolve_run_config", "scenario_overrides",
-           "sidecar", "zero_action_mean"]
+__all__ = [
+    "DEFAULTS",
+    "TrainingVecEnv",
+    "base_env",
+    "controller_of",
+    "load_run_config",
+    "make_model",
+    "make_vec_env",
+    "resolve_run_config",
+    "scenario_overrides",
+    "sidecar",
+    "zero_action_mean",
+]

@@ -12,12 +12,18 @@ from pathlib import Path
 _HERE = Path(__file__).resolve().parent
 
 
-def _git(args: list[str], where: str | Path | None, timeout: float
-         ) -> subprocess.CompletedProcess[str] | None:
+def _git(
+    args: list[str], where: str | Path | None, timeout: float
+) -> subprocess.CompletedProcess[str] | None:
     """``git ARGS`` run in ``where`` (this package by default); None when git cannot run."""
     try:
-        return subprocess.run(["git", *args], cwd=Path(where) if where is not None else _HERE,
-                              capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            ["git", *args],
+            cwd=Path(where) if where is not None else _HERE,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
 
@@ -30,8 +36,9 @@ def git_head(where: str | Path | None = None, timeout: float = 10) -> str | None
     return out.stdout.strip() or None
 
 
-def git_dirty(where: str | Path | None = None, untracked: bool = True,
-              timeout: float = 10) -> bool | None:
+def git_dirty(
+    where: str | Path | None = None, untracked: bool = True, timeout: float = 10
+) -> bool | None:
     """True when the checkout holding ``where`` differs from HEAD: a tracked file changed,
     or (``untracked``) a file git does not track yet; False outside a checkout; None when
     git cannot run."""
@@ -53,8 +60,9 @@ class DirtyTreeError(RuntimeError):
     """Published results were asked for from a checkout with uncommitted changes."""
 
 
-def require_clean_tree(what: str, allow_dirty: bool = False,
-                       where: str | Path | None = None) -> str | None:
+def require_clean_tree(
+    what: str, allow_dirty: bool = False, where: str | Path | None = None
+) -> str | None:
     """The commit that ``what`` (e.g. "the suite's tables") will be published from.
 
     Published results come from committed code only: in a git checkout with a modified
@@ -67,9 +75,11 @@ def require_clean_tree(what: str, allow_dirty: bool = False,
         return None
     dirty = git_dirty(where, untracked=True)
     if dirty and not allow_dirty:
-        raise DirtyTreeError(f"refusing to write {what} from a checkout with uncommitted "
-                             "changes (see git status): commit them first, or pass "
-                             "--allow-dirty to write results marked '-dirty'")
+        raise DirtyTreeError(
+            f"refusing to write {what} from a checkout with uncommitted "
+            "changes (see git status): commit them first, or pass "
+            "--allow-dirty to write results marked '-dirty'"
+        )
     return head + ("-dirty" if dirty else "")
 
 

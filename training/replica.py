@@ -30,9 +30,9 @@ Two ways to copy (``method``), which give the same state:
 Which arrays carry the batch axis is found once, from probes of batch 2 and 3 (built like
 the planning simulator: reset and stepped once with the zero action, since some controller
 arrays exist only once it has stepped): an array whose leading length follows the batch
-size is batched; nothing is guessed from a shape that happens to equal B. An array of the source the probes did not
-have is refused (raises), never copied blindly. ``reward.relative`` (a twin simulator) is
-supported by ``"state_io"`` only.
+size is batched; nothing is guessed from a shape that happens to equal B. An array of the
+source the probes did not have is refused (raises), never copied blindly.
+``reward.relative`` (a twin simulator) is supported by ``"state_io"`` only.
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ import copy
 import dataclasses
 import functools
 import types
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -50,8 +51,14 @@ from formation_env.state_io import restore_sim_state, sim_state
 
 METHODS = ("walk", "state_io")
 Visit = Callable[[str, np.ndarray], np.ndarray]
-_CODE = (type, types.FunctionType, types.BuiltinFunctionType, types.MethodType,
-         types.ModuleType, functools.partial)
+_CODE = (
+    type,
+    types.FunctionType,
+    types.BuiltinFunctionType,
+    types.MethodType,
+    types.ModuleType,
+    functools.partial,
+)
 
 
 @dataclasses.dataclass
@@ -81,8 +88,10 @@ def walk(obj: Any, name: str, visit: Visit) -> Any:
     if obj is None or isinstance(obj, (bool, int, float, str, np.generic)):
         return obj
     if isinstance(obj, (np.random.Generator, np.random.BitGenerator, np.random.RandomState)):
-        raise ValueError(f"replica: {name} is a random generator; the controller must draw "
-                         "its randomness from counter-based streams to be replicated")
+        raise ValueError(
+            f"replica: {name} is a random generator; the controller must draw "
+            "its randomness from counter-based streams to be replicated"
+        )
     if isinstance(obj, dict):
         return {k: walk(v, f"{name}.{k}", visit) for k, v in obj.items()}
     if isinstance(obj, list):
@@ -112,7 +121,7 @@ def _shapes(sim: FormationSim, method: str) -> dict[str, tuple[int, ...]]:
         shapes[path] = arr.shape
         return arr
 
-    for part, obj in zip(("state", "controller", "sensing"), _objects(sim)):
+    for part, obj in zip(("state", "controller", "sensing"), _objects(sim), strict=True):
         walk(obj, part, record)
     return shapes
 
@@ -130,8 +139,9 @@ def planning_sim(source: FormationSim, size: int, controller: Any = None) -> For
     return sim
 
 
-def batched_keys(source: FormationSim, controller: Any = None, method: str = "walk"
-                 ) -> tuple[frozenset[str], frozenset[str]]:
+def batched_keys(
+    source: FormationSim, controller: Any = None, method: str = "walk"
+) -> tuple[frozenset[str], frozenset[str]]:
     """(batched, unbatched) array paths of the evolving state (as ``method`` names them),
     from warmed probes (:func:`planning_sim`) of batch 2 and 3, taken after their warm-up
     step and again after one more zero step."""
@@ -143,10 +153,13 @@ def batched_keys(source: FormationSim, controller: Any = None, method: str = "wa
         shapes[i].update(_shapes(probe, method))
     two, three = shapes
     if set(two) != set(three):
-        raise ValueError("replica: the state's arrays depend on the batch size "
-                         f"({sorted(set(two) ^ set(three))})")
-    batched = frozenset(k for k in two if len(two[k]) >= 1 and two[k][0] == 2
-                        and three[k] == (3,) + two[k][1:])
+        raise ValueError(
+            "replica: the state's arrays depend on the batch size "
+            f"({sorted(set(two) ^ set(three))})"
+        )
+    batched = frozenset(
+        k for k in two if len(two[k]) >= 1 and two[k][0] == 2 and three[k] == (3,) + two[k][1:]
+    )
     return batched, frozenset(two) - batched
 
 
@@ -165,15 +178,15 @@ class Replicator:
         keys: paths of the batched state arrays; ``unbatched``: the others (copied).
     """
 
-    def __init__(self, source: FormationSim, size: int, controller: Any = None,
-                 method: str = "walk") -> None:
+    def __init__(
+        self, source: FormationSim, size: int, controller: Any = None, method: str = "walk"
+    ) -> None:
         if not isinstance(size, (int, np.integer)) or size < 1:
             raise ValueError(f"replica: size must be an integer >= 1; got {size!r}")
         if method not in METHODS:
             raise ValueError(f"replica: method must be one of {METHODS}; got {method!r}")
         if method == "walk" and source.twin is not None:
-            raise ValueError("replica: reward.relative (a twin simulator) needs "
-                             "method='state_io'")
+            raise ValueError("replica: reward.relative (a twin simulator) needs method='state_io'")
         self.source = source
         self.size = int(size)
         self.method = method
@@ -184,8 +197,9 @@ class Replicator:
         b = self.source.batch_size
         index = np.broadcast_to(np.asarray(source_index, dtype=np.int64), (self.size,))
         if index.min() < 0 or index.max() >= b:
-            raise ValueError(f"replica: source indices must be in [0, {b}); got "
-                             f"{index.min()}..{index.max()}")
+            raise ValueError(
+                f"replica: source indices must be in [0, {b}); got {index.min()}..{index.max()}"
+            )
         return np.ascontiguousarray(index)
 
     def _take(self, index: np.ndarray) -> Visit:
@@ -198,8 +212,11 @@ class Replicator:
                 return np.ascontiguousarray(arr[index])
             if path in self.unbatched:
                 return arr.copy()
-            raise ValueError(f"replica: the source's state has an array {path!r} the probes "
-                             "did not (another controller?)")
+            raise ValueError(
+                f"replica: the source's state has an array {path!r} the probes "
+                "did not (another controller?)"
+            )
+
         return take
 
     def snapshot(self, source_index: Any) -> Snapshot:
@@ -209,8 +226,12 @@ class Replicator:
         index = self._index(source_index)
         take = self._take(index)
         if self.method == "walk":
-            objects = tuple(walk(obj, part, take) for part, obj in
-                            zip(("state", "controller", "sensing"), _objects(self.source)))
+            objects = tuple(
+                walk(obj, part, take)
+                for part, obj in zip(
+                    ("state", "controller", "sensing"), _objects(self.source), strict=True
+                )
+            )
             return Snapshot("walk", objects=(objects[0], objects[1], objects[2]))
         meta, arrays = sim_state(self.source)
         out = {key: take(key, arr) for key, arr in arrays.items()}
@@ -232,11 +253,14 @@ class Replicator:
         def fresh(path: str, arr: np.ndarray) -> np.ndarray:
             return arr.copy()
 
-        state, controller, sensing = (walk(obj, part, fresh) for part, obj in
-                                      zip(("state", "controller", "sensing"), snapshot.objects))
+        state, controller, sensing = (
+            walk(obj, part, fresh)
+            for part, obj in zip(("state", "controller", "sensing"), snapshot.objects, strict=True)
+        )
         if state.followers.shape[0] != self.size:
-            raise ValueError(f"replica: snapshot of batch {state.followers.shape[0]}, "
-                             f"simulator {self.size}")
+            raise ValueError(
+                f"replica: snapshot of batch {state.followers.shape[0]}, simulator {self.size}"
+            )
         sim.state, sim.controller, sim.last_sensing = state, controller, sensing
         sim.resets += 1  # its per-episode caches are rebuilt for the new episode arrays
 

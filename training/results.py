@@ -12,8 +12,9 @@ from __future__ import annotations
 import os
 import shlex
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +23,9 @@ from training.jsonio import jsonable
 from training.provenance import git_commit
 
 
-def results_document(results: Sequence[Mapping[str, Any]], config: EnvConfig,
-                     command: str | None = None) -> dict[str, Any]:
+def results_document(
+    results: Sequence[Mapping[str, Any]], config: EnvConfig, command: str | None = None
+) -> dict[str, Any]:
     """The results file: ``{"results", "version", "git_commit", "config", "command"}``
     (``record`` entries dropped; numbers made JSON-safe, non-finite -> null)."""
     from formation_env import __version__
@@ -34,8 +36,9 @@ def results_document(results: Sequence[Mapping[str, Any]], config: EnvConfig,
         "version": __version__,
         "git_commit": git_commit(),
         "config": to_dict(config),
-        "command": command if command is not None else shlex.join(
-            [os.path.basename(sys.argv[0]), *sys.argv[1:]]),
+        "command": command
+        if command is not None
+        else shlex.join([os.path.basename(sys.argv[0]), *sys.argv[1:]]),
     }
     return jsonable(doc)
 

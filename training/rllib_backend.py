@@ -8,12 +8,15 @@ new API stack (RLModule, Learner, EnvRunner). Rollout workers (``num_env_runners
 Ray actors, so the same run scales from this machine to a cluster (``--address``). The SB3
 path (``formation train`` without ``--backend``) stays the default for one machine.
 
-Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are errors)::
+Run config (YAML; every key checked against :data:`DEFAULTS`, unknown keys are errors;
+:mod:`training.rllib_config`)::
 
     name: rllib_tiny
-    seed: 1000000            # RLlib's seed: torch, numpy, and env runner k's first episode (seed + k);
-                             # later episodes draw their seeds from that env's generator
-    env:      {scenario, scenario_overrides, action_mode (residual | reference | torque), controller}
+    seed: 1000000            # RLlib's seed: torch, numpy, and env runner k's first
+                             # episode (seed + k); later episodes draw their seeds from
+                             # that env's generator
+    env:      {scenario, scenario_overrides,
+               action_mode (residual | reference | torque), controller}
     resources:
       num_cpus: 2            # CPUs of a started local Ray instance (ignored with --address)
       num_env_runners: 0     # rollout actors; 0 samples in the driver process
@@ -60,13 +63,14 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from formation_env.config import ACTION_MODES
 from training.jsonio import dump_json, finite_or_none
+from training.rllib_config import DEFAULTS, env_overrides, load_config, resolve_config, sidecar
 
 POLICY_ID = "shared_follower"
 """The one RLModule every follower agent maps to."""
@@ -74,121 +78,6 @@ ENV_NAME = "formation_parallel_v0"
 CHECKPOINT_DIR = "checkpoint"
 MODULE_SUBPATH = ("learner_group", "learner", "rl_module")
 """Where an algorithm checkpoint keeps its RLModules (``<checkpoint>/<...>/<module id>``)."""
-
-DEFAULTS: dict[str, Any] = {
-    "name": "rllib",
-    "seed": 1_000_000,
-    "env": {"scenario": "default", "scenario_overrides": {}, "action_mode": "residual",
-            "controller": "ppc"},
-    "resources": {"num_cpus": 2, "num_env_runners": 0, "num_envs_per_env_runner": 1,
-                  "num_cpus_per_env_runner": 1, "torch_threads": 1},
-    "ppo": {"train_batch_size_per_learner": 4000, "minibatch_size": 500, "num_epochs": 5,
-            "lr": 3.0e-4, "gamma": 0.99, "lambda_": 0.95, "clip_param": 0.2,
-            "entropy_coeff": 0.0, "vf_loss_coeff": 0.5, "grad_clip": 0.5},
-    "model": {"fcnet_hiddens": [64, 64], "fcnet_activation": "tanh", "vf_share_layers": False},
-    "train": {"iterations": 10, "checkpoint_every": 1, "rollout_fragment_length": "auto",
-              "sample_timeout_s": 600.0},
-    "init": {"zero_action_mean": True},
-}
-_FREE = {"env.scenario_overrides", "ppo", "model"}  # keys checked by RLlib itself
-
-
-# --------------------------------------------------------------------------- config
-def _merge(base: Mapping[str, Any], new: Mapping[str, Any], path: str = "") -> dict[str, Any]:
-    out = copy.deepcopy(dict(base))
-    for key, val in new.items():
-        where = f"{path}.{key}" if path else key
-        if key not in base and path not in _FREE:
-            raise ValueError(f"rllib run config: unknown key {where!r}; allowed: {sorted(base)}")
-        if isinstance(base.get(key), Mapping) and where not in _FREE:
-            if not isinstance(val, Mapping):
-                raise ValueError(f"rllib run config: {where} must be a mapping; got {val!r}")
-            out[key] = _merge(base[key], val, where)
-        elif where in _FREE:
-            if not isinstance(val, Mapping):
-                raise ValueError(f"rllib run config: {where} must be a mapping; got {val!r}")
-            out[key] = {**copy.deepcopy(dict(base.get(key) or {})), **copy.deepcopy(dict(val))}
-        else:
-            out[key] = copy.deepcopy(val)
-    return out
-
-
-def resolve_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Defaults + ``data``, every key checked, values validated; a fresh plain dict."""
-    from formation_env.presets import resolve
-    from formation_env.validation import check
-
-    cfg = _merge(DEFAULTS, data or {})
-    env = cfg["env"]
-    check(env["action_mode"] in ACTION_MODES, "env.action_mode",
-          f"one of {ACTION_MODES}", env["action_mode"])
-    if env["action_mode"] != "torque":  # any registered controller, plug-ins included
-        from training.policies import check_controller_name
-
-        check_controller_name(env["controller"], "env.controller")
-    resolve(env["scenario"]).replace(**_env_overrides(cfg))  # a bad override fails here
-    res, train = cfg["resources"], cfg["train"]
-    for key, low in (("num_cpus", 1), ("num_env_runners", 0), ("num_envs_per_env_runner", 1),
-                     ("torch_threads", 1)):
-        check(isinstance(res[key], int) and res[key] >= low, f"resources.{key}",
-              f"an integer >= {low}", res[key])
-    check(isinstance(cfg["init"]["zero_action_mean"], bool), "init.zero_action_mean",
-          "true or false", cfg["init"]["zero_action_mean"])
-    for key in ("iterations", "checkpoint_every"):
-        check(isinstance(train[key], int) and train[key] >= 1, f"train.{key}",
-              "an integer >= 1", train[key])
-    timeout = train["sample_timeout_s"]
-    check(isinstance(timeout, (int, float)) and not isinstance(timeout, bool) and timeout > 0,
-          "train.sample_timeout_s", "a number of seconds > 0", timeout)
-    check(isinstance(cfg["seed"], int) and cfg["seed"] >= 0, "seed", "an integer >= 0",
-          cfg["seed"])
-    _check_rllib_keys(cfg)
-    return cfg
-
-
-def _check_rllib_keys(cfg: Mapping[str, Any]) -> None:
-    """``ppo`` keys must be arguments of ``PPOConfig.training`` and ``model`` keys fields of
-    RLlib's ``DefaultModelConfig`` (RLlib would ignore a misspelled model key)."""
-    import dataclasses
-    import inspect
-
-    from ray.rllib.algorithms.algorithm_config import AlgorithmConfig
-    from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-
-    allowed = {n for f in (PPOConfig.training, AlgorithmConfig.training)
-               for n in inspect.signature(f).parameters} - {"self", "kwargs"}
-    fields = {f.name for f in dataclasses.fields(DefaultModelConfig)}
-    for section, names in (("ppo", allowed), ("model", fields)):
-        unknown = sorted(set(cfg[section]) - names)
-        if unknown:
-            raise ValueError(f"rllib run config: unknown key(s) {unknown} in {section}; "
-                             f"allowed: {sorted(names)}")
-
-
-def load_config(path: str | Path) -> dict[str, Any]:
-    """Read a YAML run config and resolve it against :data:`DEFAULTS`."""
-    from formation_env import yamlio
-
-    data = yamlio.load_file(path) or {}  # names the file; limits, no duplicate keys
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a run config must be a mapping")
-    return resolve_config(data)
-
-
-def _env_overrides(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    env = cfg["env"]
-    return {**dict(env["scenario_overrides"]), "action.mode": env["action_mode"]}
-
-
-def sidecar(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The evaluation sidecar ``checkpoint.json`` (keys of
-    :func:`training.evaluate.read_model_metadata`)."""
-    env = cfg["env"]
-    residual = env["action_mode"] != "torque"  # an inner loop runs
-    overrides = {k: v for k, v in dict(env["scenario_overrides"]).items() if k != "action.mode"}
-    return {"action_mode": env["action_mode"], "controller": env["controller"] if residual else None,
-            "scenario": env["scenario"], "scenario_overrides": overrides, "deterministic": True}
 
 
 # --------------------------------------------------------------------------- RLlib
@@ -200,8 +89,9 @@ def make_env(cfg: Mapping[str, Any]):
 
     env = cfg["env"]
     controller = env["controller"] if env["action_mode"] != "torque" else None
-    return ParallelPettingZooEnv(FormationParallelEnv(env["scenario"], controller=controller,
-                                                      **_env_overrides(cfg)))
+    return ParallelPettingZooEnv(
+        FormationParallelEnv(env["scenario"], controller=controller, **env_overrides(cfg))
+    )
 
 
 def _map_to_shared(agent_id: Any, *args: Any, **kwargs: Any) -> str:
@@ -222,15 +112,22 @@ def algorithm_config(cfg: Mapping[str, Any]):
         PPOConfig()
         .environment(ENV_NAME)
         .framework("torch")
-        .env_runners(num_env_runners=res["num_env_runners"],
-                     num_envs_per_env_runner=res["num_envs_per_env_runner"],
-                     num_cpus_per_env_runner=res["num_cpus_per_env_runner"],
-                     rollout_fragment_length=train["rollout_fragment_length"],
-                     sample_timeout_s=float(train["sample_timeout_s"]))
+        .env_runners(
+            num_env_runners=res["num_env_runners"],
+            num_envs_per_env_runner=res["num_envs_per_env_runner"],
+            num_cpus_per_env_runner=res["num_cpus_per_env_runner"],
+            rollout_fragment_length=train["rollout_fragment_length"],
+            sample_timeout_s=float(train["sample_timeout_s"]),
+        )
         .learners(num_learners=0)
         .multi_agent(policies={POLICY_ID}, policy_mapping_fn=_map_to_shared)
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
-            POLICY_ID: RLModuleSpec(model_config=copy.deepcopy(dict(cfg["model"])))}))
+        .rl_module(
+            rl_module_spec=MultiRLModuleSpec(
+                rl_module_specs={
+                    POLICY_ID: RLModuleSpec(model_config=copy.deepcopy(dict(cfg["model"])))
+                }
+            )
+        )
         .training(**copy.deepcopy(dict(cfg["ppo"])))
         .debugging(seed=int(cfg["seed"]))
     )
@@ -251,8 +148,9 @@ def zero_action_mean(algo: Any) -> None:
             last.bias[:n].zero_()
 
     algo.learner_group.foreach_learner(zero)
-    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
-                                       inference_only=True)
+    algo.env_runner_group.sync_weights(
+        from_worker_or_learner_group=algo.learner_group, inference_only=True
+    )
 
 
 def _connect(address: str | None, num_cpus: int) -> None:
@@ -302,20 +200,29 @@ def save_checkpoint(algo: Any, out: Path, cfg: Mapping[str, Any]) -> Path:
 def _iteration_record(result: Mapping[str, Any], seconds: float) -> dict[str, Any]:
     runners = result.get("env_runners", {}) or {}
     num = finite_or_none
-    return {"iteration": int(result.get("training_iteration", 0)),
-            "env_steps": num(result.get("num_env_steps_sampled_lifetime",
-                                        runners.get("num_env_steps_sampled_lifetime"))),
-            "agent_steps": num(sum((runners.get("num_agent_steps_sampled_lifetime")
-                                    or {}).values())),
-            # summed over the followers, as RLlib reports a multi-agent episode's return
-            "episode_return_mean": num(runners.get("episode_return_mean")),
-            "episode_len_mean": num(runners.get("episode_len_mean")),
-            "seconds": round(seconds, 3)}
+    return {
+        "iteration": int(result.get("training_iteration", 0)),
+        "env_steps": num(
+            result.get(
+                "num_env_steps_sampled_lifetime", runners.get("num_env_steps_sampled_lifetime")
+            )
+        ),
+        "agent_steps": num(sum((runners.get("num_agent_steps_sampled_lifetime") or {}).values())),
+        # summed over the followers, as RLlib reports a multi-agent episode's return
+        "episode_return_mean": num(runners.get("episode_return_mean")),
+        "episode_len_mean": num(runners.get("episode_len_mean")),
+        "seconds": round(seconds, 3),
+    }
 
 
-def train(cfg: Mapping[str, Any], out: str | Path, iterations: int | None = None,
-          resume: bool = False, address: str | None = None,
-          session: dict[str, Any] | None = None) -> Path:
+def train(
+    cfg: Mapping[str, Any],
+    out: str | Path,
+    iterations: int | None = None,
+    resume: bool = False,
+    address: str | None = None,
+    session: dict[str, Any] | None = None,
+) -> Path:
     """Train to ``iterations`` (default the config's) and return the checkpoint folder.
 
     ``session`` (optional) is kept up to date for an interruption's report: ``target``,
@@ -356,9 +263,12 @@ def train(cfg: Mapping[str, Any], out: str | Path, iterations: int | None = None
                 with open(out / "progress.jsonl", "a") as fh:
                     fh.write(json.dumps(rec) + "\n")
                 state["iteration"] = algo.iteration
-            print(f"formation train (rllib): iteration {rec['iteration']}/{target}, "
-                  f"{rec['env_steps']} env steps, mean return {rec['episode_return_mean']}, "
-                  f"{rec['seconds']:.1f} s", flush=True)
+            print(
+                f"formation train (rllib): iteration {rec['iteration']}/{target}, "
+                f"{rec['env_steps']} env steps, mean return {rec['episode_return_mean']}, "
+                f"{rec['seconds']:.1f} s",
+                flush=True,
+            )
             if algo.iteration - saved >= every:
                 with interrupts.deferred():  # the checkpoint and its record: both or neither
                     save_checkpoint(algo, out, cfg)
@@ -386,13 +296,19 @@ def _run_info(argv: list[str]) -> dict[str, Any]:
     import formation_env
     from training.provenance import git_commit
 
-    return {"backend": "rllib", "formation_env": formation_env.__version__,
-            "ray": ray.__version__, "torch": torch.__version__,
-            "gymnasium": gymnasium.__version__, "numpy": np.__version__,
-            "python": platform.python_version(), "cpu_count": os.cpu_count(),
-            "git_commit": git_commit(), "command": ["formation", "train", "--backend", "rllib",
-                                                    *argv],
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return {
+        "backend": "rllib",
+        "formation_env": formation_env.__version__,
+        "ray": ray.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "git_commit": git_commit(),
+        "command": ["formation", "train", "--backend", "rllib", *argv],
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -401,8 +317,7 @@ def is_checkpoint(path: str | Path) -> bool:
     return (Path(path) / "rllib_checkpoint.json").is_file()
 
 
-def load_policy(path: str | Path, deterministic: bool = True
-                ) -> Callable[[np.ndarray], np.ndarray]:
+def load_policy(path: str | Path, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
     """The shared follower policy of a checkpoint: observations (B, F, obs) float32 ->
     actions (B, F, 2) in [-1, 1]. Deterministic: the action distribution's mode (the
     Gaussian mean); otherwise a sample (from torch's global generator)."""
@@ -412,8 +327,10 @@ def load_policy(path: str | Path, deterministic: bool = True
 
     folder = Path(path).joinpath(*MODULE_SUBPATH, POLICY_ID)
     if not folder.is_dir():
-        raise ValueError(f"{path}: no RLModule {POLICY_ID!r} under {'/'.join(MODULE_SUBPATH)} "
-                         "(not a checkpoint of `formation train --backend rllib`?)")
+        raise ValueError(
+            f"{path}: no RLModule {POLICY_ID!r} under {'/'.join(MODULE_SUBPATH)} "
+            "(not a checkpoint of `formation train --backend rllib`?)"
+        )
     module = RLModule.from_checkpoint(str(folder.resolve()))
     dist_cls = module.get_inference_action_dist_cls()
 
@@ -431,19 +348,34 @@ def load_policy(path: str | Path, deterministic: bool = True
 
 # --------------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="formation train --backend rllib",
-                                description="Multi-agent PPO (one policy shared by the "
-                                            "followers) on RLlib; see docs/scaleout.md.")
-    p.add_argument("--config", help="run config YAML (training/configs/rllib_*.yaml); with "
-                   "--resume optional (the recorded copy in --out is used)")
+    p = argparse.ArgumentParser(
+        prog="formation train --backend rllib",
+        description="Multi-agent PPO (one policy shared by the "
+        "followers) on RLlib; see docs/scaleout.md.",
+    )
+    p.add_argument(
+        "--config",
+        help="run config YAML (training/configs/rllib_*.yaml); with "
+        "--resume optional (the recorded copy in --out is used)",
+    )
     p.add_argument("--out", default=None, help="output folder (default runs/<name>)")
-    p.add_argument("--iterations", type=int, default=None,
-                   help="total training iterations to reach (default: train.iterations)")
-    p.add_argument("--resume", action="store_true",
-                   help="restore --out/checkpoint and train on to --iterations")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster to join (auto, HOST:PORT, ray://HOST:10001); default: a "
-                        "local instance with resources.num_cpus")
+    p.add_argument(
+        "--iterations",
+        type=int,
+        default=None,
+        help="total training iterations to reach (default: train.iterations)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="restore --out/checkpoint and train on to --iterations",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join (auto, HOST:PORT, ray://HOST:10001); default: a "
+        "local instance with resources.num_cpus",
+    )
     p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)
     return p
 
@@ -475,19 +407,27 @@ def _interrupted(exc: BaseException, session: Mapping[str, Any]) -> str:
     if out is None or "iteration" not in session:
         return f"{head} before training started"
     ckpt = out / CHECKPOINT_DIR
-    held = (f"{ckpt} holds iteration {session['saved']}" if session.get("saved") is not None
-            and is_checkpoint(ckpt) else "no checkpoint was written yet")
-    return (f"{head} after iteration {session['iteration']} of {session['target']}; {held}"
-            + (f"; continue: formation train --backend rllib --resume --out {out} "
-               f"--iterations {session['target']}" if is_checkpoint(ckpt) else ""))
+    held = (
+        f"{ckpt} holds iteration {session['saved']}"
+        if session.get("saved") is not None and is_checkpoint(ckpt)
+        else "no checkpoint was written yet"
+    )
+    return f"{head} after iteration {session['iteration']} of {session['target']}; {held}" + (
+        f"; continue: formation train --backend rllib --resume --out {out} "
+        f"--iterations {session['target']}"
+        if is_checkpoint(ckpt)
+        else ""
+    )
 
 
 def _main(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) -> int:
     try:
         import ray  # noqa: F401
     except ImportError:
-        print("formation train --backend rllib: needs Ray: pip install 'formation-env[ray]'",
-              file=sys.stderr)
+        print(
+            "formation train --backend rllib: needs Ray: pip install 'formation-env[ray]'",
+            file=sys.stderr,
+        )
         return 2
     import yaml
 
@@ -500,26 +440,60 @@ def _main(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) ->
         if not (out / CHECKPOINT_DIR).exists() or not recorded.exists():
             raise SystemExit(f"formation train --resume: no checkpoint in {out}")
         cfg = resolve_config(yaml.safe_load(recorded.read_text()))
-        if given is not None and {k: v for k, v in given.items() if k != "train"} != \
-                {k: v for k, v in cfg.items() if k != "train"}:
-            raise SystemExit("formation train --resume: --config differs from the recorded "
-                             f"{recorded} (other than train.*)")
+        if given is not None and {k: v for k, v in given.items() if k != "train"} != {
+            k: v for k, v in cfg.items() if k != "train"
+        }:
+            raise SystemExit(
+                "formation train --resume: --config differs from the recorded "
+                f"{recorded} (other than train.*)"
+            )
     else:
         assert given is not None
         cfg = given
         if (out / CHECKPOINT_DIR).exists():
-            raise SystemExit(f"formation train: {out} already holds a run; use --resume or "
-                             "another --out")
+            raise SystemExit(
+                f"formation train: {out} already holds a run; use --resume or another --out"
+            )
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         dump_json(_run_info(argv), out / "run_info.json")
     session["out"] = out
     t0 = time.perf_counter()
-    ckpt = train(cfg, out, iterations=args.iterations, resume=args.resume,
-                 address=args.address, session=session)
-    print(f"formation train (rllib): done in {time.perf_counter() - t0:.1f} s; checkpoint "
-          f"{ckpt} (evaluate: formation eval --policy {ckpt} --scenario ...)", flush=True)
+    ckpt = train(
+        cfg,
+        out,
+        iterations=args.iterations,
+        resume=args.resume,
+        address=args.address,
+        session=session,
+    )
+    print(
+        f"formation train (rllib): done in {time.perf_counter() - t0:.1f} s; checkpoint "
+        f"{ckpt} (evaluate: formation eval --policy {ckpt} --scenario ...)",
+        flush=True,
+    )
     return 0
+
+
+__all__ = [
+    "CHECKPOINT_DIR",
+    "DEFAULTS",
+    "ENV_NAME",
+    "MODULE_SUBPATH",
+    "POLICY_ID",
+    "algorithm_config",
+    "build_parser",
+    "is_checkpoint",
+    "load_config",
+    "load_policy",
+    "main",
+    "make_env",
+    "resolve_config",
+    "save_checkpoint",
+    "sidecar",
+    "train",
+    "zero_action_mean",
+]
 
 
 if __name__ == "__main__":

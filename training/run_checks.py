@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Callable, Mapping, NamedTuple
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
 
 from formation_env.config import ACTION_MODES
 
@@ -44,11 +45,15 @@ def integer(low: int, high: int | None = None) -> Spec:
     return Spec(text, lambda v: _is_int(v) and v >= low and (high is None or v <= high), True)
 
 
-def number(low: float | None = None, high: float | None = None, low_open: bool = False,
-           high_open: bool = False, optional: bool = False) -> Spec:
+def number(
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+    optional: bool = False,
+) -> Spec:
     if low is not None and high is not None:
-        text = (f"a number in {'(' if low_open else '['}{low:g}, {high:g}"
-                f"{')' if high_open else ']'}")
+        text = f"a number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
     elif low is not None:
         text = f"a finite number {'>' if low_open else '>='} {low:g}"
     else:
@@ -74,8 +79,12 @@ def one_of(*options: str) -> Spec:
 
 
 def _folder_name(v: Any) -> bool:
-    return (isinstance(v, str) and v.strip() != "" and v not in (".", "..")
-            and not any(c in v for c in ("/", "\\", "\0")))
+    return (
+        isinstance(v, str)
+        and v.strip() != ""
+        and v not in (".", "..")
+        and not any(c in v for c in ("/", "\\", "\0"))
+    )
 
 
 def _layers(v: Any) -> bool:
@@ -93,16 +102,20 @@ def _overrides(v: Any) -> bool:
 
 
 FIELDS: dict[str, Spec] = {
-    "name": Spec("a plain folder name (no path separators; not empty, '.' or '..')",
-                 _folder_name),
+    "name": Spec("a plain folder name (no path separators; not empty, '.' or '..')", _folder_name),
     "seed": integer(0, MAX_SEED),
-    "env.scenario": Spec("a preset name or a scenario file (a non-empty string)",
-                         lambda v: isinstance(v, str) and v.strip() != ""),
-    "env.scenario_overrides": Spec("a mapping of dotted keys to values "
-                                   "(e.g. {sim.duration: 2})", _overrides),
+    "env.scenario": Spec(
+        "a preset name or a scenario file (a non-empty string)",
+        lambda v: isinstance(v, str) and v.strip() != "",
+    ),
+    "env.scenario_overrides": Spec(
+        "a mapping of dotted keys to values (e.g. {sim.duration: 2})", _overrides
+    ),
     "env.action_mode": one_of(*ACTION_MODES),
-    "env.controller": Spec("a controller name (`formation controllers`) or null",
-                           lambda v: v is None or (isinstance(v, str) and v != "")),
+    "env.controller": Spec(
+        "a controller name (`formation controllers`) or null",
+        lambda v: v is None or (isinstance(v, str) and v != ""),
+    ),
     "env.num_envs": integer(1),
     "env.seed": integer(0, MAX_EPISODE_SEED),
     "normalize.reward": BOOL,
@@ -119,19 +132,27 @@ FIELDS: dict[str, Spec] = {
     "ppo.target_kl": number(0.0, low_open=True, optional=True),
     "ppo.use_sde": BOOL,
     "ppo.sde_sample_freq": integer(-1),
-    "policy.net_arch": Spec("a list of positive integers (layer widths) or a mapping "
-                            "{pi: [...], vf: [...]} of such lists", _net_arch),
+    "policy.net_arch": Spec(
+        "a list of positive integers (layer widths) or a mapping "
+        "{pi: [...], vf: [...]} of such lists",
+        _net_arch,
+    ),
     "policy.activation_fn": one_of("tanh", "relu"),
     "policy.log_std_init": number(),
     "policy.ortho_init": BOOL,
     "policy.zero_init_action_mean": BOOL,
     "train.total_timesteps": integer(1),
     "train.checkpoint_every": integer(1),
-    "train.keep_checkpoints": Spec("null (keep every checkpoint) or an integer >= 1",
-                                   lambda v: v is None or (_is_int(v) and v >= 1), True),
+    "train.keep_checkpoints": Spec(
+        "null (keep every checkpoint) or an integer >= 1",
+        lambda v: v is None or (_is_int(v) and v >= 1),
+        True,
+    ),
     "train.progress_bar": BOOL,
-    "train.device": Spec(f"one of {DEVICES}", lambda v: isinstance(v, str) and re.fullmatch(
-        r"cpu|auto|mps|cuda(:\d+)?", v) is not None),
+    "train.device": Spec(
+        f"one of {DEVICES}",
+        lambda v: isinstance(v, str) and re.fullmatch(r"cpu|auto|mps|cuda(:\d+)?", v) is not None,
+    ),
     "train.torch_threads": integer(1),
     "train.log_interval": integer(1),
 }
@@ -154,16 +175,19 @@ def check_device(device: str) -> None:
         if device == "mps":
             mps = getattr(torch.backends, "mps", None)
             if mps is None or not mps.is_available():
-                raise ValueError("train.device 'mps' is not available on this machine; "
-                                 "use 'cpu'")
+                raise ValueError("train.device 'mps' is not available on this machine; use 'cpu'")
             return
         if not torch.cuda.is_available():
-            raise ValueError(f"train.device {device!r}: CUDA is not available on this "
-                             "machine (torch.cuda.is_available() is false); use 'cpu'")
+            raise ValueError(
+                f"train.device {device!r}: CUDA is not available on this "
+                "machine (torch.cuda.is_available() is false); use 'cpu'"
+            )
         index = int(device.partition(":")[2] or 0)
         if index >= torch.cuda.device_count():
-            raise ValueError(f"train.device {device!r}: this machine has "
-                             f"{torch.cuda.device_count()} CUDA device(s)")
+            raise ValueError(
+                f"train.device {device!r}: this machine has "
+                f"{torch.cuda.device_count()} CUDA device(s)"
+            )
 
 
 def check_run_fields(data: Any) -> None:
@@ -185,5 +209,12 @@ def check_run_fields(data: Any) -> None:
         check_device(device)
 
 
-__all__ = ["DEVICES", "FIELDS", "MAX_EPISODE_SEED", "MAX_SEED", "Spec", "check_device",
-           "check_run_fields"]
+__all__ = [
+    "DEVICES",
+    "FIELDS",
+    "MAX_EPISODE_SEED",
+    "MAX_SEED",
+    "Spec",
+    "check_device",
+    "check_run_fields",
+]

@@ -57,8 +57,7 @@ def _holder(fd: int) -> str:
     return f" (pid {text})" if text.isdigit() else ""
 
 
-def acquire(folder: str | Path, option: str = "--out", prog: str = "formation train"
-            ) -> RunLock:
+def acquire(folder: str | Path, option: str = "--out", prog: str = "formation train") -> RunLock:
     """Lock the run folder ``folder`` (it must exist) for this process; UserError naming
     ``option``, the folder and the holder's pid when a live process holds it."""
     folder = Path(folder)
@@ -66,8 +65,9 @@ def acquire(folder: str | Path, option: str = "--out", prog: str = "formation tr
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
-        raise UserError(f"{option}: cannot create the lock file {path} "
-                        f"({exc.strerror or exc})") from None
+        raise UserError(
+            f"{option}: cannot create the lock file {path} ({exc.strerror or exc})"
+        ) from None
     if fcntl is None:  # pragma: no cover - not on POSIX
         os.close(fd)
         warn(prog, f"{folder} is not locked (no fcntl here): do not run two trainings in it")
@@ -78,11 +78,16 @@ def acquire(folder: str | Path, option: str = "--out", prog: str = "formation tr
         holder = _holder(fd)
         os.close(fd)
         if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise UserError(f"{option}: {folder} is in use by another live formation train"
-                            f"{holder}, which holds {path}; wait for it to end or choose "
-                            "another --out") from None
-        warn(prog, f"{folder} is not locked ({path}: {exc.strerror or exc}): do not run "
-                   "two trainings in it")
+            raise UserError(
+                f"{option}: {folder} is in use by another live formation train"
+                f"{holder}, which holds {path}; wait for it to end or choose "
+                "another --out"
+            ) from None
+        warn(
+            prog,
+            f"{folder} is not locked ({path}: {exc.strerror or exc}): do not run "
+            "two trainings in it",
+        )
         return RunLock(path, None)
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)

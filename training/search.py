@@ -25,7 +25,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 Score = tuple[float, ...]
 
@@ -54,11 +55,15 @@ class Parameter:
         if not self.grid:
             raise ValueError(f"parameter {self.name}: grid must not be empty")
         if any(not self.lower <= g <= self.upper for g in self.grid):
-            raise ValueError(f"parameter {self.name}: grid values must lie in "
-                             f"[{self.lower}, {self.upper}]; got {self.grid}")
+            raise ValueError(
+                f"parameter {self.name}: grid values must lie in "
+                f"[{self.lower}, {self.upper}]; got {self.grid}"
+            )
         if not (self.step > 1.0 if self.log else self.step > 0.0):
-            raise ValueError(f"parameter {self.name}: step must be "
-                             f"{'a factor > 1' if self.log else '> 0'}; got {self.step}")
+            raise ValueError(
+                f"parameter {self.name}: step must be "
+                f"{'a factor > 1' if self.log else '> 0'}; got {self.step}"
+            )
 
 
 @dataclasses.dataclass
@@ -84,8 +89,12 @@ def grid_size(params: Sequence[Parameter]) -> int:
 class _Budgeted:
     """The objective with memory and a budget of distinct candidates."""
 
-    def __init__(self, objective: Callable[[dict[str, float]], Score],
-                 params: Sequence[Parameter], budget: int) -> None:
+    def __init__(
+        self,
+        objective: Callable[[dict[str, float]], Score],
+        params: Sequence[Parameter],
+        budget: int,
+    ) -> None:
         self.objective, self.params, self.budget = objective, params, budget
         self.seen: dict[tuple[float, ...], Score] = {}
         self.points: list[dict[str, Any]] = []
@@ -115,22 +124,26 @@ class _Budgeted:
         return s, simple
 
 
-def grid_then_compass(objective: Callable[[dict[str, float]], Score],
-                      params: Sequence[Parameter], budget: int, halvings: int = 4
-                      ) -> SearchResult:
+def grid_then_compass(
+    objective: Callable[[dict[str, float]], Score],
+    params: Sequence[Parameter],
+    budget: int,
+    halvings: int = 4,
+) -> SearchResult:
     """Search ``params`` (module docstring) with at most ``budget`` objective calls.
 
     Raises ValueError when ``budget`` is smaller than the coarse grid (:func:`grid_size`).
     """
     n_grid = grid_size(params)
     if not isinstance(budget, int) or budget < n_grid:
-        raise ValueError(f"budget must be an integer >= {n_grid} (the coarse grid's "
-                         f"candidates); got {budget!r}")
+        raise ValueError(
+            f"budget must be an integer >= {n_grid} (the coarse grid's candidates); got {budget!r}"
+        )
     run = _Budgeted(objective, params, budget)
     best: dict[str, float] | None = None
     best_rank: tuple[Score, float] | None = None
     for values in itertools.product(*(p.grid for p in params)):
-        cand = {p.name: float(v) for p, v in zip(params, values)}
+        cand = {p.name: float(v) for p, v in zip(params, values, strict=True)}
         s = run(cand, "grid")
         assert s is not None  # the budget covers the grid
         r = run.rank(cand, s)
@@ -167,7 +180,7 @@ def grid_then_compass(objective: Callable[[dict[str, float]], Score],
                     break
         if run.left <= 0:
             break
-        steps = [math.sqrt(s) if p.log else s / 2 for p, s in zip(params, steps)]
+        steps = [math.sqrt(s) if p.log else s / 2 for p, s in zip(params, steps, strict=True)]
     return SearchResult(best=best, score=best_rank[0], points=run.points)
 
 

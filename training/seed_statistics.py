@@ -25,18 +25,48 @@ The bootstrap uses a fixed generator seed, so intervals are reproducible.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence, Union
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
-Scores = Union[Sequence[float], np.ndarray]
+Scores = Sequence[float] | np.ndarray
 """Per-seed scores: a sequence of floats or a 1-d array."""
 RESAMPLES = 2000
 GENERATOR_SEED = 0
 # two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom (t_{0.975, df})
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
-         2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074,
-         2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+_T975 = (
+    12.706,
+    4.303,
+    3.182,
+    2.776,
+    2.571,
+    2.447,
+    2.365,
+    2.306,
+    2.262,
+    2.228,
+    2.201,
+    2.179,
+    2.160,
+    2.145,
+    2.131,
+    2.120,
+    2.110,
+    2.101,
+    2.093,
+    2.086,
+    2.080,
+    2.074,
+    2.069,
+    2.064,
+    2.060,
+    2.056,
+    2.052,
+    2.048,
+    2.045,
+    2.042,
+)
 
 
 def _scores(values: Scores, name: str = "values") -> np.ndarray:
@@ -71,11 +101,12 @@ def iqm(values: Scores) -> float:
     ``floor(n / 4)`` (``scipy.stats.trim_mean(x, 0.25)``, the definition rliable uses)."""
     x = np.sort(_scores(values))
     k = x.size // 4
-    return float(x[k:x.size - k].mean())
+    return float(x[k : x.size - k].mean())
 
 
-def bootstrap_over_seeds(values: Scores,
-                         statistic: Callable[[np.ndarray], float] = iqm) -> list[float]:
+def bootstrap_over_seeds(
+    values: Scores, statistic: Callable[[np.ndarray], float] = iqm
+) -> list[float]:
     """95 % percentile-bootstrap interval of ``statistic`` over per-seed scores, resampling
     seeds with replacement (``RESAMPLES`` times, generator seed ``GENERATOR_SEED``)."""
     x = _scores(values)
@@ -88,8 +119,9 @@ def bootstrap_over_seeds(values: Scores,
     return [float(lo), float(hi)]
 
 
-def probability_of_improvement(x: Scores, y: Scores,
-                               lower_is_better: bool = True) -> tuple[float, list[float]]:
+def probability_of_improvement(
+    x: Scores, y: Scores, lower_is_better: bool = True
+) -> tuple[float, list[float]]:
     """(P(X better than Y), 95 % bootstrap interval) over pairs of seeds, ties counting
     one half; "better" is smaller when ``lower_is_better`` (errors), larger otherwise
     (success rates). Each side's seeds are resampled independently."""
@@ -104,8 +136,10 @@ def probability_of_improvement(x: Scores, y: Scores,
     if a.size < 2 and b.size < 2:
         return point, [math.nan, math.nan]
     rng = np.random.default_rng(GENERATOR_SEED)
-    boot = [poi(a[rng.integers(0, a.size, a.size)], b[rng.integers(0, b.size, b.size)])
-            for _ in range(RESAMPLES)]
+    boot = [
+        poi(a[rng.integers(0, a.size, a.size)], b[rng.integers(0, b.size, b.size)])
+        for _ in range(RESAMPLES)
+    ]
     lo, hi = np.percentile(boot, [2.5, 97.5])
     return point, [float(lo), float(hi)]
 
@@ -115,9 +149,24 @@ def seed_summary(values: Scores) -> dict[str, Any]:
     (t-interval), ``iqm`` with ``iqm_ci95`` (bootstrap over seeds), ``min``, ``max``."""
     x = _scores(values)
     mean, ci = t_interval(x)
-    return {"seeds": int(x.size), "mean": mean, "mean_ci95": ci, "iqm": iqm(x),
-            "iqm_ci95": bootstrap_over_seeds(x), "min": float(x.min()), "max": float(x.max())}
+    return {
+        "seeds": int(x.size),
+        "mean": mean,
+        "mean_ci95": ci,
+        "iqm": iqm(x),
+        "iqm_ci95": bootstrap_over_seeds(x),
+        "min": float(x.min()),
+        "max": float(x.max()),
+    }
 
 
-__all__ = ["GENERATOR_SEED", "RESAMPLES", "bootstrap_over_seeds", "iqm",
-           "probability_of_improvement", "seed_summary", "t_interval", "t_quantile"]
+__all__ = [
+    "GENERATOR_SEED",
+    "RESAMPLES",
+    "bootstrap_over_seeds",
+    "iqm",
+    "probability_of_improvement",
+    "seed_summary",
+    "t_interval",
+    "t_quantile",
+]

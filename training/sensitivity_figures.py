@@ -15,8 +15,9 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -49,12 +50,18 @@ def figure_axes(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     for i, name in enumerate(names):
         ax = fig.add_subplot(nrow, cols, i + 1)
         sel = [r for r in rows if r["axis"] == name]
-        scenes = list(dict.fromkeys("chain" if r["scene"].startswith("chain-") else r["scene"]
-                                    for r in sel))
+        scenes = list(
+            dict.fromkeys("chain" if r["scene"].startswith("chain-") else r["scene"] for r in sel)
+        )
         for scene in scenes:
             pts = [r for r in sel if (r["scene"] == scene or scene == "chain")]
-            ax.plot([r["value"] for r in pts], [100 * _share(r["result"]) for r in pts],
-                    "o-", ms=3, label=scene)
+            ax.plot(
+                [r["value"] for r in pts],
+                [100 * _share(r["result"]) for r in pts],
+                "o-",
+                ms=3,
+                label=scene,
+            )
         ax.axvline(sel[0]["default"], color="0.6", ls=":", lw=1)
         ax.set_ylim(-5, 105)
         unit = f" [{sel[0]['unit']}]" if sel[0]["unit"] else ""
@@ -65,9 +72,17 @@ def figure_axes(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     return _save(fig, path)
 
 
-def _heat(ax: Any, values: np.ndarray, text: Sequence[Sequence[str]], xs: Sequence[Any],
-          ys: Sequence[Any], cmap: str, vmin: float, vmax: float, default: tuple[int, int]
-          | None) -> Any:
+def _heat(
+    ax: Any,
+    values: np.ndarray,
+    text: Sequence[Sequence[str]],
+    xs: Sequence[Any],
+    ys: Sequence[Any],
+    cmap: str,
+    vmin: float,
+    vmax: float,
+    default: tuple[int, int] | None,
+) -> Any:
     from matplotlib.patches import Rectangle
 
     im = ax.imshow(values, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
@@ -77,8 +92,9 @@ def _heat(ax: Any, values: np.ndarray, text: Sequence[Sequence[str]], xs: Sequen
     ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=7)
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
     if default is not None:
-        ax.add_patch(Rectangle((default[1] - 0.5, default[0] - 0.5), 1, 1, fill=False, lw=2,
-                               ec="k"))
+        ax.add_patch(
+            Rectangle((default[1] - 0.5, default[0] - 0.5), 1, 1, fill=False, lw=2, ec="k")
+        )
     return im
 
 
@@ -95,8 +111,13 @@ def figure_map(m: Mapping[str, Any], path: Path) -> Path:
         margin = np.array([[c["min_clearance"] for c in row] for row in cells], dtype=float)
         mlabel, mcmap, lim = "min obstacle clearance [m]", "RdBu", (-1.0, 1.0)
     else:
-        margin = np.array([[max(c["max_abs_z"].values()) if c["max_abs_z"] else np.nan
-                            for c in row] for row in cells], dtype=float)
+        margin = np.array(
+            [
+                [max(c["max_abs_z"].values()) if c["max_abs_z"] else np.nan for c in row]
+                for row in cells
+            ],
+            dtype=float,
+        )
         mlabel, mcmap, lim = "largest |z| (>= 1: funnel left)", "magma_r", (0.0, 1.5)
     mtext = [[f"{v:.2f}" for v in row] for row in margin]
     iy, ix = _index(m["y_values"], m["y_default"]), _index(m["x_values"], m["x_default"])
@@ -104,42 +125,55 @@ def figure_map(m: Mapping[str, Any], path: Path) -> Path:
     fig = _figure(10.5, 0.45 * len(cells) + 2.2)
     xu = f" [{m['x_unit']}]" if m["x_unit"] else ""
     yu = f" [{m['y_unit']}]" if m["y_unit"] else ""
-    for k, (vals, text, cmap, lo, hi, label) in enumerate((
+    for k, (vals, text, cmap, lo, hi, label) in enumerate(
+        (
             (share, counts, "RdYlGn", 0.0, 100.0, "episodes that hold [%] (counts)"),
-            (margin, mtext, mcmap, lim[0], lim[1], mlabel))):
+            (margin, mtext, mcmap, lim[0], lim[1], mlabel),
+        )
+    ):
         ax = fig.add_subplot(1, 2, k + 1)
         im = _heat(ax, vals, text, m["x_values"], m["y_values"], cmap, lo, hi, default)
         fig.colorbar(im, ax=ax, shrink=0.85).ax.tick_params(labelsize=7)
         ax.set_xlabel(f"{m['x']}{xu}", fontsize=8)
         ax.set_ylabel(f"{m['y']}{yu}", fontsize=8)
         ax.set_title(label, fontsize=8)
-    fig.suptitle(f"{m['map']} (scene {m['scene']}, {cells[0][0]['episodes']} episodes per "
-                 "cell; box: default)", fontsize=9)
+    fig.suptitle(
+        f"{m['map']} (scene {m['scene']}, {cells[0][0]['episodes']} episodes per "
+        "cell; box: default)",
+        fontsize=9,
+    )
     return _save(fig, path)
 
 
 def figure_tuning(t: Mapping[str, Any], path: Path) -> Path:
     cands = t["candidates"]
-    share = np.array([[100 * _share(c["cells"][i]["result"]) for c in cands]
-                      for i in range(len(t["region"]))])
-    text = [[str(c["cells"][i]["result"]["episodes_ok"]) for c in cands]
-            for i in range(len(t["region"]))]
+    share = np.array(
+        [[100 * _share(c["cells"][i]["result"]) for c in cands] for i in range(len(t["region"]))]
+    )
+    text = [
+        [str(c["cells"][i]["result"]["episodes_ok"]) for c in cands]
+        for i in range(len(t["region"]))
+    ]
     fig = _figure(1.0 * len(cands) + 4.0, 0.3 * len(t["region"]) + 2.0)
     ax = fig.add_subplot(1, 1, 1)
     im = ax.imshow(share, cmap="RdYlGn", vmin=0, vmax=100, aspect="auto")
     for i, row in enumerate(text):
         for j, s in enumerate(row):
             ax.text(j, i, s, ha="center", va="center", fontsize=7)
-    ax.set_xticks(range(len(cands)), [f"{c['name']}\n({c['cells_held']} held)"
-                                      for c in cands], fontsize=6, rotation=30, ha="right")
+    ax.set_xticks(
+        range(len(cands)),
+        [f"{c['name']}\n({c['cells_held']} held)" for c in cands],
+        fontsize=6,
+        rotation=30,
+        ha="right",
+    )
     ax.set_yticks(range(len(t["region"])), t["region"], fontsize=7)
     fig.colorbar(im, ax=ax, shrink=0.8, label="episodes that hold [%]")
     ax.set_title("candidate tunings over the region (counts: episodes that hold)", fontsize=9)
     return _save(fig, path)
 
 
-def figure_transient(tr: Mapping[str, Any], traces: Mapping[str, np.ndarray], path: Path
-                     ) -> Path:
+def figure_transient(tr: Mapping[str, Any], traces: Mapping[str, np.ndarray], path: Path) -> Path:
     names = list(traces)
     dt = float(tr["period_of_trace"])
     fig = _figure(10.0, 2.2 * len(names))
@@ -154,8 +188,11 @@ def figure_transient(tr: Mapping[str, Any], traces: Mapping[str, np.ndarray], pa
             for w, style in ((0, "-"), (1, "--")):
                 ax.plot(t, tau[:n, f, w], style, lw=0.8, color=f"C{f}")
         ax.set_ylabel("torque [N m]", fontsize=8)
-        ax.set_title(f"{name}: commanded torque of the first episode (seed 1000), every "
-                     f"follower, right (-) and left (--) wheel", fontsize=8)
+        ax.set_title(
+            f"{name}: commanded torque of the first episode (seed 1000), every "
+            f"follower, right (-) and left (--) wheel",
+            fontsize=8,
+        )
         ax.tick_params(labelsize=7)
     if ax0 is not None:
         fig.axes[-1].set_xlabel("time [s]", fontsize=8)
@@ -165,13 +202,22 @@ def figure_transient(tr: Mapping[str, Any], traces: Mapping[str, np.ndarray], pa
 def figure_depth(dp: Mapping[str, Any], path: Path) -> Path:
     names = list(dict.fromkeys(r["name"] for r in dp["rows"]))
     fig = _figure(12.0, 3.4)
-    for k, (key, label) in enumerate((("connected", "episodes with every edge connected [%]"),
-                                      ("episodes_ok", "episodes that hold [%]"))):
+    for k, (key, label) in enumerate(
+        (
+            ("connected", "episodes with every edge connected [%]"),
+            ("episodes_ok", "episodes that hold [%]"),
+        )
+    ):
         ax = fig.add_subplot(1, 3, k + 1)
         for name in names:
             pts = sorted((r["depth"], r["result"]) for r in dp["rows"] if r["name"] == name)
-            ax.plot([d for d, _ in pts], [100 * r[key] / r["episodes"] for _, r in pts],
-                    "o-", ms=3, label=name)
+            ax.plot(
+                [d for d, _ in pts],
+                [100 * r[key] / r["episodes"] for _, r in pts],
+                "o-",
+                ms=3,
+                label=name,
+            )
         ax.set_xlabel("chain of n followers (tree depth n)", fontsize=8)
         ax.set_ylabel(label, fontsize=8)
         ax.set_ylim(-5, 105)
@@ -192,8 +238,9 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
 
 
-def write_figures(doc: Mapping[str, Any], traces: Mapping[str, np.ndarray], out: Path
-                  ) -> list[Path]:
+def write_figures(
+    doc: Mapping[str, Any], traces: Mapping[str, np.ndarray], out: Path
+) -> list[Path]:
     """Every figure the document has data for; the written paths."""
     paths = []
     if doc.get("axes"):
@@ -203,8 +250,7 @@ def write_figures(doc: Mapping[str, Any], traces: Mapping[str, np.ndarray], out:
     if doc.get("tuning"):
         paths.append(figure_tuning(doc["tuning"], out / "sensitivity_tuning.png"))
     if doc.get("transient") and traces:
-        paths.append(figure_transient(doc["transient"], traces,
-                                      out / "sensitivity_transient.png"))
+        paths.append(figure_transient(doc["transient"], traces, out / "sensitivity_transient.png"))
     if doc.get("depth"):
         paths.append(figure_depth(doc["depth"], out / "sensitivity_depth.png"))
     return paths

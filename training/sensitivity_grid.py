@@ -21,8 +21,9 @@ Everything here is data plus the functions that turn it into
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from formation_env.config import EnvConfig, to_dict
 from formation_env.presets import chain, get_preset
@@ -74,29 +75,93 @@ class Axis:
 
 TUNING_SCENES = ("nominal", "obstacle-side", "obstacle-behind")
 AXES: tuple[Axis, ...] = (
-    Axis("gamma1", "bearing_filter_time", "controller", 1.0,
-         (0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0), TUNING_SCENES, "s"),
-    Axis("bearing rate", "bearing_rate", "controller", 0.3,
-         (0.1, 0.2, 0.3, 0.5, 0.75, 1.0), TUNING_SCENES, "1/s"),
-    Axis("bearing end", "bearing_end", "controller", 0.1,
-         (0.05, 0.1, 0.2, 0.3), TUNING_SCENES, "rad"),
-    Axis("distance rate", "distance_rate", "controller", 0.5,
-         (0.25, 0.5, 1.0, 2.0), TUNING_SCENES, "1/s"),
-    Axis("distance end", "distance_end", "controller", 0.1,
-         (0.05, 0.1, 0.2, 0.3), TUNING_SCENES, "m"),
-    Axis("controller period", "sim.controller_dt", "scenario", 0.01,
-         (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05),
-         ("nominal", "obstacle-behind"), "s"),
-    Axis("obstacle offset, psi_d = +pi/4 slot", "obstacles.lateral_offset", "scenario", 0.0,
-         (0.0, 0.25, 0.5, 0.75, 1.0, 1.5), ("obstacle-side",), "m"),
-    Axis("obstacle offset, psi_d = 0 slot", "obstacles.lateral_offset", "scenario", 0.0,
-         (0.0, 0.25, 0.5, 0.75, 1.0, 1.5), ("obstacle-behind",), "m"),
-    Axis("initial distance offset", "initial.distance_offset", "scenario", 0.5,
-         (0.0, 0.25, 0.5, 0.75, 1.0), ("nominal",), "m"),
-    Axis("initial bearing offset", "initial.bearing_offset", "scenario", 0.3,
-         (0.0, 0.15, 0.3, 0.6, 0.9), ("nominal",), "rad"),
-    Axis("initial heading offset", "initial.heading_offset", "scenario", 0.3,
-         (0.0, 0.3, 0.6, 1.0), ("nominal",), "rad"),
+    Axis(
+        "gamma1",
+        "bearing_filter_time",
+        "controller",
+        1.0,
+        (0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0),
+        TUNING_SCENES,
+        "s",
+    ),
+    Axis(
+        "bearing rate",
+        "bearing_rate",
+        "controller",
+        0.3,
+        (0.1, 0.2, 0.3, 0.5, 0.75, 1.0),
+        TUNING_SCENES,
+        "1/s",
+    ),
+    Axis(
+        "bearing end", "bearing_end", "controller", 0.1, (0.05, 0.1, 0.2, 0.3), TUNING_SCENES, "rad"
+    ),
+    Axis(
+        "distance rate",
+        "distance_rate",
+        "controller",
+        0.5,
+        (0.25, 0.5, 1.0, 2.0),
+        TUNING_SCENES,
+        "1/s",
+    ),
+    Axis(
+        "distance end", "distance_end", "controller", 0.1, (0.05, 0.1, 0.2, 0.3), TUNING_SCENES, "m"
+    ),
+    Axis(
+        "controller period",
+        "sim.controller_dt",
+        "scenario",
+        0.01,
+        (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05),
+        ("nominal", "obstacle-behind"),
+        "s",
+    ),
+    Axis(
+        "obstacle offset, psi_d = +pi/4 slot",
+        "obstacles.lateral_offset",
+        "scenario",
+        0.0,
+        (0.0, 0.25, 0.5, 0.75, 1.0, 1.5),
+        ("obstacle-side",),
+        "m",
+    ),
+    Axis(
+        "obstacle offset, psi_d = 0 slot",
+        "obstacles.lateral_offset",
+        "scenario",
+        0.0,
+        (0.0, 0.25, 0.5, 0.75, 1.0, 1.5),
+        ("obstacle-behind",),
+        "m",
+    ),
+    Axis(
+        "initial distance offset",
+        "initial.distance_offset",
+        "scenario",
+        0.5,
+        (0.0, 0.25, 0.5, 0.75, 1.0),
+        ("nominal",),
+        "m",
+    ),
+    Axis(
+        "initial bearing offset",
+        "initial.bearing_offset",
+        "scenario",
+        0.3,
+        (0.0, 0.15, 0.3, 0.6, 0.9),
+        ("nominal",),
+        "rad",
+    ),
+    Axis(
+        "initial heading offset",
+        "initial.heading_offset",
+        "scenario",
+        0.3,
+        (0.0, 0.3, 0.6, 1.0),
+        ("nominal",),
+        "rad",
+    ),
     Axis("tree depth", "depth", "depth", 2, tuple(range(1, 9)), ("chain",), ""),
 )
 
@@ -116,19 +181,37 @@ def _axis(name: str) -> Axis:
 
 
 MAPS: tuple[Map, ...] = (
-    Map("bearing funnel, no obstacle", _axis("bearing end"), _axis("bearing rate"),
-        "nominal"),
-    Map("bearing funnel, obstacle on the psi_d = 0 slot", _axis("bearing end"),
-        _axis("bearing rate"), "obstacle-behind"),
-    Map("gamma1 x obstacle offset, psi_d = 0 slot", _axis("obstacle offset, psi_d = 0 slot"),
-        _axis("gamma1"), "obstacle-behind"),
-    Map("gamma1 x obstacle offset, psi_d = +pi/4 slot",
-        _axis("obstacle offset, psi_d = +pi/4 slot"), _axis("gamma1"), "obstacle-side"),
-    Map("controller period x bearing rate",
+    Map("bearing funnel, no obstacle", _axis("bearing end"), _axis("bearing rate"), "nominal"),
+    Map(
+        "bearing funnel, obstacle on the psi_d = 0 slot",
+        _axis("bearing end"),
+        _axis("bearing rate"),
+        "obstacle-behind",
+    ),
+    Map(
+        "gamma1 x obstacle offset, psi_d = 0 slot",
+        _axis("obstacle offset, psi_d = 0 slot"),
+        _axis("gamma1"),
+        "obstacle-behind",
+    ),
+    Map(
+        "gamma1 x obstacle offset, psi_d = +pi/4 slot",
+        _axis("obstacle offset, psi_d = +pi/4 slot"),
+        _axis("gamma1"),
+        "obstacle-side",
+    ),
+    Map(
+        "controller period x bearing rate",
         replace(_axis("controller period"), values=(0.01, 0.02, 0.03, 0.04, 0.05)),
-        replace(_axis("bearing rate"), values=(0.1, 0.2, 0.3, 0.5, 1.0)), "nominal"),
-    Map("distance funnel rate x initial distance offset", _axis("initial distance offset"),
-        _axis("distance rate"), "nominal"),
+        replace(_axis("bearing rate"), values=(0.1, 0.2, 0.3, 0.5, 1.0)),
+        "nominal",
+    ),
+    Map(
+        "distance funnel rate x initial distance offset",
+        _axis("initial distance offset"),
+        _axis("distance rate"),
+        "nominal",
+    ),
 )
 
 
@@ -146,12 +229,10 @@ CANDIDATES: tuple[Candidate, ...] = (
     Candidate("gamma1 2 s", overrides={"bearing_filter_time": 2.0}),
     Candidate("ppc-tuned (bearing rate 0.15)", "ppc-tuned"),
     Candidate("bearing rate 0.2", overrides={"bearing_rate": 0.2}),
-    Candidate("bearing rate 0.5, end 0.05", overrides={"bearing_rate": 0.5,
-                                                       "bearing_end": 0.05}),
+    Candidate("bearing rate 0.5, end 0.05", overrides={"bearing_rate": 0.5, "bearing_end": 0.05}),
     Candidate("bearing end 0.2", overrides={"bearing_end": 0.2}),
     Candidate("ppc-smooth-start", "ppc-smooth-start"),
-    Candidate("ppc-smooth-start, bearing rate 0.2", "ppc-smooth-start",
-              {"bearing_rate": 0.2}),
+    Candidate("ppc-smooth-start, bearing rate 0.2", "ppc-smooth-start", {"bearing_rate": 0.2}),
     Candidate("ppc-deep", "ppc-deep"),
 )
 """Tunings ranked on the region; the first is today's default."""
@@ -160,22 +241,33 @@ REGION: tuple[tuple[str, dict[str, Any]], ...] = (
     *(("obstacle-side", {"obstacles.lateral_offset": v}) for v in (0.0, 0.5, 1.0, 1.5)),
     *(("obstacle-behind", {"obstacles.lateral_offset": v}) for v in (0.0, 0.5, 1.0, 1.5)),
     *(("nominal", {"sim.controller_dt": v}) for v in (0.005, 0.01, 0.02, 0.025, 0.03)),
-    *(("nominal", {"initial.distance_offset": 0.5 * s, "initial.bearing_offset": 0.3 * s,
-                   "initial.heading_offset": 0.3 * s}) for s in (0.0, 1.0, 1.5, 2.0)),
+    *(
+        (
+            "nominal",
+            {
+                "initial.distance_offset": 0.5 * s,
+                "initial.bearing_offset": 0.3 * s,
+                "initial.heading_offset": 0.3 * s,
+            },
+        )
+        for s in (0.0, 1.0, 1.5, 2.0)
+    ),
     *((f"chain-{n}", {}) for n in (2, 3, 4, 5, 6)),
 )
 """The region a tuning is judged on: (scene, dotted overrides) cells of geometry, rates,
 initial offsets (scaled together: 0, 1, 1.5, 2 x the default 0.5 m, 0.3 rad, 0.3 rad) and
 tree depth."""
 
-SMOOTH_START_5S = Candidate("ppc-smooth-start, 5 s blend", "ppc-smooth-start",
-                           {"start_blend_time": 5.0})
+SMOOTH_START_5S = Candidate(
+    "ppc-smooth-start, 5 s blend", "ppc-smooth-start", {"start_blend_time": 5.0}
+)
 DEPTH_CONTROLLERS: tuple[Candidate, ...] = (
     Candidate("ppc"),
     Candidate("ppc-smooth-start", "ppc-smooth-start"),
     SMOOTH_START_5S,
-    Candidate("ppc-smooth-start, +1 s per level", "ppc-smooth-start",
-              {"start_blend_per_level": 1.0}),
+    Candidate(
+        "ppc-smooth-start, +1 s per level", "ppc-smooth-start", {"start_blend_per_level": 1.0}
+    ),
     Candidate("depth relax 2 only", overrides={"depth_relax": 2.0}),
     Candidate("ppc-deep", "ppc-deep"),
 )
@@ -193,18 +285,30 @@ TRANSIENT_CONTROLLERS: tuple[Candidate, ...] = (
 )
 """The PPC, the two parts of the remedy alone, the remedy, and the remedy with a longer
 blend; the first one is the reference of the event check."""
-TRANSIENT_CHECK: tuple[Candidate, ...] = (Candidate("ppc"),
-                                          Candidate("ppc-smooth-start", "ppc-smooth-start"),
-                                          SMOOTH_START_5S)
+TRANSIENT_CHECK: tuple[Candidate, ...] = (
+    Candidate("ppc"),
+    Candidate("ppc-smooth-start", "ppc-smooth-start"),
+    SMOOTH_START_5S,
+)
 TRANSIENT_PERIODS = (0.01, 0.02, 0.025)
-TRANSIENT_CHECK_PRESETS = ("obstacles", "faults-heavy", "obstacle-behind", "obstacle-inboard",
-                           "formation-switch")
+TRANSIENT_CHECK_PRESETS = (
+    "obstacles",
+    "faults-heavy",
+    "obstacle-behind",
+    "obstacle-inboard",
+    "formation-switch",
+)
 """Presets on which the remedy is checked against the PPC (same seeds): events it removes
 or introduces."""
 
 
-def axis_cell(axis: Axis, value: Any, scene: str, controller: str = "ppc",
-              overrides: Mapping[str, Any] | None = None) -> Cell:
+def axis_cell(
+    axis: Axis,
+    value: Any,
+    scene: str,
+    controller: str = "ppc",
+    overrides: Mapping[str, Any] | None = None,
+) -> Cell:
     """The cell of ``axis`` at ``value`` on ``scene`` (``chain`` -> ``chain-<value>``)."""
     ctrl = dict(overrides or {})
     scen: dict[str, Any] = {}
@@ -216,8 +320,7 @@ def axis_cell(axis: Axis, value: Any, scene: str, controller: str = "ppc",
         scene = f"chain-{value}"
     else:
         raise ValueError(f"axis kind must be controller, scenario or depth; got {axis.kind!r}")
-    return Cell(scene_config(scene, scen), controller, ctrl,
-                {"scene": scene, axis.name: value})
+    return Cell(scene_config(scene, scen), controller, ctrl, {"scene": scene, axis.name: value})
 
 
 def map_cell(m: Map, x: Any, y: Any) -> Cell:
@@ -226,15 +329,24 @@ def map_cell(m: Map, x: Any, y: Any) -> Cell:
     scen: dict[str, Any] = {}
     for axis, value in ((m.x, x), (m.y, y)):
         (ctrl if axis.kind == "controller" else scen)[axis.key] = value
-    return Cell(scene_config(m.scene, scen), "ppc", ctrl,
-                {"scene": m.scene, m.x.name: x, m.y.name: y})
+    return Cell(
+        scene_config(m.scene, scen), "ppc", ctrl, {"scene": m.scene, m.x.name: x, m.y.name: y}
+    )
 
 
-def region_cells(candidate: Candidate,
-                 region: Sequence[tuple[str, dict[str, Any]]] = REGION) -> list[Cell]:
+def region_cells(
+    candidate: Candidate, region: Sequence[tuple[str, dict[str, Any]]] = REGION
+) -> list[Cell]:
     """The candidate's cells over the region."""
-    return [Cell(scene_config(scene, ov), candidate.controller, dict(candidate.overrides),
-                 {"scene": scene, **ov}) for scene, ov in region]
+    return [
+        Cell(
+            scene_config(scene, ov),
+            candidate.controller,
+            dict(candidate.overrides),
+            {"scene": scene, **ov},
+        )
+        for scene, ov in region
+    ]
 
 
 def region_label(scene: str, overrides: Mapping[str, Any]) -> str:
@@ -250,6 +362,20 @@ def region_label(scene: str, overrides: Mapping[str, Any]) -> str:
     return scene
 
 
-__all__ = ["AXES", "Axis", "CANDIDATES", "Candidate", "DEPTH_CONTROLLERS", "MAPS", "Map",
-           "REGION", "SCENES", "TRANSIENT_CONTROLLERS", "axis_cell", "map_cell",
-           "region_cells", "region_label", "scene_config"]
+__all__ = [
+    "AXES",
+    "Axis",
+    "CANDIDATES",
+    "Candidate",
+    "DEPTH_CONTROLLERS",
+    "MAPS",
+    "Map",
+    "REGION",
+    "SCENES",
+    "TRANSIENT_CONTROLLERS",
+    "axis_cell",
+    "map_cell",
+    "region_cells",
+    "region_label",
+    "scene_config",
+]

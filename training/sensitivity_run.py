@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -57,8 +58,9 @@ class Cell:
     label: Mapping[str, Any] = field(default_factory=dict)
 
 
-def _tv_window(total: np.ndarray, start: np.ndarray | None, t_from: float, t_to: float
-               ) -> np.ndarray:
+def _tv_window(
+    total: np.ndarray, start: np.ndarray | None, t_from: float, t_to: float
+) -> np.ndarray:
     """(F, 2) variation per wheel per second between a snapshot ``start`` taken at
     ``t_from`` and ``total`` at ``t_to`` [s] (NaN if the window was not reached)."""
     if start is None or not t_to > t_from:
@@ -94,8 +96,9 @@ class _Episodes:
     def finish(self, b: int, terminated: bool) -> None:
         st = self.sim.require_state()
         ctrl = self.sim.controller
-        row = episode_metrics(st.stats, st.time, st.followers, b,
-                              self.sim.config.success.slot_error)
+        row = episode_metrics(
+            st.stats, st.time, st.followers, b, self.sim.config.success.slot_error
+        )
         diagnose = getattr(ctrl, "diagnostics", None)
         diag = diagnose() if callable(diagnose) else None
         if diag is not None and "max_abs_z" in diag:
@@ -106,16 +109,20 @@ class _Episodes:
         total = st.stats.torque_variation[b]
         end = float(st.time[b])
         snap = self.tv_start[b]
-        row["tv_start"] = _tv_window(snap, np.zeros_like(total), 0.0, START_WINDOW) \
-            if snap is not None else np.full(total.shape, math.nan)
+        row["tv_start"] = (
+            _tv_window(snap, np.zeros_like(total), 0.0, START_WINDOW)
+            if snap is not None
+            else np.full(total.shape, math.nan)
+        )
         row["tv_late"] = _tv_window(total, self.tv_late[b], LATE_FROM, end)
         row["min_pair_distance"] = float(self.min_pair[b])
         row["seed"], row["terminated"] = int(self.seeds[b]), bool(terminated)
         self.rows[b] = row
 
 
-def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False,
-             per_episode: bool = False) -> dict[str, Any]:
+def run_cell(
+    cell: Cell, episodes: int, seed: int, per_tick: bool = False, per_episode: bool = False
+) -> dict[str, Any]:
     """Run the cell's ``episodes`` episodes (seeds ``seed`` ..) in one batch; the summary of
     :func:`summarize_cell`, plus ``ticks`` (T, B, F, 2) commanded torques with ``per_tick``
     and ``per_episode`` (each episode's seed and events) with ``per_episode``."""
@@ -124,8 +131,9 @@ def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False,
     cfg = cell.config.replace(**{"termination.on_collision": False, "action.mode": "residual"})
     if per_tick:
         cfg = cfg.replace(**{"sim.env_dt": cfg.sim.controller_dt})
-    ctrl = make_controller(cell.controller, controller_context(cfg),
-                           **dict(cell.controller_overrides))
+    ctrl = make_controller(
+        cell.controller, controller_context(cfg), **dict(cell.controller_overrides)
+    )
     t0 = time.perf_counter()
     sim = FormationSim(cfg, batch_size=episodes, controller=ctrl)
     seeds = np.arange(seed, seed + episodes, dtype=np.int64)
@@ -155,10 +163,16 @@ def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False,
     result["wall_s"] = time.perf_counter() - t0
     if per_episode:
         result["per_episode"] = [
-            {"seed": r["seed"], "robot_collision": r["robot_collision"],
-             "obstacle_collision": r["obstacle_collision"], "disconnected": not r["connected"],
-             "funnel_violation": bool(r["funnel_violation"]),
-             "min_clearance": r["min_obstacle_clearance"]} for r in rows]
+            {
+                "seed": r["seed"],
+                "robot_collision": r["robot_collision"],
+                "obstacle_collision": r["obstacle_collision"],
+                "disconnected": not r["connected"],
+                "funnel_violation": bool(r["funnel_violation"]),
+                "min_clearance": r["min_obstacle_clearance"],
+            }
+            for r in rows
+        ]
     if per_tick:
         tau = np.stack(ticks)  # (T, B, F, 2)
         result["reversal_share"] = reversal_share(tau, cfg.sim.controller_dt)
@@ -166,8 +180,11 @@ def run_cell(cell: Cell, episodes: int, seed: int, per_tick: bool = False,
     return result
 
 
-def reversal_share(tau: np.ndarray, dt: float, windows: tuple[tuple[float, float], ...] = (
-        (0.0, START_WINDOW), (LATE_FROM, math.inf))) -> dict[str, float]:
+def reversal_share(
+    tau: np.ndarray,
+    dt: float,
+    windows: tuple[tuple[float, float], ...] = ((0.0, START_WINDOW), (LATE_FROM, math.inf)),
+) -> dict[str, float]:
     """Mean over wheels and episodes of the share of ticks at which the torque increment
     changes sign (|increments| >= REVERSAL_MIN_STEP), per time window (``"0-5"``, ...)."""
     d = np.diff(tau, axis=0)
@@ -200,13 +217,18 @@ def summarize_cell(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "funnel_violation": int(sum(bool(v) for v in viol)) if has_funnels else None,
         "diverged": int(sum(r["diverged"] for r in rows)),
     }
-    ok = [r["connected"] and not r["robot_collision"] and not r["obstacle_collision"]
-          and not (has_funnels and r["funnel_violation"]) for r in rows]
+    ok = [
+        r["connected"]
+        and not r["robot_collision"]
+        and not r["obstacle_collision"]
+        and not (has_funnels and r["funnel_violation"])
+        for r in rows
+    ]
     out["episodes_ok"] = int(sum(ok))
     out["holds"] = bool(all(ok))
     if has_funnels:
         mz = np.max(np.asarray([r["max_abs_z"] for r in rows], dtype=float), axis=0)
-        out["max_abs_z"] = {k: float(v) for k, v in zip(Z_CHANNELS, mz)}
+        out["max_abs_z"] = {k: float(v) for k, v in zip(Z_CHANNELS, mz, strict=True)}
     else:
         out["max_abs_z"] = None
     clear = min(r["min_obstacle_clearance"] for r in rows)
@@ -218,12 +240,10 @@ def summarize_cell(rows: list[dict[str, Any]]) -> dict[str, Any]:
     starts = np.asarray([r["tv_start"] for r in rows], dtype=float)  # (n, F, 2)
     lates = np.asarray([r["tv_late"] for r in rows], dtype=float)
     out["tv_start"] = float(np.mean(starts)) if np.all(np.isfinite(starts)) else math.nan
-    out["tv_start_worst_wheel"] = float(np.max(starts)) if np.all(np.isfinite(starts)) \
-        else math.nan
+    out["tv_start_worst_wheel"] = float(np.max(starts)) if np.all(np.isfinite(starts)) else math.nan
     out["tv_late"] = float(np.mean(lates)) if np.all(np.isfinite(lates)) else math.nan
     out["seeds"] = [int(rows[0]["seed"]), int(rows[-1]["seed"])] if rows else []
     return out
 
 
-__all__ = ["Cell", "LATE_FROM", "START_WINDOW", "reversal_share", "run_cell",
-           "summarize_cell"]
+__all__ = ["Cell", "LATE_FROM", "START_WINDOW", "reversal_share", "run_cell", "summarize_cell"]

@@ -6,8 +6,9 @@ reports. Over K episodes:
 
 - ``success_rate`` (headline): fraction of episodes with ``success`` (no robot collision,
   no obstacle collision, connected throughout, not diverged, and a slot-error RMS at most
-  ``formation_env.metrics.SUCCESS_SLOT_ERROR`` = 1.0 m, its docstring says why); ``success_episodes`` counts
-  them. Every episode counts: one that ended before the steady-state window failed.
+  ``formation_env.metrics.SUCCESS_SLOT_ERROR`` = 1.0 m, its docstring says why);
+  ``success_episodes`` counts them. Every episode counts: one that ended before the
+  steady-state window failed.
 - ``slot_error_rms`` [m] (headline), ``slot_error_max`` [m]: per episode the RMS and the
   max, over followers and env steps of the steady-state window, of the world-frame
   distance from each follower to its nominal slot (``formation_env.metrics``), then the
@@ -57,7 +58,8 @@ Non-finite numbers are written to JSON as ``null``.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -69,14 +71,21 @@ BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 CI_METHOD = {
     "means": f"percentile bootstrap over episodes ({BOOTSTRAP_RESAMPLES} resamples, "
-             f"generator seed {BOOTSTRAP_SEED})",
+    f"generator seed {BOOTSTRAP_SEED})",
     "rates": "Wilson score interval",
 }
-MEAN_METRICS = ("slot_error_rms", "slot_error_max", "distance_error_rms", "bearing_error_rms",
-                "torque_rms", "torque_variation")
+MEAN_METRICS = (
+    "slot_error_rms",
+    "slot_error_max",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_rms",
+    "torque_variation",
+)
 RATE_METRICS = ("success_rate", "connectivity_rate", "collision_rate", "funnel_violation_rate")
-WINDOW_METRICS = frozenset({"slot_error_rms", "slot_error_max", "distance_error_rms",
-                            "bearing_error_rms"})
+WINDOW_METRICS = frozenset(
+    {"slot_error_rms", "slot_error_max", "distance_error_rms", "bearing_error_rms"}
+)
 """The means over the episodes that entered the steady-state window only."""
 
 
@@ -110,7 +119,7 @@ def bootstrap_interval(values: Sequence[float]) -> list[float]:
 def _mean(values: Sequence[float], include: Sequence[bool]) -> float:
     """Mean over the included episodes; NaN (JSON null) if any of them is not finite
     (a diverged simulation has no honest finite value) or none is included."""
-    x = [float(v) for v, ok in zip(values, include) if ok]
+    x = [float(v) for v, ok in zip(values, include, strict=True) if ok]
     if not x or not all(math.isfinite(v) for v in x):
         return math.nan
     return float(np.mean(x))
@@ -121,8 +130,10 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     n = len(rows)
     lacking = [k for k in PER_EPISODE_KEYS if any(k not in r for r in rows)]
     if lacking:
-        raise ValueError(f"per-episode rows without {', '.join(lacking)} (written by an older "
-                         "version: evaluate those episodes again)")
+        raise ValueError(
+            f"per-episode rows without {', '.join(lacking)} (written by an older "
+            "version: evaluate those episodes again)"
+        )
     col = {k: [r[k] for r in rows] for k in PER_EPISODE_KEYS}
     out: dict[str, Any] = {}
     successes = int(sum(col["success"]))
@@ -133,9 +144,10 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     for key in MEAN_METRICS:
         include = in_window if key in WINDOW_METRICS else [True] * n
         out[key] = _mean(col[key], include)
-        vals = [v for v, ok in zip(col[key], include) if ok]
-        out[f"{key}_ci95"] = bootstrap_interval(vals) if math.isfinite(out[key]) \
-            else [math.nan, math.nan]
+        vals = [v for v, ok in zip(col[key], include, strict=True) if ok]
+        out[f"{key}_ci95"] = (
+            bootstrap_interval(vals) if math.isfinite(out[key]) else [math.nan, math.nan]
+        )
     out["window_episodes"] = int(sum(in_window))
     out["diverged_episodes"] = int(sum(col["diverged"]))
     connected = int(sum(col["connected"]))
@@ -164,11 +176,20 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         out["max_abs_z"] = None
     else:
         mz = np.max(np.asarray(col["max_abs_z"], dtype=float), axis=0)
-        out["max_abs_z"] = {name: float(v) for name, v in zip(Z_CHANNELS, mz)}
+        out["max_abs_z"] = {name: float(v) for name, v in zip(Z_CHANNELS, mz, strict=True)}
     out["ci_method"] = dict(CI_METHOD)
     return out
 
 
-
-__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "CI_METHOD", "MEAN_METRICS", "RATE_METRICS",
-           "WINDOW_METRICS", "Z_CHANNELS", "bootstrap_interval", "summarize", "wilson_interval"]
+__all__ = [
+    "BOOTSTRAP_RESAMPLES",
+    "BOOTSTRAP_SEED",
+    "CI_METHOD",
+    "MEAN_METRICS",
+    "RATE_METRICS",
+    "WINDOW_METRICS",
+    "Z_CHANNELS",
+    "bootstrap_interval",
+    "summarize",
+    "wilson_interval",
+]

@@ -15,8 +15,9 @@ Built on the Agg canvas of :mod:`training.figures` (no pyplot state).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -37,8 +38,12 @@ def _save(fig: Any, path: Path) -> Path:
     return save_figure(fig, path, ("png",), DPI)[0]
 
 
-def figure_events(main: Sequence[Mapping[str, Any]], presets: Sequence[str],
-                  controllers: Sequence[str], path: Path) -> Path:
+def figure_events(
+    main: Sequence[Mapping[str, Any]],
+    presets: Sequence[str],
+    controllers: Sequence[str],
+    path: Path,
+) -> Path:
     """Share of episodes with a robot-robot collision, an obstacle collision, a
     disconnection, per preset and controller (grouped bars)."""
     import matplotlib
@@ -48,13 +53,22 @@ def figure_events(main: Sequence[Mapping[str, Any]], presets: Sequence[str],
         cell = {(r["preset"], r["controller"]): r for r in main}
         width = 0.8 / max(len(controllers), 1)
         x = np.arange(len(presets))
-        for ax, (key, title) in zip(axes[:, 0], (
+        for ax, (key, title) in zip(
+            axes[:, 0],
+            (
                 ("robot_collision_episodes", "episodes with a robot-robot collision"),
                 ("obstacle_collision_episodes", "episodes with an obstacle collision"),
-                ("disconnected_episodes", "episodes with an edge out of range"))):
+                ("disconnected_episodes", "episodes with an edge out of range"),
+            ),
+            strict=True,
+        ):
             for i, c in enumerate(controllers):
-                vals = [100.0 * cell[(p, c)][key] / cell[(p, c)]["episodes"]
-                        if (p, c) in cell else np.nan for p in presets]
+                vals = [
+                    100.0 * cell[(p, c)][key] / cell[(p, c)]["episodes"]
+                    if (p, c) in cell
+                    else np.nan
+                    for p in presets
+                ]
                 ax.bar(x + (i - (len(controllers) - 1) / 2) * width, vals, width, label=c)
             ax.set_ylabel("% of episodes")
             ax.set_title(title)
@@ -81,8 +95,10 @@ def figure_depth(analysis: Mapping[str, Any], preset: str, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("depth of the follower in the tree (1 = child of the root leader)")
     ax.set_ylabel("max over the episode and z1..z5 of |z|")
-    ax.set_title(f"{analysis['controller']} on {preset} "
-                 f"({analysis['episodes']} episodes, seeds {analysis['seed']}..)")
+    ax.set_title(
+        f"{analysis['controller']} on {preset} "
+        f"({analysis['episodes']} episodes, seeds {analysis['seed']}..)"
+    )
     ax.legend()
     fig.tight_layout()
     return _save(fig, path)
@@ -102,8 +118,9 @@ def figure_trace(records: Mapping[str, Mapping[str, Any]], path: Path) -> Path:
         ax = axes[0, j]
         for k in range(poses.shape[1]):
             label = "leader" if k == 0 else f"follower {k - 1}"
-            ax.plot(poses[:, k, 0], poses[:, k, 1], lw=1, label=label,
-                    color="black" if k == 0 else None)
+            ax.plot(
+                poses[:, k, 0], poses[:, k, 1], lw=1, label=label, color="black" if k == 0 else None
+            )
         for ob in np.asarray(rec["obstacles"]):
             ax.add_patch(Circle(ob[:2], ob[2], color="gray", alpha=0.6))
             ax.add_patch(Circle(ob[:2], ob[2] + rm, fill=False, ls="--", color="gray"))
@@ -128,13 +145,18 @@ def figure_trace(records: Mapping[str, Mapping[str, Any]], path: Path) -> Path:
     return _save(fig, path)
 
 
-def figure_sensitivity(sens: Sequence[Mapping[str, Any]], settings: Sequence[str],
-                       path: Path) -> Path:
+def figure_sensitivity(
+    sens: Sequence[Mapping[str, Any]], settings: Sequence[str], path: Path
+) -> Path:
     """Torque total variation (log scale) and episodes with a funnel violation per rate
     setting (``settings``: their labels, in the order to show), preset and controller."""
-    presets = sorted({r["preset"] for r in sens}, key=lambda p: [r["preset"] for r in sens].index(p))
+    presets = sorted(
+        {r["preset"] for r in sens}, key=lambda p: [r["preset"] for r in sens].index(p)
+    )
     labels = [s for s in settings if any(r["setting"] == s for r in sens)]
-    ctrls = sorted({r["controller"] for r in sens}, key=lambda c: [r["controller"] for r in sens].index(c))
+    ctrls = sorted(
+        {r["controller"] for r in sens}, key=lambda c: [r["controller"] for r in sens].index(c)
+    )
     fig, axes = _grid(2, len(presets), (5.5 * len(presets), 6.5))
     cell = {(r["preset"], r["controller"], r["setting"]): r for r in sens}
     x = np.arange(len(labels))
@@ -143,17 +165,29 @@ def figure_sensitivity(sens: Sequence[Mapping[str, Any]], settings: Sequence[str
         for i, c in enumerate(ctrls):
             tv = [(cell.get((p, c, s)) or {}).get("torque_variation") for s in labels]
             fv = [(cell.get((p, c, s)) or {}).get("funnel_violation_rate") for s in labels]
-            axes[0, j].bar(x + (i - (len(ctrls) - 1) / 2) * width,
-                           [np.nan if v is None else v for v in tv], width, label=c)
-            axes[1, j].bar(x + (i - (len(ctrls) - 1) / 2) * width,
-                           [np.nan if v is None else 100 * v for v in fv], width, label=c)
+            axes[0, j].bar(
+                x + (i - (len(ctrls) - 1) / 2) * width,
+                [np.nan if v is None else v for v in tv],
+                width,
+                label=c,
+            )
+            axes[1, j].bar(
+                x + (i - (len(ctrls) - 1) / 2) * width,
+                [np.nan if v is None else 100 * v for v in fv],
+                width,
+                label=c,
+            )
         axes[0, j].set_yscale("log")
         axes[0, j].set_title(f"{p}: torque total variation [N m/s] (mean)")
         axes[1, j].set_title(f"{p}: episodes with a funnel violation [%]")
         for ax in axes[:, j]:
             ax.set_xticks(x)
-            ax.set_xticklabels([s.replace("physics ", "ph ").replace("controller ", "ctl ")
-                                for s in labels], rotation=25, ha="right", fontsize=7)
+            ax.set_xticklabels(
+                [s.replace("physics ", "ph ").replace("controller ", "ctl ") for s in labels],
+                rotation=25,
+                ha="right",
+                fontsize=7,
+            )
         axes[0, j].legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)

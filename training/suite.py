@@ -23,19 +23,20 @@ and with the integral loop on the reference, both calibrated on training seeds i
 ``training/models/ladder_<kind>_<task>.json`` when missing), the older coordinate-search
 offset ``training/models/offset_<task>.json`` where it exists (the warm start of
 ``warm_obstacle_behind``), the privileged planner seeded with the offset rung on the
-ladder's ``planner.tasks`` (the ceiling; ``--no-planner`` leaves it out), and the final model of every finished run, on the plan's tasks
-and the ladder's, and writes one JSON document: per task the results (``formation eval``'s
-schema) and per configuration the mean and spread over training seeds of the task's
-headline metrics, the paired difference per held-out episode to the PPC, to the
-calibrated offset and to the integral loop, and each run's wall time.
+ladder's ``planner.tasks`` (the ceiling; ``--no-planner`` leaves it out), and the final
+model of every finished run, on the plan's tasks and the ladder's, and writes one JSON
+document: per task the results (``formation eval``'s schema) and per configuration the mean
+and spread over training seeds of the task's headline metrics, the paired difference per
+held-out episode to the PPC, to the calibrated offset and to the integral loop, and each
+run's wall time.
 
 ``ship`` exports the best run per task, selected on validation seeds, into
 ``training/models/`` and records what every shipped model gives on its task's first
 selection episodes (``shipped_checks.json``, replayed by ``tests/test_shipped_models.py``;
-``record-shipped`` rewrites it alone); ``depth`` evaluates policies on chains of growing depth and on
-``large``; ``generalise`` evaluates policies on the other tasks and on variations of their
-own (:mod:`training.generalisation`); ``table`` prints the markdown tables of docs/results.md from the JSON documents
-(:mod:`training.suite_report`).
+``record-shipped`` rewrites it alone); ``depth`` evaluates policies on chains of growing
+depth and on ``large``; ``generalise`` evaluates policies on the other tasks and on
+variations of their own (:mod:`training.generalisation`); ``table`` prints the markdown
+tables of docs/results.md from the JSON documents (:mod:`training.suite_report`).
 """
 
 from __future__ import annotations
@@ -45,8 +46,9 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -76,9 +78,13 @@ def run_dir(out: Path, name: str, seed: int) -> Path:
 
 
 def _jobs(out: Path, only: str | None) -> list[tuple[str, int]]:
-    return [(name, s) for s in SEEDS for name, _ in PLAN  # every config's first seed first
-            if (only is None or only in f"{name}-s{s}")
-            and not (run_dir(out, name, s) / "summary.json").exists()]
+    return [
+        (name, s)
+        for s in SEEDS
+        for name, _ in PLAN  # every config's first seed first
+        if (only is None or only in f"{name}-s{s}")
+        and not (run_dir(out, name, s) / "summary.json").exists()
+    ]
 
 
 def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
@@ -92,16 +98,26 @@ def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
             name, seed = todo.pop(0)
             d = run_dir(out, name, seed)
             d.mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, "-m", "training.train", "--config",
-                   str(CONFIGS / f"{name}.yaml"), "--seed", str(seed), "--out", str(d),
-                   "--no-progress"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "training.train",
+                "--config",
+                str(CONFIGS / f"{name}.yaml"),
+                "--seed",
+                str(seed),
+                "--out",
+                str(d),
+                "--no-progress",
+            ]
             if any(d.glob("checkpoints/*.zip")):
                 cmd.append("--resume")
             if timesteps is not None:
                 cmd += ["--timesteps", str(timesteps)]
             log = open(d / "train.log", "a")
-            active.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT),
-                           d.name, time.time()))
+            active.append(
+                (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), d.name, time.time())
+            )
             print(f"suite: started {d.name}", flush=True)
         time.sleep(5)
         for proc, label, t0 in list(active):
@@ -144,8 +160,11 @@ def calibration_overrides(task: str) -> dict[str, Any]:
 def reference_interface(task: str) -> dict[str, Any]:
     """The ``action.*`` settings of the plan's reference-shaping config for ``task`` (rate
     limits and offset band), less :data:`NOT_INTERFACE`: the integral loop's interface."""
-    return {k: v for k, v in _reference_overrides(task).items()
-            if k.startswith("action.") and k not in NOT_INTERFACE}
+    return {
+        k: v
+        for k, v in _reference_overrides(task).items()
+        if k.startswith("action.") and k not in NOT_INTERFACE
+    }
 
 
 def ladder_interfaces(task: str) -> dict[str, dict[str, Any]]:
@@ -153,19 +172,22 @@ def ladder_interfaces(task: str) -> dict[str, dict[str, Any]]:
     return {"offset": calibration_overrides(task), "pi-loop": reference_interface(task)}
 
 
-def _paired(rows: Sequence[dict[str, Any]], base: Sequence[dict[str, Any]], key: str
-            ) -> list[float]:
+def _paired(
+    rows: Sequence[dict[str, Any]], base: Sequence[dict[str, Any]], key: str
+) -> list[float]:
     by_seed = {r["seed"]: r[key] for r in base}
-    return [float(r[key]) - float(by_seed[r["seed"]]) for r in rows
-            if r[key] is not None and by_seed.get(r["seed"]) is not None]
+    return [
+        float(r[key]) - float(by_seed[r["seed"]])
+        for r in rows
+        if r[key] is not None and by_seed.get(r["seed"]) is not None
+    ]
 
 
 def _spread(values: Sequence[float]) -> dict[str, float]:
     x = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
     if x.size == 0:
         return {"mean": float("nan"), "min": float("nan"), "max": float("nan"), "n": 0}
-    return {"mean": float(x.mean()), "min": float(x.min()), "max": float(x.max()),
-            "n": int(x.size)}
+    return {"mean": float(x.mean()), "min": float(x.min()), "max": float(x.max()), "n": int(x.size)}
 
 
 def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> dict[str, Any]:
@@ -175,8 +197,11 @@ def _pooled(runs: Sequence[dict[str, Any]], base: dict[str, Any], key: str) -> d
 
     diffs = [d for r in runs for d in _paired(r["per_episode"], base["per_episode"], key)]
     finite = [d for d in diffs if np.isfinite(d)]
-    return {"mean": float(np.mean(finite)) if finite else float("nan"),
-            "ci95": bootstrap_interval(finite), "n": len(finite)}
+    return {
+        "mean": float(np.mean(finite)) if finite else float("nan"),
+        "ci95": bootstrap_interval(finite),
+        "n": len(finite),
+    }
 
 
 POOLED_METRICS = ("distance_error_rms", "torque_variation", "slot_error_rms", "success")
@@ -199,9 +224,15 @@ def _over_seeds(runs: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[
     return out
 
 
-def ceiling(out: Path, task: str, episodes: int, seed: int, rungs: Mapping[str, Any],
-            policies: Mapping[str, str], overrides: Mapping[str, Any] | None = None
-            ) -> dict[str, Any]:
+def ceiling(
+    out: Path,
+    task: str,
+    episodes: int,
+    seed: int,
+    rungs: Mapping[str, Any],
+    policies: Mapping[str, str],
+    overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """The ladder's privileged planner on ``episodes`` episodes of ``task`` from ``seed``
     (:func:`training.planner.evaluate_planner`, seeded with the ladder's ``seed_rung``
     policy of ``policies``). Kept in ``out/ceiling/<task>-s<seed>-k<episodes>.json`` and
@@ -213,8 +244,9 @@ def ceiling(out: Path, task: str, episodes: int, seed: int, rungs: Mapping[str, 
     from training.provenance import git_commit
 
     conf = rungs["planner"]
-    seeded = {} if conf["seed_rung"] is None else {
-        "seed_policy": policies[LABELS[conf["seed_rung"]]]}
+    seeded = (
+        {} if conf["seed_rung"] is None else {"seed_policy": policies[LABELS[conf["seed_rung"]]]}
+    )
     settings = {**conf["settings"], **seeded}
     path = Path(out) / "ceiling" / f"{task}-s{seed}-k{episodes}.json"
     if not overrides and path.is_file():
@@ -229,10 +261,17 @@ def ceiling(out: Path, task: str, episodes: int, seed: int, rungs: Mapping[str, 
     return result
 
 
-def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None = None,
-                   models: Path = MODELS, tasks: Sequence[str] | None = None,
-                   overrides: Mapping[str, Any] | None = None, split: str = "validation",
-                   commit: str | None = None, planner: bool = True) -> dict[str, Any]:
+def evaluate_suite(
+    out: Path,
+    episodes: int | None = None,
+    ladder: Path | None = None,
+    models: Path = MODELS,
+    tasks: Sequence[str] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    split: str = "validation",
+    commit: str | None = None,
+    planner: bool = True,
+) -> dict[str, Any]:
     """Results of every task of the plan and of the ladder (module docstring); ``ladder``:
     the ladder config (default :data:`training.ladder.CONFIG`), ``models``: where the
     calibrated rungs are read from (and written to when missing); ``tasks``: only these
@@ -248,8 +287,12 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
     from training.provenance import git_commit
 
     rungs = load_ladder(CONFIG if ladder is None else ladder)
-    doc: dict[str, Any] = {"git_commit": commit or git_commit(), "split": split,
-                           "ladder": rungs, "tasks": {}}
+    doc: dict[str, Any] = {
+        "git_commit": commit or git_commit(),
+        "split": split,
+        "ladder": rungs,
+        "tasks": {},
+    }
     names = [*(t for _, t in PLAN), *rungs["tasks"]] if tasks is None else list(tasks)
     for task_name in dict.fromkeys(names):
         task = get_task(task_name)
@@ -263,14 +306,20 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
         if coordinate.is_file():
             results["ppc+offset-coordinate"] = evaluate(str(coordinate), cfg, k, first)
         if planner and task_name in rungs["planner"]["tasks"]:
-            results["privileged-planner"] = ceiling(out, task_name, k, first, rungs, policies,
-                                                    overrides)
+            results["privileged-planner"] = ceiling(
+                out, task_name, k, first, rungs, policies, overrides
+            )
         ppc = results["ppc"]
         offset = results.get(LABELS["offset"])
         pi_loop = results.get(LABELS["pi-loop"])
         top = results.get("privileged-planner")
-        entry: dict[str, Any] = {"episodes": k, "seed": first, "headline": task.headline,
-                                 "results": results, "configs": {}}
+        entry: dict[str, Any] = {
+            "episodes": k,
+            "seed": first,
+            "headline": task.headline,
+            "results": results,
+            "configs": {},
+        }
         for name, t in PLAN:
             if t != task_name:
                 continue
@@ -282,8 +331,11 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
                 r = evaluate(str(d / "final_model.zip"), cfg, k, first)
                 summary = json.loads((d / "summary.json").read_text())
                 chain = float(summary["wall_clock_chain_s"])  # the model's training time
-                r["train"] = {"timesteps": summary["timesteps"], "wall_clock_s": chain,
-                              "follower_steps_per_s": summary["timesteps"] / max(chain, 1e-9)}
+                r["train"] = {
+                    "timesteps": summary["timesteps"],
+                    "wall_clock_s": chain,
+                    "follower_steps_per_s": summary["timesteps"] / max(chain, 1e-9),
+                }
                 runs[s] = r
                 entry["results"][f"{name}-s{s}"] = r
             if runs:
@@ -291,18 +343,30 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
                     "seeds": sorted(runs),
                     "metrics": {m: _spread([r[m] for r in runs.values()]) for m in task.headline},
                     "over_seeds": _over_seeds(list(runs.values()), task.headline),
-                    "paired_vs_ppc": {m: _spread([float(np.mean(_paired(
-                        r["per_episode"], ppc["per_episode"], m)))
-                        for r in runs.values() if _paired(r["per_episode"],
-                                                          ppc["per_episode"], m)])
-                        for m in ("distance_error_rms", "torque_variation")},
-                    "pooled_vs_ppc": {m: _pooled(list(runs.values()), ppc, m)
-                                      for m in POOLED_METRICS},
-                    **{f"pooled_vs_{rung}": {m: _pooled(list(runs.values()), base, m)
-                                             for m in POOLED_METRICS}
-                       for rung, base in (("offset", offset), ("pi_loop", pi_loop),
-                                          ("planner", top))
-                       if base is not None},
+                    "paired_vs_ppc": {
+                        m: _spread(
+                            [
+                                float(np.mean(_paired(r["per_episode"], ppc["per_episode"], m)))
+                                for r in runs.values()
+                                if _paired(r["per_episode"], ppc["per_episode"], m)
+                            ]
+                        )
+                        for m in ("distance_error_rms", "torque_variation")
+                    },
+                    "pooled_vs_ppc": {
+                        m: _pooled(list(runs.values()), ppc, m) for m in POOLED_METRICS
+                    },
+                    **{
+                        f"pooled_vs_{rung}": {
+                            m: _pooled(list(runs.values()), base, m) for m in POOLED_METRICS
+                        }
+                        for rung, base in (
+                            ("offset", offset),
+                            ("pi_loop", pi_loop),
+                            ("planner", top),
+                        )
+                        if base is not None
+                    },
                     "wall_clock_s": [runs[s]["train"]["wall_clock_s"] for s in sorted(runs)],
                     "timesteps": [runs[s]["train"]["timesteps"] for s in sorted(runs)],
                 }
@@ -313,8 +377,9 @@ def evaluate_suite(out: Path, episodes: int | None = None, ladder: Path | None =
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m training.suite",
-                                description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m training.suite", description=__doc__.split("\n\n")[0]
+    )
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="train the missing runs of the plan")
     r.add_argument("--out", default="runs/suite")
@@ -323,54 +388,90 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--timesteps", type=int, default=None)
     e = sub.add_parser("evaluate", help="evaluate the baseline ladder and every run")
     e.add_argument("--out", default="runs/suite")
-    e.add_argument("--ladder", default=None,
-                   help="the ladder config (default training/configs/suite/ladder.yaml)")
-    e.add_argument("--models", default=str(MODELS),
-                   help="where the calibrated rungs are read from (written when missing)")
+    e.add_argument(
+        "--ladder",
+        default=None,
+        help="the ladder config (default training/configs/suite/ladder.yaml)",
+    )
+    e.add_argument(
+        "--models",
+        default=str(MODELS),
+        help="where the calibrated rungs are read from (written when missing)",
+    )
     e.add_argument("--json", default=None, help="write the results document here")
     e.add_argument("--episodes", type=int, default=None, help="default: each task's")
-    e.add_argument("--tasks", nargs="+", default=None,
-                   help="only these tasks (default: the plan's and the ladder's)")
-    e.add_argument("--no-planner", action="store_true",
-                   help="leave out the ladder's privileged planner (~40 s an episode)")
-    e.add_argument("--split", choices=("validation", "test"), default="validation",
-                   help="the tasks' validation seeds (default) or the test split "
-                        "(for the published tables, used once)")
+    e.add_argument(
+        "--tasks",
+        nargs="+",
+        default=None,
+        help="only these tasks (default: the plan's and the ladder's)",
+    )
+    e.add_argument(
+        "--no-planner",
+        action="store_true",
+        help="leave out the ladder's privileged planner (~40 s an episode)",
+    )
+    e.add_argument(
+        "--split",
+        choices=("validation", "test"),
+        default="validation",
+        help="the tasks' validation seeds (default) or the test split "
+        "(for the published tables, used once)",
+    )
     for q in (e,):
-        q.add_argument("--allow-dirty", action="store_true",
-                       help="write results from a tree with uncommitted changes (marked "
-                            "'-dirty'); refused otherwise")
+        q.add_argument(
+            "--allow-dirty",
+            action="store_true",
+            help="write results from a tree with uncommitted changes (marked "
+            "'-dirty'); refused otherwise",
+        )
     sh = sub.add_parser("ship", help="export the best run per task (validation seeds)")
     sh.add_argument("--out", default="runs/suite")
     sh.add_argument("--models", default=str(MODELS))
-    rs = sub.add_parser("record-shipped", help="re-record what the shipped models give on "
-                        "their tasks (training/models/shipped_checks.json)")
+    rs = sub.add_parser(
+        "record-shipped",
+        help="re-record what the shipped models give on "
+        "their tasks (training/models/shipped_checks.json)",
+    )
     rs.add_argument("--models", default=str(MODELS))
-    c = sub.add_parser("ceiling", help="run the ladder's privileged planner alone (kept "
-                       "in OUT/ceiling/ for evaluate)")
+    c = sub.add_parser(
+        "ceiling",
+        help="run the ladder's privileged planner alone (kept in OUT/ceiling/ for evaluate)",
+    )
     c.add_argument("--out", default="runs/suite")
     c.add_argument("--tasks", nargs="+", default=None, help="default: the ladder's planner.tasks")
     c.add_argument("--split", choices=("validation", "test"), default="validation")
     c.add_argument("--models", default=str(MODELS))
-    c.add_argument("--allow-dirty", action="store_true",
-                   help="run from a tree with uncommitted changes")
+    c.add_argument(
+        "--allow-dirty", action="store_true", help="run from a tree with uncommitted changes"
+    )
     d = sub.add_parser("depth", help="policies on chains of growing depth and on large")
     d.add_argument("--policy", action="append", required=True)
     d.add_argument("--depths", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
     d.add_argument("--episodes", type=int, default=32)
     d.add_argument("--json", default=None)
-    d.add_argument("--allow-dirty", action="store_true",
-                   help="write results from a tree with uncommitted changes")
+    d.add_argument(
+        "--allow-dirty",
+        action="store_true",
+        help="write results from a tree with uncommitted changes",
+    )
     g = sub.add_parser("generalise", help="policies on the other tasks and on variations")
     g.add_argument("--policy", action="append", required=True)
     g.add_argument("--episodes", type=int, default=16)
     g.add_argument("--split", choices=("validation", "test"), default="validation")
     g.add_argument("--json", default=None)
-    g.add_argument("--allow-dirty", action="store_true",
-                   help="write results from a tree with uncommitted changes")
+    g.add_argument(
+        "--allow-dirty",
+        action="store_true",
+        help="write results from a tree with uncommitted changes",
+    )
     t = sub.add_parser("table", help="markdown tables from the JSON documents")
-    t.add_argument("--json", action="append", default=None,
-                   help="a document of `evaluate` (repeatable: one per task run apart)")
+    t.add_argument(
+        "--json",
+        action="append",
+        default=None,
+        help="a document of `evaluate` (repeatable: one per task run apart)",
+    )
     t.add_argument("--depth", default=None, help="the document of `depth`")
     t.add_argument("--generalisation", default=None, help="the document of `generalise`")
     args = p.parse_args(argv)
@@ -391,8 +492,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "table":
         docs: dict[str, Any] = {}
         suites = []
-        for flag, path in (*(("--json", x) for x in args.json or ()), ("--depth", args.depth),
-                           ("--generalisation", args.generalisation)):
+        for flag, path in (
+            *(("--json", x) for x in args.json or ()),
+            ("--depth", args.depth),
+            ("--generalisation", args.generalisation),
+        ):
             try:
                 docs[flag] = None if path is None else json.loads(Path(path).read_text())
             except (OSError, ValueError) as e:
@@ -439,14 +543,19 @@ def main(argv: list[str] | None = None) -> int:
         rungs = load_ladder()
         for name in args.tasks or rungs["planner"]["tasks"]:
             if name not in rungs["planner"]["tasks"]:
-                p.error(f"--tasks: {name!r} is not among the ladder's planner.tasks "
-                        f"{rungs['planner']['tasks']}")
+                p.error(
+                    f"--tasks: {name!r} is not among the ladder's planner.tasks "
+                    f"{rungs['planner']['tasks']}"
+                )
         for name in args.tasks or rungs["planner"]["tasks"]:
             first, k = get_task(name).seeds(args.split)
             policies = ladder_policies(name, ladder_interfaces(name), Path(args.models), rungs)
-            r = ceiling(Path(args.out), name, k, first, rungs, policies)
-            print(f"suite: {name}: ceiling success {r['success_rate']:.3f}, slot RMS "
-                  f"{r['slot_error_rms']}", flush=True)
+            result = ceiling(Path(args.out), name, k, first, rungs, policies)
+            print(
+                f"suite: {name}: ceiling success {result['success_rate']:.3f}, slot RMS "
+                f"{result['slot_error_rms']}",
+                flush=True,
+            )
         return 0
     elif args.command == "depth":
         if min(args.depths) < 1 or args.episodes < 1:
@@ -460,10 +569,16 @@ def main(argv: list[str] | None = None) -> int:
         bad = [t for t in args.tasks or () if t not in TASKS]
         if bad:
             p.error(f"--tasks: unknown task(s) {bad}; known: {sorted(TASKS)}")
-        doc = evaluate_suite(Path(args.out), args.episodes,
-                             None if args.ladder is None else Path(args.ladder),
-                             Path(args.models), tasks=args.tasks, split=args.split,
-                             commit=commit, planner=not args.no_planner)
+        doc = evaluate_suite(
+            Path(args.out),
+            args.episodes,
+            None if args.ladder is None else Path(args.ladder),
+            Path(args.models),
+            tasks=args.tasks,
+            split=args.split,
+            commit=commit,
+            planner=not args.no_planner,
+        )
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
     return 0

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -30,9 +31,13 @@ TORQUE_BUDGET = 1.1
 """The learned policies' torque-variation budget: at most 1.1x the PPC's (as the ladder's)."""
 
 
-def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
-                    seeds: Sequence[int], episodes: int = VALIDATION_EPISODES
-                    ) -> dict[str, Any]:
+def select_and_ship(
+    out: Path,
+    models: Path,
+    plan: Sequence[tuple[str, str]],
+    seeds: Sequence[int],
+    episodes: int = VALIDATION_EPISODES,
+) -> dict[str, Any]:
     """Select the best finished run per task of ``plan`` ((config, task) pairs) on
     validation seeds and export it into ``models``; returns the selection record (also
     written to ``models/selection.json``)."""
@@ -41,13 +46,14 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
     from training.evaluate import evaluate
     from training.train import export_model
 
-    record: dict[str, Any] = {"validation_seeds": [VALIDATION_SEED,
-                                                   VALIDATION_SEED + episodes - 1],
-                              "rule": "smallest training.calibration.objective (success rate "
-                                      "first, then collision episodes, connectivity, funnel "
-                                      f"violations, torque variation above {TORQUE_BUDGET}x "
-                                      "the PPC's, slot error, distance error), the ladder's",
-                              "tasks": {}}
+    record: dict[str, Any] = {
+        "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + episodes - 1],
+        "rule": "smallest training.calibration.objective (success rate "
+        "first, then collision episodes, connectivity, funnel "
+        f"violations, torque variation above {TORQUE_BUDGET}x "
+        "the PPC's, slot error, distance error), the ladder's",
+        "tasks": {},
+    }
     for task_name in dict.fromkeys(t for _, t in plan):
         cfg = get_task(task_name).config()
         ppc = evaluate("ppc", cfg, episodes, VALIDATION_SEED)
@@ -58,16 +64,26 @@ def select_and_ship(out: Path, models: Path, plan: Sequence[tuple[str, str]],
                 model = out / f"{name}-s{s}" / "final_model.zip"
                 if model.is_file():
                     r = evaluate(str(model), cfg, episodes, VALIDATION_SEED)
-                    candidates.append({"run": f"{name}-s{s}", "config": name,
-                                       "score": list(objective(r, limit)), **_brief(r)})
+                    candidates.append(
+                        {
+                            "run": f"{name}-s{s}",
+                            "config": name,
+                            "score": list(objective(r, limit)),
+                            **_brief(r),
+                        }
+                    )
         if not candidates:
             continue
         best = min(candidates, key=lambda c: tuple(c["score"]))
-        dst = export_model(out / best["run"] / "final_model.zip",
-                           models / f"ppo_{best['config']}.zip")
-        record["tasks"][task_name] = {"shipped": dst.name, "run": best["run"],
-                                      "size_bytes": dst.stat().st_size,
-                                      "candidates": candidates}
+        dst = export_model(
+            out / best["run"] / "final_model.zip", models / f"ppo_{best['config']}.zip"
+        )
+        record["tasks"][task_name] = {
+            "shipped": dst.name,
+            "run": best["run"],
+            "size_bytes": dst.stat().st_size,
+            "candidates": candidates,
+        }
         print(f"suite: {task_name}: shipped {best['run']} as {dst}", flush=True)
     (models / "selection.json").write_text(json.dumps(record, indent=1) + "\n")
     return record
@@ -77,8 +93,17 @@ SHIPPED_CHECKS = "shipped_checks.json"
 """Beside the shipped models: per model, its task and the per-episode rows of its first
 :data:`CHECK_EPISODES` selection episodes, which ``tests/test_shipped_models.py`` replays."""
 CHECK_EPISODES = 4
-CHECK_KEYS = ("seed", "success", "robot_collision", "obstacle_collision", "connected",
-              "slot_error_rms", "distance_error_rms", "bearing_error_rms", "torque_variation")
+CHECK_KEYS = (
+    "seed",
+    "success",
+    "robot_collision",
+    "obstacle_collision",
+    "connected",
+    "slot_error_rms",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+)
 
 
 def record_shipped(models: Path, episodes: int = CHECK_EPISODES) -> dict[str, Any]:
@@ -91,32 +116,51 @@ def record_shipped(models: Path, episodes: int = CHECK_EPISODES) -> dict[str, An
     from training.jsonio import write_json
     from training.provenance import git_commit
 
-    doc: dict[str, Any] = {"git_commit": git_commit(), "episodes": episodes,
-                           "seed": VALIDATION_SEED, "models": {}}
+    doc: dict[str, Any] = {
+        "git_commit": git_commit(),
+        "episodes": episodes,
+        "seed": VALIDATION_SEED,
+        "models": {},
+    }
     for model in sorted(models.glob("ppo_*.zip")):
         task = home_task(str(model))
         from formation_env.tasks import get_task
 
         r = evaluate(str(model), get_task(task).config(), episodes, VALIDATION_SEED)
         doc["models"][model.name] = {
-            "task": task, "per_episode": [{k: row[k] for k in CHECK_KEYS}
-                                          for row in r["per_episode"]]}
+            "task": task,
+            "per_episode": [{k: row[k] for k in CHECK_KEYS} for row in r["per_episode"]],
+        }
     write_json(doc, models / SHIPPED_CHECKS)
     return doc
 
 
-_BRIEF = ("success_rate", "slot_error_rms", "slot_error_max", "distance_error_rms",
-          "bearing_error_rms", "torque_variation", "connectivity_rate", "collision_episodes",
-          "robot_collision_episodes", "obstacle_collision_episodes", "funnel_violation_rate")
+_BRIEF = (
+    "success_rate",
+    "slot_error_rms",
+    "slot_error_max",
+    "distance_error_rms",
+    "bearing_error_rms",
+    "torque_variation",
+    "connectivity_rate",
+    "collision_episodes",
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+    "funnel_violation_rate",
+)
 
 
 def _brief(result: Mapping[str, Any]) -> dict[str, Any]:
     return {k: result.get(k) for k in _BRIEF}
 
 
-def depth_report(policies: Sequence[str], depths: Sequence[int], episodes: int,
-                 large: bool = True, overrides: Mapping[str, Any] | None = None
-                 ) -> dict[str, Any]:
+def depth_report(
+    policies: Sequence[str],
+    depths: Sequence[int],
+    episodes: int,
+    large: bool = True,
+    overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Every policy on a chain of each depth (the ``chain-4`` task's settings and held-out
     seeds, formation ``presets.chain(depth)``) and, with ``large``, on the ``large`` task;
     ``overrides`` (dotted) apply to every case."""
@@ -124,41 +168,60 @@ def depth_report(policies: Sequence[str], depths: Sequence[int], episodes: int,
     from formation_env.tasks import get_task
     from training.evaluate import evaluate
     from training.provenance import git_commit
-    from training.study import chain_depths
+    from training.study_measures import chain_depths
 
     task = get_task("chain-4")
     extra = dict(overrides or {})
-    cases = [(f"chain-{n}", task.config(**extra).replace(formation=chain(int(n))), task.seed)
-             for n in depths]
+    cases = [
+        (f"chain-{n}", task.config(**extra).replace(formation=chain(int(n))), task.seed)
+        for n in depths
+    ]
     if large:
         big = get_task("large")
         cases.append(("large", big.config(**extra), big.seed))
-    doc: dict[str, Any] = {"git_commit": git_commit(), "episodes": episodes,
-                           "policies": list(policies), "cases": {}}
+    doc: dict[str, Any] = {
+        "git_commit": git_commit(),
+        "episodes": episodes,
+        "policies": list(policies),
+        "cases": {},
+    }
     for label, cfg, seed in cases:
         t0 = time.perf_counter()
-        doc["cases"][label] = {"followers": cfg.num_followers,
-                               "depth": int(chain_depths(cfg.formation.parents).max()),
-                               "results": {p: _brief(evaluate(p, cfg, episodes, seed))
-                                           for p in policies}}
+        doc["cases"][label] = {
+            "followers": cfg.num_followers,
+            "depth": int(chain_depths(cfg.formation.parents).max()),
+            "results": {p: _brief(evaluate(p, cfg, episodes, seed)) for p in policies},
+        }
         print(f"suite: depth {label} in {time.perf_counter() - t0:.0f} s", flush=True)
     return doc
 
 
 # ---------------------------------------------------------------------- markdown
-CORE_COLUMNS = ("success_rate", "slot_error_rms", "robot_collision_episodes",
-                "obstacle_collision_episodes", "bearing_error_rms", "distance_error_rms",
-                "torque_variation")
+CORE_COLUMNS = (
+    "success_rate",
+    "slot_error_rms",
+    "robot_collision_episodes",
+    "obstacle_collision_episodes",
+    "bearing_error_rms",
+    "distance_error_rms",
+    "torque_variation",
+)
 """What every table reports (after a task's headline metrics, if these are not among them):
 success, slot error, robot and obstacle collisions apart, bearing and distance RMS, torque
 variation."""
-_NAMES = {"success_rate": "success", "slot_error_rms": "slot RMS [m]",
-          "slot_error_max": "slot max [m]",
-          "distance_error_rms": "distance RMS [m]", "bearing_error_rms": "bearing RMS [rad]",
-          "torque_variation": "torque variation [N m/s]", "connectivity_rate": "connected",
-          "collision_episodes": "collision eps", "robot_collision_episodes": "robot-collision eps",
-          "obstacle_collision_episodes": "obstacle-hit eps",
-          "funnel_violation_rate": "funnel-violation eps"}
+_NAMES = {
+    "success_rate": "success",
+    "slot_error_rms": "slot RMS [m]",
+    "slot_error_max": "slot max [m]",
+    "distance_error_rms": "distance RMS [m]",
+    "bearing_error_rms": "bearing RMS [rad]",
+    "torque_variation": "torque variation [N m/s]",
+    "connectivity_rate": "connected",
+    "collision_episodes": "collision eps",
+    "robot_collision_episodes": "robot-collision eps",
+    "obstacle_collision_episodes": "obstacle-hit eps",
+    "funnel_violation_rate": "funnel-violation eps",
+}
 _COUNTS = ("collision_episodes", "robot_collision_episodes", "obstacle_collision_episodes")
 _RATES = ("success_rate", "connectivity_rate", "funnel_violation_rate")
 
@@ -173,11 +236,13 @@ def _cell(key: str, value: Any, episodes: int) -> str:
     return f"{float(value):.4g}"
 
 
-LABELS = {"ppc": "PPC",
-          "ppc+offset": "PPC + constant offset (joint search)",
-          "ppc+pi-loop": "PPC + integral loop on the reference",
-          "ppc+offset-coordinate": "PPC + constant offset (earlier coordinate search)",
-          "privileged-planner": "privileged planner, seeded with the offset (ceiling)"}
+LABELS = {
+    "ppc": "PPC",
+    "ppc+offset": "PPC + constant offset (joint search)",
+    "ppc+pi-loop": "PPC + integral loop on the reference",
+    "ppc+offset-coordinate": "PPC + constant offset (earlier coordinate search)",
+    "privileged-planner": "privileged planner, seeded with the offset (ceiling)",
+}
 """Readable names of the ladder's rungs in the tables."""
 
 
@@ -193,58 +258,91 @@ def suite_markdown(doc: Mapping[str, Any]) -> str:
     for task_name, entry in doc["tasks"].items():
         k, head = entry["episodes"], list(entry["headline"])
         head += [c for c in CORE_COLUMNS if c not in head]
-        lines += [f"**`{task_name}`** ({k} held-out episodes, seeds {entry['seed']}.."
-                  f"{entry['seed'] + k - 1})", "",
-                  "| policy | " + " | ".join(_NAMES.get(m, m) for m in head) + " |",
-                  "|---" * (len(head) + 1) + "|"]
+        lines += [
+            f"**`{task_name}`** ({k} held-out episodes, seeds {entry['seed']}.."
+            f"{entry['seed'] + k - 1})",
+            "",
+            "| policy | " + " | ".join(_NAMES.get(m, m) for m in head) + " |",
+            "|---" * (len(head) + 1) + "|",
+        ]
         for name, r in entry["results"].items():
-            lines.append(f"| {_label(name)} | "
-                         + " | ".join(_cell(m, r.get(m), k) for m in head) + " |")
+            lines.append(
+                f"| {_label(name)} | " + " | ".join(_cell(m, r.get(m), k) for m in head) + " |"
+            )
         lines.append("")
         if any(c.get("over_seeds") for c in entry["configs"].values()):
-            cols = [m for m in head if any(m in c.get("over_seeds", {})
-                                          for c in entry["configs"].values())]
-            lines += ["| configuration | seeds | " + " | ".join(_NAMES.get(m, m) for m in cols)
-                      + " |", "|---" * (len(cols) + 2) + "|"]
+            cols = [
+                m
+                for m in head
+                if any(m in c.get("over_seeds", {}) for c in entry["configs"].values())
+            ]
+            lines += [
+                "| configuration | seeds | " + " | ".join(_NAMES.get(m, m) for m in cols) + " |",
+                "|---" * (len(cols) + 2) + "|",
+            ]
             for name, c in entry["configs"].items():
                 o = c.get("over_seeds", {})
-                lines.append(f"| {name} | {len(c['seeds'])} | "
-                             + " | ".join(_seed_text(o.get(m)) for m in cols) + " |")
-            lines += ["", "(over training seeds: the mean of the per-seed results [95 % "
-                      "t-interval of the seed means]; IQM in braces)", ""]
+                lines.append(
+                    f"| {name} | {len(c['seeds'])} | "
+                    + " | ".join(_seed_text(o.get(m)) for m in cols)
+                    + " |"
+                )
+            lines += [
+                "",
+                "(over training seeds: the mean of the per-seed results [95 % "
+                "t-interval of the seed means]; IQM in braces)",
+                "",
+            ]
         if entry["configs"]:
-            lines += ["| configuration | seeds | paired distance RMS - PPC [m], mean (min, max) "
-                      "over seeds | paired torque variation - PPC [N m/s] | train wall time "
-                      "[min] | SB3 timesteps = follower steps [M] |", "|---|---|---|---|---|---|"]
+            lines += [
+                "| configuration | seeds | paired distance RMS - PPC [m], mean (min, max) "
+                "over seeds | paired torque variation - PPC [N m/s] | train wall time "
+                "[min] | SB3 timesteps = follower steps [M] |",
+                "|---|---|---|---|---|---|",
+            ]
             for name, c in entry["configs"].items():
-                pd, pt = c["paired_vs_ppc"]["distance_error_rms"], \
-                    c["paired_vs_ppc"]["torque_variation"]
+                pd, pt = (
+                    c["paired_vs_ppc"]["distance_error_rms"],
+                    c["paired_vs_ppc"]["torque_variation"],
+                )
                 wall = ", ".join(f"{w / 60:.0f}" for w in c["wall_clock_s"])
                 steps = ", ".join(f"{t / 1e6:.1f}" for t in c["timesteps"])
-                lines.append(f"| {name} | {len(c['seeds'])} | {_spread_text(pd)} | "
-                             f"{_spread_text(pt)} | {wall} | {steps} |")
+                lines.append(
+                    f"| {name} | {len(c['seeds'])} | {_spread_text(pd)} | "
+                    f"{_spread_text(pt)} | {wall} | {steps} |"
+                )
             lines.append("")
             if any("pooled_vs_ppc" in c for c in entry["configs"].values()):
-                lines += ["| configuration | pairs | success - PPC | slot RMS - PPC [m] | "
-                          "slot RMS - offset rung [m] | slot RMS - loop rung [m] | slot RMS - "
-                          "ceiling [m] | distance RMS - PPC [m] | torque variation - PPC "
-                          "[N m/s] |", "|---|---|---|---|---|---|---|---|---|"]
+                lines += [
+                    "| configuration | pairs | success - PPC | slot RMS - PPC [m] | "
+                    "slot RMS - offset rung [m] | slot RMS - loop rung [m] | slot RMS - "
+                    "ceiling [m] | distance RMS - PPC [m] | torque variation - PPC "
+                    "[N m/s] |",
+                    "|---|---|---|---|---|---|---|---|---|",
+                ]
                 for name, c in entry["configs"].items():
                     if "pooled_vs_ppc" not in c:
                         continue
                     vp = c["pooled_vs_ppc"]
-                    cells = [_pooled_text(vp.get("success", {})),
-                             _pooled_text(vp.get("slot_error_rms", {})),
-                             *(_pooled_text(c.get(f"pooled_vs_{rung}", {}).get(
-                                 "slot_error_rms", {})) for rung in ("offset", "pi_loop",
-                                                                     "planner")),
-                             _pooled_text(vp["distance_error_rms"]),
-                             _pooled_text(vp["torque_variation"])]
-                    lines.append(f"| {name} | {vp['distance_error_rms']['n']} | "
-                                 + " | ".join(cells) + " |")
-                lines += ["", "(paired per-episode differences pooled over training seeds x "
-                          "held-out episodes: mean [95 % bootstrap interval]; success as 0/1)",
-                          ""]
+                    cells = [
+                        _pooled_text(vp.get("success", {})),
+                        _pooled_text(vp.get("slot_error_rms", {})),
+                        *(
+                            _pooled_text(c.get(f"pooled_vs_{rung}", {}).get("slot_error_rms", {}))
+                            for rung in ("offset", "pi_loop", "planner")
+                        ),
+                        _pooled_text(vp["distance_error_rms"]),
+                        _pooled_text(vp["torque_variation"]),
+                    ]
+                    lines.append(
+                        f"| {name} | {vp['distance_error_rms']['n']} | " + " | ".join(cells) + " |"
+                    )
+                lines += [
+                    "",
+                    "(paired per-episode differences pooled over training seeds x "
+                    "held-out episodes: mean [95 % bootstrap interval]; success as 0/1)",
+                    "",
+                ]
     return "\n".join(lines)
 
 
@@ -274,17 +372,36 @@ def depth_markdown(doc: Mapping[str, Any]) -> str:
     """One row per case and policy: success, slot-error RMS, robot and obstacle collisions,
     connectivity, funnel violations, bearing and distance RMS, torque variation."""
     k = doc["episodes"]
-    cols = ("success_rate", "slot_error_rms", "robot_collision_episodes",
-            "obstacle_collision_episodes", "connectivity_rate", "funnel_violation_rate",
-            "bearing_error_rms", "distance_error_rms", "torque_variation")
-    lines = ["| case | depth | policy | " + " | ".join(_NAMES[c] for c in cols) + " |",
-             "|---" * (len(cols) + 3) + "|"]
+    cols = (
+        "success_rate",
+        "slot_error_rms",
+        "robot_collision_episodes",
+        "obstacle_collision_episodes",
+        "connectivity_rate",
+        "funnel_violation_rate",
+        "bearing_error_rms",
+        "distance_error_rms",
+        "torque_variation",
+    )
+    lines = [
+        "| case | depth | policy | " + " | ".join(_NAMES[c] for c in cols) + " |",
+        "|---" * (len(cols) + 3) + "|",
+    ]
     for label, case in doc["cases"].items():
         for p, r in case["results"].items():
-            lines.append(f"| {label} | {case['depth']} | {_label(Path(p).stem if '/' in p else p)}"
-                         " | " + " | ".join(_cell(c, r.get(c), k) for c in cols) + " |")
+            lines.append(
+                f"| {label} | {case['depth']} | {_label(Path(p).stem if '/' in p else p)}"
+                " | " + " | ".join(_cell(c, r.get(c), k) for c in cols) + " |"
+            )
     return "\n".join(lines)
 
 
-__all__ = ["CORE_COLUMNS", "VALIDATION_EPISODES", "VALIDATION_SEED", "depth_markdown", "depth_report",
-           "select_and_ship", "suite_markdown"]
+__all__ = [
+    "CORE_COLUMNS",
+    "VALIDATION_EPISODES",
+    "VALIDATION_SEED",
+    "depth_markdown",
+    "depth_report",
+    "select_and_ship",
+    "suite_markdown",
+]

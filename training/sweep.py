@@ -66,7 +66,6 @@ starts takes effect once it is up (docs/scaleout.md).
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import os
@@ -74,10 +73,11 @@ import shlex
 import socket
 import sys
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
-from training.jsonio import plain, write_json
+from training.jsonio import plain
 from training.sweep_config import (  # re-exported: the sweep's public names
     SCHEMA,
     SweepCell,
@@ -90,10 +90,17 @@ from training.sweep_config import (  # re-exported: the sweep's public names
     policy_fingerprint,
     sweep_config_from_dict,
 )
+from training.sweep_summary import (  # re-exported too
+    EPISODES_FILE,
+    SUMMARY_FILE,
+    group_result,
+    summary_document,
+    write_episodes_csv,
+    write_outputs,
+)
 
 RESULTS_FILE = "results.jsonl"
-EPISODES_FILE = "episodes.csv"
-SUMMARY_FILE = "summary.json"
+
 
 # --------------------------------------------------------------------------- the task
 def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
@@ -107,15 +114,26 @@ def evaluate_cell(task: Mapping[str, Any]) -> dict[str, Any]:
     from training.evaluate import evaluate
 
     t0 = time.perf_counter()
-    result = evaluate(task["policy"], task["scenario"], int(task["episodes"]), int(task["seed"]),
-                      batch_size=task.get("batch_size"), overrides=task.get("overrides") or None)
+    result = evaluate(
+        task["policy"],
+        task["scenario"],
+        int(task["episodes"]),
+        int(task["seed"]),
+        batch_size=task.get("batch_size"),
+        overrides=task.get("overrides") or None,
+    )
     result["policy"] = task["policy_label"]
     result["scenario"] = task["scenario_label"]
     import formation_env
 
-    return {"result": result, "code": code_fingerprint(), "host": socket.gethostname(),
-            "pid": os.getpid(), "seconds": time.perf_counter() - t0,
-            "package": str(Path(formation_env.__file__).resolve().parent)}
+    return {
+        "result": result,
+        "code": code_fingerprint(),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "seconds": time.perf_counter() - t0,
+        "package": str(Path(formation_env.__file__).resolve().parent),
+    }
 
 
 def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
@@ -124,11 +142,16 @@ def _task_of(cell: SweepCell, batch_size: int | None) -> dict[str, Any]:
     def absolute(p: str) -> str:
         return str(Path(p).resolve()) if Path(p).exists() else p
 
-    return {"policy": cell.policy if cell.policy in policy_names() else absolute(cell.policy),
-            "scenario": absolute(cell.scenario) if Path(cell.scenario).suffix else cell.scenario,
-            "policy_label": cell.policy, "scenario_label": cell.scenario, "seed": cell.seed,
-            "episodes": cell.episodes, "overrides": dict(cell.overrides),
-            "batch_size": batch_size}
+    return {
+        "policy": cell.policy if cell.policy in policy_names() else absolute(cell.policy),
+        "scenario": absolute(cell.scenario) if Path(cell.scenario).suffix else cell.scenario,
+        "policy_label": cell.policy,
+        "scenario_label": cell.scenario,
+        "seed": cell.seed,
+        "episodes": cell.episodes,
+        "overrides": dict(cell.overrides),
+        "batch_size": batch_size,
+    }
 
 
 # --------------------------------------------------------------------------- the store
@@ -148,10 +171,13 @@ class ResultsStore:
         if not self.path.exists():
             return {}
         data = self.path.read_bytes()
-        keep = data if data.endswith(b"\n") or not data else data[:data.rfind(b"\n") + 1]
+        keep = data if data.endswith(b"\n") or not data else data[: data.rfind(b"\n") + 1]
         if len(keep) != len(data):
-            print(f"formation sweep: dropping a torn last line of {self.path} "
-                  f"({len(data) - len(keep)} bytes); that cell runs again", file=sys.stderr)
+            print(
+                f"formation sweep: dropping a torn last line of {self.path} "
+                f"({len(data) - len(keep)} bytes); that cell runs again",
+                file=sys.stderr,
+            )
             with open(self.path, "r+b") as fh:
                 fh.truncate(len(keep))
         out: dict[str, dict[str, Any]] = {}
@@ -175,93 +201,6 @@ class ResultsStore:
             os.fsync(fd)
         finally:
             os.close(fd)
-
-
-# --------------------------------------------------------------------------- summaries
-def group_result(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The ``formation eval`` result of one group from its cells' records (seed order):
-    the first cell's policy fields, ``episodes``/``seed`` of the whole range,
-    :func:`~training.evaluate.summarize` of all rows, and the rows."""
-    from training.statistics import summarize
-
-    recs = sorted(records, key=lambda r: r["cell"]["seed"])
-    rows = [row for r in recs for row in r["result"]["per_episode"]]
-    first = recs[0]["result"]
-    out = {k: first[k] for k in ("policy", "scenario")}
-    out["episodes"] = len(rows)
-    out["seed"] = int(recs[0]["cell"]["seed"])
-    for k in ("action_mode", "controller", "controller_overrides", "policy_scenario_overrides",
-              "ignored_model_overrides", "success_slot_error", "training_config_differences"):
-        out[k] = first[k]
-    out.update(summarize(rows))
-    out["per_episode"] = rows
-    return out
-
-
-def summary_document(config: SweepConfig, records: Mapping[str, Mapping[str, Any]],
-                     command: str | None = None) -> dict[str, Any]:
-    """``summary.json``: ``results`` (one ``formation eval`` result per group, in sweep
-    order), ``groups`` (aligned: policy, scenario, label, overrides, config, cell ids),
-    version, git commit, code fingerprint, command. Groups with unfinished cells are left
-    out and listed in ``incomplete``."""
-    from formation_env import __version__
-    from formation_env.config import to_dict
-    from formation_env.presets import resolve
-    from training.jsonio import jsonable
-    from training.provenance import git_commit
-
-    results, groups, incomplete = [], [], []
-    for key, cells in group_cells(config.cells).items():
-        ids = [cell_id(c) for c in cells]
-        info = {"policy": key[0], "scenario": key[1], "label": key[2],
-                "overrides": dict(cells[0].overrides), "cells": ids}
-        if not all(i in records for i in ids):
-            incomplete.append({**info, "missing": [i for i in ids if i not in records]})
-            continue
-        cfg = resolve(key[1])
-        if cells[0].overrides:
-            cfg = cfg.replace(**dict(cells[0].overrides))
-        results.append(group_result([records[i] for i in ids]))
-        groups.append({**info, "config": to_dict(cfg)})
-    doc = {"sweep": config.name, "results": results, "groups": groups, "incomplete": incomplete,
-           "version": __version__, "git_commit": git_commit(), "code": code_fingerprint(),
-           "command": command}
-    return jsonable(doc)
-
-
-def write_episodes_csv(config: SweepConfig, records: Mapping[str, Mapping[str, Any]],
-                       path: str | Path) -> Path:
-    """Every per-episode row of the finished cells with policy, scenario, label and
-    cell id columns; ``max_abs_z`` as a JSON list; nan/inf written as such."""
-    from training.episodes import PER_EPISODE_KEYS
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["policy", "scenario", "label", "cell_id", *PER_EPISODE_KEYS])
-        for c in config.cells:
-            rec = records.get(cell_id(c))
-            if rec is None:
-                continue
-            for row in rec["result"]["per_episode"]:
-                vals = [json.dumps(row[k]) if k == "max_abs_z" else row[k]
-                        for k in PER_EPISODE_KEYS]
-                w.writerow([c.policy, c.scenario, c.label, rec["cell_id"], *vals])
-    os.replace(tmp, path)
-    return path
-
-
-def write_outputs(config: SweepConfig, out: str | Path, records: Mapping[str, Mapping[str, Any]],
-                  command: str | None = None) -> dict[str, Any]:
-    """Write ``episodes.csv`` and ``summary.json`` (atomically) and return the summary."""
-    out = Path(out)
-    doc = summary_document(config, records, command)
-    write_episodes_csv(config, records, out / EPISODES_FILE)
-    tmp = write_json(doc, out / (SUMMARY_FILE + ".tmp"))
-    os.replace(tmp, out / SUMMARY_FILE)
-    return doc
 
 
 # --------------------------------------------------------------------------- running
@@ -303,25 +242,31 @@ def _connect(address: str | None, num_cpus: int | None) -> None:
         setters = []
 
     if address is not None and num_cpus is not None:
-        raise ValueError("--num-cpus applies to a local Ray instance only; the cluster at "
-                         f"{address!r} has its own CPUs (ray start --num-cpus)")
+        raise ValueError(
+            "--num-cpus applies to a local Ray instance only; the cluster at "
+            f"{address!r} has its own CPUs (ray start --num-cpus)"
+        )
     with interrupts.library_start(hold=address is None, setters=setters):
         if address is None:
-            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
-                     log_to_driver=True)
+            ray.init(
+                address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True
+            )
         else:
             ray.init(address=address)
 
 
-def _record(ray: Any, ref: Any, cid: str, cell: SweepCell, mine: dict[str, Any]
-            ) -> tuple[dict[str, Any], dict[str, Any]]:
+def _record(
+    ray: Any, ref: Any, cid: str, cell: SweepCell, mine: dict[str, Any]
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """(record, task result) of a finished cell's task; RuntimeError when the task failed
     or its worker runs other code than this driver."""
     try:
         got = ray.get(ref)
     except ray.exceptions.RayTaskError as exc:
-        raise RuntimeError(f"cell {cell.policy} on {cell.scenario} seeds {cell.seed}.."
-                           f"{cell.seed + cell.episodes - 1} failed: {exc}") from exc
+        raise RuntimeError(
+            f"cell {cell.policy} on {cell.scenario} seeds {cell.seed}.."
+            f"{cell.seed + cell.episodes - 1} failed: {exc}"
+        ) from exc
     if got["code"] != mine:
         import formation_env
 
@@ -331,25 +276,40 @@ def _record(ray: Any, ref: Any, cid: str, cell: SweepCell, mine: dict[str, Any]
             f"from {got['package']}) than this driver ({mine}, from {here}): "
             "install the same formation-env on every node; Ray also puts the "
             "driver's working directory first on the workers' path, so run the "
-            "sweep outside a source tree that differs from the installed package")
-    rec = {"cell_id": cid, "cell": dataclasses.asdict(cell), "result": got["result"],
-           "code": got["code"], "host": got["host"], "pid": got["pid"],
-           "seconds": round(got["seconds"], 3),
-           "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            "sweep outside a source tree that differs from the installed package"
+        )
+    rec = {
+        "cell_id": cid,
+        "cell": dataclasses.asdict(cell),
+        "result": got["result"],
+        "code": got["code"],
+        "host": got["host"],
+        "pid": got["pid"],
+        "seconds": round(got["seconds"], 3),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
     return rec, got
 
 
 def _print_done(got: Mapping[str, Any], cell: SweepCell, done: int, total: int) -> None:
-    print(f"[{done}/{total}] {cell.policy} on "
-          f"{cell.scenario}{' [' + cell.label + ']' if cell.label else ''} "
-          f"seeds {cell.seed}..{cell.seed + cell.episodes - 1}: "
-          f"{got['seconds']:.1f} s ({got['host']}:{got['pid']})", flush=True)
+    print(
+        f"[{done}/{total}] {cell.policy} on "
+        f"{cell.scenario}{' [' + cell.label + ']' if cell.label else ''} "
+        f"seeds {cell.seed}..{cell.seed + cell.episodes - 1}: "
+        f"{got['seconds']:.1f} s ({got['host']}:{got['pid']})",
+        flush=True,
+    )
 
 
-def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
-              num_cpus: int | None = None, max_in_flight: int | None = None,
-              on_record: Callable[[dict[str, Any]], None] | None = None,
-              verbose: bool = True) -> SweepOutcome:
+def run_sweep(
+    config: SweepConfig,
+    out: str | Path,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    max_in_flight: int | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+    verbose: bool = True,
+) -> SweepOutcome:
     """Evaluate every unfinished cell of ``config`` as a Ray task; append each result to
     ``out/results.jsonl`` as it completes.
 
@@ -368,15 +328,18 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
     store = ResultsStore(Path(out) / RESULTS_FILE)
     done = store.load()
     ids = [cell_id(c) for c in config.cells]
-    by_id = dict(zip(ids, config.cells))
+    by_id = dict(zip(ids, config.cells, strict=True))
     if len(by_id) != len(ids):
         raise ValueError("sweep cells must be distinct (two cells have the same id)")
     skipped = tuple(i for i in ids if i in done)
     todo = [i for i in ids if i not in done]
     records = {i: done[i] for i in skipped}
     if verbose:
-        print(f"formation sweep {config.name!r}: {len(ids)} cells, {len(skipped)} already in "
-              f"{store.path}, {len(todo)} to run", flush=True)
+        print(
+            f"formation sweep {config.name!r}: {len(ids)} cells, {len(skipped)} already in "
+            f"{store.path}, {len(todo)} to run",
+            flush=True,
+        )
     if not todo:
         return SweepOutcome(records, (), skipped, 0.0, 0.0)
     from training import interrupts
@@ -426,20 +389,36 @@ def run_sweep(config: SweepConfig, out: str | Path, address: str | None = None,
 
 # --------------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="formation sweep",
-                                description="Evaluation sweeps (policies x scenarios x seeds x "
-                                            "overrides) as Ray tasks; see docs/scaleout.md.")
+    p = argparse.ArgumentParser(
+        prog="formation sweep",
+        description="Evaluation sweeps (policies x scenarios x seeds x "
+        "overrides) as Ray tasks; see docs/scaleout.md.",
+    )
     p.add_argument("--config", required=True, help="sweep file (YAML, see training/sweep.py)")
-    p.add_argument("--out", default=None,
-                   help="output folder (default sweeps/<sweep name>); re-running into it "
-                        "skips the finished cells")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster to join: auto (a `ray start --head` here), HOST:PORT or "
-                        "ray://HOST:10001; default: start a local Ray instance")
-    p.add_argument("--num-cpus", type=int, default=None,
-                   help="CPUs of the local Ray instance (default: all); not with --address")
-    p.add_argument("--max-in-flight", type=int, default=None,
-                   help="cells submitted at once (default 2 x cluster CPUs)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default sweeps/<sweep name>); re-running into it "
+        "skips the finished cells",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join: auto (a `ray start --head` here), HOST:PORT or "
+        "ray://HOST:10001; default: start a local Ray instance",
+    )
+    p.add_argument(
+        "--num-cpus",
+        type=int,
+        default=None,
+        help="CPUs of the local Ray instance (default: all); not with --address",
+    )
+    p.add_argument(
+        "--max-in-flight",
+        type=int,
+        default=None,
+        help="cells submitted at once (default 2 x cluster CPUs)",
+    )
     p.add_argument("--quiet", action="store_true", help="no line per finished cell")
     return p
 
@@ -460,8 +439,9 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 import ray  # noqa: F401
             except ImportError:
-                print("formation sweep: needs Ray: pip install 'formation-env[ray]'",
-                      file=sys.stderr)
+                print(
+                    "formation sweep: needs Ray: pip install 'formation-env[ray]'", file=sys.stderr
+                )
                 return 2
             return _run(args, argv, session)
         except KeyboardInterrupt as exc:
@@ -471,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) -> int:
-    from training.cli import format_table
+    from training.eval_table import format_table
 
     try:
         config = load_sweep_config(args.config)
@@ -482,27 +462,37 @@ def _run(args: argparse.Namespace, argv: list[str], session: dict[str, Any]) -> 
     command = shlex.join(["formation", "sweep", *argv])
     session.update(config=config, out=out, command=command)
     try:
-        outcome = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
-                            max_in_flight=args.max_in_flight, verbose=not args.quiet)
+        outcome = run_sweep(
+            config,
+            out,
+            address=args.address,
+            num_cpus=args.num_cpus,
+            max_in_flight=args.max_in_flight,
+            verbose=not args.quiet,
+        )
     except ValueError as exc:  # e.g. --num-cpus with --address, a broken results file
         print(f"formation sweep: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed cell or a node with other code; finished cells kept
-        print(f"formation sweep: error: {exc}\nfinished cells are kept in "
-              f"{out / RESULTS_FILE}; fix the cause and run the same command again",
-              file=sys.stderr)
+        print(
+            f"formation sweep: error: {exc}\nfinished cells are kept in "
+            f"{out / RESULTS_FILE}; fix the cause and run the same command again",
+            file=sys.stderr,
+        )
         return 1
     doc = write_outputs(config, out, outcome.records, command)
     session["finished"] = True
     by_scenario: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for res, grp in zip(doc["results"], doc["groups"]):
+    for res, grp in zip(doc["results"], doc["groups"], strict=True):
         by_scenario.setdefault((grp["scenario"], grp["label"]), []).append(res)
     for (scenario, label), results in by_scenario.items():
         print(f"\n== scenario {scenario}" + (f" [{label}]" if label else ""))
         print(format_table(results))
     if outcome.ran:
-        print(f"\nran {len(outcome.ran)} cells in {outcome.seconds:.1f} s on "
-              f"{outcome.cluster_cpus:g} CPUs; skipped {len(outcome.skipped)} finished cells")
+        print(
+            f"\nran {len(outcome.ran)} cells in {outcome.seconds:.1f} s on "
+            f"{outcome.cluster_cpus:g} CPUs; skipped {len(outcome.skipped)} finished cells"
+        )
     else:
         print(f"\nall {len(outcome.skipped)} cells were already finished; nothing recomputed")
     print(f"results: {out / RESULTS_FILE}, {out / EPISODES_FILE}, {out / SUMMARY_FILE}")
@@ -527,18 +517,39 @@ def _interrupted(exc: BaseException, session: Mapping[str, Any]) -> str:
         return f"{head}; no summary written ({' '.join(str(err).split())})"
     ids = {cell_id(c) for c in config.cells}
     finished = sum(1 for i in ids if i in records)
-    return (f"{head}: {finished} of {len(ids)} cells finished ({out / RESULTS_FILE}); "
-            f"{out / SUMMARY_FILE} has {len(doc['results'])} complete groups, "
-            f"{len(doc['incomplete'])} incomplete; run the same command again to finish "
-            "(finished cells are skipped)")
+    return (
+        f"{head}: {finished} of {len(ids)} cells finished ({out / RESULTS_FILE}); "
+        f"{out / SUMMARY_FILE} has {len(doc['results'])} complete groups, "
+        f"{len(doc['incomplete'])} incomplete; run the same command again to finish "
+        "(finished cells are skipped)"
+    )
 
 
 if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["EPISODES_FILE", "RESULTS_FILE", "SCHEMA", "SUMMARY_FILE", "ResultsStore", "SweepCell",
-           "SweepConfig", "SweepOutcome", "cell_id", "cell_spec", "code_fingerprint",
-           "evaluate_cell", "group_cells", "group_result", "load_sweep_config", "main",
-           "policy_fingerprint", "run_sweep", "summary_document", "sweep_config_from_dict",
-           "write_episodes_csv", "write_outputs"]
+__all__ = [
+    "EPISODES_FILE",
+    "RESULTS_FILE",
+    "SCHEMA",
+    "SUMMARY_FILE",
+    "ResultsStore",
+    "SweepCell",
+    "SweepConfig",
+    "SweepOutcome",
+    "cell_id",
+    "cell_spec",
+    "code_fingerprint",
+    "evaluate_cell",
+    "group_cells",
+    "group_result",
+    "load_sweep_config",
+    "main",
+    "policy_fingerprint",
+    "run_sweep",
+    "summary_document",
+    "sweep_config_from_dict",
+    "write_episodes_csv",
+    "write_outputs",
+]

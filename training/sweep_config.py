@@ -15,8 +15,9 @@ import functools
 import hashlib
 import json
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from formation_env.validation import check
 
@@ -85,25 +86,36 @@ def _is_int(x: Any) -> bool:
 def _check_keys(data: Any, allowed: Sequence[str], where: str) -> None:
     check(isinstance(data, Mapping), where, "a mapping", data)
     unknown = sorted(set(data) - set(allowed))
-    check(not unknown, where, f"a mapping with keys from {list(allowed)} (unknown: {unknown})",
-          dict(data))
+    check(
+        not unknown,
+        where,
+        f"a mapping with keys from {list(allowed)} (unknown: {unknown})",
+        dict(data),
+    )
 
 
 def _check_policy(policy: Any, where: str) -> None:
     from training.policies import policy_names
 
     names = policy_names()
-    check(isinstance(policy, str) and (policy in names or Path(policy).exists()), where,
-          f"one of {names} or an existing model path (.zip or RLlib checkpoint folder)",
-          policy)
+    check(
+        isinstance(policy, str) and (policy in names or Path(policy).exists()),
+        where,
+        f"one of {names} or an existing model path (.zip or RLlib checkpoint folder)",
+        policy,
+    )
 
 
 def _check_overrides(scenario: str, overrides: Any, where: str) -> dict[str, Any]:
     """Dotted overrides that apply to the scenario (so a misspelled key fails here, once)."""
     from formation_env.presets import resolve
 
-    check(isinstance(overrides, Mapping) and all(isinstance(k, str) for k in overrides),
-          where, "a mapping of dotted config keys to values", overrides)
+    check(
+        isinstance(overrides, Mapping) and all(isinstance(k, str) for k in overrides),
+        where,
+        "a mapping of dotted config keys to values",
+        overrides,
+    )
     try:
         cfg = resolve(scenario)
     except (ValueError, OSError) as exc:
@@ -116,17 +128,20 @@ def _check_overrides(scenario: str, overrides: Any, where: str) -> dict[str, Any
     return dict(overrides)
 
 
-def _make_cell(policy: Any, scenario: Any, seed: Any, episodes: Any, overrides: Any,
-               label: Any, where: str) -> SweepCell:
+def _make_cell(
+    policy: Any, scenario: Any, seed: Any, episodes: Any, overrides: Any, label: Any, where: str
+) -> SweepCell:
     _check_policy(policy, f"{where}.policy")
-    check(isinstance(scenario, str), f"{where}.scenario", "a preset name or scenario file",
-          scenario)
+    check(
+        isinstance(scenario, str), f"{where}.scenario", "a preset name or scenario file", scenario
+    )
     check(_is_int(seed) and seed >= 0, f"{where}.seed", "an integer >= 0", seed)
     check(_is_int(episodes) and episodes >= 1, f"{where}.episodes", "an integer >= 1", episodes)
     check(isinstance(label, str), f"{where}.label", "a string", label)
     ov = _check_overrides(scenario, overrides, f"{where}.overrides")
-    return SweepCell(policy=policy, scenario=scenario, seed=seed, episodes=episodes,
-                     overrides=ov, label=label)
+    return SweepCell(
+        policy=policy, scenario=scenario, seed=seed, episodes=episodes, overrides=ov, label=label
+    )
 
 
 def _grid_cells(grid: Any) -> list[SweepCell]:
@@ -135,26 +150,39 @@ def _grid_cells(grid: Any) -> list[SweepCell]:
         check(key in grid, f"sweep.grid.{key}", "given", None)
     policies, scenarios = grid["policies"], grid["scenarios"]
     for key, val in (("policies", policies), ("scenarios", scenarios)):
-        check(isinstance(val, list) and len(val) > 0, f"sweep.grid.{key}", "a non-empty list",
-              val)
+        check(isinstance(val, list) and len(val) > 0, f"sweep.grid.{key}", "a non-empty list", val)
     sets = grid.get("overrides") or {"": {}}
-    check(isinstance(sets, Mapping) and all(isinstance(k, str) for k in sets),
-          "sweep.grid.overrides", "a mapping of set names to dotted overrides", sets)
+    check(
+        isinstance(sets, Mapping) and all(isinstance(k, str) for k in sets),
+        "sweep.grid.overrides",
+        "a mapping of set names to dotted overrides",
+        sets,
+    )
     seed, episodes = grid.get("seed", 0), grid["episodes"]
     per_cell = grid.get("episodes_per_cell", episodes)
-    check(_is_int(per_cell) and per_cell >= 1, "sweep.grid.episodes_per_cell",
-          "an integer >= 1", per_cell)
-    check(_is_int(episodes) and episodes >= 1, "sweep.grid.episodes", "an integer >= 1",
-          episodes)
+    check(
+        _is_int(per_cell) and per_cell >= 1,
+        "sweep.grid.episodes_per_cell",
+        "an integer >= 1",
+        per_cell,
+    )
+    check(_is_int(episodes) and episodes >= 1, "sweep.grid.episodes", "an integer >= 1", episodes)
     cells = []
     for pi, policy in enumerate(policies):
         for si, scenario in enumerate(scenarios):
             for name, ov in sets.items():
                 for start in range(0, episodes, per_cell):
-                    cells.append(_make_cell(
-                        policy, scenario, seed + start if _is_int(seed) else seed,
-                        min(per_cell, episodes - start), ov, name,
-                        f"sweep.grid[policies[{pi}], scenarios[{si}], overrides[{name!r}]]"))
+                    cells.append(
+                        _make_cell(
+                            policy,
+                            scenario,
+                            seed + start if _is_int(seed) else seed,
+                            min(per_cell, episodes - start),
+                            ov,
+                            name,
+                            f"sweep.grid[policies[{pi}], scenarios[{si}], overrides[{name!r}]]",
+                        )
+                    )
     return cells
 
 
@@ -169,11 +197,22 @@ def sweep_config_from_dict(data: Mapping[str, Any], default_name: str = "sweep")
     name = data.get("name", default_name)
     check(isinstance(name, str) and name != "", "sweep.name", "a non-empty string", name)
     batch = data.get("batch_size")
-    check(batch is None or (_is_int(batch) and batch >= 1), "sweep.batch_size",
-          "null or an integer >= 1", batch)
+    check(
+        batch is None or (_is_int(batch) and batch >= 1),
+        "sweep.batch_size",
+        "null or an integer >= 1",
+        batch,
+    )
     cpus = data.get("cpus_per_task", 1)
-    check(not isinstance(cpus, bool) and isinstance(cpus, (int, float)) and cpus > 0
-          and math.isfinite(cpus), "sweep.cpus_per_task", "a number > 0", cpus)
+    check(
+        not isinstance(cpus, bool)
+        and isinstance(cpus, (int, float))
+        and cpus > 0
+        and math.isfinite(cpus),
+        "sweep.cpus_per_task",
+        "a number > 0",
+        cpus,
+    )
     cells = _grid_cells(data["grid"]) if data.get("grid") is not None else []
     explicit = data.get("cells") or []
     check(isinstance(explicit, list), "sweep.cells", "a list of cells", explicit)
@@ -182,8 +221,17 @@ def sweep_config_from_dict(data: Mapping[str, Any], default_name: str = "sweep")
         _check_keys(c, _CELL_KEYS, where)
         for key in ("policy", "scenario", "episodes"):
             check(key in c, f"{where}.{key}", "given", None)
-        cells.append(_make_cell(c["policy"], c["scenario"], c.get("seed", 0), c["episodes"],
-                                c.get("overrides") or {}, c.get("label", ""), where))
+        cells.append(
+            _make_cell(
+                c["policy"],
+                c["scenario"],
+                c.get("seed", 0),
+                c["episodes"],
+                c.get("overrides") or {},
+                c.get("label", ""),
+                where,
+            )
+        )
     check(len(cells) > 0, "sweep", "a grid or a non-empty cells list", dict(data))
     _check_groups(cells)
     return SweepConfig(name=name, cells=tuple(cells), batch_size=batch, cpus_per_task=float(cpus))
@@ -192,13 +240,21 @@ def sweep_config_from_dict(data: Mapping[str, Any], default_name: str = "sweep")
 def _check_groups(cells: Sequence[SweepCell]) -> None:
     for key, members in group_cells(cells).items():
         seeds = sorted(s for c in members for s in c.seeds)
-        what = f"cells of policy {key[0]!r} on scenario {key[1]!r}" + \
-            (f" [{key[2]}]" if key[2] else "")
-        check(len(set(seeds)) == len(seeds), "sweep cells",
-              f"free of repeated episodes ({what} run some seeds twice)", seeds)
-        check(seeds == list(range(seeds[0], seeds[0] + len(seeds))), "sweep cells",
-              f"one contiguous seed range per group ({what}); give other ranges another label",
-              seeds)
+        what = f"cells of policy {key[0]!r} on scenario {key[1]!r}" + (
+            f" [{key[2]}]" if key[2] else ""
+        )
+        check(
+            len(set(seeds)) == len(seeds),
+            "sweep cells",
+            f"free of repeated episodes ({what} run some seeds twice)",
+            seeds,
+        )
+        check(
+            seeds == list(range(seeds[0], seeds[0] + len(seeds))),
+            "sweep cells",
+            f"one contiguous seed range per group ({what}); give other ranges another label",
+            seeds,
+        )
 
 
 def load_sweep_config(path: str | Path) -> SweepConfig:
@@ -237,7 +293,7 @@ def _sha256_path(path: Path) -> str:
     return h.hexdigest()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def policy_fingerprint(policy: str) -> str | None:
     """Hash of a saved policy (model file or checkpoint folder, plus its sidecar); for a
     named reference policy None (``zero`` and this project's controllers:
@@ -280,8 +336,12 @@ def _plugin_fingerprint(name: str) -> str | None:
     return h.hexdigest()
 
 
-EVALUATION_MODULES = ("training.evaluate", "training.policies", "training.episodes",
-                      "training.statistics")
+EVALUATION_MODULES = (
+    "training.evaluate",
+    "training.policies",
+    "training.episodes",
+    "training.statistics",
+)
 """The modules of ``training`` that turn episodes into a cell's numbers."""
 
 
@@ -304,11 +364,14 @@ def code_fingerprint() -> dict[str, Any]:
     for p in files:
         h.update(p.name.encode())
         h.update(p.read_bytes())
-    return {"version": formation_env.__version__, "source_sha256": h.hexdigest()[:16],
-            "numba": bool(jit.AVAILABLE)}
+    return {
+        "version": formation_env.__version__,
+        "source_sha256": h.hexdigest()[:16],
+        "numba": bool(jit.AVAILABLE),
+    }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _config_dict(scenario: str, overrides_json: str) -> dict[str, Any]:
     from formation_env.config import to_dict
     from formation_env.presets import resolve
@@ -321,11 +384,18 @@ def _config_dict(scenario: str, overrides_json: str) -> dict[str, Any]:
 def cell_spec(cell: SweepCell) -> dict[str, Any]:
     """The canonical description a cell id hashes (the sweep's ``batch_size`` is not part
     of it: the results do not depend on it)."""
-    return {"schema": SCHEMA, "policy": cell.policy, "policy_sha256": policy_fingerprint(cell.policy),
-            "scenario": cell.scenario,
-            "config": copy.deepcopy(_config_dict(cell.scenario, _canonical(cell.overrides))),
-            "seed": cell.seed, "episodes": cell.episodes, "overrides": dict(cell.overrides),
-            "label": cell.label, "code": code_fingerprint()}
+    return {
+        "schema": SCHEMA,
+        "policy": cell.policy,
+        "policy_sha256": policy_fingerprint(cell.policy),
+        "scenario": cell.scenario,
+        "config": copy.deepcopy(_config_dict(cell.scenario, _canonical(cell.overrides))),
+        "seed": cell.seed,
+        "episodes": cell.episodes,
+        "overrides": dict(cell.overrides),
+        "label": cell.label,
+        "code": code_fingerprint(),
+    }
 
 
 def cell_id(cell: SweepCell) -> str:
@@ -333,5 +403,15 @@ def cell_id(cell: SweepCell) -> str:
     return hashlib.sha256(_canonical(cell_spec(cell)).encode()).hexdigest()[:20]
 
 
-__all__ = ["SCHEMA", "SweepCell", "SweepConfig", "cell_id", "cell_spec", "code_fingerprint",
-           "group_cells", "load_sweep_config", "policy_fingerprint", "sweep_config_from_dict"]
+__all__ = [
+    "SCHEMA",
+    "SweepCell",
+    "SweepConfig",
+    "cell_id",
+    "cell_spec",
+    "code_fingerprint",
+    "group_cells",
+    "load_sweep_config",
+    "policy_fingerprint",
+    "sweep_config_from_dict",
+]

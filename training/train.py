@@ -84,13 +84,20 @@ def run_info(argv: list[str]) -> dict[str, Any]:
 
     import formation_env
 
-    return {"formation_env": formation_env.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-            "numpy": np.__version__, "gymnasium": gymnasium.__version__,
-            "python": platform.python_version(), "platform": platform.platform(),
-            "cpu_count": os.cpu_count(), "git": _git_commit(), "source_sha256": source_hashes(),
-            "command": ["formation", "train", *argv],
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return {
+        "formation_env": formation_env.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "git": _git_commit(),
+        "source_sha256": source_hashes(),
+        "command": ["formation", "train", *argv],
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
 
 
 def write_sidecar(model_zip: str | Path, cfg: dict[str, Any]) -> Path:
@@ -125,8 +132,17 @@ def export_model(src: str | Path, dst: str | Path) -> Path:
     model.policy.optimizer = type(opt)(model.policy.parameters(), **opt.defaults)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
-    save_model(model, dst, exclude=["_last_obs", "_last_episode_starts", "_last_original_obs",
-                                    "ep_info_buffer", "ep_success_buffer"])
+    save_model(
+        model,
+        dst,
+        exclude=[
+            "_last_obs",
+            "_last_episode_starts",
+            "_last_original_obs",
+            "ep_info_buffer",
+            "ep_success_buffer",
+        ],
+    )
     side = Path(src).with_suffix(".json")
     if side.exists():
         _copy_atomic(side, dst.with_suffix(".json"))
@@ -134,11 +150,13 @@ def export_model(src: str | Path, dst: str | Path) -> Path:
 
 
 # ---------------------------------------------------------------------- checkpoints
-def save_checkpoint(model, out: Path, cfg: dict[str, Any], wall_clock_before: float,
-                    segment_start: float) -> Path:
+def save_checkpoint(
+    model, out: Path, cfg: dict[str, Any], wall_clock_before: float, segment_start: float
+) -> Path:
     """Save model, sidecar and env/RNG state at a rollout boundary (training/checkpoints.py)."""
-    return checkpoints.save_checkpoint(model, out, cfg, wall_clock_before, segment_start,
-                                       write_sidecar)
+    return checkpoints.save_checkpoint(
+        model, out, cfg, wall_clock_before, segment_start, write_sidecar
+    )
 
 
 def load_checkpoint(out: Path, cfg: dict[str, Any]):
@@ -150,22 +168,38 @@ def load_checkpoint(out: Path, cfg: dict[str, Any]):
 # ---------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formation train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", help="run config YAML (training/configs/*.yaml); with --resume "
-                   "optional (the recorded copy in --out is used)")
-    p.add_argument("--timesteps", type=int, default=None,
-                   help="total SB3 timesteps (follower steps) to reach; default: the config's "
-                        "train.total_timesteps")
+    p.add_argument(
+        "--config",
+        help="run config YAML (training/configs/*.yaml); with --resume "
+        "optional (the recorded copy in --out is used)",
+    )
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="total SB3 timesteps (follower steps) to reach; default: the config's "
+        "train.total_timesteps",
+    )
     p.add_argument("--out", default=None, help="output directory (default runs/<config name>)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the run in --out from its newest checkpoint")
-    p.add_argument("--seed", type=int, default=None,
-                   help="training seed N: PPO's seed N and training episode seeds from the "
-                        "config's env.seed + 100000 N (default: the config's seed, N = 0 "
-                        "offset); recorded in config.yaml")
+    p.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its newest checkpoint"
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="training seed N: PPO's seed N and training episode seeds from the "
+        "config's env.seed + 100000 N (default: the config's seed, N = 0 "
+        "offset); recorded in config.yaml",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--backend", choices=BACKENDS, default="sb3",
-                   help="sb3 (default: stable-baselines3 PPO on this machine) or rllib "
-                        "(multi-agent PPO on Ray; `formation train --backend rllib --help`)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="sb3",
+        help="sb3 (default: stable-baselines3 PPO on this machine) or rllib "
+        "(multi-agent PPO on Ray; `formation train --backend rllib --help`)",
+    )
     return p
 
 
@@ -225,8 +259,10 @@ def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path, runlock.Ru
     given = _load_config(args.config) if args.config else None
     if args.seed is not None:
         if not 0 <= args.seed <= MAX_SEED:
-            raise UserError(f"--seed must be an integer in [0, {MAX_SEED}] (PPO's seed "
-                            f"seeds 32-bit generators); got {args.seed}")
+            raise UserError(
+                f"--seed must be an integer in [0, {MAX_SEED}] (PPO's seed "
+                f"seeds 32-bit generators); got {args.seed}"
+            )
         if given is not None:
             given = with_training_seed(given, args.seed)
     out = Path(args.out) if args.out else Path("runs") / (given["name"] if given else "run")
@@ -242,8 +278,9 @@ def _prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Path, runlock.Ru
     return cfg, out, lock
 
 
-def _check_folder(args: argparse.Namespace, given: dict[str, Any] | None, out: Path
-                  ) -> dict[str, Any]:
+def _check_folder(
+    args: argparse.Namespace, given: dict[str, Any] | None, out: Path
+) -> dict[str, Any]:
     """The run config for the folder ``out`` (a fresh run, or the recorded one with
     --resume); the folder is created."""
     from training.errors import check_run_numbers, check_run_scenario
@@ -254,17 +291,25 @@ def _check_folder(args: argparse.Namespace, given: dict[str, Any] | None, out: P
             raise UserError(f"--resume: {recorded} not found (is {out} a run folder?)")
         cfg = _load_config(str(recorded))
         if given is not None and _non_train(given) != _non_train(cfg):
-            raise UserError(f"--resume: --config differs from the recorded {recorded} outside "
-                            "the 'train' section; resuming with changed hyper-parameters "
-                            "would not continue the same run")
+            raise UserError(
+                f"--resume: --config differs from the recorded {recorded} outside "
+                "the 'train' section; resuming with changed hyper-parameters "
+                "would not continue the same run"
+            )
         if given is not None:
             cfg["train"] = {**given["train"], "total_timesteps": cfg["train"]["total_timesteps"]}
         if not checkpoints.complete_checkpoints(out):
             partial = [p.name for _, p in list_checkpoints(out)]
-            raise UserError(f"--resume: no complete checkpoint in {out / 'checkpoints'}"
-                            + (f" ({', '.join(partial)} lack an env state in this version's "
-                               "format: interrupted, or written by an older version as a "
-                               "pickle, which is not loaded)" if partial else ""))
+            raise UserError(
+                f"--resume: no complete checkpoint in {out / 'checkpoints'}"
+                + (
+                    f" ({', '.join(partial)} lack an env state in this version's "
+                    "format: interrupted, or written by an older version as a "
+                    "pickle, which is not loaded)"
+                    if partial
+                    else ""
+                )
+            )
     else:
         assert given is not None  # --config is required without --resume (checked above)
         cfg = given
@@ -302,11 +347,21 @@ def main(argv: list[str] | None = None) -> int:
             except (ValueError, OSError) as exc:
                 return report("formation train", exc)
             try:
-                return _run(args, argv, cfg, out, model if args.resume else None,
-                            wall_before if args.resume else 0.0, session)
+                return _run(
+                    args,
+                    argv,
+                    cfg,
+                    out,
+                    model if args.resume else None,
+                    wall_before if args.resume else 0.0,
+                    session,
+                )
             except OSError as exc:  # e.g. a full disk: the error names the file
-                print(f"formation train: error: {' '.join(str(exc).split())}",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"formation train: error: {' '.join(str(exc).split())}",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 return 1
         except KeyboardInterrupt as exc:
             with interrupts.deferred():  # a second Ctrl-C does not cut the report short
@@ -332,30 +387,46 @@ def _interrupted(exc: BaseException, session: dict[str, Any]) -> str:
         return f"formation train: interrupted by {name} before training started"
     newest = checkpoints.complete_checkpoints(out)
     steps, zip_path = newest[-1] if newest else (None, None)
-    doc = {"name": session["cfg"]["name"], "interrupted": True, "signal": name,
-           "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-           "session_start": time.strftime("%Y-%m-%dT%H:%M:%S",
-                                          time.localtime(session["segment_start"])),
-           "session_wall_clock_s": round(time.time() - session["segment_start"], 2),
-           "timesteps_start": session["start_steps"],
-           "timesteps_reached": int(session["model"].num_timesteps),
-           "newest_checkpoint": None if zip_path is None else str(zip_path),
-           "checkpoint_timesteps": steps,
-           "resume": f"formation train --resume --out {out}" if newest else None}
+    doc = {
+        "name": session["cfg"]["name"],
+        "interrupted": True,
+        "signal": name,
+        "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "session_start": time.strftime(
+            "%Y-%m-%dT%H:%M:%S", time.localtime(session["segment_start"])
+        ),
+        "session_wall_clock_s": round(time.time() - session["segment_start"], 2),
+        "timesteps_start": session["start_steps"],
+        "timesteps_reached": int(session["model"].num_timesteps),
+        "newest_checkpoint": None if zip_path is None else str(zip_path),
+        "checkpoint_timesteps": steps,
+        "resume": f"formation train --resume --out {out}" if newest else None,
+    }
     try:
         dump_json(doc, out / INTERRUPTED_FILE)
     except OSError as err:
         warn("formation train", str(err))
     if zip_path is None:
-        return (f"formation train: interrupted by {name} at {doc['timesteps_reached']} "
-                f"timesteps, before the first checkpoint; {out / INTERRUPTED_FILE}")
-    return (f"formation train: interrupted by {name} at {doc['timesteps_reached']} timesteps; "
-            f"newest complete checkpoint {zip_path.name} ({steps} timesteps); continue with "
-            f"formation train --resume --out {out}")
+        return (
+            f"formation train: interrupted by {name} at {doc['timesteps_reached']} "
+            f"timesteps, before the first checkpoint; {out / INTERRUPTED_FILE}"
+        )
+    return (
+        f"formation train: interrupted by {name} at {doc['timesteps_reached']} timesteps; "
+        f"newest complete checkpoint {zip_path.name} ({steps} timesteps); continue with "
+        f"formation train --resume --out {out}"
+    )
 
 
-def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Path,
-         model: Any, wall_before: float, session: dict[str, Any]) -> int:
+def _run(
+    args: argparse.Namespace,
+    argv: list[str],
+    cfg: dict[str, Any],
+    out: Path,
+    model: Any,
+    wall_before: float,
+    session: dict[str, Any],
+) -> int:
     """One training session (the model of a resumed run is given); ``session`` records
     how far it got."""
     from training.callbacks import make_callbacks
@@ -366,8 +437,10 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
     if not args.resume:
         _copy_atomic(args.config, out / "config_source.yaml")
     info = run_info(argv)
-    dump_json(info, out / ("run_info.json" if not args.resume
-                           else f"run_info_resume_{int(time.time())}.json"))
+    dump_json(
+        info,
+        out / ("run_info.json" if not args.resume else f"run_info_resume_{int(time.time())}.json"),
+    )
 
     segment_start = time.time()
     if model is None:
@@ -375,28 +448,48 @@ def _run(args: argparse.Namespace, argv: list[str], cfg: dict[str, Any], out: Pa
     start_steps = int(model.num_timesteps)
     session.update(model=model, cfg=cfg, segment_start=segment_start, start_steps=start_steps)
     remaining = target - start_steps
-    print(f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"
-          f"{' (resumed)' if args.resume else ''}", flush=True)
+    print(
+        f"formation train: {cfg['name']} -> {out}; timesteps {start_steps} -> {target}"
+        f"{' (resumed)' if args.resume else ''}",
+        flush=True,
+    )
     if remaining > 0:
-        callbacks = make_callbacks(out, cfg, start_steps, wall_before, segment_start,
-                                   save=save_checkpoint)
-        model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callbacks,
-                    tb_log_name="PPO", progress_bar=False,
-                    log_interval=int(cfg["train"]["log_interval"]))
+        callbacks = make_callbacks(
+            out, cfg, start_steps, wall_before, segment_start, save=save_checkpoint
+        )
+        model.learn(
+            total_timesteps=remaining,
+            reset_num_timesteps=False,
+            callback=callbacks,
+            tb_log_name="PPO",
+            progress_bar=False,
+            log_interval=int(cfg["train"]["log_interval"]),
+        )
     with interrupts.deferred():  # the final model and the records: all of them or none
         seconds = time.time() - segment_start
-        final, seg = _finish(args, cfg, out, model, start_steps, wall_before, seconds,
-                             segment_start)
+        final, seg = _finish(
+            args, cfg, out, model, start_steps, wall_before, seconds, segment_start
+        )
         session["finished"] = True
-    print(f"formation train: done, {seg['timesteps_end']} timesteps; this session "
-          f"{seconds:.1f} s, {seg['follower_steps_per_s']} follower-steps/s "
-          f"({seg['env_steps_per_s']} env-steps/s); model {final}", flush=True)
+    print(
+        f"formation train: done, {seg['timesteps_end']} timesteps; this session "
+        f"{seconds:.1f} s, {seg['follower_steps_per_s']} follower-steps/s "
+        f"({seg['env_steps_per_s']} env-steps/s); model {final}",
+        flush=True,
+    )
     return 0
 
 
-def _finish(args: argparse.Namespace, cfg: dict[str, Any], out: Path, model: Any,
-            start_steps: int, wall_before: float, seconds: float, segment_start: float
-            ) -> tuple[Path, dict[str, Any]]:
+def _finish(
+    args: argparse.Namespace,
+    cfg: dict[str, Any],
+    out: Path,
+    model: Any,
+    start_steps: int,
+    wall_before: float,
+    seconds: float,
+    segment_start: float,
+) -> tuple[Path, dict[str, Any]]:
     """The final model (+ sidecar, VecNormalize statistics), the session's line in
     segments.jsonl and summary.json, each written atomically."""
     import pickle
@@ -411,14 +504,19 @@ def _finish(args: argparse.Namespace, cfg: dict[str, Any], out: Path, model: Any
     f = cfg["env"]  # followers per formation, from the env itself
     followers = model.get_env().num_envs // int(f["num_envs"])
     steps = end_steps - start_steps
-    seg = {"start": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(segment_start)),
-           "resumed": bool(args.resume), "timesteps_start": start_steps,
-           "timesteps_end": end_steps, "wall_clock_s": round(seconds, 2),
-           "wall_clock_chain_s": round(wall_before + seconds, 2),
-           "follower_steps_per_s": round(steps / max(seconds, 1e-9), 1),
-           "env_steps_per_s": round(steps / followers / max(seconds, 1e-9), 1),
-           "num_envs": int(f["num_envs"]), "followers": followers,
-           "torch_threads": int(cfg["train"]["torch_threads"])}
+    seg = {
+        "start": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(segment_start)),
+        "resumed": bool(args.resume),
+        "timesteps_start": start_steps,
+        "timesteps_end": end_steps,
+        "wall_clock_s": round(seconds, 2),
+        "wall_clock_chain_s": round(wall_before + seconds, 2),
+        "follower_steps_per_s": round(steps / max(seconds, 1e-9), 1),
+        "env_steps_per_s": round(steps / followers / max(seconds, 1e-9), 1),
+        "num_envs": int(f["num_envs"]),
+        "followers": followers,
+        "torch_threads": int(cfg["train"]["torch_threads"]),
+    }
     seg_path = out / "segments.jsonl"
     before = seg_path.read_text() if seg_path.exists() else ""
     if before and not before.endswith("\n"):
@@ -426,17 +524,21 @@ def _finish(args: argparse.Namespace, cfg: dict[str, Any], out: Path, model: Any
     write_text_atomic(seg_path, before + json.dumps(seg) + "\n")
     segs = [json.loads(line) for line in seg_path.read_text().splitlines() if line]
     total_wall = sum(s["wall_clock_s"] for s in segs)
-    summary = {"name": cfg["name"], "timesteps": end_steps, "env_steps": end_steps // followers,
-               "wall_clock_s": round(total_wall, 2),
-               # training time along the checkpoint chain that produced this model (a
-               # crashed session counts up to its last checkpoint)
-               "wall_clock_chain_s": seg["wall_clock_chain_s"], "segments": len(segs),
-               # rates along that chain (the finished sessions' total would leave out
-               # the part of a crashed session up to its last checkpoint)
-               "follower_steps_per_s": round(end_steps / max(seg["wall_clock_chain_s"], 1e-9), 1),
-               "env_steps_per_s": round(end_steps / followers
-                                        / max(seg["wall_clock_chain_s"], 1e-9), 1),
-               "final_model": str(final)}
+    summary = {
+        "name": cfg["name"],
+        "timesteps": end_steps,
+        "env_steps": end_steps // followers,
+        "wall_clock_s": round(total_wall, 2),
+        # training time along the checkpoint chain that produced this model (a
+        # crashed session counts up to its last checkpoint)
+        "wall_clock_chain_s": seg["wall_clock_chain_s"],
+        "segments": len(segs),
+        # rates along that chain (the finished sessions' total would leave out
+        # the part of a crashed session up to its last checkpoint)
+        "follower_steps_per_s": round(end_steps / max(seg["wall_clock_chain_s"], 1e-9), 1),
+        "env_steps_per_s": round(end_steps / followers / max(seg["wall_clock_chain_s"], 1e-9), 1),
+        "final_model": str(final),
+    }
     dump_json(summary, out / "summary.json")
     (out / INTERRUPTED_FILE).unlink(missing_ok=True)  # an earlier session's, now stale
     return final, seg

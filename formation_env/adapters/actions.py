@@ -18,7 +18,8 @@ input goes through the per-agent checks that find the agent to name.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,8 +48,10 @@ def check_agent_action(name: str, value: Any, shape: tuple[int, ...] = (2,)) -> 
     naming ``name`` if it is not numeric, not finite or of another shape."""
     arr = _numeric(value)
     if arr is None:
-        raise ValueError(f"action of {name} must be numeric (two wheel torques in [-1, 1]); "
-                         f"got {_describe(value)}")
+        raise ValueError(
+            f"action of {name} must be numeric (two wheel torques in [-1, 1]); "
+            f"got {_describe(value)}"
+        )
     if arr.shape != shape:
         raise ValueError(f"action of {name} must have shape {shape}; got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -62,8 +65,10 @@ def check_action_dict(actions: Any, live: Sequence[str], order: Sequence[str]) -
         raise ValueError(f"actions must be a dict agent -> action; got {type(actions).__name__}")
     unknown = actions.keys() - set(live)
     if unknown:
-        raise ValueError(f"actions for unknown or finished agents {sorted(map(str, unknown))}; "
-                         f"live agents are {list(live)}")
+        raise ValueError(
+            f"actions for unknown or finished agents {sorted(map(str, unknown))}; "
+            f"live agents are {list(live)}"
+        )
     missing = [a for a in live if a not in actions]
     if missing:
         raise ValueError(f"actions missing for agents {missing}")
@@ -80,23 +85,27 @@ def check_action_dict(actions: Any, live: Sequence[str], order: Sequence[str]) -
     return out
 
 
-def check_action_array(actions: Any, shape: tuple[int, ...],
-                       name_of: Callable[[int], str]) -> np.ndarray:
+def check_action_array(
+    actions: Any, shape: tuple[int, ...], name_of: Callable[[int], str]
+) -> np.ndarray:
     """An array action of ``shape`` whose last axis holds agents' (right, left) pairs
     flattened (``(..., F * 2)`` or ``(..., 2)``): float64, clipped; ``name_of(i)`` names
     pair i (in C order) in an error."""
     arr = _numeric(actions)
     if arr is None:
-        raise ValueError(f"actions must be numeric (wheel torques in [-1, 1]) of shape {shape}; "
-                         f"got {_describe(actions)}")
+        raise ValueError(
+            f"actions must be numeric (wheel torques in [-1, 1]) of shape {shape}; "
+            f"got {_describe(actions)}"
+        )
     if arr.shape != shape:
         raise ValueError(f"actions must have shape {shape}; got {arr.shape}")
     finite = np.isfinite(arr)
     if not finite.all():
         pairs = finite.reshape(-1, 2).all(axis=1)
         i = int(np.flatnonzero(~pairs)[0])
-        raise ValueError(f"action of {name_of(i)} must be finite (no NaN or inf); got "
-                         f"{arr.reshape(-1, 2)[i]}")
+        raise ValueError(
+            f"action of {name_of(i)} must be finite (no NaN or inf); got {arr.reshape(-1, 2)[i]}"
+        )
     return np.clip(arr, -1.0, 1.0)
 
 

@@ -17,7 +17,8 @@ also terminates on the same step, as Gymnasium's ``TimeLimit`` wrapper does.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
@@ -57,8 +58,11 @@ def start_episodes(sim: FormationSim, seeds: Any, mask: np.ndarray | None = None
 
 def check_seed(name: str, value: Any) -> int:
     """An integer >= 0 (not a bool, not a float): ValueError naming ``name`` otherwise."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or not 0 <= int(value) <= MAX_SEED:
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, (int, np.integer))
+        or not 0 <= int(value) <= MAX_SEED
+    ):
         raise ValueError(f"{name} must be an integer in [0, 2**63 - 1]; got {value!r}")
     return int(value)
 
@@ -75,14 +79,14 @@ def seed_values(seed: Any, num_envs: int) -> list[int | None] | None:
         return [check_seed("seed", seed) + i for i in range(num_envs)]
     if isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == num_envs:
         return [None if s is None else check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
-    raise ValueError(f"seed must be None, an integer >= 0 or a list of {num_envs} of them; "
-                     f"got {seed!r}")
+    raise ValueError(
+        f"seed must be None, an integer >= 0 or a list of {num_envs} of them; got {seed!r}"
+    )
 
 
 def check_num_envs(value: Any) -> int:
     """The number of environments of a batched adapter: an integer >= 1 (not a bool)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < 1:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"num_envs must be an integer >= 1; got {value!r}")
     return int(value)
 
@@ -137,8 +141,9 @@ def check_options(options: Any) -> dict[str, Any]:
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise ValueError(f"options must be a dict (keys {RESET_OPTIONS}) or None; got "
-                         f"{type(options).__name__}")
+        raise ValueError(
+            f"options must be a dict (keys {RESET_OPTIONS}) or None; got {type(options).__name__}"
+        )
     out = {k: v for k, v in options.items() if k in RESET_OPTIONS}
     if "episode_seed" in out:
         out["episode_seed"] = check_seed("options['episode_seed']", out["episode_seed"])
@@ -149,8 +154,7 @@ def check_step_limit(name: str, value: Any) -> int | None:
     """None, or an integer >= 1: the episode length in env steps."""
     if value is None:
         return None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < 1:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1 (env steps) or None; got {value!r}")
     return int(value)
 
@@ -173,8 +177,7 @@ default."""
 def check_observation_format(value: Any) -> str:
     """``"flat"`` or ``"dict"`` (:data:`OBSERVATION_FORMATS`); ValueError otherwise."""
     if not isinstance(value, str) or value not in OBSERVATION_FORMATS:
-        raise ValueError(f"observation_format must be one of {OBSERVATION_FORMATS}; "
-                         f"got {value!r}")
+        raise ValueError(f"observation_format must be one of {OBSERVATION_FORMATS}; got {value!r}")
     return value
 
 
@@ -192,8 +195,10 @@ def check_autoreset_mode(value: Any) -> AutoresetMode:
                 mode = m
     if mode not in AUTORESET_MODES:
         allowed = tuple(m.value for m in AUTORESET_MODES)
-        raise ValueError(f"autoreset_mode must be one of {allowed} (gymnasium.vector."
-                         f"AutoresetMode.NEXT_STEP or SAME_STEP); got {value!r}")
+        raise ValueError(
+            f"autoreset_mode must be one of {allowed} (gymnasium.vector."
+            f"AutoresetMode.NEXT_STEP or SAME_STEP); got {value!r}"
+        )
     assert mode is not None
     return mode
 
@@ -209,15 +214,23 @@ def check_controller(controller: Any) -> Any:
         if controller not in registry.controller_names():
             raise ValueError(f"controller: {registry.unknown_message(controller)}")
         return controller
-    raise ValueError("controller must be None, a registered controller name "
-                     f"{registry.controller_names()}, or an object with reset(mask, sensing), "
-                     f"step(sensing, dt) and funnel_violation; got {controller!r}")
+    raise ValueError(
+        "controller must be None, a registered controller name "
+        f"{registry.controller_names()}, or an object with reset(mask, sensing), "
+        f"step(sensing, dt) and funnel_violation; got {controller!r}"
+    )
 
 
-def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
-                         device: Any = None, episode_statistics: Any = True,
-                         autoreset_mode: Any = None, observation_format: Any = "flat",
-                         agent_infos: Any = True) -> int:
+def check_make_arguments(
+    api: str,
+    num_envs: Any = None,
+    seed: Any = None,
+    device: Any = None,
+    episode_statistics: Any = True,
+    autoreset_mode: Any = None,
+    observation_format: Any = "flat",
+    agent_infos: Any = True,
+) -> int:
     """The checks of ``formation_env.make``'s own arguments, the same for every ``api``,
     before anything is built: ``num_envs`` (None or an integer >= 1, and 1 for the APIs
     of one environment), ``seed`` (its value first, then whether this API takes one),
@@ -233,31 +246,37 @@ def check_make_arguments(api: str, num_envs: Any = None, seed: Any = None,
     else:
         n = check_num_envs(num_envs)
         if api in SINGLE_APIS and n != 1:
-            raise ValueError(f"num_envs must be 1 or None with api={api!r} (one environment); "
-                             f"batches are api='vector', api='sb3' and api='torchrl' "
-                             f"(got num_envs={num_envs!r})")
+            raise ValueError(
+                f"num_envs must be 1 or None with api={api!r} (one environment); "
+                f"batches are api='vector', api='sb3' and api='torchrl' "
+                f"(got num_envs={num_envs!r})"
+            )
     if seed is not None:
         if api == "torchrl":
             seed_values(seed, n)  # as set_seed takes it: an integer or one per environment
         else:
             check_seed("seed", seed)
         if api not in SEEDED_APIS:
-            raise ValueError(f"seed applies to api='sb3' and api='torchrl'; with api={api!r} "
-                             f"pass it to reset(seed=...)")
+            raise ValueError(
+                f"seed applies to api='sb3' and api='torchrl'; with api={api!r} "
+                f"pass it to reset(seed=...)"
+            )
     if device is not None and api != "torchrl":
-        raise ValueError(f"device applies to api='torchrl'; got device={device!r} with "
-                         f"api={api!r}")
+        raise ValueError(f"device applies to api='torchrl'; got device={device!r} with api={api!r}")
     check_episode_statistics(episode_statistics)
     if autoreset_mode is not None:
         check_autoreset_mode(autoreset_mode)
         if api != "vector":
-            raise ValueError(f"autoreset_mode applies to api='vector'; got "
-                             f"autoreset_mode={autoreset_mode!r} with api={api!r}")
-    if check_observation_format(observation_format) != "flat" \
-            and api not in DICT_OBSERVATION_APIS:
+            raise ValueError(
+                f"autoreset_mode applies to api='vector'; got "
+                f"autoreset_mode={autoreset_mode!r} with api={api!r}"
+            )
+    if check_observation_format(observation_format) != "flat" and api not in DICT_OBSERVATION_APIS:
         *first, last = map(repr, DICT_OBSERVATION_APIS)
-        raise ValueError(f"observation_format={observation_format!r} applies to api="
-                         f"{', '.join(first)} or {last}; got api={api!r}")
+        raise ValueError(
+            f"observation_format={observation_format!r} applies to api="
+            f"{', '.join(first)} or {last}; got api={api!r}"
+        )
     if not check_flag("agent_infos", agent_infos) and api != "vector":
         raise ValueError(f"agent_infos=False applies to api='vector'; got api={api!r}")
     return n
@@ -288,11 +307,30 @@ def truncate_at(limit: int | None, steps: np.ndarray, truncated: np.ndarray) -> 
     return truncated | (steps >= limit)
 
 
-__all__ = ["AUTORESET_MODES", "DEFAULT_NUM_ENVS", "DICT_OBSERVATION_APIS", "MAX_SEED",
-           "OBSERVATION_FORMATS", "RESET_OPTIONS", "SEEDED_APIS", "SEED_HIGH",
-           "SINGLE_APIS", "EpisodeSeeds", "check_autoreset_mode", "check_controller",
-           "check_episode_statistics", "check_flag", "check_make_arguments",
-           "check_observation_format",
-           "check_num_envs", "episode_stats",
-           "check_options", "check_seed", "check_step_limit", "scenario_config", "seed_values",
-           "start_episodes", "truncate_at"]
+__all__ = [
+    "AUTORESET_MODES",
+    "DEFAULT_NUM_ENVS",
+    "DICT_OBSERVATION_APIS",
+    "MAX_SEED",
+    "OBSERVATION_FORMATS",
+    "RESET_OPTIONS",
+    "SEEDED_APIS",
+    "SEED_HIGH",
+    "SINGLE_APIS",
+    "EpisodeSeeds",
+    "check_autoreset_mode",
+    "check_controller",
+    "check_episode_statistics",
+    "check_flag",
+    "check_make_arguments",
+    "check_observation_format",
+    "check_num_envs",
+    "episode_stats",
+    "check_options",
+    "check_seed",
+    "check_step_limit",
+    "scenario_config",
+    "seed_values",
+    "start_episodes",
+    "truncate_at",
+]

@@ -27,7 +27,8 @@ import functools
 import numbers
 import types
 import typing
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class FieldTypeError(TypeError, ValueError):
     'ten'"``). A ValueError too, as every other config error is."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def field_hints(cls: type) -> dict[str, Any]:
     """Resolved type hints of a config dataclass's fields."""
     hints = typing.get_type_hints(cls)
@@ -54,8 +55,7 @@ def _is_number(value: Any) -> bool:
 
 
 def _is_integer(value: Any) -> bool:
-    return _is_number(value) and (isinstance(value, numbers.Integral)
-                                  or float(value).is_integer())
+    return _is_number(value) and (isinstance(value, numbers.Integral) or float(value).is_integer())
 
 
 def _check(name: str, hint: Any, value: Any) -> None:
@@ -125,5 +125,11 @@ def check_field_types(changes: Mapping[str, Any]) -> None:
     check_record("", EnvConfig, data)
 
 
-__all__ = ["FieldTypeError", "SCENARIO_KEYS", "check_field_types", "check_record",
-           "expand_dotted", "field_hints"]
+__all__ = [
+    "FieldTypeError",
+    "SCENARIO_KEYS",
+    "check_field_types",
+    "check_record",
+    "expand_dotted",
+    "field_hints",
+]

@@ -102,15 +102,17 @@ def _env_level(arrays: dict[str, np.ndarray], seeds: np.ndarray) -> dict[str, np
     the episode seed."""
     top = {"cost": arrays["cost"].sum(axis=1).astype(np.float64)}
     if "algebraic_connectivity" in arrays:
-        top["algebraic_connectivity"] = np.asarray(arrays["algebraic_connectivity"][:, 0],
-                                                   dtype=np.float64)
+        top["algebraic_connectivity"] = np.asarray(
+            arrays["algebraic_connectivity"][:, 0], dtype=np.float64
+        )
     top["diverged"] = np.asarray(arrays["diverged"][:, 0], dtype=np.bool_)
     top["episode_seed"] = np.array(seeds, dtype=np.int64)  # a copy: not the state's array
     return top
 
 
-def add_vector_episode_stats(info: dict[str, Any], ended: np.ndarray, returns: np.ndarray,
-                             lengths: np.ndarray) -> None:
+def add_vector_episode_stats(
+    info: dict[str, Any], ended: np.ndarray, returns: np.ndarray, lengths: np.ndarray
+) -> None:
     """Put the per-follower episode statistics of the environments in ``ended`` (B,) into
     the vector info, in ``SyncVectorEnv``'s layout: ``info["agents"][agent]["episode"] =
     {"r": (B,) float64, "_r": mask, "l": (B,) int64, "_l": mask}`` beside
@@ -138,10 +140,17 @@ class FormationTrackingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
-    def __init__(self, scenario: Any = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, info_level: str = "full",
-                 max_episode_steps: int | None = None, episode_statistics: bool = True,
-                 observation_format: str = "flat", **overrides: Any) -> None:
+    def __init__(
+        self,
+        scenario: Any = "default",
+        controller: Any = "ppc",
+        render_mode: str | None = None,
+        info_level: str = "full",
+        max_episode_steps: int | None = None,
+        episode_statistics: bool = True,
+        observation_format: str = "flat",
+        **overrides: Any,
+    ) -> None:
         self.config = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.observation_format = check_observation_format(observation_format)
@@ -156,16 +165,21 @@ class FormationTrackingEnv(gym.Env):
         self.observation_groups = observation_groups(self.observation_names)
         """Group -> slice of a follower's block (the keys of the dict observation)."""
         f = self.config.num_followers
-        self.observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (f * self.sim.obs_size,),
-                                            np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_LIMIT, OBS_LIMIT, (f * self.sim.obs_size,), np.float32
+        )
         if self.observation_format == "dict":
             self.observation_space = dict_space(
                 spaces.Box(-OBS_LIMIT, OBS_LIMIT, (f, self.sim.obs_size), np.float32),
-                self.observation_groups)
+                self.observation_groups,
+            )
         self.action_space = spaces.Box(-1.0, 1.0, (f * 2,), np.float32)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt)),
-                         "render_modes": usable_render_modes(self.metadata["render_modes"]),
-                         "robot_names": robot_names(f)}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": int(round(1.0 / self.config.sim.env_dt)),
+            "render_modes": usable_render_modes(self.metadata["render_modes"]),
+            "robot_names": robot_names(f),
+        }
         self._renderer = None
         self._running = False
         self._returns = np.zeros(f)  # (F,) each follower's return so far
@@ -206,19 +220,19 @@ class FormationTrackingEnv(gym.Env):
         a = check_action_array(action, self.action_space.shape, lambda i: f"follower_{i}")
         out = self.sim.step(a.reshape(1, f, 2), checked=True)
         term = bool(out.terminated[0])
-        trunc = bool(truncate_at(self.max_steps, self.sim.require_state().steps,
-                                 out.truncated)[0])
+        trunc = bool(truncate_at(self.max_steps, self.sim.require_state().steps, out.truncated)[0])
         self._running = not (term or trunc)
         info = self._info(step_arrays(self.sim, out, self.info_keys))
         self._returns += out.reward[0]
         self._length += 1
         if self.episode_statistics and (term or trunc):
-            for name, stats in zip(info["agents"], episode_stats(self._returns, self._length)):
+            for name, stats in zip(
+                info["agents"], episode_stats(self._returns, self._length), strict=True
+            ):
                 info["agents"][name]["episode"] = stats
         if self.render_mode == "human":
             self.render()
-        return self._observation(out.observation[0]), float(out.reward[0].mean()), term, trunc, \
-            info
+        return self._observation(out.observation[0]), float(out.reward[0].mean()), term, trunc, info
 
     def render(self):
         return render_single(self)
@@ -236,14 +250,25 @@ class FormationVectorEnv(VectorEnv):
     :class:`FormationTrackingEnv`'s.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20,
-                "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 20,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
 
-    def __init__(self, num_envs: int = 1, scenario: Any = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, info_level: str = "full",
-                 max_episode_steps: int | None = None, episode_statistics: bool = True,
-                 autoreset_mode: Any = AutoresetMode.NEXT_STEP, agent_infos: bool = True,
-                 **overrides: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: Any = "default",
+        controller: Any = "ppc",
+        render_mode: str | None = None,
+        info_level: str = "full",
+        max_episode_steps: int | None = None,
+        episode_statistics: bool = True,
+        autoreset_mode: Any = AutoresetMode.NEXT_STEP,
+        agent_infos: bool = True,
+        **overrides: Any,
+    ) -> None:
         # first: gymnasium's __del__ closes an env whose constructor raised below
         self._renderers: list[Renderer] | None = None
         num_envs = check_num_envs(num_envs)
@@ -264,14 +289,20 @@ class FormationVectorEnv(VectorEnv):
         self.observation_names = sim_observation_names(self.sim)
         """One name per feature of one follower's block of an environment's observation."""
         f = self.config.num_followers
-        self.single_observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT,
-                                                   (f * self.sim.obs_size,), np.float32)
+        self.single_observation_space = spaces.Box(
+            -OBS_LIMIT, OBS_LIMIT, (f * self.sim.obs_size,), np.float32
+        )
         self.single_action_space = spaces.Box(-1.0, 1.0, (f * 2,), np.float32)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
-                                                              self.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, self.num_envs
+        )
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.sim.env_dt)),
-                         "robot_names": robot_names(f), "autoreset_mode": self.autoreset_mode}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": int(round(1.0 / self.config.sim.env_dt)),
+            "robot_names": robot_names(f),
+            "autoreset_mode": self.autoreset_mode,
+        }
         self.render_mode = render_mode
         self._seeds = EpisodeSeeds(self.num_envs)  # the episode seeds of each environment
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -304,8 +335,9 @@ class FormationVectorEnv(VectorEnv):
         if not self._running:
             raise RuntimeError("call reset() before step(): no episode is running")
         b, f = self.num_envs, self.config.num_followers
-        a = check_action_array(actions, self.action_space.shape,
-                               lambda i: f"follower_{i % f} of env {i // f}")
+        a = check_action_array(
+            actions, self.action_space.shape, lambda i: f"follower_{i % f} of env {i // f}"
+        )
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             return self._step_same_step(a)
         again = self._autoreset.copy()  # environments whose episode ended last step
@@ -369,8 +401,12 @@ class FormationVectorEnv(VectorEnv):
         self._lengths[done] = 0
         arrays = select(done, reset_arrays(self.sim, self.info_keys), arrays)
         info = self._infos(arrays, self.sim.require_state().episode.seeds)
-        info.update(final_obs=final_obs, _final_obs=done.copy(), final_info=final_info,
-                    _final_info=done.copy())
+        info.update(
+            final_obs=final_obs,
+            _final_obs=done.copy(),
+            final_info=final_info,
+            _final_info=done.copy(),
+        )
         return obs, reward, term, trunc, info
 
     def render(self):

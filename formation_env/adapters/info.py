@@ -18,7 +18,8 @@ Gymnasium's vector envs give (:func:`vector_infos`).
 from __future__ import annotations
 
 import functools
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -31,22 +32,58 @@ from formation_env.geometry import distance_bearing, wrap_angle
 
 INFO_LEVELS = ("full", "minimal")
 SCALAR_KEYS: dict[str, type] = {
-    "leader": int, "distance": float, "bearing": float, "distance_error": float,
-    "bearing_error": float, "connected": bool, "collision": bool, "obstacle_collision": bool,
-    "obstacle_clearance": float, "fault_active": bool, "cost": float,
-    "algebraic_connectivity": float, "funnel_violation": bool, "diverged": bool, "time": float,
+    "leader": int,
+    "distance": float,
+    "bearing": float,
+    "distance_error": float,
+    "bearing_error": float,
+    "connected": bool,
+    "collision": bool,
+    "obstacle_collision": bool,
+    "obstacle_clearance": float,
+    "fault_active": bool,
+    "cost": float,
+    "algebraic_connectivity": float,
+    "funnel_violation": bool,
+    "diverged": bool,
+    "time": float,
 }
 """Keys holding one number per agent, with its Python type."""
 VECTOR_KEYS: dict[str, int] = {
-    "pose": 3, "velocity": 2, "leader_pose": 3, "fault_effectiveness": 2, "fault_bias": 2,
-    "inner_torque": 2, "commanded_torque": 2, "applied_torque": 2,
+    "pose": 3,
+    "velocity": 2,
+    "leader_pose": 3,
+    "fault_effectiveness": 2,
+    "fault_bias": 2,
+    "inner_torque": 2,
+    "commanded_torque": 2,
+    "applied_torque": 2,
 }
 """Keys holding a float64 array per agent, with its length."""
 INFO_KEYS = (
-    "pose", "velocity", "leader", "leader_pose", "distance", "bearing", "distance_error",
-    "bearing_error", "connected", "collision", "obstacle_collision", "obstacle_clearance",
-    "fault_active", "fault_effectiveness", "fault_bias", "cost", "algebraic_connectivity",
-    "funnel_violation", "diverged", "inner_torque", "commanded_torque", "applied_torque", "time",
+    "pose",
+    "velocity",
+    "leader",
+    "leader_pose",
+    "distance",
+    "bearing",
+    "distance_error",
+    "bearing_error",
+    "connected",
+    "collision",
+    "obstacle_collision",
+    "obstacle_clearance",
+    "fault_active",
+    "fault_effectiveness",
+    "fault_bias",
+    "cost",
+    "algebraic_connectivity",
+    "funnel_violation",
+    "diverged",
+    "inner_torque",
+    "commanded_torque",
+    "applied_torque",
+    "time",
 )
 """Every key of the ``"full"`` level, in the order of the dicts."""
 MINIMAL_KEYS = ("distance_error", "bearing_error", "connected", "collision", "cost", "diverged")
@@ -86,8 +123,12 @@ def _per_env(values: np.ndarray, f: int) -> np.ndarray:
     return np.asarray(values)[:, None].repeat(f, axis=1)
 
 
-def _geometry(sim: FormationSim, keys: Sequence[str], out: dict[str, np.ndarray],
-              step: StepOutput | None = None) -> None:
+def _geometry(
+    sim: FormationSim,
+    keys: Sequence[str],
+    out: dict[str, np.ndarray],
+    step: StepOutput | None = None,
+) -> None:
     """leader, pose, velocity and leader_pose of every follower, if asked for (from the
     poses ``step`` carries, when given)."""
     if "leader" in keys:
@@ -118,16 +159,27 @@ def _leaders(parents: tuple[int, ...], batch: int) -> np.ndarray:
     return out
 
 
-def step_arrays(sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_KEYS
-                ) -> dict[str, np.ndarray]:
+def step_arrays(
+    sim: FormationSim, out: StepOutput, keys: Sequence[str] = INFO_KEYS
+) -> dict[str, np.ndarray]:
     """The info values of ``keys`` after a step, as arrays (B, F) or (B, F, n)."""
     st = sim.require_state()
     f = sim.num_followers
     res: dict[str, np.ndarray] = {}
     _geometry(sim, keys, res, out)
-    for key in ("distance", "bearing", "distance_error", "bearing_error", "obstacle_clearance",
-                "connected", "collision", "obstacle_collision", "fault_effectiveness",
-                "fault_bias", "funnel_violation"):
+    for key in (
+        "distance",
+        "bearing",
+        "distance_error",
+        "bearing_error",
+        "obstacle_clearance",
+        "connected",
+        "collision",
+        "obstacle_collision",
+        "fault_effectiveness",
+        "fault_bias",
+        "funnel_violation",
+    ):
         res[key] = getattr(out, key)
     eff, bias = out.fault_effectiveness, out.fault_bias
     res["fault_active"] = ((eff < 1.0) | (bias != 0.0)).any(axis=-1)  # any wheel
@@ -154,17 +206,34 @@ def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str
     eff, bias = st.episode.faults.evaluate(st.time)
     d, psi = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
     d_des, p_des, _, _ = desired(cfg.formation, st.time)
-    ev = compute_events(poses, st.episode.obstacles, sim.parents, sim.axle_offset,
-                        cfg.sensing.collision_radius, cfg.sensing.comm_range)
-    res.update(distance=d, bearing=psi, distance_error=d - d_des,
-               bearing_error=wrap_angle(psi - p_des), connected=ev.connected,
-               collision=ev.robot_collision[:, 1:], obstacle_clearance=ev.clearance[:, 1:],
-               obstacle_collision=ev.clearance[:, 1:] < 0.0,
-               fault_active=((eff < 1.0) | (bias != 0.0)).any(axis=-1),
-               fault_effectiveness=eff, fault_bias=bias, cost=np.zeros((b, f)),
-               funnel_violation=np.zeros((b, f), bool), diverged=np.zeros((b, f), bool),
-               inner_torque=st.inner_torque, commanded_torque=st.commanded_torque,
-               applied_torque=st.applied_torque, time=_per_env(st.time, f))
+    ev = compute_events(
+        poses,
+        st.episode.obstacles,
+        sim.parents,
+        sim.axle_offset,
+        cfg.sensing.collision_radius,
+        cfg.sensing.comm_range,
+    )
+    res.update(
+        distance=d,
+        bearing=psi,
+        distance_error=d - d_des,
+        bearing_error=wrap_angle(psi - p_des),
+        connected=ev.connected,
+        collision=ev.robot_collision[:, 1:],
+        obstacle_clearance=ev.clearance[:, 1:],
+        obstacle_collision=ev.clearance[:, 1:] < 0.0,
+        fault_active=((eff < 1.0) | (bias != 0.0)).any(axis=-1),
+        fault_effectiveness=eff,
+        fault_bias=bias,
+        cost=np.zeros((b, f)),
+        funnel_violation=np.zeros((b, f), bool),
+        diverged=np.zeros((b, f), bool),
+        inner_torque=st.inner_torque,
+        commanded_torque=st.commanded_torque,
+        applied_torque=st.applied_torque,
+        time=_per_env(st.time, f),
+    )
     if "algebraic_connectivity" in keys:
         lam2 = algebraic_connectivity(poses[..., :2], cfg.sensing.comm_range)
         res["algebraic_connectivity"] = _per_env(lam2, f)
@@ -185,7 +254,10 @@ def agent_infos(arrays: dict[str, np.ndarray], b: int = 0) -> dict[str, dict[str
         else:  # one copy, then views of its rows (a copy per row costs 3x as much)
             columns.append(list(np.array(arrays[key][b], dtype=np.float64)))
     names = _agent_names(len(columns[0]) if columns else 0)
-    return {name: dict(zip(keys, values)) for name, values in zip(names, zip(*columns))}
+    return {
+        name: dict(zip(keys, values, strict=True))
+        for name, values in zip(names, zip(*columns, strict=True), strict=True)
+    }
 
 
 def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
@@ -197,8 +269,9 @@ def _masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     return out
 
 
-def vector_infos(arrays: dict[str, np.ndarray], top: dict[str, np.ndarray],
-                 agents_too: bool = True) -> dict[str, Any]:
+def vector_infos(
+    arrays: dict[str, np.ndarray], top: dict[str, np.ndarray], agents_too: bool = True
+) -> dict[str, Any]:
     """The info of the batched vector env, laid out as Gymnasium's sync and async vector
     envs lay out the infos of their sub-environments (``{key: (B, ...), "_key": mask}``,
     nested for the per-agent dicts): ``top`` holds the environment-level keys. Every mask
@@ -239,8 +312,9 @@ def only_where(mask: np.ndarray, info: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def select(mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]
-           ) -> dict[str, np.ndarray]:
+def select(
+    mask: np.ndarray, a: dict[str, np.ndarray], b: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
     """Per key, ``a`` where ``mask`` (B,) is True, else ``b``."""
     out = {}
     for key, va in a.items():
@@ -264,7 +338,8 @@ def reset_infos(sim: FormationSim, b: int = 0, level: str = "full") -> dict[str,
     return agent_infos(reset_arrays(sim, info_keys(level)), b)
 
 
-def step_infos(sim: FormationSim, out: StepOutput, b: int = 0,
-               level: str = "full") -> dict[str, dict[str, Any]]:
+def step_infos(
+    sim: FormationSim, out: StepOutput, b: int = 0, level: str = "full"
+) -> dict[str, dict[str, Any]]:
     """Per-agent infos of environment ``b`` after a step, keyed by agent name."""
     return agent_infos(step_arrays(sim, out, info_keys(level)), b)

@@ -12,7 +12,7 @@ follower's dict is its flat observation).
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -22,8 +22,13 @@ def dict_space(box: spaces.Box, groups: Mapping[str, slice]) -> spaces.Dict:
     """The Dict space of ``box`` (shape (..., obs), the last axis the features) cut into
     ``groups`` (group -> slice of the last axis): one Box (..., n_group) per group with
     ``box``'s dtype and the bounds ``box.low[..., s]``, ``box.high[..., s]``."""
-    return spaces.Dict({name: spaces.Box(box.low[..., s], box.high[..., s], dtype=box.dtype)
-                        for name, s in groups.items()}, sort_keys=False)
+    return spaces.Dict(
+        {
+            name: spaces.Box(box.low[..., s], box.high[..., s], dtype=box.dtype)
+            for name, s in groups.items()
+        },
+        sort_keys=False,
+    )
 
 
 def dict_observation(obs: np.ndarray, groups: Mapping[str, slice]) -> dict[str, np.ndarray]:

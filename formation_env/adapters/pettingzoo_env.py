@@ -84,13 +84,24 @@ class FormationParallelEnv(ParallelEnv):
     """
 
     RENDER_MODES = ("rgb_array", "human")
-    metadata = {"name": "formation_v0", "render_modes": list(RENDER_MODES),
-                "render_fps": 20, "is_parallelizable": True}
+    metadata = {
+        "name": "formation_v0",
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 20,
+        "is_parallelizable": True,
+    }
 
-    def __init__(self, scenario: str | EnvConfig | dict = "default", controller: Any = "ppc",
-                 render_mode: str | None = None, info_level: str = "full",
-                 max_cycles: int | None = None, episode_statistics: bool = True,
-                 observation_format: str = "flat", **overrides: Any) -> None:
+    def __init__(
+        self,
+        scenario: str | EnvConfig | dict = "default",
+        controller: Any = "ppc",
+        render_mode: str | None = None,
+        info_level: str = "full",
+        max_cycles: int | None = None,
+        episode_statistics: bool = True,
+        observation_format: str = "flat",
+        **overrides: Any,
+    ) -> None:
         cfg = scenario_config(scenario, overrides)
         check_render_mode(render_mode, self.RENDER_MODES)
         self.observation_format = check_observation_format(observation_format)
@@ -107,12 +118,16 @@ class FormationParallelEnv(ParallelEnv):
         """Group -> slice of the flat observation (the keys of the dict observation)."""
         self.possible_agents = agent_names(cfg.num_followers)
         self.agents: list[str] = []
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / cfg.sim.env_dt)),
-                         "render_modes": usable_render_modes(self.RENDER_MODES),
-                         "robot_names": robot_names(cfg.num_followers)}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": int(round(1.0 / cfg.sim.env_dt)),
+            "render_modes": usable_render_modes(self.RENDER_MODES),
+            "robot_names": robot_names(cfg.num_followers),
+        }
         box = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self.sim.obs_size,), np.float32)
-        obs_space: spaces.Space = box if self.observation_format == "flat" \
-            else dict_space(box, self.observation_groups)
+        obs_space: spaces.Space = (
+            box if self.observation_format == "flat" else dict_space(box, self.observation_groups)
+        )
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: act_space for a in self.possible_agents}
@@ -130,9 +145,11 @@ class FormationParallelEnv(ParallelEnv):
         """Each agent's observation of ``obs`` (F, obs) float32, in
         :attr:`observation_format`."""
         if self.observation_format == "dict":
-            return {a: dict_observation(obs[k], self.observation_groups)
-                    for k, a in enumerate(self.agents)}
-        return dict(zip(self.agents, obs))
+            return {
+                a: dict_observation(obs[k], self.observation_groups)
+                for k, a in enumerate(self.agents)
+            }
+        return dict(zip(self.agents, obs, strict=True))
 
     def action_space(self, agent: str) -> spaces.Box:
         return self.action_spaces[agent]
@@ -175,17 +192,18 @@ class FormationParallelEnv(ParallelEnv):
         infos = agent_infos(step_arrays(self.sim, out, self.info_keys))
         names = self.agents
         obs = self._observations(out.observation[0])
-        rewards = dict(zip(names, float_list(out.reward[0])))
+        rewards = dict(zip(names, float_list(out.reward[0]), strict=True))
         term = bool(out.terminated[0])
-        trunc = bool(truncate_at(self.max_cycles, self.sim.require_state().steps,
-                                 out.truncated)[0])
+        trunc = bool(truncate_at(self.max_cycles, self.sim.require_state().steps, out.truncated)[0])
         terminations = dict.fromkeys(names, term)
         truncations = dict.fromkeys(names, trunc)
         self._returns += out.reward[0]
         self._length += 1
         if term or trunc:
             if self.episode_statistics:
-                for name, stats in zip(names, episode_stats(self._returns, self._length)):
+                for name, stats in zip(
+                    names, episode_stats(self._returns, self._length), strict=True
+                ):
                     infos[name]["episode"] = stats
             self.agents = []
         if self.render_mode == "human":

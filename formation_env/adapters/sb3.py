@@ -17,7 +17,8 @@ a ``DummyVecEnv``'s, so ``VecVideoRecorder`` records it.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -58,9 +59,16 @@ class FormationSB3VecEnv(VecEnv):
     ``seed + B, seed + B + 1, ...`` in the order they start.
     """
 
-    def __init__(self, scenario: str | EnvConfig | dict = "default", num_envs: int = 8,
-                 controller: Any = "ppc", seed: int = 0, render_mode: str | None = None,
-                 episode_statistics: bool = True, **overrides: Any) -> None:
+    def __init__(
+        self,
+        scenario: str | EnvConfig | dict = "default",
+        num_envs: int = 8,
+        controller: Any = "ppc",
+        seed: int = 0,
+        render_mode: str | None = None,
+        episode_statistics: bool = True,
+        **overrides: Any,
+    ) -> None:
         num_envs = check_num_envs(num_envs)
         seed = check_seed("seed", seed)
         self.episode_statistics = check_episode_statistics(episode_statistics)
@@ -76,9 +84,11 @@ class FormationSB3VecEnv(VecEnv):
         self.render_mode = render_mode  # read by VecEnv.__init__ (through get_attr)
         self._renderers: list[Renderer] | None = None
         super().__init__(self.num_batch * self.num_followers, obs_space, act_space)
-        metadata: dict[str, Any] = {**self.metadata,
-                                    "render_fps": int(round(1.0 / cfg.sim.env_dt)),
-                                    "robot_names": robot_names(cfg.num_followers)}
+        metadata: dict[str, Any] = {
+            **self.metadata,
+            "render_fps": int(round(1.0 / cfg.sim.env_dt)),
+            "robot_names": robot_names(cfg.num_followers),
+        }
         self.metadata = metadata  # type: ignore[assignment]  # SB3 types it list-valued
         self._base_seed = seed
         self._next_seed = self._base_seed
@@ -99,8 +109,10 @@ class FormationSB3VecEnv(VecEnv):
         if arr.shape == (self.num_batch,):
             arr = np.repeat(arr[:, None], self.num_followers, axis=1)
         if arr.shape != (self.num_batch, self.num_followers):
-            raise ValueError(f"episode_returns must have shape ({self.num_batch}, "
-                             f"{self.num_followers}) or ({self.num_batch},); got {arr.shape}")
+            raise ValueError(
+                f"episode_returns must have shape ({self.num_batch}, "
+                f"{self.num_followers}) or ({self.num_batch},); got {arr.shape}"
+            )
         self._returns = arr
 
     def _take_seeds(self, n: int) -> np.ndarray:
@@ -130,8 +142,9 @@ class FormationSB3VecEnv(VecEnv):
         """Actions (B * F, 2): finite values clipped to [-1, 1], NaN/inf and non-numeric
         values rejected naming the sub-env (:mod:`formation_env.adapters.actions`)."""
         f = self.num_followers
-        a = check_action_array(actions, (self.num_envs, 2),
-                               lambda i: f"sub-env {i} (follower_{i % f} of env {i // f})")
+        a = check_action_array(
+            actions, (self.num_envs, 2), lambda i: f"sub-env {i} (follower_{i % f} of env {i // f})"
+        )
         self._actions = a.reshape(self.num_batch, f, 2)
 
     def step_wait(self):
@@ -173,8 +186,10 @@ class FormationSB3VecEnv(VecEnv):
         """One (H, W, 3) uint8 frame per environment (B of them); RuntimeError before
         :meth:`reset`, ValueError without ``render_mode="rgb_array"``."""
         if self.render_mode is None:
-            raise ValueError("this VecEnv was built without render_mode; pass "
-                             "render_mode='rgb_array' to get frames")
+            raise ValueError(
+                "this VecEnv was built without render_mode; pass "
+                "render_mode='rgb_array' to get frames"
+            )
         if self.sim.state is None:
             raise RuntimeError("call reset() before rendering")
         if self._renderers is None:

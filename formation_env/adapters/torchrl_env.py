@@ -117,10 +117,18 @@ class FormationTorchRLEnv(EnvBase):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
 
-    def __init__(self, scenario: Any = "default", num_envs: int = 1, controller: Any = "ppc",
-                 device: Any = "cpu", render_mode: str | None = None,
-                 info_level: str = "full", max_episode_steps: int | None = None,
-                 seed: int | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        scenario: Any = "default",
+        num_envs: int = 1,
+        controller: Any = "ppc",
+        device: Any = "cpu",
+        render_mode: str | None = None,
+        info_level: str = "full",
+        max_episode_steps: int | None = None,
+        seed: int | None = None,
+        **overrides: Any,
+    ) -> None:
         b = check_num_envs(num_envs)
         config = scenario_config(scenario, overrides)
         check_render_mode(render_mode, RENDER_MODES)
@@ -137,8 +145,11 @@ class FormationTorchRLEnv(EnvBase):
         self.sim = FormationSim(config, batch_size=b, controller=controller)
         self.observation_names = sim_observation_names(self.sim)
         """One name per feature of ``("follower", "observation")``'s last axis."""
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.sim.env_dt)),
-                         "robot_names": robot_names(self.num_followers)}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": int(round(1.0 / config.sim.env_dt)),
+            "robot_names": robot_names(self.num_followers),
+        }
         self.episode_seeds = EpisodeSeeds(b)
         self._pending = np.full(b, -1, dtype=np.int64)  # set_seed: the next episode's seed
         self._ended = np.zeros(b, dtype=bool)  # episode over, waiting for its reset
@@ -159,29 +170,55 @@ class FormationTorchRLEnv(EnvBase):
         for key in self.info_keys:
             shape = self._info_shape(key)
             dtype = _info_dtype(key)[1]
-            info[key] = Categorical(2, shape, dtype=torch.bool, device=dev) \
-                if dtype is torch.bool else Unbounded(shape, dtype=dtype, device=dev)
+            info[key] = (
+                Categorical(2, shape, dtype=torch.bool, device=dev)
+                if dtype is torch.bool
+                else Unbounded(shape, dtype=dtype, device=dev)
+            )
         group_obs = Composite(
-            observation=Bounded(-OBS_LIMIT, OBS_LIMIT, (b, f, n), dtype=torch.float32,
-                                device=dev),
-            info=Composite(info, shape=(b, f), device=dev), shape=(b, f), device=dev)
+            observation=Bounded(-OBS_LIMIT, OBS_LIMIT, (b, f, n), dtype=torch.float32, device=dev),
+            info=Composite(info, shape=(b, f), device=dev),
+            shape=(b, f),
+            device=dev,
+        )
         self.observation_spec = Composite(
-            {GROUP: group_obs,
-             "state": Bounded(-OBS_LIMIT, OBS_LIMIT, (b, f * n), dtype=torch.float32,
-                              device=dev),
-             "episode_seed": Unbounded((b, 1), dtype=torch.int64, device=dev)},
-            shape=(b,), device=dev)
+            {
+                GROUP: group_obs,
+                "state": Bounded(
+                    -OBS_LIMIT, OBS_LIMIT, (b, f * n), dtype=torch.float32, device=dev
+                ),
+                "episode_seed": Unbounded((b, 1), dtype=torch.int64, device=dev),
+            },
+            shape=(b,),
+            device=dev,
+        )
         self.action_spec = Composite(
-            {GROUP: Composite(action=Bounded(-1.0, 1.0, (b, f, 2), dtype=torch.float32,
-                                             device=dev), shape=(b, f), device=dev)},
-            shape=(b,), device=dev)
+            {
+                GROUP: Composite(
+                    action=Bounded(-1.0, 1.0, (b, f, 2), dtype=torch.float32, device=dev),
+                    shape=(b, f),
+                    device=dev,
+                )
+            },
+            shape=(b,),
+            device=dev,
+        )
         self.reward_spec = Composite(
-            {GROUP: Composite(reward=Unbounded((b, f, 1), dtype=torch.float32, device=dev),
-                              shape=(b, f), device=dev)},
-            shape=(b,), device=dev)
+            {
+                GROUP: Composite(
+                    reward=Unbounded((b, f, 1), dtype=torch.float32, device=dev),
+                    shape=(b, f),
+                    device=dev,
+                )
+            },
+            shape=(b,),
+            device=dev,
+        )
         self.done_spec = Composite(
             {k: Categorical(2, (b, 1), dtype=torch.bool, device=dev) for k in DONE_KEYS},
-            shape=(b,), device=dev)
+            shape=(b,),
+            device=dev,
+        )
 
     # ------------------------------------------------------------------ tensors
     def _infos(self, arrays: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -193,26 +230,37 @@ class FormationTorchRLEnv(EnvBase):
             out[key] = torch.from_numpy(np.array(val, dtype=dtype).reshape(shape))
         return out
 
-    def _output(self, obs: np.ndarray, arrays: dict[str, np.ndarray], done: np.ndarray,
-                terminated: np.ndarray, truncated: np.ndarray,
-                reward: np.ndarray | None = None) -> TensorDictBase:
+    def _output(
+        self,
+        obs: np.ndarray,
+        arrays: dict[str, np.ndarray],
+        done: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        reward: np.ndarray | None = None,
+    ) -> TensorDictBase:
         """The tensordict of a reset (``reward`` None) or a step: obs (B, F, obs) float32,
         flags (B,) bool, reward (B, F)."""
         b, f = self.num_envs, self.num_followers
         group: dict[str, Any] = {
             "observation": torch.from_numpy(obs),
-            "info": TensorDict(self._infos(arrays), batch_size=(b, f))}
+            "info": TensorDict(self._infos(arrays), batch_size=(b, f)),
+        }
         if reward is not None:
             group["reward"] = torch.from_numpy(reward.astype(np.float32).reshape(b, f, 1))
         seeds = np.array(self.sim.require_state().episode.seeds, dtype=np.int64)
         return TensorDict(
-            {GROUP: TensorDict(group, batch_size=(b, f)),
-             "state": torch.from_numpy(obs.reshape(b, -1).copy()),
-             "episode_seed": torch.from_numpy(seeds.reshape(b, 1)),
-             "done": torch.from_numpy(done.reshape(b, 1).copy()),
-             "terminated": torch.from_numpy(terminated.reshape(b, 1).copy()),
-             "truncated": torch.from_numpy(truncated.reshape(b, 1).copy())},
-            batch_size=(b,), device=self.device)
+            {
+                GROUP: TensorDict(group, batch_size=(b, f)),
+                "state": torch.from_numpy(obs.reshape(b, -1).copy()),
+                "episode_seed": torch.from_numpy(seeds.reshape(b, 1)),
+                "done": torch.from_numpy(done.reshape(b, 1).copy()),
+                "terminated": torch.from_numpy(terminated.reshape(b, 1).copy()),
+                "truncated": torch.from_numpy(truncated.reshape(b, 1).copy()),
+            },
+            batch_size=(b,),
+            device=self.device,
+        )
 
     # ------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:
@@ -232,8 +280,7 @@ class FormationTorchRLEnv(EnvBase):
         self._pending[mask] = -1
         return seeds
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any
-               ) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         """New episodes where ``tensordict["_reset"]`` ([B, 1] bool) is True (everywhere
         without it); returns every environment's values (TorchRL keeps the old ones of the
         environments not reset)."""
@@ -242,8 +289,9 @@ class FormationTorchRLEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(b).cpu().numpy().astype(bool)
         if self.sim.state is None and not mask.all():
-            raise RuntimeError("the first reset must reset every environment (a '_reset' "
-                               "mask all True, or none)")
+            raise RuntimeError(
+                "the first reset must reset every environment (a '_reset' mask all True, or none)"
+            )
         if mask.any():
             seeds = self._next_seeds(mask)
             start_episodes(self.sim, seeds[mask], mask=None if mask.all() else mask)
@@ -261,16 +309,20 @@ class FormationTorchRLEnv(EnvBase):
         b, f = self.num_envs, self.num_followers
         partial = tensordict.get("_step", None)
         if partial is not None and not bool(partial.all()):
-            raise RuntimeError("partial steps ('_step' mask) are not supported: the batch "
-                               "steps together; reset ended environments ('_reset') instead "
-                               "(rollout(break_when_any_done=False) does)")
+            raise RuntimeError(
+                "partial steps ('_step' mask) are not supported: the batch "
+                "steps together; reset ended environments ('_reset') instead "
+                "(rollout(break_when_any_done=False) does)"
+            )
         action = tensordict.get((GROUP, "action"))
         if isinstance(action, torch.Tensor):
             action = action.detach().cpu().numpy()
         a = check_action_array(action, (b, f, 2), lambda i: f"follower_{i % f} of env {i // f}")
         if self._ended.any():
-            raise RuntimeError(f"environments {np.flatnonzero(self._ended).tolist()} are done; "
-                               "reset them (a '_reset' mask) before stepping")
+            raise RuntimeError(
+                f"environments {np.flatnonzero(self._ended).tolist()} are done; "
+                "reset them (a '_reset' mask) before stepping"
+            )
         out = self.sim.step(a, checked=True)
         term = out.terminated.copy()
         trunc = truncate_at(self.max_steps, self.sim.require_state().steps, out.truncated)
@@ -297,8 +349,10 @@ class FormationTorchRLEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(scenario={self.config.name!r}, num_envs={self.num_envs}, "
-                f"num_followers={self.num_followers}, device={self.device})")
+        return (
+            f"{type(self).__name__}(scenario={self.config.name!r}, num_envs={self.num_envs}, "
+            f"num_followers={self.num_followers}, device={self.device})"
+        )
 
 
 __all__ = ["DONE_KEYS", "GROUP", "RENDER_MODES", "FormationTorchRLEnv"]

@@ -39,7 +39,8 @@ builds another from these pieces alone.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -147,8 +148,15 @@ class EnvStepArgs(NamedTuple):
 
 
 @njit(**JIT_OPTIONS)
-def sense_into(lo: int, hi: int, rb: RobotBuffers, s: SenseArgs, held: HeldArrays,
-               buffers: SensingBuffers, neighbors: bool) -> None:
+def sense_into(
+    lo: int,
+    hi: int,
+    rb: RobotBuffers,
+    s: SenseArgs,
+    held: HeldArrays,
+    buffers: SensingBuffers,
+    neighbors: bool,
+) -> None:
     """Robot arrays, then the sensing into ``buffers``, then the held measurement updated
     in place (environments lo .. hi - 1); ``neighbors`` False skips the neighbour fields.
     (Pieces take the sub-records they read, not the whole EnvStepArgs: numba compiles
@@ -156,12 +164,30 @@ def sense_into(lo: int, hi: int, rb: RobotBuffers, s: SenseArgs, held: HeldArray
     ``bool(neighbors)``: numba compiles a callee once per *literal* argument, and the
     callers pass the constants True and False; bool() makes it a plain boolean, so the
     sensing compiles once, not twice.)"""
-    robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses,
-                 rb.velocities)
-    sense_block(lo, hi, s.params, s.formation, s.parents, rb.time, rb.poses, rb.velocities,
-                s.obstacles, s.seeds, s.ticks, held.distance, held.bearing, held.heading_diff,
-                buffers.floats, buffers.flags, buffers.obstacles, buffers.obstacle_masks,
-                buffers.neighbors, buffers.neighbor_mask, bool(neighbors))
+    robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses, rb.velocities)
+    sense_block(
+        lo,
+        hi,
+        s.params,
+        s.formation,
+        s.parents,
+        rb.time,
+        rb.poses,
+        rb.velocities,
+        s.obstacles,
+        s.seeds,
+        s.ticks,
+        held.distance,
+        held.bearing,
+        held.heading_diff,
+        buffers.floats,
+        buffers.flags,
+        buffers.obstacles,
+        buffers.obstacle_masks,
+        buffers.neighbors,
+        buffers.neighbor_mask,
+        bool(neighbors),
+    )
     out_float = buffers.floats
     for b in range(lo, hi):
         for f in range(held.distance.shape[1]):
@@ -182,8 +208,16 @@ def group_size(followers: int) -> int:
 
 
 @njit(**JIT_OPTIONS)
-def command_into(lo: int, hi: int, residual: ResidualArgs, inner: np.ndarray,
-                 command: np.ndarray, saturate: bool, tau_max: float, fraction: float) -> None:
+def command_into(
+    lo: int,
+    hi: int,
+    residual: ResidualArgs,
+    inner: np.ndarray,
+    command: np.ndarray,
+    saturate: bool,
+    tau_max: float,
+    fraction: float,
+) -> None:
     """``command`` = ``inner`` torque + residual (the ``end`` residual, or with ``linear``
     ``start + (end - start) * fraction``), clipped to [-tau_max, tau_max] when
     ``saturate`` (the simulator's numpy path computes the same)."""
@@ -199,8 +233,15 @@ def command_into(lo: int, hi: int, residual: ResidualArgs, inner: np.ndarray,
 
 
 @njit(**JIT_OPTIONS)
-def reference_into(lo: int, hi: int, k: int, n_ticks: int, dt: float, reference: ReferenceArgs,
-                   buffers: SensingBuffers) -> None:
+def reference_into(
+    lo: int,
+    hi: int,
+    k: int,
+    n_ticks: int,
+    dt: float,
+    reference: ReferenceArgs,
+    buffers: SensingBuffers,
+) -> None:
     """The reference-shaping offsets and rates of tick ``k`` of the env step into
     ``buffers``' ``FLOAT_*_OFFSET*`` rows (environments lo .. hi - 1), moving
     ``reference.current`` on by one tick, with the arithmetic of
@@ -232,11 +273,23 @@ def env_step_record(t: Any) -> EnvStepArgs:
     :func:`run` hands it over), field by field in declaration order; a controller's env
     step starts with ``args = env_step_record(args)``."""
     rb = t[9]
-    return EnvStepArgs(t[0], t[1], t[2], t[3], t[4], ResidualArgs(*t[5]), ReferenceArgs(*t[6]),
-                       t[7], t[8], RobotBuffers(rb[0], rb[1], rb[2], LeaderArrays(*rb[3]), rb[4],
-                                                rb[5]),
-                       SenseArgs(*t[10]), HeldArrays(*t[11]), SensingBuffers(*t[12]),
-                       SensingBuffers(*t[13]), physics_record(t[14]))
+    return EnvStepArgs(
+        t[0],
+        t[1],
+        t[2],
+        t[3],
+        t[4],
+        ResidualArgs(*t[5]),
+        ReferenceArgs(*t[6]),
+        t[7],
+        t[8],
+        RobotBuffers(rb[0], rb[1], rb[2], LeaderArrays(*rb[3]), rb[4], rb[5]),
+        SenseArgs(*t[10]),
+        HeldArrays(*t[11]),
+        SensingBuffers(*t[12]),
+        SensingBuffers(*t[13]),
+        physics_record(t[14]),
+    )
 
 
 def run(env_step: Callable[..., None], args: EnvStepArgs, state: Any) -> None:
@@ -246,10 +299,21 @@ def run(env_step: Callable[..., None], args: EnvStepArgs, state: Any) -> None:
     dispatches on exact tuples much faster): the env step rebuilds them by name,
     ``env_step_record(args)`` and its own state record."""
     b, f = args.inner.shape[:2]
-    _run_split(env_step, b, (as_tuple(args), as_tuple(state)),
-               b * f >= FUSED_PARALLEL_MIN_ROBOTS)
+    _run_split(env_step, b, (as_tuple(args), as_tuple(state)), b * f >= FUSED_PARALLEL_MIN_ROBOTS)
 
 
-__all__ = ["EnvStepArgs", "GROUP_ROBOTS", "env_step_record", "HeldArrays", "ReferenceArgs", "ResidualArgs",
-           "RobotBuffers", "SenseArgs", "command_into", "group_size", "reference_into", "run",
-           "sense_into"]
+__all__ = [
+    "EnvStepArgs",
+    "GROUP_ROBOTS",
+    "env_step_record",
+    "HeldArrays",
+    "ReferenceArgs",
+    "ResidualArgs",
+    "RobotBuffers",
+    "SenseArgs",
+    "command_into",
+    "group_size",
+    "reference_into",
+    "run",
+    "sense_into",
+]

@@ -81,7 +81,9 @@ def lambda2_jacobi(pos: np.ndarray, comm_range: float, out: np.ndarray) -> None:
                     if apq == 0.0:
                         continue
                     theta = (lap[q, q] - lap[p, p]) / (2.0 * apq)
-                    t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                    t = (1.0 if theta >= 0.0 else -1.0) / (
+                        abs(theta) + math.sqrt(theta * theta + 1.0)
+                    )
                     c = 1.0 / math.sqrt(t * t + 1.0)
                     s = t * c
                     for k in range(n):  # columns p, q

@@ -25,7 +25,7 @@ class FormationArrays(NamedTuple):
 
 
 @functools.lru_cache(maxsize=64)
-def formation_arrays(formation: "FormationConfig") -> FormationArrays:
+def formation_arrays(formation: FormationConfig) -> FormationArrays:
     """:class:`FormationArrays` of a formation (cached: configs are frozen)."""
     d0 = np.asarray(formation.distance, dtype=np.float64)
     p0 = np.asarray(formation.bearing, dtype=np.float64)
@@ -33,8 +33,9 @@ def formation_arrays(formation: "FormationConfig") -> FormationArrays:
         return FormationArrays(d0, p0, d0, p0, False, 0.0, 1.0)
     d1 = np.asarray(formation.switch_distance, dtype=np.float64)
     p1 = np.asarray(formation.switch_bearing, dtype=np.float64)
-    return FormationArrays(d0, p0, d1, p1, True, float(formation.switch_time),
-                           float(formation.switch_duration))
+    return FormationArrays(
+        d0, p0, d1, p1, True, float(formation.switch_time), float(formation.switch_duration)
+    )
 
 
 __all__ = ["FormationArrays", "formation_arrays"]

@@ -10,8 +10,13 @@ from formation_env.compiled.jit import JIT_OPTIONS, njit, wrap
 
 
 @njit(**JIT_OPTIONS)
-def distance_bearing_block(poses: np.ndarray, parents: np.ndarray, axle_offset: float,
-                           distance: np.ndarray, bearing: np.ndarray) -> None:
+def distance_bearing_block(
+    poses: np.ndarray,
+    parents: np.ndarray,
+    axle_offset: float,
+    distance: np.ndarray,
+    bearing: np.ndarray,
+) -> None:
     """d_ij [m] and psi_ij [rad] of every follower into ``distance``, ``bearing`` (B, F),
     from ``poses`` (B, N, 3) (robot 0 the root leader, follower f is robot f + 1) and the
     leader index of each follower ``parents`` (F,) int64; the formulas and the order of
@@ -27,8 +32,9 @@ def distance_bearing_block(poses: np.ndarray, parents: np.ndarray, axle_offset: 
 
 
 @njit(**JIT_OPTIONS)
-def follower_poses(poses: np.ndarray, parents: np.ndarray, pose: np.ndarray,
-                   leader_pose: np.ndarray) -> None:
+def follower_poses(
+    poses: np.ndarray, parents: np.ndarray, pose: np.ndarray, leader_pose: np.ndarray
+) -> None:
     """Every follower's pose and its leader's pose into ``pose``, ``leader_pose`` (B, F, 3),
     headings wrapped to (-pi, pi] (geometry.wrap_angle), from ``poses`` (B, N, 3)
     (robot 0 the root leader) and ``parents`` (F,) int64."""

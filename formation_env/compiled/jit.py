@@ -98,8 +98,11 @@ def _nested_fields(kind: type) -> tuple[int, ...]:
     """Positions of the fields of the ``typing.NamedTuple`` ``kind`` annotated with a tuple
     type (a nested record)."""
     hints = typing.get_type_hints(kind)
-    return tuple(i for i, name in enumerate(kind._fields)  # type: ignore[attr-defined]
-                 if isinstance(hints.get(name), type) and issubclass(hints[name], tuple))
+    return tuple(
+        i
+        for i, name in enumerate(kind._fields)  # type: ignore[attr-defined]
+        if isinstance(hints.get(name), type) and issubclass(hints[name], tuple)
+    )
 
 
 def as_tuple(record: Any) -> Any:
@@ -133,8 +136,12 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
     """The worker threads of this process (a forked child makes its own)."""
     global _POOL
     if _POOL is None or _POOL[0] != os.getpid():
-        _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(
-            max_workers=max(1, THREADS - 1), thread_name_prefix="formation_env"))
+        _POOL = (
+            os.getpid(),
+            concurrent.futures.ThreadPoolExecutor(
+                max_workers=max(1, THREADS - 1), thread_name_prefix="formation_env"
+            ),
+        )
     return _POOL[1]
 
 
@@ -155,6 +162,18 @@ def run_split(fn: Any, batch: int, args: tuple[Any, ...], parallel: bool) -> Non
         fn(0, batch, *args)
 
 
-__all__ = ["AVAILABLE", "FUSED_PARALLEL_MIN_ROBOTS", "JIT_OPTIONS", "PARALLEL_MIN_ROBOTS",
-           "PI", "THREADS", "TWO_PI", "as_tuple", "clip", "contiguous", "njit", "run_split",
-           "wrap"]
+__all__ = [
+    "AVAILABLE",
+    "FUSED_PARALLEL_MIN_ROBOTS",
+    "JIT_OPTIONS",
+    "PARALLEL_MIN_ROBOTS",
+    "PI",
+    "THREADS",
+    "TWO_PI",
+    "as_tuple",
+    "clip",
+    "contiguous",
+    "njit",
+    "run_split",
+    "wrap",
+]

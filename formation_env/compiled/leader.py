@@ -15,8 +15,9 @@ from formation_env.compiled.jit import JIT_OPTIONS, PI, contiguous, njit
 from formation_env.config import LEADER_KINDS
 
 STRAIGHT, CIRCLE, SINUSOID, FIGURE_EIGHT, RANDOM, STRAIGHT_TURN = (
-    LEADER_KINDS.index(k) for k in ("straight", "circle", "sinusoid", "figure_eight", "random",
-                                    "straight_turn"))
+    LEADER_KINDS.index(k)
+    for k in ("straight", "circle", "sinusoid", "figure_eight", "random", "straight_turn")
+)
 _FIGURE_EIGHT = 2.0 * np.pi**2  # as in leader.leader_velocity
 
 
@@ -37,11 +38,18 @@ class LeaderArrays(NamedTuple):
 
 def leader_arrays(params: Any) -> LeaderArrays:
     """:class:`LeaderArrays` of a ``leader.LeaderParams``."""
-    return LeaderArrays(contiguous(params.kind, np.int64), contiguous(params.speed),
-                        contiguous(params.ramp_time), contiguous(params.turn_rate),
-                        contiguous(params.period), contiguous(params.phase),
-                        contiguous(params.turn_time), contiguous(params.random_amplitude),
-                        contiguous(params.random_frequency), contiguous(params.random_phase))
+    return LeaderArrays(
+        contiguous(params.kind, np.int64),
+        contiguous(params.speed),
+        contiguous(params.ramp_time),
+        contiguous(params.turn_rate),
+        contiguous(params.period),
+        contiguous(params.phase),
+        contiguous(params.turn_time),
+        contiguous(params.random_amplitude),
+        contiguous(params.random_frequency),
+        contiguous(params.random_phase),
+    )
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -59,13 +67,23 @@ def leader_velocity(b: int, t: float, lead: LeaderArrays) -> tuple[float, float]
     elif k == RANDOM:
         s = 0.0
         for c in range(lead.random_amplitude.shape[1]):
-            s += lead.random_amplitude[b, c] * math.sin(lead.random_frequency[b, c] * t
-                                                        + lead.random_phase[b, c])
+            s += lead.random_amplitude[b, c] * math.sin(
+                lead.random_frequency[b, c] * t + lead.random_phase[b, c]
+            )
         w = s
     elif k == STRAIGHT_TURN:
         w = lead.turn_rate[b] * (1.0 - math.exp(-max(t - lead.turn_time[b], 0.0)))
     return v, w
 
 
-__all__ = ["CIRCLE", "FIGURE_EIGHT", "LeaderArrays", "RANDOM", "SINUSOID", "STRAIGHT",
-           "STRAIGHT_TURN", "leader_arrays", "leader_velocity"]
+__all__ = [
+    "CIRCLE",
+    "FIGURE_EIGHT",
+    "LeaderArrays",
+    "RANDOM",
+    "SINUSOID",
+    "STRAIGHT",
+    "STRAIGHT_TURN",
+    "leader_arrays",
+    "leader_velocity",
+]

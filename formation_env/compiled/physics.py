@@ -149,8 +149,15 @@ def advance(b_lo: int, b_hi: int, n_sub: int, args: PhysicsArgs, command: np.nda
     plant, obstacles = args.episode.plant, args.episode.obstacles
     dist0, bear0, dist1, bear1, has_switch, switch_time, switch_duration = args.formation
     collided, obstacle_hit, connected_all, min_clear, cmd_sq, cmd_var, diverged = args.step
-    torque_sq_sum, torque_variation, peak_torque, substeps, steady_substeps, \
-        steady_distance_sq, steady_bearing_sq = args.stats
+    (
+        torque_sq_sum,
+        torque_variation,
+        peak_torque,
+        substeps,
+        steady_substeps,
+        steady_distance_sq,
+        steady_bearing_sq,
+    ) = args.stats
     nf = followers.shape[1]
     n_comp = d_amp.shape[3]
     n = nf + 1
@@ -201,8 +208,17 @@ def advance(b_lo: int, b_hi: int, n_sub: int, args: PhysicsArgs, command: np.nda
                     dist_next[f, wheel] = s2
                 for j in range(5):
                     new[f, j] = followers[b, f, j]
-                rk4_follower(new[f], plant[b, f], applied[f, 0], applied[f, 1], dist, h, a,
-                             cos_h[f + 1], sin_h[f + 1])
+                rk4_follower(
+                    new[f],
+                    plant[b, f],
+                    applied[f, 0],
+                    applied[f, 1],
+                    dist,
+                    h,
+                    a,
+                    cos_h[f + 1],
+                    sin_h[f + 1],
+                )
             blown = False
             for f in range(nf):
                 for j in range(5):
@@ -280,8 +296,10 @@ def advance(b_lo: int, b_hi: int, n_sub: int, args: PhysicsArgs, command: np.nda
                     peak_torque[b, f] = m_abs
                 q0, q1 = c0 / tau_max, c1 / tau_max
                 cmd_sq[b, f] += (q0 * q0 + q1 * q1) / 2.0
-                cmd_var[b, f] += ((abs(c0 - commanded_torque[b, f, 0])
-                                   + abs(c1 - commanded_torque[b, f, 1])) / 2.0) / tau_max
+                cmd_var[b, f] += (
+                    (abs(c0 - commanded_torque[b, f, 0]) + abs(c1 - commanded_torque[b, f, 1]))
+                    / 2.0
+                ) / tau_max
                 applied_torque[b, f, 0] = ap0
                 applied_torque[b, f, 1] = ap1
                 commanded_torque[b, f, 0] = c0
@@ -305,10 +323,24 @@ def physics_record(t: Any) -> PhysicsArgs:
     """:class:`PhysicsArgs` rebuilt from its plain-tuple form (``jit.as_tuple``), field by
     field in declaration order (``tests/test_kernels.py`` checks the round trip)."""
     ep = t[10]
-    return PhysicsArgs(t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], RobotState(*t[9]),
-                       EpisodeArrays(LeaderArrays(*ep[0]), FaultArrays(*ep[1]),
-                                     DisturbanceArrays(*ep[2]), ep[3], ep[4]),
-                       FormationArrays(*t[11]), StepAccumulators(*t[12]), StatsArrays(*t[13]))
+    return PhysicsArgs(
+        t[0],
+        t[1],
+        t[2],
+        t[3],
+        t[4],
+        t[5],
+        t[6],
+        t[7],
+        t[8],
+        RobotState(*t[9]),
+        EpisodeArrays(
+            LeaderArrays(*ep[0]), FaultArrays(*ep[1]), DisturbanceArrays(*ep[2]), ep[3], ep[4]
+        ),
+        FormationArrays(*t[11]),
+        StepAccumulators(*t[12]),
+        StatsArrays(*t[13]),
+    )
 
 
 @njit(**JIT_OPTIONS)
@@ -318,9 +350,16 @@ def advance_tuple(b_lo: int, b_hi: int, n_sub: int, t: Any, command: np.ndarray)
 
 
 @njit(**JIT_OPTIONS)
-def robot_arrays(lo: int, hi: int, time: np.ndarray, leader_pose: np.ndarray,
-                 followers: np.ndarray, lead: LeaderArrays, poses: np.ndarray,
-                 vel: np.ndarray) -> None:
+def robot_arrays(
+    lo: int,
+    hi: int,
+    time: np.ndarray,
+    leader_pose: np.ndarray,
+    followers: np.ndarray,
+    lead: LeaderArrays,
+    poses: np.ndarray,
+    vel: np.ndarray,
+) -> None:
     """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader) of
     environments lo .. hi - 1, from the leader pose (B, 3), its trajectory and the
     followers (B, F, 5)."""
@@ -334,28 +373,51 @@ def robot_arrays(lo: int, hi: int, time: np.ndarray, leader_pose: np.ndarray,
                 poses[b, f + 1, c] = followers[b, f, c]
             vel[b, f + 1, 0], vel[b, f + 1, 1] = followers[b, f, 3], followers[b, f, 4]
 
+
 # --------------------------------------------------------------------------- Python side
 def episode_arrays(episode: Any) -> EpisodeArrays:
     """:class:`EpisodeArrays` of a scenario.EpisodeBatch (copies; build once per reset)."""
-    return EpisodeArrays(leader_arrays(episode.leader), fault_arrays(episode.faults),
-                         disturbance_arrays(episode.disturbance), plant_matrix(episode.plant),
-                         contiguous(episode.obstacles))
+    return EpisodeArrays(
+        leader_arrays(episode.leader),
+        fault_arrays(episode.faults),
+        disturbance_arrays(episode.disturbance),
+        plant_matrix(episode.plant),
+        contiguous(episode.obstacles),
+    )
 
 
-def physics_args(config: "EnvConfig", parents: np.ndarray, robots: RobotState,
-                 episode: EpisodeArrays, step: StepAccumulators, stats: StatsArrays,
-                 divergence_limit: float, zero_persists: bool) -> PhysicsArgs:
+def physics_args(
+    config: EnvConfig,
+    parents: np.ndarray,
+    robots: RobotState,
+    episode: EpisodeArrays,
+    step: StepAccumulators,
+    stats: StatsArrays,
+    divergence_limit: float,
+    zero_persists: bool,
+) -> PhysicsArgs:
     """The :class:`PhysicsArgs` of one env step of a scenario."""
     return PhysicsArgs(
-        float(config.sim.physics_dt), float(config.model.robot.axle_offset),
-        float(config.sensing.collision_radius), float(config.sensing.comm_range),
-        float(config.action.torque_limit), 0.5 * config.sim.duration - 1e-9,
-        float(divergence_limit), bool(zero_persists), contiguous(parents, np.int64), robots,
-        episode, formation_arrays(config.formation), step, stats)
+        float(config.sim.physics_dt),
+        float(config.model.robot.axle_offset),
+        float(config.sensing.collision_radius),
+        float(config.sensing.comm_range),
+        float(config.action.torque_limit),
+        0.5 * config.sim.duration - 1e-9,
+        float(divergence_limit),
+        bool(zero_persists),
+        contiguous(parents, np.int64),
+        robots,
+        episode,
+        formation_arrays(config.formation),
+        step,
+        stats,
+    )
 
 
-def run_physics(args: PhysicsArgs, command: np.ndarray, n_sub: int,
-                parallel: bool | None = None) -> None:
+def run_physics(
+    args: PhysicsArgs, command: np.ndarray, n_sub: int, parallel: bool | None = None
+) -> None:
     """:func:`advance` of every environment by ``n_sub`` sub-steps under ``command``
     (B, F, 2) [N m]; split over threads (None: when B * F >= PARALLEL_MIN_ROBOTS)."""
     b, f = args.robots.followers.shape[:2]
@@ -364,6 +426,17 @@ def run_physics(args: PhysicsArgs, command: np.ndarray, n_sub: int,
     run_split(advance_tuple, b, (int(n_sub), as_tuple(args), contiguous(command)), parallel)
 
 
-__all__ = ["EpisodeArrays", "PhysicsArgs", "advance_tuple", "physics_record", "RobotState", "StatsArrays",
-           "StepAccumulators", "advance", "episode_arrays", "physics_args",
-           "robot_arrays", "run_physics"]
+__all__ = [
+    "EpisodeArrays",
+    "PhysicsArgs",
+    "advance_tuple",
+    "physics_record",
+    "RobotState",
+    "StatsArrays",
+    "StepAccumulators",
+    "advance",
+    "episode_arrays",
+    "physics_args",
+    "robot_arrays",
+    "run_physics",
+]

@@ -197,14 +197,29 @@ def _insert(keys: np.ndarray, index: np.ndarray, count: int, key: float, item: i
 
 # --------------------------------------------------------------------------- the block
 @njit(**JIT_OPTIONS)
-def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
-                parents: np.ndarray, time: np.ndarray, poses: np.ndarray,
-                velocities: np.ndarray, obstacles: np.ndarray, seeds: np.ndarray,
-                ticks: np.ndarray, held_distance: np.ndarray, held_bearing: np.ndarray,
-                held_heading_diff: np.ndarray, out_float: np.ndarray, out_flag: np.ndarray,
-                out_obstacle: np.ndarray, out_obstacle_mask: np.ndarray,
-                out_neighbor: np.ndarray, out_neighbor_mask: np.ndarray,
-                neighbors: bool) -> None:
+def sense_block(
+    lo: int,
+    hi: int,
+    params: np.ndarray,
+    formation: np.ndarray,
+    parents: np.ndarray,
+    time: np.ndarray,
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    obstacles: np.ndarray,
+    seeds: np.ndarray,
+    ticks: np.ndarray,
+    held_distance: np.ndarray,
+    held_bearing: np.ndarray,
+    held_heading_diff: np.ndarray,
+    out_float: np.ndarray,
+    out_flag: np.ndarray,
+    out_obstacle: np.ndarray,
+    out_obstacle_mask: np.ndarray,
+    out_neighbor: np.ndarray,
+    out_neighbor_mask: np.ndarray,
+    neighbors: bool,
+) -> None:
     """perception.sense for environments ``lo .. hi - 1`` into the output buffers (module
     docstring). ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with robot 0 the root
     leader, ``obstacles`` (B, M, 3), ``parents`` (F,) int64 robot indices, ``seeds`` and
@@ -342,7 +357,8 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
                         oy = obstacles[b, m, 1] - poses[b, src, 1]
                         out_obstacle[3 * side + OBSTACLE_DISTANCE, b, f, j] = key
                         out_obstacle[3 * side + OBSTACLE_BEARING, b, f, j] = wrap(
-                            math.atan2(oy, ox) - poses[b, src, 2])
+                            math.atan2(oy, ox) - poses[b, src, 2]
+                        )
                         out_obstacle[3 * side + OBSTACLE_RADIUS, b, f, j] = obstacles[b, m, 2]
                         out_obstacle_mask[side, b, f, j] = True
                     else:
@@ -382,7 +398,7 @@ def sense_block(lo: int, hi: int, params: np.ndarray, formation: np.ndarray,
 _CONFIG_CACHE: dict[int, tuple[Any, ...]] = {}
 
 
-def config_arrays(config: "EnvConfig") -> tuple[np.ndarray, np.ndarray, int, int]:
+def config_arrays(config: EnvConfig) -> tuple[np.ndarray, np.ndarray, int, int]:
     """``(params, formation, K, Kn)`` of a scenario for :func:`sense_block` (cached per
     config object: configs are frozen)."""
     hit = _CONFIG_CACHE.get(id(config))
@@ -423,49 +439,98 @@ def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> SensingBuf
     """Fresh :class:`SensingBuffers` for B environments, F followers, K obstacle and Kn
     neighbour slots."""
     b, nf = batch, followers
-    return SensingBuffers(np.empty((NUM_FLOAT, b, nf)), np.empty((NUM_FLAG, b, nf), dtype=np.bool_),
-                          np.empty((NUM_OBSTACLE, b, nf, k_obs)),
-                          np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_),
-                          np.empty((NUM_NEIGHBOR, b, nf, k_nb)),
-                          np.empty((b, nf, k_nb), dtype=np.bool_))
+    return SensingBuffers(
+        np.empty((NUM_FLOAT, b, nf)),
+        np.empty((NUM_FLAG, b, nf), dtype=np.bool_),
+        np.empty((NUM_OBSTACLE, b, nf, k_obs)),
+        np.empty((NUM_OBSTACLE_MASK, b, nf, k_obs), dtype=np.bool_),
+        np.empty((NUM_NEIGHBOR, b, nf, k_nb)),
+        np.empty((b, nf, k_nb), dtype=np.bool_),
+    )
 
 
 def record(time: np.ndarray, buffers: SensingBuffers) -> Sensing:
     """The :class:`Sensing` record whose fields are views into ``buffers``."""
-    out_float, out_flag, out_obstacle, out_obstacle_mask, out_neighbor, out_neighbor_mask = \
-        buffers
-    (distance, bearing, heading_diff, v, omega, leader_v, leader_omega, desired_distance,
-     desired_bearing, desired_distance_rate, desired_bearing_rate, _, _, _, distance_offset,
-     bearing_offset, distance_offset_rate, bearing_offset_rate) = out_float
+    out_float, out_flag, out_obstacle, out_obstacle_mask, out_neighbor, out_neighbor_mask = buffers
+    (
+        distance,
+        bearing,
+        heading_diff,
+        v,
+        omega,
+        leader_v,
+        leader_omega,
+        desired_distance,
+        desired_bearing,
+        desired_distance_rate,
+        desired_bearing_rate,
+        _,
+        _,
+        _,
+        distance_offset,
+        bearing_offset,
+        distance_offset_rate,
+        bearing_offset_rate,
+    ) = out_float
     connected, message = out_flag
     o_dist, o_bear, o_rad, lo_dist, lo_bear, lo_rad = out_obstacle
     o_mask, lo_mask = out_obstacle_mask
     nb_dist, nb_bear = out_neighbor
-    return Sensing.from_fields(dict(
-        time=np.array(time, dtype=np.float64), distance=distance, bearing=bearing,
-        heading_diff=heading_diff, v=v, omega=omega, leader_v=leader_v,
-        leader_omega=leader_omega, connected=connected, leader_message=message,
-        obstacle_distance=o_dist, obstacle_bearing=o_bear, obstacle_radius=o_rad,
-        obstacle_mask=o_mask, leader_obstacle_distance=lo_dist,
-        leader_obstacle_bearing=lo_bear, leader_obstacle_radius=lo_rad,
-        leader_obstacle_mask=lo_mask, neighbor_distance=nb_dist, neighbor_bearing=nb_bear,
-        neighbor_mask=out_neighbor_mask, desired_distance=desired_distance,
-        desired_bearing=desired_bearing, desired_distance_rate=desired_distance_rate,
-        desired_bearing_rate=desired_bearing_rate, distance_offset=distance_offset,
-        bearing_offset=bearing_offset, distance_offset_rate=distance_offset_rate,
-        bearing_offset_rate=bearing_offset_rate))
+    return Sensing.from_fields(
+        dict(
+            time=np.array(time, dtype=np.float64),
+            distance=distance,
+            bearing=bearing,
+            heading_diff=heading_diff,
+            v=v,
+            omega=omega,
+            leader_v=leader_v,
+            leader_omega=leader_omega,
+            connected=connected,
+            leader_message=message,
+            obstacle_distance=o_dist,
+            obstacle_bearing=o_bear,
+            obstacle_radius=o_rad,
+            obstacle_mask=o_mask,
+            leader_obstacle_distance=lo_dist,
+            leader_obstacle_bearing=lo_bear,
+            leader_obstacle_radius=lo_rad,
+            leader_obstacle_mask=lo_mask,
+            neighbor_distance=nb_dist,
+            neighbor_bearing=nb_bear,
+            neighbor_mask=out_neighbor_mask,
+            desired_distance=desired_distance,
+            desired_bearing=desired_bearing,
+            desired_distance_rate=desired_distance_rate,
+            desired_bearing_rate=desired_bearing_rate,
+            distance_offset=distance_offset,
+            bearing_offset=bearing_offset,
+            distance_offset_rate=distance_offset_rate,
+            bearing_offset_rate=bearing_offset_rate,
+        )
+    )
 
 
-def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
-                  velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
-                  held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
-                  parallel: bool | None = None) -> SensingBuffers:
+def sense_buffers(
+    config: EnvConfig,
+    time: np.ndarray,
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    obstacles: np.ndarray,
+    parents: np.ndarray,
+    held: HeldMeasurement,
+    seeds: np.ndarray,
+    tick: np.ndarray | int,
+    parallel: bool | None = None,
+) -> SensingBuffers:
     """:func:`sense_compiled` up to the output buffers (fresh ones, see
     :func:`new_buffers`); rebinds ``held`` to the updated held measurement."""
     if not AVAILABLE:
-        raise RuntimeError("formation_env.compiled.sensing needs numba (a dependency of "
-                           "formation-env: pip install numba; or unset "
-                           "FORMATION_ENV_DISABLE_NUMBA)")
+        raise RuntimeError(
+            "formation_env.compiled.sensing needs numba (a dependency of "
+            "formation-env: pip install numba; or unset "
+            "FORMATION_ENV_DISABLE_NUMBA)"
+        )
     params, formation, k_obs, k_nb = config_arrays(config)
     poses = contiguous(poses)
     b, n = poses.shape[0], poses.shape[1]
@@ -474,9 +539,22 @@ def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
         ticks = np.full(b, ticks, dtype=np.int64)
     buffers = new_buffers(b, n - 1, k_obs, k_nb)
     c = contiguous
-    args = (params, formation, c(parents, np.int64), c(time), poses, c(velocities),
-            c(obstacles), c(seeds, np.int64), c(ticks, np.int64), c(held.distance),
-            c(held.bearing), c(held.heading_diff), *buffers, True)
+    args = (
+        params,
+        formation,
+        c(parents, np.int64),
+        c(time),
+        poses,
+        c(velocities),
+        c(obstacles),
+        c(seeds, np.int64),
+        c(ticks, np.int64),
+        c(held.distance),
+        c(held.bearing),
+        c(held.heading_diff),
+        *buffers,
+        True,
+    )
     if parallel is None:
         parallel = b * (n - 1) >= PARALLEL_MIN_ROBOTS
     run_split(sense_block, b, args, parallel)
@@ -487,10 +565,18 @@ def sense_buffers(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
     return buffers
 
 
-def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
-                   velocities: np.ndarray, obstacles: np.ndarray, parents: np.ndarray,
-                   held: "HeldMeasurement", seeds: np.ndarray, tick: np.ndarray | int,
-                   parallel: bool | None = None) -> Sensing:
+def sense_compiled(
+    config: EnvConfig,
+    time: np.ndarray,
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    obstacles: np.ndarray,
+    parents: np.ndarray,
+    held: HeldMeasurement,
+    seeds: np.ndarray,
+    tick: np.ndarray | int,
+    parallel: bool | None = None,
+) -> Sensing:
     """perception.sense on the compiled path: same arguments, same record (to rounding),
     same update of ``held`` (its arrays are rebound to new ones, never written in place).
 
@@ -498,5 +584,9 @@ def sense_compiled(config: "EnvConfig", time: np.ndarray, poses: np.ndarray,
     an earlier call is never overwritten. ``parallel``: split the environments over
     :data:`formation_env.compiled.jit.THREADS` threads (None: when B * F >=
     :data:`PARALLEL_MIN_ROBOTS`); results are identical either way."""
-    return record(time, sense_buffers(config, time, poses, velocities, obstacles, parents,
-                                      held, seeds, tick, parallel))
+    return record(
+        time,
+        sense_buffers(
+            config, time, poses, velocities, obstacles, parents, held, seeds, tick, parallel
+        ),
+    )

@@ -8,8 +8,9 @@ metres. ``EnvConfig.from_dict`` / ``to_dict`` round-trip through plain data (YAM
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from formation_env.config.task import (
     ACTION_MODES,
@@ -69,30 +70,47 @@ class EnvConfig:
         n = self.formation.num_followers
         R, D = self.sensing.collision_radius, self.sensing.comm_range
         for k in range(n):  # Assumption 2: R_m < d_des < D
-            for name, vals in (("distance", self.formation.distance),
-                               ("switch_distance", self.formation.switch_distance)):
+            for name, vals in (
+                ("distance", self.formation.distance),
+                ("switch_distance", self.formation.switch_distance),
+            ):
                 if vals is None:
                     continue
-                check(R < vals[k] < D, f"formation.{name}[{k}]",
-                       f"in (collision_radius, comm_range) = ({R}, {D}) (Assumption 2)", vals[k])
+                check(
+                    R < vals[k] < D,
+                    f"formation.{name}[{k}]",
+                    f"in (collision_radius, comm_range) = ({R}, {D}) (Assumption 2)",
+                    vals[k],
+                )
         for iv in self.faults.intervals:
             check(iv.follower < n, "fault.follower", f"an integer in [0, {n - 1}]", iv.follower)
         for i, k in enumerate(self.obstacles.on_paths):
             check(k < n, f"obstacles.on_paths[{i}]", f"a follower index in [0, {n - 1}]", k)
         for k in range(n):
             d0 = self.formation.distance[k]
-            check(self.initial.distance_offset < min(d0 - R, D - d0), "initial.distance_offset",
-                   f"< min(d_des - R_m, D - d_des) = {min(d0 - R, D - d0):.3g} for follower {k}",
-                   self.initial.distance_offset)
+            check(
+                self.initial.distance_offset < min(d0 - R, D - d0),
+                "initial.distance_offset",
+                f"< min(d_des - R_m, D - d_des) = {min(d0 - R, D - d0):.3g} for follower {k}",
+                self.initial.distance_offset,
+            )
         from formation_env.formation import check_slot_spacing  # validation needs geometry
 
         check_slot_spacing(self)
         if self.reward.relative:
-            check(self.action.uses_controller, "reward.relative",
-                   "False in torque mode (there is no inner controller to compare with)", True)
+            check(
+                self.action.uses_controller,
+                "reward.relative",
+                "False in torque mode (there is no inner controller to compare with)",
+                True,
+            )
         start = self.action.reference_start
-        check(not start or len(start) == n, "action.reference_start",
-              f"empty or one pair per follower ({n})", len(start))
+        check(
+            not start or len(start) == n,
+            "action.reference_start",
+            f"empty or one pair per follower ({n})",
+            len(start),
+        )
         if self.action.mode == "reference":
             from formation_env.reference import offset_bounds  # validates the offset band
 
@@ -102,7 +120,7 @@ class EnvConfig:
     def num_followers(self) -> int:
         return self.formation.num_followers
 
-    def replace(self, **changes: Any) -> "EnvConfig":
+    def replace(self, **changes: Any) -> EnvConfig:
         """A copy with top-level sections or dotted fields changed, e.g.
         ``cfg.replace(**{"sim.physics_dt": 0.001, "action.mode": "torque"})``."""
         return from_dict(_merge(to_dict(self), _expand_dotted(changes)))
@@ -111,7 +129,7 @@ class EnvConfig:
         return to_dict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "EnvConfig":
+    def from_dict(cls, data: Mapping[str, Any]) -> EnvConfig:
         return from_dict(data)
 
 
@@ -192,7 +210,9 @@ def from_dict(data: Mapping[str, Any]) -> EnvConfig:
     allowed = set(_SECTIONS) | {"name", "description", "random_per_seed"}
     unknown = set(data) - allowed
     if unknown:
-        raise ValueError(f"config: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+        raise ValueError(
+            f"config: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}"
+        )
     kwargs: dict[str, Any] = {}
     for key, val in data.items():
         if key in _SECTIONS:
@@ -224,9 +244,33 @@ def _merge(base: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ACTION_MODES", "DISTURBANCE_KINDS", "FAULT_KINDS", "LEADER_KINDS", "MODEL_KINDS",
-           "REFERENCE_COMMANDS", "RESIDUAL_HOLDS", "TOPOLOGIES", "ActionConfig", "DisturbanceConfig", "EnvConfig",
-           "FaultConfig", "FaultInterval", "FormationConfig", "InitialConfig", "LeaderConfig",
-           "ModelConfig", "Obstacle", "ObstacleConfig", "ObservationConfig", "RewardConfig",
-           "RobotParams", "SensingConfig", "SimConfig", "SuccessConfig", "TerminationConfig", "from_dict",
-           "to_dict"]
+__all__ = [
+    "ACTION_MODES",
+    "DISTURBANCE_KINDS",
+    "FAULT_KINDS",
+    "LEADER_KINDS",
+    "MODEL_KINDS",
+    "REFERENCE_COMMANDS",
+    "RESIDUAL_HOLDS",
+    "TOPOLOGIES",
+    "ActionConfig",
+    "DisturbanceConfig",
+    "EnvConfig",
+    "FaultConfig",
+    "FaultInterval",
+    "FormationConfig",
+    "InitialConfig",
+    "LeaderConfig",
+    "ModelConfig",
+    "Obstacle",
+    "ObstacleConfig",
+    "ObservationConfig",
+    "RewardConfig",
+    "RobotParams",
+    "SensingConfig",
+    "SimConfig",
+    "SuccessConfig",
+    "TerminationConfig",
+    "from_dict",
+    "to_dict",
+]

@@ -32,8 +32,9 @@ class RewardConfig:
     by crashing is never rewarding. ``slot`` is the world-frame distance from the
     follower to its nominal slot (``formation_env.metrics``, the headline metric of the
     benchmark tasks): unlike the separate distance and bearing terms it cannot be earned
-    by holding the distance on the wrong side of the leader (off by default). ``cost`` is the step's constraint count (the info's
-    ``cost``); ``w_cost`` = 0 keeps costs out of the reward (Safety-Gymnasium style).
+    by holding the distance on the wrong side of the leader (off by default). ``cost`` is
+    the step's constraint count (the info's ``cost``); ``w_cost`` = 0 keeps costs out of
+    the reward (Safety-Gymnasium style).
 
     ``relative``: the reward is r minus the r that a zero action (the inner controller
     alone; with ``action.reference_start`` that start offset held) earns on the same seed,
@@ -80,25 +81,43 @@ class SimConfig:
     duration: float = 30.0  # episode length [s] (truncation)
 
     def __post_init__(self) -> None:
-        check(is_finite(self.physics_dt) and MIN_PHYSICS_DT <= self.physics_dt <= 0.05,
-              "sim.physics_dt", f"in [{MIN_PHYSICS_DT}, 0.05] s (RK4 at the default 5 ms is "
-              "already converged for these robots; a smaller step only multiplies the work)",
-              self.physics_dt)
+        check(
+            is_finite(self.physics_dt) and MIN_PHYSICS_DT <= self.physics_dt <= 0.05,
+            "sim.physics_dt",
+            f"in [{MIN_PHYSICS_DT}, 0.05] s (RK4 at the default 5 ms is "
+            "already converged for these robots; a smaller step only multiplies the work)",
+            self.physics_dt,
+        )
         for name in ("controller_dt", "env_dt"):
             val = getattr(self, name)
             require_positive(f"sim.{name}", val)
             ratio = val / self.physics_dt
-            check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, f"sim.{name}",
-                   f"a whole multiple (>= 1) of sim.physics_dt ({self.physics_dt})", val)
-        check(self.env_dt / self.physics_dt <= MAX_SUBSTEPS + 1e-9, "sim.env_dt",
-              f"at most {MAX_SUBSTEPS} physics sub-steps (sim.physics_dt = {self.physics_dt}) "
-              "per env step, so that one step stays bounded in time", self.env_dt)
+            check(
+                abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1,
+                f"sim.{name}",
+                f"a whole multiple (>= 1) of sim.physics_dt ({self.physics_dt})",
+                val,
+            )
+        check(
+            self.env_dt / self.physics_dt <= MAX_SUBSTEPS + 1e-9,
+            "sim.env_dt",
+            f"at most {MAX_SUBSTEPS} physics sub-steps (sim.physics_dt = {self.physics_dt}) "
+            "per env step, so that one step stays bounded in time",
+            self.env_dt,
+        )
         ratio = self.env_dt / self.controller_dt
-        check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "sim.env_dt",
-               f"a whole multiple of sim.controller_dt ({self.controller_dt})", self.env_dt)
-        check(is_finite(self.duration) and self.env_dt <= self.duration <= MAX_DURATION,
-              "sim.duration", f"in [sim.env_dt ({self.env_dt}), {MAX_DURATION:g}] s",
-              self.duration)
+        check(
+            abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1,
+            "sim.env_dt",
+            f"a whole multiple of sim.controller_dt ({self.controller_dt})",
+            self.env_dt,
+        )
+        check(
+            is_finite(self.duration) and self.env_dt <= self.duration <= MAX_DURATION,
+            "sim.duration",
+            f"in [sim.env_dt ({self.env_dt}), {MAX_DURATION:g}] s",
+            self.duration,
+        )
 
     @property
     def substeps(self) -> int:
@@ -134,8 +153,9 @@ class ActionConfig:
     commanded offset every episode starts from, in the action units of ``"offset"``: a policy
     that learns increments then starts at a chosen constant offset (e.g. the calibrated
     baseline it must beat) instead of at the bare inner controller. The band is at most
-    ``reference_distance`` [m] / ``reference_bearing`` [rad], always keeping d_des + offset inside (R_m + reference_margin, D -
-    reference_margin) and |psi_des + offset| <= pi/2 (Assumption 2); the offsets follow
+    ``reference_distance`` [m] / ``reference_bearing`` [rad], always keeping d_des + offset
+    inside (R_m + reference_margin, D - reference_margin) and |psi_des + offset| <= pi/2
+    (Assumption 2); the offsets follow
     the commanded ones through a first-order lag (``reference_time_constant`` [s]) whose
     rate is capped at ``reference_distance_rate`` [m/s] and ``reference_bearing_rate``
     [rad/s], evaluated at every controller tick, so the reference stays continuous with
@@ -162,27 +182,51 @@ class ActionConfig:
     def __post_init__(self) -> None:
         require_one_of("action.mode", self.mode, ACTION_MODES)
         require_positive("action.torque_limit", self.torque_limit)
-        check(is_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
-               "action.residual_scale", "in [0, 1]", self.residual_scale)
+        check(
+            is_finite(self.residual_scale) and 0 <= self.residual_scale <= 1,
+            "action.residual_scale",
+            "in [0, 1]",
+            self.residual_scale,
+        )
         require_bool("action.saturate", self.saturate)
         require_one_of("action.residual_hold", self.residual_hold, RESIDUAL_HOLDS)
         require_nonnegative("action.reference_distance", self.reference_distance)
-        check(is_finite(self.reference_bearing) and 0 <= self.reference_bearing <= math.pi,
-               "action.reference_bearing", "in [0, pi]", self.reference_bearing)
+        check(
+            is_finite(self.reference_bearing) and 0 <= self.reference_bearing <= math.pi,
+            "action.reference_bearing",
+            "in [0, pi]",
+            self.reference_bearing,
+        )
         for name in ("reference_distance_rate", "reference_bearing_rate"):
             require_positive(f"action.{name}", getattr(self, name))
         require_nonnegative("action.reference_margin", self.reference_margin)
         require_positive("action.reference_time_constant", self.reference_time_constant)
         require_one_of("action.reference_command", self.reference_command, REFERENCE_COMMANDS)
         start = self.reference_start
-        check(isinstance(start, tuple) and all(
-            isinstance(p, tuple) and len(p) == 2 and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and is_finite(v)
-                and -1.0 <= v <= 1.0 for v in p) for p in start),
-            "action.reference_start", "one [a_distance, a_bearing] pair in [-1, 1] per follower",
-            start)
-        check(not start or self.reference_command == "increment", "action.reference_start",
-              "empty unless action.reference_command is 'increment'", start)
+        check(
+            isinstance(start, tuple)
+            and all(
+                isinstance(p, tuple)
+                and len(p) == 2
+                and all(
+                    isinstance(v, (int, float))
+                    and not isinstance(v, bool)
+                    and is_finite(v)
+                    and -1.0 <= v <= 1.0
+                    for v in p
+                )
+                for p in start
+            ),
+            "action.reference_start",
+            "one [a_distance, a_bearing] pair in [-1, 1] per follower",
+            start,
+        )
+        check(
+            not start or self.reference_command == "increment",
+            "action.reference_start",
+            "empty unless action.reference_command is 'increment'",
+            start,
+        )
 
     @property
     def uses_controller(self) -> bool:

@@ -5,6 +5,7 @@ see :mod:`formation_env.config`)."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -80,8 +81,12 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         require_one_of("model.kind", self.kind, MODEL_KINDS)
-        check(is_finite(self.uncertainty) and 0 <= self.uncertainty < 1,
-               "model.uncertainty", "in [0, 1)", self.uncertainty)
+        check(
+            is_finite(self.uncertainty) and 0 <= self.uncertainty < 1,
+            "model.uncertainty",
+            "in [0, 1)",
+            self.uncertainty,
+        )
 
 
 @dataclass(frozen=True)
@@ -101,13 +106,25 @@ class DisturbanceConfig:
 
     def __post_init__(self) -> None:
         require_one_of("disturbance.kind", self.kind, DISTURBANCE_KINDS)
-        check(len(self.amplitude) == 2 and all(is_finite(a) and a >= 0 for a in self.amplitude),
-               "disturbance.amplitude", "two finite numbers >= 0", self.amplitude)
-        check(len(self.frequency) == 2 and all(is_finite(a) and a >= 0 for a in self.frequency),
-               "disturbance.frequency", "two finite numbers >= 0", self.frequency)
+        check(
+            len(self.amplitude) == 2 and all(is_finite(a) and a >= 0 for a in self.amplitude),
+            "disturbance.amplitude",
+            "two finite numbers >= 0",
+            self.amplitude,
+        )
+        check(
+            len(self.frequency) == 2 and all(is_finite(a) and a >= 0 for a in self.frequency),
+            "disturbance.frequency",
+            "two finite numbers >= 0",
+            self.frequency,
+        )
         require_positive("disturbance.max_frequency", self.max_frequency)
-        check(isinstance(self.components, int) and 1 <= self.components <= 16,
-               "disturbance.components", "an integer in [1, 16]", self.components)
+        check(
+            isinstance(self.components, int) and 1 <= self.components <= 16,
+            "disturbance.components",
+            "an integer in [1, 16]",
+            self.components,
+        )
 
 
 @dataclass(frozen=True)
@@ -128,13 +145,21 @@ class FaultInterval:
     bias_frequency: float = 0.0
 
     def __post_init__(self) -> None:
-        check(isinstance(self.follower, int) and self.follower >= 0,
-               "fault.follower", "an integer >= 0", self.follower)
+        check(
+            isinstance(self.follower, int) and self.follower >= 0,
+            "fault.follower",
+            "an integer >= 0",
+            self.follower,
+        )
         require_one_of("fault.wheel", self.wheel, (0, 1))
         require_nonnegative("fault.start", self.start)
         check(is_finite(self.end) and self.end > self.start, "fault.end", "> fault.start", self.end)
-        check(is_finite(self.effectiveness) and 0 <= self.effectiveness <= 1,
-               "fault.effectiveness", "in [0, 1]", self.effectiveness)
+        check(
+            is_finite(self.effectiveness) and 0 <= self.effectiveness <= 1,
+            "fault.effectiveness",
+            "in [0, 1]",
+            self.effectiveness,
+        )
         for name in ("bias", "bias_amplitude", "bias_frequency"):
             check(is_finite(getattr(self, name)), f"fault.{name}", "finite", getattr(self, name))
 
@@ -162,29 +187,51 @@ class FaultConfig:
 
     def __post_init__(self) -> None:
         require_one_of("faults.kind", self.kind, FAULT_KINDS)
-        check(isinstance(self.max_intervals, int) and 0 <= self.max_intervals <= 16,
-               "faults.max_intervals", "an integer in [0, 16]", self.max_intervals)
-        check(is_finite(self.probability) and 0 <= self.probability <= 1,
-               "faults.probability", "in [0, 1]", self.probability)
+        check(
+            isinstance(self.max_intervals, int) and 0 <= self.max_intervals <= 16,
+            "faults.max_intervals",
+            "an integer in [0, 16]",
+            self.max_intervals,
+        )
+        check(
+            is_finite(self.probability) and 0 <= self.probability <= 1,
+            "faults.probability",
+            "in [0, 1]",
+            self.probability,
+        )
         require_positive("faults.min_duration", self.min_duration)
-        check(is_finite(self.max_duration) and self.max_duration >= self.min_duration,
-               "faults.max_duration", ">= faults.min_duration", self.max_duration)
-        check(is_finite(self.effectiveness_floor) and 0 <= self.effectiveness_floor <= 1,
-               "faults.effectiveness_floor", "in [0, 1]", self.effectiveness_floor)
-        check(is_finite(self.effectiveness_ceiling)
-               and self.effectiveness_floor <= self.effectiveness_ceiling <= 1,
-               "faults.effectiveness_ceiling", "in [effectiveness_floor, 1]",
-               self.effectiveness_ceiling)
+        check(
+            is_finite(self.max_duration) and self.max_duration >= self.min_duration,
+            "faults.max_duration",
+            ">= faults.min_duration",
+            self.max_duration,
+        )
+        check(
+            is_finite(self.effectiveness_floor) and 0 <= self.effectiveness_floor <= 1,
+            "faults.effectiveness_floor",
+            "in [0, 1]",
+            self.effectiveness_floor,
+        )
+        check(
+            is_finite(self.effectiveness_ceiling)
+            and self.effectiveness_floor <= self.effectiveness_ceiling <= 1,
+            "faults.effectiveness_ceiling",
+            "in [effectiveness_floor, 1]",
+            self.effectiveness_ceiling,
+        )
         require_nonnegative("faults.max_bias", self.max_bias)
         for iv in self.intervals:
             check(isinstance(iv, FaultInterval), "faults.intervals", "FaultInterval items", iv)
         by_wheel = sorted(self.intervals, key=lambda i: (i.follower, i.wheel, i.start))
-        for prev, cur in zip(by_wheel, by_wheel[1:]):
+        for prev, cur in itertools.pairwise(by_wheel):
             if (prev.follower, prev.wheel) == (cur.follower, cur.wheel):
-                check(cur.start >= prev.end, "faults.intervals",
-                       f"disjoint per follower and wheel (follower {cur.follower} wheel "
-                       f"{cur.wheel}: [{prev.start}, {prev.end}) overlaps [{cur.start}, {cur.end}))",
-                       cur.start)
+                check(
+                    cur.start >= prev.end,
+                    "faults.intervals",
+                    f"disjoint per follower and wheel (follower {cur.follower} wheel "
+                    f"{cur.wheel}: [{prev.start}, {prev.end}) overlaps [{cur.start}, {cur.end}))",
+                    cur.start,
+                )
 
 
 @dataclass(frozen=True)
@@ -212,12 +259,20 @@ class LeaderConfig:
         require_one_of("leader.kind", self.kind, LEADER_KINDS)
         require_nonnegative("leader.speed", self.speed)
         require_positive("leader.ramp_time", self.ramp_time)
-        check(is_finite(self.turn_rate) and abs(self.turn_rate) <= 2.0,
-               "leader.turn_rate", "finite with |turn_rate| <= 2 rad/s", self.turn_rate)
+        check(
+            is_finite(self.turn_rate) and abs(self.turn_rate) <= 2.0,
+            "leader.turn_rate",
+            "finite with |turn_rate| <= 2 rad/s",
+            self.turn_rate,
+        )
         require_positive("leader.period", self.period)
         require_nonnegative("leader.turn_time", self.turn_time)
-        check(is_finite(self.randomize) and 0 <= self.randomize < 1,
-               "leader.randomize", "in [0, 1)", self.randomize)
+        check(
+            is_finite(self.randomize) and 0 <= self.randomize < 1,
+            "leader.randomize",
+            "in [0, 1)",
+            self.randomize,
+        )
 
 
 @dataclass(frozen=True)
@@ -240,37 +295,59 @@ class FormationConfig:
     switch_bearing: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        check(isinstance(self.parents, (tuple, list)) and len(self.parents) >= 1,
-              "formation.parents", "a non-empty tuple", self.parents)
+        check(
+            isinstance(self.parents, (tuple, list)) and len(self.parents) >= 1,
+            "formation.parents",
+            "a non-empty tuple",
+            self.parents,
+        )
         n = len(self.parents)
         for k, p in enumerate(self.parents):
-            check(isinstance(p, int) and 0 <= p <= k, f"formation.parents[{k}]",
-                   f"an integer in [0, {k}] (a robot listed before follower {k})", p)
+            check(
+                isinstance(p, int) and 0 <= p <= k,
+                f"formation.parents[{k}]",
+                f"an integer in [0, {k}] (a robot listed before follower {k})",
+                p,
+            )
         for name in ("distance", "bearing"):
             val = getattr(self, name)
-            check(isinstance(val, (tuple, list)) and len(val) == n, f"formation.{name}",
-                  f"a tuple of {n} values", val)
+            check(
+                isinstance(val, (tuple, list)) and len(val) == n,
+                f"formation.{name}",
+                f"a tuple of {n} values",
+                val,
+            )
         for k in range(n):
             require_positive(f"formation.distance[{k}]", self.distance[k])
-            check(is_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
-                   f"formation.bearing[{k}]", "in [-pi/2, pi/2] (Assumption 2)",
-                   self.bearing[k])
+            check(
+                is_finite(self.bearing[k]) and abs(self.bearing[k]) <= math.pi / 2 + 1e-12,
+                f"formation.bearing[{k}]",
+                "in [-pi/2, pi/2] (Assumption 2)",
+                self.bearing[k],
+            )
         if self.switch_time is not None:
             require_nonnegative("formation.switch_time", self.switch_time)
             require_positive("formation.switch_duration", self.switch_duration)
         for name in ("switch_distance", "switch_bearing"):  # checked whenever given
             val = getattr(self, name)
             if val is not None or self.switch_time is not None:
-                check(isinstance(val, (tuple, list)) and len(val) == n, f"formation.{name}",
-                       f"a tuple of {n} values" + (" when switch_time is set"
-                                                   if self.switch_time is not None else ""),
-                       val)
+                check(
+                    isinstance(val, (tuple, list)) and len(val) == n,
+                    f"formation.{name}",
+                    f"a tuple of {n} values"
+                    + (" when switch_time is set" if self.switch_time is not None else ""),
+                    val,
+                )
         for k in range(n if self.switch_distance is not None else 0):
             require_positive(f"formation.switch_distance[{k}]", self.switch_distance[k])  # type: ignore[index]
         for k in range(n if self.switch_bearing is not None else 0):
             b = self.switch_bearing[k]  # type: ignore[index]
-            check(is_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
-                   f"formation.switch_bearing[{k}]", "in [-pi/2, pi/2]", b)
+            check(
+                is_finite(b) and abs(b) <= math.pi / 2 + 1e-12,
+                f"formation.switch_bearing[{k}]",
+                "in [-pi/2, pi/2]",
+                b,
+            )
 
     @property
     def num_followers(self) -> int:
@@ -315,20 +392,37 @@ class ObstacleConfig:
         for i, o in enumerate(self.fixed):
             check(isinstance(o, Obstacle), f"obstacles.fixed[{i}]", "an Obstacle", o)
         for i, k in enumerate(self.on_paths):
-            check(isinstance(k, int) and not isinstance(k, bool) and k >= 0,
-                  f"obstacles.on_paths[{i}]", "a follower index >= 0", k)
+            check(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 0,
+                f"obstacles.on_paths[{i}]",
+                "a follower index >= 0",
+                k,
+            )
         require_positive("obstacles.radius", self.radius)
-        check(len(self.encounter_time) == 2 and all(is_finite(v) for v in self.encounter_time)
-               and 0 <= self.encounter_time[0] <= self.encounter_time[1],
-               "obstacles.encounter_time", "(lo, hi) with 0 <= lo <= hi [s]", self.encounter_time)
-        check(is_finite(self.lateral_offset), "obstacles.lateral_offset", "finite",
-               self.lateral_offset)
+        check(
+            len(self.encounter_time) == 2
+            and all(is_finite(v) for v in self.encounter_time)
+            and 0 <= self.encounter_time[0] <= self.encounter_time[1],
+            "obstacles.encounter_time",
+            "(lo, hi) with 0 <= lo <= hi [s]",
+            self.encounter_time,
+        )
+        check(
+            is_finite(self.lateral_offset),
+            "obstacles.lateral_offset",
+            "finite",
+            self.lateral_offset,
+        )
         require_nonnegative("obstacles.stagger", self.stagger)
         last = self.encounter_time[1] + self.stagger * max(len(self.on_paths) - 1, 0)
-        check(last <= MAX_DURATION, "obstacles.encounter_time and obstacles.stagger",
-              f"such that the last encounter, encounter_time[1] + stagger x (len(on_paths) "
-              f"- 1), is at most {MAX_DURATION:g} s (the longest episode; the leader's track "
-              "is computed up to it)", last)
+        check(
+            last <= MAX_DURATION,
+            "obstacles.encounter_time and obstacles.stagger",
+            f"such that the last encounter, encounter_time[1] + stagger x (len(on_paths) "
+            f"- 1), is at most {MAX_DURATION:g} s (the longest episode; the leader's track "
+            "is computed up to it)",
+            last,
+        )
 
     @property
     def count(self) -> int:
@@ -341,8 +435,8 @@ class SensingConfig:
 
     ``comm_range`` D: communication and sensing range [m]; ``collision_radius`` R_m [m];
     ``max_obstacles`` K: nearest obstacles reported per robot; ``max_neighbors`` Kn:
-    nearest other robots reported per follower (for safety filters beyond the paper). Noise and message loss
-    are off by default.
+    nearest other robots reported per follower (for safety filters beyond the paper).
+    Noise and message loss are off by default.
     """
 
     comm_range: float = 5.0
@@ -357,16 +451,32 @@ class SensingConfig:
     def __post_init__(self) -> None:
         require_positive("sensing.comm_range", self.comm_range)
         require_positive("sensing.collision_radius", self.collision_radius)
-        check(self.collision_radius < self.comm_range, "sensing.collision_radius",
-               f"< sensing.comm_range ({self.comm_range})", self.collision_radius)
-        check(isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
-               "sensing.max_obstacles", "an integer in [1, 16]", self.max_obstacles)
-        check(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 16,
-               "sensing.max_neighbors", "an integer in [1, 16]", self.max_neighbors)
+        check(
+            self.collision_radius < self.comm_range,
+            "sensing.collision_radius",
+            f"< sensing.comm_range ({self.comm_range})",
+            self.collision_radius,
+        )
+        check(
+            isinstance(self.max_obstacles, int) and 1 <= self.max_obstacles <= 16,
+            "sensing.max_obstacles",
+            "an integer in [1, 16]",
+            self.max_obstacles,
+        )
+        check(
+            isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 16,
+            "sensing.max_neighbors",
+            "an integer in [1, 16]",
+            self.max_neighbors,
+        )
         for name in ("distance_noise", "bearing_noise", "velocity_noise"):
             require_nonnegative(f"sensing.{name}", getattr(self, name))
-        check(is_finite(self.message_loss) and 0 <= self.message_loss < 1,
-               "sensing.message_loss", "in [0, 1)", self.message_loss)
+        check(
+            is_finite(self.message_loss) and 0 <= self.message_loss < 1,
+            "sensing.message_loss",
+            "in [0, 1)",
+            self.message_loss,
+        )
 
 
 @dataclass(frozen=True)
@@ -379,7 +489,15 @@ class InitialConfig:
 
     def __post_init__(self) -> None:
         require_nonnegative("initial.distance_offset", self.distance_offset)
-        check(is_finite(self.bearing_offset) and 0 <= self.bearing_offset < math.pi / 2,
-               "initial.bearing_offset", "in [0, pi/2)", self.bearing_offset)
-        check(is_finite(self.heading_offset) and 0 <= self.heading_offset < math.pi,
-               "initial.heading_offset", "in [0, pi)", self.heading_offset)
+        check(
+            is_finite(self.bearing_offset) and 0 <= self.bearing_offset < math.pi / 2,
+            "initial.bearing_offset",
+            "in [0, pi/2)",
+            self.bearing_offset,
+        )
+        check(
+            is_finite(self.heading_offset) and 0 <= self.heading_offset < math.pi,
+            "initial.heading_offset",
+            "in [0, pi)",
+            self.heading_offset,
+        )

@@ -47,9 +47,10 @@ some fields and keep the task's defaults for the others.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import yaml
 from benchmarl.environments.common import Task, TaskClass
@@ -100,12 +101,12 @@ class TaskConfig:
         if not isinstance(self.preset, str):
             raise ValueError(f"preset must be a preset name; got {self.preset!r}")
         if not isinstance(self.overrides, Mapping):
-            raise ValueError(f"overrides must be a dict of dotted scenario overrides; "
-                             f"got {self.overrides!r}")
+            raise ValueError(
+                f"overrides must be a dict of dotted scenario overrides; got {self.overrides!r}"
+            )
         self.overrides = dict(self.overrides)
         if self.info_level not in INFO_LEVELS:
-            raise ValueError(f"info_level must be one of {INFO_LEVELS}; got "
-                             f"{self.info_level!r}")
+            raise ValueError(f"info_level must be one of {INFO_LEVELS}; got {self.info_level!r}")
         self.max_steps = check_step_limit("max_steps", self.max_steps)
         self.seed_offset = check_seed("seed_offset", self.seed_offset)
         if not isinstance(self.render, bool):
@@ -130,8 +131,7 @@ def _checked(config: Mapping[str, Any]) -> dict[str, Any]:
     known = {f.name for f in fields(TaskConfig)}
     unknown = sorted(set(config) - known)
     if unknown:
-        raise ValueError(f"unknown task config fields {unknown}; the fields are "
-                         f"{sorted(known)}")
+        raise ValueError(f"unknown task config fields {unknown}; the fields are {sorted(known)}")
     missing = [name for name in ("preset", "overrides") if name not in config]
     if missing:
         raise ValueError(f"task config lacks the fields {missing}")
@@ -170,19 +170,33 @@ class FormationTaskClass(TaskClass):
     def _options(self) -> TaskConfig:
         return TaskConfig(**self.config)
 
-    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
-                    device: Any) -> Callable[[], EnvBase]:
+    def get_env_fun(
+        self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
+    ) -> Callable[[], EnvBase]:
         if not continuous_actions:
-            raise ValueError("formation_env tasks have continuous actions only (wheel "
-                             "torques); use an algorithm with continuous actions")
+            raise ValueError(
+                "formation_env tasks have continuous actions only (wheel "
+                "torques); use an algorithm with continuous actions"
+            )
         opts = self._options()
-        env_seed = None if seed is None else \
-            opts.seed_offset + EXPERIMENT_SEED_STRIDE * check_seed("seed", seed)
+        env_seed = (
+            None
+            if seed is None
+            else opts.seed_offset + EXPERIMENT_SEED_STRIDE * check_seed("seed", seed)
+        )
         return functools.partial(
-            make, opts.preset, api="torchrl", num_envs=num_envs, controller=opts.controller,
-            info_level=opts.info_level, max_episode_steps=opts.max_steps,
-            render_mode="rgb_array" if opts.render else None, seed=env_seed,
-            device=device, **opts.overrides)
+            make,
+            opts.preset,
+            api="torchrl",
+            num_envs=num_envs,
+            controller=opts.controller,
+            info_level=opts.info_level,
+            max_episode_steps=opts.max_steps,
+            render_mode="rgb_array" if opts.render else None,
+            seed=env_seed,
+            device=device,
+            **opts.overrides,
+        )
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -252,8 +266,9 @@ class FormationTask(Task):
 
     def get_task(self, config: dict[str, Any] | None = None) -> FormationTaskClass:
         """The task, with ``config``'s fields in place of the defaults'."""
-        return FormationTaskClass(name=self.name, config={**self.default_config(),
-                                                          **(config or {})})
+        return FormationTaskClass(
+            name=self.name, config={**self.default_config(), **(config or {})}
+        )
 
     def get_from_yaml(self, path: str | Path | None = None) -> FormationTaskClass:
         """The task with its default configuration, or with the fields of the YAML file
@@ -270,5 +285,12 @@ def get_task(name: str, config: dict[str, Any] | None = None) -> FormationTaskCl
     return FormationTask.__members__[member].get_task(config)
 
 
-__all__ = ["ENV_NAME", "EXPERIMENT_SEED_STRIDE", "FormationTask", "FormationTaskClass",
-           "TaskConfig", "get_task", "task_config"]
+__all__ = [
+    "ENV_NAME",
+    "EXPERIMENT_SEED_STRIDE",
+    "FormationTask",
+    "FormationTaskClass",
+    "TaskConfig",
+    "get_task",
+    "task_config",
+]

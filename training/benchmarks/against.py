@@ -25,9 +25,10 @@ import subprocess
 import sys
 import tempfile
 from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from training.benchmarks.common import log
 from training.benchmarks.repeats import median, spread
@@ -81,8 +82,7 @@ def source_root() -> Path:
 
 def _git(args: list[str], cwd: Path, what: str) -> subprocess.CompletedProcess[str]:
     try:
-        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True,
-                              timeout=120)
+        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=120)
     except (OSError, subprocess.SubprocessError) as exc:
         raise AgainstError(f"{what}: git cannot run ({exc})") from None
 
@@ -106,8 +106,7 @@ def resolve(rev: str, root: Path | None = None) -> Plan:
     toplevel = Path(top.stdout.strip()).resolve()
     found = _git(["rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"], toplevel, what)
     if found.returncode != 0 or not found.stdout.strip():
-        raise AgainstError(f"{what}: unknown git revision (no commit of that name in "
-                           f"{toplevel})")
+        raise AgainstError(f"{what}: unknown git revision (no commit of that name in {toplevel})")
     return Plan(rev, found.stdout.strip(), toplevel, root, root.relative_to(toplevel))
 
 
@@ -121,11 +120,13 @@ def worktree(plan: Plan) -> Iterator[Path]:
     tree = tmp / "tree"
     admin: Path | None = None
     try:
-        made = _git(["worktree", "add", "--detach", str(tree), plan.commit], plan.toplevel,
-                    plan.option)
+        made = _git(
+            ["worktree", "add", "--detach", str(tree), plan.commit], plan.toplevel, plan.option
+        )
         if made.returncode != 0:
-            raise AgainstError(f"{plan.option}: git worktree add failed "
-                               f"({_last_line(made.stderr)})")
+            raise AgainstError(
+                f"{plan.option}: git worktree add failed ({_last_line(made.stderr)})"
+            )
         admin = _admin_dir(tree)
         log(f"  worktree of {plan.rev} ({plan.commit[:12]}) in {tree}")
         yield tree / plan.rel
@@ -182,29 +183,44 @@ def probe(root: Path, label: str, option: str) -> Tree:
     """A tree after checking, in a fresh interpreter as its benchmarks will run, that its
     packages import from ``root`` (not from the installed ones) and reading its sections;
     :class:`AgainstError` otherwise."""
-    res = subprocess.run([sys.executable, "-c", _PROBE], cwd=root, env=child_env(root),
-                         capture_output=True, text=True, timeout=600)
+    res = subprocess.run(
+        [sys.executable, "-c", _PROBE],
+        cwd=root,
+        env=child_env(root),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if res.returncode != 0:
-        raise AgainstError(f"{option}: training.bench of the {label} tree ({root}) does not "
-                           f"import: {_last_line(res.stderr)}")
+        raise AgainstError(
+            f"{option}: training.bench of the {label} tree ({root}) does not "
+            f"import: {_last_line(res.stderr)}"
+        )
     data = json.loads(res.stdout.strip().splitlines()[-1])
     files: dict[str, str | None] = data["files"]
     for name, path in files.items():
         if path is None and name != "baselines":
             raise AgainstError(f"{option}: {name} does not import in the {label} tree ({root})")
         if path is not None and not Path(path).resolve().is_relative_to(root.resolve()):
-            raise AgainstError(f"{option}: {name} of the {label} tree imports from {path}, "
-                               f"not from {root}")
+            raise AgainstError(
+                f"{option}: {name} of the {label} tree imports from {path}, not from {root}"
+            )
     return Tree(label, root, files, tuple(data["sections"]), bool(data["repeats"]))
 
 
-def child_command(tree: Tree, sections: tuple[str, ...], quick: bool,
-                  json_path: Path) -> list[str]:
+def child_command(tree: Tree, sections: tuple[str, ...], quick: bool, json_path: Path) -> list[str]:
     """The command of one round of ``tree``: ``python -m training.bench --only ... --json
     FILE [--quick]``, and ``--repeats 1`` where that tree's bench has the option (an
     older one measures once anyway)."""
-    cmd = [sys.executable, "-m", "training.bench", "--only", ",".join(sections),
-           "--json", str(json_path)] + (["--quick"] if quick else [])
+    cmd = [
+        sys.executable,
+        "-m",
+        "training.bench",
+        "--only",
+        ",".join(sections),
+        "--json",
+        str(json_path),
+    ] + (["--quick"] if quick else [])
     return cmd + (["--repeats", "1"] if tree.has_repeats else [])
 
 
@@ -213,9 +229,15 @@ def run_tree(tree: Tree, sections: tuple[str, ...], quick: bool, json_path: Path
     prefixed with the tree's label); its results JSON. The child runs in its own session
     and is killed with its subprocesses if this process is interrupted meanwhile."""
     cmd = child_command(tree, sections, quick, json_path)
-    proc = subprocess.Popen(cmd, cwd=tree.root, env=child_env(tree.root),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=tree.root,
+        env=child_env(tree.root),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     tail: deque[str] = deque(maxlen=20)
     try:
         assert proc.stderr is not None
@@ -227,9 +249,11 @@ def run_tree(tree: Tree, sections: tuple[str, ...], quick: bool, json_path: Path
         _kill(proc)
         raise
     if rc != 0:
-        raise AgainstError(f"the {tree.label} tree's `formation bench --only "
-                           f"{','.join(sections)}` failed (exit {rc}): "
-                           f"{_last_line(''.join(tail))}")
+        raise AgainstError(
+            f"the {tree.label} tree's `formation bench --only "
+            f"{','.join(sections)}` failed (exit {rc}): "
+            f"{_last_line(''.join(tail))}"
+        )
     return dict(json.loads(json_path.read_text()))
 
 
@@ -247,8 +271,13 @@ def _kill(proc: subprocess.Popen[str]) -> None:
             continue
 
 
-def run(plan: Plan, sections: tuple[str, ...], quick: bool, repeats: int,
-        round_sections: Callable[[tuple[str, ...], int], tuple[str, ...]]) -> tuple[Tree, Tree]:
+def run(
+    plan: Plan,
+    sections: tuple[str, ...],
+    quick: bool,
+    repeats: int,
+    round_sections: Callable[[tuple[str, ...], int], tuple[str, ...]],
+) -> tuple[Tree, Tree]:
     """Both trees after ``repeats`` rounds (round ``r`` runs ``round_sections(sections, r)``
     in each; even rounds new then old, odd rounds old then new). Sections the old tree
     does not have run in the new tree only."""
@@ -257,18 +286,22 @@ def run(plan: Plan, sections: tuple[str, ...], quick: bool, repeats: int,
         old = probe(old_root, "old", plan.option)
         old_sections = tuple(s for s in sections if s in old.sections)
         if not old_sections:
-            raise AgainstError(f"{plan.option}: that revision has none of the sections "
-                               f"{','.join(sections)}")
+            raise AgainstError(
+                f"{plan.option}: that revision has none of the sections {','.join(sections)}"
+            )
         if len(old_sections) < len(sections):
-            log(f"  {plan.rev} has no section(s) "
-                f"{','.join(s for s in sections if s not in old_sections)}: new tree only")
+            log(
+                f"  {plan.rev} has no section(s) "
+                f"{','.join(s for s in sections if s not in old_sections)}: new tree only"
+            )
         for r in range(repeats):
-            for tree in ((new, old) if r % 2 == 0 else (old, new)):
+            for tree in (new, old) if r % 2 == 0 else (old, new):
                 chosen = round_sections(sections if tree is new else old_sections, r)
                 if chosen:
                     log(f"== round {r + 1}/{repeats}, {tree.label} tree: {','.join(chosen)}")
-                    tree.rounds.append(run_tree(tree, chosen, quick,
-                                                Path(tmp) / f"{tree.label}-{r}.json"))
+                    tree.rounds.append(
+                        run_tree(tree, chosen, quick, Path(tmp) / f"{tree.label}-{r}.json")
+                    )
                     tree.positions.append(len(old.positions) + len(new.positions))
     return old, new
 
@@ -288,39 +321,76 @@ def compare(plan: Plan, old: Tree, new: Tree) -> dict[str, Any]:
         o = [hv[key] for hv in per["old"] if key in hv]
         n = [hv[key] for hv in per["new"] if key in hv]
         om, nm = median(o), median(n)
-        rows[key] = {"old": om, "old_repeats": o, "new": nm, "new_repeats": n,
-                     "ratio": nm / om if om and nm is not None else None}
-    return {"rev": plan.rev, "commit": plan.commit,
-            "old_commit": (old.rounds[0].get("machine") or {}).get("git_commit")
-            if old.rounds else None,
-            "new_commit": git_commit(new.root), "rounds": {"old": len(old.rounds),
-                                                           "new": len(new.rounds)},
-            "sections": {"old": sorted({s for r in old.rounds for s in r if s in old.sections}),
-                         "new": sorted({s for r in new.rounds for s in r if s in new.sections})},
-            "order": [t.label for _, t in sorted([(p, t) for t in (old, new)
-                                                   for p in t.positions], key=lambda x: x[0])],
-            "imports": {"old": old.files, "new": new.files}, "headlines": rows}
+        rows[key] = {
+            "old": om,
+            "old_repeats": o,
+            "new": nm,
+            "new_repeats": n,
+            "ratio": nm / om if om and nm is not None else None,
+        }
+    return {
+        "rev": plan.rev,
+        "commit": plan.commit,
+        "old_commit": (old.rounds[0].get("machine") or {}).get("git_commit")
+        if old.rounds
+        else None,
+        "new_commit": git_commit(new.root),
+        "rounds": {"old": len(old.rounds), "new": len(new.rounds)},
+        "sections": {
+            "old": sorted({s for r in old.rounds for s in r if s in old.sections}),
+            "new": sorted({s for r in new.rounds for s in r if s in new.sections}),
+        },
+        "order": [
+            t.label
+            for _, t in sorted(
+                [(p, t) for t in (old, new) for p in t.positions], key=lambda x: x[0]
+            )
+        ],
+        "imports": {"old": old.files, "new": new.files},
+        "headlines": rows,
+    }
 
 
 def markdown(comp: dict[str, Any]) -> str:
     """The table of :func:`compare`: quantity, old, new (median (min .. max)), new/old."""
+
     def both(row: dict[str, Any], side: str) -> str:
         return spread({"v": row[side], "v_repeats": row[f"{side}_repeats"]}, "v")
 
-    lines = [f"### Against `{comp['rev']}` (`{comp['commit'][:12]}`), same run", "",
-             f"Old: a `git worktree` of `{comp['rev']}`; new: this tree "
-             f"(`{comp.get('new_commit') or '-'}`). Each tree ran {comp['rounds']['new']} "
-             f"round(s) in fresh interpreters (`python -m training.bench --only ...`), old "
-             "and new alternating (new-old, old-new, ...) so machine load hits both alike. "
-             "Median (min .. max) over the rounds; new/old is the ratio of the medians "
-             "(above 1: larger in the new tree, i.e. faster for rates, slower for times "
-             "[s, ms] and a larger env share).", "",
-             "| quantity | old | new | new/old |", "|---|---|---|---|"]
+    lines = [
+        f"### Against `{comp['rev']}` (`{comp['commit'][:12]}`), same run",
+        "",
+        f"Old: a `git worktree` of `{comp['rev']}`; new: this tree "
+        f"(`{comp.get('new_commit') or '-'}`). Each tree ran {comp['rounds']['new']} "
+        f"round(s) in fresh interpreters (`python -m training.bench --only ...`), old "
+        "and new alternating (new-old, old-new, ...) so machine load hits both alike. "
+        "Median (min .. max) over the rounds; new/old is the ratio of the medians "
+        "(above 1: larger in the new tree, i.e. faster for rates, slower for times "
+        "[s, ms] and a larger env share).",
+        "",
+        "| quantity | old | new | new/old |",
+        "|---|---|---|---|",
+    ]
     for key, row in comp["headlines"].items():
-        lines.append(f"| {key} | {both(row, 'old')} | {both(row, 'new')} | "
-                     f"{fmt_rate(row['ratio'])} |")
+        lines.append(
+            f"| {key} | {both(row, 'old')} | {both(row, 'new')} | {fmt_rate(row['ratio'])} |"
+        )
     return "\n".join(lines)
 
 
-__all__ = ["AgainstError", "Plan", "Tree", "child_command", "child_env", "compare", "markdown", "probe",
-           "remove_worktree", "resolve", "run", "run_tree", "source_root", "worktree"]
+__all__ = [
+    "AgainstError",
+    "Plan",
+    "Tree",
+    "child_command",
+    "child_env",
+    "compare",
+    "markdown",
+    "probe",
+    "remove_worktree",
+    "resolve",
+    "run",
+    "run_tree",
+    "source_root",
+    "worktree",
+]

@@ -21,8 +21,9 @@ from training.benchmarks.common import (
 from training.benchmarks.repeats import cell
 
 
-def bare_kernel_rate(batch: int, followers: int, dtype: Any = np.float64,
-                     min_time: float = 0.3) -> float:
+def bare_kernel_rate(
+    batch: int, followers: int, dtype: Any = np.float64, min_time: float = 0.3
+) -> float:
     """Robot-steps/s of a bare batched RK4 step of the 5-state model in plain numpy:
     :func:`formation_env.dynamics.rk4_followers` with a held torque and a constant
     disturbance (no faults, leader, events, controller or accumulators)."""
@@ -31,8 +32,12 @@ def bare_kernel_rate(batch: int, followers: int, dtype: Any = np.float64,
 
     nominal = plant_coefficients("printed", RobotParams())
     shape = (batch, followers)
-    k = PlantCoefficients(**{name: np.full(shape, float(getattr(nominal, name)), dtype=dtype)
-                             for name in nominal.__dataclass_fields__})
+    k = PlantCoefficients(
+        **{
+            name: np.full(shape, float(getattr(nominal, name)), dtype=dtype)
+            for name in nominal.__dataclass_fields__
+        }
+    )
     rng = np.random.default_rng(0)
     state = rng.uniform(-1.0, 1.0, shape + (5,)).astype(dtype)
     torque = rng.uniform(-5.0, 5.0, shape + (2,)).astype(dtype)
@@ -72,18 +77,32 @@ def run(quick: bool = False) -> dict[str, Any]:
             row["bare_numpy"] = bare_kernel_rate(b, f, min_time=0.15 if quick else 0.4)
             row["load"] = load_average()
             rows.append(row)
-            log(f"  batched {preset} B={b}: " + ", ".join(
-                f"{k}={v:.3g}" for k, v in row.items() if isinstance(v, float) and k != "load"))
+            log(
+                f"  batched {preset} B={b}: "
+                + ", ".join(
+                    f"{k}={v:.3g}" for k, v in row.items() if isinstance(v, float) and k != "load"
+                )
+            )
     return {"controller": controller, "rows": rows}
 
 
 def markdown(res: dict[str, Any]) -> str:
-    cols = [c for c in ("fast_ppc", "numpy_ppc", "fast_physics", "numpy_physics", "bare_numpy")
-            if any(c in r for r in res["rows"])]
-    return "\n".join([
-        f"### Batched core: robot-sub-steps/s (controller: {res['controller']})", "",
-        "`*_ppc`: FormationSim.step with the PPC inner loop (sensing, controller, "
-        "physics, events, statistics); `*_physics`: torque mode, no inner loop; "
-        "`bare_numpy`: `dynamics.rk4_followers` alone (robot-steps/s).", "",
-        table(["F", "B", *cols],
-              [[r["followers"], r["batch"], *[cell(r, c) for c in cols]] for r in res["rows"]])])
+    cols = [
+        c
+        for c in ("fast_ppc", "numpy_ppc", "fast_physics", "numpy_physics", "bare_numpy")
+        if any(c in r for r in res["rows"])
+    ]
+    return "\n".join(
+        [
+            f"### Batched core: robot-sub-steps/s (controller: {res['controller']})",
+            "",
+            "`*_ppc`: FormationSim.step with the PPC inner loop (sensing, controller, "
+            "physics, events, statistics); `*_physics`: torque mode, no inner loop; "
+            "`bare_numpy`: `dynamics.rk4_followers` alone (robot-steps/s).",
+            "",
+            table(
+                ["F", "B", *cols],
+                [[r["followers"], r["batch"], *[cell(r, c) for c in cols]] for r in res["rows"]],
+            ),
+        ]
+    )

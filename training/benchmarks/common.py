@@ -16,8 +16,9 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -72,12 +73,26 @@ def machine_info() -> dict[str, Any]:
     import formation_env
 
     return {
-        "cpu": cpu_model(), "cores": os.cpu_count(), "platform": platform.platform(),
-        "python": platform.python_version(), "formation_env": formation_env.__version__,
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "formation_env": formation_env.__version__,
         "git_commit": git_head(timeout=5),
-        "packages": {name: version(name) for name in (
-            "numpy", "numba", "torch", "stable-baselines3", "gymnasium", "pettingzoo", "vmas")},
-        "kernel_threads": kernel_threads(), "load_average_start": load_average(),
+        "packages": {
+            name: version(name)
+            for name in (
+                "numpy",
+                "numba",
+                "torch",
+                "stable-baselines3",
+                "gymnasium",
+                "pettingzoo",
+                "vmas",
+            )
+        },
+        "kernel_threads": kernel_threads(),
+        "load_average_start": load_average(),
     }
 
 
@@ -160,8 +175,9 @@ def measure(sim: Any, min_time: float, min_steps: int = 2) -> tuple[int, float]:
     return steps, wall
 
 
-def measure_new(cfg: Any, batch: int, controller: Any, fast: bool | None,
-                min_time: float) -> tuple[int, float]:
+def measure_new(
+    cfg: Any, batch: int, controller: Any, fast: bool | None, min_time: float
+) -> tuple[int, float]:
     """:func:`measure` of a new simulator (seeds 0 .. batch - 1, one env step taken first,
     so the timed steps run warm)."""
     sim = make_sim(cfg, batch, controller, fast)
@@ -194,11 +210,15 @@ def table(header: list[str], rows: list[list[Any]]) -> str:
 
 
 # --------------------------------------------------------------------------- standalone use
-def script_main(doc: str | None, run: Callable[..., dict[str, Any]],
-                markdown: Callable[[dict[str, Any]], str], argv: list[str] | None = None,
-                add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
-                run_kwargs: Callable[[argparse.ArgumentParser, argparse.Namespace],
-                                     dict[str, Any]] | None = None) -> int:
+def script_main(
+    doc: str | None,
+    run: Callable[..., dict[str, Any]],
+    markdown: Callable[[dict[str, Any]], str],
+    argv: list[str] | None = None,
+    add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+    run_kwargs: Callable[[argparse.ArgumentParser, argparse.Namespace], dict[str, Any]]
+    | None = None,
+) -> int:
     """The command line of a section run on its own: ``[--quick] [--json FILE]`` (plus its
     own options), the section's markdown on stdout, its numbers as JSON."""
     p = argparse.ArgumentParser(description=(doc or "").split("\n\n")[0])
@@ -215,6 +235,23 @@ def script_main(doc: str | None, run: Callable[..., dict[str, Any]],
     return 0
 
 
-__all__ = ["best_wall", "cpu_model", "gc_off", "has_fast", "kernel_threads", "load_average",
-           "log", "machine_info", "make_sim", "measure", "measure_new", "paths", "ppc_available",
-           "ppc_or_none", "run_steps", "script_main", "table", "version"]
+__all__ = [
+    "best_wall",
+    "cpu_model",
+    "gc_off",
+    "has_fast",
+    "kernel_threads",
+    "load_average",
+    "log",
+    "machine_info",
+    "make_sim",
+    "measure",
+    "measure_new",
+    "paths",
+    "ppc_available",
+    "ppc_or_none",
+    "run_steps",
+    "script_main",
+    "table",
+    "version",
+]

@@ -43,8 +43,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for label in ("cold", "warm"):
-            res = subprocess.run([sys.executable, "-c", _CHILD], env=env,
-                                 capture_output=True, text=True, timeout=600)
+            res = subprocess.run(
+                [sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, timeout=600
+            )
             if res.returncode != 0:
                 return {"available": True, "error": res.stderr[-2000:]}
             data = json.loads(res.stdout.strip().splitlines()[-1])
@@ -55,8 +56,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     return out
 
 
-_DEMO = ("from training.cli import main; raise SystemExit(main(['demo', '--out', {out!r}, "
-         "'--no-progress']))")
+_DEMO = (
+    "from training.cli import main; raise SystemExit(main(['demo', '--out', {out!r}, "
+    "'--no-progress']))"
+)
 
 
 def demo_times() -> dict[str, Any]:
@@ -70,8 +73,13 @@ def demo_times() -> dict[str, Any]:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for label in ("cold", "warm"):
             t0 = time.perf_counter()
-            res = subprocess.run([sys.executable, "-c", _DEMO.format(out=folder)], env=env,
-                                 capture_output=True, text=True, timeout=900)
+            res = subprocess.run(
+                [sys.executable, "-c", _DEMO.format(out=folder)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             if res.returncode != 0:
                 return {"demo_error": res.stderr[-2000:]}
             out[f"demo_{label}_s"] = time.perf_counter() - t0
@@ -82,11 +90,13 @@ def markdown(res: dict[str, Any]) -> str:
     if "cold_s" in res:
         from training.benchmarks.repeats import spread
 
-        return (f"Compile, up to the first PPC env step: cold start (empty cache) "
-                f"{spread(res, 'cold_s', '.1f')} s (the physics kernel alone "
-                f"{spread(res, 'cold_physics_s', '.1f')} s), warm start (cache "
-                f"filled) {spread(res, 'warm_s', '.2f')} s. `formation demo` in a fresh "
-                f"interpreter (8 episodes, figures, GIF): {spread(res, 'demo_cold_s', '.1f')} s "
-                f"with an empty cache (the first demo after an install), "
-                f"{spread(res, 'demo_warm_s', '.1f')} s with it filled.")
+        return (
+            f"Compile, up to the first PPC env step: cold start (empty cache) "
+            f"{spread(res, 'cold_s', '.1f')} s (the physics kernel alone "
+            f"{spread(res, 'cold_physics_s', '.1f')} s), warm start (cache "
+            f"filled) {spread(res, 'warm_s', '.2f')} s. `formation demo` in a fresh "
+            f"interpreter (8 episodes, figures, GIF): {spread(res, 'demo_cold_s', '.1f')} s "
+            f"with an empty cache (the first demo after an install), "
+            f"{spread(res, 'demo_warm_s', '.1f')} s with it filled."
+        )
     return f"Compile: {res.get('note') or res.get('error')}"

@@ -19,8 +19,9 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from training.benchmarks.common import script_main
 from training.benchmarks.repeats import spread
@@ -40,9 +41,12 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     rec = demo_record()
     steps: list[tuple[str, Callable[..., Any]]] = [
-        ("trajectories", figures.plot_trajectories), ("errors", figures.plot_errors),
-        ("torques", figures.plot_torques), ("estimates", figures.plot_estimates),
-        ("animation", figures.animate)]
+        ("trajectories", figures.plot_trajectories),
+        ("errors", figures.plot_errors),
+        ("torques", figures.plot_torques),
+        ("estimates", figures.plot_estimates),
+        ("animation", figures.animate),
+    ]
     wall: dict[str, list[float]] = {name: [] for name, _ in steps}
     cpu: dict[str, list[float]] = {name: [] for name, _ in steps}
     first_total = None
@@ -55,13 +59,20 @@ def run(quick: bool = False) -> dict[str, Any]:
                 cpu[name].append(time.process_time() - c0)
             if rep == 0:
                 first_total = sum(v[0] for v in wall.values())
-    rows = [{"figure": name, "wall_s": min(wall[name]), "cpu_s": min(cpu[name])}
-            for name, _ in steps]
+    rows = [
+        {"figure": name, "wall_s": min(wall[name]), "cpu_s": min(cpu[name])} for name, _ in steps
+    ]
     demo = [demo_figures_wall() for _ in range(2 if quick else 3)]
-    return {"scenario": "default", "steps": int(len(rec["time"])), "rows": rows,
-            "total_wall_s": sum(r["wall_s"] for r in rows),
-            "total_cpu_s": sum(r["cpu_s"] for r in rows), "first_total_wall_s": first_total,
-            "demo_wall_s": min(demo), "demo_walls_s": demo}
+    return {
+        "scenario": "default",
+        "steps": int(len(rec["time"])),
+        "rows": rows,
+        "total_wall_s": sum(r["wall_s"] for r in rows),
+        "total_cpu_s": sum(r["cpu_s"] for r in rows),
+        "first_total_wall_s": first_total,
+        "demo_wall_s": min(demo),
+        "demo_walls_s": demo,
+    }
 
 
 _DEMO_CHILD = """
@@ -88,29 +99,46 @@ def demo_figures_wall() -> float:
     import json
     import subprocess
 
-    res = subprocess.run([sys.executable, "-c", _DEMO_CHILD], capture_output=True, text=True,
-                         timeout=600, check=True)
+    res = subprocess.run(
+        [sys.executable, "-c", _DEMO_CHILD], capture_output=True, text=True, timeout=600, check=True
+    )
     return float(json.loads(res.stdout.strip().splitlines()[-1])["wall_s"])
 
 
 def target_rows(res: dict[str, Any]) -> list[list[Any]]:
     value = res.get("demo_wall_s", res["total_wall_s"])
-    return [["demo figures + GIF, wall [s] (as in formation demo, best run)", value, "<= 2",
-             value <= TARGET_S]]
+    return [
+        [
+            "demo figures + GIF, wall [s] (as in formation demo, best run)",
+            value,
+            "<= 2",
+            value <= TARGET_S,
+        ]
+    ]
 
 
 def markdown(res: dict[str, Any]) -> str:
-    lines = [f"### Demo figures and GIF ({res['scenario']}, {res['steps']} env steps recorded; "
-             "best of the repeats)", "", "| figure | wall [s] | CPU [s] |", "|---|---|---|"]
-    lines += [f"| {r['figure']} | {spread(r, 'wall_s', '.2f')} | {spread(r, 'cpu_s', '.2f')} |"
-              for r in res["rows"]]
-    lines += [f"| all | {spread(res, 'total_wall_s', '.2f')} | "
-              f"{spread(res, 'total_cpu_s', '.2f')} |", "",
-              f"First repeat (cold imports and fonts): "
-              f"{spread(res, 'first_total_wall_s', '.2f')} s wall. "
-              f"As `formation demo` writes them (a fresh process, a worker process drawing "
-              f"{' and '.join(WORKER_FIGURES)} meanwhile): "
-              f"{spread(res, 'demo_wall_s', '.2f')} s wall (best run).", ""]
+    lines = [
+        f"### Demo figures and GIF ({res['scenario']}, {res['steps']} env steps recorded; "
+        "best of the repeats)",
+        "",
+        "| figure | wall [s] | CPU [s] |",
+        "|---|---|---|",
+    ]
+    lines += [
+        f"| {r['figure']} | {spread(r, 'wall_s', '.2f')} | {spread(r, 'cpu_s', '.2f')} |"
+        for r in res["rows"]
+    ]
+    lines += [
+        f"| all | {spread(res, 'total_wall_s', '.2f')} | {spread(res, 'total_cpu_s', '.2f')} |",
+        "",
+        f"First repeat (cold imports and fonts): "
+        f"{spread(res, 'first_total_wall_s', '.2f')} s wall. "
+        f"As `formation demo` writes them (a fresh process, a worker process drawing "
+        f"{' and '.join(WORKER_FIGURES)} meanwhile): "
+        f"{spread(res, 'demo_wall_s', '.2f')} s wall (best run).",
+        "",
+    ]
     return "\n".join(lines)
 
 

@@ -52,19 +52,31 @@ def child(total_env_steps: int) -> dict[str, Any]:
     if math.isnan(peak):
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     first = samples[0][1]
-    return {"env_steps": steps * b, "batch": b, "wall_s": wall, "peak_rss_mb": peak,
-            "rss_first_mb": first, "rss_last_mb": samples[-1][1],
-            "rss_growth_mb": samples[-1][1] - first, "samples": samples,
-            "fast": bool(getattr(sim, "fast", False)), "controller": controller}
+    return {
+        "env_steps": steps * b,
+        "batch": b,
+        "wall_s": wall,
+        "peak_rss_mb": peak,
+        "rss_first_mb": first,
+        "rss_last_mb": samples[-1][1],
+        "rss_growth_mb": samples[-1][1] - first,
+        "samples": samples,
+        "fast": bool(getattr(sim, "fast", False)),
+        "controller": controller,
+    }
 
 
 def run(quick: bool = False) -> dict[str, Any]:
     import training
 
     n = 100_000 if quick else 1_000_000
-    res = subprocess.run([sys.executable, "-m", "training.benchmarks.memory_bench", str(n)],
-                         capture_output=True, text=True, timeout=7200,
-                         cwd=str(Path(training.__file__).resolve().parent.parent))
+    res = subprocess.run(
+        [sys.executable, "-m", "training.benchmarks.memory_bench", str(n)],
+        capture_output=True,
+        text=True,
+        timeout=7200,
+        cwd=str(Path(training.__file__).resolve().parent.parent),
+    )
     if res.returncode != 0:
         return {"error": res.stderr[-2000:]}
     return dict(json.loads(res.stdout.strip().splitlines()[-1]))
@@ -73,10 +85,12 @@ def run(quick: bool = False) -> dict[str, Any]:
 def markdown(res: dict[str, Any]) -> str:
     if "peak_rss_mb" not in res:
         return f"Memory: error {res.get('error')}"
-    return (f"Memory: {res['env_steps']:,} env steps (B = {res['batch']}, PPC, "
-            f"fast = {res['fast']}) in {res['wall_s']:.0f} s; peak RSS "
-            f"{res['peak_rss_mb']:.0f} MB; RSS {res['rss_first_mb']:.0f} MB after the "
-            f"first 5 % and {res['rss_last_mb']:.0f} MB at the end.")
+    return (
+        f"Memory: {res['env_steps']:,} env steps (B = {res['batch']}, PPC, "
+        f"fast = {res['fast']}) in {res['wall_s']:.0f} s; peak RSS "
+        f"{res['peak_rss_mb']:.0f} MB; RSS {res['rss_first_mb']:.0f} MB after the "
+        f"first 5 % and {res['rss_last_mb']:.0f} MB at the end."
+    )
 
 
 if __name__ == "__main__":

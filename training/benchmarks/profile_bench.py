@@ -55,31 +55,46 @@ def component_times(preset: str, batch: int, min_time: float) -> dict[str, Any]:
         run_steps(sim, 2)
         return sim
 
-    out: dict[str, Any] = {"preset": preset, "batch": batch, "followers": cfg.num_followers,
-                           "ticks_per_step": ticks}
+    out: dict[str, Any] = {
+        "preset": preset,
+        "batch": batch,
+        "followers": cfg.num_followers,
+        "ticks_per_step": ticks,
+    }
     with gc_off():
         fused = fresh(True)
-        out["fused_step_us"] = 1e6 * best_wall(lambda: run_steps(fused, 1, collect=False),
-                                               min_time)
+        out["fused_step_us"] = 1e6 * best_wall(lambda: run_steps(fused, 1, collect=False), min_time)
         sim = fresh(False)
         out["tick_by_tick_step_us"] = 1e6 * best_wall(
-            lambda: run_steps(sim, 1, collect=False), min_time)
+            lambda: run_steps(sim, 1, collect=False), min_time
+        )
         sensing = sim.last_sensing
         out["sensing_us"] = 1e6 * (ticks + 1) * best_wall(sim._sense, min_time)
         ctrl = fresh(False).controller
-        out["controller_us"] = 1e6 * ticks * best_wall(
-            lambda: ctrl.step(sensing, sim_cfg.controller_dt), min_time)
+        out["controller_us"] = (
+            1e6 * ticks * best_wall(lambda: ctrl.step(sensing, sim_cfg.controller_dt), min_time)
+        )
         shape = (batch, cfg.num_followers)
         phys_sim = fresh(False)
         st = phys_sim.state
-        args = physics_args(cfg, phys_sim.parents, st, episode_arrays(st.episode),
-                            StepEvents.zeros(*shape), zero_persists=True)
+        args = physics_args(
+            cfg,
+            phys_sim.parents,
+            st,
+            episode_arrays(st.episode),
+            StepEvents.zeros(*shape),
+            zero_persists=True,
+        )
         command = np.zeros(shape + (2,))
-        out["physics_us"] = 1e6 * ticks * best_wall(
-            lambda: run_physics(args, command, sim_cfg.controller_every), min_time)
+        out["physics_us"] = (
+            1e6
+            * ticks
+            * best_wall(lambda: run_physics(args, command, sim_cfg.controller_every), min_time)
+        )
         inner = np.zeros(shape + (2,))
         out["observation_us"] = 1e6 * best_wall(
-            lambda: observe(cfg, sensing, inner, fast=True), min_time)
+            lambda: observe(cfg, sensing, inner, fast=True), min_time
+        )
     pieces = ("sensing_us", "controller_us", "physics_us", "observation_us")
     out["rest_us"] = out["tick_by_tick_step_us"] - sum(out[k] for k in pieces)
     return out
@@ -89,8 +104,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     if not (ppc_available() and has_fast()):
         return {"note": "needs baselines and numba"}
     t = 0.3 if quick else 1.0
-    runs = [component_times("default", 1, t), component_times("default", 64, t),
-            component_times("large", 256 if quick else 1024, 2 * t)]
+    runs = [
+        component_times("default", 1, t),
+        component_times("default", 64, t),
+        component_times("large", 256 if quick else 1024, 2 * t),
+    ]
     return {"controller": "ppc", "runs": runs}
 
 
@@ -99,7 +117,11 @@ def markdown(res: dict[str, Any]) -> str | None:
     if not runs:
         return None
     rows = [[label, *[spread(r, key) for r in runs]] for label, key in PIECES]
-    return "\n".join([
-        "### Where the time of an env step goes (us per env step, compiled path, "
-        "controller ppc; each piece timed alone on the same state)", "",
-        table(["piece", *[f"{r['preset']} B = {r['batch']}" for r in runs]], rows)])
+    return "\n".join(
+        [
+            "### Where the time of an env step goes (us per env step, compiled path, "
+            "controller ppc; each piece timed alone on the same state)",
+            "",
+            table(["piece", *[f"{r['preset']} B = {r['batch']}" for r in runs]], rows),
+        ]
+    )

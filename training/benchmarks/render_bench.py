@@ -63,8 +63,13 @@ class MatplotlibRenderer:
         for k, parent in enumerate(sim.parents):
             xb, yb = rear_axle_point(p[parent, 0], p[parent, 1], p[parent, 2], a)
             ok = bool(connected[k])
-            ax.plot([xb, p[k + 1, 0]], [yb, p[k + 1, 1]], color="0.5" if ok else "red",
-                    ls="-" if ok else "--", lw=1.0)
+            ax.plot(
+                [xb, p[k + 1, 0]],
+                [yb, p[k + 1, 1]],
+                color="0.5" if ok else "red",
+                ls="-" if ok else "--",
+                lw=1.0,
+            )
         for i in range(p.shape[0]):
             color = "tab:red" if i == 0 else colors[(i - 1) % len(colors)]
             x, y, th = p[i]
@@ -131,30 +136,48 @@ def run(quick: bool = False) -> dict[str, Any]:
         g.render()
     record_s = time.perf_counter() - t0
     g.close()
-    return {"size": list(SIZE), "frames": frames, "scenario": "default",
-            "render_fps": frames / render_s, "step_render_fps": frames / (step_s + render_s),
-            "matplotlib_render_fps": frames / ref_s,
-            "speedup_over_matplotlib": ref_s / render_s, "record_60_steps_s": record_s}
+    return {
+        "size": list(SIZE),
+        "frames": frames,
+        "scenario": "default",
+        "render_fps": frames / render_s,
+        "step_render_fps": frames / (step_s + render_s),
+        "matplotlib_render_fps": frames / ref_s,
+        "speedup_over_matplotlib": ref_s / render_s,
+        "record_60_steps_s": record_s,
+    }
 
 
 def target_rows(res: dict[str, Any]) -> list[list[Any]]:
-    return [["rgb_array frames/s (default, 640x480, step + render)", res["step_render_fps"],
-             ">= 30", res["step_render_fps"] >= TARGET_FPS]]
+    return [
+        [
+            "rgb_array frames/s (default, 640x480, step + render)",
+            res["step_render_fps"],
+            ">= 30",
+            res["step_render_fps"] >= TARGET_FPS,
+        ]
+    ]
 
 
 def markdown(res: dict[str, Any]) -> str:
-    return "\n".join([
-        f"### Rendering (`rgb_array`, {res['scenario']}, {res['size'][0]}x{res['size'][1]}, "
-        f"{res['frames']} frames)", "",
-        "| renderer | frames/s (render alone) | frames/s (env step + render) |",
-        "|---|---|---|",
-        f"| numpy rasteriser (formation_env.raster) | {spread(res, 'render_fps', '.1f')} | "
-        f"{spread(res, 'step_render_fps', '.1f')} |",
-        f"| matplotlib artists (previous renderer, same states) | "
-        f"{spread(res, 'matplotlib_render_fps', '.1f')} | - |", "",
-        f"Speed-up of rendering in this run: {spread(res, 'speedup_over_matplotlib', '.1f')}x; "
-        f"60 env steps with a frame after each (RecordVideo's work without encoding): "
-        f"{spread(res, 'record_60_steps_s', '.2f')} s.", ""])
+    return "\n".join(
+        [
+            f"### Rendering (`rgb_array`, {res['scenario']}, {res['size'][0]}x{res['size'][1]}, "
+            f"{res['frames']} frames)",
+            "",
+            "| renderer | frames/s (render alone) | frames/s (env step + render) |",
+            "|---|---|---|",
+            f"| numpy rasteriser (formation_env.raster) | {spread(res, 'render_fps', '.1f')} | "
+            f"{spread(res, 'step_render_fps', '.1f')} |",
+            f"| matplotlib artists (previous renderer, same states) | "
+            f"{spread(res, 'matplotlib_render_fps', '.1f')} | - |",
+            "",
+            f"Speed-up of rendering in this run: {spread(res, 'speedup_over_matplotlib', '.1f')}x; "
+            f"60 env steps with a frame after each (RecordVideo's work without encoding): "
+            f"{spread(res, 'record_60_steps_s', '.2f')} s.",
+            "",
+        ]
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,8 @@ SUFFIX = "_repeats"
 def is_number(x: Any) -> bool:
     """An int or a float (numpy's included), not a bool."""
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(
-        x, (bool, np.bool_))
+        x, (bool, np.bool_)
+    )
 
 
 def _finite(values: list[Any]) -> list[float]:
@@ -41,8 +42,10 @@ def median(values: list[Any]) -> float | None:
 def _merge_numbers(values: list[Any]) -> tuple[Any, list[Any] | None]:
     """(the merged value, the per-round list or None): equal ints stay as they are; any
     other set of numbers becomes its median with the per-round list beside it."""
-    if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in values) \
-            and len(set(int(v) for v in values)) == 1:
+    if (
+        all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in values)
+        and len(set(int(v) for v in values)) == 1
+    ):
         return int(values[0]), None
     listed = [float(v) if is_number(v) else None for v in values]
     return median(values), listed
@@ -74,9 +77,12 @@ def merge_rounds(rounds: list[Any]) -> Any:
             else:
                 out[key] = merge_rounds(values)
         return out
-    if isinstance(first, list) and all(isinstance(r, list) and len(r) == len(first)
-                                       for r in present) \
-            and first and all(isinstance(x, dict) for r in present for x in r):
+    if (
+        isinstance(first, list)
+        and all(isinstance(r, list) and len(r) == len(first) for r in present)
+        and first
+        and all(isinstance(x, dict) for r in present for x in r)
+    ):
         return [merge_rounds([r[i] for r in present]) for i in range(len(first))]
     return first
 
@@ -119,12 +125,25 @@ def spread_note(results: dict[str, Any]) -> str:
     if n < 2:
         return ""
     once = [s for s in results.get("measured_once", []) if s in results]
-    tail = (f" Measured in the first round only (tables read as ratios within one run, or "
-            f"load-independent): {', '.join(once)}." if once else "")
-    return (f"Each number is the median of {n} rounds (every round runs every section "
-            f"once), with the smallest and largest round in brackets: median (min .. max)."
-            + tail)
+    tail = (
+        f" Measured in the first round only (tables read as ratios within one run, or "
+        f"load-independent): {', '.join(once)}."
+        if once
+        else ""
+    )
+    return (
+        f"Each number is the median of {n} rounds (every round runs every section "
+        f"once), with the smallest and largest round in brackets: median (min .. max)." + tail
+    )
 
 
-__all__ = ["SUFFIX", "cell", "is_number", "median", "merge_rounds", "repeats_of", "spread",
-           "spread_note"]
+__all__ = [
+    "SUFFIX",
+    "cell",
+    "is_number",
+    "median",
+    "merge_rounds",
+    "repeats_of",
+    "spread",
+    "spread_note",
+]

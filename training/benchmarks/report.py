@@ -34,22 +34,43 @@ TARGET_FIRST_DEMO = 20.0  # s, formation demo with an empty cache (first after a
 TARGET_WARM_DEMO = 4.0  # s, formation demo with the cache filled, figures included
 
 MODULES = {
-    "compile": "compile_bench", "single": "single_bench", "batched": "batched_bench",
-    "profile": "profile_bench", "scaling": "scaling_bench", "float32": "float32_bench",
-    "sb3": "sb3_bench", "memory": "memory_bench", "render": "render_bench",
-    "figures": "figures_bench", "reset": "reset_bench", "vmas": "vmas_compare",
+    "compile": "compile_bench",
+    "single": "single_bench",
+    "batched": "batched_bench",
+    "profile": "profile_bench",
+    "scaling": "scaling_bench",
+    "float32": "float32_bench",
+    "sb3": "sb3_bench",
+    "memory": "memory_bench",
+    "render": "render_bench",
+    "figures": "figures_bench",
+    "reset": "reset_bench",
+    "vmas": "vmas_compare",
 }
 """Section -> its module in ``training.benchmarks``."""
 STANDALONE = ("render", "figures", "reset", "vmas")
 """Sections that also run on their own; their results say whether they ``available``-ly
 ran, and they add rows to the targets table."""
-STANDALONE_HEADLINE = {"render": "render_step_fps", "figures": "demo_figures_s",
-                       "reset": "obstacle_reset_ms", "vmas": "physics_over_vmas"}
+STANDALONE_HEADLINE = {
+    "render": "render_step_fps",
+    "figures": "demo_figures_s",
+    "reset": "obstacle_reset_ms",
+    "vmas": "physics_over_vmas",
+}
 """Standalone section -> the summary key of the value of its (first) targets row: frames/s
 of env step + render, seconds of the demo's figures, ms of the slowest obstacle-preset
 reset, the worst ratio of our physics alone over VMAS."""
-REPORT_ORDER = ("compile", "single", "batched", "profile", "scaling", "float32", "sb3",
-                "memory", *STANDALONE)
+REPORT_ORDER = (
+    "compile",
+    "single",
+    "batched",
+    "profile",
+    "scaling",
+    "float32",
+    "sb3",
+    "memory",
+    *STANDALONE,
+)
 
 
 def section_module(section: str) -> Any:
@@ -58,22 +79,33 @@ def section_module(section: str) -> Any:
 
 
 # --------------------------------------------------------------------------- summary
-_TARGET_KEYS = ("batched_robot_substeps_per_s", "batched_over_bare", "single_env_realtime_factor",
-                "env_share_of_training", "compile_cold_s", "demo_cold_s", "demo_warm_s",
-                "rss_growth_mb", "peak_rss_mb")
+_TARGET_KEYS = (
+    "batched_robot_substeps_per_s",
+    "batched_over_bare",
+    "single_env_realtime_factor",
+    "env_share_of_training",
+    "compile_cold_s",
+    "demo_cold_s",
+    "demo_warm_s",
+    "rss_growth_mb",
+    "peak_rss_mb",
+)
 """Summary keys the targets read (a missing median leaves its target out)."""
 
 
 def _headline_batched(batched: dict[str, Any]) -> dict[str, Any]:
-    rows = [r for r in batched["rows"]
-            if r["followers"] == max(x["followers"] for x in batched["rows"])]
+    rows = [
+        r for r in batched["rows"] if r["followers"] == max(x["followers"] for x in batched["rows"])
+    ]
     big = max(rows, key=lambda r: r["batch"])
     path = "fast" if "fast_ppc" in big else "numpy"
-    return {"batched_robot_substeps_per_s": big[f"{path}_ppc"],
-            "batched_physics_only_robot_substeps_per_s": big[f"{path}_physics"],
-            "bare_kernel_robot_steps_per_s": big["bare_numpy"],
-            "batched_at": {"batch": big["batch"], "followers": big["followers"], "path": path},
-            "batched_over_bare": big[f"{path}_ppc"] / big["bare_numpy"]}
+    return {
+        "batched_robot_substeps_per_s": big[f"{path}_ppc"],
+        "batched_physics_only_robot_substeps_per_s": big[f"{path}_physics"],
+        "bare_kernel_robot_steps_per_s": big["bare_numpy"],
+        "batched_at": {"batch": big["batch"], "followers": big["followers"], "path": path},
+        "batched_over_bare": big[f"{path}_ppc"] / big["bare_numpy"],
+    }
 
 
 def _targets(out: dict[str, Any]) -> dict[str, bool]:
@@ -87,8 +119,11 @@ def _targets(out: dict[str, Any]) -> dict[str, bool]:
         targets["single_ge_100x_realtime"] = out["single_env_realtime_factor"] >= TARGET_REALTIME
     if "env_share_of_training" in out:
         targets["env_le_15pct_of_training"] = out["env_share_of_training"] <= TARGET_ENV_SHARE
-    for key, limit in (("compile_cold_s", TARGET_COLD_START), ("demo_cold_s", TARGET_FIRST_DEMO),
-                       ("demo_warm_s", TARGET_WARM_DEMO)):
+    for key, limit in (
+        ("compile_cold_s", TARGET_COLD_START),
+        ("demo_cold_s", TARGET_FIRST_DEMO),
+        ("demo_warm_s", TARGET_WARM_DEMO),
+    ):
         if key in out:
             targets[f"{key}_le_{limit:g}"] = out[key] <= limit
     if "rss_growth_mb" in out and "peak_rss_mb" in out:
@@ -155,10 +190,15 @@ def combine_rounds(rounds: list[dict[str, Any]], sections: tuple[str, ...]) -> d
         present = [r[name] for r in rounds if name in r]
         if present:
             out[name] = merge_rounds(present)
-    summary = merge_rounds([{k: v for k, v in r.get("summary", {}).items() if k != "targets"}
-                            for r in rounds]) or {}
-    summary["spread"] = {k: [min(reps), max(reps)] for k in list(summary)
-                         if (reps := repeats_of(summary, k))}
+    summary = (
+        merge_rounds(
+            [{k: v for k, v in r.get("summary", {}).items() if k != "targets"} for r in rounds]
+        )
+        or {}
+    )
+    summary["spread"] = {
+        k: [min(reps), max(reps)] for k in list(summary) if (reps := repeats_of(summary, k))
+    }
     summary["targets"] = _targets(summary)
     out["summary"] = summary
     return out
@@ -170,32 +210,36 @@ def headline_values(results: dict[str, Any]) -> dict[str, float]:
     sections' targets values, and per batch size (``batched_F<f>_B<b>_ppc`` /
     ``_physics``, robot-sub-steps/s on the headline path) the batched core's rates."""
     summary = results.get("summary") or {}
-    out = {k: float(v) for k, v in summary.items()
-           if is_number(v) and not k.endswith("_repeats")}
+    out = {k: float(v) for k, v in summary.items() if is_number(v) and not k.endswith("_repeats")}
     for k, v in standalone_headlines(results).items():
         out.setdefault(k, v)
     rows = (results.get("batched") or {}).get("rows") or []
     if rows:
         path = (summary.get("batched_at") or {}).get("path") or (
-            "fast" if "fast_ppc" in rows[0] else "numpy")
+            "fast" if "fast_ppc" in rows[0] else "numpy"
+        )
         for r in rows:
             for kind in ("ppc", "physics"):
                 if is_number(r.get(f"{path}_{kind}")):
                     out[f"batched_F{r['followers']}_B{r['batch']}_{kind}"] = float(
-                        r[f"{path}_{kind}"])
+                        r[f"{path}_{kind}"]
+                    )
     return out
 
 
 # --------------------------------------------------------------------------- markdown
 def _machine(results: dict[str, Any]) -> list[str]:
     m = results["machine"]
-    return [f"Run of {results['date']} (`{results['command']}`), git `{m.get('git_commit') or '-'}`.",
-            "",
-            f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}; " +
-            ", ".join(f"{k} {v}" for k, v in m["packages"].items() if v) +
-            f"; kernel threads {m.get('kernel_threads')}; load average {m['load_average_start']} at "
-            f"start, {results.get('load_average_end')} at end.", "",
-            *([note, ""] if (note := spread_note(results)) else [])]
+    return [
+        f"Run of {results['date']} (`{results['command']}`), git `{m.get('git_commit') or '-'}`.",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}; "
+        + ", ".join(f"{k} {v}" for k, v in m["packages"].items() if v)
+        + f"; kernel threads {m.get('kernel_threads')}; load average {m['load_average_start']} at "
+        f"start, {results.get('load_average_end')} at end.",
+        "",
+        *([note, ""] if (note := spread_note(results)) else []),
+    ]
 
 
 def _meets(value: Any, target: str) -> bool | None:
@@ -214,24 +258,45 @@ def _targets_table(results: dict[str, Any]) -> list[str]:
     s = results["summary"]
     t = s.get("targets", {})
     head = [
-        ["single default episode, real-time factor", cell(s, "single_env_realtime_factor"),
-         ">= 100", t.get("single_ge_100x_realtime")],
-        ["batched physics + PPC, robot-sub-steps/s", cell(s, "batched_robot_substeps_per_s"),
-         ">= 5e6", t.get("batched_ge_5e6")],
-        ["... over the bare numpy RK4 kernel (same run)", cell(s, "batched_over_bare"),
-         ">= 0.75", t.get("batched_ge_075_bare")],
-        ["env share of PPO training wall time", cell(s, "env_share_of_training"), "<= 0.15",
-         t.get("env_le_15pct_of_training")],
-        ["peak RSS over the long run [MB]", cell(s, "peak_rss_mb"), "flat",
-         t.get("memory_flat")],
+        [
+            "single default episode, real-time factor",
+            cell(s, "single_env_realtime_factor"),
+            ">= 100",
+            t.get("single_ge_100x_realtime"),
+        ],
+        [
+            "batched physics + PPC, robot-sub-steps/s",
+            cell(s, "batched_robot_substeps_per_s"),
+            ">= 5e6",
+            t.get("batched_ge_5e6"),
+        ],
+        [
+            "... over the bare numpy RK4 kernel (same run)",
+            cell(s, "batched_over_bare"),
+            ">= 0.75",
+            t.get("batched_ge_075_bare"),
+        ],
+        [
+            "env share of PPO training wall time",
+            cell(s, "env_share_of_training"),
+            "<= 0.15",
+            t.get("env_le_15pct_of_training"),
+        ],
+        ["peak RSS over the long run [MB]", cell(s, "peak_rss_mb"), "flat", t.get("memory_flat")],
     ]
     for key, label, limit in (
-            ("compile_cold_s", "cold start to a first PPC env step (empty cache) [s]",
-             TARGET_COLD_START),
-            ("demo_cold_s", "first formation demo after an install (empty cache) [s]",
-             TARGET_FIRST_DEMO),
-            ("demo_warm_s", "formation demo, cache filled, figures included [s]",
-             TARGET_WARM_DEMO)):
+        (
+            "compile_cold_s",
+            "cold start to a first PPC env step (empty cache) [s]",
+            TARGET_COLD_START,
+        ),
+        (
+            "demo_cold_s",
+            "first formation demo after an install (empty cache) [s]",
+            TARGET_FIRST_DEMO,
+        ),
+        ("demo_warm_s", "formation demo, cache filled, figures included [s]", TARGET_WARM_DEMO),
+    ):
         if key in s:
             head.append([label, cell(s, key), f"<= {limit:g}", t.get(f"{key}_le_{limit:g}")])
     for section in STANDALONE:
@@ -245,10 +310,13 @@ def _targets_table(results: dict[str, Any]) -> list[str]:
             head += rows
     parts = ["### Targets", "", table(["quantity", "measured", "target", "met"], head), ""]
     if "batched_at" in s:
-        parts += [f"Batched headline at B = {s['batched_at']['batch']}, F = "
-                  f"{s['batched_at']['followers']} ({s['batched_at']['path']} path); bare kernel "
-                  f"{spread(s, 'bare_kernel_robot_steps_per_s')} robot-steps/s, physics alone "
-                  f"{spread(s, 'batched_physics_only_robot_substeps_per_s')}.", ""]
+        parts += [
+            f"Batched headline at B = {s['batched_at']['batch']}, F = "
+            f"{s['batched_at']['followers']} ({s['batched_at']['path']} path); bare kernel "
+            f"{spread(s, 'bare_kernel_robot_steps_per_s')} robot-steps/s, physics alone "
+            f"{spread(s, 'batched_physics_only_robot_substeps_per_s')}.",
+            "",
+        ]
     return parts
 
 
@@ -285,6 +353,19 @@ def write_doc(path: Path, block: str) -> None:
     path.write_text(text)
 
 
-__all__ = ["BEGIN", "END", "MODULES", "REPORT_ORDER", "STANDALONE", "STANDALONE_HEADLINE",
-           "combine_rounds", "headline_values", "render_markdown", "section_markdown",
-           "section_module", "standalone_headlines", "summarise", "write_doc"]
+__all__ = [
+    "BEGIN",
+    "END",
+    "MODULES",
+    "REPORT_ORDER",
+    "STANDALONE",
+    "STANDALONE_HEADLINE",
+    "combine_rounds",
+    "headline_values",
+    "render_markdown",
+    "section_markdown",
+    "section_module",
+    "standalone_headlines",
+    "summarise",
+    "write_doc",
+]

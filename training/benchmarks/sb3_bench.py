@@ -52,9 +52,14 @@ def _env_rates(venv: Any, label: str, num_envs: int, quick: bool) -> dict[str, A
         for _ in range(steps):
             venv.step(zeros)
         wall = time.perf_counter() - t0
-    return {"path": label, "num_envs": num_envs, "followers": venv.num_followers,
-            "vec_steps_per_s": steps / wall, "env_steps_per_s": steps * num_envs / wall,
-            "timesteps_per_s": steps * venv.num_envs / wall}
+    return {
+        "path": label,
+        "num_envs": num_envs,
+        "followers": venv.num_followers,
+        "vec_steps_per_s": steps / wall,
+        "env_steps_per_s": steps * num_envs / wall,
+        "timesteps_per_s": steps * venv.num_envs / wall,
+    }
 
 
 def _ppo_share(venv: Any, cfg: dict[str, Any], ppo_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -66,8 +71,11 @@ def _ppo_share(venv: Any, cfg: dict[str, Any], ppo_kwargs: dict[str, Any]) -> di
     from training.ppo import make_model
 
     timed = _timed_vec_env(venv)
-    train_env = VecNormalize(timed, norm_obs=False, norm_reward=True,
-                             gamma=cfg["ppo"]["gamma"]) if cfg["normalize"]["reward"] else timed
+    train_env = (
+        VecNormalize(timed, norm_obs=False, norm_reward=True, gamma=cfg["ppo"]["gamma"])
+        if cfg["normalize"]["reward"]
+        else timed
+    )
     torch.set_num_threads(int(cfg["train"]["torch_threads"]))
     model = make_model({**cfg, "ppo": ppo_kwargs}, train_env)
     total = int(ppo_kwargs["n_steps"]) * venv.num_envs
@@ -76,8 +84,13 @@ def _ppo_share(venv: Any, cfg: dict[str, Any], ppo_kwargs: dict[str, Any]) -> di
     t0 = time.perf_counter()
     model.learn(total_timesteps=total, reset_num_timesteps=False)  # one rollout + update
     learn = time.perf_counter() - t0
-    return {"ppo_timesteps": total, "ppo_wall_s": learn, "ppo_env_s": timed.env_time,
-            "env_share_of_training": timed.env_time / learn, "ppo_timesteps_per_s": total / learn}
+    return {
+        "ppo_timesteps": total,
+        "ppo_wall_s": learn,
+        "ppo_env_s": timed.env_time,
+        "env_share_of_training": timed.env_time / learn,
+        "ppo_timesteps_per_s": total / learn,
+    }
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -102,33 +115,71 @@ def run(quick: bool = False) -> dict[str, Any]:
         ppo_kwargs["n_steps"] = 64
     rows = []
     for label, fast in paths():
-        venv = FormationSB3VecEnv(env_cfg["scenario"], num_envs=num_envs, controller=controller,
-                                  seed=int(env_cfg["seed"]),
-                                  **{"action.mode": env_cfg["action_mode"]})
+        venv = FormationSB3VecEnv(
+            env_cfg["scenario"],
+            num_envs=num_envs,
+            controller=controller,
+            seed=int(env_cfg["seed"]),
+            **{"action.mode": env_cfg["action_mode"]},
+        )
         if fast is not None:
             venv.sim.set_fast(fast)
         row = _env_rates(venv, label, num_envs, quick)
         row.update(_ppo_share(venv, cfg, ppo_kwargs))
         rows.append(row)
-        log(f"  sb3 {label}: {row['env_steps_per_s']:.0f} env steps/s, env share "
-            f"{row['env_share_of_training']:.2f}")
+        log(
+            f"  sb3 {label}: {row['env_steps_per_s']:.0f} env steps/s, env share "
+            f"{row['env_share_of_training']:.2f}"
+        )
         del venv
-    return {"available": True, "controller": controller, "scenario": env_cfg["scenario"],
-            "action_mode": env_cfg["action_mode"], "n_steps": ppo_kwargs["n_steps"],
-            "batch_size": ppo_kwargs["batch_size"], "n_epochs": ppo_kwargs["n_epochs"],
-            "torch_threads": int(cfg["train"]["torch_threads"]), "rows": rows}
+    return {
+        "available": True,
+        "controller": controller,
+        "scenario": env_cfg["scenario"],
+        "action_mode": env_cfg["action_mode"],
+        "n_steps": ppo_kwargs["n_steps"],
+        "batch_size": ppo_kwargs["batch_size"],
+        "n_epochs": ppo_kwargs["n_epochs"],
+        "torch_threads": int(cfg["train"]["torch_threads"]),
+        "rows": rows,
+    }
 
 
 def markdown(res: dict[str, Any]) -> str:
     if not res.get("available"):
         return f"SB3: {res.get('note')}"
-    return "\n".join([
-        f"### SB3 vec env and PPO (scenario {res['scenario']}, {res['action_mode']} "
-        f"mode, controller {res['controller']}, PPO n_steps {res['n_steps']}, "
-        f"batch {res['batch_size']}, {res['n_epochs']} epochs, torch threads "
-        f"{res['torch_threads']})", "",
-        table(["path", "formations", "env steps/s", "SB3 timesteps/s",
-               "PPO timesteps/s", "env share of PPO wall time"],
-              [[r["path"], r["num_envs"], *[cell(r, k) for k in (
-                  "env_steps_per_s", "timesteps_per_s", "ppo_timesteps_per_s",
-                  "env_share_of_training")]] for r in res["rows"]])])
+    return "\n".join(
+        [
+            f"### SB3 vec env and PPO (scenario {res['scenario']}, {res['action_mode']} "
+            f"mode, controller {res['controller']}, PPO n_steps {res['n_steps']}, "
+            f"batch {res['batch_size']}, {res['n_epochs']} epochs, torch threads "
+            f"{res['torch_threads']})",
+            "",
+            table(
+                [
+                    "path",
+                    "formations",
+                    "env steps/s",
+                    "SB3 timesteps/s",
+                    "PPO timesteps/s",
+                    "env share of PPO wall time",
+                ],
+                [
+                    [
+                        r["path"],
+                        r["num_envs"],
+                        *[
+                            cell(r, k)
+                            for k in (
+                                "env_steps_per_s",
+                                "timesteps_per_s",
+                                "ppo_timesteps_per_s",
+                                "env_share_of_training",
+                            )
+                        ],
+                    ]
+                    for r in res["rows"]
+                ],
+            ),
+        ]
+    )

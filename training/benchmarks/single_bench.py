@@ -41,19 +41,38 @@ def run(quick: bool = False) -> dict[str, Any]:
                 env.step(zero)
                 n += 1
             wall = time.perf_counter() - t0
-        rows.append({"path": label, "env_steps": n, "wall_s": wall, "env_steps_per_s": n / wall,
-                     "realtime_factor": n * cfg.sim.env_dt / wall})
+        rows.append(
+            {
+                "path": label,
+                "env_steps": n,
+                "wall_s": wall,
+                "env_steps_per_s": n / wall,
+                "realtime_factor": n * cfg.sim.env_dt / wall,
+            }
+        )
     env.close()
-    return {"scenario": "default", "controller": controller, "note": note,
-            "controller_dt": cfg.sim.controller_dt, "physics_dt": cfg.sim.physics_dt,
-            "env_dt": cfg.sim.env_dt, "rows": rows}
+    return {
+        "scenario": "default",
+        "controller": controller,
+        "note": note,
+        "controller_dt": cfg.sim.controller_dt,
+        "physics_dt": cfg.sim.physics_dt,
+        "env_dt": cfg.sim.env_dt,
+        "rows": rows,
+    }
 
 
 def markdown(res: dict[str, Any]) -> str:
     parts = ["### Single environment (PettingZoo, default scenario)", ""]
     if res.get("note"):
         parts += [f"Note: {res['note']}", ""]
-    parts += [table(["path", "env steps", "env steps/s", "real-time factor"],
-                    [[r["path"], r["env_steps"], cell(r, "env_steps_per_s"), cell(r, "realtime_factor")]
-                     for r in res["rows"]])]
+    parts += [
+        table(
+            ["path", "env steps", "env steps/s", "real-time factor"],
+            [
+                [r["path"], r["env_steps"], cell(r, "env_steps_per_s"), cell(r, "realtime_factor")]
+                for r in res["rows"]
+            ],
+        )
+    ]
     return "\n".join(parts)

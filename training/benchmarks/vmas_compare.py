@@ -27,9 +27,10 @@ Both simulators step the same number of robots at the same physics step on the C
 
 Robots: F followers + the leader for us (F + 1 robots, the leader kinematic), F + 1 VMAS
 agents. Episodes do not end on collisions (VMAS's do not either) and no episode ends
-inside a timed round. A rate counts every robot: robot-seconds = batch * (F + 1) * simulated seconds.
-Each configuration is measured in alternating rounds (ours, VMAS, ours, VMAS, ...) after
-a warm-up (compiled kernels loaded, first steps taken); the best round counts.
+inside a timed round. A rate counts every robot: robot-seconds = batch * (F + 1) *
+simulated seconds. Each configuration is measured in alternating rounds (ours, VMAS,
+ours, VMAS, ...) after a warm-up (compiled kernels loaded, first steps taken); the best
+round counts.
 
 Threads: one for both by default (``--threads N`` sets torch's intra-op threads and our
 kernel threads alike; ``all``: each library's default, every core). On this shared
@@ -64,8 +65,14 @@ def _vmas_scenario(n_agents: int):
         def make_world(self, batch_dim: int, device: torch.device, **kwargs: Any) -> World:
             world = World(batch_dim, device, dt=PHYSICS_DT, substeps=1)
             for i in range(n_agents):
-                world.add_agent(Agent(name=f"robot_{i}", collide=True, u_range=[1.0, 1.0],
-                                      dynamics=DiffDrive(world, integration="rk4")))
+                world.add_agent(
+                    Agent(
+                        name=f"robot_{i}",
+                        collide=True,
+                        u_range=[1.0, 1.0],
+                        dynamics=DiffDrive(world, integration="rk4"),
+                    )
+                )
             return world
 
         def reset_world_at(self, env_index: int | None = None) -> None:
@@ -105,8 +112,9 @@ def _ours(preset: str, batch: int, ppc: bool) -> Any:
     from formation_env.presets import get_preset
 
     # episodes run through collisions, as VMAS's do (the large preset's deep chains collide)
-    cfg = get_preset(preset, **{"termination.on_collision": False,
-                                **({} if ppc else {"action.mode": "torque"})})
+    cfg = get_preset(
+        preset, **{"termination.on_collision": False, **({} if ppc else {"action.mode": "torque"})}
+    )
     sim = FormationSim(cfg, batch_size=batch, controller="ppc" if ppc else None)
     sim.reset(np.arange(batch))
     return sim
@@ -119,8 +127,10 @@ def run(quick: bool = False, followers: int = 3, threads: int | None = 1) -> dic
         import torch
         import vmas  # noqa: F401
     except ImportError:
-        return {"available": False,
-                "note": "vmas not installed (optional extra `vmas`; never required)"}
+        return {
+            "available": False,
+            "note": "vmas not installed (optional extra `vmas`; never required)",
+        }
     from formation_env.compiled import jit
 
     saved = torch.get_num_threads(), jit.THREADS
@@ -150,8 +160,9 @@ def _run(quick: bool, followers: int) -> dict[str, Any]:
     rounds = 2 if quick else 3
     rows = []
     for b in BATCHES:
-        env = vmas.make_env(_vmas_scenario(robots), num_envs=b, device="cpu",
-                            continuous_actions=True, seed=0)
+        env = vmas.make_env(
+            _vmas_scenario(robots), num_envs=b, device="cpu", continuous_actions=True, seed=0
+        )
         env.reset()
         actions = [torch.full((b, 2), 0.5) for _ in range(robots)]
         sims = {"physics": _ours(preset, b, ppc=False), "ppc": _ours(preset, b, ppc=True)}
@@ -169,21 +180,33 @@ def _run(quick: bool, followers: int) -> dict[str, Any]:
                 best[kind] = max(best[kind], b * robots * env_dt * n_ours[kind] / wall)
             wall = _time_vmas(env, actions, n_vmas)
             best["vmas"] = max(best["vmas"], b * robots * PHYSICS_DT * n_vmas / wall)
-        row = {"batch": b, "robots": robots,
-               "ours_physics_robot_s_per_s": best["physics"],
-               "ours_ppc_robot_s_per_s": best["ppc"],
-               "vmas_robot_s_per_s": best["vmas"],
-               "physics_over_vmas": best["physics"] / best["vmas"],
-               "ppc_over_vmas": best["ppc"] / best["vmas"]}
+        row = {
+            "batch": b,
+            "robots": robots,
+            "ours_physics_robot_s_per_s": best["physics"],
+            "ours_ppc_robot_s_per_s": best["ppc"],
+            "vmas_robot_s_per_s": best["vmas"],
+            "physics_over_vmas": best["physics"] / best["vmas"],
+            "ppc_over_vmas": best["ppc"] / best["vmas"],
+        }
         rows.append(row)
-        log(f"  vmas_compare B={b}: " + ", ".join(
-            f"{k}={v:.3g}" for k, v in row.items() if isinstance(v, float)))
+        log(
+            f"  vmas_compare B={b}: "
+            + ", ".join(f"{k}={v:.3g}" for k, v in row.items() if isinstance(v, float))
+        )
         del env, sims
-    return {"available": True, "vmas": getattr(vmas, "__version__", "?"),
-            "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-            "kernel_threads": jit.THREADS if jit.AVAILABLE else None,
-            "fast_path": bool(jit.AVAILABLE), "followers": followers, "preset": preset,
-            "physics_dt": PHYSICS_DT, "rows": rows}
+    return {
+        "available": True,
+        "vmas": getattr(vmas, "__version__", "?"),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "kernel_threads": jit.THREADS if jit.AVAILABLE else None,
+        "fast_path": bool(jit.AVAILABLE),
+        "followers": followers,
+        "preset": preset,
+        "physics_dt": PHYSICS_DT,
+        "rows": rows,
+    }
 
 
 def target_rows(res: dict[str, Any]) -> list[list[Any]]:
@@ -197,26 +220,43 @@ def target_rows(res: dict[str, Any]) -> list[list[Any]]:
 def markdown(res: dict[str, Any]) -> str:
     if not res.get("available"):
         return f"VMAS: {res.get('note')}\n"
-    head = (f"### Beside VMAS {res['vmas']} (CPU, dt = {res['physics_dt'] * 1e3:g} ms, "
-            f"{res['followers']} followers + leader = {res['rows'][0]['robots']} robots; "
-            f"torch {res['torch']}, torch threads {res['torch_threads']}, kernel threads "
-            f"{res['kernel_threads']})")
-    lines = [head, "", "Robot-seconds simulated per wall second (best of alternating rounds).", "",
-             "| B | ours: physics | ours: physics + PPC | VMAS | physics / VMAS "
-             "| physics + PPC / VMAS |", "|---|---|---|---|---|---|"]
+    head = (
+        f"### Beside VMAS {res['vmas']} (CPU, dt = {res['physics_dt'] * 1e3:g} ms, "
+        f"{res['followers']} followers + leader = {res['rows'][0]['robots']} robots; "
+        f"torch {res['torch']}, torch threads {res['torch_threads']}, kernel threads "
+        f"{res['kernel_threads']})"
+    )
+    lines = [
+        head,
+        "",
+        "Robot-seconds simulated per wall second (best of alternating rounds).",
+        "",
+        "| B | ours: physics | ours: physics + PPC | VMAS | physics / VMAS "
+        "| physics + PPC / VMAS |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in res["rows"]:
-        cells = [spread(r, k, f) for k, f in (
-            ("ours_physics_robot_s_per_s", ".3g"), ("ours_ppc_robot_s_per_s", ".3g"),
-            ("vmas_robot_s_per_s", ".3g"), ("physics_over_vmas", ".2f"),
-            ("ppc_over_vmas", ".2f"))]
+        cells = [
+            spread(r, k, f)
+            for k, f in (
+                ("ours_physics_robot_s_per_s", ".3g"),
+                ("ours_ppc_robot_s_per_s", ".3g"),
+                ("vmas_robot_s_per_s", ".3g"),
+                ("physics_over_vmas", ".2f"),
+                ("ppc_over_vmas", ".2f"),
+            )
+        ]
         lines.append(f"| {r['batch']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--followers", type=int, choices=(3, 16), default=3)
-    p.add_argument("--threads", default="1",
-                   help="torch and kernel threads: a number (default 1) or 'all' (library defaults)")
+    p.add_argument(
+        "--threads",
+        default="1",
+        help="torch and kernel threads: a number (default 1) or 'all' (library defaults)",
+    )
 
 
 def _run_kwargs(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:
