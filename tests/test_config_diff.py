@@ -58,7 +58,7 @@ def test_formation_eval_names_what_differs_from_a_models_training_scenario():
     from formation_env.tasks import get_task
     from training.evaluate import evaluate
 
-    model = Path(training.__file__).parent / "models" / "ppo_ref_faults_heavy.zip"
+    model = Path(training.__file__).parent / "models" / "ppo_base_faults_heavy.zip"
     task = get_task("faults-heavy")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # on its own task: no warning at all

@@ -14,7 +14,7 @@ Sweep file (YAML; every key checked, unknown keys are errors)::
     batch_size: null             # episodes stepped together inside a cell (no effect on results)
     cpus_per_task: 1             # Ray CPUs reserved by each cell's task
     grid:                        # optional: policies x scenarios x overrides x seed chunks
-      policies: [ppc, classical, training/models/ppo_ref_faults_heavy.zip]
+      policies: [ppc, classical, training/models/ppo_base_faults_heavy.zip]
       scenarios: [default, faults-heavy]
       overrides:                 # optional: named sets of dotted scenario overrides
         nominal: {}
