@@ -549,3 +549,25 @@ def test_suite_ceiling_refuses_a_task_the_ladder_does_not_plan(capsys):
     with pytest.raises(SystemExit):
         main(["ceiling", "--tasks", "default", "--allow-dirty"])
     assert "'default' is not among the ladder's planner.tasks" in capsys.readouterr().err
+
+
+def test_the_kept_ceiling_follows_the_seed_rung_by_its_contents_not_its_path(tmp_path, monkeypatch):
+    import training.planner as planner
+    from training.suite import ceiling
+
+    calls = []
+
+    def fake(task, episodes, seed, overrides=None, **settings):
+        calls.append(settings["seed_policy"])
+        return {"planner": planner.PlannerSettings(**settings).to_dict()}
+
+    monkeypatch.setattr(planner, "evaluate_planner", fake)
+    rungs = {"planner": {"tasks": ["default"], "seed_rung": "offset", "settings": {}}}
+    for name in ("a", "b", "c"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "rung.json").write_text('{"distance": 0.1}' if name != "c" else "{}")
+    ceiling(tmp_path, "default", 2, 0, rungs, {"ppc+offset": str(tmp_path / "a" / "rung.json")})
+    ceiling(tmp_path, "default", 2, 0, rungs, {"ppc+offset": str(tmp_path / "b" / "rung.json")})
+    assert len(calls) == 1  # another checkout's copy of the same rung: kept
+    ceiling(tmp_path, "default", 2, 0, rungs, {"ppc+offset": str(tmp_path / "c" / "rung.json")})
+    assert len(calls) == 2  # a different rung: planned again
