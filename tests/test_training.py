@@ -298,6 +298,42 @@ def test_every_shipped_model_loads_and_runs_its_task() -> None:
         assert r["action_mode"] == "reference" and np.isfinite(r["torque_rms"])
 
 
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("vecnormalize.ret_rms.var", np.ones(7)),  # another run's layout
+        ("vecnormalize.returns", np.full(12, np.nan)),
+        ("vecnormalize.ret_rms.var", -np.ones(())),
+    ],
+)
+def test_a_checkpoint_with_bad_normalisation_statistics_is_skipped(
+    reference_run: Path, tmp_path: Path, capsys, key, value
+) -> None:
+    """VecNormalize statistics of the wrong shape, not finite or negative are refused at
+    load (naming the array), so the resume takes the checkpoint before instead of failing
+    mid-training."""
+    import shutil
+
+    from formation_env.state_io import write_npz
+
+    run = tmp_path / "run"
+    shutil.copytree(reference_run, run)
+    state = run / "checkpoints" / f"rl_model_envstate_{2 * ROLLOUT}_steps.npz"
+    with np.load(state) as data:
+        arrays = {k: data[k] for k in data.files}
+    if key == "vecnormalize.returns":
+        value = np.full(arrays[key].shape, np.nan)
+    arrays[key] = value
+    write_npz(state, arrays)
+    capsys.readouterr()
+    args = ["--resume", "--out", str(run), "--no-progress", "--timesteps", str(2 * ROLLOUT)]
+    assert train_mod.main(args) == 0
+    err = capsys.readouterr().err
+    assert f"skipping checkpoint rl_model_{2 * ROLLOUT}_steps.zip" in err and key in err
+    seg = [json.loads(x) for x in (run / "segments.jsonl").read_text().splitlines()]
+    assert seg[-1]["timesteps_start"] == ROLLOUT
+
+
 def test_resume_falls_back_to_the_newest_checkpoint_that_loads(
     reference_run: Path, tmp_path: Path, capsys
 ) -> None:

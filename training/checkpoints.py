@@ -140,11 +140,29 @@ def _set_vecnormalize_state(vec_norm: Any, meta: dict[str, Any], arrays: Any) ->
             )
         if rms is None:
             continue
-        rms.mean = np.array(arrays[f"vecnormalize.{name}.mean"], copy=True)
-        rms.var = np.array(arrays[f"vecnormalize.{name}.var"], copy=True)
-        rms.count = float.fromhex(meta["counts"][name])
-    vec_norm.returns = np.array(arrays["vecnormalize.returns"], copy=True)
+        mean = _checked(arrays, f"vecnormalize.{name}.mean", np.shape(rms.mean))
+        var = _checked(arrays, f"vecnormalize.{name}.var", np.shape(rms.var))
+        count = float.fromhex(meta["counts"][name])
+        if (var < 0).any() or not (np.isfinite(count) and count > 0):
+            raise ValueError(
+                f"vecnormalize.{name}.var or its count: a negative variance or a count that "
+                f"is not a positive number ({count!r})"
+            )
+        rms.mean, rms.var, rms.count = mean, var, count
+    vec_norm.returns = _checked(arrays, "vecnormalize.returns", np.shape(vec_norm.returns))
     vec_norm.training = True
+
+
+def _checked(arrays: Any, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """``arrays[key]`` as a float64 copy, refused (ValueError naming it) unless it has the
+    run's ``shape`` and only finite values: a checkpoint of another run's layout would
+    load and then fail mid-training."""
+    value = np.array(arrays[key], dtype=np.float64, copy=True)
+    if value.shape != tuple(shape):
+        raise ValueError(f"{key}: shape {value.shape}, the run's is {tuple(shape)}")
+    if not np.isfinite(value).all():
+        raise ValueError(f"{key}: values that are not finite")
+    return value
 
 
 def save_checkpoint(
