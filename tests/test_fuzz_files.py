@@ -35,6 +35,7 @@ import pytest
 import yaml
 from fuzz_cases import STATE, lie_about_size, npy_with_header, write_zip
 
+import training
 from formation_env import get_preset, state_io
 from formation_env.config import to_dict
 from formation_env.core import FormationSim
@@ -48,9 +49,11 @@ CASE_TIMEOUT = 60.0
 loaded 2-core machine runs the slowest legitimate case, ~3 s alone, 5-10x slower)."""
 BATCH_TIMEOUT = 900.0
 """Seconds one subprocess may take for its whole batch (a backstop)."""
-RUN_CONFIGS = sorted(
-    p for p in (ROOT / "training" / "configs" / "suite").glob("*.yaml") if p.name != "ladder.yaml"
-) + [ROOT / "training" / "configs" / "tiny.yaml"]
+CONFIGS = Path(training.__file__).resolve().parent / "configs"  # the installed package
+RUN_CONFIGS = sorted(p for p in (CONFIGS / "suite").glob("*.yaml") if p.name != "ladder.yaml") + [
+    CONFIGS / "tiny.yaml"
+]
+assert len(RUN_CONFIGS) > 5, RUN_CONFIGS  # the suite's configs were found
 
 HOSTILE: list[Any] = [
     None,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+import training
 from formation_env.tasks import TASKS, get_task
 from training.generalisation import (
     conditions,
@@ -15,7 +16,7 @@ from training.generalisation import (
     home_task,
 )
 
-MODELS = Path(__file__).resolve().parent.parent / "training" / "models"
+MODELS = Path(training.__file__).resolve().parent / "models"  # the installed package
 
 
 @pytest.mark.parametrize("task", sorted(TASKS))

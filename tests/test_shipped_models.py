@@ -13,11 +13,14 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import training  # noqa: E402
 from formation_env.tasks import get_task  # noqa: E402
 from training.evaluate import evaluate  # noqa: E402
 from training.suite_report import CHECK_KEYS, SHIPPED_CHECKS  # noqa: E402
 
-MODELS = Path(__file__).resolve().parent.parent / "training" / "models"
+MODELS = (
+    Path(training.__file__).resolve().parent / "models"
+)  # the installed package (CI: the wheel)
 RECORD = json.loads((MODELS / SHIPPED_CHECKS).read_text())
 EXACT = ("seed", "success", "robot_collision", "obstacle_collision", "connected")
 
