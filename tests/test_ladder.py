@@ -520,7 +520,7 @@ def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(
 
 def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path, monkeypatch):
     import training.planner as planner
-    from training.suite import ceiling
+    from training.suite_ceiling import ceiling
 
     calls = []
 
@@ -553,7 +553,7 @@ def test_suite_ceiling_refuses_a_task_the_ladder_does_not_plan(capsys):
 
 def test_the_kept_ceiling_follows_the_seed_rung_by_its_contents_not_its_path(tmp_path, monkeypatch):
     import training.planner as planner
-    from training.suite import ceiling
+    from training.suite_ceiling import ceiling
 
     calls = []
 
