@@ -232,6 +232,7 @@ def test_evaluate_passes_controller_overrides_to_the_plugin(plugin: Path) -> Non
 
 
 def test_every_list_of_names_holds_the_plugin(plugin: Path, tmp_path: Path, capsys) -> None:
+    pytest.importorskip("stable_baselines3")  # training's run configs
     from training import errors
     from training.ladder import load_ladder
     from training.policies import POLICY_NAMES, policy_names, reference_policies
@@ -266,6 +267,7 @@ def test_every_list_of_names_holds_the_plugin(plugin: Path, tmp_path: Path, caps
 
 
 def test_an_unknown_name_is_one_line_listing_the_plugin(plugin: Path, capsys) -> None:
+    pytest.importorskip("stable_baselines3")  # the training CLI
     from formation_env.adapters.common import check_controller
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset

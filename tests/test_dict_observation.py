@@ -194,6 +194,10 @@ def test_pettingzoo_aec_api_test_passes_for_the_dict_variant():
     assert list(env.unwrapped.observation_groups) == GROUPS["plain"]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # pettingzoo 1.27's api_test warns for any observation (space) that is not an array
+        # or a Box/Discrete, a dict observation included (1.28 checks the dict's leaves)
+        warnings.filterwarnings("ignore", message="Observation is not a NumPy array")
+        warnings.filterwarnings("ignore", message="Observation space for each agent probably")
         api_test(env, num_cycles=60)
 
 

@@ -18,6 +18,7 @@ What it found is kept as fixed cases in tests/test_fuzz_found.py.
 from __future__ import annotations
 
 import copy
+import importlib.util
 import io
 import json
 import math
@@ -528,7 +529,9 @@ def test_fuzzed_files_are_loaded_or_refused_naming_the_file(tmp_path):
     batches["scenario"] = text_cases(
         rng, scenario_bases(), tmp_path / "scenario", "scenario", COUNTS["scenario"]
     )
-    batches["run"] = run_cases(rng, tmp_path / "run", COUNTS["run"], batches["scenario"])
+    run_cases_built = run_cases(rng, tmp_path / "run", COUNTS["run"], batches["scenario"])
+    if importlib.util.find_spec("stable_baselines3") is not None:  # run configs need train
+        batches["run"] = run_cases_built
     procs = {kind: _start(kind, cases, tmp_path, "all") for kind, cases in batches.items()}
     failures: list[str] = []
     tally: dict[str, dict[str, int]] = {}
@@ -560,4 +563,5 @@ def test_fuzzed_files_are_loaded_or_refused_naming_the_file(tmp_path):
     assert not failures, "\n".join(failures[:40]) + f"\n({len(failures)} failures; {tally})"
     for kind, counts in tally.items():  # the mutations themselves: most refused, some load
         assert counts["error"] >= COUNTS[kind] // 3 and counts["ok"] >= 1, (kind, counts)
-    print(f"fuzzed {sum(COUNTS.values())} files in {time.monotonic() - start:.1f} s: {tally}")
+    files = sum(len(c) for c in batches.values())
+    print(f"fuzzed {files} files in {time.monotonic() - start:.1f} s: {tally}")

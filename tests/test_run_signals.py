@@ -24,6 +24,23 @@ ROOT = PACKAGE.parent
 TINY = PACKAGE / "configs" / "tiny.yaml"
 
 
+def test_a_signal_inside_numbas_compiler_callback_is_delivered_again_after_it():
+    """Raised inside llvmlite's ctypes callback, the interruption would be printed as
+    "Exception ignored" and lost; the handler sends the signal again instead."""
+    import types
+
+    inside = types.SimpleNamespace(
+        f_code=types.SimpleNamespace(co_filename="/x/llvmlite/binding/executionengine.py"),
+        f_back=None,
+    )
+    with interrupts.signals_interrupt():
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(interrupts.Interrupted) as info:
+            handler(signal.SIGINT, inside)  # returns: no exception inside the callback
+            time.sleep(5)  # the signal sent again lands here
+        assert info.value.signum == signal.SIGINT
+
+
 def test_a_signal_inside_a_deferred_block_is_raised_after_it():
     done: list[str] = []
     before = signal.getsignal(signal.SIGTERM)

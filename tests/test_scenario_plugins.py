@@ -264,7 +264,8 @@ def test_every_constructor_takes_the_plugin_name(plugin: None, tmp_path: Path) -
     from_file = load_config(path)
     assert from_file.num_followers == 2 and from_file.sim.duration == 2.0
 
-    # a training run config's env.scenario
+    # a training run config's env.scenario (training needs the train extra)
+    pytest.importorskip("stable_baselines3")
     from training import errors
     from training.ppo import resolve_run_config
 

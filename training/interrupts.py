@@ -21,6 +21,7 @@ are never left half-written.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator, Sequence
@@ -38,10 +39,29 @@ class Interrupted(KeyboardInterrupt):
         self.signum = int(signum)
 
 
+FOREIGN_CALLBACKS = ("llvmlite",)
+"""Packages whose Python callbacks C code calls (numba's compiler, through llvmlite's
+object cache): an exception raised inside one is printed as "Exception ignored" and
+dropped, so a signal that lands there is delivered again once the callback has returned."""
+
+
+def _in_foreign_callback(frame: Any) -> bool:
+    while frame is not None:
+        if any(p in frame.f_code.co_filename for p in FOREIGN_CALLBACKS):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _handler(signum: int, frame: Any) -> None:
     if _state["defer"]:
         if _state["pending"] is None:
             _state["pending"] = signum
+        return
+    if _in_foreign_callback(frame):
+        timer = threading.Timer(0.05, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
         return
     raise Interrupted(signum)
 
