@@ -461,6 +461,7 @@ def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
     """Run the study of ``args``; its results document (``_episodes``: the per-episode
     cells, written to their own file)."""
     plan = make_plan(args)
+    commit = git_commit()  # the code that runs, read before the figures are written
     t_start = time.time()
     main_rows, episodes_out, per_ep = run_grid(plan, t_start)
     pairs = paired_rows(plan, per_ep)
@@ -476,7 +477,7 @@ def run_study(args: argparse.Namespace, command: str) -> dict[str, Any]:
     doc = {
         "command": command,
         "version": __version__,
-        "git_commit": git_commit(),
+        "git_commit": commit,
         "wall_time_s": time.time() - t_start,
         "settings": {
             "episodes": plan.episodes,
