@@ -22,12 +22,14 @@ def dict_space(box: spaces.Box, groups: Mapping[str, slice]) -> spaces.Dict:
     """The Dict space of ``box`` (shape (..., obs), the last axis the features) cut into
     ``groups`` (group -> slice of the last axis): one Box (..., n_group) per group with
     ``box``'s dtype and the bounds ``box.low[..., s]``, ``box.high[..., s]``."""
+    # a sequence of pairs keeps the groups' order in every gymnasium (a mapping is sorted
+    # by key before 1.3, and 1.3+ needs sort_keys=False, which older versions take for a
+    # space named "sort_keys")
     return spaces.Dict(
-        {
-            name: spaces.Box(box.low[..., s], box.high[..., s], dtype=box.dtype)
+        [
+            (name, spaces.Box(box.low[..., s], box.high[..., s], dtype=box.dtype))  # type: ignore[arg-type]
             for name, s in groups.items()
-        },
-        sort_keys=False,
+        ]
     )
 
 
