@@ -68,6 +68,7 @@ class _Library:
 
 def test_library_start_keeps_our_handler_and_holds_a_signal_until_the_start_ends() -> None:
     lib, reached = _Library(), []
+    before = signal.getsignal(signal.SIGTERM)  # not SIG_DFL after a test that ran ray.init
     with interrupts.signals_interrupt():
         with pytest.raises(interrupts.Interrupted) as info:
             with interrupts.library_start(hold=True, setters=[(lib, "set_sigterm_handler")]):
@@ -77,7 +78,7 @@ def test_library_start_keeps_our_handler_and_holds_a_signal_until_the_start_ends
         assert info.value.signum == signal.SIGTERM and reached
         assert lib.set_sigterm_handler is _Library.set_sigterm_handler  # put back
         assert signal.getsignal(signal.SIGTERM) is interrupts._handler
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_library_start_takes_its_handler_back_and_turns_its_exit_into_an_interruption() -> None:

@@ -184,7 +184,15 @@ def test_final_observations_equal_a_next_step_twins_bit_for_bit():
 
 
 def test_episode_statistics_in_final_info_and_gymnasiums_record_episode_statistics():
+    import gymnasium
     from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
+
+    if tuple(int(x) for x in gymnasium.__version__.split(".")[:2]) < (1, 4):
+        pytest.skip(
+            "gymnasium < 1.4 (the ray leg has 1.2.2): its RecordEpisodeStatistics counts as "
+            "under NEXT_STEP (it zeroes the count on the step after an end), so it counts a "
+            "SAME_STEP episode one step short"
+        )
 
     vec = formation_env.make(
         quiet(**{"sim.duration": 0.3}),
