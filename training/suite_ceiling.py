@@ -12,14 +12,11 @@ from pathlib import Path
 from typing import Any
 
 
-def _file_digest(path: str) -> str:
-    """SHA-256 of a file's bytes ("" for no path, "missing" for a path that is not a file)."""
-    import hashlib
+def _rung_digest(path: str) -> str:
+    """The seed rung's file hash (:func:`training.sweep_config.sha256_path`), "" for none."""
+    from training.sweep_config import sha256_path
 
-    if not path:
-        return ""
-    p = Path(path)
-    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
+    return sha256_path(Path(path)) if path else ""
 
 
 def ceiling(
@@ -35,8 +32,8 @@ def ceiling(
     (:func:`training.planner.evaluate_planner`, seeded with the ladder's ``seed_rung``
     policy of ``policies``). Kept in ``out/ceiling/<task>-s<seed>-k<episodes>.json`` and
     reused while its planner settings and its seed rung's contents are the same (at ~40 s
-    an episode it can run apart,
-    ``suite ceiling``, beside the training); ``overrides`` (quick checks) bypass it."""
+    an episode it can run apart, ``suite ceiling``, beside the training); ``overrides``
+    (quick checks) bypass it."""
     from training.jsonio import write_json
     from training.ladder import LABELS
     from training.planner import PlannerSettings, evaluate_planner
@@ -49,13 +46,13 @@ def ceiling(
     settings = {**conf["settings"], **seeded}
     path = Path(out) / "ceiling" / f"{task}-s{seed}-k{episodes}.json"
     wanted = PlannerSettings(**settings).to_dict()
-    rung = _file_digest(wanted["seed_policy"])
+    rung = _rung_digest(wanted["seed_policy"])
     if not overrides and path.is_file():
         kept = json.loads(path.read_text())
         had = dict(kept.get("planner") or {})
         # the seed rung by its contents: the same policy file read from another checkout
         if {**had, "seed_policy": ""} == {**wanted, "seed_policy": ""} and (
-            kept.get("seed_policy_sha256", _file_digest(had.get("seed_policy", ""))) == rung
+            kept.get("seed_policy_sha256", _rung_digest(had.get("seed_policy", ""))) == rung
         ):
             print(f"suite: {task}: the ceiling of {path}", flush=True)
             return kept

@@ -283,7 +283,7 @@ def _canonical(obj: Any) -> str:
     return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"))
 
 
-def _sha256_path(path: Path) -> str:
+def sha256_path(path: Path) -> str:
     """Hash of a file, or of every file under a folder (relative names and contents)."""
     h = hashlib.sha256()
     files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
@@ -306,7 +306,7 @@ def policy_fingerprint(policy: str) -> str | None:
         return _plugin_fingerprint(policy)
     path = Path(policy)
     side = sidecar_path(path)
-    return _sha256_path(path) + (_sha256_path(side) if side.is_file() else "")
+    return sha256_path(path) + (sha256_path(side) if side.is_file() else "")
 
 
 def _plugin_fingerprint(name: str) -> str | None:
@@ -413,5 +413,6 @@ __all__ = [
     "group_cells",
     "load_sweep_config",
     "policy_fingerprint",
+    "sha256_path",
     "sweep_config_from_dict",
 ]
