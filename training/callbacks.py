@@ -160,6 +160,10 @@ def make_callbacks(
         ),
         RolloutMetrics(int(cfg["env"]["num_envs"]), wall_clock_before, segment_start),
     ]
+    if cfg["constraint"]["lagrangian"]:
+        from training.lagrangian import MultiplierUpdate
+
+        cbs.append(MultiplierUpdate())
     if cfg["train"]["progress_bar"]:
         cbs.append(TqdmProgress(cfg["name"]))
     return cbs

@@ -22,6 +22,11 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
 ``normalize``
     ``reward``: VecNormalize return-based reward scaling (training only; observations
     are never normalised, so a saved policy needs no extra statistics at evaluation).
+``constraint``
+    ``lagrangian`` (false: costs only through the scenario's ``reward.w_cost``; true:
+    PPO-Lagrangian, a price per violation-step learned by dual ascent on the episode cost,
+    :mod:`training.lagrangian`), ``cost_limit``, ``multiplier_init``, ``multiplier_lr``,
+    ``multiplier_max``.
 ``ppo``
     Keyword arguments of :class:`stable_baselines3.PPO` (``n_steps`` is per sub-env).
 ``policy``
@@ -52,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from formation_env.adapters.sb3 import FormationSB3VecEnv
-from training import base_policy
+from training import base_policy, lagrangian
 from training.run_checks import check_run_fields
 
 DEFAULTS: dict[str, Any] = {
@@ -68,6 +73,7 @@ DEFAULTS: dict[str, Any] = {
         "base_policy": None,
     },
     "normalize": {"reward": True},
+    "constraint": dict(lagrangian.DEFAULTS),
     "ppo": {
         "n_steps": 256,
         "batch_size": 4096,
@@ -127,6 +133,12 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
     dotted field and what it allows); returns a fresh plain dict."""
     cfg = _merge_checked(DEFAULTS, data or {})
     check_run_fields(cfg)  # every field's type and range (training/run_checks.py)
+    con = cfg["constraint"]
+    if con["multiplier_init"] > con["multiplier_max"]:
+        raise ValueError(
+            f"constraint.multiplier_init must be <= constraint.multiplier_max "
+            f"({con['multiplier_max']:g}); got {con['multiplier_init']:g}"
+        )
     mode = cfg["env"]["action_mode"]
     env = cfg["env"]
     env["base_policy"] = base_policy.resolve(env["base_policy"])
@@ -193,6 +205,13 @@ def make_vec_env(cfg: Mapping[str, Any]):
         seed=int(env_cfg["seed"]),
         **scenario_overrides(cfg),
     )
+    if cfg["constraint"]["lagrangian"]:
+        if venv.config.reward.w_cost != 0.0:
+            raise ValueError(
+                "constraint.lagrangian prices the cost itself; the scenario's reward.w_cost "
+                f"must be 0 (env.scenario_overrides), got {venv.config.reward.w_cost:g}"
+            )
+        venv.price = lagrangian.CostPrice(venv.num_envs, cfg["constraint"])
     venv = base_policy.wrap(venv, env_cfg.get("base_policy"))
     if cfg["normalize"]["reward"]:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -217,8 +236,21 @@ class TrainingVecEnv(FormationSB3VecEnv):
 
     :meth:`get_state` / :meth:`set_state` save and restore everything that evolves (the
     batched simulator with its inner controller, the seed counter, the running episode
-    returns), so a resumed run continues the very same episodes.
+    returns, the cost price of ``constraint.lagrangian``), so a resumed run continues the
+    very same episodes.
+
+    ``price`` (a :class:`training.lagrangian.CostPrice`, or None): when set, the rewards
+    are ``r - multiplier * cost`` (the env's infos keep the plain ``cost``).
     """
+
+    price: lagrangian.CostPrice | None = None
+
+    def step_wait(self):
+        obs, rewards, dones, infos = super().step_wait()
+        if self.price is not None:
+            cost = np.fromiter((i["cost"] for i in infos), dtype=float, count=len(infos))
+            rewards = self.price.penalise(rewards, cost, dones)
+        return obs, rewards, dones, infos
 
     def seed(self, seed: int | None = None):
         return [None] * self.num_envs
@@ -237,7 +269,12 @@ class TrainingVecEnv(FormationSB3VecEnv):
             "episode_returns": self.episode_returns.copy(),
             "episode_lengths": self.episode_lengths.copy(),
         }
-        return {"sim": meta, "base_seed": self._base_seed, "next_seed": self._next_seed}, arrays
+        meta = {"sim": meta, "base_seed": self._base_seed, "next_seed": self._next_seed}
+        if self.price is not None:
+            price_meta, price_arrays = self.price.get_state()
+            meta["price"] = price_meta
+            arrays.update(price_arrays)
+        return meta, arrays
 
     def set_state(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         from formation_env.state_io import restore_sim_state
@@ -247,6 +284,10 @@ class TrainingVecEnv(FormationSB3VecEnv):
         self._next_seed = int(meta["next_seed"])
         self.episode_returns = np.array(arrays["episode_returns"], dtype=float)
         self.episode_lengths = np.array(arrays["episode_lengths"], dtype=np.int64)
+        if self.price is not None:
+            if "price" not in meta:
+                raise ValueError("the checkpoint has no cost price (constraint.lagrangian)")
+            self.price.set_state(meta["price"], arrays)
 
 
 def zero_action_mean(model) -> None:

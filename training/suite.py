@@ -69,6 +69,11 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("pure_faults_heavy", "faults-heavy"),
     ("warm_obstacle_behind", "obstacle-behind"),
     ("warm_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("lag_obstacle_behind", "obstacle-behind"),
+    ("abl_fh_no_controller_state", "faults-heavy"),
+    ("abl_fh_neighbours", "faults-heavy"),
+    ("abl_fh_absolute_reward", "faults-heavy"),
+    ("abl_fh_half_budget", "faults-heavy"),
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 
