@@ -82,17 +82,17 @@ def run_dir(out: Path, name: str, seed: int) -> Path:
     return out / f"{name}-s{seed}"
 
 
-def _jobs(out: Path, only: str | None) -> list[tuple[str, int]]:
+def _jobs(out: Path, only: Sequence[str] | None) -> list[tuple[str, int]]:
     return [
         (name, s)
         for s in SEEDS
         for name, _ in PLAN  # every config's first seed first
-        if (only is None or only in f"{name}-s{s}")
+        if (only is None or any(o in f"{name}-s{s}" for o in only))
         and not (run_dir(out, name, s) / "summary.json").exists()
     ]
 
 
-def run(out: Path, jobs: int, only: str | None, timesteps: int | None) -> int:
+def run(out: Path, jobs: int, only: Sequence[str] | None, timesteps: int | None) -> int:
     """Train every missing run of the plan, ``jobs`` processes at a time."""
     todo = _jobs(out, only)
     print(f"suite: {len(todo)} runs to train into {out} ({jobs} at a time)", flush=True)
@@ -346,7 +346,8 @@ def evaluate_suite(
     return doc
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m training.suite`` (its sub-commands)."""
     p = argparse.ArgumentParser(
         prog="python -m training.suite", description=__doc__.split("\n\n")[0]
     )
@@ -354,7 +355,12 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="train the missing runs of the plan")
     r.add_argument("--out", default="runs/suite")
     r.add_argument("--jobs", type=int, default=2)
-    r.add_argument("--only", default=None, help="only runs whose '<name>-s<seed>' contains this")
+    r.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        help="only runs whose '<name>-s<seed>' contains one of these",
+    )
     r.add_argument("--timesteps", type=int, default=None)
     e = sub.add_parser("evaluate", help="evaluate the baseline ladder and every run")
     e.add_argument("--out", default="runs/suite")
@@ -444,6 +450,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     t.add_argument("--depth", default=None, help="the document of `depth`")
     t.add_argument("--generalisation", default=None, help="the document of `generalise`")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     from training import suite_report
     from training.jsonio import write_json

@@ -1,0 +1,58 @@
+"""The one command behind docs/results.md (training/reproduce.py): every step is a command
+its own CLI accepts, every output lands under --dest, and bad arguments are refused."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from training import reproduce, sensitivity, study, suite
+
+PARSERS = {
+    "training.study": study.build_parser,
+    "training.sensitivity": sensitivity.build_parser,
+    "training.suite": suite.build_parser,
+}
+
+
+@pytest.mark.parametrize("step", reproduce.STEPS, ids=lambda s: s.name)
+def test_every_step_parses_with_its_cli_and_writes_under_dest(step, tmp_path: Path) -> None:
+    dest, runs = tmp_path / "dest", tmp_path / "runs"
+    argv = reproduce.command(step, dest, runs, jobs=2)
+    assert argv[1:3] == ["-m", step.module]
+    args = PARSERS[step.module]().parse_args(argv[3:])  # SystemExit on a rejected argument
+    suite_cmd = getattr(args, "command", None)
+    for key in ("out", "figures", "json"):  # every output under dest (the runs: under runs)
+        value = getattr(args, key, None)
+        home = runs if key == "out" and suite_cmd is not None else dest
+        for v in value if isinstance(value, list) else [value] if value is not None else []:
+            assert Path(v).is_relative_to(home), (step.name, key, v)
+    if step.stdout is not None:
+        assert not Path(step.stdout).is_absolute()
+
+
+def test_training_covers_the_reported_configurations() -> None:
+    names = {name for name, _ in suite.PLAN}
+    for prefix in reproduce.TRAINED:
+        assert any(n.startswith(prefix) for n in names), prefix
+    for model in reproduce.SHIPPED:  # the generalisation step's models are shipped
+        assert (Path(suite.__file__).parent.parent / model).exists(), model
+
+
+def test_list_prints_every_step(capsys, tmp_path: Path) -> None:
+    assert reproduce.main(["--list", "--dest", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    for s in reproduce.STEPS:
+        assert f"# {s.name} (" in text
+    assert f"> {tmp_path}/docs/results_data/ladder/tables_test.md" in text
+
+
+@pytest.mark.parametrize(
+    "argv, word",
+    [(["--steps", "nope"], "unknown step"), (["--jobs", "0", "--list"], "--jobs must be")],
+)
+def test_bad_arguments_are_refused_naming_them(argv, word, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        reproduce.main(argv)
+    assert e.value.code == 2 and word in capsys.readouterr().err

@@ -1,0 +1,246 @@
+"""Every table and figure of docs/results.md from committed code, in one command.
+
+    python -m training.reproduce [--dest runs/reproduce] [--runs runs/suite] [--jobs 2]
+                                 [--steps NAME ...] [--list] [--dry-run] [--install]
+
+Runs the commands of :data:`STEPS` in order, each in its own process, from a clean
+checkout (refused otherwise: results come from committed code only). Every output goes
+under ``--dest`` in the layout of the repository (``DEST/docs/results_data/...``,
+``DEST/docs/figures/...``), so the tree stays clean while the steps run, and no step reads
+another step's half-written output from the tree. ``--install`` copies ``DEST/docs`` over
+``docs/`` after the last step succeeds; then ``git diff`` shows what changed.
+
+The learned policies: ``train`` trains every missing run of the configurations
+docs/results.md reports (the training seeds of :data:`training.suite.SEEDS`) into
+``--runs``; finished runs are kept, so a second call only evaluates. The models the
+generalisation table uses are the shipped ones (``training/models/ppo_base_*.zip``,
+selected on validation seeds by ``python -m training.suite ship``, which is not a step:
+it changes committed files).
+
+Wall time on a 2-core machine, roughly: study 10-30 min, sensitivity 25 min, train 2-3 h
+(25 runs of 3-13 min, two at a time), ceiling 1 h, evaluations 30 min.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+RESULTS = "docs/results_data"
+LADDER = f"{RESULTS}/ladder"
+TRAINED = ("base_", "lag_", "abl_")
+"""The suite configurations docs/results.md reports (name prefixes of training.suite.PLAN)."""
+SHIPPED = tuple(
+    f"training/models/ppo_base_{t}.zip"
+    for t in ("faults_heavy", "obstacle_behind", "obstacles_simultaneous")
+)
+
+
+class Step(NamedTuple):
+    """One command: ``module`` run with ``args`` (``{dest}``, ``{runs}``, ``{jobs}`` filled
+    in); ``stdout`` (a path under dest, or None) receives its standard output."""
+
+    name: str
+    section: str  # the section of docs/results.md it feeds
+    module: str
+    args: tuple[str, ...]
+    stdout: str | None = None
+
+
+STEPS: tuple[Step, ...] = (
+    Step(
+        "study",
+        "Reference-controller study",
+        "training.study",
+        ("--episodes", "100", "--out", f"{{dest}}/{RESULTS}", "--figures", "{dest}/docs/figures"),
+    ),
+    Step(
+        "study-variants",
+        "Reference-controller study (safety-filter variants)",
+        "training.study",
+        (
+            "--episodes",
+            "100",
+            "--presets",
+            "obstacle-inboard",
+            "obstacle-behind",
+            "obstacles-simultaneous",
+            "--controllers",
+            "ppc",
+            "--variant",
+            'ppc-safe-torque=ppc-safe:{"safety": {"mode": "torque"}}',
+            "--variant",
+            'ppc-safe-obstacle-first=ppc-safe:{"safety": {"obstacle_first": true}}',
+            "--sensitivity-presets",
+            "--no-analyses",
+            "--out",
+            f"{{dest}}/{RESULTS}/variants",
+            "--figures",
+            "{dest}/docs/figures/variants",
+        ),
+    ),
+    Step(
+        "sensitivity",
+        "Where the guarantees hold: the sensitivity map",
+        "training.sensitivity",
+        ("--out", f"{{dest}}/{RESULTS}/sensitivity", "--figures", "{dest}/docs/figures"),
+    ),
+    Step(
+        "train",
+        "The learning study on the test split",
+        "training.suite",
+        ("run", "--out", "{runs}", "--jobs", "{jobs}", "--only", *TRAINED),
+    ),
+    Step(
+        "ceiling",
+        "The learning study on the test split",
+        "training.suite",
+        ("ceiling", "--out", "{runs}", "--split", "test"),
+    ),
+    Step(
+        "evaluate-faults-heavy",
+        "The learning study on the test split",
+        "training.suite",
+        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
+        + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy.json"),
+    ),
+    Step(
+        "evaluate-obstacles",
+        "The learning study on the test split",
+        "training.suite",
+        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
+        + ("obstacles-simultaneous", "--json", f"{{dest}}/{LADDER}/test_obstacles.json"),
+    ),
+    Step(
+        "evaluate-other",
+        "The learning study on the test split",
+        "training.suite",
+        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "default", "chain-4")
+        + ("large", "--json", f"{{dest}}/{LADDER}/test_other.json"),
+    ),
+    Step(
+        "generalise",
+        "The learning study on the test split (generalisation)",
+        "training.suite",
+        ("generalise", "--split", "test", "--episodes", "16")
+        + tuple(a for m in SHIPPED for a in ("--policy", m))
+        + ("--json", f"{{dest}}/{LADDER}/generalisation_test.json"),
+    ),
+    Step(
+        "tables",
+        "The learning study on the test split (every table)",
+        "training.suite",
+        (
+            "table",
+            "--json",
+            f"{{dest}}/{LADDER}/test_faults_heavy.json",
+            "--json",
+            f"{{dest}}/{LADDER}/test_obstacles.json",
+            "--json",
+            f"{{dest}}/{LADDER}/test_other.json",
+            "--generalisation",
+            f"{{dest}}/{LADDER}/generalisation_test.json",
+        ),
+        stdout=f"{LADDER}/tables_test.md",
+    ),
+)
+
+
+def command(step: Step, dest: Path, runs: Path, jobs: int) -> list[str]:
+    """The argv of ``step`` (``python -m MODULE ARGS``) with the placeholders filled in."""
+    fill = {"{dest}": str(dest), "{runs}": str(runs), "{jobs}": str(jobs)}
+
+    def filled(arg: str) -> str:
+        for key, value in fill.items():
+            arg = arg.replace(key, value)
+        return arg
+
+    return [sys.executable, "-m", step.module, *(filled(a) for a in step.args)]
+
+
+def _shell(argv: Sequence[str]) -> str:
+    import shlex
+
+    return " ".join(shlex.quote(a) for a in ["python", *argv[1:]])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m training.reproduce", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--dest", default="runs/reproduce", help="where every output is written")
+    p.add_argument("--runs", default="runs/suite", help="the training runs (kept between calls)")
+    p.add_argument("--jobs", type=int, default=2, help="training runs at a time (>= 1)")
+    p.add_argument(
+        "--steps",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help=f"only these steps, in the order of the list: {', '.join(s.name for s in STEPS)}",
+    )
+    p.add_argument("--list", action="store_true", help="print the steps and their commands")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    p.add_argument(
+        "--install", action="store_true", help="copy DEST/docs over docs/ after the last step"
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    args = p.parse_args(argv)
+    if args.jobs < 1:
+        p.error(f"--jobs must be an integer >= 1; got {args.jobs}")
+    names = [s.name for s in STEPS]
+    unknown = [n for n in args.steps or () if n not in names]
+    if unknown:
+        p.error(f"--steps: unknown step(s) {unknown}; allowed: {names}")
+    steps = [s for s in STEPS if args.steps is None or s.name in args.steps]
+    dest, runs = Path(args.dest), Path(args.runs)
+    if args.list or args.dry_run:
+        for s in steps:
+            out = f" > {dest / s.stdout}" if s.stdout else ""
+            print(f"# {s.name} ({s.section})\n{_shell(command(s, dest, runs, args.jobs))}{out}")
+        return 0
+    from training.provenance import DirtyTreeError, git_head, require_clean_tree
+
+    try:
+        require_clean_tree("the reproduction of docs/results.md")
+    except DirtyTreeError as e:
+        p.error(str(e))
+    head = git_head()
+    print(f"reproduce: {len(steps)} steps from commit {head}, outputs under {dest}", flush=True)
+    for s in steps:
+        argv_s = command(s, dest, runs, args.jobs)
+        t0 = time.time()
+        print(f"reproduce: [{s.name}] {_shell(argv_s)}", flush=True)
+        if s.stdout is not None:
+            target = dest / s.stdout
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with open(target, "w") as fh:
+                rc = subprocess.call(argv_s, stdout=fh)
+        else:
+            rc = subprocess.call(argv_s)
+        if rc != 0:
+            print(f"reproduce: step {s.name} failed (exit {rc}); later steps not run", flush=True)
+            return rc
+        print(f"reproduce: [{s.name}] done in {time.time() - t0:.0f} s", flush=True)
+        if git_head() != head:
+            p.error("the checkout's commit changed while the steps ran; results would mix two")
+    if args.install:
+        docs = Path(__file__).resolve().parent.parent / "docs"  # the checkout's, not the cwd's
+        if not docs.is_dir():
+            p.error(f"--install: no docs/ folder beside the package ({docs}): not a checkout")
+        shutil.copytree(dest / "docs", docs, dirs_exist_ok=True)
+        print(f"reproduce: copied {dest / 'docs'} over {docs}; see `git diff --stat`", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
