@@ -3,9 +3,10 @@
 Subcommands::
 
     formation warmup     compile the numba kernels now (otherwise the first run does)
-    formation demo [--scenario NAME] [--out DIR] [--episodes K] [--seed S]
+    formation demo [--scenario NAME] [--out DIR] [--episodes K] [--seed S] [--readme DIR]
         The main job: the paper's PPC on the default scenario; prints the metrics table,
-        writes results.json, figures and an animated GIF into --out (default ./demo_out).
+        writes results.json, figures and an animated GIF into --out (default ./demo_out);
+        --readme DIR: only the README's two images of episode 0 instead (README_FIGURES).
     formation eval --policy NAME_OR_PATH [--policy ...] --scenario NAME_OR_FILE
                    --episodes K --seed S [--json FILE] [--figures DIR]
         Evaluate reference controllers (any registered controller name: ppc, classical,
@@ -45,7 +46,7 @@ import re
 import shlex
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,8 @@ def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
         if args.figures is not None:
             errors.check_output_dir(args.figures, "--figures")
     else:
-        errors.check_output_dir(args.out, "--out")
+        flag = "--out" if getattr(args, "readme", None) is None else "--readme"
+        errors.check_output_dir(args.out, flag)
     errors.check_episodes_start_clear(cfg, range(args.seed, args.seed + args.episodes))
 
 
@@ -240,13 +242,35 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
     return 0
 
 
+README_FIGURES = ("readme_episode.gif", "readme_funnels.png")
+"""The README's images, written by ``formation demo --scenario faults-heavy --readme
+docs/figures``: the episode animation (kept small for a web page) and the tracking errors
+inside their prescribed-performance funnels."""
+
+
+def write_readme_figures(rec: Mapping[str, Any], out: Path, gif: bool = True) -> list[Path]:
+    """:data:`README_FIGURES` of one recorded episode into ``out``: an animation of at most
+    80 frames of 560 x 300 pixels (150 ms each) and the funnel figure at 110 dpi."""
+    from training.figures import animate, plot_errors
+
+    written: list[Path] = []
+    if gif:
+        path = animate(rec, out / README_FIGURES[0], 80, frame_duration_ms=150, size=(560, 300))
+        written += [] if path is None else [path]
+    return written + plot_errors(rec, out / README_FIGURES[1], dpi=110)
+
+
 def cmd_demo(args: argparse.Namespace, command: str) -> int:
     from training.figures import start_worker
 
+    if args.readme is not None:  # the README's images instead of --out's files
+        args.out = args.readme
     out = Path(args.out)
     args.batch_size = None
     _check_seed_range(args)
     _check_inputs(args, [args.policy])
+    if args.readme is not None:
+        return _demo(args, command, out, None)
     worker = start_worker()  # its imports overlap the simulation; it draws the GIF later
     try:
         return _demo(args, command, out, worker)
@@ -286,6 +310,12 @@ def _demo(args: argparse.Namespace, command: str, out: Path, worker: Any) -> int
     print(format_table(doc["results"]))
     print(f"simulated in {seconds:.1f} s")
     t0 = time.perf_counter()
+    if args.readme is not None:
+        files = write_readme_figures(raw[0]["record"], out, gif=not args.no_gif)
+        print(f"README images in {time.perf_counter() - t0:.1f} s:")
+        for f in files:
+            print(f"  {f} ({f.stat().st_size / 1024:.0f} KB)")
+        return 0
     written = write_figures(raw[0]["record"], out, gif=not args.no_gif, worker=worker)
     save_record(raw[0]["record"], out / "episode0.npz")
     path = write_json(doc, out / "results.json")
@@ -422,6 +452,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario", default="default", help="preset name or scenario file (default: default)"
     )
     demo.add_argument("--out", default="demo_out", help="output folder (default ./demo_out)")
+    demo.add_argument(
+        "--readme",
+        default=None,
+        metavar="DIR",
+        help="instead of --out's files, write only the README's images of episode 0 into "
+        f"DIR: {' and '.join(README_FIGURES)} (`formation demo --scenario faults-heavy "
+        "--readme docs/figures` makes the README's)",
+    )
     demo.add_argument("--policy", default="ppc", help=argparse.SUPPRESS)
     common(demo, episodes=8)
 

@@ -401,6 +401,17 @@ def _draw_step(
     )
 
 
+def _gif_palette(image_module: Any, frame: Any) -> Any:
+    """A 64-colour palette of ``frame`` with pure red kept: the first frame rarely has the
+    red of fault rings, out-of-range edges and collisions, which a palette of it alone
+    would map to dark brown."""
+    swatch = image_module.new("RGB", (frame.width, 8), (255, 0, 0))
+    both = image_module.new("RGB", (frame.width, frame.height + 8))
+    both.paste(frame.convert("RGB"), (0, 0))
+    both.paste(swatch, (0, frame.height))
+    return both.quantize(colors=64, method=image_module.Quantize.MEDIANCUT)
+
+
 def animate(
     rec: Mapping[str, Any],
     path: str | Path,
@@ -444,8 +455,8 @@ def animate(
         trails.reveal(i)
         _draw_step(fr, rec, i, colors, faulty, hit)
         frame = Image.fromarray(fr.image(title, "x [m]", "y [m]", title_pt=RC["axes.titlesize"]))
-        if palette is None:  # one palette for the whole GIF, from the first frame
-            palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+        if palette is None:  # one palette for the whole GIF: the first frame's colours
+            palette = _gif_palette(Image, frame)  # plus the warning red drawn later
         images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
     path = Path(path).with_suffix(".gif")
     path.parent.mkdir(parents=True, exist_ok=True)
