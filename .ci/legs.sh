@@ -5,11 +5,13 @@
 #   py310      the oldest Python pyproject admits, no train extra (no PyTorch wheel here)
 #   py312      newer Pythons, no train extra (no PyTorch wheel for them on these machines)
 #   py313
+#   docs       the docs extra only: the Sphinx API reference (docs/api/) built with -W
 LEGS="py311:3.11:train,dev,integrations
 py311-ray:3.11:train,dev,ray
 py310:3.10:dev
 py312:3.12:dev
-py313:3.13:dev"
+py313:3.13:dev
+docs:3.11:docs"
 
 # leg_python VERSION: the interpreter of that Python version, or nothing if absent
 leg_python() {

@@ -43,8 +43,8 @@ class ClassicalConfig:
         k_distance: k_d [1/s] > 0.
         k_bearing: k_psi [1/s] > 0.
         leader_feedforward: use the leader's v, omega (from its message) in u1, u2.
-        max_speed: |v_ref| limit [m/s] > 0.
-        max_turn_rate: |omega_ref| limit [rad/s] > 0.
+        max_speed: ``|v_ref|`` limit [m/s] > 0.
+        max_turn_rate: ``|omega_ref|`` limit [rad/s] > 0.
         kp_linear, ki_linear: PI gains of the v loop [1/s], [1/s^2], > 0 / >= 0.
         kp_angular, ki_angular: PI gains of the omega loop [1/s], [1/s^2].
         integral_limit: anti-windup bound of each integrator, in acceleration units

@@ -8,13 +8,13 @@ heading error e3 = theta_a - theta of (14), the fault estimates rho_hat and zeta
 
 Two variants (``PPCConfig.variant``):
 
-- ``"printed"``: (15)-(22) as printed, with the exact 1/eps terms (|eps| floored at
+- ``"printed"``: (15)-(22) as printed, with the exact 1/eps terms (``|eps|`` floored at
   ``printed_eps_floor`` only so that the arithmetic stays finite), (16) with rho_hat_nu in
-  its 4th term, (20) with the Xi_+ bracket, and (19)-(20) dividing by rho_hat (the true
+  its 4th term, (20) with the ``Xi_+`` bracket, and (19)-(20) dividing by rho_hat (the true
   rho is unknown). rho_hat is still projected into [rho_min, 1] (g_hat = 1/rho_hat is
   otherwise undefined); zeta_hat is not bounded.
 - ``"regularised"`` (default): 1/eps -> eps / (eps^2 + delta) in (15)-(16), rho_hat_omega in
-  (16), the Xi_- bracket in (20), projection of rho_hat into [rho_min, 1] and of zeta_hat
+  (16), the ``Xi_-`` bracket in (20), projection of rho_hat into [rho_min, 1] and of zeta_hat
   into [-zeta_max, zeta_max]. Measurements behind the choice: docs/paper_mapping.md.
 
 e3 and the virtual heading (14) do not enter the torques (21)-(22) (docs/paper_mapping.md):
@@ -86,7 +86,7 @@ class PPCController:
             numpy law below). :class:`~formation_env.core.FormationSim` sets it to its own
             ``fast`` choice.
 
-    After :meth:`reset`, ``funnel_violation`` (B, F) is True where any |z_n| >= 1 has
+    After :meth:`reset`, ``funnel_violation`` (B, F) is True where any ``|z_n| >= 1`` has
     occurred since the reset. :meth:`step` returns wheel torques (B, F, 2) [N m],
     ``[right, left]``, always finite.
     """

@@ -61,7 +61,7 @@ class InnerController(Protocol):
     """Batched inner-loop controller.
 
     ``funnel_violation`` is a (B, F) bool array, True where the controller's normalised
-    errors reached |z| >= 1 since the last reset (controllers without funnels keep it
+    errors reached ``|z| >= 1`` since the last reset (controllers without funnels keep it
     False). It must never produce NaN: transforms saturate numerically.
 
     Optional, for speed: ``compiled_env_step()`` returning ``(env_step, state)`` (or None)

@@ -25,9 +25,12 @@ REFERENCE_COMMANDS = ("offset", "increment")
 class RewardConfig:
     """Shaped formation-tracking reward (costs are separate, Safety-Gymnasium style).
 
-    r = w_track [0.5 exp(-(e_d/distance_scale)^2) + 0.5 exp(-(e_psi/bearing_scale)^2)]
-        + w_slot exp(-(slot/slot_scale)^2)
-        - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2) - w_cost cost
+    ::
+
+        r = w_track [0.5 exp(-(e_d/distance_scale)^2) + 0.5 exp(-(e_psi/bearing_scale)^2)]
+            + w_slot exp(-(slot/slot_scale)^2)
+            - w_torque mean((tau/tau_max)^2) - w_smooth mean((dtau/tau_max)^2) - w_cost cost
+
     per follower and env step; positive while tracking well, so ending an episode early
     by crashing is never rewarding. ``slot`` is the world-frame distance from the
     follower to its nominal slot (``formation_env.metrics``, the headline metric of the
@@ -154,7 +157,7 @@ class ActionConfig:
     that learns increments then starts at a chosen constant offset (e.g. the calibrated
     baseline it must beat) instead of at the bare inner controller. The band is at most
     ``reference_distance`` [m] / ``reference_bearing`` [rad], always keeping d_des + offset
-    inside (R_m + reference_margin, D - reference_margin) and |psi_des + offset| <= pi/2
+    inside (R_m + reference_margin, D - reference_margin) and ``|psi_des + offset| <= pi/2``
     (Assumption 2); the offsets follow
     the commanded ones through a first-order lag (``reference_time_constant`` [s]) whose
     rate is capped at ``reference_distance_rate`` [m/s] and ``reference_bearing_rate``

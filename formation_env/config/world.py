@@ -95,7 +95,7 @@ class DisturbanceConfig:
 
     ``sinusoid``: w_k = amplitude_k sin(frequency_k t + phase), random phase per seed.
     ``random``: a sum of ``components`` sinusoids with random frequencies in
-    (0, max_frequency] and phases, scaled so |w_k| <= amplitude_k.
+    (0, max_frequency] and phases, scaled so ``|w_k| <= amplitude_k``.
     """
 
     kind: str = "sinusoid"
@@ -242,7 +242,8 @@ class LeaderConfig:
     modulation; omega(t) by ``kind``:
     straight: 0; circle: turn_rate; sinusoid: turn_rate sin(2 pi t / period + phase);
     figure_eight: (2 pi^2 / period) sin(2 pi t / period) (a loop each way);
-    random: a sum of 3 sinusoids with random periods in [period/2, 2 period], |omega| <= turn_rate;
+    random: a sum of 3 sinusoids with random periods in [period/2, 2 period],
+    ``|omega| <= turn_rate``;
     straight_turn: 0 before turn_time, then turn_rate (1 - exp(-(t - turn_time))).
     ``randomize``: per-seed relative jitter of speed and turn rate, and random phase.
     """
