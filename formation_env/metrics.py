@@ -4,10 +4,14 @@ The simulator accumulates, at the physics rate, the arrays of :class:`EpisodeSta
 per env step those of :class:`StepEvents`), and at the env-step rate the slot errors
 (:func:`fold_slot_errors`, called once per step by ``formation_env/core.py`` on both
 engines); :func:`episode_metrics` turns one episode's statistics into the numbers an
-evaluation reports. A new metric therefore touches this module (its accumulator, its
-formula) and, if it needs a new physics-rate accumulator, the two sub-step loops that fill
-the arrays (``formation_env/substeps.py`` and its compiled mirror
-``formation_env/compiled/physics.py``); one read from the end-of-step values needs neither.
+evaluation reports. The table :data:`formation_env.metric_table.METRICS` holds, per metric,
+its unit, a one-line description, how an evaluation aggregates it over episodes and how
+``formation eval`` prints it; the per-episode rows, the summary and the printed table of
+:mod:`training` iterate it. A new metric therefore touches this module (its accumulator,
+its formula), adds one row to that table and, if it needs a new physics-rate accumulator,
+the two sub-step loops that fill the arrays (``formation_env/substeps.py`` and its compiled
+mirror ``formation_env/compiled/physics.py``); one read from the end-of-step values needs
+neither.
 
 Definitions (per episode; an evaluation then averages over episodes):
 

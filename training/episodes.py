@@ -2,15 +2,16 @@
 
 :func:`run_episodes` steps every episode of a chunk of seeds as one batch of
 :class:`~formation_env.core.FormationSim` and takes each episode's row
-(:data:`PER_EPISODE_KEYS`) the moment it ends; the metrics of a row are those of
+(:func:`per_episode_keys`) the moment it ends; the metrics of a row are those of
 :func:`formation_env.metrics.episode_metrics` plus the seed, how the episode ended and
-what the inner controller reports about its funnels. :class:`Recorder` keeps the time
-series of the first seed's episode for the figures.
+what the inner controller reports about its funnels, one for each row of the metrics table
+:data:`formation_env.metric_table.METRICS` (:func:`ordered_row` refuses any other).
+:class:`Recorder` keeps the time series of the first seed's episode for the figures.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,38 +19,55 @@ import numpy as np
 from formation_env.config import EnvConfig
 from formation_env.core import FormationSim
 from formation_env.formation import desired
+from formation_env.metric_table import metric_names
 from formation_env.metrics import episode_metrics
 from training.policies import PolicySpec, make_sim
 
-PER_EPISODE_KEYS = (
-    "seed",
-    "duration",
-    "terminated",
-    "success",
-    "slot_error_rms",
-    "slot_error_max",
-    "robot_collision",
-    "obstacle_collision",
-    "collision",
-    "connected",
-    "window_substeps",
-    "distance_error_rms",
-    "bearing_error_rms",
-    "min_obstacle_clearance",
-    "torque_rms",
-    "torque_variation",
-    "peak_torque",
-    "funnel_violation",
-    "max_abs_z",
-    "diverged",
-)
-"""The keys of a per-episode row, in the order they are written."""
+ROW_KEYS = ("seed",)
+"""The keys of a per-episode row that are no metric (they come first)."""
+
+
+def per_episode_keys() -> tuple[str, ...]:
+    """The keys of a per-episode row, in the order they are written: :data:`ROW_KEYS`, then
+    every row of :data:`formation_env.metric_table.METRICS` (read now)."""
+    return (*ROW_KEYS, *metric_names())
+
+
+PER_EPISODE_KEYS = per_episode_keys()
+"""The keys of a per-episode row, in the order they are written (:func:`per_episode_keys`)."""
+
+
+def ordered_row(row: Mapping[str, Any]) -> dict[str, Any]:
+    """``row`` in the order of :func:`per_episode_keys`; ValueError naming every value of it
+    that the metrics table does not know, or every row of the table that it lacks."""
+    keys = per_episode_keys()
+    unknown = [k for k in row if k not in keys]
+    if unknown:
+        raise ValueError(
+            f"per-episode value(s) {', '.join(unknown)} without a row in the metrics table "
+            "formation_env.metric_table.METRICS: add one for each (unit, description, how it "
+            "is aggregated and printed)"
+        )
+    missing = [k for k in keys if k not in row]
+    if missing:
+        runner = (*ROW_KEYS, *metric_names("runner"))
+        by = {k: "the episode runner, training.episodes.episode_row" for k in runner}
+        named = [
+            f"{k} (computed by {by.get(k, 'formation_env.metrics.episode_metrics')})"
+            for k in missing
+        ]
+        raise ValueError(
+            f"metrics table row(s) without a value in the episode's row: {'; '.join(named)}"
+        )
+    return {key: row[key] for key in keys}
 
 
 def episode_row(
     sim: FormationSim, b: int, seed: int, terminated: bool, violation: Any, max_abs_z: Any
 ) -> dict[str, Any]:
-    """The row of environment ``b``'s episode that just ended (keys :data:`PER_EPISODE_KEYS`)."""
+    """The row of environment ``b``'s episode that just ended (keys :func:`per_episode_keys`;
+    ValueError naming any key that :func:`formation_env.metrics.episode_metrics` or this
+    runner produces without a row in the metrics table, or a row that neither produces)."""
     st = sim.require_state()
     row = {
         **episode_metrics(st.stats, st.time, st.followers, b, sim.config.success.slot_error),
@@ -58,7 +76,7 @@ def episode_row(
         "funnel_violation": violation,
         "max_abs_z": max_abs_z,
     }
-    return {key: row[key] for key in PER_EPISODE_KEYS}
+    return ordered_row(row)
 
 
 def has_funnels(sim: FormationSim) -> bool:
@@ -250,4 +268,13 @@ def run_episodes(
     return rows, recording
 
 
-__all__ = ["PER_EPISODE_KEYS", "Recorder", "episode_row", "has_funnels", "run_episodes"]
+__all__ = [
+    "PER_EPISODE_KEYS",
+    "ROW_KEYS",
+    "Recorder",
+    "episode_row",
+    "has_funnels",
+    "ordered_row",
+    "per_episode_keys",
+    "run_episodes",
+]

@@ -1,14 +1,18 @@
 """The plain-text tables of ``formation eval`` and ``formation demo`` (and ``formation
 sweep``): one row per evaluated policy with the 95 % intervals in brackets
-(:func:`format_table`), and the task's headline metrics (:func:`format_headline`).
+(:func:`format_table`; its columns are those of the metrics table
+:data:`formation_env.metric_table.METRICS` with a ``title``, :func:`table_columns`), and the
+task's headline metrics (:func:`format_headline`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from training.formatting import fmt_metric
+from formation_env.metric_table import printed_metrics, summary_key
+from training.formatting import MISSING, fmt_metric
 
 
 def _fmt_ci(result: dict[str, Any], key: str, digits: int = 3) -> str:
@@ -19,45 +23,41 @@ def _fmt_ci(result: dict[str, Any], key: str, digits: int = 3) -> str:
     return f"{base} [{fmt_metric(ci[0], digits)}, {fmt_metric(ci[1], digits)}]"
 
 
-TABLE_COLUMNS = (
-    ("policy", "policy", lambda r: str(r["policy"])),
-    ("success", "success_rate", lambda r: _fmt_ci(r, "success_rate", 2)),
-    ("slot RMS [m]", "slot_error_rms", lambda r: _fmt_ci(r, "slot_error_rms")),
-    ("slot max [m]", "slot_error_max", lambda r: fmt_metric(r.get("slot_error_max"))),
-    ("dist RMS [m]", "distance_error_rms", lambda r: _fmt_ci(r, "distance_error_rms")),
-    ("bear RMS [rad]", "bearing_error_rms", lambda r: _fmt_ci(r, "bearing_error_rms")),
-    ("connected", "connectivity_rate", lambda r: fmt_metric(r["connectivity_rate"], 2)),
-    (
-        "robot coll",
-        "robot_collision_episodes",
-        lambda r: f"{r['robot_collision_episodes']}/{r['episodes']}",
-    ),
-    (
-        "obst coll",
-        "obstacle_collision_episodes",
-        lambda r: f"{r['obstacle_collision_episodes']}/{r['episodes']}",
-    ),
-    (
-        "min clear [m]",
-        "min_obstacle_clearance",
-        lambda r: fmt_metric(r["min_obstacle_clearance"], 2),
-    ),
-    ("funnel viol", "funnel_violation_rate", lambda r: fmt_metric(r["funnel_violation_rate"], 2)),
-    (
-        "max|z|",
-        "max_abs_z",
-        lambda r: "-" if not r.get("max_abs_z") else fmt_metric(max(r["max_abs_z"].values()), 2),
-    ),
-    ("torque RMS [N m]", "torque_rms", lambda r: fmt_metric(r["torque_rms"], 2)),
-    ("torque TV [N m/s]", "torque_variation", lambda r: fmt_metric(r["torque_variation"], 1)),
-    ("peak [N m]", "peak_torque", lambda r: fmt_metric(r["peak_torque"], 1)),
-)
+def _cell(style: str, key: str, digits: int, result: dict[str, Any]) -> str:
+    """The cell of summary ``key`` of ``result`` in ``style`` (``Metric.style``)."""
+    if style == "interval":
+        return _fmt_ci(result, key, digits)
+    if style == "of_episodes":
+        return f"{fmt_metric(result.get(key))}/{result['episodes']}"
+    if style == "channel_max":
+        channels = result.get(key)
+        return MISSING if not channels else fmt_metric(max(channels.values()), digits)
+    return fmt_metric(result.get(key), digits)
+
+
+Column = tuple[str, str, Callable[[dict[str, Any]], str]]
+"""(title, summary key, the cell of a result)."""
+
+
+def table_columns() -> tuple[Column, ...]:
+    """The columns of :func:`format_table`: ``policy``, then every metric of the metrics
+    table with a ``title`` (read now), showing its first summary statistic."""
+    cols: list[Column] = [("policy", "policy", lambda r: str(r["policy"]))]
+    for m in printed_metrics():
+        key = summary_key(m, m.summary[0])
+        cols.append((m.title, key, functools.partial(_cell, m.style, key, m.digits)))
+    return tuple(cols)
+
+
+TABLE_COLUMNS = table_columns()
+"""The columns of :func:`format_table` (:func:`table_columns`)."""
 
 
 def format_table(results: Sequence[dict[str, Any]]) -> str:
     """A plain-text metrics table, one row per result (95 % intervals in brackets)."""
-    header = [c[0] for c in TABLE_COLUMNS]
-    rows = [[c[2](r) for c in TABLE_COLUMNS] for r in results]
+    columns = table_columns()
+    header = [c[0] for c in columns]
+    rows = [[c[2](r) for c in columns] for r in results]
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
     line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
     out = [line, "  ".join("-" * w for w in widths)]
@@ -83,4 +83,4 @@ def format_headline(task: str, headline: Sequence[str], results: Sequence[dict[s
     return "\n".join(lines)
 
 
-__all__ = ["TABLE_COLUMNS", "format_headline", "format_table"]
+__all__ = ["TABLE_COLUMNS", "format_headline", "format_table", "table_columns"]

@@ -13,7 +13,8 @@ The pieces, one module each:
   a saved SB3 model or RLlib checkpoint with its sidecar, a policy file of ``formation
   calibrate`` (constant offset or integral loop), an InnerController) and how it runs;
 - :mod:`training.episodes`: the batched episodes and their per-episode rows (the
-  per-episode metrics are defined in :mod:`formation_env.metrics`);
+  per-episode metrics are defined in :mod:`formation_env.metrics`; which there are, how
+  each is aggregated and printed: the table :data:`formation_env.metric_table.METRICS`);
 - :mod:`training.statistics`: the metrics over episodes and their 95 % intervals (the
   definitions of every summary metric);
 - :mod:`training.results`: the results document and recorded episodes on disk;

@@ -2,7 +2,9 @@
 
 :func:`summarize` turns the per-episode rows of :mod:`training.episodes` (each episode's
 metrics as :mod:`formation_env.metrics` defines them) into the numbers a results file
-reports. Over K episodes:
+reports: each statistic that a row of the metrics table
+:data:`formation_env.metric_table.METRICS` declares, its mean, rate, count, min or max over
+the episodes (:func:`statistic`), in the order of results files. Over K episodes:
 
 - ``success_rate`` (headline): fraction of episodes with ``success`` (no robot collision,
   no obstacle collision, connected throughout, not diverged, and a slot-error RMS at most
@@ -63,10 +65,12 @@ from typing import Any
 
 import numpy as np
 
-from training.episodes import PER_EPISODE_KEYS
+from formation_env.metric_table import Metric, Statistic, metric, summary_statistics
+from training.episodes import per_episode_keys
 
-Z_CHANNELS = ("distance", "bearing", "heading", "linear_velocity", "angular_velocity")
-"""Names of the PPC's five normalised errors z1..z5 (eq. (9))."""
+Z_CHANNELS = metric("max_abs_z").channels
+"""Names of the PPC's five normalised errors z1..z5 (eq. (9)): the channels of
+``max_abs_z``."""
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 CI_METHOD = {
@@ -74,19 +78,14 @@ CI_METHOD = {
     f"generator seed {BOOTSTRAP_SEED})",
     "rates": "Wilson score interval",
 }
-MEAN_METRICS = (
-    "slot_error_rms",
-    "slot_error_max",
-    "distance_error_rms",
-    "bearing_error_rms",
-    "torque_rms",
-    "torque_variation",
-)
-RATE_METRICS = ("success_rate", "connectivity_rate", "collision_rate", "funnel_violation_rate")
-WINDOW_METRICS = frozenset(
-    {"slot_error_rms", "slot_error_max", "distance_error_rms", "bearing_error_rms"}
-)
+MEAN_METRICS = tuple(k for _, k, st in summary_statistics() if st.how == "mean" and st.ci)
+"""The means with a bootstrap interval (the metrics table's, in results-file order)."""
+RATE_METRICS = tuple(k for _, k, st in summary_statistics() if st.how == "rate")
+"""The rates (with a Wilson interval)."""
+WINDOW_METRICS = frozenset(k for m, k, st in summary_statistics() if st.how == "mean" and m.window)
 """The means over the episodes that entered the steady-state window only."""
+WINDOW_KEY = "window_substeps"
+"""The per-episode value that says whether an episode entered the window (> 0)."""
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list[float]:
@@ -125,58 +124,69 @@ def _mean(values: Sequence[float], include: Sequence[bool]) -> float:
     return float(np.mean(x))
 
 
+def _count(values: Sequence[Any]) -> int:
+    return int(sum(bool(v) for v in values))
+
+
+def statistic(
+    m: Metric, key: str, stat: Statistic, values: Sequence[Any], in_window: Sequence[bool]
+) -> dict[str, Any]:
+    """Summary entry ``key`` (and ``key_ci95``) of statistic ``stat`` of metric ``m`` over
+    its per-episode ``values`` (:class:`formation_env.metric_table.Statistic`); ``in_window``
+    says per episode whether it entered the steady-state window."""
+    n = len(values)
+    ci = f"{key}_ci95"
+    if stat.how == "rate":
+        if any(v is None for v in values):
+            return {key: None, ci: None} if stat.ci else {key: None}
+        k = _count(values)
+        return {key: k / n, ci: wilson_interval(k, n)} if stat.ci else {key: k / n}
+    if stat.how == "count":
+        return {key: _count(values)}
+    if stat.how == "mean":
+        include = in_window if m.window else [True] * n
+        out: dict[str, Any] = {key: _mean(values, include)}
+        if stat.ci:
+            vals = [v for v, ok in zip(values, include, strict=True) if ok]
+            out[ci] = bootstrap_interval(vals) if math.isfinite(out[key]) else [math.nan] * 2
+        return out
+    if stat.how == "min":
+        low = float(np.min(values))
+        return {key: low if math.isfinite(low) else None}
+    if stat.how == "max":
+        if any(v is None for v in values):
+            return {key: None}
+        x = np.asarray(values, dtype=float)
+        if m.channels:
+            top = np.max(x, axis=0)
+            return {key: {c: float(v) for c, v in zip(m.channels, top, strict=True)}}
+        return {key: float(x.max()) if np.all(np.isfinite(x)) else math.nan}
+    raise ValueError(f"metric {m.name!r}: statistic {key!r}: unknown how={stat.how!r}")
+
+
 def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The summary metrics of per-episode rows (see the module docstring)."""
-    n = len(rows)
-    lacking = [k for k in PER_EPISODE_KEYS if any(k not in r for r in rows)]
+    """The summary metrics of per-episode rows (see the module docstring): every statistic
+    of the metrics table, in results-file order, then ``ci_method``. ValueError naming the
+    keys of the table that a row lacks, or the keys of a row that the table does not know."""
+    keys = per_episode_keys()
+    lacking = [k for k in keys if any(k not in r for r in rows)]
     if lacking:
         raise ValueError(
             f"per-episode rows without {', '.join(lacking)} (written by an older "
             "version: evaluate those episodes again)"
         )
-    col = {k: [r[k] for r in rows] for k in PER_EPISODE_KEYS}
-    out: dict[str, Any] = {}
-    successes = int(sum(col["success"]))
-    out["success_rate"] = successes / n
-    out["success_rate_ci95"] = wilson_interval(successes, n)
-    out["success_episodes"] = successes
-    in_window = [w > 0 for w in col["window_substeps"]]
-    for key in MEAN_METRICS:
-        include = in_window if key in WINDOW_METRICS else [True] * n
-        out[key] = _mean(col[key], include)
-        vals = [v for v, ok in zip(col[key], include, strict=True) if ok]
-        out[f"{key}_ci95"] = (
-            bootstrap_interval(vals) if math.isfinite(out[key]) else [math.nan, math.nan]
+    unknown = list(dict.fromkeys(k for r in rows for k in r if k not in keys))
+    if unknown:
+        raise ValueError(
+            f"per-episode rows with {', '.join(unknown)}, which the metrics table "
+            "formation_env.metric_table.METRICS does not know (written by another version, "
+            "or a metric without its row in the table)"
         )
-    out["window_episodes"] = int(sum(in_window))
-    out["diverged_episodes"] = int(sum(col["diverged"]))
-    connected = int(sum(col["connected"]))
-    collisions = int(sum(col["collision"]))
-    out["connectivity_rate"] = connected / n
-    out["connectivity_rate_ci95"] = wilson_interval(connected, n)
-    out["collision_episodes"] = collisions
-    out["robot_collision_episodes"] = int(sum(col["robot_collision"]))
-    out["obstacle_collision_episodes"] = int(sum(col["obstacle_collision"]))
-    out["collision_rate"] = collisions / n
-    out["collision_rate_ci95"] = wilson_interval(collisions, n)
-    out["early_terminations"] = int(sum(col["terminated"]))
-    out["mean_episode_duration"] = float(np.mean(col["duration"]))
-    clear = float(np.min(col["min_obstacle_clearance"]))
-    out["min_obstacle_clearance"] = clear if math.isfinite(clear) else None
-    if any(v is None for v in col["funnel_violation"]):
-        out["funnel_violation_rate"] = None
-        out["funnel_violation_rate_ci95"] = None
-    else:
-        k = int(sum(col["funnel_violation"]))
-        out["funnel_violation_rate"] = k / n
-        out["funnel_violation_rate_ci95"] = wilson_interval(k, n)
-    peaks = np.asarray(col["peak_torque"], dtype=float)
-    out["peak_torque"] = float(peaks.max()) if np.all(np.isfinite(peaks)) else math.nan
-    if any(v is None for v in col["max_abs_z"]):
-        out["max_abs_z"] = None
-    else:
-        mz = np.max(np.asarray(col["max_abs_z"], dtype=float), axis=0)
-        out["max_abs_z"] = {name: float(v) for name, v in zip(Z_CHANNELS, mz, strict=True)}
+    col = {k: [r[k] for r in rows] for k in keys}
+    in_window = [w > 0 for w in col[WINDOW_KEY]]
+    out: dict[str, Any] = {}
+    for m, key, stat in summary_statistics():
+        out.update(statistic(m, key, stat, col[m.name], in_window))
     out["ci_method"] = dict(CI_METHOD)
     return out
 
@@ -187,9 +197,11 @@ __all__ = [
     "CI_METHOD",
     "MEAN_METRICS",
     "RATE_METRICS",
+    "WINDOW_KEY",
     "WINDOW_METRICS",
     "Z_CHANNELS",
     "bootstrap_interval",
+    "statistic",
     "summarize",
     "wilson_interval",
 ]

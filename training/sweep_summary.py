@@ -95,23 +95,25 @@ def write_episodes_csv(
     config: SweepConfig, records: Mapping[str, Mapping[str, Any]], path: str | Path
 ) -> Path:
     """Every per-episode row of the finished cells with policy, scenario, label and
-    cell id columns; ``max_abs_z`` as a JSON list; nan/inf written as such."""
-    from training.episodes import PER_EPISODE_KEYS
+    cell id columns (then :func:`training.episodes.per_episode_keys`); a metric with
+    ``channels`` (``max_abs_z``) as a JSON list; nan/inf written as such."""
+    from formation_env.metric_table import METRICS
+    from training.episodes import per_episode_keys
 
+    keys = per_episode_keys()
+    lists = {m.name for m in METRICS if m.channels}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["policy", "scenario", "label", "cell_id", *PER_EPISODE_KEYS])
+        w.writerow(["policy", "scenario", "label", "cell_id", *keys])
         for c in config.cells:
             rec = records.get(cell_id(c))
             if rec is None:
                 continue
             for row in rec["result"]["per_episode"]:
-                vals = [
-                    json.dumps(row[k]) if k == "max_abs_z" else row[k] for k in PER_EPISODE_KEYS
-                ]
+                vals = [json.dumps(row[k]) if k in lists else row[k] for k in keys]
                 w.writerow([c.policy, c.scenario, c.label, rec["cell_id"], *vals])
     os.replace(tmp, path)
     return path
