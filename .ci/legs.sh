@@ -6,12 +6,15 @@
 #   py312      newer Pythons, no train extra (no PyTorch wheel for them on these machines)
 #   py313
 #   docs       the docs extra only: the Sphinx API reference (docs/api/) built with -W
+#   benchmarl  the benchmarl extra (BenchMARL 1.5 pins torchrl < 0.12: torchrl 0.11 here,
+#              0.15 in py311): the BenchMARL tests and the native TorchRL env's tests
 LEGS="py311:3.11:train,dev,integrations
 py311-ray:3.11:train,dev,ray
 py310:3.10:dev
 py312:3.12:dev
 py313:3.13:dev
-docs:3.11:docs"
+docs:3.11:docs
+benchmarl:3.11:benchmarl,dev"
 
 # leg_python VERSION: the interpreter of that Python version, or nothing if absent
 leg_python() {

@@ -4,13 +4,13 @@ every task of formation_env.tasks is a member, its env (the native TorchRL env) 
 defaults' fields, seeds come from the training range, and tiny MAPPO and IPPO experiments
 run to completion on CPU, writing only under tmp_path.
 
-Skips without ``benchmarl`` (not in the CI locks: BenchMARL 1.5.2 pins torchrl < 0.12,
-the locks torchrl 0.15). Run it in a separate venv::
+Skips without ``benchmarl``. BenchMARL 1.5.2 pins torchrl < 0.12 (the py311 lock has
+torchrl 0.15), so CI runs it in its own leg ``benchmarl`` (torchrl 0.11.1), which fails if
+it skips. By hand, in a separate venv::
 
     python3 -m venv /tmp/bmvenv
-    /tmp/bmvenv/bin/pip install -e ".[train,dev,integrations]" -c .ci/locks/py311.txt
-    /tmp/bmvenv/bin/pip install -e ".[benchmarl]" torch==2.13.0   # torchrl -> 0.11.1
-    /tmp/bmvenv/bin/pytest tests/test_benchmarl.py
+    /tmp/bmvenv/bin/pip install -e ".[benchmarl,dev]" -c .ci/locks/benchmarl.txt
+    /tmp/bmvenv/bin/pytest tests/test_benchmarl.py tests/test_torchrl_env.py
 """
 
 from __future__ import annotations
