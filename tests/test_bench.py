@@ -44,6 +44,26 @@ def test_every_section_is_a_module_of_the_package():
         assert callable(mod.target_rows) and callable(mod.main), section
 
 
+STANDALONE_SCRIPTS = (
+    "kernel_vs_numpy",
+    "profile_step",
+    "reference_command_noise",
+    "reference_rates",
+    "sense_kernel",
+    "torchrl_compare",
+)
+"""Modules of ``training.benchmarks`` outside ``formation bench``, run with ``python -m``."""
+
+
+@pytest.mark.parametrize("name", STANDALONE_SCRIPTS)
+def test_standalone_modules_take_argv_and_print_help(name, capsys):
+    mod = importlib.import_module(f"training.benchmarks.{name}")
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--help"])
+    assert exc.value.code == 0
+    assert "usage:" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("only,bad", [("single,nope", "'nope'"), ("bogus", "'bogus'"), ("", "''")])
 def test_unknown_section_is_one_line_listing_the_valid_names(only, bad, capsys, monkeypatch):
     import formation_env.warmup

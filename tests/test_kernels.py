@@ -25,13 +25,17 @@ pytest.importorskip("numba")
 
 from formation_env.compiled import jit  # noqa: E402
 from formation_env.compiled.events import collisions  # noqa: E402
-from formation_env.compiled.physics import episode_arrays, run_physics  # noqa: E402
+from formation_env.compiled.physics import episode_arrays  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
 from formation_env.events import pair_distances  # noqa: E402
 from formation_env.fast_step import physics_args  # noqa: E402
 from formation_env.metrics import StepEvents  # noqa: E402
 from formation_env.presets import get_preset  # noqa: E402
-from formation_env.substeps import substep  # noqa: E402
+from training.benchmarks.physics_blocks import (  # noqa: E402
+    accumulators,
+    kernel_block,
+    reference_block,
+)
 
 if not jit.AVAILABLE:  # pragma: no cover
     pytest.skip("numba disabled (FORMATION_ENV_DISABLE_NUMBA)", allow_module_level=True)
@@ -39,45 +43,10 @@ if not jit.AVAILABLE:  # pragma: no cover
 TOL = 1e-9
 
 
-def _accumulators(b: int, f: int) -> StepEvents:
-    return StepEvents.zeros(b, f)
-
-
 def _as_dict(events: StepEvents) -> dict[str, np.ndarray]:
     return {
         f.name: np.array(getattr(events, f.name), copy=True) for f in dataclasses.fields(events)
     }
-
-
-def reference_block(sim: FormationSim, command: np.ndarray, n_sub: int, acc: StepEvents) -> None:
-    """``n_sub`` numpy sub-steps (formation_env.substeps, the reference) under a held
-    command (with an inner loop: a command zeroed by a divergence stays zero until the
-    block ends, as in the simulator's loop)."""
-    assert sim.state is not None
-    for _ in range(n_sub):
-        used = substep(sim.config, sim.parents, sim.state, command, acc)
-        if sim.uses_controller:
-            command = used
-
-
-def kernel_block(
-    sim: FormationSim,
-    command: np.ndarray,
-    n_sub: int,
-    acc: StepEvents,
-    parallel: bool | None = None,
-) -> None:
-    """The same sub-steps by the compiled physics (formation_env.compiled.physics)."""
-    assert sim.state is not None
-    args = physics_args(
-        sim.config,
-        sim.parents,
-        sim.state,
-        episode_arrays(sim.state.episode),
-        acc,
-        zero_persists=sim.uses_controller,
-    )
-    run_physics(args, command, n_sub, parallel=parallel)
 
 
 def _sims(cfg: Any, seeds: np.ndarray) -> tuple[FormationSim, FormationSim]:
@@ -113,7 +82,7 @@ def _compare_blocks(
         prepare(fast)
     rng = np.random.default_rng(7)
     b, f = len(seeds), cfg.num_followers
-    acc_ref, acc_fast = _accumulators(b, f), _accumulators(b, f)
+    acc_ref, acc_fast = accumulators(b, f), accumulators(b, f)
     for k in range(blocks):
         command = rng.uniform(-scale, scale, (b, f, 2))
         reference_block(ref, command, n_sub, acc_ref)
@@ -163,7 +132,7 @@ def test_divergence_freezes_like_numpy() -> None:
     on; flags and the frozen state match the numpy loop."""
     cfg = short("default")
     ref, fast = _sims(cfg, np.arange(3))
-    acc_ref, acc_fast = _accumulators(3, 3), _accumulators(3, 3)
+    acc_ref, acc_fast = accumulators(3, 3), accumulators(3, 3)
     command = np.full((3, 3, 2), 10.0)
     command[1, 2] = [1e12, -1e12]  # environment 1 blows up in the first sub-step
     for _ in range(3):
@@ -203,7 +172,7 @@ def test_kernel_independent_of_batch_size_and_threads() -> None:
     for parallel in (False, True):
         sim = FormationSim(cfg, batch_size=len(seeds))
         sim.reset(seeds)
-        acc = _accumulators(len(seeds), cfg.num_followers)
+        acc = accumulators(len(seeds), cfg.num_followers)
         for command in commands:
             kernel_block(sim, command, 2, acc, parallel=parallel)
         results.append((state_arrays(sim), _as_dict(acc)))
@@ -212,7 +181,7 @@ def test_kernel_independent_of_batch_size_and_threads() -> None:
     for i, seed in enumerate(seeds):
         one = FormationSim(cfg, batch_size=1)
         one.reset([int(seed)])
-        acc = _accumulators(1, cfg.num_followers)
+        acc = accumulators(1, cfg.num_followers)
         for command in commands:
             kernel_block(one, command[i : i + 1], 2, acc)
         whole = {k: v[i : i + 1] for k, v in results[0][0].items()}
@@ -229,7 +198,7 @@ def test_kernel_leaves_earlier_arrays_alone() -> None:
     assert sim.state is not None
     kept = sim.state.followers
     before = kept.copy()
-    kernel_block(sim, np.full((2, 3, 2), 5.0), 3, _accumulators(2, 3))
+    kernel_block(sim, np.full((2, 3, 2), 5.0), 3, accumulators(2, 3))
     assert np.array_equal(kept, before) and not np.array_equal(sim.state.followers, before)
 
 

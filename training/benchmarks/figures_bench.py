@@ -2,7 +2,6 @@
 
     formation bench --only figures      (in the report of a run)
     python -m training.benchmarks.figures_bench [--quick] [--json FILE]
-    python benchmarks/figures_bench.py [--quick] [--json FILE]      (from a source tree)
 
 Not part of the test run. Records episode 0 of the demo's run (the PPC on the default
 scenario, seed 0, 30 s), then writes every figure (``write_figures``: trajectories,

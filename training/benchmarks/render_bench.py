@@ -2,7 +2,6 @@
 
     formation bench --only render      (in the report of a run)
     python -m training.benchmarks.render_bench [--quick] [--json FILE]
-    python benchmarks/render_bench.py [--quick] [--json FILE]      (from a source tree)
 
 Not part of the test run. Measured on one PettingZoo env with the PPC (``formation_env``'s
 renderer, ``formation_env/raster.py``): render alone, env step + render, and 60 steps

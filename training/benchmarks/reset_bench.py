@@ -2,7 +2,6 @@
 
     formation bench --only reset      (in the report of a run)
     python -m training.benchmarks.reset_bench [--quick] [--json FILE]
-    python benchmarks/reset_bench.py [--quick] [--json FILE]      (from a source tree)
 
 Not part of the test run. For each preset: the median over seeds of a PettingZoo
 ``env.reset(seed=s)`` (PPC inner loop; what a user waits for), of ``FormationSim.reset``

@@ -2,7 +2,7 @@
 
     formation bench --only vmas      (in the report of a run)
     python -m training.benchmarks.vmas_compare [--quick] [--followers 3|16] [--threads N|all]
-        [--json FILE]      (or python benchmarks/vmas_compare.py ... from a source tree)
+        [--json FILE]
 
 Needs the optional ``vmas`` extra (``pip install -e ".[vmas]" -c .ci/constraints.txt``);
 without it the script says so and measures nothing. Not part of the test run.

@@ -3,7 +3,7 @@ N: the native batched env (``api="torchrl"``), the Gymnasium vector env (``api="
 it is built beside, and TorchRL's ``PettingZooWrapper`` of the parallel env (one
 environment per step). Needs the ``integrations`` extra. Not part of the test run.
 
-    python benchmarks/torchrl_compare.py [--preset faults-heavy] [--num-envs 64]
+    python -m training.benchmarks.torchrl_compare [--preset faults-heavy] [--num-envs 64]
         [--steps 300] [--repeats 3] [--info-level full] [--pz-steps N] [--no-pz]
 
 Every route takes uniform random actions in [-1, 1] (drawn before the clock starts) and
@@ -21,14 +21,11 @@ import argparse
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source tree
-
-import formation_env  # noqa: E402
+import formation_env
 
 
 def _clock(run: Callable[[], None]) -> tuple[float, float]:
@@ -41,11 +38,9 @@ def _clock(run: Callable[[], None]) -> tuple[float, float]:
 def vector_route(preset: str, b: int, steps: int, level: str, seed: int) -> Callable[[], Any]:
     env = formation_env.make(preset, api="vector", num_envs=b, info_level=level)
     env.reset(seed=seed)
-    acts = (
-        np.random.default_rng(seed)
-        .uniform(-1, 1, (steps,) + env.action_space.shape)
-        .astype(np.float32)
-    )
+    shape = env.action_space.shape
+    assert shape is not None  # a Box
+    acts = np.random.default_rng(seed).uniform(-1, 1, (steps, *shape)).astype(np.float32)
 
     def run() -> None:
         for a in acts:

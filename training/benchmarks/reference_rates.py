@@ -1,6 +1,6 @@
 """How fast may a reference-shaping policy move the PPC's reference? (docs/paper_mapping.md)
 
-    python benchmarks/reference_rates.py [--rates 0.05,0.1 0.1,0.1 ...] [--quick]
+    python -m training.benchmarks.reference_rates [--rates 0.05,0.1 0.1,0.1 ...] [--quick]
 
 For each pair of rate limits (distance m/s, bearing rad/s) it runs the PPC in reference
 mode (termination on collision off) under two kinds of actions and counts the episodes in
@@ -12,25 +12,34 @@ which any funnel was left (|z| >= 1):
   step, on ``default``, ``faults-heavy`` and ``obstacle-behind``, seeds 2000.. (16 each).
 
 Prints one line per (rates, case) with the violations and the largest |z| per channel.
+Not part of the test run.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source tree
-
-from formation_env import get_preset  # noqa: E402
-from formation_env.core import FormationSim  # noqa: E402
+from formation_env import get_preset
+from formation_env.core import FormationSim
 
 PATTERNS = ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0))
 
 
-def run(preset: str, rates: tuple[float, float], episodes: int, seed: int, actions) -> tuple:
+Actions = Callable[[int, tuple[int, ...]], np.ndarray]
+"""An action rule: (policy step, action shape) -> the actions of that step."""
+
+
+def run(
+    preset: str, rates: tuple[float, ...], episodes: int, seed: int, actions: Actions
+) -> tuple[int, Any]:
+    """(episodes in which a funnel was left, the largest |z| per channel) of ``episodes``
+    PPC episodes of ``preset`` (seeds ``seed``..) under the reference rate limits ``rates``
+    (distance m/s, bearing rad/s) and the action rule ``actions``."""
     cfg = get_preset(
         preset,
         **{
@@ -45,8 +54,9 @@ def run(preset: str, rates: tuple[float, float], episodes: int, seed: int, actio
     f = cfg.num_followers
     for t in range(cfg.sim.max_steps):
         sim.step(actions(t, (episodes, f, 2)))
-    violated = int(sim.controller.funnel_violation.any(axis=1).sum())
-    return violated, sim.controller.max_abs_z.max(axis=(0, 1))
+    ppc: Any = sim.controller  # baselines.ppc's PPC: max_abs_z is its own, not the protocol's
+    violated = int(ppc.funnel_violation.any(axis=1).sum())
+    return violated, ppc.max_abs_z.max(axis=(0, 1))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     n_step, n_rand = (2, 4) if args.quick else (8, 16)
     for text in args.rates:
         rates = tuple(float(x) for x in text.split(","))
-        assert len(rates) == 2, text
+        if len(rates) != 2:
+            p.error(f"--rates: expected DISTANCE,BEARING; got {text!r}")
         for preset in ("default", "faults-heavy"):
             worst, total = np.zeros(5), 0
             for pattern in PATTERNS:

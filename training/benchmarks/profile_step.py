@@ -1,12 +1,13 @@
 """cProfile of FormationSim.step (top functions by own time), then the per-piece timing
 that ``formation bench --only profile`` reports (compiled path, PPC).
 
-    python benchmarks/profile_step.py [--preset default] [--batch 1] [--steps 300]
+    python -m training.benchmarks.profile_step [--preset default] [--batch 1] [--steps 300]
         [--controller ppc|none] [--path auto|fast|numpy] [--top 25]
 
 cProfile sees each compiled call (and the fused env step) as one function and slows
 Python-heavy code more than compiled code: use it for the Python around the kernels, the
-per-piece table for the kernels, and the benchmarks for rates.
+per-piece table (:func:`training.benchmarks.profile_bench.component_times`) for the
+kernels, and the benchmarks for rates. Not part of the test run.
 """
 
 from __future__ import annotations
@@ -15,17 +16,14 @@ import argparse
 import cProfile
 import pstats
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from training.benchmarks.common import make_sim, run_steps  # noqa: E402
-from training.benchmarks.profile_bench import component_times  # noqa: E402
+from training.benchmarks.common import make_sim, run_steps
+from training.benchmarks.profile_bench import component_times
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -35,7 +33,8 @@ def main() -> int:
     p.add_argument("--controller", default="ppc")
     p.add_argument("--path", choices=("auto", "fast", "numpy"), default="auto")
     p.add_argument("--top", type=int, default=25)
-    args = p.parse_args()
+    args = p.parse_args(argv)
+
     from formation_env.compiled import jit
     from formation_env.presets import get_preset
     from formation_env.warmup import warm_up

@@ -1,27 +1,28 @@
 """The physics block alone: compiled kernel vs the numpy sub-step loop, same state.
 
-    python benchmarks/kernel_vs_numpy.py [--preset large] [--batch 256] [--substeps 2]
+    python -m training.benchmarks.kernel_vs_numpy [--preset large] [--batch 256]
+        [--substeps 2] [--calls 50]
 
 Times the compiled physics (``formation_env.compiled.physics``; one call = one controller
 tick of physics) against the numpy sub-steps (``formation_env.substeps``) on identical
-copies, through the helpers of tests/test_kernels.py, and reports the largest
-difference of the follower states after the run (the fast path's accuracy).
+copies, through :mod:`training.benchmarks.physics_blocks` (the blocks
+``tests/test_kernels.py`` checks against each other), and reports the largest difference
+of the follower states after the run (the fast path's accuracy). Not part of the test run.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
-from pathlib import Path
+from collections.abc import Callable
+from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -29,12 +30,12 @@ def main() -> int:
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--substeps", type=int, default=2)
     p.add_argument("--calls", type=int, default=50)
-    args = p.parse_args()
-    from test_kernels import _accumulators, kernel_block, reference_block
+    args = p.parse_args(argv)
 
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset
     from formation_env.warmup import warm_up
+    from training.benchmarks.physics_blocks import accumulators, kernel_block, reference_block
 
     print(f"compile/load: {warm_up(None):.2f} s")
     cfg = get_preset(args.preset)
@@ -42,18 +43,20 @@ def main() -> int:
     rng = np.random.default_rng(0)
     commands = rng.uniform(-10, 10, (args.calls, b, f, 2))
     results = {}
-    for label, block in (
+    blocks: tuple[tuple[str, Callable[..., Any]], ...] = (
         ("numpy", reference_block),
         ("kernel", kernel_block),
-        ("kernel, threads", lambda *a: kernel_block(*a, parallel=True)),
-    ):
+        ("kernel, threads", functools.partial(kernel_block, parallel=True)),
+    )
+    for label, block in blocks:
         sim = FormationSim(cfg, batch_size=b)
         sim.reset(np.arange(b))
-        acc = _accumulators(b, f)
+        acc = accumulators(b, f)
         t0 = time.perf_counter()
         for command in commands:
             block(sim, command, args.substeps, acc)
         wall = time.perf_counter() - t0
+        assert sim.state is not None
         results[label] = sim.state.followers.copy()
         rate = b * f * args.substeps * args.calls / wall
         print(f"{label:16s} {rate:10.3g} robot-sub-steps/s")

@@ -1,6 +1,6 @@
 """Sensing alone: the compiled perception.sense (``fast=True``) vs the numpy path.
 
-    python benchmarks/sense_kernel.py [--min-time 0.5]
+    python -m training.benchmarks.sense_kernel [--min-time 0.5] [--steps 3]
 
 Per-call wall time of ``perception.sense`` on both paths at (B, F) = (1, 3), (64, 3),
 (1024, 16), (64, 64), on a state reached by a few env steps of the PPC (calls
@@ -22,14 +22,11 @@ import platform
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source tree
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from training.benchmarks.common import version  # noqa: E402
+from training.benchmarks.common import version
 
 
 def _version(module: str) -> str:
@@ -68,13 +65,13 @@ def _case(name: str, batch: int) -> tuple[str, Any]:
     return name, get_preset(name)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--min-time", type=float, default=0.5, help="seconds per path and size")
     p.add_argument("--steps", type=int, default=3, help="env steps before measuring")
-    args = p.parse_args()
+    args = p.parse_args(argv)
 
     from formation_env import perception
     from formation_env.compiled import jit
