@@ -413,3 +413,14 @@ def test_fused_env_step_compiles_each_shared_piece_once(tmp_path) -> None:
         for name, n, lit in (line.split() for line in res.stdout.strip().splitlines())
     }
     assert counts == {"sense_block": (1, 0), "reference_into": (1, 0)}, counts
+
+
+def test_compiled_plant_fields_are_the_coefficient_names() -> None:
+    """The compiled plant vector's order (``PLANT_FIELDS``, spelled out because the compiled
+    layer may not import the core) is the core's ``COEFFICIENT_NAMES`` and the fields of
+    ``PlantCoefficients``: a coefficient renamed or added on one side fails here."""
+    from formation_env import dynamics
+    from formation_env.compiled.dynamics import PLANT_FIELDS
+
+    names = tuple(f.name for f in dataclasses.fields(dynamics.PlantCoefficients))
+    assert PLANT_FIELDS == dynamics.COEFFICIENT_NAMES == names
