@@ -56,3 +56,17 @@ def test_bad_arguments_are_refused_naming_them(argv, word, capsys) -> None:
     with pytest.raises(SystemExit) as e:
         reproduce.main(argv)
     assert e.value.code == 2 and word in capsys.readouterr().err
+
+
+def test_ship_never_takes_an_ablation(monkeypatch, tmp_path: Path) -> None:
+    from training import suite_report
+
+    seen = {}
+    monkeypatch.setattr(
+        suite_report, "select_and_ship", lambda out, models, plan, seeds: seen.update(plan=plan)
+    )
+    monkeypatch.setattr(suite_report, "record_shipped", lambda models: None)
+    assert suite.main(["ship", "--out", str(tmp_path), "--models", str(tmp_path)]) == 0
+    names = [name for name, _ in seen["plan"]]
+    assert names and not any(n.startswith(suite.ABLATION) for n in names)
+    assert any(n.startswith(suite.ABLATION) for n, _ in suite.PLAN)  # there are some to skip

@@ -77,6 +77,8 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("abl_fh_half_budget", "faults-heavy"),
 )
 """(config name under training/configs/suite, the task it is judged on)."""
+ABLATION = "abl_"
+"""Configurations named so are ablations of another: evaluated and tabled, never shipped."""
 
 
 def run_dir(out: Path, name: str, seed: int) -> Path:
@@ -465,7 +467,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error("--jobs must be >= 1")
         return run(Path(args.out), args.jobs, args.only, args.timesteps)
     if args.command == "ship":
-        suite_report.select_and_ship(Path(args.out), Path(args.models), PLAN, SEEDS)
+        candidates = [p for p in PLAN if not p[0].startswith(ABLATION)]
+        suite_report.select_and_ship(Path(args.out), Path(args.models), candidates, SEEDS)
         suite_report.record_shipped(Path(args.models))  # what the test suite replays
         return 0
     if args.command == "record-shipped":
