@@ -122,10 +122,9 @@ class MultiplierUpdate(BaseCallback):
     price: CostPrice
 
     def _init_callback(self) -> None:
-        env: Any = self.model.get_env()
-        while hasattr(env, "venv"):
-            env = env.venv
-        price = getattr(env, "price", None)
+        from training.ppo import base_env  # here: training.ppo imports this module
+
+        price = getattr(base_env(self.model.get_env()), "price", None)
         if not isinstance(price, CostPrice):
             raise ValueError("constraint.lagrangian: the training env has no cost price")
         self.price = price

@@ -24,6 +24,7 @@ Wall time on a 2-core machine, roughly: study 10-30 min, sensitivity 25 min, tra
 from __future__ import annotations
 
 import argparse
+import shlex
 import shutil
 import subprocess
 import sys
@@ -165,9 +166,7 @@ def command(step: Step, dest: Path, runs: Path, jobs: int) -> list[str]:
 
 
 def _shell(argv: Sequence[str]) -> str:
-    import shlex
-
-    return " ".join(shlex.quote(a) for a in ["python", *argv[1:]])
+    return shlex.join(["python", *argv[1:]])
 
 
 def build_parser() -> argparse.ArgumentParser:
