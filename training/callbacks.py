@@ -161,9 +161,10 @@ def make_callbacks(
         RolloutMetrics(int(cfg["env"]["num_envs"]), wall_clock_before, segment_start),
     ]
     if cfg["constraint"]["lagrangian"]:
+        from training.cost_critic import CostCriticUpdate
         from training.lagrangian import MultiplierUpdate
 
-        cbs.append(MultiplierUpdate())
+        cbs.append(CostCriticUpdate() if cfg["constraint"]["cost_critic"] else MultiplierUpdate())
     if cfg["train"]["progress_bar"]:
         cbs.append(TqdmProgress(cfg["name"]))
     return cbs

@@ -43,6 +43,9 @@ DEFAULTS: dict[str, Any] = {
     "multiplier_init": 10.0,
     "multiplier_lr": 2.0,
     "multiplier_max": 500.0,
+    "cost_critic": False,  # True: a separate cost critic (training.cost_critic)
+    "cost_critic_lr": 1.0e-3,
+    "cost_critic_epochs": 5,
 }
 
 
@@ -53,7 +56,13 @@ class CostPrice:
     Args:
         num_envs: number of SB3 sub-environments (B * F).
         settings: the run config's ``constraint`` section (keys of :data:`DEFAULTS`).
+
+    With ``cost_critic`` on, :meth:`penalise` leaves the rewards alone (the cost enters
+    through the advantages, :mod:`training.cost_critic`) and ``critic`` holds the
+    :class:`training.cost_critic.CostCritic`, saved and restored with the price.
     """
+
+    critic: Any = None
 
     def __init__(self, num_envs: int, settings: Mapping[str, Any]) -> None:
         self.limit = float(settings["cost_limit"])
@@ -62,14 +71,18 @@ class CostPrice:
         self.multiplier = float(settings["multiplier_init"])
         self.episode_cost = np.zeros(num_envs)
         self.finished: list[float] = []
+        self.in_reward = not bool(settings.get("cost_critic", False))
 
     def penalise(self, rewards: np.ndarray, cost: np.ndarray, dones: np.ndarray) -> np.ndarray:
-        """``rewards - multiplier * cost`` (float32, shape (B * F,)); accumulates ``cost``
-        and files the cost of every follower-episode that ends (``dones``)."""
+        """``rewards - multiplier * cost`` (float32, shape (B * F,); ``rewards`` as they are
+        with a cost critic); accumulates ``cost`` and files the cost of every
+        follower-episode that ends (``dones``)."""
         self.episode_cost += cost
         if dones.any():
             self.finished.extend(self.episode_cost[dones].tolist())
             self.episode_cost[dones] = 0.0
+        if not self.in_reward:
+            return np.asarray(rewards, dtype=np.float32)
         return (rewards - self.multiplier * cost).astype(np.float32)
 
     def update(self) -> float | None:
@@ -85,15 +98,21 @@ class CostPrice:
         return mean_cost
 
     def get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        return {"multiplier": self.multiplier}, {
+        meta: dict[str, Any] = {"multiplier": self.multiplier}
+        arrays = {
             "lagrangian_episode_cost": self.episode_cost.copy(),
             "lagrangian_finished": np.asarray(self.finished, dtype=float),
         }
+        if self.critic is not None:
+            meta["critic"], critic_arrays = self.critic.get_state()
+            arrays.update(critic_arrays)
+        return meta, arrays
 
     def set_state(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         """Restore :meth:`get_state`'s output; ValueError naming the value when it does not
         fit this run (a multiplier outside [0, multiplier_max], another number of
-        sub-environments, negative or non-finite costs), with the state unchanged."""
+        sub-environments, negative or non-finite costs, a missing or misshapen critic
+        array), with the state unchanged."""
         multiplier = meta.get("multiplier") if isinstance(meta, Mapping) else None
         if not isinstance(multiplier, (int, float)) or not 0.0 <= multiplier <= self.max:
             raise ValueError(
@@ -109,6 +128,11 @@ class CostPrice:
         for name, value in (("episode_cost", episode_cost), ("finished", finished)):
             if not (np.isfinite(value).all() and (value >= 0).all()):
                 raise ValueError(f"cost price: lagrangian_{name} must be finite and >= 0")
+        if self.critic is not None:
+            critic_meta = meta.get("critic")
+            if not isinstance(critic_meta, Mapping):
+                raise ValueError("cost price: the checkpoint has no cost critic")
+            self.critic.set_state(critic_meta, arrays)  # checks everything before it writes
         self.multiplier = float(multiplier)
         self.episode_cost = episode_cost
         self.finished = finished.tolist()

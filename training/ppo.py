@@ -26,7 +26,9 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
     ``lagrangian`` (false: costs only through the scenario's ``reward.w_cost``; true:
     PPO-Lagrangian, a price per violation-step learned by dual ascent on the episode cost,
     :mod:`training.lagrangian`), ``cost_limit``, ``multiplier_init``, ``multiplier_lr``,
-    ``multiplier_max``.
+    ``multiplier_max``, and ``cost_critic`` (true: the price enters through a separate
+    cost critic's advantages instead of the reward, :mod:`training.cost_critic`),
+    ``cost_critic_lr``, ``cost_critic_epochs``.
 ``ppo``
     Keyword arguments of :class:`stable_baselines3.PPO` (``n_steps`` is per sub-env).
 ``policy``
@@ -139,6 +141,8 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
             f"constraint.multiplier_init must be <= constraint.multiplier_max "
             f"({con['multiplier_max']:g}); got {con['multiplier_init']:g}"
         )
+    if con["cost_critic"] and not con["lagrangian"]:
+        raise ValueError("constraint.cost_critic needs constraint.lagrangian: true")
     mode = cfg["env"]["action_mode"]
     env = cfg["env"]
     env["base_policy"] = base_policy.resolve(env["base_policy"])
@@ -213,6 +217,10 @@ def make_vec_env(cfg: Mapping[str, Any]):
             )
         venv.price = lagrangian.CostPrice(venv.num_envs, cfg["constraint"])
     venv = base_policy.wrap(venv, env_cfg.get("base_policy"))
+    if cfg["constraint"]["lagrangian"] and cfg["constraint"]["cost_critic"]:
+        from training import cost_critic
+
+        cost_critic.attach(base_env(venv).price, int(venv.observation_space.shape[0]), cfg)
     if cfg["normalize"]["reward"]:
         from stable_baselines3.common.vec_env import VecNormalize
 

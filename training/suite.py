@@ -71,6 +71,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("warm_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lag_obstacle_behind", "obstacle-behind"),
     ("lag_hi_obstacle_behind", "obstacle-behind"),
+    ("lagc_obstacle_behind", "obstacle-behind"),
     ("abl_fh_no_controller_state", "faults-heavy"),
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),
