@@ -218,3 +218,8 @@ def test_table_prints_every_document_of_tasks_evaluated_apart(tmp_path: Path, ca
     out = capsys.readouterr().out
     assert out.index("**`faults-heavy`**") < out.index("**`obstacle-behind`**")
     assert out.count("| PPC | 1/2 |") == 2
+    assert not out.startswith("#")  # no heading unless asked
+    args = ["table", "--json", str(tmp_path / "faults-heavy.json")]
+    assert main([*args, "--title", "Every table", "--note", "From the JSON."]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# Every table\n\nFrom the JSON.\n\n**`faults-heavy`**")

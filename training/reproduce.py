@@ -147,6 +147,11 @@ STEPS: tuple[Step, ...] = (
             f"{{dest}}/{LADDER}/test_other.json",
             "--generalisation",
             f"{{dest}}/{LADDER}/generalisation_test.json",
+            "--title",
+            "The learning study on the test split: every table",
+            "--note",
+            "Output of `python -m training.suite table` over the documents of this folder "
+            '(docs/results.md, "The learning study on the test split", has the commands).',
         ),
         stdout=f"{LADDER}/tables_test.md",
     ),

@@ -454,6 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--depth", default=None, help="the document of `depth`")
     t.add_argument("--generalisation", default=None, help="the document of `generalise`")
+    t.add_argument("--title", default=None, help="a '# TITLE' heading above the tables")
+    t.add_argument("--note", default=None, help="a paragraph below the title")
     return p
 
 
@@ -491,6 +493,9 @@ def main(argv: list[str] | None = None) -> int:
                 suites.append(docs.pop(flag))
         if not suites and all(d is None for d in docs.values()):
             p.error("table needs --json, --depth or --generalisation")
+        for heading in (f"# {args.title}" if args.title else None, args.note):
+            if heading:
+                print(heading + "\n")
         for doc in suites:
             print(suite_report.suite_markdown(doc))
         if docs["--depth"] is not None:
