@@ -63,7 +63,9 @@ def test_ship_never_takes_an_ablation(monkeypatch, tmp_path: Path) -> None:
 
     seen = {}
     monkeypatch.setattr(
-        suite_report, "select_and_ship", lambda out, models, plan, seeds: seen.update(plan=plan)
+        suite_report,
+        "select_and_ship",
+        lambda out, models, plan, seeds, tasks=None: seen.update(plan=plan),
     )
     monkeypatch.setattr(suite_report, "record_shipped", lambda models: None)
     assert suite.main(["ship", "--out", str(tmp_path), "--models", str(tmp_path)]) == 0

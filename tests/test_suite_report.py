@@ -73,6 +73,46 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
     assert len(on_disk["tasks"]["faults-heavy"]["candidates"]) == 3
 
 
+def test_ship_one_task_keeps_the_others_and_one_model_per_task(tmp_path: Path, monkeypatch) -> None:
+    """``tasks=``: only that task is selected again; the other task's entry and model stay;
+    the task's previous model (another configuration) is removed with its sidecar."""
+    canned = {"a-s0": _result(0, 1.0, 0.010), "b-s0": _result(0, 1.0, 0.005)}
+    monkeypatch.setattr(
+        "training.evaluate.evaluate",
+        lambda policy, cfg, episodes, seed: (
+            _result(0, 1.0, 0.02) if policy == "ppc" else canned[Path(policy).parent.name]
+        ),
+    )
+
+    def fake_export(src, dst):
+        Path(dst).write_bytes(Path(src).read_bytes())
+        return Path(dst)
+
+    monkeypatch.setattr("training.train.export_model", fake_export)
+    for run in canned:
+        (tmp_path / "runs" / run).mkdir(parents=True)
+        (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
+    models = tmp_path / "models"
+    models.mkdir()
+    for name in ("ppo_a.zip", "ppo_a.json", "ppo_other.zip"):
+        (models / name).write_text("old")
+    other = {"shipped": "ppo_other.zip", "run": "other-s0", "candidates": []}
+    before = {"tasks": {"faults-heavy": {"shipped": "ppo_a.zip"}, "default": other}}
+    (models / "selection.json").write_text(json.dumps(before))
+    plan = [("a", "faults-heavy"), ("b", "faults-heavy"), ("other", "default")]
+    rec = suite_report.select_and_ship(
+        tmp_path / "runs", models, plan, seeds=(0,), episodes=2, tasks=["faults-heavy"]
+    )
+    assert rec["tasks"]["default"] == other and rec["tasks"]["faults-heavy"]["run"] == "b-s0"
+    assert sorted(p.name for p in models.iterdir()) == [
+        "ppo_b.zip",
+        "ppo_other.zip",
+        "selection.json",
+    ]
+    with pytest.raises(ValueError, match=r"\['large'\] have no configuration"):
+        suite_report.select_and_ship(tmp_path / "runs", models, plan, (0,), tasks=["large"])
+
+
 def test_depth_report_runs_chains_and_large_with_their_depths() -> None:
     doc = depth_report(["ppc"], depths=[2, 3], episodes=1, overrides={"sim.duration": 0.5})
     assert {k: (c["followers"], c["depth"]) for k, c in doc["cases"].items()} == {

@@ -408,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh = sub.add_parser("ship", help="export the best run per task (validation seeds)")
     sh.add_argument("--out", default="runs/suite")
     sh.add_argument("--models", default=str(MODELS))
+    sh.add_argument("--tasks", nargs="+", default=None, help="only these tasks (the others stay)")
     rs = sub.add_parser(
         "record-shipped",
         help="re-record what the shipped models give on "
@@ -471,7 +472,12 @@ def main(argv: list[str] | None = None) -> int:
         return run(Path(args.out), args.jobs, args.only, args.timesteps)
     if args.command == "ship":
         candidates = [p for p in PLAN if not p[0].startswith(ABLATION)]
-        suite_report.select_and_ship(Path(args.out), Path(args.models), candidates, SEEDS)
+        try:
+            suite_report.select_and_ship(
+                Path(args.out), Path(args.models), candidates, SEEDS, tasks=args.tasks
+            )
+        except ValueError as e:
+            p.error(str(e))
         suite_report.record_shipped(Path(args.models))  # what the test suite replays
         return 0
     if args.command == "record-shipped":

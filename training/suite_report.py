@@ -37,10 +37,16 @@ def select_and_ship(
     plan: Sequence[tuple[str, str]],
     seeds: Sequence[int],
     episodes: int = VALIDATION_EPISODES,
+    tasks: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Select the best finished run per task of ``plan`` ((config, task) pairs) on
     validation seeds and export it into ``models``; returns the selection record (also
-    written to ``models/selection.json``)."""
+    written to ``models/selection.json``).
+
+    ``tasks``: select only these (the other tasks' entries of an existing
+    ``selection.json`` and their models stay). A task keeps one shipped model: when its new
+    winner comes from another configuration, the previous model file and its sidecar are
+    removed."""
     from formation_env.tasks import get_task
     from training.calibration import objective
     from training.evaluate import evaluate
@@ -54,7 +60,17 @@ def select_and_ship(
         "the PPC's, slot error, distance error), the ladder's",
         "tasks": {},
     }
+    previous: dict[str, Any] = {}
+    if (models / "selection.json").is_file():
+        previous = json.loads((models / "selection.json").read_text()).get("tasks", {})
+    if tasks is not None:
+        unknown = sorted(set(tasks) - {t for _, t in plan})
+        if unknown:
+            raise ValueError(f"ship --tasks: {unknown} have no configuration in the plan")
+        record["tasks"] = {t: e for t, e in previous.items() if t not in tasks}
     for task_name in dict.fromkeys(t for _, t in plan):
+        if tasks is not None and task_name not in tasks:
+            continue
         cfg = get_task(task_name).config()
         ppc = evaluate("ppc", cfg, episodes, VALIDATION_SEED)
         limit = TORQUE_BUDGET * float(ppc["torque_variation"])
@@ -75,6 +91,10 @@ def select_and_ship(
         if not candidates:
             continue
         best = min(candidates, key=lambda c: tuple(c["score"]))
+        old = previous.get(task_name, {}).get("shipped")
+        if old and old != f"ppo_{best['config']}.zip":  # one shipped model per task
+            for stale in (models / old, (models / old).with_suffix(".json")):
+                stale.unlink(missing_ok=True)
         dst = export_model(
             out / best["run"] / "final_model.zip", models / f"ppo_{best['config']}.zip"
         )
