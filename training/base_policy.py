@@ -49,7 +49,7 @@ def resolve(value: Any, where: str = "env.base_policy") -> dict[str, Any] | None
         from training.policies import read_policy_file
 
         data, _ = read_policy_file(path)
-        return {k: v for k, v in data.items() if k != "calibration"}
+        return check({k: v for k, v in data.items() if k != "calibration"}, where)
     if isinstance(value, Mapping):
         return check(value, where)
     raise ValueError(

@@ -92,6 +92,7 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
     """Every policy is a known name or an existing model, before any runs; a warning line
     for each saved model whose sidecar names another training scenario."""
     from training.policies import (
+        LEARNED_POLICY_FILE_KINDS,
         POLICY_FILE_KINDS,
         policy_file_kind,
         policy_names,
@@ -108,8 +109,9 @@ def check_policies(policies: Sequence[str], scenario: str, prog: str) -> None:
             if policy_file_kind(p) is None:
                 raise UserError(
                     f"--policy: {policy!r} is not a "
-                    f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation "
-                    "calibrate writes them)" + ("" if p.is_file() else " (file not found)")
+                    f"{' or '.join([*POLICY_FILE_KINDS, *LEARNED_POLICY_FILE_KINDS])} policy "
+                    "file (formation calibrate and python -m training.marl write them)"
+                    + ("" if p.is_file() else " (file not found)")
                 )
             try:
                 read_policy_file(p)

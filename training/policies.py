@@ -18,7 +18,9 @@ A policy is one of
   sharing: observations (B * F, obs) -> actions (B * F, 2), deterministic;
 - a policy file (``.json``, written by ``formation calibrate``): a constant reference
   offset (:mod:`training.offset_policy`) or the integral outer loop on the reference
-  (:mod:`training.pi_policy`), both in reference mode (:func:`read_policy_file`);
+  (:mod:`training.pi_policy`), both in reference mode (:func:`read_policy_file`); or a
+  MAPPO / IPPO actor trained with BenchMARL (``python -m training.marl``), residual mode,
+  read with torch only (:mod:`training.marl_policy`);
 - an :class:`~formation_env.controller.InnerController` instance (residual mode, zero
   action): for tests and user extensions.
 
@@ -42,7 +44,11 @@ from formation_env.config import ACTION_MODES, EnvConfig
 from formation_env.core import FormationSim
 
 POLICY_FILE_KINDS = {"constant-offset": "training.offset_policy", "pi-loop": "training.pi_policy"}
-"""Kinds of JSON policy file -> the module that reads and runs them."""
+"""Kinds of JSON policy file of ``formation calibrate`` -> the module that reads and runs
+them (also the kinds a model's ``base_policy`` may be)."""
+LEARNED_POLICY_FILE_KINDS = {"marl-mlp": "training.marl_policy"}
+"""Kinds of JSON policy file of a learned policy (never a ``base_policy``) -> its module;
+its file names its ``action_mode``."""
 ZERO_POLICY = "zero"
 """The policy name of torque mode with a zero action (not a controller name)."""
 
@@ -340,7 +346,7 @@ def make_policy(policy: Any, controller_overrides: Mapping[str, Any] | None = No
         data, act = read_policy_file(policy)
         return PolicySpec(
             label=str(policy),
-            action_mode="reference",
+            action_mode=data.get("action_mode", "reference"),
             controller=data["controller"],
             controller_overrides=ov,
             scenario_overrides=dict(data["scenario_overrides"]),
@@ -402,7 +408,10 @@ def _task_config(data: Mapping[str, Any]) -> EnvConfig | None:
         return None
     try:
         return task.config(
-            **{**dict(data.get("scenario_overrides") or {}), "action.mode": "reference"}
+            **{
+                **dict(data.get("scenario_overrides") or {}),
+                "action.mode": data.get("action_mode", "reference"),
+            }
         )
     except (ValueError, TypeError):
         return None
@@ -419,7 +428,7 @@ def policy_file_kind(path: str | Path) -> str | None:
     except (OSError, ValueError):
         return None
     kind = data.get("kind") if isinstance(data, dict) else None
-    return kind if kind in POLICY_FILE_KINDS else None
+    return kind if kind in POLICY_FILE_KINDS or kind in LEARNED_POLICY_FILE_KINDS else None
 
 
 def read_policy_file(path: str | Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
@@ -431,10 +440,10 @@ def read_policy_file(path: str | Path) -> tuple[dict[str, Any], Callable[[np.nda
     if kind is None:
         raise ValueError(
             f"policy file {str(path)!r} not found or not a "
-            f"{' or '.join(POLICY_FILE_KINDS)} policy file (formation calibrate "
-            "writes them)"
+            f"{' or '.join([*POLICY_FILE_KINDS, *LEARNED_POLICY_FILE_KINDS])} policy file "
+            "(formation calibrate and python -m training.marl write them)"
         )
-    module = importlib.import_module(POLICY_FILE_KINDS[kind])
+    module = importlib.import_module({**POLICY_FILE_KINDS, **LEARNED_POLICY_FILE_KINDS}[kind])
     data = module.read_policy_file(path)
     return data, module.policy_actions(data)
 
@@ -474,6 +483,7 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
 
 __all__ = [
     "INTERFACE_PREFIXES",
+    "LEARNED_POLICY_FILE_KINDS",
     "POLICY_FILE_KINDS",
     "SIDECAR_KEYS",
     "ZERO_POLICY",
