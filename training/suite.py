@@ -12,9 +12,10 @@
 
 ``run`` trains each (config, training seed) of :data:`PLAN` with ``formation train
 --config C --seed S --out OUT/<name>-s<S>``, at most ``--jobs`` at a time, each in its own
-process (its log in ``train.log`` beside the run). A run whose ``summary.json`` exists is
-skipped, so an interrupted suite resumes where it stopped (an interrupted run restarts
-from its newest checkpoint).
+process (its log in ``train.log`` beside the run; the BenchMARL configurations of
+:data:`training.suite_marl.MARL` with ``python -m training.marl train``). A finished run
+(``summary.json``, or a MARL run's ``policy.json``) is skipped, so an interrupted suite
+resumes where it stopped (an interrupted SB3 run restarts from its newest checkpoint).
 
 ``evaluate`` evaluates, on each task's held-out seeds, the baseline ladder
 (:mod:`training.ladder`, configured in ``training/configs/suite/ladder.yaml``: the PPC and
@@ -52,6 +53,8 @@ from typing import Any
 
 import numpy as np
 
+from training.suite_marl import finished, is_marl, policy_of, train_command, train_info
+
 CONFIGS = Path(__file__).resolve().parent / "configs" / "suite"
 MODELS = Path(__file__).resolve().parent / "models"
 SEEDS = (0, 1, 2, 3, 4)
@@ -76,6 +79,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),
     ("abl_fh_half_budget", "faults-heavy"),
+    ("mappo_faults_heavy", "faults-heavy"),  # BenchMARL (training.suite_marl)
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 ABLATION = "abl_"
@@ -92,7 +96,7 @@ def _jobs(out: Path, only: Sequence[str] | None) -> list[tuple[str, int]]:
         for s in SEEDS
         for name, _ in PLAN  # every config's first seed first
         if (only is None or any(o in f"{name}-s{s}" for o in only))
-        and not (run_dir(out, name, s) / "summary.json").exists()
+        and not finished(run_dir(out, name, s))
     ]
 
 
@@ -107,21 +111,10 @@ def run(out: Path, jobs: int, only: Sequence[str] | None, timesteps: int | None)
             name, seed = todo.pop(0)
             d = run_dir(out, name, seed)
             d.mkdir(parents=True, exist_ok=True)
-            cmd = [
-                sys.executable,
-                "-m",
-                "training.train",
-                "--config",
-                str(CONFIGS / f"{name}.yaml"),
-                "--seed",
-                str(seed),
-                "--out",
-                str(d),
-                "--no-progress",
-            ]
-            if any(d.glob("checkpoints/*.zip")):
+            cmd = train_command(name, seed, d)
+            if not is_marl(name) and any(d.glob("checkpoints/*.zip")):
                 cmd.append("--resume")
-            if timesteps is not None:
+            if timesteps is not None and not is_marl(name):
                 cmd += ["--timesteps", str(timesteps)]
             log = open(d / "train.log", "a")
             active.append(
@@ -300,16 +293,10 @@ def evaluate_suite(
             runs = {}
             for s in SEEDS:
                 d = run_dir(out, name, s)
-                if not (d / "summary.json").exists():
+                if not finished(d):
                     continue
-                r = evaluate(str(d / "final_model.zip"), cfg, k, first)
-                summary = json.loads((d / "summary.json").read_text())
-                chain = float(summary["wall_clock_chain_s"])  # the model's training time
-                r["train"] = {
-                    "timesteps": summary["timesteps"],
-                    "wall_clock_s": chain,
-                    "follower_steps_per_s": summary["timesteps"] / max(chain, 1e-9),
-                }
+                r = evaluate(str(policy_of(d)), cfg, k, first)
+                r["train"] = train_info(d)  # the model's budget and training time
                 runs[s] = r
                 entry["results"][f"{name}-s{s}"] = r
             if runs:
@@ -471,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error("--jobs must be >= 1")
         return run(Path(args.out), args.jobs, args.only, args.timesteps)
     if args.command == "ship":
-        candidates = [p for p in PLAN if not p[0].startswith(ABLATION)]
+        candidates = [p for p in PLAN if not p[0].startswith(ABLATION) and not is_marl(p[0])]
         try:
             suite_report.select_and_ship(
                 Path(args.out), Path(args.models), candidates, SEEDS, tasks=args.tasks

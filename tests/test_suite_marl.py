@@ -1,0 +1,61 @@
+"""The suite's BenchMARL configurations (training/suite_marl.py): how they are trained,
+when a run counts as finished, which file is evaluated, and the budget that is tabled."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from training import suite, suite_marl
+from training.marl import build_parser
+
+
+def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path: Path) -> None:
+    names = {name for name, _ in suite.PLAN}
+    assert suite_marl.MARL and set(suite_marl.MARL) <= names
+    for name in suite_marl.MARL:
+        cmd = suite_marl.train_command(name, 3, tmp_path / f"{name}-s3")
+        assert cmd[:4] == [sys.executable, "-m", "training.marl", "train"]
+        args = build_parser().parse_args(cmd[3:])  # the MARL CLI takes them
+        assert args.seed == 3 and Path(args.out) == tmp_path / f"{name}-s3"
+        task = dict(suite.PLAN)[name]
+        assert args.task == task
+
+
+def test_sb3_configurations_keep_formation_train(tmp_path: Path) -> None:
+    cmd = suite_marl.train_command("base_faults_heavy", 1, tmp_path)
+    assert cmd[1:3] == ["-m", "training.train"]
+    assert Path(cmd[cmd.index("--config") + 1]).is_file()
+
+
+def test_finished_runs_their_policy_and_budget(tmp_path: Path) -> None:
+    sb3, marl = tmp_path / "sb3", tmp_path / "marl"
+    sb3.mkdir(), marl.mkdir()
+    assert not suite_marl.finished(sb3) and not suite_marl.finished(marl)
+    (sb3 / "summary.json").write_text(json.dumps({"timesteps": 100, "wall_clock_chain_s": 4.0}))
+    doc = {"frames_collected": 60, "num_followers": 4, "wall_time_s": 12.0}
+    (marl / "policy.json").write_text(json.dumps(doc))
+    assert suite_marl.finished(sb3) and suite_marl.finished(marl)
+    assert suite_marl.policy_of(sb3) == sb3 / "final_model.zip"
+    assert suite_marl.policy_of(marl) == marl / "policy.json"
+    assert suite_marl.train_info(sb3) == {
+        "timesteps": 100,
+        "wall_clock_s": 4.0,
+        "follower_steps_per_s": 25.0,
+    }
+    assert suite_marl.train_info(marl)["timesteps"] == 240  # frames x followers
+
+
+def test_ship_never_takes_a_marl_run(monkeypatch, tmp_path: Path) -> None:
+    from training import suite_report
+
+    seen = {}
+    monkeypatch.setattr(
+        suite_report,
+        "select_and_ship",
+        lambda out, models, plan, seeds, tasks=None: seen.update(plan=plan),
+    )
+    monkeypatch.setattr(suite_report, "record_shipped", lambda models: None)
+    assert suite.main(["ship", "--out", str(tmp_path), "--models", str(tmp_path)]) == 0
+    assert not any(suite_marl.is_marl(n) for n, _ in seen["plan"])

@@ -1,0 +1,82 @@
+"""The suite's multi-agent configurations: MAPPO / IPPO trained with BenchMARL
+(:mod:`training.marl`) beside the SB3 runs, evaluated and tabled like them.
+
+A configuration of :data:`MARL` is trained by ``python -m training.suite run`` with
+``python -m training.marl train ARGS --seed S --out OUT/<name>-s<S>`` (that needs the
+``benchmarl`` extra in the interpreter running the suite); a run is finished when its
+``policy.json`` exists, and ``evaluate`` runs that file (torch only) as it runs an SB3
+``final_model.zip``. ``ship`` never takes these runs: the shipped models are SB3 zips.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+MARL: dict[str, tuple[str, ...]] = {
+    # MAPPO (centralised critic on the formation's state), BenchMARL's defaults except the
+    # budget (60 iterations of 6000 frames) and 10 instead of 45 minibatch passes per
+    # iteration (45 spend 85 % of the time in the update: 233 against 961 frames/s here)
+    "mappo_faults_heavy": (
+        "--task",
+        "faults-heavy",
+        "--algorithm",
+        "mappo",
+        "--frames",
+        "360000",
+        "--minibatch-iters",
+        "10",
+    ),
+}
+"""Configuration name -> the arguments of ``python -m training.marl train`` (without
+``--seed`` and ``--out``)."""
+
+
+def is_marl(name: str) -> bool:
+    """Whether ``name`` is a configuration of :data:`MARL`."""
+    return name in MARL
+
+
+def finished(run: Path) -> bool:
+    """Whether the run folder holds a finished run (SB3: ``summary.json``; MARL:
+    ``policy.json``)."""
+    return (run / "summary.json").exists() or (run / "policy.json").exists()
+
+
+def policy_of(run: Path) -> Path:
+    """The file ``formation eval`` runs for a finished run folder."""
+    return run / "policy.json" if (run / "policy.json").exists() else run / "final_model.zip"
+
+
+def train_command(name: str, seed: int, run: Path) -> list[str]:
+    """The command that trains seed ``seed`` of the configuration ``name`` into ``run``."""
+    if is_marl(name):
+        args = [*MARL[name], "--seed", str(seed), "--out", str(run)]
+        return [sys.executable, "-m", "training.marl", "train", *args]
+    from training.suite import CONFIGS  # here: the suite imports this module
+
+    cfg = str(CONFIGS / f"{name}.yaml")
+    args = ["--config", cfg, "--seed", str(seed), "--out", str(run), "--no-progress"]
+    return [sys.executable, "-m", "training.train", *args]
+
+
+def train_info(run: Path) -> dict[str, Any]:
+    """The training budget and time of a finished run: ``timesteps`` (follower-steps),
+    ``wall_clock_s`` and ``follower_steps_per_s``."""
+    if (run / "summary.json").exists():
+        summary = json.loads((run / "summary.json").read_text())
+        steps, wall = summary["timesteps"], float(summary["wall_clock_chain_s"])
+    else:
+        doc = json.loads((run / "policy.json").read_text())
+        steps = int(doc["frames_collected"]) * int(doc["num_followers"])
+        wall = float(doc["wall_time_s"])
+    return {
+        "timesteps": steps,
+        "wall_clock_s": wall,
+        "follower_steps_per_s": steps / max(wall, 1e-9),
+    }
+
+
+__all__ = ["MARL", "finished", "is_marl", "policy_of", "train_command", "train_info"]
