@@ -381,9 +381,16 @@ class PPCController:
         """This controller's state as the compiled kernels take it
         (:class:`baselines.ppc_kernel.PPCState`). The arrays a step updates are fresh
         copies: the numpy step rebinds its state arrays, and so do the compiled ones
-        (callers may hold them)."""
+        (callers may hold them). The diagnostics start as the last compiled step's (zeros
+        before one): an environment a step leaves out (``FormationSim.step(...,
+        active=)``) keeps its rows; a stepped one overwrites all of them."""
         f64 = np.float64
         b, f = self.elapsed.shape
+        last = self._diag[0] if self._diag is not None else None
+        if last is not None and last.shape == (b, f, ppc_kernel.N_DIAG):
+            diag = np.array(last, dtype=f64, order="C", copy=True)
+        else:
+            diag = np.zeros((b, f, ppc_kernel.N_DIAG))
         return ppc_kernel.PPCState(
             params=self._params[0],
             flags=self._params[1],
@@ -400,7 +407,7 @@ class PPCController:
             blend_time=np.ascontiguousarray(self.blend_time, dtype=f64),
             max_abs_z=np.array(self.max_abs_z, dtype=f64, order="C"),
             violation=np.array(self.funnel_violation, dtype=bool, order="C"),
-            diag=np.empty((b, f, ppc_kernel.N_DIAG)),
+            diag=diag,
         )
 
     def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:

@@ -28,6 +28,7 @@ from formation_env.compiled.env_step import (
     env_step_record,
     group_size,
     reference_into,
+    register_runs,
     sense_into,
 )
 from formation_env.compiled.jit import JIT_OPTIONS, PARALLEL_MIN_ROBOTS, clip, njit, run_split, wrap
@@ -567,6 +568,20 @@ def ppc_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
         reference_into(
             g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur
         )  # the offsets now
+
+
+@njit(**JIT_OPTIONS)
+def ppc_env_step_runs(
+    r_lo: int, r_hi: int, runs: np.ndarray, args_tuple: Any, state_tuple: Any
+) -> None:
+    """:func:`ppc_env_step` over each run ``(lo, hi)`` of the rows ``r_lo .. r_hi - 1`` of
+    ``runs`` ((K, 2) int64): a step over an active mask in one call
+    (compiled.env_step.register_runs)."""
+    for i in range(r_lo, r_hi):
+        ppc_env_step(runs[i, 0], runs[i, 1], args_tuple, state_tuple)
+
+
+register_runs(ppc_env_step, ppc_env_step_runs)
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

@@ -67,6 +67,13 @@ class InnerController(Protocol):
     Optional, for speed: ``compiled_env_step()`` returning ``(env_step, state)`` (or None)
     and ``compiled_done(state, torque)`` let :class:`~formation_env.core.FormationSim` run a
     whole env step in one compiled call (:mod:`formation_env.compiled.env_step`).
+
+    Stepping over an active mask (``FormationSim.step(..., active=)``,
+    :mod:`formation_env.active`): :meth:`step` still receives every environment, and the
+    simulator afterwards writes back the inactive environments' rows of every array with
+    the batch axis first that the controller's attributes hold (at any depth), so
+    per-environment state belongs in such arrays; a compiled env step is called only for
+    runs of active environments and must leave every other row of its state as it was.
     """
 
     @property

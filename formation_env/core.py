@@ -22,6 +22,9 @@ With numba (``fast``), a controller offering ``compiled_env_step()`` runs the wh
 step in one compiled call (:mod:`formation_env.fast_step`); otherwise the physics between
 controller ticks is one compiled call per tick. Results agree with the numpy path to
 rounding.
+
+``step(action, active=mask)`` advances only the environments where the bool mask (B,) is
+True; the others stay exactly as they are (:mod:`formation_env.active`).
 """
 
 from __future__ import annotations
@@ -31,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from formation_env.active import Frozen, check_active
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
-from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays, run_physics
+from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays
 from formation_env.compiled.sensing import SensingBuffers, record
 from formation_env.config import EnvConfig
 from formation_env.controller import controller_context, resolve_controller, set_fast
@@ -60,29 +64,9 @@ from formation_env.scenario import EpisodeBatch, sample_batch
 from formation_env.sensing import Sensing
 from formation_env.state import SimState, StepOutput, assign
 from formation_env.step_end import step_output
-from formation_env.substeps import substep
+from formation_env.tick_loop import step_ticks, write_offsets
 
 __all__ = ["FormationSim", "SimState", "StepOutput", "controller_context"]
-
-
-def _residual_at(residual: ResidualArgs, fraction: float) -> np.ndarray:
-    """The residual torque (B, F, 2) [N m] of a tick (compiled.env_step.command_into
-    computes the same)."""
-    start, end, linear = residual
-    return start + (end - start) * fraction if linear else end
-
-
-def _write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None, k: int) -> None:
-    """Write tick ``k`` of an offset path (reference.offset_path) into the record's offset
-    fields, in place (compiled.env_step.reference_into on the compiled path); nothing
-    outside reference mode (``path`` None)."""
-    if path is None:
-        return
-    offset, rate = path[0][k], path[1][k]
-    sensing.distance_offset[...] = offset[..., 0]
-    sensing.bearing_offset[...] = offset[..., 1]
-    sensing.distance_offset_rate[...] = rate[..., 0]
-    sensing.bearing_offset_rate[...] = rate[..., 1]
 
 
 class FormationSim:
@@ -361,9 +345,13 @@ class FormationSim:
         self.last_sensing = s
         return s
 
-    def _plan(self, a: np.ndarray) -> tuple[ResidualArgs, ReferenceArgs]:
+    def _plan(
+        self, a: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[ResidualArgs, ReferenceArgs]:
         """What an action (B, F, 2) in [-1, 1] applies during one env step with an inner
-        loop: the residual torque and the reference shaping."""
+        loop: the residual torque and the reference shaping. Where ``mask`` (B,) is False
+        the residual and the commanded offsets stay as they are (offsets held: their
+        target is where they stand)."""
         st = self.require_state()
         act = self.config.action
         if self._idle_args is None:  # the part of each mode that is off: built once, never
@@ -382,26 +370,35 @@ class FormationSim:
                 )
             else:
                 target = target_offsets(a, lower, upper)
+            held = target
+            if mask is not None:
+                keep = mask[:, None, None]
+                target = np.where(keep, target, st.reference_target)
+                held = np.where(keep, target, st.reference_offset)
             st.reference_target = target
             return (
                 idle_residual,
-                reference_args(True, st.reference_offset, target, rates, lag_gain(self.config)),
+                reference_args(True, st.reference_offset, held, rates, lag_gain(self.config)),
             )
         end = act.residual_scale * act.torque_limit * a
+        if mask is not None:
+            end = np.where(mask[:, None, None], end, st.residual)
         residual = residual_args(st.residual, end, act.residual_hold == "linear")
         return residual, idle_reference
 
-    def _twin_step(self) -> np.ndarray:
-        """Step the twin (zero action) and return its reward (B, F); environments whose twin
-        ended early (it can only diverge) are restarted and count a twin reward of 0 until
-        the policy's environment is reset."""
+    def _twin_step(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Step the twin (zero action) where ``mask`` (B,) is True (all when None) and
+        return its reward (B, F); environments whose twin ended early (it can only
+        diverge) are restarted and count a twin reward of 0 until the policy's environment
+        is reset."""
         twin = self.twin
         assert twin is not None and twin.state is not None
-        if twin.state.done.any():
-            ended = twin.state.done.copy()
+        ended = twin.state.done if mask is None else twin.state.done & mask
+        if ended.any():
+            ended = ended.copy()
             twin.reset(twin.state.episode.seeds[ended], mask=ended)
             self._twin_valid &= ~ended
-        out = twin.step(np.zeros((self.batch_size, self.num_followers, 2)))
+        out = twin.step(np.zeros((self.batch_size, self.num_followers, 2)), active=mask)
         return np.where(self._twin_valid[:, None], out.reward, 0.0)
 
     def require_state(self) -> SimState:
@@ -426,12 +423,29 @@ class FormationSim:
         return a if a is not action else a.copy()
 
     # ------------------------------------------------------------------ step
-    def step(self, action: Any, checked: bool = False) -> StepOutput:
-        """Advance every environment one env step. Environments already done must be
-        reset first (raises RuntimeError otherwise); the state is unchanged on error.
-        ``checked``: the caller already applied the action rule of
-        :mod:`formation_env.adapters.actions` (a float64 array (B, F, 2), finite, in
-        [-1, 1]), as the adapters do; only shape and dtype are checked again."""
+    def step(self, action: Any, checked: bool = False, active: Any = None) -> StepOutput:
+        """Advance the environments one env step: every one, or with ``active`` (a bool
+        array (B,)) only those where it is True (:mod:`formation_env.active`).
+
+        ``action`` (B, F, 2) in [-1, 1] is checked as a whole (shape, finite, range),
+        inactive rows included; their values are otherwise ignored. ``checked``: the
+        caller already applied the action rule of :mod:`formation_env.adapters.actions`
+        (a float64 array (B, F, 2), finite, in [-1, 1]), as the adapters do; only shape
+        and dtype are checked again.
+
+        An inactive environment is not advanced: its state (robots, time, counters and
+        noise streams, controller, faults, statistics, done flag) stays exactly as it was,
+        and an active one's results are bit for bit those of a step with every
+        environment active. Its rows of the :class:`StepOutput` are those of a step of no
+        sub-steps: its current observation, distances, bearings and their errors, fault
+        state, funnel flags, poses and velocities; reward 0, cost 0, terminated and
+        truncated False, diverged False, no collision, connected, obstacle clearance
+        +inf (``state.done`` keeps telling whether its episode is over). All False is
+        allowed (nothing moves).
+
+        Raises ValueError for a bad action or ``active`` (not a bool array of shape (B,)),
+        RuntimeError when an active environment is done (reset it first, or leave it
+        inactive); the state is unchanged on error."""
         st = self.require_state()
         if (
             checked
@@ -442,18 +456,25 @@ class FormationSim:
             a = action
         else:
             a = self.validate_action(action)
-        if st.done.any():
+        mask = check_active(active, self.batch_size)  # None: every environment
+        stepped = st.done if mask is None else st.done & mask
+        if stepped.any():
             raise RuntimeError(
-                f"environments {np.flatnonzero(st.done).tolist()} are done; "
-                "reset them before stepping"
+                f"environments {np.flatnonzero(stepped).tolist()} are done; "
+                "reset them before stepping (or leave them out of `active`)"
             )
+        fast = self.fast and jit.AVAILABLE
+        events = StepEvents.zeros(self.batch_size, self.num_followers)
+        if mask is not None and not mask.any():  # nothing moves: the outputs of now
+            poses, vel = self.robot_arrays()
+            assert self.last_sensing is not None
+            faults = self._episode_arrays().faults if fast else None
+            return step_output(self, events, poses, vel, self.last_sensing, None, faults, mask)
         cfg = self.config
-        twin_reward = self._twin_step() if self.twin is not None else None
+        twin_reward = self._twin_step(mask) if self.twin is not None else None
         residual = reference = None
         if self.uses_controller:
-            residual, reference = self._plan(a)
-        events = StepEvents.zeros(self.batch_size, self.num_followers)
-        fast = self.fast and jit.AVAILABLE
+            residual, reference = self._plan(a, mask)
         physics = None
         if fast:
             physics = physics_args(
@@ -479,13 +500,24 @@ class FormationSim:
                 cfg.sim.controller_dt,
                 n_ticks,
             )
+        ranges = None if mask is None else jit.active_ranges(mask)
         if compiled is not None:
             assert physics is not None and residual is not None and reference is not None
-            poses, vel, sensing = self._step_fused(compiled, physics, residual, reference)
+            poses, vel, sensing = self._step_fused(compiled, physics, residual, reference, ranges)
         else:
-            self._step_ticks(a, events, residual, path, physics)
-        st.steps += 1
-        st.stats.fold(events)
+            frozen = None  # rows computed for every environment, written back after
+            if mask is not None and physics is None:  # the numpy sub-steps: all of them
+                frozen = Frozen(self, ~mask)
+            elif mask is not None and self.uses_controller:  # a Python controller's
+                frozen = Frozen(self, ~mask, ("inner_torque", "held"))
+            step_ticks(self, a, events, residual, path, physics, ranges)
+            if frozen is not None:
+                frozen.restore(self, events)
+        if mask is None:
+            st.steps += 1
+        else:
+            st.steps += mask
+        st.stats.fold(events)  # (no-op for an inactive environment: idle events)
         if residual is not None and reference is not None:
             if reference.enabled:  # the offsets reached at the end of the step
                 st.reference_offset = reference.current if path is None else path[0][n_ticks]
@@ -494,62 +526,20 @@ class FormationSim:
         if compiled is None:
             poses, vel = self.robot_arrays()
             sensing = self._sense(poses, vel)
-            _write_offsets(sensing, path, n_ticks)
+            write_offsets(sensing, path, n_ticks)
         faults = self._episode_arrays().faults if fast else None
-        return step_output(self, events, poses, vel, sensing, twin_reward, faults)
-
-    def _step_ticks(
-        self,
-        a: np.ndarray,
-        events: StepEvents,
-        residual: ResidualArgs | None,
-        path: tuple[np.ndarray, np.ndarray] | None,
-        physics: Any,
-    ) -> None:
-        """The env step's controller ticks and physics sub-steps: numpy sub-steps, or one
-        compiled physics call per tick (per env step without an inner loop)."""
-        st = self.require_state()
-        cfg = self.config
-        sim, act = cfg.sim, cfg.action
-        tau_max = act.torque_limit
-        n_ticks = sim.substeps // sim.controller_every
-        if not self.uses_controller:
-            command_fixed = tau_max * a
-            if act.saturate:
-                command_fixed = np.clip(command_fixed, -tau_max, tau_max)
-        block = (
-            (sim.controller_every if self.uses_controller else sim.substeps)
-            if physics is not None
-            else 1
-        )
-        for sub in range(0, sim.substeps, block):
-            if residual is not None and sub % sim.controller_every == 0:
-                # at sub == 0 the record made at the end of the last step (or at reset)
-                # describes exactly this state
-                sensing = (
-                    self.last_sensing
-                    if sub == 0 and self.last_sensing is not None
-                    else self._sense()
-                )
-                k = sub // sim.controller_every
-                _write_offsets(sensing, path, k)
-                st.inner_torque = np.asarray(
-                    self.controller.step(sensing, sim.controller_dt), dtype=np.float64
-                )
-                command = st.inner_torque + _residual_at(residual, (k + 1) / n_ticks)
-                if act.saturate:
-                    command = np.clip(command, -tau_max, tau_max)
-            elif not self.uses_controller:
-                command = command_fixed
-            if physics is not None:
-                run_physics(physics, command, block)
-                continue
-            command = substep(cfg, self.parents, st, command, events)
+        return step_output(self, events, poses, vel, sensing, twin_reward, faults, mask)
 
     def _step_fused(
-        self, compiled: Any, physics: Any, residual: ResidualArgs, reference: ReferenceArgs
+        self,
+        compiled: Any,
+        physics: Any,
+        residual: ResidualArgs,
+        reference: ReferenceArgs,
+        ranges: list[tuple[int, int]] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, Sensing]:
-        """The env step in one compiled call (fast_step.fused_step); returns the end-of-step
+        """The env step in one compiled call (fast_step.fused_step), of only the runs
+        ``(lo, hi)`` of environments in ``ranges`` when given; returns the end-of-step
         robot arrays and record."""
         st = self.require_state()
         cached = self._sense_buffers
@@ -559,7 +549,7 @@ class FormationSim:
             poses, vel = self.robot_arrays()
             prev = sense_buffers(self.config, self.parents, st, poses, vel)
         poses, vel, cur = fused_step(
-            self.config, st, physics, compiled, self.controller, residual, reference, prev
+            self.config, st, physics, compiled, self.controller, residual, reference, prev, ranges
         )
         sensing = record(st.time, cur)
         self.last_sensing = sensing

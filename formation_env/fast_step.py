@@ -22,6 +22,7 @@ from formation_env.compiled.physics import (
     RobotState,
     StatsArrays,
     StepAccumulators,
+    robot_arrays,
 )
 from formation_env.compiled.physics import physics_args as _build_physics_args
 from formation_env.config import EnvConfig
@@ -112,23 +113,44 @@ def fused_step(
     residual: es.ResidualArgs,
     reference: es.ReferenceArgs,
     prev: cs.SensingBuffers,
+    ranges: list[tuple[int, int]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, cs.SensingBuffers]:
     """One env step in one compiled call: ``compiled`` = ``(env_step, state)`` from the
     controller's ``compiled_env_step()``, ``prev`` the sensing buffers of the last record;
     returns the end-of-step robot arrays (B, N, 3), (B, N, 2) and sensing buffers, and
-    hands the controller its state back (``compiled_done``)."""
+    hands the controller its state back (``compiled_done``). ``ranges``: step only these
+    runs ``(lo, hi)`` of environments (``jit.active_ranges``); the others keep their state,
+    and their rows of the outputs (robot arrays, sensing buffers, inner torque) are their
+    current ones: the robot arrays of their state, the last record ``prev``, the last
+    inner torque."""
     env_step, state = compiled
     sim = config.sim
     b, f = st.followers.shape[:2]
     params, formation, k_obs, k_nb = cs.config_arrays(config)
     poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
+    robots = physics.robots
+    if ranges is not None:  # the rows of the environments not stepped: their current ones
+        robot_arrays(
+            0,
+            b,
+            robots.time,
+            robots.leader_pose,
+            robots.followers,
+            physics.episode.leader,
+            poses,
+            vel,
+        )
+        inner = np.array(st.inner_torque, dtype=np.float64, order="C", copy=True)
+        cur = cs.SensingBuffers(*(np.array(x, order="C", copy=True) for x in prev))
+    else:
+        inner = np.empty((b, f, 2))
+        cur = cs.new_buffers(b, f, k_obs, k_nb)
     held = es.HeldArrays(
         *(
             np.array(x, dtype=np.float64, order="C")
             for x in (st.held.distance, st.held.bearing, st.held.heading_diff)
         )
     )
-    robots = physics.robots
     args = es.EnvStepArgs(
         n_ticks=sim.substeps // sim.controller_every,
         block=sim.controller_every,
@@ -137,7 +159,7 @@ def fused_step(
         tau_max=float(config.action.torque_limit),
         residual=residual,
         reference=reference,
-        inner=np.empty((b, f, 2)),
+        inner=inner,
         command=np.empty((b, f, 2)),
         robot=es.RobotBuffers(
             robots.time, robots.leader_pose, robots.followers, physics.episode.leader, poses, vel
@@ -152,10 +174,13 @@ def fused_step(
         ),
         held=held,
         prev=prev,
-        cur=cs.new_buffers(b, f, k_obs, k_nb),
+        cur=cur,
         physics=physics,
     )
-    es.run(env_step, args, state)
+    if ranges is None:
+        es.run(env_step, args, state)
+    else:
+        es.run(env_step, args, state, ranges)
     controller.compiled_done(state, args.inner)
     st.inner_torque = args.inner
     st.held.distance, st.held.bearing, st.held.heading_diff = held

@@ -165,13 +165,17 @@ def fold_slot_errors(
     distance: np.ndarray,
     desired_distance: np.ndarray,
     bearing_error: np.ndarray,
+    mask: np.ndarray | None = None,
 ) -> None:
     """Add one env step's end-of-step slot errors (:func:`slot_error`) to the window
     accumulators of the environments whose ``time`` (B,) [s] is in the steady-state window
-    of a ``duration`` [s] episode (:func:`window_start`); ``distance``, ``desired_distance``
-    [m] and ``bearing_error`` [rad] are (B, F). The one code path of both engines: the
+    of a ``duration`` [s] episode (:func:`window_start`) and, with ``mask`` (B,), where it
+    is True (the environments that took the step); ``distance``, ``desired_distance`` [m]
+    and ``bearing_error`` [rad] are (B, F). The one code path of both engines: the
     simulator calls it once per env step with the values its step output reports."""
     in_window = time > window_start(duration)
+    if mask is not None:
+        in_window &= mask
     inside = np.count_nonzero(in_window)  # (cheaper than any()/all() at B = 1)
     if inside == 0:
         return

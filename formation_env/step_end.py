@@ -32,10 +32,14 @@ def step_output(
     sensing: Sensing,
     twin_reward: np.ndarray | None,
     faults: FaultArrays | None,
+    active: np.ndarray | None = None,
 ) -> StepOutput:
     """Observations, rewards, costs, termination and infos at the end of an env step;
     ``faults``: the compiled episode's fault arrays on the compiled path (which then also
-    computes the distances and bearings in one compiled call), None on the numpy path."""
+    computes the distances and bearings in one compiled call), None on the numpy path.
+    ``active`` (B,): the environments stepped (None: all); the others get reward 0 and are
+    neither terminated nor truncated, their slot errors are not counted and their done
+    flag stays (their events must be those of no sub-step: ``active.idle_events``)."""
     fast = faults is not None
     st = sim.require_state()
     cfg = sim.config
@@ -51,7 +55,7 @@ def step_output(
     e_d = distance - sensing.desired_distance
     e_p = wrap_angle(bearing - sensing.desired_bearing)
     fold_slot_errors(
-        st.stats, st.time, cfg.sim.duration, distance, sensing.desired_distance, e_p
+        st.stats, st.time, cfg.sim.duration, distance, sensing.desired_distance, e_p, active
     )  # the slot errors at the env-step rate (both engines)
     rew = reward(
         cfg,
@@ -78,7 +82,13 @@ def step_output(
     if tc.on_funnel_violation and sim.uses_controller:
         term |= violation.any(axis=1)
     trunc = (st.steps >= cfg.sim.max_steps) & ~term
-    st.done = term | trunc
+    if active is None:
+        st.done = term | trunc
+    else:
+        term &= active
+        trunc &= active
+        rew = np.where(active[:, None], rew, 0.0)
+        st.done = np.where(active, term | trunc, st.done)
     if faults is not None:
         eff, bias = np.empty((b, f, 2)), np.empty((b, f, 2))
         fault_state(jit.contiguous(st.time), faults, eff, bias)

@@ -100,9 +100,10 @@ def test_episode_k_uses_seed_s_plus_k():
 
 def test_early_termination_inside_a_batch_does_not_change_other_episodes():
     """A batch in which episodes end at different times: every episode still equals its
-    one-at-a-time run (the restarted slots' results are discarded). On `obstacle-behind`
-    with termination on collision, seed 3's followers collide at 11 s, seeds 2 and 4 run
-    the full 30 s (no episode may start in collision, so the ends come from the dynamics)."""
+    one-at-a-time run (a finished slot is left as it is while the others step on). On
+    `obstacle-behind` with termination on collision, seed 3's followers collide at 11 s,
+    seeds 2 and 4 run the full 30 s (no episode may start in collision, so the ends come
+    from the dynamics)."""
     cfg = get_preset("obstacle-behind", **{"termination.on_collision": True})
     full = evaluate("ppc", cfg, 3, 2)
     single = evaluate("ppc", cfg, 3, 2, batch_size=1)

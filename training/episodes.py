@@ -194,7 +194,7 @@ def _run_chunk(
     step = 0
     while not finished.all():
         action = zero if spec.act is None else spec.act(obs)
-        out = sim.step(action)
+        out = sim.step(action, active=~finished if finished.any() else None)
         step += 1
         if step > max_steps:  # every episode truncates at max_steps at the latest
             raise RuntimeError(f"episodes did not end within {max_steps} steps")
@@ -208,10 +208,7 @@ def _run_chunk(
                 if b == 0 and recorder is not None:
                     recorder.finished = True
             finished |= new
-        if done.any() and not finished.all():
-            obs = sim.reset(chunk_seeds[done], mask=done)  # discarded re-runs
-        else:
-            obs = out.observation
+        obs = out.observation  # a finished slot keeps its last one (its action is ignored)
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -233,8 +230,8 @@ def run_episodes(
 
     Seeds are split into consecutive chunks of ``batch_size`` (default: all in one
     batch). When an episode of a batch ends early, its statistics are taken at that
-    moment; the slot is then restarted (its further results are discarded) so that the
-    rest of the batch can keep stepping.
+    moment; the slot then stays as it is while the rest of the batch steps on
+    (``FormationSim.step(..., active=)``: a finished slot is not advanced).
     """
     seeds = [int(s) for s in seeds]
     if not seeds:

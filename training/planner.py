@@ -202,8 +202,8 @@ class RecedingHorizonPlanner:
         alive = np.ones(n, dtype=bool)
         radius = sim.config.sensing.collision_radius
         variation = sim.require_state().stats.torque_variation.sum(axis=2)  # (n, F) [N m]
-        for t in range(h):
-            out = sim.step(np.ascontiguousarray(flat[:, t]))
+        for t in range(h):  # a rollout that ended stays where it is (not stepped)
+            out = sim.step(np.ascontiguousarray(flat[:, t]), active=None if alive.all() else alive)
             now = sim.require_state().stats.torque_variation.sum(axis=2)
             c = self.step_cost(out, radius, now - variation)
             variation = now
@@ -211,8 +211,6 @@ class RecedingHorizonPlanner:
             ended = out.terminated | out.truncated
             cost += np.where(alive & out.diverged, DIVERGED_COST, 0.0)
             alive &= ~ended
-            if ended.any() and t < h - 1:
-                sim.reset(sim.require_state().episode.seeds[ended], mask=ended)
         prev = np.concatenate([self.last_action[self.owner][:, None], flat[:, :-1]], axis=1)
         cost += s.w_action_change * ((flat - prev) ** 2).sum(axis=(1, 2, 3))
         return cost.reshape(self.b, s.candidates)

@@ -143,7 +143,7 @@ def run_cell(
     live = np.ones(episodes, dtype=bool)
     ticks: list[np.ndarray] = []
     for _ in range(cfg.sim.max_steps):
-        out = sim.step(zero)
+        out = sim.step(zero, active=None if live.all() else live)  # an ended one stays put
         st = sim.require_state()
         if per_tick:
             ticks.append(np.where(live[:, None, None], st.commanded_torque, np.nan))
@@ -156,8 +156,6 @@ def run_cell(
         live &= ~done
         if not live.any():
             break
-        if ended.any():  # an episode ended early (diverged): restart the slot, discard it
-            sim.reset(seeds[ended], mask=ended)
     rows = [r for r in book.rows if r is not None]
     result = summarize_cell(rows)
     result["wall_s"] = time.perf_counter() - t0

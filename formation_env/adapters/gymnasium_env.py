@@ -341,21 +341,17 @@ class FormationVectorEnv(VectorEnv):
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             return self._step_same_step(a)
         again = self._autoreset.copy()  # environments whose episode ended last step
-        if again.any():
-            seeds = self._seeds.draw(again)
-            start_episodes(self.sim, seeds, mask=again)
-            a = np.where(again[:, None], 0.0, a)
-        out = self.sim.step(a.reshape(b, f, 2), checked=True)
-        obs = out.observation.reshape(b, -1)
-        reward = out.reward.mean(axis=1)
-        term = out.terminated.copy()
+        if again.any():  # they start their new episode now and take no step with it
+            start_episodes(self.sim, self._seeds.draw(again), mask=again)
+        out = self.sim.step(
+            a.reshape(b, f, 2), checked=True, active=~again if again.any() else None
+        )
+        obs = out.observation.reshape(b, -1)  # the reset observation where `again`
+        reward = out.reward.mean(axis=1)  # 0 where `again`
+        term = out.terminated.copy()  # False where `again`
         trunc = truncate_at(self.max_steps, self.sim.require_state().steps, out.truncated)
         arrays = step_arrays(self.sim, out, self.info_keys)
-        if again.any():  # they start their new episode now: undo the step taken with it
-            fresh = self.sim.reset(seeds, mask=again).reshape(b, -1)
-            obs = np.where(again[:, None], fresh, obs)
-            reward = np.where(again, 0.0, reward)
-            term &= ~again
+        if again.any():
             trunc &= ~again
             arrays = select(again, reset_arrays(self.sim, self.info_keys), arrays)
         self._autoreset = term | trunc

@@ -10,7 +10,8 @@ Modules (each: records as ``typing.NamedTuple`` of arrays, compiled functions, a
 Python builders of the records):
 
 - :mod:`~formation_env.compiled.jit`: ``AVAILABLE``, ``njit`` with ``JIT_OPTIONS``, scalar
-  ``wrap``/``clip``, ``contiguous``, ``run_split`` (thread splitting);
+  ``wrap``/``clip``, ``contiguous``, ``run_split``/``run_runs`` (thread splitting, over
+  the batch or over the runs of an active mask, ``active_ranges``);
 - :mod:`~formation_env.compiled.leader`: the root leader's ``leader_velocity(b, t, LeaderArrays)``;
 - :mod:`~formation_env.compiled.dynamics`: eq. (1)-(2) and RK4 of one robot;
 - :mod:`~formation_env.compiled.faults`: eq. (3)-(4) per wheel (``wheel_fault``,
@@ -26,7 +27,8 @@ Python builders of the records):
   ``record`` view of them as a :class:`~formation_env.sensing.Sensing`;
 - :mod:`~formation_env.compiled.observation`: the observation's base layout;
 - :mod:`~formation_env.compiled.env_step`: ``EnvStepArgs`` and the pieces of a fused env
-  step (``sense_into``, ``reference_into``, ``command_into``, ``group_size``, ``run``).
+  step (``sense_into``, ``reference_into``, ``command_into``, ``group_size``, ``run``,
+  ``register_runs``).
 
 A compiled inner controller needs: its tick as an ``njit(**JIT_OPTIONS)`` function reading
 ``SensingBuffers`` (by the layout constants) and its own state record, and an env step

@@ -9,7 +9,10 @@ much as the arithmetic. A controller may offer ``compiled_env_step()`` (see
 from the pieces here, given one record :class:`EnvStepArgs` (as a plain tuple: it starts
 with ``args = env_step_record(args)``) and its own state record (likewise). The
 simulator then makes that one call per env step instead of its tick loop, splitting large
-batches over threads with one dispatch per step (:func:`run`).
+batches over threads with one dispatch per step (:func:`run`). It must write no row of
+any other environment: a step over an active mask (``FormationSim.step(..., active=)``)
+calls it once per run of active environments and relies on the rows of the others
+(robots, held measurement, sensing buffers, its own state) staying as they were.
 
 The loop such a function writes, per group of :func:`group_size` environments (all ticks
 of a group before the next, so its working set stays in cache)::
@@ -51,6 +54,7 @@ from formation_env.compiled.jit import (
     clip,
     njit,
 )
+from formation_env.compiled.jit import run_runs as _run_runs
 from formation_env.compiled.jit import run_split as _run_split
 from formation_env.compiled.leader import LeaderArrays
 from formation_env.compiled.physics import PhysicsArgs, physics_record, robot_arrays
@@ -292,14 +296,42 @@ def env_step_record(t: Any) -> EnvStepArgs:
     )
 
 
-def run(env_step: Callable[..., None], args: EnvStepArgs, state: Any) -> None:
-    """``env_step(lo, hi, args, state)`` over the batch, split over threads from
-    B * F >= :data:`formation_env.compiled.jit.FUSED_PARALLEL_MIN_ROBOTS` (results never
-    depend on the split). Both records arrive as plain tuples (``jit.as_tuple``: numba
-    dispatches on exact tuples much faster): the env step rebuilds them by name,
+RUNS_DRIVERS: dict[Any, Callable[..., None]] = {}
+"""env step -> its compiled driver over runs of environments (:func:`register_runs`)."""
+
+
+def register_runs(env_step: Callable[..., None], driver: Callable[..., None]) -> None:
+    """Declare ``driver(r_lo, r_hi, runs, args, state)``: ``env_step`` over each run
+    ``(lo, hi)`` of the rows ``r_lo .. r_hi - 1`` of ``runs`` ((K, 2) int64), a compiled
+    loop calling it by name (so it is cached on disk). A step over an active mask then
+    makes one call (per thread) instead of one per run of active environments, each of
+    which costs a dispatch (~13 us for the PPC's record). Optional: without a driver
+    :func:`run` calls ``env_step`` run by run."""
+    RUNS_DRIVERS[env_step] = driver
+
+
+def run(
+    env_step: Callable[..., None],
+    args: EnvStepArgs,
+    state: Any,
+    ranges: list[tuple[int, int]] | None = None,
+) -> None:
+    """``env_step(lo, hi, args, state)`` over the batch, or only over the runs ``(lo, hi)``
+    in ``ranges`` (``jit.active_ranges``; an env step must leave every row outside its
+    ``lo .. hi - 1`` untouched), split over threads from B * F >=
+    :data:`formation_env.compiled.jit.FUSED_PARALLEL_MIN_ROBOTS` followers stepped (results
+    never depend on the split). Both records arrive as plain tuples (``jit.as_tuple``:
+    numba dispatches on exact tuples much faster): the env step rebuilds them by name,
     ``env_step_record(args)`` and its own state record."""
     b, f = args.inner.shape[:2]
-    _run_split(env_step, b, (as_tuple(args), as_tuple(state)), b * f >= FUSED_PARALLEL_MIN_ROBOTS)
+    n = b if ranges is None else sum(hi - lo for lo, hi in ranges)
+    records = (as_tuple(args), as_tuple(state))
+    parallel = n * f >= FUSED_PARALLEL_MIN_ROBOTS
+    driver = RUNS_DRIVERS.get(env_step) if ranges is not None else None
+    if ranges is not None and driver is not None:
+        _run_runs(driver, ranges, records, parallel)
+    else:
+        _run_split(env_step, b, records, parallel, ranges)
 
 
 __all__ = [
@@ -308,12 +340,14 @@ __all__ = [
     "env_step_record",
     "HeldArrays",
     "ReferenceArgs",
+    "RUNS_DRIVERS",
     "ResidualArgs",
     "RobotBuffers",
     "SenseArgs",
     "command_into",
     "group_size",
     "reference_into",
+    "register_runs",
     "run",
     "sense_into",
 ]

@@ -145,11 +145,86 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
     return _POOL[1]
 
 
-def run_split(fn: Any, batch: int, args: tuple[Any, ...], parallel: bool) -> None:
+def active_ranges(active: np.ndarray) -> list[tuple[int, int]]:
+    """The runs ``(lo, hi)`` of consecutive True entries of a bool array (B,), in order:
+    the environments a kernel computes when only some are stepped (``run_split``)."""
+    edges = np.diff(np.concatenate(([0], np.asarray(active, dtype=np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
+    return list(zip(starts, ends, strict=True))
+
+
+def _split_ranges(ranges: list[tuple[int, int]], parts: int) -> list[list[tuple[int, int]]]:
+    """``ranges`` cut into ``parts`` lists holding about as many environments each."""
+    total = sum(hi - lo for lo, hi in ranges)
+    cuts = [k * total // parts for k in range(1, parts)] + [total]
+    out: list[list[tuple[int, int]]] = [[] for _ in range(parts)]
+    part, seen = 0, 0  # environments in the parts before ``part``
+    for lo, hi in ranges:
+        while lo < hi:
+            take = min(hi - lo, cuts[part] - seen)
+            if take > 0:
+                out[part].append((lo, lo + take))
+                lo, seen = lo + take, seen + take
+            if seen >= cuts[part] and part < parts - 1:
+                part += 1
+    return [p for p in out if p]
+
+
+def _run_ranges(fn: Any, ranges: list[tuple[int, int]], args: tuple[Any, ...]) -> None:
+    for lo, hi in ranges:
+        fn(lo, hi, *args)
+
+
+def run_runs(fn: Any, ranges: list[tuple[int, int]], args: tuple[Any, ...], parallel: bool) -> None:
+    """``fn(r_lo, r_hi, runs, *args)`` over the runs ``(lo, hi)`` of environments in
+    ``ranges`` (:func:`active_ranges`), ``runs`` their (K, 2) int64 array and
+    ``r_lo .. r_hi - 1`` the rows of it one call computes: a compiled driver looping over
+    them calls its kernel per run without a dispatch each. When ``parallel``, the runs are
+    cut into :data:`THREADS` parts of about as many environments (a run may be split)."""
+    total = sum(hi - lo for lo, hi in ranges)
+    threads = min(total, THREADS)
+    if parallel and threads > 1 and getattr(fn, "overloads", None):
+        parts = _split_ranges(ranges, threads)
+    else:
+        parts = [ranges]
+    runs = np.array([r for part in parts for r in part], dtype=np.int64).reshape(-1, 2)
+    bounds = np.cumsum([0] + [len(part) for part in parts]).tolist()
+    if len(parts) == 1:
+        fn(0, bounds[1], runs, *args)
+        return
+    pool = _pool()
+    done = [pool.submit(fn, bounds[k], bounds[k + 1], runs, *args) for k in range(1, len(parts))]
+    fn(0, bounds[1], runs, *args)
+    for fut in done:
+        fut.result()
+
+
+def run_split(
+    fn: Any,
+    batch: int,
+    args: tuple[Any, ...],
+    parallel: bool,
+    ranges: list[tuple[int, int]] | None = None,
+) -> None:
     """``fn(lo, hi, *args)`` over environments 0 .. batch - 1; when ``parallel``, split in
     :data:`THREADS` chunks, the calling thread taking the first. Each environment is
     computed alone, so the split never changes a result. Only compiled functions are split
-    (a first call compiles, serially)."""
+    (a first call compiles, serially). ``ranges``: only these runs ``(lo, hi)`` of
+    environments (:func:`active_ranges`), one call per run (per part of a run split
+    between threads); the other environments are never touched."""
+    if ranges is not None:
+        total = sum(hi - lo for lo, hi in ranges)
+        threads = min(total, THREADS)
+        if parallel and threads > 1 and getattr(fn, "overloads", None):
+            parts = _split_ranges(ranges, threads)
+            pool = _pool()
+            futures = [pool.submit(_run_ranges, fn, part, args) for part in parts[1:]]
+            _run_ranges(fn, parts[0], args)
+            for fut in futures:
+                fut.result()
+        else:
+            _run_ranges(fn, ranges, args)
+        return
     threads = min(batch, THREADS)
     if parallel and threads > 1 and getattr(fn, "overloads", None):
         chunks = [(k * batch // threads, (k + 1) * batch // threads) for k in range(threads)]
@@ -170,10 +245,12 @@ __all__ = [
     "PI",
     "THREADS",
     "TWO_PI",
+    "active_ranges",
     "as_tuple",
     "clip",
     "contiguous",
     "njit",
+    "run_runs",
     "run_split",
     "wrap",
 ]

@@ -44,6 +44,7 @@ from formation_env.compiled.jit import (
     as_tuple,
     contiguous,
     njit,
+    run_runs,
     run_split,
     wrap,
 )
@@ -350,6 +351,18 @@ def advance_tuple(b_lo: int, b_hi: int, n_sub: int, t: Any, command: np.ndarray)
 
 
 @njit(**JIT_OPTIONS)
+def advance_runs(
+    r_lo: int, r_hi: int, runs: np.ndarray, n_sub: int, t: Any, command: np.ndarray
+) -> None:
+    """:func:`advance` of the environments of the runs ``runs[r_lo:r_hi]`` ((K, 2) int64
+    rows ``(lo, hi)``, ``jit.active_ranges``) on the plain-tuple form of its record: the
+    environments of an active mask in one call."""
+    args = physics_record(t)
+    for i in range(r_lo, r_hi):
+        advance(runs[i, 0], runs[i, 1], n_sub, args, command)
+
+
+@njit(**JIT_OPTIONS)
 def robot_arrays(
     lo: int,
     hi: int,
@@ -416,19 +429,31 @@ def physics_args(
 
 
 def run_physics(
-    args: PhysicsArgs, command: np.ndarray, n_sub: int, parallel: bool | None = None
+    args: PhysicsArgs,
+    command: np.ndarray,
+    n_sub: int,
+    parallel: bool | None = None,
+    ranges: list[tuple[int, int]] | None = None,
 ) -> None:
     """:func:`advance` of every environment by ``n_sub`` sub-steps under ``command``
-    (B, F, 2) [N m]; split over threads (None: when B * F >= PARALLEL_MIN_ROBOTS)."""
+    (B, F, 2) [N m], or only of the runs ``(lo, hi)`` in ``ranges`` (``jit.active_ranges``:
+    the others are not touched); split over threads (None: when the environments advanced
+    hold B * F >= PARALLEL_MIN_ROBOTS followers)."""
     b, f = args.robots.followers.shape[:2]
     if parallel is None:
-        parallel = b * f >= PARALLEL_MIN_ROBOTS
-    run_split(advance_tuple, b, (int(n_sub), as_tuple(args), contiguous(command)), parallel)
+        n = b if ranges is None else sum(hi - lo for lo, hi in ranges)
+        parallel = n * f >= PARALLEL_MIN_ROBOTS
+    tail = (int(n_sub), as_tuple(args), contiguous(command))
+    if ranges is None:
+        run_split(advance_tuple, b, tail, parallel)
+    else:  # one compiled call over the runs (per thread), not one per run
+        run_runs(advance_runs, ranges, tail, parallel)
 
 
 __all__ = [
     "EpisodeArrays",
     "PhysicsArgs",
+    "advance_runs",
     "advance_tuple",
     "physics_record",
     "RobotState",
