@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from training import reproduce, sensitivity, study, suite
+from training import reproduce, sensitivity, study, suite, suite_marl
 
 PARSERS = {
     "training.study": study.build_parser,
@@ -36,6 +36,8 @@ def test_training_covers_the_reported_configurations() -> None:
     names = {name for name, _ in suite.PLAN}
     for prefix in reproduce.TRAINED:
         assert any(n.startswith(prefix) for n in names), prefix
+    for prefix in reproduce.TRAINED_MARL:  # BenchMARL configurations, in their own step
+        assert any(n.startswith(prefix) and n in suite_marl.MARL for n in names), prefix
     for model in reproduce.SHIPPED:  # the generalisation step's models are shipped
         assert (Path(suite.__file__).parent.parent / model).exists(), model
 

@@ -15,10 +15,14 @@ docs/results.md reports (the training seeds of :data:`training.suite.SEEDS`) int
 ``--runs``; finished runs are kept, so a second call only evaluates. The models the
 generalisation table uses are the shipped ones (``training/models/ppo_base_*.zip``,
 selected on validation seeds by ``python -m training.suite ship``, which is not a step:
-it changes committed files).
+it changes committed files). ``train-marl`` trains the BenchMARL configurations
+(:data:`TRAINED_MARL`) and needs the ``benchmarl`` extra in the same environment
+(``pip install -e ".[train,benchmarl]"``: BenchMARL pins torchrl 0.11); without it those
+runs fail with a one-line error naming the extra, and ``--steps`` can leave the step out.
 
-Wall time on a 2-core machine, roughly: study 10-30 min, sensitivity 25 min, train 2-3 h
-(25 runs of 3-13 min, two at a time), ceiling 1 h, evaluations 30 min.
+Wall time on a 2-core machine, roughly: study 10-30 min, sensitivity 25 min, train 3-4 h
+(50 runs of 3-13 min, two at a time), train-marl 40 min (5 runs of 5-10 min), ceiling
+1 h, evaluations 10-30 min.
 """
 
 from __future__ import annotations
@@ -35,8 +39,11 @@ from typing import NamedTuple
 
 RESULTS = "docs/results_data"
 LADDER = f"{RESULTS}/ladder"
-TRAINED = ("base_", "lag_", "abl_")
-"""The suite configurations docs/results.md reports (name prefixes of training.suite.PLAN)."""
+TRAINED = ("base_", "lag_", "lagc_", "abl_")
+"""The SB3 suite configurations docs/results.md reports (name prefixes of
+training.suite.PLAN)."""
+TRAINED_MARL = ("mappo_",)
+"""Its BenchMARL configurations (training.suite_marl; the ``benchmarl`` extra)."""
 SHIPPED = tuple(
     f"training/models/ppo_base_{t}.zip"
     for t in ("faults_heavy", "obstacle_behind", "obstacles_simultaneous")
@@ -97,6 +104,12 @@ STEPS: tuple[Step, ...] = (
         "The learning study on the test split",
         "training.suite",
         ("run", "--out", "{runs}", "--jobs", "{jobs}", "--only", *TRAINED),
+    ),
+    Step(
+        "train-marl",
+        "The learning study on the test split",
+        "training.suite",
+        ("run", "--out", "{runs}", "--jobs", "{jobs}", "--only", *TRAINED_MARL),
     ),
     Step(
         "ceiling",
