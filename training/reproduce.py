@@ -39,7 +39,7 @@ from typing import NamedTuple
 
 RESULTS = "docs/results_data"
 LADDER = f"{RESULTS}/ladder"
-TRAINED = ("base_", "lag_", "lagc_", "abl_")
+TRAINED = ("base_", "lag_", "lagc_", "abl_")  # lagc_ covers lagc_lim_
 """The SB3 suite configurations docs/results.md reports (name prefixes of
 training.suite.PLAN)."""
 TRAINED_MARL = ("mappo_",)

@@ -75,6 +75,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lag_obstacle_behind", "obstacle-behind"),
     ("lag_hi_obstacle_behind", "obstacle-behind"),
     ("lagc_obstacle_behind", "obstacle-behind"),
+    ("lagc_lim_obstacle_behind", "obstacle-behind"),
     ("abl_fh_no_controller_state", "faults-heavy"),
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),
