@@ -60,7 +60,7 @@ def test_bad_arguments_are_refused_naming_them(argv, word, capsys) -> None:
     assert e.value.code == 2 and word in capsys.readouterr().err
 
 
-def test_ship_never_takes_an_ablation(monkeypatch, tmp_path: Path) -> None:
+def test_ship_never_takes_an_ablation_or_a_marl_run(monkeypatch, tmp_path: Path) -> None:
     from training import suite_report
 
     seen = {}
@@ -74,3 +74,4 @@ def test_ship_never_takes_an_ablation(monkeypatch, tmp_path: Path) -> None:
     names = [name for name, _ in seen["plan"]]
     assert names and not any(n.startswith(suite.ABLATION) for n in names)
     assert any(n.startswith(suite.ABLATION) for n, _ in suite.PLAN)  # there are some to skip
+    assert not any(n in suite_marl.MARL for n in names)  # BenchMARL policies are no SB3 zips

@@ -45,17 +45,3 @@ def test_finished_runs_their_policy_and_budget(tmp_path: Path) -> None:
         "follower_steps_per_s": 25.0,
     }
     assert suite_marl.train_info(marl)["timesteps"] == 240  # frames x followers
-
-
-def test_ship_never_takes_a_marl_run(monkeypatch, tmp_path: Path) -> None:
-    from training import suite_report
-
-    seen = {}
-    monkeypatch.setattr(
-        suite_report,
-        "select_and_ship",
-        lambda out, models, plan, seeds, tasks=None: seen.update(plan=plan),
-    )
-    monkeypatch.setattr(suite_report, "record_shipped", lambda models: None)
-    assert suite.main(["ship", "--out", str(tmp_path), "--models", str(tmp_path)]) == 0
-    assert not any(suite_marl.is_marl(n) for n, _ in seen["plan"])

@@ -26,6 +26,25 @@ def _result(collisions: int, connected: float, error: float) -> dict:
     }
 
 
+def _fake_runs(tmp_path: Path, canned, monkeypatch) -> Path:
+    """A finished run folder per name of ``canned`` under tmp_path/runs (the model file
+    holds the run's name) and an export that copies; returns the empty models folder."""
+
+    def fake_export(src, dst):
+        dst = Path(dst)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+        return dst
+
+    monkeypatch.setattr("training.train.export_model", fake_export)
+    for run in canned:
+        (tmp_path / "runs" / run).mkdir(parents=True)
+        (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
+    models = tmp_path / "models"
+    models.mkdir()
+    return models
+
+
 def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
     tmp_path: Path, monkeypatch
 ) -> None:
@@ -43,19 +62,8 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
         seen.append((run, episodes, seed, cfg.name))
         return canned[run]
 
-    def fake_export(src, dst):
-        dst = Path(dst)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dst)
-        return dst
-
     monkeypatch.setattr("training.evaluate.evaluate", fake_evaluate)
-    monkeypatch.setattr("training.train.export_model", fake_export)
-    for run in canned:
-        (tmp_path / "runs" / run).mkdir(parents=True)
-        (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
-    models = tmp_path / "models"
-    models.mkdir()
+    models = _fake_runs(tmp_path, canned, monkeypatch)
     rec = suite_report.select_and_ship(
         tmp_path / "runs",
         models,
@@ -83,17 +91,7 @@ def test_ship_one_task_keeps_the_others_and_one_model_per_task(tmp_path: Path, m
             _result(0, 1.0, 0.02) if policy == "ppc" else canned[Path(policy).parent.name]
         ),
     )
-
-    def fake_export(src, dst):
-        Path(dst).write_bytes(Path(src).read_bytes())
-        return Path(dst)
-
-    monkeypatch.setattr("training.train.export_model", fake_export)
-    for run in canned:
-        (tmp_path / "runs" / run).mkdir(parents=True)
-        (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
-    models = tmp_path / "models"
-    models.mkdir()
+    models = _fake_runs(tmp_path, canned, monkeypatch)
     for name in ("ppo_a.zip", "ppo_a.json", "ppo_other.zip"):
         (models / name).write_text("old")
     other = {"shipped": "ppo_other.zip", "run": "other-s0", "candidates": []}
