@@ -20,7 +20,7 @@ from training import cost_critic  # noqa: E402
 from training import train as train_mod  # noqa: E402
 from training.cost_critic import CostCritic, gae, mix_advantages, reward_scale  # noqa: E402
 from training.lagrangian import DEFAULTS, CostPrice  # noqa: E402
-from training.ppo import base_env, load_run_config, make_vec_env, resolve_run_config  # noqa: E402
+from training.ppo import load_run_config, make_vec_env, resolve_run_config  # noqa: E402
 
 TINY = Path(training.__file__).resolve().parent / "configs" / "tiny.yaml"
 
@@ -71,7 +71,9 @@ def test_reward_scale_is_vecnormalize_s() -> None:
     assert isinstance(venv, VecNormalize)
     venv.ret_rms.var = np.array(4.0)
     assert reward_scale(venv) == pytest.approx(1.0 / np.sqrt(4.0 + venv.epsilon))
-    assert reward_scale(base_env(venv)) == 1.0
+    assert reward_scale(None) == 1.0
+    venv.norm_reward = False
+    assert reward_scale(venv) == 1.0
 
 
 def _critic(seed: int = 0) -> CostCritic:

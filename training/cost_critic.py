@@ -200,15 +200,13 @@ class CostCritic:
         self.fits = int(fits)  # type: ignore[arg-type]  # checked above
 
 
-def reward_scale(venv: Any) -> float:
-    """The factor VecNormalize multiplies rewards by (``1/sqrt(var + eps)`` of its return
-    statistics), or 1 when ``venv`` has no VecNormalize."""
-    while venv is not None:
-        rms = getattr(venv, "ret_rms", None)
-        if rms is not None and getattr(venv, "norm_reward", False):
-            return float(1.0 / np.sqrt(rms.var + venv.epsilon))
-        venv = getattr(venv, "venv", None)
-    return 1.0
+def reward_scale(vec_normalize: Any) -> float:
+    """The factor a VecNormalize multiplies rewards by (``1/sqrt(var + eps)`` of its return
+    statistics; SB3's ``model.get_vec_normalize_env()``), or 1 for None or one that leaves
+    rewards alone."""
+    if vec_normalize is None or not vec_normalize.norm_reward:
+        return 1.0
+    return float(1.0 / np.sqrt(vec_normalize.ret_rms.var + vec_normalize.epsilon))
 
 
 class CostCriticUpdate(MultiplierUpdate):
@@ -263,7 +261,7 @@ class CostCriticUpdate(MultiplierUpdate):
             self.ppo.gamma,
             self.ppo.gae_lambda,
         )
-        scale = reward_scale(self.model.get_env())
+        scale = reward_scale(self.model.get_vec_normalize_env())
         buf.advantages = mix_advantages(buf.advantages, adv, self.price.multiplier, scale)
         loss = self.critic.fit(buf.observations, adv + values)
         self.logger.record("constraint/cost_value_loss", loss)
