@@ -25,6 +25,16 @@ from formation_env.config import EnvConfig
 
 SHORT = {"sim.duration": 2.0}
 
+NOISY = {
+    "sensing.distance_noise": 0.02,
+    "sensing.bearing_noise": 0.01,
+    "sensing.velocity_noise": 0.01,
+    "sensing.message_loss": 0.2,
+    "termination.on_collision": False,
+}
+"""Sensing noise and message loss on (collisions do not end episodes): settings under which
+bit-for-bit comparisons exercise every random stream."""
+
 QUIET = {
     "model.uncertainty": 0.0,
     "disturbance.kind": "none",

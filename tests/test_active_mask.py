@@ -10,20 +10,20 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import TestController, assert_same_state, assert_unchanged, short, snapshot
+from conftest import (
+    NOISY,
+    TestController,
+    assert_same_state,
+    assert_unchanged,
+    short,
+    snapshot,
+)
 from conftest import state_arrays as sim_arrays
 
 from formation_env.compiled import jit
 from formation_env.compiled.jit import _split_ranges, active_ranges, run_split
 from formation_env.core import FormationSim
 
-NOISY = {
-    "sensing.distance_noise": 0.02,
-    "sensing.bearing_noise": 0.01,
-    "sensing.velocity_noise": 0.01,
-    "sensing.message_loss": 0.2,
-    "termination.on_collision": False,
-}
 CASES = {
     # the fused compiled env step of the PPC (compiled engine)
     "residual-ppc": ({"reward.w_cost": 1.0}, "ppc"),

@@ -8,19 +8,11 @@ import pickle
 
 import numpy as np
 import pytest
-from conftest import TestController, assert_same_state, short, state_arrays
+from conftest import NOISY, TestController, assert_same_state, short, state_arrays
 
 import formation_env
 from formation_env.core import FormationSim
 from formation_env.scenario import sample_batch
-
-NOISY = {
-    "sensing.distance_noise": 0.02,
-    "sensing.bearing_noise": 0.01,
-    "sensing.velocity_noise": 0.01,
-    "sensing.message_loss": 0.2,
-    "termination.on_collision": False,
-}
 
 
 def noisy_config(preset: str = "faults-heavy", **extra):

@@ -64,6 +64,15 @@ FLAGS = {
     "eval_episodes": "evaluation_episodes",
 }
 """Batch flags (argparse names) -> the ``ExperimentConfig`` field each sets."""
+FLAG_HELP = {
+    "frames_per_batch": "frames collected per iteration",
+    "envs": "batched environments of the collection",
+    "minibatch_size": "frames per PPO minibatch",
+    "minibatch_iters": "passes over the batch per iteration",
+    "eval_interval": "frames between BenchMARL's evaluations, a multiple of "
+    "--frames-per-batch; 0: none",
+    "eval_episodes": "episodes of each of BenchMARL's evaluations",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,44 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames", type=int, required=True, help="frame budget (env steps x environments)"
     )
     tr.add_argument("--out", required=True, help="output folder (created)")
-    d = BENCHMARL_DEFAULTS
-    tr.add_argument(
-        "--frames-per-batch",
-        type=int,
-        default=d["on_policy_collected_frames_per_batch"],
-        help="frames collected per iteration (BenchMARL's default %(default)s)",
-    )
-    tr.add_argument(
-        "--envs",
-        type=int,
-        default=d["on_policy_n_envs_per_worker"],
-        help="batched environments of the collection (BenchMARL's default %(default)s)",
-    )
-    tr.add_argument(
-        "--minibatch-size",
-        type=int,
-        default=d["on_policy_minibatch_size"],
-        help="frames per PPO minibatch (BenchMARL's default %(default)s)",
-    )
-    tr.add_argument(
-        "--minibatch-iters",
-        type=int,
-        default=d["on_policy_n_minibatch_iters"],
-        help="passes over the batch per iteration (BenchMARL's default %(default)s)",
-    )
-    tr.add_argument(
-        "--eval-interval",
-        type=int,
-        default=d["evaluation_interval"],
-        help="frames between BenchMARL's evaluations, a multiple of --frames-per-batch; "
-        "0: none (BenchMARL's default %(default)s)",
-    )
-    tr.add_argument(
-        "--eval-episodes",
-        type=int,
-        default=d["evaluation_episodes"],
-        help="episodes of each of BenchMARL's evaluations (default %(default)s)",
-    )
+    for flag, field in FLAGS.items():  # the batch flags, BenchMARL's values as defaults
+        tr.add_argument(
+            "--" + flag.replace("_", "-"),
+            type=int,
+            default=BENCHMARL_DEFAULTS[field],
+            help=f"{FLAG_HELP[flag]} (BenchMARL's default %(default)s)",
+        )
     return parser
 
 
