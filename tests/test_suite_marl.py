@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 from training import suite, suite_marl
 from training.marl import build_parser
 
@@ -24,9 +26,13 @@ def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path
 
 
 def test_sb3_configurations_keep_formation_train(tmp_path: Path) -> None:
-    cmd = suite_marl.train_command("base_faults_heavy", 1, tmp_path)
+    cmd = suite.train_command("base_faults_heavy", 1, tmp_path)
     assert cmd[1:3] == ["-m", "training.train"]
     assert Path(cmd[cmd.index("--config") + 1]).is_file()
+    marl = next(iter(suite_marl.MARL))
+    assert suite.train_command(marl, 1, tmp_path) == suite_marl.train_command(marl, 1, tmp_path)
+    with pytest.raises(KeyError, match="base_faults_heavy"):
+        suite_marl.train_command("base_faults_heavy", 1, tmp_path)
 
 
 def test_finished_runs_their_policy_and_budget(tmp_path: Path) -> None:

@@ -53,7 +53,8 @@ from typing import Any
 
 import numpy as np
 
-from training.suite_marl import finished, is_marl, policy_of, train_command, train_info
+from training import suite_marl
+from training.suite_marl import finished, is_marl, policy_of, train_info
 
 CONFIGS = Path(__file__).resolve().parent / "configs" / "suite"
 MODELS = Path(__file__).resolve().parent / "models"
@@ -89,6 +90,16 @@ ABLATION = "abl_"
 
 def run_dir(out: Path, name: str, seed: int) -> Path:
     return out / f"{name}-s{seed}"
+
+
+def train_command(name: str, seed: int, run: Path) -> list[str]:
+    """The command that trains seed ``seed`` of the plan's configuration ``name`` into
+    ``run``: ``training.train`` on its YAML, or ``training.marl`` for a BenchMARL one."""
+    if is_marl(name):
+        return suite_marl.train_command(name, seed, run)
+    cfg = str(CONFIGS / f"{name}.yaml")
+    args = ["--config", cfg, "--seed", str(seed), "--out", str(run), "--no-progress"]
+    return [sys.executable, "-m", "training.train", *args]
 
 
 def _jobs(out: Path, only: Sequence[str] | None) -> list[tuple[str, int]]:

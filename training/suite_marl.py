@@ -51,15 +51,12 @@ def policy_of(run: Path) -> Path:
 
 
 def train_command(name: str, seed: int, run: Path) -> list[str]:
-    """The command that trains seed ``seed`` of the configuration ``name`` into ``run``."""
-    if is_marl(name):
-        args = [*MARL[name], "--seed", str(seed), "--out", str(run)]
-        return [sys.executable, "-m", "training.marl", "train", *args]
-    from training.suite import CONFIGS  # here: the suite imports this module
-
-    cfg = str(CONFIGS / f"{name}.yaml")
-    args = ["--config", cfg, "--seed", str(seed), "--out", str(run), "--no-progress"]
-    return [sys.executable, "-m", "training.train", *args]
+    """The command that trains seed ``seed`` of the :data:`MARL` configuration ``name``
+    into ``run`` (the SB3 configurations' command is :func:`training.suite.train_command`)."""
+    if not is_marl(name):
+        raise KeyError(f"suite_marl: {name!r} is not a BenchMARL configuration ({tuple(MARL)})")
+    args = [*MARL[name], "--seed", str(seed), "--out", str(run)]
+    return [sys.executable, "-m", "training.marl", "train", *args]
 
 
 def train_info(run: Path) -> dict[str, Any]:
