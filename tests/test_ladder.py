@@ -512,10 +512,37 @@ def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(
         ("planner: {settings: {horizon: 0}}\n", "horizon"),
         ("planner: {settings: {seed_policy: x.json}}\n", "seed_rung"),
         ("planner: {when: now}\n", "planner must be a mapping"),
+        ("planner: {tasks: [default], per_task: {large: {}}}\n", "planner.per_task must"),
+        (
+            "planner: {tasks: [default], per_task: {default: {seed_rung: pi-loop}}}\n",
+            "planner.per_task.default.seed_rung",
+        ),
+        (
+            "planner: {tasks: [default], per_task: {default: {settings: {horizon: 0}}}}\n",
+            "planner.per_task.default.settings",
+        ),
+        ("planner: {tasks: [default], per_task: {default: {when: now}}}\n", "per_task.default"),
     ]:
         bad.write_text("calibrated: {offset: {budget: 400}}\n" + text)
         with pytest.raises(ValueError, match=match):
             load_ladder(bad)
+
+
+def test_a_task_can_have_its_own_planner_entry_over_the_shared_one(tmp_path):
+    from training.ladder import load_ladder, planner_for
+
+    cfg = tmp_path / "ladder.yaml"
+    cfg.write_text(
+        "calibrated: {offset: {budget: 400}}\n"
+        "planner: {tasks: [default, large], seed_rung: offset, settings: {horizon: 50},\n"
+        "  per_task: {large: {seed_rung: null, settings: {controller: ppc-deep}}}}\n"
+    )
+    rungs = load_ladder(cfg)
+    assert planner_for(rungs, "default") == {"seed_rung": "offset", "settings": {"horizon": 50}}
+    assert planner_for(rungs, "large") == {
+        "seed_rung": None,
+        "settings": {"horizon": 50, "controller": "ppc-deep"},
+    }
 
 
 def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path, monkeypatch):

@@ -88,35 +88,70 @@ def load_ladder(path: str | Path = CONFIG) -> dict[str, Any]:
 
 
 def _planner_settings(data: Any, calibrated: Mapping[str, Any], path: Any) -> dict[str, Any]:
-    """The ``planner`` entry of the ladder config, checked (ValueError naming the field)."""
+    """The ``planner`` entry of the ladder config, checked (ValueError naming the field):
+    ``tasks``, ``seed_rung``, ``settings`` and ``per_task`` (task -> its own ``seed_rung``
+    and ``settings``, over the shared ones; read with :func:`planner_for`)."""
     from formation_env.tasks import TASKS
-    from training.planner import PlannerSettings
 
-    if not isinstance(data, dict) or set(data) - {"tasks", "seed_rung", "settings"}:
+    keys = {"tasks", "seed_rung", "settings", "per_task"}
+    if not isinstance(data, dict) or set(data) - keys:
         raise ValueError(
-            f"{path}: planner must be a mapping with keys among "
-            f"['seed_rung', 'settings', 'tasks']; got {data!r}"
+            f"{path}: planner must be a mapping with keys among {sorted(keys)}; got {data!r}"
         )
     tasks = data.get("tasks", [])
     if not isinstance(tasks, list) or any(t not in TASKS for t in tasks):
         raise ValueError(f"{path}: planner.tasks must be a list of {tuple(TASKS)}; got {tasks!r}")
+    shared = _planner_entry(data, calibrated, f"{path}: planner")
+    per_task = data.get("per_task", {}) or {}
+    if not isinstance(per_task, dict) or set(per_task) - set(tasks):
+        raise ValueError(
+            f"{path}: planner.per_task must map tasks of planner.tasks {tasks} to "
+            f"{{seed_rung, settings}}; got {per_task!r}"
+        )
+    own = {}
+    for task, entry in per_task.items():
+        if not isinstance(entry, dict) or set(entry) - {"seed_rung", "settings"}:
+            raise ValueError(
+                f"{path}: planner.per_task.{task} must be a mapping with keys among "
+                f"['seed_rung', 'settings']; got {entry!r}"
+            )
+        merged = {
+            "seed_rung": entry.get("seed_rung", shared["seed_rung"]),
+            "settings": {**shared["settings"], **(entry.get("settings") or {})},
+        }
+        own[task] = _planner_entry(merged, calibrated, f"{path}: planner.per_task.{task}")
+    return {"tasks": list(tasks), **shared, "per_task": own}
+
+
+def _planner_entry(data: Mapping[str, Any], calibrated: Mapping[str, Any], where: str) -> dict:
+    """``seed_rung`` and ``settings`` of a planner entry, checked."""
+    from training.planner import PlannerSettings
+
     rung = data.get("seed_rung")
     if rung is not None and rung not in calibrated:
         raise ValueError(
-            f"{path}: planner.seed_rung must be a calibrated rung of this "
+            f"{where}.seed_rung must be a calibrated rung of this "
             f"config {sorted(calibrated)} or null; got {rung!r}"
         )
     settings = data.get("settings", {}) or {}
     if not isinstance(settings, dict) or "seed_policy" in settings:
         raise ValueError(
-            f"{path}: planner.settings must map PlannerSettings fields (not "
+            f"{where}.settings must map PlannerSettings fields (not "
             f"seed_policy: use seed_rung) to values; got {settings!r}"
         )
     try:
         PlannerSettings(**settings)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{path}: planner.settings: {e}") from None
-    return {"tasks": list(tasks), "seed_rung": rung, "settings": dict(settings)}
+        raise ValueError(f"{where}.settings: {e}") from None
+    return {"seed_rung": rung, "settings": dict(settings)}
+
+
+def planner_for(rungs: Mapping[str, Any], task: str) -> dict[str, Any]:
+    """The planner's ``seed_rung`` and ``settings`` on ``task`` (its ``per_task`` entry,
+    else the shared ones) from a loaded ladder config."""
+    conf = rungs["planner"]
+    own = conf.get("per_task", {}).get(task) or conf
+    return {"seed_rung": own["seed_rung"], "settings": dict(own["settings"])}
 
 
 def policy_path(models: Path, kind: str, task: str) -> Path:

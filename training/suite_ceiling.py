@@ -35,11 +35,11 @@ def ceiling(
     an episode it can run apart, ``suite ceiling``, beside the training); ``overrides``
     (quick checks) bypass it."""
     from training.jsonio import write_json
-    from training.ladder import LABELS
+    from training.ladder import LABELS, planner_for
     from training.planner import PlannerSettings, evaluate_planner
     from training.provenance import git_commit
 
-    conf = rungs["planner"]
+    conf = planner_for(rungs, task)
     seeded = (
         {} if conf["seed_rung"] is None else {"seed_policy": policies[LABELS[conf["seed_rung"]]]}
     )

@@ -22,7 +22,12 @@ calibrated:
 # The ceiling (training/planner.py, privileged: it sees the whole simulator), on the tasks
 # where coordination decides; its search starts at the task's calibrated offset rung (a
 # candidate of every replan) in that rung's interface; ~40 s per episode on 2 cores.
+# On `large` it tracks with `ppc-deep` (the strongest rung there; the PPC's own chains
+# collide in every episode) and starts from no offset (`large`'s offset rung is calibrated
+# for the PPC and collides in every episode): ~150 s per episode.
 planner:
-  tasks: [faults-heavy, obstacle-behind, obstacles-simultaneous]
+  tasks: [faults-heavy, obstacle-behind, obstacles-simultaneous, large]
   seed_rung: offset
   settings: {}
+  per_task:
+    large: {seed_rung: null, settings: {controller: ppc-deep}}
