@@ -29,6 +29,17 @@ MARL: dict[str, tuple[str, ...]] = {
         "--minibatch-iters",
         "10",
     ),
+    # IPPO: the same budget and passes, each follower's critic on its own observation only
+    "ippo_faults_heavy": (
+        "--task",
+        "faults-heavy",
+        "--algorithm",
+        "ippo",
+        "--frames",
+        "360000",
+        "--minibatch-iters",
+        "10",
+    ),
 }
 """Configuration name -> the arguments of ``python -m training.marl train`` (without
 ``--seed`` and ``--out``)."""
