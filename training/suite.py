@@ -64,6 +64,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("base_faults_heavy", "faults-heavy"),
     ("base_obstacle_behind", "obstacle-behind"),
     ("base_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("base_large", "large"),
     ("ref_faults_heavy", "faults-heavy"),
     ("ref_obstacles_simultaneous", "obstacles-simultaneous"),
     ("ref_obstacle_behind", "obstacle-behind"),
