@@ -420,3 +420,47 @@ def test_ippo_train_command_end_to_end(tmp_path, monkeypatch, capsys):
     assert data["benchmarl"]["non_default"]["experiment"]["evaluation"]["value"] is False
     assert "policy: run/policy.json" in capsys.readouterr().out
     assert make_policy(str(tmp_path / "run" / "policy.json")).action_mode == "residual"
+
+
+def test_batch_flags_left_out_take_the_defaults_of_the_algorithms_family():
+    base = ["train", "--task", TASK, "--seed", "0", "--frames", "6000", "--out", "x"]
+    parse = marl.build_parser().parse_args
+    off = marl.with_defaults(parse([*base, "--algorithm", "masac"]))
+    assert (off.minibatch_size, off.minibatch_iters) == (128, 1000)  # off_policy_* defaults
+    on = marl.with_defaults(parse([*base, "--algorithm", "mappo"]))
+    assert (on.minibatch_size, on.minibatch_iters) == (400, 45)  # on_policy_* defaults
+    given = marl.with_defaults(parse([*base, "--algorithm", "masac", "--minibatch-size", "64"]))
+    assert given.minibatch_size == 64 and given.frames_per_batch == 6000
+    assert marl.batch_fields("masac")["minibatch_iters"] == "off_policy_n_optimizer_steps"
+    assert marl.batch_fields("ippo")["minibatch_iters"] == "on_policy_n_minibatch_iters"
+
+
+def test_masac_trains_off_policy_and_exports_its_actor(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("benchmarl")
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--task", TASK, "--algorithm", "masac", "--seed", "0", "--out", "run"]
+    # a training batch larger than one collection is refused on-policy only
+    assert (
+        marl.main(
+            [
+                *argv,
+                *TINY[:-4],
+                "--minibatch-size",
+                "300",
+                "--minibatch-iters",
+                "2",
+                "--eval-interval",
+                "0",
+            ]
+        )
+        == 0
+    )
+    data = json.loads((tmp_path / "run" / "policy.json").read_text())
+    assert data["algorithm"] == "masac" and data["export_check"]["equal"]
+    changed = data["benchmarl"]["non_default"]["experiment"]
+    assert changed["off_policy_train_batch_size"]["value"] == 300
+    assert changed["off_policy_n_optimizer_steps"]["value"] == 2
+    assert changed["off_policy_memory_size"]["value"] == 200  # capped at the run's frames
+    assert not any(k.startswith("on_policy_") for k in changed)
+    assert "policy: run/policy.json" in capsys.readouterr().out
+    assert make_policy(str(tmp_path / "run" / "policy.json")).action_mode == "residual"

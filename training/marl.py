@@ -1,4 +1,4 @@
-"""MAPPO / IPPO through BenchMARL on a formation task, and the trained actor exported as a
+"""MAPPO / IPPO / MASAC through BenchMARL on a formation task, and the trained actor exported as a
 policy of ``formation eval`` (:mod:`training.marl_policy`).
 
 ::
@@ -10,14 +10,15 @@ policy of ``formation eval`` (:mod:`training.marl_policy`).
 ``train`` needs the ``benchmarl`` extra (BenchMARL 1.5.2, torchrl 0.11); the evaluation
 needs torch only. It builds a BenchMARL ``Experiment`` from the shipped task class
 (:mod:`formation_env.integrations.benchmarl`: the task's default config, i.e. torque
-residuals in [-1, 1] on the PPC, ``residual`` mode), BenchMARL's default MAPPO / IPPO
-config, its default MLP (``MlpConfig``: [256, 256], Tanh) for the actor and the critic,
+residuals in [-1, 1] on the PPC, ``residual`` mode), BenchMARL's default MAPPO / IPPO /
+MASAC config, its default MLP (``MlpConfig``: [256, 256], Tanh) for the actor and the critic,
 parameters shared over the followers, on the CPU with ``torch.set_num_threads(1)``. The
 experiment settings are BenchMARL's defaults (``ExperimentConfig.get_from_yaml()``)
 except :func:`experiment_config`'s: the frame budget ``--frames`` (``max_n_frames``), the
 loggers (``csv``: the default adds wandb), the output folder ``--out``, a checkpoint at
-the end, and the batch flags when given. Every setting that differs from BenchMARL's
-default is listed in ``policy.json`` (``benchmarl.non_default``).
+the end, the batch flags when given (the ``on_policy_*`` fields, or ``off_policy_*`` for
+MASAC, whose replay buffer is also capped at the run's frames). Every setting that
+differs from BenchMARL's default is listed in ``policy.json`` (``benchmarl.non_default``).
 
 ``--out DIR`` receives BenchMARL's experiment folder (``DIR/<algorithm>_<task>_mlp__...``:
 its csv logs, the json of its evaluations, ``config.pkl`` and the final checkpoint) and,
@@ -44,41 +45,57 @@ from typing import Any
 from training.marl_export import configs, export
 from training.marl_policy import POLICY_FILE
 
-ALGORITHMS = ("mappo", "ippo")
+ALGORITHMS = ("mappo", "ippo", "masac")
+OFF_POLICY = ("masac",)
+"""The off-policy algorithms of :data:`ALGORITHMS` (a replay buffer; the batch flags set
+BenchMARL's ``off_policy_*`` fields)."""
 BENCHMARL_DEFAULTS = {
     "on_policy_collected_frames_per_batch": 6000,
     "on_policy_n_envs_per_worker": 10,
     "on_policy_minibatch_size": 400,
     "on_policy_n_minibatch_iters": 45,
+    "off_policy_collected_frames_per_batch": 6000,
+    "off_policy_n_envs_per_worker": 10,
+    "off_policy_train_batch_size": 128,
+    "off_policy_n_optimizer_steps": 1000,
     "evaluation_interval": 120_000,
     "evaluation_episodes": 10,
 }
 """BenchMARL 1.5.2's ``base_experiment.yaml`` values of the batch flags (the flags'
 defaults; ``tests/test_marl.py`` checks them against the installed BenchMARL)."""
 FLAGS = {
-    "frames_per_batch": "on_policy_collected_frames_per_batch",
-    "envs": "on_policy_n_envs_per_worker",
-    "minibatch_size": "on_policy_minibatch_size",
-    "minibatch_iters": "on_policy_n_minibatch_iters",
-    "eval_interval": "evaluation_interval",
-    "eval_episodes": "evaluation_episodes",
+    "frames_per_batch": (
+        "on_policy_collected_frames_per_batch",
+        "off_policy_collected_frames_per_batch",
+    ),
+    "envs": ("on_policy_n_envs_per_worker", "off_policy_n_envs_per_worker"),
+    "minibatch_size": ("on_policy_minibatch_size", "off_policy_train_batch_size"),
+    "minibatch_iters": ("on_policy_n_minibatch_iters", "off_policy_n_optimizer_steps"),
+    "eval_interval": ("evaluation_interval", "evaluation_interval"),
+    "eval_episodes": ("evaluation_episodes", "evaluation_episodes"),
 }
-"""Batch flags (argparse names) -> the ``ExperimentConfig`` field each sets."""
+"""Batch flags (argparse names) -> the ``ExperimentConfig`` field each sets, for on-policy
+and for off-policy algorithms."""
 FLAG_HELP = {
     "frames_per_batch": "frames collected per iteration",
     "envs": "batched environments of the collection",
-    "minibatch_size": "frames per PPO minibatch",
-    "minibatch_iters": "passes over the batch per iteration",
+    "minibatch_size": "frames per PPO minibatch (off-policy: per sampled training batch)",
+    "minibatch_iters": "passes over the batch per iteration (off-policy: optimizer steps)",
     "eval_interval": "frames between BenchMARL's evaluations, a multiple of "
     "--frames-per-batch; 0: none",
     "eval_episodes": "episodes of each of BenchMARL's evaluations",
 }
 
 
+def batch_fields(algorithm: str) -> dict[str, str]:
+    """Batch flag -> the ``ExperimentConfig`` field it sets for ``algorithm``."""
+    return {flag: pair[algorithm in OFF_POLICY] for flag, pair in FLAGS.items()}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m training.marl",
-        description="MAPPO / IPPO with BenchMARL on a formation task; exports the actor "
+        description="MAPPO / IPPO / MASAC with BenchMARL on a formation task; exports the actor "
         "for `formation eval --policy DIR/policy.json`",
     )
     sub = parser.add_subparsers(dest="command", required=True)
@@ -90,14 +107,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames", type=int, required=True, help="frame budget (env steps x environments)"
     )
     tr.add_argument("--out", required=True, help="output folder (created)")
-    for flag, field in FLAGS.items():  # the batch flags, BenchMARL's values as defaults
+    for flag, (on, off) in FLAGS.items():  # the batch flags, BenchMARL's values as defaults
+        same = BENCHMARL_DEFAULTS[on] == BENCHMARL_DEFAULTS[off]
+        default = f"{BENCHMARL_DEFAULTS[on]}" + (
+            "" if same else f"; off-policy {BENCHMARL_DEFAULTS[off]}"
+        )
         tr.add_argument(
             "--" + flag.replace("_", "-"),
             type=int,
-            default=BENCHMARL_DEFAULTS[field],
-            help=f"{FLAG_HELP[flag]} (BenchMARL's default %(default)s)",
+            default=None,
+            help=f"{FLAG_HELP[flag]} (BenchMARL's default {default})",
         )
     return parser
+
+
+def with_defaults(args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` with every batch flag left out set to BenchMARL's default for the
+    algorithm's family (on- or off-policy)."""
+    for flag, field in batch_fields(args.algorithm).items():
+        if getattr(args, flag) is None:
+            setattr(args, flag, BENCHMARL_DEFAULTS[field])
+    return args
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -121,7 +151,7 @@ def check_args(args: argparse.Namespace) -> None:
             f"--frames-per-batch {fpb} must be a multiple of --envs {args.envs} (every "
             "environment steps the same number of times)"
         )
-    if args.minibatch_size > fpb:
+    if args.minibatch_size > fpb and args.algorithm not in OFF_POLICY:
         raise UserError(f"--minibatch-size {args.minibatch_size} exceeds --frames-per-batch {fpb}")
     if args.eval_interval < 0 or (args.eval_interval and args.eval_interval % fpb):
         raise UserError(
@@ -149,12 +179,15 @@ def experiment_config(args: argparse.Namespace) -> Any:
     cfg = ExperimentConfig.get_from_yaml()
     cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     cfg.max_n_frames, cfg.max_n_iters = int(args.frames), None
-    for flag, field in FLAGS.items():
+    for flag, field in batch_fields(args.algorithm).items():
         value = int(getattr(args, flag))
         if flag == "eval_interval" and value == 0:
             cfg.evaluation = False  # the interval stays BenchMARL's (not read)
             continue
         setattr(cfg, field, value)
+    if args.algorithm in OFF_POLICY:  # a buffer no larger than the run's frames keeps every
+        # frame as BenchMARL's 1M does when frames <= 1M, without allocating the rest
+        cfg.off_policy_memory_size = min(int(cfg.off_policy_memory_size), int(args.frames))
     cfg.loggers = ["csv"]  # the default adds wandb (an online service, not installed)
     cfg.save_folder = str(Path(args.out).resolve())
     cfg.checkpoint_at_end = True  # BenchMARL's own checkpoint too (Experiment reload)
@@ -207,7 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The command line (module docstring); 0, or 2 after a one-line error."""
     from training.errors import UserError, report
 
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    args = with_defaults(build_parser().parse_args(list(sys.argv[1:] if argv is None else argv)))
     prog = f"python -m training.marl {args.command}"
     try:
         check_args(args)
@@ -227,12 +260,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 __all__ = [
     "ALGORITHMS",
     "BENCHMARL_DEFAULTS",
+    "OFF_POLICY",
+    "batch_fields",
     "build_experiment",
     "build_parser",
     "check_args",
     "experiment_config",
     "main",
     "train",
+    "with_defaults",
 ]
 
 if __name__ == "__main__":

@@ -48,10 +48,10 @@ def non_default(config: Any, default: Any) -> dict[str, dict[str, Any]]:
 
 def configs(algorithm: str) -> tuple[Any, Any, Any]:
     """BenchMARL's default (algorithm config, actor MLP config, critic MLP config)."""
-    from benchmarl.algorithms import IppoConfig, MappoConfig
+    from benchmarl.algorithms import IppoConfig, MappoConfig, MasacConfig
     from benchmarl.models.mlp import MlpConfig
 
-    algo = {"mappo": MappoConfig, "ippo": IppoConfig}[algorithm]
+    algo = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}[algorithm]
     return algo.get_from_yaml(), MlpConfig.get_from_yaml(), MlpConfig.get_from_yaml()
 
 
