@@ -78,6 +78,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lag_hi_obstacle_behind", "obstacle-behind"),
     ("lagc_obstacle_behind", "obstacle-behind"),
     ("lagc_lim_obstacle_behind", "obstacle-behind"),
+    ("lagc_obstacles_simultaneous", "obstacles-simultaneous"),
     ("abl_fh_no_controller_state", "faults-heavy"),
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),
