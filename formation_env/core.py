@@ -30,6 +30,7 @@ True; the others stay exactly as they are (:mod:`formation_env.active`).
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -60,7 +61,7 @@ from formation_env.reference import (
     rates_of,
     target_offsets,
 )
-from formation_env.scenario import EpisodeBatch, sample_batch
+from formation_env.scenario import EpisodeBatch, episode_config, sample_batch
 from formation_env.sensing import Sensing
 from formation_env.state import SimState, StepOutput, assign
 from formation_env.step_end import step_output
@@ -104,6 +105,7 @@ class FormationSim:
             )
         self.fast = jit.AVAILABLE if fast == "auto" else bool(fast)
         self.config = config
+        self.episode_config = config  # what reset samples from (set_episode_overrides)
         self.batch_size = int(batch_size)
         self.num_followers = config.num_followers
         self.parents = np.asarray(config.formation.parents, dtype=np.int64)
@@ -207,7 +209,7 @@ class FormationSim:
             seeds_arr = seeds_arr[mask]
         if np.any(seeds_arr < 0):
             raise ValueError("seeds must be integers >= 0")
-        episode = sample_batch(self.config, seeds_arr)
+        episode = sample_batch(self.episode_config, seeds_arr)
         self._start(episode, mask)
         if self.twin is not None:  # the same episodes (sampling ignores reward, termination)
             self.twin._start(copy.deepcopy(episode), mask)
@@ -215,6 +217,13 @@ class FormationSim:
                 np.ones(b, dtype=bool) if mask.all() else np.where(mask, True, self._twin_valid)
             )
         return self.observation()
+
+    def set_episode_overrides(self, overrides: Mapping[str, Any]) -> None:
+        """Sample the episodes reset from now on with ``overrides`` (dotted fields of
+        :data:`formation_env.scenario.EPISODE_FIELDS`, read by the sampling only; ``{}``:
+        the configuration's own), e.g. a training curriculum; running episodes go on as
+        they are. ValueError naming the field, with nothing changed, on a bad one."""
+        self.episode_config = episode_config(self.config, overrides)
 
     def _start(self, episode: EpisodeBatch, mask: np.ndarray) -> None:
         """Begin the sampled ``episode`` in the environments where ``mask`` is True."""

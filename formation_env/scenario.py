@@ -8,7 +8,9 @@ step's hot path) and come back stacked as arrays over (B, ...).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +25,27 @@ from formation_env.faults import (
 )
 from formation_env.geometry import slot_position
 from formation_env.leader import LeaderParams, leader_velocity, sample_leader
+
+EPISODE_FIELDS = ("obstacles.encounter_time", "obstacles.stagger", "obstacles.lateral_offset")
+"""Dotted configuration fields that only the sampling at reset reads (no step, observation
+or reward does): those an episode schedule (a training curriculum) may change between
+episodes, :func:`episode_config`."""
+
+
+def episode_config(config: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
+    """``config`` with ``overrides`` (dotted fields of :data:`EPISODE_FIELDS`) applied,
+    validated as the configuration is; ``{}`` gives ``config`` itself. ValueError naming a
+    field outside :data:`EPISODE_FIELDS`, or the field and its range for a bad value."""
+    if not isinstance(overrides, Mapping):
+        raise ValueError(f"episode overrides must be a mapping; got {overrides!r}")
+    for key in overrides:
+        if key not in EPISODE_FIELDS:
+            raise ValueError(
+                f"episode overrides: {key!r} is not read by the sampling alone; allowed: "
+                f"{', '.join(EPISODE_FIELDS)}"
+            )
+    return config.replace(**overrides) if overrides else config
+
 
 UNCERTAIN_PARAMETERS = (
     "body_mass",

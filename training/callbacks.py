@@ -151,8 +151,9 @@ def make_callbacks(
     save: SaveCheckpoint,
 ) -> list[BaseCallback]:
     """The callbacks of one training session: checkpoints every
-    ``train.checkpoint_every`` timesteps through ``save``, the rollout metrics, and the
-    progress bar when ``train.progress_bar`` is on."""
+    ``train.checkpoint_every`` timesteps through ``save``, the rollout metrics, the
+    multiplier (and cost critic) updates of ``constraint.lagrangian``, the stages of
+    ``curriculum``, and the progress bar when ``train.progress_bar`` is on."""
     every = int(cfg["train"]["checkpoint_every"])
     cbs: list[BaseCallback] = [
         RolloutBoundaryCheckpoint(
@@ -165,6 +166,11 @@ def make_callbacks(
         from training.lagrangian import MultiplierUpdate
 
         cbs.append(CostCriticUpdate() if cfg["constraint"]["cost_critic"] else MultiplierUpdate())
+    if cfg["curriculum"]["stages"]:
+        from training.curriculum import CurriculumStage
+
+        total = int(cfg["train"]["total_timesteps"])
+        cbs.append(CurriculumStage(cfg["curriculum"]["stages"], total))
     if cfg["train"]["progress_bar"]:
         cbs.append(TqdmProgress(cfg["name"]))
     return cbs

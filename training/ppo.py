@@ -29,6 +29,11 @@ checked (unknown keys raise ``ValueError``) and filled from :data:`DEFAULTS`:
     ``multiplier_max``, and ``cost_critic`` (true: the price enters through a separate
     cost critic's advantages instead of the reward, :mod:`training.cost_critic`),
     ``cost_critic_lr``, ``cost_critic_epochs``.
+``curriculum``
+    ``stages``: a list of ``{until, overrides}`` (``[]``: none); until the fraction
+    ``until`` of ``train.total_timesteps``, episodes are sampled with ``overrides``
+    (fields only the sampling reads, e.g. ``obstacles.stagger``), then with the task's
+    own configuration (:mod:`training.curriculum`).
 ``ppo``
     Keyword arguments of :class:`stable_baselines3.PPO` (``n_steps`` is per sub-env).
 ``policy``
@@ -59,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from formation_env.adapters.sb3 import FormationSB3VecEnv
-from training import base_policy, lagrangian
+from training import base_policy, curriculum, lagrangian
 from training.run_checks import check_run_fields
 
 DEFAULTS: dict[str, Any] = {
@@ -76,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
     },
     "normalize": {"reward": True},
     "constraint": dict(lagrangian.DEFAULTS),
+    "curriculum": copy.deepcopy(curriculum.DEFAULTS),
     "ppo": {
         "n_steps": 256,
         "batch_size": 4096,
@@ -143,6 +149,7 @@ def resolve_run_config(data: Mapping[str, Any] | None) -> dict[str, Any]:
         )
     if con["cost_critic"] and not con["lagrangian"]:
         raise ValueError("constraint.cost_critic needs constraint.lagrangian: true")
+    cfg["curriculum"]["stages"] = curriculum.check_curriculum(cfg["curriculum"])
     mode = cfg["env"]["action_mode"]
     env = cfg["env"]
     env["base_policy"] = base_policy.resolve(env["base_policy"])
@@ -216,6 +223,10 @@ def make_vec_env(cfg: Mapping[str, Any]):
                 f"must be 0 (env.scenario_overrides), got {venv.config.reward.w_cost:g}"
             )
         venv.price = lagrangian.CostPrice(venv.num_envs, cfg["constraint"])
+    stages = curriculum.check_curriculum(cfg["curriculum"], venv.config)
+    if stages:  # the first episodes are stage 0's (training.curriculum)
+        total = int(cfg["train"]["total_timesteps"])
+        venv.sim.set_episode_overrides(curriculum.stage_overrides(stages, 0, total))
     venv = base_policy.wrap(venv, env_cfg.get("base_policy"))
     if cfg["constraint"]["lagrangian"] and cfg["constraint"]["cost_critic"]:
         from training import cost_critic
