@@ -42,7 +42,7 @@ LADDER = f"{RESULTS}/ladder"
 TRAINED = ("base_", "lag_", "lagc_", "abl_")  # lagc_ covers lagc_lim_
 """The SB3 suite configurations docs/results.md reports (name prefixes of
 training.suite.PLAN)."""
-TRAINED_MARL = ("mappo_", "ippo_")
+TRAINED_MARL = ("mappo_", "ippo_", "masac_")
 """Its BenchMARL configurations (training.suite_marl; the ``benchmarl`` extra)."""
 SHIPPED = tuple(
     f"training/models/ppo_base_{t}.zip"

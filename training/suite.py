@@ -86,6 +86,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("abl_fh_half_budget", "faults-heavy"),
     ("mappo_faults_heavy", "faults-heavy"),  # BenchMARL (training.suite_marl)
     ("ippo_faults_heavy", "faults-heavy"),  # BenchMARL
+    ("masac_faults_heavy", "faults-heavy"),  # BenchMARL, off-policy
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 ABLATION = "abl_"

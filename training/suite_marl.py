@@ -40,6 +40,19 @@ MARL: dict[str, tuple[str, ...]] = {
         "--minibatch-iters",
         "10",
     ),
+    # MASAC (off-policy, centralised critic): BenchMARL's defaults except the budget, 10
+    # collections of 6000 frames with 200 optimizer steps each (its 1000 take ~55 ms a
+    # step here: 360000 frames would be ~55 CPU-minutes a run)
+    "masac_faults_heavy": (
+        "--task",
+        "faults-heavy",
+        "--algorithm",
+        "masac",
+        "--frames",
+        "60000",
+        "--minibatch-iters",
+        "200",
+    ),
 }
 """Configuration name -> the arguments of ``python -m training.marl train`` (without
 ``--seed`` and ``--out``)."""
