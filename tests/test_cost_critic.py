@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import torch  # noqa: E402
+from resume_cut import assert_same_final_policy, train_whole_and_cut  # noqa: E402  (tests/resume_cut.py)
 from stable_baselines3 import PPO  # noqa: E402
 
 import training  # noqa: E402
@@ -190,26 +191,8 @@ def test_ppo_trains_on_the_mixed_advantages(tmp_path: Path, monkeypatch) -> None
 
 
 def test_cost_critic_run_resumes_bit_for_bit(tmp_path: Path, monkeypatch) -> None:
-    config = _obstacle_config(tmp_path)
-    whole = tmp_path / "whole"
-    assert train_mod.main(["--config", str(config), "--out", str(whole), "--no-progress"]) == 0
-    real_save = train_mod.save_checkpoint
-    calls = []
-
-    def save_then_crash(model, *args, **kwargs):
-        real_save(model, *args, **kwargs)
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt("simulated interruption after the second checkpoint")
-
-    cut = tmp_path / "cut"
-    monkeypatch.setattr(train_mod, "save_checkpoint", save_then_crash)
-    assert train_mod.main(["--config", str(config), "--out", str(cut), "--no-progress"]) == 130
-    monkeypatch.setattr(train_mod, "save_checkpoint", real_save)
-    assert train_mod.main(["--resume", "--out", str(cut), "--no-progress"]) == 0
-    a = PPO.load(whole / "final_model.zip", device="cpu").policy.state_dict()
-    b = PPO.load(cut / "final_model.zip", device="cpu").policy.state_dict()
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    whole, cut = train_whole_and_cut(_obstacle_config(tmp_path), tmp_path, monkeypatch)
+    assert_same_final_policy(whole, cut)
     name = "rl_model_envstate_1536_steps.npz"
     with np.load(whole / "checkpoints" / name) as x, np.load(cut / "checkpoints" / name) as y:
         keys = [k for k in x.files if k.startswith("cost_critic_")]

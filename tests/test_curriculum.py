@@ -11,8 +11,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import torch  # noqa: E402
-from stable_baselines3 import PPO  # noqa: E402
+from resume_cut import assert_same_final_policy, train_whole_and_cut  # noqa: E402  (tests/resume_cut.py)
 
 import formation_env.core as core  # noqa: E402
 import training  # noqa: E402
@@ -108,22 +107,6 @@ def test_each_stage_samples_its_episodes(tmp_path, monkeypatch):
 
 def test_a_run_cut_at_a_stage_boundary_resumes_bit_for_bit(tmp_path, monkeypatch):
     config = _config(tmp_path, [{"until": 0.5, "overrides": {"obstacles.stagger": 8.0}}])
-    whole = tmp_path / "whole"
-    assert train_mod.main(["--config", str(config), "--out", str(whole), "--no-progress"]) == 0
-    real_save = train_mod.save_checkpoint
-    calls = []
-
-    def save_then_crash(model, *args, **kwargs):
-        real_save(model, *args, **kwargs)
-        calls.append(1)
-        if len(calls) == 2:  # the checkpoint at 768 timesteps, where stage 0 ends
-            raise KeyboardInterrupt("simulated interruption after the second checkpoint")
-
-    cut = tmp_path / "cut"
-    monkeypatch.setattr(train_mod, "save_checkpoint", save_then_crash)
-    assert train_mod.main(["--config", str(config), "--out", str(cut), "--no-progress"]) == 130
-    monkeypatch.setattr(train_mod, "save_checkpoint", real_save)
-    assert train_mod.main(["--resume", "--out", str(cut), "--no-progress"]) == 0
-    a = PPO.load(whole / "final_model.zip", device="cpu").policy.state_dict()
-    b = PPO.load(cut / "final_model.zip", device="cpu").policy.state_dict()
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # cut after the checkpoint at 768 timesteps, where stage 0 ends
+    whole, cut = train_whole_and_cut(config, tmp_path, monkeypatch, checkpoints=2)
+    assert_same_final_policy(whole, cut)
