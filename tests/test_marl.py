@@ -158,7 +158,8 @@ REFUSALS = [
     ({"version": 2}, "version 2; this reader reads version 1"),
     ({"network": None}, r"lacks the key\(s\) \['network'\]"),
     ({"task": "faults"}, "task must be one of"),
-    ({"action_mode": "reference"}, "action_mode must be 'residual'"),
+    ({"action_mode": "steer"}, "action_mode must be one of"),
+    ({"action_mode": "reference"}, "action_mode 'reference' is not the task's"),
     ({"controller": "nope"}, "controller: unknown controller"),
     ({"observation_size": 29}, "observation_size 29 is not the network's input_size"),
     ({"weights": "../policy.pt"}, "weights must name a file in the policy file's folder"),
@@ -259,6 +260,9 @@ def test_a_marl_policy_file_is_no_base_policy(tmp_path):
         (["--minibatch-size", "400"], "--minibatch-size 400 exceeds --frames-per-batch"),
         (["--eval-interval", "300"], "--eval-interval must be 0 or a multiple"),
         (["--seed", "-1"], "--seed must be an integer >= 0"),
+        (["--set", "action.mode"], "--set expects KEY=VALUE"),
+        (["--set", "reward.w_slot=-1"], "--set: reward.w_slot"),
+        (["--set", "action.mode=steer"], "--set: action.mode"),
     ],
 )
 def test_train_arguments_are_checked_naming_the_flag(tmp_path, capsys, extra, message):
@@ -464,3 +468,24 @@ def test_masac_trains_off_policy_and_exports_its_actor(tmp_path, monkeypatch, ca
     assert not any(k.startswith("on_policy_") for k in changed)
     assert "policy: run/policy.json" in capsys.readouterr().out
     assert make_policy(str(tmp_path / "run" / "policy.json")).action_mode == "residual"
+
+
+def test_the_reference_interface_through_set_is_recorded_and_evaluated(tmp_path, monkeypatch):
+    pytest.importorskip("benchmarl")
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--task", TASK, "--algorithm", "mappo", "--seed", "0", "--out", "run"]
+    argv += [*TINY, "--eval-interval", "0", "--set", "action.mode=reference"]
+    argv += ["--set", "action.reference_distance=0.2", "--set", "reward.w_slot=1.0"]
+    assert marl.main(argv) == 0
+    data = json.loads((tmp_path / "run" / "policy.json").read_text())
+    assert data["action_mode"] == "reference" and data["export_check"]["equal"]
+    assert data["task_config"]["overrides"]["reward.w_slot"] == 1.0  # trained on it
+    # the interface is imposed at evaluation, the reward is not
+    assert data["scenario_overrides"] == {"action.reference_distance": 0.2}
+    spec = make_policy(str(tmp_path / "run" / "policy.json"))
+    assert spec.action_mode == "reference" and spec.controller == "ppc"
+    res = tmp_path / "eval.json"
+    args = ["eval", "--task", TASK, "--policy", "run/policy.json", "--episodes", "2"]
+    assert cli.main([*args, "--set", "sim.duration=1.0", "--json", str(res), "--no-gif"]) == 0
+    (r,) = json.loads(res.read_text())["results"]
+    assert r["action_mode"] == "reference" and r["episodes"] == 2

@@ -28,6 +28,13 @@ git commit with a dirty flag). The export is checked before the command ends: th
 exported policy's action equals BenchMARL's deterministic action on the observations of a
 short rollout (``export_check`` in the JSON).
 
+``--set KEY=VALUE`` (repeatable) changes the task's scenario: ``--set
+action.mode=reference`` trains in the reference interface (the commanded offsets of the
+formation reference, tracked by the PPC) instead of the torque residual, and
+``reward.*`` fields change what is learned. The interface fields (``action.*``,
+``observation.*``) are recorded in ``policy.json`` and imposed again at evaluation; the
+reward fields are not.
+
 Errors in the arguments (an unknown task, ``--frames`` < 1 or below one batch, batch
 sizes that do not divide, an ``--out`` that is a file or already holds a policy) are one
 line naming the flag, exit code 2, before anything is built.
@@ -107,6 +114,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames", type=int, required=True, help="frame budget (env steps x environments)"
     )
     tr.add_argument("--out", required=True, help="output folder (created)")
+    tr.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a dotted scenario override over the task's (repeatable; e.g. "
+        "action.mode=reference for the reference interface, reward.w_slot=1.0); the "
+        "interface fields (action.*, observation.*) are imposed again at evaluation",
+    )
     for flag, (on, off) in FLAGS.items():  # the batch flags, BenchMARL's values as defaults
         same = BENCHMARL_DEFAULTS[on] == BENCHMARL_DEFAULTS[off]
         default = f"{BENCHMARL_DEFAULTS[on]}" + (
@@ -137,6 +153,12 @@ def check_args(args: argparse.Namespace) -> None:
 
     if args.task not in TASKS:
         raise UserError(f"--task: unknown task {args.task!r}; one of {', '.join(TASKS)}")
+    try:
+        task_overrides(args)
+    except UserError:
+        raise
+    except ValueError as e:
+        raise UserError(f"--set: {e}") from None
     if args.seed < 0:
         raise UserError(f"--seed must be an integer >= 0; got {args.seed}")
     for flag in ("frames", "frames_per_batch", "envs", "minibatch_size", "minibatch_iters"):
@@ -168,6 +190,21 @@ def check_args(args: argparse.Namespace) -> None:
             f"--out: {out} already holds {POLICY_FILE} (a finished run); choose another folder"
         )
     check_output_dir(str(out), "--out")
+
+
+def task_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The scenario overrides of the run's BenchMARL task: the task's (its judging
+    settings) with ``--set`` over them; ValueError naming the field when the scenario does
+    not build (``training.errors.UserError`` for a malformed ``--set``). Needs no
+    BenchMARL."""
+    from formation_env.adapters.common import scenario_config
+    from formation_env.tasks import get_task
+    from training.errors import parse_set
+
+    task = get_task(args.task)
+    overrides = {**task.settings(), **parse_set(args.set)}
+    scenario_config(task.preset, overrides)  # the scenario builds
+    return overrides
 
 
 def experiment_config(args: argparse.Namespace) -> Any:
@@ -202,7 +239,7 @@ def build_experiment(args: argparse.Namespace) -> Any:
 
     algo, model, critic = configs(args.algorithm)
     return Experiment(
-        task=get_task(args.task),
+        task=get_task(args.task, {"overrides": task_overrides(args)}),
         algorithm_config=algo,
         model_config=model,
         critic_model_config=critic,
@@ -267,6 +304,7 @@ __all__ = [
     "check_args",
     "experiment_config",
     "main",
+    "task_overrides",
     "train",
     "with_defaults",
 ]

@@ -153,8 +153,11 @@ def export(experiment: Any, args: argparse.Namespace, wall_time: float) -> Path:
     task_cfg = dict(experiment.task.config)
     algo, model, critic = configs(args.algorithm)
     frames = int(experiment.total_frames)
+    from formation_env.adapters.common import scenario_config
+
+    mode = scenario_config(task_cfg["preset"], task_cfg["overrides"]).action.mode
     data = {
-        "action_mode": "residual",
+        "action_mode": mode,
         "controller": task_cfg["controller"],
         "task": args.task,
         "task_config": task_cfg,

@@ -10,7 +10,7 @@
   (kind :data:`KIND`, version :data:`VERSION`)::
 
     {"kind": "marl-mlp", "version": 1, "weights": "policy.pt",
-     "action_mode": "residual", "controller": "ppc",
+     "action_mode": "residual", "controller": "ppc",   # or "reference" (--set)
      "task": "faults-heavy", "task_config": {...},      # BenchMARL's task.config
      "scenario_overrides": {},        # the task's interface overrides, imposed at eval
      "observation_size": 30,
@@ -20,22 +20,25 @@
      "algorithm": "mappo", "seed": 0, "frames": ..., ...}   # provenance (training.marl)
 
 The policy acts on every follower with the same parameters (BenchMARL's
-``share_policy_params``), deterministically, in the interface it was trained in: the env's
-``residual`` action mode with the recorded inner controller (the PPC), the action a torque
-residual in [-1, 1] per wheel. Observations (B, F, n) float32 -> network output (B, F, 4)
--> ``loc`` = the first half of the last axis (B, F, 2) -> the action
-:func:`deterministic_action`. That is BenchMARL's deterministic action (its evaluation
-runs the policy under ``ExplorationType.DETERMINISTIC``): MAPPO's and IPPO's actor is a
-``ProbabilisticActor`` over ``TanhNormal(loc, scale, low, high)`` (benchmarl 1.5.2,
-``algorithms/mappo.py`` and ``ippo.py``, ``use_tanh_normal: True``), ``loc`` and
-``scale`` split from the output by ``NormalParamExtractor`` (tensordict 0.11,
-``loc, scale = tensor.chunk(2, -1)``); tensordict's ``ProbabilisticTensorDictModule``
-returns ``dist.deterministic_sample`` under DETERMINISTIC, which for torchrl 0.11's
-``TanhNormal`` (``torchrl/modules/distributions/continuous.py``) is its transforms applied
-to the base normal's mean ``loc``: ``SafeTanhTransform``, i.e. ``tanh(loc)`` clamped to
-``+-(1 - finfo(float32).resolution)`` (``_SafeTanhNoEps`` in
-``torchrl/modules/distributions/utils.py``), with no affine map for bounds [-1, 1] and no
-``tanh_loc`` rescaling (off by default). ``tests/test_marl.py`` checks the equality.
+``share_policy_params``), deterministically, in the interface it was trained in: the
+recorded action mode (the task's default ``residual``: a torque residual in [-1, 1] per
+wheel on the recorded inner controller, the PPC; or ``reference`` with ``--set
+action.mode=reference``: the commanded reference offsets) and the recorded
+``scenario_overrides`` (the interface fields of the run's ``--set``). Observations (B,
+F, n) float32 -> network output (B, F, 4) -> ``loc`` = the first half of the last axis
+(B, F, 2) -> the action :func:`deterministic_action`. That is BenchMARL's deterministic
+action (its evaluation runs the policy under ``ExplorationType.DETERMINISTIC``): MAPPO's
+and IPPO's actor is a ``ProbabilisticActor`` over ``TanhNormal(loc, scale, low, high)``
+(benchmarl 1.5.2, ``algorithms/mappo.py`` and ``ippo.py``, ``use_tanh_normal: True``),
+``loc`` and ``scale`` split from the output by ``NormalParamExtractor`` (tensordict
+0.11, ``loc, scale = tensor.chunk(2, -1)``); tensordict's
+``ProbabilisticTensorDictModule`` returns ``dist.deterministic_sample`` under
+DETERMINISTIC, which for torchrl 0.11's ``TanhNormal``
+(``torchrl/modules/distributions/continuous.py``) is its transforms applied to the base
+normal's mean ``loc``: ``SafeTanhTransform``, i.e. ``tanh(loc)`` clamped to ``+-(1 -
+finfo(float32).resolution)`` (``_SafeTanhNoEps`` in
+``torchrl/modules/distributions/utils.py``), with no affine map for bounds [-1, 1] and
+no ``tanh_loc`` rescaling (off by default). ``tests/test_marl.py`` checks the equality.
 
 Every field is checked when the file is read (:func:`read_policy_file`): ValueError naming
 the file and the field for another kind or version, a missing key, weights whose names or
@@ -218,9 +221,10 @@ def task_observation_size(data: Mapping[str, Any], where: str) -> int:
 
 def check_policy_data(data: Any, where: str) -> dict[str, Any]:
     """A policy file's content, checked (ValueError naming ``where`` and the field): kind,
-    version, required keys, network, action rule, residual mode, an inner controller that
+    version, required keys, network, action rule, an action mode, an inner controller that
     exists, and a task whose observation size is the recorded one and the network's
     input. The weights are checked by :func:`load_network`."""
+    from formation_env.config import ACTION_MODES
     from training.policies import check_controller_name, split_model_overrides
 
     if not isinstance(data, dict):
@@ -238,8 +242,10 @@ def check_policy_data(data: Any, where: str) -> dict[str, Any]:
     data = dict(data)
     data["network"] = _check_network(data["network"], where)
     data["action"] = _check_action(data["action"], where)
-    if data["action_mode"] != "residual":
-        raise ValueError(f"{where}: action_mode must be 'residual'; got {data['action_mode']!r}")
+    if data["action_mode"] not in ACTION_MODES:
+        raise ValueError(
+            f"{where}: action_mode must be one of {ACTION_MODES}; got {data['action_mode']!r}"
+        )
     if data["controller"] is not None:
         check_controller_name(data["controller"], f"{where}: controller")
     over = data["scenario_overrides"]
@@ -326,10 +332,10 @@ def load_network(data: Mapping[str, Any]) -> Any:
 
 
 def policy_actions(data: Mapping[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
-    """The actions of a read policy file: observations (B, F, n) float32 -> actions
-    (B, F, 2) float64 in [-1, 1] (torque residuals), every follower through the same
-    network, deterministic. An observation of another size than the network's input is
-    a ValueError naming the policy file."""
+    """The actions of a read policy file: observations (B, F, n) float32 -> actions (B, F, 2)
+    float64 in [-1, 1] (in the recorded action mode), every follower through the same
+    network, deterministic. An observation of another size than the network's input is a
+    ValueError naming the policy file."""
     import torch
 
     net = load_network(data)
