@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from training import suite, suite_marl
+from training import marl, suite, suite_marl
 from training.marl import build_parser
 
 
@@ -23,6 +23,7 @@ def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path
         assert args.seed == 3 and Path(args.out) == tmp_path / f"{name}-s3"
         task = dict(suite.PLAN)[name]
         assert args.task == task
+        marl.check_args(marl.with_defaults(args))  # every flag and --set is accepted
 
 
 def test_sb3_configurations_keep_formation_train(tmp_path: Path) -> None:

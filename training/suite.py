@@ -87,6 +87,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("mappo_faults_heavy", "faults-heavy"),  # BenchMARL (training.suite_marl)
     ("ippo_faults_heavy", "faults-heavy"),  # BenchMARL
     ("masac_faults_heavy", "faults-heavy"),  # BenchMARL, off-policy
+    ("mappo_ref_faults_heavy", "faults-heavy"),  # BenchMARL, reference interface
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 ABLATION = "abl_"

@@ -40,6 +40,38 @@ MARL: dict[str, tuple[str, ...]] = {
         "--minibatch-iters",
         "10",
     ),
+    # MAPPO in the reference interface (the commanded offsets, +-0.2 m / +-0.1 rad, the
+    # integral loop's band, tracked by the PPC) with base_faults_heavy's reward (relative to
+    # the PPC alone, the slot term, torque variation and costs): the SB3 residual's set-up
+    # without its base policy (BenchMARL composes none), so it starts at the PPC
+    "mappo_ref_faults_heavy": (
+        "--task",
+        "faults-heavy",
+        "--algorithm",
+        "mappo",
+        "--frames",
+        "360000",
+        "--minibatch-iters",
+        "10",
+        *(
+            x
+            for kv in (
+                "action.mode=reference",
+                "action.reference_distance=0.2",
+                "action.reference_bearing=0.1",
+                "observation.controller_state=true",
+                "reward.relative=true",
+                "reward.distance_scale=0.01",
+                "reward.bearing_scale=0.3",
+                "reward.w_slot=1.0",
+                "reward.slot_scale=1.0",
+                "reward.w_smooth=10.0",
+                "reward.w_cost=10.0",
+                "termination.on_collision=false",
+            )
+            for x in ("--set", kv)
+        ),
+    ),
     # MASAC (off-policy, centralised critic): BenchMARL's defaults except the budget, 10
     # collections of 6000 frames with 200 optimizer steps each (its 1000 take ~55 ms a
     # step here: 360000 frames would be ~55 CPU-minutes a run)
