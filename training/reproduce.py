@@ -13,7 +13,7 @@ another step's half-written output from the tree. ``--install`` copies ``DEST/do
 The learned policies: ``train`` trains every missing run of the configurations
 docs/results.md reports (the training seeds of :data:`training.suite.SEEDS`) into
 ``--runs``; finished runs are kept, so a second call only evaluates. The models the
-generalisation table uses are the shipped ones (``training/models/ppo_base_*.zip``,
+generalisation table uses are the shipped ones (``training/models/selection.json``,
 selected on validation seeds by ``python -m training.suite ship``, which is not a step:
 it changes committed files). ``train-marl`` trains the BenchMARL configurations
 (:data:`TRAINED_MARL`) and needs the ``benchmarl`` extra in the same environment
@@ -44,10 +44,20 @@ TRAINED = ("base_", "lag_", "lagc_", "abl_")  # lagc_ covers lagc_lim_
 training.suite.PLAN)."""
 TRAINED_MARL = ("mappo_", "ippo_", "masac_")
 """Its BenchMARL configurations (training.suite_marl; the ``benchmarl`` extra)."""
-SHIPPED = tuple(
-    f"training/models/ppo_base_{t}.zip"
-    for t in ("faults_heavy", "obstacle_behind", "obstacles_simultaneous")
-)
+
+
+def shipped_models() -> tuple[str, ...]:
+    """The shipped learned models, one per task, as ``training/models/selection.json``
+    (written by ``python -m training.suite ship``) lists them."""
+    import json
+
+    selection = Path(__file__).resolve().parent / "models" / "selection.json"
+    tasks = json.loads(selection.read_text())["tasks"]
+    return tuple(f"training/models/{entry['shipped']}" for entry in tasks.values())
+
+
+SHIPPED = shipped_models()
+"""The models of the generalisation step."""
 
 
 class Step(NamedTuple):
