@@ -15,76 +15,48 @@ import sys
 from pathlib import Path
 from typing import Any
 
+
+def _train_args(
+    algorithm: str, frames: int = 360_000, iters: int = 10, sets: tuple[str, ...] = ()
+) -> tuple[str, ...]:
+    """The ``train`` arguments of a ``faults-heavy`` configuration: the algorithm, its frame
+    budget, ``--minibatch-iters`` and ``--set`` overrides."""
+    head = ("--task", "faults-heavy", "--algorithm", algorithm, "--frames", str(frames))
+    return (*head, "--minibatch-iters", str(iters), *(x for kv in sets for x in ("--set", kv)))
+
+
 MARL: dict[str, tuple[str, ...]] = {
     # MAPPO (centralised critic on the formation's state), BenchMARL's defaults except the
     # budget (60 iterations of 6000 frames) and 10 instead of 45 minibatch passes per
     # iteration (45 spend 85 % of the time in the update: 233 against 961 frames/s here)
-    "mappo_faults_heavy": (
-        "--task",
-        "faults-heavy",
-        "--algorithm",
-        "mappo",
-        "--frames",
-        "360000",
-        "--minibatch-iters",
-        "10",
-    ),
+    "mappo_faults_heavy": _train_args("mappo"),
     # IPPO: the same budget and passes, each follower's critic on its own observation only
-    "ippo_faults_heavy": (
-        "--task",
-        "faults-heavy",
-        "--algorithm",
-        "ippo",
-        "--frames",
-        "360000",
-        "--minibatch-iters",
-        "10",
-    ),
+    "ippo_faults_heavy": _train_args("ippo"),
     # MAPPO in the reference interface (the commanded offsets, +-0.2 m / +-0.1 rad, the
     # integral loop's band, tracked by the PPC) with base_faults_heavy's reward (relative to
     # the PPC alone, the slot term, torque variation and costs): the SB3 residual's set-up
     # without its base policy (BenchMARL composes none), so it starts at the PPC
-    "mappo_ref_faults_heavy": (
-        "--task",
-        "faults-heavy",
-        "--algorithm",
+    "mappo_ref_faults_heavy": _train_args(
         "mappo",
-        "--frames",
-        "360000",
-        "--minibatch-iters",
-        "10",
-        *(
-            x
-            for kv in (
-                "action.mode=reference",
-                "action.reference_distance=0.2",
-                "action.reference_bearing=0.1",
-                "observation.controller_state=true",
-                "reward.relative=true",
-                "reward.distance_scale=0.01",
-                "reward.bearing_scale=0.3",
-                "reward.w_slot=1.0",
-                "reward.slot_scale=1.0",
-                "reward.w_smooth=10.0",
-                "reward.w_cost=10.0",
-                "termination.on_collision=false",
-            )
-            for x in ("--set", kv)
+        sets=(
+            "action.mode=reference",
+            "action.reference_distance=0.2",
+            "action.reference_bearing=0.1",
+            "observation.controller_state=true",
+            "reward.relative=true",
+            "reward.distance_scale=0.01",
+            "reward.bearing_scale=0.3",
+            "reward.w_slot=1.0",
+            "reward.slot_scale=1.0",
+            "reward.w_smooth=10.0",
+            "reward.w_cost=10.0",
+            "termination.on_collision=false",
         ),
     ),
     # MASAC (off-policy, centralised critic): BenchMARL's defaults except the budget, 10
     # collections of 6000 frames with 200 optimizer steps each (its 1000 take ~55 ms a
     # step here: 360000 frames would be ~55 CPU-minutes a run)
-    "masac_faults_heavy": (
-        "--task",
-        "faults-heavy",
-        "--algorithm",
-        "masac",
-        "--frames",
-        "60000",
-        "--minibatch-iters",
-        "200",
-    ),
+    "masac_faults_heavy": _train_args("masac", frames=60_000, iters=200),
 }
 """Configuration name -> the arguments of ``python -m training.marl train`` (without
 ``--seed`` and ``--out``)."""
