@@ -80,6 +80,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lagc_lim_obstacle_behind", "obstacle-behind"),
     ("lagc_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_cur_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("lagc_large", "large"),
     ("abl_fh_no_controller_state", "faults-heavy"),
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),

@@ -1,0 +1,61 @@
+# PPO-Lagrangian with a separate cost critic on large: base_large with one change, the
+# constraint priced through a cost critic (the settings of lagc_obstacles_simultaneous,
+# not tuned here) in place of the fixed price of 10 per violated constraint and
+# follower-step. base_large keeps ppc-deep's robot collisions (18.8 of 32 test episodes
+# per seed, ppc-deep 17), where the ceiling in the same interface has none; on
+# obstacles-simultaneous the cost critic cut the obstacle contacts of the fixed price
+# from 12 to 2.6 episodes per seed.
+#   python -m training.suite run --out runs/suite --only lagc_large
+name: lagc_large
+seed: 0
+env:
+  scenario: large
+  scenario_overrides:
+    observation.neighbors: true      # the nearest other robots: the chains collide
+    observation.controller_state: true
+    reward.relative: true
+    reward.w_track: 0.0
+    reward.w_slot: 1.0             # exp(-(slot error / 0.25 m)^2): the success bound
+    reward.slot_scale: 0.25
+    reward.w_smooth: 0.05
+    reward.w_cost: 0.0             # priced by the multiplier, through the cost critic
+    termination.on_collision: false
+  action_mode: reference
+  controller: ppc-deep
+  num_envs: 32
+  seed: 1000000
+normalize: {reward: true}
+constraint:
+  lagrangian: true
+  cost_limit: 0.0            # violation-steps per follower-episode: none allowed
+  multiplier_init: 100.0
+  multiplier_lr: 5.0
+  multiplier_max: 500.0
+  cost_critic: true          # the price enters through a cost critic's advantages
+  cost_critic_lr: 1.0e-3
+  cost_critic_epochs: 5
+ppo:
+  n_steps: 128                # rollout = 32 x 16 x 128 follower-steps
+  batch_size: 4096
+  n_epochs: 5
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  target_kl: 0.02
+policy:
+  net_arch: {pi: [64, 64], vf: [64, 64]}
+  activation_fn: tanh
+  log_std_init: -2.0          # std 0.14 of the offset range, smoothed by the reference lag
+  ortho_init: true
+  zero_init_action_mean: true # the fresh policy is ppc-deep exactly
+train:
+  total_timesteps: 3932160
+  checkpoint_every: 983040
+  progress_bar: false
+  device: cpu
+  torch_threads: 1
+  log_interval: 1
