@@ -81,6 +81,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lagc_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_cur_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_large", "large"),
+    ("lagc_long_large", "large"),
     ("abl_fh_no_controller_state", "faults-heavy"),
     ("abl_fh_neighbours", "faults-heavy"),
     ("abl_fh_absolute_reward", "faults-heavy"),
