@@ -460,12 +460,12 @@ class PPCController:
 
     def compiled_env_step(self) -> tuple[Any, ppc_kernel.PPCState] | None:
         """``(env_step, state)`` for a fused env step (:mod:`formation_env.compiled.env_step`):
-        the compiled :func:`baselines.ppc_kernel.ppc_env_step` and :meth:`_kernel_state`,
-        which it updates in place; hand the state back to :meth:`compiled_done`. None when
-        the compiled path is off."""
+        the engine's loop with the PPC's tick (:data:`baselines.ppc_kernel.ENV_STEP`) and
+        :meth:`_kernel_state`, which it updates in place; hand the state back to
+        :meth:`compiled_done`. None when the compiled path is off."""
         if not (self.fast and AVAILABLE):
             return None
-        return ppc_kernel.ppc_env_step, self._kernel_state()
+        return ppc_kernel.ENV_STEP, self._kernel_state()
 
     def compiled_done(self, state: ppc_kernel.PPCState, torque: np.ndarray) -> None:
         """Take back a :meth:`_kernel_state` after a compiled step; ``torque`` (B, F, 2)

@@ -23,16 +23,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from formation_env.compiled import sensing as pk
-from formation_env.compiled.env_step import (
-    command_into,
-    env_step_record,
-    group_size,
-    reference_into,
-    register_runs,
-    sense_into,
-)
+from formation_env.compiled.env_step import register_tick
 from formation_env.compiled.jit import JIT_OPTIONS, PARALLEL_MIN_ROBOTS, clip, njit, run_split, wrap
-from formation_env.compiled.physics import advance
 from formation_env.compiled.sensing import SensingBuffers
 
 if TYPE_CHECKING:
@@ -533,55 +525,9 @@ def ppc_tick(
     )
 
 
-@njit(**JIT_OPTIONS)
-def ppc_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
-    """One env step with the PPC inner loop, environments lo .. hi - 1: the loop of
-    :mod:`formation_env.compiled.env_step` with :func:`ppc_tick`, over groups of
-    environments small enough to stay in cache across the ticks. The records arrive as
-    plain tuples (compiled.env_step.run) and are rebuilt by name here."""
-    args = env_step_record(args_tuple)
-    state = PPCState(*state_tuple)
-    group = group_size(args.inner.shape[1])
-    for g_lo in range(lo, hi, group):
-        g_hi = min(hi, g_lo + group)
-        for k in range(args.n_ticks):
-            if k == 0:
-                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.prev)
-                ppc_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
-            else:
-                # the PPC reads no neighbour fields: they are sensed for the final record
-                sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
-                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
-                ppc_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(
-                g_lo,
-                g_hi,
-                args.residual,
-                args.inner,
-                args.command,
-                args.saturate,
-                args.tau_max,
-                (k + 1) / args.n_ticks,
-            )
-            advance(g_lo, g_hi, args.block, args.physics, args.command)
-        sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
-        reference_into(
-            g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur
-        )  # the offsets now
-
-
-@njit(**JIT_OPTIONS)
-def ppc_env_step_runs(
-    r_lo: int, r_hi: int, runs: np.ndarray, args_tuple: Any, state_tuple: Any
-) -> None:
-    """:func:`ppc_env_step` over each run ``(lo, hi)`` of the rows ``r_lo .. r_hi - 1`` of
-    ``runs`` ((K, 2) int64): a step over an active mask in one call
-    (compiled.env_step.register_runs)."""
-    for i in range(r_lo, r_hi):
-        ppc_env_step(runs[i, 0], runs[i, 1], args_tuple, state_tuple)
-
-
-register_runs(ppc_env_step, ppc_env_step_runs)
+ENV_STEP = register_tick(PPCState, ppc_tick)
+"""The fused env step of the PPC: the engine's loop
+(:func:`formation_env.compiled.env_step.env_step_loop`) compiled with :func:`ppc_tick`."""
 
 
 def run(args: tuple[Any, ...], batch: int, followers: int) -> None:

@@ -13,9 +13,9 @@ How the engines skip:
 
 - compiled: the kernels (a controller's fused env step, the physics blocks) compute only
   the runs of consecutive active environments (``jit.active_ranges``), so an inactive
-  environment costs nothing and none of its rows is written; a compiled driver loops
-  over the runs in one call (``physics.advance_runs``, and an env step's driver declared
-  with ``env_step.register_runs``, as the PPC's), else the kernel is called run by run;
+  environment costs nothing and none of its rows is written; one compiled call (per
+  thread) loops over the runs (``physics.advance_runs``, and the engine's env-step loop,
+  ``env_step.env_step_loop``);
 - numpy (and, on the per-tick compiled path, the Python inner controller): the batched
   arrays compute every row; :class:`Frozen` copies the inactive environments' rows of
   the state (on the per-tick compiled path only the inner torque and the held

@@ -223,28 +223,6 @@ def test_runs_split_over_threads_give_the_same(case, monkeypatch):
         assert_same(env_record(masked, out_m, k), env_record(full, out_f, k), f"env {k}")
 
 
-@pytest.mark.skipif(not jit.AVAILABLE, reason="needs numba")
-def test_a_fused_step_without_a_runs_driver_gives_the_same(monkeypatch):
-    """A compiled env step without a driver over runs (compiled.env_step.register_runs)
-    is called run by run: the same results as the PPC's driver."""
-    from formation_env.compiled import env_step
-
-    def run(drivers: dict) -> list[dict[str, np.ndarray]]:
-        monkeypatch.setattr(env_step, "RUNS_DRIVERS", drivers)
-        sim = make("residual-ppc", True)
-        sim.reset([3, 8, 13, 21])
-        got = []
-        for k, mask in enumerate(schedule()[:8]):
-            out = sim.step(np.full((B, 3, 2), 0.1 * (k % 3)), active=mask)
-            got += [env_record(sim, out, b) for b in range(B)]
-        return got
-
-    with_driver, without = run(dict(env_step.RUNS_DRIVERS)), run({})
-    assert len(with_driver) == len(without)
-    for k, (a, b) in enumerate(zip(with_driver, without, strict=True)):
-        assert_same(a, b, f"record {k}")
-
-
 @pytest.mark.parametrize("fast", ENGINES)
 def test_nothing_active_changes_nothing(fast):
     sim = make("reference-ppc-features-relative", fast)

@@ -3,13 +3,17 @@
 This is the recipe for a controller with a fused env step (docs/architecture.md): its
 numpy ``step`` on the :class:`~formation_env.sensing.Sensing` record, the same law as a
 compiled tick on the sensing buffers (named by the layout constants of
-``formation_env.compiled.sensing``), and an env step written with the pieces of
-``formation_env.compiled.env_step``. Nothing private of the simulator is imported. The
+``formation_env.compiled.sensing``), registered with the engine
+(``formation_env.compiled.env_step.register_tick``), whose loop runs it: the mechanism of
+the PPC, with no copy of the loop. Nothing private of the simulator is imported. The
 test holds the fused episode to the tick-by-tick numpy one.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -17,15 +21,8 @@ import pytest
 from conftest import short
 
 from formation_env.compiled import jit
-from formation_env.compiled.env_step import (
-    command_into,
-    env_step_record,
-    group_size,
-    reference_into,
-    sense_into,
-)
+from formation_env.compiled.env_step import env_step_loop, register_tick
 from formation_env.compiled.jit import JIT_OPTIONS, njit, wrap
-from formation_env.compiled.physics import advance
 from formation_env.compiled.sensing import (
     FLOAT_BEARING,
     FLOAT_DESIRED_BEARING,
@@ -67,37 +64,8 @@ def example_tick(
             torque[b, f, 1] = u - r
 
 
-@njit(**JIT_OPTIONS)
-def example_env_step(lo: int, hi: int, args_tuple: Any, state_tuple: Any) -> None:
-    """The env step of the recipe in compiled.env_step's docstring, with example_tick; the
-    records arrive as plain tuples and are rebuilt by name."""
-    args = env_step_record(args_tuple)
-    state = ExampleState(*state_tuple)
-    group = group_size(args.inner.shape[1])
-    for g_lo in range(lo, hi, group):
-        g_hi = min(hi, g_lo + group)
-        for k in range(args.n_ticks):
-            if k == 0:
-                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.prev)
-                example_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
-            else:
-                # the tick reads no neighbours: skip them (the final record has them)
-                sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, False)
-                reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
-                example_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
-            command_into(
-                g_lo,
-                g_hi,
-                args.residual,
-                args.inner,
-                args.command,
-                args.saturate,
-                args.tau_max,
-                (k + 1) / args.n_ticks,
-            )
-            advance(g_lo, g_hi, args.block, args.physics, args.command)
-        sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
-        reference_into(g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur)
+EXAMPLE_ENV_STEP = register_tick(ExampleState, example_tick)
+"""The engine's env step with example_tick: the loop is the PPC's, not a copy."""
 
 
 class ExampleController:
@@ -129,7 +97,7 @@ class ExampleController:
     def compiled_env_step(self) -> tuple[Any, ExampleState] | None:
         if not self.compiled:
             return None
-        return example_env_step, ExampleState(self.gains, np.array(self.integral, order="C"))
+        return EXAMPLE_ENV_STEP, ExampleState(self.gains, np.array(self.integral, order="C"))
 
     def compiled_done(self, state: ExampleState, torque: np.ndarray) -> None:
         self.integral = state.integral
@@ -154,3 +122,59 @@ def test_fused_episode_of_a_second_controller_matches_its_numpy_ticks(mode: str)
         fused.controller.integral, ticks.controller.integral, rtol=1e-9, atol=1e-12
     )
     assert np.abs(sa.inner_torque).max() > 0.1  # the controller did act
+
+
+def test_the_engine_runs_the_registered_tick_of_each_state_record() -> None:
+    from baselines import ppc_kernel
+
+    loops = [EXAMPLE_ENV_STEP, ppc_kernel.ENV_STEP]
+    assert EXAMPLE_ENV_STEP is not ppc_kernel.ENV_STEP  # one compiled copy each ...
+    for loop in loops:  # ... of the one loop
+        assert getattr(loop, "py_func", loop).__code__.co_code == env_step_loop.__code__.co_code
+    with pytest.raises(TypeError, match="NamedTuple class"):
+        register_tick(dict, example_tick)
+    with pytest.raises(TypeError, match="compiled function"):
+        register_tick(ExampleState, "example_tick")  # type: ignore[arg-type]
+
+    def local() -> None:
+        class Local(NamedTuple):
+            x: np.ndarray
+
+        register_tick(Local, example_tick)
+
+    with pytest.raises(TypeError, match="top level"):
+        local()
+
+
+PPC_STEP = """
+import numpy as np
+from formation_env.compiled import jit
+from formation_env.core import FormationSim
+from formation_env.presets import get_preset
+assert jit.AVAILABLE
+cfg = get_preset("default", **{"action.mode": "residual"})
+sim = FormationSim(cfg, batch_size=2, controller="ppc", fast=True)
+sim.reset([0, 1])
+assert sim.controller.compiled_env_step() is not None
+sim.step(np.zeros((2, sim.num_followers, 2)))
+print("stepped")
+"""
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="needs numba")
+def test_a_process_without_the_second_controller_loads_the_ppc_step() -> None:
+    """Each registration caches its loop in its own index: a process that never imports
+    this module (so cannot unpickle ExampleState) still loads and runs the PPC's cached
+    env step. One shared index failed here with ModuleNotFoundError."""
+    cfg = short("default", **{"action.mode": "residual"})
+    ppc = FormationSim(cfg, batch_size=2, controller="ppc", fast=True)
+    example = FormationSim(cfg, batch_size=2, controller=ExampleController(), fast=True)
+    for sim in (ppc, example):  # both loops compiled (and cached) here
+        assert sim.controller.compiled_env_step() is not None
+        sim.reset([0, 1])
+        sim.step(np.zeros((2, 3, 2)))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    out = subprocess.run(
+        [sys.executable, "-c", PPC_STEP], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert out.returncode == 0 and "stepped" in out.stdout, out.stderr[-2000:]

@@ -26,15 +26,14 @@ Python builders of the records):
   layout: the ``FLOAT_*``, ``FLAG_*``, ``OBSTACLE_*``, ``NEIGHBOR_*`` constants) and the
   ``record`` view of them as a :class:`~formation_env.sensing.Sensing`;
 - :mod:`~formation_env.compiled.observation`: the observation's base layout;
-- :mod:`~formation_env.compiled.env_step`: ``EnvStepArgs`` and the pieces of a fused env
-  step (``sense_into``, ``reference_into``, ``command_into``, ``group_size``, ``run``,
-  ``register_runs``).
+- :mod:`~formation_env.compiled.env_step`: ``EnvStepArgs``, the pieces of a fused env
+  step (``sense_into``, ``reference_into``, ``command_into``, ``group_size``), the one
+  env-step loop (``env_step_loop``), ``register_tick`` and ``run``.
 
 A compiled inner controller needs: its tick as an ``njit(**JIT_OPTIONS)`` function reading
-``SensingBuffers`` (by the layout constants) and its own state record, and an env step
-``env_step(lo, hi, args: EnvStepArgs, state)`` written with the pieces of
-:mod:`~formation_env.compiled.env_step` (its docstring shows the loop). See
-``baselines/ppc_kernel.py`` and ``tests/test_compiled_controller.py``.
+``SensingBuffers`` (by the layout constants) and its own state record (a NamedTuple), and
+one line, ``ENV_STEP = register_tick(StateClass, tick)``: the engine compiles its loop with
+that tick. See ``baselines/ppc_kernel.py`` and ``tests/test_compiled_controller.py``.
 """
 
 from formation_env.compiled.jit import AVAILABLE

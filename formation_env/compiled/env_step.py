@@ -4,17 +4,16 @@ With an inner loop the simulator alternates, every controller tick, sensing, the
 controller and a block of physics sub-steps. Each is one compiled call, but at small and
 medium batch the Python between them (wrappers, records, ~15 calls per env step) costs as
 much as the arithmetic. A controller may offer ``compiled_env_step()`` (see
-:class:`formation_env.controller.InnerController`): a compiled function
-``env_step(lo, hi, args, state)`` that runs the whole env step of environments lo .. hi - 1
-from the pieces here, given one record :class:`EnvStepArgs` (as a plain tuple: it starts
-with ``args = env_step_record(args)``) and its own state record (likewise). The
-simulator then makes that one call per env step instead of its tick loop, splitting large
-batches over threads with one dispatch per step (:func:`run`). It must write no row of
-any other environment: a step over an active mask (``FormationSim.step(..., active=)``)
-calls it once per run of active environments and relies on the rows of the others
-(robots, held measurement, sensing buffers, its own state) staying as they were.
+:class:`formation_env.controller.InnerController`): ``(env_step, state)``, with
+``env_step = register_tick(StateClass, tick)`` its compiled tick run by the engine's one
+loop (:func:`env_step_loop`) and ``state`` its own state record. The simulator then makes
+that one call per env step (per thread, :func:`run`) instead of its tick loop. The tick
+must write no row of any other environment: a step over an active mask
+(``FormationSim.step(..., active=)``) runs only the runs of active environments and relies
+on the rows of the others (robots, held measurement, sensing buffers, the controller's
+state) staying as they were.
 
-The loop such a function writes, per group of :func:`group_size` environments (all ticks
+The loop, per group of :func:`group_size` environments (all ticks
 of a group before the next, so its working set stays in cache)::
 
     for k in range(args.n_ticks):
@@ -29,25 +28,25 @@ of a group before the next, so its working set stays in cache)::
     sense_into(lo, hi, args.robot, args.sense, args.held, args.cur, True)  # final record
     reference_into(lo, hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur)
 
-Records of intermediate ticks may skip the neighbour fields when the tick never reads
-them. Pass the tick index as the loop variable ``k`` (also at ``k == 0``), not a constant:
-numba compiles a called function once per *literal* argument it sees (``0`` and a
-variable ``k`` would compile ``reference_into`` twice, seconds of a cold start). The loop
-is written in the controller's own module, naming its tick directly: numba caches a
-function on disk only when it calls other compiled functions by name (one that
-receives a compiled function as a value recompiles in every process, ~3 s).
-``baselines/ppc_kernel.py: ppc_env_step`` is one; ``tests/test_compiled_controller.py``
-builds another from these pieces alone.
+Records of intermediate ticks skip the neighbour fields unless the tick reads them
+(``register_tick(..., neighbors=True)``). The tick index is the loop variable ``k`` (also
+at ``k == 0``), not a constant: numba compiles a called function once per *literal*
+argument it sees (``0`` and a variable ``k`` would compile ``reference_into`` twice,
+seconds of a cold start). ``baselines/ppc_kernel.py`` registers the PPC's tick;
+``tests/test_compiled_controller.py`` a second controller's, by the same call.
 """
 
 from __future__ import annotations
 
+import inspect
+import types
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from formation_env.compiled.jit import (
+    AVAILABLE,
     FUSED_PARALLEL_MIN_ROBOTS,
     JIT_OPTIONS,
     as_tuple,
@@ -55,9 +54,8 @@ from formation_env.compiled.jit import (
     njit,
 )
 from formation_env.compiled.jit import run_runs as _run_runs
-from formation_env.compiled.jit import run_split as _run_split
 from formation_env.compiled.leader import LeaderArrays
-from formation_env.compiled.physics import PhysicsArgs, physics_record, robot_arrays
+from formation_env.compiled.physics import PhysicsArgs, advance, physics_record, robot_arrays
 from formation_env.compiled.sensing import (
     FLOAT_DISTANCE_OFFSET,
     FLOAT_DISTANCE_OFFSET_RATE,
@@ -296,18 +294,106 @@ def env_step_record(t: Any) -> EnvStepArgs:
     )
 
 
-RUNS_DRIVERS: dict[Any, Callable[..., None]] = {}
-"""env step -> its compiled driver over runs of environments (:func:`register_runs`)."""
+TICKS: dict[type, tuple[Callable[..., None], bool]] = {}
+"""A controller's state record class -> (its compiled tick, whether the tick reads the
+neighbour fields), :func:`register_tick`."""
 
 
-def register_runs(env_step: Callable[..., None], driver: Callable[..., None]) -> None:
-    """Declare ``driver(r_lo, r_hi, runs, args, state)``: ``env_step`` over each run
-    ``(lo, hi)`` of the rows ``r_lo .. r_hi - 1`` of ``runs`` ((K, 2) int64), a compiled
-    loop calling it by name (so it is cached on disk). A step over an active mask then
-    makes one call (per thread) instead of one per run of active environments, each of
-    which costs a dispatch (~13 us for the PPC's record). Optional: without a driver
-    :func:`run` calls ``env_step`` run by run."""
-    RUNS_DRIVERS[env_step] = driver
+def controller_tick(
+    lo: int, hi: int, dt: float, buffers: SensingBuffers, state: Any, torque: np.ndarray
+) -> None:
+    """Placeholder of the loop's tick: each compiled copy of :func:`env_step_loop` binds
+    this name (and :data:`StateRecord`, :data:`TICK_READS_NEIGHBORS`) to its
+    registration's (:func:`register_tick`)."""
+    raise TypeError("the engine's loop runs only as compiled by register_tick")
+
+
+StateRecord: Any = None
+"""Placeholder: the state record class of a compiled copy of :func:`env_step_loop`."""
+TICK_READS_NEIGHBORS = False
+"""Placeholder: whether a compiled copy's tick reads the neighbour fields."""
+
+
+def env_step_loop(
+    r_lo: int, r_hi: int, runs: np.ndarray, args_tuple: Any, state_tuple: Any
+) -> None:
+    """The env-step loop of the module docstring, the only one: each ``(lo, hi)`` of the
+    rows ``r_lo .. r_hi - 1`` of ``runs`` ((K, 2) int64) stepped by groups of
+    :func:`group_size` environments that stay in cache across the ticks. ``args_tuple``:
+    :class:`EnvStepArgs`, ``state_tuple``: the controller's state record, both as plain
+    tuples (:func:`run`), rebuilt by name. Never called as Python: :func:`register_tick`
+    compiles one copy per controller, with its tick bound to :func:`controller_tick`."""
+    args = env_step_record(args_tuple)
+    state = StateRecord(*state_tuple)
+    group = group_size(args.inner.shape[1])
+    neighbors = TICK_READS_NEIGHBORS
+    for i in range(r_lo, r_hi):
+        for g_lo in range(runs[i, 0], runs[i, 1], group):
+            g_hi = min(runs[i, 1], g_lo + group)
+            for k in range(args.n_ticks):
+                if k == 0:
+                    reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.prev)
+                    controller_tick(g_lo, g_hi, args.dt, args.prev, state, args.inner)
+                else:
+                    sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, neighbors)
+                    reference_into(g_lo, g_hi, k, args.n_ticks, args.dt, args.reference, args.cur)
+                    controller_tick(g_lo, g_hi, args.dt, args.cur, state, args.inner)
+                command_into(
+                    g_lo,
+                    g_hi,
+                    args.residual,
+                    args.inner,
+                    args.command,
+                    args.saturate,
+                    args.tau_max,
+                    (k + 1) / args.n_ticks,
+                )
+                advance(g_lo, g_hi, args.block, args.physics, args.command)
+            sense_into(g_lo, g_hi, args.robot, args.sense, args.held, args.cur, True)
+            reference_into(
+                g_lo, g_hi, args.n_ticks, args.n_ticks, args.dt, args.reference, args.cur
+            )  # the offsets now
+
+
+def register_tick(
+    state_class: type, tick: Callable[..., None], neighbors: bool = False
+) -> Callable[..., None]:
+    """The fused env step of a compiled controller: :func:`env_step_loop` compiled with
+    ``tick(lo, hi, dt, buffers, state, torque)`` (a compiled function) as its tick. The
+    tick reads the sensing ``buffers`` and its ``state`` (a record of class
+    ``state_class``, a NamedTuple at a module's top level) and writes wheel torques
+    (B, F, 2) [N m] into ``torque``, for environments lo .. hi - 1, and no other row.
+    ``neighbors``: the tick reads the neighbour fields (else intermediate ticks skip
+    sensing them). A controller's ``compiled_env_step()`` returns the result with its
+    state record; :func:`run` calls it.
+
+    Each registration compiles its own copy of the loop, named after ``state_class``, with
+    its tick bound by name: numba caches it on disk (a compiled function received as an
+    argument, or closed over, recompiles in every process) in its own index, so no
+    process needs another controller's module to load it. The copy is attributed to the
+    tick's source file, so an edit there invalidates the cache (numba stamps a cache by
+    its function's file); an edit of the loop changes its bytecode, which does too."""
+    fields = getattr(state_class, "_fields", None)
+    if not isinstance(state_class, type) or not isinstance(fields, tuple):
+        raise TypeError(f"state_class must be a NamedTuple class; got {state_class!r}")
+    if "<locals>" in state_class.__qualname__:
+        raise TypeError(
+            f"state_class {state_class.__qualname__} must be defined at a module's top level"
+        )
+    source = getattr(tick, "py_func", tick)  # without numba, ticks are Python functions
+    if not callable(tick) or not inspect.isfunction(source) or (AVAILABLE and source is tick):
+        raise TypeError(f"tick must be a compiled function; got {tick!r}")
+    TICKS[state_class] = (tick, bool(neighbors))
+    name = f"env_step_{state_class.__module__}_{state_class.__qualname__}".replace(".", "_")
+    code = env_step_loop.__code__.replace(co_name=name, co_filename=inspect.getfile(source))
+    scope = dict(env_step_loop.__globals__)
+    scope.update(controller_tick=tick, StateRecord=state_class)
+    scope.update(TICK_READS_NEIGHBORS=bool(neighbors))
+    loop = types.FunctionType(code, scope, name)
+    loop.__qualname__ = name
+    loop.__doc__ = f"{env_step_loop.__doc__}\n\n    Compiled with {tick!r}."
+    compiled: Callable[..., None] = njit(**JIT_OPTIONS)(loop)
+    return compiled
 
 
 def run(
@@ -316,22 +402,17 @@ def run(
     state: Any,
     ranges: list[tuple[int, int]] | None = None,
 ) -> None:
-    """``env_step(lo, hi, args, state)`` over the batch, or only over the runs ``(lo, hi)``
-    in ``ranges`` (``jit.active_ranges``; an env step must leave every row outside its
-    ``lo .. hi - 1`` untouched), split over threads from B * F >=
+    """``env_step`` (:func:`register_tick`) over the batch, or only over the runs
+    ``(lo, hi)`` in ``ranges`` (``jit.active_ranges``; every row outside them stays
+    untouched), in one call per thread, split over threads from B * F >=
     :data:`formation_env.compiled.jit.FUSED_PARALLEL_MIN_ROBOTS` followers stepped (results
-    never depend on the split). Both records arrive as plain tuples (``jit.as_tuple``:
-    numba dispatches on exact tuples much faster): the env step rebuilds them by name,
-    ``env_step_record(args)`` and its own state record."""
+    never depend on the split). Both records go as plain tuples (``jit.as_tuple``: numba
+    dispatches on exact tuples much faster)."""
     b, f = args.inner.shape[:2]
-    n = b if ranges is None else sum(hi - lo for lo, hi in ranges)
+    ranges = [(0, b)] if ranges is None else ranges
+    n = sum(hi - lo for lo, hi in ranges)
     records = (as_tuple(args), as_tuple(state))
-    parallel = n * f >= FUSED_PARALLEL_MIN_ROBOTS
-    driver = RUNS_DRIVERS.get(env_step) if ranges is not None else None
-    if ranges is not None and driver is not None:
-        _run_runs(driver, ranges, records, parallel)
-    else:
-        _run_split(env_step, b, records, parallel, ranges)
+    _run_runs(env_step, ranges, records, n * f >= FUSED_PARALLEL_MIN_ROBOTS)
 
 
 __all__ = [
@@ -340,14 +421,18 @@ __all__ = [
     "env_step_record",
     "HeldArrays",
     "ReferenceArgs",
-    "RUNS_DRIVERS",
     "ResidualArgs",
     "RobotBuffers",
     "SenseArgs",
+    "StateRecord",
+    "TICKS",
+    "TICK_READS_NEIGHBORS",
     "command_into",
+    "controller_tick",
+    "env_step_loop",
     "group_size",
     "reference_into",
-    "register_runs",
+    "register_tick",
     "run",
     "sense_into",
 ]
