@@ -83,8 +83,8 @@ class PPCController:
 
         fast: run :meth:`step` in the compiled kernel of :mod:`baselines.ppc_kernel` (same
             results to rounding): ``"auto"`` when numba is installed, True, or False (the
-            numpy law below). :class:`~formation_env.core.FormationSim` sets it to its own
-            ``fast`` choice.
+            numpy law below); None (default): ``"auto"`` when ``context.compiled`` (the
+            simulator's engine is the compiled one), else False.
 
     After :meth:`reset`, ``funnel_violation`` (B, F) is True where any ``|z_n| >= 1`` has
     occurred since the reset. :meth:`step` returns wheel torques (B, F, 2) [N m],
@@ -96,12 +96,17 @@ class PPCController:
     (``formation_env.state_io`` refuses one that would change the law)."""
 
     def __init__(
-        self, context: ControllerContext, config: PPCConfig | None = None, fast: bool | str = "auto"
+        self,
+        context: ControllerContext,
+        config: PPCConfig | None = None,
+        fast: bool | str | None = None,
     ) -> None:
         self.context = context
         self.config = PPCConfig() if config is None else config
+        if fast is None:
+            fast = "auto" if getattr(context, "compiled", True) else False
         if fast not in (True, False, "auto"):
-            raise ValueError(f"fast must be True, False or 'auto'; got {fast!r}")
+            raise ValueError(f"fast must be True, False, 'auto' or None; got {fast!r}")
         if fast is True and not AVAILABLE:
             raise ValueError(
                 "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"

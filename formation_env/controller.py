@@ -41,6 +41,9 @@ class ControllerContext:
         comm_range: D [m].
         torque_limit: tau_max [N m] per wheel.
         control_period: the controller's period [s].
+        compiled: the simulator runs the compiled engine: a controller with a compiled
+            step of its own uses it when numba is there (else its numpy step), so a
+            controller built by name follows the engine chosen for the simulator.
     """
 
     num_followers: int
@@ -54,6 +57,7 @@ class ControllerContext:
     comm_range: float
     torque_limit: float
     control_period: float
+    compiled: bool = True
 
 
 @runtime_checkable
@@ -118,18 +122,9 @@ def resolve_controller(controller: Any, context: ControllerContext) -> InnerCont
     return controller
 
 
-def set_fast(controller: Any, fast: bool) -> None:
-    """Switch a controller with a ``fast`` attribute (its compiled step), and the controller
-    it wraps (``.inner``), to the simulator's choice of path."""
-    if hasattr(controller, "fast"):
-        controller.fast = fast
-    inner = getattr(controller, "inner", None)
-    if inner is not None:
-        set_fast(inner, fast)
-
-
-def controller_context(config: EnvConfig) -> ControllerContext:
-    """What an inner controller may know of a scenario by design: nominal values only."""
+def controller_context(config: EnvConfig, compiled: bool = True) -> ControllerContext:
+    """What an inner controller may know of a scenario by design: nominal values only;
+    ``compiled``: the simulator's engine is the compiled one."""
     robot = config.model.robot
     return ControllerContext(
         num_followers=config.num_followers,
@@ -143,4 +138,5 @@ def controller_context(config: EnvConfig) -> ControllerContext:
         comm_range=config.sensing.comm_range,
         torque_limit=config.action.torque_limit,
         control_period=config.sim.controller_dt,
+        compiled=bool(compiled),
     )

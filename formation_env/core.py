@@ -35,29 +35,21 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.active import Frozen, check_active
+from formation_env.active import check_active
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
-from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays
-from formation_env.compiled.sensing import SensingBuffers, record
+from formation_env.compiled.physics import EpisodeArrays
 from formation_env.config import EnvConfig
-from formation_env.controller import controller_context, resolve_controller, set_fast
-from formation_env.fast_step import (
-    fused_step,
-    physics_args,
-    reference_args,
-    residual_args,
-    sense_buffers,
-)
-from formation_env.leader import leader_velocity
+from formation_env.controller import controller_context, resolve_controller
+from formation_env.engine import CompiledEngine, Engine, make_engine
+from formation_env.fast_step import reference_args, residual_args
 from formation_env.metrics import EpisodeStats, StepEvents
 from formation_env.observation import extra_features, observation_size, observe
-from formation_env.perception import HeldMeasurement, sense
+from formation_env.perception import HeldMeasurement
 from formation_env.reference import (
     incremented_targets,
     lag_gain,
     offset_bounds,
-    offset_path,
     rates_of,
     target_offsets,
 )
@@ -65,7 +57,6 @@ from formation_env.scenario import EpisodeBatch, episode_config, sample_batch
 from formation_env.sensing import Sensing
 from formation_env.state import SimState, StepOutput, assign
 from formation_env.step_end import step_output
-from formation_env.tick_loop import step_ticks, write_offsets
 
 __all__ = ["FormationSim", "SimState", "StepOutput", "controller_context"]
 
@@ -103,14 +94,15 @@ class FormationSim:
             raise ValueError(
                 "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"
             )
-        self.fast = jit.AVAILABLE if fast == "auto" else bool(fast)
+        self.engine: Engine = make_engine(jit.AVAILABLE if fast == "auto" else bool(fast))
         self.config = config
         self.episode_config = config  # what reset samples from (set_episode_overrides)
         self.batch_size = int(batch_size)
         self.num_followers = config.num_followers
         self.parents = np.asarray(config.formation.parents, dtype=np.int64)
         self.axle_offset = config.model.robot.axle_offset
-        self.context = controller_context(config)
+        # a controller built here by name follows the engine (context.compiled)
+        self.context = controller_context(config, compiled=self.fast)
         self.uses_controller = config.action.uses_controller
         # the twin of a relative reward gets its own copy of a controller object
         twin_controller = (
@@ -121,9 +113,6 @@ class FormationSim:
         self.controller = resolve_controller(
             controller if self.uses_controller else None, self.context
         )
-        self._named_controller = isinstance(controller, str)
-        if self._named_controller:  # a controller built here follows `fast`
-            set_fast(self.controller, self.fast)
         self.controller_features = 0  # observation.controller_state: the controller's own
         if config.observation.controller_state:
             if not callable(getattr(self.controller, "features", None)):
@@ -152,29 +141,16 @@ class FormationSim:
         self.state: SimState | None = None
         self.last_sensing: Sensing | None = None
         self.resets = 0  # reset() calls so far
-        self._sense_buffers: tuple[Sensing, SensingBuffers] | None = None
-        self._compiled_episode: tuple[tuple[int, ...], EpisodeArrays] | None = None
         self._idle_args: tuple[ResidualArgs, ReferenceArgs] | None = None
 
-    def set_fast(self, fast: bool) -> None:
-        """Switch between the compiled paths and the numpy reference paths (physics, and a
-        controller this simulator built by name); results agree to rounding."""
-        if fast not in (True, False):
-            raise ValueError(f"fast must be True or False; got {fast!r}")
-        if fast and not jit.AVAILABLE:
-            raise ValueError(
-                "fast=True needs numba (pip install numba) and FORMATION_ENV_DISABLE_NUMBA unset"
-            )
-        self.fast = bool(fast)
-        if self._named_controller:
-            set_fast(self.controller, self.fast)
-        if self.twin is not None:
-            self.twin.set_fast(fast)
+    @property
+    def fast(self) -> bool:
+        """Whether this simulator runs the compiled engine (chosen when it was built)."""
+        return self.engine.compiled
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_compiled_episode"] = None  # caches
-        state["_sense_buffers"] = None
+        state["engine"] = make_engine(self.fast)  # without its caches
         state["_idle_args"] = None
         return state
 
@@ -233,7 +209,7 @@ class FormationSim:
             self.state = fresh
         else:
             assign(self.state, fresh, mask)
-        sensing = self._sense()
+        sensing = self.sense_now()
         if self.uses_controller:
             self.controller.reset(mask, sensing)
 
@@ -290,67 +266,20 @@ class FormationSim:
     # ------------------------------------------------------------------ helpers
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
-        st = self.require_state()
-        if self.fast and jit.AVAILABLE:
-            b, f = st.followers.shape[:2]
-            poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
-            robot_arrays(
-                0,
-                b,
-                jit.contiguous(st.time),
-                jit.contiguous(st.leader_pose),
-                jit.contiguous(st.followers),
-                self._episode_arrays().leader,
-                poses,
-                vel,
-            )
-            return poses, vel
-        v, w = leader_velocity(st.episode.leader, st.time)
-        poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
-        vel = np.concatenate(
-            [np.stack([v, w], axis=-1)[:, None, :], st.followers[:, :, 3:]], axis=1
-        )
-        return poses, vel
+        return self.engine.robot_arrays(self)
 
-    def _episode_arrays(self) -> EpisodeArrays:
-        """The episode data of the compiled path, built once per reset (keyed on the reset
-        count and the identity of every source array: a partial reset writes new episodes
-        into the same arrays, but the stacked plant coefficients are a copy)."""
-        ep = self.require_state().episode
-        key = (
-            self.resets,
-            id(ep),
-            id(ep.leader),
-            id(ep.faults),
-            id(ep.disturbance),
-            id(ep.plant),
-            id(ep.obstacles),
-        )
-        if self._compiled_episode is None or self._compiled_episode[0] != key:
-            self._compiled_episode = (key, episode_arrays(ep))
-        return self._compiled_episode[1]
+    def episode_arrays(self) -> EpisodeArrays:
+        """The episode data of the compiled kernels (the compiled engine only)."""
+        if not isinstance(self.engine, CompiledEngine):
+            raise RuntimeError("episode_arrays() is the compiled engine's (fast=True)")
+        return self.engine.episode_arrays(self)
 
-    def _sense(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
-        """The Sensing record of the current state (pass the robot arrays if already built)."""
-        st = self.require_state()
+    def sense_now(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
+        """The Sensing record of the current state, kept as ``last_sensing`` (pass the
+        robot arrays if already built); it updates the held measurement."""
         if poses is None or vel is None:
             poses, vel = self.robot_arrays()
-        if self.fast and jit.AVAILABLE:
-            buffers = sense_buffers(self.config, self.parents, st, poses, vel)
-            s = record(st.time, buffers)
-            self._sense_buffers = (s, buffers)  # the fused step starts from these
-        else:
-            s = sense(
-                self.config,
-                st.time,
-                poses,
-                vel,
-                st.episode.obstacles,
-                self.parents,
-                st.held,
-                st.episode.seeds,
-                st.ticks,
-            )
+        s = self.engine.sense(self, poses, vel)
         self.last_sensing = s
         return s
 
@@ -472,56 +401,20 @@ class FormationSim:
                 f"environments {np.flatnonzero(stepped).tolist()} are done; "
                 "reset them before stepping (or leave them out of `active`)"
             )
-        fast = self.fast and jit.AVAILABLE
         events = StepEvents.zeros(self.batch_size, self.num_followers)
         if mask is not None and not mask.any():  # nothing moves: the outputs of now
             poses, vel = self.robot_arrays()
             assert self.last_sensing is not None
-            faults = self._episode_arrays().faults if fast else None
+            faults = self.engine.fault_arrays(self)
             return step_output(self, events, poses, vel, self.last_sensing, None, faults, mask)
-        cfg = self.config
         twin_reward = self._twin_step(mask) if self.twin is not None else None
         residual = reference = None
         if self.uses_controller:
             residual, reference = self._plan(a, mask)
-        physics = None
-        if fast:
-            physics = physics_args(
-                cfg,
-                self.parents,
-                st,
-                self._episode_arrays(),
-                events,
-                zero_persists=self.uses_controller,
-            )
-        compiled = None  # a controller with a compiled env step: the whole loop in one call
-        if fast and self.uses_controller and cfg.sim.substeps % cfg.sim.controller_every == 0:
-            hook = getattr(self.controller, "compiled_env_step", None)
-            compiled = hook() if hook is not None else None
-        n_ticks = cfg.sim.substeps // cfg.sim.controller_every
-        path = None  # reference mode: the offsets at every tick (numpy and per-tick paths)
-        if reference is not None and reference.enabled and compiled is None:
-            path = offset_path(
-                reference.start,
-                reference.target,
-                reference.rates,
-                reference.gain,
-                cfg.sim.controller_dt,
-                n_ticks,
-            )
-        ranges = None if mask is None else jit.active_ranges(mask)
-        if compiled is not None:
-            assert physics is not None and residual is not None and reference is not None
-            poses, vel, sensing = self._step_fused(compiled, physics, residual, reference, ranges)
-        else:
-            frozen = None  # rows computed for every environment, written back after
-            if mask is not None and physics is None:  # the numpy sub-steps: all of them
-                frozen = Frozen(self, ~mask)
-            elif mask is not None and self.uses_controller:  # a Python controller's
-                frozen = Frozen(self, ~mask, ("inner_torque", "held"))
-            step_ticks(self, a, events, residual, path, physics, ranges)
-            if frozen is not None:
-                frozen.restore(self, events)
+        poses, vel, sensing, offsets = self.engine.advance(
+            self, a, events, residual, reference, mask
+        )
+        self.last_sensing = sensing
         if mask is None:
             st.steps += 1
         else:
@@ -529,38 +422,9 @@ class FormationSim:
         st.stats.fold(events)  # (no-op for an inactive environment: idle events)
         if residual is not None and reference is not None:
             if reference.enabled:  # the offsets reached at the end of the step
-                st.reference_offset = reference.current if path is None else path[0][n_ticks]
+                assert offsets is not None
+                st.reference_offset = offsets
             else:  # (in reference mode the residual stays the zeros of the reset)
                 st.residual = residual.end
-        if compiled is None:
-            poses, vel = self.robot_arrays()
-            sensing = self._sense(poses, vel)
-            write_offsets(sensing, path, n_ticks)
-        faults = self._episode_arrays().faults if fast else None
+        faults = self.engine.fault_arrays(self)
         return step_output(self, events, poses, vel, sensing, twin_reward, faults, mask)
-
-    def _step_fused(
-        self,
-        compiled: Any,
-        physics: Any,
-        residual: ResidualArgs,
-        reference: ReferenceArgs,
-        ranges: list[tuple[int, int]] | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, Sensing]:
-        """The env step in one compiled call (fast_step.fused_step), of only the runs
-        ``(lo, hi)`` of environments in ``ranges`` when given; returns the end-of-step
-        robot arrays and record."""
-        st = self.require_state()
-        cached = self._sense_buffers
-        if cached is not None and cached[0] is self.last_sensing:
-            prev = cached[1]
-        else:  # the last record came from the numpy path: sense it again, into buffers
-            poses, vel = self.robot_arrays()
-            prev = sense_buffers(self.config, self.parents, st, poses, vel)
-        poses, vel, cur = fused_step(
-            self.config, st, physics, compiled, self.controller, residual, reference, prev, ranges
-        )
-        sensing = record(st.time, cur)
-        self.last_sensing = sensing
-        self._sense_buffers = (sensing, cur)
-        return poses, vel, sensing

@@ -298,8 +298,7 @@ def _restore(sim: Any, meta: dict[str, Any], arrays: Any) -> None:
                 for name, t in meta["sensing"]["object"].items()
             }
         )
-    sim._sense_buffers = None  # the compiled path senses again into fresh buffers
-    sim._compiled_episode = None
+    sim.engine.forget()  # the compiled engine senses again into fresh buffers
     sim.resets = int(meta.get("resets", sim.resets))
     if meta.get("twin") is not None:
         if getattr(sim, "twin", None) is None:

@@ -81,7 +81,7 @@ def step_ticks(
             sensing = (
                 simulator.last_sensing
                 if sub == 0 and simulator.last_sensing is not None
-                else simulator._sense()
+                else simulator.sense_now()
             )
             k = sub // sim.controller_every
             write_offsets(sensing, path, k)

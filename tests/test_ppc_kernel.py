@@ -215,20 +215,27 @@ def test_closed_loop_compiled_options_match_numpy(controller: str, preset: str) 
         _close(getattr(sims[0].controller, name), getattr(sims[1].controller, name), name)
 
 
-def test_simulator_fast_switch_reaches_the_named_controller() -> None:
+def test_the_engine_chosen_for_the_simulator_reaches_the_named_controller() -> None:
+    """A controller built by name follows the simulator's engine (its context's
+    ``compiled``), also one wrapped by another; one passed in keeps its own choice. The
+    engine is chosen once: there is no switch."""
     cfg = get_preset("default")
     assert FormationSim(cfg, 1, "ppc", fast=True).controller.fast is True  # type: ignore[attr-defined]
     assert FormationSim(cfg, 1, "ppc", fast=False).controller.fast is False  # type: ignore[attr-defined]
-    safe_sim = FormationSim(cfg, 1, "ppc-safe", fast=False)
-    assert safe_sim.controller.inner.fast is False  # type: ignore[attr-defined]
-    safe_sim.set_fast(True)
-    assert safe_sim.fast and safe_sim.controller.inner.fast is True  # type: ignore[attr-defined]
-    with pytest.raises(ValueError, match="fast"):
-        safe_sim.set_fast("auto")  # type: ignore[arg-type]
+    for fast in (False, True):
+        safe_sim = FormationSim(cfg, 1, "ppc-safe", fast=fast)
+        assert safe_sim.fast is fast and safe_sim.context.compiled is fast
+        assert safe_sim.controller.inner.fast is fast  # type: ignore[attr-defined]
+    assert not hasattr(safe_sim, "set_fast")
+    with pytest.raises(AttributeError):
+        safe_sim.fast = False  # type: ignore[misc]
     own = PPCController(FormationSim(cfg, 1).context, fast=True)
     user_sim = FormationSim(cfg, 1, own, fast=False)
-    user_sim.set_fast(False)
-    assert own.fast is True  # a controller instance passed in keeps its own choice
+    assert not user_sim.fast and own.fast is True  # a controller passed in keeps its choice
+    numpy_context = FormationSim(cfg, 1, fast=False).context
+    assert PPCController(numpy_context).fast is False  # None: follow the context
+    with pytest.raises(ValueError, match="fast must be"):
+        PPCController(numpy_context, fast="yes")  # type: ignore[arg-type]
 
 
 def test_compiled_step_independent_of_batch_and_threads(monkeypatch: pytest.MonkeyPatch) -> None:

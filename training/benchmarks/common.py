@@ -127,6 +127,19 @@ def make_sim(cfg: Any, batch: int, controller: Any, fast: bool | None) -> Any:
     return FormationSim(cfg, batch_size=batch, controller=controller, fast=fast)
 
 
+def with_engine(env: Any, fast: bool | None, controller: Any) -> None:
+    """Rebuild the simulator of an adapter ``env`` (``env.sim``: the adapters always
+    build theirs with ``fast="auto"``) with the chosen engine: the compiled one when
+    ``fast``, numpy when False, unchanged when None. The engine is chosen when a simulator
+    is built, so a benchmark of both paths builds one of each."""
+    if fast is None or env.sim.fast == fast:
+        return
+    from formation_env.core import FormationSim
+
+    sim = env.sim
+    env.sim = FormationSim(sim.config, sim.batch_size, controller, fast=fast)
+
+
 def paths() -> list[tuple[str, bool | None]]:
     """(label, fast flag) of the paths to measure."""
     if has_fast():

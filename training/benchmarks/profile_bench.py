@@ -69,7 +69,7 @@ def component_times(preset: str, batch: int, min_time: float) -> dict[str, Any]:
             lambda: run_steps(sim, 1, collect=False), min_time
         )
         sensing = sim.last_sensing
-        out["sensing_us"] = 1e6 * (ticks + 1) * best_wall(sim._sense, min_time)
+        out["sensing_us"] = 1e6 * (ticks + 1) * best_wall(sim.sense_now, min_time)
         ctrl = fresh(False).controller
         out["controller_us"] = (
             1e6 * ticks * best_wall(lambda: ctrl.step(sensing, sim_cfg.controller_dt), min_time)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from training.benchmarks.common import gc_off, log, paths, ppc_available, table
+from training.benchmarks.common import gc_off, log, paths, ppc_available, table, with_engine
 from training.benchmarks.repeats import cell
 
 
@@ -122,8 +122,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             seed=int(env_cfg["seed"]),
             **{"action.mode": env_cfg["action_mode"]},
         )
-        if fast is not None:
-            venv.sim.set_fast(fast)
+        with_engine(venv, fast, controller)
         row = _env_rates(venv, label, num_envs, quick)
         row.update(_ppo_share(venv, cfg, ppo_kwargs))
         rows.append(row)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from training.benchmarks.common import gc_off, paths, ppc_or_none, table
+from training.benchmarks.common import gc_off, paths, ppc_or_none, table, with_engine
 from training.benchmarks.repeats import cell
 
 
@@ -25,8 +25,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     zero = {a: np.zeros(2, np.float32) for a in env.possible_agents}
     rows = []
     for label, fast in paths():
-        if fast is not None:
-            env.sim.set_fast(fast)
+        with_engine(env, fast, controller)
         env.reset(seed=0)
         for _ in range(5):  # warm-up (first controller and kernel calls)
             env.step(zero)
