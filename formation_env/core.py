@@ -18,10 +18,11 @@ zeta.
 With ``reward.relative`` a twin simulator runs the same seeds with the zero action (the
 inner controller alone) and its reward is subtracted from the policy's.
 
-With numba (``fast``), a controller offering ``compiled_env_step()`` runs the whole env
-step in one compiled call (:mod:`formation_env.fast_step`); otherwise the physics between
-controller ticks is one compiled call per tick. Results agree with the numpy path to
-rounding.
+The engine (:mod:`formation_env.engine`) is chosen once, when the simulator is built:
+with numba (``fast``) the compiled one, where a controller offering
+``compiled_env_step()`` runs the whole env step in one compiled call
+(:mod:`formation_env.fast_step`) and any other controller ticks between compiled physics
+blocks; else the numpy reference engine. Results agree between them to rounding.
 
 ``step(action, active=mask)`` advances only the environments where the bool mask (B,) is
 True; the others stay exactly as they are (:mod:`formation_env.active`).

@@ -23,7 +23,7 @@ both); each is bit for bit the same from run to run on one machine.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -32,24 +32,48 @@ from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
 from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays
 from formation_env.compiled.sensing import SensingBuffers, record
+from formation_env.config import EnvConfig
 from formation_env.fast_step import fused_step, physics_args, sense_buffers
 from formation_env.leader import leader_velocity
 from formation_env.metrics import StepEvents
 from formation_env.perception import sense
 from formation_env.reference import offset_path
 from formation_env.sensing import Sensing
+from formation_env.state import SimState
 from formation_env.tick_loop import step_ticks, write_offsets
 
 if TYPE_CHECKING:
     from formation_env.compiled.faults import FaultArrays
-    from formation_env.core import FormationSim
+
+
+class Simulator(Protocol):
+    """What an engine reads of the simulator that runs it
+    (:class:`~formation_env.core.FormationSim`; the engines sit below the core and never
+    import it)."""
+
+    config: EnvConfig
+    parents: np.ndarray
+    batch_size: int
+    uses_controller: bool
+    controller: Any
+    last_sensing: Sensing | None
+    resets: int
+
+    def require_state(self) -> SimState: ...
+
+    def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def sense_now(
+        self, poses: np.ndarray | None = None, vel: np.ndarray | None = None
+    ) -> Sensing: ...
+
 
 Advanced = tuple[np.ndarray, np.ndarray, Sensing, "np.ndarray | None"]
 """What :meth:`advance` returns: poses, velocities, the record and the offsets reached."""
 
 
 def _offsets_path(
-    sim: FormationSim, reference: ReferenceArgs | None
+    sim: Simulator, reference: ReferenceArgs | None
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Reference mode on a tick-by-tick path: the commanded offsets and their rates at
     every tick of the step ((n_ticks + 1, B, F, 2) each, :func:`reference.offset_path`)."""
@@ -83,7 +107,7 @@ class NumpyEngine:
 
     compiled = False
 
-    def robot_arrays(self, sim: FormationSim) -> tuple[np.ndarray, np.ndarray]:
+    def robot_arrays(self, sim: Simulator) -> tuple[np.ndarray, np.ndarray]:
         st = sim.require_state()
         v, w = leader_velocity(st.episode.leader, st.time)
         poses = np.concatenate([st.leader_pose[:, None, :], st.followers[:, :, :3]], axis=1)
@@ -92,7 +116,7 @@ class NumpyEngine:
         )
         return poses, vel
 
-    def sense(self, sim: FormationSim, poses: np.ndarray, vel: np.ndarray) -> Sensing:
+    def sense(self, sim: Simulator, poses: np.ndarray, vel: np.ndarray) -> Sensing:
         st = sim.require_state()
         return sense(
             sim.config,
@@ -108,7 +132,7 @@ class NumpyEngine:
 
     def advance(
         self,
-        sim: FormationSim,
+        sim: Simulator,
         a: np.ndarray,
         events: StepEvents,
         residual: ResidualArgs | None,
@@ -122,7 +146,7 @@ class NumpyEngine:
             frozen.restore(sim, events)
         return _end_of_ticks(sim, path, reference)
 
-    def fault_arrays(self, sim: FormationSim) -> FaultArrays | None:
+    def fault_arrays(self, sim: Simulator) -> FaultArrays | None:
         return None
 
     def forget(self) -> None:
@@ -130,7 +154,7 @@ class NumpyEngine:
 
 
 def _end_of_ticks(
-    sim: FormationSim, path: tuple[np.ndarray, np.ndarray] | None, reference: Any
+    sim: Simulator, path: tuple[np.ndarray, np.ndarray] | None, reference: Any
 ) -> Advanced:
     """After tick-by-tick sub-steps: the robot arrays, a fresh record with the offsets of
     the step's end written in, and the offsets reached."""
@@ -158,7 +182,7 @@ class CompiledEngine:
         self._episode = None
         self._buffers = None
 
-    def episode_arrays(self, sim: FormationSim) -> EpisodeArrays:
+    def episode_arrays(self, sim: Simulator) -> EpisodeArrays:
         """The episode data of the compiled kernels, built once per reset (keyed on the
         reset count and the identity of every source array: a partial reset writes new
         episodes into the same arrays, but the stacked plant coefficients are a copy)."""
@@ -176,7 +200,7 @@ class CompiledEngine:
             self._episode = (key, episode_arrays(ep))
         return self._episode[1]
 
-    def robot_arrays(self, sim: FormationSim) -> tuple[np.ndarray, np.ndarray]:
+    def robot_arrays(self, sim: Simulator) -> tuple[np.ndarray, np.ndarray]:
         st = sim.require_state()
         b, f = st.followers.shape[:2]
         poses, vel = np.empty((b, f + 1, 3)), np.empty((b, f + 1, 2))
@@ -192,18 +216,18 @@ class CompiledEngine:
         )
         return poses, vel
 
-    def sense(self, sim: FormationSim, poses: np.ndarray, vel: np.ndarray) -> Sensing:
+    def sense(self, sim: Simulator, poses: np.ndarray, vel: np.ndarray) -> Sensing:
         buffers = sense_buffers(sim.config, sim.parents, sim.require_state(), poses, vel)
         s = record(sim.require_state().time, buffers)
         self._buffers = (s, buffers)  # the fused step starts from these
         return s
 
-    def fault_arrays(self, sim: FormationSim) -> FaultArrays | None:
+    def fault_arrays(self, sim: Simulator) -> FaultArrays | None:
         return self.episode_arrays(sim).faults
 
     def advance(
         self,
-        sim: FormationSim,
+        sim: Simulator,
         a: np.ndarray,
         events: StepEvents,
         residual: ResidualArgs | None,

@@ -19,7 +19,7 @@ from formation_env.sensing import Sensing
 from formation_env.substeps import substep
 
 if TYPE_CHECKING:
-    from formation_env.core import FormationSim
+    from formation_env.engine import Simulator
 
 
 def _residual_at(residual: ResidualArgs, fraction: float) -> np.ndarray:
@@ -43,7 +43,7 @@ def write_offsets(sensing: Sensing, path: tuple[np.ndarray, np.ndarray] | None, 
 
 
 def step_ticks(
-    simulator: FormationSim,
+    simulator: Simulator,
     a: np.ndarray,
     events: StepEvents,
     residual: ResidualArgs | None,
