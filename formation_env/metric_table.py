@@ -4,15 +4,16 @@
 per episode: its name, unit and one-line description (the definitions in full:
 :mod:`formation_env.metrics`), its kind, who computes it
 (:func:`~formation_env.metrics.episode_metrics`, or the episode runner of
-``training.episodes`` for what it reads at an episode's end and from the inner controller),
+``training.evaluation.episodes`` for what it reads at an episode's end and from the inner
+controller),
 how it is aggregated over episodes into the per-policy summary (:class:`Statistic`: mean,
 rate, count, min, max, with or without a 95 % interval) and how ``formation eval`` prints it
 (column title, style, digits).
 
 The evaluation iterates this table: the keys of a per-episode row
-(``training.episodes.PER_EPISODE_KEYS``: ``seed`` then :func:`metric_names`), the summary
-(``training.statistics.summarize``: :func:`summary_statistics`) and the columns of the
-printed table (``training.eval_table``: :func:`printed_metrics`). A value the runner or
+(``training.evaluation.episodes.PER_EPISODE_KEYS``: ``seed`` then :func:`metric_names`), the summary
+(``training.evaluation.statistics.summarize``: :func:`summary_statistics`) and the columns of the
+printed table (``training.evaluation.eval_table``: :func:`printed_metrics`). A value the runner or
 :func:`~formation_env.metrics.episode_metrics` produces without a row here, or a row that
 nothing produces, is an error naming it. :data:`SUMMARY_ORDER` and :data:`COLUMN_ORDER` only
 fix where the existing summary keys and columns stand (results files and tables stay as they
@@ -70,7 +71,8 @@ class Metric:
     ``summary``: its :class:`Statistic` entries; ``window``: its means are over the episodes
     that reached the steady-state window; ``source``: who computes it, ``episode_metrics``
     (:mod:`formation_env.metrics`) or ``runner`` (the evaluation's episode runner,
-    ``training.episodes``, from the episode's end and the inner controller); ``channels``:
+    ``training.evaluation.episodes``, from the episode's end and the inner controller);
+    ``channels``:
     the names of the values of a per-episode list; ``title``: its column in ``formation
     eval``'s table ("": none), which shows the first statistic as ``style`` (``value``,
     ``interval``: value [lo, hi], ``of_episodes``: count/K, ``channel_max``: the largest

@@ -15,7 +15,7 @@ a fatal signal.
   ``overrides``, ``batch_size``, ``controller``); use: two steps.
 - ``scenario``: load: ``formation_env.presets.load_config``; use: a simulator of one
   environment built from it, reset and stepped.
-- ``run``: load: ``training.train.check_config``, everything ``formation train
+- ``run``: load: ``training.learning.train.check_config``, everything ``formation train
   --config`` checks before it trains; use: nothing.
 """
 
@@ -30,7 +30,7 @@ from collections.abc import Callable
 from typing import Any
 
 EXPECTED = (ValueError,)
-"""Refusals: ValueError and its subclasses (training.errors.UserError is one)."""
+"""Refusals: ValueError and its subclasses (training.common.errors.UserError is one)."""
 
 
 Stages = tuple[Callable[[str], Any], Callable[[Any], None]]
@@ -77,7 +77,7 @@ def _scenario_stages(manifest: dict[str, Any]) -> Stages:
 
 
 def _run_stages(manifest: dict[str, Any]) -> Stages:
-    from training.train import check_config
+    from training.learning.train import check_config
 
     return check_config, lambda cfg: None
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from training import train as train_mod
+from training.learning import train as train_mod
 
 
 def train_whole_and_cut(

@@ -311,8 +311,8 @@ def test_active_ranges_and_their_split_cover_each_environment_once():
 def test_evaluation_never_restarts_a_finished_episode(monkeypatch):
     """Episodes that end early are left as they are (no reset after the first): the rows
     are those of the episodes run one at a time."""
-    from training.episodes import run_episodes
-    from training.policies import make_policy
+    from training.evaluation.episodes import run_episodes
+    from training.evaluation.policies import make_policy
 
     cfg = short("obstacles-simultaneous", **{"sim.duration": 16.0})
     spec = make_policy("ppc")

@@ -97,7 +97,7 @@ def test_episode_seeds_come_from_the_training_range():
 
 
 def test_seed_stride_is_the_training_cli_one():
-    from training.train import SEED_STRIDE
+    from training.learning.train import SEED_STRIDE
 
     assert EXPERIMENT_SEED_STRIDE == SEED_STRIDE
 

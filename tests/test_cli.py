@@ -245,7 +245,7 @@ def test_delegation_to_a_missing_module_is_a_clear_error(monkeypatch, capsys):
 
 
 def test_train_help_reaches_the_training_module(capsys):
-    pytest.importorskip("training.train")
+    pytest.importorskip("training.learning.train")
     with pytest.raises(SystemExit) as exc:
         cli.main(["train", "--help"])
     assert exc.value.code == 0

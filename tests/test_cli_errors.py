@@ -14,7 +14,7 @@ import pytest
 
 import training
 from training import cli
-from training import evaluate as evaluate_mod
+from training.evaluation import evaluate as evaluate_mod
 
 PACKAGE = Path(training.__file__).resolve().parent
 TINY = PACKAGE / "configs" / "tiny.yaml"
@@ -182,7 +182,7 @@ def test_model_trained_on_another_scenario_is_warned_about(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- train
 def _train(*argv: str) -> int:
-    from training import train
+    from training.learning import train
 
     return train.main([*argv, "--no-progress"])
 
@@ -245,8 +245,8 @@ def test_train_argument_errors_are_one_line(tmp_path, capsys):
 
 def test_scientific_notation_in_a_run_config(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from training.errors import check_run_numbers
-    from training.ppo import load_run_config
+    from training.common.errors import check_run_numbers
+    from training.learning.ppo import load_run_config
 
     path = tmp_path / "run.yaml"
     path.write_text("ppo: {learning_rate: 3e-4}\ntrain: {total_timesteps: 1e6}\n")
@@ -263,7 +263,7 @@ def test_sigterm_runs_finally_blocks(tmp_path):
     marker = tmp_path / "cleaned"
     code = textwrap.dedent(f"""
         import os, signal, time
-        from training.errors import exit_on_sigterm
+        from training.common.errors import exit_on_sigterm
         exit_on_sigterm()
         try:
             os.kill(os.getpid(), signal.SIGTERM)

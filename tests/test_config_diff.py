@@ -1,4 +1,4 @@
-"""training.config_diff names every field in which an evaluated scenario differs from a
+"""training.common.config_diff names every field in which an evaluated scenario differs from a
 model's training scenario."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import warnings
 import pytest
 
 from formation_env.presets import get_preset
-from training.config_diff import (
+from training.common.config_diff import (
     TrainingConfigWarning,
     config_differences,
     describe,
@@ -56,7 +56,7 @@ def test_formation_eval_names_what_differs_from_a_models_training_scenario():
 
     import training
     from formation_env.tasks import get_task
-    from training.evaluate import evaluate
+    from training.evaluation.evaluate import evaluate
 
     model = Path(training.__file__).parent / "models" / "ppo_base_faults_heavy.zip"
     task = get_task("faults-heavy")

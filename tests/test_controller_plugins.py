@@ -214,7 +214,7 @@ def test_formation_sim_and_make_run_the_plugin(plugin: Path) -> None:
 
 
 def test_evaluate_passes_controller_overrides_to_the_plugin(plugin: Path) -> None:
-    from training.evaluate import evaluate
+    from training.evaluation.evaluate import evaluate
 
     r = evaluate(
         NAME, "default", 1, 0, overrides={"sim.duration": 0.5}, controller_overrides={"gain": 0.0}
@@ -233,11 +233,11 @@ def test_evaluate_passes_controller_overrides_to_the_plugin(plugin: Path) -> Non
 
 def test_every_list_of_names_holds_the_plugin(plugin: Path, tmp_path: Path, capsys) -> None:
     pytest.importorskip("stable_baselines3")  # training's run configs
-    from training import errors
-    from training.ladder import load_ladder
-    from training.policies import POLICY_NAMES, policy_names, reference_policies
-    from training.ppo import resolve_run_config
-    from training.sweep_config import cell_spec, sweep_config_from_dict
+    from training.common import errors
+    from training.evaluation.policies import POLICY_NAMES, policy_names, reference_policies
+    from training.learning.ppo import resolve_run_config
+    from training.suite.ladder import load_ladder
+    from training.sweeps.sweep_config import cell_spec, sweep_config_from_dict
 
     assert NAME in reference_policies() and NAME in policy_names() and NAME in POLICY_NAMES
     # a sweep file naming it is valid, and its cells hash the plug-in's source
@@ -271,8 +271,9 @@ def test_an_unknown_name_is_one_line_listing_the_plugin(plugin: Path, capsys) ->
     from formation_env.adapters.common import check_controller
     from formation_env.core import FormationSim
     from formation_env.presets import get_preset
-    from training import cli, errors
-    from training.ppo import resolve_run_config
+    from training import cli
+    from training.common import errors
+    from training.learning.ppo import resolve_run_config
 
     for call in (
         lambda: FormationSim(get_preset("default"), controller="no-such"),
@@ -292,7 +293,7 @@ def test_an_unknown_name_is_one_line_listing_the_plugin(plugin: Path, capsys) ->
         errors.check_run_scenario(
             resolve_run_config({"env": {"controller": "no-such"}}), "run.yaml"
         )
-    from training.sweep_config import sweep_config_from_dict
+    from training.sweeps.sweep_config import sweep_config_from_dict
 
     with pytest.raises(ValueError, match=NAME):
         sweep_config_from_dict(

@@ -1,4 +1,4 @@
-"""The separate cost critic of PPO-Lagrangian (training/cost_critic.py): the cost GAE,
+"""The separate cost critic of PPO-Lagrangian (training/learning/cost_critic.py): the cost GAE,
 the mixed advantages PPO trains on, the critic's checkpoint state, and short runs that
 resume bit for bit."""
 
@@ -19,9 +19,9 @@ from stable_baselines3 import PPO  # noqa: E402
 import training  # noqa: E402
 from training import cost_critic  # noqa: E402
 from training import train as train_mod  # noqa: E402
-from training.cost_critic import CostCritic, gae, mix_advantages, reward_scale  # noqa: E402
-from training.lagrangian import DEFAULTS, CostPrice  # noqa: E402
-from training.ppo import load_run_config, make_vec_env, resolve_run_config  # noqa: E402
+from training.learning.cost_critic import CostCritic, gae, mix_advantages, reward_scale  # noqa: E402
+from training.learning.lagrangian import DEFAULTS, CostPrice  # noqa: E402
+from training.learning.ppo import load_run_config, make_vec_env, resolve_run_config  # noqa: E402
 
 TINY = Path(training.__file__).resolve().parent / "configs" / "tiny.yaml"
 

@@ -1,4 +1,4 @@
-"""The training curriculum (training/curriculum.py): its config checks, the stage a run is
+"""The training curriculum (training/learning/curriculum.py): its config checks, the stage a run is
 in, the episodes each stage samples, and a run cut at a stage boundary that resumes bit
 for bit."""
 
@@ -16,8 +16,8 @@ from resume_cut import assert_same_final_policy, train_whole_and_cut  # noqa: E4
 import formation_env.core as core  # noqa: E402
 import training  # noqa: E402
 from training import train as train_mod  # noqa: E402
-from training.curriculum import check_curriculum, stage_index, stage_overrides  # noqa: E402
-from training.ppo import load_run_config, resolve_run_config  # noqa: E402
+from training.learning.curriculum import check_curriculum, stage_index, stage_overrides  # noqa: E402
+from training.learning.ppo import load_run_config, resolve_run_config  # noqa: E402
 
 TINY = Path(training.__file__).resolve().parent / "configs" / "tiny.yaml"
 STAGES = [

@@ -1,4 +1,4 @@
-"""Seed bands of the learning-curve plotter (training/curves.py): grouping of
+"""Seed bands of the learning-curve plotter (training/learning/curves.py): grouping of
 ``<config>-s<seed>`` runs, the mean / min / max band on a common grid of environment
 steps, and plotting with ``bands=True``. Runs are synthetic ``load_run``-shaped dicts (and
 monitor CSVs for the CLI), so nothing here needs TensorBoard or a training run."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training import curves
+from training.learning import curves
 
 TAG = "formation/abs_distance_error"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

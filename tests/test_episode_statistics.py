@@ -150,7 +150,7 @@ def test_sb3_every_follower_and_vec_monitor_agree():
 
 
 def test_sb3_episode_returns_restore_from_per_environment_means():
-    """Older checkpoints (training.ppo.TrainingVecEnv) hold (B,) mean returns: each
+    """Older checkpoints (training.learning.ppo.TrainingVecEnv) hold (B,) mean returns: each
     follower continues from that mean; (B, F) is the layout now."""
     pytest.importorskip("stable_baselines3")
     env = formation_env.make(scenario(), api="sb3", num_envs=2, controller=None)

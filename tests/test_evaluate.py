@@ -1,4 +1,5 @@
-"""training.evaluate: determinism, batch independence, policy plumbing and metric meanings."""
+"""training.evaluation.evaluate: determinism, batch independence, policy plumbing and metric
+meanings."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 
 from formation_env import get_preset
 from formation_env.config import from_dict
-from training.evaluate import (
+from training.evaluation.evaluate import (
     MEAN_METRICS,
     POLICY_NAMES,
     RATE_METRICS,

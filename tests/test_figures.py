@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from training import figures
-from training.evaluate import evaluate
+from training.evaluation import figures
+from training.evaluation.evaluate import evaluate
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 ``.json``), of scenario files (YAML / JSON) and of SB3 run configs (YAML), each loaded the
 way the package loads it, in subprocesses (tests/fuzz_harness.py) so that a fatal signal,
 an abort or a hang is caught. Every load either succeeds (a state or scenario then also
-steps) or is refused with a ValueError (``training.errors.UserError`` is one) whose message
+steps) or is refused with a ValueError (``training.common.errors.UserError`` is one) whose message
 names the file (a scenario refused only when it is built or reset: naming the field);
 never a crash, a hang or another exception. A subprocess that dies has its unreported
 cases rerun one per subprocess, naming the culprit.

@@ -10,7 +10,7 @@ import pytest
 
 import training
 from formation_env.tasks import TASKS, get_task
-from training.generalisation import (
+from training.studies.generalisation import (
     conditions,
     generalisation_markdown,
     home_task,

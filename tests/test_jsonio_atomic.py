@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from training import jsonio
+from training.common import jsonio
 
 
 def test_a_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):

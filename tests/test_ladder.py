@@ -13,12 +13,12 @@ from formation_env import get_preset
 from formation_env.core import FormationSim
 from formation_env.observation import DESIRED_BEARING_FEATURE
 from formation_env.tasks import TRAIN_SEED
-from training import calibration, cli
-from training.calibration import calibrate_offset, calibrate_pi, objective
-from training.evaluate import MEAN_METRICS, evaluate, make_policy
-from training.offset_policy import offset_actions, score
-from training.pi_policy import distance_rate, pi_actions, read_policy_file
-from training.search import Parameter, grid_size, grid_then_compass
+from training import cli
+from training.evaluation.evaluate import MEAN_METRICS, evaluate, make_policy
+from training.evaluation.offset_policy import offset_actions, score
+from training.evaluation.pi_policy import distance_rate, pi_actions, read_policy_file
+from training.studies.calibration import calibrate_offset, calibrate_pi, objective
+from training.studies.search import Parameter, grid_size, grid_then_compass
 
 SHORT = {"sim.duration": 2.0}
 N_OBS = 40
@@ -300,7 +300,7 @@ def no_calibration(monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("the calibration ran although the input was bad")
 
-    monkeypatch.setattr(calibration, "calibrate", boom)
+    monkeypatch.setattr("training.studies.calibration.calibrate", boom)
 
 
 @pytest.mark.parametrize(
@@ -351,7 +351,7 @@ def test_calibrate_passes_kind_budget_and_objective(monkeypatch, tmp_path, capsy
             "calibration": {"points": [{}], "episodes": 3, "wall_time_s": 0.1},
         }
 
-    monkeypatch.setattr(calibration, "calibrate", fake)
+    monkeypatch.setattr("training.studies.calibration.calibrate", fake)
     out = tmp_path / "pi.json"
     assert (
         cli.main(
@@ -396,8 +396,8 @@ def test_calibrate_passes_kind_budget_and_objective(monkeypatch, tmp_path, capsy
 # -------------------------------------------------------------------------- the suite
 def test_the_suite_ladder_lists_the_ppc_variants_and_both_calibrated_rungs(tmp_path):
     from baselines import CONTROLLERS
-    from training.ladder import load_ladder, policy_path
-    from training.suite import evaluate_suite, reference_interface
+    from training.suite.cli import evaluate_suite, reference_interface
+    from training.suite.ladder import load_ladder, policy_path
 
     ladder = load_ladder()
     assert ladder["controllers"][0] == "ppc"
@@ -467,8 +467,8 @@ def test_the_suite_ladder_lists_the_ppc_variants_and_both_calibrated_rungs(tmp_p
 
 
 def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(tmp_path):
-    from training.ladder import load_ladder, policy_path
-    from training.suite import evaluate_suite
+    from training.suite.cli import evaluate_suite
+    from training.suite.ladder import load_ladder, policy_path
 
     assert load_ladder()["planner"]["seed_rung"] == "offset"  # the shipped config's ceiling
     cfg = tmp_path / "ladder.yaml"
@@ -529,7 +529,7 @@ def test_the_ladder_runs_the_seeded_planner_as_its_ceiling_and_checks_its_entry(
 
 
 def test_a_task_can_have_its_own_planner_entry_over_the_shared_one(tmp_path):
-    from training.ladder import load_ladder, planner_for
+    from training.suite.ladder import load_ladder, planner_for
 
     cfg = tmp_path / "ladder.yaml"
     cfg.write_text(
@@ -546,8 +546,8 @@ def test_a_task_can_have_its_own_planner_entry_over_the_shared_one(tmp_path):
 
 
 def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp_path, monkeypatch):
-    import training.planner as planner
-    from training.suite_ceiling import ceiling
+    import training.suite.planner as planner
+    from training.suite.suite_ceiling import ceiling
 
     calls = []
 
@@ -571,7 +571,7 @@ def test_the_ceiling_is_kept_per_task_and_reused_only_with_the_same_settings(tmp
 
 
 def test_suite_ceiling_refuses_a_task_the_ladder_does_not_plan(capsys):
-    from training.suite import main
+    from training.suite.cli import main
 
     with pytest.raises(SystemExit):
         main(["ceiling", "--tasks", "default", "--allow-dirty"])
@@ -579,8 +579,8 @@ def test_suite_ceiling_refuses_a_task_the_ladder_does_not_plan(capsys):
 
 
 def test_the_kept_ceiling_follows_the_seed_rung_by_its_contents_not_its_path(tmp_path, monkeypatch):
-    import training.planner as planner
-    from training.suite_ceiling import ceiling
+    import training.suite.planner as planner
+    from training.suite.suite_ceiling import ceiling
 
     calls = []
 

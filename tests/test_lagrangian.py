@@ -1,4 +1,4 @@
-"""PPO-Lagrangian (training/lagrangian.py): the penalised reward, the dual-ascent step,
+"""PPO-Lagrangian (training/learning/lagrangian.py): the penalised reward, the dual-ascent step,
 the config checks, and a short run whose multiplier follows the update rule."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ pytest.importorskip("stable_baselines3")
 import training  # noqa: E402
 from formation_env.adapters.sb3 import FormationSB3VecEnv  # noqa: E402
 from training import train as train_mod  # noqa: E402
-from training.lagrangian import DEFAULTS, CostPrice  # noqa: E402
-from training.ppo import base_env, load_run_config, make_vec_env, resolve_run_config  # noqa: E402
+from training.learning.lagrangian import DEFAULTS, CostPrice  # noqa: E402
+from training.learning.ppo import base_env, load_run_config, make_vec_env, resolve_run_config  # noqa: E402
 
 TINY = Path(training.__file__).resolve().parent / "configs" / "tiny.yaml"
 

@@ -1,5 +1,5 @@
-"""MAPPO / IPPO through BenchMARL (training/marl.py) and the exported actor as a policy of
-``formation eval`` (training/marl_policy.py).
+"""MAPPO / IPPO through BenchMARL (training/learning/marl.py) and the exported actor as a policy of
+``formation eval`` (training/evaluation/marl_policy.py).
 
 Torch only (every leg with torch): a policy file written here by hand loads, acts as its
 network says, runs in ``formation eval``, and every malformed file is refused with the
@@ -21,12 +21,12 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from training import cli, marl, marl_policy  # noqa: E402
-from training.policies import make_policy  # noqa: E402
+from training.evaluation.policies import make_policy  # noqa: E402
 
 pytestmark = [
     pytest.mark.filterwarnings("ignore:SyncDataCollector has been deprecated"),
     pytest.mark.filterwarnings("ignore:No episode terminated this iteration"),
-    pytest.mark.filterwarnings("ignore::training.config_diff.TrainingConfigWarning"),
+    pytest.mark.filterwarnings("ignore::training.common.config_diff.TrainingConfigWarning"),
 ]
 
 TASK = "faults-heavy"
@@ -240,7 +240,7 @@ def test_formation_eval_reports_a_bad_policy_file_in_one_line(tmp_path, capsys):
 
 def test_a_marl_policy_file_is_no_base_policy(tmp_path):
     """A base policy is a reference-mode baseline; the residual MARL policy is refused."""
-    from training import base_policy
+    from training.evaluation import base_policy
 
     path = synthetic(tmp_path / "p")
     data = json.loads(path.read_text())
@@ -296,7 +296,7 @@ def test_train_without_benchmarl_is_a_one_line_error(tmp_path, capsys, monkeypat
 
 @pytest.fixture(scope="module")
 def mappo_run(tmp_path_factory) -> tuple[Path, Any]:
-    """``python -m training.marl train`` of MAPPO (one 200-frame iteration and a 2-episode
+    """``python -m training.learning.marl train`` of MAPPO (one 200-frame iteration and a 2-episode
     evaluation) run in-process: (its --out folder, the trained Experiment)."""
     pytest.importorskip("benchmarl")
     root = tmp_path_factory.mktemp("marl")

@@ -24,9 +24,9 @@ from formation_env.metric_table import (
 )
 from formation_env.metrics import EpisodeStats, episode_metrics
 from formation_env.tasks import TASKS
-from training import calibration, episodes, generalisation
-from training.eval_table import TABLE_COLUMNS, format_table
-from training.evaluate import (
+from training.evaluation import episodes
+from training.evaluation.eval_table import TABLE_COLUMNS, format_table
+from training.evaluation.evaluate import (
     MEAN_METRICS,
     PER_EPISODE_KEYS,
     RATE_METRICS,
@@ -35,6 +35,7 @@ from training.evaluate import (
     evaluate_many,
     summarize,
 )
+from training.studies import calibration, generalisation
 
 SHORT = {"sim.duration": 2.0}
 SHARE = Metric(

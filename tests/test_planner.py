@@ -1,5 +1,5 @@
-"""The privileged planner (training/planner.py) and the state replication it plans with
-(training/replica.py): replication is bit for bit, the planner is reproducible and
+"""The privileged planner (training/suite/planner.py) and the state replication it plans with
+(training/suite/replica.py): replication is bit for bit, the planner is reproducible and
 independent of the batch, its zero-only form is the PPC, and its chosen plan never scores
 worse than the zero plan."""
 
@@ -12,10 +12,10 @@ import pytest
 
 from formation_env.core import FormationSim
 from formation_env.tasks import get_task
-from training.evaluate import evaluate
-from training.planner import PlannerSettings, RecedingHorizonPlanner, evaluate_planner
-from training.policies import PolicySpec
-from training.replica import Replicator
+from training.evaluation.evaluate import evaluate
+from training.evaluation.policies import PolicySpec
+from training.suite.planner import PlannerSettings, RecedingHorizonPlanner, evaluate_planner
+from training.suite.replica import Replicator
 
 TASK = "obstacles-simultaneous"
 FIELDS = (

@@ -192,7 +192,7 @@ def test_registered_variants():
 def test_remedy_lowers_the_start_transient_on_the_same_seeds():
     """A few episodes: the smooth start lowers the torque variation of the first 5 s and
     leaves every funnel (docs/sensitivity.md has the 100-episode numbers)."""
-    from training.sensitivity_run import Cell, run_cell
+    from training.studies.sensitivity_run import Cell, run_cell
 
     cfg = get_preset("default", **{"sim.duration": 6.0})
     ppc = run_cell(Cell(cfg, "ppc"), 4, 1000)
@@ -204,8 +204,8 @@ def test_remedy_lowers_the_start_transient_on_the_same_seeds():
 
 @pytest.mark.slow
 def test_deep_variant_keeps_a_chain_of_eight_connected_where_the_ppc_does_not():
-    from training.sensitivity_grid import scene_config
-    from training.sensitivity_run import Cell, run_cell
+    from training.studies.sensitivity_grid import scene_config
+    from training.studies.sensitivity_run import Cell, run_cell
 
     cfg = scene_config("chain-8")
     ppc = run_cell(Cell(cfg, "ppc"), 40, 1000)
@@ -216,7 +216,7 @@ def test_deep_variant_keeps_a_chain_of_eight_connected_where_the_ppc_does_not():
 
 @pytest.mark.slow
 def test_remedy_removes_the_start_transient_over_100_episodes():
-    from training.sensitivity_run import Cell, run_cell
+    from training.studies.sensitivity_run import Cell, run_cell
 
     cfg = get_preset("default")
     ppc = run_cell(Cell(cfg, "ppc"), 100, 1000)

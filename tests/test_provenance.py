@@ -1,4 +1,4 @@
-"""training.provenance: published results only from a committed tree."""
+"""training.common.provenance: published results only from a committed tree."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from training.provenance import DirtyTreeError, git_commit, require_clean_tree
+from training.common.provenance import DirtyTreeError, git_commit, require_clean_tree
 
 pytestmark = pytest.mark.skipif(shutil.which("git") is None, reason="needs the git command")
 

@@ -7,12 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from training import reproduce, sensitivity, study, suite, suite_marl
+from training import reproduce
+from training.studies import sensitivity, study
+from training.suite import cli as suite
+from training.suite import suite_marl
 
 PARSERS = {
-    "training.study": study.build_parser,
-    "training.sensitivity": sensitivity.build_parser,
-    "training.suite": suite.build_parser,
+    "training.studies.study": study.build_parser,
+    "training.studies.sensitivity": sensitivity.build_parser,
+    "training.suite.cli": suite.build_parser,
 }
 
 
@@ -39,7 +42,7 @@ def test_training_covers_the_reported_configurations() -> None:
     for prefix in reproduce.TRAINED_MARL:  # BenchMARL configurations, in their own step
         assert any(n.startswith(prefix) and n in suite_marl.MARL for n in names), prefix
     for model in reproduce.SHIPPED:  # the generalisation step's models are shipped
-        assert (Path(suite.__file__).parent.parent / model).exists(), model
+        assert (Path(suite.__file__).parents[2] / model).exists(), model
 
 
 def test_list_prints_every_step(capsys, tmp_path: Path) -> None:
@@ -61,7 +64,7 @@ def test_bad_arguments_are_refused_naming_them(argv, word, capsys) -> None:
 
 
 def test_ship_never_takes_an_ablation_or_a_marl_run(monkeypatch, tmp_path: Path) -> None:
-    from training import suite_report
+    from training.suite import suite_report
 
     seen = {}
     monkeypatch.setattr(

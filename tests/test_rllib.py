@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import training
-from training import train as train_mod
-from training.evaluate import evaluate, jsonable, make_policy
+from training.evaluation.evaluate import evaluate, jsonable, make_policy
+from training.learning import train as train_mod
 
 PACKAGE = Path(training.__file__).resolve().parent  # the installed package (CI: the wheel)
 TINY = PACKAGE / "configs" / "rllib_tiny.yaml"
@@ -41,7 +41,7 @@ def tiny_run(ray_local, tmp_path_factory) -> Path:
 
 
 def test_rllib_wrapper_speaks_for_every_follower(ray_local) -> None:
-    from training.rllib_backend import load_config, make_env
+    from training.learning.rllib_backend import load_config, make_env
 
     env = make_env(load_config(TINY))
     obs, _ = env.reset(seed=3)
@@ -106,7 +106,7 @@ def test_formation_eval_loads_the_checkpoint_beside_other_policies(tiny_run: Pat
 
 
 def test_checkpoint_in_a_sweep_equals_formation_eval(tiny_run: Path, tmp_path: Path) -> None:
-    from training.sweep import run_sweep, summary_document, sweep_config_from_dict
+    from training.sweeps.sweep import run_sweep, summary_document, sweep_config_from_dict
 
     ckpt = str(tiny_run / "checkpoint")
     cfg = sweep_config_from_dict(
@@ -144,7 +144,7 @@ def test_resume_trains_on_from_the_checkpoint(tiny_run: Path, tmp_path: Path) ->
 
 
 def test_unknown_rllib_keys_are_errors(ray_local) -> None:
-    from training.rllib_backend import resolve_config
+    from training.learning.rllib_backend import resolve_config
 
     with pytest.raises(ValueError, match="fcnet_hidens"):
         resolve_config({"model": {"fcnet_hidens": [8]}})
@@ -163,7 +163,7 @@ def test_zero_initialised_residual_policy_is_exactly_the_ppc(ray_local, tmp_path
     import torch
     from ray.rllib.core import Columns
 
-    from training.rllib_backend import (
+    from training.learning.rllib_backend import (
         POLICY_ID,
         algorithm_config,
         load_config,

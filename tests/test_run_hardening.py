@@ -20,9 +20,11 @@ from conftest import assert_no_temporary_files
 
 import training
 from formation_env import get_preset
-from training import atomic, checkpoints, cli, runlock
-from training import evaluate as evaluate_mod
-from training.errors import UserError
+from training import cli
+from training.common import atomic, runlock
+from training.common.errors import UserError
+from training.evaluation import evaluate as evaluate_mod
+from training.learning import checkpoints
 
 PACKAGE = Path(training.__file__).resolve().parent
 ROOT = PACKAGE.parent
@@ -51,7 +53,7 @@ def no_work(monkeypatch):
 
 
 def _tiny_cfg(**train):
-    from training.ppo import load_run_config
+    from training.learning.ppo import load_run_config
 
     cfg = load_run_config(TINY)
     cfg["train"].update(train)
@@ -62,7 +64,7 @@ def _tiny_cfg(**train):
 def tiny_model():
     """An untrained PPO on the tiny run's vec env (reset, so it has a state to save)."""
     pytest.importorskip("stable_baselines3")
-    from training.ppo import make_model, make_vec_env
+    from training.learning.ppo import make_model, make_vec_env
 
     model = make_model(_tiny_cfg(), make_vec_env(_tiny_cfg()))
     model.get_env().reset()
@@ -97,7 +99,7 @@ def test_write_atomic_keeps_the_old_file_on_any_failure(tmp_path):
 def test_a_checkpoint_whose_model_cannot_be_written_names_it_and_leaves_no_zip(
     tiny_model, tmp_path, monkeypatch
 ):
-    from training.train import write_sidecar
+    from training.learning.train import write_sidecar
 
     real_save = tiny_model.save
 
@@ -116,7 +118,7 @@ def test_a_checkpoint_whose_model_cannot_be_written_names_it_and_leaves_no_zip(
 
 
 def test_export_and_final_model_are_atomic(tiny_model, tmp_path, monkeypatch):
-    from training.train import export_model, write_sidecar
+    from training.learning.train import export_model, write_sidecar
 
     src = tmp_path / "src.zip"
     atomic.save_model(tiny_model, src)
@@ -146,7 +148,7 @@ def test_export_and_final_model_are_atomic(tiny_model, tmp_path, monkeypatch):
 # ----------------------------------------------------------------- 2. the run lock
 def test_a_folder_held_by_a_live_training_is_refused(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from training import train
+    from training.learning import train
 
     out = tmp_path / "run"
     out.mkdir()
@@ -173,7 +175,7 @@ def test_a_lock_left_by_a_dead_process_does_not_block(tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys, time; from training.runlock import acquire; "
+            "import sys, time; from training.common.runlock import acquire; "
             "lock = acquire(sys.argv[1]); print('locked', flush=True); time.sleep(60)",
             str(out),
         ],
@@ -249,7 +251,7 @@ def test_a_lock_left_by_a_dead_process_does_not_block(tmp_path):
 )
 def test_run_config_fields_are_checked(data, message):
     pytest.importorskip("stable_baselines3")
-    from training.ppo import resolve_run_config
+    from training.learning.ppo import resolve_run_config
 
     with pytest.raises(ValueError) as info:
         resolve_run_config(data)
@@ -259,7 +261,7 @@ def test_run_config_fields_are_checked(data, message):
 
 def test_valid_run_config_values_pass():
     pytest.importorskip("stable_baselines3")
-    from training.ppo import resolve_run_config
+    from training.learning.ppo import resolve_run_config
 
     cfg = resolve_run_config(
         {
@@ -279,7 +281,7 @@ def test_cuda_on_a_machine_without_it_is_an_error_not_the_cpu(monkeypatch):
     pytest.importorskip("stable_baselines3")
     import torch
 
-    from training.ppo import resolve_run_config
+    from training.learning.ppo import resolve_run_config
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     for device in ("cuda", "cuda:1"):
@@ -304,7 +306,7 @@ def _model_with_sidecar(folder: Path, sidecar: str) -> Path:
     "name", ["../outside.pkl", str(Path("/etc/passwd")), "sub/../../outside.pkl", "..", 3]
 )
 def test_sidecar_vecnormalize_must_stay_in_the_model_folder(tmp_path, name, capsys, no_work):
-    from training.policies import make_policy, read_model_metadata
+    from training.evaluation.policies import make_policy, read_model_metadata
 
     (tmp_path / "outside.pkl").write_bytes(b"")
     model = _model_with_sidecar(tmp_path / "m", json.dumps({"vecnormalize": name}))
@@ -336,7 +338,7 @@ def test_sidecar_vecnormalize_must_stay_in_the_model_folder(tmp_path, name, caps
 
 
 def test_a_link_out_of_the_model_folder_is_refused_and_a_plain_file_accepted(tmp_path):
-    from training.policies import read_model_metadata, vecnormalize_path
+    from training.evaluation.policies import read_model_metadata, vecnormalize_path
 
     (tmp_path / "outside.pkl").write_bytes(b"")
     model = _model_with_sidecar(tmp_path / "m", json.dumps({"vecnormalize": "vn.pkl"}))
@@ -347,7 +349,7 @@ def test_a_link_out_of_the_model_folder_is_refused_and_a_plain_file_accepted(tmp
 
 
 def test_a_sidecar_that_is_not_json_names_the_file(tmp_path, capsys, no_work):
-    from training.policies import read_model_metadata
+    from training.evaluation.policies import read_model_metadata
 
     model = _model_with_sidecar(tmp_path, '{"action_mode": "residual",')
     side = tmp_path / "model.json"
@@ -410,7 +412,7 @@ def test_evaluate_refuses_episode_seeds_beyond_64_bits():
 
 def test_train_seed_beyond_32_bits_is_refused_before_writing(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from training import train
+    from training.learning import train
 
     out = tmp_path / "out"
     assert (
@@ -534,7 +536,7 @@ def test_prune_keeps_the_newest_complete_checkpoints(tmp_path):
 def test_keep_checkpoints_deletes_older_ones_after_a_new_one_is_written(
     tiny_model, tmp_path, monkeypatch
 ):
-    from training.train import write_sidecar
+    from training.learning.train import write_sidecar
 
     cfg = _tiny_cfg(keep_checkpoints=1)
     start = tiny_model.num_timesteps

@@ -17,7 +17,8 @@ import pytest
 from conftest import assert_no_temporary_files
 
 import training
-from training import checkpoints, interrupts, runlock
+from training.common import interrupts, runlock
+from training.learning import checkpoints
 
 PACKAGE = Path(training.__file__).resolve().parent
 ROOT = PACKAGE.parent
@@ -65,7 +66,7 @@ def test_sigint_during_a_checkpoint_completes_it_then_ends_in_one_line(
     before its env state): the checkpoint is finished, then the run ends with exit code
     130, one line naming the checkpoint, the partial summary and no final model."""
     pytest.importorskip("stable_baselines3")
-    from training import train
+    from training.learning import train
 
     real = train.write_sidecar
     calls = []

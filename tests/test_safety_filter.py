@@ -330,8 +330,8 @@ def test_ppc_safe_removes_the_inboard_robot_collisions_on_the_same_seeds():
     """obstacle-inboard (measured, docs/results.md): the paper's PPC lets followers 0 and 1
     come closer than R_m in most episodes; the bearing clamp removes those collisions
     without funnel violations."""
-    from training.evaluate import evaluate
-    from training.study import spec
+    from training.evaluation.evaluate import evaluate
+    from training.studies.study import spec
 
     ov = {"termination.on_collision": False}
     plain = evaluate(spec("ppc"), "obstacle-inboard", 8, 0, overrides=ov)

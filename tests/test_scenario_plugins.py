@@ -266,8 +266,8 @@ def test_every_constructor_takes_the_plugin_name(plugin: None, tmp_path: Path) -
 
     # a training run config's env.scenario (training needs the train extra)
     pytest.importorskip("stable_baselines3")
-    from training import errors
-    from training.ppo import resolve_run_config
+    from training.common import errors
+    from training.learning.ppo import resolve_run_config
 
     errors.check_run_scenario(resolve_run_config({"env": {"scenario": NAME}}), "run.yaml")
 

@@ -1,4 +1,4 @@
-"""Statistics over training seeds (training/seed_statistics.py) against values worked by
+"""Statistics over training seeds (training/evaluation/seed_statistics.py) against values worked by
 hand."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from training.seed_statistics import (
+from training.evaluation.seed_statistics import (
     bootstrap_over_seeds,
     iqm,
     probability_of_improvement,

@@ -1,4 +1,4 @@
-"""The sensitivity map (training.sensitivity*): the batched cell runner against the
+"""The sensitivity map (training.studies.sensitivity*): the batched cell runner against the
 evaluation, the grid helpers, the ranking, and the quick mode end to end."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from formation_env.presets import get_preset
-from training import sensitivity, sensitivity_grid
-from training.evaluate import evaluate
-from training.sensitivity_run import Cell, reversal_share, run_cell, summarize_cell
+from training.evaluation.evaluate import evaluate
+from training.studies import sensitivity, sensitivity_grid
+from training.studies.sensitivity_run import Cell, reversal_share, run_cell, summarize_cell
 
 
 def test_cell_counts_agree_with_the_evaluation_on_the_same_seeds():
@@ -191,4 +191,4 @@ def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
 def test_cli_delegates_the_command():
     from training import cli
 
-    assert cli.DELEGATED["sensitivity"][0] == "training.sensitivity"
+    assert cli.DELEGATED["sensitivity"][0] == "training.studies.sensitivity"

@@ -15,8 +15,8 @@ pytest.importorskip("stable_baselines3")
 
 import training  # noqa: E402
 from formation_env.tasks import get_task  # noqa: E402
-from training.evaluate import evaluate  # noqa: E402
-from training.suite_report import CHECK_KEYS, SHIPPED_CHECKS  # noqa: E402
+from training.evaluation.evaluate import evaluate  # noqa: E402
+from training.suite.suite_report import CHECK_KEYS, SHIPPED_CHECKS  # noqa: E402
 
 MODELS = (
     Path(training.__file__).resolve().parent / "models"

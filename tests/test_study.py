@@ -1,4 +1,4 @@
-"""The study command (training.study): its helpers and a tiny end-to-end run."""
+"""The study command (training.studies.study): its helpers and a tiny end-to-end run."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from formation_env.presets import wedge
-from training import study
+from training.studies import study
 
 
 def _row(seed, robot=False, obstacle=False, connected=True, funnel=False, clearance=0.5):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from formation_env.tasks import HEADLINE_FIRST, TASKS
-from training import cli, tables
-from training.evaluate import (
+from training import cli
+from training.evaluation import tables
+from training.evaluation.evaluate import (
     PER_EPISODE_KEYS,
     bootstrap_interval,
     evaluate,
@@ -19,7 +20,7 @@ from training.evaluate import (
     summarize,
     wilson_interval,
 )
-from training.suite_report import CORE_COLUMNS, depth_markdown, suite_markdown
+from training.suite.suite_report import CORE_COLUMNS, depth_markdown, suite_markdown
 
 SHORT = {"sim.duration": 2.0}
 NEW = ("success", "slot_error_rms", "slot_error_max")

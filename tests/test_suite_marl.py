@@ -1,4 +1,4 @@
-"""The suite's BenchMARL configurations (training/suite_marl.py): how they are trained,
+"""The suite's BenchMARL configurations (training/suite/suite_marl.py): how they are trained,
 when a run counts as finished, which file is evaluated, and the budget that is tabled."""
 
 from __future__ import annotations
@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from training import marl, suite, suite_marl
-from training.marl import build_parser
+from training.learning import marl
+from training.learning.marl import build_parser
+from training.suite import cli as suite
+from training.suite import suite_marl
 
 
 def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path: Path) -> None:
@@ -18,7 +20,7 @@ def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path
     assert suite_marl.MARL and set(suite_marl.MARL) <= names
     for name in suite_marl.MARL:
         cmd = suite_marl.train_command(name, 3, tmp_path / f"{name}-s3")
-        assert cmd[:4] == [sys.executable, "-m", "training.marl", "train"]
+        assert cmd[:4] == [sys.executable, "-m", "training.learning.marl", "train"]
         args = build_parser().parse_args(cmd[3:])  # the MARL CLI takes them
         assert args.seed == 3 and Path(args.out) == tmp_path / f"{name}-s3"
         task = dict(suite.PLAN)[name]
@@ -28,7 +30,7 @@ def test_every_marl_configuration_is_in_the_plan_and_its_command_parses(tmp_path
 
 def test_sb3_configurations_keep_formation_train(tmp_path: Path) -> None:
     cmd = suite.train_command("base_faults_heavy", 1, tmp_path)
-    assert cmd[1:3] == ["-m", "training.train"]
+    assert cmd[1:3] == ["-m", "training.learning.train"]
     assert Path(cmd[cmd.index("--config") + 1]).is_file()
     marl = next(iter(suite_marl.MARL))
     assert suite.train_command(marl, 1, tmp_path) == suite_marl.train_command(marl, 1, tmp_path)

@@ -9,8 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from training import suite_report
-from training.suite_report import VALIDATION_SEED, depth_markdown, depth_report, suite_markdown
+from training.suite import suite_report
+from training.suite.suite_report import (
+    VALIDATION_SEED,
+    depth_markdown,
+    depth_report,
+    suite_markdown,
+)
 
 
 def _result(collisions: int, connected: float, error: float) -> dict:
@@ -36,7 +41,7 @@ def _fake_runs(tmp_path: Path, canned, monkeypatch) -> Path:
         shutil.copyfile(src, dst)
         return dst
 
-    monkeypatch.setattr("training.train.export_model", fake_export)
+    monkeypatch.setattr("training.learning.train.export_model", fake_export)
     for run in canned:
         (tmp_path / "runs" / run).mkdir(parents=True)
         (tmp_path / "runs" / run / "final_model.zip").write_bytes(run.encode())
@@ -62,7 +67,7 @@ def test_selection_ranks_safety_first_on_validation_seeds_and_ships_the_winner(
         seen.append((run, episodes, seed, cfg.name))
         return canned[run]
 
-    monkeypatch.setattr("training.evaluate.evaluate", fake_evaluate)
+    monkeypatch.setattr("training.evaluation.evaluate.evaluate", fake_evaluate)
     models = _fake_runs(tmp_path, canned, monkeypatch)
     rec = suite_report.select_and_ship(
         tmp_path / "runs",
@@ -86,7 +91,7 @@ def test_ship_one_task_keeps_the_others_and_one_model_per_task(tmp_path: Path, m
     the task's previous model (another configuration) is removed with its sidecar."""
     canned = {"a-s0": _result(0, 1.0, 0.010), "b-s0": _result(0, 1.0, 0.005)}
     monkeypatch.setattr(
-        "training.evaluate.evaluate",
+        "training.evaluation.evaluate.evaluate",
         lambda policy, cfg, episodes, seed: (
             _result(0, 1.0, 0.02) if policy == "ppc" else canned[Path(policy).parent.name]
         ),
@@ -162,7 +167,7 @@ def test_suite_markdown_counts_episodes_and_shows_paired_spreads() -> None:
 
 
 def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
-    from training.suite import _pooled
+    from training.suite.cli import _pooled
 
     base = {"per_episode": [{"seed": s, "d": 1.0} for s in range(4)]}
     runs = [
@@ -217,7 +222,7 @@ def test_pooled_paired_differences_over_seeds_and_episodes() -> None:
 
 @pytest.mark.parametrize("bad", ["missing.json", "notjson.json"])
 def test_table_command_names_the_unreadable_file(tmp_path: Path, bad: str, capsys) -> None:
-    from training.suite import main
+    from training.suite.cli import main
 
     (tmp_path / "notjson.json").write_text("{")
     with pytest.raises(SystemExit):
@@ -226,7 +231,7 @@ def test_table_command_names_the_unreadable_file(tmp_path: Path, bad: str, capsy
 
 
 def test_table_prints_every_document_of_tasks_evaluated_apart(tmp_path: Path, capsys) -> None:
-    from training.suite import main
+    from training.suite.cli import main
 
     for task in ("faults-heavy", "obstacle-behind"):
         doc = {

@@ -14,8 +14,8 @@ from typing import Any
 
 import pytest
 
-from training.evaluate import evaluate, jsonable
-from training.sweep import (
+from training.evaluation.evaluate import evaluate, jsonable
+from training.sweeps.sweep import (
     RESULTS_FILE,
     ResultsStore,
     SweepConfig,

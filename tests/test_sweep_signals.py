@@ -31,7 +31,7 @@ import pytest
 import yaml
 
 import training
-from training import interrupts
+from training.common import interrupts
 
 PACKAGE = Path(training.__file__).resolve().parent  # the installed package (CI: the wheel)
 RLLIB_TINY = PACKAGE / "configs" / "rllib_tiny.yaml"
@@ -297,7 +297,7 @@ def test_sigint_while_ray_starts_ends_cleanly_once_it_is_up(tmp_path: Path) -> N
 def test_sigterm_of_an_rllib_run_keeps_its_checkpoint_and_stops_ray(tmp_path: Path) -> None:
     pytest.importorskip("ray")
     pytest.importorskip("torch")
-    from training.rllib_backend import is_checkpoint
+    from training.learning.rllib_backend import is_checkpoint
 
     out = tmp_path / "run"
     rc, _, err = _run_and_signal(

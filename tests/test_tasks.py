@@ -14,8 +14,8 @@ from formation_env import get_preset
 from formation_env.observation import DESIRED_BEARING_FEATURE
 from formation_env.tasks import TASKS, TRAIN_SEED, get_task, list_tasks
 from training import cli
-from training.evaluate import MEAN_METRICS, evaluate
-from training.offset_policy import calibrate, offset_actions, score
+from training.evaluation.evaluate import MEAN_METRICS, evaluate
+from training.evaluation.offset_policy import calibrate, offset_actions, score
 
 SHORT = {"sim.duration": 2.0}
 
@@ -182,7 +182,7 @@ def _save_zero_model(env, path, sidecar):
     """A tiny SB3 PPO on ``env`` whose deterministic action is exactly 0, saved at ``path``
     with the sidecar ``sidecar`` beside it."""
     sb3 = pytest.importorskip("stable_baselines3")
-    from training.ppo import zero_action_mean
+    from training.learning.ppo import zero_action_mean
 
     model = sb3.PPO(
         "MlpPolicy",
@@ -237,7 +237,7 @@ def test_a_zero_model_started_at_the_calibrated_offset_is_that_baseline(tmp_path
     offset's policy file."""
     pytest.importorskip("stable_baselines3")
     from formation_env.adapters.sb3 import FormationSB3VecEnv
-    from training.offset_policy import read_policy_file, start_pairs
+    from training.evaluation.offset_policy import read_policy_file, start_pairs
 
     offset_file = (
         Path(training.__file__).resolve().parent / "models" / "offset_obstacle_behind.json"

@@ -17,7 +17,7 @@ import training  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
 from formation_env.presets import get_preset  # noqa: E402
 from training import train as train_mod  # noqa: E402
-from training.ppo import load_run_config, make_model, make_vec_env, resolve_run_config  # noqa: E402
+from training.learning.ppo import load_run_config, make_model, make_vec_env, resolve_run_config  # noqa: E402
 
 PACKAGE = Path(training.__file__).resolve().parent  # the installed package (CI: the wheel)
 TINY = PACKAGE / "configs" / "tiny.yaml"
@@ -267,8 +267,8 @@ def test_every_shipped_model_loads_and_runs_its_task() -> None:
     controller, interface overrides), is listed in selection.json with the task it was
     selected on, and runs a short episode of that task; all together stay under 5 MB."""
     from formation_env.tasks import get_task
-    from training.evaluate import evaluate
-    from training.policies import read_model_metadata
+    from training.evaluation.evaluate import evaluate
+    from training.evaluation.policies import read_model_metadata
 
     models = PACKAGE / "models"
     zips = sorted(models.glob("*.zip"))

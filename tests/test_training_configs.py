@@ -12,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 
 import training  # noqa: E402
 from formation_env.presets import resolve  # noqa: E402
-from training.ppo import load_run_config, scenario_overrides  # noqa: E402
+from training.learning.ppo import load_run_config, scenario_overrides  # noqa: E402
 
 CONFIGS = sorted((Path(training.__file__).parent / "configs").rglob("*.yaml"))
 # run configs of `formation train` (sweeps, RLlib runs and the suite's ladder are others)

@@ -57,8 +57,8 @@ from training.benchmarks.report import (
     summarise,
     write_doc,
 )
-from training.errors import UserError
-from training.jsonio import dump_json
+from training.common.errors import UserError
+from training.common.jsonio import dump_json
 
 SECTIONS = (
     "compile",
@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
 def check_args(args: argparse.Namespace) -> tuple[tuple[str, ...], int]:
     """(the sections in run order, the rounds) of the command line, or a UserError naming
     the option; the output files are checked too. No benchmark runs here."""
-    from training.errors import check_output_file
+    from training.common.errors import check_output_file
 
     chosen = None if args.only is None else [s.strip() for s in args.only.split(",")]
     unknown = [s for s in chosen if s not in SECTIONS] if chosen is not None else []
@@ -175,9 +175,9 @@ def check_args(args: argparse.Namespace) -> tuple[tuple[str, ...], int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from training import interrupts
     from training.benchmarks import against
-    from training.errors import report
+    from training.common import interrupts
+    from training.common.errors import report
 
     args = build_parser().parse_args(argv)
     try:

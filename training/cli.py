@@ -25,17 +25,18 @@ Subcommands::
     formation tasks
         List the benchmark tasks (a preset, the settings it is judged with, headline metrics);
         `formation eval --task NAME` evaluates on one.
-    formation train ...      (delegates to training.train; --backend rllib: training.rllib_backend)
-    formation sweep ...      (delegates to training.sweep; needs the ray extra)
-    formation calibrate ...  (delegates to training.calibration: the constant offset or the
+    formation train ...      (delegates to training.learning.train; --backend rllib:
+    training.learning.rllib_backend)
+    formation sweep ...      (delegates to training.sweeps.sweep; needs the ray extra)
+    formation calibrate ...  (delegates to training.studies.calibration: the constant offset or the
                              integral loop on the reference, tuned on training seeds)
     formation bench ...      (delegates to training.bench)
-    formation study ...      (delegates to training.study)
-    formation plan ...       (delegates to training.planner: the privileged ceiling)
+    formation study ...      (delegates to training.studies.study)
+    formation plan ...       (delegates to training.suite.planner: the privileged ceiling)
 
 User errors are one line on stderr and exit code 2, found before any work; SIGINT (Ctrl-C)
-and SIGTERM end ``eval`` and ``demo`` (and ``train``, training/train.py) with one line and
-exit code 130 / 143 (training/interrupts.py).
+and SIGTERM end ``eval`` and ``demo`` (and ``train``, training/learning/train.py) with one line and
+exit code 130 / 143 (training/common/interrupts.py).
 """
 
 from __future__ import annotations
@@ -50,32 +51,35 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from training.eval_table import format_headline, format_table
+from training.evaluation.eval_table import format_headline, format_table
 
 DELEGATED = {
-    "train": ("training.train", "train PPO / residual PPO policies (see `formation train --help`)"),
+    "train": (
+        "training.learning.train",
+        "train PPO / residual PPO policies (see `formation train --help`)",
+    ),
     "bench": ("training.bench", "throughput benchmarks (see `formation bench --help`)"),
     "study": (
-        "training.study",
+        "training.studies.study",
         "the 100-episode evidence study of docs/results.md (see `formation study --help`)",
     ),
     "sweep": (
-        "training.sweep",
+        "training.sweeps.sweep",
         "evaluation sweeps as Ray tasks, local or on a cluster "
         "(needs the ray extra; see `formation sweep --help`)",
     ),
     "calibrate": (
-        "training.calibration",
+        "training.studies.calibration",
         "the constant reference offset or the integral "
         "loop on the reference that serves a task best, "
         "on training seeds (a policy file)",
     ),
     "sensitivity": (
-        "training.sensitivity",
+        "training.studies.sensitivity",
         "the sensitivity map of the PPC over tuning and geometry (docs/sensitivity.md)",
     ),
     "plan": (
-        "training.planner",
+        "training.suite.planner",
         "the PRIVILEGED planner (it sees the whole simulator): the "
         "ceiling of a task in the reference interface, not a "
         "controller",
@@ -86,8 +90,8 @@ DELEGATED = {
 # --------------------------------------------------------------------------- helpers
 def _parse_set(items: Sequence[str] | None) -> dict[str, Any]:
     """``KEY=VALUE`` strings -> dotted overrides; VALUE is parsed as YAML (numbers including
-    ``1e-3``, lists, booleans, null); see :func:`training.errors.parse_set`."""
-    from training.errors import parse_set
+    ``1e-3``, lists, booleans, null); see :func:`training.common.errors.parse_set`."""
+    from training.common.errors import parse_set
 
     return parse_set(items)
 
@@ -95,9 +99,9 @@ def _parse_set(items: Sequence[str] | None) -> dict[str, Any]:
 def _check_inputs(args: argparse.Namespace, policies: Sequence[str]) -> None:
     """Everything a run of ``eval``/``demo`` reads or writes, checked before it starts:
     the scenario with its overrides, every policy, the output paths, and that no obstacle
-    overlaps a follower at the start of an episode (training.errors)."""
+    overlaps a follower at the start of an episode (training.common.errors)."""
     from formation_env.presets import resolve
-    from training import errors
+    from training.common import errors
 
     cfg = resolve(args.scenario)
     overrides = _overrides(args)
@@ -188,7 +192,7 @@ def _resolve_task(args: argparse.Namespace, default_episodes: int) -> None:
 def _run_eval(
     policies: Sequence[str], args: argparse.Namespace, record: bool, command: str
 ) -> tuple[dict[str, Any], list[dict[str, Any]], float]:
-    from training.evaluate import evaluate_many
+    from training.evaluation.evaluate import evaluate_many
 
     t0 = time.perf_counter()
     doc, raw = evaluate_many(
@@ -206,8 +210,8 @@ def _run_eval(
 
 
 def cmd_eval(args: argparse.Namespace, command: str) -> int:
-    from training.jsonio import write_json
-    from training.results import save_record
+    from training.common.jsonio import write_json
+    from training.evaluation.results import save_record
 
     _resolve_task(args, default_episodes=16)
     _check_counts(args)
@@ -230,7 +234,7 @@ def cmd_eval(args: argparse.Namespace, command: str) -> int:
     if args.json:
         print(f"results: {write_json(doc, args.json)}")
     if args.figures is not None:
-        from training.figures import write_figures
+        from training.evaluation.figures import write_figures
 
         t0 = time.perf_counter()
         for r in raw:
@@ -251,7 +255,7 @@ inside their prescribed-performance funnels."""
 def write_readme_figures(rec: Mapping[str, Any], out: Path, gif: bool = True) -> list[Path]:
     """:data:`README_FIGURES` of one recorded episode into ``out``: an animation of at most
     80 frames of 560 x 300 pixels (150 ms each) and the funnel figure at 110 dpi."""
-    from training.figures import animate, plot_errors
+    from training.evaluation.figures import animate, plot_errors
 
     written: list[Path] = []
     if gif:
@@ -261,7 +265,7 @@ def write_readme_figures(rec: Mapping[str, Any], out: Path, gif: bool = True) ->
 
 
 def cmd_demo(args: argparse.Namespace, command: str) -> int:
-    from training.figures import start_worker
+    from training.evaluation.figures import start_worker
 
     if args.readme is not None:  # the README's images instead of --out's files
         args.out = args.readme
@@ -295,9 +299,9 @@ def _stop_worker(worker: Any) -> None:
 
 
 def _demo(args: argparse.Namespace, command: str, out: Path, worker: Any) -> int:
-    from training.figures import write_figures
-    from training.jsonio import write_json
-    from training.results import save_record
+    from training.common.jsonio import write_json
+    from training.evaluation.figures import write_figures
+    from training.evaluation.results import save_record
 
     print(
         f"formation demo: the adaptive PPC (paper eqs. (8)-(23)) on scenario "
@@ -383,7 +387,7 @@ def _delegate(name: str, argv: list[str]) -> int:
     try:
         return int(mod.main(argv) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C: one line, no traceback (exit code 130)
-        from training import interrupts
+        from training.common import interrupts
 
         print(
             f"formation {name}: interrupted by {interrupts.signal_name(exc)}",
@@ -394,7 +398,7 @@ def _delegate(name: str, argv: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from training.policies import policy_names
+    from training.evaluation.policies import policy_names
 
     parser = argparse.ArgumentParser(
         prog="formation",
@@ -515,8 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     command = shlex.join(["formation", *argv])
-    from training import interrupts
-    from training.errors import report
+    from training.common import interrupts
+    from training.common.errors import report
 
     prog = f"formation {args.command}"
     with interrupts.signals_interrupt():  # SIGINT, SIGTERM -> KeyboardInterrupt
@@ -534,7 +538,10 @@ def main(argv: list[str] | None = None) -> int:
                 return cmd_demo(args, command)
             if args.command == "eval":
                 return cmd_eval(args, command)
-        except (ValueError, OSError) as exc:  # user errors (training.errors): one line, exit 2
+        except (
+            ValueError,
+            OSError,
+        ) as exc:  # user errors (training.common.errors): one line, exit 2
             return report(prog, exc)
         except KeyboardInterrupt as exc:  # one line, exit code 130 (SIGINT) / 143 (SIGTERM)
             print(
@@ -552,7 +559,7 @@ MAX_EPISODE_SEED = 2**63 - 1
 def _check_counts(args: argparse.Namespace) -> None:
     """``--episodes`` >= 1 and ``--seed`` >= 0 as given (a task fills them in later,
     :func:`_check_seed_range` checks the result)."""
-    from training.errors import UserError
+    from training.common.errors import UserError
 
     episodes, seed = getattr(args, "episodes", None), getattr(args, "seed", None)
     if episodes is not None and episodes < 1:
@@ -563,7 +570,7 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 def _check_seed_range(args: argparse.Namespace) -> None:
     """The episode seeds ``S .. S + K - 1`` fit in 64 bits."""
-    from training.errors import UserError
+    from training.common.errors import UserError
 
     top = MAX_EPISODE_SEED - (args.episodes - 1)
     if not 0 <= args.seed <= top:

@@ -11,7 +11,7 @@ another step's half-written output from the tree. ``--install`` copies ``DEST/do
 ``docs/`` after the last step succeeds; then ``git diff`` shows what changed.
 
 The learned policies: ``train`` trains every missing run of the configurations
-docs/results.md reports (the training seeds of :data:`training.suite.SEEDS`) into
+docs/results.md reports (the training seeds of :data:`training.suite.cli.SEEDS`) into
 ``--runs``; finished runs are kept, so a second call only evaluates. The models the
 generalisation table uses are the shipped ones (``training/models/selection.json``,
 selected on validation seeds by ``python -m training.suite ship``, which is not a step:
@@ -41,9 +41,9 @@ RESULTS = "docs/results_data"
 LADDER = f"{RESULTS}/ladder"
 TRAINED = ("base_", "lag_", "lagc_", "abl_")  # lagc_ covers lagc_lim_
 """The SB3 suite configurations docs/results.md reports (name prefixes of
-training.suite.PLAN)."""
+training.suite.cli.PLAN)."""
 TRAINED_MARL = ("mappo_", "ippo_", "masac_")
-"""Its BenchMARL configurations (training.suite_marl; the ``benchmarl`` extra)."""
+"""Its BenchMARL configurations (training.suite.suite_marl; the ``benchmarl`` extra)."""
 
 
 def shipped_models() -> tuple[str, ...]:
@@ -75,13 +75,13 @@ STEPS: tuple[Step, ...] = (
     Step(
         "study",
         "Reference-controller study",
-        "training.study",
+        "training.studies.study",
         ("--episodes", "100", "--out", f"{{dest}}/{RESULTS}", "--figures", "{dest}/docs/figures"),
     ),
     Step(
         "study-variants",
         "Reference-controller study (safety-filter variants)",
-        "training.study",
+        "training.studies.study",
         (
             "--episodes",
             "100",
@@ -106,52 +106,52 @@ STEPS: tuple[Step, ...] = (
     Step(
         "sensitivity",
         "Where the guarantees hold: the sensitivity map",
-        "training.sensitivity",
+        "training.studies.sensitivity",
         ("--out", f"{{dest}}/{RESULTS}/sensitivity", "--figures", "{dest}/docs/figures"),
     ),
     Step(
         "train",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("run", "--out", "{runs}", "--jobs", "{jobs}", "--only", *TRAINED),
     ),
     Step(
         "train-marl",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("run", "--out", "{runs}", "--jobs", "{jobs}", "--only", *TRAINED_MARL),
     ),
     Step(
         "ceiling",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("ceiling", "--out", "{runs}", "--split", "test"),
     ),
     Step(
         "evaluate-faults-heavy",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
         + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy.json"),
     ),
     Step(
         "evaluate-obstacles",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
         + ("obstacles-simultaneous", "--json", f"{{dest}}/{LADDER}/test_obstacles.json"),
     ),
     Step(
         "evaluate-other",
         "The learning study on the test split",
-        "training.suite",
+        "training.suite.cli",
         ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "default", "chain-4")
         + ("large", "--json", f"{{dest}}/{LADDER}/test_other.json"),
     ),
     Step(
         "generalise",
         "The learning study on the test split (generalisation)",
-        "training.suite",
+        "training.suite.cli",
         ("generalise", "--split", "test", "--episodes", "16")
         + tuple(a for m in SHIPPED for a in ("--policy", m))
         + ("--json", f"{{dest}}/{LADDER}/generalisation_test.json"),
@@ -159,7 +159,7 @@ STEPS: tuple[Step, ...] = (
     Step(
         "tables",
         "The learning study on the test split (every table)",
-        "training.suite",
+        "training.suite.cli",
         (
             "table",
             "--json",
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             out = f" > {dest / s.stdout}" if s.stdout else ""
             print(f"# {s.name} ({s.section})\n{_shell(command(s, dest, runs, args.jobs))}{out}")
         return 0
-    from training.provenance import DirtyTreeError, git_head, require_clean_tree
+    from training.common.provenance import DirtyTreeError, git_head, require_clean_tree
 
     try:
         require_clean_tree("the reproduction of docs/results.md")

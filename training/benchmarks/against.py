@@ -2,7 +2,7 @@
 the same run.
 
 :func:`resolve` checks REV and the git checkout before any work (one-line
-:class:`~training.errors.UserError` naming ``--against REV``). :func:`run` then makes a
+:class:`~training.common.errors.UserError` naming ``--against REV``). :func:`run` then makes a
 temporary ``git worktree add --detach`` of REV (a temp folder; removed at the end, also
 on an error or an interruption, see :func:`worktree`), checks in a fresh interpreter of
 each tree that ``training``, ``formation_env`` and ``baselines`` import from that tree
@@ -32,8 +32,8 @@ from typing import Any
 
 from training.benchmarks.common import log
 from training.benchmarks.repeats import median, spread
-from training.errors import UserError
-from training.formatting import fmt_rate
+from training.common.errors import UserError
+from training.common.formatting import fmt_rate
 
 
 class AgainstError(UserError):
@@ -312,7 +312,7 @@ def compare(plan: Plan, old: Tree, new: Tree) -> dict[str, Any]:
     and ``new`` (medians over the rounds), ``old_repeats`` / ``new_repeats`` (per round,
     in order) and ``ratio`` = new / old of the medians (None when either is missing)."""
     from training.benchmarks.report import headline_values
-    from training.provenance import git_commit
+    from training.common.provenance import git_commit
 
     per = {t.label: [headline_values(r) for r in t.rounds] for t in (old, new)}
     keys = list(dict.fromkeys(k for label in ("new", "old") for hv in per[label] for k in hv))

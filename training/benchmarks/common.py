@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from training.formatting import fmt_rate
-from training.jsonio import dump_json
-from training.provenance import git_head
+from training.common.formatting import fmt_rate
+from training.common.jsonio import dump_json
+from training.common.provenance import git_head
 
 
 # --------------------------------------------------------------------------- the machine
@@ -216,7 +216,7 @@ def best_wall(fn: Callable[[], Any], min_time: float, repeats: int = 5) -> float
 
 # --------------------------------------------------------------------------- the report
 def table(header: list[str], rows: list[list[Any]]) -> str:
-    """A markdown table; every cell through :func:`training.formatting.fmt_rate`."""
+    """A markdown table; every cell through :func:`training.common.formatting.fmt_rate`."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(fmt_rate(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)

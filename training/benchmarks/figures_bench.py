@@ -1,4 +1,4 @@
-"""Time to write the figures and the GIF of ``formation demo`` (``training.figures``).
+"""Time to write the figures and the GIF of ``formation demo`` (``training.evaluation.figures``).
 
     formation bench --only figures      (in the report of a run)
     python -m training.benchmarks.figures_bench [--quick] [--json FILE]
@@ -24,19 +24,19 @@ from typing import Any
 
 from training.benchmarks.common import script_main
 from training.benchmarks.repeats import spread
-from training.figures import WORKER_FIGURES
+from training.evaluation.figures import WORKER_FIGURES
 
 TARGET_S = 2.0
 
 
 def demo_record() -> dict[str, Any]:
-    from training.evaluate import evaluate
+    from training.evaluation.evaluate import evaluate
 
     return evaluate("ppc", "default", episodes=1, seed=0, record=True)["record"]
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    from training import figures
+    from training.evaluation import figures
 
     rec = demo_record()
     steps: list[tuple[str, Callable[..., Any]]] = [
@@ -76,7 +76,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 _DEMO_CHILD = """
 import json, sys, tempfile, time
-from training import figures
+from training.evaluation import figures
 from training.benchmarks.figures_bench import demo_record
 if __name__ == "__main__":
     worker = figures.start_worker()

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from training.formatting import fmt_rate
+from training.common.formatting import fmt_rate
 
 SUFFIX = "_repeats"
 """The suffix of the per-round values of a number (a list, one value per round)."""
@@ -97,7 +97,7 @@ def repeats_of(container: dict[str, Any] | None, key: str) -> list[float]:
 def spread(container: dict[str, Any] | None, key: str, fmt: str | None = None) -> str:
     """``container[key]`` as text: ``median (min .. max)`` over the rounds when it was
     measured in two or more, the value alone otherwise; ``fmt`` is a format spec
-    (``".2f"``), :func:`training.formatting.fmt_rate` by default; ``-`` when missing."""
+    (``".2f"``), :func:`training.common.formatting.fmt_rate` by default; ``-`` when missing."""
     value = (container or {}).get(key)
 
     def text(x: Any) -> str:

@@ -1,5 +1,5 @@
 """``sb3``: the SB3 vec env (steps/s) and the share of PPO training wall time spent in the
-env, on the default training config of training/ppo.py."""
+env, on the default training config of training/learning/ppo.py."""
 
 from __future__ import annotations
 
@@ -63,12 +63,12 @@ def _env_rates(venv: Any, label: str, num_envs: int, quick: bool) -> dict[str, A
 
 
 def _ppo_share(venv: Any, cfg: dict[str, Any], ppo_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """A short PPO run on ``venv`` (training.ppo's model builder), the env's time measured
+    """A short PPO run on ``venv`` (training.learning.ppo's model builder), the env's time measured
     under VecNormalize: one rollout + update after a warm-up one."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from training.ppo import make_model
+    from training.learning.ppo import make_model
 
     timed = _timed_vec_env(venv)
     train_env = (
@@ -95,7 +95,7 @@ def _ppo_share(venv: Any, cfg: dict[str, Any], ppo_kwargs: dict[str, Any]) -> di
 
 def run(quick: bool = False) -> dict[str, Any]:
     """FormationSB3VecEnv steps/s, and the env's share of a short PPO run's wall time on
-    the default training config (training/ppo.py DEFAULTS: default scenario, residual
+    the default training config (training/learning/ppo.py DEFAULTS: default scenario, residual
     mode with the PPC, 64 formations x 3 followers, PPO n_steps 256, batch 4096, 5 epochs;
     --quick: n_steps 64)."""
     try:
@@ -104,7 +104,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     except ImportError:
         return {"available": False, "note": "stable-baselines3/torch not installed (train extra)"}
     from formation_env.adapters.sb3 import FormationSB3VecEnv
-    from training.ppo import resolve_run_config
+    from training.learning.ppo import resolve_run_config
 
     cfg = dict(resolve_run_config({}))
     env_cfg = cfg["env"]

@@ -36,7 +36,7 @@ policy:
   activation_fn: tanh
   log_std_init: -1.5          # exploration std 0.22 -> ~1.3 N m of residual noise
   ortho_init: true
-  zero_init_action_mean: true # start exactly at the PPC (see training/ppo.py)
+  zero_init_action_mean: true # start exactly at the PPC (see training/learning/ppo.py)
 train:
   total_timesteps: 4915200    # 100 rollouts, ~25 min on the shared 2 cores; extend with --resume
   checkpoint_every: 245760    # every 5 rollouts

@@ -1,6 +1,6 @@
 # A learned residual on the strongest rung of faults-heavy: the policy's action is added
 # to the calibrated integral loop's (env.base_policy: training/models/ladder_pi_loop_faults_heavy.json,
-# training.base_policy), so the fresh policy (zero-initialised action mean) IS that loop,
+# training.evaluation.base_policy), so the fresh policy (zero-initialised action mean) IS that loop,
 # and the loop's feedback keeps pulling the distance back while the policy learns. The
 # interface (offset band +-0.2 m / +-0.1 rad, increment command) is the loop's own. What
 # the loop leaves to win: its one obstacle hit (31/32 success on the validation seeds),

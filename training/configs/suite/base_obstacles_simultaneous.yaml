@@ -1,6 +1,6 @@
 # A learned residual on the strongest non-learned rung of obstacles-simultaneous: the policy's action is
 # added to the joint-search constant offset's (env.base_policy:
-# training/models/ladder_offset_obstacles_simultaneous.json, training.base_policy), so the fresh policy
+# training/models/ladder_offset_obstacles_simultaneous.json, training.evaluation.base_policy), so the fresh policy
 # (zero-initialised action mean) IS that offset. The offset command (the action is the
 # commanded offset, smoothed and rate-limited by the env) keeps the policy's noise and
 # any small bias from integrating away from the safe offset, which the increment command

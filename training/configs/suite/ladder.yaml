@@ -1,5 +1,5 @@
 # The baseline ladder of the task suite: the non-learned policies every task is evaluated
-# with beside the learned runs (`python -m training.suite evaluate`; training/ladder.py).
+# with beside the learned runs (`python -m training.suite evaluate`; training/suite/ladder.py).
 #   - the PPC and its registered variants (every name of formation_env.registry.controller_names()
 #     matching one of `controllers`, fnmatch patterns: entry-point plugins included), zero action;
 #   - the PPC with the constant reference offset of the joint search (`offset`) and with
@@ -19,7 +19,7 @@ controllers: ["ppc*"]
 calibrated:
   offset: {budget: 420, episodes: 16, objective: auto, max_torque_ratio: 1.1}
   pi-loop: {budget: 120, episodes: 16, objective: auto, max_torque_ratio: 1.1}
-# The ceiling (training/planner.py, privileged: it sees the whole simulator), on the tasks
+# The ceiling (training/suite/planner.py, privileged: it sees the whole simulator), on the tasks
 # where coordination decides; its search starts at the task's calibrated offset rung (a
 # candidate of every replan) in that rung's interface; ~40 s per episode on 2 cores.
 # On `large` it tracks with `ppc-deep` (the strongest rung there; the PPC's own chains

@@ -1,5 +1,5 @@
 # PPO-Lagrangian on obstacle-behind: base_obstacle_behind (a residual on the joint-search
-# offset rung) with the constant cost weight replaced by a learned price (training/lagrangian.py).
+# offset rung) with the constant cost weight replaced by a learned price (training/learning/lagrangian.py).
 # With reward.w_cost 10 fixed, three of five seeds learned to graze the obstacle: a graze of a
 # few steps costs less reward than the slot error it saves. Here the price starts at the same
 # 10 per violation-step and rises by 2 x (mean violation-steps per follower-episode) after every

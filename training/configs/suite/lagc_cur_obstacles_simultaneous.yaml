@@ -3,7 +3,7 @@
 # is met 8 s after the first for the first 20 % of the budget (one follower avoids at a
 # time, as the method's pairwise protection expects), 4 s and 2 s later in the next two
 # fifths, and at the task's own times (both at once, where the swings collide) for the
-# last 40 %. Evaluated on the task only (training.curriculum; the sidecar holds the task).
+# last 40 %. Evaluated on the task only (training.learning.curriculum; the sidecar holds the task).
 #   python -m training.suite run --out runs/suite --only lagc_cur_
 name: lagc_cur_obstacles_simultaneous
 seed: 0

@@ -3,7 +3,7 @@
 # cap of 500 while three of five seeds still grazed, and the one critic had to predict rare
 # contacts inside the slot reward (and VecNormalize's return statistics carried them). Here
 # the reward is the plain one, a second critic learns the discounted violation-steps, and
-# the policy's advantages are (A_r - lambda s A_c) / (1 + lambda s) (training/cost_critic.py).
+# the policy's advantages are (A_r - lambda s A_c) / (1 + lambda s) (training/learning/cost_critic.py).
 # The price settings are lag_hi's, unchanged; nothing was tuned for this configuration.
 #   python -m training.suite run --out runs/suite --only lagc_
 name: lagc_obstacle_behind

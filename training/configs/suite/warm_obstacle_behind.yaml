@@ -1,6 +1,6 @@
 # Reference-shaping PPO on the task obstacle-behind, warm-started at the calibrated constant
 # offset: the commanded offsets start at training/models/offset_obstacle_behind.json's
-# actions (action.reference_start, from training.offset_policy.start_pairs), so the fresh
+# actions (action.reference_start, from training.evaluation.offset_policy.start_pairs), so the fresh
 # policy (zero increments) IS that baseline, and the relative reward's twin holds it too:
 # the reward is the improvement over the baseline the policy has to beat. Otherwise the
 # settings of ref_obstacle_behind.yaml.

@@ -2,7 +2,7 @@
 # joint-search constant offset (training/models/ladder_offset_obstacles_simultaneous.json:
 # one wing drops back; 1/32 robot and 1/32 obstacle collisions on the validation seeds,
 # but a slot RMS of 1.44 m, above the task's 1.0 m success bound). The commanded offsets
-# start at its actions (action.reference_start, from training.offset_policy.start_pairs),
+# start at its actions (action.reference_start, from training.evaluation.offset_policy.start_pairs),
 # so the fresh policy (zero increments) IS that baseline and the relative reward's twin
 # holds it too. The reward adds the slot term (reward.w_slot), the task's headline: the
 # policy is paid for bringing the followers back to their slots once the obstacles are
