@@ -139,12 +139,8 @@ class NumpyEngine:
         reference: ReferenceArgs | None,
         mask: np.ndarray | None,
     ) -> Advanced:
-        path = _offsets_path(sim, reference)
         frozen = None if mask is None else Frozen(sim, ~mask)  # every row is computed
-        step_ticks(sim, a, events, residual, path, None)
-        if frozen is not None:
-            frozen.restore(sim, events)
-        return _end_of_ticks(sim, path, reference)
+        return _by_ticks(sim, a, events, residual, reference, frozen, None, None)
 
     def fault_arrays(self, sim: Simulator) -> FaultArrays | None:
         return None
@@ -153,11 +149,24 @@ class NumpyEngine:
         pass
 
 
-def _end_of_ticks(
-    sim: Simulator, path: tuple[np.ndarray, np.ndarray] | None, reference: Any
+def _by_ticks(
+    sim: Simulator,
+    a: np.ndarray,
+    events: StepEvents,
+    residual: ResidualArgs | None,
+    reference: ReferenceArgs | None,
+    frozen: Frozen | None,
+    physics: Any,
+    ranges: list[tuple[int, int]] | None,
 ) -> Advanced:
-    """After tick-by-tick sub-steps: the robot arrays, a fresh record with the offsets of
-    the step's end written in, and the offsets reached."""
+    """A step tick by tick (:func:`formation_env.tick_loop.step_ticks`; ``physics``: the
+    compiled physics record, None for numpy sub-steps), the ``frozen`` rows written back,
+    then the robot arrays, a fresh record with the offsets of the step's end written in,
+    and the offsets reached."""
+    path = _offsets_path(sim, reference)
+    step_ticks(sim, a, events, residual, path, physics, ranges)
+    if frozen is not None:
+        frozen.restore(sim, events)
     poses, vel = sim.robot_arrays()
     sensing = sim.sense_now(poses, vel)
     n_ticks = sim.config.sim.substeps // sim.config.sim.controller_every
@@ -257,14 +266,10 @@ class CompiledEngine:
             sensing = record(st.time, cur)
             self._buffers = (sensing, cur)
             return poses, vel, sensing, _reached(reference, None)
-        path = _offsets_path(sim, reference)
         frozen = None  # a Python controller computes every row: written back after
         if mask is not None and sim.uses_controller:
             frozen = Frozen(sim, ~mask, ("inner_torque", "held"))
-        step_ticks(sim, a, events, residual, path, physics, ranges)
-        if frozen is not None:
-            frozen.restore(sim, events)
-        return _end_of_ticks(sim, path, reference)
+        return _by_ticks(sim, a, events, residual, reference, frozen, physics, ranges)
 
 
 Engine = NumpyEngine | CompiledEngine
