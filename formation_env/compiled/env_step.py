@@ -409,10 +409,20 @@ def run(
     never depend on the split). Both records go as plain tuples (``jit.as_tuple``: numba
     dispatches on exact tuples much faster)."""
     b, f = args.inner.shape[:2]
+    records = (as_tuple(args), as_tuple(state))
+    if ranges is None and b * f < FUSED_PARALLEL_MIN_ROBOTS:  # the common small step:
+        whole = _WHOLE.get(b)  # one call, without run_runs' bookkeeping (~7 us)
+        if whole is None:
+            whole = _WHOLE[b] = np.array([[0, b]], dtype=np.int64)
+        env_step(0, 1, whole, *records)
+        return
     ranges = [(0, b)] if ranges is None else ranges
     n = sum(hi - lo for lo, hi in ranges)
-    records = (as_tuple(args), as_tuple(state))
     _run_runs(env_step, ranges, records, n * f >= FUSED_PARALLEL_MIN_ROBOTS)
+
+
+_WHOLE: dict[int, np.ndarray] = {}
+"""Batch size -> the runs array of the whole batch, ``[[0, B]]`` (read, never written)."""
 
 
 __all__ = [
