@@ -13,10 +13,10 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import training  # noqa: E402
-from training import train as train_mod  # noqa: E402
 from training.evaluation.evaluate import evaluate  # noqa: E402
 from training.evaluation.pi_policy import pi_actions  # noqa: E402
 from training.evaluation.policies import read_model_metadata  # noqa: E402
+from training.learning import train as train_mod  # noqa: E402
 from training.learning.ppo import (  # noqa: E402
     TrainingVecEnv,
     base_env,

@@ -17,8 +17,8 @@ from resume_cut import assert_same_final_policy, train_whole_and_cut  # noqa: E4
 from stable_baselines3 import PPO  # noqa: E402
 
 import training  # noqa: E402
-from training import cost_critic  # noqa: E402
-from training import train as train_mod  # noqa: E402
+from training.learning import cost_critic  # noqa: E402
+from training.learning import train as train_mod  # noqa: E402
 from training.learning.cost_critic import CostCritic, gae, mix_advantages, reward_scale  # noqa: E402
 from training.learning.lagrangian import DEFAULTS, CostPrice  # noqa: E402
 from training.learning.ppo import load_run_config, make_vec_env, resolve_run_config  # noqa: E402

@@ -15,7 +15,7 @@ from resume_cut import assert_same_final_policy, train_whole_and_cut  # noqa: E4
 
 import formation_env.core as core  # noqa: E402
 import training  # noqa: E402
-from training import train as train_mod  # noqa: E402
+from training.learning import train as train_mod  # noqa: E402
 from training.learning.curriculum import check_curriculum, stage_index, stage_overrides  # noqa: E402
 from training.learning.ppo import load_run_config, resolve_run_config  # noqa: E402
 

@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 
 import training  # noqa: E402
 from formation_env.adapters.sb3 import FormationSB3VecEnv  # noqa: E402
-from training import train as train_mod  # noqa: E402
+from training.learning import train as train_mod  # noqa: E402
 from training.learning.lagrangian import DEFAULTS, CostPrice  # noqa: E402
 from training.learning.ppo import base_env, load_run_config, make_vec_env, resolve_run_config  # noqa: E402
 

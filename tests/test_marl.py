@@ -20,8 +20,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from training import cli, marl, marl_policy  # noqa: E402
+from training import cli  # noqa: E402
+from training.evaluation import marl_policy  # noqa: E402
 from training.evaluation.policies import make_policy  # noqa: E402
+from training.learning import marl  # noqa: E402
 
 pytestmark = [
     pytest.mark.filterwarnings("ignore:SyncDataCollector has been deprecated"),

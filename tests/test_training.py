@@ -16,7 +16,7 @@ from stable_baselines3 import PPO  # noqa: E402
 import training  # noqa: E402
 from formation_env.core import FormationSim  # noqa: E402
 from formation_env.presets import get_preset  # noqa: E402
-from training import train as train_mod  # noqa: E402
+from training.learning import train as train_mod  # noqa: E402
 from training.learning.ppo import load_run_config, make_model, make_vec_env, resolve_run_config  # noqa: E402
 
 PACKAGE = Path(training.__file__).resolve().parent  # the installed package (CI: the wheel)
