@@ -39,10 +39,9 @@ import numpy as np
 from formation_env.active import check_active
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
-from formation_env.compiled.physics import EpisodeArrays
 from formation_env.config import EnvConfig
 from formation_env.controller import controller_context, resolve_controller
-from formation_env.engine import CompiledEngine, Engine, make_engine
+from formation_env.engine import Engine, make_engine
 from formation_env.fast_step import reference_args, residual_args
 from formation_env.metrics import EpisodeStats, StepEvents
 from formation_env.observation import extra_features, observation_size, observe
@@ -268,12 +267,6 @@ class FormationSim:
     def robot_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (B, N, 3) and velocities (B, N, 2) of all robots (0 = root leader)."""
         return self.engine.robot_arrays(self)
-
-    def episode_arrays(self) -> EpisodeArrays:
-        """The episode data of the compiled kernels (the compiled engine only)."""
-        if not isinstance(self.engine, CompiledEngine):
-            raise RuntimeError("episode_arrays() is the compiled engine's (fast=True)")
-        return self.engine.episode_arrays(self)
 
     def sense_now(self, poses: np.ndarray | None = None, vel: np.ndarray | None = None) -> Sensing:
         """The Sensing record of the current state, kept as ``last_sensing`` (pass the

@@ -294,11 +294,6 @@ def env_step_record(t: Any) -> EnvStepArgs:
     )
 
 
-TICKS: dict[type, tuple[Callable[..., None], bool]] = {}
-"""A controller's state record class -> (its compiled tick, whether the tick reads the
-neighbour fields), :func:`register_tick`."""
-
-
 def controller_tick(
     lo: int, hi: int, dt: float, buffers: SensingBuffers, state: Any, torque: np.ndarray
 ) -> None:
@@ -383,7 +378,6 @@ def register_tick(
     source = getattr(tick, "py_func", tick)  # without numba, ticks are Python functions
     if not callable(tick) or not inspect.isfunction(source) or (AVAILABLE and source is tick):
         raise TypeError(f"tick must be a compiled function; got {tick!r}")
-    TICKS[state_class] = (tick, bool(neighbors))
     name = f"env_step_{state_class.__module__}_{state_class.__qualname__}".replace(".", "_")
     code = env_step_loop.__code__.replace(co_name=name, co_filename=inspect.getfile(source))
     scope = dict(env_step_loop.__globals__)
@@ -435,7 +429,6 @@ __all__ = [
     "RobotBuffers",
     "SenseArgs",
     "StateRecord",
-    "TICKS",
     "TICK_READS_NEIGHBORS",
     "command_into",
     "controller_tick",
