@@ -81,6 +81,8 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lagc_lim_obstacle_behind", "obstacle-behind"),
     ("lagc_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_cur_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("lagc_loop_obstacle_behind", "obstacle-behind"),
+    ("lagc_loop_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_large", "large"),
     ("lagc_long_large", "large"),
     ("abl_fh_no_controller_state", "faults-heavy"),
