@@ -44,7 +44,7 @@ from formation_env.controller import controller_context, resolve_controller
 from formation_env.engine import Engine, make_engine
 from formation_env.fast_step import reference_args, residual_args
 from formation_env.metrics import EpisodeStats, StepEvents
-from formation_env.observation import extra_features, observation_size, observe
+from formation_env.observation import extra_features, observation_size
 from formation_env.perception import HeldMeasurement
 from formation_env.reference import (
     incremented_targets,
@@ -219,9 +219,7 @@ class FormationSim:
         st = self.require_state()
         if self.last_sensing is None:
             raise RuntimeError("call reset() before observation()")
-        obs = observe(
-            self.config, self.last_sensing, st.inner_torque, fast=self.fast, size=self.obs_size
-        )
+        obs = self.engine.observe(self, self.last_sensing, st.inner_torque, self.obs_size)
         extra_features(
             self.config,
             self.last_sensing,
@@ -399,8 +397,7 @@ class FormationSim:
         if mask is not None and not mask.any():  # nothing moves: the outputs of now
             poses, vel = self.robot_arrays()
             assert self.last_sensing is not None
-            faults = self.engine.fault_arrays(self)
-            return step_output(self, events, poses, vel, self.last_sensing, None, faults, mask)
+            return step_output(self, events, poses, vel, self.last_sensing, None, mask)
         twin_reward = self._twin_step(mask) if self.twin is not None else None
         residual = reference = None
         if self.uses_controller:
@@ -420,5 +417,4 @@ class FormationSim:
                 st.reference_offset = offsets
             else:  # (in reference mode the residual stays the zeros of the reset)
                 st.residual = residual.end
-        faults = self.engine.fault_arrays(self)
-        return step_output(self, events, poses, vel, sensing, twin_reward, faults, mask)
+        return step_output(self, events, poses, vel, sensing, twin_reward, mask)

@@ -13,8 +13,12 @@ in one path (the action, the inner loop's plan, the statistics, the step's outpu
   controller ticks of one env step (of only the environments where ``mask`` (B,) is True,
   when given), accumulating ``events``; returns the end-of-step robot arrays, the record of
   the end of the step and the commanded offsets reached (reference mode; else None);
-- ``fault_arrays(sim)``: what the end-of-step outputs of the compiled engine read (its
-  episode's fault arrays; None for numpy, whose outputs read the episode itself);
+- the end-of-step quantities, each a numpy function or its compiled mirror:
+  ``observe(sim, sensing, inner_torque, size)`` the observations (B, F, size) float32,
+  ``distance_bearing(sim, poses)`` the true distances [m] and bearings [rad] (B, F),
+  ``fault_state(sim)`` the effectiveness and bias (B, F, 2) of now,
+  ``follower_poses(sim, poses)`` each follower's pose and its leader's (B, F, 3),
+  ``connectivity(positions, comm_range)`` lambda_2 of the range graph (B,);
 - ``forget()``: drop what it caches between calls (a pickle carries none of it).
 
 Both give the same results to rounding (``tests/test_golden.py`` runs recorded episodes on
@@ -23,27 +27,30 @@ both); each is bit for bit the same from run to run on one machine.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from formation_env.active import Frozen
 from formation_env.compiled import jit
 from formation_env.compiled.env_step import ReferenceArgs, ResidualArgs
+from formation_env.compiled.faults import fault_state
+from formation_env.compiled.geometry import distance_bearing_block
+from formation_env.compiled.geometry import follower_poses as follower_poses_block
 from formation_env.compiled.physics import EpisodeArrays, episode_arrays, robot_arrays
 from formation_env.compiled.sensing import SensingBuffers, record
 from formation_env.config import EnvConfig
+from formation_env.events import algebraic_connectivity
 from formation_env.fast_step import fused_step, physics_args, sense_buffers
+from formation_env.geometry import distance_bearing, wrap_angle
 from formation_env.leader import leader_velocity
 from formation_env.metrics import StepEvents
+from formation_env.observation import observe
 from formation_env.perception import sense
 from formation_env.reference import offset_path
 from formation_env.sensing import Sensing
 from formation_env.state import SimState
 from formation_env.tick_loop import step_ticks, write_offsets
-
-if TYPE_CHECKING:
-    from formation_env.compiled.faults import FaultArrays
 
 
 class Simulator(Protocol):
@@ -53,6 +60,7 @@ class Simulator(Protocol):
 
     config: EnvConfig
     parents: np.ndarray
+    axle_offset: float
     batch_size: int
     uses_controller: bool
     controller: Any
@@ -142,8 +150,26 @@ class NumpyEngine:
         frozen = None if mask is None else Frozen(sim, ~mask)  # every row is computed
         return _by_ticks(sim, a, events, residual, reference, frozen, None, None)
 
-    def fault_arrays(self, sim: Simulator) -> FaultArrays | None:
-        return None
+    def observe(
+        self, sim: Simulator, sensing: Sensing, inner_torque: np.ndarray, size: int
+    ) -> np.ndarray:
+        return observe(sim.config, sensing, inner_torque, fast=False, size=size)
+
+    def distance_bearing(self, sim: Simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
+
+    def fault_state(self, sim: Simulator) -> tuple[np.ndarray, np.ndarray]:
+        st = sim.require_state()
+        eff, bias = st.episode.faults.evaluate(st.time)
+        return eff, bias
+
+    def follower_poses(self, sim: Simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pose = poses.copy()  # (B, N, 3), robot 0 = root leader
+        pose[..., 2] = wrap_angle(pose[..., 2])
+        return pose[:, 1:], pose[:, sim.parents]
+
+    def connectivity(self, positions: np.ndarray, comm_range: float) -> np.ndarray:
+        return algebraic_connectivity(positions, comm_range, fast=False)
 
     def forget(self) -> None:
         pass
@@ -231,8 +257,34 @@ class CompiledEngine:
         self._buffers = (s, buffers)  # the fused step starts from these
         return s
 
-    def fault_arrays(self, sim: Simulator) -> FaultArrays | None:
-        return self.episode_arrays(sim).faults
+    def observe(
+        self, sim: Simulator, sensing: Sensing, inner_torque: np.ndarray, size: int
+    ) -> np.ndarray:
+        return observe(sim.config, sensing, inner_torque, fast=True, size=size)
+
+    def distance_bearing(self, sim: Simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, f = poses.shape[0], poses.shape[1] - 1  # one compiled call: ~1 us against ~19 us
+        distance, bearing = np.empty((b, f)), np.empty((b, f))
+        distance_bearing_block(
+            jit.contiguous(poses), sim.parents, float(sim.axle_offset), distance, bearing
+        )
+        return distance, bearing
+
+    def fault_state(self, sim: Simulator) -> tuple[np.ndarray, np.ndarray]:
+        st = sim.require_state()
+        b, f = st.followers.shape[:2]
+        eff, bias = np.empty((b, f, 2)), np.empty((b, f, 2))
+        fault_state(jit.contiguous(st.time), self.episode_arrays(sim).faults, eff, bias)
+        return eff, bias
+
+    def follower_poses(self, sim: Simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, f = poses.shape[0], poses.shape[1] - 1  # one compiled call, not ~8 numpy ones
+        pose, leader_pose = np.empty((b, f, 3)), np.empty((b, f, 3))
+        follower_poses_block(jit.contiguous(poses), sim.parents, pose, leader_pose)
+        return pose, leader_pose
+
+    def connectivity(self, positions: np.ndarray, comm_range: float) -> np.ndarray:
+        return algebraic_connectivity(positions, comm_range, fast=True)
 
     def advance(
         self,

@@ -7,6 +7,7 @@ the root leader and robot k + 1 follower k, followers (B, F, ...).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -64,7 +65,8 @@ class StepOutput:
     poses: np.ndarray | None = None  # (B, N, 3) end-of-step poses (robot 0 the root leader)
     velocities: np.ndarray | None = None  # (B, N, 2) their (v [m/s], omega [rad/s])
     comm_range: float = float("inf")  # D [m]
-    fast: bool = False  # lambda_2 by the compiled solver (events.algebraic_connectivity)
+    connectivity: Callable[[np.ndarray, float], np.ndarray] = algebraic_connectivity
+    """(positions (B, N, 2), D) -> lambda_2 (B,): the engine's solver (numpy by default)."""
 
     @property
     def positions(self) -> np.ndarray | None:
@@ -79,7 +81,7 @@ class StepOutput:
         positions = self.positions
         if positions is None:
             return np.zeros(self.reward.shape[0])
-        return algebraic_connectivity(positions, self.comm_range, fast=self.fast)
+        return self.connectivity(positions, self.comm_range)
 
 
 def assign(dst: Any, src: Any, mask: np.ndarray) -> None:

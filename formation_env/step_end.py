@@ -11,10 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formation_env.compiled import jit
-from formation_env.compiled.faults import FaultArrays, fault_state
-from formation_env.compiled.geometry import distance_bearing_block
-from formation_env.geometry import distance_bearing, wrap_angle
+from formation_env.geometry import wrap_angle
 from formation_env.metrics import StepEvents, fold_slot_errors
 from formation_env.observation import reward
 from formation_env.sensing import Sensing
@@ -31,27 +28,18 @@ def step_output(
     vel: np.ndarray,
     sensing: Sensing,
     twin_reward: np.ndarray | None,
-    faults: FaultArrays | None,
     active: np.ndarray | None = None,
 ) -> StepOutput:
-    """Observations, rewards, costs, termination and infos at the end of an env step;
-    ``faults``: the compiled episode's fault arrays on the compiled path (which then also
-    computes the distances and bearings in one compiled call), None on the numpy path.
+    """Observations, rewards, costs, termination and infos at the end of an env step (the
+    distances, bearings and fault state by the simulator's engine, ``sim.engine``).
     ``active`` (B,): the environments stepped (None: all); the others get reward 0 and are
     neither terminated nor truncated, their slot errors are not counted and their done
     flag stays (their events must be those of no sub-step: ``active.idle_events``)."""
-    fast = faults is not None
     st = sim.require_state()
     cfg = sim.config
     b, f = sim.batch_size, sim.num_followers
     obs = sim.observation()
-    if faults is not None:  # the same formulas in one compiled call (~1 us against ~19 us at B = 1)
-        distance, bearing = np.empty((b, f)), np.empty((b, f))
-        distance_bearing_block(
-            jit.contiguous(poses), sim.parents, float(sim.axle_offset), distance, bearing
-        )
-    else:
-        distance, bearing = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
+    distance, bearing = sim.engine.distance_bearing(sim, poses)
     e_d = distance - sensing.desired_distance
     e_p = wrap_angle(bearing - sensing.desired_bearing)
     fold_slot_errors(
@@ -89,11 +77,7 @@ def step_output(
         trunc &= active
         rew = np.where(active[:, None], rew, 0.0)
         st.done = np.where(active, term | trunc, st.done)
-    if faults is not None:
-        eff, bias = np.empty((b, f, 2)), np.empty((b, f, 2))
-        fault_state(jit.contiguous(st.time), faults, eff, bias)
-    else:
-        eff, bias = st.episode.faults.evaluate(st.time)
+    eff, bias = sim.engine.fault_state(sim)
     return StepOutput(
         observation=obs,
         reward=rew,
@@ -115,5 +99,5 @@ def step_output(
         poses=poses,
         velocities=vel,
         comm_range=cfg.sensing.comm_range,
-        fast=fast,
+        connectivity=sim.engine.connectivity,
     )

@@ -23,8 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.compiled import jit
-from formation_env.compiled.geometry import follower_poses
 from formation_env.core import FormationSim, StepOutput
 from formation_env.events import algebraic_connectivity, compute_events
 from formation_env.formation import desired
@@ -140,15 +138,7 @@ def _geometry(
     else:
         poses, vel = sim.robot_arrays()
     out["velocity"] = vel[:, 1:]
-    if sim.fast and jit.AVAILABLE:  # one compiled call instead of ~8 small numpy ones
-        b, f = sim.batch_size, sim.num_followers
-        out["pose"], out["leader_pose"] = np.empty((b, f, 3)), np.empty((b, f, 3))
-        follower_poses(jit.contiguous(poses), sim.parents, out["pose"], out["leader_pose"])
-        return
-    pose = poses.copy()  # (B, N, 3), robot 0 = root leader
-    pose[..., 2] = wrap_angle(pose[..., 2])
-    out["pose"] = pose[:, 1:]
-    out["leader_pose"] = pose[:, sim.parents]
+    out["pose"], out["leader_pose"] = sim.engine.follower_poses(sim, poses)
 
 
 @functools.lru_cache(maxsize=32)
