@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from formation_env.core import FormationSim, StepOutput
-from formation_env.events import algebraic_connectivity, compute_events
+from formation_env.events import compute_events
 from formation_env.formation import desired
-from formation_env.geometry import distance_bearing, wrap_angle
+from formation_env.geometry import wrap_angle
 
 INFO_LEVELS = ("full", "minimal")
 SCALAR_KEYS: dict[str, type] = {
@@ -186,15 +186,16 @@ def step_arrays(
 
 def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str, np.ndarray]:
     """The info values of ``keys`` right after a reset (true geometry and fault truth; no
-    events, cost or flags yet), as arrays (B, F) or (B, F, n)."""
+    events, cost or flags yet), as arrays (B, F) or (B, F, n), by the engine's functions
+    (those of a step's end)."""
     st = sim.require_state()
     cfg = sim.config
     b, f = sim.batch_size, sim.num_followers
     res: dict[str, np.ndarray] = {}
     _geometry(sim, keys, res)
     poses, _ = sim.robot_arrays()
-    eff, bias = st.episode.faults.evaluate(st.time)
-    d, psi = distance_bearing(poses[:, sim.parents], poses[:, 1:], sim.axle_offset)
+    eff, bias = sim.engine.fault_state(sim)
+    d, psi = sim.engine.distance_bearing(sim, poses)
     d_des, p_des, _, _ = desired(cfg.formation, st.time)
     ev = compute_events(
         poses,
@@ -225,7 +226,7 @@ def reset_arrays(sim: FormationSim, keys: Sequence[str] = INFO_KEYS) -> dict[str
         time=_per_env(st.time, f),
     )
     if "algebraic_connectivity" in keys:
-        lam2 = algebraic_connectivity(poses[..., :2], cfg.sensing.comm_range)
+        lam2 = sim.engine.connectivity(poses[..., :2], cfg.sensing.comm_range)
         res["algebraic_connectivity"] = _per_env(lam2, f)
     return {key: res[key] for key in keys}
 
