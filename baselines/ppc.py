@@ -416,49 +416,19 @@ class PPCController:
         )
 
     def _step_compiled(self, sensing: Sensing, dt: float) -> np.ndarray:
-        """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step`)."""
+        """:meth:`step` in one compiled call (:func:`baselines.ppc_kernel.ppc_step` on the
+        sensing record's :class:`~baselines.ppc_kernel.PPCInputs` and the kernel state)."""
         c = contiguous
         st = self._kernel_state()
         b, f = self.elapsed.shape
         torque = np.empty((b, f, 2))
-        s = sensing
-        args = (
-            float(dt),
-            st.params,
-            st.flags,
-            c(s.distance),
-            c(s.bearing),
-            c(s.heading_diff),
-            c(s.v),
-            c(s.omega),
-            c(s.desired_distance),
-            c(s.desired_bearing),
-            c(s.distance_offset),
-            c(s.bearing_offset),
-            c(s.obstacle_distance),
-            c(s.obstacle_bearing),
-            c(s.obstacle_radius),
-            c(s.obstacle_mask, np.bool_),
-            c(s.leader_obstacle_distance),
-            c(s.leader_obstacle_bearing),
-            c(s.leader_obstacle_radius),
-            c(s.leader_obstacle_mask, np.bool_),
-            st.elapsed,
-            st.bearing_filtered,
-            st.heading_error,
-            st.rho_hat,
-            st.zeta_hat,
-            st.start_width,
-            st.distance_start,
-            st.avoid_range,
-            st.start_offset,
-            st.depth_scale,
-            st.blend_time,
-            st.max_abs_z,
-            st.violation,
-            torque,
-            st.diag,
+        sensed = ppc_kernel.PPCInputs(
+            *(
+                c(getattr(sensing, name), np.bool_ if name.endswith("mask") else np.float64)
+                for name in ppc_kernel.PPCInputs._fields
+            )
         )
+        args = (float(dt), sensed, st, torque)
         ppc_kernel.run(args, b, f)
         self.compiled_done(st, torque)
         return torque

@@ -111,6 +111,32 @@ class PPCState(NamedTuple):
     diag: np.ndarray  # (B, F, N_DIAG), layout D_*
 
 
+class PPCInputs(NamedTuple):
+    """What a PPC tick reads of the sensing record (:class:`~formation_env.sensing.Sensing`
+    fields of the same names; (B, F) float [m, rad, m/s, rad/s], the obstacle slots
+    (B, F, K)): the reference offsets of reference mode are zero otherwise; ``obstacle_*``
+    and ``leader_obstacle_*`` the surface distance [m], bearing [rad], radius [m] and mask
+    of the own and the relayed obstacle slots."""
+
+    distance: np.ndarray
+    bearing: np.ndarray
+    heading_diff: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    desired_distance: np.ndarray
+    desired_bearing: np.ndarray
+    distance_offset: np.ndarray
+    bearing_offset: np.ndarray
+    obstacle_distance: np.ndarray
+    obstacle_bearing: np.ndarray
+    obstacle_radius: np.ndarray
+    obstacle_mask: np.ndarray  # bool
+    leader_obstacle_distance: np.ndarray
+    leader_obstacle_bearing: np.ndarray
+    leader_obstacle_radius: np.ndarray
+    leader_obstacle_mask: np.ndarray  # bool
+
+
 _DBL_MAX = float(np.finfo(np.float64).max)
 
 
@@ -283,50 +309,48 @@ def ppc_step(
     lo: int,
     hi: int,
     dt: float,
-    p: np.ndarray,
-    flags: np.ndarray,
-    distance: np.ndarray,
-    bearing: np.ndarray,
-    heading_diff: np.ndarray,
-    v: np.ndarray,
-    omega: np.ndarray,
-    desired_distance: np.ndarray,
-    desired_bearing: np.ndarray,
-    distance_offset: np.ndarray,
-    bearing_offset: np.ndarray,
-    o_dist: np.ndarray,
-    o_bear: np.ndarray,
-    o_rad: np.ndarray,
-    o_mask: np.ndarray,
-    l_dist: np.ndarray,
-    l_bear: np.ndarray,
-    l_rad: np.ndarray,
-    l_mask: np.ndarray,
-    elapsed: np.ndarray,
-    bearing_filtered: np.ndarray,
-    heading_error: np.ndarray,
-    rho_hat: np.ndarray,
-    zeta_hat: np.ndarray,
-    start_width: np.ndarray,
-    distance_start: np.ndarray,
-    avoid_range: np.ndarray,
-    start_offset: np.ndarray,
-    depth_scale: np.ndarray,
-    blend_time: np.ndarray,
-    max_abs_z: np.ndarray,
-    violation: np.ndarray,
+    sensed: PPCInputs,
+    state: PPCState,
     torque: np.ndarray,
-    diag: np.ndarray,
 ) -> None:
     """One tick of PPCController.step for environments lo..hi, state updated in place.
 
-    Sensing inputs (B, F) [m, rad, m/s, rad/s], the reference offsets of reference mode
-    among them (zero otherwise); ``o_*``/``l_*`` (B, F, K) surface
-    distance [m], bearing [rad], radius [m] and mask of the own and relayed obstacle
-    slots. State as the PPCController attributes of the same names (``start_offset``,
-    ``depth_scale`` and ``blend_time`` are read only). Outputs:
-    ``torque`` (B, F, 2) [N m], ``diag`` (B, F, N_DIAG) (layout: the D_* constants).
+    ``sensed``: the tick's inputs (:class:`PPCInputs`); ``state``: the controller's state
+    (:class:`PPCState`; ``params``, ``flags``, ``start_offset``, ``depth_scale`` and
+    ``blend_time`` are read only, ``diag`` (B, F, N_DIAG) is written, layout D_*).
+    Output: ``torque`` (B, F, 2) [N m].
     """
+    p, flags, diag = state.params, state.flags, state.diag
+    distance = sensed.distance
+    bearing = sensed.bearing
+    heading_diff = sensed.heading_diff
+    v = sensed.v
+    omega = sensed.omega
+    desired_distance = sensed.desired_distance
+    desired_bearing = sensed.desired_bearing
+    distance_offset = sensed.distance_offset
+    bearing_offset = sensed.bearing_offset
+    o_dist = sensed.obstacle_distance
+    o_bear = sensed.obstacle_bearing
+    o_rad = sensed.obstacle_radius
+    o_mask = sensed.obstacle_mask
+    l_dist = sensed.leader_obstacle_distance
+    l_bear = sensed.leader_obstacle_bearing
+    l_rad = sensed.leader_obstacle_radius
+    l_mask = sensed.leader_obstacle_mask
+    elapsed = state.elapsed
+    bearing_filtered = state.bearing_filtered
+    heading_error = state.heading_error
+    rho_hat = state.rho_hat
+    zeta_hat = state.zeta_hat
+    start_width = state.start_width
+    distance_start = state.distance_start
+    avoid_range = state.avoid_range
+    start_offset = state.start_offset
+    depth_scale = state.depth_scale
+    blend_time = state.blend_time
+    max_abs_z = state.max_abs_z
+    violation = state.violation
     printed = flags[F_PRINTED] != 0
     k1, k2, k3, k4, k5 = p[P_K1], p[P_K2], p[P_K3], p[P_K4], p[P_K5]
     sig_l, sig_w = p[P_SIG_LIN], p[P_SIG_ANG]
@@ -484,12 +508,7 @@ def ppc_tick(
     """:func:`ppc_step` on the sensing buffers of :mod:`formation_env.compiled.sensing`:
     the controller tick of a fused env step."""
     out_float, out_obstacle, out_mask = buffers.floats, buffers.obstacles, buffers.obstacle_masks
-    ppc_step(
-        lo,
-        hi,
-        dt,
-        state.params,
-        state.flags,
+    sensed = PPCInputs(
         out_float[pk.FLOAT_DISTANCE],
         out_float[pk.FLOAT_BEARING],
         out_float[pk.FLOAT_HEADING_DIFF],
@@ -507,22 +526,8 @@ def ppc_tick(
         out_obstacle[pk.OBSTACLE_LEADER_BEARING],
         out_obstacle[pk.OBSTACLE_LEADER_RADIUS],
         out_mask[pk.OBSTACLE_MASK_LEADER],
-        state.elapsed,
-        state.bearing_filtered,
-        state.heading_error,
-        state.rho_hat,
-        state.zeta_hat,
-        state.start_width,
-        state.distance_start,
-        state.avoid_range,
-        state.start_offset,
-        state.depth_scale,
-        state.blend_time,
-        state.max_abs_z,
-        state.violation,
-        torque,
-        state.diag,
     )
+    ppc_step(lo, hi, dt, sensed, state, torque)
 
 
 ENV_STEP = register_tick(PPCState, ppc_tick)
