@@ -1,5 +1,5 @@
-"""What the file fuzzing (tests/test_fuzz_files.py) and the cases it found
-(tests/test_fuzz_found.py) share: the simulator whose saved state is fuzzed, and
+"""What the file fuzzing (tests/project/test_fuzz_files.py) and the cases it found
+(tests/project/test_fuzz_found.py) share: the simulator whose saved state is fuzzed, and
 hand-built hostile archives (an ``.npy`` header claiming any shape, a zip of given members,
 a zip entry lying about its size).
 """

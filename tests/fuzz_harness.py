@@ -1,5 +1,5 @@
 """Loads fuzzed files one after the other in this process and reports each outcome
-(run by tests/test_fuzz_files.py in a subprocess, so a crash or a hang is caught).
+(run by tests/project/test_fuzz_files.py in a subprocess, so a crash or a hang is caught).
 
 ``python fuzz_harness.py MANIFEST`` where MANIFEST is a JSON file
 ``{"kind": "state" | "scenario" | "run", "cases": [{"id", "path"}, ...], ...}``. One JSON

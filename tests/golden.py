@@ -5,8 +5,8 @@ What is promised where (docs/reproducibility.md):
 
 - on any machine, with any supported versions of numpy/numba/Python: every recorded
   float to ``RTOL`` relative plus ``ATOL`` absolute (``|got - want| <= ATOL + RTOL*|want|``),
-  every flag and count exactly (``tests/test_golden.py``);
-- on one machine, within one run: bit for bit (``tests/test_determinism.py``, and
+  every flag and count exactly (``tests/env/test_golden.py``);
+- on one machine, within one run: bit for bit (``tests/env/test_determinism.py``, and
   ``python tests/golden.py --against REV``, which compares the working tree with a commit
   on this machine, bit for bit, for refactors).
 

@@ -12,7 +12,7 @@ aliases, brackets), duplicated or deleted slices and keys, unknown keys, values 
 wrong type, NaN / inf, huge numbers and sizes, deep nesting; for the state also arrays of
 the wrong shape or dtype, pickled object arrays, an ``.npy`` header claiming a huge shape
 and a zip entry lying about its size. Deterministic (``numpy.random.default_rng(SEED)``).
-What it found is kept as fixed cases in tests/test_fuzz_found.py.
+What it found is kept as fixed cases in tests/project/test_fuzz_found.py.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ from formation_env import get_preset, state_io
 from formation_env.config import to_dict
 from formation_env.core import FormationSim
 
-ROOT = Path(__file__).resolve().parent.parent
-HARNESS = Path(__file__).with_name("fuzz_harness.py")
+ROOT = Path(__file__).resolve().parents[2]  # the repository (this file is tests/project/)
+HARNESS = ROOT / "tests" / "fuzz_harness.py"
 SEED = 20_250_101
 COUNTS = {"state": 140, "scenario": 130, "run": 130}
 CASE_TIMEOUT = 60.0

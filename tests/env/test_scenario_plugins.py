@@ -1,7 +1,7 @@
 """A scenario of another installed package, or one registered at run time, works everywhere
 a built-in preset name does.
 
-The plug-in is real, as in tests/test_controller_plugins.py: a package
+The plug-in is real, as in tests/env/test_controller_plugins.py: a package
 ``formation_scenes_demo`` and its ``*.dist-info`` folder with an ``entry_points.txt``
 declaring ``[formation_env.scenarios] demo-scene = formation_scenes_demo:demo_scene``,
 written to a temporary folder put on ``sys.path`` (or ``PYTHONPATH`` of a subprocess), so
@@ -28,12 +28,12 @@ import formation_env
 from formation_env import scenario_registry
 from formation_env.presets import load_config, resolve
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NAME = "demo-scene"
 DIST = "formation-scenes-demo"
 
 PLUGIN = textwrap.dedent('''
-    """Demo scenarios for formation_env (tests/test_scenario_plugins.py)."""
+    """Demo scenarios for formation_env (tests/env/test_scenario_plugins.py)."""
 
     from formation_env import get_preset
     from formation_env.presets import chain

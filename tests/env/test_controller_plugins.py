@@ -24,11 +24,11 @@ import pytest
 
 from formation_env import registry
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NAME = "demo-zero"
 
 PLUGIN = textwrap.dedent('''
-    """A demo controller plug-in for formation_env (tests/test_controller_plugins.py)."""
+    """A demo controller plug-in for formation_env (tests/env/test_controller_plugins.py)."""
 
     import numpy as np
 

@@ -1,5 +1,5 @@
-"""What the file fuzzing (tests/test_fuzz_files.py) found, as fixed cases: each was a
-crash, a wrong exception or a late failure before it was fixed."""
+"""What the file fuzzing (tests/project/test_fuzz_files.py) found, as fixed cases: each
+was a crash, a wrong exception or a late failure before it was fixed."""
 
 from __future__ import annotations
 

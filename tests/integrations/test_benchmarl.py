@@ -1,4 +1,4 @@
-"""The BenchMARL tasks shipped in the package (formation_env/integrations/benchmarl.py):
+r"""The BenchMARL tasks shipped in the package (formation_env/integrations/benchmarl.py):
 every task of formation_env.tasks is a member, its env (the native TorchRL env) passes
 ``check_env_specs`` with the specs BenchMARL reads, configs and YAML files replace the
 defaults' fields, seeds come from the training range, and tiny MAPPO and IPPO experiments
@@ -10,7 +10,8 @@ it skips. By hand, in a separate venv::
 
     python3 -m venv /tmp/bmvenv
     /tmp/bmvenv/bin/pip install -e ".[benchmarl,dev]" -c .ci/locks/benchmarl.txt
-    /tmp/bmvenv/bin/pytest tests/test_benchmarl.py tests/test_torchrl_env.py
+    /tmp/bmvenv/bin/pytest tests/integrations/test_benchmarl.py \
+        tests/integrations/test_torchrl_env.py
 """
 
 from __future__ import annotations

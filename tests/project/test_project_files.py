@@ -10,7 +10,7 @@ import yaml
 
 import formation_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAPER = (
     "Connectivity and Obstacle Avoidance Method for Formation Tracking with Uncertain "
     "Multiple Nonholonomic Mobile Robots with Unknown Faults"

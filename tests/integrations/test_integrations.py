@@ -5,7 +5,8 @@ skips when its library is not installed).
   rolls out, at both info levels, with the infos as tensors. It builds its info specs from
   the reset's infos, so the env is built with ``episode_statistics=False`` (no
   ``"episode"`` dict at episode ends; docs/infos.md).
-- Gymnasium's vector wrappers over the batched vector env: tests/test_vector_autoreset.py.
+- Gymnasium's vector wrappers over the batched vector env:
+  tests/env/test_vector_autoreset.py.
 """
 
 from __future__ import annotations
