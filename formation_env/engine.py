@@ -17,8 +17,8 @@ in one path (the action, the inner loop's plan, the statistics, the step's outpu
   episode's fault arrays; None for numpy, whose outputs read the episode itself);
 - ``forget()``: drop what it caches between calls (a pickle carries none of it).
 
-Both give the same results to rounding (``tests/test_golden.py`` runs recorded episodes on
-both); each is bit for bit the same from run to run on one machine.
+Both give the same results to rounding (``tests/env/test_golden.py`` runs recorded
+episodes on both); each is bit for bit the same from run to run on one machine.
 """
 
 from __future__ import annotations

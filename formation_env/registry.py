@@ -14,7 +14,7 @@ layer that takes a controller name checks it against that list: ``FormationSim(c
 controller=NAME)``, ``formation_env.make(..., controller=NAME)``, ``formation eval --policy
 NAME``, a run config's ``env.controller``, sweep files, the suite's ladder. So a controller
 of an installed package is usable everywhere a built-in one is (proved end to end by
-``tests/test_controller_plugins.py`` with a real entry point).
+``tests/env/test_controller_plugins.py`` with a real entry point).
 
 Names come in order: those given to :func:`register` (``baselines`` registers its own at
 import, in its order), then the entry points not registered that way, in the order the

@@ -122,7 +122,7 @@ def _leader_track(leader: LeaderParams, steps: int, h: float, a: float) -> np.nd
     the heading is the running sum of its RK4 increments, then the x and y increments of
     all steps are evaluated at once and summed. Each element goes through the same
     floating-point operations, in the same order, as in ``rk4_leader``, and
-    ``np.cumsum`` adds sequentially as the step loop did (``tests/test_scenario.py``
+    ``np.cumsum`` adds sequentially as the step loop did (``tests/env/test_scenario.py``
     compares both on many seeds and presets).
     """
     t = np.arange(steps) * h

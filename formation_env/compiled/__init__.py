@@ -33,7 +33,7 @@ Python builders of the records):
 A compiled inner controller needs: its tick as an ``njit(**JIT_OPTIONS)`` function reading
 ``SensingBuffers`` (by the layout constants) and its own state record (a NamedTuple), and
 one line, ``ENV_STEP = register_tick(StateClass, tick)``: the engine compiles its loop with
-that tick. See ``baselines/ppc_kernel.py`` and ``tests/test_compiled_controller.py``.
+that tick. See ``baselines/ppc_kernel.py`` and ``tests/env/test_compiled_controller.py``.
 """
 
 from formation_env.compiled.jit import AVAILABLE

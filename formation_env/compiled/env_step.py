@@ -33,7 +33,7 @@ Records of intermediate ticks skip the neighbour fields unless the tick reads th
 at ``k == 0``), not a constant: numba compiles a called function once per *literal*
 argument it sees (``0`` and a variable ``k`` would compile ``reference_into`` twice,
 seconds of a cold start). ``baselines/ppc_kernel.py`` registers the PPC's tick;
-``tests/test_compiled_controller.py`` a second controller's, by the same call.
+``tests/env/test_compiled_controller.py`` a second controller's, by the same call.
 """
 
 from __future__ import annotations

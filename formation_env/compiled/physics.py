@@ -12,8 +12,8 @@ the robots' state, the episode's data, the env step's accumulators and the episo
 statistics), every array written in place. Semantics are those of the numpy sub-step loop
 of the simulator core (formation_env/substeps.py): the same formulas in the same order of
 operations, so the two paths agree bit for bit or, where numpy's SIMD ``exp``/``sin`` and
-libm differ in the last bit, to rounding (``tests/test_kernels.py`` holds them to 1e-9 and
-checks every flag). A change to one must be mirrored in the other.
+libm differ in the last bit, to rounding (``tests/env/test_kernels.py`` holds them to 1e-9
+and checks every flag). A change to one must be mirrored in the other.
 
 Pairwise robot-robot checks are a compiled loop over the N(N-1)/2 pairs of each
 environment; a pair's square root is taken only when its squared distance is within
@@ -322,7 +322,7 @@ def advance(b_lo: int, b_hi: int, n_sub: int, args: PhysicsArgs, command: np.nda
 @njit(inline="always", **JIT_OPTIONS)
 def physics_record(t: Any) -> PhysicsArgs:
     """:class:`PhysicsArgs` rebuilt from its plain-tuple form (``jit.as_tuple``), field by
-    field in declaration order (``tests/test_kernels.py`` checks the round trip)."""
+    field in declaration order (``tests/env/test_kernels.py`` checks the round trip)."""
     ep = t[10]
     return PhysicsArgs(
         t[0],

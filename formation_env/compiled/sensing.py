@@ -17,7 +17,7 @@ order, exactly as numpy's stable ``argsort`` that perception.py uses.
 Semantics are those of the numpy functions of perception.py, in the same order of
 operations, so the two paths agree to rounding (libm vs numpy's SIMD ``sin``/``cos``/
 ``log1p``/``arctan2`` may differ in the last bit); every mask and every selection is
-decided identically (``tests/test_perception_kernel.py``). A change to perception.py
+decided identically (``tests/env/test_perception_kernel.py``). A change to perception.py
 must be mirrored here; that test fails otherwise.
 
 :func:`sense_block` writes into preallocated buffers (layout below) so other compiled

@@ -13,9 +13,9 @@ Beside the sections, measurements that are not part of ``formation bench`` and r
 their own (``python -m training.benchmarks.<name> --help``): ``profile_step`` (cProfile of
 ``FormationSim.step``, then the per-piece timing), ``kernel_vs_numpy`` (the physics block
 alone on both paths, and their difference; its blocks are
-:mod:`training.benchmarks.physics_blocks`, which ``tests/test_kernels.py`` checks against
-each other), ``sense_kernel`` (sensing alone on both paths), ``torchrl_compare`` (the
-TorchRL routes, the ``integrations`` extra), ``reference_rates`` and
+:mod:`training.benchmarks.physics_blocks`, which ``tests/env/test_kernels.py`` checks
+against each other), ``sense_kernel`` (sensing alone on both paths), ``torchrl_compare``
+(the TorchRL routes, the ``integrations`` extra), ``reference_rates`` and
 ``reference_command_noise`` (the reference-shaping measurements of docs/paper_mapping.md).
 
 They live inside ``training`` (not in a top-level ``benchmarks`` package) because they

@@ -6,7 +6,7 @@
 Times the compiled physics (``formation_env.compiled.physics``; one call = one controller
 tick of physics) against the numpy sub-steps (``formation_env.substeps``) on identical
 copies, through :mod:`training.benchmarks.physics_blocks` (the blocks
-``tests/test_kernels.py`` checks against each other), and reports the largest difference
+``tests/env/test_kernels.py`` checks against each other), and reports the largest difference
 of the follower states after the run (the fast path's accuracy). Not part of the test run.
 """
 

@@ -4,8 +4,8 @@
 reference) and :func:`kernel_block` the same sub-steps through the compiled physics
 (``formation_env.compiled.physics``), each under a held command and updating the step
 statistics ``acc`` (:func:`accumulators`) in place. Used by
-:mod:`training.benchmarks.kernel_vs_numpy` (their speed) and by ``tests/test_kernels.py``
-(their agreement).
+:mod:`training.benchmarks.kernel_vs_numpy` (their speed) and by
+``tests/env/test_kernels.py`` (their agreement).
 """
 
 from __future__ import annotations
