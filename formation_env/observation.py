@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from formation_env.compiled import jit
-from formation_env.compiled.observation import observe_block
+from formation_env.compiled.observation import ObserveInputs, observe_block
 from formation_env.config import EnvConfig
 from formation_env.geometry import wrap_angle
 from formation_env.metrics import slot_error_sq
@@ -120,6 +120,10 @@ def extra_features(
         i += n
 
 
+BOOL_FIELDS = frozenset({"connected", "obstacle_mask"})
+"""The boolean fields of :class:`~formation_env.compiled.observation.ObserveInputs`."""
+
+
 def observe(
     config: EnvConfig,
     s: Sensing,
@@ -138,24 +142,17 @@ def observe(
         out = (np.empty if size == n_base else np.zeros)(
             s.distance.shape + (size,), dtype=np.float32
         )
+        sensed = ObserveInputs(
+            *(
+                c(getattr(s, name), np.bool_ if name in BOOL_FIELDS else np.float64)
+                for name in ObserveInputs._fields
+            )
+        )
         observe_block(
             OBS_LIMIT,
             float(config.sensing.comm_range),
             float(config.action.torque_limit),
-            c(s.distance),
-            c(s.desired_distance),
-            c(s.bearing),
-            c(s.desired_bearing),
-            c(s.heading_diff),
-            c(s.v),
-            c(s.omega),
-            c(s.leader_v),
-            c(s.leader_omega),
-            c(s.connected, np.bool_),
-            c(s.obstacle_distance),
-            c(s.obstacle_bearing),
-            c(s.obstacle_radius),
-            c(s.obstacle_mask, np.bool_),
+            sensed,
             c(inner_torque),
             out,
         )

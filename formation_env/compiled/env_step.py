@@ -62,6 +62,8 @@ from formation_env.compiled.sensing import (
     FLOAT_HELD_BEARING,
     FLOAT_HELD_DISTANCE,
     FLOAT_HELD_HEADING_DIFF,
+    HeldArrays,
+    SenseArgs,
     SensingBuffers,
     sense_block,
 )
@@ -77,26 +79,6 @@ class RobotBuffers(NamedTuple):
     leader: LeaderArrays
     poses: np.ndarray
     velocities: np.ndarray
-
-
-class SenseArgs(NamedTuple):
-    """The sensing's inputs (compiled.sensing.sense_block): params, formation, parents
-    (F,) int64, obstacles (B, K, 3), episode seeds and physics ticks (B,) int64."""
-
-    params: np.ndarray
-    formation: np.ndarray
-    parents: np.ndarray
-    obstacles: np.ndarray
-    seeds: np.ndarray
-    ticks: np.ndarray
-
-
-class HeldArrays(NamedTuple):
-    """The held measurement (B, F), updated in place: the last in-range relative pose."""
-
-    distance: np.ndarray
-    bearing: np.ndarray
-    heading_diff: np.ndarray
 
 
 class ResidualArgs(NamedTuple):
@@ -167,29 +149,7 @@ def sense_into(
     callers pass the constants True and False; bool() makes it a plain boolean, so the
     sensing compiles once, not twice.)"""
     robot_arrays(lo, hi, rb.time, rb.leader_pose, rb.followers, rb.leader, rb.poses, rb.velocities)
-    sense_block(
-        lo,
-        hi,
-        s.params,
-        s.formation,
-        s.parents,
-        rb.time,
-        rb.poses,
-        rb.velocities,
-        s.obstacles,
-        s.seeds,
-        s.ticks,
-        held.distance,
-        held.bearing,
-        held.heading_diff,
-        buffers.floats,
-        buffers.flags,
-        buffers.obstacles,
-        buffers.obstacle_masks,
-        buffers.neighbors,
-        buffers.neighbor_mask,
-        bool(neighbors),
-    )
+    sense_block(lo, hi, s, rb.time, rb.poses, rb.velocities, held, buffers, bool(neighbors))
     out_float = buffers.floats
     for b in range(lo, hi):
         for f in range(held.distance.shape[1]):

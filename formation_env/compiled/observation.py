@@ -3,10 +3,32 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from formation_env.compiled.jit import JIT_OPTIONS, clip, njit, wrap
+
+
+class ObserveInputs(NamedTuple):
+    """What the observation reads of the sensing record (the
+    :class:`~formation_env.sensing.Sensing` fields of the same names): (B, F) float
+    [m, rad, m/s, rad/s], ``connected`` (B, F) bool, the obstacle slots (B, F, K)."""
+
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    bearing: np.ndarray
+    desired_bearing: np.ndarray
+    heading_diff: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    leader_v: np.ndarray
+    leader_omega: np.ndarray
+    connected: np.ndarray  # bool
+    obstacle_distance: np.ndarray
+    obstacle_bearing: np.ndarray
+    obstacle_radius: np.ndarray
+    obstacle_mask: np.ndarray  # bool
 
 
 @njit(**JIT_OPTIONS)
@@ -14,25 +36,19 @@ def observe_block(
     limit: float,
     D: float,
     tau: float,
-    distance: np.ndarray,
-    desired_distance: np.ndarray,
-    bearing: np.ndarray,
-    desired_bearing: np.ndarray,
-    heading_diff: np.ndarray,
-    v: np.ndarray,
-    omega: np.ndarray,
-    leader_v: np.ndarray,
-    leader_omega: np.ndarray,
-    connected: np.ndarray,
-    o_dist: np.ndarray,
-    o_bear: np.ndarray,
-    o_rad: np.ndarray,
-    o_mask: np.ndarray,
+    sensed: ObserveInputs,
     inner_torque: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """observation.observe's base layout per (env, follower) into ``out[..., :n]``
-    (B, F, obs) float32 (n = 15 + 5 K; the rest is left as it is)."""
+    (B, F, obs) float32 (n = 15 + 5 K; the rest is left as it is); ``limit`` the clip,
+    ``D`` the communication range [m], ``tau`` the torque limit [N m]."""
+    distance, desired_distance = sensed.distance, sensed.desired_distance
+    bearing, desired_bearing = sensed.bearing, sensed.desired_bearing
+    heading_diff, v, omega = sensed.heading_diff, sensed.v, sensed.omega
+    leader_v, leader_omega, connected = sensed.leader_v, sensed.leader_omega, sensed.connected
+    o_dist, o_bear = sensed.obstacle_distance, sensed.obstacle_bearing
+    o_rad, o_mask = sensed.obstacle_radius, sensed.obstacle_mask
     lim = limit
     for b in range(distance.shape[0]):
         for f in range(distance.shape[1]):

@@ -196,37 +196,62 @@ def _insert(keys: np.ndarray, index: np.ndarray, count: int, key: float, item: i
 
 
 # --------------------------------------------------------------------------- the block
+class SenseArgs(NamedTuple):
+    """The sensing's scenario inputs (:func:`sense_block`): params (N_PARAM,), formation,
+    parents (F,) int64, obstacles (B, K, 3), episode seeds and physics ticks (B,) int64."""
+
+    params: np.ndarray
+    formation: np.ndarray
+    parents: np.ndarray
+    obstacles: np.ndarray
+    seeds: np.ndarray
+    ticks: np.ndarray
+
+
+class HeldArrays(NamedTuple):
+    """The held measurement (B, F): the last in-range relative pose [m, rad, rad]."""
+
+    distance: np.ndarray
+    bearing: np.ndarray
+    heading_diff: np.ndarray
+
+
+class SensingBuffers(NamedTuple):
+    """The output buffers of :func:`sense_block` (layouts in the module docstring)."""
+
+    floats: np.ndarray  # (NUM_FLOAT, B, F) float64, FLOAT_*
+    flags: np.ndarray  # (NUM_FLAG, B, F) bool, FLAG_*
+    obstacles: np.ndarray  # (NUM_OBSTACLE, B, F, K) float64, OBSTACLE_*
+    obstacle_masks: np.ndarray  # (NUM_OBSTACLE_MASK, B, F, K) bool, OBSTACLE_MASK*
+    neighbors: np.ndarray  # (NUM_NEIGHBOR, B, F, Kn) float64, NEIGHBOR_*
+    neighbor_mask: np.ndarray  # (B, F, Kn) bool
+
+
 @njit(**JIT_OPTIONS)
 def sense_block(
     lo: int,
     hi: int,
-    params: np.ndarray,
-    formation: np.ndarray,
-    parents: np.ndarray,
+    s: SenseArgs,
     time: np.ndarray,
     poses: np.ndarray,
     velocities: np.ndarray,
-    obstacles: np.ndarray,
-    seeds: np.ndarray,
-    ticks: np.ndarray,
-    held_distance: np.ndarray,
-    held_bearing: np.ndarray,
-    held_heading_diff: np.ndarray,
-    out_float: np.ndarray,
-    out_flag: np.ndarray,
-    out_obstacle: np.ndarray,
-    out_obstacle_mask: np.ndarray,
-    out_neighbor: np.ndarray,
-    out_neighbor_mask: np.ndarray,
+    held: HeldArrays,
+    buffers: SensingBuffers,
     neighbors: bool,
 ) -> None:
-    """perception.sense for environments ``lo .. hi - 1`` into the output buffers (module
-    docstring). ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with robot 0 the root
-    leader, ``obstacles`` (B, M, 3), ``parents`` (F,) int64 robot indices, ``seeds`` and
-    ``ticks`` (B,) int64, ``held_*`` (B, F) the held measurement before the update (read
-    only; the updated one goes to ``out_float[FLOAT_HELD_*]``). ``neighbors`` False skips
-    the neighbour fields (their buffers are left as they are): for a fused step whose
-    controller tick never reads them (formation_env.compiled.env_step)."""
+    """perception.sense for environments ``lo .. hi - 1`` into ``buffers`` (module
+    docstring). ``s``: the scenario's inputs (:class:`SenseArgs`), ``time`` (B,) [s],
+    ``poses`` (B, N, 3), ``velocities`` (B, N, 2) with robot 0 the root leader, ``held``
+    the held measurement before the update (read only; the updated one goes to
+    ``buffers.floats[FLOAT_HELD_*]``). ``neighbors`` False skips the neighbour fields
+    (their buffers are left as they are): for a fused step whose controller tick never
+    reads them (formation_env.compiled.env_step)."""
+    params, formation, parents = s.params, s.formation, s.parents
+    obstacles, seeds, ticks = s.obstacles, s.seeds, s.ticks
+    held_distance, held_bearing, held_heading_diff = held.distance, held.bearing, held.heading_diff
+    out_float, out_flag = buffers.floats, buffers.flags
+    out_obstacle, out_obstacle_mask = buffers.obstacles, buffers.obstacle_masks
+    out_neighbor, out_neighbor_mask = buffers.neighbors, buffers.neighbor_mask
     a = params[PARAM_AXLE_OFFSET]
     comm_range = params[PARAM_COMM_RANGE]
     distance_noise = params[PARAM_DISTANCE_NOISE]
@@ -424,17 +449,6 @@ def config_arrays(config: EnvConfig) -> tuple[np.ndarray, np.ndarray, int, int]:
     return value
 
 
-class SensingBuffers(NamedTuple):
-    """The output buffers of :func:`sense_block` (layouts in the module docstring)."""
-
-    floats: np.ndarray  # (NUM_FLOAT, B, F) float64, FLOAT_*
-    flags: np.ndarray  # (NUM_FLAG, B, F) bool, FLAG_*
-    obstacles: np.ndarray  # (NUM_OBSTACLE, B, F, K) float64, OBSTACLE_*
-    obstacle_masks: np.ndarray  # (NUM_OBSTACLE_MASK, B, F, K) bool, OBSTACLE_MASK*
-    neighbors: np.ndarray  # (NUM_NEIGHBOR, B, F, Kn) float64, NEIGHBOR_*
-    neighbor_mask: np.ndarray  # (B, F, Kn) bool
-
-
 def new_buffers(batch: int, followers: int, k_obs: int, k_nb: int) -> SensingBuffers:
     """Fresh :class:`SensingBuffers` for B environments, F followers, K obstacle and Kn
     neighbour slots."""
@@ -540,19 +554,19 @@ def sense_buffers(
     buffers = new_buffers(b, n - 1, k_obs, k_nb)
     c = contiguous
     args = (
-        params,
-        formation,
-        c(parents, np.int64),
+        SenseArgs(
+            params,
+            formation,
+            c(parents, np.int64),
+            c(obstacles),
+            c(seeds, np.int64),
+            c(ticks, np.int64),
+        ),
         c(time),
         poses,
         c(velocities),
-        c(obstacles),
-        c(seeds, np.int64),
-        c(ticks, np.int64),
-        c(held.distance),
-        c(held.bearing),
-        c(held.heading_diff),
-        *buffers,
+        HeldArrays(c(held.distance), c(held.bearing), c(held.heading_diff)),
+        buffers,
         True,
     )
     if parallel is None:
