@@ -82,6 +82,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lagc_lim_obstacle_behind", "obstacle-behind"),
     ("lagc_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_cur_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("lagc_faults_heavy", "faults-heavy"),
     ("lagc_loop_obstacle_behind", "obstacle-behind"),
     ("lagc_loop_obstacles_simultaneous", "obstacles-simultaneous"),
     ("lagc_large", "large"),
