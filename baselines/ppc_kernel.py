@@ -25,7 +25,7 @@ import numpy as np
 from formation_env.compiled import sensing as pk
 from formation_env.compiled.env_step import register_tick
 from formation_env.compiled.jit import JIT_OPTIONS, PARALLEL_MIN_ROBOTS, clip, njit, run_split, wrap
-from formation_env.compiled.sensing import SensingBuffers
+from formation_env.compiled.sensing_records import SensingBuffers
 
 if TYPE_CHECKING:
     from baselines.ppc_config import PPCConfig

@@ -62,11 +62,9 @@ from formation_env.compiled.sensing import (
     FLOAT_HELD_BEARING,
     FLOAT_HELD_DISTANCE,
     FLOAT_HELD_HEADING_DIFF,
-    HeldArrays,
-    SenseArgs,
-    SensingBuffers,
     sense_block,
 )
+from formation_env.compiled.sensing_records import HeldArrays, SenseArgs, SensingBuffers
 
 
 class RobotBuffers(NamedTuple):

@@ -45,7 +45,7 @@ before and after an optional switch).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -60,6 +60,7 @@ from formation_env.compiled.jit import (
     run_split,
     wrap,
 )
+from formation_env.compiled.sensing_records import HeldArrays, SenseArgs, SensingBuffers
 from formation_env.sensing import Sensing
 
 if TYPE_CHECKING:
@@ -196,37 +197,6 @@ def _insert(keys: np.ndarray, index: np.ndarray, count: int, key: float, item: i
 
 
 # --------------------------------------------------------------------------- the block
-class SenseArgs(NamedTuple):
-    """The sensing's scenario inputs (:func:`sense_block`): params (N_PARAM,), formation,
-    parents (F,) int64, obstacles (B, K, 3), episode seeds and physics ticks (B,) int64."""
-
-    params: np.ndarray
-    formation: np.ndarray
-    parents: np.ndarray
-    obstacles: np.ndarray
-    seeds: np.ndarray
-    ticks: np.ndarray
-
-
-class HeldArrays(NamedTuple):
-    """The held measurement (B, F): the last in-range relative pose [m, rad, rad]."""
-
-    distance: np.ndarray
-    bearing: np.ndarray
-    heading_diff: np.ndarray
-
-
-class SensingBuffers(NamedTuple):
-    """The output buffers of :func:`sense_block` (layouts in the module docstring)."""
-
-    floats: np.ndarray  # (NUM_FLOAT, B, F) float64, FLOAT_*
-    flags: np.ndarray  # (NUM_FLAG, B, F) bool, FLAG_*
-    obstacles: np.ndarray  # (NUM_OBSTACLE, B, F, K) float64, OBSTACLE_*
-    obstacle_masks: np.ndarray  # (NUM_OBSTACLE_MASK, B, F, K) bool, OBSTACLE_MASK*
-    neighbors: np.ndarray  # (NUM_NEIGHBOR, B, F, Kn) float64, NEIGHBOR_*
-    neighbor_mask: np.ndarray  # (B, F, Kn) bool
-
-
 @njit(**JIT_OPTIONS)
 def sense_block(
     lo: int,
