@@ -6,7 +6,7 @@ tick, 5 ticks per env step. :func:`ppc_step` computes the same law per (environm
 follower) in compiled loops: the obstacle strategy (6)-(7), errors and funnels (8)-(11),
 virtual controls (12)-(14), torques (15)-(22) and the adaptive laws (17)-(20), with the
 same formulas in the same order of operations as the numpy code (the two agree to
-rounding; ``tests/baselines/test_ppc_kernel.py`` holds them to 1e-9 and checks the flags).
+rounding; ``tests/controllers/test_ppc_kernel.py`` holds them to 1e-9 and checks the flags).
 A change to the numpy law in ``ppc.py`` or ``obstacle_strategy.py`` must be mirrored here;
 that test fails otherwise.
 

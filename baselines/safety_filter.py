@@ -212,7 +212,7 @@ def solve_halfplane_qp(
 def _wrap(x: Array) -> Array:
     """Wrap to [-pi, pi]; unlike formation_env.geometry.wrap_angle it returns an angle
     already in range bit for bit, which the clamp's "a safe reference passes unchanged"
-    guarantee relies on (tests/baselines/test_safety_filter.py)."""
+    guarantee relies on (tests/controllers/test_safety_filter.py)."""
     return np.angle(np.exp(1j * x))
 
 

@@ -1,6 +1,6 @@
 """A training run interrupted after a checkpoint and resumed, beside the same run whole:
-the set-up of the bit-for-bit resume tests (tests/training/test_cost_critic.py,
-tests/training/test_curriculum.py)."""
+the set-up of the bit-for-bit resume tests (tests/train/test_cost_critic.py,
+tests/train/test_curriculum.py)."""
 
 from __future__ import annotations
 

@@ -1,8 +1,10 @@
-"""CITATION.cff holds what CFF 1.2.0 requires (with the paper under ``references``) and
-CHANGELOG.md is in Keep a Changelog form with an Unreleased section."""
+"""CITATION.cff holds what CFF 1.2.0 requires (with the paper under ``references``),
+CHANGELOG.md is in Keep a Changelog form with an Unreleased section, and no test folder
+shadows a package."""
 
 from __future__ import annotations
 
+import importlib
 import re
 from pathlib import Path
 
@@ -39,3 +41,15 @@ def test_changelog():
     assert set(sections) <= {"Added", "Changed", "Deprecated", "Removed", "Fixed", "Security"}
     assert {"Added", "Changed", "Fixed"} <= set(sections)
     assert not re.search(r"#\d+|issue ?\d+", text, flags=re.I), "no issue numbers"
+
+
+def test_no_test_folder_shadows_a_package():
+    """The tests' root is on ``sys.path``: a folder there named like a top-level package is a
+    namespace package that an editable install's finder never gets to overrule, so
+    ``import training`` would import the tests (``__file__`` None) instead of the source."""
+    packages = ("formation_env", "baselines", "training")
+    folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir()}
+    assert not folders & set(packages), sorted(folders & set(packages))
+    for name in packages:
+        module = importlib.import_module(name)
+        assert module.__file__ is not None and Path(module.__file__).name == "__init__.py", name

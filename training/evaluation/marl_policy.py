@@ -38,7 +38,7 @@ DETERMINISTIC, which for torchrl 0.11's ``TanhNormal``
 normal's mean ``loc``: ``SafeTanhTransform``, i.e. ``tanh(loc)`` clamped to ``+-(1 -
 finfo(float32).resolution)`` (``_SafeTanhNoEps`` in
 ``torchrl/modules/distributions/utils.py``), with no affine map for bounds [-1, 1] and
-no ``tanh_loc`` rescaling (off by default). ``tests/training/test_marl.py`` checks the
+no ``tanh_loc`` rescaling (off by default). ``tests/train/test_marl.py`` checks the
 equality.
 
 Every field is checked when the file is read (:func:`read_policy_file`): ValueError naming

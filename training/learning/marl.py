@@ -69,7 +69,7 @@ BENCHMARL_DEFAULTS = {
     "evaluation_episodes": 10,
 }
 """BenchMARL 1.5.2's ``base_experiment.yaml`` values of the batch flags (the flags'
-defaults; ``tests/training/test_marl.py`` checks them against the installed BenchMARL)."""
+defaults; ``tests/train/test_marl.py`` checks them against the installed BenchMARL)."""
 FLAGS = {
     "frames_per_batch": (
         "on_policy_collected_frames_per_batch",

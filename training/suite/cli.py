@@ -35,7 +35,7 @@ run's wall time.
 ``ship`` exports the best run per task, selected on validation seeds, into
 ``training/models/`` and records what every shipped model gives on its task's first
 selection episodes (``shipped_checks.json``, replayed by
-``tests/training/test_shipped_models.py``; ``record-shipped`` rewrites it alone);
+``tests/train/test_shipped_models.py``; ``record-shipped`` rewrites it alone);
 ``depth`` evaluates policies on chains of growing depth and on ``large``; ``generalise``
 evaluates policies on the other tasks and on variations of their own
 (:mod:`training.studies.generalisation`); ``table`` prints the markdown tables of

@@ -11,7 +11,7 @@ episode statistics and the episode itself (its seed, and with it every counter-b
 and message-loss stream of :mod:`formation_env.noise`; its leader path, faults,
 disturbances, plant and obstacles). :meth:`Replicator.restore` puts the planning simulator
 in a snapshot; stepping the slots of a source environment with the actions the source gets
-then reproduces it bit for bit (tests/training/test_planner.py checks observations, errors,
+then reproduces it bit for bit (tests/train/test_planner.py checks observations, errors,
 collisions, clearances, rewards and costs).
 
 Two ways to copy (``method``), which give the same state:

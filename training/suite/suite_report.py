@@ -111,7 +111,7 @@ def select_and_ship(
 
 SHIPPED_CHECKS = "shipped_checks.json"
 """Beside the shipped models: per model, its task and the per-episode rows of its first
-:data:`CHECK_EPISODES` selection episodes, which ``tests/training/test_shipped_models.py``
+:data:`CHECK_EPISODES` selection episodes, which ``tests/train/test_shipped_models.py``
 replays."""
 CHECK_EPISODES = 4
 CHECK_KEYS = (

@@ -1,6 +1,6 @@
 """SIGINT / SIGTERM of train, eval and demo: one line on stderr, exit code 130 / 143, the
 newest checkpoint complete and nothing half written (the rest of the run hardening:
-tests/training/test_run_hardening.py)."""
+tests/train/test_run_hardening.py)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Atomic model and checkpoint saves (a failure names the file and leaves nothing h
 written), the run-folder lock, the run config's type and range checks, the sidecar's
 VecNormalize path confined to the model's folder, and the small command-line checks (seed
 ranges, --episodes 0, --only, obstacle indices, checkpoint retention). SIGINT / SIGTERM of
-train, eval and demo: tests/training/test_run_signals.py."""
+train, eval and demo: tests/train/test_run_signals.py."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ by pid and start time, so the check for processes left behind finds them also af
 were re-parented to init or rewrote their command line (it first checks that it does see
 the raylet and the GCS while the command runs). The command tests start a local Ray
 instance in a subprocess (10-40 s each, more on a busy machine): marked ``slow`` and
-``ray`` (run them with ``pytest -m slow tests/training/test_sweep_signals.py``); skipped
+``ray`` (run them with ``pytest -m slow tests/train/test_sweep_signals.py``); skipped
 without Ray. The machinery itself (``interrupts.library_start``) is tested in-process
 against a stand-in for Ray, in the default run.
 """
