@@ -116,6 +116,52 @@ def test_ship_one_task_keeps_the_others_and_one_model_per_task(tmp_path: Path, m
         suite_report.select_and_ship(tmp_path / "runs", models, plan, (0,), tasks=["large"])
 
 
+def test_ship_keep_absent_compares_with_the_recorded_scores(tmp_path: Path, monkeypatch) -> None:
+    """``keep_absent``: a run lost from ``out`` competes with its recorded score; when it
+    still wins (the shipped one) its model stays untouched, when a present run beats it the
+    present one ships; a recorded winner that is not the shipped run raises."""
+    canned = {"b-s0": _result(0, 1.0, 0.005)}
+    monkeypatch.setattr(
+        "training.evaluation.evaluate.evaluate",
+        lambda policy, cfg, episodes, seed: (
+            _result(0, 1.0, 0.02) if policy == "ppc" else canned[Path(policy).parent.name]
+        ),
+    )
+    models = _fake_runs(tmp_path, canned, monkeypatch)
+    (models / "ppo_a.zip").write_text("the shipped a-s0")
+    plan = [("a", "faults-heavy"), ("b", "faults-heavy")]
+
+    def recorded(score: float, run: str = "a-s0") -> None:
+        entry = {"run": run, "config": run[0], "score": [0.0, score]}
+        previous = {"shipped": "ppo_a.zip", "run": "a-s0", "candidates": [entry]}
+        (models / "selection.json").write_text(json.dumps({"tasks": {"faults-heavy": previous}}))
+
+    def ship(keep_absent: bool = True) -> dict:
+        return suite_report.select_and_ship(
+            tmp_path / "runs", models, plan, seeds=(0,), episodes=2, keep_absent=keep_absent
+        )
+
+    recorded(-1.0)  # the absent a-s0 scored better than b-s0 will
+    rec = ship()["tasks"]["faults-heavy"]
+    assert rec["run"] == "a-s0" and rec["shipped"] == "ppo_a.zip"
+    assert [(c["run"], c.get("recorded", False)) for c in rec["candidates"]] == [
+        ("a-s0", True),
+        ("b-s0", False),
+    ]
+    assert (models / "ppo_a.zip").read_text() == "the shipped a-s0"
+    assert not (models / "ppo_b.zip").exists()
+    recorded(1.0)  # now b-s0 is better: it ships and a's model goes
+    assert ship()["tasks"]["faults-heavy"]["run"] == "b-s0"
+    assert (models / "ppo_b.zip").read_bytes() == b"b-s0" and not (models / "ppo_a.zip").exists()
+    recorded(-1.0)  # without the flag an absent run is not a candidate
+    assert [c["run"] for c in ship(False)["tasks"]["faults-heavy"]["candidates"]] == ["b-s0"]
+    (models / "ppo_a.zip").write_text("the shipped a-s0")
+    plan.append(("c", "faults-heavy"))
+    recorded(-2.0, run="c-s0")  # recorded, absent and better, but not the shipped run
+    with pytest.raises(ValueError, match="c-s0 wins on its recorded score"):
+        ship()
+
+
 def test_depth_report_runs_chains_and_large_with_their_depths() -> None:
     doc = depth_report(["ppc"], depths=[2, 3], episodes=1, overrides={"sim.duration": 0.5})
     assert {k: (c["followers"], c["depth"]) for k, c in doc["cases"].items()} == {

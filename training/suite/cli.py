@@ -3,7 +3,7 @@
     python -m training.suite run [--out runs/suite] [--jobs 2] [--only SUBSTRING] [--timesteps N]
     python -m training.suite evaluate [--out runs/suite] [--json FILE] [--episodes K]
                                       [--ladder FILE] [--models DIR]
-    python -m training.suite ship [--out runs/suite] [--models training/models]
+    python -m training.suite ship [--out runs/suite] [--models training/models] [--keep-absent]
     python -m training.suite record-shipped [--models training/models]
     python -m training.suite ceiling [--out runs/suite] [--tasks T ...] [--split test]
     python -m training.suite depth --policy P [--policy P ...] [--depths 2 4 6 8] [--json FILE]
@@ -422,6 +422,11 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--out", default="runs/suite")
     sh.add_argument("--models", default=str(MODELS))
     sh.add_argument("--tasks", nargs="+", default=None, help="only these tasks (the others stay)")
+    sh.add_argument(
+        "--keep-absent",
+        action="store_true",
+        help="runs not in --out keep the scores selection.json recorded for them",
+    )
     rs = sub.add_parser(
         "record-shipped",
         help="re-record what the shipped models give on "
@@ -487,7 +492,12 @@ def main(argv: list[str] | None = None) -> int:
         candidates = [p for p in PLAN if not p[0].startswith(ABLATION) and not is_marl(p[0])]
         try:
             suite_report.select_and_ship(
-                Path(args.out), Path(args.models), candidates, SEEDS, tasks=args.tasks
+                Path(args.out),
+                Path(args.models),
+                candidates,
+                SEEDS,
+                tasks=args.tasks,
+                keep_absent=args.keep_absent,
             )
         except ValueError as e:
             p.error(str(e))

@@ -38,6 +38,7 @@ def select_and_ship(
     seeds: Sequence[int],
     episodes: int = VALIDATION_EPISODES,
     tasks: Sequence[str] | None = None,
+    keep_absent: bool = False,
 ) -> dict[str, Any]:
     """Select the best finished run per task of ``plan`` ((config, task) pairs) on
     validation seeds and export it into ``models``; returns the selection record (also
@@ -46,7 +47,13 @@ def select_and_ship(
     ``tasks``: select only these (the other tasks' entries of an existing
     ``selection.json`` and their models stay). A task keeps one shipped model: when its new
     winner comes from another configuration, the previous model file and its sidecar are
-    removed."""
+    removed.
+
+    ``keep_absent``: a run of the plan whose model is not in ``out`` but that the existing
+    ``selection.json`` scored keeps its recorded candidate entry (marked ``"recorded"``), so
+    a suite trained in parts (or a run directory lost) is compared with every run scored
+    before; if such a run wins, it must be the task's shipped one (its model is already in
+    ``models``), else this raises."""
     from formation_env.tasks import get_task
     from training.evaluation.evaluate import evaluate
     from training.learning.train import export_model
@@ -75,10 +82,13 @@ def select_and_ship(
         ppc = evaluate("ppc", cfg, episodes, VALIDATION_SEED)
         limit = TORQUE_BUDGET * float(ppc["torque_variation"])
         candidates = []
+        recorded = {c["run"]: c for c in previous.get(task_name, {}).get("candidates", ())}
         for name, t in plan:
             for s in seeds if t == task_name else ():
                 model = out / f"{name}-s{s}" / "final_model.zip"
-                if model.is_file():
+                if keep_absent and not model.is_file() and f"{name}-s{s}" in recorded:
+                    candidates.append({**recorded[f"{name}-s{s}"], "recorded": True})
+                elif model.is_file():
                     r = evaluate(str(model), cfg, episodes, VALIDATION_SEED)
                     candidates.append(
                         {
@@ -92,6 +102,16 @@ def select_and_ship(
             continue
         best = min(candidates, key=lambda c: tuple(c["score"]))
         old = previous.get(task_name, {}).get("shipped")
+        if best.get("recorded"):
+            if best["run"] != previous[task_name]["run"]:
+                raise ValueError(
+                    f"ship: {task_name}: {best['run']} wins on its recorded score but its "
+                    f"model is neither in {out} nor shipped; train it again or ship without "
+                    "--keep-absent"
+                )
+            record["tasks"][task_name] = {**previous[task_name], "candidates": candidates}
+            print(f"suite: {task_name}: keeps {best['run']} ({old})", flush=True)
+            continue
         if old and old != f"ppo_{best['config']}.zip":  # one shipped model per task
             for stale in (models / old, (models / old).with_suffix(".json")):
                 stale.unlink(missing_ok=True)
