@@ -72,7 +72,7 @@ for _name, _factory in FACTORIES.items():  # the same factories as the entry poi
 
 def make_controller(name: str, context: ControllerContext, **overrides: Any) -> InnerController:
     """Controller ``name`` (one of :data:`CONTROLLERS`, or any other registered controller:
-    :func:`formation_env.registry.make`) for ``context``.
+    :func:`formation_env.registry.make_controller`) for ``context``.
 
     ``overrides`` replace fields of its config (``PPCConfig``, ``ClassicalConfig`` or
     ``PotentialFieldConfig``); the PPC's ``obstacle`` may be given as a dict of
@@ -80,6 +80,4 @@ def make_controller(name: str, context: ControllerContext, **overrides: Any) -> 
     :class:`ClassicalConfig` fields, the ``-safe`` variants' ``safety`` as a dict of
     :class:`SafetyFilterConfig` fields.
     """
-    if name not in FACTORIES:
-        return registry.make(name, context, **overrides)  # unknown: one line naming them all
-    return FACTORIES[name](context, **overrides)
+    return registry.make_controller(name, context, **overrides)  # unknown: names them all

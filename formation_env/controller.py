@@ -112,7 +112,7 @@ def resolve_controller(controller: Any, context: ControllerContext) -> InnerCont
     if controller is None:
         return ZeroController(context)
     if isinstance(controller, str):
-        return registry.make(controller, context)
+        return registry.make_controller(controller, context)
     if not isinstance(controller, InnerController):
         raise ValueError(
             "controller must be None, a registered controller name "

@@ -1,4 +1,5 @@
-"""Inner-loop controllers by name: register, make, list. The one list of controller names.
+"""Inner-loop controllers by name: register, build (make_controller), list; the one list of
+controller names.
 
 The simulator never imports a controller package. A name maps to a factory
 ``factory(context, **overrides) -> InnerController`` given as an object or as a
@@ -286,7 +287,7 @@ def controllers() -> tuple[ControllerSpec, ...]:
     return tuple(describe(n) for n in controller_names())
 
 
-def make(name: str, context: Any, **overrides: Any) -> Any:
+def make_controller(name: str, context: Any, **overrides: Any) -> Any:
     """Build controller ``name`` for a ControllerContext; ``overrides`` go to its factory."""
     return spec(name).load()(context, **overrides)
 
@@ -297,7 +298,7 @@ __all__ = [
     "controller_names",
     "controllers",
     "describe",
-    "make",
+    "make_controller",
     "names",
     "read_entry_points",
     "refresh",

@@ -321,7 +321,7 @@ def test_broken_entry_points_warn_naming_them(broken: Path) -> None:
         row = registry.describe("demo-missing")
     assert "cannot be loaded" in row.description
     with pytest.raises(ValueError, match="controller 'demo-missing'.*formation_plugin_missing"):
-        registry.make("demo-missing", None)
+        registry.make_controller("demo-missing", None)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # read once: no second warning
         registry.controller_names()

@@ -74,14 +74,14 @@ def test_registry_register_make_and_errors() -> None:
 
     registry.register("test-zero", Zero, "a test controller", override=True)
     assert "test-zero" in registry.names()
-    made = registry.make("test-zero", None, gain=2.0)
+    made = registry.make_controller("test-zero", None, gain=2.0)
     assert isinstance(made, Zero) and made.gain == 2.0
     with pytest.raises(ValueError, match="already registered"):
         registry.register("test-zero", Zero)
     with pytest.raises(ValueError, match="unknown controller 'no-such'"):
-        registry.make("no-such", None)
+        registry.make_controller("no-such", None)
     registry.register("test-string", "formation_env.controller:ZeroController", override=True)
-    assert type(registry.make("test-string", None)).__name__ == "ZeroController"
+    assert type(registry.make_controller("test-string", None)).__name__ == "ZeroController"
 
 
 def test_reference_controllers_are_registered_through_entry_points() -> None:

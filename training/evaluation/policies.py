@@ -119,7 +119,7 @@ class PolicySpec:
         controller: inner loop for residual mode: None (zero), a baseline name, or an
             InnerController instance.
         controller_overrides: fields of the controller's config (overrides of its factory,
-            :func:`formation_env.registry.make`).
+            :func:`formation_env.registry.make_controller`).
         scenario_overrides: dotted config overrides the policy needs (from a sidecar).
         ignored_overrides: sidecar overrides not imposed (training-task settings).
         act: observations (B, F, obs) float32 -> actions (B, F, 2) in [-1, 1]; None means
@@ -479,7 +479,8 @@ def make_sim(spec: PolicySpec, cfg: EnvConfig, batch: int) -> FormationSim:
     if isinstance(spec.controller, str) and spec.controller_overrides:
         from formation_env.core import controller_context
 
-        built = registry.make(spec.controller, controller_context(cfg), **spec.controller_overrides)
+        context = controller_context(cfg)
+        built = registry.make_controller(spec.controller, context, **spec.controller_overrides)
         return FormationSim(cfg, batch_size=batch, controller=built)
     return FormationSim(cfg, batch_size=batch, controller=spec.controller)
 
