@@ -42,6 +42,10 @@ LADDER = f"{RESULTS}/ladder"
 TRAINED = ("base_", "lag_", "lagc_", "abl_")  # lagc_ covers lagc_lim_
 """The SB3 suite configurations docs/results.md reports (name prefixes of
 training.suite.cli.PLAN)."""
+FAULTS_HEAVY_FIRST = ("base_faults_heavy", "abl_fh_", "mappo_", "ippo_", "masac_")
+"""The configurations of ``test_faults_heavy.json`` (evaluated in one run with the ceiling);
+``lagc_faults_heavy``, trained later, has a document of its own (evaluated without the
+planner, whose results for the task are in the first)."""
 TRAINED_MARL = ("mappo_", "ippo_", "masac_")
 """Its BenchMARL configurations (training.suite.suite_marl; the ``benchmarl`` extra)."""
 
@@ -132,7 +136,16 @@ STEPS: tuple[Step, ...] = (
         "The learning study on the test split",
         "training.suite.cli",
         ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
+        + ("--only", *FAULTS_HEAVY_FIRST)
         + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy.json"),
+    ),
+    Step(
+        "evaluate-faults-heavy-lagc",
+        "The learning study on the test split (the cost critic on faults-heavy)",
+        "training.suite.cli",
+        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
+        + ("--only", "lagc_faults_heavy", "--no-planner")
+        + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy_lagc.json"),
     ),
     Step(
         "evaluate-obstacles",
@@ -164,6 +177,8 @@ STEPS: tuple[Step, ...] = (
             "table",
             "--json",
             f"{{dest}}/{LADDER}/test_faults_heavy.json",
+            "--json",
+            f"{{dest}}/{LADDER}/test_faults_heavy_lagc.json",
             "--json",
             f"{{dest}}/{LADDER}/test_obstacles.json",
             "--json",

@@ -70,7 +70,7 @@ def test_ship_never_takes_an_ablation_or_a_marl_run(monkeypatch, tmp_path: Path)
     monkeypatch.setattr(
         suite_report,
         "select_and_ship",
-        lambda out, models, plan, seeds, tasks=None: seen.update(plan=plan),
+        lambda out, models, plan, seeds, tasks=None, keep_absent=False: seen.update(plan=plan),
     )
     monkeypatch.setattr(suite_report, "record_shipped", lambda models: None)
     assert suite.main(["ship", "--out", str(tmp_path), "--models", str(tmp_path)]) == 0

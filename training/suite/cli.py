@@ -2,7 +2,7 @@
 
     python -m training.suite run [--out runs/suite] [--jobs 2] [--only SUBSTRING] [--timesteps N]
     python -m training.suite evaluate [--out runs/suite] [--json FILE] [--episodes K]
-                                      [--ladder FILE] [--models DIR]
+                                      [--ladder FILE] [--models DIR] [--only SUBSTRING]
     python -m training.suite ship [--out runs/suite] [--models training/models] [--keep-absent]
     python -m training.suite record-shipped [--models training/models]
     python -m training.suite ceiling [--out runs/suite] [--tasks T ...] [--split test]
@@ -262,6 +262,7 @@ def evaluate_suite(
     split: str = "validation",
     commit: str | None = None,
     planner: bool = True,
+    only: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Results of every task of the plan and of the ladder (module docstring); ``ladder``:
     the ladder config (default :data:`training.suite.ladder.CONFIG`), ``models``: where the
@@ -271,7 +272,9 @@ def evaluate_suite(
     task seeds evaluated ("validation", the CLI's default, or "test", the published
     tables' :data:`formation_env.tasks.TEST_SEED` range); ``commit``: the checked commit
     of the code (``provenance.require_clean_tree``), else the plain git commit;
-    ``planner``: run the ladder's privileged planner on its tasks (slow: ~40 s an episode)."""
+    ``planner``: run the ladder's privileged planner on its tasks (slow: ~40 s an episode);
+    ``only``: evaluate the plan's configurations whose name contains one of these (the
+    ladder always), recorded in the document as ``"only"``."""
     from formation_env.tasks import get_task
     from training.common.provenance import git_commit
     from training.evaluation.evaluate import evaluate
@@ -284,6 +287,8 @@ def evaluate_suite(
         "ladder": rungs,
         "tasks": {},
     }
+    if only is not None:
+        doc["only"] = list(only)
     names = [*(t for _, t in PLAN), *rungs["tasks"]] if tasks is None else list(tasks)
     for task_name in dict.fromkeys(names):
         task = get_task(task_name)
@@ -314,7 +319,7 @@ def evaluate_suite(
             "configs": {},
         }
         for name, t in PLAN:
-            if t != task_name:
+            if t != task_name or (only is not None and not any(o in name for o in only)):
                 continue
             runs = {}
             for s in SEEDS:
@@ -403,6 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-planner",
         action="store_true",
         help="leave out the ladder's privileged planner (~40 s an episode)",
+    )
+    e.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        help="only the plan's configurations whose name contains one of these (the ladder always)",
     )
     e.add_argument(
         "--split",
@@ -600,6 +611,7 @@ def main(argv: list[str] | None = None) -> int:
             split=args.split,
             commit=commit,
             planner=not args.no_planner,
+            only=args.only,
         )
     if args.json:
         print(f"suite: {write_json(doc, args.json)}")
