@@ -85,6 +85,7 @@ PLAN: tuple[tuple[str, str], ...] = (
     ("lagc_faults_heavy", "faults-heavy"),
     ("lagc_loop_obstacle_behind", "obstacle-behind"),
     ("lagc_loop_obstacles_simultaneous", "obstacles-simultaneous"),
+    ("lagc_loop_explore_obstacle_behind", "obstacle-behind"),
     ("lagc_large", "large"),
     ("lagc_long_large", "large"),
     ("abl_fh_no_controller_state", "faults-heavy"),
