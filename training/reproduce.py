@@ -46,6 +46,17 @@ FAULTS_HEAVY_FIRST = ("base_faults_heavy", "abl_fh_", "mappo_", "ippo_", "masac_
 """The configurations of ``test_faults_heavy.json`` (evaluated in one run with the ceiling);
 ``lagc_faults_heavy``, trained later, has a document of its own (evaluated without the
 planner, whose results for the task are in the first)."""
+OBSTACLES_FIRST = (
+    "base_obstacle",
+    "lag_obstacle_behind",
+    "lag_hi_",
+    "lagc_obstacle",
+    "lagc_lim_",
+    "lagc_cur_",
+    "lagc_loop_obstacle",
+)
+"""The configurations of ``test_obstacles.json`` (with the ceiling); the later
+``lagc_loop_explore_obstacle_behind`` has a document of its own, as ``lagc_faults_heavy``."""
 TRAINED_MARL = ("mappo_", "ippo_", "masac_")
 """Its BenchMARL configurations (training.suite.suite_marl; the ``benchmarl`` extra)."""
 
@@ -152,7 +163,16 @@ STEPS: tuple[Step, ...] = (
         "The learning study on the test split",
         "training.suite.cli",
         ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
-        + ("obstacles-simultaneous", "--json", f"{{dest}}/{LADDER}/test_obstacles.json"),
+        + ("obstacles-simultaneous", "--only", *OBSTACLES_FIRST)
+        + ("--json", f"{{dest}}/{LADDER}/test_obstacles.json"),
+    ),
+    Step(
+        "evaluate-obstacle-behind-explore",
+        "The learning study on the test split (a larger step on the loop rung)",
+        "training.suite.cli",
+        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
+        + ("--only", "lagc_loop_explore_", "--no-planner")
+        + ("--json", f"{{dest}}/{LADDER}/test_obstacle_behind_explore.json"),
     ),
     Step(
         "evaluate-other",
@@ -181,6 +201,8 @@ STEPS: tuple[Step, ...] = (
             f"{{dest}}/{LADDER}/test_faults_heavy_lagc.json",
             "--json",
             f"{{dest}}/{LADDER}/test_obstacles.json",
+            "--json",
+            f"{{dest}}/{LADDER}/test_obstacle_behind_explore.json",
             "--json",
             f"{{dest}}/{LADDER}/test_other.json",
             "--generalisation",

@@ -45,6 +45,29 @@ def test_training_covers_the_reported_configurations() -> None:
         assert (Path(suite.__file__).parents[2] / model).exists(), model
 
 
+def test_every_trained_configuration_lands_in_one_evaluate_document() -> None:
+    """The evaluate steps' ``--tasks`` and ``--only`` filters (the suite's substring rule)
+    split the trained configurations of the plan: each is evaluated in exactly one
+    document (one that names no ``--only`` takes every configuration of its tasks)."""
+    trained = [
+        (n, t) for n, t in suite.PLAN if n.startswith(reproduce.TRAINED + reproduce.TRAINED_MARL)
+    ]
+    parser = suite.build_parser()
+    documents: dict[str, list[str]] = {}
+    for step in (s for s in reproduce.STEPS if s.module == "training.suite.cli"):
+        args = parser.parse_args(reproduce.command(step, Path("d"), Path("r"), 2)[3:])
+        if getattr(args, "command", None) != "evaluate":
+            continue
+        for name, task in trained:
+            if task in args.tasks and (args.only is None or any(o in name for o in args.only)):
+                documents.setdefault(name, []).append(step.name)
+    assert {n for n, _ in trained} == set(documents)
+    assert {n: d for n, d in documents.items() if len(d) != 1} == {}
+    assert documents["lagc_faults_heavy"] == ["evaluate-faults-heavy-lagc"]
+    assert documents["lagc_loop_explore_obstacle_behind"] == ["evaluate-obstacle-behind-explore"]
+    assert documents["lagc_loop_obstacle_behind"] == ["evaluate-obstacles"]
+
+
 def test_list_prints_every_step(capsys, tmp_path: Path) -> None:
     assert reproduce.main(["--list", "--dest", str(tmp_path)]) == 0
     text = capsys.readouterr().out
