@@ -1,6 +1,6 @@
 """CITATION.cff holds what CFF 1.2.0 requires (with the paper under ``references``),
-CHANGELOG.md is in Keep a Changelog form with an Unreleased section, and no test folder
-shadows a package."""
+CHANGELOG.md is in Keep a Changelog form with an Unreleased section, no test folder
+shadows a package and no source file is over 600 lines."""
 
 from __future__ import annotations
 
@@ -53,3 +53,13 @@ def test_no_test_folder_shadows_a_package():
     for name in packages:
         module = importlib.import_module(name)
         assert module.__file__ is not None and Path(module.__file__).name == "__init__.py", name
+
+
+def test_no_source_file_is_over_600_lines():
+    """The packages as installed (the tests may run outside the source tree) and the tests."""
+    folders = [ROOT / "tests"]
+    for name in ("formation_env", "baselines", "training"):
+        folders.append(Path(importlib.import_module(name).__file__).parent)
+    lengths = {p: len(p.read_text().splitlines()) for f in folders for p in f.rglob("*.py")}
+    assert len(lengths) > 100
+    assert {str(p): n for p, n in lengths.items() if n > 600} == {}
