@@ -86,6 +86,28 @@ class Step(NamedTuple):
     stdout: str | None = None
 
 
+def _evaluate(
+    name: str,
+    note: str,
+    tasks: tuple[str, ...],
+    document: str,
+    only: tuple[str, ...] = (),
+    planner: bool = True,
+) -> Step:
+    """The step ``evaluate-NAME``: ``suite evaluate`` on the test split of ``tasks`` into
+    ``LADDER/document``, for the configurations ``only`` names (all when empty), with the
+    privileged planner unless ``planner`` is False."""
+    args = ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", *tasks)
+    args += ("--only", *only) if only else ()
+    args += () if planner else ("--no-planner",)
+    return Step(
+        f"evaluate-{name}",
+        "The learning study on the test split" + note,
+        "training.suite.cli",
+        (*args, "--json", f"{{dest}}/{LADDER}/{document}"),
+    )
+
+
 STEPS: tuple[Step, ...] = (
     Step(
         "study",
@@ -142,45 +164,31 @@ STEPS: tuple[Step, ...] = (
         "training.suite.cli",
         ("ceiling", "--out", "{runs}", "--split", "test"),
     ),
-    Step(
-        "evaluate-faults-heavy",
-        "The learning study on the test split",
-        "training.suite.cli",
-        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
-        + ("--only", *FAULTS_HEAVY_FIRST)
-        + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy.json"),
+    _evaluate("faults-heavy", "", ("faults-heavy",), "test_faults_heavy.json", FAULTS_HEAVY_FIRST),
+    _evaluate(
+        "faults-heavy-lagc",
+        " (the cost critic on faults-heavy)",
+        ("faults-heavy",),
+        "test_faults_heavy_lagc.json",
+        ("lagc_faults_heavy",),
+        planner=False,
     ),
-    Step(
-        "evaluate-faults-heavy-lagc",
-        "The learning study on the test split (the cost critic on faults-heavy)",
-        "training.suite.cli",
-        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "faults-heavy")
-        + ("--only", "lagc_faults_heavy", "--no-planner")
-        + ("--json", f"{{dest}}/{LADDER}/test_faults_heavy_lagc.json"),
+    _evaluate(
+        "obstacles",
+        "",
+        ("obstacle-behind", "obstacles-simultaneous"),
+        "test_obstacles.json",
+        OBSTACLES_FIRST,
     ),
-    Step(
-        "evaluate-obstacles",
-        "The learning study on the test split",
-        "training.suite.cli",
-        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
-        + ("obstacles-simultaneous", "--only", *OBSTACLES_FIRST)
-        + ("--json", f"{{dest}}/{LADDER}/test_obstacles.json"),
+    _evaluate(
+        "obstacle-behind-explore",
+        " (a larger step on the loop rung)",
+        ("obstacle-behind",),
+        "test_obstacle_behind_explore.json",
+        ("lagc_loop_explore_",),
+        planner=False,
     ),
-    Step(
-        "evaluate-obstacle-behind-explore",
-        "The learning study on the test split (a larger step on the loop rung)",
-        "training.suite.cli",
-        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "obstacle-behind")
-        + ("--only", "lagc_loop_explore_", "--no-planner")
-        + ("--json", f"{{dest}}/{LADDER}/test_obstacle_behind_explore.json"),
-    ),
-    Step(
-        "evaluate-other",
-        "The learning study on the test split",
-        "training.suite.cli",
-        ("evaluate", "--out", "{runs}", "--split", "test", "--tasks", "default", "chain-4")
-        + ("large", "--json", f"{{dest}}/{LADDER}/test_other.json"),
-    ),
+    _evaluate("other", "", ("default", "chain-4", "large"), "test_other.json"),
     Step(
         "generalise",
         "The learning study on the test split (generalisation)",
