@@ -11,6 +11,7 @@ from training import reproduce
 from training.studies import sensitivity, study
 from training.suite import cli as suite
 from training.suite import suite_marl
+from training.suite.plan import selected
 
 PARSERS = {
     "training.studies.study": study.build_parser,
@@ -59,7 +60,7 @@ def test_every_trained_configuration_lands_in_one_evaluate_document() -> None:
         if getattr(args, "command", None) != "evaluate":
             continue
         for name, task in trained:
-            if task in args.tasks and (args.only is None or any(o in name for o in args.only)):
+            if task in args.tasks and selected(name, args.only):
                 documents.setdefault(name, []).append(step.name)
     assert {n for n, _ in trained} == set(documents)
     assert {n: d for n, d in documents.items() if len(d) != 1} == {}

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from training.suite import suite_marl
-from training.suite.plan import CONFIGS, MODELS, PLAN, SEEDS
+from training.suite.plan import CONFIGS, MODELS, PLAN, SEEDS, selected
 from training.suite.suite_marl import finished, is_marl, policy_of, train_info
 
 ABLATION = "abl_"
@@ -83,8 +83,7 @@ def _jobs(out: Path, only: Sequence[str] | None) -> list[tuple[str, int]]:
         (name, s)
         for s in SEEDS
         for name, _ in PLAN  # every config's first seed first
-        if (only is None or any(o in f"{name}-s{s}" for o in only))
-        and not finished(run_dir(out, name, s))
+        if selected(f"{name}-s{s}", only) and not finished(run_dir(out, name, s))
     ]
 
 
@@ -281,7 +280,7 @@ def evaluate_suite(
             "configs": {},
         }
         for name, t in PLAN:
-            if t != task_name or (only is not None and not any(o in name for o in only)):
+            if t != task_name or not selected(name, only):
                 continue
             runs = {}
             for s in SEEDS:

@@ -4,6 +4,7 @@ command line (:mod:`training.suite.cli`) and by :mod:`training.reproduce`."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "suite"
@@ -47,4 +48,11 @@ PLAN: tuple[tuple[str, str], ...] = (
 )
 """(config name under training/configs/suite, the task it is judged on)."""
 
-__all__ = ["CONFIGS", "MODELS", "PLAN", "SEEDS"]
+
+def selected(label: str, only: Sequence[str] | None) -> bool:
+    """Whether ``label`` (a configuration name, or a run's ``<name>-s<seed>``) is among
+    those ``--only`` picks: it contains one of the strings (every label when None)."""
+    return only is None or any(o in label for o in only)
+
+
+__all__ = ["CONFIGS", "MODELS", "PLAN", "SEEDS", "selected"]
