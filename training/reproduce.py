@@ -108,6 +108,36 @@ def _evaluate(
     )
 
 
+EVALUATE: tuple[Step, ...] = (
+    _evaluate("faults-heavy", "", ("faults-heavy",), "test_faults_heavy.json", FAULTS_HEAVY_FIRST),
+    _evaluate(
+        "faults-heavy-lagc",
+        " (the cost critic on faults-heavy)",
+        ("faults-heavy",),
+        "test_faults_heavy_lagc.json",
+        ("lagc_faults_heavy",),
+        planner=False,
+    ),
+    _evaluate(
+        "obstacles",
+        "",
+        ("obstacle-behind", "obstacles-simultaneous"),
+        "test_obstacles.json",
+        OBSTACLES_FIRST,
+    ),
+    _evaluate(
+        "obstacle-behind-explore",
+        " (a larger step on the loop rung)",
+        ("obstacle-behind",),
+        "test_obstacle_behind_explore.json",
+        ("lagc_loop_explore_",),
+        planner=False,
+    ),
+    _evaluate("other", "", ("default", "chain-4", "large"), "test_other.json"),
+)
+"""The test-split evaluations, each writing one document (its last argument) that the
+``tables`` step reads in this order."""
+
 STEPS: tuple[Step, ...] = (
     Step(
         "study",
@@ -164,31 +194,7 @@ STEPS: tuple[Step, ...] = (
         "training.suite.cli",
         ("ceiling", "--out", "{runs}", "--split", "test"),
     ),
-    _evaluate("faults-heavy", "", ("faults-heavy",), "test_faults_heavy.json", FAULTS_HEAVY_FIRST),
-    _evaluate(
-        "faults-heavy-lagc",
-        " (the cost critic on faults-heavy)",
-        ("faults-heavy",),
-        "test_faults_heavy_lagc.json",
-        ("lagc_faults_heavy",),
-        planner=False,
-    ),
-    _evaluate(
-        "obstacles",
-        "",
-        ("obstacle-behind", "obstacles-simultaneous"),
-        "test_obstacles.json",
-        OBSTACLES_FIRST,
-    ),
-    _evaluate(
-        "obstacle-behind-explore",
-        " (a larger step on the loop rung)",
-        ("obstacle-behind",),
-        "test_obstacle_behind_explore.json",
-        ("lagc_loop_explore_",),
-        planner=False,
-    ),
-    _evaluate("other", "", ("default", "chain-4", "large"), "test_other.json"),
+    *EVALUATE,
     Step(
         "generalise",
         "The learning study on the test split (generalisation)",
@@ -203,16 +209,7 @@ STEPS: tuple[Step, ...] = (
         "training.suite.cli",
         (
             "table",
-            "--json",
-            f"{{dest}}/{LADDER}/test_faults_heavy.json",
-            "--json",
-            f"{{dest}}/{LADDER}/test_faults_heavy_lagc.json",
-            "--json",
-            f"{{dest}}/{LADDER}/test_obstacles.json",
-            "--json",
-            f"{{dest}}/{LADDER}/test_obstacle_behind_explore.json",
-            "--json",
-            f"{{dest}}/{LADDER}/test_other.json",
+            *(a for step in EVALUATE for a in ("--json", step.args[-1])),  # their documents
             "--generalisation",
             f"{{dest}}/{LADDER}/generalisation_test.json",
             "--title",
